@@ -1,0 +1,1 @@
+"""Result files: CSV tables, summary JSON, per-log plots and the batch comparison report."""

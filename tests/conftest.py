@@ -1,0 +1,36 @@
+"""Shared fixtures: where ../shared/ is, and the shipped example vehicle."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_dir() -> Path:
+    """The read-only ``shared/`` folder beside the repository (override with SIDESLIP_SHARED)."""
+    override = os.environ.get("SIDESLIP_SHARED")
+    return Path(override) if override else REPO.parent / "shared"
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    path = shared_dir()
+    if not path.is_dir():
+        pytest.fail(f"{path} not found: the tests read real logs from ../shared/realdata")
+    return path
+
+
+@pytest.fixture(scope="session")
+def realdata(shared: Path) -> Path:
+    return shared / "realdata"
+
+
+@pytest.fixture(scope="session")
+def example_vehicle():
+    from filters.vehicle import load_vehicle
+
+    return load_vehicle(REPO / "examples" / "vehicle.toml")
