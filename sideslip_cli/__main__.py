@@ -1,0 +1,3 @@
+from sideslip_cli.cli import main
+
+main()
