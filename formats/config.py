@@ -1,0 +1,326 @@
+"""``sideslip.toml``: where a log's canonical channels come from, and how to read it.
+
+Paths inside the file are relative to the file. Every key is checked on load: a wrong or
+unknown key is a :class:`ConfigError` (exit status 2) that names the file and the key.
+See ``../shared/spec/interfaces.md`` for the format and ``docs/formats.md`` for the
+additions (``[table]``, ``[align]``, ``[mcap]``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from filters.errors import ConfigError
+from filters.layout import CANONICAL_CHANNELS
+
+from formats.units import Unit, parse_unit
+
+CONFIG_NAME = "sideslip.toml"
+
+DEFAULT_RATE_HZ = 100.0
+DEFAULT_MIN_SPEED_M_S = 2.0
+
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+MCAP_TIME_SOURCES = ("log", "publish")
+
+_TOP_KEYS = ("vehicle", "databases", "rate", "min_speed", "ins", "channels", "manoeuvre", "table",
+             "align", "mcap")
+_SOURCE_KEYS = ("signal", "message", "topic", "field", "column", "unit", "scale", "invert")
+_MANOEUVRE_KEYS = ("file", "name", "group", "mu", "window")
+
+
+@dataclass(frozen=True)
+class ChannelSource:
+    """Where one canonical channel comes from and how to bring it to SI / ISO 8855.
+
+    Exactly one kind of source is set: ``signal`` (CAN, ``message`` optional to disambiguate;
+    J1939 messages match by PGN), ``topic`` + ``field`` (MCAP, dotted path into the decoded
+    message) or ``column`` (CSV/Parquet table). ``si = value * unit.factor * scale``, negated
+    when ``invert``; a linear wheel speed is then divided by the rolling radius.
+    """
+
+    unit: str
+    signal: str | None = None
+    message: str | None = None
+    topic: str | None = None
+    field: str | None = None
+    column: str | None = None
+    scale: float = 1.0
+    invert: bool = False
+
+    @property
+    def kind(self) -> str:
+        """"can", "mcap" or "table"."""
+        if self.signal is not None:
+            return "can"
+        if self.topic is not None:
+            return "mcap"
+        return "table"
+
+    def describe(self) -> str:
+        """Where it comes from, as a user reads it (``message.signal``, ``topic:field``, ``column``)."""
+        if self.kind == "can":
+            return f"{self.message}.{self.signal}" if self.message else str(self.signal)
+        if self.kind == "mcap":
+            return f"{self.topic}:{self.field}"
+        return str(self.column)
+
+    def unit_info(self) -> Unit:
+        from formats.units import UNITS
+
+        return UNITS[self.unit]
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """Optional per-log metadata (``[[manoeuvre]]``); ``window`` in s from the log's start."""
+
+    file: str
+    name: str | None = None
+    group: str | None = None
+    mu: float | None = None
+    window: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SideslipConfig:
+    """A loaded ``sideslip.toml`` (paths resolved against its folder).
+
+    ``rate_hz`` (Hz) is the aligned grid, ``min_speed_m_s`` (m/s) the observers' hold speed,
+    ``ins_offset_m`` (x, y, z in m, from the tractor CoG, ISO 8855) the INS location.
+    ``table_time_column``/``table_time_unit`` choose the time column of a CSV/Parquet table
+    (None: detected); ``max_gap_s`` the longest gap interpolated over (None: automatic, see
+    ``formats.align``); ``mcap_time`` "log" or "publish".
+    """
+
+    path: Path | None
+    vehicle_path: Path | None = None
+    databases: tuple[Path, ...] = ()
+    rate_hz: float = DEFAULT_RATE_HZ
+    min_speed_m_s: float = DEFAULT_MIN_SPEED_M_S
+    ins_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    channels: dict[str, ChannelSource] = field(default_factory=dict)
+    manoeuvres: tuple[Manoeuvre, ...] = ()
+    table_time_column: str | None = None
+    table_time_unit: str | None = None
+    max_gap_s: float | None = None
+    mcap_time: str = "log"
+
+    def manoeuvre_for(self, log_path: Path) -> Manoeuvre | None:
+        """The ``[[manoeuvre]]`` whose ``file`` is this log (relative to the config, or by name)."""
+        log_path = Path(log_path)
+        base = self.path.parent if self.path is not None else Path.cwd()
+        try:
+            log_resolved = log_path.resolve()
+        except OSError:
+            log_resolved = log_path
+        for m in self.manoeuvres:
+            candidate = Path(m.file)
+            if not candidate.is_absolute():
+                candidate = base / candidate
+            try:
+                if candidate.resolve() == log_resolved:
+                    return m
+            except OSError:
+                pass
+        for m in self.manoeuvres:  # a bare file name matches a log of that name anywhere below
+            if Path(m.file).name == log_path.name and len(Path(m.file).parts) == 1:
+                return m
+        return None
+
+    @classmethod
+    def empty(cls, *, rate_hz: float = DEFAULT_RATE_HZ, databases: tuple[Path, ...] = ()) -> "SideslipConfig":
+        """No sideslip.toml: nothing mapped (``inspect`` without a config)."""
+        return cls(path=None, databases=tuple(Path(d) for d in databases), rate_hz=rate_hz)
+
+
+def find_config(log_path: Path) -> Path | None:
+    """The nearest ``sideslip.toml`` in the log's folder or its parents, or None."""
+    log_path = Path(log_path).resolve()
+    folder = log_path if log_path.is_dir() else log_path.parent
+    for directory in (folder, *folder.parents):
+        candidate = directory / CONFIG_NAME
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _err(path: Path, key: str, what: str, hint: str | None = None) -> ConfigError:
+    return ConfigError(f"{key}: {what}", path=path, hint=hint)
+
+
+def _number(path: Path, key: str, value: Any, *, positive: bool = False, non_negative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _err(path, key, f"expected a finite number, found {value!r}")
+    if positive and value <= 0:
+        raise _err(path, key, f"expected a number > 0, found {value!r}")
+    if non_negative and value < 0:
+        raise _err(path, key, f"expected a number >= 0, found {value!r}")
+    return float(value)
+
+
+def _string(path: Path, key: str, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise _err(path, key, f"expected a non-empty string, found {value!r}")
+    return value
+
+
+def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...]) -> None:
+    for key in table:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
+            raise _err(path, f"{where}{key}", "unknown key", hint)
+
+
+def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
+    key = f"[channels] {name}"
+    if name not in CANONICAL_CHANNELS:
+        close = difflib.get_close_matches(name, CANONICAL_CHANNELS, n=1)
+        raise _err(path, key, "not a canonical channel name",
+                   (f"did you mean {close[0]!r}? " if close else "") + f"known: {', '.join(CANONICAL_CHANNELS)}")
+    if not isinstance(value, dict):
+        raise _err(path, key, f"expected an inline table such as {{ signal = \"...\", unit = \"...\" }}, found {value!r}")
+    _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS)
+    if "unit" not in value:
+        raise _err(path, key, "no unit", 'add unit = "..." (m/s, km/h, mph, rad, deg, rad/s, deg/s, rpm, m/s^2, g)')
+    unit = parse_unit(value["unit"], canonical=name, path=path)
+    strings = {k: _string(path, f"{key}.{k}", value[k]) for k in ("signal", "message", "topic", "field", "column")
+               if k in value}
+    kinds = [k for k, present in (("signal", "signal" in strings), ("topic", "topic" in strings),
+                                  ("column", "column" in strings)) if present]
+    if len(kinds) != 1:
+        raise _err(path, key, f"expected exactly one of signal, topic or column, found {kinds or 'none'}")
+    if "message" in strings and "signal" not in strings:
+        raise _err(path, key, "message is given without signal")
+    if ("topic" in strings) != ("field" in strings):
+        raise _err(path, key, "an MCAP source needs both topic and field (a dotted path)")
+    scale = _number(path, f"{key}.scale", value.get("scale", 1.0))
+    if scale == 0:
+        raise _err(path, f"{key}.scale", "scale is 0")
+    invert = value.get("invert", False)
+    if not isinstance(invert, bool):
+        raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}")
+    return ChannelSource(unit=unit.name, scale=scale, invert=invert, **strings)
+
+
+def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
+    key = f"[[manoeuvre]] #{index + 1}"
+    if not isinstance(value, dict):
+        raise _err(path, key, f"expected a table, found {value!r}")
+    _unknown_keys(path, f"{key} ", value, _MANOEUVRE_KEYS)
+    if "file" not in value:
+        raise _err(path, key, "no file", 'add file = "<log file name>"')
+    window = value.get("window")
+    if window is not None:
+        if (not isinstance(window, list) or len(window) != 2
+                or not all(isinstance(w, (int, float)) and not isinstance(w, bool) for w in window)
+                or not window[0] < window[1]):
+            raise _err(path, f"{key} window", f"expected [start, end] in s with start < end, found {window!r}")
+        window = (float(window[0]), float(window[1]))
+    mu = value.get("mu")
+    if mu is not None:
+        mu = _number(path, f"{key} mu", mu, positive=True)
+    return Manoeuvre(
+        file=_string(path, f"{key} file", value["file"]),
+        name=_string(path, f"{key} name", value["name"]) if "name" in value else None,
+        group=_string(path, f"{key} group", value["group"]) if "group" in value else None,
+        mu=mu,
+        window=window,
+    )
+
+
+def load_config(path: Path) -> SideslipConfig:
+    """Read and check a ``sideslip.toml``; :class:`ConfigError` names the file and the key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("config file not found", path=path, hint="give --config PATH or run sideslip-cli init") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the config file ({exc})", path=path) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML ({exc})", path=path, hint="fix the syntax at that line") from None
+    _unknown_keys(path, "", data, _TOP_KEYS)
+    base = path.parent
+
+    vehicle_path = None
+    if "vehicle" in data:
+        vehicle_path = base / _string(path, "vehicle", data["vehicle"])
+
+    databases = data.get("databases", [])
+    if isinstance(databases, str):
+        databases = [databases]
+    if not isinstance(databases, list):
+        raise _err(path, "databases", f"expected a list of file names, found {databases!r}")
+    db_paths = tuple(base / _string(path, "databases", d) for d in databases)
+    for db in db_paths:
+        if not db.is_file():
+            raise _err(path, "databases", f"database {db.name!r} not found at {db}",
+                       "paths are relative to the sideslip.toml")
+
+    rate = _number(path, "rate", data.get("rate", DEFAULT_RATE_HZ), positive=True)
+    min_speed = _number(path, "min_speed", data.get("min_speed", DEFAULT_MIN_SPEED_M_S), non_negative=True)
+
+    ins = data.get("ins", {})
+    if not isinstance(ins, dict):
+        raise _err(path, "ins", f"expected a table [ins], found {ins!r}")
+    _unknown_keys(path, "[ins] ", ins, ("x", "y", "z"))
+    ins_offset = tuple(_number(path, f"[ins] {k}", ins.get(k, 0.0)) for k in ("x", "y", "z"))
+
+    channels_table = data.get("channels", {})
+    if not isinstance(channels_table, dict):
+        raise _err(path, "channels", f"expected a table [channels], found {channels_table!r}")
+    channels = {name: _channel_source(path, name, value) for name, value in channels_table.items()}
+
+    manoeuvres = data.get("manoeuvre", [])
+    if isinstance(manoeuvres, dict):
+        manoeuvres = [manoeuvres]
+    if not isinstance(manoeuvres, list):
+        raise _err(path, "manoeuvre", "expected [[manoeuvre]] tables")
+    manoeuvre_list = tuple(_manoeuvre(path, i, m) for i, m in enumerate(manoeuvres))
+
+    table = data.get("table", {})
+    if not isinstance(table, dict):
+        raise _err(path, "table", "expected a table [table]")
+    _unknown_keys(path, "[table] ", table, ("time_column", "time_unit"))
+    time_column = _string(path, "[table] time_column", table["time_column"]) if "time_column" in table else None
+    time_unit = table.get("time_unit")
+    if time_unit is not None and time_unit not in TIME_UNITS:
+        raise _err(path, "[table] time_unit", f"expected one of {', '.join(TIME_UNITS)}, found {time_unit!r}")
+
+    align = data.get("align", {})
+    if not isinstance(align, dict):
+        raise _err(path, "align", "expected a table [align]")
+    _unknown_keys(path, "[align] ", align, ("max_gap",))
+    max_gap = _number(path, "[align] max_gap", align["max_gap"], positive=True) if "max_gap" in align else None
+
+    mcap = data.get("mcap", {})
+    if not isinstance(mcap, dict):
+        raise _err(path, "mcap", "expected a table [mcap]")
+    _unknown_keys(path, "[mcap] ", mcap, ("time",))
+    mcap_time = mcap.get("time", "log")
+    if mcap_time not in MCAP_TIME_SOURCES:
+        raise _err(path, "[mcap] time", f"expected one of {', '.join(MCAP_TIME_SOURCES)}, found {mcap_time!r}")
+
+    return SideslipConfig(
+        path=path,
+        vehicle_path=vehicle_path,
+        databases=db_paths,
+        rate_hz=rate,
+        min_speed_m_s=min_speed,
+        ins_offset_m=ins_offset,  # type: ignore[arg-type]
+        channels=channels,
+        manoeuvres=manoeuvre_list,
+        table_time_column=time_column,
+        table_time_unit=time_unit,
+        max_gap_s=max_gap,
+        mcap_time=mcap_time,
+    )

@@ -1,0 +1,85 @@
+"""Units of the channel map and their conversion to SI (the one place it happens).
+
+Every unit a ``[channels]`` entry may name (``../shared/spec/interfaces.md``) has a physical
+dimension and a factor to the SI unit of that dimension. A canonical channel accepts only units
+of its own dimension; wheel speeds (angular, rad/s inside) also accept linear speeds, which are
+divided by the rolling radius at import.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from filters.errors import UnitError
+from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS
+
+SPEED = "speed"
+ANGLE = "angle"
+ANGULAR_RATE = "angular rate"
+ACCELERATION = "acceleration"
+
+# Standard gravity, m/s^2 (CGPM 1901; ISO 80000-3).
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A unit of the channel map: ``si = value * factor`` in the dimension's SI unit."""
+
+    name: str
+    dimension: str
+    factor: float
+
+
+UNITS: dict[str, Unit] = {
+    u.name: u
+    for u in (
+        Unit("m/s", SPEED, 1.0),
+        Unit("km/h", SPEED, 1.0 / 3.6),
+        Unit("mph", SPEED, 0.44704),  # international mile 1609.344 m per 3600 s
+        Unit("rad", ANGLE, 1.0),
+        Unit("deg", ANGLE, math.pi / 180.0),
+        Unit("rad/s", ANGULAR_RATE, 1.0),
+        Unit("deg/s", ANGULAR_RATE, math.pi / 180.0),
+        Unit("rpm", ANGULAR_RATE, 2.0 * math.pi / 60.0),
+        Unit("m/s^2", ACCELERATION, 1.0),
+        Unit("g", ACCELERATION, STANDARD_GRAVITY_M_S2),
+    )
+}
+
+_SI_DIMENSION = {"m/s": SPEED, "rad": ANGLE, "rad/s": ANGULAR_RATE, "m/s^2": ACCELERATION}
+
+
+def channel_dimension(canonical: str) -> str:
+    """The physical dimension of a canonical channel (from its SI unit in ``filters.layout``)."""
+    return _SI_DIMENSION[CANONICAL_CHANNELS[canonical]]
+
+
+def is_wheel_speed(canonical: str) -> bool:
+    return canonical in ALL_WHEEL_SPEED_CHANNELS
+
+
+def parse_unit(name: object, *, canonical: str, path=None) -> Unit:
+    """Check that ``name`` is a known unit that fits ``canonical``; raise :class:`UnitError` if not."""
+    if not isinstance(name, str) or name.strip() not in UNITS:
+        raise UnitError(
+            f"[channels] {canonical}: unknown unit {name!r}; expected one of {', '.join(UNITS)}",
+            path=path,
+            hint="write the unit the log's values are in, exactly as listed",
+        )
+    unit = UNITS[name.strip()]
+    wanted = channel_dimension(canonical)
+    if unit.dimension == wanted:
+        return unit
+    if is_wheel_speed(canonical) and unit.dimension == SPEED:
+        return unit  # linear wheel speed: divided by the rolling radius at import
+    allowed = [u.name for u in UNITS.values() if u.dimension == wanted]
+    if is_wheel_speed(canonical):
+        allowed += [u.name for u in UNITS.values() if u.dimension == SPEED]
+    raise UnitError(
+        f"[channels] {canonical}: unit {unit.name!r} is a {unit.dimension}, but {canonical} is a {wanted}; "
+        f"expected one of {', '.join(allowed)}",
+        path=path,
+        hint="fix the unit or map the channel to another signal",
+    )
