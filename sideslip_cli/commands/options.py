@@ -1,0 +1,35 @@
+"""Options shared by ``run`` and ``batch`` (../shared/spec/interfaces.md, "Commands")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import click
+
+from filters.layout import OBSERVERS
+
+
+def parse_observers(value: str | None) -> tuple[str, ...]:
+    if not value:
+        return OBSERVERS
+    return tuple(part.strip().lower() for part in value.split(",") if part.strip())
+
+
+def shared_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    decorators = [
+        click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),
+                     help="sideslip.toml to use (default: the nearest one in the log's folder or its parents)."),
+        click.option("--observers", default=",".join(OBSERVERS), show_default=True,
+                     help="Comma-separated observers to run."),
+        click.option("--tuning", default="experiment", show_default=True,
+                     help="Tuning preset (experiment, simulation) or a tuning TOML file."),
+        click.option("--rate", "rate_hz", type=float, default=None,
+                     help="Rate of the aligned channels, Hz (default: the config's rate, 100)."),
+        click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False),
+                     default=Path("sideslip-out"), show_default=True, help="Results folder."),
+        click.option("--no-plots", is_flag=True, help="Skip the per-log plots.pdf."),
+    ]
+    for decorator in reversed(decorators):
+        func = decorator(func)
+    return func

@@ -1,0 +1,377 @@
+"""One log through the whole chain: import and align -> slips and reference -> observers -> results.
+
+This is the single path ``run``, ``batch`` and ``sensitivity`` share. It never raises for a problem
+with one log: :func:`process_log` returns a :class:`LogOutcome` naming the stage that failed and why,
+so a batch carries on. Problems with the command line itself (unknown observer, missing tuning
+file, --config that does not exist) are checked once, up front, by :func:`check_options`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+
+from filters.errors import ConfigError, SideslipError, UsageError
+from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, OBSERVERS, STEER_CHANNEL, SPEED_CHANNEL, LATERAL_SPEED_CHANNEL, ALL_WHEEL_SPEED_CHANNELS
+from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
+from filters.vehicle import Vehicle, load_vehicle
+
+from sideslip_cli import __version__
+
+UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
+STAGES = ("config", "import", "estimate", "write")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What ``run`` and ``batch`` were asked to do (the spec's shared options)."""
+
+    out_dir: Path = Path("sideslip-out")
+    config_path: Path | None = None        # None: the nearest sideslip.toml of each log
+    observers: tuple[str, ...] = OBSERVERS
+    tuning: str = "experiment"             # preset name or a TOML path
+    rate_hz: float | None = None           # None: the config's rate
+    plots: bool = True
+    force: bool = True                     # False: skip logs whose finished result is current
+    verbose: bool = False
+
+
+@dataclass
+class LogOutcome:
+    """What happened to one log. ``status`` is "done", "skipped" (result current) or "failed"."""
+
+    log: Path
+    status: str
+    result_dir: Path | None = None
+    rms: list[dict[str, Any]] = field(default_factory=list)
+    stage: str | None = None
+    reason: str | None = None
+    exit_status: int = 0
+    warnings: list[str] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    traceback: str | None = None
+
+
+def check_options(options: RunOptions) -> None:
+    """Raise :class:`UsageError`/:class:`ConfigError` (exit 2) for options that cannot work."""
+    from filters.tuning import load_tuning
+
+    unknown = [name for name in options.observers if name not in OBSERVERS]
+    if unknown or not options.observers:
+        raise UsageError(
+            f"unknown observer(s) {', '.join(unknown) or '(none given)'}",
+            hint=f"choose from {','.join(OBSERVERS)}",
+        )
+    if options.rate_hz is not None and not (options.rate_hz > 0):
+        raise UsageError(f"--rate must be a positive number of Hz, found {options.rate_hz}")
+    if options.config_path is not None and not options.config_path.is_file():
+        raise ConfigError("config file not found", path=options.config_path,
+                          hint="give the path of a sideslip.toml, or leave --config out to use the nearest one")
+    load_tuning(options.tuning)
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        while block := fh.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def software_versions() -> dict[str, str]:
+    versions = {"sideslip-cli": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "scipy", "pandas", "python-can", "cantools", "mcap", "matplotlib", "click"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = "not installed"
+    return versions
+
+
+def result_name(log: Path) -> str:
+    """The result folder of a log: its stem (``lc_low_mu.blf.gz`` -> ``lc_low_mu``)."""
+    name = log.name
+    for suffix in (".gz",):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return Path(name).stem
+
+
+@dataclass(frozen=True)
+class _Setup:
+    config_path: Path
+    config: Any
+    vehicle: Vehicle
+    tuning: Any
+    inputs: list[dict[str, str]]
+    key: str
+
+
+def _setup(log: Path, options: RunOptions) -> _Setup:
+    from formats.config import find_config, load_config
+    from filters.tuning import load_tuning
+
+    config_path = options.config_path or find_config(log)
+    if config_path is None:
+        raise ConfigError(
+            "no sideslip.toml in the log's folder or any parent",
+            path=log, hint="pass --config PATH or run `sideslip-cli init` beside the logs",
+        )
+    config = load_config(config_path)
+    if config.vehicle_path is None:
+        raise ConfigError("sideslip.toml names no vehicle file", path=config_path,
+                          hint='add `vehicle = "vehicle.toml"` (see `sideslip-cli init`)')
+    vehicle = load_vehicle(config.vehicle_path)
+    tuning = load_tuning(options.tuning)
+    inputs = [
+        {"role": "log", "path": str(log), "sha256": sha256_file(log)},
+        {"role": "config", "path": str(config_path), "sha256": sha256_file(config_path)},
+        {"role": "vehicle", "path": str(config.vehicle_path), "sha256": sha256_file(config.vehicle_path)},
+    ]
+    for db in config.databases:
+        inputs.append({"role": "database", "path": str(db), "sha256": sha256_file(db) if Path(db).is_file() else "missing"})
+    tuning_path = Path(options.tuning)
+    if tuning_path.suffix == ".toml" and tuning_path.is_file():
+        inputs.append({"role": "tuning", "path": str(tuning_path), "sha256": sha256_file(tuning_path)})
+    key_material = {
+        "version": __version__,
+        "inputs": [(i["role"], i["sha256"]) for i in inputs],
+        "tuning": options.tuning if not tuning_path.is_file() else "file",
+        "observers": list(options.observers),
+        "rate_hz": options.rate_hz,
+    }
+    key = hashlib.sha256(json.dumps(key_material, sort_keys=True).encode()).hexdigest()
+    return _Setup(config_path, config, vehicle, tuning, inputs, key)
+
+
+def is_current(result_dir: Path, key: str, plots: bool) -> bool:
+    """A finished result (summary.json is written last) made from the same inputs and options."""
+    summary_path = result_dir / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    if summary.get("result_key") != key:
+        return False
+    needed = ["timeseries.csv", "rms.csv"] + (["plots.pdf"] if plots else [])
+    return all((result_dir / name).is_file() for name in needed)
+
+
+def _channel_column(name: str) -> str:
+    return f"{name}_{UNIT_TAGS[CANONICAL_CHANNELS[name]]}"
+
+
+def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+    """Slips, reference and observers over one aligned log.
+
+    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
+    """
+    from filters.driver import run_observer
+
+    config, vehicle = setup.config, setup.vehicle
+    warnings: list[str] = []
+    t = np.asarray(aligned.time_s, dtype=float)
+    ch = aligned.channels
+    speed = ch[SPEED_CHANNEL]
+
+    wheels = {name: ch[name] for name in ALL_WHEEL_SPEED_CHANNELS if name in ch}
+    slips = axle_slips(speed, wheels, vehicle.tyre.rolling_radius)
+    if not wheels:
+        warnings.append("no wheel-speed channels: slips assumed zero (constant-speed assumption of the paper, Section 3.3)")
+
+    if LATERAL_SPEED_CHANNEL in ch:
+        beta_ref = reference_sideslip(
+            speed, ch[LATERAL_SPEED_CHANNEL], ch.get("tractor_yaw_rate"), ch.get("tractor_roll_rate"),
+            tuple(config.ins_offset_m),
+        )
+    else:
+        beta_ref = np.full(t.shape, np.nan)
+        warnings.append("no lateral_speed channel: no reference sideslip, so no RMS error")
+
+    manoeuvre = config.manoeuvre_for(aligned.path)
+    window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
+    valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
+
+    observer_channels: dict[str, np.ndarray] = {SPEED_CHANNEL: speed, STEER_CHANNEL: ch[STEER_CHANNEL]}
+    for name in MEASUREMENT_CHANNELS:
+        if name in ch:
+            observer_channels[name] = ch[name]
+    for tag in AXLE_TAGS:
+        # A slip sample that cannot be formed (no wheel speed, standstill) is taken as zero.
+        observer_channels[f"slip_{tag}"] = np.nan_to_num(slips[tag], nan=0.0)
+
+    columns: dict[str, np.ndarray] = {"time": t}
+    for name in CANONICAL_CHANNELS:
+        if name in ch:
+            columns[_channel_column(name)] = ch[name]
+    for tag in AXLE_TAGS:
+        columns[f"slip_{tag}"] = slips[tag]
+    columns["beta_ref_deg"] = np.degrees(beta_ref)
+
+    rows: list[dict[str, Any]] = []
+    diagnostics: dict[str, Any] = {}
+    log_name = Path(aligned.path).name
+    manoeuvre_name = manoeuvre.name if manoeuvre is not None and manoeuvre.name else result_name(Path(aligned.path))
+    group = manoeuvre.group if manoeuvre is not None and manoeuvre.group else ""
+    for obs in observers:
+        run = run_observer(obs, vehicle, setup.tuning, t, observer_channels, min_speed_m_s=config.min_speed_m_s)
+        beta = np.degrees(run.beta1_rad)
+        error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
+        columns[f"beta_{obs}_deg"] = beta
+        columns[f"error_{obs}_deg"] = error
+        for index, state in enumerate(run.state_names):
+            if state.startswith("dC_") or state in ("mu0", "mu_ratio", "vf"):
+                columns[f"{state}_{obs}"] = run.states[:, index]
+        stats = rms_stats(error, valid)
+        valid_t = t[valid & np.isfinite(error)]
+        rows.append({
+            "log": log_name,
+            "manoeuvre": manoeuvre_name,
+            "group": group,
+            "observer": obs,
+            "rms_deg": stats.rms_deg,
+            "max_abs_deg": stats.max_abs_deg,
+            "samples": stats.samples,
+            "window_start_s": float(valid_t[0]) if valid_t.size else float("nan"),
+            "window_end_s": float(valid_t[-1]) if valid_t.size else float("nan"),
+        })
+        diagnostics[obs] = {k: _jsonable(v) for k, v in run.diagnostics.items()}
+    columns["valid"] = valid.astype(int)
+    if not valid.any():
+        warnings.append(
+            f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
+            + (f", inside window {list(window)}" if window else "") + ")"
+        )
+    return pd.DataFrame(columns), rows, diagnostics, warnings
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def _config_summary(setup: _Setup, aligned: Any) -> dict[str, Any]:
+    config = setup.config
+    manoeuvre = config.manoeuvre_for(aligned.path)
+    return {
+        "path": str(setup.config_path),
+        "rate_hz": float(1.0 / np.median(np.diff(aligned.time_s))) if len(aligned.time_s) > 1 else None,
+        "min_speed_m_s": config.min_speed_m_s,
+        "ins_offset_m": list(config.ins_offset_m),
+        "databases": [str(p) for p in config.databases],
+        "channels": {name: _jsonable(asdict(src)) if hasattr(src, "__dataclass_fields__") else str(src)
+                     for name, src in config.channels.items()},
+        "manoeuvre": _jsonable(asdict(manoeuvre)) if manoeuvre is not None else None,
+    }
+
+
+def process_log(log: Path, options: RunOptions, *, name: str | None = None) -> LogOutcome:
+    """Run one log end to end and write its result folder whole (or not at all)."""
+    from formats.importer import import_log
+    from reports.log_results import write_log_results
+
+    log = Path(log)
+    started = time.perf_counter()
+    outcome = LogOutcome(log=log, status="failed")
+    stage = "config"
+    try:
+        if not log.is_file():
+            raise SideslipError("log file not found", path=log, hint="check the path")
+        setup = _setup(log, options)
+        result_dir = Path(options.out_dir) / (name or result_name(log))
+        outcome.result_dir = result_dir
+        if not options.force and is_current(result_dir, setup.key, options.plots):
+            outcome.status = "skipped"
+            outcome.rms = pd.read_csv(result_dir / "rms.csv", keep_default_na=False, na_values=[""]).to_dict("records")
+            return outcome
+
+        stage = "import"
+        t0 = time.perf_counter()
+        aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
+                             wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+        t_import = time.perf_counter() - t0
+
+        stage = "estimate"
+        t0 = time.perf_counter()
+        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers)
+        t_estimate = time.perf_counter() - t0
+        warnings = list(aligned.warnings) + warnings
+
+        stage = "write"
+        manoeuvre = setup.config.manoeuvre_for(log)
+        title = f"{manoeuvre.name} - {log.name}" if manoeuvre is not None and manoeuvre.name else log.name
+        nominal = dict(zip(("1f", "1r", "2"), (setup.vehicle.tractor.front_cornering_stiffness,
+                                               setup.vehicle.tractor.rear_cornering_stiffness,
+                                               3 * setup.vehicle.trailer.axle_cornering_stiffness)))
+        summary = {
+            "sideslip_cli_version": __version__,
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "result_key": setup.key,
+            "log": str(log),
+            "inputs": setup.inputs,
+            "config": _config_summary(setup, aligned),
+            "vehicle": _jsonable(asdict(setup.vehicle)),
+            "nominal_cornering_stiffness_N_per_rad": nominal,
+            "tuning": {"name": options.tuning, **_jsonable(_tuning_dict(setup.tuning))},
+            "observers": list(options.observers),
+            "versions": software_versions(),
+            "channels": {"resolved": _jsonable(aligned.resolution), "missing": _jsonable(aligned.missing)},
+            "import": _jsonable(getattr(aligned, "stats", {})),
+            "start_time_unix_s": getattr(aligned, "start_time_unix_s", None),
+            "samples": int(len(aligned.time_s)),
+            "duration_s": float(aligned.time_s[-1] - aligned.time_s[0]) if len(aligned.time_s) else 0.0,
+            "warnings": warnings,
+            "diagnostics": diagnostics,
+            "rms": rows,
+            "timing_s": {"import": t_import, "estimate": t_estimate},
+        }
+        rms = pd.DataFrame(rows, columns=["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg",
+                                          "samples", "window_start_s", "window_end_s"])
+        write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
+                          observers=list(options.observers), title=title,
+                          nominal_stiffness_N_per_rad=nominal)
+        outcome.status = "done"
+        outcome.rms = rows
+        outcome.warnings = warnings
+        return outcome
+    except SideslipError as exc:
+        outcome.stage, outcome.reason, outcome.exit_status = stage, str(exc), exc.exit_status
+        if options.verbose:
+            outcome.traceback = traceback.format_exc()
+        return outcome
+    except Exception as exc:  # noqa: BLE001 - one bad log must not stop the others
+        outcome.stage = stage
+        outcome.reason = f"internal error: {type(exc).__name__}: {exc}"
+        outcome.exit_status = 1
+        outcome.traceback = traceback.format_exc()
+        return outcome
+    finally:
+        outcome.elapsed_s = time.perf_counter() - started
+
+
+def _tuning_dict(tuning: Any) -> dict[str, Any]:
+    for attr in ("to_dict", "as_dict"):
+        method = getattr(tuning, attr, None)
+        if callable(method):
+            return dict(method())
+    if hasattr(tuning, "__dataclass_fields__"):
+        return asdict(tuning)
+    return {"repr": repr(tuning)}
