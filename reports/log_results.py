@@ -1,0 +1,163 @@
+"""The result folder of one log: ``timeseries.csv``, ``rms.csv``, ``plots.pdf``, ``summary.json``.
+
+Columns are the contract of ``docs/architecture.md`` ("reports") and the interfaces spec
+("Results"). The folder is built under a temporary name and renamed into place in one step
+(:func:`reports.atomic.atomic_directory`); inside it ``summary.json`` is written last, so a
+folder with a ``summary.json`` is a finished result and nothing else is.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+from collections.abc import Mapping, Sequence
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from filters.errors import SideslipError
+from reports.atomic import atomic_directory
+
+TIMESERIES_FILE = "timeseries.csv"
+RMS_FILE = "rms.csv"
+SUMMARY_FILE = "summary.json"
+PLOTS_FILE = "plots.pdf"
+
+RMS_COLUMNS: tuple[str, ...] = (
+    "log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
+    "window_start_s", "window_end_s",
+)
+
+# 9 significant digits: float32 round-trips exactly, float64 to 5e-10 relative, far below any
+# sensor's resolution, and the files stay about half the size of full float64 precision.
+FLOAT_FORMAT = "%.9g"
+
+
+def to_json_value(value: Any) -> Any:
+    """``value`` made JSON-safe: NaN/inf -> None, numpy scalars/arrays -> Python, Path -> str.
+
+    Mappings keep their order (keys become strings), tuples/sets become lists (sets sorted),
+    dates become ISO 8601 text, enums their value, dataclass-like objects are not guessed at:
+    anything else unknown becomes ``str(value)``.
+    """
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        number = float(value)
+        return number if math.isfinite(number) else None
+    if isinstance(value, Enum):
+        return to_json_value(value.value)
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (_dt.datetime, _dt.date, _dt.time)):
+        return value.isoformat()
+    if isinstance(value, np.ndarray):
+        return [to_json_value(v) for v in value.tolist()]
+    if isinstance(value, (pd.Series, pd.Index)):
+        return [to_json_value(v) for v in value.tolist()]
+    if isinstance(value, pd.DataFrame):
+        return [to_json_value(row) for row in value.to_dict(orient="records")]
+    if value is pd.NaT:
+        return None
+    if isinstance(value, pd.Timestamp):
+        return value.isoformat()
+    if isinstance(value, Mapping):
+        return {str(k): to_json_value(v) for k, v in value.items()}
+    if isinstance(value, (set, frozenset)):
+        items = [to_json_value(v) for v in value]
+        try:
+            return sorted(items)
+        except TypeError:
+            return items
+    if isinstance(value, (list, tuple)):
+        return [to_json_value(v) for v in value]
+    return str(value)
+
+
+def summary_json_text(summary: Mapping[str, Any]) -> str:
+    """The text of a summary.json: indented, NaN as null, strictly valid JSON (no NaN tokens)."""
+    return json.dumps(to_json_value(summary), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+
+
+def _check_rms(rms: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
+    missing = [c for c in RMS_COLUMNS if c not in rms.columns]
+    extra = [c for c in rms.columns if c not in RMS_COLUMNS]
+    if missing or extra:
+        raise SideslipError(
+            f"rms table for {out_dir.name} has the wrong columns: expected {', '.join(RMS_COLUMNS)}; "
+            f"missing {missing or 'none'}, unexpected {extra or 'none'}",
+            path=out_dir, hint="this is a bug in the pipeline; please report it")
+    return rms.loc[:, list(RMS_COLUMNS)]
+
+
+def _check_timeseries(timeseries: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
+    if "time" not in timeseries.columns:
+        raise SideslipError(
+            f"timeseries for {out_dir.name} has no 'time' column: expected time first, found "
+            f"{list(timeseries.columns)[:5]}", path=out_dir, hint="this is a bug in the pipeline; please report it")
+    frame = timeseries.copy()
+    if "valid" in frame.columns:
+        valid = frame["valid"]
+        frame["valid"] = np.where(pd.isna(valid), 0, valid).astype(bool).astype(np.int8)
+    ordered = ["time"] + [c for c in frame.columns if c != "time"]
+    return frame.loc[:, ordered]
+
+
+def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame, summary: dict, *,
+                      plots: bool, observers: Sequence[str], title: str,
+                      nominal_stiffness_N_per_rad: Mapping[str, float]) -> Path:
+    """Write one log's result folder ``out_dir`` whole, replacing any previous one; return it.
+
+    ``timeseries``: one row per aligned sample, columns as in docs/architecture.md ("reports")
+    with ``time`` in s first and ``valid`` 0/1; NaN is written as an empty field.
+    ``rms``: one row per observer with exactly :data:`RMS_COLUMNS` (degrees, seconds).
+    ``summary``: anything JSON-like; numpy values, paths and NaN are converted (NaN -> null).
+    A ``"files"`` entry (file names written) and, with ``plots``, ``"plot_pages"`` (page
+    titles of plots.pdf) are added to the copy written. ``observers`` and
+    ``nominal_stiffness_N_per_rad`` (keys ``1f``, ``1r``, ``2``) go to the plots.
+    """
+    out_dir = Path(out_dir)
+    rms_out = _check_rms(rms, out_dir)
+    ts_out = _check_timeseries(timeseries, out_dir)
+    summary_out = dict(summary)
+    with atomic_directory(out_dir) as tmp:
+        ts_out.to_csv(tmp / TIMESERIES_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
+                      lineterminator="\n")
+        rms_out.to_csv(tmp / RMS_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
+                       lineterminator="\n")
+        files = [TIMESERIES_FILE, RMS_FILE]
+        if plots:
+            from reports.plots import write_log_plots  # matplotlib only when plots are asked for
+
+            pages = write_log_plots(tmp / PLOTS_FILE, ts_out, observers, title=title,
+                                    nominal_stiffness_N_per_rad=nominal_stiffness_N_per_rad)
+            files.append(PLOTS_FILE)
+            summary_out["plot_pages"] = pages
+        files.append(SUMMARY_FILE)
+        summary_out["files"] = files
+        # written last: its presence marks the folder as a finished result
+        (tmp / SUMMARY_FILE).write_text(summary_json_text(summary_out), encoding="utf-8")
+    return out_dir
+
+
+def is_finished(log_dir: Path) -> bool:
+    """True when ``log_dir`` is a finished result folder (it holds a summary.json)."""
+    return (Path(log_dir) / SUMMARY_FILE).is_file()
+
+
+def read_summary(log_dir: Path) -> dict:
+    """The summary.json of a finished result folder, as a dict."""
+    path = Path(log_dir) / SUMMARY_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SideslipError(f"cannot read result summary: expected JSON, found {type(exc).__name__}: {exc}",
+                            path=path, hint="rerun the log with --force") from exc

@@ -1,0 +1,288 @@
+"""plots.pdf of one log: one A4-landscape page per figure, like the paper's Figures 10-14.
+
+Pages, each only when the timeseries holds what it shows:
+
+1. tractor sideslip of every observer against the reference (deg),
+2. sideslip error per observer (deg),
+3. adaptive cornering stiffness C0 + dC of laekf/laukf/laukfe against the nominal values (kN/rad),
+4. FUKF friction estimates mu0, muf = mu0 * ratio and Vf,
+5. the inputs: speed (km/h and m/s), steer (deg), mean longitudinal slip per axle (%).
+
+The samples that count for the RMS (``valid`` = 1) are shaded on every time axis. Figures
+are built with :class:`matplotlib.figure.Figure` and written with ``PdfPages``: no pyplot,
+no global backend or rcParams change, nothing happens at import.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
+
+from filters.layout import AXLE_TAGS, OBSERVERS
+
+A4_LANDSCAPE_IN = (11.69, 8.27)
+TITLE_PT = 15
+LABEL_PT = 12
+TICK_PT = 11
+LEGEND_PT = 10
+
+REFERENCE_COLOUR = "black"
+WINDOW_COLOUR = "0.90"
+# One colour per observer in every plot and report (colour-blind-safe Okabe-Ito palette).
+OBSERVER_COLOURS: dict[str, str] = {
+    "kf": "#E69F00",
+    "laekf": "#56B4E9",
+    "laukf": "#009E73",
+    "laukfe": "#CC79A7",
+    "fukf": "#D55E00",
+}
+_SPARE_COLOURS = ("#0072B2", "#F0E442", "#999999", "#882255", "#44AA99")
+ADAPTIVE_OBSERVERS: tuple[str, ...] = ("laekf", "laukf", "laukfe")
+STIFFNESS_TAGS: tuple[str, ...] = ("1f", "1r", "2")
+STIFFNESS_LABELS = {"1f": "tractor front axle (1f)", "1r": "tractor rear axle (1r)", "2": "trailer axles (2)"}
+DISPLAY_NAMES: dict[str, str] = {name: name.upper() for name in OBSERVERS}
+
+PAGE_SIDESLIP = "tractor sideslip"
+PAGE_ERROR = "sideslip error"
+PAGE_STIFFNESS = "cornering stiffness"
+PAGE_FRICTION = "FUKF friction"
+PAGE_INPUTS = "inputs"
+
+
+def observer_colour(name: str, observers: Sequence[str] = OBSERVERS) -> str:
+    """The colour of an observer; unknown names get spare colours in their order in ``observers``."""
+    if name in OBSERVER_COLOURS:
+        return OBSERVER_COLOURS[name]
+    unknown = [o for o in observers if o not in OBSERVER_COLOURS]
+    index = unknown.index(name) if name in unknown else len(unknown)
+    return _SPARE_COLOURS[index % len(_SPARE_COLOURS)]
+
+
+def display_name(name: str) -> str:
+    return DISPLAY_NAMES.get(name, name.upper())
+
+
+def _has_data(frame: pd.DataFrame, column: str) -> bool:
+    return column in frame.columns and bool(np.isfinite(pd.to_numeric(frame[column], errors="coerce")).any())
+
+
+def _values(frame: pd.DataFrame, column: str) -> np.ndarray:
+    return pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
+
+
+def _new_page(page_title: str, rows: int) -> tuple[Figure, list]:
+    fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained")
+    fig.suptitle(page_title, fontsize=TITLE_PT)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0].tolist()
+    for ax in axes:
+        ax.tick_params(labelsize=TICK_PT)
+        ax.grid(True, color="0.8", linewidth=0.6)
+    axes[-1].set_xlabel("time (s)", fontsize=LABEL_PT)
+    return fig, axes
+
+
+def _shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
+    """Shade the samples that count for the RMS (valid = 1) over the full height of ``ax``."""
+    if valid is None or not valid.any():
+        return
+    ax.fill_between(time_s, 0, 1, where=valid, step="mid", transform=ax.get_xaxis_transform(),
+                    color=WINDOW_COLOUR, linewidth=0, zorder=0,
+                    label="RMS window (valid samples)" if label else None)
+
+
+def _legend(ax) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(fontsize=LEGEND_PT, loc="best", ncols=min(len(handles), 4), framealpha=0.85)
+
+
+def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
+    if "valid" not in frame.columns:
+        return None
+    values = pd.to_numeric(frame["valid"], errors="coerce").fillna(0).to_numpy()
+    return values.astype(bool)
+
+
+def _sideslip_page(frame, time_s, valid, observers, page_title) -> Figure:
+    fig, (ax,) = _new_page(page_title, 1)
+    _shade_window(ax, time_s, valid, label=True)
+    if _has_data(frame, "beta_ref_deg"):
+        ax.plot(time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
+                label="reference (INS)", zorder=3)
+    for name in observers:
+        column = f"beta_{name}_deg"
+        if _has_data(frame, column):
+            ax.plot(time_s, _values(frame, column), color=observer_colour(name, observers),
+                    linewidth=1.3, label=display_name(name), zorder=2)
+    ax.set_ylabel("tractor sideslip angle beta1 (deg)", fontsize=LABEL_PT)
+    _legend(ax)
+    return fig
+
+
+def _error_page(frame, time_s, valid, observers, page_title) -> Figure:
+    fig, (ax,) = _new_page(page_title, 1)
+    _shade_window(ax, time_s, valid, label=True)
+    ax.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
+    for name in observers:
+        column = f"error_{name}_deg"
+        if _has_data(frame, column):
+            ax.plot(time_s, _values(frame, column), color=observer_colour(name, observers),
+                    linewidth=1.3, label=display_name(name))
+    ax.set_ylabel("sideslip error, estimate - reference (deg)", fontsize=LABEL_PT)
+    _legend(ax)
+    return fig
+
+
+def _stiffness_page(frame, time_s, valid, observers, nominal, page_title) -> Figure:
+    fig, axes = _new_page(page_title, len(STIFFNESS_TAGS))
+    for index, (ax, tag) in enumerate(zip(axes, STIFFNESS_TAGS)):
+        _shade_window(ax, time_s, valid, label=index == 0)
+        c0 = nominal.get(tag)
+        if c0 is not None and np.isfinite(c0):
+            ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
+                       label=f"nominal C0 = {c0 / 1e3:.0f} kN/rad")
+            ylabel = f"C0 + dC, {STIFFNESS_LABELS[tag]}\n(kN/rad)"
+        else:
+            c0 = 0.0
+            ylabel = f"dC, {STIFFNESS_LABELS[tag]}\n(kN/rad, no nominal given)"
+        for name in observers:
+            column = f"dC_{tag}_{name}"
+            if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
+                ax.plot(time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
+                        linewidth=1.3, label=display_name(name))
+        ax.set_ylabel(ylabel, fontsize=LABEL_PT)
+        _legend(ax)
+    return fig
+
+
+def _friction_page(frame, time_s, valid, observers, page_title) -> Figure:
+    fig, (ax_mu, ax_vf) = _new_page(page_title, 2)
+    colour = observer_colour("fukf", observers)
+    _shade_window(ax_mu, time_s, valid, label=True)
+    _shade_window(ax_vf, time_s, valid, label=False)
+    if _has_data(frame, "mu0_fukf"):
+        mu0 = _values(frame, "mu0_fukf")
+        ax_mu.plot(time_s, mu0, color=colour, linewidth=1.5, label="static friction mu0")
+        if _has_data(frame, "mu_ratio_fukf"):
+            ax_mu.plot(time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
+                       linewidth=1.5, label="sliding friction muf = mu0 * (muf/mu0)")
+    ax_mu.set_ylabel("friction coefficient (-)", fontsize=LABEL_PT)
+    _legend(ax_mu)
+    if _has_data(frame, "vf_fukf"):
+        ax_vf.plot(time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
+                   label="friction decay speed Vf")
+    ax_vf.set_ylabel("Vf (m/s)", fontsize=LABEL_PT)
+    _legend(ax_vf)
+    return fig
+
+
+def _input_page(frame, time_s, valid, page_title) -> Figure:
+    slip_columns = [f"slip_{tag}" for tag in AXLE_TAGS if _has_data(frame, f"slip_{tag}")]
+    rows = 2 + (1 if slip_columns else 0)
+    fig, axes = _new_page(page_title, rows)
+    for index, ax in enumerate(axes):
+        _shade_window(ax, time_s, valid, label=index == 0)
+    ax_speed, ax_steer = axes[0], axes[1]
+    if _has_data(frame, "speed_m_s"):
+        ax_speed.plot(time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
+                      label="forward speed u")
+    ax_speed.set_ylabel("speed (km/h)", fontsize=LABEL_PT)
+    right = ax_speed.secondary_yaxis("right", functions=(lambda kmh: kmh / 3.6, lambda ms: ms * 3.6))
+    right.set_ylabel("speed (m/s)", fontsize=LABEL_PT)
+    right.tick_params(labelsize=TICK_PT)
+    _legend(ax_speed)
+    if _has_data(frame, "steer_rad"):
+        ax_steer.plot(time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
+                      label="road-wheel steer angle (positive left)")
+    ax_steer.set_ylabel("steer (deg)", fontsize=LABEL_PT)
+    _legend(ax_steer)
+    if slip_columns:
+        ax_slip = axes[2]
+        for index, column in enumerate(slip_columns):
+            ax_slip.plot(time_s, 100.0 * _values(frame, column), color=_SPARE_COLOURS[index % len(_SPARE_COLOURS)]
+                         if index else "#0072B2", linewidth=1.2, label=f"axle {column[5:]}")
+        ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
+        _legend(ax_slip)
+    return fig
+
+
+def planned_pages(timeseries: pd.DataFrame, observers: Sequence[str]) -> list[str]:
+    """The page kinds ``write_log_plots`` writes for this timeseries (``PAGE_*`` names, in order)."""
+    frame = timeseries
+    pages = []
+    if _has_data(frame, "beta_ref_deg") or any(_has_data(frame, f"beta_{o}_deg") for o in observers):
+        pages.append(PAGE_SIDESLIP)
+    if any(_has_data(frame, f"error_{o}_deg") for o in observers):
+        pages.append(PAGE_ERROR)
+    if any(_has_data(frame, f"dC_{tag}_{o}") for o in observers if o in ADAPTIVE_OBSERVERS
+           for tag in STIFFNESS_TAGS):
+        pages.append(PAGE_STIFFNESS)
+    if "fukf" in observers and any(_has_data(frame, c) for c in ("mu0_fukf", "mu_ratio_fukf", "vf_fukf")):
+        pages.append(PAGE_FRICTION)
+    if _has_data(frame, "speed_m_s") or _has_data(frame, "steer_rad"):
+        pages.append(PAGE_INPUTS)
+    return pages
+
+
+def _normalise_nominal(nominal: Mapping[str, float]) -> dict[str, float]:
+    """Accept keys ``1f``/``1r``/``2`` (also ``dC_1f``, ``C_1f`` spellings) -> N/rad floats."""
+    out: dict[str, float] = {}
+    for key, value in (nominal or {}).items():
+        tag = str(key)
+        for prefix in ("dC_", "C_"):
+            if tag.startswith(prefix):
+                tag = tag[len(prefix):]
+        if value is not None:
+            out[tag] = float(value)
+    return out
+
+
+def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], *, title: str,
+                    nominal_stiffness_N_per_rad: Mapping[str, float]) -> list[str]:
+    """Write the plots of one log to the PDF ``path``; return the page titles in page order.
+
+    ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...);
+    ``observers`` the observers to draw, in the order of the legend; ``title`` heads every page
+    (``"<title>: <page kind>"``); ``nominal_stiffness_N_per_rad`` the nominal axle cornering
+    stiffness C0 in N/rad by axle tag (``1f``, ``1r``, ``2``), drawn as C0 + dC (without a
+    nominal, dC alone). Writes nothing and returns [] when there is nothing to plot.
+    """
+    path = Path(path)
+    observers = list(observers)
+    nominal = _normalise_nominal(nominal_stiffness_N_per_rad)
+    frame = timeseries.reset_index(drop=True)
+    kinds = planned_pages(frame, observers)
+    if not kinds:
+        return []
+    pages = _build_pages(frame, kinds, observers, nominal, title)
+    with PdfPages(path, metadata={"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
+        for _page_title, fig in pages:
+            pdf.savefig(fig)
+    return [page_title for page_title, _fig in pages]
+
+
+def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
+                 title: str) -> list[tuple[str, Figure]]:
+    """(page title, figure) for each page kind."""
+    time_s = _values(frame, "time") if "time" in frame.columns else np.arange(len(frame), dtype=float)
+    valid = _valid_mask(frame)
+    pages = []
+    for kind in kinds:
+        page_title = f"{title}: {kind}"
+        if kind == PAGE_SIDESLIP:
+            fig = _sideslip_page(frame, time_s, valid, observers, page_title)
+        elif kind == PAGE_ERROR:
+            fig = _error_page(frame, time_s, valid, observers, page_title)
+        elif kind == PAGE_STIFFNESS:
+            fig = _stiffness_page(frame, time_s, valid, observers, nominal, page_title)
+        elif kind == PAGE_FRICTION:
+            fig = _friction_page(frame, time_s, valid, observers, page_title)
+        else:
+            fig = _input_page(frame, time_s, valid, page_title)
+        pages.append((page_title, fig))
+    return pages

@@ -1,0 +1,109 @@
+"""One log's result folder: columns, round-trip, JSON conversion, whole-or-nothing."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import make_rms, make_timeseries, pdf_page_count
+from filters.errors import SideslipError
+from reports.log_results import RMS_COLUMNS, is_finished, summary_json_text, write_log_results
+
+OBS = ("kf", "laukf", "fukf")
+NOMINAL = {"1f": 4.5e5, "1r": 8.0e5, "2": 1.4e6}
+
+
+def _write(out: Path, *, plots: bool, ts=None, rms=None, summary=None, observers=OBS) -> Path:
+    ts = make_timeseries(observers) if ts is None else ts
+    rms = make_rms(ts, observers) if rms is None else rms
+    return write_log_results(out, ts, rms, summary or {"input": {"sha256": "ab" * 32}}, plots=plots,
+                             observers=observers, title="Lane change (high mu)",
+                             nominal_stiffness_N_per_rad=NOMINAL)
+
+
+def test_folder_holds_the_four_files(tmp_path: Path) -> None:
+    out = _write(tmp_path / "lc_high_mu", plots=True)
+    assert out == tmp_path / "lc_high_mu"
+    assert sorted(p.name for p in out.iterdir()) == ["plots.pdf", "rms.csv", "summary.json", "timeseries.csv"]
+    assert is_finished(out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["files"][-1] == "summary.json"
+    assert len(summary["plot_pages"]) == pdf_page_count((out / "plots.pdf").read_bytes()) == 5
+    assert [p.name for p in tmp_path.iterdir()] == ["lc_high_mu"]
+
+
+def test_no_plots_means_no_pdf(tmp_path: Path) -> None:
+    out = _write(tmp_path / "x", plots=True)
+    _write(out, plots=False)  # the rerun replaces the folder: no stale plots.pdf
+    assert sorted(p.name for p in out.iterdir()) == ["rms.csv", "summary.json", "timeseries.csv"]
+    assert "plot_pages" not in json.loads((out / "summary.json").read_text())
+
+
+def test_csv_round_trip(tmp_path: Path) -> None:
+    ts = make_timeseries(OBS)
+    ts.loc[10:20, "beta_fukf_deg"] = np.nan  # a gap must come back as a gap, not 0
+    out = _write(tmp_path / "x", plots=False, ts=ts)
+    back = pd.read_csv(out / "timeseries.csv")
+    assert list(back.columns) == list(ts.columns)
+    assert back["beta_fukf_deg"].isna().sum() == 11
+    assert back["valid"].dtype.kind == "i" and set(back["valid"].unique()) <= {0, 1}
+    for column in ts.columns:
+        np.testing.assert_allclose(back[column].to_numpy(float), ts[column].to_numpy(float),
+                                   rtol=1e-8, atol=0, equal_nan=True, err_msg=column)
+    # the RMS recomputed from the written file matches the rms.csv written beside it
+    rms = pd.read_csv(out / "rms.csv")
+    assert tuple(rms.columns) == RMS_COLUMNS
+    valid = back["valid"].astype(bool)
+    for _, row in rms.iterrows():
+        err = back.loc[valid, f"error_{row['observer']}_deg"].dropna()
+        assert row["rms_deg"] == pytest.approx(math.sqrt((err ** 2).mean()), rel=1e-7)
+        assert row["samples"] == valid.sum()
+
+
+def test_rms_columns_are_reordered_and_checked(tmp_path: Path) -> None:
+    ts = make_timeseries(OBS)
+    rms = make_rms(ts, OBS)
+    out = _write(tmp_path / "x", plots=False, ts=ts, rms=rms[list(reversed(RMS_COLUMNS))])
+    assert tuple(pd.read_csv(out / "rms.csv").columns) == RMS_COLUMNS
+    with pytest.raises(SideslipError, match="missing \\['samples'\\]"):
+        _write(tmp_path / "y", plots=False, ts=ts, rms=rms.drop(columns="samples"))
+    assert not (tmp_path / "y").exists()
+
+
+def test_summary_json_converts_numpy_nan_and_paths(tmp_path: Path) -> None:
+    summary = {
+        "rms": np.float64(0.25), "nan": float("nan"), "inf": np.float32("inf"), "n": np.int64(7),
+        "flag": np.bool_(True), "array": np.array([1.0, np.nan]), "path": Path("logs") / "a.blf",
+        "nested": {"tuple": (1, 2), 3: "int key"}, "set": {"b", "a"},
+    }
+    out = _write(tmp_path / "x", plots=False, summary=summary)
+    text = (out / "summary.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    back = json.loads(text)
+    assert back["rms"] == 0.25 and back["nan"] is None and back["inf"] is None
+    assert back["n"] == 7 and back["flag"] is True and back["array"] == [1.0, None]
+    assert back["path"] == str(Path("logs") / "a.blf")
+    assert back["nested"] == {"tuple": [1, 2], "3": "int key"} and back["set"] == ["a", "b"]
+    assert json.loads(summary_json_text({"x": np.nan})) == {"x": None}
+
+
+def test_failure_while_plotting_keeps_previous_result(tmp_path: Path, monkeypatch) -> None:
+    out = _write(tmp_path / "x", plots=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def half_a_pdf_then_crash(path, *_args, **_kwargs):
+        Path(path).write_bytes(b"%PDF-1.4 half")
+        raise MemoryError("out of memory while plotting")
+
+    import reports.plots
+
+    monkeypatch.setattr(reports.plots, "write_log_plots", half_a_pdf_then_crash)
+    with pytest.raises(MemoryError):
+        _write(out, plots=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # old result, byte for byte
+    assert [p.name for p in tmp_path.iterdir()] == ["x"]
