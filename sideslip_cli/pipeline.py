@@ -172,13 +172,22 @@ def _channel_column(name: str) -> str:
     return f"{name}_{UNIT_TAGS[CANONICAL_CHANNELS[name]]}"
 
 
-def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
-    """Slips, reference and observers over one aligned log.
+@dataclass
+class Prepared:
+    """An aligned log made ready for the observers (shared by run, batch and sensitivity)."""
 
-    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
-    """
-    from filters.driver import run_observer
+    time_s: np.ndarray
+    observer_channels: dict[str, np.ndarray]
+    slips: dict[str, np.ndarray]
+    beta_ref_rad: np.ndarray
+    valid: np.ndarray
+    window_s: tuple[float, float] | None
+    manoeuvre: Any
+    warnings: list[str]
 
+
+def prepare(aligned: Any, setup: _Setup) -> Prepared:
+    """Slips, reference sideslip, RMS mask and the observers' input channels of one aligned log."""
     config, vehicle = setup.config, setup.vehicle
     warnings: list[str] = []
     t = np.asarray(aligned.time_s, dtype=float)
@@ -202,6 +211,11 @@ def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.
     manoeuvre = config.manoeuvre_for(aligned.path)
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
+    if not valid.any():
+        warnings.append(
+            f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
+            + (f", inside window {list(window)}" if window else "") + ")"
+        )
 
     observer_channels: dict[str, np.ndarray] = {SPEED_CHANNEL: speed, STEER_CHANNEL: ch[STEER_CHANNEL]}
     for name in MEASUREMENT_CHANNELS:
@@ -210,22 +224,60 @@ def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.
     for tag in AXLE_TAGS:
         # A slip sample that cannot be formed (no wheel speed, standstill) is taken as zero.
         observer_channels[f"slip_{tag}"] = np.nan_to_num(slips[tag], nan=0.0)
+    return Prepared(t, observer_channels, slips, beta_ref, valid, window, manoeuvre, warnings)
+
+
+def manoeuvre_label(log: Path, manoeuvre: Any) -> tuple[str, str]:
+    """(name, group) of a log: from its [[manoeuvre]] table, else its stem and no group."""
+    name = manoeuvre.name if manoeuvre is not None and manoeuvre.name else result_name(log)
+    group = manoeuvre.group if manoeuvre is not None and manoeuvre.group else ""
+    return name, group
+
+
+def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np.ndarray,
+            error_deg: np.ndarray, valid: np.ndarray) -> dict[str, Any]:
+    """One rms.csv row; the window is the span of the samples that counted."""
+    stats = rms_stats(error_deg, valid)
+    counted = time_s[valid & np.isfinite(error_deg)]
+    return {
+        "log": log_name,
+        "manoeuvre": manoeuvre,
+        "group": group,
+        "observer": observer,
+        "rms_deg": stats.rms_deg,
+        "max_abs_deg": stats.max_abs_deg,
+        "samples": stats.samples,
+        "window_start_s": float(counted[0]) if counted.size else float("nan"),
+        "window_end_s": float(counted[-1]) if counted.size else float("nan"),
+    }
+
+
+def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+    """Slips, reference and observers over one aligned log.
+
+    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
+    """
+    from filters.driver import run_observer
+
+    config, vehicle = setup.config, setup.vehicle
+    ready = prepare(aligned, setup)
+    t, beta_ref, valid, manoeuvre = ready.time_s, ready.beta_ref_rad, ready.valid, ready.manoeuvre
+    ch = aligned.channels
 
     columns: dict[str, np.ndarray] = {"time": t}
     for name in CANONICAL_CHANNELS:
         if name in ch:
             columns[_channel_column(name)] = ch[name]
     for tag in AXLE_TAGS:
-        columns[f"slip_{tag}"] = slips[tag]
+        columns[f"slip_{tag}"] = ready.slips[tag]
     columns["beta_ref_deg"] = np.degrees(beta_ref)
 
     rows: list[dict[str, Any]] = []
     diagnostics: dict[str, Any] = {}
     log_name = Path(aligned.path).name
-    manoeuvre_name = manoeuvre.name if manoeuvre is not None and manoeuvre.name else result_name(Path(aligned.path))
-    group = manoeuvre.group if manoeuvre is not None and manoeuvre.group else ""
+    manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
     for obs in observers:
-        run = run_observer(obs, vehicle, setup.tuning, t, observer_channels, min_speed_m_s=config.min_speed_m_s)
+        run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s)
         beta = np.degrees(run.beta1_rad)
         error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
         columns[f"beta_{obs}_deg"] = beta
@@ -233,27 +285,10 @@ def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.
         for index, state in enumerate(run.state_names):
             if state.startswith("dC_") or state in ("mu0", "mu_ratio", "vf"):
                 columns[f"{state}_{obs}"] = run.states[:, index]
-        stats = rms_stats(error, valid)
-        valid_t = t[valid & np.isfinite(error)]
-        rows.append({
-            "log": log_name,
-            "manoeuvre": manoeuvre_name,
-            "group": group,
-            "observer": obs,
-            "rms_deg": stats.rms_deg,
-            "max_abs_deg": stats.max_abs_deg,
-            "samples": stats.samples,
-            "window_start_s": float(valid_t[0]) if valid_t.size else float("nan"),
-            "window_end_s": float(valid_t[-1]) if valid_t.size else float("nan"),
-        })
+        rows.append(rms_row(log_name, manoeuvre_name, group, obs, t, error, valid))
         diagnostics[obs] = {k: _jsonable(v) for k, v in run.diagnostics.items()}
     columns["valid"] = valid.astype(int)
-    if not valid.any():
-        warnings.append(
-            f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
-            + (f", inside window {list(window)}" if window else "") + ")"
-        )
-    return pd.DataFrame(columns), rows, diagnostics, warnings
+    return pd.DataFrame(columns), rows, diagnostics, ready.warnings
 
 
 def _jsonable(value: Any) -> Any:

@@ -1,0 +1,78 @@
+"""``sensitivity``: sideslip RMS against swept vehicle parameters (the paper's Section 6, Figure 15).
+
+The log is imported once; for each parameter the chosen observer runs over all its variants in one
+batched pass (``filters.driver.run_observer_batch``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from filters.errors import UsageError
+from filters.reference import wrap_angle_rad
+from sideslip_cli.pipeline import RunOptions, _setup, manoeuvre_label, prepare, result_name, rms_row
+
+# The paper's three: trailer yaw inertia, trailer sprung-mass roll inertia, trailer CoG height.
+DEFAULT_PARAMETERS = ("trailer.yaw_inertia", "trailer.roll_inertia", "trailer.roll_axis_to_cog")
+DEFAULT_FACTORS = (0.4, 0.7, 1.0, 1.3, 1.6)   # +-60 % as in Figure 15
+
+
+@dataclass
+class SensitivityResult:
+    table: pd.DataFrame                        # parameter, factor, value, observer, rms_deg, max_abs_deg, samples
+    time_s: np.ndarray
+    beta_ref_deg: np.ndarray
+    traces: dict[str, dict[float, np.ndarray]]  # parameter -> factor -> beta estimate, deg
+    out_dir: Path
+
+
+def _base_value(vehicle, name: str) -> float:
+    section, _, key = name.partition(".")
+    part = getattr(vehicle, section, None)
+    if part is None or not hasattr(part, key):
+        raise UsageError(f"unknown vehicle parameter {name!r}",
+                         hint="use a dotted vehicle.toml name such as trailer.yaw_inertia")
+    return float(getattr(part, key))
+
+
+def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = DEFAULT_PARAMETERS,
+                    factors: Sequence[float] = DEFAULT_FACTORS, observer: str = "laukf") -> SensitivityResult:
+    from formats.importer import import_log
+    from filters.driver import run_observer_batch
+    from reports.atomic import atomic_directory
+    from reports.sensitivity_plot import write_sensitivity_plots
+
+    log = Path(log)
+    setup = _setup(log, options)
+    for name in parameters:
+        _base_value(setup.vehicle, name)
+    aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
+                         wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+    ready = prepare(aligned, setup)
+    manoeuvre_name, group = manoeuvre_label(log, ready.manoeuvre)
+    rows = []
+    traces: dict[str, dict[float, np.ndarray]] = {}
+    for name in parameters:
+        base = _base_value(setup.vehicle, name)
+        variants = [setup.vehicle.with_changes(**{name: base * f}) for f in factors]
+        runs = run_observer_batch(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
+                                  min_speed_m_s=setup.config.min_speed_m_s)
+        traces[name] = {}
+        for factor, run in zip(factors, runs):
+            error = np.degrees(wrap_angle_rad(run.beta1_rad - ready.beta_ref_rad))
+            row = rms_row(log.name, manoeuvre_name, group, observer, ready.time_s, error, ready.valid)
+            rows.append({"parameter": name, "factor": factor, "value": base * factor, **row})
+            traces[name][factor] = np.degrees(run.beta1_rad)
+    table = pd.DataFrame(rows)
+    out_dir = Path(options.out_dir) / f"{result_name(log)}.sensitivity"
+    with atomic_directory(out_dir) as tmp:
+        table.to_csv(tmp / "sensitivity.csv", index=False, float_format="%.9g")
+        if options.plots:
+            write_sensitivity_plots(tmp / "sensitivity.pdf", ready.time_s, np.degrees(ready.beta_ref_rad),
+                                    traces, table, title=f"{manoeuvre_name} - {log.name} ({observer})")
+    return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir)
