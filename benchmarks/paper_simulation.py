@@ -1,0 +1,168 @@
+"""The paper's simulation study (Section 4) reproduced: every observer on the `paper` suite.
+
+    python benchmarks/paper_simulation.py [--rate 200] [--seed 1] [--write docs/paper-simulation.md]
+
+The built-in plant (plant/, independent of the observer model) simulates the four constant-speed
+manoeuvres at 88 km/h (J-turn R = 300 m and 3.5 x 61 m lane change, mu = 0.8 and 0.2). The
+observers run on its noisy sensors at the paper's 200 Hz with the `simulation` tuning, their
+nominal cornering stiffnesses set to the plant's tyre stiffnesses at static load (paper 4.1), and
+are scored against the plant's *true* tractor sideslip. The script prints the RMS table and checks
+each of the paper's findings (Section 4.2 (i)-(iv), and Section 4.3: the eigenvalue cap removes the
+LAUKF's steady-state drift), and with --write renders the same as Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from filters.driver import run_observer  # noqa: E402
+from filters.layout import AXLE_TAGS, MEASUREMENT_CHANNELS, OBSERVERS, WHEEL_SPEED_CHANNELS  # noqa: E402
+from filters.reference import axle_slips  # noqa: E402
+from filters.tuning import load_tuning  # noqa: E402
+from filters.vehicle import load_vehicle  # noqa: E402
+from plant.scenarios import SUITES  # noqa: E402
+from plant.simulate import nominal_cornering_stiffness, simulate  # noqa: E402
+
+MIN_SPEED_M_S = 2.0
+
+
+def observer_vehicle(vehicle):
+    c = nominal_cornering_stiffness(vehicle)
+    return vehicle.with_changes(**{
+        "tractor.front_cornering_stiffness": c[0],
+        "tractor.rear_cornering_stiffness": c[1],
+        "trailer.axle_cornering_stiffness": float(np.mean(c[2:])),
+    })
+
+
+def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
+    sim = simulate(scenario, vehicle, sensor_rate_hz=rate_hz, seed=seed)
+    channels = {"speed": sim.sensors["speed"], "steer": sim.sensors["steer"]}
+    for name in MEASUREMENT_CHANNELS:
+        channels[name] = sim.sensors[name]
+    wheels = {n: sim.sensors[n] for tag in AXLE_TAGS for n in WHEEL_SPEED_CHANNELS[tag] if n in sim.sensors}
+    slips = axle_slips(sim.sensors["speed"], wheels, vehicle.tyre.rolling_radius)
+    for tag in AXLE_TAGS:
+        channels[f"slip_{tag}"] = np.nan_to_num(slips[tag])
+    truth = np.degrees(sim.truth["beta1_rad"])
+    valid = sim.sensors["speed"] >= MIN_SPEED_M_S
+    results = {}
+    for name in OBSERVERS:
+        started = time.perf_counter()
+        run = run_observer(name, obs_vehicle, tuning, sim.time_s, channels, min_speed_m_s=MIN_SPEED_M_S)
+        err = np.degrees(run.beta1_rad) - truth
+        e = err[valid]
+        half = sim.time_s >= sim.time_s[-1] / 2
+        # Drift: slope of the error over the second half of the manoeuvre, deg/s.
+        slope = float(np.polyfit(sim.time_s[half & valid], err[half & valid], 1)[0])
+        results[name] = {
+            "rms": float(np.sqrt(np.mean(e ** 2))),
+            "max": float(np.max(np.abs(e))),
+            "drift": slope,
+            "late_rms": float(np.sqrt(np.mean(err[half & valid] ** 2))),
+            "seconds": time.perf_counter() - started,
+        }
+    peak_beta = float(np.max(np.abs(truth)))
+    peak_ay = float(np.max(np.abs(sim.truth.get("ay1_m_s2", np.zeros(1)))))
+    return results, peak_beta, peak_ay
+
+
+def findings(table):
+    """The paper's findings, each as (text, reproduced?, evidence)."""
+    key = {(s.kind, s.mu): s.name for s in SUITES["paper"]}
+    jt_hi, jt_lo = table[key[("j_turn", 0.8)]], table[key[("j_turn", 0.2)]]
+    lc_hi, lc_lo = table[key[("lane_change", 0.8)]], table[key[("lane_change", 0.2)]]
+    out = []
+    kf_hi = max(jt_hi["kf"]["rms"], lc_hi["kf"]["rms"])
+    kf_lo = min(jt_lo["kf"]["rms"], lc_lo["kf"]["rms"])
+    out.append(("(i) the KF is accurate only well below the limit of adhesion (mu = 0.8 RMS < 0.5 deg, "
+                "and at mu = 0.2 at least twice its mu = 0.8 RMS and above the LAUKF's)",
+                kf_hi < 0.5 and kf_lo > 2 * kf_hi and kf_lo > max(jt_lo["laukf"]["rms"], lc_lo["laukf"]["rms"]),
+                f"KF RMS mu=0.8: {jt_hi['kf']['rms']:.3f} / {lc_hi['kf']['rms']:.3f} deg; "
+                f"mu=0.2: {jt_lo['kf']['rms']:.3f} / {lc_lo['kf']['rms']:.3f} deg (J-turn / lane change)"))
+    fukf = [t["fukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]
+    out.append(("(ii) the FUKF is accurate across all four (RMS < 0.5 deg everywhere)",
+                max(fukf) < 0.5, "FUKF RMS: " + ", ".join(f"{v:.3f}" for v in fukf) + " deg"))
+    laukf = [t["laukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]
+    out.append(("(iii) the LAUKF is accurate across all four (RMS < 0.5 deg), apart from a slow drift in the "
+                "steady high-mu J-turn", max(laukf[1:]) < 0.5,
+                "LAUKF RMS: " + ", ".join(f"{v:.3f}" for v in laukf) + f" deg; drift in the mu=0.8 J-turn "
+                f"{jt_hi['laukf']['drift']:+.4f} deg/s"))
+    laekf_lo = [jt_lo["laekf"]["rms"], lc_lo["laekf"]["rms"]]
+    laukf_lo = [jt_lo["laukf"]["rms"], lc_lo["laukf"]["rms"]]
+    out.append(("(iv) the LAEKF is poor at mu = 0.2 despite the LAUKF's model (RMS above 1.5x the LAUKF's)",
+                all(e > 1.5 * u for e, u in zip(laekf_lo, laukf_lo)),
+                f"LAEKF / LAUKF RMS at mu=0.2: J-turn {laekf_lo[0]:.3f} / {laukf_lo[0]:.3f}, "
+                f"lane change {laekf_lo[1]:.3f} / {laukf_lo[1]:.3f} deg"))
+    out.append(("(4.3) the eigenvalue cap (LAUKFe) removes the LAUKF's steady-state drift in the mu = 0.8 J-turn "
+                "(smaller |drift| and second-half RMS), with negligible effect elsewhere (RMS within 0.1 deg)",
+                abs(jt_hi["laukfe"]["drift"]) < abs(jt_hi["laukf"]["drift"])
+                and jt_hi["laukfe"]["late_rms"] <= jt_hi["laukf"]["late_rms"]
+                and all(abs(t["laukfe"]["rms"] - t["laukf"]["rms"]) < 0.1 for t in (jt_lo, lc_hi, lc_lo)),
+                f"mu=0.8 J-turn drift LAUKF {jt_hi['laukf']['drift']:+.4f}, LAUKFe {jt_hi['laukfe']['drift']:+.4f} deg/s; "
+                f"second-half RMS {jt_hi['laukf']['late_rms']:.3f} / {jt_hi['laukfe']['late_rms']:.3f} deg"))
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rate", type=float, default=200.0, help="observer/sensor rate, Hz (paper: 200)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--tuning", default="simulation")
+    parser.add_argument("--write", type=Path, default=None, help="write the Markdown report here")
+    args = parser.parse_args()
+
+    vehicle = load_vehicle(REPO / "examples" / "vehicle.toml")
+    obs_vehicle = observer_vehicle(vehicle)
+    tuning = load_tuning(args.tuning)
+    table, peaks = {}, {}
+    for scenario in SUITES["paper"]:
+        started = time.perf_counter()
+        table[scenario.name], peak_beta, peak_ay = run_scenario(scenario, vehicle, obs_vehicle, tuning, args.rate, args.seed)
+        peaks[scenario.name] = (peak_beta, peak_ay)
+        print(f"{scenario.name}: simulated and estimated in {time.perf_counter() - started:.1f} s "
+              f"(peak |beta| {peak_beta:.2f} deg, peak |ay| {peak_ay:.2f} m/s^2)")
+
+    header = "| manoeuvre | peak abs beta (deg) | " + " | ".join(OBSERVERS) + " |"
+    lines = [header, "|" + "---|" * (len(OBSERVERS) + 2)]
+    for name, row in table.items():
+        lines.append(f"| {name} | {peaks[name][0]:.2f} | " + " | ".join(f"{row[o]['rms']:.3f}" for o in OBSERVERS) + " |")
+    print("\nRMS sideslip error against the plant's true sideslip (deg):")
+    print("\n".join(lines))
+    verdicts = findings(table)
+    print()
+    for text, ok, evidence in verdicts:
+        print(f"[{'reproduced' if ok else 'NOT reproduced'}] {text}\n    {evidence}")
+    if args.write:
+        md = [
+            "# The paper's simulation study, reproduced",
+            "",
+            "Generated by `python benchmarks/paper_simulation.py --write docs/paper-simulation.md` "
+            f"(rate {args.rate:g} Hz, seed {args.seed}, tuning `{args.tuning}`). Plant: `plant/` (independent of the "
+            "observer model); observers scored against the plant's true tractor sideslip over samples above "
+            f"{MIN_SPEED_M_S} m/s. Nominal cornering stiffnesses = the plant's tyre stiffnesses at static load (paper 4.1).",
+            "",
+            "## RMS sideslip error (deg)",
+            "",
+            *lines,
+            "",
+            "## The paper's findings",
+            "",
+        ]
+        for text, ok, evidence in verdicts:
+            md.append(f"- **{'Reproduced' if ok else 'Not reproduced'}**: {text}. {evidence}.")
+        args.write.write_text("\n".join(md) + "\n", encoding="utf-8")
+        print(f"\nwrote {args.write}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
