@@ -1,0 +1,467 @@
+"""The top of a results folder: summary.csv, table.csv, table.md, failures.csv and report.pdf.
+
+``write_batch_outputs`` is called by ``batch`` with the rms rows of every finished log and the
+failures; ``rebuild_report`` makes the same files again from the per-log folders alone (for
+``sideslip-cli report``), without re-running anything. A per-log folder without summary.json is
+unfinished (summary.json is written last) and ignored; hidden folders (``.name.tmp-...``, an
+atomic write in progress) are never looked at.
+
+report.pdf: page 1 the comparison table (the paper's Table 1 layout) and the provenance read
+from the per-log summary.json files; then a grouped bar chart of the RMS by manoeuvre and
+observer; then the failures, if any; then one page per log with the tractor sideslip of every
+observer against the reference and the error.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from filters.errors import SideslipError
+from reports.atomic import atomic_write_bytes, atomic_write_text
+from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
+from reports.tables import (
+    GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, observer_heading, observer_order, paper_table, row_labels,
+    table_csv_text, table_markdown,
+)
+
+SUMMARY_CSV = "summary.csv"
+TABLE_CSV = "table.csv"
+TABLE_MD = "table.md"
+FAILURES_CSV = "failures.csv"
+REPORT_PDF = "report.pdf"
+FAILURE_COLUMNS: tuple[str, ...] = ("log", "stage", "reason")
+FLOAT_FORMAT = "%.9g"
+_NUMERIC_RMS = ("rms_deg", "max_abs_deg", "window_start_s", "window_end_s")
+
+TABLE_ROWS_PER_PAGE = 18
+FAILURES_PER_PAGE = 28
+
+
+# --- reading results -----------------------------------------------------------------------------
+
+def read_rms_csv(path: Path) -> pd.DataFrame:
+    """An rms.csv as written: empty text stays "" (a log without group), empty numbers are NaN."""
+    frame = pd.read_csv(path, keep_default_na=False, na_values={c: [""] for c in _NUMERIC_RMS},
+                        dtype={"log": str, "manoeuvre": str, "group": str, "observer": str})
+    missing = [c for c in RMS_COLUMNS if c not in frame.columns]
+    if missing:
+        raise SideslipError(f"rms.csv lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
+                            path=path, hint="rerun that log with --force")
+    return frame.loc[:, list(RMS_COLUMNS)]
+
+
+def finished_folders(results_dir: Path) -> list[Path]:
+    """Per-log folders under ``results_dir`` holding summary.json and rms.csv (hidden ones skipped)."""
+    results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        return []
+    return sorted(p for p in results_dir.iterdir()
+                  if p.is_dir() and not p.name.startswith(".")
+                  and (p / SUMMARY_FILE).is_file() and (p / RMS_FILE).is_file())
+
+
+@dataclass
+class _LogResult:
+    """One finished per-log folder as the report needs it."""
+
+    folder: Path
+    rms: pd.DataFrame
+    summary: dict = field(default_factory=dict)
+
+
+def _load(folder: Path) -> _LogResult | None:
+    try:
+        rms = read_rms_csv(folder / RMS_FILE)
+        summary = read_summary(folder)
+    except (SideslipError, OSError, ValueError, pd.errors.ParserError):
+        return None
+    return _LogResult(folder, rms, summary)
+
+
+def _instance_keys(summary: pd.DataFrame) -> list[tuple[str, int]]:
+    """(log, n) per row: the n-th result for the same log name and observer is log instance n.
+
+    The ``log`` column holds a file name, so two logs of the same name in different sub-folders
+    give rows with equal ``log``; counting repeats of (log, observer) tells them apart whatever
+    the row order.
+    """
+    seen: Counter = Counter()
+    keys = []
+    for log, observer in zip(summary["log"].astype(str), summary["observer"].astype(str)):
+        keys.append((log, seen[(log, observer)]))
+        seen[(log, observer)] += 1
+    return keys
+
+
+def _signature(rms: pd.DataFrame) -> tuple:
+    values = []
+    for log, obs, value in sorted(zip(rms["log"].astype(str), rms["observer"].astype(str),
+                                      pd.to_numeric(rms["rms_deg"], errors="coerce"))):
+        values.append((log, obs, None if not np.isfinite(value) else round(float(value), 6)))
+    return tuple(values)
+
+
+def _with_instances(summary: pd.DataFrame) -> pd.DataFrame:
+    """``summary`` with its ``log`` made unique per log instance (``name``, ``name #2``, ...)."""
+    frame = summary.copy()
+    keys = _instance_keys(frame)
+    frame["log"] = [log if n == 0 else f"{log} #{n + 1}" for log, n in keys]
+    frame["_instance"] = keys
+    return frame
+
+
+def _match_folders(summary: pd.DataFrame, results: Sequence[_LogResult]) -> dict[tuple[str, int], _LogResult]:
+    """Find the per-log folder of each log instance in ``summary`` by its rms rows."""
+    by_signature: dict[tuple, list[_LogResult]] = {}
+    for result in results:
+        by_signature.setdefault(_signature(result.rms), []).append(result)
+    matched = {}
+    frame = summary.copy()
+    frame["_instance"] = _instance_keys(frame)
+    for key, rows in frame.groupby("_instance", sort=False):
+        candidates = by_signature.get(_signature(rows))
+        if candidates:
+            matched[key] = candidates.pop(0)
+    return matched
+
+
+# --- provenance ----------------------------------------------------------------------------------
+
+def _get(mapping, *path, default=None):
+    value = mapping
+    for key in path:
+        if not isinstance(value, dict) or key not in value:
+            return default
+        value = value[key]
+    return value
+
+
+def _distinct(values, limit: int = 3) -> str:
+    counts = Counter(str(v) for v in values if v is not None and v != "")
+    if not counts:
+        return "not recorded"
+    items = [f"{value} ({n})" if len(counts) > 1 else value for value, n in counts.most_common()]
+    text = "; ".join(items[:limit])
+    return text + (f"; and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def provenance_lines(summaries: Sequence[dict], *, n_logs: int, n_failed: int, now: datetime | None = None) -> list[str]:
+    """Text lines saying how the results were made, from the per-log summary.json contents."""
+    now = now or datetime.now(timezone.utc)
+    created = sorted(str(s.get("created_utc")) for s in summaries if s.get("created_utc"))
+    lines = [
+        f"Report written {now.strftime('%Y-%m-%d %H:%M UTC')}",
+        f"Logs: {n_logs} with results" + (f", {n_failed} failed (see {FAILURES_CSV})" if n_failed else ", none failed"),
+        f"Results created: {created[0]} to {created[-1]}" if created else "Results created: not recorded",
+        f"Software: sideslip-cli {_distinct(s.get('sideslip_cli_version') for s in summaries)}",
+        f"Config: {_distinct(_get(s, 'config', 'path') for s in summaries)}",
+        f"Tuning: {_distinct(_get(s, 'tuning', 'name') for s in summaries)}",
+        f"Observers: {_distinct(', '.join(map(str, s.get('observers') or [])) for s in summaries)}",
+        f"Rate: {_distinct(_fmt_rate(_get(s, 'config', 'rate_hz')) for s in summaries)}",
+    ]
+    versions = [s.get("versions") for s in summaries if isinstance(s.get("versions"), dict)]
+    if versions:
+        parts = [f"{k} {_distinct([v.get(k) for v in versions], limit=2)}" for k in list(versions[0])[:6]]
+        lines.append("Versions: " + ", ".join(parts))
+    lines.append("RMS over the samples marked valid (speed above min_speed, inside the manoeuvre window).")
+    return lines
+
+
+def _fmt_rate(value) -> str | None:
+    try:
+        return f"{float(value):.0f} Hz"
+    except (TypeError, ValueError):
+        return None
+
+
+# --- the PDF -------------------------------------------------------------------------------------
+
+def _figure(title: str):
+    from matplotlib.figure import Figure
+
+    from reports.plots import A4_LANDSCAPE_IN, TITLE_PT
+
+    fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained")
+    fig.suptitle(title, fontsize=TITLE_PT)
+    return fig
+
+
+def _table_pages(table: pd.DataFrame, provenance: list[str]) -> list[tuple[str, object]]:
+    headings = ["Group", "Manoeuvre"] + [observer_heading(o) for o in table.columns]
+    rows = display_rows(table)
+    chunks = [rows[i:i + TABLE_ROWS_PER_PAGE] for i in range(0, len(rows), TABLE_ROWS_PER_PAGE)] or [[]]
+    pages = []
+    for index, chunk in enumerate(chunks):
+        title = "RMS sideslip estimation error by manoeuvre and observer" + (" (continued)" if index else "")
+        fig = _figure(title)
+        ax_table, ax_text = fig.subplots(2, 1, height_ratios=[3, 2] if index == 0 else [1, 0.01])
+        ax_table.axis("off")
+        ax_text.axis("off")
+        if chunk:
+            # show the group again at the top of a continued page
+            if index and not chunk[0][0]:
+                group_of_first = table.index[index * TABLE_ROWS_PER_PAGE][0]
+                chunk = [[group_of_first] + chunk[0][1:]] + chunk[1:]
+            n_obs = len(table.columns)
+            widths = [0.16, 0.34] + [0.5 / max(n_obs, 1)] * n_obs
+            cells = ax_table.table(cellText=chunk, colLabels=headings, colWidths=widths, loc="upper center",
+                                   cellLoc="center")
+            cells.auto_set_font_size(False)
+            cells.set_fontsize(11)
+            cells.scale(1.0, 1.6)
+            for (r, c), cell in cells.get_celld().items():
+                if c < 2:
+                    cell.set_text_props(ha="left")
+                    cell.PAD = 0.03
+                if r == 0:
+                    cell.set_text_props(weight="bold")
+                    cell.set_facecolor("0.92")
+        else:
+            ax_table.text(0.5, 0.5, "no results", ha="center", va="center", fontsize=14)
+        if index == 0:
+            ax_text.text(0.0, 1.0, "\n".join(provenance), ha="left", va="top", fontsize=10.5,
+                         family="DejaVu Sans", linespacing=1.5, wrap=True)
+        pages.append((title, fig))
+    return pages
+
+
+def _bar_page(table: pd.DataFrame) -> tuple[str, object]:
+    from reports.plots import LABEL_PT, LEGEND_PT, TICK_PT, observer_colour
+
+    title = "RMS sideslip error by manoeuvre and observer (chart)"
+    fig = _figure(title)
+    ax = fig.subplots()
+    observers = list(table.columns)
+    n_rows, n_obs = len(table), max(len(observers), 1)
+    x = np.arange(n_rows, dtype=float)
+    width = 0.8 / n_obs
+    for k, name in enumerate(observers):
+        values = table[name].to_numpy(dtype=float)
+        offsets = x - 0.4 + width * (k + 0.5)
+        ax.bar(offsets, np.where(np.isfinite(values), values, 0.0), width, label=name.upper(),
+               color=observer_colour(name, observers), edgecolor="white", linewidth=0.5)
+        for xo, v in zip(offsets, values):
+            if not np.isfinite(v):  # a missing result is marked, never drawn as a zero bar
+                ax.text(xo, 0, "n/a", rotation=90, ha="center", va="bottom", fontsize=8, color="0.4")
+    labels = []
+    previous = None
+    for group, manoeuvre in table.index:
+        labels.append(f"{manoeuvre}\n[{group}]" if group and group != previous else manoeuvre)
+        previous = group
+    ax.set_xticks(x, labels, rotation=30 if n_rows > 4 else 0, ha="right" if n_rows > 4 else "center",
+                  fontsize=TICK_PT - 1)
+    # a line between groups
+    groups = [g for g, _m in table.index]
+    for i in range(1, n_rows):
+        if groups[i] != groups[i - 1]:
+            ax.axvline(i - 0.5, color="0.6", linewidth=0.8)
+    ax.set_ylabel("RMS sideslip error (deg)", fontsize=LABEL_PT)
+    ax.tick_params(axis="y", labelsize=TICK_PT)
+    ax.grid(True, axis="y", color="0.85")
+    ax.set_axisbelow(True)
+    if observers:
+        ax.legend(fontsize=LEGEND_PT, ncols=min(n_obs, 5))
+    return title, fig
+
+
+def _failure_pages(failures: pd.DataFrame) -> list[tuple[str, object]]:
+    pages = []
+    rows = [[str(r.log), str(r.stage), _shorten(str(r.reason), 110)] for r in failures.itertuples(index=False)]
+    for index in range(0, len(rows), FAILURES_PER_PAGE):
+        title = f"Failed logs ({len(rows)})" + (" (continued)" if index else "")
+        fig = _figure(title)
+        ax = fig.subplots()
+        ax.axis("off")
+        cells = ax.table(cellText=rows[index:index + FAILURES_PER_PAGE], colLabels=["log", "stage", "reason"],
+                         colWidths=[0.22, 0.08, 0.70], loc="upper center", cellLoc="left")
+        cells.auto_set_font_size(False)
+        cells.set_fontsize(9)
+        cells.scale(1.0, 1.3)
+        pages.append((title, fig))
+    return pages
+
+
+def _shorten(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str]) -> tuple[str, object] | None:
+    from reports.plots import (
+        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, TICK_PT, WINDOW_COLOUR, display_name, observer_colour,
+    )
+
+    if result is None or not (result.folder / TIMESERIES_FILE).is_file():
+        return None
+    wanted = {"time", "valid", "beta_ref_deg"} | {f"beta_{o}_deg" for o in observers} | {f"error_{o}_deg" for o in observers}
+    try:
+        ts = pd.read_csv(result.folder / TIMESERIES_FILE, usecols=lambda c: c in wanted)
+    except (OSError, ValueError, pd.errors.ParserError):
+        return None
+    if "time" not in ts.columns:
+        return None
+    title = f"{group}: {label}" if group else label
+    fig = _figure(title)
+    ax_beta, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
+    t = ts["time"].to_numpy(dtype=float)
+    valid = ts["valid"].fillna(0).to_numpy().astype(bool) if "valid" in ts.columns else None
+    for ax in (ax_beta, ax_err):
+        if valid is not None and valid.any():
+            ax.fill_between(t, 0, 1, where=valid, step="mid", transform=ax.get_xaxis_transform(),
+                            color=WINDOW_COLOUR, linewidth=0, zorder=0,
+                            label="RMS window (valid samples)" if ax is ax_beta else None)
+        ax.grid(True, color="0.8", linewidth=0.6)
+        ax.tick_params(labelsize=TICK_PT)
+    if "beta_ref_deg" in ts.columns:
+        ax_beta.plot(t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
+                     label="reference (INS)", zorder=3)
+    rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
+    for name in observers:
+        colour = observer_colour(name, observers)
+        value = rms.get(name, float("nan"))
+        suffix = f" (RMS {value:.2f} deg)" if np.isfinite(value) else " (no RMS)"
+        if f"beta_{name}_deg" in ts.columns:
+            ax_beta.plot(t, ts[f"beta_{name}_deg"].to_numpy(float), color=colour, linewidth=1.3,
+                         label=display_name(name) + suffix)
+        if f"error_{name}_deg" in ts.columns:
+            ax_err.plot(t, ts[f"error_{name}_deg"].to_numpy(float), color=colour, linewidth=1.2)
+    ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
+    ax_beta.set_ylabel("tractor sideslip beta1 (deg)", fontsize=LABEL_PT)
+    ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)
+    ax_err.set_xlabel("time (s)", fontsize=LABEL_PT)
+    handles, _labels = ax_beta.get_legend_handles_labels()
+    if handles:
+        ax_beta.legend(fontsize=LEGEND_PT, ncols=min(len(handles), 3))
+    return title, fig
+
+
+def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFrame,
+                results: dict[tuple[str, int], _LogResult], provenance: list[str]) -> tuple[bytes, list[str]]:
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    pages: list[tuple[str, object]] = []
+    pages += _table_pages(table, provenance)
+    if len(table):
+        pages.append(_bar_page(table))
+    if len(failures):
+        pages += _failure_pages(failures)
+    labels = row_labels(labelled) if len(labelled) else pd.DataFrame(columns=["log", GROUP_LEVEL, MANOEUVRE_LEVEL])
+    instance_of = dict(zip(labelled["log"], labelled["_instance"]))
+    for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):
+        observers = observer_order(labelled.loc[labelled["log"] == log, "observer"])
+        page = _log_page(label, group, results.get(instance_of[log]), observers)
+        if page is not None:
+            pages.append(page)
+    buffer = io.BytesIO()
+    with PdfPages(buffer, metadata={"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
+        for _title, fig in pages:
+            pdf.savefig(fig)
+    return buffer.getvalue(), [title for title, _fig in pages]
+
+
+# --- the public entry points ---------------------------------------------------------------------
+
+def _check_frames(summary: pd.DataFrame, failures: pd.DataFrame | None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    missing = [c for c in RMS_COLUMNS if c not in summary.columns]
+    if missing:
+        raise SideslipError(f"batch summary lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
+                            hint="this is a bug in the caller; please report it")
+    summary = summary.loc[:, list(RMS_COLUMNS)].reset_index(drop=True)
+    for column in ("log", "manoeuvre", "group", "observer"):
+        summary[column] = summary[column].map(lambda v: "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
+    if failures is None:
+        failures = pd.DataFrame(columns=list(FAILURE_COLUMNS))
+    missing = [c for c in FAILURE_COLUMNS if c not in failures.columns]
+    if missing:
+        raise SideslipError(f"failures table lacks columns {missing}: expected {', '.join(FAILURE_COLUMNS)}",
+                            hint="this is a bug in the caller; please report it")
+    return summary, failures.loc[:, list(FAILURE_COLUMNS)].reset_index(drop=True)
+
+
+def _write_all(out_dir: Path, summary: pd.DataFrame, failures: pd.DataFrame,
+               results: dict[tuple[str, int], _LogResult]) -> list[str]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    labelled = _with_instances(summary)
+    table = paper_table(labelled)
+    summaries = [r.summary for r in results.values()]
+    n_logs = len(dict.fromkeys(labelled["log"]))
+    provenance = provenance_lines(summaries, n_logs=n_logs, n_failed=len(failures))
+    pdf_bytes, titles = _report_pdf(table, labelled, failures, results, provenance)
+    atomic_write_text(out_dir / SUMMARY_CSV, summary.to_csv(index=False, float_format=FLOAT_FORMAT, na_rep="",
+                                                            lineterminator="\n"))
+    atomic_write_text(out_dir / TABLE_CSV, table_csv_text(table))
+    atomic_write_text(out_dir / TABLE_MD, table_markdown(table))
+    atomic_write_text(out_dir / FAILURES_CSV, failures.to_csv(index=False, na_rep="", lineterminator="\n"))
+    atomic_write_bytes(out_dir / REPORT_PDF, pdf_bytes)
+    return titles
+
+
+def write_batch_outputs(out_dir: Path, summary: pd.DataFrame, failures: pd.DataFrame) -> list[str]:
+    """Write summary.csv, table.csv, table.md, failures.csv and report.pdf at the top of ``out_dir``.
+
+    ``summary``: every rms.csv row of the logs in this batch (columns of
+    :data:`reports.log_results.RMS_COLUMNS`); ``failures``: ``log, stage, reason`` per failed
+    log (empty: failures.csv is the header alone). The per-log folders under ``out_dir`` are
+    read for the provenance (summary.json) and the sideslip pages (timeseries.csv). Each file is
+    written atomically. Returns the page titles of report.pdf (the contract says None; callers
+    may ignore it).
+    """
+    summary, failures = _check_frames(summary, failures)
+    loaded = [r for r in (_load(f) for f in finished_folders(out_dir)) if r is not None]
+    results = _match_folders(summary, loaded)
+    return _write_all(out_dir, summary, failures, results)
+
+
+def _sort_key(result: _LogResult) -> tuple[str, str]:
+    return (str(result.summary.get("log") or ""), result.folder.name)
+
+
+def rebuild_report(results_dir: Path) -> list[str]:
+    """Rebuild the top-level files of ``results_dir`` from its finished per-log folders.
+
+    Reads ``*/rms.csv`` and ``*/summary.json`` (and ``*/timeseries.csv`` for the sideslip pages)
+    and an existing ``failures.csv``; nothing is re-run. Logs are taken in the order of their
+    input paths (as ``batch`` ran them). Raises :class:`SideslipError` (exit 1) when there is no
+    finished result. Returns the page titles of report.pdf.
+    """
+    results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        raise SideslipError("results folder not found: expected a folder written by run or batch, found nothing",
+                            path=results_dir, hint="give the --out folder of an earlier run or batch")
+    loaded = sorted((r for r in (_load(f) for f in finished_folders(results_dir)) if r is not None), key=_sort_key)
+    if not loaded:
+        unfinished = [p.name for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        found = f"{len(unfinished)} folder(s) without summary.json" if unfinished else "no per-log folders"
+        raise SideslipError(f"no finished results: expected per-log folders with summary.json and rms.csv, found {found}",
+                            path=results_dir, hint="run sideslip-cli run or batch with this --out first")
+    summary = pd.concat([r.rms for r in loaded], ignore_index=True)
+    failures_path = results_dir / FAILURES_CSV
+    failures = pd.DataFrame(columns=list(FAILURE_COLUMNS))
+    if failures_path.is_file():
+        try:
+            failures = pd.read_csv(failures_path, keep_default_na=False, dtype=str)
+        except (OSError, ValueError, pd.errors.ParserError) as exc:
+            raise SideslipError(f"cannot read failures.csv: expected columns {', '.join(FAILURE_COLUMNS)}, "
+                                f"found {type(exc).__name__}: {exc}", path=failures_path,
+                                hint="delete it to rebuild the report without failures") from exc
+        if any(c not in failures.columns for c in FAILURE_COLUMNS):
+            raise SideslipError(f"failures.csv has columns {list(failures.columns)}: expected {', '.join(FAILURE_COLUMNS)}",
+                                path=failures_path, hint="delete it to rebuild the report without failures")
+    summary, failures = _check_frames(summary, failures)
+    # instances follow the folder order, so the i-th log of a name is the i-th folder holding it
+    results: dict[tuple[str, int], _LogResult] = {}
+    seen: Counter = Counter()
+    for result in loaded:
+        for log in dict.fromkeys(result.rms["log"].astype(str)):
+            results[(log, seen[log])] = result
+            seen[log] += 1
+    return _write_all(results_dir, summary, failures, results)
