@@ -1,0 +1,119 @@
+"""The ``vehicle.toml`` and ``sideslip.toml`` written beside a simulated log, by hand (no TOML writer).
+
+``vehicle.toml`` carries the plant's vehicle with the nominal axle cornering stiffnesses of
+its tyre model at static load (paper Section 4.1: the observers are given the tyre model's
+linearisation, not the values of the input file), and its static axle loads written out, so
+the observers see exactly the plant's parameters. ``sideslip.toml`` maps the logger's units and
+signs back to SI / ISO 8855 (``plant.export_layout``) and holds one ``[[manoeuvre]]`` per log.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Sequence
+
+from filters.errors import UsageError
+from filters.vehicle import Vehicle
+
+from plant.export_layout import LogLayout, toml_float, toml_string
+
+# key -> (symbol, unit) for the comments, as in ../shared/spec/interfaces.md
+_KEY_NOTES = {
+    "mass": ("m", "kg, whole unit"), "sprung_mass": ("ms", "kg"), "yaw_inertia": ("Izz", "kg m^2, whole unit"),
+    "roll_inertia": ("Isxx", "kg m^2, sprung mass about its CoG"), "yaw_roll_product": ("Isxz", "kg m^2"),
+    "front_axle": ("l1f", "m, CoG to front axle"), "rear_axle": ("l1r", "m, CoG to rear axle"),
+    "hitch": ("lc", "m, CoG to hitch"), "middle_axle": ("l2r", "m, CoG to middle axle"),
+    "axle_spacing": ("l2aa", "m"), "roll_axis_to_cog": ("hsr", "m"), "roll_axis_to_hitch": ("hcr", "m"),
+    "roll_stiffness": ("K", "N m/rad"), "roll_damping": ("C", "N m s/rad"),
+    "front_cornering_stiffness": ("C_alpha(0),1f", "N/rad, whole axle"),
+    "rear_cornering_stiffness": ("C_alpha(0),1r", "N/rad, whole axle"),
+    "axle_cornering_stiffness": ("C_alpha(0),2", "N/rad, each trailer axle"),
+    "front_tyres": ("N_a,1f", "tyres"), "rear_tyres": ("N_a,1r", "tyres"), "axle_tyres": ("N_a,2", "tyres per axle"),
+    "lateral_stiffness": ("C1", "N/rad per tyre"), "longitudinal_stiffness": ("C2", "N per unit slip, per tyre"),
+    "rolling_radius": ("R", "m"),
+    "tractor_front": ("Fzs,1f", "N"), "tractor_rear": ("Fzs,1r", "N"), "trailer_front": ("Fzs,2f", "N"),
+    "trailer_middle": ("Fzs,2m", "N"), "trailer_rear": ("Fzs,2r", "N"),
+}
+
+
+def _value(value: float | int) -> str:
+    return str(value) if isinstance(value, int) and not isinstance(value, bool) else toml_float(value)
+
+
+def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[float], *, note: str = "") -> str:
+    """``vehicle.toml`` text: ``vehicle`` with the five nominal axle cornering stiffnesses (N/rad).
+
+    The trailer has one stiffness for its three axles; if the plant's three differ (unequal
+    static loads) their mean is written and the comment says so.
+    """
+    c = [float(v) for v in nominal_stiffness_N_per_rad]
+    if len(c) != 5:
+        raise UsageError(f"expected 5 nominal axle cornering stiffnesses (1f, 1r, 2f, 2m, 2r), found {len(c)}")
+    trailer_c = sum(c[2:]) / 3.0
+    spread = max(c[2:]) - min(c[2:])
+    tractor = replace(vehicle.tractor, front_cornering_stiffness=c[0], rear_cornering_stiffness=c[1])
+    trailer = replace(vehicle.trailer, axle_cornering_stiffness=trailer_c)
+    lines = [
+        "# The simulated vehicle, written by sideslip-cli simulate (plant.export).",
+        f"# Parameters from: {vehicle.source}",
+        "# Cornering stiffnesses: the plant's Fancher tyres linearised at static load (paper 4.1).",
+        "# Static loads: the ones the plant used, written out. SI units.",
+    ]
+    if spread > 0:
+        lines.append(f"# The trailer axles' stiffnesses differ by {spread:.4g} N/rad; their mean is written.")
+    if note:
+        lines.extend(f"# {line}" for line in note.splitlines())
+    sections = (("tractor", tractor), ("trailer", trailer), ("hitch", vehicle.hitch), ("tyre", vehicle.tyre),
+                ("static_loads", vehicle.static_loads))
+    for name, obj in sections:
+        lines.append("")
+        lines.append(f"[{name}]")
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            symbol, unit = _KEY_NOTES.get(f.name, ("", ""))
+            text = f"{f.name} = {_value(value)}"
+            lines.append(f"{text:<44} # {symbol}, {unit}" if symbol else text)
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class ManoeuvreEntry:
+    """One ``[[manoeuvre]]`` table: the log's file name (relative to sideslip.toml) and metadata."""
+
+    file: str
+    name: str
+    group: str
+    mu: float
+    window: tuple[float, float] | None
+
+
+def sideslip_toml_text(layout: LogLayout, channels: set[str], manoeuvres: Sequence[ManoeuvreEntry], *,
+                       databases: Sequence[str] = (), rate_hz: float = 100.0, min_speed_m_s: float = 2.0,
+                       ins_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                       table_time_column: str | None = None, notes: Sequence[str] = ()) -> str:
+    """``sideslip.toml`` text that makes ``sideslip-cli run`` work on the written log(s) as is."""
+    lines = [
+        "# Written by sideslip-cli simulate (plant.export): a synthetic log from the built-in plant.",
+        "# The channel map undoes the simulated loggers' units and signs: an RT3000-style INS",
+        "# (x forward, y right, z down), a steering-wheel angle sensor, wheel speeds in rpm.",
+        *(f"# {n}" for n in notes),
+        'vehicle = "vehicle.toml"',
+    ]
+    if databases:
+        lines.append(f"databases = [{', '.join(toml_string(d) for d in databases)}]")
+    lines.append(f"rate = {toml_float(rate_hz)}                                # Hz of the aligned channels")
+    lines.append(f"min_speed = {toml_float(min_speed_m_s)}                         # m/s")
+    lines += ["", "[ins]                                     # the INS, from the tractor CoG (m, ISO 8855)"]
+    for axis, value in zip("xyz", ins_offset_m):
+        lines.append(f"{axis} = {toml_float(value)}")
+    if table_time_column is not None:
+        lines += ["", "[table]", f"time_column = {toml_string(table_time_column)}", 'time_unit = "s"']
+    lines += ["", "[channels]"]
+    lines += layout.toml_lines(channels)
+    for m in manoeuvres:
+        lines += ["", "[[manoeuvre]]", f"file = {toml_string(m.file)}", f"name = {toml_string(m.name)}",
+                  f"group = {toml_string(m.group)}", f"mu = {toml_float(m.mu)}"]
+        if m.window is not None:
+            lines.append(f"window = [{toml_float(m.window[0])}, {toml_float(m.window[1])}]"
+                         "   # s from the log's start")
+    return "\n".join(lines) + "\n"

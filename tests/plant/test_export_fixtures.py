@@ -1,0 +1,82 @@
+"""A ``SimulatedRun``-shaped run from simple sines, and an independent reader of the channel map.
+
+A plain helper module for the export tests (no tests of its own; a conftest.py here would clash
+with ``tests/conftest.py`` under rootdir imports). The reader below deliberately does not use
+``plant.export_layout``: it applies the channel map's unit, scale and invert from the written
+``sideslip.toml`` with its own unit table, so a wrong factor or sign in the exporter shows up.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS
+
+# The channel map's units, written out independently of plant.export_layout.
+UNITS_TO_SI = {"m/s": 1.0, "km/h": 1000.0 / 3600.0, "mph": 1609.344 / 3600.0, "rad": 1.0, "deg": math.pi / 180,
+               "rad/s": 1.0, "deg/s": math.pi / 180, "rpm": math.pi / 30, "m/s^2": 1.0, "g": 9.80665}
+
+# Nominal stiffnesses for runs built before the plant exists, N/rad (1f, 1r, 2f, 2m, 2r).
+FAKE_STIFFNESS = (4.1e5, 7.6e5, 4.4e5, 4.4e5, 4.4e5)
+
+
+@dataclass
+class FakeRun:
+    scenario: Any
+    vehicle: Any
+    time_s: np.ndarray
+    sensors: dict[str, np.ndarray]
+    truth: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def fake_run(vehicle, *, duration_s: float = 4.0, rate_hz: float = 100.0, dropouts: bool = True) -> FakeRun:
+    """Sine signals of realistic size on every canonical channel; a few dropped samples (NaN)."""
+    t = np.arange(int(round(duration_s * rate_hz))) / rate_hz
+    w = 2 * math.pi * 0.5
+    sensors: dict[str, np.ndarray] = {}
+    for i, name in enumerate(CANONICAL_CHANNELS):
+        phase = 0.7 * i
+        if name == "speed":
+            sensors[name] = 24.4 - 0.8 * t + 0.05 * np.sin(w * t + phase)
+        elif name in ALL_WHEEL_SPEED_CHANNELS:
+            sensors[name] = (24.4 - 0.8 * t) / 0.51 * (1 + 0.01 * np.sin(w * t + phase))
+        elif name == "steer":
+            sensors[name] = math.radians(1.5) * np.sin(w * t)
+        elif name.endswith("lat_accel"):
+            sensors[name] = 2.5 * np.sin(w * t + phase)
+        elif name == "lateral_speed":
+            sensors[name] = -0.4 * np.sin(w * t + phase)
+        else:
+            sensors[name] = 0.12 * np.sin(w * t + phase)
+    if dropouts:  # needs at least 1 s of samples
+        n = len(t)
+        sensors["tractor_yaw_rate"][[37, 38, n * 5 // 8]] = np.nan
+        sensors["wheel_speed_2rl"][[10, 11]] = np.nan
+        sensors["trailer_lat_accel"][n // 2] = np.nan
+    scenario = SimpleNamespace(kind="lane_change", speed_kmh=88.0, mu=0.2, braking="none",
+                               name="Lane change (low mu)", group="Constant speed", duration_s=duration_s)
+    truth = {"beta1": 0.01 * np.sin(w * t), "r1": sensors["tractor_yaw_rate"].copy(), "mu": np.float64(0.2)}
+    return FakeRun(scenario, vehicle, t, sensors, truth)
+
+
+def channel_map(config_path: Path) -> dict[str, dict[str, Any]]:
+    with open(config_path, "rb") as fh:
+        return tomllib.load(fh)["channels"]
+
+
+def to_si(entry: dict[str, Any], logged: np.ndarray) -> np.ndarray:
+    """What a channel-map entry makes of logged values: unit, then scale, then invert."""
+    value = np.asarray(logged, dtype=float) * UNITS_TO_SI[entry["unit"]] * entry.get("scale", 1.0)
+    return -value if entry.get("invert", False) else value
+
+
+def sample_index(stamps_s: np.ndarray, start_s: float, rate_hz: float) -> np.ndarray:
+    """The plant sample each logged value was taken at: stamps carry a bus latency < 1/rate_hz."""
+    return np.floor((np.asarray(stamps_s, dtype=float) - start_s) * rate_hz + 1e-3).astype(int)
