@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from filters.errors import SideslipError
+from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
 from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
 from reports.tables import (
@@ -430,12 +430,12 @@ def rebuild_report(results_dir: Path) -> list[str]:
 
     Reads ``*/rms.csv`` and ``*/summary.json`` (and ``*/timeseries.csv`` for the sideslip pages)
     and an existing ``failures.csv``; nothing is re-run. Logs are taken in the order of their
-    input paths (as ``batch`` ran them). Raises :class:`SideslipError` (exit 1) when there is no
-    finished result. Returns the page titles of report.pdf.
+    input paths (as ``batch`` ran them). Raises :class:`UsageError` (exit 2) when ``results_dir``
+    is not a folder and :class:`SideslipError` (exit 1) when it holds no finished result. Returns the page titles of report.pdf.
     """
     results_dir = Path(results_dir)
     if not results_dir.is_dir():
-        raise SideslipError("results folder not found: expected a folder written by run or batch, found nothing",
+        raise UsageError("results folder not found: expected a folder written by run or batch, found nothing",
                             path=results_dir, hint="give the --out folder of an earlier run or batch")
     loaded = sorted((r for r in (_load(f) for f in finished_folders(results_dir)) if r is not None), key=_sort_key)
     if not loaded:

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import make_rms, make_timeseries, pdf_page_count
+from report_fixtures import make_rms, make_timeseries, pdf_page_count
 from filters.errors import SideslipError
 from reports.log_results import RMS_COLUMNS, is_finished, summary_json_text, write_log_results
 

@@ -1,4 +1,7 @@
-"""Synthetic result frames with the documented columns, and a tiny PDF reader for the tests."""
+"""Synthetic result frames with the documented columns, and a tiny PDF reader, for the report tests.
+
+A plain module (not conftest.py: the name would clash with tests/conftest.py under rootdir imports).
+"""
 
 from __future__ import annotations
 
@@ -8,8 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
-
 from filters.layout import ALL_WHEEL_SPEED_CHANNELS, AXLE_TAGS
 
 ADAPTIVE = ("laekf", "laukf", "laukfe")
@@ -118,6 +119,26 @@ def pdf_text(path: Path) -> str:
     return "\n".join(pdf_text_runs(Path(path).read_bytes()))
 
 
-@pytest.fixture
-def timeseries_full():
-    return make_timeseries(("kf", "laekf", "laukf", "laukfe", "fukf"))
+_LIGATURES = ("ffi", "ffl", "ff", "fi", "fl")
+
+
+def _text_pattern(text: str) -> re.Pattern:
+    """``text`` as a regex in which a ligature (drawn as one glyph with a control code) also matches."""
+    parts = []
+    i = 0
+    while i < len(text):
+        for lig in _LIGATURES:
+            if text.startswith(lig, i):
+                parts.append(f"(?:{re.escape(lig)}|[\\x00-\\x1f])")
+                i += len(lig)
+                break
+        else:
+            parts.append(re.escape(text[i]))
+            i += 1
+    return re.compile("".join(parts))
+
+
+def pdf_has_text(data: bytes, text: str) -> bool:
+    """True when one text object of the PDF draws exactly ``text`` (ligatures allowed)."""
+    pattern = _text_pattern(text)
+    return any(pattern.fullmatch(run) for run in pdf_text_runs(data))
