@@ -50,7 +50,7 @@ def layout_for(fmt: str) -> LogLayout:
 
 
 def run_stem(scenario: Any) -> str:
-    """A file stem that says what the run is, e.g. ``lane_change_88kmh_mu020_sc``."""
+    """A file stem that says what the run is, e.g. ``lane_change_40kmh_mu012_sc`` (``_right`` if mirrored)."""
     kind = str(getattr(scenario, "kind", "run")).replace("-", "_")
     speed = getattr(scenario, "speed_kmh", None)
     mu = getattr(scenario, "mu", None)
@@ -60,8 +60,10 @@ def run_stem(scenario: Any) -> str:
         parts.append(f"{float(speed):.0f}kmh")
     if mu is not None:
         parts.append(f"mu{round(float(mu) * 100):03d}")
-    if braking:
+    if braking and braking != "none":
         parts.append(str(braking))
+    if getattr(scenario, "direction", "left") == "right":
+        parts.append("right")
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", "_".join(parts))
 
 

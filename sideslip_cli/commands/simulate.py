@@ -1,0 +1,122 @@
+"""``sideslip-cli simulate SCENARIO``: a synthetic test log with ground truth from the built-in plant.
+
+Writes into ``--out`` the log (``--format blf|asc|mcap|csv``), the CAN database it needs, a
+``sideslip.toml`` and ``vehicle.toml`` that make ``sideslip-cli run`` work on it as is, and the
+true states (``truth.csv``; ``<log stem>.truth.csv`` for a suite). ``--suite paper`` writes the
+paper's four simulated manoeuvres, ``--suite field`` the seven field-test manoeuvres of its
+Table 1, into one folder with one ``sideslip.toml``.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import click
+
+from filters.errors import UsageError
+from sideslip_cli import console
+
+SCENARIOS = ("j-turn", "lane-change", "corner")
+GENERATED_MARK = "# Written by sideslip-cli simulate"
+# scenario option -> its flag, for messages
+FLAGS = {"speed_kmh": "--speed", "mu": "--mu", "braking": "--braking", "radius_m": "--radius",
+         "width_m": "--width", "length_m": "--length", "turn_in_s": "--turn-in", "duration_s": "--duration"}
+
+
+def _vehicle(path: Path | None) -> Any:
+    from filters.vehicle import load_vehicle, vehicle_from_mapping
+
+    if path is not None:
+        return load_vehicle(path)
+    import tomllib
+
+    template = resources.files("sideslip_cli") / "templates" / "vehicle.toml"
+    data = tomllib.loads(template.read_text(encoding="utf-8"))
+    return vehicle_from_mapping(data, "sideslip_cli/templates/vehicle.toml (built-in example vehicle)")
+
+
+def _sensor_options(noise: bool) -> Any:
+    """The plant's sensor options: its defaults, or the same sensors without noise."""
+    if noise:
+        return None
+    from plant.simulate import SensorOptions
+
+    return SensorOptions.noiseless() if hasattr(SensorOptions, "noiseless") else SensorOptions(noise=False)
+
+
+def _check_out(out_dir: Path) -> None:
+    """Refuse to overwrite a sideslip.toml that this command did not write."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError("--out exists and is not a folder", path=out_dir, hint="give a folder for --out")
+    config = out_dir / "sideslip.toml"
+    if config.is_file():
+        head = config.read_text(encoding="utf-8", errors="replace")[:200]
+        if not head.startswith(GENERATED_MARK):
+            raise UsageError("--out already holds a sideslip.toml that sideslip-cli simulate did not write",
+                             path=config, hint="nothing was written; choose another --out folder")
+
+
+@click.command("simulate")
+@click.argument("scenario", required=False, type=click.Choice(SCENARIOS, case_sensitive=False))
+@click.option("--suite", type=click.Choice(["paper", "field"], case_sensitive=False),
+              help="Write a whole suite instead: the paper's 4 simulations or its 7 field-test manoeuvres.")
+@click.option("--speed", "speed_kmh", type=float, help="Initial forward speed, km/h.")
+@click.option("--mu", type=float, help="Road friction coefficient (peak).")
+@click.option("--braking", type=click.Choice(["none", "asd", "sc"], case_sensitive=False),
+              help="Braking from turn-in: none, asd (anti-lock cycling), sc (slip control).")
+@click.option("--radius", "radius_m", type=float, help="Circle radius (j-turn, corner), m.")
+@click.option("--width", "width_m", type=float, help="Lane-change lateral shift, m.")
+@click.option("--length", "length_m", type=float, help="Lane-change length, m.")
+@click.option("--turn-in", "turn_in_s", type=float, help="Turn-in (and braking start) time, s.")
+@click.option("--duration", "duration_s", type=float, help="Length of the record, s.")
+@click.option("--format", "fmt", type=click.Choice(["blf", "asc", "mcap", "csv"], case_sensitive=False),
+              default="blf", show_default=True, help="Log format.")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("sideslip-sim"),
+              show_default=True, help="Folder to write into.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise and dropouts.")
+@click.option("--vehicle", "vehicle_path", type=click.Path(path_type=Path, dir_okay=False),
+              help="vehicle.toml to simulate (default: the built-in example vehicle).")
+@click.option("--noise/--no-noise", default=True, show_default=True, help="Add sensor noise and dropouts.")
+@console.handle_errors
+def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, seed: int,
+            vehicle_path: Path | None, noise: bool, **options: float | str | None) -> int:
+    """Write a synthetic log of SCENARIO (j-turn, lane-change, corner) with ground truth."""
+    given = {k: v for k, v in options.items() if v is not None}
+    if (scenario is None) == (suite is None):
+        raise UsageError("give either a SCENARIO (j-turn, lane-change, corner) or --suite paper|field",
+                         hint="for example: sideslip-cli simulate lane-change --mu 0.2")
+    if suite is not None and given:
+        flags = ", ".join(FLAGS[k] for k in given)
+        raise UsageError(f"{flags} do not apply to --suite {suite}: its manoeuvres are fixed",
+                         hint="simulate a single SCENARIO to change them")
+    _check_out(out_dir)
+
+    from plant.export import write_run, write_suite
+    from plant.scenarios import SUITES, scenario_from_options
+    from plant.simulate import simulate
+
+    vehicle = _vehicle(vehicle_path)
+    sensors = _sensor_options(noise)
+    fmt = fmt.lower()
+    if suite is not None:
+        scenarios = SUITES[suite.lower()]
+    else:
+        scenarios = (scenario_from_options(scenario.lower().replace("-", "_"), **given),)
+    runs = []
+    for i, sc in enumerate(scenarios):
+        console.info(f"simulating {sc.name} ({sc.group}, {sc.speed_kmh:g} km/h, mu {sc.mu:g})")
+        runs.append(simulate(sc, vehicle, seed=seed + i, sensors=sensors))
+    if suite is not None:
+        written = write_suite(runs, out_dir, fmt)
+        logs = written["logs"]
+        console.info(f"wrote {len(logs)} logs, {written['config'].name}, {written['vehicle'].name}"
+                     + (f", {written['database'].name}" if "database" in written else "")
+                     + f" and their truth files into {out_dir}")
+        console.info(f"next: sideslip-cli batch {out_dir}")
+    else:
+        paths = write_run(runs[0], out_dir, fmt)
+        console.info(f"wrote {', '.join(str(p) for p in paths.values())}")
+        console.info(f"next: sideslip-cli run {paths['log']}")
+    return 0
