@@ -1,0 +1,299 @@
+"""Run a manoeuvre on the nonlinear plant: truth and sensor channels at the sensor rate.
+
+Integrator: fixed step h <= 2 ms (an integer fraction of the sensor period), the two-stage
+Rosenbrock W-method ROS2 (Verwer et al. 1999; second order for any Jacobian approximation)
+with the Jacobian taken as the diagonal d(omega')/d(omega) of the wheel-spin equations only.
+For the body states it reduces to Heun's method; for the wheel spins it is L-stable, which the
+stiff wheel dynamics near standstill need (eigenvalue ~ C2 R^2 / (I V), thousands per second at
+walking pace). Braking controllers (ASD, SC) are discrete at 100 Hz and hold their outputs
+through each step. See docs/plant.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from filters.errors import ConfigError
+from filters.layout import ALL_WHEEL_SPEED_CHANNELS, AXLE_TAGS
+from filters.vehicle import GRAVITY_M_S2, Vehicle
+from plant import dynamics as dyn
+from plant.parameters import DEFAULT_PLANT, PlantParameters
+from plant.paths import path_for
+from plant.scenarios import Scenario
+from plant.sensors import SensorOptions, apply_sensor_options
+from plant.tyre import load_factor, peak_slip
+
+
+@dataclass(frozen=True)
+class SimulatedRun:
+    """Result of :func:`simulate`.
+
+    time_s (N,): s from the start of the record, uniform at the sensor rate.
+    sensors: canonical channel -> (N,) reading (SI, ISO 8855, noisy, NaN = dropped sample).
+    truth: name -> (N,) true value (see ``TRUTH_KEYS`` in docs/plant.md; SI, key suffix = unit).
+    stats: wall time, steps, step size, why the run ended.
+    """
+
+    scenario: Scenario
+    vehicle: Vehicle
+    time_s: np.ndarray
+    sensors: dict[str, np.ndarray]
+    truth: dict[str, np.ndarray]
+    stats: dict = field(default_factory=dict)
+
+
+def nominal_cornering_stiffness(vehicle: Vehicle, params: PlantParameters = DEFAULT_PLANT) -> tuple[float, ...]:
+    """Sum of the plant's tyre lateral stiffnesses on each axle at static load, N/rad (5 axles).
+
+    Paper Section 4.1: the observers' nominal C_alpha(0),n. In this plant every tyre has the
+    lateral stiffness C1 of vehicle.toml at its own static load, so axle n gives N_a,n * C1.
+    """
+    m = dyn.build_model(vehicle, params)
+    k = load_factor(m.fz_static, m.fz_static, params.friction.load_sensitivity)  # = 1 at static load
+    per_wheel = vehicle.tyre.lateral_stiffness * k * m.tyres
+    return tuple(float(per_wheel[dyn.WHEEL_AXLE == a].sum()) for a in range(5))
+
+
+# ---- controllers ---------------------------------------------------------------------------
+
+class _BrakeController:
+    """Discrete (100 Hz) brake pressure logic for the ASD and SC modes."""
+
+    def __init__(self, m: dyn.PlantModel, scenario: Scenario, mu0: float, muf: float, vf: float):
+        self.m, self.mode, self.b = m, scenario.braking, m.params.brakes
+        self.start = scenario.turn_in_s
+        self.mu0, self.muf, self.vf = mu0, muf, vf
+        self.state = np.zeros(dyn.N_WHEELS, dtype=int)   # ASD: 0 apply, 1 hold, 2 dump
+        self.prev_omega: np.ndarray | None = None
+        self.dumps = 0
+
+    def update(self, t: float, x: np.ndarray, inp: dyn.Inputs, fx_wheel: np.ndarray, fz: np.ndarray) -> None:
+        m, b = self.m, self.b
+        n = dyn.N_WHEELS
+        omega = x[dyn.OMEGA]
+        if self.mode == "none" or t < self.start - 1e-12:
+            inp.braking = False
+            inp.brake_target = np.zeros(n)
+            inp.brake_rate = np.full(n, 1.0 / b.dump_time_constant_s)
+            self.prev_omega = omega.copy()
+            return
+        inp.braking = True
+        vlx, _, _, _, _ = dyn.wheel_kinematics(m, x)
+        lam = dyn.wheel_slip(m, vlx, omega)
+        if self.mode == "asd":
+            prev = omega if self.prev_omega is None else self.prev_omega
+            decel = -(omega - prev) * m.radius / b.controller_period_s
+            dump = (lam > b.asd_slip_dump) | ((decel > b.asd_wheel_decel_dump_m_s2) & (lam > 0.02))
+            apply = (~dump) & (lam < b.asd_slip_apply)
+            new = np.where(dump, 2, np.where(apply, 0, 1))
+            self.dumps += int(np.sum((new == 2) & (self.state != 2)))
+            self.state = new
+            inp.brake_target = np.where(new == 0, m.max_brake, 0.0)
+            inp.brake_rate = np.where(new == 0, 1.0 / b.apply_time_constant_s,
+                                      np.where(new == 2, 1.0 / b.dump_time_constant_s, 0.0))
+        else:  # "sc": hold each wheel at the slip of peak braking force
+            n_t = m.tyres
+            k = load_factor(fz, m.fz_static, m.params.friction.load_sensitivity)
+            c2 = m.vehicle.tyre.longitudinal_stiffness * k
+            speed = np.maximum(vlx, m.params.integration.min_speed_m_s)
+            target = peak_slip(fz / n_t, speed, c2, self.mu0, self.muf, self.vf, b.sc_slip_min, b.sc_slip_max)
+            gain = b.sc_gain_N_m_s_per_m * speed * n_t
+            cmd = m.radius * np.maximum(-fx_wheel, 0.0) + gain * (target - lam)
+            inp.brake_target = np.clip(cmd, 0.0, m.max_brake)
+            inp.brake_rate = np.full(n, 1.0 / b.sc_time_constant_s)
+        self.prev_omega = omega.copy()
+
+
+# ---- initial state -------------------------------------------------------------------------
+
+def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np.ndarray:
+    veh = m.vehicle
+    t = veh.tractor
+    v = scenario.speed_m_s
+    x = np.zeros(dyn.N_STATES)
+    x[dyn.S_U1] = v
+    on_circle = scenario.kind == "corner" and scenario.entry == "on_circle"
+    if on_circle:
+        side, radius = scenario.side, scenario.radius_m
+        r = side * v / radius
+        x[dyn.S_R1] = r
+        x[dyn.S_R2] = r
+        x[dyn.S_V1] = r * t.rear_axle            # kinematic sideslip guess; the settling phase corrects it
+        x[dyn.S_THETA] = side * (veh.trailer.hitch + veh.trailer.middle_axle - (t.rear_axle - t.hitch)) / radius
+        steer = side * (t.front_axle + t.rear_axle) / radius
+        x[dyn.S_STEER] = steer
+        d = m.params.driver
+        lp = max(d.preview_time_s * v, d.min_preview_m)
+        gain = d.gain * 2.0 * (t.front_axle + t.rear_axle) / (lp * lp)
+        x[dyn.S_EINT] = steer / gain * d.integral_time_s
+    w = m.params.wheels
+    resist = w.rolling_resistance * m.total_mass * GRAVITY_M_S2 + 0.5 * w.air_density_kg_m3 * w.drag_area_m2 * v * v
+    x[dyn.S_VINT] = resist
+    vlx, _, _, _, _ = dyn.wheel_kinematics(m, x)
+    x[dyn.OMEGA] = vlx / m.radius
+    return x
+
+
+# ---- integration ---------------------------------------------------------------------------
+
+_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+
+def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float) -> np.ndarray:
+    """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only)."""
+    f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True)
+    wdiag = np.ones(dyn.N_STATES)
+    wdiag[dyn.OMEGA] = 1.0 - _GAMMA * h * jac
+    k1 = f0 / wdiag
+    f1, _, _ = dyn.derivatives(m, x + h * k1, inp)
+    k2 = (f1 - 2.0 * k1) / wdiag
+    x_new = x + 1.5 * h * k1 + 0.5 * h * k2
+    x_new[dyn.OMEGA] = np.maximum(x_new[dyn.OMEGA], 0.0)
+    x_new[dyn.BRAKE] = np.maximum(x_new[dyn.BRAKE], 0.0)
+    return x_new
+
+
+def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[str, float], dict]:
+    """Exact sensor readings (canonical channels) and the auxiliary outputs at state x."""
+    _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
+    gx1, gy1, gx2, gy2, gz = aux["gravity"]
+    out: dict[str, float] = {}
+    for unit, (phi, phid, ddphi, ay, r, gy, hs) in enumerate((
+            (x[dyn.S_PHI1], x[dyn.S_PHID1], aux["ddphi1"], aux["ay1"], x[dyn.S_R1], gy1, m.sensor_height_1),
+            (x[dyn.S_PHI2], x[dyn.S_PHID2], aux["ddphi2"], aux["ay2"], x[dyn.S_R2], gy2, m.sensor_height_2))):
+        s, c = math.sin(phi), math.cos(phi)
+        # acceleration of the body point h_s above the roll axis (yaw frame, y and z)
+        a_py = ay - hs * (ddphi * c - phid * phid * s)
+        a_pz = -hs * (ddphi * s + phid * phid * c)
+        # specific force f = a - g along the rolled body y axis (0, cos phi, sin phi)
+        reading = c * (a_py - gy) + s * (a_pz - gz)
+        prefix = "tractor" if unit == 0 else "trailer"
+        out[f"{prefix}_lat_accel"] = reading
+        out[f"{prefix}_yaw_rate"] = r * c
+        out[f"{prefix}_roll_rate"] = phid
+        aux[f"ay{unit + 1}_cog"] = a_py
+    hs1, s1, c1 = m.sensor_height_1, math.sin(x[dyn.S_PHI1]), math.cos(x[dyn.S_PHI1])
+    out["speed"] = x[dyn.S_U1] + x[dyn.S_R1] * hs1 * s1
+    out["lateral_speed"] = x[dyn.S_V1] - hs1 * c1 * x[dyn.S_PHID1]
+    out["steer"] = x[dyn.S_STEER]
+    for name, w in zip(ALL_WHEEL_SPEED_CHANNELS, x[dyn.OMEGA]):
+        out[name] = float(w)
+    return out, aux
+
+
+def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 100.0, seed: int = 0,
+             sensors: SensorOptions | None = None, params: PlantParameters = DEFAULT_PLANT,
+             max_step_s: float | None = None, bank_rad: float = 0.0) -> SimulatedRun:
+    """Simulate ``scenario`` with ``vehicle``; deterministic for a given seed.
+
+    sensor_rate_hz: sample rate of the outputs; seed: noise seed; sensors: imperfections
+    (default: noise only). params: plant-only parameters; max_step_s: integration step bound
+    (default params.integration.max_step_s); bank_rad: road cross-slope (right side low positive).
+    Returns a :class:`SimulatedRun` with every channel sampled at t = k / sensor_rate_hz.
+    """
+    if not (isinstance(sensor_rate_hz, (int, float)) and math.isfinite(sensor_rate_hz) and 1.0 <= sensor_rate_hz <= 2000.0):
+        raise ConfigError(f"sensor rate must lie in [1, 2000] Hz, found {sensor_rate_hz!r}")
+    sensors = SensorOptions() if sensors is None else sensors
+    wall0 = _time.perf_counter()
+    m = dyn.build_model(vehicle, params)
+    period = 1.0 / sensor_rate_hz
+    h_max = params.integration.max_step_s if max_step_s is None else float(max_step_s)
+    sub = max(1, int(math.ceil(period / h_max - 1e-9)))
+    h = period / sub
+    fr = params.friction
+    mu0, muf, vf = scenario.mu, scenario.mu * fr.muf_ratio, fr.shaping_velocity_m_s
+    inp = dyn.Inputs(brake_target=np.zeros(dyn.N_WHEELS), brake_rate=np.full(dyn.N_WHEELS, 10.0),
+                     braking=False, speed_ref=scenario.speed_m_s, path=path_for(scenario),
+                     mu0=mu0, muf=muf, vf=vf, bank_rad=float(bank_rad))
+    ctrl = _BrakeController(m, scenario, mu0, muf, vf)
+    x = _initial_state(m, scenario, inp)
+    ctrl_period = params.brakes.controller_period_s
+    ctrl_every = max(1, int(round(ctrl_period / h)))
+
+    steps = 0
+    # unrecorded settling phase on the circle (corner, on_circle), controllers inactive
+    if scenario.kind == "corner" and scenario.entry == "on_circle":
+        for _ in range(int(round(params.integration.corner_settle_s / h))):
+            x = _ros2_step(m, x, inp, h)
+            steps += 1
+
+    n_samples = int(math.floor(scenario.duration_s * sensor_rate_hz + 1e-9)) + 1
+    clean: dict[str, list[float]] = {}
+    truth: dict[str, list] = {}
+    times: list[float] = []
+    reason = "duration"
+    stop_speed = params.integration.stop_speed_m_s
+    k_step = 0
+    for j in range(n_samples):
+        t_now = j * period
+        if not np.all(np.isfinite(x)):
+            reason = "diverged"
+            break
+        readings, aux = _readings(m, x, inp)
+        times.append(t_now)
+        for key, val in readings.items():
+            clean.setdefault(key, []).append(val)
+        _record_truth(truth, m, x, aux, scenario)
+        if inp.braking and x[dyn.S_U1] < stop_speed:
+            reason = "stopped"
+            break
+        if j == n_samples - 1:
+            break
+        for _ in range(sub):
+            if k_step % ctrl_every == 0:
+                _, _, aux_c = dyn.derivatives(m, x, inp, want_aux=True)
+                ctrl.update(k_step * h, x, inp, aux_c["fx_wheel"], aux_c["fz"])
+            x = _ros2_step(m, x, inp, h)
+            k_step += 1
+            steps += 1
+    time_s = np.asarray(times)
+    clean_arr = {k: np.asarray(v) for k, v in clean.items()}
+    truth_arr = {k: np.asarray(v) for k, v in truth.items()}
+    noisy = apply_sensor_options(time_s, clean_arr, sensors, seed)
+    stats = dict(wall_time_s=_time.perf_counter() - wall0, steps=steps, step_s=h, end=reason,
+                 asd_dumps=ctrl.dumps, clean_sensors=clean_arr)
+    return SimulatedRun(scenario=scenario, vehicle=vehicle, time_s=time_s, sensors=noisy, truth=truth_arr, stats=stats)
+
+
+def _record_truth(truth: dict, m: dyn.PlantModel, x: np.ndarray, aux: dict, scenario: Scenario) -> None:
+    def put(key, value):
+        truth.setdefault(key, []).append(float(value))
+
+    u1, v1 = x[dyn.S_U1], x[dyn.S_V1]
+    put("beta1_rad", math.atan2(v1, u1))
+    put("beta2_rad", math.atan2(aux["v2"], aux["u2"]))
+    put("r1_rad_s", x[dyn.S_R1])
+    put("r2_rad_s", x[dyn.S_R2])
+    put("phi1_rad", x[dyn.S_PHI1])
+    put("phi2_rad", x[dyn.S_PHI2])
+    put("phi1_dot_rad_s", x[dyn.S_PHID1])
+    put("phi2_dot_rad_s", x[dyn.S_PHID2])
+    put("articulation_rad", x[dyn.S_THETA])
+    put("x_m", x[dyn.S_X])
+    put("y_m", x[dyn.S_Y])
+    put("psi1_rad", x[dyn.S_PSI1])
+    put("psi2_rad", x[dyn.S_PSI1] - x[dyn.S_THETA])
+    put("speed_m_s", u1)
+    put("lateral_speed_m_s", v1)
+    put("trailer_speed_m_s", aux["u2"])
+    put("trailer_lateral_speed_m_s", aux["v2"])
+    put("ay1_m_s2", aux["ay1_cog"])
+    put("ay2_m_s2", aux["ay2_cog"])
+    put("ax1_m_s2", aux["ax1"])
+    put("steer_rad", x[dyn.S_STEER])
+    put("mu", scenario.mu)
+    put("lateral_error_m", aux["lateral_error"])
+    put("kingpin_load_N", aux["kingpin"])
+    put("hitch_force_x_N", aux["hitch_x"])
+    put("hitch_force_y_N", aux["hitch_y"])
+    slip = aux["slip"]
+    for a, tag in enumerate(AXLE_TAGS):
+        put(f"slip_{tag}", slip[dyn.WHEEL_AXLE == a].mean())
+    for i, tag in enumerate(dyn.WHEEL_TAGS):
+        put(f"fz_{tag}_N", aux["fz"][i])
+        put(f"brake_torque_{tag}_N_m", x[dyn.BRAKE][i])
+        put(f"slip_{tag}", slip[i])
