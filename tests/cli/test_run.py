@@ -1,0 +1,106 @@
+"""``sideslip-cli run`` end to end on logs written by the simulator."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from click.testing import CliRunner
+
+from filters.layout import OBSERVERS
+from sideslip_cli.cli import main
+
+RMS_COLUMNS = ["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
+               "window_start_s", "window_end_s"]
+
+
+def _run(*args: str) -> "CliRunner.Result":
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def _low_mu_log(folder: Path) -> Path:
+    return next(p for p in sorted(folder.glob("*.blf")) if "mu012" in p.name)
+
+
+def test_run_writes_every_result_and_the_adaptive_ukf_beats_the_kf_on_low_mu(log_folder: Path, tmp_path: Path) -> None:
+    log = _low_mu_log(log_folder)
+    out = tmp_path / "out"
+    result = _run("run", str(log), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    folder = out / log.stem
+    for name in ("timeseries.csv", "rms.csv", "summary.json", "plots.pdf"):
+        assert (folder / name).is_file(), name
+
+    rms = pd.read_csv(folder / "rms.csv")
+    assert list(rms.columns) == RMS_COLUMNS
+    assert list(rms["observer"]) == list(OBSERVERS)
+    by_obs = rms.set_index("observer")["rms_deg"]
+    assert by_obs.notna().all(), by_obs
+    # Stated bound for the low-mu lane change (paper Table 1: LAUKF 0.14 deg on the real vehicle).
+    assert by_obs["laukf"] < 0.5, by_obs
+    assert by_obs["laukf"] < by_obs["kf"], by_obs
+    assert (rms["manoeuvre"] == "Lane change (low mu)").all()
+    assert (rms["samples"] > 100).all()
+
+    ts = pd.read_csv(folder / "timeseries.csv")
+    for column in ("time", "speed_m_s", "steer_rad", "tractor_yaw_rate_rad_s", "slip_1f", "beta_ref_deg",
+                   "beta_laukf_deg", "error_laukf_deg", "dC_1f_laukf", "mu0_fukf", "mu_ratio_fukf", "vf_fukf", "valid"):
+        assert column in ts.columns, column
+    assert ts["time"].iloc[0] == 0.0
+    np.testing.assert_allclose(np.diff(ts["time"]), 0.01, atol=1e-9)
+
+    # The reference sideslip follows the simulator's truth (INS at the CoG, small noise).
+    truth = pd.read_csv(next(log_folder.glob(f"{log.stem}.truth.csv")))
+    t_col = next(c for c in truth.columns if c.startswith("time"))
+    beta_true = np.interp(ts["time"], truth[t_col] - truth[t_col].iloc[0], np.degrees(truth["beta1_rad"]))
+    moving = ts["valid"] == 1
+    assert np.sqrt(np.mean((ts["beta_ref_deg"][moving] - beta_true[moving]) ** 2)) < 0.3
+
+    summary = json.loads((folder / "summary.json").read_text())
+    log_input = next(i for i in summary["inputs"] if i["role"] == "log")
+    assert log_input["sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
+    assert set(summary["diagnostics"]) == set(OBSERVERS)
+    assert "laukf" in result.output and "rms_deg" in result.output
+
+
+def test_run_names_a_missing_required_channel_and_the_nearest_signals(log_folder: Path, tmp_path: Path) -> None:
+    config = log_folder / "sideslip.toml"
+    text = config.read_text()
+    steer_line = next(line for line in text.splitlines() if line.startswith("steer"))
+    signal = re.search(r'signal\s*=\s*"([^"]+)"', steer_line).group(1)
+    config.write_text(text.replace(f'"{signal}"', f'"{signal}Typo"', 1))
+    result = CliRunner().invoke(main, ["run", str(_low_mu_log(log_folder)), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 1
+    message = result.output.strip().splitlines()[-1]
+    assert "steer" in message and "sideslip.toml" in message and signal in message, message
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "o" / _low_mu_log(log_folder).stem).exists(), "no half result for a failed log"
+
+
+def test_one_bad_log_fails_alone(log_folder: Path, tmp_path: Path) -> None:
+    bad = log_folder / "broken.blf"
+    bad.write_bytes(b"this is not a BLF file at all" * 10)
+    good = _low_mu_log(log_folder)
+    result = CliRunner().invoke(main, ["run", str(bad), str(good), "--out", str(tmp_path / "o"),
+                                       "--observers", "kf,laukf", "--no-plots"])
+    assert result.exit_code == 1
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "broken.blf" in errors[0], result.output
+    assert "Traceback" not in result.output
+    assert (tmp_path / "o" / good.stem / "rms.csv").is_file()
+    assert not (tmp_path / "o" / good.stem / "plots.pdf").exists()
+
+
+def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
+    log = str(_low_mu_log(log_folder))
+    assert CliRunner().invoke(main, ["run", log, "--observers", "kf,nope"]).exit_code == 2
+    assert CliRunner().invoke(main, ["run", log, "--config", str(tmp_path / "missing.toml")]).exit_code == 2
+    broken = tmp_path / "broken.toml"
+    broken.write_text("vehicle = [unclosed\n")
+    result = CliRunner().invoke(main, ["run", log, "--config", str(broken), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2, result.output
+    assert "broken.toml" in result.output
