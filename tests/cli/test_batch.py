@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pandas as pd
-import pytest
 from click.testing import CliRunner
 
 from sideslip_cli.cli import main
@@ -101,7 +100,8 @@ def test_killed_batch_resumes_to_the_uninterrupted_results(log_folder: Path, tmp
 
 
 def test_dask_executor_gives_the_local_summary(log_folder: Path, tmp_path: Path) -> None:
-    distributed = pytest.importorskip("distributed", reason="the [dask] extra is part of the test extra")
+    import distributed  # the [dask] extra is part of the [test] extra: a missing one fails, never skips
+
     local = tmp_path / "local"
     assert _batch(log_folder, local).exit_code == 0
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
