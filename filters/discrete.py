@@ -1,0 +1,146 @@
+"""The model discretised for the filters: f(x, u, p, dt), h(x, u, p) and their analytic Jacobians.
+
+The state is augmented, x = [vehicle states (8), extra states of the tyre law (na)]; the extra
+states are random walks (d/dt = 0, their noise comes from Q). Inputs per step: road-wheel angle
+delta and forward speed u (held over the step, changing every step), the axle slips lambda (FUKF).
+
+Discretisation: classical Runge-Kutta 4 over ``substeps`` equal sub-steps of the step dt, inputs
+held (zero-order hold). For the linear tyre law RK4 is exactly the 4th-order Taylor polynomial of
+exp(A dt) (error (A dt)^5/120: < 1e-4 relative at 100 Hz for |A| < 80 1/s); the driver picks the
+number of sub-steps from the spectral radius of A so that rho dt / substeps < 1.25 (RK4's stable
+region reaches 2.8), with a factor 2 margin for adaptive stiffness above nominal.
+
+The EKF Jacobian is the exact derivative of this discrete map, chained through the RK4 stages from
+the analytic continuous Jacobian (tyre-law partials), not a finite difference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from filters.layout import N_VEHICLE_STATES
+from filters.model import ModelArrays, SpeedTerms, measurement, model_arrays, slip_angles, speed_terms, vehicle_derivative
+from filters.tyres import TyreContext
+from filters.vehicle import Vehicle
+
+NV = N_VEHICLE_STATES
+
+
+@dataclass(frozen=True)
+class AugmentedModel:
+    """One vehicle model (B variants) with one tyre law: the 'model describes' half."""
+
+    arrays: ModelArrays
+    tyres: TyreContext
+    law: object
+
+    @classmethod
+    def build(cls, vehicles: Sequence[Vehicle], law) -> "AugmentedModel":
+        return cls(model_arrays(list(vehicles)), TyreContext.from_vehicles(list(vehicles)), law)
+
+    @property
+    def n(self) -> int:
+        return NV + len(self.law.aug_names)
+
+    @property
+    def batch(self) -> int:
+        return self.arrays.batch
+
+    def terms(self, speed_m_s: np.ndarray) -> SpeedTerms:
+        return speed_terms(self.arrays, speed_m_s)
+
+    # ---- continuous dynamics -------------------------------------------------------------------
+    def vehicle_rates(self, terms: SpeedTerms, x: np.ndarray, delta: np.ndarray, slips: np.ndarray) -> np.ndarray:
+        """d/dt of the vehicle states (B,S,8) for augmented states x (B,S,n) (paper Eq. 2, 5, 7)."""
+        xv, aug = x[..., :NV], x[..., NV:]
+        alpha = slip_angles(terms, xv, delta)
+        forces = self.law.forces(alpha, aug, self.tyres, terms.u, slips)
+        return vehicle_derivative(terms, xv, forces)
+
+    def continuous_jacobian(self, terms, x, delta, slips) -> tuple[np.ndarray, np.ndarray]:
+        """(x_dot_v (B,S,8), J (B,S,8,n)) with J = d x_dot_v / d x, analytic (LAEKF)."""
+        xv, aug = x[..., :NV], x[..., NV:]
+        alpha = slip_angles(terms, xv, delta)
+        forces = self.law.forces(alpha, aug, self.tyres, terms.u, slips)
+        dF_da, dF_daug = self.law.jacobians(alpha, aug, self.tyres, terms.u, slips)
+        rates = vehicle_derivative(terms, xv, forces)
+        BG = terms.BG[:, None]                                          # (B,1,8,5)
+        # d/dxv = A0 + BG diag(dF/dalpha) L ;  d/daug = BG dF/daug
+        Jv = terms.A0[:, None] + (BG * dF_da[..., None, :]) @ terms.L[:, None]
+        Ja = BG @ dF_daug
+        return rates, np.concatenate([Jv, Ja], axis=-1)
+
+    # ---- discrete transition --------------------------------------------------------------------
+    def f(self, terms: SpeedTerms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1) -> np.ndarray:
+        """x_{k+1} = f(x_k, u_k, p, dt): RK4, inputs held. x (B,S,n) -> (B,S,n)."""
+        h = dt / substeps
+        xv, aug = x[..., :NV], x[..., NV:]
+        for _ in range(substeps):
+            def rate(v):
+                return self.vehicle_rates(terms, np.concatenate([v, aug], axis=-1), delta, slips)
+            k1 = rate(xv)
+            k2 = rate(xv + 0.5 * h * k1)
+            k3 = rate(xv + 0.5 * h * k2)
+            k4 = rate(xv + h * k3)
+            xv = xv + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return np.concatenate([xv, aug], axis=-1)
+
+    def f_and_jacobian(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
+        """(f(x) (B,n), F = df/dx (B,n,n)) for x (B,n): RK4 and its exact chain-rule derivative."""
+        n = self.n
+        h = dt / substeps
+        x = x[:, None, :]
+        aug = x[..., NV:]
+        eye_v = np.eye(NV, n)                                           # d xv / d x
+        Phi = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
+        xv = x[..., :NV]
+        for _ in range(substeps):
+            def stage(v, T):
+                rates, J = self.continuous_jacobian(terms, np.concatenate([v, aug], axis=-1), delta, slips)
+                # chain: J_full (B,8,n) applied to d[v, aug]/dx = [T; 0 I]
+                dstate = np.concatenate([T, np.broadcast_to(np.eye(n)[NV:], T.shape[:-2] + (n - NV, n))], axis=-2)
+                return rates, J[:, 0] @ dstate
+            T0 = np.broadcast_to(eye_v, (self.batch, NV, n))
+            k1, D1 = stage(xv, T0)
+            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * h * D1)
+            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * h * D2)
+            k4, D4 = stage(xv + h * k3, T0 + h * D3)
+            xv = xv + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            step = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
+            step[:, :NV, :] = T0 + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
+            Phi = step @ Phi
+        return np.concatenate([xv, aug], axis=-1)[:, 0], Phi
+
+    # ---- measurement ---------------------------------------------------------------------------
+    def h(self, terms: SpeedTerms, x: np.ndarray, delta, slips, *, small_angle: bool = False) -> np.ndarray:
+        """z = h(x, u, p) (B,S,6): paper Eq. 3 with x_dot from the dynamics and +g sin(phi)."""
+        rates = self.vehicle_rates(terms, x, delta, slips)
+        return measurement(terms, x[..., :NV], rates, small_angle=small_angle)
+
+    def h_and_jacobian(self, terms, x: np.ndarray, delta, slips, *, small_angle: bool = False):
+        """(h(x) (B,6), H = dh/dx (B,6,n)) for x (B,n)."""
+        xs = x[:, None, :]
+        rates, J = self.continuous_jacobian(terms, xs, delta, slips)
+        z = measurement(terms, xs[..., :NV], rates, small_angle=small_angle)[:, 0]
+        n = self.n
+        Wfull = np.zeros((self.batch, terms.W.shape[1], n))
+        Wfull[:, :, :NV] = terms.W
+        # d/dphi of g sin(phi) = g cos(phi)
+        Wfull[:, :, :NV] += terms.gravity_rows if small_angle else terms.gravity_rows * np.cos(x[:, None, :NV])
+        H = terms.V @ J[:, 0] + Wfull
+        return z, H
+
+
+def spectral_radius_table(arrays: ModelArrays, tyres: TyreContext, speeds: np.ndarray) -> np.ndarray:
+    """Largest |eigenvalue| of A(u) with nominal linear tyres, (B, len(speeds)) 1/s."""
+    out = np.empty((arrays.batch, len(speeds)))
+    for j, u in enumerate(speeds):
+        t = speed_terms(arrays, u)
+        C = tyres.nominal_stiffness
+        A = t.A0 - (t.BG * C[:, None, :]) @ t.L
+        out[:, j] = np.max(np.abs(np.linalg.eigvals(A)), axis=-1)
+    return out
+

@@ -1,0 +1,242 @@
+"""Run an observer over aligned arrays: one log (``run_observer``) or B variants/logs (``run_observer_batch``).
+
+Inputs: time (N,) s, strictly increasing; ``channels`` with canonical names (``filters.layout``):
+``speed`` (m/s) and ``steer`` (rad) required, any subset of the six measurement channels (NaN =
+missing sample), optional ``slip_1f`` ... ``slip_2r`` (braking positive, 0 when absent or NaN).
+
+Per sample k (the step rule):
+
+1. held: u_k < min_speed_m_s, or u_k / delta_k not finite. A held sample is neither predicted into
+   nor updated (model.md trap 3: every 1/u term blows up as the vehicle stops); the state and P
+   stay as they were, ``held[k]`` is True and ``nis[k]`` NaN.
+2. otherwise, if an earlier sample was filtered: predict from t_{k-1} to t_k with the inputs of
+   k-1 held over the step (zero-order hold); if k-1 was held (re-entry after a stop, or the first
+   sample after a gap in the inputs) the inputs of k are used instead, so no predict ever runs
+   below min_speed.
+3. update with the measurements of k that are present (NaN rows skipped, never zeros; trap 5).
+
+Diagnostics: ``covariance_repairs`` (Cholesky failures repaired by the eigenvalue floor, trap 4),
+``held_samples``, ``skipped_measurements`` (missing values among filtered samples),
+``skipped_by_channel``, ``eigenvalue_caps`` (laukfe), ``friction_clamps`` (fukf), ``steps``
+(filtered samples), ``substeps_max``, ``nis_mean``, ``elapsed_s``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from filters.discrete import spectral_radius_table
+from filters.errors import EstimationError, UsageError
+from filters.layout import AXLE_TAGS, MEASUREMENT_CHANNELS, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, State
+from filters.observers import Observer
+from filters.tuning import Tuning
+from filters.vehicle import Vehicle
+
+SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
+RK4_STABLE_STEP = 1.25   # rho * h kept below this (RK4's stability region reaches ~2.8 on the axes)
+STIFFNESS_MARGIN = 2.0   # adaptive stiffness may exceed nominal: margin on rho
+
+
+@dataclass
+class ObserverRun:
+    """One observer's estimates over one log. states/covariance_diag (N, nx) in ``state_names`` order."""
+
+    name: str
+    time_s: np.ndarray
+    state_names: tuple[str, ...]
+    states: np.ndarray
+    covariance_diag: np.ndarray
+    held: np.ndarray
+    nis: np.ndarray
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def beta1_rad(self) -> np.ndarray:
+        """Tractor sideslip estimate (N,) rad."""
+        return self.states[:, State.BETA1]
+
+    def state(self, name: str) -> np.ndarray:
+        return self.states[:, self.state_names.index(name)]
+
+
+def _as_rows(name: str, value: Any, B: int, N: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1 and arr.shape[0] == N:
+        return np.broadcast_to(arr, (B, N))
+    if arr.ndim == 2 and arr.shape == (B, N):
+        return arr
+    raise EstimationError(f"channel {name!r} has shape {arr.shape}, expected ({N},) or ({B}, {N})",
+                          hint="pass arrays aligned to time_s (one row per variant in a batch)")
+
+
+def _prepare(time_s, channels: Mapping[str, Any], B: int):
+    t = np.asarray(time_s, dtype=float)
+    if t.ndim != 1 or t.size < 1:
+        raise EstimationError(f"time_s must be a 1-D array with samples, found shape {t.shape}")
+    if not np.all(np.isfinite(t)) or (t.size > 1 and np.any(np.diff(t) <= 0)):
+        raise EstimationError("time_s must be finite and strictly increasing",
+                              hint="align the log on a uniform grid before running an observer")
+    N = t.size
+    for req in (SPEED_CHANNEL, STEER_CHANNEL):
+        if req not in channels:
+            raise EstimationError(f"required channel {req!r} missing from the observer input",
+                                  hint="map it in sideslip.toml [channels]")
+    speed = _as_rows(SPEED_CHANNEL, channels[SPEED_CHANNEL], B, N)
+    steer = _as_rows(STEER_CHANNEL, channels[STEER_CHANNEL], B, N)
+    z = np.full((B, N, len(MEASUREMENT_CHANNELS)), np.nan)
+    present = []
+    for j, name in enumerate(MEASUREMENT_CHANNELS):
+        if name in channels and channels[name] is not None:
+            z[:, :, j] = _as_rows(name, channels[name], B, N)
+            present.append(name)
+    if not present:
+        raise EstimationError("no measurement channel for the observer",
+                              hint=f"give at least one of {', '.join(MEASUREMENT_CHANNELS)}")
+    slips = np.zeros((B, N, len(SLIP_CHANNELS)))
+    for j, name in enumerate(SLIP_CHANNELS):
+        if name in channels and channels[name] is not None:
+            s = _as_rows(name, channels[name], B, N)
+            slips[:, :, j] = np.where(np.isfinite(s), s, 0.0)
+    return t, speed, steer, z, slips, present
+
+
+def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Sub-steps per step (N,) from the spectral radius of A(u), tabulated over the log's speeds."""
+    ok = ~held
+    if not ok.any():
+        return np.ones(speed.shape[1], dtype=int)
+    lo, hi = float(speed[ok].min()), float(speed[ok].max())
+    grid = np.geomspace(lo, max(hi, lo * 1.0001), 12)
+    rho = spectral_radius_table(obs.model.arrays, obs.model.tyres, grid).max(axis=0)
+    # rho falls with speed: interpolate in 1/u, conservatively take the next lower grid speed
+    u_step = np.where(ok, speed, hi).min(axis=0)
+    idx = np.clip(np.searchsorted(grid, u_step, side="right") - 1, 0, len(grid) - 1)
+    r = rho[idx] * STIFFNESS_MARGIN
+    dt_full = np.concatenate([[dt[0] if dt.size else 0.0], dt])
+    return np.maximum(1, np.ceil(r * dt_full / RK4_STABLE_STEP)).astype(int)
+
+
+def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, time_s, channels: Mapping[str, Any],
+                       *, min_speed_m_s: float = 2.0) -> list[ObserverRun]:
+    """The same observer over B vehicle variants (or B logs of equal length) in one vectorised pass.
+
+    ``channels`` arrays are (N,) (shared by every variant) or (B, N) (one row per variant).
+    """
+    started = time.perf_counter()
+    if name not in OBSERVERS:
+        raise UsageError(f"unknown observer {name!r}", hint=f"choose from {', '.join(OBSERVERS)}")
+    vehicles = list(vehicles)
+    if not vehicles:
+        raise UsageError("run_observer_batch needs at least one vehicle")
+    obs = Observer(name, vehicles, tuning)
+    runs, _ = run_filter(obs, time_s, channels, min_speed_m_s=min_speed_m_s, started=started)
+    return runs
+
+
+def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
+               full_covariance: bool = False, started: float | None = None):
+    """Run a bound :class:`Observer` over aligned arrays (the step rule of the module docstring).
+
+    Returns (runs, P) with P (B, N, n, n) the covariance after each sample if ``full_covariance``.
+    """
+    started = time.perf_counter() if started is None else started
+    if not (math.isfinite(min_speed_m_s) and min_speed_m_s > 0):
+        raise UsageError(f"min_speed_m_s must be > 0, found {min_speed_m_s}",
+                         hint="the model's 1/u terms need a positive minimum speed")
+    B = obs.model.batch
+    name = obs.name
+    t, speed, steer, z, slips, present = _prepare(time_s, channels, B)
+    N = t.size
+    held = ~(np.isfinite(speed) & np.isfinite(steer) & (speed >= min_speed_m_s))     # (B, N)
+    if held.all():
+        raise EstimationError(f"no sample with speed >= {min_speed_m_s} m/s and a finite steer angle",
+                              hint="lower min_speed in sideslip.toml or check the speed channel's unit")
+    n = obs.model.n
+    dt = np.diff(t)
+    subs = _substeps(obs, speed, held, dt)
+    safe_speed = np.where(held, np.maximum(np.nan_to_num(speed, nan=min_speed_m_s), min_speed_m_s), speed)
+    safe_steer = np.where(np.isfinite(steer), steer, 0.0)
+    present_z = np.isfinite(z)
+
+    states = np.empty((B, N, n))
+    cov = np.empty((B, N, n))
+    P_all = np.empty((B, N, n, n)) if full_covariance else None
+    nis_out = np.full((B, N), np.nan)
+    x, P = obs.x0.copy(), obs.P0.copy()
+    started_filter = np.zeros(B, dtype=bool)     # has a sample been filtered yet
+    terms_prev = None
+    for k in range(N):
+        active = ~held[:, k]
+        all_active = bool(active.all())
+        if all_active or active.any():
+            u_k, d_k, s_k = safe_speed[:, k], safe_steer[:, k], slips[:, k]
+            terms_k = obs.model.terms(u_k)
+            predict = active & started_filter
+            if predict.any():
+                prev_ok = ~held[:, k - 1]
+                if terms_prev is not None and prev_ok.all():
+                    terms_p, d_p, s_p = terms_prev, safe_steer[:, k - 1], slips[:, k - 1]
+                else:
+                    # re-entry: inputs of k for the variants whose k-1 was held
+                    u_p = np.where(prev_ok, safe_speed[:, k - 1], u_k)
+                    terms_p = obs.model.terms(u_p)
+                    d_p = np.where(prev_ok, safe_steer[:, k - 1], d_k)
+                    s_p = np.where(prev_ok[:, None], slips[:, k - 1], s_k)
+                xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), int(subs[k]), predict)
+                if predict.all():
+                    x, P = xp, Pp
+                else:
+                    x = np.where(predict[:, None], xp, x)
+                    P = np.where(predict[:, None, None], Pp, P)
+            mask = present_z[:, k] & active[:, None]
+            xu, Pu, nis = obs.update(x, P, terms_k, d_k, s_k, z[:, k], mask, active)
+            if all_active:
+                x, P = xu, Pu
+                nis_out[:, k] = nis
+            else:
+                x = np.where(active[:, None], xu, x)
+                P = np.where(active[:, None, None], Pu, P)
+                nis_out[:, k] = np.where(active, nis, np.nan)
+            started_filter |= active
+            terms_prev = terms_k
+        else:
+            terms_prev = None
+        states[:, k] = x
+        cov[:, k] = np.diagonal(P, axis1=-2, axis2=-1)
+        if P_all is not None:
+            P_all[:, k] = P
+    elapsed = time.perf_counter() - started
+
+    runs = []
+    for b in range(B):
+        active = ~held[b]
+        skipped = {ch: int((~present_z[b, active, j]).sum()) for j, ch in enumerate(MEASUREMENT_CHANNELS)}
+        nis_b = nis_out[b]
+        diagnostics = {
+            "covariance_repairs": int(obs.counts["covariance_repairs"][b]),
+            "held_samples": int(held[b].sum()),
+            "skipped_measurements": int(sum(skipped.values())),
+            "skipped_by_channel": skipped,
+            "channels_used": list(present),
+            "eigenvalue_caps": int(obs.counts["eigenvalue_caps"][b]),
+            "friction_clamps": int(obs.counts["friction_clamps"][b]),
+            "steps": int(active.sum()),
+            "substeps_max": int(subs.max()),
+            "nis_mean": float(np.nanmean(nis_b)) if np.isfinite(nis_b).any() else None,
+            "elapsed_s": elapsed / B,
+            "min_speed_m_s": float(min_speed_m_s),
+            "batch_size": B,
+        }
+        runs.append(ObserverRun(name, t.copy(), obs.state_names, states[b], cov[b], held[b].copy(), nis_b, diagnostics))
+    return runs, P_all
+
+
+def run_observer(name: str, vehicle: Vehicle, tuning: Tuning, time_s, channels: Mapping[str, Any],
+                 *, min_speed_m_s: float = 2.0) -> ObserverRun:
+    """Run one observer over one aligned log (see the module docstring for the step rule)."""
+    return run_observer_batch(name, [vehicle], tuning, time_s, channels, min_speed_m_s=min_speed_m_s)[0]

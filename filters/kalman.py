@@ -1,0 +1,138 @@
+"""Kalman filter steps over a batch: linear KF / EKF predict, UKF predict, masked measurement update.
+
+Everything is batched over a leading axis B (vehicle variants or logs): x (B, n), P (B, n, n).
+A measurement row that is missing (mask False, e.g. NaN after alignment: model.md trap 5) is left
+out of the update exactly: with D = diag(mask), the innovation covariance used is
+D S D + (I - D), whose inverse is block-diagonal, so the gain columns of missing rows are zero and
+the present rows are updated as if the missing ones did not exist.
+
+Positive definiteness (model.md trap 4): P is symmetrised after every stage, and factored by
+Cholesky where a factor is needed (UKF sigma points) or checked (KF/EKF after each stage). If the
+factorisation fails, the defined fallback is an eigenvalue floor applied to the *correlation*
+matrix D^-1 P D^-1 (D = sqrt(diag P)), which is scale-invariant: P mixes rad^2 ~1e-8 with N^2 ~1e10
+and an unscaled floor would wipe the vehicle states' covariance. Each repair is counted.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from filters.sigma_points import ScaledSigmaPoints
+
+EIGEN_FLOOR_REL = 1e-10  # smallest eigenvalue of the repaired correlation matrix, relative to its largest
+
+
+def symmetrise(P: np.ndarray) -> np.ndarray:
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def _floor_repair(P: np.ndarray) -> np.ndarray:
+    d = np.sqrt(np.maximum(np.diagonal(P, axis1=-2, axis2=-1), 1e-300))
+    corr = P / (d[..., :, None] * d[..., None, :])
+    w, V = np.linalg.eigh(symmetrise(corr))
+    w = np.maximum(w, EIGEN_FLOOR_REL * np.max(w, axis=-1, keepdims=True))
+    corr = (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
+    return symmetrise(corr * (d[..., :, None] * d[..., None, :]))
+
+
+def robust_cholesky(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower Cholesky factors of P (B, n, n), repairing the members that are not positive definite.
+
+    Returns (L, P, repaired (B,) bool); P is returned repaired where it had to be.
+    """
+    try:
+        return np.linalg.cholesky(P), P, np.zeros(P.shape[0], dtype=bool)
+    except np.linalg.LinAlgError:
+        pass
+    L = np.empty_like(P)
+    P = P.copy()
+    repaired = np.zeros(P.shape[0], dtype=bool)
+    for b in range(P.shape[0]):
+        try:
+            L[b] = np.linalg.cholesky(P[b])
+        except np.linalg.LinAlgError:
+            P[b] = _floor_repair(P[b][None])[0]
+            try:
+                L[b] = np.linalg.cholesky(P[b])
+            except np.linalg.LinAlgError:  # a second, harder floor; counted the same
+                P[b] = P[b] + np.diag(np.diag(P[b]) * 1e-8)
+                L[b] = np.linalg.cholesky(P[b])
+            repaired[b] = True
+    return L, P, repaired
+
+
+def linear_predict(x, P, Phi, w, Qd):
+    """x <- Phi x + w, P <- Phi P Phi^T + Qd (KF and EKF time update)."""
+    x = np.einsum("bij,bj->bi", Phi, x) + w
+    P = symmetrise(Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd)
+    return x, P
+
+
+def ukf_predict(x, P, fx: Callable[[np.ndarray], np.ndarray], Qd, points: ScaledSigmaPoints):
+    """Unscented time update. fx maps sigma points (B, 2n+1, n) to (B, 2n+1, n).
+
+    Returns (x, P, repaired (B,)): ``repaired`` flags a P that had to be repaired before sampling.
+    """
+    n = x.shape[-1]
+    wm, wc, gamma = points.weights(n)
+    L, _, repaired = robust_cholesky(P)
+    Y = fx(points.points(x, L, gamma))
+    x_new = np.einsum("s,bsi->bi", wm, Y)
+    dY = Y - x_new[:, None, :]
+    P_new = symmetrise(np.einsum("s,bsi,bsj->bij", wc, dY, dY) + Qd)
+    return x_new, P_new, repaired
+
+
+def masked_update(x, P, y, Pxz, Szz, mask, *, H=None, R=None):
+    """Update with innovation y (B, m), cross covariance Pxz (B, n, m), innovation covariance Szz (B, m, m).
+
+    mask (B, m) True where the row is present. With H and R given the covariance update is Joseph's
+    form (KF/EKF); otherwise P - K S K^T (UKF). Returns (x, P, nis (B,), NaN where nothing present).
+    """
+    m = y.shape[-1]
+    d = mask.astype(float)
+    y = np.where(mask, y, 0.0)
+    eye = np.eye(m)
+    # D S D + (I - D): block-diagonal, exact for the present rows
+    S = Szz * (d[:, :, None] * d[:, None, :]) + eye * (1.0 - d)[:, None, :]
+    PxzD = Pxz * d[:, None, :]
+    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PxzD, -1, -2)), -1, -2)   # (B, n, m)
+    x = x + np.einsum("bim,bm->bi", K, y)
+    if H is not None:
+        n = x.shape[-1]
+        IKH = np.eye(n) - K @ H
+        P = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    else:
+        P = P - K @ S @ np.swapaxes(K, -1, -2)
+    present = d.sum(axis=1)
+    nis = np.einsum("bm,bm->b", y, np.linalg.solve(S, y[..., None])[..., 0])
+    nis = np.where(present > 0, nis, np.nan)
+    return x, symmetrise(P), nis
+
+
+def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints):
+    """Unscented measurement update; sigma points redrawn from the predicted (x, P).
+
+    z (B, m) with NaN where missing, mask (B, m), hx maps (B, 2n+1, n) -> (B, 2n+1, m), R (m, m) or
+    (B, m, m). Returns (x, P, nis, repaired).
+    """
+    n = x.shape[-1]
+    wm, wc, gamma = points.weights(n)
+    L, _, repaired = robust_cholesky(P)
+    X = points.points(x, L, gamma)
+    Zs = hx(X)
+    z_pred = np.einsum("s,bsm->bm", wm, Zs)
+    dZ = Zs - z_pred[:, None, :]
+    dX = X - x[:, None, :]
+    Szz = np.einsum("s,bsi,bsj->bij", wc, dZ, dZ) + R
+    Pxz = np.einsum("s,bsi,bsj->bij", wc, dX, dZ)
+    x, P, nis = masked_update(x, P, z - z_pred, Pxz, Szz, mask)
+    return x, P, nis, repaired
+
+
+def check_positive_definite(P):
+    """Cholesky check after a KF/EKF stage; returns (P, repaired (B,))."""
+    _, P, repaired = robust_cholesky(P)
+    return P, repaired

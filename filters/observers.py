@@ -1,0 +1,198 @@
+"""The five observers of the paper: model + tyre law + filter, bound to vehicles and a tuning.
+
+| name   | tyre law        | filter                        | extra states          | paper      |
+|--------|-----------------|-------------------------------|-----------------------|------------|
+| kf     | linear          | linear KF                     | -                     | Sec. 2     |
+| laekf  | linear adaptive | EKF, analytic Jacobians       | dC_1f, dC_1r, dC_2    | Sec. 3.1   |
+| laukf  | linear adaptive | UKF                           | dC_1f, dC_1r, dC_2    | Sec. 3.2   |
+| laukfe | linear adaptive | UKF + eigenvalue cap on P     | dC_1f, dC_1r, dC_2    | Sec. 4.3   |
+| fukf   | Fancher         | UKF + friction clamps         | mu0, mu_ratio, vf     | Sec. 3.3   |
+
+The KF is written on its own (state-space matrices A, B, C, D of App. 1, discretised by the
+4th-order Taylor polynomial of exp(A dt), which equals RK4 on a linear system) so that the tests can
+show the EKF and UKF machinery reduce to it on the linear model.
+
+Eigenvalue cap (LAUKFe): after each predict and update P = V diag(w) V^T is decomposed; an
+eigenvector "belongs" to the state of its largest |component|; eigenvalues of vectors belonging to
+dC states are capped at 5e8, 1e9, 1.5e9 N^2. P is recomposed as P - V diag(w - cap)+ V^T (a rank-<=3
+downdate), which keeps the small vehicle-state eigenvalues exactly as they were (recomposing all of
+V diag(w) V^T would lose them: |P| ~ 1e10 N^2 against ~1e-8 rad^2).
+
+Friction clamps (FUKF, Section 4.1): after each predict and update mu0 >= 0.01 and
+0.2 <= mu_f/mu0 <= 1 on the estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from filters.discrete import AugmentedModel
+from filters.errors import UsageError
+from filters.kalman import check_positive_definite, linear_predict, masked_update, ukf_predict, ukf_update
+from filters.layout import OBSERVERS, STATE_NAMES
+from filters.sigma_points import ScaledSigmaPoints
+from filters.tuning import Tuning
+from filters.tyres import ADAPTIVE_STATES, AdaptiveLinearTyres, FancherTyres, LinearTyres
+from filters.vehicle import Vehicle
+
+NV = len(STATE_NAMES)
+
+
+@dataclass(frozen=True)
+class Definition:
+    law: type
+    filter: str            # "kf" | "ekf" | "ukf"
+    eigen_cap: bool = False
+    friction_clamp: bool = False
+
+
+DEFINITIONS: dict[str, Definition] = {
+    "kf": Definition(LinearTyres, "kf"),
+    "laekf": Definition(AdaptiveLinearTyres, "ekf"),
+    "laukf": Definition(AdaptiveLinearTyres, "ukf"),
+    "laukfe": Definition(AdaptiveLinearTyres, "ukf", eigen_cap=True),
+    "fukf": Definition(FancherTyres, "ukf", friction_clamp=True),
+}
+
+
+def cap_eigenvalues(P: np.ndarray, states: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cap the eigenvalues of P (B,n,n) whose eigenvectors belong to ``states`` at ``caps``.
+
+    Returns (P, capped (B,) number of eigenvalues reduced).
+    """
+    w, V = np.linalg.eigh(P)
+    owner = np.argmax(np.abs(V), axis=-2)                      # (B, n): state owning eigenvector j
+    limit = np.full(w.shape, np.inf)
+    for s, c in zip(states, caps):
+        limit = np.where(owner == s, c, limit)
+    excess = np.maximum(w - limit, 0.0)
+    if not excess.any():
+        return P, np.zeros(P.shape[0], dtype=int)
+    P = P - (V * excess[..., None, :]) @ np.swapaxes(V, -1, -2)
+    return 0.5 * (P + np.swapaxes(P, -1, -2)), (excess > 0).sum(axis=-1)
+
+
+class Observer:
+    """One observer over B vehicle variants. The driver calls predict/update; this class computes."""
+
+    def __init__(self, name: str, vehicles: Sequence[Vehicle], tuning: Tuning, *, definition: Definition | None = None):
+        """``definition`` overrides the law/filter of ``name`` (tests build e.g. a UKF on the linear law
+        with the kf tuning); ``name`` still chooses the tuning table."""
+        if name not in DEFINITIONS:
+            raise UsageError(f"unknown observer {name!r}", hint=f"choose from {', '.join(OBSERVERS)}")
+        self.name = name
+        self.definition = d = definition if definition is not None else DEFINITIONS[name]
+        self.tuning = tuning
+        t = tuning.for_observer(name)
+        self.model = AugmentedModel.build(vehicles, d.law())
+        B, n = self.model.batch, self.model.n
+        self.state_names = STATE_NAMES + tuple(self.model.law.aug_names)
+        q = np.broadcast_to(np.asarray(t.q, float), (B, len(t.q))).copy()
+        p0 = np.broadcast_to(np.asarray(t.p0, float), (B, len(t.p0))).copy()
+        if t.q_dC:
+            c0sq = self.model.tyres.adaptive_group_stiffness() ** 2      # (B,3) N^2/rad^2 -> N^2 per unit dC
+            q = np.concatenate([q, np.asarray(t.q_dC) * c0sq], axis=1)
+            p0 = np.concatenate([p0, np.asarray(t.p0_dC) * c0sq], axis=1)
+        self.q = np.einsum("bi,ij->bij", q, np.eye(n))
+        self.P0 = np.einsum("bi,ij->bij", p0, np.eye(n))
+        self.x0 = np.zeros((B, n))
+        if t.x0_extra:
+            self.x0[:, NV:] = t.x0_extra
+        self.R = np.diag(np.asarray(tuning.r, float))
+        self.points = ScaledSigmaPoints(tuning.sigma_alpha, tuning.sigma_beta, tuning.sigma_kappa)
+        self.cap_states = np.arange(NV, NV + len(ADAPTIVE_STATES)) if d.eigen_cap else None
+        self.caps = np.asarray(t.eigenvalue_cap, float) if d.eigen_cap else None
+        self.clamp = dict(t.clamp) if d.friction_clamp else None
+        self.small_angle = False   # g phi instead of g sin(phi) in h (the linear Eq. 3); tests use it
+        # per-variant counters (B,), read by the driver's diagnostics
+        self.counts = {k: np.zeros(B, dtype=int) for k in ("covariance_repairs", "eigenvalue_caps", "friction_clamps")}
+
+    # ---- post-stage constraints ----------------------------------------------------------------
+    def _post(self, x, P, active):
+        if self.cap_states is not None:
+            P_c, capped = cap_eigenvalues(P, self.cap_states, self.caps)
+            self.counts["eigenvalue_caps"] += np.where(active, capped, 0)
+            P = P_c
+        if self.clamp is not None:
+            c = self.clamp
+            i0, ir = NV, NV + 1
+            new0 = np.maximum(x[:, i0], c["mu0_min"])
+            newr = np.clip(x[:, ir], c["mu_ratio_min"], c["mu_ratio_max"])
+            changed = (new0 != x[:, i0]) | (newr != x[:, ir])
+            self.counts["friction_clamps"] += changed & active
+            x = x.copy()
+            x[:, i0], x[:, ir] = new0, newr
+        return x, P
+
+    # ---- linear KF (paper Sec. 2) ---------------------------------------------------------------
+    def _linear_matrices(self, terms):
+        C0 = self.model.tyres.nominal_stiffness
+        # Eq. 1 in Eq. 2: A = M^-1 (S0 - G C L), B = M^-1 G C e
+        A = terms.A0 - (terms.BG * C0[:, None, :]) @ terms.L
+        b = terms.BG @ (C0 * terms.e)[..., None]
+        return A, b[..., 0]
+
+    def _kf_discrete(self, terms, dt, substeps):
+        A, b = self._linear_matrices(terms)
+        h = dt / substeps
+        Ah = A * h
+        Ah2 = Ah @ Ah
+        Ah3 = Ah2 @ Ah
+        eye = np.eye(NV)
+        # Phi = I + Ah + (Ah)^2/2 + (Ah)^3/6 + (Ah)^4/24 ;  Gamma = h (I + Ah/2 + (Ah)^2/6 + (Ah)^3/24) b
+        Phi_h = eye + Ah + Ah2 / 2 + Ah3 / 6 + Ah3 @ Ah / 24
+        Gam_h = h * np.einsum("bij,bj->bi", eye + Ah / 2 + Ah2 / 6 + Ah3 / 24, b)
+        Phi, Gam = Phi_h, Gam_h
+        for _ in range(substeps - 1):
+            Gam = np.einsum("bij,bj->bi", Phi_h, Gam) + Gam_h
+            Phi = Phi_h @ Phi
+        return Phi, Gam
+
+    # ---- stages ---------------------------------------------------------------------------------
+    def predict(self, x, P, terms, delta, slips, dt, substeps, active):
+        Qd = self.tuning.discrete_q(self.q, dt)
+        kind = self.definition.filter
+        repaired = np.zeros(x.shape[0], dtype=bool)
+        if kind == "kf":
+            Phi, Gam = self._kf_discrete(terms, dt, substeps)
+            x, P = linear_predict(x, P, Phi, Gam * delta[:, None], Qd)
+            P, repaired = check_positive_definite(P)
+        elif kind == "ekf":
+            fx, Phi = self.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
+            P = Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd
+            x, P = fx, 0.5 * (P + np.swapaxes(P, -1, -2))
+            P, repaired = check_positive_definite(P)
+        else:
+            def fx(X):
+                return self.model.f(terms, X, delta, slips, dt, substeps)
+            x, P, repaired = ukf_predict(x, P, fx, Qd, self.points)
+        self.counts["covariance_repairs"] += repaired & active
+        return self._post(x, P, active)
+
+    def update(self, x, P, terms, delta, slips, z, mask, active):
+        kind = self.definition.filter
+        repaired = np.zeros(x.shape[0], dtype=bool)
+        if kind == "kf":
+            A, b = self._linear_matrices(terms)
+            # App. 1: C = V A + W (W with +g), D = V B
+            C = terms.V @ A + terms.W + terms.gravity_rows
+            D = np.einsum("bij,bj->bi", terms.V, b)
+            y = z - np.einsum("bij,bj->bi", C, x) - D * delta[:, None]
+            Ct = np.swapaxes(C, -1, -2)
+            x, P, nis = masked_update(x, P, y, P @ Ct, C @ P @ Ct + self.R, mask, H=C, R=self.R)
+            P, repaired = check_positive_definite(P)
+        elif kind == "ekf":
+            zp, H = self.model.h_and_jacobian(terms, x, delta, slips, small_angle=self.small_angle)
+            Ht = np.swapaxes(H, -1, -2)
+            x, P, nis = masked_update(x, P, z - zp, P @ Ht, H @ P @ Ht + self.R, mask, H=H, R=self.R)
+            P, repaired = check_positive_definite(P)
+        else:
+            def hx(X):
+                return self.model.h(terms, X, delta, slips, small_angle=self.small_angle)
+            x, P, nis, repaired = ukf_update(x, P, z, mask, hx, self.R, self.points)
+        self.counts["covariance_repairs"] += repaired & active
+        x, P = self._post(x, P, active)
+        return x, P, nis

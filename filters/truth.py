@@ -1,0 +1,80 @@
+"""Truth data from the observer's own model, for tests, benchmarks and choosing Q's meaning.
+
+This is *not* the built-in plant (``plant/`` is the independent nonlinear simulator); it integrates
+the 5-DoF model of ``filters.model`` with a chosen tyre law (usually Fancher at a given friction) and
+open-loop steering, at a fine step, then samples it and adds white measurement noise of variance R.
+Because the observers share this model, agreement here shows the filters work, not that the model
+is right: the plant tests do that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from filters.discrete import AugmentedModel
+from filters.layout import MEASUREMENT_CHANNELS, N_VEHICLE_STATES
+from filters.tyres import FancherTyres
+from filters.vehicle import Vehicle
+
+NV = N_VEHICLE_STATES
+
+
+@dataclass(frozen=True)
+class TruthRun:
+    time_s: np.ndarray            # (N,) s
+    states: np.ndarray            # (N, 8) true vehicle states
+    channels: dict                # canonical channels: speed, steer, six noisy measurements, slips
+    clean: np.ndarray             # (N, 6) noise-free measurements
+
+
+def lane_change_steer(t, *, start_s=2.0, period_s=3.0, amplitude_rad=0.02):
+    """One full sine period of road-wheel angle (a single lane change), rad."""
+    phase = (t - start_s) / period_s
+    return np.where((phase >= 0) & (phase <= 1), amplitude_rad * np.sin(2 * np.pi * phase), 0.0)
+
+
+def j_turn_steer(t, *, start_s=2.0, ramp_s=1.5, amplitude_rad=0.02):
+    """Straight, then a ramp to a constant road-wheel angle (a J-turn), rad."""
+    return amplitude_rad * np.clip((t - start_s) / ramp_s, 0.0, 1.0)
+
+
+def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, *,
+                   law=None, extra_states=(0.8, 0.8, 5.0), slips: np.ndarray | None = None,
+                   r_variances=None, seed: int = 0, oversample: int = 4) -> TruthRun:
+    """Integrate the model (RK4 at dt/oversample, inputs linearly interpolated) and sample it.
+
+    law: a tyre law (default Fancher) with its fixed extra states (default mu0 = mu_f/mu0... as
+    ``extra_states``: Fancher (mu0, mu_f/mu0, V_f)). r_variances (6,) adds noise; None = clean.
+    """
+    law = law if law is not None else FancherTyres()
+    model = AugmentedModel.build([vehicle], law)
+    t = np.asarray(time_s, float)
+    N = t.size
+    slips = np.zeros((N, 5)) if slips is None else np.asarray(slips, float)
+    aug = np.asarray(extra_states, float)[: len(law.aug_names)]
+    x = np.concatenate([np.zeros(NV), aug])[None, None, :]
+    states = np.zeros((N, NV))
+    clean = np.zeros((N, len(MEASUREMENT_CHANNELS)))
+    for k in range(N):
+        terms = model.terms(np.array([speed_m_s[k]]))
+        states[k] = x[0, 0, :NV]
+        clean[k] = model.h(terms, x, np.array([steer_rad[k]]), slips[k][None])[0, 0]
+        if k + 1 < N:
+            h = (t[k + 1] - t[k]) / oversample
+            for j in range(oversample):
+                a = j / oversample
+                u = (1 - a) * speed_m_s[k] + a * speed_m_s[k + 1]
+                d = (1 - a) * steer_rad[k] + a * steer_rad[k + 1]
+                x = model.f(model.terms(np.array([u])), x, np.array([d]), slips[k][None], h, 1)
+    rng = np.random.default_rng(seed)
+    noisy = clean.copy()
+    if r_variances is not None:
+        noisy = clean + rng.standard_normal(clean.shape) * np.sqrt(np.asarray(r_variances, float))
+    channels = {"speed": np.asarray(speed_m_s, float), "steer": np.asarray(steer_rad, float)}
+    for j, name in enumerate(MEASUREMENT_CHANNELS):
+        channels[name] = noisy[:, j]
+    for j, tag in enumerate(("1f", "1r", "2f", "2m", "2r")):
+        channels[f"slip_{tag}"] = slips[:, j]
+    return TruthRun(t, states, channels, clean)

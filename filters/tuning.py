@@ -1,0 +1,200 @@
+"""Observer tuning (Q, R, initial state and covariance) from the shipped presets or a user TOML file.
+
+``load_tuning("experiment" | "simulation" | path)``. The presets live in ``filters/tuning.toml``
+(paper Appendix 2; the file's header says what Q means and where our own choices are). A user file
+has the layout of one preset at its top level. Errors are :class:`ConfigError` naming the file and
+the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from filters.errors import ConfigError
+from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, STATE_NAMES
+from filters.tyres import ADAPTIVE_STATES, FRICTION_STATES
+
+PRESETS = ("experiment", "simulation")
+Q_MEANINGS = ("spectral_density", "per_step")
+
+# extra states of each observer (after the 8 vehicle states)
+OBSERVER_EXTRA_STATES: dict[str, tuple[str, ...]] = {
+    "kf": (),
+    "laekf": ADAPTIVE_STATES,
+    "laukf": ADAPTIVE_STATES,
+    "laukfe": ADAPTIVE_STATES,
+    "fukf": FRICTION_STATES,
+}
+
+
+@dataclass(frozen=True)
+class ObserverTuning:
+    """One observer's noise and start. Vectors follow the observer's state order.
+
+    q, p0: vehicle-state entries in SI units squared; for dC states ``q_dC``/``p0_dC`` are multiples
+    of the nominal group stiffness squared (N^2 per (N/rad)^2); friction entries in q/p0 directly.
+    x0_extra: start of the extra states (dC: 0; friction: paper Section 4.1).
+    eigenvalue_cap: N^2 per dC state (laukfe), else empty. clamp: friction clamps (fukf).
+    """
+
+    q: tuple[float, ...]
+    p0: tuple[float, ...]
+    q_dC: tuple[float, ...] = ()
+    p0_dC: tuple[float, ...] = ()
+    x0_extra: tuple[float, ...] = ()
+    eigenvalue_cap: tuple[float, ...] = ()
+    clamp: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Tuning:
+    name: str
+    source: str
+    description: str
+    q_meaning: str                      # "spectral_density" (Q_d = Q dt) or "per_step"
+    r: tuple[float, ...]                # measurement variances in Measurement order
+    sigma_alpha: float
+    sigma_beta: float
+    sigma_kappa: float
+    observers: Mapping[str, ObserverTuning]
+
+    def for_observer(self, name: str) -> ObserverTuning:
+        if name not in self.observers:
+            raise ConfigError(f"tuning {self.name!r} has no [{name}] table", path=self.source if self.source != "<preset>" else None,
+                              hint=f"add [{name}] or use one of {', '.join(self.observers)}")
+        return self.observers[name]
+
+    def discrete_q(self, q: np.ndarray, dt: float | np.ndarray) -> np.ndarray:
+        """Q added per step: Q dt for a spectral density, Q itself per step."""
+        return q * dt if self.q_meaning == "spectral_density" else q
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["observers"] = {k: {kk: (dict(vv) if isinstance(vv, Mapping) else list(vv)) for kk, vv in asdict(v).items()}
+                          for k, v in self.observers.items()}
+        return d
+
+
+def _number(value: Any, key: str, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise ConfigError(f"{key} must be a finite number, found {value!r}", path=path)
+    return float(value)
+
+
+def _named_vector(table: Any, names: tuple[str, ...], key: str, path: str, *, positive: bool = True) -> tuple[float, ...]:
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{key} must be a table of {', '.join(names)}", path=path)
+    unknown = sorted(set(table) - set(names))
+    missing = [n for n in names if n not in table]
+    if unknown or missing:
+        raise ConfigError(
+            f"{key} must name exactly {', '.join(names)}; "
+            + (f"unknown {', '.join(unknown)}" if unknown else "") + ("; " if unknown and missing else "")
+            + (f"missing {', '.join(missing)}" if missing else ""), path=path)
+    out = []
+    for n in names:
+        v = _number(table[n], f"{key}.{n}", path)
+        if positive and v < 0:
+            raise ConfigError(f"{key}.{n} must be >= 0 (a variance), found {v}", path=path)
+        out.append(v)
+    return tuple(out)
+
+
+def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
+    key = f"{prefix}{name}"
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{key}] must be a table", path=path)
+    extra = OBSERVER_EXTRA_STATES[name]
+    adaptive = extra == ADAPTIVE_STATES
+    names = STATE_NAMES + (() if adaptive else extra)
+    allowed = {"q", "p0"} | ({"q_dC_per_nominal_squared", "p0_dC_per_nominal_squared"} if adaptive else set())
+    if name == "laukfe":
+        allowed |= {"eigenvalue_cap"}
+    if name == "fukf":
+        allowed |= {"x0", "clamp"}
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"[{key}] has unknown key(s) {', '.join(unknown)}", path=path, hint=f"known: {', '.join(sorted(allowed))}")
+    for req in sorted(allowed - {"clamp"}):
+        if req not in table:
+            raise ConfigError(f"[{key}] is missing {req}", path=path, hint="see filters/tuning.toml for the layout")
+    kw: dict[str, Any] = dict(q=_named_vector(table["q"], names, f"{key}.q", path),
+                              p0=_named_vector(table["p0"], names, f"{key}.p0", path))
+    if adaptive:
+        kw["q_dC"] = _named_vector(table["q_dC_per_nominal_squared"], extra, f"{key}.q_dC_per_nominal_squared", path)
+        kw["p0_dC"] = _named_vector(table["p0_dC_per_nominal_squared"], extra, f"{key}.p0_dC_per_nominal_squared", path)
+        kw["x0_extra"] = (0.0,) * len(extra)
+    if name == "laukfe":
+        cap = _named_vector(table["eigenvalue_cap"], extra, f"{key}.eigenvalue_cap", path)
+        if min(cap) <= 0:
+            raise ConfigError(f"{key}.eigenvalue_cap entries must be > 0 N^2", path=path)
+        kw["eigenvalue_cap"] = cap
+    if name == "fukf":
+        kw["x0_extra"] = _named_vector(table["x0"], extra, f"{key}.x0", path)
+        clamp = dict(mu0_min=0.01, mu_ratio_min=0.2, mu_ratio_max=1.0)
+        if "clamp" in table:
+            given = table["clamp"]
+            if not isinstance(given, Mapping) or set(given) - set(clamp):
+                raise ConfigError(f"{key}.clamp takes {', '.join(clamp)}", path=path)
+            clamp.update({k: _number(v, f"{key}.clamp.{k}", path) for k, v in given.items()})
+        kw["clamp"] = clamp
+    return ObserverTuning(**kw)
+
+
+def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
+    """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
+    allowed = {"name", "description", "q_meaning", "sigma_points", "R", *OBSERVERS}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
+                          hint="a tuning file has q_meaning, [R], [sigma_points] and one table per observer")
+    meaning = data.get("q_meaning")
+    if meaning not in Q_MEANINGS:
+        raise ConfigError(f"{prefix}q_meaning must be one of {', '.join(Q_MEANINGS)}, found {meaning!r}", path=source,
+                          hint="say whether Q is a spectral density (Q dt per step) or per step")
+    if "R" not in data:
+        raise ConfigError(f"[{prefix}R] is missing", path=source)
+    r = _named_vector(data["R"], MEASUREMENT_CHANNELS, f"{prefix}R", path=source)
+    if min(r) <= 0:
+        raise ConfigError(f"{prefix}R entries must be > 0 (measurement variances)", path=source)
+    sp = data.get("sigma_points", {})
+    if not isinstance(sp, Mapping) or set(sp) - {"alpha", "beta", "kappa"}:
+        raise ConfigError(f"[{prefix}sigma_points] takes alpha, beta, kappa", path=source)
+    observers = {name: _observer(name, data[name], prefix, source) for name in OBSERVERS if name in data}
+    return Tuning(
+        name=str(data.get("name", Path(source).stem)),
+        source=source,
+        description=str(data.get("description", "")),
+        q_meaning=meaning,
+        r=r,
+        sigma_alpha=_number(sp.get("alpha", 1.0), f"{prefix}sigma_points.alpha", source),
+        sigma_beta=_number(sp.get("beta", 0.0), f"{prefix}sigma_points.beta", source),
+        sigma_kappa=_number(sp.get("kappa", 0.0), f"{prefix}sigma_points.kappa", source),
+        observers=observers,
+    )
+
+
+def load_tuning(name_or_path: str | Path) -> Tuning:
+    """The preset "experiment" or "simulation", or a tuning TOML file (one preset's layout)."""
+    if isinstance(name_or_path, str) and name_or_path in PRESETS:
+        text = resources.files("filters").joinpath("tuning.toml").read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+        return tuning_from_mapping(data[name_or_path], "<preset>", prefix=f"{name_or_path}.")
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ConfigError(f"tuning {str(name_or_path)!r} is neither a preset nor a file", path=path,
+                          hint=f"use {' or '.join(PRESETS)} or the path of a tuning TOML file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML ({exc})", path=path) from None
+    except UnicodeDecodeError:
+        raise ConfigError("not a UTF-8 text file", path=path) from None
+    return tuning_from_mapping(data, str(path))

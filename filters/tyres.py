@@ -1,0 +1,188 @@
+"""Tyre laws that plug into the one yaw-roll model (``filters.model``): linear, linear adaptive, Fancher.
+
+A law maps axle slip angles alpha (B,S,5) rad and its extra ("augmented") states (B,S,na) to the
+five axle lateral forces F (B,S,5) N, ISO 8855 signs (a positive slip angle gives a negative force).
+B is the vehicle-variant axis, S the sigma-point (or any) axis. Laws with analytic partial
+derivatives (``jacobians``) serve the EKF.
+
+Linear (KF, paper Eq. 1): F_n = -C_alpha0,n alpha_n.
+
+Linear adaptive (LAEKF/LAUKF/LAUKFe, Eq. 4): F_n = -(C_alpha0,n + dC_n) alpha_n with three states
+dC_1f, dC_1r, dC_2. The paper defines C_alpha,2 = C_2f + C_2m + C_2r; we share the trailer's single
+dC_2 between its three axles *in proportion to their nominal stiffness* (w_k = C0_k / sum C0_2),
+so the trailer group's total stiffness is C0_2 + dC_2 as the paper's definition requires.
+
+Fancher (FUKF, Eq. 6): F_n = N_n g_F(alpha_n, lambda_n, F_zs,n / N_n, u) per tyre, friction states
+mu0, mu_f/mu0, V_f common to all axles. The reconstruction of ``../shared/design/fancher.md``, with
+its open points settled as follows (each checked in ``tests/filters/test_tyre_laws.py``):
+
+* friction law: mu = mu_f + (mu0 - mu_f) exp(-V_s / V_f). The exponential reproduces fancher.md's
+  sanity values (F_y/F_z = 0.12, 0.24, 0.47, 0.62, 0.65 at 1, 2, 4, 8, 15 deg) to +-0.01; the rational
+  alternative mu0 - (mu0 - mu_f) V_s/(V_s + V_f) gives 0.67 at 15 deg and misses them.
+* direction: the elastic (adhesion) part S x_n^2 acts along the stiffness-weighted slip (S_x, S_y)/S,
+  the sliding part mu F_z (1 - x_n) along the sliding velocity (lambda, tan alpha): Coulomb friction
+  opposes the sliding velocity. Both agree at lambda = 0 (pure lateral slip, the FUKF's constant-speed
+  case) and the split is exact in both limits (no sliding; fully sliding locked wheel, where the
+  stiffness-weighted direction would under-predict the lateral force of a locked wheel by C1/C2).
+* lambda -> 1: the 1/(1 - lambda) factor is never formed. With S' = S (1 - lambda):
+  x_n = mu F_z (1 - lambda) / (2 S'), F = S'/(1 - lambda) only where x_n >= 1 (then finite),
+  otherwise S x_n^2 = mu^2 F_z^2 (1 - lambda) / (4 S'). A locked wheel (lambda = 1) gives
+  F = mu F_z, sliding. lambda is clipped to [-10, 1] (beyond 1 the wheel would turn backwards).
+* guards for sigma points outside the physical range: mu0 >= 0.01, 0.2 <= mu_f/mu0 <= 1 (the
+  paper's clamps of the estimate, Section 4.1) and V_f >= 0.1 m/s are applied inside the law.
+* C1, C2 per tyre at static load and the static axle loads come from the vehicle file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from filters.layout import N_AXLES, Axle
+from filters.vehicle import Vehicle
+
+# Augmented-state names (ObserverRun.state_names after the vehicle states).
+ADAPTIVE_STATES: tuple[str, ...] = ("dC_1f", "dC_1r", "dC_2")
+FRICTION_STATES: tuple[str, ...] = ("mu0", "mu_ratio", "vf")
+
+# Which adaptive state each axle uses (Eq. 4): 1f -> dC_1f, 1r -> dC_1r, 2f/2m/2r -> dC_2.
+ADAPTIVE_GROUP: tuple[int, ...] = (0, 1, 2, 2, 2)
+
+MU0_MIN = 0.01          # paper Section 4.1 clamp
+MU_RATIO_MIN = 0.2      # paper Section 4.1 clamp
+MU_RATIO_MAX = 1.0
+VF_MIN_M_S = 0.1        # our guard: V_f appears as exp(-V_s / V_f)
+SLIP_MIN = -10.0
+SLIP_MAX = 1.0
+
+
+@dataclass(frozen=True)
+class TyreContext:
+    """Per-variant tyre data (B variants): nominal stiffness C0 (B,5) N/rad, tyres per axle (B,5),
+    static load per tyre (B,5) N, Fancher C1, C2 per tyre (B,) N/rad and N/unit slip."""
+
+    nominal_stiffness: np.ndarray
+    tyres: np.ndarray
+    load_per_tyre: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    share: np.ndarray = field(repr=False)  # (B,5) weight of an axle in its adaptive group
+
+    @classmethod
+    def from_vehicles(cls, vehicles: Sequence[Vehicle]) -> "TyreContext":
+        c0 = np.array([v.nominal_cornering_stiffness for v in vehicles], dtype=float)
+        tyres = np.array([v.tyres_per_axle for v in vehicles], dtype=float)
+        loads = np.array([v.static_loads.as_tuple() for v in vehicles], dtype=float)
+        group = np.asarray(ADAPTIVE_GROUP)
+        share = np.empty_like(c0)
+        for g in range(3):
+            cols = group == g
+            share[:, cols] = c0[:, cols] / c0[:, cols].sum(axis=1, keepdims=True)
+        return cls(
+            nominal_stiffness=c0,
+            tyres=tyres,
+            load_per_tyre=loads / tyres,
+            c1=np.array([v.tyre.lateral_stiffness for v in vehicles], dtype=float),
+            c2=np.array([v.tyre.longitudinal_stiffness for v in vehicles], dtype=float),
+            share=share,
+        )
+
+    def adaptive_group_stiffness(self) -> np.ndarray:
+        """C0 of the three adaptive groups (1f, 1r, trailer total), (B,3) N/rad."""
+        c0 = self.nominal_stiffness
+        return np.stack([c0[:, Axle.TRACTOR_FRONT], c0[:, Axle.TRACTOR_REAR], c0[:, Axle.TRAILER_FRONT:].sum(axis=1)], axis=1)
+
+
+class LinearTyres:
+    """F_n = -C_alpha0,n alpha_n (paper Eq. 1). No extra states."""
+
+    aug_names: tuple[str, ...] = ()
+
+    def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
+        return -ctx.nominal_stiffness[:, None, :] * alpha
+
+    def jacobians(self, alpha, aug, ctx: TyreContext, speed, slips):
+        dF_dalpha = np.broadcast_to(-ctx.nominal_stiffness[:, None, :], alpha.shape)
+        return dF_dalpha, np.zeros(alpha.shape + (0,))
+
+
+class AdaptiveLinearTyres:
+    """F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n (paper Eq. 4); states dC_1f, dC_1r, dC_2 in N/rad."""
+
+    aug_names: tuple[str, ...] = ADAPTIVE_STATES
+    _group = np.asarray(ADAPTIVE_GROUP)
+
+    def stiffness(self, aug, ctx: TyreContext):
+        # Eq. 4: C_alpha,n = C_alpha0,n + dC_alpha,n (trailer dC shared by nominal share)
+        return ctx.nominal_stiffness[:, None, :] + ctx.share[:, None, :] * aug[..., self._group]
+
+    def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
+        return -self.stiffness(aug, ctx) * alpha
+
+    def jacobians(self, alpha, aug, ctx: TyreContext, speed, slips):
+        """dF/dalpha (B,S,5) (diagonal) and dF/daug (B,S,5,3)."""
+        onehot = np.eye(3)[self._group]                       # (5,3)
+        dF_daug = -(ctx.share[:, None, :, None] * alpha[..., None]) * onehot
+        return -self.stiffness(aug, ctx), dF_daug
+
+
+def friction_coefficient(sliding_speed, mu0, muf, vf):
+    """mu = mu_f + (mu0 - mu_f) exp(-V_s / V_f) (see module docstring)."""
+    return muf + (mu0 - muf) * np.exp(-sliding_speed / vf)
+
+
+def fancher_tyre(alpha, slip, normal_load, c1, c2, mu0, muf, vf, speed):
+    """Fancher combined-slip forces of one tyre, vectorised (every argument broadcasts).
+
+    alpha rad, slip lambda = 1 - omega R / u (braking positive), normal_load F_z N, c1 N/rad,
+    c2 N/unit slip, mu0, muf, vf m/s, speed V m/s. Returns (F_x, F_y) in N, ISO 8855: forces oppose
+    the slip (braking slip gives F_x < 0, a positive slip angle F_y < 0).
+    """
+    lam = np.clip(slip, SLIP_MIN, SLIP_MAX)
+    one_m = 1.0 - lam
+    tan_a = np.tan(alpha)
+    # sliding speed V_s = V sqrt(lambda^2 + tan^2 alpha)
+    slide = np.sqrt(lam**2 + tan_a**2)
+    mu = friction_coefficient(speed * slide, mu0, muf, vf)
+    # elastic terms times (1 - lambda): S_x' = C2 lambda, S_y' = C1 tan alpha, S' = |S'|
+    sx, sy = c2 * lam, c1 * tan_a
+    s = np.sqrt(sx**2 + sy**2)
+    s_safe = np.where(s > 0.0, s, 1.0)
+    muf_z = mu * normal_load
+    # adhesion length x_n = mu F_z / (2 S) = mu F_z (1 - lambda) / (2 S')
+    xn = np.where(s > 0.0, muf_z * one_m / (2.0 * s_safe), np.inf)
+    adhesive = xn >= 1.0
+    xn_c = np.minimum(xn, 1.0)
+    # F = S (x_n >= 1); else S x_n^2 + mu F_z (1 - x_n), with S x_n^2 = mu^2 F_z^2 (1 - lambda) / (4 S')
+    elastic = np.where(adhesive, s / np.where(one_m > 0.0, one_m, 1.0), muf_z**2 * one_m / (4.0 * s_safe))
+    elastic = np.where(s > 0.0, elastic, 0.0)
+    sliding = np.where(adhesive, 0.0, muf_z * (1.0 - xn_c))
+    slide_safe = np.where(slide > 0.0, slide, 1.0)
+    fx = -(elastic * sx / s_safe + sliding * lam / slide_safe)
+    fy = -(elastic * sy / s_safe + sliding * tan_a / slide_safe)
+    return fx, fy
+
+
+def clamp_friction(mu0, ratio, vf):
+    """Apply the paper's friction clamps (Section 4.1) and our V_f guard."""
+    return np.maximum(mu0, MU0_MIN), np.clip(ratio, MU_RATIO_MIN, MU_RATIO_MAX), np.maximum(vf, VF_MIN_M_S)
+
+
+class FancherTyres:
+    """F_n = N_n g_F(alpha_n, lambda_n, F_zs,n / N_n, u) (paper Eq. 6); states mu0, mu_f/mu0, V_f."""
+
+    aug_names: tuple[str, ...] = FRICTION_STATES
+
+    def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
+        """alpha (B,S,5), aug (B,S,3), speed (B,), slips (B,5) -> axle F_y (B,S,5) N."""
+        mu0, ratio, vf = clamp_friction(aug[..., 0:1], aug[..., 1:2], aug[..., 2:3])
+        _, fy = fancher_tyre(
+            alpha, slips[:, None, :], ctx.load_per_tyre[:, None, :], ctx.c1[:, None, None], ctx.c2[:, None, None],
+            mu0, mu0 * ratio, vf, speed[:, None, None],
+        )
+        return ctx.tyres[:, None, :] * fy
+
+
+LAWS = {"linear": LinearTyres, "adaptive": AdaptiveLinearTyres, "fancher": FancherTyres}
