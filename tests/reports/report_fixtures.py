@@ -123,7 +123,8 @@ _LIGATURES = ("ffi", "ffl", "ff", "fi", "fl")
 
 
 def _text_pattern(text: str) -> re.Pattern:
-    """``text`` as a regex in which a ligature (drawn as one glyph with a control code) also matches."""
+    """``text`` as a regex; ligatures and non-ASCII characters (matplotlib draws them as extra
+    glyphs under a control code in its Type 3 fonts) match that code."""
     parts = []
     i = 0
     while i < len(text):
@@ -133,7 +134,10 @@ def _text_pattern(text: str) -> re.Pattern:
                 i += len(lig)
                 break
         else:
-            parts.append(re.escape(text[i]))
+            if ord(text[i]) < 128:
+                parts.append(re.escape(text[i]))
+            else:  # drawn from an extra glyph table under a low code
+                parts.append("[\\x00-\\x1f]")
             i += 1
     return re.compile("".join(parts))
 

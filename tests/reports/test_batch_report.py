@@ -1,0 +1,174 @@
+"""Top-level batch outputs and rebuilding them from the per-log folders alone."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from filters.errors import SideslipError, UsageError
+from report_fixtures import make_rms, make_timeseries, pdf_has_text, pdf_page_count, pdf_text_runs
+from reports.batch_report import rebuild_report, write_batch_outputs
+from reports.log_results import RMS_COLUMNS, write_log_results
+from test_tables import PAPER_TABLE_1
+
+TOP_FILES = ["failures.csv", "report.pdf", "summary.csv", "table.csv", "table.md"]
+
+
+def _summary_json(i: int, observers) -> dict:
+    return {"sideslip_cli_version": "0.1.0", "created_utc": f"2026-12-12T09:0{i}:00+00:00",
+            "log": f"/data/tests/run{i}.blf", "config": {"path": "/data/tests/sideslip.toml", "rate_hz": 100.0},
+            "tuning": {"name": "experiment"}, "observers": list(observers),
+            "versions": {"python": "3.11.7", "numpy": "2.4.6"}}
+
+
+def _write_results(out: Path) -> pd.DataFrame:
+    """Seven finished per-log folders (the paper's manoeuvres); run2 has no FUKF."""
+    frames = []
+    for i, (group, manoeuvre, *_values) in enumerate(PAPER_TABLE_1):
+        observers = ("kf", "laukf") if i == 2 else ("kf", "laukf", "fukf")
+        ts = make_timeseries(observers, n=120, seed=i, with_states=False, with_slips=False)
+        rms = make_rms(ts, observers, log=f"run{i}.blf", manoeuvre=manoeuvre, group=group)
+        write_log_results(out / f"run{i}", ts, rms, _summary_json(i, observers), plots=False,
+                          observers=observers, title=manoeuvre, nominal_stiffness_N_per_rad={})
+        frames.append(rms)
+    return pd.concat(frames, ignore_index=True)
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory) -> tuple[Path, pd.DataFrame, list[str]]:
+    out = tmp_path_factory.mktemp("batch")
+    summary = _write_results(out)
+    failures = pd.DataFrame([{"log": "sub/broken.blf", "stage": "import", "reason": "truncated at byte 4096"}])
+    titles = write_batch_outputs(out, summary, failures)
+    return out, summary, titles
+
+
+def test_top_files_written(batch) -> None:
+    out, summary, _titles = batch
+    assert sorted(p.name for p in out.iterdir() if p.is_file()) == TOP_FILES
+    back = pd.read_csv(out / "summary.csv", keep_default_na=False, na_values={"rms_deg": [""]})
+    assert tuple(back.columns) == RMS_COLUMNS and len(back) == len(summary) == 20
+    np.testing.assert_allclose(back["rms_deg"], summary["rms_deg"], rtol=1e-8)
+    failures = pd.read_csv(out / "failures.csv")
+    assert failures.to_dict("records") == [{"log": "sub/broken.blf", "stage": "import",
+                                            "reason": "truncated at byte 4096"}]
+    table = pd.read_csv(out / "table.csv")
+    assert list(table.columns) == ["group", "manoeuvre", "kf", "laukf", "fukf"]
+    assert len(table) == 7 and table["fukf"].isna().sum() == 1  # run2 had no FUKF: blank, not 0
+    assert "| Lane change (high μ) |" in (out / "table.md").read_text()
+
+
+def test_report_pages(batch) -> None:
+    out, _summary, titles = batch
+    data = (out / "report.pdf").read_bytes()
+    # table + chart + failures + one page per log
+    assert pdf_page_count(data) == len(titles) == 3 + 7
+    assert titles[0] == "RMS sideslip estimation error by manoeuvre and observer"
+    assert titles[2] == "Failed logs (1)"
+    assert titles[3:] == [f"{g}: {m}" for g, m, *_ in PAPER_TABLE_1]
+    for title in titles:
+        assert pdf_has_text(data, title), title
+    # provenance, read from the per-log summary.json files
+    for line in ("Logs: 7 with results, 1 failed (see failures.csv)", "Software: sideslip-cli 0.1.0",
+                 "Tuning: experiment", "Config: /data/tests/sideslip.toml", "Rate: 100 Hz",
+                 "Results created: 2026-12-12T09:00:00+00:00 to 2026-12-12T09:06:00+00:00"):
+        assert pdf_has_text(data, line), line
+    assert pdf_has_text(data, "Observers: kf, laukf, fukf (6); kf, laukf (1)")
+    # run2's missing FUKF: exactly one "–" cell in the PDF table (drawn as one extra glyph)
+    assert sum(len(run) == 1 and ord(run) < 32 for run in pdf_text_runs(data)) == 1
+
+
+def test_no_failures_gives_header_only(tmp_path: Path, batch) -> None:
+    out, summary, _titles = batch
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    titles = write_batch_outputs(work, summary, pd.DataFrame(columns=["log", "stage", "reason"]))
+    assert (work / "failures.csv").read_text() == "log,stage,reason\n"
+    assert not any(t.startswith("Failed logs") for t in titles)
+    assert pdf_page_count((work / "report.pdf").read_bytes()) == 2 + 7
+
+
+def test_rebuild_reproduces_the_batch_outputs(tmp_path: Path, batch) -> None:
+    out, _summary, titles = batch
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    # an unfinished folder (no summary.json) and an atomic write in progress must be ignored
+    (work / "run9").mkdir()
+    (work / "run9" / "rms.csv").write_text((out / "run0" / "rms.csv").read_text().replace("run0", "run9"))
+    (work / ".run3.tmp-host-1-x").mkdir()
+    (work / ".run3.tmp-host-1-x" / "summary.json").write_text("{}")
+    for name in ("summary.csv", "table.csv", "table.md", "report.pdf"):
+        (work / name).unlink()
+    rebuilt = rebuild_report(work)
+    assert rebuilt == titles
+    for name in ("summary.csv", "table.csv", "table.md", "failures.csv"):
+        assert (work / name).read_bytes() == (out / name).read_bytes(), name
+    assert pdf_page_count((work / "report.pdf").read_bytes()) == 10
+
+
+def test_rebuild_without_failures_csv(tmp_path: Path, batch) -> None:
+    out, _summary, _titles = batch
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    (work / "failures.csv").unlink()
+    rebuild_report(work)
+    assert (work / "failures.csv").read_text() == "log,stage,reason\n"
+
+
+def test_rebuild_with_nothing_finished(tmp_path: Path) -> None:
+    (tmp_path / "half").mkdir()
+    (tmp_path / "half" / "timeseries.csv").write_text("time\n0\n")
+    with pytest.raises(SideslipError, match="no finished results") as info:
+        rebuild_report(tmp_path)
+    assert info.value.exit_status == 1 and info.value.path == tmp_path
+    assert "1 folder(s) without summary.json" in str(info.value)
+    with pytest.raises(UsageError):
+        rebuild_report(tmp_path / "missing")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["half"]  # nothing written
+
+
+def test_same_log_name_in_two_folders(tmp_path: Path) -> None:
+    frames = []
+    for k, folder in enumerate(("a__lc", "b__lc")):
+        ts = make_timeseries(("kf",), n=150, seed=k, with_states=False)
+        ts["error_kf_deg"] *= (k + 1)
+        rms = make_rms(ts, ("kf",), log="lc.blf", manoeuvre="Lane change", group="Constant speed")
+        summary = _summary_json(k, ("kf",)) | {"log": f"/data/{folder[0]}/lc.blf"}
+        write_log_results(tmp_path / folder, ts, rms, summary, plots=False, observers=("kf",),
+                          title="LC", nominal_stiffness_N_per_rad={})
+        frames.append(rms)
+    summary = pd.concat(frames, ignore_index=True)
+    write_batch_outputs(tmp_path, summary, pd.DataFrame(columns=["log", "stage", "reason"]))
+    table = pd.read_csv(tmp_path / "table.csv")
+    assert list(table["manoeuvre"]) == ["Lane change [lc.blf]", "Lane change [lc.blf #2]"]
+    np.testing.assert_allclose(table["kf"], summary["rms_deg"], rtol=1e-8)
+    titles = rebuild_report(tmp_path)
+    assert titles[2:] == ["Constant speed: Lane change [lc.blf]", "Constant speed: Lane change [lc.blf #2]"]
+
+
+def test_a_failure_while_building_keeps_the_old_outputs(tmp_path: Path, batch, monkeypatch) -> None:
+    out, summary, _titles = batch
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    before = {p.name: p.read_bytes() for p in work.iterdir() if p.is_file()}
+    import reports.batch_report as batch_report
+
+    def crash(*_args, **_kwargs):
+        raise MemoryError("while drawing")
+
+    monkeypatch.setattr(batch_report, "_log_page", crash)
+    with pytest.raises(MemoryError):
+        write_batch_outputs(work, summary.assign(rms_deg=0.0), pd.DataFrame(columns=["log", "stage", "reason"]))
+    assert {p.name: p.read_bytes() for p in work.iterdir() if p.is_file()} == before
+
+
+def test_missing_summary_column_is_reported(tmp_path: Path) -> None:
+    with pytest.raises(SideslipError, match="lacks columns \\['samples'\\]"):
+        write_batch_outputs(tmp_path, pd.DataFrame(columns=[c for c in RMS_COLUMNS if c != "samples"]),
+                            pd.DataFrame(columns=["log", "stage", "reason"]))
