@@ -120,15 +120,19 @@ def _nominal_stiffness(vehicle: Any, given: Sequence[float] | None) -> tuple[flo
     return tuple(float(v) for v in nominal_cornering_stiffness(vehicle))
 
 
-def _ins_offset(run: Any, given: tuple[float, float, float] | None) -> tuple[float, float, float]:
+def _ins_offset(vehicle: Any, given: tuple[float, float, float] | None) -> tuple[float, float, float]:
+    """Where the plant's INS sits from the point its sideslip truth refers to (m, ISO 8855).
+
+    The plant measures lateral speed at the tractor's whole-mass CoG, ``sensor_height_1`` above
+    the roll-axis point whose velocity defines ``beta1`` (as in the 5-DoF model), so ``[ins] z``
+    is that height and the reference sideslip's roll-rate correction brings it back.
+    """
     if given is not None:
         return tuple(float(v) for v in given)  # type: ignore[return-value]
-    for owner in (run, getattr(run, "sensor_options", None), getattr(run, "sensors_options", None)):
-        offset = getattr(owner, "ins_offset_m", None) if owner is not None else None
-        if offset is not None:
-            values = np.atleast_1d(np.asarray(offset, dtype=float))
-            return tuple(float(v) for v in np.resize(values, 3)) if values.size >= 3 else (float(values[0]), 0.0, 0.0)
-    return (0.0, 0.0, 0.0)
+    from plant.dynamics import build_model
+    from plant.parameters import DEFAULT_PLANT
+
+    return (0.0, 0.0, float(build_model(vehicle, DEFAULT_PLANT).sensor_height_1))
 
 
 def write_suite(runs: Sequence[Any], out_dir: Path, fmt: str, *, stems: Sequence[str] | None = None,
@@ -190,7 +194,7 @@ def write_suite(runs: Sequence[Any], out_dir: Path, fmt: str, *, stems: Sequence
     stiffness = _nominal_stiffness(vehicle, nominal_stiffness_N_per_rad)
     result["vehicle"] = write_text_atomic(out_dir / "vehicle.toml", vehicle_toml_text(vehicle, stiffness))
     config = sideslip_toml_text(layout_for(fmt), channels, entries, databases=databases, rate_hz=rate,
-                                ins_offset_m=_ins_offset(runs[0], ins_offset_m),
+                                ins_offset_m=_ins_offset(vehicle, ins_offset_m),
                                 table_time_column=TIME_COLUMN if fmt == "csv" else None, notes=notes)
     result["config"] = write_text_atomic(out_dir / "sideslip.toml", config)
     return result

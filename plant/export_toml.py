@@ -101,9 +101,12 @@ def sideslip_toml_text(layout: LogLayout, channels: set[str], manoeuvres: Sequen
     ]
     if databases:
         lines.append(f"databases = [{', '.join(toml_string(d) for d in databases)}]")
-    lines.append(f"rate = {toml_float(rate_hz)}                                # Hz of the aligned channels")
-    lines.append(f"min_speed = {toml_float(min_speed_m_s)}                         # m/s")
-    lines += ["", "[ins]                                     # the INS, from the tractor CoG (m, ISO 8855)"]
+    rate = f"{rate_hz:.0f}" if float(rate_hz).is_integer() else toml_float(rate_hz)
+    lines.append(f"{'rate = ' + rate:<42}# Hz of the aligned channels (the sensor rate)")
+    lines.append(f"{'min_speed = ' + toml_float(min_speed_m_s):<42}# m/s; below it observers hold")
+    lines += ["", "[ins]                                     # the INS from the tractor CoG, m (ISO 8855):",
+              "                                          # the plant's sits at the whole-mass CoG, z above",
+              "                                          # the roll-axis point its sideslip refers to"]
     for axis, value in zip("xyz", ins_offset_m):
         lines.append(f"{axis} = {toml_float(value)}")
     if table_time_column is not None:
