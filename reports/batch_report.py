@@ -334,7 +334,7 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         if f"error_{name}_deg" in ts.columns:
             ax_err.plot(t, ts[f"error_{name}_deg"].to_numpy(float), color=colour, linewidth=1.2)
     ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
-    ax_beta.set_ylabel("tractor sideslip beta1 (deg)", fontsize=LABEL_PT)
+    ax_beta.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
     ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)
     ax_err.set_xlabel("time (s)", fontsize=LABEL_PT)
     handles, _labels = ax_beta.get_legend_handles_labels()

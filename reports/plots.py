@@ -4,8 +4,8 @@ Pages, each only when the timeseries holds what it shows:
 
 1. tractor sideslip of every observer against the reference (deg),
 2. sideslip error per observer (deg),
-3. adaptive cornering stiffness C0 + dC of laekf/laukf/laukfe against the nominal values (kN/rad),
-4. FUKF friction estimates mu0, muf = mu0 * ratio and Vf,
+3. adaptive cornering stiffness C0 + ΔC of laekf/laukf/laukfe against the nominal values (kN/rad),
+4. FUKF friction estimates μ0, μf = μ0 · ratio and Vf,
 5. the inputs: speed (km/h and m/s), steer (deg), mean longitudinal slip per axle (%).
 
 The samples that count for the RMS (``valid`` = 1) are shaded on every time axis. Figures
@@ -44,7 +44,9 @@ OBSERVER_COLOURS: dict[str, str] = {
 _SPARE_COLOURS = ("#0072B2", "#F0E442", "#999999", "#882255", "#44AA99")
 ADAPTIVE_OBSERVERS: tuple[str, ...] = ("laekf", "laukf", "laukfe")
 STIFFNESS_TAGS: tuple[str, ...] = ("1f", "1r", "2")
-STIFFNESS_LABELS = {"1f": "tractor front axle (1f)", "1r": "tractor rear axle (1r)", "2": "trailer axles (2)"}
+STIFFNESS_LABELS = {"1f": "tractor front axle 1f", "1r": "tractor rear axle 1r", "2": "trailer axles 2"}
+# mean longitudinal slip per axle, one colour each (not the observer colours)
+AXLE_COLOURS = {"1f": "#0072B2", "1r": "#56B4E9", "2f": "#D55E00", "2m": "#E69F00", "2r": "#882255"}
 DISPLAY_NAMES: dict[str, str] = {name: name.upper() for name in OBSERVERS}
 
 PAGE_SIDESLIP = "tractor sideslip"
@@ -119,7 +121,7 @@ def _sideslip_page(frame, time_s, valid, observers, page_title) -> Figure:
         if _has_data(frame, column):
             ax.plot(time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
-    ax.set_ylabel("tractor sideslip angle beta1 (deg)", fontsize=LABEL_PT)
+    ax.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig
 
@@ -146,10 +148,10 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title) -> Fig
         if c0 is not None and np.isfinite(c0):
             ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
                        label=f"nominal C0 = {c0 / 1e3:.0f} kN/rad")
-            ylabel = f"C0 + dC, {STIFFNESS_LABELS[tag]}\n(kN/rad)"
+            ylabel = f"C0 + ΔC (kN/rad)\n{STIFFNESS_LABELS[tag]}"
         else:
             c0 = 0.0
-            ylabel = f"dC, {STIFFNESS_LABELS[tag]}\n(kN/rad, no nominal given)"
+            ylabel = f"ΔC (kN/rad)\n{STIFFNESS_LABELS[tag]}, no nominal"
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
@@ -167,10 +169,10 @@ def _friction_page(frame, time_s, valid, observers, page_title) -> Figure:
     _shade_window(ax_vf, time_s, valid, label=False)
     if _has_data(frame, "mu0_fukf"):
         mu0 = _values(frame, "mu0_fukf")
-        ax_mu.plot(time_s, mu0, color=colour, linewidth=1.5, label="static friction mu0")
+        ax_mu.plot(time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
         if _has_data(frame, "mu_ratio_fukf"):
             ax_mu.plot(time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
-                       linewidth=1.5, label="sliding friction muf = mu0 * (muf/mu0)")
+                       linewidth=1.5, label="sliding friction μf = μ0 · (μf/μ0)")
     ax_mu.set_ylabel("friction coefficient (-)", fontsize=LABEL_PT)
     _legend(ax_mu)
     if _has_data(frame, "vf_fukf"):
@@ -203,9 +205,9 @@ def _input_page(frame, time_s, valid, page_title) -> Figure:
     _legend(ax_steer)
     if slip_columns:
         ax_slip = axes[2]
-        for index, column in enumerate(slip_columns):
-            ax_slip.plot(time_s, 100.0 * _values(frame, column), color=_SPARE_COLOURS[index % len(_SPARE_COLOURS)]
-                         if index else "#0072B2", linewidth=1.2, label=f"axle {column[5:]}")
+        for column in slip_columns:
+            ax_slip.plot(time_s, 100.0 * _values(frame, column), color=AXLE_COLOURS.get(column[5:], "0.4"),
+                         linewidth=1.2, label=f"axle {column[5:]}")
         ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
         _legend(ax_slip)
     return fig

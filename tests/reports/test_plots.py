@@ -55,11 +55,10 @@ def test_axes_carry_units(tmp_path: Path) -> None:
     data = path.read_bytes()
     runs = set(pdf_text_runs(data))
     for label in ("time (s)", "speed (km/h)", "speed (m/s)", "steer (deg)", "Vf (m/s)",
-                  "tractor sideslip angle beta1 (deg)", "sideslip error, estimate - reference (deg)",
+                  "tractor sideslip β1 (deg)", "sideslip error, estimate - reference (deg)",
                   "friction coefficient (-)"):
         assert pdf_has_text(data, label), label
-    assert any(r.startswith("C0 + dC, tractor front axle (1f)") for r in runs)
-    assert any("(kN/rad)" in r for r in runs)
+    assert pdf_has_text(data, "C0 + ΔC (kN/rad)") and pdf_has_text(data, "tractor front axle 1f")
 
 
 def test_nominal_stiffness_is_drawn(tmp_path: Path) -> None:
@@ -72,9 +71,10 @@ def test_without_nominal_dc_alone(tmp_path: Path) -> None:
     ts = make_timeseries(("laukf",), n=100)
     path = tmp_path / "p.pdf"
     write_log_plots(path, ts, ["laukf"], title="t", nominal_stiffness_N_per_rad={})
-    runs = pdf_text_runs(path.read_bytes())
-    assert any(r.startswith("dC, tractor front axle (1f)") for r in runs)
-    assert not any(r.startswith("nominal C0") for r in runs)
+    data = path.read_bytes()
+    assert pdf_has_text(data, "ΔC (kN/rad)") and pdf_has_text(data, "tractor front axle 1f, no nominal")
+    assert not pdf_has_text(data, "C0 + ΔC (kN/rad)")
+    assert not any(r.startswith("nominal C0") for r in pdf_text_runs(data))
 
 
 def test_nothing_to_plot_writes_nothing(tmp_path: Path) -> None:
