@@ -141,6 +141,8 @@ def scenario_from_options(kind: str, **options: object) -> Scenario:
 
     for key in ("speed_kmh", "mu", "radius_m", "width_m", "length_m", "turn_in_s", "duration_s"):
         values[key] = _number(key, values[key])
+    if options.get("turn_in_s") is None and values["turn_in_s"] >= values["duration_s"] > 0:
+        values["turn_in_s"] = 0.25 * values["duration_s"]   # a short record keeps a straight lead-in
     values["braking"] = _choice("braking", values["braking"], BRAKING_MODES)
     values["direction"] = _choice("direction", values["direction"], DIRECTIONS)
     values["entry"] = _choice("entry", values["entry"], CORNER_ENTRIES)

@@ -16,6 +16,7 @@ measurements), constant offsets, a latency and dropped samples (NaN).
 
 from __future__ import annotations
 
+import math
 import types
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -36,6 +37,23 @@ OTHER_STD: dict[str, float] = {
     "steer": 3.0e-4,
     **{c: 0.05 for c in ALL_WHEEL_SPEED_CHANNELS},
 }
+
+
+def lateral_accelerometer(phi: float, phi_dot: float, phi_ddot: float, ay_roll_axis: float, height_m: float,
+                          gravity_y: float, gravity_z: float) -> float:
+    """Reading of a lateral accelerometer fixed to a rolling body, m/s^2.
+
+    The sensor sits ``height_m`` above the roll axis; the roll-axis point accelerates laterally
+    by ``ay_roll_axis`` (yaw frame, m/s^2); gravity has components (gravity_y, gravity_z) in the
+    yaw frame (flat road: (0, -g)). The sensor's acceleration in the yaw frame is
+    a_y = ay - h (phi'' cos phi - phi'^2 sin phi), a_z = -h (phi'' sin phi + phi'^2 cos phi); it
+    reads the specific force f = a - g along its rolled y axis (0, cos phi, sin phi). At rest on a
+    flat road this is g sin(phi): positive for phi positive right side down.
+    """
+    s, c = math.sin(phi), math.cos(phi)
+    a_y = ay_roll_axis - height_m * (phi_ddot * c - phi_dot * phi_dot * s)
+    a_z = -height_m * (phi_ddot * s + phi_dot * phi_dot * c)
+    return c * (a_y - gravity_y) + s * (a_z - gravity_z)
 
 
 def noise_std() -> dict[str, float]:

@@ -24,7 +24,7 @@ from plant import dynamics as dyn
 from plant.parameters import DEFAULT_PLANT, PlantParameters
 from plant.paths import path_for
 from plant.scenarios import Scenario
-from plant.sensors import SensorOptions, apply_sensor_options
+from plant.sensors import SensorOptions, apply_sensor_options, lateral_accelerometer
 from plant.tyre import load_factor, peak_slip
 
 
@@ -165,12 +165,10 @@ def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[s
     for unit, (phi, phid, ddphi, ay, r, gy, hs) in enumerate((
             (x[dyn.S_PHI1], x[dyn.S_PHID1], aux["ddphi1"], aux["ay1"], x[dyn.S_R1], gy1, m.sensor_height_1),
             (x[dyn.S_PHI2], x[dyn.S_PHID2], aux["ddphi2"], aux["ay2"], x[dyn.S_R2], gy2, m.sensor_height_2))):
-        s, c = math.sin(phi), math.cos(phi)
-        # acceleration of the body point h_s above the roll axis (yaw frame, y and z)
-        a_py = ay - hs * (ddphi * c - phid * phid * s)
-        a_pz = -hs * (ddphi * s + phid * phid * c)
-        # specific force f = a - g along the rolled body y axis (0, cos phi, sin phi)
-        reading = c * (a_py - gy) + s * (a_pz - gz)
+        c = math.cos(phi)
+        reading = lateral_accelerometer(phi, phid, ddphi, ay, hs, gy, gz)
+        # true lateral acceleration of the whole-mass CoG (sensor point) in the yaw frame, without gravity
+        a_py = ay - hs * (ddphi * c - phid * phid * math.sin(phi))
         prefix = "tractor" if unit == 0 else "trailer"
         out[f"{prefix}_lat_accel"] = reading
         out[f"{prefix}_yaw_rate"] = r * c
