@@ -1,0 +1,130 @@
+"""Alignment of irregular samples onto one uniform time grid.
+
+Time base (see ``docs/formats.md``): ``t = 0`` is the first timestamp anywhere in the log (the
+earliest frame, message or row, whatever channel it belongs to); the grid is
+``time_s[k] = k / rate_hz`` for ``k = 0 .. floor((t_last - t_first) * rate_hz)``.
+
+Per channel (``align_series``):
+
+* samples with a NaN value or a non-finite time are dropped (a J1939 "not available" sample
+  is a missing sample, not a number);
+* timestamps are sorted (stable), and samples sharing one timestamp are averaged;
+* continuous signals: when the channel is sampled faster than twice the grid rate its samples
+  are averaged over each grid cell ``[t - dt/2, t + dt/2)`` (a boxcar anti-alias filter),
+  otherwise linearly interpolated; discrete signals (enumerations, multiplexers, flags) hold
+  the previous value;
+* no value is invented across a gap: where two consecutive samples are further apart than the
+  gap limit, the grid points between them are NaN (and a warning says where). The limit is
+  ``[align] max_gap`` when given, else ``max(3 x the channel's median sample period, 2 grid
+  periods)``. Before a channel's first and after its last sample the grid is NaN, except
+  within half a grid period (the nearest sample is held there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GAP_PERIODS = 3.0         # gap limit in median sample periods (default)
+GAP_MIN_GRID_PERIODS = 2  # and at least this many grid periods
+UNIX_MIN_S = 315_532_800.0    # 1980-01-01: later timestamps are taken as Unix time
+UNIX_MAX_S = 4_102_444_800.0  # 2100-01-01
+
+
+def looks_like_unix_time(t: float) -> bool:
+    return UNIX_MIN_S < t < UNIX_MAX_S
+
+
+def make_grid(t_first: float, t_last: float, rate_hz: float) -> np.ndarray:
+    """Uniform grid (s from ``t_first``) covering ``[t_first, t_last]`` at ``rate_hz`` -> (N,)."""
+    span = max(t_last - t_first, 0.0)
+    n = int(np.floor(span * rate_hz + 1e-9)) + 1
+    return np.arange(n, dtype=np.float64) / rate_hz
+
+
+@dataclass
+class AlignInfo:
+    """What happened to one channel: samples used, method, gaps (s from the log start)."""
+
+    samples: int = 0
+    median_period_s: float = float("nan")
+    method: str = ""
+    gap_limit_s: float = float("nan")
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    unsorted: int = 0
+    duplicates: int = 0
+    nan_dropped: int = 0
+
+
+def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.ndarray, np.ndarray]:
+    """Drop NaN/inf, sort by time (stable) and average samples sharing one timestamp."""
+    t = np.asarray(t, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    keep = np.isfinite(t) & np.isfinite(v)
+    info.nan_dropped = int(np.count_nonzero(~keep))
+    t, v = t[keep], v[keep]
+    if t.size > 1:
+        info.unsorted = int(np.count_nonzero(np.diff(t) < 0))
+        if info.unsorted:
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        same = np.diff(t) == 0
+        if same.any():
+            info.duplicates = int(np.count_nonzero(same))
+            uniq, inverse = np.unique(t, return_inverse=True)
+            v = np.bincount(inverse, weights=v) / np.bincount(inverse)
+            t = uniq
+    return t, v
+
+
+def align_series(t_rel: np.ndarray, values: np.ndarray, grid: np.ndarray, rate_hz: float, *,
+                 discrete: bool = False, max_gap_s: float | None = None) -> tuple[np.ndarray, AlignInfo]:
+    """Put samples (``t_rel`` s from the log start, ``values``) onto ``grid`` -> ((N,), info)."""
+    info = AlignInfo()
+    t, v = clean_samples(t_rel, values, info)
+    info.samples = int(t.size)
+    out = np.full(grid.shape, np.nan)
+    if t.size == 0:
+        info.method = "none (no samples)"
+        return out, info
+    dt_grid = 1.0 / rate_hz
+    if t.size == 1:
+        info.method = "single sample"
+        out[np.abs(grid - t[0]) <= dt_grid / 2] = v[0]
+        return out, info
+    periods = np.diff(t)
+    info.median_period_s = float(np.median(periods))
+    info.gap_limit_s = float(max_gap_s) if max_gap_s is not None else max(
+        GAP_PERIODS * info.median_period_s, GAP_MIN_GRID_PERIODS * dt_grid)
+
+    # left neighbour of each grid point (index into t); -1 before the first sample
+    left = np.searchsorted(t, grid, side="right") - 1
+    if discrete:
+        info.method = "previous value"
+        out = v[np.clip(left, 0, None)].astype(np.float64)
+    elif info.median_period_s < dt_grid / 2:
+        info.method = "cell mean"
+        # mean over [g - dt/2, g + dt/2) from cumulative sums; empty cells interpolate linearly
+        csum = np.concatenate(([0.0], np.cumsum(v)))
+        lo = np.searchsorted(t, grid - dt_grid / 2, side="left")
+        hi = np.searchsorted(t, grid + dt_grid / 2, side="left")
+        count = hi - lo
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(count > 0, (csum[hi] - csum[lo]) / np.maximum(count, 1), np.interp(grid, t, v))
+    else:
+        info.method = "linear"
+        out = np.interp(grid, t, v)
+
+    # outside the samples: NaN beyond half a grid period
+    out[(grid < t[0] - dt_grid / 2) | (grid > t[-1] + dt_grid / 2)] = np.nan
+    # inside a gap longer than the limit: NaN strictly between the two samples
+    gap_after = periods > info.gap_limit_s
+    if gap_after.any():
+        inside = (left >= 0) & (left < t.size - 1)
+        li = np.clip(left, 0, t.size - 2)
+        in_gap = inside & gap_after[li] & (grid > t[li]) & (grid < t[li + 1])
+        out[in_gap] = np.nan
+        starts = np.flatnonzero(gap_after)
+        info.gaps = [(float(t[i]), float(t[i + 1])) for i in starts]
+    return out, info

@@ -1,0 +1,194 @@
+"""CAN frames from any log python-can reads, as columnar chunks (numpy arrays, not objects).
+
+:func:`open_frames` picks the reader from the file name: BLF (plain or ``.blf.gz``) through the
+streaming parser of :mod:`formats.blf`, every other format (``.asc``, ``.log`` candump, ``.trc``,
+``.csv``, ``.mf4``, and their ``.gz`` variants where python-can supports them) through python-can's
+own reader, whose Message objects are packed into the same chunks. Memory stays bounded: a chunk
+holds at most ``chunk_frames`` frames.
+"""
+
+from __future__ import annotations
+
+import gzip
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from filters.errors import LogError
+
+CAN_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4")
+DEFAULT_CHUNK_FRAMES = 262_144
+
+
+@dataclass
+class FrameChunk:
+    """``n`` frames in file order. ``data`` (n, width) uint8 is zero-padded beyond ``length``."""
+
+    time_s: np.ndarray        # (n,) float64, the log's own timestamps (s)
+    can_id: np.ndarray        # (n,) uint32, 11- or 29-bit identifier
+    extended: np.ndarray      # (n,) bool
+    length: np.ndarray        # (n,) int16, payload bytes
+    data: np.ndarray          # (n, width) uint8
+    fd: np.ndarray            # (n,) bool
+    remote: np.ndarray        # (n,) bool
+    error: np.ndarray         # (n,) bool, error frames (no id/data to decode)
+    channel: np.ndarray       # (n,) int16, bus channel as the log states it (-1 unknown)
+
+    def __len__(self) -> int:
+        return int(self.time_s.shape[0])
+
+    def take(self, index) -> "FrameChunk":
+        return FrameChunk(*(getattr(self, f)[index] for f in (
+            "time_s", "can_id", "extended", "length", "data", "fd", "remote", "error", "channel")))
+
+
+@dataclass
+class FrameSource:
+    """An open CAN log: iterate :meth:`chunks`; ``warnings`` fills while reading."""
+
+    path: Path
+    format: str
+    reader: str
+    warnings: list[str] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    _chunks: Iterator[FrameChunk] | None = None
+
+    def chunks(self) -> Iterator[FrameChunk]:
+        if self._chunks is None:
+            return iter(())
+        return self._chunks
+
+
+def log_suffix(path: Path) -> str:
+    """The format suffix without compression: ``a.blf.gz`` -> ``.blf``."""
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    if suffixes and suffixes[-1] == ".gz":
+        return suffixes[-2] if len(suffixes) >= 2 else ""
+    return suffixes[-1] if suffixes else ""
+
+
+def is_compressed(path: Path) -> bool:
+    return Path(path).suffix.lower() == ".gz"
+
+
+def chunk_from_messages(messages: list, width: int | None = None) -> FrameChunk:
+    """Pack python-can Message objects into a :class:`FrameChunk`."""
+    n = len(messages)
+    lengths = np.fromiter((len(m.data) if m.data is not None else 0 for m in messages), np.int16, n)
+    if width is None:
+        width = 8 if n == 0 or int(lengths.max(initial=0)) <= 8 else 64
+    buf = b"".join(bytes(m.data or b"")[:width].ljust(width, b"\0") for m in messages)
+    data = np.frombuffer(buf, np.uint8).reshape(n, width) if n else np.zeros((0, width), np.uint8)
+    channel = np.fromiter((_channel_int(m.channel) for m in messages), np.int16, n)
+    return FrameChunk(
+        time_s=np.fromiter((m.timestamp for m in messages), np.float64, n),
+        can_id=np.fromiter((m.arbitration_id for m in messages), np.uint32, n),
+        extended=np.fromiter((m.is_extended_id for m in messages), bool, n),
+        length=np.minimum(lengths, width).astype(np.int16),
+        data=data,
+        fd=np.fromiter((m.is_fd for m in messages), bool, n),
+        remote=np.fromiter((m.is_remote_frame for m in messages), bool, n),
+        error=np.fromiter((m.is_error_frame for m in messages), bool, n),
+        channel=channel,
+    )
+
+
+def _channel_int(channel) -> int:
+    if isinstance(channel, int):
+        return channel
+    if isinstance(channel, str):
+        digits = "".join(ch for ch in channel if ch.isdigit())
+        return int(digits) if digits else -1
+    return -1
+
+
+def _python_can_reader(path: Path):
+    import can
+
+    suffix = log_suffix(path)
+    readers = {".asc": can.ASCReader, ".log": can.CanutilsLogReader, ".trc": can.TRCReader,
+               ".csv": can.CSVReader, ".blf": can.BLFReader}
+    if suffix == ".mf4":
+        try:
+            import asammdf  # noqa: F401  (MF4Reader needs it)
+        except ImportError:
+            raise LogError("MF4 logs need the optional asammdf package", path=path,
+                           hint="pip install 'sideslip-cli[mf4]'") from None
+        if is_compressed(path):
+            raise LogError("compressed MF4 (.mf4.gz) is not supported", path=path, hint="gunzip it first")
+        return can.MF4Reader(str(path))
+    cls = readers.get(suffix)
+    if cls is None:
+        raise LogError(f"not a CAN log format python-can reads (suffix {suffix or 'none'!r})", path=path,
+                       hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
+    if is_compressed(path):
+        binary = suffix == ".blf"
+        return cls(gzip.open(path, "rb" if binary else "rt"))
+    return cls(str(path))
+
+
+def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
+    try:
+        reader = _python_can_reader(path)
+    except LogError:
+        raise
+    except Exception as exc:  # python-can raises whatever its parser hits on a non-log
+        raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
+                       path=path, hint="check that the file is a complete log of that format") from None
+    count = 0
+    batch: list = []
+    try:
+        iterator = iter(reader)
+        while True:
+            try:
+                msg = next(iterator)
+            except StopIteration:
+                break
+            except Exception as exc:  # damage in the middle of the file: keep what was read
+                if count + len(batch) == 0:
+                    raise LogError(f"not a readable {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
+                                   path=path, hint="check the file format and that it is not truncated") from None
+                source.warnings.append(
+                    f"{path.name}: reading stopped after {count + len(batch)} frames "
+                    f"({type(exc).__name__}: {exc}); the rest of the file is ignored")
+                break
+            batch.append(msg)
+            if len(batch) >= chunk_frames:
+                count += len(batch)
+                yield chunk_from_messages(batch)
+                batch = []
+        if batch:
+            count += len(batch)
+            yield chunk_from_messages(batch)
+    finally:
+        stop = getattr(reader, "stop", None)
+        if stop is not None:
+            try:
+                stop()
+            except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
+                pass
+    source.stats["frames_read"] = count
+
+
+def open_frames(path: Path, *, chunk_frames: int = DEFAULT_CHUNK_FRAMES, fast_blf: bool = True) -> FrameSource:
+    """Open a CAN log for chunked reading (raises :class:`LogError` for a missing or unknown file)."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogError("log file not found", path=path)
+    suffix = log_suffix(path)
+    if suffix not in CAN_SUFFIXES:
+        raise LogError(f"not a CAN log (suffix {suffix or 'none'!r})", path=path,
+                       hint=f"expected one of {', '.join(CAN_SUFFIXES)}, optionally gzip-compressed (.gz)")
+    if suffix == ".blf" and fast_blf:
+        from formats.blf import BLFFrameReader
+
+        reader = BLFFrameReader(path, chunk_frames=chunk_frames)
+        source = FrameSource(path=path, format="blf", reader="sideslip BLF parser", warnings=reader.warnings,
+                             stats=reader.stats)
+        source._chunks = reader.chunks()
+        return source
+    source = FrameSource(path=path, format=suffix.lstrip("."), reader=f"python-can {suffix} reader")
+    source._chunks = _iter_python_can(path, source, chunk_frames)
+    return source

@@ -1,0 +1,321 @@
+"""``import_log``: any supported log + its sideslip.toml -> aligned SI / ISO 8855 channels.
+
+This is the one place where units, scale and sign are converted (``si = value * unit factor *
+scale``, negated when ``invert``; a linear wheel speed is then divided by the rolling radius).
+See ``formats.align`` for the time base and interpolation rules and ``docs/formats.md`` for
+what each format reads.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from filters.errors import ConfigError, LogError, MissingChannelError
+from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
+
+from formats.align import AlignInfo, align_series, looks_like_unix_time, make_grid
+from formats.can_frames import CAN_SUFFIXES, log_suffix
+from formats.config import ChannelSource, SideslipConfig
+from formats.units import SPEED, UNITS, is_wheel_speed
+
+MCAP_SUFFIXES = (".mcap",)
+TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+@dataclass
+class AlignedLog:
+    """Channels of one log on one uniform grid (SI units, ISO 8855 signs, NaN = no sample).
+
+    ``time_s`` (N,) s from the log's first timestamp; ``start_time_unix_s`` that first timestamp
+    as Unix time when the log's clock is absolute (else None). ``resolution``: canonical name ->
+    where it came from; ``missing``: canonical name -> why not, with the nearest names found.
+    """
+
+    path: Path
+    time_s: np.ndarray
+    start_time_unix_s: float | None
+    channels: dict[str, np.ndarray]
+    resolution: dict[str, str]
+    missing: dict[str, str]
+    warnings: list[str] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.stats.get("rate_hz", np.nan))
+
+
+@dataclass
+class RawChannel:
+    """One resolved canonical channel before alignment (log time, log units)."""
+
+    time_s: np.ndarray
+    values: np.ndarray
+    where: str
+    discrete: bool = False
+
+
+@dataclass
+class RawLog:
+    """What a reader found for the configured channels."""
+
+    kind: str
+    first_s: float
+    last_s: float
+    channels: dict[str, RawChannel] = field(default_factory=dict)
+    missing: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+
+def log_kind(path: Path) -> str:
+    """"can", "mcap" or "table" from the name (a .csv by its header); LogError if unknown."""
+    from formats.table_log import is_python_can_csv
+
+    path = Path(path)
+    suffix = log_suffix(path)
+    if suffix in MCAP_SUFFIXES:
+        return "mcap"
+    if suffix == ".csv":
+        return "can" if is_python_can_csv(path) else "table"
+    if suffix in TABLE_SUFFIXES:
+        return "table"
+    if suffix in CAN_SUFFIXES:
+        return "can"
+    raise LogError(f"unknown log format {suffix or '(no suffix)'!r}", path=path,
+                   hint="expected a CAN log (.blf .asc .log .trc .csv .mf4, optionally .gz), .mcap, or a .csv/.parquet table")
+
+
+def _nearest(name: str, pool, n: int = 3) -> str:
+    close = difflib.get_close_matches(name, list(pool), n=n, cutoff=0.4)
+    return ", ".join(close) if close else "none close"
+
+
+# -- CAN ---------------------------------------------------------------------------------------
+def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+    from formats.can_db import load_databases
+    from formats.can_log import scan_can_log
+
+    database = load_databases(config.databases)
+    missing: dict[str, str] = {}
+    candidates: dict[str, list] = {}
+    wanted: dict[str, set[str]] = {}
+    if sources and not database.messages:
+        raise ConfigError(f"{path.name} is a CAN log but no CAN database is given",
+                          path=config.path, hint='add databases = ["your.dbc"] to sideslip.toml')
+    for canonical, src in sources.items():
+        found = database.with_signal(src.signal, src.message)
+        if not found:
+            near = database.nearest(src.signal, src.message)
+            missing[canonical] = (f"signal {src.describe()} is in none of the databases "
+                                  f"({', '.join(p.name for p in database.paths)}); nearest: {', '.join(near) or 'none close'}")
+            continue
+        candidates[canonical] = found
+        for m in found:
+            wanted.setdefault(m.name, set()).add(src.signal)
+    scan = scan_can_log(path, database, wanted)
+    raw = RawLog(kind="can", first_s=scan.first_s, last_s=scan.last_s, missing=missing, warnings=list(scan.warnings))
+    raw.stats.update(format=scan.format, reader=scan.reader, frames=scan.frames, error_frames=scan.error_frames,
+                     remote_frames=scan.remote_frames, unknown_frames=scan.unknown_frames,
+                     short_frames=scan.short_frames, ids=len(scan.ids))
+    if scan.frames == 0:
+        raise LogError("the CAN log holds no frames", path=path)
+    matched = scan.frames - scan.error_frames - scan.remote_frames - scan.unknown_frames
+    if matched == 0 and sources:
+        ids = sorted(scan.ids.values(), key=lambda s: -s.count)[:6]
+        raise LogError(
+            f"no frame of the log matches the CAN databases ({', '.join(p.name for p in database.paths)}): "
+            f"the log's ids are {', '.join(s.label for s in ids)}{' ...' if len(scan.ids) > 6 else ''}",
+            path=path, hint="wrong DBC? check databases in sideslip.toml")
+    present_ids = {st.message for st in scan.ids.values() if st.message}
+    for canonical, found in candidates.items():
+        src = sources[canonical]
+        with_samples = []
+        for m in found:
+            t, v = scan.series(m.name, src.signal)
+            if t.size:
+                with_samples.append((m, t, v))
+        if not with_samples:
+            names = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in found)
+            log_msgs = sorted(present_ids)
+            missing[canonical] = (f"signal {src.describe()} is in message {names}, which the log does not contain; "
+                                  f"messages in the log: {', '.join(log_msgs[:8]) or 'none decodable'}")
+            continue
+        if len(with_samples) > 1:
+            raise ConfigError(f"[channels] {canonical}: signal {src.signal!r} is in several messages of the log "
+                              f"({', '.join(m.name for m, _, _ in with_samples)})", path=config.path,
+                              hint='add message = "..." to choose one')
+        m, t, v = with_samples[0]
+        if not np.isfinite(v).any():
+            missing[canonical] = (f"{m.name}.{src.signal}: every one of its {v.size} samples is 'not available' "
+                                  f"(J1939 N/A or error) or in another multiplexer branch")
+            continue
+        sig = m.signals[src.signal]
+        raw.channels[canonical] = RawChannel(
+            t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}; "
+                  f"{m.database_name})", discrete=sig.discrete)
+    return raw
+
+
+# -- MCAP --------------------------------------------------------------------------------------
+def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+    from formats.mcap_log import scan_mcap_log
+
+    wanted: dict[str, set[str]] = {}
+    for src in sources.values():
+        wanted.setdefault(src.topic, set()).add(src.field)
+    scan = scan_mcap_log(path, wanted, time_source=config.mcap_time)
+    if scan.messages == 0:
+        raise LogError("the MCAP file holds no messages", path=path)
+    raw = RawLog(kind="mcap", first_s=scan.first_s, last_s=scan.last_s, warnings=list(scan.warnings))
+    raw.stats.update(format="mcap", reader="mcap StreamReader", messages=scan.messages, topics=len(scan.topics),
+                     time_source=config.mcap_time)
+    for canonical, src in sources.items():
+        topic = scan.topics.get(src.topic)
+        if topic is None:
+            raw.missing[canonical] = f"topic {src.topic} is not in the log; nearest topics: {_nearest(src.topic, scan.topics)}"
+            continue
+        if topic.undecodable:
+            raw.missing[canonical] = f"topic {src.topic} ({topic.schema}) cannot be decoded: {topic.undecodable}"
+            continue
+        t, v = scan.series(src.topic, src.field)
+        err = scan.field_errors.get((src.topic, src.field))
+        if t.size == 0:
+            raw.missing[canonical] = f"topic {src.topic} has no messages"
+            continue
+        if not np.isfinite(v).any():
+            why = f"field {src.field!r} not found or not a number ({err})" if err else f"field {src.field!r} is never a number"
+            raw.missing[canonical] = f"{src.topic}: {why}; nearest fields: {_nearest(src.field, topic.fields)}"
+            continue
+        raw.channels[canonical] = RawChannel(t, v, f"MCAP {src.topic}:{src.field} ({topic.schema}, {topic.encoding})")
+    return raw
+
+
+# -- tables ------------------------------------------------------------------------------------
+def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+    from formats.table_log import read_table
+
+    table = read_table(path, time_column=config.table_time_column, time_unit=config.table_time_unit,
+                       config_path=config.path)
+    t = table.time_s
+    finite = t[np.isfinite(t)]
+    if finite.size == 0:
+        raise LogError(f"the table has no rows with a valid time (column {table.time_column!r})", path=path)
+    raw = RawLog(kind="table", first_s=float(finite.min()), last_s=float(finite.max()), warnings=list(table.warnings))
+    raw.stats.update(format=path.suffix.lstrip(".").lower(), reader="table", rows=table.rows,
+                     time_column=table.time_column, time_unit=table.time_unit, columns=len(table.columns))
+    for canonical, src in sources.items():
+        if src.column not in table.columns:
+            raw.missing[canonical] = f"column {src.column!r} is not in the table; nearest: {', '.join(table.nearest(src.column)) or 'none close'}"
+            continue
+        v = table.columns[src.column]
+        if not np.isfinite(v).any():
+            raw.missing[canonical] = f"column {src.column!r} holds no numbers"
+            continue
+        raw.channels[canonical] = RawChannel(t, v, f"column {src.column}")
+    return raw
+
+
+_READERS = {"can": (_read_can, "signal"), "mcap": (_read_mcap, "topic"), "table": (_read_table, "column")}
+
+
+def to_si(values: np.ndarray, source: ChannelSource, canonical: str, wheel_radius_m: float | None) -> np.ndarray:
+    """Log units -> SI / ISO 8855: ``value * unit factor * scale``, sign flipped when ``invert``."""
+    unit = UNITS[source.unit]
+    out = np.asarray(values, dtype=np.float64) * (unit.factor * source.scale)
+    if source.invert:
+        out = -out
+    if is_wheel_speed(canonical) and unit.dimension == SPEED:
+        out = out / wheel_radius_m  # omega = v / R (rolling radius), rad/s
+    return out
+
+
+def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = None,
+               wheel_radius_m: float | None = None) -> AlignedLog:
+    """Read, decode, convert and align the configured channels of one log."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogError("log file not found", path=path)
+    rate = float(rate_hz if rate_hz is not None else config.rate_hz)
+    if not rate > 0:
+        raise ConfigError(f"rate must be > 0 Hz, found {rate}", path=config.path)
+    kind = log_kind(path)
+    reader, source_kind = _READERS[kind]
+
+    sources: dict[str, ChannelSource] = {}
+    missing: dict[str, str] = {}
+    for canonical, src in config.channels.items():
+        if src.kind != kind:
+            missing[canonical] = (f"its source ({src.kind}: {src.describe()}) cannot come from a {kind} log; "
+                                  f"give a {source_kind} source for {path.name}")
+            continue
+        if is_wheel_speed(canonical) and UNITS[src.unit].dimension == SPEED:
+            if wheel_radius_m is None or not wheel_radius_m > 0:
+                raise ConfigError(f"[channels] {canonical} is in {src.unit} (a linear speed) but no rolling radius "
+                                  f"is known to turn it into rad/s", path=config.path,
+                                  hint="set [tyre] rolling_radius in vehicle.toml or give the wheel speed in rad/s")
+        sources[canonical] = src
+    raw = reader(path, config, sources)
+    missing.update(raw.missing)
+    for canonical in CANONICAL_CHANNELS:
+        if canonical not in config.channels and canonical not in missing:
+            missing[canonical] = "not mapped in [channels]"
+
+    grid = make_grid(raw.first_s, raw.last_s, rate)
+    channels: dict[str, np.ndarray] = {}
+    resolution: dict[str, str] = {}
+    infos: dict[str, AlignInfo] = {}
+    warnings = list(raw.warnings)
+    for canonical, rc in raw.channels.items():
+        src = sources[canonical]
+        values = to_si(rc.values, src, canonical, wheel_radius_m)
+        aligned, info = align_series(rc.time_s - raw.first_s, values, grid, rate, discrete=rc.discrete,
+                                     max_gap_s=config.max_gap_s)
+        channels[canonical] = aligned
+        infos[canonical] = info
+        conversion = f"{src.unit}" + (f" x {src.scale:g}" if src.scale != 1 else "") + (", inverted" if src.invert else "")
+        if is_wheel_speed(canonical) and UNITS[src.unit].dimension == SPEED:
+            conversion += f", / {wheel_radius_m:g} m rolling radius"
+        resolution[canonical] = f"{rc.where} [{conversion} -> {CANONICAL_CHANNELS[canonical]}; {info.method}]"
+        if info.gaps:
+            longest = max(info.gaps, key=lambda g: g[1] - g[0])
+            warnings.append(f"{canonical}: {len(info.gaps)} gap(s) longer than {info.gap_limit_s:.3g} s "
+                            f"(longest {longest[1] - longest[0]:.3g} s from t = {longest[0]:.3f} s); NaN there")
+        if info.unsorted:
+            warnings.append(f"{canonical}: {info.unsorted} timestamps out of order; samples were sorted by time")
+        if info.duplicates:
+            warnings.append(f"{canonical}: {info.duplicates} samples share a timestamp with another; averaged")
+        if info.samples and np.isnan(aligned).all():
+            warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
+
+    absent_required = [c for c in REQUIRED_CHANNELS if c not in channels]
+    if absent_required:
+        first = absent_required[0]
+        others = f" (also missing: {', '.join(absent_required[1:])})" if len(absent_required) > 1 else ""
+        cfg = config.path if config.path is not None else "no sideslip.toml"
+        raise MissingChannelError(
+            f"required channel {first!r} not found: {missing.get(first, 'not mapped')}{others}; config {cfg}",
+            path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
+    for canonical in channels:
+        missing.pop(canonical, None)
+
+    stats = dict(raw.stats)
+    stats.update(kind=kind, rate_hz=rate, samples=int(grid.size), duration_s=float(grid[-1]) if grid.size else 0.0,
+                 first_timestamp_s=raw.first_s, last_timestamp_s=raw.last_s,
+                 time_base="s from the first timestamp in the log",
+                 channels={c: {"samples": i.samples, "median_period_s": i.median_period_s, "method": i.method,
+                               "gap_limit_s": i.gap_limit_s, "gaps": len(i.gaps)} for c, i in infos.items()})
+    return AlignedLog(
+        path=path,
+        time_s=grid,
+        start_time_unix_s=raw.first_s if looks_like_unix_time(raw.first_s) else None,
+        channels=channels,
+        resolution=resolution,
+        missing={c: missing[c] for c in CANONICAL_CHANNELS if c in missing},
+        warnings=warnings,
+        stats=stats,
+    )

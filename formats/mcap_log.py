@@ -1,0 +1,245 @@
+"""MCAP logs: a channel is a topic plus a dotted field path into the decoded message.
+
+The file is always read linearly with the mcap ``StreamReader`` (so an unindexed file reads
+like any other, and a truncated or damaged one is read up to the damage, with a warning).
+Messages are decoded by message encoding: ``json`` with the standard library, ``cdr`` (ROS 2,
+via mcap-ros2-support) and ``protobuf`` (via mcap-protobuf-support). A topic whose schema
+cannot be decoded is reported for that topic (``undecodable``) and never stops the others.
+Times are the MCAP log time by default (``[mcap] time = "publish"`` for the publish time), s.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from filters.errors import LogError, TruncatedLogError
+
+
+@dataclass
+class TopicStats:
+    topic: str
+    schema: str | None
+    encoding: str
+    count: int = 0
+    first_s: float = float("inf")
+    last_s: float = float("-inf")
+    undecodable: str | None = None     # why this topic cannot be decoded
+    fields: list[str] = field(default_factory=list)  # numeric dotted paths of the first message
+
+    @property
+    def rate_hz(self) -> float:
+        span = self.last_s - self.first_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
+
+
+@dataclass
+class McapScan:
+    path: Path
+    messages: int = 0
+    first_s: float = float("inf")
+    last_s: float = float("-inf")
+    topics: dict[str, TopicStats] = field(default_factory=dict)
+    samples: dict[tuple[str, str], tuple[list, list]] = field(default_factory=dict)
+    field_errors: dict[tuple[str, str], str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    profile: str = ""
+    library: str = ""
+
+    def series(self, topic: str, path: str) -> tuple[np.ndarray, np.ndarray]:
+        times, values = self.samples.get((topic, path), ([], []))
+        return np.asarray(times, dtype=np.float64), np.asarray(values, dtype=np.float64)
+
+    def field_names(self) -> list[str]:
+        return [f"{t.topic}:{f}" for t in self.topics.values() for f in t.fields]
+
+
+def _decoder_factories() -> list:
+    factories = []
+    try:
+        from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+        factories.append(Ros2DecoderFactory())
+    except ImportError:  # optional at run time; then cdr topics are reported undecodable
+        pass
+    try:
+        from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+
+        factories.append(ProtobufDecoderFactory())
+    except ImportError:
+        pass
+    return factories
+
+
+def _json_decoder(data: bytes) -> Any:
+    return json.loads(data)
+
+
+def make_decoder(message_encoding: str, schema, factories) -> Callable[[bytes], Any]:
+    """A callable bytes -> decoded message; raises ``LookupError``/``ValueError`` with the reason."""
+    if message_encoding == "json":
+        return _json_decoder
+    errors = []
+    for factory in factories:
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # mcap-ros2 prints parser errors
+                decoder = factory.decoder_for(message_encoding, schema)
+        except Exception as exc:  # a broken schema text: the factory's parser raises its own errors
+            errors.append(f"{type(exc).__name__}: {str(exc).strip() or 'no detail'}")
+            continue
+        if decoder is not None:
+            return decoder
+    if errors:
+        raise ValueError(f"schema {getattr(schema, 'name', '?')!r} cannot be parsed ({'; '.join(errors)})")
+    raise LookupError(f"no decoder for message encoding {message_encoding!r}"
+                      f" (schema encoding {getattr(schema, 'encoding', None)!r})")
+
+
+def get_field(message: Any, dotted: str) -> Any:
+    """``message`` at a dotted path (``twist.twist.linear.x``, ``position[0]`` or ``covariance.0``)."""
+    value = message
+    for part in dotted.replace("[", ".").replace("]", "").split("."):
+        if part == "":
+            continue
+        if isinstance(value, dict):
+            value = value[part]
+        elif isinstance(value, (list, tuple)) or (hasattr(value, "__getitem__") and part.isdigit()
+                                                  and not hasattr(value, part)):
+            value = value[int(part)]
+        else:
+            value = getattr(value, part)
+    return value
+
+
+def numeric_fields(message: Any, prefix: str = "", depth: int = 0, limit: int = 200) -> list[str]:
+    """Dotted paths of the numeric leaves of a decoded message (for listings and suggestions)."""
+    out: list[str] = []
+    if depth > 8:
+        return out
+    if isinstance(message, bool):
+        return out
+    if isinstance(message, (int, float)):
+        return [prefix]
+    if isinstance(message, dict):
+        items = list(message.items())
+    elif isinstance(message, (list, tuple)):
+        items = [(str(i), v) for i, v in enumerate(message[:9])]
+    elif hasattr(message, "__slots__") or hasattr(message, "__dict__"):
+        names = list(getattr(message, "__slots__", ()) or ()) or [k for k in vars(message) if not k.startswith("_")]
+        if not names and hasattr(message, "DESCRIPTOR"):  # protobuf
+            names = [f.name for f in message.DESCRIPTOR.fields]
+        items = [(n, getattr(message, n, None)) for n in names if not n.startswith("_")]
+    elif hasattr(message, "DESCRIPTOR"):
+        items = [(f.name, getattr(message, f.name)) for f in message.DESCRIPTOR.fields]
+    else:
+        return out
+    for key, value in items:
+        path = f"{prefix}.{key}" if prefix else str(key)
+        out.extend(numeric_fields(value, path, depth + 1, limit))
+        if len(out) >= limit:
+            break
+    return out
+
+
+def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time_source: str = "log",
+                  list_fields: bool = True) -> McapScan:
+    """Read ``path`` linearly once; keep samples of ``wanted`` topic -> dotted fields."""
+    from mcap.records import Channel, Header, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    if not path.is_file():
+        raise LogError("log file not found", path=path)
+    with open(path, "rb") as fh:
+        magic = fh.read(8)
+    if magic[:5] != b"\x89MCAP":
+        raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {magic[:5]!r}",
+                       path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")
+    scan = McapScan(path=path)
+    wanted = wanted or {}
+    factories = _decoder_factories()
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    decoders: dict[int, Callable | None] = {}
+    use_publish = time_source == "publish"
+    with open(path, "rb") as fh:
+        reader = StreamReader(fh, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    schema = schemas.get(record.schema_id)
+                    if record.topic not in scan.topics:
+                        scan.topics[record.topic] = TopicStats(
+                            record.topic, schema.name if schema is not None else None, record.message_encoding)
+                elif isinstance(record, Header):
+                    scan.profile, scan.library = record.profile, record.library
+                elif isinstance(record, Message):
+                    _on_message(scan, record, channels, schemas, decoders, factories, wanted, use_publish,
+                                list_fields)
+        except Exception as exc:  # the stream reader raises its own errors at the damage
+            detail = f"{type(exc).__name__}: {exc}".strip()
+            if scan.messages == 0 and not scan.topics:
+                raise TruncatedLogError(f"MCAP file is damaged or truncated before any message ({detail})",
+                                        path=path, hint="copy the recording again") from None
+            scan.warnings.append(f"{path.name}: MCAP file is damaged or truncated after {scan.messages} messages "
+                                 f"({detail}); the messages before the damage were read")
+    for topic in scan.topics.values():
+        if topic.undecodable and (topic.topic in wanted):
+            scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
+                                 f"{topic.undecodable}")
+    return scan
+
+
+def _on_message(scan, record, channels, schemas, decoders, factories, wanted, use_publish, list_fields) -> None:
+    channel = channels.get(record.channel_id)
+    if channel is None:
+        return
+    t = (record.publish_time if use_publish else record.log_time) / 1e9
+    scan.messages += 1
+    scan.first_s = min(scan.first_s, t)
+    scan.last_s = max(scan.last_s, t)
+    stats = scan.topics[channel.topic]
+    stats.count += 1
+    stats.first_s = min(stats.first_s, t)
+    stats.last_s = max(stats.last_s, t)
+    fields = wanted.get(channel.topic)
+    need_fields_list = list_fields and not stats.fields and stats.undecodable is None
+    if not fields and not need_fields_list:
+        return
+    if record.channel_id not in decoders:
+        try:
+            decoders[record.channel_id] = make_decoder(channel.message_encoding, schemas.get(channel.schema_id),
+                                                       factories)
+        except (LookupError, ValueError) as exc:
+            decoders[record.channel_id] = None
+            stats.undecodable = str(exc)
+    decoder = decoders[record.channel_id]
+    if decoder is None:
+        return
+    try:
+        message = decoder(record.data)
+    except Exception as exc:  # a corrupt message body: counted, the topic carries on
+        if stats.undecodable is None and stats.count == 1:
+            stats.undecodable = f"first message does not decode ({type(exc).__name__}: {exc})"
+        return
+    if need_fields_list:
+        stats.fields = numeric_fields(message)
+    for dotted in fields or ():
+        try:
+            value = float(get_field(message, dotted))
+        except (AttributeError, KeyError, IndexError, TypeError, ValueError) as exc:
+            scan.field_errors.setdefault((channel.topic, dotted), f"{type(exc).__name__}: {exc}")
+            value = math.nan
+        times, values = scan.samples.setdefault((channel.topic, dotted), ([], []))
+        times.append(t)
+        values.append(value)

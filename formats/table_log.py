@@ -1,0 +1,263 @@
+"""Tables of already-decoded channels: CSV (one header row) and Parquet.
+
+Columns are addressed by name. A header with repeated names is made unique (``docs/formats.md``):
+a vector component ``x``/``y``/``z`` is named after the column before it (``acc_body_hr,x,y,z``
+-> ``acc_body_hr.x`` ...); a name that still repeats is prefixed, from its second occurrence
+on, by the nearest earlier column whose name is unique (``poi_1,acc_body,...`` ->
+``poi_1.acc_body``); anything left is suffixed ``#2``, ``#3``.
+
+Rows wrapped in one more layer of CSV quoting (a row that parses to a single field while the
+header has many) are unwrapped and parsed again; rows that still do not have the header's
+number of fields are skipped and counted in a warning.
+
+The time column is ``[table] time_column`` when given, else the first of ``time``, ``time_s``,
+``t``, ``timestamp``, ``seconds`` present, else the column whose name contains "time" or "stamp"
+whose values increase most consistently and most regularly (fraction of increasing steps
+minus half the relative median absolute deviation of the steps). Its unit is ``[table] time_unit``, else read from the
+name (``_ns``/``nsec``, ``_us``/``usec``, ``_ms``/``msec``, else s), else (no hint) from the
+median step: <= 2 -> s, <= 2e3 -> ms, <= 2e6 -> us, else ns. A text column of dates and times
+is parsed as UTC.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import io
+import re
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from filters.errors import ConfigError, LogError
+
+from formats.config import TIME_UNITS
+
+PYTHON_CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+TIME_NAMES = ("time", "time_s", "t", "timestamp", "seconds")
+COMPONENTS = ("x", "y", "z")
+
+
+@dataclass
+class TableLog:
+    path: Path
+    columns: dict[str, np.ndarray]       # unique name -> float64 values (NaN where not a number)
+    time_column: str
+    time_unit: str
+    time_s: np.ndarray                   # (rows,) s, as in the file (absolute if the file is)
+    rows: int
+    original_names: list[str] = field(default_factory=list)
+    renamed: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def nearest(self, name: str, n: int = 3) -> list[str]:
+        return difflib.get_close_matches(name, list(self.columns), n=n, cutoff=0.4)
+
+
+def is_python_can_csv(path: Path) -> bool:
+    """True if ``path`` is a python-can CSV CAN log (by its header), not a table."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace", newline="") as fh:
+            first = fh.readline().strip().lstrip("\ufeff")
+    except OSError:
+        return False
+    return first.replace(" ", "").lower().startswith(PYTHON_CAN_CSV_HEADER)
+
+
+def unique_names(names: list[str]) -> list[str]:
+    """Make repeated column names unique (see the module docstring)."""
+    names = [n.strip() for n in names]
+    out: list[str] = []
+    parent = ""
+    for name in names:
+        if name in COMPONENTS and parent:
+            out.append(f"{parent}.{name}")
+        else:
+            out.append(name)
+            parent = name
+    counts = Counter(out)
+    seen: Counter = Counter()
+    result: list[str] = []
+    for i, name in enumerate(out):
+        seen[name] += 1
+        if counts[name] > 1 and seen[name] > 1:
+            section = next((out[j] for j in range(i - 1, -1, -1) if counts[out[j]] == 1), "")
+            base = name
+            for comp in COMPONENTS:  # qualify the vector's parent the same way
+                if name.endswith(f".{comp}"):
+                    base = name
+            name = f"{section}.{base}" if section else name
+        result.append(name)
+    final_counts: Counter = Counter()
+    final: list[str] = []
+    for name in result:
+        final_counts[name] += 1
+        final.append(name if final_counts[name] == 1 else f"{name}#{final_counts[name]}")
+    return final
+
+
+def _read_csv_rows(path: Path) -> tuple[list[str], list[list[str]], int, int]:
+    """Header and rows with csv, unwrapping doubly quoted rows. Returns (header, rows, unwrapped, bad)."""
+    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise LogError("the CSV file is empty (no header row)", path=path) from None
+        except csv.Error as exc:
+            raise LogError(f"not a readable CSV table ({exc})", path=path) from None
+        rows: list[list[str]] = []
+        unwrapped = bad = 0
+        width = len(header)
+        try:
+            for row in reader:
+                if not row:
+                    continue
+                if len(row) == 1 and width > 1:
+                    row = next(csv.reader([row[0]]), [])
+                    unwrapped += 1
+                if len(row) != width:
+                    bad += 1
+                    continue
+                rows.append(row)
+        except csv.Error as exc:
+            raise LogError(f"CSV table is malformed after {len(rows)} rows ({exc})", path=path) from None
+    return header, rows, unwrapped, bad
+
+
+def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
+    warnings: list[str] = []
+    suffix = path.suffix.lower()
+    if suffix == ".parquet" or suffix == ".pq":
+        try:
+            frame = pd.read_parquet(path)
+        except ImportError:
+            raise LogError("Parquet tables need the optional pyarrow package", path=path,
+                           hint="pip install 'sideslip-cli[parquet]'") from None
+        except Exception as exc:  # pyarrow raises ArrowInvalid and friends
+            raise LogError(f"not a readable Parquet file ({type(exc).__name__}: {exc})", path=path) from None
+        header = [str(c) for c in frame.columns]
+        return header, frame, warnings
+    header, rows, unwrapped, bad = _read_csv_rows(path)
+    if unwrapped:
+        warnings.append(f"{path.name}: {unwrapped} rows were wrapped in an extra layer of quotes and were unwrapped")
+    if bad:
+        warnings.append(f"{path.name}: {bad} rows do not have the header's {len(header)} fields and were skipped")
+    if not rows:
+        raise LogError(f"CSV table has a header of {len(header)} columns but no row with that many fields",
+                       path=path, hint="check the delimiter (',' expected) and the quoting")
+    frame = pd.DataFrame(rows, columns=range(len(header)))
+    return header, frame, warnings
+
+
+def _numeric(series: pd.Series) -> np.ndarray:
+    return pd.to_numeric(series, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def _unit_from_name(name: str) -> str | None:
+    low = name.lower()
+    if re.search(r"(_ns|nsec|nanosec)$", low) or low.endswith("_nsec"):
+        return "ns"
+    if re.search(r"(_us|usec|microsec)$", low):
+        return "us"
+    if re.search(r"(_ms|msec|millisec)$", low):
+        return "ms"
+    if re.search(r"(_s|_sec|sec|seconds)$", low):
+        return "s"
+    return None
+
+
+def _unit_from_step(t: np.ndarray) -> str:
+    steps = np.diff(t[np.isfinite(t)])
+    steps = steps[steps > 0]
+    step = float(np.median(steps)) if steps.size else 1.0
+    if step <= 2:
+        return "s"
+    if step <= 2e3:
+        return "ms"
+    if step <= 2e6:
+        return "us"
+    return "ns"
+
+
+def read_table(path: Path, *, time_column: str | None = None, time_unit: str | None = None,
+               config_path: Path | None = None) -> TableLog:
+    """Read a CSV/Parquet table and its time column (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogError("log file not found", path=path)
+    header, frame, warnings = _load_frame(path)
+    names = unique_names(header)
+    renamed = {new: old for new, old in zip(names, header) if new != old.strip()}
+    columns_raw = {name: frame.iloc[:, i] for i, name in enumerate(names)}
+
+    if time_column is not None:
+        if time_column not in columns_raw:
+            close = difflib.get_close_matches(time_column, names, n=3, cutoff=0.4)
+            raise ConfigError(f"[table] time_column {time_column!r} is not a column of {path.name}; "
+                              f"nearest: {', '.join(close) or 'none'}", path=config_path or path)
+        chosen = time_column
+    else:
+        chosen = _detect_time_column(columns_raw)
+        if chosen is None:
+            raise LogError("no time column found in the table (looked for time, time_s, t, timestamp, seconds "
+                           "and columns named *time* or *stamp*)", path=path,
+                           hint="set [table] time_column = \"...\" in sideslip.toml")
+    raw_time = columns_raw[chosen]
+    t = _numeric(raw_time)
+    unit = time_unit
+    if np.isfinite(t).sum() < max(1, len(t) // 2):
+        parsed = pd.to_datetime(raw_time, errors="coerce", utc=True)
+        if parsed.notna().sum() >= max(1, len(t) // 2):
+            t = (parsed - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy(np.float64, na_value=np.nan)
+            unit = "s"
+        else:
+            raise LogError(f"time column {chosen!r} holds neither numbers nor dates", path=path,
+                           hint="choose another with [table] time_column")
+    if unit is None:
+        unit = _unit_from_name(chosen) or _unit_from_step(t)
+    if unit not in TIME_UNITS:
+        raise ConfigError(f"[table] time_unit {unit!r} unknown; expected one of {', '.join(TIME_UNITS)}",
+                          path=config_path or path)
+    time_s = t * TIME_UNITS[unit]
+    bad_time = int(np.count_nonzero(~np.isfinite(time_s)))
+    if bad_time:
+        warnings.append(f"{path.name}: {bad_time} rows have no valid time in column {chosen!r} and are ignored")
+    columns = {name: _numeric(col) for name, col in columns_raw.items()}
+    return TableLog(path=path, columns=columns, time_column=chosen, time_unit=unit, time_s=time_s,
+                    rows=len(time_s), original_names=header, renamed=renamed, warnings=warnings)
+
+
+def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:
+    lower = {name.lower(): name for name in columns}
+    for candidate in TIME_NAMES:
+        if candidate in lower:
+            return lower[candidate]
+    best, best_score = None, 0.0
+    for name, col in columns.items():
+        low = name.lower()
+        if "time" not in low and "stamp" not in low:
+            continue
+        values = _numeric(col)
+        finite = values[np.isfinite(values)]
+        if finite.size < 2:
+            continue
+        steps = np.diff(finite)
+        positive = steps[steps > 0]
+        if positive.size == 0:
+            continue
+        # increasing most consistently, then most regular (bursty receive stamps lose)
+        spread = float(np.median(np.abs(positive - np.median(positive))) / np.median(positive))
+        score = float(np.mean(steps > 0)) - min(spread, 1.0) * 0.5
+        if score > best_score + 1e-12:
+            best, best_score = name, score
+    return best if best_score >= 0.5 else None
+
+
+def table_columns_preview(path: Path) -> list[str]:
+    """Column names only (for inspect on unreadable tables)."""
+    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+        return next(csv.reader(io.StringIO(fh.readline())), [])
