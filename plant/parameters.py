@@ -63,10 +63,12 @@ class BrakeParameters:
     asd_slip_apply: float = 0.08
     asd_wheel_decel_dump_m_s2: float = 15.0
     # SC: target slip = slip of peak longitudinal force (searched in this range), P gain in
-    # N m per unit slip per (m/s) of speed (constant wheel-slip time constant ~0.1 s).
+    # N m per unit slip per (m/s) of speed (constant wheel-slip time constant ~0.1 s), and
+    # an integral action that removes the offset a decelerating wheel needs.
     sc_slip_min: float = 0.04
     sc_slip_max: float = 0.35
     sc_gain_N_m_s_per_m: float = 250.0
+    sc_integral_time_s: float = 0.3
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,7 @@ class _BrakeController:
         self.mu0, self.muf, self.vf = mu0, muf, vf
         self.state = np.zeros(dyn.N_WHEELS, dtype=int)   # ASD: 0 apply, 1 hold, 2 dump
         self.prev_omega: np.ndarray | None = None
+        self.sc_integral = np.zeros(dyn.N_WHEELS)
         self.dumps = 0
 
     def update(self, t: float, x: np.ndarray, inp: dyn.Inputs, fx_wheel: np.ndarray, fz: np.ndarray) -> None:
@@ -102,7 +103,11 @@ class _BrakeController:
             speed = np.maximum(vlx, m.params.integration.min_speed_m_s)
             target = peak_slip(fz / n_t, speed, c2, self.mu0, self.muf, self.vf, b.sc_slip_min, b.sc_slip_max)
             gain = b.sc_gain_N_m_s_per_m * speed * n_t
-            cmd = m.radius * np.maximum(-fx_wheel, 0.0) + gain * (target - lam)
+            # PI on the slip error with the wheel's own friction torque as feed-forward
+            err = target - lam
+            self.sc_integral = np.clip(self.sc_integral + gain * err * b.controller_period_s / b.sc_integral_time_s,
+                                       -m.max_brake, m.max_brake)
+            cmd = m.radius * np.maximum(-fx_wheel, 0.0) + gain * err + self.sc_integral
             inp.brake_target = np.clip(cmd, 0.0, m.max_brake)
             inp.brake_rate = np.full(n, 1.0 / b.sc_time_constant_s)
         self.prev_omega = omega.copy()
