@@ -30,6 +30,10 @@ class IdStats:
     message: str | None = None
     lengths: set = field(default_factory=set)
     fd: bool = False
+    max_gap_s: float = 0.0
+    max_gap_at_s: float = float("nan")
+    last_seen: float = float("nan")
+    channels: set = field(default_factory=set)
 
     @property
     def rate_hz(self) -> float:
@@ -127,9 +131,21 @@ def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] 
             st.first_s = min(st.first_s, float(tmin[i]))
             st.last_s = max(st.last_s, float(tmax[i]))
             rows = order[s:e]
+            if summarise_all:  # longest interval between frames of this id (file order)
+                times_id = t_sorted[s:e]
+                if np.isfinite(st.last_seen):
+                    times_id = np.concatenate(([st.last_seen], times_id))
+                if times_id.size > 1:
+                    steps = np.diff(times_id)
+                    j = int(np.argmax(steps))
+                    if steps[j] > st.max_gap_s:
+                        st.max_gap_s, st.max_gap_at_s = float(steps[j]), float(times_id[j])
+                st.last_seen = float(t_sorted[e - 1])
             if len(st.lengths) < 8:
                 st.lengths.update(np.unique(chunk.length[rows]).tolist())
             st.fd = st.fd or bool(chunk.fd[rows].any())
+            if len(st.channels) < 4:
+                st.channels.update(np.unique(chunk.channel[rows]).tolist())
             if st.message is None:
                 scan.unknown_frames += int(e - s)
                 continue

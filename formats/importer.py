@@ -235,8 +235,13 @@ def to_si(values: np.ndarray, source: ChannelSource, canonical: str, wheel_radiu
 
 
 def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = None,
-               wheel_radius_m: float | None = None) -> AlignedLog:
-    """Read, decode, convert and align the configured channels of one log."""
+               wheel_radius_m: float | None = None, require_channels: bool = True) -> AlignedLog:
+    """Read, decode, convert and align the configured channels of one log.
+
+    Raises :class:`MissingChannelError` when a required channel does not resolve (unless
+    ``require_channels`` is False, as for ``inspect``), :class:`ConfigError` for a linear
+    wheel-speed unit without ``wheel_radius_m`` (m), :class:`LogError` for unreadable logs.
+    """
     path = Path(path)
     if not path.is_file():
         raise LogError("log file not found", path=path)
@@ -254,6 +259,10 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                                   f"give a {source_kind} source for {path.name}")
             continue
         if is_wheel_speed(canonical) and UNITS[src.unit].dimension == SPEED:
+            if (wheel_radius_m is None or not wheel_radius_m > 0) and not require_channels:
+                missing[canonical] = (f"{src.describe()} is in {src.unit} (a linear speed): the rolling radius "
+                                      "of vehicle.toml is needed to convert it to rad/s")
+                continue
             if wheel_radius_m is None or not wheel_radius_m > 0:
                 raise ConfigError(f"[channels] {canonical} is in {src.unit} (a linear speed) but no rolling radius "
                                   f"is known to turn it into rad/s", path=config.path,
@@ -293,7 +302,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
             warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
 
     absent_required = [c for c in REQUIRED_CHANNELS if c not in channels]
-    if absent_required:
+    if absent_required and require_channels:
         first = absent_required[0]
         others = f" (also missing: {', '.join(absent_required[1:])})" if len(absent_required) > 1 else ""
         cfg = config.path if config.path is not None else "no sideslip.toml"

@@ -33,6 +33,9 @@ class TopicStats:
     last_s: float = float("-inf")
     undecodable: str | None = None     # why this topic cannot be decoded
     fields: list[str] = field(default_factory=list)  # numeric dotted paths of the first message
+    max_gap_s: float = 0.0
+    max_gap_at_s: float = float("nan")
+    last_seen: float = float("nan")
 
     @property
     def rate_hz(self) -> float:
@@ -89,7 +92,8 @@ def make_decoder(message_encoding: str, schema, factories) -> Callable[[bytes], 
     errors = []
     for factory in factories:
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # mcap-ros2 prints parser errors
+            sink = io.StringIO()  # mcap-ros2's schema parser prints its errors; they go into the reason
+            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
                 decoder = factory.decoder_for(message_encoding, schema)
         except Exception as exc:  # a broken schema text: the factory's parser raises its own errors
             errors.append(f"{type(exc).__name__}: {str(exc).strip() or 'no detail'}")
@@ -210,6 +214,9 @@ def _on_message(scan, record, channels, schemas, decoders, factories, wanted, us
     scan.last_s = max(scan.last_s, t)
     stats = scan.topics[channel.topic]
     stats.count += 1
+    if stats.last_seen == stats.last_seen and t - stats.last_seen > stats.max_gap_s:
+        stats.max_gap_s, stats.max_gap_at_s = t - stats.last_seen, stats.last_seen
+    stats.last_seen = t
     stats.first_s = min(stats.first_s, t)
     stats.last_s = max(stats.last_s, t)
     fields = wanted.get(channel.topic)
