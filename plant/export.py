@@ -80,7 +80,7 @@ def _window(run: Any) -> tuple[float, float] | None:
     if window is not None:
         return float(window[0]), float(window[1])
     t = np.asarray(run.time_s, dtype=float)
-    return 0.0, float(t[-1] - t[0])
+    return 0.0, round(float(t[-1] - t[0]), 6)
 
 
 def _write_log(run: Any, path: Path, fmt: str, start_unix_s: float) -> tuple[set[str], list[str]]:

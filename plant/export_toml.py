@@ -10,6 +10,7 @@ signs back to SI / ISO 8855 (``plant.export_layout``) and holds one ``[[manoeuvr
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Sequence
 
 from filters.errors import UsageError
@@ -17,14 +18,14 @@ from filters.vehicle import Vehicle
 
 from plant.export_layout import LogLayout, toml_float, toml_string
 
-# key -> (symbol, unit) for the comments, as in ../shared/spec/interfaces.md
+# key -> (symbol, unit) for the comments, as in ../shared/spec/interfaces.md; {i} is 1 or 2
 _KEY_NOTES = {
-    "mass": ("m", "kg, whole unit"), "sprung_mass": ("ms", "kg"), "yaw_inertia": ("Izz", "kg m^2, whole unit"),
-    "roll_inertia": ("Isxx", "kg m^2, sprung mass about its CoG"), "yaw_roll_product": ("Isxz", "kg m^2"),
-    "front_axle": ("l1f", "m, CoG to front axle"), "rear_axle": ("l1r", "m, CoG to rear axle"),
-    "hitch": ("lc", "m, CoG to hitch"), "middle_axle": ("l2r", "m, CoG to middle axle"),
-    "axle_spacing": ("l2aa", "m"), "roll_axis_to_cog": ("hsr", "m"), "roll_axis_to_hitch": ("hcr", "m"),
-    "roll_stiffness": ("K", "N m/rad"), "roll_damping": ("C", "N m s/rad"),
+    "mass": ("m{i}", "kg, whole unit"), "sprung_mass": ("m{i}s", "kg"),
+    "yaw_inertia": ("I{i}zz", "kg m^2, whole unit"), "roll_inertia": ("I{i}sxx", "kg m^2, sprung mass about its CoG"),
+    "yaw_roll_product": ("I{i}sxz", "kg m^2"), "front_axle": ("l1f", "m, CoG to front axle"),
+    "rear_axle": ("l1r", "m, CoG to rear axle"), "middle_axle": ("l2r", "m, CoG to middle axle"),
+    "axle_spacing": ("l2aa", "m"), "roll_axis_to_cog": ("h{i}sr", "m"), "roll_axis_to_hitch": ("h{i}cr", "m"),
+    "roll_stiffness": ("K{i}", "N m/rad"), "roll_damping": ("C{i}", "N m s/rad"),
     "front_cornering_stiffness": ("C_alpha(0),1f", "N/rad, whole axle"),
     "rear_cornering_stiffness": ("C_alpha(0),1r", "N/rad, whole axle"),
     "axle_cornering_stiffness": ("C_alpha(0),2", "N/rad, each trailer axle"),
@@ -34,6 +35,17 @@ _KEY_NOTES = {
     "tractor_front": ("Fzs,1f", "N"), "tractor_rear": ("Fzs,1r", "N"), "trailer_front": ("Fzs,2f", "N"),
     "trailer_middle": ("Fzs,2m", "N"), "trailer_rear": ("Fzs,2r", "N"),
 }
+_SECTION_NOTES = {
+    ("tractor", "hitch"): ("l1c", "m, CoG to hitch (behind)"),
+    ("trailer", "hitch"): ("l2c", "m, hitch to CoG (ahead)"),
+    ("hitch", "roll_stiffness"): ("K12", "N m/rad, fifth wheel"),
+}
+
+
+def _where(source: str) -> str:
+    """The vehicle's source without this machine's folders (an absolute path keeps its file name)."""
+    path = Path(source)
+    return path.name if path.is_absolute() else source
 
 
 def _value(value: float | int) -> str:
@@ -55,7 +67,7 @@ def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[fl
     trailer = replace(vehicle.trailer, axle_cornering_stiffness=trailer_c)
     lines = [
         "# The simulated vehicle, written by sideslip-cli simulate (plant.export).",
-        f"# Parameters from: {vehicle.source}",
+        f"# Parameters from: {_where(vehicle.source)}",
         "# Cornering stiffnesses: the plant's Fancher tyres linearised at static load (paper 4.1).",
         "# Static loads: the ones the plant used, written out. SI units.",
     ]
@@ -70,7 +82,8 @@ def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[fl
         lines.append(f"[{name}]")
         for f in fields(obj):
             value = getattr(obj, f.name)
-            symbol, unit = _KEY_NOTES.get(f.name, ("", ""))
+            symbol, unit = _SECTION_NOTES.get((name, f.name)) or _KEY_NOTES.get(f.name, ("", ""))
+            symbol = symbol.format(i=2 if name == "trailer" else 1)
             text = f"{f.name} = {_value(value)}"
             lines.append(f"{text:<44} # {symbol}, {unit}" if symbol else text)
     return "\n".join(lines) + "\n"

@@ -12,36 +12,7 @@ import pytest
 
 from plant.dbc import DATABASE_NAME, MESSAGES, build_database, database_text, load_database_text
 from plant.export import DEFAULT_START_UNIX_S, write_run
-from test_export_fixtures import FAKE_STIFFNESS, channel_map, fake_run, sample_index, to_si
-
-
-def _read_frames(path: Path) -> list[can.Message]:
-    if path.suffix == ".blf":
-        return list(can.BLFReader(str(path)))
-    return list(can.ASCReader(str(path), relative_timestamp=False))
-
-
-def _decode(log: Path, dbc: Path, config: Path) -> dict[str, tuple[np.ndarray, np.ndarray, float, str]]:
-    """canonical -> (timestamps, SI values, SI size of one LSB, message) from the log, DBC and channel map."""
-    db = cantools.database.load_file(str(dbc))
-    frames = _read_frames(log)
-    out = {}
-    for name, entry in channel_map(config).items():
-        if "message" in entry:
-            message = db.get_message_by_name(entry["message"])
-        else:
-            owners = [m for m in db.messages if entry["signal"] in m.signal_tree]
-            assert len(owners) == 1, f"{entry['signal']} is ambiguous but the map names no message"
-            message = owners[0]
-        signal = message.get_signal_by_name(entry["signal"])
-        stamps, values = [], []
-        for f in frames:
-            if f.arbitration_id == message.frame_id and f.is_extended_id == message.is_extended_frame:
-                stamps.append(f.timestamp)
-                values.append(message.decode(f.data)[entry["signal"]])
-        lsb = abs(to_si(entry, np.array([signal.scale]))[0])
-        out[name] = (np.array(stamps), to_si(entry, np.array(values)), lsb, message.name)
-    return out
+from test_export_fixtures import FAKE_STIFFNESS, decode_can, fake_run, read_can_frames, sample_index
 
 
 def test_database_has_both_byte_orders_signed_offset_and_29_bit_frames() -> None:
@@ -73,7 +44,7 @@ def test_can_log_decodes_to_the_plant_values(tmp_path: Path, example_vehicle, fm
     assert all(p.is_file() for p in paths.values())
     assert not list(tmp_path.glob(".*.tmp"))
 
-    decoded = _decode(paths["log"], paths["database"], paths["config"])
+    decoded = decode_can(paths["log"], paths["database"], paths["config"])
     assert set(decoded) == set(run.sensors)
     n = len(run.time_s)
     for name, (stamps, values, lsb, message) in decoded.items():
@@ -99,7 +70,7 @@ def test_can_log_decodes_to_the_plant_values(tmp_path: Path, example_vehicle, fm
 def test_timestamps_are_absolute_and_start_at_the_log_start(tmp_path: Path, example_vehicle, fmt: str) -> None:
     run = fake_run(example_vehicle, duration_s=1.0)
     paths = write_run(run, tmp_path, fmt, nominal_stiffness_N_per_rad=FAKE_STIFFNESS, start_unix_s=1781602200.0)
-    frames = _read_frames(paths["log"])
+    frames = read_can_frames(paths["log"])
     assert frames[0].timestamp == pytest.approx(1781602200.0, abs=1e-6)
     assert frames[-1].timestamp == pytest.approx(1781602200.0 + 0.99, abs=0.01)
 
@@ -129,6 +100,6 @@ def test_out_of_range_values_are_clipped_and_noted(tmp_path: Path, example_vehic
     run = fake_run(example_vehicle, duration_s=0.5, dropouts=False)
     run.sensors["wheel_speed_1fl"][:] = -1.0          # a wheel-speed sensor cannot read backwards
     paths = write_run(run, tmp_path, "blf", nominal_stiffness_N_per_rad=FAKE_STIFFNESS)
-    decoded = _decode(paths["log"], paths["database"], paths["config"])
+    decoded = decode_can(paths["log"], paths["database"], paths["config"])
     assert np.all(decoded["wheel_speed_1fl"][1] == 0.0)
     assert "clipped" in paths["config"].read_text() and "WheelSpeedsTractor 25" in paths["config"].read_text()

@@ -8,6 +8,7 @@ with ``tests/conftest.py`` under rootdir imports). The reader below deliberately
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -15,7 +16,10 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import can
+import cantools
 import numpy as np
+from mcap.reader import make_reader
 
 from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS
 
@@ -80,3 +84,66 @@ def to_si(entry: dict[str, Any], logged: np.ndarray) -> np.ndarray:
 def sample_index(stamps_s: np.ndarray, start_s: float, rate_hz: float) -> np.ndarray:
     """The plant sample each logged value was taken at: stamps carry a bus latency < 1/rate_hz."""
     return np.floor((np.asarray(stamps_s, dtype=float) - start_s) * rate_hz + 1e-3).astype(int)
+
+
+def read_can_frames(path: Path) -> list[can.Message]:
+    """Every frame of a BLF or ASC log, absolute timestamps."""
+    if path.suffix == ".blf":
+        return list(can.BLFReader(str(path)))
+    return list(can.ASCReader(str(path), relative_timestamp=False))
+
+
+def decode_can(log: Path, dbc: Path, config: Path) -> dict[str, tuple[np.ndarray, np.ndarray, float, str]]:
+    """canonical -> (timestamps, SI values, SI size of one LSB, message) from the log, DBC and channel map."""
+    db = cantools.database.load_file(str(dbc))
+    frames = read_can_frames(log)
+    out = {}
+    for name, entry in channel_map(config).items():
+        if "message" in entry:
+            message = db.get_message_by_name(entry["message"])
+        else:
+            owners = [m for m in db.messages if entry["signal"] in m.signal_tree]
+            if len(owners) != 1:
+                raise AssertionError(f"{entry['signal']} is in {len(owners)} messages but the map names none")
+            message = owners[0]
+        signal = message.get_signal_by_name(entry["signal"])
+        stamps, values = [], []
+        for f in frames:
+            if f.arbitration_id == message.frame_id and f.is_extended_id == message.is_extended_frame:
+                stamps.append(f.timestamp)
+                values.append(message.decode(f.data)[entry["signal"]])
+        lsb = abs(to_si(entry, np.array([signal.scale]))[0])
+        out[name] = (np.array(stamps), to_si(entry, np.array(values)), lsb, message.name)
+    return out
+
+
+def mcap_field(message: dict, path: str):
+    for part in path.split("."):
+        message = message[part]
+    return message
+
+
+def read_mcap(path: Path) -> dict[str, list[tuple[int, dict]]]:
+    """topic -> [(log_time_ns, decoded JSON)], checking encodings and that stamp == log_time == publish_time."""
+    out: dict[str, list[tuple[int, dict]]] = {}
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            json.loads(schema.data)  # the schema is JSON
+            decoded = json.loads(message.data)
+            stamp = decoded["header"]["stamp"]
+            assert stamp["sec"] * 1_000_000_000 + stamp["nanosec"] == message.log_time == message.publish_time
+            out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
+def decode_mcap(log: Path, config: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """canonical -> (timestamps s, SI values) from an MCAP log and the channel map."""
+    topics = read_mcap(log)
+    out = {}
+    for name, entry in channel_map(config).items():
+        msgs = topics[entry["topic"]]
+        stamps = np.array([t for t, _ in msgs]) * 1e-9
+        out[name] = (stamps, to_si(entry, np.array([mcap_field(m, entry["field"]) for _, m in msgs])))
+    return out

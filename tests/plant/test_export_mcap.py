@@ -2,41 +2,19 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
 
 from plant.export import DEFAULT_START_UNIX_S, write_run
-from test_export_fixtures import FAKE_STIFFNESS, channel_map, fake_run, sample_index, to_si
-
-
-def _field(message: dict, path: str):
-    for part in path.split("."):
-        message = message[part]
-    return message
-
-
-def _read(path: Path) -> dict[str, list[tuple[int, dict]]]:
-    out: dict[str, list[tuple[int, dict]]] = {}
-    with path.open("rb") as fh:
-        reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
-            json.loads(schema.data)  # the schema is JSON
-            decoded = json.loads(message.data)
-            stamp = decoded["header"]["stamp"]
-            assert stamp["sec"] * 1_000_000_000 + stamp["nanosec"] == message.log_time == message.publish_time
-            out.setdefault(channel.topic, []).append((message.log_time, decoded))
-    return out
+from test_export_fixtures import FAKE_STIFFNESS, channel_map, fake_run, mcap_field, read_mcap, sample_index, to_si
 
 
 def test_mcap_decodes_to_the_plant_values(tmp_path: Path, example_vehicle) -> None:
     run = fake_run(example_vehicle)
     paths = write_run(run, tmp_path, "mcap", stem="jt", nominal_stiffness_N_per_rad=FAKE_STIFFNESS)
     assert set(paths) == {"log", "config", "vehicle", "truth"}       # no CAN database
-    topics = _read(paths["log"])
+    topics = read_mcap(paths["log"])
     assert {"/ins/velocity", "/tractor/imu", "/trailer/imu", "/steering",
             "/tractor/wheel_speeds", "/trailer/wheel_speeds"} <= set(topics)
     mapping = channel_map(paths["config"])
@@ -45,7 +23,7 @@ def test_mcap_decodes_to_the_plant_values(tmp_path: Path, example_vehicle) -> No
     for name, entry in mapping.items():
         msgs = topics[entry["topic"]]
         stamps = np.array([t for t, _ in msgs]) * 1e-9
-        values = to_si(entry, np.array([_field(m, entry["field"]) for _, m in msgs]))
+        values = to_si(entry, np.array([mcap_field(m, entry["field"]) for _, m in msgs]))
         idx = sample_index(stamps, DEFAULT_START_UNIX_S, 100.0)
         np.testing.assert_allclose(values, run.sensors[name][idx], rtol=1e-12, atol=1e-12, err_msg=name)
         period = 2 if "wheel_speeds" in entry["topic"] else 1
@@ -64,7 +42,7 @@ def test_mcap_ins_velocity_is_in_the_ins_frame(tmp_path: Path, example_vehicle) 
     run.sensors["lateral_speed"][:] = 0.5        # ISO: moving to the left
     run.sensors["speed"][:] = 20.0
     paths = write_run(run, tmp_path, "mcap", nominal_stiffness_N_per_rad=FAKE_STIFFNESS)
-    message = _read(paths["log"])["/ins/velocity"][0][1]
+    message = read_mcap(paths["log"])["/ins/velocity"][0][1]
     assert message["header"]["frame_id"] == "ins_frd"
     assert message["velocity"]["lateral"] == -0.5          # FRD: y to the right
     assert abs(message["velocity"]["forward"] - 72.0) < 1e-9   # km/h
