@@ -20,7 +20,7 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pandas as pd
@@ -102,12 +102,12 @@ def _instance_keys(summary: pd.DataFrame) -> list[tuple[str, int]]:
     return keys
 
 
-def _signature(rms: pd.DataFrame) -> tuple:
-    values = []
-    for log, obs, value in sorted(zip(rms["log"].astype(str), rms["observer"].astype(str),
-                                      pd.to_numeric(rms["rms_deg"], errors="coerce"))):
-        values.append((log, obs, None if not np.isfinite(value) else round(float(value), 6)))
-    return tuple(values)
+def _key_and_values(rms: pd.DataFrame) -> tuple[tuple, np.ndarray]:
+    """(log names, observers) of an rms table, and its rms_deg in that sorted order."""
+    order = sorted(zip(rms["log"].astype(str), rms["observer"].astype(str),
+                       pd.to_numeric(rms["rms_deg"], errors="coerce")))
+    key = tuple((log, obs) for log, obs, _v in order)
+    return key, np.array([v for _l, _o, v in order], dtype=float)
 
 
 def _with_instances(summary: pd.DataFrame) -> pd.DataFrame:
@@ -120,17 +120,27 @@ def _with_instances(summary: pd.DataFrame) -> pd.DataFrame:
 
 
 def _match_folders(summary: pd.DataFrame, results: Sequence[_LogResult]) -> dict[tuple[str, int], _LogResult]:
-    """Find the per-log folder of each log instance in ``summary`` by its rms rows."""
-    by_signature: dict[tuple, list[_LogResult]] = {}
+    """Find the per-log folder of each log instance in ``summary`` by its rms rows.
+
+    A folder matches when it holds the same (log, observer) rows with the same RMS values
+    (to 1e-7 relative: the CSV keeps 9 digits); failing that, the only folder with those rows.
+    """
+    by_key: dict[tuple, list[tuple[np.ndarray, _LogResult]]] = {}
     for result in results:
-        by_signature.setdefault(_signature(result.rms), []).append(result)
+        key, values = _key_and_values(result.rms)
+        by_key.setdefault(key, []).append((values, result))
     matched = {}
     frame = summary.copy()
     frame["_instance"] = _instance_keys(frame)
-    for key, rows in frame.groupby("_instance", sort=False):
-        candidates = by_signature.get(_signature(rows))
-        if candidates:
-            matched[key] = candidates.pop(0)
+    for instance, rows in frame.groupby("_instance", sort=False):
+        key, values = _key_and_values(rows)
+        candidates = by_key.get(key, [])
+        best = next((i for i, (v, _r) in enumerate(candidates)
+                     if np.allclose(v, values, rtol=1e-7, atol=1e-12, equal_nan=True)), None)
+        if best is None and len(candidates) == 1:
+            best = 0
+        if best is not None:
+            matched[instance] = candidates.pop(best)[1]
     return matched
 
 
@@ -421,6 +431,38 @@ def write_batch_outputs(out_dir: Path, summary: pd.DataFrame, failures: pd.DataF
     return _write_all(out_dir, summary, failures, results)
 
 
+def _same_log(result_log: str, failure_log: str) -> bool:
+    """True when a failure's ``log`` (a path relative to the batch folder) names a result's log."""
+    if not result_log or not failure_log:
+        return False
+    result_parts = PurePosixPath(Path(result_log).as_posix()).parts
+    failure_parts = PurePosixPath(Path(failure_log).as_posix()).parts
+    return 0 < len(failure_parts) <= len(result_parts) and result_parts[-len(failure_parts):] == failure_parts
+
+
+def _reconcile(failures: pd.DataFrame, failures_path: Path,
+               loaded: list[_LogResult]) -> tuple[pd.DataFrame, list[_LogResult]]:
+    """Settle logs that are both in failures.csv and have a finished folder, by which is newer.
+
+    A result written after failures.csv (the log was fixed and rerun) drops the failure; a
+    result older than failures.csv (the last batch failed on that log) is left out of the
+    table, as the batch itself would have done.
+    """
+    if not len(failures) or not failures_path.is_file():
+        return failures, loaded
+    failed_at = failures_path.stat().st_mtime
+    keep_failure = []
+    stale: set[Path] = set()
+    for failure_log in failures["log"].astype(str):
+        same = [r for r in loaded if _same_log(str(r.summary.get("log") or ""), failure_log)]
+        newer = [r for r in same if (r.folder / SUMMARY_FILE).stat().st_mtime > failed_at]
+        keep_failure.append(not newer)
+        if not newer:
+            stale.update(r.folder for r in same)
+    return (failures.loc[keep_failure].reset_index(drop=True),
+            [r for r in loaded if r.folder not in stale])
+
+
 def _sort_key(result: _LogResult) -> tuple[str, str]:
     return (str(result.summary.get("log") or ""), result.folder.name)
 
@@ -429,21 +471,22 @@ def rebuild_report(results_dir: Path) -> list[str]:
     """Rebuild the top-level files of ``results_dir`` from its finished per-log folders.
 
     Reads ``*/rms.csv`` and ``*/summary.json`` (and ``*/timeseries.csv`` for the sideslip pages)
-    and an existing ``failures.csv``; nothing is re-run. Logs are taken in the order of their
+    and an existing ``failures.csv``; nothing is re-run. A log both failed and finished counts
+    as whichever is newer (see :func:`_reconcile`). Logs are taken in the order of their
     input paths (as ``batch`` ran them). Raises :class:`UsageError` (exit 2) when ``results_dir``
-    is not a folder and :class:`SideslipError` (exit 1) when it holds no finished result. Returns the page titles of report.pdf.
+    is not a folder and :class:`SideslipError` (exit 1) when it holds no finished result.
+    Returns the page titles of report.pdf.
     """
     results_dir = Path(results_dir)
     if not results_dir.is_dir():
         raise UsageError("results folder not found: expected a folder written by run or batch, found nothing",
-                            path=results_dir, hint="give the --out folder of an earlier run or batch")
+                         path=results_dir, hint="give the --out folder of an earlier run or batch")
     loaded = sorted((r for r in (_load(f) for f in finished_folders(results_dir)) if r is not None), key=_sort_key)
     if not loaded:
         unfinished = [p.name for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
         found = f"{len(unfinished)} folder(s) without summary.json" if unfinished else "no per-log folders"
         raise SideslipError(f"no finished results: expected per-log folders with summary.json and rms.csv, found {found}",
                             path=results_dir, hint="run sideslip-cli run or batch with this --out first")
-    summary = pd.concat([r.rms for r in loaded], ignore_index=True)
     failures_path = results_dir / FAILURES_CSV
     failures = pd.DataFrame(columns=list(FAILURE_COLUMNS))
     if failures_path.is_file():
@@ -456,6 +499,9 @@ def rebuild_report(results_dir: Path) -> list[str]:
         if any(c not in failures.columns for c in FAILURE_COLUMNS):
             raise SideslipError(f"failures.csv has columns {list(failures.columns)}: expected {', '.join(FAILURE_COLUMNS)}",
                                 path=failures_path, hint="delete it to rebuild the report without failures")
+    failures, loaded = _reconcile(failures, failures_path, loaded)
+    summary = (pd.concat([r.rms for r in loaded], ignore_index=True) if loaded
+               else pd.DataFrame(columns=list(RMS_COLUMNS)))
     summary, failures = _check_frames(summary, failures)
     # instances follow the folder order, so the i-th log of a name is the i-th folder holding it
     results: dict[tuple[str, int], _LogResult] = {}

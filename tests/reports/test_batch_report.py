@@ -27,10 +27,10 @@ def _summary_json(i: int, observers) -> dict:
             "versions": {"python": "3.11.7", "numpy": "2.4.6"}}
 
 
-def _write_results(out: Path) -> pd.DataFrame:
-    """Seven finished per-log folders (the paper's manoeuvres); run2 has no FUKF."""
+def _write_results(out: Path, n_logs: int = 7) -> pd.DataFrame:
+    """Finished per-log folders of the paper's seven manoeuvres (or the first n_logs); run2 has no FUKF."""
     frames = []
-    for i, (group, manoeuvre, *_values) in enumerate(PAPER_TABLE_1):
+    for i, (group, manoeuvre, *_values) in enumerate(PAPER_TABLE_1[:n_logs]):
         observers = ("kf", "laukf") if i == 2 else ("kf", "laukf", "fukf")
         ts = make_timeseries(observers, n=120, seed=i, with_states=False, with_slips=False)
         rms = make_rms(ts, observers, log=f"run{i}.blf", manoeuvre=manoeuvre, group=group)
@@ -44,6 +44,16 @@ def _write_results(out: Path) -> pd.DataFrame:
 def batch(tmp_path_factory) -> tuple[Path, pd.DataFrame, list[str]]:
     out = tmp_path_factory.mktemp("batch")
     summary = _write_results(out)
+    failures = pd.DataFrame([{"log": "sub/broken.blf", "stage": "import", "reason": "truncated at byte 4096"}])
+    titles = write_batch_outputs(out, summary, failures)
+    return out, summary, titles
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> tuple[Path, pd.DataFrame, list[str]]:
+    """Two logs and one failure: for the tests that rebuild again and again."""
+    out = tmp_path_factory.mktemp("small")
+    summary = _write_results(out, n_logs=2)
     failures = pd.DataFrame([{"log": "sub/broken.blf", "stage": "import", "reason": "truncated at byte 4096"}])
     titles = write_batch_outputs(out, summary, failures)
     return out, summary, titles
@@ -84,14 +94,14 @@ def test_report_pages(batch) -> None:
     assert sum(len(run) == 1 and ord(run) < 32 for run in pdf_text_runs(data)) == 1
 
 
-def test_no_failures_gives_header_only(tmp_path: Path, batch) -> None:
-    out, summary, _titles = batch
+def test_no_failures_gives_header_only(tmp_path: Path, small) -> None:
+    out, summary, _titles = small
     work = tmp_path / "out"
     shutil.copytree(out, work)
     titles = write_batch_outputs(work, summary, pd.DataFrame(columns=["log", "stage", "reason"]))
     assert (work / "failures.csv").read_text() == "log,stage,reason\n"
     assert not any(t.startswith("Failed logs") for t in titles)
-    assert pdf_page_count((work / "report.pdf").read_bytes()) == 2 + 7
+    assert pdf_page_count((work / "report.pdf").read_bytes()) == 2 + 2
 
 
 def test_rebuild_reproduces_the_batch_outputs(tmp_path: Path, batch) -> None:
@@ -112,8 +122,8 @@ def test_rebuild_reproduces_the_batch_outputs(tmp_path: Path, batch) -> None:
     assert pdf_page_count((work / "report.pdf").read_bytes()) == 10
 
 
-def test_rebuild_without_failures_csv(tmp_path: Path, batch) -> None:
-    out, _summary, _titles = batch
+def test_rebuild_without_failures_csv(tmp_path: Path, small) -> None:
+    out, _summary, _titles = small
     work = tmp_path / "out"
     shutil.copytree(out, work)
     (work / "failures.csv").unlink()
@@ -172,3 +182,26 @@ def test_missing_summary_column_is_reported(tmp_path: Path) -> None:
     with pytest.raises(SideslipError, match="lacks columns \\['samples'\\]"):
         write_batch_outputs(tmp_path, pd.DataFrame(columns=[c for c in RMS_COLUMNS if c != "samples"]),
                             pd.DataFrame(columns=["log", "stage", "reason"]))
+
+
+@pytest.mark.parametrize("result_is_newer", [True, False])
+def test_rebuild_settles_a_log_both_failed_and_finished(tmp_path: Path, small, result_is_newer: bool) -> None:
+    import os
+
+    out, _summary, _titles = small
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    ts = make_timeseries(("kf",), n=150, with_states=False)
+    rms = make_rms(ts, ("kf",), log="broken.blf", manoeuvre="Lane change (repaired)", group="Constant speed")
+    write_log_results(work / "broken", ts, rms, _summary_json(0, ("kf",)) | {"log": "/data/tests/sub/broken.blf"},
+                      plots=False, observers=("kf",), title="x", nominal_stiffness_N_per_rad={})
+    failed_at = (work / "failures.csv").stat().st_mtime
+    stamp = failed_at + 60 if result_is_newer else failed_at - 60
+    os.utime(work / "broken" / "summary.json", (stamp, stamp))
+    rebuild_report(work)
+    failures = pd.read_csv(work / "failures.csv")
+    table = pd.read_csv(work / "table.csv")
+    if result_is_newer:  # fixed and rerun after the batch: the failure is history
+        assert failures.empty and "Lane change (repaired)" in set(table["manoeuvre"]) and len(table) == 3
+    else:  # the last batch failed on it: its older result is not reported as current
+        assert list(failures["log"]) == ["sub/broken.blf"] and len(table) == 2

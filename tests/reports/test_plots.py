@@ -21,8 +21,14 @@ def _plot(tmp_path: Path, observers, **kwargs):
     return path, titles
 
 
-def test_all_five_pages_with_every_observer(tmp_path: Path) -> None:
-    path, titles = _plot(tmp_path, ALL)
+@pytest.fixture(scope="module")
+def full(tmp_path_factory) -> tuple[Path, list[str]]:
+    """plots.pdf of all five observers, written once for the tests that only read it."""
+    return _plot(tmp_path_factory.mktemp("plots"), ALL)
+
+
+def test_all_five_pages_with_every_observer(full) -> None:
+    path, titles = full
     kinds = [t.split(": ", 1)[1] for t in titles]
     assert kinds == ["tractor sideslip", "sideslip error", "cornering stiffness", "FUKF friction", "inputs"]
     data = path.read_bytes()
@@ -36,11 +42,14 @@ def test_pages_only_for_what_the_timeseries_holds(tmp_path: Path) -> None:
     path, titles = _plot(tmp_path, ("kf", "laukf"), with_states=False)
     assert [t.split(": ", 1)[1] for t in titles] == ["tractor sideslip", "sideslip error", "inputs"]
     assert pdf_page_count(path.read_bytes()) == 3
-    path, titles = _plot(tmp_path, ("kf", "laukf"))  # dC columns, no fukf: no friction page
-    assert [t.split(": ", 1)[1] for t in titles] == ["tractor sideslip", "sideslip error", "cornering stiffness",
-                                                     "inputs"]
-    path, titles = _plot(tmp_path, ("kf", "fukf"))  # friction, no adaptive stiffness
-    assert [t.split(": ", 1)[1] for t in titles] == ["tractor sideslip", "sideslip error", "FUKF friction", "inputs"]
+    # dC columns, no fukf: no friction page; friction, no adaptive stiffness: no stiffness page
+    assert planned_pages(make_timeseries(("kf", "laukf"), n=50), ["kf", "laukf"]) == [
+        "tractor sideslip", "sideslip error", "cornering stiffness", "inputs"]
+    assert planned_pages(make_timeseries(("kf", "fukf"), n=50), ["kf", "fukf"]) == [
+        "tractor sideslip", "sideslip error", "FUKF friction", "inputs"]
+    # columns present but the observer not asked for: not drawn
+    assert planned_pages(make_timeseries(("kf", "fukf"), n=50), ["kf"]) == [
+        "tractor sideslip", "sideslip error", "inputs"]
 
 
 def test_all_nan_columns_do_not_make_pages(tmp_path: Path) -> None:
@@ -50,8 +59,8 @@ def test_all_nan_columns_do_not_make_pages(tmp_path: Path) -> None:
     assert "FUKF friction" not in planned_pages(ts, ["kf", "fukf"])
 
 
-def test_axes_carry_units(tmp_path: Path) -> None:
-    path, _titles = _plot(tmp_path, ALL)
+def test_axes_carry_units(full) -> None:
+    path, _titles = full
     data = path.read_bytes()
     runs = set(pdf_text_runs(data))
     for label in ("time (s)", "speed (km/h)", "speed (m/s)", "steer (deg)", "Vf (m/s)",
@@ -61,8 +70,8 @@ def test_axes_carry_units(tmp_path: Path) -> None:
     assert pdf_has_text(data, "C0 + ΔC (kN/rad)") and pdf_has_text(data, "tractor front axle 1f")
 
 
-def test_nominal_stiffness_is_drawn(tmp_path: Path) -> None:
-    path, _titles = _plot(tmp_path, ALL)
+def test_nominal_stiffness_is_drawn(full) -> None:
+    path, _titles = full
     runs = set(pdf_text_runs(path.read_bytes()))
     assert "nominal C0 = 450 kN/rad" in runs and "nominal C0 = 1401 kN/rad" in runs
 
