@@ -123,10 +123,12 @@ def _python_can_reader(path: Path):
     if cls is None:
         raise LogError(f"not a CAN log format python-can reads (suffix {suffix or 'none'!r})", path=path,
                        hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
+    # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
+    kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
     if is_compressed(path):
         binary = suffix == ".blf"
-        return cls(gzip.open(path, "rb" if binary else "rt"))
-    return cls(str(path))
+        return cls(gzip.open(path, "rb" if binary else "rt"), **kwargs)
+    return cls(str(path), **kwargs)
 
 
 def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
