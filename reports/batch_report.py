@@ -206,7 +206,7 @@ def _figure(title: str):
 
 
 def _table_pages(table: pd.DataFrame, provenance: list[str]) -> list[tuple[str, object]]:
-    headings = ["Group", "Manoeuvre"] + [observer_heading(o) for o in table.columns]
+    headings = ["Group", "Manoeuvre"] + [observer_heading(o).replace(" RMS", "\nRMS") for o in table.columns]
     rows = display_rows(table)
     chunks = [rows[i:i + TABLE_ROWS_PER_PAGE] for i in range(0, len(rows), TABLE_ROWS_PER_PAGE)] or [[]]
     pages = []
@@ -235,6 +235,7 @@ def _table_pages(table: pd.DataFrame, provenance: list[str]) -> list[tuple[str, 
                 if r == 0:
                     cell.set_text_props(weight="bold")
                     cell.set_facecolor("0.92")
+                    cell.set_height(cell.get_height() * 1.7)  # two-line headings
         else:
             ax_table.text(0.5, 0.5, "no results", ha="center", va="center", fontsize=14)
         if index == 0:
