@@ -20,6 +20,7 @@ import plant.scenarios
 from filters.reference import reference_sideslip
 from filters.vehicle import load_vehicle
 from formats.config import load_config
+from formats.importer import import_log
 from plant.scenarios import scenario_from_options
 from plant.sensors import SensorOptions
 from plant.simulate import nominal_cornering_stiffness, simulate
@@ -59,6 +60,34 @@ def _decode_can(folder: Path, log: Path) -> dict[str, tuple[np.ndarray, np.ndarr
     return out
 
 
+def _check_imports(log: Path, run, lsb: dict[str, float] | None = None) -> None:
+    """formats.import_log resolves every channel and lands within one sample of the plant's values.
+
+    Frames carry 0-6 ms of bus latency, so an aligned 100 Hz value lies between the plant's
+    samples k-1 and k (any interpolation or nearest-sample rule gives that), give or take half an
+    LSB (``lsb``: SI size per channel, CAN only).
+    """
+    aligned = import_log(log, load_config(log.parent / "sideslip.toml"))
+    assert not aligned.missing, aligned.missing
+    assert set(run.sensors) <= set(aligned.channels)
+    n = len(run.time_s)
+    assert len(aligned.time_s) == n
+    for name, x in run.sensors.items():
+        got = aligned.channels[name]
+        if name.startswith("wheel_speed"):           # 50 Hz frames: two samples apart
+            ok = np.isfinite(got) & np.isfinite(x)
+            assert np.max(np.abs(got[ok] - x[ok]) / x[ok]) < 0.01, name
+            continue
+        lo = np.minimum(x[:-1], x[1:])
+        hi = np.maximum(x[:-1], x[1:])
+        g = got[1:]
+        ok = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(g)
+        assert ok.mean() > 0.95, name
+        # half an LSB, plus 1 us of timestamp rounding (absolute epoch seconds in float64)
+        slack = 0.5 * (lsb or {}).get(name, 0.0) * 1.001 + 1e-4 * np.nanmax(np.abs(np.diff(x)))
+        assert np.all((g[ok] >= lo[ok] - slack) & (g[ok] <= hi[ok] + slack)), name
+
+
 def _invoke(*args: str):
     return CliRunner().invoke(main, list(args))
 
@@ -95,6 +124,7 @@ def test_simulate_blf_writes_every_file_and_decodes_to_the_plant_values(tmp_path
     assert written.static_loads == vehicle.static_loads
     m = load_config(tmp_path / "sideslip.toml").manoeuvre_for(tmp_path / f"{stem}.blf")
     assert (m.name, m.group, m.mu) == ("Lane change (low mu)", "Constant speed", 0.2)
+    _check_imports(tmp_path / f"{stem}.blf", run, {k: v[2] for k, v in decoded.items()})
 
 
 def test_simulate_mcap_without_noise_gives_the_clean_readings_and_the_true_sideslip(tmp_path: Path, vehicle) -> None:
@@ -130,6 +160,7 @@ def test_simulate_mcap_without_noise_gives_the_clean_readings_and_the_true_sides
     assert np.degrees(np.abs(run.truth["beta1_rad"])).max() > 0.5
     assert err_deg.max() < 0.003, err_deg.max()
     np.testing.assert_allclose(decoded["tractor_yaw_rate"], run.truth["r1_rad_s"], atol=2e-4)
+    _check_imports(log, run)
 
 
 def test_suite_field_writes_the_seven_table_1_manoeuvres_into_one_config(tmp_path: Path, monkeypatch) -> None:
