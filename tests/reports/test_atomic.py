@@ -173,3 +173,35 @@ def test_stale_cleanup_spares_live_writers(tmp_path: Path) -> None:
         assert remove_stale_temporaries(final) == []
         assert tmp.is_dir()
 
+
+
+_KILLED_FILE_WRITER = textwrap.dedent("""
+    import os, sys, time
+    sys.path.insert(0, sys.argv[2])
+    import reports.atomic as atomic
+    real_fsync = os.fsync
+
+    def stall(fd):
+        print("writing", flush=True)
+        time.sleep(60)               # killed here: data written to the temp file, not yet renamed
+
+    atomic.os.fsync = stall
+    atomic.atomic_write_text(sys.argv[1], "new " * 100000)
+""")
+
+
+def test_sigkill_mid_file_write_keeps_old_file(tmp_path: Path) -> None:
+    target = tmp_path / "table.md"
+    atomic_write_text(target, "old table\n")
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_FILE_WRITER, str(target), str(REPO)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "writing"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert target.read_text() == "old table\n"
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["table.md"]

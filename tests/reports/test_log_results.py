@@ -107,3 +107,48 @@ def test_failure_while_plotting_keeps_previous_result(tmp_path: Path, monkeypatc
         _write(out, plots=True)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # old result, byte for byte
     assert [p.name for p in tmp_path.iterdir()] == ["x"]
+
+
+_KILLED_DURING_PLOTS = """
+import sys, time
+from pathlib import Path
+sys.path[:0] = [sys.argv[2], sys.argv[3]]
+import reports.plots
+from report_fixtures import make_rms, make_timeseries
+from reports.log_results import write_log_results
+
+def slow_plots(path, *args, **kwargs):
+    Path(path).write_bytes(b"%PDF-1.4 partial")
+    print("plotting", flush=True)
+    time.sleep(60)
+
+reports.plots.write_log_plots = slow_plots
+ts = make_timeseries(("kf",), n=150)
+write_log_results(Path(sys.argv[1]), ts, make_rms(ts, ("kf",)), {"run": 2}, plots=True, observers=("kf",),
+                  title="t", nominal_stiffness_N_per_rad={})
+"""
+
+
+def test_sigkill_while_plotting_keeps_previous_result(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    out = _write(tmp_path / "x", plots=False, summary={"run": 1})
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_DURING_PLOTS, str(out), str(repo),
+                             str(Path(__file__).parent)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "plotting"  # CSVs written, PDF half-written
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert json.loads((out / "summary.json").read_text())["run"] == 1
+    # the killed writer's half folder is hidden, so a resumed batch never takes it for a result
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["x"]
