@@ -63,7 +63,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically: temp file beside it, fsync, ``os.replace``.
 
     An existing file at ``path`` is replaced in one step; readers see the old or the new
-    content, never a mixture. The file gets the usual permissions (0o666 minus the umask).
+    content, never a mixture. Temporaries left by dead writers of ``path`` are removed first. The file gets the usual permissions (0o666 minus the umask).
     Returns ``path`` as a :class:`~pathlib.Path`.
     """
     path = Path(path)
@@ -72,6 +72,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         raise SideslipError(
             f"cannot write {path.name}: expected an existing folder, found none",
             path=folder, hint="create the output folder first or choose another --out")
+    remove_stale_temporaries(path)
     fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{path.name}{_TMP_TAG}{_owner_tag()}")
     tmp = Path(tmp_name)
     try:

@@ -205,3 +205,6 @@ def test_sigkill_mid_file_write_keeps_old_file(tmp_path: Path) -> None:
             proc.wait()
     assert target.read_text() == "old table\n"
     assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["table.md"]
+    assert len(list(tmp_path.iterdir())) == 2  # the dead writer's hidden temporary
+    atomic_write_text(target, "next table\n")
+    assert _entries(tmp_path) == ["table.md"]  # ... removed by the next writer
