@@ -205,3 +205,32 @@ def test_rebuild_settles_a_log_both_failed_and_finished(tmp_path: Path, small, r
         assert failures.empty and "Lane change (repaired)" in set(table["manoeuvre"]) and len(table) == 3
     else:  # the last batch failed on it: its older result is not reported as current
         assert list(failures["log"]) == ["sub/broken.blf"] and len(table) == 2
+
+
+def test_long_tables_continue_on_further_pages(tmp_path: Path) -> None:
+    # 25 logs with no per-log folders: table pages and the chart only, no sideslip pages
+    rows = [{"log": f"r{i:02d}.blf", "manoeuvre": f"Manoeuvre {i}", "group": f"G{i // 10}", "observer": obs,
+             "rms_deg": 0.1 * i, "max_abs_deg": 1.0, "samples": 10, "window_start_s": 0.0, "window_end_s": 1.0}
+            for i in range(25) for obs in ("kf", "laukf")]
+    titles = write_batch_outputs(tmp_path, pd.DataFrame(rows), pd.DataFrame(columns=["log", "stage", "reason"]))
+    assert titles == ["RMS sideslip estimation error by manoeuvre and observer",
+                      "RMS sideslip estimation error by manoeuvre and observer (continued)",
+                      "RMS sideslip error by manoeuvre and observer (chart)"]
+    data = (tmp_path / "report.pdf").read_bytes()
+    assert pdf_page_count(data) == 3
+    assert pdf_has_text(data, "Manoeuvre 24")
+    runs = pdf_text_runs(data)
+    # G1 (rows 10-19) is named on its first row and again atop the continued page (row 18)
+    assert runs.count("G1") == 2 and runs.count("G0") == 1 and runs.count("G2") == 1
+    assert len(pd.read_csv(tmp_path / "table.csv")) == 25
+
+
+def test_folder_without_timeseries_keeps_its_table_row(tmp_path: Path, small) -> None:
+    out, _summary, _titles = small
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    (work / "run1" / "timeseries.csv").unlink()
+    titles = rebuild_report(work)
+    assert titles[-1] == "Constant speed: Constant radius corner (low μ)"  # run1's page is left out
+    assert len(titles) == 3 + 1
+    assert len(pd.read_csv(work / "table.csv")) == 2
