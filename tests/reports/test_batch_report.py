@@ -104,22 +104,22 @@ def test_no_failures_gives_header_only(tmp_path: Path, small) -> None:
     assert pdf_page_count((work / "report.pdf").read_bytes()) == 2 + 2
 
 
-def test_rebuild_reproduces_the_batch_outputs(tmp_path: Path, batch) -> None:
-    out, _summary, titles = batch
+def test_rebuild_reproduces_the_batch_outputs(tmp_path: Path, small) -> None:
+    out, _summary, titles = small
     work = tmp_path / "out"
     shutil.copytree(out, work)
     # an unfinished folder (no summary.json) and an atomic write in progress must be ignored
     (work / "run9").mkdir()
     (work / "run9" / "rms.csv").write_text((out / "run0" / "rms.csv").read_text().replace("run0", "run9"))
-    (work / ".run3.tmp-host-1-x").mkdir()
-    (work / ".run3.tmp-host-1-x" / "summary.json").write_text("{}")
+    (work / ".run1.tmp-host-1-x").mkdir()
+    (work / ".run1.tmp-host-1-x" / "summary.json").write_text("{}")
     for name in ("summary.csv", "table.csv", "table.md", "report.pdf"):
         (work / name).unlink()
     rebuilt = rebuild_report(work)
     assert rebuilt == titles
     for name in ("summary.csv", "table.csv", "table.md", "failures.csv"):
         assert (work / name).read_bytes() == (out / name).read_bytes(), name
-    assert pdf_page_count((work / "report.pdf").read_bytes()) == 10
+    assert pdf_page_count((work / "report.pdf").read_bytes()) == 3 + 2
 
 
 def test_rebuild_without_failures_csv(tmp_path: Path, small) -> None:

@@ -37,8 +37,16 @@ def test_folder_holds_the_four_files(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["lc_high_mu"]
 
 
-def test_no_plots_means_no_pdf(tmp_path: Path) -> None:
+def test_no_plots_means_no_pdf(tmp_path: Path, monkeypatch) -> None:
+    import reports.plots
+
+    def quick_plots(path, *_args, **_kwargs):  # the real pages are tested in test_plots.py
+        Path(path).write_bytes(b"%PDF-1.4 stand-in")
+        return ["page"]
+
+    monkeypatch.setattr(reports.plots, "write_log_plots", quick_plots)
     out = _write(tmp_path / "x", plots=True)
+    assert (out / "plots.pdf").is_file()
     _write(out, plots=False)  # the rerun replaces the folder: no stale plots.pdf
     assert sorted(p.name for p in out.iterdir()) == ["rms.csv", "summary.json", "timeseries.csv"]
     assert "plot_pages" not in json.loads((out / "summary.json").read_text())
