@@ -16,7 +16,9 @@ The bus looks like a real instrumented tractor-semitrailer's:
   brake controller (source address 0x0B, little endian) and the trailer EBS (0xC8, big endian,
   two frames, signal names that repeat the tractor's so ``message`` must disambiguate).
 - J1939 CCVS1 (PGN 65265) wheel-based vehicle speed at 10 Hz, not used by the channel map (real
-  buses carry more than the observers need).
+  buses carry more than the observers need);
+- frames the database does not describe at all (``UNDESCRIBED_FRAMES``: the engine's J1939 EEC1),
+  as every real log has: a decoder must pass over them.
 
 All values are typical of such a vehicle, not copied from any vendor's database.
 """
@@ -74,6 +76,22 @@ class MessageSpec:
     sender: str
     signals: tuple[SignalSpec, ...]
     comment: str | None = None
+
+
+@dataclass(frozen=True)
+class UndescribedFrame:
+    """A frame on the bus that is not in the database (raw bytes made by the writer)."""
+
+    name: str
+    frame_id: int
+    every: int
+    offset_s: float
+
+
+# J1939 EEC1 (PGN 61444, engine SA 0x00) at 50 Hz: engine speed in bytes 4-5 (0.125 rpm/bit, SPN 190)
+UNDESCRIBED_FRAMES: tuple[UndescribedFrame, ...] = (UndescribedFrame("EEC1", 0x0CF00400, 2, 0.0052),)
+# engine rpm per driven-wheel rpm: a typical top gear (0.78) times axle ratio (3.4), not a measured driveline
+ENGINE_PER_WHEEL_SPEED = 2.65
 
 
 _RATIO = 1.0 / STEERING_RATIO

@@ -17,7 +17,8 @@ from typing import Mapping
 import can
 import numpy as np
 
-from plant.dbc import MESSAGES, MessageSpec, can_layout, database_text, load_database_text
+from plant.dbc import (ENGINE_PER_WHEEL_SPEED, MESSAGES, UNDESCRIBED_FRAMES, MessageSpec, can_layout,
+                       database_text, load_database_text)
 from plant.export_files import atomic_path
 from plant.export_layout import UNIT_TO_SI, LogLayout
 
@@ -92,8 +93,28 @@ def can_frames(time_s: np.ndarray, sensors: Mapping[str, np.ndarray], start_unix
             frames.append(can.Message(timestamp=float(stamps[k]), arbitration_id=spec.frame_id,
                                       is_extended_id=spec.extended, dlc=len(data), data=data,
                                       channel=0, is_rx=True))
+    frames.extend(_engine_frames(t_rel, sensors, start_unix_s))
     frames.sort(key=lambda m: m.timestamp)
     return export
+
+
+def _engine_frames(t_rel: np.ndarray, sensors: Mapping[str, np.ndarray], start_unix_s: float) -> list[can.Message]:
+    """Raw J1939 EEC1 frames (not in the database): engine speed from the driven (tractor rear) wheels."""
+    if "wheel_speed_1rl" not in sensors or "wheel_speed_1rr" not in sensors:
+        return []
+    out = []
+    wheels = 0.5 * (np.asarray(sensors["wheel_speed_1rl"]) + np.asarray(sensors["wheel_speed_1rr"]))
+    for spec in UNDESCRIBED_FRAMES:
+        idx = np.arange(0, len(t_rel), spec.every)
+        rpm = wheels[idx] * ENGINE_PER_WHEEL_SPEED * 60.0 / (2.0 * np.pi)
+        for k in np.flatnonzero(np.isfinite(rpm)):
+            raw = int(np.clip(round(rpm[k] / 0.125), 0, 0xFAFF))
+            # torque mode, driver demand 0 %, actual torque 30 % (offset -125 %), engine speed, SA, ...
+            data = bytes([0xF0, 125, 155, raw & 0xFF, raw >> 8, 0xFF, 0xFF, 0xFF])
+            out.append(can.Message(timestamp=float(start_unix_s + t_rel[idx[k]] + spec.offset_s),
+                                   arbitration_id=spec.frame_id, is_extended_id=True, dlc=8, data=data,
+                                   channel=0, is_rx=True))
+    return out
 
 
 def write_blf(path: Path, frames: list[can.Message]) -> Path:

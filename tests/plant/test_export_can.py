@@ -85,15 +85,29 @@ def test_log_uses_the_ins_sign_convention(tmp_path: Path, example_vehicle) -> No
     paths = write_run(run, tmp_path, "blf", nominal_stiffness_N_per_rad=FAKE_STIFFNESS)
     db = cantools.database.load_file(str(paths["database"]))
     raw = {}
+    known = {m.frame_id for m in db.messages}
     for f in can.BLFReader(str(paths["log"])):
-        message = db.get_message_by_frame_id(f.arbitration_id)
-        raw.update(message.decode(f.data))
+        if f.arbitration_id in known:
+            raw.update(db.get_message_by_frame_id(f.arbitration_id).decode(f.data))
     assert raw["AngRateZ"] == pytest.approx(-math.degrees(0.1), abs=0.01)          # deg/s, z down
     assert raw["AccelLateral"] == pytest.approx(-2.0 / 9.80665, abs=1e-4)           # g, y right
     assert raw["VelLateral"] == pytest.approx(-0.3, abs=1e-3)                       # m/s, y right
     assert raw["AngRateX"] == pytest.approx(math.degrees(0.05), abs=0.01)           # same x axis: no flip
     assert raw["VelForward"] == pytest.approx(90.0, abs=0.01)                       # km/h
     assert raw["SteeringWheelAngle"] == pytest.approx(40.0, abs=0.1)                # deg at the wheel, ratio 20
+
+
+def test_the_bus_also_carries_frames_the_database_does_not_describe(tmp_path: Path, example_vehicle) -> None:
+    run = fake_run(example_vehicle, duration_s=1.0, dropouts=False)
+    paths = write_run(run, tmp_path, "blf", nominal_stiffness_N_per_rad=FAKE_STIFFNESS)
+    db = cantools.database.load_file(str(paths["database"]))
+    known = {m.frame_id for m in db.messages}
+    unknown = [f for f in can.BLFReader(str(paths["log"])) if f.arbitration_id not in known]
+    assert {f.arbitration_id for f in unknown} == {0x0CF00400} and len(unknown) == 50   # EEC1 at 50 Hz
+    # J1939 SPN 190, 0.125 rpm/bit: the engine turns 2.65 times the driven wheels
+    wheel_rpm = 0.5 * (run.sensors["wheel_speed_1rl"][0] + run.sensors["wheel_speed_1rr"][0]) * 30 / math.pi
+    engine_rpm = int.from_bytes(unknown[0].data[3:5], "little") * 0.125
+    assert engine_rpm == pytest.approx(2.65 * wheel_rpm, abs=0.07)
 
 
 def test_out_of_range_values_are_clipped_and_noted(tmp_path: Path, example_vehicle) -> None:

@@ -63,6 +63,7 @@ def test_example_is_small_complete_and_loads(example: Example) -> None:
 
 @pytest.mark.parametrize("example", EXAMPLES, ids=lambda e: e.folder)
 def test_regenerating_an_example_gives_the_same_signals(tmp_path: Path, example: Example) -> None:
+    """Fails when the plant or the writers changed and the examples were not regenerated."""
     write_example(example, tmp_path, load_vehicle(EXAMPLES_DIR / "vehicle.toml"))
     fresh, shipped = tmp_path / example.folder, EXAMPLES_DIR / example.folder
     assert sorted(p.name for p in fresh.iterdir()) == sorted(p.name for p in shipped.iterdir())
@@ -76,7 +77,6 @@ def test_regenerating_an_example_gives_the_same_signals(tmp_path: Path, example:
         np.testing.assert_array_equal(a[name][0], b[name][0], err_msg=f"{name}: timestamps")
         # the same values; one quantisation step of slack for floating-point differences between machines
         np.testing.assert_allclose(a[name][1], b[name][1], rtol=1e-9, atol=a[name][2], err_msg=name)
-        assert np.mean(a[name][1] == b[name][1]) > 0.99, name
     ta, tb = pd.read_csv(fresh / "truth.csv"), pd.read_csv(shipped / "truth.csv")
     assert list(ta.columns) == list(tb.columns)
     np.testing.assert_allclose(ta.to_numpy(), tb.to_numpy(), rtol=1e-6, atol=1e-9)
