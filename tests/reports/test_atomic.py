@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -179,7 +178,6 @@ _KILLED_FILE_WRITER = textwrap.dedent("""
     import os, sys, time
     sys.path.insert(0, sys.argv[2])
     import reports.atomic as atomic
-    real_fsync = os.fsync
 
     def stall(fd):
         print("writing", flush=True)
