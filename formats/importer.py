@@ -96,7 +96,7 @@ def _nearest(name: str, pool, n: int = 3) -> str:
 
 
 # -- CAN ---------------------------------------------------------------------------------------
-def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource], fail_fast=None) -> RawLog:
     from formats.can_db import load_databases
     from formats.can_log import scan_can_log
 
@@ -117,6 +117,8 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         candidates[canonical] = found
         for m in found:
             wanted.setdefault(m.name, set()).add(src.signal)
+    if fail_fast is not None:
+        fail_fast(missing)  # a required signal in no database: say so before reading the log
     scan = scan_can_log(path, database, wanted)
     raw = RawLog(kind="can", first_s=scan.first_s, last_s=scan.last_s, missing=missing, warnings=list(scan.warnings))
     raw.stats.update(format=scan.format, reader=scan.reader, frames=scan.frames, error_frames=scan.error_frames,
@@ -162,7 +164,7 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
 
 
 # -- MCAP --------------------------------------------------------------------------------------
-def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource], fail_fast=None) -> RawLog:
     from formats.mcap_log import scan_mcap_log
 
     wanted: dict[str, set[str]] = {}
@@ -196,7 +198,7 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
 
 
 # -- tables ------------------------------------------------------------------------------------
-def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource]) -> RawLog:
+def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSource], fail_fast=None) -> RawLog:
     from formats.table_log import read_table
 
     table = read_table(path, time_column=config.table_time_column, time_unit=config.table_time_unit,
@@ -234,6 +236,18 @@ def to_si(values: np.ndarray, source: ChannelSource, canonical: str, wheel_radiu
     return out
 
 
+def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[str, str], absent: list[str]) -> None:
+    """MissingChannelError naming the first absent required channel, the config and the nearest names."""
+    if not absent:
+        return
+    first = absent[0]
+    others = f" (also missing: {', '.join(absent[1:])})" if len(absent) > 1 else ""
+    cfg = config.path if config.path is not None else "no sideslip.toml"
+    raise MissingChannelError(
+        f"required channel {first!r} not found: {missing.get(first, 'not mapped in [channels]')}{others}; config {cfg}",
+        path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
+
+
 def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = None,
                wheel_radius_m: float | None = None, require_channels: bool = True) -> AlignedLog:
     """Read, decode, convert and align the configured channels of one log.
@@ -268,7 +282,13 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                                   f"is known to turn it into rad/s", path=config.path,
                                   hint="set [tyre] rolling_radius in vehicle.toml or give the wheel speed in rad/s")
         sources[canonical] = src
-    raw = reader(path, config, sources)
+    def check_required(found_missing: dict[str, str]) -> None:
+        if require_channels:
+            _raise_missing_required(path, config, {**missing, **found_missing},
+                                    [c for c in REQUIRED_CHANNELS if c not in sources or c in found_missing])
+
+    check_required({})
+    raw = reader(path, config, sources, check_required)
     missing.update(raw.missing)
     for canonical in CANONICAL_CHANNELS:
         if canonical not in config.channels and canonical not in missing:
@@ -301,14 +321,8 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if info.samples and np.isnan(aligned).all():
             warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
 
-    absent_required = [c for c in REQUIRED_CHANNELS if c not in channels]
-    if absent_required and require_channels:
-        first = absent_required[0]
-        others = f" (also missing: {', '.join(absent_required[1:])})" if len(absent_required) > 1 else ""
-        cfg = config.path if config.path is not None else "no sideslip.toml"
-        raise MissingChannelError(
-            f"required channel {first!r} not found: {missing.get(first, 'not mapped')}{others}; config {cfg}",
-            path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
+    if require_channels:
+        _raise_missing_required(path, config, missing, [c for c in REQUIRED_CHANNELS if c not in channels])
     for canonical in channels:
         missing.pop(canonical, None)
 

@@ -10,7 +10,7 @@ import pytest
 
 from formats.can_db import load_databases
 from formats.can_decode import CompiledMessage, j1939_invalid_from
-from formats.can_frames import open_frames
+from formats.can_frames import chunk_from_messages
 from formats.can_log import scan_can_log
 
 from realdata_frames import CSS_DBCS, CSS_MF4, TOYOTA_DBC, comma_can, padded
@@ -55,12 +55,11 @@ def test_toyota_dbc_on_every_real_comma2k19_frame(realdata):
     assert compared > 200_000
 
 
-def test_css_j1939_and_canmod_dbcs_on_every_real_mf4_frame(realdata):
+def test_css_j1939_and_canmod_dbcs_on_every_real_mf4_frame(realdata, css_mf4_messages):
     """Real CANedge MF4: J1939 messages matched by PGN (the log's SA is 0x00, the DBC's 0xFE)."""
     database = load_databases([realdata / p for p in CSS_DBCS])
-    source = open_frames(realdata / CSS_MF4)
     matched = {}
-    for chunk in source.chunks():
+    for chunk in [chunk_from_messages(css_mf4_messages)]:
         for i in range(len(chunk)):
             msg = database.match(int(chunk.can_id[i]), bool(chunk.extended[i]))
             if msg is not None:

@@ -88,7 +88,7 @@ def test_comma2k19_speeds_match_the_processed_log(comma_blf, realdata):
     assert log.missing["lateral_speed"] == "not mapped in [channels]"
 
 
-def test_css_j1939_mf4_matches_pgn_across_source_address_and_decodes_the_imu(realdata, tmp_path):
+def test_css_j1939_mf4_matches_pgn_across_source_address_and_decodes_the_imu(realdata, tmp_path, css_mf4_messages):
     dbcs = ", ".join(f'"{(realdata / p).as_posix()}"' for p in CSS_DBCS)
     (tmp_path / "sideslip.toml").write_text(f'''
 databases = [{dbcs}]
@@ -112,7 +112,7 @@ tractor_roll_rate = {{ signal = "AngularRateX", unit = "deg/s" }}
     db = cantools.database.load_file(str(realdata / CSS_DBCS[1]))
     imu = db.get_message_by_name("gnss_imu")
     t, yaw, ay = [], [], []
-    for m in can.MF4Reader(str(realdata / CSS_MF4)):
+    for m in css_mf4_messages:
         if not m.is_extended_id and m.arbitration_id == imu.frame_id:
             d = imu.decode(bytes(m.data))
             t.append(m.timestamp), yaw.append(d["AngularRateZ"]), ay.append(d["AccelerationY"])
