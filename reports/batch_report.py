@@ -29,8 +29,8 @@ from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
 from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
 from reports.tables import (
-    GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, observer_heading, observer_order, paper_table, row_labels,
-    table_csv_text, table_markdown,
+    GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, instance_keys, observer_heading, observer_order, paper_table,
+    row_labels, table_csv_text, table_markdown, with_log_instances,
 )
 
 SUMMARY_CSV = "summary.csv"
@@ -87,36 +87,12 @@ def _load(folder: Path) -> _LogResult | None:
     return _LogResult(folder, rms, summary)
 
 
-def _instance_keys(summary: pd.DataFrame) -> list[tuple[str, int]]:
-    """(log, n) per row: the n-th result for the same log name and observer is log instance n.
-
-    The ``log`` column holds a file name, so two logs of the same name in different sub-folders
-    give rows with equal ``log``; counting repeats of (log, observer) tells them apart whatever
-    the row order.
-    """
-    seen: Counter = Counter()
-    keys = []
-    for log, observer in zip(summary["log"].astype(str), summary["observer"].astype(str)):
-        keys.append((log, seen[(log, observer)]))
-        seen[(log, observer)] += 1
-    return keys
-
-
 def _key_and_values(rms: pd.DataFrame) -> tuple[tuple, np.ndarray]:
     """(log names, observers) of an rms table, and its rms_deg in that sorted order."""
     order = sorted(zip(rms["log"].astype(str), rms["observer"].astype(str),
                        pd.to_numeric(rms["rms_deg"], errors="coerce")))
     key = tuple((log, obs) for log, obs, _v in order)
     return key, np.array([v for _l, _o, v in order], dtype=float)
-
-
-def _with_instances(summary: pd.DataFrame) -> pd.DataFrame:
-    """``summary`` with its ``log`` made unique per log instance (``name``, ``name #2``, ...)."""
-    frame = summary.copy()
-    keys = _instance_keys(frame)
-    frame["log"] = [log if n == 0 else f"{log} #{n + 1}" for log, n in keys]
-    frame["_instance"] = keys
-    return frame
 
 
 def _match_folders(summary: pd.DataFrame, results: Sequence[_LogResult]) -> dict[tuple[str, int], _LogResult]:
@@ -131,7 +107,7 @@ def _match_folders(summary: pd.DataFrame, results: Sequence[_LogResult]) -> dict
         by_key.setdefault(key, []).append((values, result))
     matched = {}
     frame = summary.copy()
-    frame["_instance"] = _instance_keys(frame)
+    frame["_instance"] = instance_keys(frame)
     for instance, rows in frame.groupby("_instance", sort=False):
         key, values = _key_and_values(rows)
         candidates = by_key.get(key, [])
@@ -401,7 +377,7 @@ def _write_all(out_dir: Path, summary: pd.DataFrame, failures: pd.DataFrame,
                results: dict[tuple[str, int], _LogResult]) -> list[str]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    labelled = _with_instances(summary)
+    labelled = with_log_instances(summary)
     table = paper_table(labelled)
     summaries = [r.summary for r in results.values()]
     n_logs = len(dict.fromkeys(labelled["log"]))

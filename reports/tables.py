@@ -9,6 +9,7 @@ samples) stays NaN: blank in CSV, "–" in Markdown and PDF, never 0.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,6 +43,30 @@ def _text(value) -> str:
     return str(value).strip()
 
 
+def instance_keys(summary: pd.DataFrame) -> list[tuple[str, int]]:
+    """(log, n) per row: the n-th result for the same log name and observer is log instance n.
+
+    The ``log`` column holds a file name, so two logs of the same name in different sub-folders
+    give rows with equal ``log``; counting repeats of (log, observer) tells them apart whatever
+    the row order.
+    """
+    seen: Counter = Counter()
+    keys = []
+    for log, observer in zip(summary["log"].astype(str), summary["observer"].astype(str)):
+        keys.append((log, seen[(log, observer)]))
+        seen[(log, observer)] += 1
+    return keys
+
+
+def with_log_instances(summary: pd.DataFrame) -> pd.DataFrame:
+    """``summary`` with its ``log`` made unique per log instance (``name``, ``name #2``, ...)."""
+    frame = summary.copy()
+    keys = instance_keys(frame)
+    frame["log"] = [log if n == 0 else f"{log} #{n + 1}" for log, n in keys]
+    frame["_instance"] = keys
+    return frame
+
+
 def row_labels(summary: pd.DataFrame) -> pd.DataFrame:
     """One row per (log) in first-appearance order with its ``group`` and table ``manoeuvre`` label.
 
@@ -69,13 +94,15 @@ def paper_table(summary: pd.DataFrame) -> pd.DataFrame:
 
     Returns a frame indexed by (``group``, ``manoeuvre``), one column per observer (named as in
     ``filters.layout.OBSERVERS``, in that order), values ``rms_deg`` in degrees, NaN where an
-    observer has no result for that manoeuvre.
+    observer has no result for that manoeuvre. Two logs of the same file name (different
+    sub-folders) stay two rows (see :func:`with_log_instances`).
     """
     needed = ("log", "observer", "rms_deg")
     missing = [c for c in needed if c not in summary.columns]
     if missing:
         raise SideslipError(f"summary has no {', '.join(missing)} column: expected the rms.csv columns, "
                             f"found {list(summary.columns)}", hint="rebuild it with sideslip-cli report")
+    summary = with_log_instances(summary) if len(summary) else summary
     observers = observer_order(summary["observer"]) if len(summary) else []
     labels = row_labels(summary) if len(summary) else pd.DataFrame(columns=["log", GROUP_LEVEL, MANOEUVRE_LEVEL])
     rms = pd.to_numeric(summary["rms_deg"], errors="coerce")

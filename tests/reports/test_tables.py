@@ -113,3 +113,14 @@ def test_markdown_escapes_pipes() -> None:
     md = table_markdown(paper_table(summary))
     assert "LC \\| DLC" in md
     assert all(line.count("|") - line.count("\\|") == 6 for line in md.strip().split("\n"))
+
+
+def test_same_file_name_twice_stays_two_rows() -> None:
+    # two logs called lc.blf in different sub-folders: the rms rows carry the same log name
+    first = paper_summary()[lambda f: f.log == "run1.blf"].assign(log="lc.blf")
+    second = first.assign(rms_deg=first["rms_deg"] * 10)
+    table = paper_table(pd.concat([first, second], ignore_index=True))
+    assert list(table.index) == [("Constant speed", "Lane change (low μ) [lc.blf]"),
+                                 ("Constant speed", "Lane change (low μ) [lc.blf #2]")]
+    np.testing.assert_allclose(table.loc[("Constant speed", "Lane change (low μ) [lc.blf #2]")].to_numpy(),
+                               [3.6, 1.4, 2.4])
