@@ -65,6 +65,9 @@ def test_run_writes_every_result_and_the_adaptive_ukf_beats_the_kf_on_low_mu(log
     assert log_input["sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
     assert set(summary["diagnostics"]) == set(OBSERVERS)
     assert "laukf" in result.output and "rms_deg" in result.output
+    # Sideslip, error, cornering stiffness, friction, inputs: one page each.
+    pdf = (folder / "plots.pdf").read_bytes()
+    assert len(re.findall(rb"/Type\s*/Page\b", pdf)) == 5
 
 
 def test_run_names_a_missing_required_channel_and_the_nearest_signals(log_folder: Path, tmp_path: Path) -> None:
