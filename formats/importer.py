@@ -241,7 +241,7 @@ def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[st
     if not absent:
         return
     first = absent[0]
-    others = f" (also missing: {', '.join(absent[1:])})" if len(absent) > 1 else ""
+    others = "".join(f"; also missing {c!r}: {missing.get(c, 'not mapped in [channels]')}" for c in absent[1:])
     cfg = config.path if config.path is not None else "no sideslip.toml"
     raise MissingChannelError(
         f"required channel {first!r} not found: {missing.get(first, 'not mapped in [channels]')}{others}; config {cfg}",

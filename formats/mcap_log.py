@@ -131,7 +131,9 @@ def numeric_fields(message: Any, prefix: str = "", depth: int = 0, limit: int = 
         return out
     if isinstance(message, (int, float)):
         return [prefix]
-    if isinstance(message, dict):
+    if hasattr(message, "DESCRIPTOR") and hasattr(message.DESCRIPTOR, "fields"):  # protobuf
+        items = [(f.name, getattr(message, f.name)) for f in message.DESCRIPTOR.fields]
+    elif isinstance(message, dict):
         items = list(message.items())
     elif isinstance(message, (list, tuple)):
         items = [(str(i), v) for i, v in enumerate(message[:9])]
@@ -166,42 +168,114 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
     if magic[:5] != b"\x89MCAP":
         raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {magic[:5]!r}",
                        path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")
-    scan = McapScan(path=path)
     wanted = wanted or {}
-    factories = _decoder_factories()
-    schemas: dict[int, Any] = {}
-    channels: dict[int, Any] = {}
-    decoders: dict[int, Callable | None] = {}
     use_publish = time_source == "publish"
-    with open(path, "rb") as fh:
-        reader = StreamReader(fh, skip_magic=False)
-        try:
-            for record in reader.records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                    schema = schemas.get(record.schema_id)
-                    if record.topic not in scan.topics:
-                        scan.topics[record.topic] = TopicStats(
-                            record.topic, schema.name if schema is not None else None, record.message_encoding)
-                elif isinstance(record, Header):
-                    scan.profile, scan.library = record.profile, record.library
-                elif isinstance(record, Message):
-                    _on_message(scan, record, channels, schemas, decoders, factories, wanted, use_publish,
-                                list_fields)
-        except Exception as exc:  # the stream reader raises its own errors at the damage
-            detail = f"{type(exc).__name__}: {exc}".strip()
-            if scan.messages == 0 and not scan.topics:
-                raise TruncatedLogError(f"MCAP file is damaged or truncated before any message ({detail})",
-                                        path=path, hint="copy the recording again") from None
-            scan.warnings.append(f"{path.name}: MCAP file is damaged or truncated after {scan.messages} messages "
-                                 f"({detail}); the messages before the damage were read")
+
+    def consume(records) -> McapScan:
+        scan = McapScan(path=path)
+        state = {"schemas": {}, "channels": {}, "decoders": {}}
+        factories = _decoder_factories()
+        for record in records:
+            if isinstance(record, Schema):
+                state["schemas"][record.id] = record
+            elif isinstance(record, Channel):
+                state["channels"][record.id] = record
+                schema = state["schemas"].get(record.schema_id)
+                if record.topic not in scan.topics:
+                    scan.topics[record.topic] = TopicStats(
+                        record.topic, schema.name if schema is not None else None, record.message_encoding)
+            elif isinstance(record, Header):
+                scan.profile, scan.library = record.profile, record.library
+            elif isinstance(record, Message):
+                _on_message(scan, record, state["channels"], state["schemas"], state["decoders"], factories,
+                            wanted, use_publish, list_fields)
+        return scan
+
+    try:
+        with open(path, "rb") as fh:
+            scan = consume(StreamReader(fh, skip_magic=False).records)
+    except Exception as exc:  # the stream reader raises its own errors at the damage
+        detail = f"{type(exc).__name__}: {exc}".strip().rstrip(":")
+        salvaged = _SalvageRecords(path)
+        scan = consume(salvaged)
+        if scan.messages == 0:
+            raise TruncatedLogError(f"MCAP file is damaged or truncated before any complete message ({detail})",
+                                    path=path, hint="copy the recording again") from None
+        scan.warnings.append(f"{path.name}: MCAP file is damaged or truncated ({detail}) near byte "
+                             f"{salvaged.stopped_at}; the {scan.messages} messages before the damage were read")
     for topic in scan.topics.values():
         if topic.undecodable and (topic.topic in wanted):
             scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
                                  f"{topic.undecodable}")
     return scan
+
+
+class _SalvageRecords:
+    """Records of a damaged MCAP file up to the damage, including a partly written chunk.
+
+    Walks the top-level records (opcode u8, length u64); a chunk whose bytes are cut off is
+    decompressed as far as its data goes (zstd and lz4 decompress streams incrementally) and
+    its complete inner records are kept.
+    """
+
+    CHUNK = 0x06
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.stopped_at = 0
+
+    def __iter__(self):
+        data = self.path.read_bytes()
+        pos = 8
+        while pos + 9 <= len(data):
+            opcode = data[pos]
+            length = int.from_bytes(data[pos + 1:pos + 9], "little")
+            end = pos + 9 + length
+            complete = end <= len(data)
+            if opcode == self.CHUNK:
+                yield from self._chunk(data[pos + 9:min(end, len(data))])
+            elif complete:
+                yield from _records_from(data[pos:end])
+            if not complete:
+                break
+            pos = end
+        self.stopped_at = min(pos, len(data))
+
+    @staticmethod
+    def _chunk(body: bytes):
+        # chunk: start u64, end u64, uncompressed size u64, crc u32, compression (u32 len + str), records (u64 len + bytes)
+        if len(body) < 32:
+            return
+        clen = int.from_bytes(body[28:32], "little")
+        compression = body[32:32 + clen].decode("ascii", "replace")
+        offset = 32 + clen + 8
+        raw = body[offset:]
+        try:
+            if compression == "zstd":
+                import zstandard
+
+                records = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+            elif compression == "lz4":
+                import lz4.frame
+
+                records = lz4.frame.LZ4FrameDecompressor().decompress(raw)
+            elif compression == "":
+                records = raw
+            else:
+                return
+        except Exception:  # noqa: BLE001 - a corrupt compressed stream: nothing more to salvage
+            return
+        yield from _records_from(records)
+
+
+def _records_from(data: bytes):
+    """Complete records of a record stream without magic (stops quietly at a cut-off record)."""
+    from mcap.stream_reader import StreamReader
+
+    try:
+        yield from StreamReader(io.BytesIO(data), skip_magic=True).records
+    except Exception:  # noqa: BLE001 - the end of what survived
+        return
 
 
 def _on_message(scan, record, channels, schemas, decoders, factories, wanted, use_publish, list_fields) -> None:

@@ -1,0 +1,128 @@
+"""MCAP: real rosbag2 and evo files, JSON and protobuf encodings, damaged files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from filters.errors import LogError, MissingChannelError
+from formats.config import load_config
+from formats.importer import import_log
+from formats.inspect import inspect_log
+from formats.mcap_log import scan_mcap_log
+
+EVO = "evo-mcap/nav2_turtlebot.mcap"
+SERVICE_BAG = "rosbag2-mcap/bag_with_topics_and_service_events/bag_with_topics_and_service_events.mcap"
+CDR_TEST = "rosbag2-mcap/cdr_test/cdr_test_0.mcap"
+
+ODOM_TOML = """[channels]
+speed = { topic = "/odom", field = "twist.twist.linear.x", unit = "m/s" }
+lateral_speed = { topic = "/odom", field = "twist.twist.linear.y", unit = "m/s" }
+tractor_yaw_rate = { topic = "/odom", field = "twist.twist.angular.z", unit = "rad/s" }
+tractor_roll_rate = { topic = "/odom", field = "twist.twist.angular.x", unit = "rad/s" }
+steer = { topic = "/cmd_steer", field = "angle", unit = "rad" }
+tractor_lat_accel = { topic = "/odom", field = "twist.twist.linear.yy", unit = "m/s^2" }
+"""
+
+
+def test_evo_odometry_twist_fields_decode(realdata, tmp_path):
+    (tmp_path / "sideslip.toml").write_text(ODOM_TOML)
+    log = import_log(realdata / EVO, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    # SOURCE.md: twist.linear.x -0.05..0.50 m/s, linear.y always 0, angular.z -0.96..0.98 rad/s, 97.36 s
+    assert log.time_s[-1] == pytest.approx(97.36, abs=0.02)
+    speed, yaw, lat = (log.channels[c] for c in ("speed", "tractor_yaw_rate", "lateral_speed"))
+    assert -0.06 < np.nanmin(speed) < -0.04 and 0.49 < np.nanmax(speed) <= 0.5
+    assert -0.97 < np.nanmin(yaw) < -0.95 and 0.97 < np.nanmax(yaw) < 0.99
+    assert np.nanmax(np.abs(lat)) == 0.0
+    assert log.resolution["speed"].startswith("MCAP /odom:twist.twist.linear.x (nav_msgs/msg/Odometry, cdr)")
+    # an absent topic and a misspelt field: named, with the nearest names the log has
+    assert "topic /cmd_steer is not in the log" in log.missing["steer"]
+    assert "twist.twist.linear.y" in log.missing["tractor_lat_accel"]
+    # the same config for run: the required steer is missing -> one clear error
+    with pytest.raises(MissingChannelError, match=r"required channel 'steer' not found: topic /cmd_steer"):
+        import_log(realdata / EVO, load_config(tmp_path / "sideslip.toml"))
+
+
+def test_odom_values_equal_an_independent_mcap_reader(realdata, tmp_path):
+    """Our linear StreamReader pass against mcap's indexed reader + mcap-ros2 decoding."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(realdata / EVO, "rb") as fh:
+        reference = [(m.log_time / 1e9, d.twist.twist.angular.z) for _, _, m, d in
+                     make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/odom"])]
+    scan = scan_mcap_log(realdata / EVO, {"/odom": {"twist.twist.angular.z"}})
+    t, v = scan.series("/odom", "twist.twist.angular.z")
+    assert len(t) == 2639 == len(reference)
+    order = np.argsort(t, kind="stable")
+    ref = np.array(sorted(reference, key=lambda r: r[0]))
+    np.testing.assert_array_equal(t[order], ref[:, 0])
+    np.testing.assert_array_equal(np.sort(v), np.sort(ref[:, 1]))
+    assert scan.messages == 8197
+
+
+def test_undecodable_schema_is_a_clear_error_for_that_topic_not_a_crash(realdata, tmp_path):
+    (tmp_path / "sideslip.toml").write_text("""[channels]
+speed = { topic = "/test_service1/_service_event", field = "request.float64_value", unit = "m/s" }
+steer = { topic = "/test_service1/_service_event", field = "request.float32_value", unit = "rad" }
+tractor_yaw_rate = { topic = "/test_service2/_service_event", field = "request.int32_value", unit = "rad/s" }
+tractor_lat_accel = { topic = "/test_topic1", field = "string_value", unit = "m/s^2" }
+""")
+    config = load_config(tmp_path / "sideslip.toml")
+    with pytest.raises(MissingChannelError) as info:
+        import_log(realdata / SERVICE_BAG, config)
+    text = str(info.value)
+    assert "/test_service1/_service_event (test_msgs/srv/BasicTypes_Event) cannot be decoded" in text
+    assert "InvalidFieldDefinition" in text and "\n" not in text
+    report = inspect_log(realdata / SERVICE_BAG, config)
+    assert "cannot be decoded" in report.missing["tractor_yaw_rate"]
+    assert "never a number" in report.missing["tractor_lat_accel"] or "not a number" in report.missing["tractor_lat_accel"]
+    assert report.counts == {"messages": 10, "topics": 5}
+    assert "UNDECODABLE" in report.to_text() and "/test_topic1" in report.to_text()
+
+
+def test_cdr_basic_types_and_arrays(realdata):
+    scan = scan_mcap_log(realdata / CDR_TEST, {"/test_topic": {"float64_value", "int32_value"},
+                                               "/array_topic": {"float32_values[1]", "float64_values.2"}})
+    for key in [("/test_topic", "float64_value"), ("/array_topic", "float32_values[1]"),
+                ("/array_topic", "float64_values.2")]:
+        t, v = scan.series(*key)
+        assert t.size in (3, 4) and np.isfinite(v).all(), key
+    assert scan.topics["/test_topic"].count == 3 and scan.topics["/array_topic"].count == 4
+
+
+def test_truncated_mcap_is_read_up_to_the_damage(realdata, tmp_path):
+    data = (realdata / EVO).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    scan = scan_mcap_log(cut, {"/odom": {"twist.twist.linear.x"}})
+    assert 0 < scan.messages < 8197
+    assert any("damaged or truncated" in w for w in scan.warnings)
+    t, v = scan.series("/odom", "twist.twist.linear.x")
+    assert t.size > 100 and np.isfinite(v).all()
+
+
+def test_not_an_mcap_file(tmp_path):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"#ROSBAG V2.0\n" + bytes(100))
+    with pytest.raises(LogError, match="not an MCAP file"):
+        scan_mcap_log(path)
+
+
+def test_protobuf_encoded_mcap(tmp_path):
+    """mcap-protobuf-support: a well-known protobuf type (Duration) as a numeric channel."""
+    from google.protobuf.duration_pb2 import Duration
+    from mcap_protobuf.writer import Writer
+
+    path = tmp_path / "pb.mcap"
+    with open(path, "wb") as fh, Writer(fh) as writer:
+        for i in range(50):
+            ns = 1_000_000_000 + i * 20_000_000
+            writer.write_message("/pb", Duration(seconds=i, nanos=1000 * i), log_time=ns, publish_time=ns)
+    scan = scan_mcap_log(path, {"/pb": {"seconds", "nanos"}})
+    t, seconds = scan.series("/pb", "seconds")
+    _, nanos = scan.series("/pb", "nanos")
+    np.testing.assert_array_equal(seconds, np.arange(50))
+    np.testing.assert_array_equal(nanos, 1000 * np.arange(50))
+    np.testing.assert_allclose(np.diff(t), 0.02, atol=1e-9)
+    assert "seconds" in scan.topics["/pb"].fields
