@@ -273,6 +273,11 @@ def _failure_pages(failures: pd.DataFrame) -> list[tuple[str, object]]:
         cells.auto_set_font_size(False)
         cells.set_fontsize(9)
         cells.scale(1.0, 1.3)
+        for (r, _c), cell in cells.get_celld().items():
+            cell.PAD = 0.01  # a fraction of the cell width: keep the wide reason column flush left
+            if r == 0:
+                cell.set_text_props(weight="bold")
+                cell.set_facecolor("0.92")
         pages.append((title, fig))
     return pages
 
