@@ -75,10 +75,8 @@ def _rate_hz(time_s: np.ndarray) -> float:
     return float(round(rate)) if abs(rate - round(rate)) < 1e-6 * rate else rate
 
 
-def _window(run: Any) -> tuple[float, float] | None:
-    window = getattr(run.scenario, "window_s", None) or getattr(run.scenario, "window", None)
-    if window is not None:
-        return float(window[0]), float(window[1])
+def _window(run: Any) -> tuple[float, float]:
+    """The RMS window: the whole record, s from the log's start (min_speed drops the slow end)."""
     t = np.asarray(run.time_s, dtype=float)
     return 0.0, round(float(t[-1] - t[0]), 6)
 

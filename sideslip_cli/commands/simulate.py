@@ -41,9 +41,9 @@ def _sensor_options(noise: bool) -> Any:
     """The plant's sensor options: its defaults, or the same sensors without noise."""
     if noise:
         return None
-    from plant.simulate import SensorOptions
+    from plant.sensors import SensorOptions
 
-    return SensorOptions.noiseless() if hasattr(SensorOptions, "noiseless") else SensorOptions(noise=False)
+    return SensorOptions(noise=False)
 
 
 def _check_out(out_dir: Path) -> None:
@@ -58,31 +58,51 @@ def _check_out(out_dir: Path) -> None:
                              path=config, hint="nothing was written; choose another --out folder")
 
 
-@click.command("simulate")
+def _defaults_epilog() -> str:
+    """The plant's scenario defaults, for --help (read from plant.scenarios, not repeated here)."""
+    from plant.scenarios import scenario_from_options
+
+    lines = []
+    for name in SCENARIOS:
+        sc = scenario_from_options(name.replace("-", "_"))
+        shape = (f"{sc.width_m:g} x {sc.length_m:g} m" if sc.kind == "lane_change" else f"radius {sc.radius_m:g} m")
+        lines.append(f"{name}: {sc.speed_kmh:g} km/h, mu {sc.mu:g}, {shape}, turn-in {sc.turn_in_s:g} s, "
+                     f"{sc.duration_s:g} s")
+    return "\b\nDefaults:\n" + "\n".join(lines)
+
+
+@click.command("simulate", epilog=_defaults_epilog())
 @click.argument("scenario", required=False, type=click.Choice(SCENARIOS, case_sensitive=False))
 @click.option("--suite", type=click.Choice(["paper", "field"], case_sensitive=False),
               help="Write a whole suite instead: the paper's 4 simulations or its 7 field-test manoeuvres.")
-@click.option("--speed", "speed_kmh", type=float, help="Initial forward speed, km/h.")
-@click.option("--mu", type=float, help="Road friction coefficient (peak).")
+@click.option("--speed", "speed_kmh", type=float, metavar="KMH", help="Initial forward speed, km/h.")
+@click.option("--mu", type=float, metavar="MU", help="Road friction coefficient (peak).")
 @click.option("--braking", type=click.Choice(["none", "asd", "sc"], case_sensitive=False),
               help="Braking from turn-in: none, asd (anti-lock cycling), sc (slip control).")
-@click.option("--radius", "radius_m", type=float, help="Circle radius (j-turn, corner), m.")
-@click.option("--width", "width_m", type=float, help="Lane-change lateral shift, m.")
-@click.option("--length", "length_m", type=float, help="Lane-change length, m.")
-@click.option("--turn-in", "turn_in_s", type=float, help="Turn-in (and braking start) time, s.")
-@click.option("--duration", "duration_s", type=float, help="Length of the record, s.")
+@click.option("--radius", "radius_m", type=float, metavar="M", help="Circle radius (j-turn, corner), m.")
+@click.option("--width", "width_m", type=float, metavar="M", help="Lane-change lateral shift, m.")
+@click.option("--length", "length_m", type=float, metavar="M", help="Lane-change length, m.")
+@click.option("--turn-in", "turn_in_s", type=float, metavar="S", help="Turn-in (and braking start) time, s.")
+@click.option("--duration", "duration_s", type=float, metavar="S", help="Length of the record, s.")
 @click.option("--format", "fmt", type=click.Choice(["blf", "asc", "mcap", "csv"], case_sensitive=False),
               default="blf", show_default=True, help="Log format.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("sideslip-sim"),
               show_default=True, help="Folder to write into.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise and dropouts.")
+@click.option("--seed", type=int, metavar="N", default=0, show_default=True,
+              help="Seed of the sensor noise (in a suite, log i uses SEED + i).")
 @click.option("--vehicle", "vehicle_path", type=click.Path(path_type=Path, dir_okay=False),
               help="vehicle.toml to simulate (default: the built-in example vehicle).")
-@click.option("--noise/--no-noise", default=True, show_default=True, help="Add sensor noise and dropouts.")
+@click.option("--noise/--no-noise", default=True, show_default=True,
+              help="Add the plant's sensor noise (--no-noise: exact readings).")
 @console.handle_errors
 def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, seed: int,
             vehicle_path: Path | None, noise: bool, **options: float | str | None) -> int:
-    """Write a synthetic log of SCENARIO (j-turn, lane-change, corner) with ground truth."""
+    """Write a synthetic log of SCENARIO (j-turn, lane-change, corner) with ground truth.
+
+    Writes the log, its CAN database (blf, asc), a sideslip.toml and vehicle.toml that make
+    `sideslip-cli run` work on it as is, and truth.csv (every true state). Options not given
+    take the scenario's defaults (below).
+    """
     given = {k: v for k, v in options.items() if v is not None}
     if (scenario is None) == (suite is None):
         raise UsageError("give either a SCENARIO (j-turn, lane-change, corner) or --suite paper|field",

@@ -164,7 +164,8 @@ def test_simulate_mcap_without_noise_gives_the_clean_readings_and_the_true_sides
 
 
 def test_suite_field_writes_the_seven_table_1_manoeuvres_into_one_config(tmp_path: Path, monkeypatch) -> None:
-    short = tuple(replace(sc, duration_s=2.05) for sc in plant.scenarios.SUITES["field"])
+    # 1 s records; corners entered from a straight (no settling phase before t = 0) to keep it fast
+    short = tuple(replace(sc, duration_s=1.0, turn_in_s=0.5, entry="early") for sc in plant.scenarios.SUITES["field"])
     monkeypatch.setitem(plant.scenarios.SUITES, "field", short)
     result = _invoke("simulate", "--suite", "field", "--format", "asc", "--out", str(tmp_path))
     assert result.exit_code == 0, result.output
@@ -180,6 +181,20 @@ def test_suite_field_writes_the_seven_table_1_manoeuvres_into_one_config(tmp_pat
     assert decoded["speed"][1][0] == pytest.approx(35 / 3.6, abs=0.3)
     cfg = load_config(tmp_path / "sideslip.toml")
     assert len(cfg.manoeuvres) == 7
+
+
+def test_suite_paper_writes_the_four_simulations(tmp_path: Path, monkeypatch) -> None:
+    short = tuple(replace(sc, duration_s=1.0, turn_in_s=0.5) for sc in plant.scenarios.SUITES["paper"])
+    monkeypatch.setitem(plant.scenarios.SUITES, "paper", short)
+    result = _invoke("simulate", "--suite", "paper", "--format", "mcap", "--out", str(tmp_path))
+    assert result.exit_code == 0, result.output
+    config = load_config(tmp_path / "sideslip.toml")
+    assert sorted(m.file for m in config.manoeuvres) == sorted(
+        ["j_turn_88kmh_mu080.mcap", "lane_change_88kmh_mu080.mcap", "j_turn_88kmh_mu020.mcap",
+         "lane_change_88kmh_mu020.mcap"])
+    assert {m.mu for m in config.manoeuvres} == {0.8, 0.2}
+    assert all((tmp_path / m.file).is_file() for m in config.manoeuvres)
+    assert f"sideslip-cli batch {tmp_path}" in result.output
 
 
 @pytest.mark.parametrize("args, expected", [
