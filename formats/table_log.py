@@ -3,7 +3,7 @@
 Columns are addressed by name. A header with repeated names is made unique (``docs/formats.md``):
 a vector component ``x``/``y``/``z`` is named after the column before it (``acc_body_hr,x,y,z``
 -> ``acc_body_hr.x`` ...); a name that still repeats is prefixed, from its second occurrence
-on, by the nearest earlier column whose name is unique (``poi_1,acc_body,...`` ->
+on, by the nearest earlier column whose name is unique (vector components excepted) (``poi_1,acc_body,...`` ->
 ``poi_1.acc_body``); anything left is suffixed ``#2``, ``#3``.
 
 Rows wrapped in one more layer of CSV quoting (a row that parses to a single field while the
@@ -71,12 +71,15 @@ def unique_names(names: list[str]) -> list[str]:
     """Make repeated column names unique (see the module docstring)."""
     names = [n.strip() for n in names]
     out: list[str] = []
+    component: list[bool] = []
     parent = ""
     for name in names:
         if name in COMPONENTS and parent:
             out.append(f"{parent}.{name}")
+            component.append(True)
         else:
             out.append(name)
+            component.append(False)
             parent = name
     counts = Counter(out)
     seen: Counter = Counter()
@@ -84,12 +87,8 @@ def unique_names(names: list[str]) -> list[str]:
     for i, name in enumerate(out):
         seen[name] += 1
         if counts[name] > 1 and seen[name] > 1:
-            section = next((out[j] for j in range(i - 1, -1, -1) if counts[out[j]] == 1), "")
-            base = name
-            for comp in COMPONENTS:  # qualify the vector's parent the same way
-                if name.endswith(f".{comp}"):
-                    base = name
-            name = f"{section}.{base}" if section else name
+            section = next((out[j] for j in range(i - 1, -1, -1) if counts[out[j]] == 1 and not component[j]), "")
+            name = f"{section}.{name}" if section else name
         result.append(name)
     final_counts: Counter = Counter()
     final: list[str] = []

@@ -78,7 +78,7 @@ def parse_unit(name: object, *, canonical: str, path=None) -> Unit:
     if is_wheel_speed(canonical):
         allowed += [u.name for u in UNITS.values() if u.dimension == SPEED]
     raise UnitError(
-        f"[channels] {canonical}: unit {unit.name!r} is a {unit.dimension}, but {canonical} is a {wanted}; "
+        f"[channels] {canonical}: unit {unit.name!r} measures {unit.dimension}, but {canonical} needs {wanted}; "
         f"expected one of {', '.join(allowed)}",
         path=path,
         hint="fix the unit or map the channel to another signal",

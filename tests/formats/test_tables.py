@@ -1,0 +1,123 @@
+"""CSV/Parquet tables: the real ReV-StED samples, time columns, repeated names, quoting quirks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from filters.errors import ConfigError, LogError
+from formats.config import load_config
+from formats.importer import import_log, log_kind
+from formats.table_log import read_table, unique_names
+
+OBD = "uahl-revsted/OBD_Sample.csv"
+ADMA = "uahl-revsted/ADMA_data_sample.csv"
+
+OBD_TOML = """[channels]
+speed = { column = "speedo_obd", unit = "km/h" }
+steer = { column = "SW_pos_obd", unit = "deg", scale = 0.0625 }
+tractor_yaw_rate = { column = "yaw_rate", unit = "deg/s" }
+tractor_lat_accel = { column = "LatAcc_obd", unit = "m/s^2" }
+wheel_speed_1fl = { column = "VelFL_obd", unit = "km/h" }
+"""
+
+
+def test_obd_sample_imports_with_units_converted_once(realdata, tmp_path):
+    (tmp_path / "sideslip.toml").write_text(OBD_TOML)
+    log = import_log(realdata / OBD, load_config(tmp_path / "sideslip.toml"), wheel_radius_m=0.3)
+    raw = pd.read_csv(realdata / OBD)
+    # SOURCE.md: 999 rows at 50 Hz, 19.96 s, starting 1716990839.85 (Unix s)
+    assert log.start_time_unix_s == pytest.approx(1716990839.85, abs=1e-6)
+    assert log.time_s[-1] == pytest.approx(19.96, abs=1e-6) and log.time_s.size == 1997
+    # every second grid point is a row: the values are the rows' values in SI (to the float
+    # resolution of Unix times, 2.4e-7 s, times the signals' slopes)
+    rows = np.rint((raw["INS_time_sec"] - raw["INS_time_sec"].iloc[0]).to_numpy() * 100).astype(int)
+    np.testing.assert_allclose(log.channels["speed"][rows], raw["speedo_obd"] / 3.6, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(log.channels["tractor_yaw_rate"][rows], np.radians(raw["yaw_rate"]), atol=1e-5)
+    np.testing.assert_allclose(log.channels["steer"][rows], np.radians(raw["SW_pos_obd"]) * 0.0625, atol=1e-5)
+    np.testing.assert_allclose(log.channels["wheel_speed_1fl"][rows], raw["VelFL_obd"] / 3.6 / 0.3, atol=1e-5)
+    # the cornering manoeuvre of SOURCE.md: yaw rate down to -37.1 deg/s
+    assert math.degrees(np.nanmin(log.channels["tractor_yaw_rate"])) == pytest.approx(-37.12, abs=0.01)
+    assert log.stats["time_column"] == "INS_time_sec" and log.stats["time_unit"] == "s"
+
+
+def test_adma_sample_with_quoted_rows_and_repeated_names_is_imported(realdata, tmp_path):
+    (tmp_path / "sideslip.toml").write_text("""[channels]
+speed = { column = "ext_vel_an_x", unit = "m/s" }
+lateral_speed = { column = "ext_vel_an_y", unit = "m/s" }
+steer = { column = "side_slip_angle", unit = "deg" }
+tractor_yaw_rate = { column = "rate_body_hr.z", unit = "deg/s" }
+tractor_lat_accel = { column = "acc_body_hr.y", unit = "g" }
+tractor_roll_rate = { column = "poi_1.acc_body.x", unit = "g" }
+""")
+    with pytest.raises(ConfigError, match="tractor_roll_rate: unit 'g' measures acceleration, but "
+                                          "tractor_roll_rate needs angular rate"):
+        load_config(tmp_path / "sideslip.toml")
+    (tmp_path / "sideslip.toml").write_text((tmp_path / "sideslip.toml").read_text().replace(
+        'tractor_roll_rate = { column = "poi_1.acc_body.x", unit = "g" }',
+        'tractor_roll_rate = { column = "rate_body_hr.x", unit = "deg/s" }'))
+    log = import_log(realdata / ADMA, load_config(tmp_path / "sideslip.toml"))
+    assert any("wrapped in an extra layer of quotes" in w for w in log.warnings)
+    # time: ins_time_msec (GPS ms of week) chosen over the bursty rosbagTimestamp; ~10 s at 100 Hz
+    assert log.stats["time_column"] == "ins_time_msec" and log.stats["time_unit"] == "ms"
+    assert log.time_s[-1] == pytest.approx(9.98, abs=0.011)
+    assert 11.3 <= np.nanmin(log.channels["speed"]) and np.nanmax(log.channels["speed"]) <= 12.8
+    assert 0.10 <= np.nanmin(log.channels["lateral_speed"]) and np.nanmax(log.channels["lateral_speed"]) <= 0.23
+    assert math.radians(-0.91) < np.nanmin(log.channels["steer"]) < np.nanmax(log.channels["steer"]) < math.radians(-0.24)
+    assert np.isfinite(log.channels["tractor_yaw_rate"]).mean() > 0.99
+
+
+def test_adma_repeated_columns_are_named_after_their_vector_and_section(realdata):
+    table = read_table(realdata / ADMA)
+    assert len(table.columns) == 344 == len(table.original_names)
+    assert {"acc_body_hr.x", "rate_body_hr.z", "ins_vel_frame.y", "poi_1.acc_body.x", "poi_8.side_slip_angle",
+            "side_slip_angle", "poi_3.inv_path_radius"} <= set(table.columns)
+    # the main-block value and the POI copies are different columns
+    np.testing.assert_array_equal(table.columns["side_slip_angle"].shape, (999,))
+
+
+def test_unique_names_rules():
+    assert unique_names(["a", "x", "y", "b", "x", "a", "sec_1", "a", "x"]) == [
+        "a", "a.x", "a.y", "b", "b.x", "b.a", "sec_1", "sec_1.a", "sec_1.a.x"]
+
+
+def test_time_column_choice_and_unit(tmp_path, realdata):
+    path = tmp_path / "t.csv"
+    pd.DataFrame({"stamp_ms": np.arange(0, 5000, 10), "v": np.arange(500.0)}).to_csv(path, index=False)
+    table = read_table(path)
+    assert table.time_column == "stamp_ms" and table.time_unit == "ms"
+    np.testing.assert_allclose(np.diff(table.time_s), 0.01)
+    table = read_table(path, time_column="v", time_unit="s")
+    assert table.time_column == "v"
+    with pytest.raises(ConfigError, match=r"time_column 'stamp' is not a column of t.csv; nearest: stamp_ms"):
+        read_table(path, time_column="stamp")
+    # a column of dates and times (the OBD sample's INSTimestamp_ADMA), as UTC
+    obd = read_table(realdata / OBD, time_column="INSTimestamp_ADMA")
+    assert obd.time_s[0] == pytest.approx(1716990839.85, abs=1e-3)
+
+
+def test_parquet_and_python_can_csv_are_told_apart(tmp_path):
+    frame = pd.DataFrame({"time": np.arange(100) * 0.01, "a": np.arange(100.0)})
+    frame.to_parquet(tmp_path / "t.parquet")
+    assert log_kind(tmp_path / "t.parquet") == "table"
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    assert log_kind(tmp_path / "t.csv") == "table"
+    (tmp_path / "c.csv").write_text("timestamp,arbitration_id,extended,remote,error,dlc,data\n"
+                                    "1.0,0x100,0,0,0,2,AQI=\n")
+    assert log_kind(tmp_path / "c.csv") == "can"
+    table = read_table(tmp_path / "t.parquet")
+    np.testing.assert_array_equal(table.columns["a"], frame["a"])
+
+
+def test_rows_with_the_wrong_number_of_fields_are_skipped_and_counted(tmp_path):
+    path = tmp_path / "ragged.csv"
+    path.write_text("time,a,b\n0.0,1,2\n0.1,1\n0.2,3,4\n")
+    table = read_table(path)
+    assert table.rows == 2 and any("1 rows do not have the header's 3 fields" in w for w in table.warnings)
+    bad = tmp_path / "semicolons.csv"
+    bad.write_text("time;a;b\n0.0;1;2\n")
+    with pytest.raises(LogError, match="no time column"):
+        read_table(bad)
