@@ -236,6 +236,22 @@ def to_si(values: np.ndarray, source: ChannelSource, canonical: str, wheel_radiu
     return out
 
 
+def _sniff(path: Path, kind: str) -> None:
+    """Cheap checks that the file is what its name says, before any config-level complaint."""
+    size = path.stat().st_size
+    if size == 0:
+        raise LogError("the file is empty", path=path)
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    suffix = log_suffix(path)
+    if kind == "mcap" and head[:5] != b"\x89MCAP":
+        raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {head[:5]!r}",
+                       path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")
+    if suffix == ".blf" and not path.name.lower().endswith(".gz") and head[:4] != b"LOGG":
+        raise LogError(f"not a BLF log: expected the signature 'LOGG' at the start, found {head[:4]!r}", path=path,
+                       hint="check the file; rename it if it is another format")
+
+
 def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[str, str], absent: list[str]) -> None:
     """MissingChannelError naming the first absent required channel, the config and the nearest names."""
     if not absent:
@@ -287,6 +303,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
             _raise_missing_required(path, config, {**missing, **found_missing},
                                     [c for c in REQUIRED_CHANNELS if c not in sources or c in found_missing])
 
+    _sniff(path, kind)
     check_required({})
     raw = reader(path, config, sources, check_required)
     missing.update(raw.missing)

@@ -1,0 +1,93 @@
+"""Bad input: one clear line naming the file and what is wrong; partly readable logs yield what they can."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from filters.errors import ConfigError, LogError, MissingChannelError
+from formats.config import load_config
+from formats.importer import import_log
+
+import synth_logs as synth
+
+
+def _one_line(exc, path):
+    assert "\n" not in str(exc) and str(path) in str(exc)
+
+
+def test_truncated_blf_imports_what_it_can_with_a_warning(tmp_path):
+    path = synth.write(tmp_path, "blf")
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.7)])
+    log = import_log(cut, load_config(tmp_path / "sideslip.toml"))
+    assert any("truncated" in w for w in log.warnings)
+    assert 0 < log.time_s[-1] < synth.DURATION_S
+    expected = synth.truth(log.time_s)["speed"]
+    ok = np.isfinite(log.channels["speed"])
+    assert ok.sum() > 50
+    np.testing.assert_allclose(log.channels["speed"][ok], expected[ok], atol=0.02)
+
+
+def test_wrong_dbc_says_no_frame_matches_and_lists_the_log_ids(tmp_path):
+    path = synth.write(tmp_path, "blf")
+    (tmp_path / "synth.dbc").write_text(synth.DBC.replace("BO_ 256 VEH", "BO_ 1000 VEH").replace(
+        "BO_ 2566852862 RATES", "BO_ 2566852000 RATES").replace("BO_ 2566852862 3", "BO_ 2566852000 3"))
+    with pytest.raises(LogError, match=r"no frame of the log matches the CAN databases \(synth.dbc\).*0x100") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _one_line(info.value, path)
+
+
+def test_unparseable_dbc_is_a_config_error(tmp_path):
+    path = synth.write(tmp_path, "blf")
+    (tmp_path / "synth.dbc").write_text("BO_ this is not a DBC\n SG_ ???")
+    with pytest.raises(ConfigError, match="cannot parse the CAN database") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert info.value.path == tmp_path / "synth.dbc"
+
+
+@pytest.mark.parametrize("name, content, match", [
+    ("noise.blf", bytes(range(256)) * 10, "not a BLF log"),
+    ("empty.asc", b"", "the file is empty"),
+    ("header-only.asc", b"date Sam Sep 30 15:06:13.191 2017\nbase hex  timestamps absolute\n", "holds no frames"),
+    ("text.mcap", b"hello", "not an MCAP file"),
+    ("photo.jpg", b"\xff\xd8\xff", "unknown log format '.jpg'"),
+    ("garbage.trc", b"\x00\x01\x02 not a trace\n" * 3, "not a readable .trc CAN log"),
+])
+def test_not_a_log(tmp_path, name, content, match):
+    (tmp_path / "sideslip.toml").write_text(synth.CONFIG_CAN)
+    (tmp_path / "synth.dbc").write_text(synth.DBC)
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(LogError, match=match) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _one_line(info.value, path)
+
+
+def test_missing_file(tmp_path):
+    (tmp_path / "sideslip.toml").write_text("")
+    with pytest.raises(LogError, match="log file not found"):
+        import_log(tmp_path / "nope.blf", load_config(tmp_path / "sideslip.toml"))
+
+
+def test_missing_required_channel_lists_nearest_signals(tmp_path):
+    path = synth.write(tmp_path, "asc")
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(synth.CONFIG_CAN.replace('"AngRateZ"', '"AngRate_Z"'))
+    with pytest.raises(MissingChannelError) as info:
+        import_log(path, load_config(toml))
+    text = str(info.value)
+    assert "required channel 'tractor_yaw_rate' not found" in text and "RATES.AngRateZ" in text and str(toml) in text
+    _one_line(info.value, path)
+
+
+def test_optional_channel_missing_goes_into_missing_with_the_reason(tmp_path):
+    path = synth.write(tmp_path, "table.csv")
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(synth.CONFIG_TABLE + 'lateral_speed = { column = "VelLat", unit = "m/s" }\n'
+                    'trailer_yaw_rate = { signal = "X", unit = "rad/s" }\n')
+    log = import_log(path, load_config(toml))
+    assert "column 'VelLat' is not in the table; nearest:" in log.missing["lateral_speed"]
+    assert "VelForward" in log.missing["lateral_speed"]
+    assert "cannot come from a table log" in log.missing["trailer_yaw_rate"]
+    assert "lateral_speed" not in log.channels

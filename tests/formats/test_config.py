@@ -1,0 +1,146 @@
+"""sideslip.toml: every key checked, errors name the file and the key; units per dimension."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from filters.errors import ConfigError, UnitError
+from filters.layout import CANONICAL_CHANNELS
+from formats.config import find_config, load_config
+from formats.importer import to_si
+from formats.units import UNITS, parse_unit
+
+
+def _write(tmp_path, text, name="sideslip.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_full_example_loads_with_paths_relative_to_the_file(tmp_path):
+    (tmp_path / "db").mkdir()
+    (tmp_path / "db" / "a.dbc").write_text('VERSION ""\n')
+    path = _write(tmp_path, """
+vehicle = "vehicle.toml"
+databases = ["db/a.dbc"]
+rate = 50
+min_speed = 3.0
+[ins]
+x = 1.5
+z = 0.8
+[channels]
+speed = { signal = "VelForward", unit = "m/s" }
+lateral_speed = { signal = "VelLateral", unit = "m/s", invert = true }
+steer = { message = "Steer", signal = "RoadWheelAngle", unit = "deg", scale = 0.0625 }
+trailer_yaw_rate = { topic = "/trailer/imu", field = "angular_velocity.z", unit = "rad/s" }
+wheel_speed_2rl = { column = "w", unit = "km/h" }
+[table]
+time_column = "t_ms"
+time_unit = "ms"
+[[manoeuvre]]
+file = "lc.blf"
+name = "Lane change"
+group = "SC braking"
+mu = 0.12
+window = [2.0, 14.0]
+""")
+    c = load_config(path)
+    assert c.vehicle_path == tmp_path / "vehicle.toml" and c.databases == (tmp_path / "db" / "a.dbc",)
+    assert (c.rate_hz, c.min_speed_m_s, c.ins_offset_m) == (50.0, 3.0, (1.5, 0.0, 0.8))
+    assert c.channels["lateral_speed"].invert and c.channels["steer"].scale == 0.0625
+    assert c.channels["steer"].describe() == "Steer.RoadWheelAngle"
+    assert c.channels["trailer_yaw_rate"].kind == "mcap" and c.channels["wheel_speed_2rl"].kind == "table"
+    assert (c.table_time_column, c.table_time_unit) == ("t_ms", "ms")
+    m = c.manoeuvre_for(tmp_path / "lc.blf")
+    assert m is not None and m.window == (2.0, 14.0) and m.mu == 0.12 and m.group == "SC braking"
+    assert c.manoeuvre_for(tmp_path / "other.blf") is None
+
+
+def test_defaults_and_find_config_in_parents(tmp_path):
+    path = _write(tmp_path, "")
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    log = tmp_path / "a" / "b" / "x.blf"
+    log.write_bytes(b"")
+    assert find_config(log) == path
+    c = load_config(path)
+    assert (c.rate_hz, c.min_speed_m_s, c.ins_offset_m, c.channels, c.databases) == (100.0, 2.0, (0.0, 0.0, 0.0), {}, ())
+    assert find_config(tmp_path.parent / "nowhere" / "x.blf") is None or find_config(tmp_path.parent / "nowhere" / "x.blf") != path
+
+
+@pytest.mark.parametrize("text, match", [
+    ('rate = -1', "rate: expected a number > 0"),
+    ('rat = 100', "rat: unknown key; did you mean 'rate'"),
+    ('[channels]\nsped = { signal = "a", unit = "m/s" }', r"\[channels\] sped: not a canonical channel name; did you mean 'speed'"),
+    ('[channels]\nspeed = { signal = "a" }', r"speed: no unit"),
+    ('[channels]\nspeed = { signal = "a", topic = "/t", field = "x", unit = "m/s" }', "exactly one of signal, topic or column"),
+    ('[channels]\nspeed = { topic = "/t", unit = "m/s" }', "needs both topic and field"),
+    ('[channels]\nspeed = { signal = "a", unit = "m/s", invert = "yes" }', "invert: expected true or false"),
+    ('[channels]\nspeed = { signal = "a", unit = "m/s", sign = 1 }', r"speed.sign: unknown key"),
+    ('databases = ["missing.dbc"]', "database 'missing.dbc' not found"),
+    ('[[manoeuvre]]\nfile = "a.blf"\nwindow = [3, 1]', "start < end"),
+    ('[table]\ntime_unit = "min"', r"time_unit: expected one of s, ms, us, ns"),
+    ('rate = ', "not valid TOML"),
+])
+def test_bad_configs_name_the_file_and_the_key(tmp_path, text, match):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_config(path)
+    assert info.value.path == path and info.value.exit_status == 2 and "\n" not in str(info.value)
+
+
+def test_unknown_canonical_name_lists_the_known_ones(tmp_path):
+    path = _write(tmp_path, '[channels]\nbogus_thing = { signal = "a", unit = "m/s" }')
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert all(name in str(info.value) for name in CANONICAL_CHANNELS)
+
+
+def test_units_unknown_and_wrong_dimension_are_unit_errors(tmp_path):
+    with pytest.raises(UnitError, match="unknown unit 'furlong/fortnight'"):
+        load_config(_write(tmp_path, '[channels]\nspeed = { signal = "a", unit = "furlong/fortnight" }'))
+    with pytest.raises(UnitError, match="unit 'deg/s' measures angular rate, but steer needs angle"):
+        load_config(_write(tmp_path, '[channels]\nsteer = { signal = "a", unit = "deg/s" }'))
+    # wheel speeds are angular inside but accept a linear unit (divided by the rolling radius)
+    assert parse_unit("km/h", canonical="wheel_speed_1fl").dimension == "speed"
+    with pytest.raises(UnitError):
+        parse_unit("g", canonical="wheel_speed_1fl")
+
+
+@pytest.mark.parametrize("unit, value, si", [
+    ("m/s", 1.0, 1.0), ("km/h", 36.0, 10.0), ("mph", 1.0, 0.44704), ("rad", 1.0, 1.0), ("deg", 180.0, math.pi),
+    ("rad/s", 2.0, 2.0), ("deg/s", 90.0, math.pi / 2), ("rpm", 60.0, 2 * math.pi), ("m/s^2", 3.0, 3.0),
+    ("g", 1.0, 9.80665),
+])
+def test_unit_factors(unit, value, si):
+    assert value * UNITS[unit].factor == pytest.approx(si, rel=1e-15)
+
+
+def test_conversion_applies_scale_invert_and_rolling_radius_once():
+    from formats.config import ChannelSource
+
+    src = ChannelSource(unit="deg", scale=0.05, invert=True, signal="s")
+    assert to_si([100.0], src, "steer", None)[0] == pytest.approx(-math.radians(5.0))
+    wheel = ChannelSource(unit="km/h", column="w")
+    assert to_si([36.0], wheel, "wheel_speed_1fl", 0.5)[0] == pytest.approx(20.0)  # 10 m/s / 0.5 m
+
+
+def test_linear_wheel_unit_without_radius_is_a_config_error(tmp_path):
+    import numpy as np
+    import pandas as pd
+
+    from formats.importer import import_log
+
+    pd.DataFrame({"time": np.arange(10) * 0.1, "v": 1.0, "w": 2.0}).to_csv(tmp_path / "t.csv", index=False)
+    path = _write(tmp_path, """[channels]
+speed = { column = "v", unit = "m/s" }
+steer = { column = "v", unit = "rad" }
+tractor_yaw_rate = { column = "v", unit = "rad/s" }
+tractor_lat_accel = { column = "v", unit = "m/s^2" }
+wheel_speed_1fl = { column = "w", unit = "km/h" }
+""")
+    with pytest.raises(ConfigError, match="wheel_speed_1fl is in km/h .* no rolling radius"):
+        import_log(tmp_path / "t.csv", load_config(path))
+    log = import_log(tmp_path / "t.csv", load_config(path), wheel_radius_m=0.5)
+    assert log.channels["wheel_speed_1fl"][0] == pytest.approx(2.0 / 3.6 / 0.5)
