@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 ALLOWED = {
     "filters": {"numpy", "scipy", "filters"},
     "formats": {"numpy", "pandas", "can", "cantools", "mcap", "mcap_ros2", "mcap_protobuf",
-                "asammdf", "pyarrow", "google", "formats", "filters"},
+                "asammdf", "pyarrow", "google", "lz4", "zstandard", "formats", "filters"},
     "reports": {"numpy", "pandas", "matplotlib", "reports", "filters"},
 }
 
