@@ -120,17 +120,18 @@ class Progress:
         self.stream.flush()
 
 
-def _run_local(jobs: list[tuple[Path, str]], options: RunOptions, n_jobs: int,
+def _run_local(jobs: list[tuple[Path, str, str]], options: RunOptions, n_jobs: int,
                on_done: Callable[[LogOutcome], None]) -> list[LogOutcome]:
     outcomes: list[LogOutcome] = []
     if n_jobs <= 1 or len(jobs) <= 1:
-        for log, name in jobs:
-            outcome = process_log(log, options, name=name)
+        for log, name, label in jobs:
+            outcome = process_log(log, options, name=name, label=label)
             outcomes.append(outcome)
             on_done(outcome)
         return outcomes
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-        pending: set[Future] = {pool.submit(process_log, log, options, name=name) for log, name in jobs}
+        pending: set[Future] = {pool.submit(process_log, log, options, name=name, label=label)
+                                for log, name, label in jobs}
         try:
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -145,7 +146,7 @@ def _run_local(jobs: list[tuple[Path, str]], options: RunOptions, n_jobs: int,
     return outcomes
 
 
-def _run_dask(jobs: list[tuple[Path, str]], options: RunOptions, scheduler: str | None,
+def _run_dask(jobs: list[tuple[Path, str, str]], options: RunOptions, scheduler: str | None,
               on_done: Callable[[LogOutcome], None]) -> list[LogOutcome]:
     try:
         from distributed import Client, as_completed
@@ -160,7 +161,8 @@ def _run_dask(jobs: list[tuple[Path, str]], options: RunOptions, scheduler: str 
     except (OSError, TimeoutError) as exc:
         raise UsageError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     try:
-        futures = [client.submit(process_log, log, options, name=name, pure=False) for log, name in jobs]
+        futures = [client.submit(process_log, log, options, name=name, label=label, pure=False)
+                   for log, name, label in jobs]
         for future in as_completed(futures):
             outcome = future.result()
             outcomes.append(outcome)
@@ -186,7 +188,7 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
         raise UsageError(f"no logs found under {folder}",
                          hint=f"logs end in {', '.join(LOG_SUFFIXES)} (or .gz); use --pattern to choose others")
     names = result_names(logs, folder)
-    work = [(log, names[log]) for log in logs]
+    work = [(log, names[log], log.relative_to(folder).as_posix()) for log in logs]
     progress = Progress(len(work), stream=progress_stream, quiet=quiet)
     n_jobs = jobs if jobs and jobs > 0 else (os.cpu_count() or 1)
     if executor == "local":

@@ -118,7 +118,7 @@ class _Setup:
     key: str
 
 
-def _setup(log: Path, options: RunOptions) -> _Setup:
+def _setup(log: Path, options: RunOptions, label: str | None = None) -> _Setup:
     from formats.config import find_config, load_config
     from filters.tuning import load_tuning
 
@@ -150,6 +150,7 @@ def _setup(log: Path, options: RunOptions) -> _Setup:
         "tuning": options.tuning if not tuning_path.is_file() else "file",
         "observers": list(options.observers),
         "rate_hz": options.rate_hz,
+        "label": label or log.name,
     }
     key = hashlib.sha256(json.dumps(key_material, sort_keys=True).encode()).hexdigest()
     return _Setup(config_path, config, vehicle, tuning, inputs, key)
@@ -252,7 +253,7 @@ def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np
     }
 
 
-def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+def estimate(aligned: Any, setup: _Setup, observers: Sequence[str], label: str | None = None) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
     Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
@@ -274,7 +275,7 @@ def estimate(aligned: Any, setup: _Setup, observers: Sequence[str]) -> tuple[pd.
 
     rows: list[dict[str, Any]] = []
     diagnostics: dict[str, Any] = {}
-    log_name = Path(aligned.path).name
+    log_name = label or Path(aligned.path).name
     manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
     for obs in observers:
         run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s)
@@ -318,8 +319,13 @@ def _config_summary(setup: _Setup, aligned: Any) -> dict[str, Any]:
     }
 
 
-def process_log(log: Path, options: RunOptions, *, name: str | None = None) -> LogOutcome:
-    """Run one log end to end and write its result folder whole (or not at all)."""
+def process_log(log: Path, options: RunOptions, *, name: str | None = None, label: str | None = None) -> LogOutcome:
+    """Run one log end to end and write its result folder whole (or not at all).
+
+    ``name`` is the result folder under ``options.out_dir`` (default: the log's stem); ``label`` is
+    what the ``log`` column of rms.csv says (default: the file name; batch gives the path relative
+    to its folder so that equal names in different sub-folders stay apart).
+    """
     from formats.importer import import_log
     from reports.log_results import write_log_results
 
@@ -330,7 +336,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None) -> L
     try:
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
-        setup = _setup(log, options)
+        setup = _setup(log, options, label)
         result_dir = Path(options.out_dir) / (name or result_name(log))
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):
@@ -346,7 +352,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None) -> L
 
         stage = "estimate"
         t0 = time.perf_counter()
-        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers)
+        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
 
