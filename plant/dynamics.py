@@ -206,8 +206,13 @@ def wheel_accel(m: PlantModel, x, fx, omega, drive_torque):
     return (-m.radius * fx + drive_torque - brake) / m.inertia
 
 
-def drive_torque(m: PlantModel, x, inp: Inputs) -> tuple[np.ndarray, float]:
-    """Torque on each wheel (N m) from the PI speed controller, and d(integral)/dt."""
+def drive_torque(m: PlantModel, x, inp: Inputs, slip: np.ndarray) -> tuple[np.ndarray, float]:
+    """Torque on each wheel (N m) from the PI speed controller, and d(integral)/dt.
+
+    The axle torque is limited by the engine (max torque, and max power / speed) and, per driven
+    wheel, by a traction control that fades the torque out as the drive slip (-lambda) rises
+    from tcs_slip to tcs_slip + tcs_band, as an ASR system does.
+    """
     if inp.braking:
         return np.zeros(N_WHEELS), 0.0
     sp = m.params.speed
@@ -215,11 +220,17 @@ def drive_torque(m: PlantModel, x, inp: Inputs) -> tuple[np.ndarray, float]:
     err = inp.speed_ref - x[S_U1]
     force = kp * err + x[S_VINT]
     torque = force * m.radius
-    limit = sp.max_drive_torque_N_m
+    limit = min(sp.max_drive_torque_N_m, sp.max_power_W * m.radius / max(x[S_U1], 1.0))
     saturated = abs(torque) >= limit and torque * err > 0
     torque = min(max(torque, -limit), limit)
+    wheel = np.where(DRIVEN, torque / 2.0, 0.0)
+    if torque > 0:
+        # traction control on each driven wheel: drive slip is -lambda
+        fade = np.clip(1.0 - (-slip - sp.tcs_slip) / sp.tcs_band, 0.0, 1.0)
+        wheel = wheel * np.where(DRIVEN, fade, 1.0)
+        saturated = saturated or bool(np.any(fade[DRIVEN] < 1.0) and err > 0)
     dint = 0.0 if saturated else kp * err / sp.integral_time_s
-    return np.where(DRIVEN, torque / 2.0, 0.0), dint
+    return wheel, dint
 
 
 def driver(m: PlantModel, x, inp: Inputs) -> tuple[float, float, float, float]:
@@ -235,9 +246,15 @@ def driver(m: PlantModel, x, inp: Inputs) -> tuple[float, float, float, float]:
     e = -(qx - px) * sp + (qy - py) * cp
     gain = d.gain * 2.0 * (t.front_axle + t.rear_axle) / (lp * lp)
     edot = (e - x[S_EFILT]) / d.derivative_filter_s
-    cmd = gain * (e + x[S_EINT] / d.integral_time_s + d.derivative_time_s * edot)
+    # PID on the preview error; the integral state is kept in steer units (rad) and clamped
+    # (anti-windup), as a driver does not wind the wheel up indefinitely at the limit
+    integral = x[S_EINT]
+    cmd = gain * (e + d.derivative_time_s * edot) + integral
     cmd = min(max(cmd, -d.max_steer_rad), d.max_steer_rad)
-    return cmd, e, e, edot
+    dint = gain * e / d.integral_time_s
+    if abs(integral) >= d.max_integral_steer_rad and dint * integral > 0:
+        dint = 0.0
+    return cmd, e, dint, edot
 
 
 def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: bool = False, want_aux: bool = False):
@@ -258,7 +275,7 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: boo
     omega = x[OMEGA]
     fz, f_kp = normal_loads(m, x)
     fxw, fyw, lam = tyre_forces(m, vlx, vly, omega, fz, inp)
-    t_drive, dvint = drive_torque(m, x, inp)
+    t_drive, dvint = drive_torque(m, x, inp, lam)
     domega = wheel_accel(m, x, fxw, omega, t_drive)
 
     # rolling resistance on the body (in the wheel frame, opposing the rolling direction)
@@ -397,5 +414,5 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: boo
         aux = dict(u2=u2, v2=v2, ay1=dv1 + u1 * r1, ay2=dv2 + u2 * r2, ddphi1=ddphi1, ddphi2=ddphi2,
                    ax1=ax1, ax2=ax2, fz=fz, slip=lam, kingpin=f_kp, hitch_x=hx, hitch_y=hy,
                    fx_wheel=fxw, fy_wheel=fyw, lateral_error=e, gravity=(gx1, gy1, gx2, gy2, gz),
-                   drive_torque=t_drive)
+                   drive_torque=t_drive, mu0=inp.mu0, muf=inp.muf)
     return dx, jac, aux

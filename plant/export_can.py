@@ -10,7 +10,7 @@ clipped to it, as a real sensor saturates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Mapping
 
@@ -132,8 +132,9 @@ def write_blf(path: Path, frames: list[can.Message]) -> Path:
 def write_asc(path: Path, frames: list[can.Message]) -> Path:
     """Write ``frames`` to a Vector ASC file atomically (python-can's ``ASCWriter``).
 
-    The writer stamps its ``date`` header with the wall clock; it is replaced by the log's start
-    (the same text as the ``Begin Triggerblock`` line) so that the file is reproducible.
+    ASC header dates carry no time zone; python-can writes the wall clock (``date``) and local
+    time (``Begin Triggerblock``). Both are replaced by the log's start in UTC, so that the file is
+    the same wherever and whenever it is written (timestamps inside are relative to that start).
     """
     with atomic_path(path) as tmp:
         writer = can.ASCWriter(tmp, channel=1)
@@ -142,11 +143,14 @@ def write_asc(path: Path, frames: list[can.Message]) -> Path:
                 writer.on_message_received(frame)
         finally:
             writer.stop()
-        text = tmp.read_text(encoding="utf-8")
-        start = datetime.fromtimestamp(frames[0].timestamp if frames else 0.0)
-        header = f"date {writer._format_header_datetime(start)}"  # noqa: SLF001 - the writer's own format
-        first, _, rest = text.partition("\n")
-        if not first.startswith("date "):  # pragma: no cover - python-can changed its header
-            raise RuntimeError(f"unexpected ASC header line {first!r}")
-        tmp.write_text(f"{header}\n{rest}", encoding="utf-8", newline="\n")
+        start = datetime.fromtimestamp(frames[0].timestamp if frames else 0.0, tz=timezone.utc)
+        stamp = writer._format_header_datetime(start)  # noqa: SLF001 - the writer's own format
+        lines = tmp.read_text(encoding="utf-8").split("\n")
+        if not lines[0].startswith("date "):  # pragma: no cover - python-can changed its header
+            raise RuntimeError(f"unexpected ASC header line {lines[0]!r}")
+        lines[0] = f"date {stamp}"
+        for i, line in enumerate(lines[:10]):
+            if line.startswith("Begin Triggerblock"):
+                lines[i] = f"Begin Triggerblock {stamp}"
+        tmp.write_text("\n".join(lines), encoding="utf-8", newline="\n")
     return Path(path)

@@ -91,14 +91,15 @@ class TyreFriction:
 class DriverParameters:
     """Single preview-point driver with PID feedback on the lateral error at the preview point."""
 
-    preview_time_s: float = 1.2
+    preview_time_s: float = 0.7
     min_preview_m: float = 6.0
-    gain: float = 1.2                 # multiplies the geometric gain 2 * wheelbase / L_p^2 (rad/m)
+    gain: float = 1.0                 # multiplies the geometric gain 2 * wheelbase / L_p^2 (rad/m)
     integral_time_s: float = 2.0
-    derivative_time_s: float = 0.5
+    derivative_time_s: float = 0.6
     derivative_filter_s: float = 0.05
     steer_time_constant_s: float = 0.08   # steering system lag to the road wheels
     max_steer_rad: float = 0.6
+    max_integral_steer_rad: float = 0.08  # anti-windup bound of the integral action
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,9 @@ class SpeedControlParameters:
     time_constant_s: float = 2.0      # P gain = total mass / time constant (N per m/s)
     integral_time_s: float = 4.0
     max_drive_torque_N_m: float = 25000.0   # at the axle (about 2500 N m engine x 10 overall ratio)
+    max_power_W: float = 330000.0           # engine power at the wheels (a 450 hp tractor)
+    tcs_slip: float = 0.008                 # traction control: drive slip where torque starts to fade
+    tcs_band: float = 0.008                 # ... and is gone this much later
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from plant.parameters import DEFAULT_PLANT, PlantParameters
 from plant.paths import path_for
 from plant.scenarios import Scenario
 from plant.sensors import SensorOptions, apply_sensor_options, lateral_accelerometer
-from plant.tyre import load_factor, peak_slip
+from plant.tyre import load_factor, peak_lateral_ratio, peak_slip
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,24 @@ def nominal_cornering_stiffness(vehicle: Vehicle, params: PlantParameters = DEFA
     return tuple(float(per_wheel[dyn.WHEEL_AXLE == a].sum()) for a in range(5))
 
 
+def road_friction(m: dyn.PlantModel, scenario: Scenario) -> tuple[float, float, float]:
+    """Fancher (mu0, muf, Vf) of every tyre on the scenario's road.
+
+    The scenario's mu is the road's *peak lateral force coefficient* at the manoeuvre speed:
+    mu0 is scaled so that the plant's tyre (a trailer tyre at static load, pure lateral slip)
+    peaks at Fy / Fz = mu; muf = mu0 * muf_ratio. With the exponential friction law the
+    lateral force never reaches mu0 Fz (about 0.73-0.80 mu0 at 10-25 m/s), so taking mu0 = mu
+    would leave the vehicle well short of the friction the scenario names.
+    """
+    fr = m.params.friction
+    wheel = 6  # trailer middle axle, left
+    fz = m.fz_static[wheel] / m.tyres[wheel]
+    ratio = peak_lateral_ratio(fz, m.vehicle.tyre.lateral_stiffness, scenario.speed_m_s, fr.muf_ratio,
+                               fr.shaping_velocity_m_s)
+    mu0 = scenario.mu / ratio
+    return mu0, mu0 * fr.muf_ratio, fr.shaping_velocity_m_s
+
+
 # ---- controllers ---------------------------------------------------------------------------
 
 class _BrakeController:
@@ -72,7 +90,8 @@ class _BrakeController:
         self.sc_integral = np.zeros(dyn.N_WHEELS)
         self.dumps = 0
 
-    def update(self, t: float, x: np.ndarray, inp: dyn.Inputs, fx_wheel: np.ndarray, fz: np.ndarray) -> None:
+    def update(self, t: float, x: np.ndarray, inp: dyn.Inputs, fx_wheel: np.ndarray | None, fz: np.ndarray | None) -> None:
+        """Set the brake targets held through the next steps (fx_wheel, fz needed only while braking)."""
         m, b = self.m, self.b
         n = dyn.N_WHEELS
         omega = x[dyn.OMEGA]
@@ -131,10 +150,7 @@ def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np
         x[dyn.S_THETA] = side * (veh.trailer.hitch + veh.trailer.middle_axle - (t.rear_axle - t.hitch)) / radius
         steer = side * (t.front_axle + t.rear_axle) / radius
         x[dyn.S_STEER] = steer
-        d = m.params.driver
-        lp = max(d.preview_time_s * v, d.min_preview_m)
-        gain = d.gain * 2.0 * (t.front_axle + t.rear_axle) / (lp * lp)
-        x[dyn.S_EINT] = steer / gain * d.integral_time_s
+        x[dyn.S_EINT] = steer                    # the driver's integral action holds the steady steer
     w = m.params.wheels
     resist = w.rolling_resistance * m.total_mass * GRAVITY_M_S2 + 0.5 * w.air_density_kg_m3 * w.drag_area_m2 * v * v
     x[dyn.S_VINT] = resist
@@ -208,7 +224,7 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
     sub = max(1, int(math.ceil(period / h_max - 1e-9)))
     h = period / sub
     fr = params.friction
-    mu0, muf, vf = scenario.mu, scenario.mu * fr.muf_ratio, fr.shaping_velocity_m_s
+    mu0, muf, vf = road_friction(m, scenario)
     inp = dyn.Inputs(brake_target=np.zeros(dyn.N_WHEELS), brake_rate=np.full(dyn.N_WHEELS, 10.0),
                      braking=False, speed_ref=scenario.speed_m_s, path=path_for(scenario),
                      mu0=mu0, muf=muf, vf=vf, bank_rad=float(bank_rad))
@@ -248,8 +264,12 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
             break
         for _ in range(sub):
             if k_step % ctrl_every == 0:
-                _, _, aux_c = dyn.derivatives(m, x, inp, want_aux=True)
-                ctrl.update(k_step * h, x, inp, aux_c["fx_wheel"], aux_c["fz"])
+                t_step = k_step * h
+                if scenario.braking == "none" or t_step < scenario.turn_in_s - 1e-12:
+                    ctrl.update(t_step, x, inp, None, None)
+                else:
+                    _, _, aux_c = dyn.derivatives(m, x, inp, want_aux=True)
+                    ctrl.update(t_step, x, inp, aux_c["fx_wheel"], aux_c["fz"])
             x = _ros2_step(m, x, inp, h)
             k_step += 1
             steps += 1
@@ -289,6 +309,8 @@ def _record_truth(truth: dict, m: dyn.PlantModel, x: np.ndarray, aux: dict, scen
     put("ax1_m_s2", aux["ax1"])
     put("steer_rad", x[dyn.S_STEER])
     put("mu", scenario.mu)
+    put("mu0", aux["mu0"])
+    put("muf", aux["muf"])
     put("lateral_error_m", aux["lateral_error"])
     put("kingpin_load_N", aux["kingpin"])
     put("hitch_force_x_N", aux["hitch_x"])

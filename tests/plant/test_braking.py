@@ -41,8 +41,9 @@ def test_braking_stops_the_vehicle_cleanly_below_1_m_s(asd_stop, sc_stop) -> Non
 
 
 def test_deceleration_is_bounded_by_the_road_friction(asd_stop, sc_stop) -> None:
-    g, mu = 9.81, 0.15
+    g = 9.81
     for run in (asd_stop, sc_stop):
+        mu = run.truth["mu0"][0]      # the tyres' static friction: no tyre force exceeds mu0 Fz
         t, v = run.time_s, run.truth["speed_m_s"]
         braking = t > 1.5
         mean_decel = -(v[braking][-1] - v[braking][0]) / (t[braking][-1] - t[braking][0])
@@ -70,7 +71,9 @@ def test_slip_control_holds_each_wheel_near_the_peak_friction_slip(sc_stop, exam
     fz = 0.5 * example_vehicle.static_loads.trailer_middle
     c2 = example_vehicle.tyre.longitudinal_stiffness
     speeds = run.truth["speed_m_s"][settled]
-    targets = peak_slip(np.full(speeds.shape, fz), speeds, np.full(speeds.shape, c2), 0.15, 0.15 * 0.75, 5.0, 0.04, 0.35)
+    mu0, muf = run.truth["mu0"][0], run.truth["muf"][0]
+    assert mu0 > 0.15 and muf == pytest.approx(0.75 * mu0)
+    targets = peak_slip(np.full(speeds.shape, fz), speeds, np.full(speeds.shape, c2), mu0, muf, 5.0, 0.04, 0.35)
     slip = run.truth["slip_2m"][settled]
     assert np.abs(slip - targets).mean() < 0.01, "SC tracks the peak-friction slip"
     for key in SLIPS:

@@ -52,3 +52,21 @@ def test_wheel_speeds_are_angular_and_match_the_speed(run, example_vehicle) -> N
 def test_bad_rate_is_a_config_error(example_vehicle) -> None:
     with pytest.raises(ConfigError, match="rate"):
         simulate(scenario_from_options("j_turn", duration_s=1.0), example_vehicle, sensor_rate_hz=0.0)
+
+
+def test_road_mu_is_the_peak_lateral_force_coefficient_of_the_plant_tyre(example_vehicle) -> None:
+    from plant.dynamics import build_model
+    from plant.parameters import DEFAULT_PLANT
+    from plant.simulate import road_friction
+    from plant.tyre import fancher_forces
+
+    m = build_model(example_vehicle, DEFAULT_PLANT)
+    for speed_kmh, mu in ((35.0, 0.15), (88.0, 0.8)):
+        sc = scenario_from_options("corner", speed_kmh=speed_kmh, mu=mu)
+        mu0, muf, vf = road_friction(m, sc)
+        assert mu0 > mu and muf == pytest.approx(0.75 * mu0)
+        fz = example_vehicle.static_loads.trailer_middle / 2
+        alpha = np.radians(np.linspace(0.01, 45.0, 20000))
+        _, fy = fancher_forces(np.tan(alpha), 0 * alpha, fz + 0 * alpha, sc.speed_m_s + 0 * alpha,
+                               example_vehicle.tyre.lateral_stiffness, 0.0, mu0, muf, vf)
+        assert np.max(-fy) / fz == pytest.approx(mu, rel=2e-3)
