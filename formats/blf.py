@@ -223,24 +223,28 @@ class BLFFrameReader:
                 # geometrically growing windows, each checked with one vectorised comparison
                 stride = signature_run[2]
                 count = (n - pos - obj_size) // stride  # further objects that could fit
-                offs = np.zeros(0, np.int64)
                 window = 64
-                while len(offs) < count:
-                    first = len(offs) + 1
-                    cand = pos + stride * np.arange(first, min(count, first + window - 1) + 1, dtype=np.int64)
-                    ok = _gather(arr, cand, 4, "<u4") == SIGNATURE
-                    ok &= _gather(arr, cand + 8, 4, "<u4") == obj_size
-                    ok &= _gather(arr, cand + 12, 4, "<u4") == obj_type
-                    ok &= _gather(arr, cand + 6, 2, "<u2") == version
+                found = 0
+                while found < count:
+                    first = found + 1
+                    k = min(count, first + window - 1) - first + 1
+                    # the 16-byte base headers of the next k objects, as a zero-copy strided view
+                    heads = np.lib.stride_tricks.as_strided(arr[pos + stride * first:], shape=(k, 16),
+                                                            strides=(stride, 1), writeable=False)
+                    ok = _col(heads, 0, 4, "<u4") == SIGNATURE
+                    ok &= _col(heads, 8, 4, "<u4") == obj_size
+                    ok &= _col(heads, 12, 4, "<u4") == obj_type
+                    ok &= _col(heads, 6, 2, "<u2") == version
                     bad = np.flatnonzero(~ok)
                     if bad.size:
-                        offs = np.concatenate([offs, cand[:bad[0]]])
+                        found += int(bad[0])
                         break
-                    offs = np.concatenate([offs, cand])
+                    found += k
                     window *= 8
+                offs = pos + stride * np.arange(1, found + 1, dtype=np.int64)
                 if len(offs):
                     if wanted:
-                        runs.setdefault(key, []).append(offs)
+                        runs.setdefault(key, []).append((int(offs[0]), stride, len(offs), obj_size))
                     else:
                         self.stats["other_objects"] += len(offs)
                     last_pos = int(offs[-1])
@@ -251,7 +255,7 @@ class BLFFrameReader:
 
     def _finish(self, arr, runs, singles, consumed: int) -> tuple[FrameChunk | None, int]:
         for key, positions in singles.items():
-            runs.setdefault(key, []).append(np.array(positions, np.int64))
+            runs.setdefault(key, []).append(np.array(positions, np.int64))  # scattered objects
         return _frames(arr, runs, self.start_timestamp, self.stats), consumed
 
 
@@ -266,73 +270,104 @@ def _concat(chunks: list[FrameChunk]) -> FrameChunk:
     return FrameChunk(data=np.concatenate(datas), **fields)
 
 
+def _rows(arr: np.ndarray, entry) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (k,), object bytes (k, width)) of a run (zero-copy strided view) or scattered objects."""
+    if isinstance(entry, tuple):
+        first, stride, count, obj_size = entry
+        view = np.lib.stride_tricks.as_strided(arr[first:], shape=(count, obj_size), strides=(stride, 1),
+                                               writeable=False)
+        return first + stride * np.arange(count, dtype=np.int64), view
+    offs = entry
+    sizes = _gather(arr, offs + 8, 4, "<u4").astype(np.int64)
+    width = int(sizes.max())
+    idx = np.minimum(offs[:, None] + np.arange(width), len(arr) - 1)
+    return offs, arr[idx]
+
+
+def _col(rows: np.ndarray, offset: int, width: int, dtype: str) -> np.ndarray:
+    """A little-endian field of every object row."""
+    return np.ascontiguousarray(rows[:, offset:offset + width]).view(dtype).ravel()
+
+
 def _frames(arr: np.ndarray, runs: dict, start: float, stats: dict) -> FrameChunk | None:
     """Vectorised field extraction for every run, merged back into file order."""
     parts = []
-    for (obj_type, version), offs_list in runs.items():
-        offs = np.concatenate(offs_list)
-        body = offs + HEADER_BODY_OFFSET[version]
-        flags = _gather(arr, offs + 16, 4, "<u4")
-        ticks = _gather(arr, offs + (24 if version == 1 else 24), 8, "<u8")
-        # timestamp = ticks * (10 us if the TEN_MICS flag, else 1 ns) + file start (s)
-        time_s = np.where(flags == TIME_TEN_MICS, ticks / 1e5, ticks / 1e9) + start
-        m = len(offs)
-        error = np.zeros(m, bool)
-        fd = np.zeros(m, bool)
-        remote = np.zeros(m, bool)
-        if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):
-            channel = _gather(arr, body, 2, "<u2").astype(np.int16) - 1
-            msg_flags = arr[body + 2]
-            dlc = arr[body + 3].astype(np.int16)
-            raw_id = _gather(arr, body + 4, 4, "<u4")
-            length = np.minimum(dlc, 8)
-            data = arr[(body + 8)[:, None] + np.arange(8)]
-            remote = (msg_flags & 0x80) != 0
-        elif obj_type == CAN_FD_MESSAGE:
-            channel = _gather(arr, body, 2, "<u2").astype(np.int16) - 1
-            msg_flags = arr[body + 2]
-            raw_id = _gather(arr, body + 4, 4, "<u4")
-            fd_flags = arr[body + 13]
-            length = arr[body + 14].astype(np.int16)
-            data = arr[(body + 20)[:, None] + np.arange(64)]
-            remote = (msg_flags & 0x80) != 0
-            fd = (fd_flags & 0x1) != 0
-        elif obj_type == CAN_FD_MESSAGE_64:
-            channel = arr[body].astype(np.int16) - 1
-            length = arr[body + 2].astype(np.int16)
-            raw_id = _gather(arr, body + 4, 4, "<u4")
-            fd_flags = _gather(arr, body + 12, 4, "<u4")
-            ext_off = arr[body + 35].astype(np.int64)
-            obj_size = _gather(arr, offs + 8, 4, "<u4").astype(np.int64)
-            header_size = _gather(arr, offs + 4, 2, "<u2").astype(np.int64)
-            # python-can issue 1905: the data field may be shorter than valid_bytes; pad with zeros
-            available = np.where(ext_off > 0, ext_off, obj_size) - header_size - 40
-            present = np.clip(np.minimum(length, available), 0, 64)
-            idx = (body + 40)[:, None] + np.arange(64)
-            inside = np.arange(64)[None, :] < present[:, None]
-            data = np.where(inside, arr[np.minimum(idx, len(arr) - 1)], 0).astype(np.uint8)
-            remote = (fd_flags & 0x0010) != 0
-            fd = (fd_flags & 0x1000) != 0
-        else:  # CAN_ERROR_EXT: channel u16, length u16, flags u32, ecc, position, dlc, pad, frame length, id
-            channel = _gather(arr, body, 2, "<u2").astype(np.int16) - 1
-            length = np.minimum(arr[body + 11].astype(np.int16), 8)
-            raw_id = _gather(arr, body + 16, 4, "<u4")
-            data = arr[(body + 24)[:, None] + np.arange(8)]
-            error[:] = True
-        length = np.where(remote, 0, length)  # a remote frame carries no data (python-can: data=[])
-        if data.shape[1] == 64:
-            data = np.where(np.arange(64)[None, :] < length[:, None], data, 0).astype(np.uint8)
-        else:
-            data = np.where(np.arange(8)[None, :] < length[:, None], data, 0).astype(np.uint8)
-        parts.append((offs, FrameChunk(
-            time_s=time_s, can_id=(raw_id & 0x1FFFFFFF).astype(np.uint32), extended=(raw_id & CAN_MSG_EXT) != 0,
-            length=length.astype(np.int16), data=data, fd=fd, remote=remote, error=error, channel=channel)))
+    for (obj_type, version), entries in runs.items():
+        for entry in entries:
+            offs, rows = _rows(arr, entry)
+            parts.append((offs, _decode_rows(obj_type, HEADER_BODY_OFFSET[version], rows, start)))
     if not parts:
         return None
-    offsets = np.concatenate([p[0] for p in parts])
-    chunk = _concat([p[1] for p in parts])
-    order = np.argsort(offsets, kind="stable")
-    if not np.all(order[1:] > order[:-1]):
+    if len(parts) == 1:
+        chunk = parts[0][1]
+    else:
+        offsets = np.concatenate([p[0] for p in parts])
+        chunk = _concat([p[1] for p in parts])
+        order = np.argsort(offsets, kind="stable")
         chunk = chunk.take(order)
     stats["frames_read"] = stats.get("frames_read", 0) + len(chunk)
     return chunk
+
+
+def _decode_rows(obj_type: int, b: int, rows: np.ndarray, start: float) -> FrameChunk:
+    """Frames from object rows (k, width): ``b`` is where the object's body starts."""
+    m = rows.shape[0]
+    flags = _col(rows, 16, 4, "<u4")
+    ticks = _col(rows, 24, 8, "<u8")
+    # timestamp = ticks * (10 us if the TEN_MICS flag, else 1 ns) + file start (s)
+    if np.all(flags == TIME_TEN_MICS):
+        time_s = ticks / 1e5 + start
+    elif not np.any(flags == TIME_TEN_MICS):
+        time_s = ticks / 1e9 + start
+    else:
+        time_s = np.where(flags == TIME_TEN_MICS, ticks / 1e5, ticks / 1e9) + start
+    error = np.zeros(m, bool)
+    fd = np.zeros(m, bool)
+    remote = np.zeros(m, bool)
+    if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):
+        # channel u16, flags u8, dlc u8, id u32, data 8
+        channel = _col(rows, b, 2, "<u2").astype(np.int16) - 1
+        remote = (rows[:, b + 2] & 0x80) != 0
+        length = np.minimum(rows[:, b + 3].astype(np.int16), 8)
+        raw_id = _col(rows, b + 4, 4, "<u4")
+        data = np.ascontiguousarray(rows[:, b + 8:b + 16])
+    elif obj_type == CAN_FD_MESSAGE:
+        # channel u16, flags u8, dlc u8, id u32, frame length u32, bit count u8, FD flags u8, valid bytes u8, 5x, data 64
+        channel = _col(rows, b, 2, "<u2").astype(np.int16) - 1
+        remote = (rows[:, b + 2] & 0x80) != 0
+        raw_id = _col(rows, b + 4, 4, "<u4")
+        fd = (rows[:, b + 13] & 0x1) != 0
+        length = rows[:, b + 14].astype(np.int16)
+        data = np.ascontiguousarray(rows[:, b + 20:b + 84])
+    elif obj_type == CAN_FD_MESSAGE_64:
+        # channel u8, dlc u8, valid bytes u8, tx count u8, id u32, frame length u32, flags u32, ...,
+        # direction u8 @34, ext data offset u8 @35, crc u32; data from byte 40 of the body
+        channel = rows[:, b].astype(np.int16) - 1
+        length = rows[:, b + 2].astype(np.int16)
+        raw_id = _col(rows, b + 4, 4, "<u4")
+        fd_flags = _col(rows, b + 12, 4, "<u4")
+        ext_off = rows[:, b + 35].astype(np.int64)
+        obj_size = _col(rows, 8, 4, "<u4").astype(np.int64)
+        header_size = _col(rows, 4, 2, "<u2").astype(np.int64)
+        # python-can issue 1905: the data field may be shorter than valid_bytes; pad with zeros
+        available = np.where(ext_off > 0, ext_off, obj_size) - header_size - 40
+        present = np.clip(np.minimum(length, available), 0, 64)
+        width = rows.shape[1]
+        cols = np.minimum(b + 40 + np.arange(64), width - 1)
+        data = np.where(np.arange(64)[None, :] < present[:, None], rows[:, cols], 0).astype(np.uint8)
+        remote = (fd_flags & 0x0010) != 0
+        fd = (fd_flags & 0x1000) != 0
+    else:  # CAN_ERROR_EXT: channel u16, length u16, flags u32, ecc, position, dlc, pad, frame length u32, id u32, ...
+        channel = _col(rows, b, 2, "<u2").astype(np.int16) - 1
+        length = np.minimum(rows[:, b + 11].astype(np.int16), 8)
+        raw_id = _col(rows, b + 16, 4, "<u4")
+        data = np.ascontiguousarray(rows[:, b + 24:b + 32])
+        error[:] = True
+    length = np.where(remote, 0, length)  # a remote frame carries no data (python-can: data=[])
+    width = data.shape[1]
+    short = length < width
+    if short.any():
+        data = np.where(np.arange(width)[None, :] < length[:, None], data, 0).astype(np.uint8)
+    return FrameChunk(time_s=time_s, can_id=(raw_id & 0x1FFFFFFF).astype(np.uint32),
+                      extended=(raw_id & CAN_MSG_EXT) != 0, length=length.astype(np.int16), data=data, fd=fd,
+                      remote=remote, error=error, channel=channel)

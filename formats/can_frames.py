@@ -61,6 +61,19 @@ class FrameSource:
         return self._chunks
 
 
+PYTHON_CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def is_python_can_csv(path: Path) -> bool:
+    """True if ``path`` is a python-can CSV CAN log (by its header), not a table of channels."""
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace", newline="") as fh:
+            first = fh.readline().strip().lstrip("\ufeff")
+    except OSError:
+        return False
+    return first.replace(" ", "").lower().startswith(PYTHON_CAN_CSV_HEADER)
+
+
 def log_suffix(path: Path) -> str:
     """The format suffix without compression: ``a.blf.gz`` -> ``.blf``."""
     suffixes = [s.lower() for s in Path(path).suffixes]

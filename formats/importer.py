@@ -18,7 +18,7 @@ from filters.errors import ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
 
 from formats.align import AlignInfo, align_series, looks_like_unix_time, make_grid
-from formats.can_frames import CAN_SUFFIXES, log_suffix
+from formats.can_frames import CAN_SUFFIXES, is_python_can_csv, log_suffix
 from formats.config import ChannelSource, SideslipConfig
 from formats.units import SPEED, UNITS, is_wheel_speed
 
@@ -74,8 +74,6 @@ class RawLog:
 
 def log_kind(path: Path) -> str:
     """"can", "mcap" or "table" from the name (a .csv by its header); LogError if unknown."""
-    from formats.table_log import is_python_can_csv
-
     path = Path(path)
     suffix = log_suffix(path)
     if suffix in MCAP_SUFFIXES:

@@ -36,7 +36,7 @@ from filters.errors import ConfigError, LogError
 
 from formats.config import TIME_UNITS
 
-PYTHON_CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+from formats.can_frames import is_python_can_csv  # noqa: F401  (re-exported: tables and CAN CSV told apart here)
 TIME_NAMES = ("time", "time_s", "t", "timestamp", "seconds")
 COMPONENTS = ("x", "y", "z")
 
@@ -55,16 +55,6 @@ class TableLog:
 
     def nearest(self, name: str, n: int = 3) -> list[str]:
         return difflib.get_close_matches(name, list(self.columns), n=n, cutoff=0.4)
-
-
-def is_python_can_csv(path: Path) -> bool:
-    """True if ``path`` is a python-can CSV CAN log (by its header), not a table."""
-    try:
-        with open(path, "r", encoding="utf-8", errors="replace", newline="") as fh:
-            first = fh.readline().strip().lstrip("\ufeff")
-    except OSError:
-        return False
-    return first.replace(" ", "").lower().startswith(PYTHON_CAN_CSV_HEADER)
 
 
 def unique_names(names: list[str]) -> list[str]:
