@@ -45,7 +45,7 @@ def _sample(stamps_s: np.ndarray) -> np.ndarray:
 def _decode_can(folder: Path, log: Path) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     config = tomllib.loads((folder / "sideslip.toml").read_text())
     db = cantools.database.load_file(str(folder / config["databases"][0]))
-    reader = can.BLFReader(str(log)) if log.suffix == ".blf" else can.ASCReader(str(log), relative_timestamp=False)
+    reader = can.BLFReader(str(log)) if log.suffix == ".blf" else can.ASCReader(str(log), relative_timestamp=True)
     frames = list(reader)
     out = {}
     for name, entry in config["channels"].items():

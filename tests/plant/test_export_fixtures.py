@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from datetime import datetime, timezone
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -86,11 +87,27 @@ def sample_index(stamps_s: np.ndarray, start_s: float, rate_hz: float) -> np.nda
     return np.floor((np.asarray(stamps_s, dtype=float) - start_s) * rate_hz + 1e-3).astype(int)
 
 
+def asc_start_utc(path: Path) -> float:
+    """The ``Begin Triggerblock`` date of an ASC file read as UTC (the exporter writes UTC), s."""
+    with path.open(encoding="utf-8") as fh:
+        for line in fh:
+            if line.startswith("Begin Triggerblock"):
+                text = line.split(None, 2)[2].strip()          # e.g. "Tue Jun 16 09:30:00.0 2026"
+                day, rest = text.split(" ", 1)
+                stamp = datetime.strptime(rest, "%b %d %H:%M:%S.%f %Y").replace(tzinfo=timezone.utc)
+                return stamp.timestamp()
+    raise AssertionError(f"{path} has no Begin Triggerblock line")
+
+
 def read_can_frames(path: Path) -> list[can.Message]:
-    """Every frame of a BLF or ASC log, absolute timestamps."""
+    """Every frame of a BLF or ASC log, absolute timestamps (ASC: from its header date in UTC)."""
     if path.suffix == ".blf":
         return list(can.BLFReader(str(path)))
-    return list(can.ASCReader(str(path), relative_timestamp=False))
+    start = asc_start_utc(path)
+    frames = list(can.ASCReader(str(path), relative_timestamp=True))
+    for f in frames:
+        f.timestamp += start
+    return frames
 
 
 def decode_can(log: Path, dbc: Path, config: Path) -> dict[str, tuple[np.ndarray, np.ndarray, float, str]]:
