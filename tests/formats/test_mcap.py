@@ -126,3 +126,27 @@ def test_protobuf_encoded_mcap(tmp_path):
     np.testing.assert_array_equal(nanos, 1000 * np.arange(50))
     np.testing.assert_allclose(np.diff(t), 0.02, atol=1e-9)
     assert "seconds" in scan.topics["/pb"].fields
+
+
+def test_unindexed_unchunked_mcap_is_read_linearly(tmp_path):
+    import json
+
+    from mcap.writer import IndexType, Writer
+
+    path = tmp_path / "flat.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, index_types=IndexType.NONE, use_chunking=False, use_statistics=False,
+                   use_summary_offsets=False, repeat_channels=False, repeat_schemas=False)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/v", message_encoding="json", schema_id=schema)
+        for i in range(30):
+            w.add_message(ch, log_time=i * 10_000_000, publish_time=i * 10_000_000 + 5,
+                          data=json.dumps({"a": {"b": [i, 2 * i]}}).encode())
+        w.finish()
+    scan = scan_mcap_log(path, {"/v": {"a.b[1]"}})
+    t, v = scan.series("/v", "a.b[1]")
+    np.testing.assert_array_equal(v, 2 * np.arange(30))
+    np.testing.assert_allclose(t, np.arange(30) * 0.01)
+    publish = scan_mcap_log(path, {"/v": {"a.b[1]"}}, time_source="publish")
+    np.testing.assert_allclose(publish.series("/v", "a.b[1]")[0], np.arange(30) * 0.01 + 5e-9)
