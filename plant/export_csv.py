@@ -14,9 +14,10 @@ from typing import Mapping
 
 import numpy as np
 
+from filters.layout import WHEEL_SPEED_CHANNELS
+
 from plant.export_files import write_text_atomic
 from plant.export_layout import STEERING_RATIO, LoggedChannel, LogLayout
-from filters.layout import WHEEL_SPEED_CHANNELS
 
 TIME_COLUMN = "time_s"
 
