@@ -163,6 +163,26 @@ def test_simulate_mcap_without_noise_gives_the_clean_readings_and_the_true_sides
     _check_imports(log, run)
 
 
+def test_sideslip_cli_run_works_on_the_written_folder_as_is(tmp_path: Path) -> None:
+    sim, out = tmp_path / "sim", tmp_path / "out"
+    result = _invoke("simulate", "lane-change", "--duration", "3", "--turn-in", "0.3", "--no-noise", "--out", str(sim))
+    assert result.exit_code == 0, result.output
+    log = sim / "lane_change_88kmh_mu080.blf"
+    result = _invoke("run", str(log), "--observers", "kf,laukf", "--no-plots", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    rms = pd.read_csv(out / log.stem / "rms.csv")
+    assert list(rms["observer"]) == ["kf", "laukf"]
+    assert (rms["manoeuvre"] == "Lane change (high mu)").all() and np.isfinite(rms["rms_deg"]).all()
+    # the pipeline's reference sideslip, from the log through sideslip.toml, is the plant's truth
+    series = pd.read_csv(out / log.stem / "timeseries.csv")
+    truth = pd.read_csv(sim / "truth.csv")
+    assert len(series) == len(truth)
+    np.testing.assert_allclose(series["time"], truth["time_s"], atol=1e-6)
+    err = np.abs(series["beta_ref_deg"] - np.degrees(truth["beta1_rad"]))
+    assert err.max() < 0.01, err.max()
+    np.testing.assert_allclose(series["speed_m_s"], truth["speed_m_s"], atol=0.01)
+
+
 def test_suite_field_writes_the_seven_table_1_manoeuvres_into_one_config(tmp_path: Path, monkeypatch) -> None:
     # 1 s records; corners entered from a straight (no settling phase before t = 0) to keep it fast
     short = tuple(replace(sc, duration_s=1.0, turn_in_s=0.5, entry="early") for sc in plant.scenarios.SUITES["field"])
