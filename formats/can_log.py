@@ -71,18 +71,25 @@ class CanScan:
     first_s: float = float("inf")
     last_s: float = float("-inf")
     ids: dict[int, IdStats] = field(default_factory=dict)
-    # (message, signal) -> lists of time / value chunks
-    samples: dict[tuple[str, str], tuple[list, list]] = field(default_factory=dict)
+    # (message, signal) -> value chunks; message -> time chunks (shared by its signals)
+    samples: dict[tuple[str, str], list] = field(default_factory=dict)
+    times: dict[str, list] = field(default_factory=dict)
     signal_stats: dict[tuple[str, str], SignalStats] = field(default_factory=dict)
     source_addresses: dict[str, set] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
     def series(self, message: str, signal: str) -> tuple[np.ndarray, np.ndarray]:
-        times, values = self.samples.get((message, signal), ([], []))
-        if not times:
+        """(time s, value) of one decoded signal; the time array is shared by the message's signals."""
+        values = self.samples.get((message, signal))
+        if not values:
             return np.zeros(0), np.zeros(0)
-        return np.concatenate(times), np.concatenate(values)
+        times = self.times[message]
+        if len(times) > 1:
+            times[:] = [np.concatenate(times)]
+        if len(values) > 1:
+            values[:] = [np.concatenate(values)]
+        return times[0], values[0]
 
 
 def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] | None = None, *,
@@ -162,11 +169,11 @@ def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] 
             data = chunk.data[rows]
             decoded = msg.decode(data, lengths, None if summarise_all else names)
             times = t_sorted[s:e]
+            if names:
+                scan.times.setdefault(msg.name, []).append(times)
             for name, values in decoded.items():
                 if names and name in names:
-                    tl, vl = scan.samples.setdefault((msg.name, name), ([], []))
-                    tl.append(times)
-                    vl.append(values)
+                    scan.samples.setdefault((msg.name, name), []).append(values)
                 if summarise_all:
                     ss = scan.signal_stats.setdefault((msg.name, name), SignalStats(unit=msg.signals[name].unit))
                     finite = values[np.isfinite(values)]

@@ -314,7 +314,8 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
     resolution: dict[str, str] = {}
     infos: dict[str, AlignInfo] = {}
     warnings = list(raw.warnings)
-    for canonical, rc in raw.channels.items():
+    for canonical in list(raw.channels):
+        rc = raw.channels.pop(canonical)  # free each channel's raw samples once aligned
         src = sources[canonical]
         values = to_si(rc.values, src, canonical, wheel_radius_m)
         aligned, info = align_series(rc.time_s - raw.first_s, values, grid, rate, discrete=rc.discrete,
