@@ -150,3 +150,13 @@ def test_unindexed_unchunked_mcap_is_read_linearly(tmp_path):
     np.testing.assert_allclose(t, np.arange(30) * 0.01)
     publish = scan_mcap_log(path, {"/v": {"a.b[1]"}}, time_source="publish")
     np.testing.assert_allclose(publish.series("/v", "a.b[1]")[0], np.arange(30) * 0.01 + 5e-9)
+
+
+def test_mcap_cut_before_any_message_is_a_truncated_log_error(realdata, tmp_path):
+    from filters.errors import TruncatedLogError
+
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((realdata / EVO).read_bytes()[:400])
+    with pytest.raises(TruncatedLogError, match="damaged or truncated before any complete message") as info:
+        scan_mcap_log(cut)
+    assert info.value.path == cut
