@@ -178,11 +178,12 @@ def _paper_suite() -> tuple[Scenario, ...]:
     """Section 4.1: 88 km/h, J-turn R = 300 m and 3.5 x 61 m lane change, mu = 0.8 and 0.2."""
     out = []
     for mu in (0.8, 0.2):
-        # at mu = 0.2 the J-turn asks for 0.203 g, just beyond what the plant's tyres give: the
-        # combination drifts wide at the limit and jackknifes after about 11 s (docs/plant.md), so
-        # that record ends at 10 s; the mu = 0.8 record is long for the steady-state drift study
+        # at mu = 0.2 the J-turn asks for 0.203 g, at the peak of what the plant's tyres give: the
+        # combination slides at the limit (tractor sideslip past 5 deg about 4 s after turn-in) and
+        # jackknifes after about 9 s (docs/plant.md), so that record ends at 8 s; the mu = 0.8
+        # record is long for the steady-state drift study of the paper's Section 4.3
         out.append(scenario_from_options("j_turn", speed_kmh=88.0, mu=mu, radius_m=300.0, turn_in_s=2.0,
-                                         duration_s=20.0 if mu > 0.5 else 10.0,
+                                         duration_s=20.0 if mu > 0.5 else 8.0,
                                          name=f"J-turn R300 (mu {mu:g})", group="Simulation"))
         out.append(scenario_from_options("lane_change", speed_kmh=88.0, mu=mu, width_m=3.5, length_m=61.0,
                                          turn_in_s=2.0, duration_s=12.0, name=f"Lane change 3.5x61 (mu {mu:g})",

@@ -16,6 +16,7 @@ import time as _time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.optimize import brentq
 
 from filters.errors import ConfigError
 from filters.layout import ALL_WHEEL_SPEED_CHANNELS, AXLE_TAGS
@@ -25,7 +26,7 @@ from plant.parameters import DEFAULT_PLANT, PlantParameters
 from plant.paths import path_for
 from plant.scenarios import Scenario
 from plant.sensors import SensorOptions, apply_sensor_options, lateral_accelerometer
-from plant.tyre import load_factor, peak_lateral_ratio, peak_slip
+from plant.tyre import load_factor, peak_lateral_coefficient, peak_slip
 
 
 @dataclass(frozen=True)
@@ -64,15 +65,19 @@ def road_friction(m: dyn.PlantModel, scenario: Scenario) -> tuple[float, float, 
     The scenario's mu is the road's *peak lateral force coefficient* at the manoeuvre speed:
     mu0 is scaled so that the plant's tyre (a trailer tyre at static load, pure lateral slip)
     peaks at Fy / Fz = mu; muf = mu0 * muf_ratio. With the exponential friction law the
-    lateral force never reaches mu0 Fz (about 0.73-0.80 mu0 at 10-25 m/s), so taking mu0 = mu
+    lateral force never reaches mu0 Fz (about 0.75-0.9 mu0 at 10-25 m/s), so taking mu0 = mu
     would leave the vehicle well short of the friction the scenario names.
     """
     fr = m.params.friction
     wheel = 6  # trailer middle axle, left
     fz = m.fz_static[wheel] / m.tyres[wheel]
-    ratio = peak_lateral_ratio(fz, m.vehicle.tyre.lateral_stiffness, scenario.speed_m_s, fr.muf_ratio,
-                               fr.shaping_velocity_m_s)
-    mu0 = scenario.mu / ratio
+    c1 = m.vehicle.tyre.lateral_stiffness
+
+    def excess(mu0: float) -> float:
+        return peak_lateral_coefficient(fz, c1, scenario.speed_m_s, mu0, fr.muf_ratio, fr.shaping_velocity_m_s) - scenario.mu
+
+    # the peak coefficient rises monotonically with mu0 and lies below mu0 (0.7-0.95 mu0 in practice)
+    mu0 = brentq(excess, scenario.mu, 3.0 * scenario.mu, xtol=1e-7)
     return mu0, mu0 * fr.muf_ratio, fr.shaping_velocity_m_s
 
 

@@ -87,14 +87,14 @@ def peak_slip(fz, speed, c2, mu0, muf, vf, slip_min, slip_max, n=60):
     return grid[best]
 
 
-def peak_lateral_ratio(fz, c1, speed, muf_ratio, vf, n=400):
-    """max over alpha of Fy / (mu0 Fz) in pure lateral slip at ``speed`` (scalar inputs).
+def peak_lateral_coefficient(fz, c1, speed, mu0, muf_ratio, vf, n=1200):
+    """max over alpha of Fy / Fz in pure lateral slip at ``speed`` (scalar inputs).
 
     With the exponential friction law the lateral force never reaches mu0 Fz: the sliding speed
     grows with the slip angle and pulls mu towards muf. Used to set mu0 from a road friction
-    coefficient defined as the peak lateral force coefficient (plant.parameters.TyreFriction).
+    coefficient defined as the peak lateral force coefficient (plant.simulate.road_friction).
     """
     alpha = np.linspace(1e-4, np.radians(45.0), n)
     _, fy = fancher_forces(np.tan(alpha), np.zeros(n), np.full(n, float(fz)), np.full(n, float(speed)),
-                           float(c1), 0.0, 1.0, muf_ratio, vf)
+                           float(c1), 0.0, float(mu0), float(mu0) * muf_ratio, vf)
     return float(np.max(-fy) / fz)
