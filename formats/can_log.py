@@ -169,8 +169,8 @@ def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] 
             data = chunk.data[rows]
             decoded = msg.decode(data, lengths, None if summarise_all else names)
             times = t_sorted[s:e]
-            if names:
-                scan.times.setdefault(msg.name, []).append(times)
+            if names:  # a copy: a view would keep the whole chunk's time array alive
+                scan.times.setdefault(msg.name, []).append(times.copy())
             for name, values in decoded.items():
                 if names and name in names:
                     scan.samples.setdefault((msg.name, name), []).append(values)
