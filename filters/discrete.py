@@ -7,8 +7,11 @@ delta and forward speed u (held over the step, changing every step), the axle sl
 Discretisation: classical Runge-Kutta 4 over ``substeps`` equal sub-steps of the step dt, inputs
 held (zero-order hold). For the linear tyre law RK4 is exactly the 4th-order Taylor polynomial of
 exp(A dt) (error (A dt)^5/120: < 1e-4 relative at 100 Hz for |A| < 80 1/s); the driver picks the
-number of sub-steps from the spectral radius of A so that rho dt / substeps < 1.25 (RK4's stable
-region reaches 2.8), with a factor 2 margin for adaptive stiffness above nominal.
+number of sub-steps from the spectral radius rho of A (nominal tyres, tabulated over the log's
+speeds) so that rho m dt / substeps < 2 (RK4's stable region reaches 2.8 on both axes), m the
+largest stiffness/nominal the tyre law allows (3 for the adaptive law, 1 otherwise). At 100 Hz and
+above ~3 m/s that is one sub-step; the fast modes it guards are the heavily damped tyre lags of
+low speed (rho ~ C/(m u)).
 
 The EKF Jacobian is the exact derivative of this discrete map, chained through the RK4 stages from
 the analytic continuous Jacobian (tyre-law partials), not a finite difference.
@@ -55,10 +58,13 @@ class AugmentedModel:
     # ---- continuous dynamics -------------------------------------------------------------------
     def vehicle_rates(self, terms: SpeedTerms, x: np.ndarray, delta: np.ndarray, slips: np.ndarray) -> np.ndarray:
         """d/dt of the vehicle states (B,S,8) for augmented states x (B,S,n) (paper Eq. 2, 5, 7)."""
-        xv, aug = x[..., :NV], x[..., NV:]
-        alpha = slip_angles(terms, xv, delta)
-        forces = self.law.forces(alpha, aug, self.tyres, terms.u, slips)
-        return vehicle_derivative(terms, xv, forces)
+        forces = self.law.bind(x[..., NV:], self.tyres, terms.u, slips)
+        return self._rates(terms, x[..., :NV], forces, delta[:, None, None] * terms.e)
+
+    @staticmethod
+    def _rates(terms, xv, forces, e_delta):
+        # alpha = L x - e delta (model.md);  x_dot = M^-1 (S0 x + G F(alpha))  (Eq. 2)
+        return xv @ terms.A0t + forces(xv @ terms.Lt - e_delta) @ terms.BGt
 
     def continuous_jacobian(self, terms, x, delta, slips) -> tuple[np.ndarray, np.ndarray]:
         """(x_dot_v (B,S,8), J (B,S,8,n)) with J = d x_dot_v / d x, analytic (LAEKF)."""
@@ -78,14 +84,15 @@ class AugmentedModel:
         """x_{k+1} = f(x_k, u_k, p, dt): RK4, inputs held. x (B,S,n) -> (B,S,n)."""
         h = dt / substeps
         xv, aug = x[..., :NV], x[..., NV:]
+        forces = self.law.bind(aug, self.tyres, terms.u, slips)
+        e_delta = delta[:, None, None] * terms.e
+        rates = self._rates
         for _ in range(substeps):
-            def rate(v):
-                return self.vehicle_rates(terms, np.concatenate([v, aug], axis=-1), delta, slips)
-            k1 = rate(xv)
-            k2 = rate(xv + 0.5 * h * k1)
-            k3 = rate(xv + 0.5 * h * k2)
-            k4 = rate(xv + h * k3)
-            xv = xv + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            k1 = rates(terms, xv, forces, e_delta)
+            k2 = rates(terms, xv + (0.5 * h) * k1, forces, e_delta)
+            k3 = rates(terms, xv + (0.5 * h) * k2, forces, e_delta)
+            k4 = rates(terms, xv + h * k3, forces, e_delta)
+            xv = xv + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         return np.concatenate([xv, aug], axis=-1)
 
     def f_and_jacobian(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
@@ -95,15 +102,17 @@ class AugmentedModel:
         x = x[:, None, :]
         aug = x[..., NV:]
         eye_v = np.eye(NV, n)                                           # d xv / d x
+        aug_rows = np.broadcast_to(np.eye(n)[NV:], (self.batch, n - NV, n))
         Phi = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
         xv = x[..., :NV]
+        T0 = np.broadcast_to(eye_v, (self.batch, NV, n))
+
+        def stage(v, T):
+            rates, J = self.continuous_jacobian(terms, np.concatenate([v, aug], axis=-1), delta, slips)
+            # chain rule: d rates / d x = J [d v/dx ; d aug/dx] = J [T ; 0 I]
+            return rates, J[:, 0] @ np.concatenate([T, aug_rows], axis=-2)
+
         for _ in range(substeps):
-            def stage(v, T):
-                rates, J = self.continuous_jacobian(terms, np.concatenate([v, aug], axis=-1), delta, slips)
-                # chain: J_full (B,8,n) applied to d[v, aug]/dx = [T; 0 I]
-                dstate = np.concatenate([T, np.broadcast_to(np.eye(n)[NV:], T.shape[:-2] + (n - NV, n))], axis=-2)
-                return rates, J[:, 0] @ dstate
-            T0 = np.broadcast_to(eye_v, (self.batch, NV, n))
             k1, D1 = stage(xv, T0)
             k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * h * D1)
             k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * h * D2)

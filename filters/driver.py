@@ -17,7 +17,9 @@ Per sample k (the step rule):
 
 Diagnostics: ``covariance_repairs`` (Cholesky failures repaired by the eigenvalue floor, trap 4),
 ``held_samples``, ``skipped_measurements`` (missing values among filtered samples),
-``skipped_by_channel``, ``eigenvalue_caps`` (laukfe), ``friction_clamps`` (fukf), ``steps``
+``skipped_by_channel``, ``eigenvalue_caps`` (laukfe), ``friction_clamps`` (fukf),
+``stiffness_clamps`` (laekf/laukf/laukfe: estimate held inside the tuning's stiffness_range),
+``resets`` (a stage produced a non-finite x or P: the variant restarts from x0, P0), ``steps``
 (filtered samples), ``substeps_max``, ``nis_mean``, ``elapsed_s``.
 """
 
@@ -38,8 +40,7 @@ from filters.tuning import Tuning
 from filters.vehicle import Vehicle
 
 SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
-RK4_STABLE_STEP = 1.25   # rho * h kept below this (RK4's stability region reaches ~2.8 on the axes)
-STIFFNESS_MARGIN = 2.0   # adaptive stiffness may exceed nominal: margin on rho
+RK4_STABLE_STEP = 2.0    # rho * h kept below this (RK4's stability region reaches ~2.8 on both axes)
 
 
 @dataclass
@@ -116,9 +117,18 @@ def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray
     # rho falls with speed: interpolate in 1/u, conservatively take the next lower grid speed
     u_step = np.where(ok, speed, hi).min(axis=0)
     idx = np.clip(np.searchsorted(grid, u_step, side="right") - 1, 0, len(grid) - 1)
-    r = rho[idx] * STIFFNESS_MARGIN
+    r = rho[idx] * obs.stiffness_margin
     dt_full = np.concatenate([[dt[0] if dt.size else 0.0], dt])
     return np.maximum(1, np.ceil(r * dt_full / RK4_STABLE_STEP)).astype(int)
+
+
+def _reset_diverged(obs: Observer, x, P, active):
+    """A variant whose x or P stopped being finite restarts from x0, P0 (counted as a reset)."""
+    ok = np.isfinite(x).all(axis=-1) & np.isfinite(P).all(axis=(-1, -2))
+    if ok.all():
+        return x, P
+    obs.counts["resets"] += ~ok & active
+    return np.where(ok[:, None], x, obs.x0), np.where(ok[:, None, None], P, obs.P0)
 
 
 def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, time_s, channels: Mapping[str, Any],
@@ -194,7 +204,9 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                     x = np.where(predict[:, None], xp, x)
                     P = np.where(predict[:, None, None], Pp, P)
             mask = present_z[:, k] & active[:, None]
+            x, P = _reset_diverged(obs, x, P, active)
             xu, Pu, nis = obs.update(x, P, terms_k, d_k, s_k, z[:, k], mask, active)
+            xu, Pu = _reset_diverged(obs, xu, Pu, active)
             if all_active:
                 x, P = xu, Pu
                 nis_out[:, k] = nis
@@ -225,6 +237,8 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "channels_used": list(present),
             "eigenvalue_caps": int(obs.counts["eigenvalue_caps"][b]),
             "friction_clamps": int(obs.counts["friction_clamps"][b]),
+            "stiffness_clamps": int(obs.counts["stiffness_clamps"][b]),
+            "resets": int(obs.counts["resets"][b]),
             "steps": int(active.sum()),
             "substeps_max": int(subs.max()),
             "nis_mean": float(np.nanmean(nis_b)) if np.isfinite(nis_b).any() else None,

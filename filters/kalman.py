@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from filters import linalg
 from filters.sigma_points import ScaledSigmaPoints
 
 EIGEN_FLOOR_REL = 1e-10  # smallest eigenvalue of the repaired correlation matrix, relative to its largest
@@ -43,8 +44,8 @@ def robust_cholesky(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Returns (L, P, repaired (B,) bool); P is returned repaired where it had to be.
     """
     try:
-        return np.linalg.cholesky(P), P, np.zeros(P.shape[0], dtype=bool)
-    except np.linalg.LinAlgError:
+        return linalg.cholesky(P), P, np.zeros(P.shape[0], dtype=bool)
+    except linalg.NotPositiveDefinite:
         pass
     L = np.empty_like(P)
     P = P.copy()
@@ -53,35 +54,41 @@ def robust_cholesky(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         try:
             L[b] = np.linalg.cholesky(P[b])
         except np.linalg.LinAlgError:
-            P[b] = _floor_repair(P[b][None])[0]
-            try:
-                L[b] = np.linalg.cholesky(P[b])
-            except np.linalg.LinAlgError:  # a second, harder floor; counted the same
-                P[b] = P[b] + np.diag(np.diag(P[b]) * 1e-8)
-                L[b] = np.linalg.cholesky(P[b])
             repaired[b] = True
+            try:
+                P[b] = _floor_repair(P[b][None])[0]
+                L[b] = np.linalg.cholesky(P[b])
+                continue
+            except np.linalg.LinAlgError:
+                pass
+            # last resort (non-finite or hopeless P): its diagonal, floored; the driver resets a
+            # variant whose P is not finite after the stage
+            diag = np.diag(P[b]).copy()
+            diag = np.where(np.isfinite(diag) & (diag > 0), diag, 1.0)
+            P[b] = np.diag(diag)
+            L[b] = np.diag(np.sqrt(diag))
     return L, P, repaired
 
 
 def linear_predict(x, P, Phi, w, Qd):
     """x <- Phi x + w, P <- Phi P Phi^T + Qd (KF and EKF time update)."""
-    x = np.einsum("bij,bj->bi", Phi, x) + w
+    x = (Phi @ x[..., None])[..., 0] + w
     P = symmetrise(Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd)
     return x, P
 
 
-def ukf_predict(x, P, fx: Callable[[np.ndarray], np.ndarray], Qd, points: ScaledSigmaPoints):
+def ukf_predict(x, P, fx: Callable[[np.ndarray], np.ndarray], Qd, points: ScaledSigmaPoints, weights=None):
     """Unscented time update. fx maps sigma points (B, 2n+1, n) to (B, 2n+1, n).
 
+    ``weights`` = points.weights(n), passed in to avoid recomputing them every step.
     Returns (x, P, repaired (B,)): ``repaired`` flags a P that had to be repaired before sampling.
     """
-    n = x.shape[-1]
-    wm, wc, gamma = points.weights(n)
+    wm, wc, gamma = weights if weights is not None else points.weights(x.shape[-1])
     L, _, repaired = robust_cholesky(P)
     Y = fx(points.points(x, L, gamma))
-    x_new = np.einsum("s,bsi->bi", wm, Y)
+    x_new = (wm @ Y)                                             # (B, n)
     dY = Y - x_new[:, None, :]
-    P_new = symmetrise(np.einsum("s,bsi,bsj->bij", wc, dY, dY) + Qd)
+    P_new = symmetrise(np.swapaxes(dY * wc[:, None], -1, -2) @ dY + Qd)
     return x_new, P_new, repaired
 
 
@@ -91,43 +98,45 @@ def masked_update(x, P, y, Pxz, Szz, mask, *, H=None, R=None):
     mask (B, m) True where the row is present. With H and R given the covariance update is Joseph's
     form (KF/EKF); otherwise P - K S K^T (UKF). Returns (x, P, nis (B,), NaN where nothing present).
     """
-    m = y.shape[-1]
-    d = mask.astype(float)
-    y = np.where(mask, y, 0.0)
-    eye = np.eye(m)
-    # D S D + (I - D): block-diagonal, exact for the present rows
-    S = Szz * (d[:, :, None] * d[:, None, :]) + eye * (1.0 - d)[:, None, :]
-    PxzD = Pxz * d[:, None, :]
-    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PxzD, -1, -2)), -1, -2)   # (B, n, m)
-    x = x + np.einsum("bim,bm->bi", K, y)
+    m, n = y.shape[-1], x.shape[-1]
+    if mask.all():
+        S, PxzD, present = Szz, Pxz, np.full(y.shape[0], m)
+    else:
+        d = mask.astype(float)
+        y = np.where(mask, y, 0.0)
+        # D S D + (I - D): block-diagonal, exact for the present rows
+        S = Szz * (d[:, :, None] * d[:, None, :]) + np.eye(m) * (1.0 - d)[:, None, :]
+        PxzD = Pxz * d[:, None, :]
+        present = d.sum(axis=1)
+    # one solve for the gain and the NIS: S^-1 [PxzD^T | y]
+    sol = linalg.solve_spd(S, np.concatenate([np.swapaxes(PxzD, -1, -2), y[..., None]], axis=-1))
+    K = np.swapaxes(sol[..., :n], -1, -2)                       # (B, n, m) = PxzD S^-1
+    Siy = sol[..., n]
+    x = x + (PxzD @ Siy[..., None])[..., 0]
     if H is not None:
-        n = x.shape[-1]
         IKH = np.eye(n) - K @ H
         P = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
     else:
-        P = P - K @ S @ np.swapaxes(K, -1, -2)
-    present = d.sum(axis=1)
-    nis = np.einsum("bm,bm->b", y, np.linalg.solve(S, y[..., None])[..., 0])
-    nis = np.where(present > 0, nis, np.nan)
+        P = P - K @ np.swapaxes(PxzD, -1, -2)                   # K S K^T = PxzD S^-1 PxzD^T
+    nis = np.where(present > 0, np.einsum("bm,bm->b", y, Siy), np.nan)
     return x, symmetrise(P), nis
 
 
-def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints):
+def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints, weights=None):
     """Unscented measurement update; sigma points redrawn from the predicted (x, P).
 
     z (B, m) with NaN where missing, mask (B, m), hx maps (B, 2n+1, n) -> (B, 2n+1, m), R (m, m) or
     (B, m, m). Returns (x, P, nis, repaired).
     """
-    n = x.shape[-1]
-    wm, wc, gamma = points.weights(n)
+    wm, wc, gamma = weights if weights is not None else points.weights(x.shape[-1])
     L, _, repaired = robust_cholesky(P)
     X = points.points(x, L, gamma)
     Zs = hx(X)
-    z_pred = np.einsum("s,bsm->bm", wm, Zs)
+    z_pred = wm @ Zs                                             # (B, m)
     dZ = Zs - z_pred[:, None, :]
-    dX = X - x[:, None, :]
-    Szz = np.einsum("s,bsi,bsj->bij", wc, dZ, dZ) + R
-    Pxz = np.einsum("s,bsi,bsj->bij", wc, dX, dZ)
+    dXw = np.swapaxes((X - x[:, None, :]) * wc[:, None], -1, -2)  # (B, n, S)
+    Szz = np.swapaxes(dZ * wc[:, None], -1, -2) @ dZ + R
+    Pxz = dXw @ dZ
     x, P, nis = masked_update(x, P, z - z_pred, Pxz, Szz, mask)
     return x, P, nis, repaired
 

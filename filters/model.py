@@ -28,11 +28,13 @@ variant (a sigma-point axis), so the UKF and batched sensitivity runs vectorise.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from enum import IntEnum
 from typing import Sequence
 
 import numpy as np
 
+from filters import linalg
 from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES, Axle, Measurement, State
 from filters.vehicle import GRAVITY_M_S2, Vehicle
 
@@ -87,6 +89,15 @@ class ModelArrays:
     @property
     def batch(self) -> int:
         return self.Mc.shape[0]
+
+    @cached_property
+    def transposed(self):
+        """Precomputed right-hand sides [Sc | G], [Su | 0] and transposed maps for speed_terms."""
+        T = lambda a: np.ascontiguousarray(np.swapaxes(a, -1, -2))
+        rhs_c = np.concatenate([self.Sc, self.G], axis=-1)
+        rhs_u = np.concatenate([self.Su, np.zeros_like(self.G)], axis=-1)
+        return rhs_c, rhs_u, dict(Lct=T(self.Lc), Lit=T(self.Li), Vct=T(self.Vc), Vut=T(self.Vu),
+                                  Wct=T(self.Wc), Wut=T(self.Wu), gt=T(self.gravity_rows))
 
 
 def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
@@ -219,50 +230,51 @@ def model_arrays(vehicles: Vehicle | Sequence[Vehicle]) -> ModelArrays:
 class SpeedTerms:
     """Everything of the model that depends on the forward speed u only, for one step.
 
-    u (B,) m/s; Minv (B,8,8); A0 = M^-1 S0 (B,8,8) 1/s; BG = M^-1 G (B,8,5); L (B,5,8) slip map;
-    V, W (B,6,8) measurement maps (W without gravity); e (5,) steer column of alpha.
+    Stored transposed for row-vector states (x @ A0t): A0t = (M^-1 S0)^T (B,8,8) 1/s,
+    BGt = (M^-1 G)^T (B,5,8), Lt (B,8,5) slip map, Vt, Wt (B,8,6) measurement maps (W without
+    gravity), gravity_t (B,8,6); u (B,) m/s; e (5,) steer column of alpha. The properties A0, BG,
+    L, V, W, gravity_rows give the column-vector forms.
     """
 
     u: np.ndarray
-    Minv: np.ndarray
-    A0: np.ndarray
-    BG: np.ndarray
-    L: np.ndarray
-    V: np.ndarray
-    W: np.ndarray
+    A0t: np.ndarray
+    BGt: np.ndarray
+    Lt: np.ndarray
+    Vt: np.ndarray
+    Wt: np.ndarray
+    gravity_t: np.ndarray
     e: np.ndarray
-    gravity_rows: np.ndarray
+
+    A0 = property(lambda self: np.swapaxes(self.A0t, -1, -2))
+    BG = property(lambda self: np.swapaxes(self.BGt, -1, -2))
+    L = property(lambda self: np.swapaxes(self.Lt, -1, -2))
+    V = property(lambda self: np.swapaxes(self.Vt, -1, -2))
+    W = property(lambda self: np.swapaxes(self.Wt, -1, -2))
+    gravity_rows = property(lambda self: np.swapaxes(self.gravity_t, -1, -2))
 
 
 def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerms:
     """Evaluate the speed-dependent matrices at u (scalar or (B,)). u must be > 0."""
     u = np.broadcast_to(np.asarray(speed_m_s, dtype=float), (arrays.batch,))
     uc = u[:, None, None]
+    # M(u) = Mc + u Mu + Mi/u ; one LU solve for M^-1 [S0(u) | G]
     M = arrays.Mc + uc * arrays.Mu + arrays.Mi / uc
-    S0 = arrays.Sc + uc * arrays.Su
-    Minv = np.linalg.inv(M)
-    return SpeedTerms(
-        u=u,
-        Minv=Minv,
-        A0=Minv @ S0,
-        BG=Minv @ arrays.G,
-        L=arrays.Lc + arrays.Li / uc,
-        V=arrays.Vc + uc * arrays.Vu,
-        W=arrays.Wc + uc * arrays.Wu,
-        e=arrays.e,
-        gravity_rows=arrays.gravity_rows,
-    )
+    rhs_c, rhs_u, tr = arrays.transposed
+    sol = linalg.solve(M, rhs_c + uc * rhs_u)
+    solt = np.swapaxes(sol, -1, -2)
+    return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
+                      Vt=tr["Vct"] + uc * tr["Vut"], Wt=tr["Wct"] + uc * tr["Wut"], gravity_t=tr["gt"], e=arrays.e)
 
 
 def slip_angles(terms: SpeedTerms, xv: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Axle slip angles alpha = L(u) x - e delta, rad. xv (B,S,8), delta (B,) -> (B,S,5)."""
     # model.md: alpha_1f = beta1 + l1f r1/u - delta, alpha_1r = beta1 - l1r r1/u, alpha_2k = beta2 - l2k r2/u
-    return xv @ np.swapaxes(terms.L, -1, -2) - delta[:, None, None] * terms.e
+    return xv @ terms.Lt - delta[:, None, None] * terms.e
 
 
 def vehicle_derivative(terms: SpeedTerms, xv: np.ndarray, forces: np.ndarray) -> np.ndarray:
     """x_dot = M^-1 (S0 x + G F) (paper Eq. 2). xv (B,S,8), forces (B,S,5) N -> (B,S,8)."""
-    return xv @ np.swapaxes(terms.A0, -1, -2) + forces @ np.swapaxes(terms.BG, -1, -2)
+    return xv @ terms.A0t + forces @ terms.BGt
 
 
 def measurement(terms: SpeedTerms, xv: np.ndarray, xdot: np.ndarray, *, small_angle: bool = False) -> np.ndarray:
@@ -271,8 +283,7 @@ def measurement(terms: SpeedTerms, xv: np.ndarray, xdot: np.ndarray, *, small_an
     ``small_angle=True`` uses g phi instead of g sin(phi) (the linear model of Eq. 3).
     """
     roll = xv if small_angle else np.sin(xv)
-    return (xdot @ np.swapaxes(terms.V, -1, -2) + xv @ np.swapaxes(terms.W, -1, -2)
-            + roll @ np.swapaxes(terms.gravity_rows, -1, -2))
+    return xdot @ terms.Vt + xv @ terms.Wt + roll @ terms.gravity_t
 
 
 @dataclass(frozen=True)

@@ -87,7 +87,11 @@ class Observer:
         self.definition = d = definition if definition is not None else DEFINITIONS[name]
         self.tuning = tuning
         t = tuning.for_observer(name)
-        self.model = AugmentedModel.build(vehicles, d.law())
+        adaptive = d.law is AdaptiveLinearTyres
+        law = d.law(*t.stiffness_range) if adaptive else d.law()
+        self.model = AugmentedModel.build(vehicles, law)
+        # RK4 sub-step margin: the stiffest the tyres can get relative to nominal
+        self.stiffness_margin = t.stiffness_range[1] if adaptive else 1.0
         B, n = self.model.batch, self.model.n
         self.state_names = STATE_NAMES + tuple(self.model.law.aug_names)
         q = np.broadcast_to(np.asarray(t.q, float), (B, len(t.q))).copy()
@@ -103,15 +107,32 @@ class Observer:
             self.x0[:, NV:] = t.x0_extra
         self.R = np.diag(np.asarray(tuning.r, float))
         self.points = ScaledSigmaPoints(tuning.sigma_alpha, tuning.sigma_beta, tuning.sigma_kappa)
+        self.weights = self.points.weights(n)
         self.cap_states = np.arange(NV, NV + len(ADAPTIVE_STATES)) if d.eigen_cap else None
         self.caps = np.asarray(t.eigenvalue_cap, float) if d.eigen_cap else None
         self.clamp = dict(t.clamp) if d.friction_clamp else None
+        if adaptive:
+            c0 = self.model.tyres.adaptive_group_stiffness()
+            self.dC_range = ((t.stiffness_range[0] - 1.0) * c0, (t.stiffness_range[1] - 1.0) * c0)
+        else:
+            self.dC_range = None
+        self._linear_cache = None
         self.small_angle = False   # g phi instead of g sin(phi) in h (the linear Eq. 3); tests use it
         # per-variant counters (B,), read by the driver's diagnostics
-        self.counts = {k: np.zeros(B, dtype=int) for k in ("covariance_repairs", "eigenvalue_caps", "friction_clamps")}
+        self.counts = {k: np.zeros(B, dtype=int) for k in ("covariance_repairs", "eigenvalue_caps", "friction_clamps",
+                                                                   "stiffness_clamps", "resets")}
 
     # ---- post-stage constraints ----------------------------------------------------------------
     def _post(self, x, P, active):
+        if self.dC_range is not None:
+            lo, hi = self.dC_range
+            dC = x[:, NV:NV + 3]
+            clipped = np.clip(dC, lo, hi)
+            changed = (clipped != dC).any(axis=1)
+            if changed.any():
+                self.counts["stiffness_clamps"] += changed & active
+                x = x.copy()
+                x[:, NV:NV + 3] = clipped
         if self.cap_states is not None:
             P_c, capped = cap_eigenvalues(P, self.cap_states, self.caps)
             self.counts["eigenvalue_caps"] += np.where(active, capped, 0)
@@ -129,6 +150,14 @@ class Observer:
 
     # ---- linear KF (paper Sec. 2) ---------------------------------------------------------------
     def _linear_matrices(self, terms):
+        # the update at k and the predict from k share the terms of k: compute A, b once
+        if self._linear_cache is not None and self._linear_cache[0] is terms:
+            return self._linear_cache[1], self._linear_cache[2]
+        A, b = self._linear_matrices_uncached(terms)
+        self._linear_cache = (terms, A, b)
+        return A, b
+
+    def _linear_matrices_uncached(self, terms):
         C0 = self.model.tyres.nominal_stiffness
         # Eq. 1 in Eq. 2: A = M^-1 (S0 - G C L), B = M^-1 G C e
         A = terms.A0 - (terms.BG * C0[:, None, :]) @ terms.L
@@ -144,10 +173,10 @@ class Observer:
         eye = np.eye(NV)
         # Phi = I + Ah + (Ah)^2/2 + (Ah)^3/6 + (Ah)^4/24 ;  Gamma = h (I + Ah/2 + (Ah)^2/6 + (Ah)^3/24) b
         Phi_h = eye + Ah + Ah2 / 2 + Ah3 / 6 + Ah3 @ Ah / 24
-        Gam_h = h * np.einsum("bij,bj->bi", eye + Ah / 2 + Ah2 / 6 + Ah3 / 24, b)
+        Gam_h = h * ((eye + Ah / 2 + Ah2 / 6 + Ah3 / 24) @ b[..., None])[..., 0]
         Phi, Gam = Phi_h, Gam_h
         for _ in range(substeps - 1):
-            Gam = np.einsum("bij,bj->bi", Phi_h, Gam) + Gam_h
+            Gam = (Phi_h @ Gam[..., None])[..., 0] + Gam_h
             Phi = Phi_h @ Phi
         return Phi, Gam
 
@@ -168,7 +197,7 @@ class Observer:
         else:
             def fx(X):
                 return self.model.f(terms, X, delta, slips, dt, substeps)
-            x, P, repaired = ukf_predict(x, P, fx, Qd, self.points)
+            x, P, repaired = ukf_predict(x, P, fx, Qd, self.points, self.weights)
         self.counts["covariance_repairs"] += repaired & active
         return self._post(x, P, active)
 
@@ -179,8 +208,8 @@ class Observer:
             A, b = self._linear_matrices(terms)
             # App. 1: C = V A + W (W with +g), D = V B
             C = terms.V @ A + terms.W + terms.gravity_rows
-            D = np.einsum("bij,bj->bi", terms.V, b)
-            y = z - np.einsum("bij,bj->bi", C, x) - D * delta[:, None]
+            D = (terms.V @ b[..., None])[..., 0]
+            y = z - (C @ x[..., None])[..., 0] - D * delta[:, None]
             Ct = np.swapaxes(C, -1, -2)
             x, P, nis = masked_update(x, P, y, P @ Ct, C @ P @ Ct + self.R, mask, H=C, R=self.R)
             P, repaired = check_positive_definite(P)
@@ -192,7 +221,7 @@ class Observer:
         else:
             def hx(X):
                 return self.model.h(terms, X, delta, slips, small_angle=self.small_angle)
-            x, P, nis, repaired = ukf_update(x, P, z, mask, hx, self.R, self.points)
+            x, P, nis, repaired = ukf_update(x, P, z, mask, hx, self.R, self.points, self.weights)
         self.counts["covariance_repairs"] += repaired & active
         x, P = self._post(x, P, active)
         return x, P, nis

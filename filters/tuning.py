@@ -51,6 +51,7 @@ class ObserverTuning:
     x0_extra: tuple[float, ...] = ()
     eigenvalue_cap: tuple[float, ...] = ()
     clamp: Mapping[str, float] = field(default_factory=dict)
+    stiffness_range: tuple[float, float] = (0.02, 3.0)   # total C / C0 kept within (ours, not the paper's)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
     extra = OBSERVER_EXTRA_STATES[name]
     adaptive = extra == ADAPTIVE_STATES
     names = STATE_NAMES + (() if adaptive else extra)
-    allowed = {"q", "p0"} | ({"q_dC_per_nominal_squared", "p0_dC_per_nominal_squared"} if adaptive else set())
+    allowed = {"q", "p0"} | ({"q_dC_per_nominal_squared", "p0_dC_per_nominal_squared", "stiffness_range"} if adaptive else set())
     if name == "laukfe":
         allowed |= {"eigenvalue_cap"}
     if name == "fukf":
@@ -122,7 +123,7 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
     unknown = sorted(set(table) - allowed)
     if unknown:
         raise ConfigError(f"[{key}] has unknown key(s) {', '.join(unknown)}", path=path, hint=f"known: {', '.join(sorted(allowed))}")
-    for req in sorted(allowed - {"clamp"}):
+    for req in sorted(allowed - {"clamp", "stiffness_range"}):
         if req not in table:
             raise ConfigError(f"[{key}] is missing {req}", path=path, hint="see filters/tuning.toml for the layout")
     kw: dict[str, Any] = dict(q=_named_vector(table["q"], names, f"{key}.q", path),
@@ -131,6 +132,16 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
         kw["q_dC"] = _named_vector(table["q_dC_per_nominal_squared"], extra, f"{key}.q_dC_per_nominal_squared", path)
         kw["p0_dC"] = _named_vector(table["p0_dC_per_nominal_squared"], extra, f"{key}.p0_dC_per_nominal_squared", path)
         kw["x0_extra"] = (0.0,) * len(extra)
+        if "stiffness_range" in table:
+            rng = table["stiffness_range"]
+            if not isinstance(rng, Mapping) or set(rng) != {"min_fraction", "max_fraction"}:
+                raise ConfigError(f"{key}.stiffness_range takes min_fraction and max_fraction", path=path)
+            lo = _number(rng["min_fraction"], f"{key}.stiffness_range.min_fraction", path)
+            hi = _number(rng["max_fraction"], f"{key}.stiffness_range.max_fraction", path)
+            if not 0.0 <= lo < 1.0 < hi:
+                raise ConfigError(f"{key}.stiffness_range must have 0 <= min_fraction < 1 < max_fraction, found {lo}, {hi}",
+                                  path=path)
+            kw["stiffness_range"] = (lo, hi)
     if name == "laukfe":
         cap = _named_vector(table["eigenvalue_cap"], extra, f"{key}.eigenvalue_cap", path)
         if min(cap) <= 0:

@@ -100,6 +100,11 @@ class LinearTyres:
 
     aug_names: tuple[str, ...] = ()
 
+    def bind(self, aug, ctx: TyreContext, speed, slips):
+        """alpha -> F for one step (extra states and inputs fixed over the step)."""
+        minus_c = -ctx.nominal_stiffness[:, None, :]
+        return lambda alpha: minus_c * alpha
+
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         return -ctx.nominal_stiffness[:, None, :] * alpha
 
@@ -109,14 +114,33 @@ class LinearTyres:
 
 
 class AdaptiveLinearTyres:
-    """F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n (paper Eq. 4); states dC_1f, dC_1r, dC_2 in N/rad."""
+    """F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n (paper Eq. 4); states dC_1f, dC_1r, dC_2 in N/rad.
+
+    Guard (ours, not the paper's): the total stiffness of a sigma point is kept within
+    [min_fraction, max_fraction] x C_alpha0,n. A secant cornering stiffness below zero would mean a
+    tyre pushing the wrong way and makes the model unstable, which is how an unguarded LAEKF
+    diverges to overflow in long braking runs; the upper bound keeps RK4 in its stable region.
+    The observers clamp the estimate to the same range (``filters.observers``).
+    """
 
     aug_names: tuple[str, ...] = ADAPTIVE_STATES
     _group = np.asarray(ADAPTIVE_GROUP)
 
-    def stiffness(self, aug, ctx: TyreContext):
+    def __init__(self, min_fraction: float = 0.0, max_fraction: float = np.inf):
+        self.min_fraction = float(min_fraction)
+        self.max_fraction = float(max_fraction)
+
+    def _raw(self, aug, ctx: TyreContext):
         # Eq. 4: C_alpha,n = C_alpha0,n + dC_alpha,n (trailer dC shared by nominal share)
         return ctx.nominal_stiffness[:, None, :] + ctx.share[:, None, :] * aug[..., self._group]
+
+    def stiffness(self, aug, ctx: TyreContext):
+        c0 = ctx.nominal_stiffness[:, None, :]
+        return np.clip(self._raw(aug, ctx), self.min_fraction * c0, self.max_fraction * c0)
+
+    def bind(self, aug, ctx: TyreContext, speed, slips):
+        minus_c = -self.stiffness(aug, ctx)
+        return lambda alpha: minus_c * alpha
 
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         return -self.stiffness(aug, ctx) * alpha
@@ -124,7 +148,9 @@ class AdaptiveLinearTyres:
     def jacobians(self, alpha, aug, ctx: TyreContext, speed, slips):
         """dF/dalpha (B,S,5) (diagonal) and dF/daug (B,S,5,3)."""
         onehot = np.eye(3)[self._group]                       # (5,3)
-        dF_daug = -(ctx.share[:, None, :, None] * alpha[..., None]) * onehot
+        raw, c0 = self._raw(aug, ctx), ctx.nominal_stiffness[:, None, :]
+        inside = (raw >= self.min_fraction * c0) & (raw <= self.max_fraction * c0)
+        dF_daug = -(ctx.share[:, None, :, None] * alpha[..., None] * inside[..., None]) * onehot
         return -self.stiffness(aug, ctx), dF_daug
 
 
@@ -175,14 +201,16 @@ class FancherTyres:
 
     aug_names: tuple[str, ...] = FRICTION_STATES
 
+    def bind(self, aug, ctx: TyreContext, speed, slips):
+        mu0, ratio, vf = clamp_friction(aug[..., 0:1], aug[..., 1:2], aug[..., 2:3])
+        args = (slips[:, None, :], ctx.load_per_tyre[:, None, :], ctx.c1[:, None, None], ctx.c2[:, None, None],
+                mu0, mu0 * ratio, vf, speed[:, None, None])
+        tyres = ctx.tyres[:, None, :]
+        return lambda alpha: tyres * fancher_tyre(alpha, *args)[1]
+
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         """alpha (B,S,5), aug (B,S,3), speed (B,), slips (B,5) -> axle F_y (B,S,5) N."""
-        mu0, ratio, vf = clamp_friction(aug[..., 0:1], aug[..., 1:2], aug[..., 2:3])
-        _, fy = fancher_tyre(
-            alpha, slips[:, None, :], ctx.load_per_tyre[:, None, :], ctx.c1[:, None, None], ctx.c2[:, None, None],
-            mu0, mu0 * ratio, vf, speed[:, None, None],
-        )
-        return ctx.tyres[:, None, :] * fy
+        return self.bind(aug, ctx, speed, slips)(alpha)
 
 
 LAWS = {"linear": LinearTyres, "adaptive": AdaptiveLinearTyres, "fancher": FancherTyres}

@@ -1,0 +1,139 @@
+"""Observer throughput: every observer over a 60 s, 100 Hz manoeuvre, against filterpy's UKF.
+
+Run from the repository root:  python benchmarks/observers.py [--repeats 3] [--filterpy-steps 1500]
+
+Prints microseconds per step (median of the repeats; wall clock and process CPU time, the latter
+less disturbed by other processes on a shared machine), the factor over real time, filterpy's
+``UnscentedKalmanFilter`` running the same linear-adaptive model (same f, h, Q, R, sigma points)
+on the same data in the same process, the laukf/filterpy ratio, and a batch of 64 laukf variants.
+
+Targets (docs/observers.md): laukf >= 20x faster per step than filterpy; every observer < 50 us
+per 100 Hz step (>= 200x real time); 64 laukf variants >= 5000x real time in aggregate.
+Not a test: numbers depend on the machine. Needs ``pip install filterpy`` (extra "bench").
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from filters.driver import run_observer, run_observer_batch  # noqa: E402
+from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS  # noqa: E402
+from filters.observers import Observer  # noqa: E402
+from filters.truth import lane_change_steer, simulate_truth  # noqa: E402
+from filters.tuning import load_tuning  # noqa: E402
+from filters.vehicle import load_vehicle  # noqa: E402
+
+RATE_HZ = 100.0
+DURATION_S = 60.0
+
+
+def manoeuvre(vehicle, tuning):
+    """60 s: repeated lane changes at 80 km/h, a braking phase to 30 km/h and back, on mu = 0.3."""
+    t = np.arange(0.0, DURATION_S, 1.0 / RATE_HZ)
+    u = np.interp(t, [0, 20, 30, 40, 60], [22.0, 22.0, 8.0, 22.0, 22.0])
+    d = sum(lane_change_steer(t, start_s=s0, period_s=4.0, amplitude_rad=0.025) for s0 in range(2, 58, 6))
+    slips = np.where(((t > 20) & (t < 30))[:, None], 0.05, 0.0) * np.ones(5)
+    return simulate_truth(vehicle, t, u, d, extra_states=(0.3, 0.8, 5.0), slips=slips,
+                          r_variances=tuning.r, seed=0, oversample=2)
+
+
+def timed(fn, repeats):
+    wall, cpu, out = [], [], None
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu), out
+
+
+def filterpy_laukf(vehicle, tuning, truth, steps):
+    """filterpy's UKF on the same linear-adaptive model (f, h of filters.discrete, one point at a time)."""
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    obs = Observer("laukf", [vehicle], tuning)
+    model, n = obs.model, obs.model.n
+    dt = 1.0 / RATE_HZ
+    ch = truth.channels
+    z = np.stack([ch[c] for c in MEASUREMENT_CHANNELS], axis=1)
+    slips = np.zeros((1, 5))
+
+    def fx(x, dt, terms=None, delta=None):
+        return model.f(terms, x[None, None, :], delta, slips, dt, 1)[0, 0]
+
+    def hx(x, terms=None, delta=None):
+        return model.h(terms, x[None, None, :], delta, slips)[0, 0]
+
+    points = MerweScaledSigmaPoints(n, alpha=tuning.sigma_alpha, beta=tuning.sigma_beta, kappa=tuning.sigma_kappa)
+    ukf = UnscentedKalmanFilter(dim_x=n, dim_z=6, dt=dt, hx=hx, fx=fx, points=points)
+    ukf.x = obs.x0[0].copy()
+    ukf.P = obs.P0[0].copy()
+    ukf.Q = tuning.discrete_q(obs.q[0], dt)
+    ukf.R = obs.R.copy()
+    beta = np.empty(steps)
+    terms_prev = delta_prev = None
+    for k in range(steps):
+        terms = model.terms(np.array([ch["speed"][k]]))
+        delta = np.array([ch["steer"][k]])
+        if k > 0:
+            ukf.predict(dt=dt, terms=terms_prev, delta=delta_prev)
+        ukf.update(z[k], terms=terms, delta=delta)
+        beta[k] = ukf.x[2]
+        terms_prev, delta_prev = terms, delta
+    return beta
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--filterpy-steps", type=int, default=1500)
+    ap.add_argument("--batch", type=int, default=64)
+    args = ap.parse_args(argv)
+
+    vehicle = load_vehicle(ROOT / "examples" / "vehicle.toml")
+    tuning = load_tuning("experiment")
+    truth = manoeuvre(vehicle, tuning)
+    N = truth.time_s.size
+    print(f"manoeuvre: {DURATION_S:.0f} s at {RATE_HZ:.0f} Hz = {N} steps; median of {args.repeats} repeats")
+    print(f"{'observer':10s} {'us/step wall':>13s} {'us/step cpu':>12s} {'x real time':>12s} {'rms beta err deg':>17s}")
+    per_step = {}
+    for name in OBSERVERS:
+        wall, cpu, run = timed(lambda: run_observer(name, vehicle, tuning, truth.time_s, truth.channels), args.repeats)
+        err = np.degrees(run.beta1_rad - truth.states[:, 2])
+        per_step[name] = cpu / N
+        print(f"{name:10s} {wall / N * 1e6:13.1f} {cpu / N * 1e6:12.1f} {DURATION_S / cpu:12.0f} {np.sqrt(np.mean(err**2)):17.3f}")
+
+    try:
+        import filterpy  # noqa: F401
+    except ImportError:
+        print("filterpy not installed: pip install filterpy (the 'bench' extra) for the comparison")
+        return 0
+    steps = min(args.filterpy_steps, N)
+    wall, cpu, beta = timed(lambda: filterpy_laukf(vehicle, tuning, truth, steps), args.repeats)
+    ours = run_observer("laukf", vehicle, tuning, truth.time_s[:steps], {k: v[:steps] for k, v in truth.channels.items()})
+    agree = np.max(np.abs(np.degrees(beta - ours.beta1_rad)))
+    fp = cpu / steps
+    print(f"{'filterpy':10s} {wall / steps * 1e6:13.1f} {fp * 1e6:12.1f} {1.0 / RATE_HZ / fp:12.0f}"
+          f"   (first {steps} steps; max |beta - laukf| = {agree:.2e} deg)")
+    print(f"laukf is {fp / per_step['laukf']:.1f}x faster per step than filterpy's UnscentedKalmanFilter")
+
+    variants = [vehicle.with_changes(**{"trailer.yaw_inertia": vehicle.trailer.yaw_inertia * f})
+                for f in np.linspace(0.4, 1.6, args.batch)]
+    reps = max(1, args.repeats - 1)
+    wall, cpu, _ = timed(lambda: run_observer_batch("laukf", variants, tuning, truth.time_s, truth.channels), reps)
+    print(f"batch of {args.batch} laukf variants: {cpu:.2f} s cpu ({wall:.2f} s wall) for {args.batch} x {DURATION_S:.0f} s"
+          f" = {args.batch * DURATION_S / cpu:.0f}x real time in aggregate, {cpu / N / args.batch * 1e6:.1f} us per variant-step")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,134 @@
+"""The driver: ObserverRun contract, the low-speed hold, bad input, and a 10-minute braking run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from filters.driver import run_filter, run_observer
+from filters.errors import EstimationError, SideslipError, UsageError
+from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, STATE_NAMES, State
+from filters.observers import Observer
+from filters.truth import lane_change_steer, simulate_truth
+from filters.tuning import load_tuning
+
+
+@pytest.fixture(scope="module")
+def tuning():
+    return load_tuning("experiment")
+
+
+@pytest.fixture(scope="module")
+def stop_and_go(example_vehicle, tuning):
+    """Brake from 15 m/s to 1 m/s (below min_speed), creep, accelerate back to 12 m/s; steering throughout."""
+    t = np.arange(0.0, 14.0, 0.01)
+    u = np.interp(t, [0, 2, 6.5, 8.5, 13, 14], [15, 15, 1.0, 1.0, 12, 12])
+    d = 0.04 * np.sin(2 * np.pi * t / 4.0)
+    slips = np.where(((t > 2) & (t < 6.5))[:, None], 0.08, 0.0) * np.ones(5)
+    return simulate_truth(example_vehicle, t, u, d, extra_states=(0.5, 0.8, 5.0), slips=slips,
+                          r_variances=tuning.r, seed=11)
+
+
+def test_observer_run_contract(example_vehicle, tuning, stop_and_go):
+    for name in OBSERVERS:
+        run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels)
+        N = stop_and_go.time_s.size
+        assert run.name == name
+        assert run.state_names[:8] == STATE_NAMES
+        assert run.states.shape == run.covariance_diag.shape == (N, len(run.state_names))
+        assert run.held.shape == run.nis.shape == (N,) and run.held.dtype == bool
+        for key in ("covariance_repairs", "held_samples", "skipped_measurements", "elapsed_s", "steps"):
+            assert key in run.diagnostics
+        np.testing.assert_array_equal(run.beta1_rad, run.states[:, State.BETA1])
+        assert np.all(np.isfinite(run.states)) and np.all(run.covariance_diag > 0)
+
+
+@pytest.mark.parametrize("name", ["kf", "laukf", "fukf"])
+def test_low_speed_hold_and_clean_reentry(example_vehicle, tuning, stop_and_go, name):
+    run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, min_speed_m_s=2.0)
+    u = stop_and_go.channels["speed"]
+    np.testing.assert_array_equal(run.held, u < 2.0)
+    assert run.diagnostics["held_samples"] == int((u < 2.0).sum())
+    assert run.diagnostics["steps"] == int((u >= 2.0).sum())
+    held = np.flatnonzero(run.held)
+    first, last = held[0], held[-1]
+    # held: the state and covariance are frozen at the last filtered sample, no NIS
+    np.testing.assert_array_equal(run.states[first:last + 1], np.broadcast_to(run.states[first - 1], (last - first + 1, run.states.shape[1])))
+    np.testing.assert_array_equal(run.covariance_diag[first:last + 1], np.broadcast_to(run.covariance_diag[first - 1], (last - first + 1, run.states.shape[1])))
+    assert np.all(np.isnan(run.nis[run.held])) and np.all(np.isfinite(run.nis[~run.held]))
+    # re-entry is clean: finite, and the estimate tracks the truth again within a couple of seconds
+    truth = stop_and_go.states[:, State.R1]
+    after = slice(last + 200, None)
+    assert np.all(np.isfinite(run.states))
+    assert np.sqrt(np.mean((run.states[after, State.R1] - truth[after]) ** 2)) < 0.01
+
+
+def test_covariances_stay_symmetric_positive_definite_over_a_10_minute_braking_run(example_vehicle, tuning):
+    """600 s: fifteen 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
+    throughout, 20 Hz to keep the test short. The truth of one cycle is tiled (the inputs are
+    40 s-periodic), noise is drawn fresh for the whole run."""
+    rate, cycle_s, cycles = 20.0, 40.0, 15
+    t1 = np.arange(0.0, cycle_s, 1 / rate)
+    u1 = np.interp(t1, [0, 8, 15, 17, 40], [25, 25, 1.5, 1.5, 25])
+    d1 = 0.03 * np.sin(2 * np.pi * t1 / 5.0) + 0.01 * np.sin(2 * np.pi * t1 / 20.0)
+    slips1 = np.where(((t1 > 8) & (t1 < 15))[:, None], 0.1, 0.0) * np.ones(5)
+    one = simulate_truth(example_vehicle, t1, u1, d1, extra_states=(0.3, 0.8, 5.0), slips=slips1, oversample=8)
+    t = np.arange(t1.size * cycles) / rate
+    rng = np.random.default_rng(1)
+    channels = {k: np.tile(v, cycles) for k, v in one.channels.items()}
+    for j, name in enumerate(MEASUREMENT_CHANNELS):
+        channels[name] = channels[name] + rng.standard_normal(t.size) * np.sqrt(tuning.r[j])
+    for name, n_cycles in (("kf", cycles), ("laukfe", cycles), ("fukf", cycles), ("laekf", 3)):
+        # the LAEKF (analytic Jacobians through RK4, the slowest per step) over 2 minutes only
+        N = n_cycles * t1.size
+        runs, P = run_filter(Observer(name, [example_vehicle], tuning), t[:N], {k: v[:N] for k, v in channels.items()},
+                             full_covariance=True)
+        P = P[0]
+        np.testing.assert_array_equal(P, np.swapaxes(P, -1, -2))
+        sd = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
+        corr = P / (sd[:, :, None] * sd[:, None, :])
+        assert np.linalg.eigvalsh(corr).min() > 0, name
+        np.linalg.cholesky(P)          # every one of the 12 000 factorises
+        assert runs[0].diagnostics["held_samples"] == n_cycles * int((u1 < 2.0).sum())
+        assert runs[0].diagnostics["resets"] == 0
+        assert np.all(np.isfinite(runs[0].states)), name
+
+
+def test_bad_input_raises_sideslip_errors(example_vehicle, tuning, stop_and_go):
+    t, ch = stop_and_go.time_s, stop_and_go.channels
+    with pytest.raises(UsageError, match="unknown observer"):
+        run_observer("ekf2", example_vehicle, tuning, t, ch)
+    with pytest.raises(EstimationError, match="speed"):
+        run_observer("kf", example_vehicle, tuning, t, {k: v for k, v in ch.items() if k != "speed"})
+    with pytest.raises(EstimationError, match="increasing"):
+        run_observer("kf", example_vehicle, tuning, t[::-1], ch)
+    with pytest.raises(EstimationError, match="shape"):
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "steer": ch["steer"][:-1]})
+    with pytest.raises(EstimationError, match="no measurement"):
+        run_observer("kf", example_vehicle, tuning, t, {"speed": ch["speed"], "steer": ch["steer"]})
+    with pytest.raises(EstimationError, match="min_speed|speed >="):
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "speed": np.full_like(t, 0.5)})
+    with pytest.raises(UsageError):
+        run_observer("kf", example_vehicle, tuning, t, ch, min_speed_m_s=0.0)
+    assert issubclass(EstimationError, SideslipError)
+
+
+def test_nan_inputs_are_held_not_propagated(example_vehicle, tuning, stop_and_go):
+    ch = dict(stop_and_go.channels)
+    speed = ch["speed"].copy()
+    steer = ch["steer"].copy()
+    speed[100:110] = np.nan
+    steer[300:305] = np.nan
+    run = run_observer("laukf", example_vehicle, tuning, stop_and_go.time_s, {**ch, "speed": speed, "steer": steer})
+    assert run.held[100:110].all() and run.held[300:305].all()
+    assert np.all(np.isfinite(run.states))
+
+
+def test_slip_channels_change_only_the_fukf(example_vehicle, tuning, stop_and_go):
+    ch = dict(stop_and_go.channels)
+    no_slip = {k: v for k, v in ch.items() if not k.startswith("slip_")}
+    t = stop_and_go.time_s
+    for name, changes in (("laukf", False), ("fukf", True)):
+        a = run_observer(name, example_vehicle, tuning, t, ch)
+        b = run_observer(name, example_vehicle, tuning, t, no_slip)
+        assert (not np.array_equal(a.states, b.states)) == changes, name
