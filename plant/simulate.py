@@ -153,6 +153,11 @@ def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np
         x[dyn.S_R2] = r
         x[dyn.S_V1] = r * t.rear_axle            # kinematic sideslip guess; the settling phase corrects it
         x[dyn.S_THETA] = side * (veh.trailer.hitch + veh.trailer.middle_axle - (t.rear_axle - t.hitch)) / radius
+        # start the settling phase where the vehicle reaches the origin, heading +X, at t = 0
+        arc = -v * m.params.integration.corner_settle_s / radius
+        x[dyn.S_X] = radius * math.sin(arc)
+        x[dyn.S_Y] = side * radius * (1.0 - math.cos(arc))
+        x[dyn.S_PSI1] = side * arc
         steer = side * (t.front_axle + t.rear_axle) / radius
         x[dyn.S_STEER] = steer
         x[dyn.S_EINT] = steer                    # the driver's integral action holds the steady steer
