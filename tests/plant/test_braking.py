@@ -88,3 +88,24 @@ def test_without_braking_the_speed_controller_holds_speed_through_a_lane_change(
     assert np.abs(v - sc.speed_m_s).max() < 0.3
     assert run.truth["slip_1r"].mean() < 0 < -run.truth["slip_1r"].mean() < 0.02, "the drive axle carries small drive slip"
     assert np.abs(run.truth["slip_1f"]).max() < 1e-3
+
+
+def test_braking_starts_at_turn_in(asd_stop, sc_stop) -> None:
+    for run in (asd_stop, sc_stop):
+        before = run.time_s < run.scenario.turn_in_s
+        torque = run.truth["brake_torque_1fl_N_m"]
+        assert np.all(torque[before] == 0.0)
+        assert torque[~before][:20].max() > 500.0
+
+
+def test_slip_controlled_braking_in_a_lane_change_is_mirror_symmetric(example_vehicle) -> None:
+    sc = scenario_from_options("lane_change", braking="sc", speed_kmh=40.0, mu=0.12, width_m=3.0,
+                               turn_in_s=0.5, duration_s=3.0)
+    left = simulate(sc, example_vehicle, sensors=EXACT)
+    right = simulate(sc.mirrored(), example_vehicle, sensors=EXACT)
+    assert left.truth["slip_2m"].max() > 0.05
+    for key in ("beta1_rad", "r1_rad_s", "articulation_rad", "y_m"):
+        scale = np.abs(left.truth[key]).max()
+        np.testing.assert_allclose(right.truth[key], -left.truth[key], atol=1e-9 * scale, err_msg=key)
+    np.testing.assert_allclose(right.truth["slip_1fr"], left.truth["slip_1fl"], atol=1e-9)
+    np.testing.assert_allclose(right.truth["speed_m_s"], left.truth["speed_m_s"], rtol=1e-12)
