@@ -90,7 +90,8 @@ def write_blf(path: Path, n_frames: int, seed: int = 0) -> None:
     record = np.dtype([("sig", "S4"), ("hsize", "<u2"), ("hver", "<u2"), ("size", "<u4"), ("type", "<u4"),
                        ("flags", "<u4"), ("client", "<u2"), ("over", "<u2"), ("ts", "<u8"),
                        ("channel", "<u2"), ("mflags", "u1"), ("dlc", "u1"), ("id", "<u4"), ("data", "u1", (8,))])
-    assert record.itemsize == 48  # noqa: S101 - a layout check of this script, not input validation
+    if record.itemsize != 48:
+        raise RuntimeError(f"CAN_MESSAGE object layout is {record.itemsize} bytes, expected 48")
     container_objects = (128 * 1024) // 48
     written = 0
     with open(path, "wb") as fh:
