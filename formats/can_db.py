@@ -3,7 +3,8 @@
 A frame matches a database message by its exact identifier (and id kind: 11 or 29 bit); an
 extended frame without an exact match matches a J1939 message (``protocol == "j1939"`` in
 cantools, from ``VFrameFormat = J1939PG``) of the same PGN, whatever its priority and source
-address (``id & 0x03FFFF00``, SAE J1939-21).
+address (``id & 0x03FFFF00``; for PDU1 PGNs, PF < 240, also whatever the destination address,
+``id & 0x03FF0000``; SAE J1939-21).
 """
 
 from __future__ import annotations
@@ -14,10 +15,9 @@ from pathlib import Path
 
 from filters.errors import ConfigError
 
-from formats.can_decode import CompiledMessage
+from formats.can_decode import CompiledMessage, j1939_pgn_key
 
 DATABASE_SUFFIXES = (".dbc", ".arxml", ".kcd", ".sym")
-J1939_PGN_MASK = 0x03FFFF00
 
 
 @dataclass
@@ -43,7 +43,7 @@ class CanDatabase:
             return self._cache[key]
         found = self._exact.get((int(can_id), bool(extended)))
         if found is None and extended:
-            found = self._pgn.get(int(can_id) & J1939_PGN_MASK)
+            found = self._pgn.get(j1939_pgn_key(int(can_id)))
         self._cache[key] = found
         return found
 

@@ -36,6 +36,17 @@ def j1939_invalid_from(length_bits: int) -> int | None:
     return None
 
 
+def j1939_pgn_key(can_id: int) -> int:
+    """The PGN part of a 29-bit J1939 id, shifted as in the id (SAE J1939-21).
+
+    Priority (bits 26-28) and source address (bits 0-7) are dropped. PDU2 (PF >= 240): the PS
+    byte is the group extension and part of the PGN (``id & 0x03FFFF00``). PDU1 (PF < 240): PS is
+    the destination address, not part of the PGN, so it is dropped too (``id & 0x03FF0000``).
+    """
+    pf = (can_id >> 16) & 0xFF
+    return can_id & (0x03FFFF00 if pf >= 240 else 0x03FF0000)
+
+
 @dataclass(frozen=True)
 class _ByteSlice:
     byte: int    # payload byte index
@@ -160,8 +171,8 @@ class CompiledMessage:
 
     @property
     def pgn_key(self) -> int:
-        """J1939 match key: the 29-bit id without priority and source address (id & 0x03FFFF00)."""
-        return self.frame_id & 0x03FFFF00
+        """J1939 match key of this message's id (see :func:`j1939_pgn_key`)."""
+        return j1939_pgn_key(self.frame_id)
 
     def decode(self, data: np.ndarray, lengths: np.ndarray, names=None) -> dict[str, np.ndarray]:
         """Physical values of ``names`` (default: all signals) for frames ``data`` (n, width) uint8.

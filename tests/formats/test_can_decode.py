@@ -159,3 +159,24 @@ def test_short_frames_leave_signals_nan_instead_of_garbage():
     data = np.zeros((2, 8), np.uint8)
     out = message.decode(data, np.array([8, 3]))
     assert out["TempA"][0] == -10.0 and math.isnan(out["Always"][1]) and out["TempA"][1] == -10.0
+
+
+def test_j1939_pgn_matching_ignores_priority_source_and_pdu1_destination():
+    from formats.can_db import CanDatabase
+
+    db = cantools.database.load_string(
+        'VERSION ""\nNS_ :\nBS_:\nBU_: X\n'
+        'BO_ 2348810494 TSC1: 8 X\n SG_ Req : 8|16@1+ (0.125,0) [0|0] "rpm" X\n'      # 0x0C0000FE: PGN 0 (PDU1)
+        'BO_ 2566844926 CCVS1: 8 X\n SG_ Speed : 8|16@1+ (0.00390625,0) [0|0] "km/h" X\n'  # 0x18FEF1FE (PDU2)
+        'BO_ 2566845182 OTHER: 8 X\n SG_ V : 0|8@1+ (1,0) [0|0] "" X\n'                  # 0x18FEF2FE
+        'BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","J1939PG";\n'
+        'BA_DEF_DEF_ "VFrameFormat" "J1939PG";\n', "dbc", strict=False)
+    database = CanDatabase()
+    for m in db.messages:
+        database.add(CompiledMessage(m))
+    assert database.match(0x18FEF100, True).name == "CCVS1"    # other source address
+    assert database.match(0x0CFEF121, True).name == "CCVS1"    # other priority and source
+    assert database.match(0x18FEF221, True).name == "OTHER"    # PDU2: the group extension counts
+    assert database.match(0x0C000A21, True).name == "TSC1"     # PDU1: destination 0x0A, source 0x21
+    assert database.match(0x18FEF100, False) is None           # an 11-bit id never matches by PGN
+    assert database.match(0x18EA0021, True) is None            # another PGN
