@@ -226,7 +226,17 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
     """
     if not (isinstance(sensor_rate_hz, (int, float)) and math.isfinite(sensor_rate_hz) and 1.0 <= sensor_rate_hz <= 2000.0):
         raise ConfigError(f"sensor rate must lie in [1, 2000] Hz, found {sensor_rate_hz!r}")
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"simulate needs a plant.scenarios.Scenario, found {type(scenario).__name__}",
+                          hint="build one with plant.scenarios.scenario_from_options(kind, ...)")
     sensors = SensorOptions() if sensors is None else sensors
+    if not isinstance(sensors, SensorOptions):
+        raise ConfigError(f"sensors must be a plant.sensors.SensorOptions, found {type(sensors).__name__}")
+    if max_step_s is not None and not (math.isfinite(max_step_s) and 1e-5 <= max_step_s <= 5e-3):
+        raise ConfigError(f"integration step must lie in [1e-5, 5e-3] s, found {max_step_s!r}",
+                          hint="the wheel and body dynamics are validated at steps of 1-2 ms")
+    if not math.isfinite(bank_rad) or abs(bank_rad) > 0.3:
+        raise ConfigError(f"road bank must lie within +-0.3 rad, found {bank_rad!r}")
     wall0 = _time.perf_counter()
     m = dyn.build_model(vehicle, params)
     period = 1.0 / sensor_rate_hz
