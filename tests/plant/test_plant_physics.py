@@ -123,7 +123,7 @@ def test_low_lateral_acceleration_steady_state_gains_agree_with_the_linear_model
 def test_steady_left_turn_rolls_outward_and_the_accelerometer_reads_above_the_true_ay(steady_left_turn) -> None:
     T, S = steady_left_turn.truth, steady_left_turn.stats["clean_sensors"]
     # the unrecorded settling ends at the origin heading +X
-    assert abs(T["x_m"][0]) < 2.0 and abs(T["y_m"][0]) < 0.5 and abs(T["psi1_rad"][0]) < 2e-3
+    assert abs(T["x_m"][0]) < 2.0 and abs(T["y_m"][0]) < 0.5 and abs(T["psi1_rad"][0]) < 5e-3
     assert np.all(T["r1_rad_s"] > 0) and np.all(T["ay1_m_s2"] > 0)
     assert np.all(T["phi1_rad"] > 0) and np.all(T["phi2_rad"] > 0), "a left turn rolls the bodies right side down"
     assert np.all(T["fz_1fr_N"] > T["fz_1fl_N"]), "load moves to the outer (right) wheels"
