@@ -1,6 +1,7 @@
 """Observer throughput: every observer over a 60 s, 100 Hz manoeuvre, against filterpy's UKF.
 
 Run from the repository root:  python benchmarks/observers.py [--repeats 3] [--filterpy-steps 1500]
+(``--q-meaning`` instead runs the experiment that chose the meaning of Q in filters/tuning.toml.)
 
 Prints microseconds per step (median of the repeats; wall clock and process CPU time, the latter
 less disturbed by other processes on a shared machine), the factor over real time, filterpy's
@@ -26,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from filters.driver import run_observer, run_observer_batch  # noqa: E402
-from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS  # noqa: E402
+from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, State  # noqa: E402
 from filters.observers import Observer  # noqa: E402
 from filters.truth import lane_change_steer, simulate_truth  # noqa: E402
 from filters.tuning import load_tuning  # noqa: E402
@@ -87,19 +88,56 @@ def filterpy_laukf(vehicle, tuning, truth, steps):
         if k > 0:
             ukf.predict(dt=dt, terms=terms_prev, delta=delta_prev)
         ukf.update(z[k], terms=terms, delta=delta)
-        beta[k] = ukf.x[2]
+        beta[k] = ukf.x[State.BETA1]
         terms_prev, delta_prev = terms, delta
     return beta
 
 
+def q_meaning_experiment(vehicle) -> None:
+    """Choose Q's meaning (model.md trap 2): RMS beta error under each reading of Appendix 2's Q.
+
+    Truth: the observer model with Fancher tyres at mu (filters.truth), the paper's four constant
+    speed cases (88 km/h J-turn and lane change, mu = 0.8 and 0.2, open-loop steering), noise of
+    variance R; each preset at its paper rate (simulation 200 Hz, experiment 100 Hz).
+    """
+    from dataclasses import replace
+
+    from filters.truth import j_turn_steer
+
+    print("Q meaning: RMS tractor sideslip error, deg (spectral = Q dt per step; per-step = Q per step)")
+    print(f"{'preset':10s} {'case':24s} {'spectral kf  laukf laukfe  fukf':>32s} {'per-step kf  laukf laukfe  fukf':>34s}")
+    names = ("kf", "laukf", "laukfe", "fukf")
+    for preset, rate in (("simulation", 200.0), ("experiment", 100.0)):
+        base = load_tuning(preset)
+        t = np.arange(0.0, 14.0, 1.0 / rate)
+        u = np.full_like(t, 24.4)
+        jt = j_turn_steer(t, start_s=2.0, ramp_s=1.0, amplitude_rad=0.018)
+        lc = lane_change_steer(t, start_s=2.0, period_s=2.5, amplitude_rad=0.03)
+        for label, d, mu in (("J-turn mu=0.8", jt, 0.8), ("J-turn mu=0.2", jt, 0.2),
+                             ("lane change mu=0.8", lc, 0.8), ("lane change mu=0.2", lc, 0.2)):
+            truth = simulate_truth(vehicle, t, u, d, extra_states=(mu, 0.8, 5.0), r_variances=base.r, seed=4, oversample=2)
+            cells = []
+            for meaning in ("spectral_density", "per_step"):
+                tuning = replace(base, q_meaning=meaning)
+                for name in names:
+                    run = run_observer(name, vehicle, tuning, t, truth.channels)
+                    cells.append(np.sqrt(np.mean(np.degrees(run.beta1_rad - truth.states[:, State.BETA1]) ** 2)))
+            print(f"{preset:10s} {label:24s} " + " ".join(f"{c:6.3f}" for c in cells[:4]) + "   "
+                  + " ".join(f"{c:6.3f}" for c in cells[4:]), flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--q-meaning", action="store_true", help="run the Q-meaning experiment instead of the timing")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--filterpy-steps", type=int, default=1500)
     ap.add_argument("--batch", type=int, default=64)
     args = ap.parse_args(argv)
 
     vehicle = load_vehicle(ROOT / "examples" / "vehicle.toml")
+    if args.q_meaning:
+        q_meaning_experiment(vehicle)
+        return 0
     tuning = load_tuning("experiment")
     truth = manoeuvre(vehicle, tuning)
     N = truth.time_s.size
@@ -108,7 +146,7 @@ def main(argv=None) -> int:
     per_step = {}
     for name in OBSERVERS:
         wall, cpu, run = timed(lambda: run_observer(name, vehicle, tuning, truth.time_s, truth.channels), args.repeats)
-        err = np.degrees(run.beta1_rad - truth.states[:, 2])
+        err = np.degrees(run.beta1_rad - truth.states[:, State.BETA1])
         per_step[name] = cpu / N
         print(f"{name:10s} {wall / N * 1e6:13.1f} {cpu / N * 1e6:12.1f} {DURATION_S / cpu:12.0f} {np.sqrt(np.mean(err**2)):17.3f}")
 

@@ -35,7 +35,7 @@ from filters.kalman import check_positive_definite, linear_predict, masked_updat
 from filters.layout import OBSERVERS, STATE_NAMES
 from filters.sigma_points import ScaledSigmaPoints
 from filters.tuning import Tuning
-from filters.tyres import ADAPTIVE_STATES, AdaptiveLinearTyres, FancherTyres, LinearTyres
+from filters.tyres import ADAPTIVE_STATES, Adaptive, AdaptiveLinearTyres, FancherTyres, Friction, LinearTyres
 from filters.vehicle import Vehicle
 
 NV = len(STATE_NAMES)
@@ -126,20 +126,20 @@ class Observer:
     def _post(self, x, P, active):
         if self.dC_range is not None:
             lo, hi = self.dC_range
-            dC = x[:, NV:NV + 3]
+            dC = x[:, NV:NV + len(Adaptive)]
             clipped = np.clip(dC, lo, hi)
             changed = (clipped != dC).any(axis=1)
             if changed.any():
                 self.counts["stiffness_clamps"] += changed & active
                 x = x.copy()
-                x[:, NV:NV + 3] = clipped
+                x[:, NV:NV + len(Adaptive)] = clipped
         if self.cap_states is not None:
             P_c, capped = cap_eigenvalues(P, self.cap_states, self.caps)
             self.counts["eigenvalue_caps"] += np.where(active, capped, 0)
             P = P_c
         if self.clamp is not None:
             c = self.clamp
-            i0, ir = NV, NV + 1
+            i0, ir = NV + Friction.MU0, NV + Friction.MU_RATIO
             new0 = np.maximum(x[:, i0], c["mu0_min"])
             newr = np.clip(x[:, ir], c["mu_ratio_min"], c["mu_ratio_max"])
             changed = (new0 != x[:, i0]) | (newr != x[:, ir])
@@ -188,12 +188,12 @@ class Observer:
         if kind == "kf":
             Phi, Gam = self._kf_discrete(terms, dt, substeps)
             x, P = linear_predict(x, P, Phi, Gam * delta[:, None], Qd)
-            P, repaired = check_positive_definite(P)
         elif kind == "ekf":
             fx, Phi = self.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
             P = Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd
             x, P = fx, 0.5 * (P + np.swapaxes(P, -1, -2))
-            P, repaired = check_positive_definite(P)
+        # KF/EKF: Phi P Phi^T + Q_d with Q_d > 0 is positive definite by construction; P is checked
+        # (and repaired if rounding broke it) after every update, before it is used again
         else:
             def fx(X):
                 return self.model.f(terms, X, delta, slips, dt, substeps)

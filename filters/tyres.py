@@ -36,6 +36,7 @@ its open points settled as follows (each checked in ``tests/filters/test_tyre_la
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Sequence
 
 import numpy as np
@@ -43,12 +44,28 @@ import numpy as np
 from filters.layout import N_AXLES, Axle
 from filters.vehicle import Vehicle
 
+class Adaptive(IntEnum):
+    """Extra states of the linear adaptive law, N/rad (after the 8 vehicle states)."""
+
+    DC_1F = 0
+    DC_1R = 1
+    DC_2 = 2
+
+
+class Friction(IntEnum):
+    """Extra states of the Fancher law (after the 8 vehicle states)."""
+
+    MU0 = 0        # static friction coefficient mu0
+    MU_RATIO = 1   # mu_f / mu0
+    VF = 2         # friction shaping velocity, m/s
+
+
 # Augmented-state names (ObserverRun.state_names after the vehicle states).
 ADAPTIVE_STATES: tuple[str, ...] = ("dC_1f", "dC_1r", "dC_2")
 FRICTION_STATES: tuple[str, ...] = ("mu0", "mu_ratio", "vf")
 
 # Which adaptive state each axle uses (Eq. 4): 1f -> dC_1f, 1r -> dC_1r, 2f/2m/2r -> dC_2.
-ADAPTIVE_GROUP: tuple[int, ...] = (0, 1, 2, 2, 2)
+ADAPTIVE_GROUP: tuple[int, ...] = (Adaptive.DC_1F, Adaptive.DC_1R, Adaptive.DC_2, Adaptive.DC_2, Adaptive.DC_2)
 
 MU0_MIN = 0.01          # paper Section 4.1 clamp
 MU_RATIO_MIN = 0.2      # paper Section 4.1 clamp
@@ -77,7 +94,7 @@ class TyreContext:
         loads = np.array([v.static_loads.as_tuple() for v in vehicles], dtype=float)
         group = np.asarray(ADAPTIVE_GROUP)
         share = np.empty_like(c0)
-        for g in range(3):
+        for g in Adaptive:
             cols = group == g
             share[:, cols] = c0[:, cols] / c0[:, cols].sum(axis=1, keepdims=True)
         return cls(
@@ -202,7 +219,8 @@ class FancherTyres:
     aug_names: tuple[str, ...] = FRICTION_STATES
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
-        mu0, ratio, vf = clamp_friction(aug[..., 0:1], aug[..., 1:2], aug[..., 2:3])
+        F = Friction
+        mu0, ratio, vf = clamp_friction(aug[..., F.MU0:F.MU0 + 1], aug[..., F.MU_RATIO:F.MU_RATIO + 1], aug[..., F.VF:F.VF + 1])
         args = (slips[:, None, :], ctx.load_per_tyre[:, None, :], ctx.c1[:, None, None], ctx.c2[:, None, None],
                 mu0, mu0 * ratio, vf, speed[:, None, None])
         tyres = ctx.tyres[:, None, :]
