@@ -71,25 +71,39 @@ class CanScan:
     first_s: float = float("inf")
     last_s: float = float("-inf")
     ids: dict[int, IdStats] = field(default_factory=dict)
-    # (message, signal) -> value chunks; message -> time chunks (shared by its signals)
-    samples: dict[tuple[str, str], list] = field(default_factory=dict)
-    times: dict[str, list] = field(default_factory=dict)
+    # (message, signal) -> bus channel -> value chunks; message -> bus channel -> time chunks
+    # (the times are shared by the message's signals)
+    samples: dict[tuple[str, str], dict[int, list]] = field(default_factory=dict)
+    times: dict[str, dict[int, list]] = field(default_factory=dict)
     signal_stats: dict[tuple[str, str], SignalStats] = field(default_factory=dict)
     source_addresses: dict[str, set] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
-    def series(self, message: str, signal: str) -> tuple[np.ndarray, np.ndarray]:
-        """(time s, value) of one decoded signal; the time array is shared by the message's signals."""
-        values = self.samples.get((message, signal))
-        if not values:
+    def buses(self, message: str, signal: str) -> list[int]:
+        """The bus channels (as the log numbers them) on which the signal's message arrived."""
+        return sorted(self.samples.get((message, signal), {}))
+
+    def series(self, message: str, signal: str, bus: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(time s, value) of one decoded signal, from one bus or (None) all buses merged in time order."""
+        per_bus = self.samples.get((message, signal), {})
+        chosen = [b for b in sorted(per_bus) if bus is None or b == bus]
+        if not chosen:
             return np.zeros(0), np.zeros(0)
-        times = self.times[message]
-        if len(times) > 1:
-            times[:] = [np.concatenate(times)]
-        if len(values) > 1:
-            values[:] = [np.concatenate(values)]
-        return times[0], values[0]
+        parts_t, parts_v = [], []
+        for b in chosen:
+            times, values = self.times[message][b], per_bus[b]
+            if len(times) > 1:
+                times[:] = [np.concatenate(times)]
+            if len(values) > 1:
+                values[:] = [np.concatenate(values)]
+            parts_t.append(times[0])
+            parts_v.append(values[0])
+        if len(chosen) == 1:
+            return parts_t[0], parts_v[0]
+        t, v = np.concatenate(parts_t), np.concatenate(parts_v)
+        order = np.argsort(t, kind="stable")
+        return t[order], v[order]
 
 
 def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] | None = None, *,
@@ -169,11 +183,18 @@ def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] 
             data = chunk.data[rows]
             decoded = msg.decode(data, lengths, None if summarise_all else names)
             times = t_sorted[s:e]
-            if names:  # a copy: a view would keep the whole chunk's time array alive
-                scan.times.setdefault(msg.name, []).append(times.copy())
+            if names:
+                chans = chunk.channel[rows]
+                if bool((chans == chans[0]).all()):
+                    groups = [(int(chans[0]), slice(None))]
+                else:
+                    groups = [(int(c), np.flatnonzero(chans == c)) for c in np.unique(chans)]
+                for bus, sel in groups:  # copies: a view would keep the whole chunk's times alive
+                    scan.times.setdefault(msg.name, {}).setdefault(bus, []).append(times[sel].copy())
+                    for name in names:
+                        scan.samples.setdefault((msg.name, name), {}).setdefault(bus, []).append(
+                            decoded[name][sel])
             for name, values in decoded.items():
-                if names and name in names:
-                    scan.samples.setdefault((msg.name, name), []).append(values)
                 if summarise_all:
                     ss = scan.signal_stats.setdefault((msg.name, name), SignalStats(unit=msg.signals[name].unit))
                     finite = values[np.isfinite(values)]

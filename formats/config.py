@@ -30,7 +30,7 @@ MCAP_TIME_SOURCES = ("log", "publish")
 
 _TOP_KEYS = ("vehicle", "databases", "rate", "min_speed", "ins", "channels", "manoeuvre", "table",
              "align", "mcap")
-_SOURCE_KEYS = ("signal", "message", "topic", "field", "column", "unit", "scale", "invert")
+_SOURCE_KEYS = ("signal", "message", "bus", "topic", "field", "column", "unit", "scale", "invert")
 _MANOEUVRE_KEYS = ("file", "name", "group", "mu", "window")
 
 
@@ -39,7 +39,8 @@ class ChannelSource:
     """Where one canonical channel comes from and how to bring it to SI / ISO 8855.
 
     Exactly one kind of source is set: ``signal`` (CAN, ``message`` optional to disambiguate;
-    J1939 messages match by PGN), ``topic`` + ``field`` (MCAP, dotted path into the decoded
+    J1939 messages match by PGN; ``bus`` optionally picks one bus channel, numbered as
+    ``inspect`` shows it, when the message arrives on several), ``topic`` + ``field`` (MCAP, dotted path into the decoded
     message) or ``column`` (CSV/Parquet table). ``si = value * unit.factor * scale``, negated
     when ``invert``; a linear wheel speed is then divided by the rolling radius.
     """
@@ -52,6 +53,7 @@ class ChannelSource:
     column: str | None = None
     scale: float = 1.0
     invert: bool = False
+    bus: int | None = None
 
     @property
     def kind(self) -> str:
@@ -65,7 +67,8 @@ class ChannelSource:
     def describe(self) -> str:
         """Where it comes from, as a user reads it (``message.signal``, ``topic:field``, ``column``)."""
         if self.kind == "can":
-            return f"{self.message}.{self.signal}" if self.message else str(self.signal)
+            name = f"{self.message}.{self.signal}" if self.message else str(self.signal)
+            return name if self.bus is None else f"{name} (bus {self.bus})"
         if self.kind == "mcap":
             return f"{self.topic}:{self.field}"
         return str(self.column)
@@ -206,7 +209,13 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
     invert = value.get("invert", False)
     if not isinstance(invert, bool):
         raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}")
-    return ChannelSource(unit=unit.name, scale=scale, invert=invert, **strings)
+    bus = value.get("bus")
+    if bus is not None:
+        if isinstance(bus, bool) or not isinstance(bus, int) or bus < -1:
+            raise _err(path, f"{key}.bus", f"expected a bus channel number as inspect shows it, found {bus!r}")
+        if "signal" not in strings:
+            raise _err(path, f"{key}.bus", "bus is only for CAN sources (with signal)")
+    return ChannelSource(unit=unit.name, scale=scale, invert=invert, bus=bus, **strings)
 
 
 def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:

@@ -136,9 +136,14 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         src = sources[canonical]
         with_samples = []
         for m in found:
-            t, v = scan.series(m.name, src.signal)
+            t, v = scan.series(m.name, src.signal, src.bus)
             if t.size:
                 with_samples.append((m, t, v))
+        if not with_samples and src.bus is not None and any(scan.buses(m.name, src.signal) for m in found):
+            on = sorted({b for m in found for b in scan.buses(m.name, src.signal)})
+            missing[canonical] = (f"signal {src.describe()}: its message arrives on bus {', '.join(map(str, on))}, "
+                                  f"not on bus {src.bus}")
+            continue
         if not with_samples:
             names = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in found)
             log_msgs = sorted(present_ids)
@@ -150,13 +155,18 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
                               f"({', '.join(m.name for m, _, _ in with_samples)})", path=config.path,
                               hint='add message = "..." to choose one')
         m, t, v = with_samples[0]
+        buses = scan.buses(m.name, src.signal)
+        if src.bus is None and len(buses) > 1:
+            raw.warnings.append(f"{canonical}: {m.name} arrives on buses {', '.join(map(str, buses))}; their samples "
+                                f"are merged (add bus = N to the channel source to pick one)")
         if not np.isfinite(v).any():
             missing[canonical] = (f"{m.name}.{src.signal}: every one of its {v.size} samples is 'not available' "
                                   f"(J1939 N/A or error) or in another multiplexer branch")
             continue
         sig = m.signals[src.signal]
+        bus = f", bus {src.bus}" if src.bus is not None else ""
         raw.channels[canonical] = RawChannel(
-            t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}; "
+            t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
                   f"{m.database_name})", discrete=sig.discrete)
     return raw
 
@@ -347,7 +357,8 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                  first_timestamp_s=raw.first_s, last_timestamp_s=raw.last_s,
                  time_base="s from the first timestamp in the log",
                  channels={c: {"samples": i.samples, "median_period_s": i.median_period_s, "method": i.method,
-                               "gap_limit_s": i.gap_limit_s, "gaps": len(i.gaps)} for c, i in infos.items()})
+                               "gap_limit_s": i.gap_limit_s, "gaps": len(i.gaps), "duplicates": i.duplicates,
+                               "unsorted": i.unsorted, "nan_dropped": i.nan_dropped} for c, i in infos.items()})
     return AlignedLog(
         path=path,
         time_s=grid,

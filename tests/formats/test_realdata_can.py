@@ -154,3 +154,30 @@ def test_a_signal_name_in_two_logged_messages_needs_message(comma_blf):
     with pytest.raises(ConfigError, match=r"steer: signal 'STEER_ANGLE' is in several messages of the log "
                                           r"\(STEER_ANGLE_SENSOR, STEER_TORQUE_SENSOR\); add message"):
         import_log(path, load_config(toml), wheel_radius_m=RADIUS_M)
+
+
+def test_a_message_on_two_buses_is_merged_with_a_warning_or_picked_by_bus(realdata, tmp_path):
+    """comma2k19 ACCELEROMETER (0x228) arrives on bus 0 (2487 frames) and bus 1 (1200 frames)."""
+    base = realdata / "comma2k19/b0c9d2329ad1606b_2018-08-02--08-34-47/40/processed_log/CAN/raw_can"
+    t, address, data, src = (np.load(base / n) for n in ("t", "address", "data", "src"))
+    rows = np.flatnonzero(address == 0x228)
+    path = tmp_path / "accel.blf"
+    writer = can.BLFWriter(str(path))
+    for i in rows:
+        writer.on_message_received(can.Message(timestamp=float(t[i]), arbitration_id=0x228, is_extended_id=False,
+                                               data=padded(bytes(data[i]), 8), channel=int(src[i])))
+    writer.stop()
+    text = f'databases = ["{(realdata / TOYOTA_DBC).as_posix()}"]\n[channels]\n'
+    # (a channel slot used only to carry the signal through the importer)
+    (tmp_path / "merged.toml").write_text(text + 'trailer_lat_accel = { signal = "ACCEL_X", unit = "m/s^2" }\n')
+    (tmp_path / "bus0.toml").write_text(text + 'trailer_lat_accel = { signal = "ACCEL_X", unit = "m/s^2", bus = 0 }\n')
+    (tmp_path / "bus7.toml").write_text(text + 'trailer_lat_accel = { signal = "ACCEL_X", unit = "m/s^2", bus = 7 }\n')
+    merged = import_log(path, load_config(tmp_path / "merged.toml"), require_channels=False)
+    info = merged.stats["channels"]["trailer_lat_accel"]
+    assert info["samples"] + info["duplicates"] == 3687  # frames at one instant on both buses averaged
+    assert any("arrives on buses 0, 1; their samples are merged" in w for w in merged.warnings)
+    bus0 = import_log(path, load_config(tmp_path / "bus0.toml"), require_channels=False)
+    assert bus0.stats["channels"]["trailer_lat_accel"]["samples"] == 2487 and "bus 0" in bus0.resolution["trailer_lat_accel"]
+    assert not any("merged" in w for w in bus0.warnings)
+    bus7 = import_log(path, load_config(tmp_path / "bus7.toml"), require_channels=False)
+    assert "arrives on bus 0, 1, not on bus 7" in bus7.missing["trailer_lat_accel"]
