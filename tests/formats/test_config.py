@@ -82,6 +82,8 @@ def test_defaults_and_find_config_in_parents(tmp_path):
     ('[[manoeuvre]]\nfile = "a.blf"\nwindow = [3, 1]', "start < end"),
     ('[table]\ntime_unit = "min"', r"time_unit: expected one of s, ms, us, ns"),
     ('rate = ', "not valid TOML"),
+    ('[channels]\nspeed = { signal = "a", unit = "m/s", bus = "can0" }', r"speed.bus: expected a bus channel number"),
+    ('[channels]\nspeed = { column = "a", unit = "m/s", bus = 1 }', r"speed.bus: bus is only for CAN sources"),
 ])
 def test_bad_configs_name_the_file_and_the_key(tmp_path, text, match):
     path = _write(tmp_path, text)
