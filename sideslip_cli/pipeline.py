@@ -334,6 +334,9 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
     outcome = LogOutcome(log=log, status="failed")
     stage = "config"
     try:
+        if log.is_dir():
+            raise SideslipError("is a folder, not a log", path=log,
+                                hint="use `sideslip-cli batch FOLDER` for every log in a folder")
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
         setup = _setup(log, options, label)
