@@ -261,7 +261,7 @@ def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerm
     M = arrays.Mc + uc * arrays.Mu + arrays.Mi / uc
     rhs_c, rhs_u, tr = arrays.transposed
     sol = linalg.solve(M, rhs_c + uc * rhs_u)
-    solt = np.swapaxes(sol, -1, -2)
+    solt = np.ascontiguousarray(np.swapaxes(sol, -1, -2))   # matmul is 3x slower on transposed views
     return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
                       Vt=tr["Vct"] + uc * tr["Vut"], Wt=tr["Wct"] + uc * tr["Wut"], gravity_t=tr["gt"], e=arrays.e)
 
