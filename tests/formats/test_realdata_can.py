@@ -181,3 +181,22 @@ def test_a_message_on_two_buses_is_merged_with_a_warning_or_picked_by_bus(realda
     assert not any("merged" in w for w in bus0.warnings)
     bus7 = import_log(path, load_config(tmp_path / "bus7.toml"), require_channels=False)
     assert "arrives on bus 0, 1, not on bus 7" in bus7.missing["trailer_lat_accel"]
+
+
+def test_kcd_and_sym_databases_several_at_once_decode_like_the_dbc(comma_blf, realdata, tmp_path):
+    """The RAV4 DBC split in two and written as KCD + SYM by cantools: identical aligned channels."""
+    path, _, _ = comma_blf
+    db = cantools.database.load_file(str(realdata / TOYOTA_DBC), strict=False)
+    speeds = [m for m in db.messages if m.name in ("SPEED", "WHEEL_SPEEDS")]
+    rest = [m for m in db.messages if m.name not in ("SPEED", "WHEEL_SPEEDS")]
+    cantools.database.dump_file(cantools.database.Database(messages=speeds), str(tmp_path / "speeds.kcd"))
+    cantools.database.dump_file(cantools.database.Database(messages=rest), str(tmp_path / "rest.sym"))
+    original = (path.parent / "sideslip.toml").read_text()
+    (tmp_path / "sideslip.toml").write_text(
+        'databases = ["speeds.kcd", "rest.sym"]\n' + original.split("\n", 2)[2])
+    reference = import_log(path, load_config(path.parent / "sideslip.toml"), wheel_radius_m=RADIUS_M)
+    split = import_log(path, load_config(tmp_path / "sideslip.toml"), wheel_radius_m=RADIUS_M)
+    assert "speeds.kcd" in split.resolution["speed"] and "rest.sym" in split.resolution["tractor_yaw_rate"]
+    assert set(split.channels) == set(reference.channels)
+    for name, values in reference.channels.items():
+        np.testing.assert_array_equal(split.channels[name], values)
