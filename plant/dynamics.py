@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from filters.layout import ALL_WHEEL_SPEED_CHANNELS
 from filters.vehicle import GRAVITY_M_S2, Vehicle
 from plant.parameters import PlantParameters
 from plant.tyre import fancher_forces, load_factor
@@ -44,7 +45,7 @@ L_FY = slice(LAG0 + 4, LAG0 + 9)
 N_STATES = LAG0 + 9
 
 # ---- wheel layout: the canonical order of filters.layout.ALL_WHEEL_SPEED_CHANNELS ----------
-WHEEL_TAGS: tuple[str, ...] = ("1fl", "1fr", "1rl", "1rr", "2fl", "2fr", "2ml", "2mr", "2rl", "2rr")
+WHEEL_TAGS: tuple[str, ...] = tuple(c.removeprefix("wheel_speed_") for c in ALL_WHEEL_SPEED_CHANNELS)
 WHEEL_AXLE = np.array([0, 0, 1, 1, 2, 2, 3, 3, 4, 4])
 WHEEL_UNIT = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1, 1])
 WHEEL_SIDE = np.array([1.0, -1.0] * 5)                      # +1 left, -1 right
@@ -88,7 +89,8 @@ def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
     loads = np.array(vehicle.static_loads.as_tuple())
     fz_static = loads[WHEEL_AXLE] / 2.0
     w = params.wheels
-    inertia = np.where(tyres > 1.5, w.inertia_dual_kg_m2, w.inertia_single_kg_m2) * np.maximum(tyres / np.where(tyres > 1.5, 2.0, 1.0), 1.0)
+    # a single tyre per wheel position, or dual pairs (more than two tyres: pairs side by side)
+    inertia = np.where(tyres > 1.5, w.inertia_dual_kg_m2 * tyres / 2.0, w.inertia_single_kg_m2 * tyres)
     b = params.brakes
     max_brake = np.array([b.max_torque_1f_N_m] * 2 + [b.max_torque_1r_N_m] * 2 + [b.max_torque_2_N_m] * 6)
     share = g.front_roll_share_1
