@@ -124,6 +124,8 @@ def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray
 
 def _reset_diverged(obs: Observer, x, P, active):
     """A variant whose x or P stopped being finite restarts from x0, P0 (counted as a reset)."""
+    if np.isfinite(x.sum() + P.sum()):          # one cheap test for the usual case
+        return x, P
     ok = np.isfinite(x).all(axis=-1) & np.isfinite(P).all(axis=(-1, -2))
     if ok.all():
         return x, P

@@ -26,7 +26,7 @@ EIGEN_FLOOR_REL = 1e-10  # smallest eigenvalue of the repaired correlation matri
 
 
 def symmetrise(P: np.ndarray) -> np.ndarray:
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.mT)
 
 
 def _floor_repair(P: np.ndarray) -> np.ndarray:
@@ -34,7 +34,7 @@ def _floor_repair(P: np.ndarray) -> np.ndarray:
     corr = P / (d[..., :, None] * d[..., None, :])
     w, V = np.linalg.eigh(symmetrise(corr))
     w = np.maximum(w, EIGEN_FLOOR_REL * np.max(w, axis=-1, keepdims=True))
-    corr = (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
+    corr = (V * w[..., None, :]) @ V.mT
     return symmetrise(corr * (d[..., :, None] * d[..., None, :]))
 
 
@@ -73,22 +73,22 @@ def robust_cholesky(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def linear_predict(x, P, Phi, w, Qd):
     """x <- Phi x + w, P <- Phi P Phi^T + Qd (KF and EKF time update)."""
     x = (Phi @ x[..., None])[..., 0] + w
-    P = symmetrise(Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd)
+    P = symmetrise(Phi @ P @ Phi.mT + Qd)
     return x, P
 
 
 def ukf_predict(x, P, fx: Callable[[np.ndarray], np.ndarray], Qd, points: ScaledSigmaPoints, weights=None):
     """Unscented time update. fx maps sigma points (B, 2n+1, n) to (B, 2n+1, n).
 
-    ``weights`` = points.weights(n), passed in to avoid recomputing them every step.
+    ``weights`` = (*points.weights(n), points.offsets(n, gamma)), precomputed once per run.
     Returns (x, P, repaired (B,)): ``repaired`` flags a P that had to be repaired before sampling.
     """
-    wm, wc, gamma = weights if weights is not None else points.weights(x.shape[-1])
+    wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
     L, _, repaired = robust_cholesky(P)
-    Y = fx(points.points(x, L, gamma))
+    Y = fx(points.points(x, L, gamma, *rest))
     x_new = (wm @ Y)                                             # (B, n)
     dY = Y - x_new[:, None, :]
-    P_new = symmetrise(np.swapaxes(dY * wc[:, None], -1, -2) @ dY + Qd)
+    P_new = symmetrise((dY * wc[:, None]).mT @ dY + Qd)
     return x_new, P_new, repaired
 
 
@@ -109,15 +109,15 @@ def masked_update(x, P, y, Pxz, Szz, mask, *, H=None, R=None):
         PxzD = Pxz * d[:, None, :]
         present = d.sum(axis=1)
     # one solve for the gain and the NIS: S^-1 [PxzD^T | y]
-    sol = linalg.solve_spd(S, np.concatenate([np.swapaxes(PxzD, -1, -2), y[..., None]], axis=-1))
-    K = np.swapaxes(sol[..., :n], -1, -2)                       # (B, n, m) = PxzD S^-1
+    sol = linalg.solve_spd(S, np.concatenate([PxzD.mT, y[..., None]], axis=-1))
+    K = sol[..., :n].mT                       # (B, n, m) = PxzD S^-1
     Siy = sol[..., n]
     x = x + (PxzD @ Siy[..., None])[..., 0]
     if H is not None:
         IKH = np.eye(n) - K @ H
-        P = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+        P = IKH @ P @ IKH.mT + K @ R @ K.mT
     else:
-        P = P - K @ np.swapaxes(PxzD, -1, -2)                   # K S K^T = PxzD S^-1 PxzD^T
+        P = P - K @ PxzD.mT                   # K S K^T = PxzD S^-1 PxzD^T
     nis = np.where(present > 0, np.einsum("bm,bm->b", y, Siy), np.nan)
     return x, symmetrise(P), nis
 
@@ -128,14 +128,14 @@ def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points:
     z (B, m) with NaN where missing, mask (B, m), hx maps (B, 2n+1, n) -> (B, 2n+1, m), R (m, m) or
     (B, m, m). Returns (x, P, nis, repaired).
     """
-    wm, wc, gamma = weights if weights is not None else points.weights(x.shape[-1])
+    wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
     L, _, repaired = robust_cholesky(P)
-    X = points.points(x, L, gamma)
+    X = points.points(x, L, gamma, *rest)
     Zs = hx(X)
     z_pred = wm @ Zs                                             # (B, m)
     dZ = Zs - z_pred[:, None, :]
-    dXw = np.swapaxes((X - x[:, None, :]) * wc[:, None], -1, -2)  # (B, n, S)
-    Szz = np.swapaxes(dZ * wc[:, None], -1, -2) @ dZ + R
+    dXw = ((X - x[:, None, :]) * wc[:, None]).mT  # (B, n, S)
+    Szz = (dZ * wc[:, None]).mT @ dZ + R
     Pxz = dXw @ dZ
     x, P, nis = masked_update(x, P, z - z_pred, Pxz, Szz, mask)
     return x, P, nis, repaired

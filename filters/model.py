@@ -93,7 +93,7 @@ class ModelArrays:
     @cached_property
     def transposed(self):
         """Precomputed right-hand sides [Sc | G], [Su | 0] and transposed maps for speed_terms."""
-        T = lambda a: np.ascontiguousarray(np.swapaxes(a, -1, -2))
+        T = lambda a: np.ascontiguousarray(a.mT)
         rhs_c = np.concatenate([self.Sc, self.G], axis=-1)
         rhs_u = np.concatenate([self.Su, np.zeros_like(self.G)], axis=-1)
         return rhs_c, rhs_u, dict(Lct=T(self.Lc), Lit=T(self.Li), Vct=T(self.Vc), Vut=T(self.Vu),
@@ -245,23 +245,25 @@ class SpeedTerms:
     gravity_t: np.ndarray
     e: np.ndarray
 
-    A0 = property(lambda self: np.swapaxes(self.A0t, -1, -2))
-    BG = property(lambda self: np.swapaxes(self.BGt, -1, -2))
-    L = property(lambda self: np.swapaxes(self.Lt, -1, -2))
-    V = property(lambda self: np.swapaxes(self.Vt, -1, -2))
-    W = property(lambda self: np.swapaxes(self.Wt, -1, -2))
-    gravity_rows = property(lambda self: np.swapaxes(self.gravity_t, -1, -2))
+    A0 = property(lambda self: self.A0t.mT)
+    BG = property(lambda self: self.BGt.mT)
+    L = property(lambda self: self.Lt.mT)
+    V = property(lambda self: self.Vt.mT)
+    W = property(lambda self: self.Wt.mT)
+    gravity_rows = property(lambda self: self.gravity_t.mT)
 
 
 def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerms:
     """Evaluate the speed-dependent matrices at u (scalar or (B,)). u must be > 0."""
-    u = np.broadcast_to(np.asarray(speed_m_s, dtype=float), (arrays.batch,))
+    u = np.asarray(speed_m_s, dtype=float)
+    if u.shape != (arrays.batch,):
+        u = np.broadcast_to(u, (arrays.batch,))
     uc = u[:, None, None]
     # M(u) = Mc + u Mu + Mi/u ; one LU solve for M^-1 [S0(u) | G]
     M = arrays.Mc + uc * arrays.Mu + arrays.Mi / uc
     rhs_c, rhs_u, tr = arrays.transposed
     sol = linalg.solve(M, rhs_c + uc * rhs_u)
-    solt = np.ascontiguousarray(np.swapaxes(sol, -1, -2))   # matmul is 3x slower on transposed views
+    solt = np.ascontiguousarray(sol.mT)   # matmul is 3x slower on transposed views
     return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
                       Vt=tr["Vct"] + uc * tr["Vut"], Wt=tr["Wct"] + uc * tr["Wut"], gravity_t=tr["gt"], e=arrays.e)
 

@@ -71,8 +71,8 @@ def cap_eigenvalues(P: np.ndarray, states: np.ndarray, caps: np.ndarray) -> tupl
     excess = np.maximum(w - limit, 0.0)
     if not excess.any():
         return P, np.zeros(P.shape[0], dtype=int)
-    P = P - (V * excess[..., None, :]) @ np.swapaxes(V, -1, -2)
-    return 0.5 * (P + np.swapaxes(P, -1, -2)), (excess > 0).sum(axis=-1)
+    P = P - (V * excess[..., None, :]) @ V.mT
+    return 0.5 * (P + P.mT), (excess > 0).sum(axis=-1)
 
 
 class Observer:
@@ -107,7 +107,8 @@ class Observer:
             self.x0[:, NV:] = t.x0_extra
         self.R = np.diag(np.asarray(tuning.r, float))
         self.points = ScaledSigmaPoints(tuning.sigma_alpha, tuning.sigma_beta, tuning.sigma_kappa)
-        self.weights = self.points.weights(n)
+        wm, wc, gamma = self.points.weights(n)
+        self.weights = (wm, wc, gamma, self.points.offsets(n, gamma))
         self.cap_states = np.arange(NV, NV + len(ADAPTIVE_STATES)) if d.eigen_cap else None
         self.caps = np.asarray(t.eigenvalue_cap, float) if d.eigen_cap else None
         self.clamp = dict(t.clamp) if d.friction_clamp else None
@@ -127,7 +128,7 @@ class Observer:
         if self.dC_range is not None:
             lo, hi = self.dC_range
             dC = x[:, NV:NV + len(Adaptive)]
-            clipped = np.clip(dC, lo, hi)
+            clipped = np.minimum(np.maximum(dC, lo), hi)
             changed = (clipped != dC).any(axis=1)
             if changed.any():
                 self.counts["stiffness_clamps"] += changed & active
@@ -190,8 +191,8 @@ class Observer:
             x, P = linear_predict(x, P, Phi, Gam * delta[:, None], Qd)
         elif kind == "ekf":
             fx, Phi = self.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
-            P = Phi @ P @ np.swapaxes(Phi, -1, -2) + Qd
-            x, P = fx, 0.5 * (P + np.swapaxes(P, -1, -2))
+            P = Phi @ P @ Phi.mT + Qd
+            x, P = fx, 0.5 * (P + P.mT)
         # KF/EKF: Phi P Phi^T + Q_d with Q_d > 0 is positive definite by construction; P is checked
         # (and repaired if rounding broke it) after every update, before it is used again
         else:
@@ -210,12 +211,12 @@ class Observer:
             C = terms.V @ A + terms.W + terms.gravity_rows
             D = (terms.V @ b[..., None])[..., 0]
             y = z - (C @ x[..., None])[..., 0] - D * delta[:, None]
-            Ct = np.swapaxes(C, -1, -2)
+            Ct = C.mT
             x, P, nis = masked_update(x, P, y, P @ Ct, C @ P @ Ct + self.R, mask, H=C, R=self.R)
             P, repaired = check_positive_definite(P)
         elif kind == "ekf":
             zp, H = self.model.h_and_jacobian(terms, x, delta, slips, small_angle=self.small_angle)
-            Ht = np.swapaxes(H, -1, -2)
+            Ht = H.mT
             x, P, nis = masked_update(x, P, z - zp, P @ Ht, H @ P @ Ht + self.R, mask, H=H, R=self.R)
             P, repaired = check_positive_definite(P)
         else:

@@ -32,7 +32,17 @@ class ScaledSigmaPoints:
         return wm, wc, float(np.sqrt(n + lam))
 
     @staticmethod
-    def points(x: np.ndarray, chol: np.ndarray, gamma: float) -> np.ndarray:
-        """Sigma points (B, 2n+1, n) from means x (B, n) and lower Cholesky factors (B, n, n)."""
-        offsets = gamma * np.swapaxes(chol, -1, -2)           # rows are the columns of S
-        return np.concatenate([x[:, None, :], x[:, None, :] + offsets, x[:, None, :] - offsets], axis=1)
+    def offsets(n: int, gamma: float) -> np.ndarray:
+        """[0; gamma I; -gamma I] (2n+1, n): sigma points are x + offsets @ S^T."""
+        eye = np.eye(n) * gamma
+        return np.concatenate([np.zeros((1, n)), eye, -eye])
+
+    @staticmethod
+    def points(x: np.ndarray, chol: np.ndarray, gamma: float, offsets: np.ndarray | None = None) -> np.ndarray:
+        """Sigma points (B, 2n+1, n) from means x (B, n) and lower Cholesky factors (B, n, n).
+
+        Rows x, x + gamma S_i, x - gamma S_i (S_i the columns of the factor), in one matmul.
+        """
+        if offsets is None:
+            offsets = ScaledSigmaPoints.offsets(x.shape[-1], gamma)
+        return x[:, None, :] + offsets @ chol.mT

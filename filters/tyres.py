@@ -153,7 +153,7 @@ class AdaptiveLinearTyres:
 
     def stiffness(self, aug, ctx: TyreContext):
         c0 = ctx.nominal_stiffness[:, None, :]
-        return np.clip(self._raw(aug, ctx), self.min_fraction * c0, self.max_fraction * c0)
+        return np.minimum(np.maximum(self._raw(aug, ctx), self.min_fraction * c0), self.max_fraction * c0)
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
         minus_c = -self.stiffness(aug, ctx)
