@@ -91,11 +91,11 @@ class TyreFriction:
 class DriverParameters:
     """Single preview-point driver with PID feedback on the lateral error at the preview point."""
 
-    preview_time_s: float = 0.7
+    preview_time_s: float = 0.5
     min_preview_m: float = 6.0
-    gain: float = 1.0                 # multiplies the geometric gain 2 * wheelbase / L_p^2 (rad/m)
+    gain: float = 0.8                 # multiplies the geometric gain 2 * wheelbase / L_p^2 (rad/m)
     integral_time_s: float = 2.0
-    derivative_time_s: float = 0.6
+    derivative_time_s: float = 0.8
     derivative_filter_s: float = 0.05
     steer_time_constant_s: float = 0.08   # steering system lag to the road wheels
     max_steer_rad: float = 0.6

@@ -179,7 +179,7 @@ def _paper_suite() -> tuple[Scenario, ...]:
     out = []
     for mu in (0.8, 0.2):
         # at mu = 0.2 the J-turn asks for 0.203 g, at the peak of what the plant's tyres give: the
-        # combination slides at the limit (tractor sideslip past 5 deg about 4 s after turn-in) and
+        # combination slides at the limit (tractor sideslip past 5 deg about 3 s after turn-in) and
         # jackknifes after about 9 s (docs/plant.md), so that record ends at 8 s; the mu = 0.8
         # record is long for the steady-state drift study of the paper's Section 4.3
         out.append(scenario_from_options("j_turn", speed_kmh=88.0, mu=mu, radius_m=300.0, turn_in_s=2.0,
