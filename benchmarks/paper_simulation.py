@@ -60,14 +60,15 @@ def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
         run = run_observer(name, obs_vehicle, tuning, sim.time_s, channels, min_speed_m_s=MIN_SPEED_M_S)
         err = np.degrees(run.beta1_rad) - truth
         e = err[valid]
-        half = sim.time_s >= sim.time_s[-1] / 2
-        # Drift: slope of the error over the second half of the manoeuvre, deg/s.
-        slope = float(np.polyfit(sim.time_s[half & valid], err[half & valid], 1)[0])
+        t_end = sim.time_s[-1]
+        mid = valid & (sim.time_s >= t_end / 4) & (sim.time_s < t_end / 2)
+        late = valid & (sim.time_s >= 3 * t_end / 4)
         results[name] = {
             "rms": float(np.sqrt(np.mean(e ** 2))),
             "max": float(np.max(np.abs(e))),
-            "drift": slope,
-            "late_rms": float(np.sqrt(np.mean(err[half & valid] ** 2))),
+            # Drift: growth of the error from the second to the last quarter of the record, deg.
+            "mid_rms": float(np.sqrt(np.mean(err[mid] ** 2))),
+            "late_rms": float(np.sqrt(np.mean(err[late] ** 2))),
             "seconds": time.perf_counter() - started,
         }
     peak_beta = float(np.max(np.abs(truth)))
@@ -91,24 +92,26 @@ def findings(table):
     fukf = [t["fukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]
     out.append(("(ii) the FUKF is accurate across all four (RMS < 0.5 deg everywhere)",
                 max(fukf) < 0.5, "FUKF RMS: " + ", ".join(f"{v:.3f}" for v in fukf) + " deg"))
-    laukf = [t["laukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]
+    laukf = [t["laukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]  # noqa: E501
     out.append(("(iii) the LAUKF is accurate across all four (RMS < 0.5 deg), apart from a slow drift in the "
                 "steady high-mu J-turn", max(laukf[1:]) < 0.5,
-                "LAUKF RMS: " + ", ".join(f"{v:.3f}" for v in laukf) + f" deg; drift in the mu=0.8 J-turn "
-                f"{jt_hi['laukf']['drift']:+.4f} deg/s"))
+                "LAUKF RMS: " + ", ".join(f"{v:.3f}" for v in laukf) + " deg (J-turn 0.8, J-turn 0.2, "
+                "lane change 0.8, lane change 0.2)"))
     laekf_lo = [jt_lo["laekf"]["rms"], lc_lo["laekf"]["rms"]]
     laukf_lo = [jt_lo["laukf"]["rms"], lc_lo["laukf"]["rms"]]
     out.append(("(iv) the LAEKF is poor at mu = 0.2 despite the LAUKF's model (RMS above 1.5x the LAUKF's)",
                 all(e > 1.5 * u for e, u in zip(laekf_lo, laukf_lo)),
                 f"LAEKF / LAUKF RMS at mu=0.2: J-turn {laekf_lo[0]:.3f} / {laukf_lo[0]:.3f}, "
                 f"lane change {laekf_lo[1]:.3f} / {laukf_lo[1]:.3f} deg"))
-    out.append(("(4.3) the eigenvalue cap (LAUKFe) removes the LAUKF's steady-state drift in the mu = 0.8 J-turn "
-                "(smaller |drift| and second-half RMS), with negligible effect elsewhere (RMS within 0.1 deg)",
-                abs(jt_hi["laukfe"]["drift"]) < abs(jt_hi["laukf"]["drift"])
-                and jt_hi["laukfe"]["late_rms"] <= jt_hi["laukf"]["late_rms"]
+    drift = {o: jt_hi[o]["late_rms"] - jt_hi[o]["mid_rms"] for o in ("laukf", "laukfe")}
+    out.append(("(4.3) the LAUKF's error grows through the steady part of the mu = 0.8 J-turn, and the "
+                "eigenvalue cap (LAUKFe) removes that growth (last-quarter RMS below half the LAUKF's), with "
+                "negligible effect elsewhere (RMS within 0.1 deg)",
+                drift["laukf"] > 0.05 and jt_hi["laukfe"]["late_rms"] < 0.5 * jt_hi["laukf"]["late_rms"]
                 and all(abs(t["laukfe"]["rms"] - t["laukf"]["rms"]) < 0.1 for t in (jt_lo, lc_hi, lc_lo)),
-                f"mu=0.8 J-turn drift LAUKF {jt_hi['laukf']['drift']:+.4f}, LAUKFe {jt_hi['laukfe']['drift']:+.4f} deg/s; "
-                f"second-half RMS {jt_hi['laukf']['late_rms']:.3f} / {jt_hi['laukfe']['late_rms']:.3f} deg"))
+                f"mu=0.8 J-turn error RMS second quarter -> last quarter: LAUKF {jt_hi['laukf']['mid_rms']:.3f} -> "
+                f"{jt_hi['laukf']['late_rms']:.3f} deg, LAUKFe {jt_hi['laukfe']['mid_rms']:.3f} -> "
+                f"{jt_hi['laukfe']['late_rms']:.3f} deg"))
     return out
 
 
