@@ -284,8 +284,12 @@ def measurement(terms: SpeedTerms, xv: np.ndarray, xdot: np.ndarray, *, small_an
 
     ``small_angle=True`` uses g phi instead of g sin(phi) (the linear model of Eq. 3).
     """
-    roll = xv if small_angle else np.sin(xv)
-    return xdot @ terms.Vt + xv @ terms.Wt + roll @ terms.gravity_t
+    z = xdot @ terms.Vt + xv @ terms.Wt
+    # accelerometers: + g sin(phi_i) (sin of the two roll angles only)
+    for row, state in ((Measurement.TRACTOR_LAT_ACCEL, State.PHI1), (Measurement.TRAILER_LAT_ACCEL, State.PHI2)):
+        phi = xv[..., state]
+        z[..., row] += GRAVITY_M_S2 * (phi if small_angle else np.sin(phi))
+    return z
 
 
 @dataclass(frozen=True)
