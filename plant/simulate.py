@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq
@@ -243,7 +243,6 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
     h_max = params.integration.max_step_s if max_step_s is None else float(max_step_s)
     sub = max(1, int(math.ceil(period / h_max - 1e-9)))
     h = period / sub
-    fr = params.friction
     mu0, muf, vf = road_friction(m, scenario)
     inp = dyn.Inputs(brake_target=np.zeros(dyn.N_WHEELS), brake_rate=np.full(dyn.N_WHEELS, 10.0),
                      braking=False, speed_ref=scenario.speed_m_s, path=path_for(scenario),
