@@ -90,6 +90,7 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
         columns[col] = to_logged(run.sensors[canonical], canonical, src, radius)
         lines.append(f"{canonical} = {toml_source(col, src)}")
     frame = pd.DataFrame(columns)
+    frame["time_s"] = [f"{value:.6f}" for value in frame["time_s"]]  # microseconds of a Unix time
     if keep_rows is not None:
         frame = frame[keep_rows]
     log = folder / f"{stem}.csv"
@@ -146,3 +147,40 @@ def base_result(tmp_path_factory, base_run):
     outcome, rms, ts, summary = run_pipeline(log, folder / "out")
     assert outcome.status == "done", outcome.reason
     return log, rms, ts, summary
+
+
+@pytest.fixture(scope="session")
+def blf_folder(tmp_path_factory, base_run) -> Path:
+    """``base_run`` as the simulator writes it for a test engineer: BLF, DBC, sideslip.toml, vehicle.toml."""
+    from plant.export import write_run
+
+    folder = tmp_path_factory.mktemp("blf")
+    write_run(base_run, folder, "blf", stem="lc60")
+    return folder
+
+
+@pytest.fixture()
+def blf_copy(tmp_path, blf_folder) -> Path:
+    """A private copy of ``blf_folder`` that a test may break."""
+    import shutil
+
+    target = tmp_path / "logs"
+    shutil.copytree(blf_folder, target)
+    return target
+
+
+def cli(*args: str):
+    """Run the click command in-process -> click Result (exit_code, stdout, stderr)."""
+    from click.testing import CliRunner
+
+    from sideslip_cli.cli import main
+
+    try:
+        runner = CliRunner(mix_stderr=False)
+    except TypeError:  # click >= 8.2 keeps stderr apart by default
+        runner = CliRunner()
+    return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def files_under(folder: Path) -> list[Path]:
+    return sorted(p for p in Path(folder).rglob("*") if p.is_file()) if Path(folder).exists() else []
