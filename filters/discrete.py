@@ -25,7 +25,8 @@ from typing import Sequence
 import numpy as np
 
 from filters.layout import N_VEHICLE_STATES
-from filters.model import ModelArrays, SpeedTerms, measurement, model_arrays, slip_angles, speed_terms, vehicle_derivative
+from filters.model import (ModelArrays, SpeedTerms, measurement, model_arrays, slip_angles, speed_terms,
+                           speed_terms_block, vehicle_derivative)
 from filters.tyres import TyreContext
 from filters.vehicle import Vehicle
 
@@ -54,6 +55,10 @@ class AugmentedModel:
 
     def terms(self, speed_m_s: np.ndarray) -> SpeedTerms:
         return speed_terms(self.arrays, speed_m_s)
+
+    def terms_block(self, speed_m_s: np.ndarray) -> SpeedTerms:
+        """Terms of K steps at once, speeds (B, K); ``.step(j)`` gives step j."""
+        return speed_terms_block(self.arrays, speed_m_s)
 
     # ---- continuous dynamics -------------------------------------------------------------------
     def vehicle_rates(self, terms: SpeedTerms, x: np.ndarray, delta: np.ndarray, slips: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from filters.tuning import Tuning
 from filters.vehicle import Vehicle
 
 SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
+BLOCK_STEPS = 128        # steps whose speed-dependent matrices are evaluated together
 RK4_STABLE_STEP = 2.0    # rho * h kept below this (RK4's stability region reaches ~2.8 on both axes)
 
 
@@ -181,13 +182,22 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     nis_out = np.full((B, N), np.nan)
     x, P = obs.x0.copy(), obs.P0.copy()
     started_filter = np.zeros(B, dtype=bool)     # has a sample been filtered yet
+    # inputs are known in advance: the speed-dependent matrices are evaluated for blocks of steps
+    dt_next = np.concatenate([dt, [dt[-1] if dt.size else 0.0]])           # step k -> k+1
+    subs_next = np.concatenate([subs[1:], [1]])
+    block, block_start = None, -BLOCK_STEPS
     terms_prev = None
     for k in range(N):
         active = ~held[:, k]
         all_active = bool(active.all())
+        if k - block_start >= BLOCK_STEPS:
+            block_start = k
+            stop = min(N, k + BLOCK_STEPS)
+            block = obs.model.terms_block(safe_speed[:, k:stop])
+            obs.prepare_block(block, dt_next[k:stop], subs_next[k:stop])
         if all_active or active.any():
             u_k, d_k, s_k = safe_speed[:, k], safe_steer[:, k], slips[:, k]
-            terms_k = obs.model.terms(u_k)
+            terms_k = block.step(k - block_start)
             predict = active & started_filter
             if predict.any():
                 prev_ok = ~held[:, k - 1]

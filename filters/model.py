@@ -27,7 +27,7 @@ variant (a sigma-point axis), so the UKF and batched sensitivity runs vectorise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from enum import IntEnum
 from typing import Sequence
@@ -244,6 +244,13 @@ class SpeedTerms:
     Wt: np.ndarray
     gravity_t: np.ndarray
     e: np.ndarray
+    cache: dict = field(default_factory=dict, compare=False, repr=False)  # filters' per-step matrices
+
+    def step(self, j: int) -> "SpeedTerms":
+        """Step j of a block made by ``speed_terms_block`` (leading axes (B, K) -> (B,))."""
+        return SpeedTerms(u=self.u[:, j], A0t=self.A0t[:, j], BGt=self.BGt[:, j], Lt=self.Lt[:, j],
+                          Vt=self.Vt[:, j], Wt=self.Wt[:, j], gravity_t=self.gravity_t, e=self.e,
+                          cache={k: v[:, j] for k, v in self.cache.items()})
 
     A0 = property(lambda self: self.A0t.mT)
     BG = property(lambda self: self.BGt.mT)
@@ -266,6 +273,23 @@ def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerm
     solt = np.ascontiguousarray(sol.mT)   # matmul is 3x slower on transposed views
     return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
                       Vt=tr["Vct"] + uc * tr["Vut"], Wt=tr["Wct"] + uc * tr["Wut"], gravity_t=tr["gt"], e=arrays.e)
+
+
+def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray) -> SpeedTerms:
+    """``speed_terms`` for K steps at once: speeds (B, K) -> terms with leading axes (B, K).
+
+    The inputs of a log are known before filtering, so the driver evaluates M(u)^-1 [S0 | G] for a
+    block of steps in one vectorised solve instead of one small solve per step; ``.step(j)`` slices.
+    """
+    u = np.asarray(speed_m_s, dtype=float)
+    uc = u[:, :, None, None]
+    M = arrays.Mc[:, None] + uc * arrays.Mu[:, None] + arrays.Mi[:, None] / uc
+    rhs_c, rhs_u, tr = arrays.transposed
+    sol = np.linalg.solve(M, rhs_c[:, None] + uc * rhs_u[:, None])
+    solt = np.ascontiguousarray(sol.mT)
+    return SpeedTerms(u=u, A0t=solt[:, :, :NX], BGt=solt[:, :, NX:], Lt=tr["Lct"][:, None] + tr["Lit"][:, None] / uc,
+                      Vt=tr["Vct"][:, None] + uc * tr["Vut"][:, None], Wt=tr["Wct"][:, None] + uc * tr["Wut"][:, None],
+                      gravity_t=tr["gt"], e=arrays.e)
 
 
 def slip_angles(terms: SpeedTerms, xv: np.ndarray, delta: np.ndarray) -> np.ndarray:

@@ -117,7 +117,6 @@ class Observer:
             self.dC_range = ((t.stiffness_range[0] - 1.0) * c0, (t.stiffness_range[1] - 1.0) * c0)
         else:
             self.dC_range = None
-        self._linear_cache = None
         self.small_angle = False   # g phi instead of g sin(phi) in h (the linear Eq. 3); tests use it
         # per-variant counters (B,), read by the driver's diagnostics
         self.counts = {k: np.zeros(B, dtype=int) for k in ("covariance_repairs", "eigenvalue_caps", "friction_clamps",
@@ -151,35 +150,66 @@ class Observer:
 
     # ---- linear KF (paper Sec. 2) ---------------------------------------------------------------
     def _linear_matrices(self, terms):
-        # the update at k and the predict from k share the terms of k: compute A, b once
-        if self._linear_cache is not None and self._linear_cache[0] is terms:
-            return self._linear_cache[1], self._linear_cache[2]
-        A, b = self._linear_matrices_uncached(terms)
-        self._linear_cache = (terms, A, b)
+        """A (.., 8, 8), b (.., 8) of x' = A x + b delta, nominal tyres (works on (B,) and (B, K) terms)."""
+        if "A" in terms.cache:
+            return terms.cache["A"], terms.cache["b"]
+        C0 = self.model.tyres.nominal_stiffness
+        C0 = C0[:, None, :] if terms.u.ndim == 1 else C0[:, None, None, :]
+        # Eq. 1 in Eq. 2: A = M^-1 (S0 - G C L), B = M^-1 G C e
+        A = terms.A0 - (terms.BG * C0) @ terms.L
+        b = (terms.BG @ (C0 * terms.e).mT)[..., 0]
+        terms.cache.update(A=A, b=b)   # the update at k and the predict from k share them
         return A, b
 
-    def _linear_matrices_uncached(self, terms):
-        C0 = self.model.tyres.nominal_stiffness
-        # Eq. 1 in Eq. 2: A = M^-1 (S0 - G C L), B = M^-1 G C e
-        A = terms.A0 - (terms.BG * C0[:, None, :]) @ terms.L
-        b = terms.BG @ (C0 * terms.e)[..., None]
-        return A, b[..., 0]
+    def _output_matrices(self, terms):
+        """C, D of z = C x + D delta (App. 1: C = V A + W with +g, D = V B)."""
+        if "C" not in terms.cache:
+            A, b = self._linear_matrices(terms)
+            grav = terms.gravity_rows if terms.u.ndim == 1 else terms.gravity_rows[:, None]
+            terms.cache.update(C=terms.V @ A + terms.W + grav, D=(terms.V @ b[..., None])[..., 0])
+        return terms.cache["C"], terms.cache["D"]
 
-    def _kf_discrete(self, terms, dt, substeps):
-        A, b = self._linear_matrices(terms)
-        h = dt / substeps
-        Ah = A * h
+    @staticmethod
+    def _taylor(A, b, h):
+        """Phi = I + Ah + (Ah)^2/2 + (Ah)^3/6 + (Ah)^4/24, Gamma = h (I + Ah/2 + (Ah)^2/6 + (Ah)^3/24) b
+        (RK4 of a linear system, exactly). h broadcasts against A's leading axes."""
+        Ah = A * h[..., None, None]
         Ah2 = Ah @ Ah
         Ah3 = Ah2 @ Ah
-        eye = np.eye(NV)
-        # Phi = I + Ah + (Ah)^2/2 + (Ah)^3/6 + (Ah)^4/24 ;  Gamma = h (I + Ah/2 + (Ah)^2/6 + (Ah)^3/24) b
-        Phi_h = eye + Ah + Ah2 / 2 + Ah3 / 6 + Ah3 @ Ah / 24
-        Gam_h = h * ((eye + Ah / 2 + Ah2 / 6 + Ah3 / 24) @ b[..., None])[..., 0]
+        eye = np.eye(A.shape[-1])
+        Phi = eye + Ah + Ah2 / 2 + Ah3 / 6 + Ah3 @ Ah / 24
+        Gam = h[..., None] * ((eye + Ah / 2 + Ah2 / 6 + Ah3 / 24) @ b[..., None])[..., 0]
+        return Phi, Gam
+
+    @staticmethod
+    def _power(Phi_h, Gam_h, substeps):
         Phi, Gam = Phi_h, Gam_h
         for _ in range(substeps - 1):
             Gam = (Phi_h @ Gam[..., None])[..., 0] + Gam_h
             Phi = Phi_h @ Phi
         return Phi, Gam
+
+    def _kf_discrete(self, terms, dt, substeps):
+        c = terms.cache
+        if "Phi" in c and c["dt"][0] == dt and c["substeps"][0] == substeps:
+            return c["Phi"], c["Gam"]
+        A, b = self._linear_matrices(terms)
+        Phi_h, Gam_h = self._taylor(A, b, np.full(A.shape[0], dt / substeps))
+        return self._power(Phi_h, Gam_h, substeps)
+
+    def prepare_block(self, block, dt_next: np.ndarray, substeps_next: np.ndarray) -> None:
+        """Precompute what depends on the inputs only, for K steps at once (the KF's A, b, C, D and
+        Phi, Gamma of the step j -> j+1 of length dt_next[j] in substeps_next[j] sub-steps)."""
+        if self.definition.filter != "kf":
+            return
+        A, b = self._linear_matrices(block)
+        self._output_matrices(block)
+        Phi, Gam = self._taylor(A, b, np.broadcast_to(dt_next / substeps_next, A.shape[:2]))
+        for j in np.flatnonzero(substeps_next > 1):
+            Phi[:, j], Gam[:, j] = self._power(Phi[:, j], Gam[:, j], int(substeps_next[j]))
+        B, K = A.shape[:2]
+        block.cache.update(Phi=Phi, Gam=Gam, dt=np.broadcast_to(dt_next, (B, K)),
+                           substeps=np.broadcast_to(substeps_next, (B, K)))
 
     # ---- stages ---------------------------------------------------------------------------------
     def predict(self, x, P, terms, delta, slips, dt, substeps, active):
@@ -206,10 +236,7 @@ class Observer:
         kind = self.definition.filter
         repaired = np.zeros(x.shape[0], dtype=bool)
         if kind == "kf":
-            A, b = self._linear_matrices(terms)
-            # App. 1: C = V A + W (W with +g), D = V B
-            C = terms.V @ A + terms.W + terms.gravity_rows
-            D = (terms.V @ b[..., None])[..., 0]
+            C, D = self._output_matrices(terms)
             y = z - (C @ x[..., None])[..., 0] - D * delta[:, None]
             Ct = C.mT
             x, P, nis = masked_update(x, P, y, P @ Ct, C @ P @ Ct + self.R, mask, H=C, R=self.R)
