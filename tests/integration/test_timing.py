@@ -112,3 +112,25 @@ def test_ins_offset_is_undone_by_ins_x(tmp_path, base_run, base_result):
     wrong = write_table_log(tmp_path / "wrong", moved, stem="ins", ins_x_m=0.0)
     _, rms_wrong, _, _ = run_pipeline(wrong, tmp_path / "out_wrong", observers=("laukf",))
     assert rms_wrong.loc["laukf", "rms_deg"] > 1.5 * rms.loc["laukf", "rms_deg"]
+
+
+@pytest.mark.parametrize("rows", [257, 261])
+@pytest.mark.xfail(strict=True, reason="formats.align.make_grid drops the last sample of a Unix-time log: its 1e-9 "
+                                       "tolerance is below float64 resolution at 1.8e9 s (2.4e-7 s)")
+def test_a_unix_time_log_keeps_its_last_sample(tmp_path, rows):
+    """rows samples at exactly 100 Hz from a 2026 Unix time: the grid must have rows points."""
+    from formats.config import load_config
+    from formats.importer import import_log
+
+    t = 1_781_602_200.0 + np.arange(rows) / 100.0
+    lines = ["time_s,u,d,r,a"] + [f"{x:.6f},20.0,0.01,0.05,1.0" for x in t]
+    log = tmp_path / "log.csv"
+    log.write_text("\n".join(lines) + "\n")
+    config = tmp_path / "sideslip.toml"
+    config.write_text('rate = 100\n[table]\ntime_column = "time_s"\ntime_unit = "s"\n[channels]\n'
+                      'speed = { column = "u", unit = "m/s" }\nsteer = { column = "d", unit = "rad" }\n'
+                      'tractor_yaw_rate = { column = "r", unit = "rad/s" }\n'
+                      'tractor_lat_accel = { column = "a", unit = "m/s^2" }\n')
+    aligned = import_log(log, load_config(config))
+    assert aligned.time_s.size == rows
+    assert aligned.time_s[-1] == pytest.approx((rows - 1) / 100.0)
