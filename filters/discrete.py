@@ -102,6 +102,45 @@ class AugmentedModel:
 
     def f_and_jacobian(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
         """(f(x) (B,n), F = df/dx (B,n,n)) for x (B,n): RK4 and its exact chain-rule derivative."""
+        if hasattr(self.law, "linear_stiffness"):
+            return self._f_and_jacobian_linear_law(terms, x, delta, dt, substeps)
+        return self._f_and_jacobian_generic(terms, x, delta, slips, dt, substeps)
+
+    def _f_and_jacobian_linear_law(self, terms, x, delta, dt, substeps):
+        """The same for laws F = -C(aug) alpha (linear, adaptive): over a step the vehicle part is
+        x_v' = A_th x_v + b_th delta with A_th = A0 - BG diag(C) L, b_th = BG (C e) fixed, and
+        d x_v'/d aug = -BG (dC/daug * alpha) depends on the stage's alpha only."""
+        n, h = self.n, dt / substeps
+        aug = x[:, NV:]
+        C, dC = self.law.linear_stiffness(aug, self.tyres)                 # (B,5), (B,5,na)
+        A_th = terms.A0 - (terms.BG * C[:, None, :]) @ terms.L            # (B,8,8)
+        b_d = (terms.BG @ (C * terms.e)[..., None])[..., 0] * delta[:, None]   # (B,8)
+        e_d = terms.e * delta[:, None]                                      # (B,5)
+        minus_BG = -terms.BG
+
+        def stage(v, T):
+            alpha = (terms.L @ v[..., None])[..., 0] - e_d                  # (B,5)
+            k = (A_th @ v[..., None])[..., 0] + b_d
+            D = A_th @ T
+            D[:, :, NV:] += minus_BG @ (dC * alpha[..., None])               # (B,8,na)
+            return k, D
+
+        xv = x[:, :NV]
+        Phi = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
+        T0 = np.broadcast_to(np.eye(NV, n), (self.batch, NV, n))
+        for _ in range(substeps):
+            k1, D1 = stage(xv, T0)
+            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * h * D1)
+            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * h * D2)
+            k4, D4 = stage(xv + h * k3, T0 + h * D3)
+            xv = xv + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            step = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
+            step[:, :NV, :] = T0 + (h / 6.0) * (D1 + 2.0 * (D2 + D3) + D4)
+            Phi = step if substeps == 1 else step @ Phi
+        return np.concatenate([xv, aug], axis=-1), Phi
+
+    def _f_and_jacobian_generic(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
+        """Any law with ``jacobians``: chain rule through the RK4 stages of the full dynamics."""
         n = self.n
         h = dt / substeps
         x = x[:, None, :]

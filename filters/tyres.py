@@ -122,6 +122,11 @@ class LinearTyres:
         minus_c = -ctx.nominal_stiffness[:, None, :]
         return lambda alpha: minus_c * alpha
 
+    def linear_stiffness(self, aug, ctx: TyreContext):
+        """F = -C alpha with C (B,5) independent of alpha; dC/daug (B,5,0)."""
+        c0 = ctx.nominal_stiffness
+        return c0, np.zeros(c0.shape + (0,))
+
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         return -ctx.nominal_stiffness[:, None, :] * alpha
 
@@ -158,6 +163,14 @@ class AdaptiveLinearTyres:
     def bind(self, aug, ctx: TyreContext, speed, slips):
         minus_c = -self.stiffness(aug, ctx)
         return lambda alpha: minus_c * alpha
+
+    def linear_stiffness(self, aug, ctx: TyreContext):
+        """F = -C alpha: C (B,5) for extra states aug (B,3), and dC/daug (B,5,3) (zero where clamped)."""
+        a = aug[:, None, :]
+        raw, c0 = self._raw(a, ctx)[:, 0], ctx.nominal_stiffness
+        inside = (raw >= self.min_fraction * c0) & (raw <= self.max_fraction * c0)
+        dC = (ctx.share * inside)[..., None] * np.eye(len(Adaptive))[self._group]
+        return self.stiffness(a, ctx)[:, 0], dC
 
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         return -self.stiffness(aug, ctx) * alpha

@@ -87,6 +87,10 @@ def test_laekf_jacobians_match_central_finite_differences(example_vehicle, subst
     steps = [1e-5] * 8 + [10.0] * 3
     fd = _fd_jacobian(f, x, steps)
     np.testing.assert_allclose(Phi, fd, rtol=1e-6, atol=1e-10)
+    # the specialised path for laws linear in alpha equals the generic chain rule
+    fx_g, Phi_g = model._f_and_jacobian_generic(terms, x, delta, slips, DT, substeps)
+    np.testing.assert_allclose(fx, fx_g, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(Phi, Phi_g, rtol=1e-10, atol=1e-14)
     z, H = model.h_and_jacobian(terms, x, delta, slips)
     h = lambda y: model.h(terms, y[:, None, :], delta, slips)[:, 0]
     np.testing.assert_allclose(z, h(x), rtol=1e-13)
