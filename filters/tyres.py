@@ -232,12 +232,38 @@ class FancherTyres:
     aug_names: tuple[str, ...] = FRICTION_STATES
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
+        """alpha -> axle F_y for one step: ``fancher_tyre``'s lateral force with everything that does
+        not depend on alpha computed once (equal to it to rounding, tests/filters/test_tyre_laws.py)."""
         F = Friction
         mu0, ratio, vf = clamp_friction(aug[..., F.MU0:F.MU0 + 1], aug[..., F.MU_RATIO:F.MU_RATIO + 1], aug[..., F.VF:F.VF + 1])
-        args = (slips[:, None, :], ctx.load_per_tyre[:, None, :], ctx.c1[:, None, None], ctx.c2[:, None, None],
-                mu0, mu0 * ratio, vf, speed[:, None, None])
-        tyres = ctx.tyres[:, None, :]
-        return lambda alpha: tyres * fancher_tyre(alpha, *args)[1]
+        muf = mu0 * ratio
+        dmu = mu0 - muf
+        rate = -speed[:, None, None] / vf                     # exp(-V_s / V_f) = exp(rate * slide)
+        lam = np.clip(slips[:, None, :], SLIP_MIN, SLIP_MAX)
+        lam2 = lam * lam
+        one_m = 1.0 - lam
+        inv_one_m = 1.0 / np.maximum(one_m, 1e-300)            # only multiplies x_n^2 = 0 at lambda = 1
+        sx2 = (ctx.c2[:, None, None] * lam) ** 2
+        fz = ctx.load_per_tyre[:, None, :]
+        half_fz = 0.5 * fz * one_m
+        c1 = ctx.c1[:, None, None]
+        minus_n = -ctx.tyres[:, None, :]
+
+        def forces(alpha):
+            ta = np.tan(alpha)
+            ta2 = ta * ta
+            sy = c1 * ta
+            s = np.sqrt(sx2 + c1 * c1 * ta2)
+            s_safe = np.maximum(s, 1e-300)
+            slide = np.sqrt(lam2 + ta2)
+            mu = muf + dmu * np.exp(rate * slide)
+            # x_n = mu F_z (1 - lambda) / (2 S'), elastic S x_n^2 (x_n <= 1), sliding mu F_z (1 - x_n)
+            xc = np.minimum(mu * half_fz / s_safe, 1.0)
+            elastic = s * xc * xc * inv_one_m
+            sliding = mu * fz * (1.0 - xc)
+            return minus_n * (elastic * sy / s_safe + sliding * ta / np.maximum(slide, 1e-300))
+
+        return forces
 
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         """alpha (B,S,5), aug (B,S,3), speed (B,), slips (B,5) -> axle F_y (B,S,5) N."""

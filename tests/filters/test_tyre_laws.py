@@ -131,3 +131,17 @@ def test_linear_law(example_vehicle):
     a = np.full((1, 2, 5), 0.01)
     np.testing.assert_allclose(LinearTyres().forces(a, None, ctx, None, None)[0, 0],
                                -0.01 * np.array(example_vehicle.nominal_cornering_stiffness))
+
+
+def test_fancher_law_bind_equals_the_reference_tyre_function(example_vehicle):
+    """The per-step specialised evaluation equals fancher_tyre (including lambda = 1 and alpha = 0)."""
+    ctx = _ctx(example_vehicle)
+    rng = np.random.default_rng(9)
+    alpha = rng.normal(0, 0.08, (1, 40, 5))
+    alpha[0, 0] = 0.0
+    aug = np.column_stack([rng.uniform(0.05, 1.0, 40), rng.uniform(0.2, 1.0, 40), rng.uniform(1, 10, 40)])[None]
+    for slip in (np.zeros(5), np.array([0.0, 0.05, 0.3, 0.99, 1.0]), np.array([-0.2, 1.0, 1.0, 0.5, 0.0])):
+        got = FancherTyres().bind(aug, ctx, np.array([18.0]), slip[None])(alpha)
+        _, fy = fancher_tyre(alpha, slip, ctx.load_per_tyre[0], ctx.c1[0], ctx.c2[0], aug[..., :1],
+                             aug[..., :1] * aug[..., 1:2], aug[..., 2:3], 18.0)
+        np.testing.assert_allclose(got, ctx.tyres[0] * fy, rtol=1e-12, atol=1e-9)
