@@ -37,13 +37,13 @@ def _vehicle(path: Path | None) -> Any:
     return vehicle_from_mapping(data, "sideslip_cli/templates/vehicle.toml (built-in example vehicle)")
 
 
-def _sensor_options(noise: bool) -> Any:
-    """The plant's sensor options: its defaults, or the same sensors without noise."""
-    if noise:
+def _sensor_options(noise: bool, dropout: float) -> Any:
+    """The plant's sensor options: its defaults, without noise, and/or with lost samples."""
+    if noise and dropout == 0.0:
         return None
     from plant.sensors import SensorOptions
 
-    return SensorOptions(noise=False)
+    return SensorOptions(noise=noise, dropout=dropout)
 
 
 def _check_out(out_dir: Path) -> None:
@@ -94,9 +94,11 @@ def _defaults_epilog() -> str:
               help="vehicle.toml to simulate (default: the built-in example vehicle).")
 @click.option("--noise/--no-noise", default=True, show_default=True,
               help="Add the plant's sensor noise (--no-noise: exact readings).")
+@click.option("--dropout", type=float, default=0.0, show_default=True, metavar="P",
+              help="Probability that a sample is lost, per channel (its frame or message is not sent).")
 @console.handle_errors
 def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, seed: int,
-            vehicle_path: Path | None, noise: bool, **options: float | str | None) -> int:
+            vehicle_path: Path | None, noise: bool, dropout: float, **options: float | str | None) -> int:
     """Write a synthetic log of SCENARIO (j-turn, lane-change, corner) with ground truth.
 
     Writes the log, its CAN database (blf, asc), a sideslip.toml and vehicle.toml that make
@@ -118,7 +120,7 @@ def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, se
     from plant.simulate import simulate
 
     vehicle = _vehicle(vehicle_path)
-    sensors = _sensor_options(noise)
+    sensors = _sensor_options(noise, dropout)
     fmt = fmt.lower()
     if suite is not None:
         scenarios = SUITES[suite.lower()]

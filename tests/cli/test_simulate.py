@@ -239,6 +239,22 @@ def test_a_users_sideslip_toml_is_never_overwritten(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sideslip.toml"]
 
 
+def test_dropout_removes_frames_and_the_config_says_how_many(tmp_path: Path, vehicle) -> None:
+    result = _invoke("simulate", "j-turn", "--duration", "1", "--turn-in", "0.2", "--dropout", "0.05",
+                     "--seed", "4", "--out", str(tmp_path))
+    assert result.exit_code == 0, result.output
+    run = simulate(scenario_from_options("j_turn", duration_s=1.0, turn_in_s=0.2), vehicle, seed=4,
+                   sensors=SensorOptions(dropout=0.05))
+    lost = np.isnan(run.sensors["tractor_yaw_rate"]) | np.isnan(run.sensors["tractor_roll_rate"])
+    assert 0 < lost.sum() < 20
+    decoded = _decode_can(tmp_path, tmp_path / "j_turn_88kmh_mu080.blf")
+    assert len(decoded["tractor_yaw_rate"][0]) == len(run.time_s) - lost.sum()      # one RateVehicle frame each
+    assert f"RateVehicle {lost.sum()}" in (tmp_path / "sideslip.toml").read_text()
+    bad = _invoke("simulate", "j-turn", "--dropout", "1.5", "--out", str(tmp_path / "x"))
+    assert bad.exit_code == 2 and "dropout must lie in" in bad.output
+    assert not (tmp_path / "x").exists()
+
+
 def test_vehicle_option_simulates_that_vehicle(tmp_path: Path, vehicle) -> None:
     mine = tmp_path / "mine.toml"
     text = (REPO / "sideslip_cli" / "templates" / "vehicle.toml").read_text()
