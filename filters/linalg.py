@@ -65,3 +65,17 @@ def solve_spd(S: np.ndarray, Bm: np.ndarray) -> np.ndarray:
             out[b] = x
         return out
     return np.linalg.solve(S, Bm)
+
+
+def eigh(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (B, n) ascending and eigenvectors (B, n, n) (columns) of symmetric P (B, n, n)."""
+    if P.shape[0] <= SMALL_BATCH:
+        w = np.empty(P.shape[:-1])
+        V = np.empty_like(P)
+        for b in range(P.shape[0]):
+            wb, vb, info = lapack.dsyevd(P[b], compute_v=1, lower=1)
+            if info != 0:
+                return np.linalg.eigh(P)
+            w[b], V[b] = wb, vb
+        return w, V
+    return np.linalg.eigh(P)

@@ -29,6 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
+from filters import linalg
 from filters.discrete import AugmentedModel
 from filters.errors import UsageError
 from filters.kalman import check_positive_definite, linear_predict, masked_update, ukf_predict, ukf_update
@@ -63,12 +64,11 @@ def cap_eigenvalues(P: np.ndarray, states: np.ndarray, caps: np.ndarray) -> tupl
 
     Returns (P, capped (B,) number of eigenvalues reduced).
     """
-    w, V = np.linalg.eigh(P)
+    w, V = linalg.eigh(P)
     owner = np.argmax(np.abs(V), axis=-2)                      # (B, n): state owning eigenvector j
-    limit = np.full(w.shape, np.inf)
-    for s, c in zip(states, caps):
-        limit = np.where(owner == s, c, limit)
-    excess = np.maximum(w - limit, 0.0)
+    cap_of_state = np.full(P.shape[-1], np.inf)
+    cap_of_state[states] = caps
+    excess = np.maximum(w - cap_of_state[owner], 0.0)
     if not excess.any():
         return P, np.zeros(P.shape[0], dtype=int)
     P = P - (V * excess[..., None, :]) @ V.mT
