@@ -101,3 +101,29 @@ def test_inspect_with_and_without_config(blf_folder, tmp_path):
     assert bare.exit_code == 0, bare.stderr
     assert "0x601" in bare.stdout and "VelocityVehicle" not in bare.stdout
     assert files_under(alone) == [alone / LOG]  # inspect writes nothing
+
+
+@pytest.mark.xfail(strict=True, reason="run writes two logs with the same stem (a/lc60.blf, b/lc60.blf) into one "
+                                       "--out folder: the second silently overwrites the first, exit 0")
+def test_run_keeps_logs_with_the_same_name_apart(blf_folder, tmp_path):
+    folder = tmp_path / "days"
+    shutil.copytree(blf_folder, folder / "monday")
+    shutil.copytree(blf_folder, folder / "tuesday")
+    out = tmp_path / "out"
+    result = cli("run", folder / "monday" / LOG, folder / "tuesday" / LOG, "--out", out, "--no-plots",
+                 "--observers", "kf")
+    if result.exit_code == 2:  # refusing the ambiguity is also a correct answer
+        assert "lc60" in result.stderr and files_under(out) == []
+        return
+    assert result.exit_code == 0
+    summaries = sorted(out.rglob("summary.json"))
+    assert len(summaries) == 2, summaries
+
+
+@pytest.mark.xfail(strict=True, reason="sensitivity: a swept variant that is not a valid vehicle (tractor.mass x 0.4 "
+                                       "< sprung_mass) aborts the sweep and blames vehicle.toml, which is valid")
+def test_sensitivity_names_the_sweep_not_the_file_for_an_impossible_variant(blf_folder, tmp_path):
+    result = cli("sensitivity", blf_folder / LOG, "--parameter", "tractor.mass", "--factors", "0.4,1",
+                 "--out", tmp_path / "out", "--no-plots")
+    assert "Traceback" not in result.stderr
+    assert "0.4" in result.stderr and "tractor.mass" in result.stderr, result.stderr
