@@ -134,3 +134,26 @@ def test_a_unix_time_log_keeps_its_last_sample(tmp_path, rows):
     aligned = import_log(log, load_config(config))
     assert aligned.time_s.size == rows
     assert aligned.time_s[-1] == pytest.approx((rows - 1) / 100.0)
+
+
+@pytest.mark.xfail(strict=True, reason="plant.export writes the ASC 'date' line in UTC but formats reads ASC dates as "
+                                       "local time: off a UTC machine a simulated ASC starts hours off its truth.csv")
+def test_a_simulated_asc_starts_at_its_truth_time_in_any_time_zone(tmp_path, base_run, monkeypatch):
+    import time
+
+    import pandas as pd
+
+    from formats.config import load_config
+    from formats.importer import import_log
+    from plant.export import write_run
+
+    paths = write_run(base_run, tmp_path, "asc", stem="lc")
+    truth_start = float(pd.read_csv(paths["truth"])["time_unix_s"].iloc[0])
+    monkeypatch.setenv("TZ", "Asia/Tokyo")
+    time.tzset()
+    try:
+        aligned = import_log(paths["log"], load_config(paths["config"]), wheel_radius_m=0.51)
+    finally:
+        monkeypatch.undo()
+        time.tzset()
+    assert aligned.start_time_unix_s == pytest.approx(truth_start, abs=0.01)
