@@ -85,19 +85,25 @@ class AugmentedModel:
         return rates, np.concatenate([Jv, Ja], axis=-1)
 
     # ---- discrete transition --------------------------------------------------------------------
-    def f(self, terms: SpeedTerms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1) -> np.ndarray:
-        """x_{k+1} = f(x_k, u_k, p, dt): RK4, inputs held. x (B,S,n) -> (B,S,n)."""
-        h = dt / substeps
+    def f(self, terms: SpeedTerms, x: np.ndarray, delta, slips, dt: float, substeps=1) -> np.ndarray:
+        """x_{k+1} = f(x_k, u_k, p, dt): RK4, inputs held. x (B,S,n) -> (B,S,n).
+
+        ``substeps``: an int, or (B,) per variant (each variant takes its own number of equal
+        sub-steps, so a batch gives each member exactly its single-run result).
+        """
+        n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
+        hb = h[:, None, None]
         xv, aug = x[..., :NV], x[..., NV:]
         forces = self.law.bind(aug, self.tyres, terms.u, slips)
         e_delta = delta[:, None, None] * terms.e
         rates = self._rates
-        for _ in range(substeps):
+        for j in range(n_max):
             k1 = rates(terms, xv, forces, e_delta)
-            k2 = rates(terms, xv + (0.5 * h) * k1, forces, e_delta)
-            k3 = rates(terms, xv + (0.5 * h) * k2, forces, e_delta)
-            k4 = rates(terms, xv + h * k3, forces, e_delta)
-            xv = xv + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            k2 = rates(terms, xv + (0.5 * hb) * k1, forces, e_delta)
+            k3 = rates(terms, xv + (0.5 * hb) * k2, forces, e_delta)
+            k4 = rates(terms, xv + hb * k3, forces, e_delta)
+            new = xv + (hb / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            xv = new if n_b is None or (n_b > j).all() else np.where((n_b > j)[:, None, None], new, xv)
         return np.concatenate([xv, aug], axis=-1)
 
     def f_and_jacobian(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
@@ -110,7 +116,9 @@ class AugmentedModel:
         """The same for laws F = -C(aug) alpha (linear, adaptive): over a step the vehicle part is
         x_v' = A_th x_v + b_th delta with A_th = A0 - BG diag(C) L, b_th = BG (C e) fixed, and
         d x_v'/d aug = -BG (dC/daug * alpha) depends on the stage's alpha only."""
-        n, h = self.n, dt / substeps
+        n = self.n
+        n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
+        h = h[:, None]
         aug = x[:, NV:]
         C, dC = self.law.linear_stiffness(aug, self.tyres)                 # (B,5), (B,5,na)
         A_th = terms.A0 - (terms.BG * C[:, None, :]) @ terms.L            # (B,8,8)
@@ -128,21 +136,29 @@ class AugmentedModel:
         xv = x[:, :NV]
         Phi = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
         T0 = np.broadcast_to(np.eye(NV, n), (self.batch, NV, n))
-        for _ in range(substeps):
+        hm = h[..., None]
+        for j in range(n_max):
             k1, D1 = stage(xv, T0)
-            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * h * D1)
-            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * h * D2)
-            k4, D4 = stage(xv + h * k3, T0 + h * D3)
-            xv = xv + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * hm * D1)
+            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * hm * D2)
+            k4, D4 = stage(xv + h * k3, T0 + hm * D3)
+            new = xv + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
             step = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
-            step[:, :NV, :] = T0 + (h / 6.0) * (D1 + 2.0 * (D2 + D3) + D4)
-            Phi = step if substeps == 1 else step @ Phi
+            step[:, :NV, :] = T0 + (hm / 6.0) * (D1 + 2.0 * (D2 + D3) + D4)
+            new_Phi = step if j == 0 else step @ Phi
+            if n_b is None or (n_b > j).all():
+                xv, Phi = new, new_Phi
+            else:
+                go = n_b > j
+                xv, Phi = np.where(go[:, None], new, xv), np.where(go[:, None, None], new_Phi, Phi)
         return np.concatenate([xv, aug], axis=-1), Phi
 
     def _f_and_jacobian_generic(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
         """Any law with ``jacobians``: chain rule through the RK4 stages of the full dynamics."""
         n = self.n
-        h = dt / substeps
+        n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
+        h = h[:, None, None]
+        hm = h
         x = x[:, None, :]
         aug = x[..., NV:]
         eye_v = np.eye(NV, n)                                           # d xv / d x
@@ -156,15 +172,18 @@ class AugmentedModel:
             # chain rule: d rates / d x = J [d v/dx ; d aug/dx] = J [T ; 0 I]
             return rates, J[:, 0] @ np.concatenate([T, aug_rows], axis=-2)
 
-        for _ in range(substeps):
+        for j in range(n_max):
             k1, D1 = stage(xv, T0)
-            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * h * D1)
-            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * h * D2)
-            k4, D4 = stage(xv + h * k3, T0 + h * D3)
-            xv = xv + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            k2, D2 = stage(xv + 0.5 * h * k1, T0 + 0.5 * hm * D1)
+            k3, D3 = stage(xv + 0.5 * h * k2, T0 + 0.5 * hm * D2)
+            k4, D4 = stage(xv + h * k3, T0 + hm * D3)
+            new = xv + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             step = np.broadcast_to(np.eye(n), (self.batch, n, n)).copy()
-            step[:, :NV, :] = T0 + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
-            Phi = step @ Phi
+            step[:, :NV, :] = T0 + (hm / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
+            new_Phi = step @ Phi
+            go = np.ones(self.batch, bool) if n_b is None else n_b > j
+            xv = np.where(go[:, None, None], new, xv)
+            Phi = np.where(go[:, None, None], new_Phi, Phi)
         return np.concatenate([xv, aug], axis=-1)[:, 0], Phi
 
     # ---- measurement ---------------------------------------------------------------------------
@@ -185,6 +204,15 @@ class AugmentedModel:
         Wfull[:, :, :NV] += terms.gravity_rows if small_angle else terms.gravity_rows * np.cos(x[:, None, :NV])
         H = terms.V @ J[:, 0] + Wfull
         return z, H
+
+
+def _substep_plan(substeps, dt: float, batch: int):
+    """(per-variant counts (B,) or None if uniform, the largest count, sub-step lengths (B,))."""
+    n = np.asarray(substeps)
+    if n.ndim == 0:
+        return None, int(n), np.full(batch, dt / int(n))
+    n_max = int(n.max())
+    return (None if (n == n_max).all() else n), n_max, dt / n
 
 
 def spectral_radius_table(arrays: ModelArrays, tyres: TyreContext, speeds: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from filters.tuning import Tuning
 from filters.vehicle import Vehicle
 
 SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
+SPEED_GRID_TOP_M_S = 60.0  # top of the speed grid the spectral radius is tabulated on
 BLOCK_STEPS = 128        # steps whose speed-dependent matrices are evaluated together
 RK4_STABLE_STEP = 2.0    # rho * h kept below this (RK4's stability region reaches ~2.8 on both axes)
 
@@ -107,18 +108,21 @@ def _prepare(time_s, channels: Mapping[str, Any], B: int):
     return t, speed, steer, z, slips, present
 
 
-def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Sub-steps per step (N,) from the spectral radius of A(u), tabulated over the log's speeds."""
+def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray, min_speed: float) -> np.ndarray:
+    """Sub-steps per variant and step (B, N) from the spectral radius of each variant's A(u),
+    tabulated on a fixed speed grid from min_speed up (each variant its own and the grid independent
+    of the other variants' data, so a batch member runs exactly as it would alone)."""
+    B, N = speed.shape
     ok = ~held
     if not ok.any():
-        return np.ones(speed.shape[1], dtype=int)
-    lo, hi = float(speed[ok].min()), float(speed[ok].max())
-    grid = np.geomspace(lo, max(hi, lo * 1.0001), 12)
-    rho = spectral_radius_table(obs.model.arrays, obs.model.tyres, grid).max(axis=0)
-    # rho falls with speed: interpolate in 1/u, conservatively take the next lower grid speed
-    u_step = np.where(ok, speed, hi).min(axis=0)
-    idx = np.clip(np.searchsorted(grid, u_step, side="right") - 1, 0, len(grid) - 1)
-    r = rho[idx] * obs.stiffness_margin
+        return np.ones((B, N), dtype=int)
+    hi = float(speed[ok].max())
+    grid = np.geomspace(min_speed, max(SPEED_GRID_TOP_M_S, hi), 24)
+    rho = spectral_radius_table(obs.model.arrays, obs.model.tyres, grid)            # (B, G)
+    # rho falls with speed: take it at the next lower grid speed (conservative)
+    u_step = np.where(ok, speed, hi)
+    idx = np.clip(np.searchsorted(grid, u_step, side="right") - 1, 0, len(grid) - 1)   # (B, N)
+    r = np.take_along_axis(rho, idx, axis=1) * obs.stiffness_margin
     dt_full = np.concatenate([[dt[0] if dt.size else 0.0], dt])
     return np.maximum(1, np.ceil(r * dt_full / RK4_STABLE_STEP)).astype(int)
 
@@ -171,7 +175,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                               hint="lower min_speed in sideslip.toml or check the speed channel's unit")
     n = obs.model.n
     dt = np.diff(t)
-    subs = _substeps(obs, speed, held, dt)
+    subs = _substeps(obs, speed, held, dt, min_speed_m_s)
     safe_speed = np.where(held, np.maximum(np.nan_to_num(speed, nan=min_speed_m_s), min_speed_m_s), speed)
     safe_steer = np.where(np.isfinite(steer), steer, 0.0)
     present_z = np.isfinite(z)
@@ -184,7 +188,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     started_filter = np.zeros(B, dtype=bool)     # has a sample been filtered yet
     # inputs are known in advance: the speed-dependent matrices are evaluated for blocks of steps
     dt_next = np.concatenate([dt, [dt[-1] if dt.size else 0.0]])           # step k -> k+1
-    subs_next = np.concatenate([subs[1:], [1]])
+    subs_next = np.concatenate([subs[:, 1:], np.ones((B, 1), dtype=int)], axis=1)
     block, block_start = None, -BLOCK_STEPS
     terms_prev = None
     for k in range(N):
@@ -194,7 +198,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             block_start = k
             stop = min(N, k + BLOCK_STEPS)
             block = obs.model.terms_block(safe_speed[:, k:stop])
-            obs.prepare_block(block, dt_next[k:stop], subs_next[k:stop])
+            obs.prepare_block(block, dt_next[k:stop], subs_next[:, k:stop])
         if all_active or active.any():
             u_k, d_k, s_k = safe_speed[:, k], safe_steer[:, k], slips[:, k]
             terms_k = block.step(k - block_start)
@@ -209,7 +213,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                     terms_p = obs.model.terms(u_p)
                     d_p = np.where(prev_ok, safe_steer[:, k - 1], d_k)
                     s_p = np.where(prev_ok[:, None], slips[:, k - 1], s_k)
-                xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), int(subs[k]), predict)
+                xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), subs[:, k], predict)
                 if predict.all():
                     x, P = xp, Pp
                 else:
@@ -252,7 +256,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "stiffness_clamps": int(obs.counts["stiffness_clamps"][b]),
             "resets": int(obs.counts["resets"][b]),
             "steps": int(active.sum()),
-            "substeps_max": int(subs.max()),
+            "substeps_max": int(subs[b].max()),
             "nis_mean": float(np.nanmean(nis_b)) if np.isfinite(nis_b).any() else None,
             "elapsed_s": elapsed / B,
             "min_speed_m_s": float(min_speed_m_s),

@@ -183,33 +183,40 @@ class Observer:
 
     @staticmethod
     def _power(Phi_h, Gam_h, substeps):
+        """n equal sub-steps: Phi = Phi_h^n, Gamma = sum_j Phi_h^j Gamma_h; substeps (B,) per variant."""
+        n = np.asarray(substeps)
         Phi, Gam = Phi_h, Gam_h
-        for _ in range(substeps - 1):
-            Gam = (Phi_h @ Gam[..., None])[..., 0] + Gam_h
-            Phi = Phi_h @ Phi
+        for j in range(1, int(n.max())):
+            go = n > j
+            new_Gam = (Phi_h @ Gam[..., None])[..., 0] + Gam_h
+            new_Phi = Phi_h @ Phi
+            Gam = np.where(go[..., None], new_Gam, Gam)
+            Phi = np.where(go[..., None, None], new_Phi, Phi)
         return Phi, Gam
 
     def _kf_discrete(self, terms, dt, substeps):
+        """Phi, Gamma of the step of length dt in ``substeps`` (B,) equal sub-steps per variant."""
         c = terms.cache
-        if "Phi" in c and c["dt"][0] == dt and c["substeps"][0] == substeps:
+        if "Phi" in c and c["dt"][0] == dt and np.array_equal(c["substeps"], substeps):
             return c["Phi"], c["Gam"]
         A, b = self._linear_matrices(terms)
-        Phi_h, Gam_h = self._taylor(A, b, np.full(A.shape[0], dt / substeps))
-        return self._power(Phi_h, Gam_h, substeps)
+        n = np.broadcast_to(np.asarray(substeps), (A.shape[0],))
+        Phi_h, Gam_h = self._taylor(A, b, dt / n)
+        return self._power(Phi_h, Gam_h, n)
 
     def prepare_block(self, block, dt_next: np.ndarray, substeps_next: np.ndarray) -> None:
         """Precompute what depends on the inputs only, for K steps at once (the KF's A, b, C, D and
-        Phi, Gamma of the step j -> j+1 of length dt_next[j] in substeps_next[j] sub-steps)."""
+        Phi, Gamma of the step j -> j+1 of length dt_next[j] (K,) in substeps_next[:, j] (B, K)
+        sub-steps)."""
         if self.definition.filter != "kf":
             return
         A, b = self._linear_matrices(block)
         self._output_matrices(block)
-        Phi, Gam = self._taylor(A, b, np.broadcast_to(dt_next / substeps_next, A.shape[:2]))
-        for j in np.flatnonzero(substeps_next > 1):
-            Phi[:, j], Gam[:, j] = self._power(Phi[:, j], Gam[:, j], int(substeps_next[j]))
+        Phi, Gam = self._taylor(A, b, dt_next / substeps_next)
+        for bi, j in zip(*np.nonzero(substeps_next > 1)):
+            Phi[bi, j], Gam[bi, j] = self._power(Phi[bi, j], Gam[bi, j], substeps_next[bi, j])
         B, K = A.shape[:2]
-        block.cache.update(Phi=Phi, Gam=Gam, dt=np.broadcast_to(dt_next, (B, K)),
-                           substeps=np.broadcast_to(substeps_next, (B, K)))
+        block.cache.update(Phi=Phi, Gam=Gam, dt=np.broadcast_to(dt_next, (B, K)), substeps=substeps_next)
 
     # ---- stages ---------------------------------------------------------------------------------
     def predict(self, x, P, terms, delta, slips, dt, substeps, active):

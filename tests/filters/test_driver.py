@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from filters.driver import run_filter, run_observer
+from filters.driver import run_filter, run_observer, run_observer_batch
 from filters.errors import EstimationError, SideslipError, UsageError
 from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, STATE_NAMES, State
 from filters.observers import Observer
@@ -132,3 +132,19 @@ def test_slip_channels_change_only_the_fukf(example_vehicle, tuning, stop_and_go
         a = run_observer(name, example_vehicle, tuning, t, ch)
         b = run_observer(name, example_vehicle, tuning, t, no_slip)
         assert (not np.array_equal(a.states, b.states)) == changes, name
+
+
+def test_batch_of_logs_with_different_holds_equals_single_runs(example_vehicle, tuning, stop_and_go):
+    """B logs of equal length whose speeds cross min_speed at different samples: per-variant hold and
+    re-entry inside one vectorised pass give the single-run results."""
+    t, ch = stop_and_go.time_s[:900], {k: v[:900] for k, v in stop_and_go.channels.items()}
+    other = dict(ch)
+    other["speed"] = np.where((t > 3.0) & (t < 3.6), 1.0, ch["speed"] + 1.5)  # a short stop of its own
+    rows = {k: np.stack([ch[k], other[k]]) for k in ch}
+    for name in ("kf", "laukf"):
+        both = run_observer_batch(name, [example_vehicle] * 2, tuning, t, rows)
+        for b, single_ch in enumerate((ch, other)):
+            single = run_observer(name, example_vehicle, tuning, t, single_ch)
+            np.testing.assert_array_equal(both[b].held, single.held)
+            np.testing.assert_allclose(both[b].states, single.states, rtol=1e-9, atol=1e-12, err_msg=name)
+    assert both[0].held.sum() != both[1].held.sum()
