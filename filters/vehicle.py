@@ -17,6 +17,9 @@ from typing import Any, Mapping
 from filters.errors import ConfigError
 
 GRAVITY_M_S2 = 9.81
+# Given static axle loads must carry the vehicle's weight to within this fraction (weighbridge
+# readings and catalogue masses rarely agree better than a few per cent).
+STATIC_LOAD_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -199,6 +202,14 @@ def validate(vehicle: Vehicle, path: str | Path | None = None) -> None:
                 f"[{section}] sprung_mass ({unit.sprung_mass} kg) exceeds mass ({unit.mass} kg)",
                 path=where, hint="mass is the whole mass of the unit, sprung_mass a part of it",
             )
+    weight = (vehicle.tractor.mass + vehicle.trailer.mass) * GRAVITY_M_S2
+    carried = sum(vehicle.static_loads.as_tuple())
+    if abs(carried - weight) > STATIC_LOAD_TOLERANCE * weight:
+        raise ConfigError(
+            f"[static_loads] add up to {carried:.0f} N but the masses weigh {weight:.0f} N "
+            f"((m1 + m2) g; more than {STATIC_LOAD_TOLERANCE:.0%} apart)",
+            path=where, hint="check the axle loads (N, not kg) or the masses, or leave [static_loads] out to derive them",
+        )
     if vehicle.tractor.hitch > vehicle.tractor.rear_axle + vehicle.tractor.front_axle:
         raise ConfigError("[tractor] hitch lies behind the whole wheelbase; check the distances", path=where)
     if vehicle.trailer.axle_spacing >= vehicle.trailer.middle_axle + vehicle.trailer.hitch:

@@ -276,7 +276,8 @@ def load_config(path: Path) -> SideslipConfig:
                        "paths are relative to the sideslip.toml")
 
     rate = _number(path, "rate", data.get("rate", DEFAULT_RATE_HZ), positive=True)
-    min_speed = _number(path, "min_speed", data.get("min_speed", DEFAULT_MIN_SPEED_M_S), non_negative=True)
+    # min_speed > 0: the observers' 1/u terms are undefined at a standstill (model.md, trap 3).
+    min_speed = _number(path, "min_speed", data.get("min_speed", DEFAULT_MIN_SPEED_M_S), positive=True)
 
     ins = data.get("ins", {})
     if not isinstance(ins, dict):

@@ -20,7 +20,7 @@ from typing import Callable, Iterable
 import pandas as pd
 
 from filters.errors import UsageError
-from sideslip_cli.pipeline import LogOutcome, RunOptions, process_log, result_name
+from sideslip_cli.pipeline import LogOutcome, RunOptions, process_log, result_folder_names
 
 # Suffixes of the logs a batch picks up (each also gzip-compressed).
 LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4", ".mcap", ".parquet")
@@ -64,18 +64,7 @@ def find_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
 
 def result_names(logs: list[Path], folder: Path) -> dict[Path, str]:
     """One result folder name per log: its stem, or its relative path joined by ``__`` when stems clash."""
-    stems: dict[str, int] = {}
-    for log in logs:
-        stems[result_name(log)] = stems.get(result_name(log), 0) + 1
-    names = {}
-    for log in logs:
-        stem = result_name(log)
-        if stems[stem] == 1:
-            names[log] = stem
-        else:
-            parent = log.parent.relative_to(folder).as_posix().replace("/", "__")
-            names[log] = f"{parent}__{stem}" if parent not in ("", ".") else stem
-    return names
+    return result_folder_names(logs, folder)
 
 
 @dataclass

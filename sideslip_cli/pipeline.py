@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import time
 import traceback
@@ -106,6 +107,32 @@ def result_name(log: Path) -> str:
         if name.endswith(suffix):
             name = name[: -len(suffix)]
     return Path(name).stem
+
+
+def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[Path, str]:
+    """One result folder name per log, never shared: the log's stem, except that a later log whose
+    stem an earlier one already has gets its folder path (relative to ``root``, default the logs'
+    common folder) joined by ``__`` in front: ``lc``, ``tuesday__lc``."""
+    logs = [Path(log) for log in logs]
+    if root is None:
+        parents = [str(log.resolve().parent) for log in logs]
+        root = Path(os.path.commonpath(parents)) if parents else Path(".")
+    names: dict[Path, str] = {}
+    taken: set[str] = set()
+    for log in logs:
+        name = result_name(log)
+        if name in taken:
+            try:
+                parent = log.resolve().parent.relative_to(Path(root).resolve()).as_posix()
+            except ValueError:
+                parent = log.resolve().parent.as_posix().strip("/")
+            base = f"{parent.replace('/', '__')}__{name}" if parent not in ("", ".") else name
+            name, k = base, 2
+            while name in taken:
+                name, k = f"{base}_{k}", k + 1
+        taken.add(name)
+        names[log] = name
+    return names
 
 
 @dataclass(frozen=True)

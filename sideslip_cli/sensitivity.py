@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from filters.errors import UsageError
+from filters.errors import ConfigError, UsageError
 from filters.reference import wrap_angle_rad
 from sideslip_cli.pipeline import RunOptions, _setup, manoeuvre_label, prepare, result_name, rms_row
 
@@ -59,7 +59,15 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = 
     traces: dict[str, dict[float, np.ndarray]] = {}
     for name in parameters:
         base = _base_value(setup.vehicle, name)
-        variants = [setup.vehicle.with_changes(**{name: base * f}) for f in factors]
+        variants = []
+        for f in factors:
+            try:
+                variants.append(setup.vehicle.with_changes(**{name: base * f}))
+            except ConfigError as exc:
+                raise UsageError(
+                    f"{name} x {f:g} = {base * f:g} is not a physical vehicle ({exc.message})",
+                    hint="choose --factors that keep the vehicle physical",
+                ) from None
         runs = run_observer_batch(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
                                   min_speed_m_s=setup.config.min_speed_m_s)
         traces[name] = {}

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from sideslip_cli import console
-from sideslip_cli.commands.options import parse_observers, shared_options
+from sideslip_cli.commands.options import failure_line, parse_observers, shared_options
 from sideslip_cli.pipeline import RunOptions, check_options
 
 
@@ -32,10 +32,13 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
     check_options(options)
     result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
                        scheduler=scheduler, quiet=console.settings().quiet)
+    for outcome in result.outcomes:
+        for message in outcome.warnings:
+            console.warn(f"{outcome.log}: {message}")
     for outcome in result.failed:
         if outcome.traceback and verbose:
             click.echo(outcome.traceback, err=True)
-        console.error(f"{outcome.log}: {outcome.stage}: {outcome.reason}")
+        console.error(failure_line(outcome))
     done = sum(o.status == "done" for o in result.outcomes)
     skipped = sum(o.status == "skipped" for o in result.outcomes)
     console.info(f"{done} processed, {skipped} skipped (results current), {len(result.failed)} failed; "

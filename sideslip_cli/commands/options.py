@@ -8,6 +8,7 @@ from typing import Any, Callable
 import click
 
 from filters.layout import OBSERVERS
+from sideslip_cli.pipeline import LogOutcome
 
 
 def parse_observers(value: str | None) -> tuple[str, ...]:
@@ -33,3 +34,12 @@ def shared_options(func: Callable[..., Any]) -> Callable[..., Any]:
     for decorator in reversed(decorators):
         func = decorator(func)
     return func
+
+
+def failure_line(outcome: LogOutcome) -> str:
+    """``<log>: <stage>: <reason>``, naming the log once even when the reason starts with its path."""
+    text = outcome.reason or "failed"
+    prefix = f"{outcome.log}: "
+    if text.startswith(prefix):
+        text = text[len(prefix):]
+    return f"{outcome.log}: {outcome.stage}: {text}"

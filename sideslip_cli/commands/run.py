@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from sideslip_cli import console
-from sideslip_cli.commands.options import parse_observers, shared_options
-from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log
+from sideslip_cli.commands.options import failure_line, parse_observers, shared_options
+from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log, result_folder_names
 
 
 def format_rms(outcome: LogOutcome) -> str:
@@ -42,23 +42,17 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=True,
                          verbose=console.settings().verbose)
     check_options(options)
+    names = result_folder_names(list(logs))
     status = 0
     for log in logs:
-        outcome = process_log(log, options)
+        outcome = process_log(log, options, name=names[log])
         if outcome.status == "failed":
             if outcome.traceback and console.settings().verbose:
                 click.echo(outcome.traceback, err=True)
-            console.error(f"{log}: {outcome.stage}: {_strip_path(outcome.reason, log)}")
+            console.error(failure_line(outcome))
             status = max(status, outcome.exit_status or 1)
             continue
         for message in outcome.warnings:
             console.warn(f"{log.name}: {message}")
         console.info(format_rms(outcome))
     return status
-
-
-def _strip_path(reason: str | None, log: Path) -> str:
-    """Avoid naming the log twice when the reason already starts with its path."""
-    text = reason or "failed"
-    prefix = f"{log}: "
-    return text[len(prefix):] if text.startswith(prefix) else text

@@ -101,3 +101,11 @@ def test_with_changes_rederives_loads_and_validates(example_vehicle) -> None:
         example_vehicle.with_changes(**{"trailer.mass": 1000.0})
     with pytest.raises(ConfigError, match="unknown vehicle parameter"):
         example_vehicle.with_changes(**{"trailer.colour": 1.0})
+
+
+def test_given_static_loads_must_carry_the_weight() -> None:
+    data = _data()
+    data["static_loads"] = {"tractor_front": 6200.0, "tractor_rear": 9e4, "trailer_front": 7e4,
+                            "trailer_middle": 7.5e4, "trailer_rear": 7e4}
+    with pytest.raises(ConfigError, match=r"\[static_loads\] add up to"):
+        vehicle_from_mapping(data, "v.toml")

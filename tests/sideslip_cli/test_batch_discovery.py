@@ -27,8 +27,8 @@ def test_pattern_selects_by_glob(tmp_path: Path) -> None:
     assert [p.relative_to(tmp_path).as_posix() for p in logs] == ["lc_1.blf", "sub/lc_2.blf"]
 
 
-def test_clashing_stems_get_their_folder_in_the_name(tmp_path: Path) -> None:
+def test_a_later_log_with_a_taken_stem_gets_its_folder_in_the_name(tmp_path: Path) -> None:
     _touch(tmp_path, "day1/lc.blf", "day2/lc.blf", "crc.mcap")
     logs = find_logs(tmp_path)
     names = result_names(logs, tmp_path)
-    assert sorted(names.values()) == ["crc", "day1__lc", "day2__lc"]
+    assert sorted(names.values()) == ["crc", "day2__lc", "lc"]
