@@ -29,8 +29,10 @@ SAE_IMPERIAL = {
     "trailer_roll_rate": Source("rad/s"),
     **{w: Source("km/h") for w in ALL_WHEEL_SPEED_CHANNELS},
 }
+# ... and a steering sensor positive clockwise (to the right), ratio 16:1
 RPM_WHEELS = {**SAE_IMPERIAL, **{w: Source("rpm") for w in ALL_WHEEL_SPEED_CHANNELS},
-              "speed": Source("km/h"), "lateral_speed": Source("m/s", invert=True)}
+              "speed": Source("km/h"), "lateral_speed": Source("m/s", invert=True),
+              "steer": Source("deg", scale=1 / 16.0, invert=True)}
 MPH_WHEELS = {**SAE_IMPERIAL, **{w: Source("mph", scale=2.0) for w in ALL_WHEEL_SPEED_CHANNELS}}
 
 
