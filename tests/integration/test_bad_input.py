@@ -99,7 +99,7 @@ def test_bad_input_is_one_line_naming_the_file(blf_copy, tmp_path, case, breaker
 
 
 def test_min_speed_zero_is_refused_with_exit_2_and_nothing_written(blf_copy, tmp_path):
-    """min_speed = 0 would put 1/u terms at a standstill: refused (see the xfail below for where)."""
+    """min_speed = 0 would put 1/u terms at a standstill: refused (and at the config stage: next test)."""
     _edit(blf_copy / "sideslip.toml", "min_speed = 2.0", "min_speed = 0.0")
     result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--observers", "kf")
     assert result.exit_code == 2
@@ -107,8 +107,6 @@ def test_min_speed_zero_is_refused_with_exit_2_and_nothing_written(blf_copy, tmp
     assert files_under(tmp_path / "out") == []
 
 
-@pytest.mark.xfail(strict=True, reason="formats.config accepts min_speed = 0; the filters refuse it at the estimate "
-                                       "stage with a message that does not name sideslip.toml")
 def test_min_speed_zero_fails_at_the_config_stage(blf_copy, tmp_path):
     _edit(blf_copy / "sideslip.toml", "min_speed = 2.0", "min_speed = 0.0")
     result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--observers", "kf")
@@ -116,8 +114,6 @@ def test_min_speed_zero_fails_at_the_config_stage(blf_copy, tmp_path):
     assert ": config:" in result.stderr and "sideslip.toml" in result.stderr, result.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="filters.vehicle accepts [static_loads] whose sum is 14 % below the "
-                                       "vehicle's weight (m1 + m2) g")
 def test_static_loads_that_do_not_carry_the_vehicle_are_rejected(blf_copy, tmp_path):
     vehicle = blf_copy / "vehicle.toml"
     text = vehicle.read_text()

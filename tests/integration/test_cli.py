@@ -59,9 +59,6 @@ def test_batch_on_a_mixed_folder(blf_folder, tmp_path):
     assert (out / "table.csv").read_text() == before
 
 
-@pytest.mark.xfail(
-    strict=True, reason="sideslip_cli/commands/batch.py prints the log's path twice (outcome.log, then the reason "
-                        "that starts with it); run strips it with _strip_path")
 def test_batch_error_line_names_the_log_once(blf_folder, tmp_path):
     folder = tmp_path / "campaign"
     _bad_copy(blf_folder, folder / "broken")
@@ -72,9 +69,6 @@ def test_batch_error_line_names_the_log_once(blf_folder, tmp_path):
 
 
 
-@pytest.mark.xfail(
-    strict=True, reason="batch prints no per-log warning (no reference, gaps, missing channels): they are only "
-                        "in each summary.json, while run prints them")
 def test_batch_reports_a_missing_reference_on_stderr(blf_folder, tmp_path):
     folder = tmp_path / "campaign"
     shutil.copytree(blf_folder, folder / "no_reference")
@@ -103,8 +97,6 @@ def test_inspect_with_and_without_config(blf_folder, tmp_path):
     assert files_under(alone) == [alone / LOG]  # inspect writes nothing
 
 
-@pytest.mark.xfail(strict=True, reason="run writes two logs with the same stem (a/lc60.blf, b/lc60.blf) into one "
-                                       "--out folder: the second silently overwrites the first, exit 0")
 def test_run_keeps_logs_with_the_same_name_apart(blf_folder, tmp_path):
     folder = tmp_path / "days"
     shutil.copytree(blf_folder, folder / "monday")
@@ -120,8 +112,6 @@ def test_run_keeps_logs_with_the_same_name_apart(blf_folder, tmp_path):
     assert len(summaries) == 2, summaries
 
 
-@pytest.mark.xfail(strict=True, reason="sensitivity: a swept variant that is not a valid vehicle (tractor.mass x 0.4 "
-                                       "< sprung_mass) aborts the sweep and blames vehicle.toml, which is valid")
 def test_sensitivity_names_the_sweep_not_the_file_for_an_impossible_variant(blf_folder, tmp_path):
     result = cli("sensitivity", blf_folder / LOG, "--parameter", "tractor.mass", "--factors", "0.4,1",
                  "--out", tmp_path / "out", "--no-plots")
