@@ -53,12 +53,12 @@ class AugmentedModel:
     def batch(self) -> int:
         return self.arrays.batch
 
-    def terms(self, speed_m_s: np.ndarray) -> SpeedTerms:
-        return speed_terms(self.arrays, speed_m_s)
+    def terms(self, speed_m_s: np.ndarray, speed_rate_m_s2=None) -> SpeedTerms:
+        return speed_terms(self.arrays, speed_m_s, speed_rate_m_s2)
 
-    def terms_block(self, speed_m_s: np.ndarray) -> SpeedTerms:
+    def terms_block(self, speed_m_s: np.ndarray, speed_rate_m_s2=None) -> SpeedTerms:
         """Terms of K steps at once, speeds (B, K); ``.step(j)`` gives step j."""
-        return speed_terms_block(self.arrays, speed_m_s)
+        return speed_terms_block(self.arrays, speed_m_s, speed_rate_m_s2)
 
     # ---- continuous dynamics -------------------------------------------------------------------
     def vehicle_rates(self, terms: SpeedTerms, x: np.ndarray, delta: np.ndarray, slips: np.ndarray) -> np.ndarray:

@@ -127,6 +127,24 @@ def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray
     return np.maximum(1, np.ceil(r * dt_full / RK4_STABLE_STEP)).astype(int)
 
 
+SPEED_RATE_WINDOW_S = 0.2   # moving average of the speed derivative for the u' beta terms
+
+
+def _speed_rate(t: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """du/dt (B, N) m/s^2: central differences of the speed, averaged over SPEED_RATE_WINDOW_S;
+    0 where the speed is missing."""
+    u = np.where(np.isfinite(speed), speed, np.nan)
+    if t.size < 3:
+        return np.zeros_like(speed)
+    rate = np.gradient(u, t, axis=1)
+    rate = np.where(np.isfinite(rate), rate, 0.0)
+    width = max(1, int(round(SPEED_RATE_WINDOW_S / float(np.median(np.diff(t))))))
+    if width > 1:
+        kernel = np.ones(width) / width
+        rate = np.stack([np.convolve(r, kernel, mode="same") for r in rate])
+    return rate
+
+
 def _reset_diverged(obs: Observer, x, P, active):
     """A variant whose x or P stopped being finite restarts from x0, P0 (counted as a reset)."""
     if np.isfinite(x.sum() + P.sum()):          # one cheap test for the usual case
@@ -186,6 +204,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     nis_out = np.full((B, N), np.nan)
     x, P = obs.x0.copy(), obs.P0.copy()
     started_filter = np.zeros(B, dtype=bool)     # has a sample been filtered yet
+    rate = _speed_rate(t, speed) if obs.tuning.speed_rate_terms else None
     # inputs are known in advance: the speed-dependent matrices are evaluated for blocks of steps
     dt_next = np.concatenate([dt, [dt[-1] if dt.size else 0.0]])           # step k -> k+1
     subs_next = np.concatenate([subs[:, 1:], np.ones((B, 1), dtype=int)], axis=1)
@@ -197,7 +216,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
         if k - block_start >= BLOCK_STEPS:
             block_start = k
             stop = min(N, k + BLOCK_STEPS)
-            block = obs.model.terms_block(safe_speed[:, k:stop])
+            block = obs.model.terms_block(safe_speed[:, k:stop], None if rate is None else rate[:, k:stop])
             obs.prepare_block(block, dt_next[k:stop], subs_next[:, k:stop])
         if all_active or active.any():
             u_k, d_k, s_k = safe_speed[:, k], safe_steer[:, k], slips[:, k]
@@ -210,7 +229,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                 else:
                     # re-entry: inputs of k for the variants whose k-1 was held
                     u_p = np.where(prev_ok, safe_speed[:, k - 1], u_k)
-                    terms_p = obs.model.terms(u_p)
+                    terms_p = obs.model.terms(u_p, None if rate is None else np.where(prev_ok, rate[:, k - 1], rate[:, k]))
                     d_p = np.where(prev_ok, safe_steer[:, k - 1], d_k)
                     s_p = np.where(prev_ok[:, None], slips[:, k - 1], s_k)
                 xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), subs[:, k], predict)

@@ -260,8 +260,26 @@ class SpeedTerms:
     gravity_rows = property(lambda self: self.gravity_t.mT)
 
 
-def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerms:
-    """Evaluate the speed-dependent matrices at u (scalar or (B,)). u must be > 0."""
+def _speed_rate_terms(M, rhs, Wt, udot, uc) -> None:
+    """Add the u' beta part of a_i = u beta_i' + u' beta_i + u r_i (in place).
+
+    The paper's model has constant speed (a_i = u (beta_i' + r_i)). While braking, d(u beta)/dt
+    also carries u' beta: every equation that holds a_i gains -(u'/u) M[:, beta_i] beta_i (M's
+    beta_i' column is u times a_i's coefficient, also in the hitch row divided by -u), and each
+    accelerometer row gains u' beta_i.
+    """
+    beta = [State.BETA1, State.BETA2]
+    rhs[..., :, beta] -= (udot[..., None, None] / uc) * M[..., :, beta]
+    Wt[..., State.BETA1, Measurement.TRACTOR_LAT_ACCEL] += udot
+    Wt[..., State.BETA2, Measurement.TRAILER_LAT_ACCEL] += udot
+
+
+def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float, speed_rate_m_s2=None) -> SpeedTerms:
+    """Evaluate the speed-dependent matrices at u (scalar or (B,)). u must be > 0.
+
+    ``speed_rate_m_s2`` (B,) adds the u' beta terms (``_speed_rate_terms``); None keeps the paper's
+    constant-speed model.
+    """
     u = np.asarray(speed_m_s, dtype=float)
     if u.shape != (arrays.batch,):
         u = np.broadcast_to(u, (arrays.batch,))
@@ -269,13 +287,17 @@ def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float) -> SpeedTerm
     # M(u) = Mc + u Mu + Mi/u ; one LU solve for M^-1 [S0(u) | G]
     M = arrays.Mc + uc * arrays.Mu + arrays.Mi / uc
     rhs_c, rhs_u, tr = arrays.transposed
-    sol = linalg.solve(M, rhs_c + uc * rhs_u)
+    rhs = rhs_c + uc * rhs_u
+    Wt = tr["Wct"] + uc * tr["Wut"]
+    if speed_rate_m_s2 is not None:
+        _speed_rate_terms(M, rhs, Wt, np.broadcast_to(np.asarray(speed_rate_m_s2, float), u.shape), uc)
+    sol = linalg.solve(M, rhs)
     solt = np.ascontiguousarray(sol.mT)   # matmul is 3x slower on transposed views
     return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
-                      Vt=tr["Vct"] + uc * tr["Vut"], Wt=tr["Wct"] + uc * tr["Wut"], gravity_t=tr["gt"], e=arrays.e)
+                      Vt=tr["Vct"] + uc * tr["Vut"], Wt=Wt, gravity_t=tr["gt"], e=arrays.e)
 
 
-def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray) -> SpeedTerms:
+def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray, speed_rate_m_s2=None) -> SpeedTerms:
     """``speed_terms`` for K steps at once: speeds (B, K) -> terms with leading axes (B, K).
 
     The inputs of a log are known before filtering, so the driver evaluates M(u)^-1 [S0 | G] for a
@@ -285,11 +307,14 @@ def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray) -> SpeedTerms:
     uc = u[:, :, None, None]
     M = arrays.Mc[:, None] + uc * arrays.Mu[:, None] + arrays.Mi[:, None] / uc
     rhs_c, rhs_u, tr = arrays.transposed
-    sol = np.linalg.solve(M, rhs_c[:, None] + uc * rhs_u[:, None])
+    rhs = rhs_c[:, None] + uc * rhs_u[:, None]
+    Wt = tr["Wct"][:, None] + uc * tr["Wut"][:, None]
+    if speed_rate_m_s2 is not None:
+        _speed_rate_terms(M, rhs, Wt, np.asarray(speed_rate_m_s2, float), uc)
+    sol = np.linalg.solve(M, rhs)
     solt = np.ascontiguousarray(sol.mT)
     return SpeedTerms(u=u, A0t=solt[:, :, :NX], BGt=solt[:, :, NX:], Lt=tr["Lct"][:, None] + tr["Lit"][:, None] / uc,
-                      Vt=tr["Vct"][:, None] + uc * tr["Vut"][:, None], Wt=tr["Wct"][:, None] + uc * tr["Wut"][:, None],
-                      gravity_t=tr["gt"], e=arrays.e)
+                      Vt=tr["Vct"][:, None] + uc * tr["Vut"][:, None], Wt=Wt, gravity_t=tr["gt"], e=arrays.e)
 
 
 def slip_angles(terms: SpeedTerms, xv: np.ndarray, delta: np.ndarray) -> np.ndarray:

@@ -42,11 +42,12 @@ def j_turn_steer(t, *, start_s=2.0, ramp_s=1.5, amplitude_rad=0.02):
 
 def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, *,
                    law=None, extra_states=(0.8, 0.8, 5.0), slips: np.ndarray | None = None,
-                   r_variances=None, seed: int = 0, oversample: int = 4) -> TruthRun:
+                   r_variances=None, seed: int = 0, oversample: int = 4, speed_rate_terms: bool = False) -> TruthRun:
     """Integrate the model (RK4 at dt/oversample, inputs linearly interpolated) and sample it.
 
-    law: a tyre law (default Fancher) with its fixed extra states (default mu0 = mu_f/mu0... as
-    ``extra_states``: Fancher (mu0, mu_f/mu0, V_f)). r_variances (6,) adds noise; None = clean.
+    law: a tyre law (default Fancher) with its fixed extra states ``extra_states`` (Fancher: mu0,
+    mu_f/mu0, V_f). r_variances (6,) adds noise; None = clean. speed_rate_terms: include u' beta in
+    the lateral accelerations (``filters.model._speed_rate_terms``), u' from the speed profile.
     """
     law = law if law is not None else FancherTyres()
     model = AugmentedModel.build([vehicle], law)
@@ -57,8 +58,13 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
     x = np.concatenate([np.zeros(NV), aug])[None, None, :]
     states = np.zeros((N, NV))
     clean = np.zeros((N, len(MEASUREMENT_CHANNELS)))
+    rate = np.gradient(np.asarray(speed_m_s, float), t) if speed_rate_terms and N > 1 else None
+
+    def terms_at(u, r):
+        return model.terms(np.array([u]), None if rate is None else np.array([r]))
+
     for k in range(N):
-        terms = model.terms(np.array([speed_m_s[k]]))
+        terms = terms_at(speed_m_s[k], 0.0 if rate is None else rate[k])
         states[k] = x[0, 0, :NV]
         clean[k] = model.h(terms, x, np.array([steer_rad[k]]), slips[k][None])[0, 0]
         if k + 1 < N:
@@ -67,7 +73,8 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
                 a = j / oversample
                 u = (1 - a) * speed_m_s[k] + a * speed_m_s[k + 1]
                 d = (1 - a) * steer_rad[k] + a * steer_rad[k + 1]
-                x = model.f(model.terms(np.array([u])), x, np.array([d]), slips[k][None], h, 1)
+                r = 0.0 if rate is None else (1 - a) * rate[k] + a * rate[k + 1]
+                x = model.f(terms_at(u, r), x, np.array([d]), slips[k][None], h, 1)
     rng = np.random.default_rng(seed)
     noisy = clean.copy()
     if r_variances is not None:

@@ -65,6 +65,7 @@ class Tuning:
     sigma_beta: float
     sigma_kappa: float
     observers: Mapping[str, ObserverTuning]
+    speed_rate_terms: bool = False      # add u' beta to a_i (ours; the paper's model has constant speed)
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -161,7 +162,7 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
 
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
     """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
-    allowed = {"name", "description", "q_meaning", "sigma_points", "R", *OBSERVERS}
+    allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", *OBSERVERS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
@@ -179,7 +180,11 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
     if not isinstance(sp, Mapping) or set(sp) - {"alpha", "beta", "kappa"}:
         raise ConfigError(f"[{prefix}sigma_points] takes alpha, beta, kappa", path=source)
     observers = {name: _observer(name, data[name], prefix, source) for name in OBSERVERS if name in data}
+    rate_terms = data.get("speed_rate_terms", False)
+    if not isinstance(rate_terms, bool):
+        raise ConfigError(f"{prefix}speed_rate_terms must be true or false, found {rate_terms!r}", path=source)
     return Tuning(
+        speed_rate_terms=rate_terms,
         name=str(data.get("name", Path(source).stem)),
         source=source,
         description=str(data.get("description", "")),

@@ -148,3 +148,21 @@ def test_batch_of_logs_with_different_holds_equals_single_runs(example_vehicle, 
             np.testing.assert_array_equal(both[b].held, single.held)
             np.testing.assert_allclose(both[b].states, single.states, rtol=1e-9, atol=1e-12, err_msg=name)
     assert both[0].held.sum() != both[1].held.sum()
+
+
+def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tuning, stop_and_go):
+    """speed_rate_terms = true (u' beta in a_i, tested in test_observer_model.py) changes the estimate
+    while braking and leaves a constant-speed run exactly as it was."""
+    from dataclasses import replace
+
+    with_terms = replace(tuning, speed_rate_terms=True)
+    t, ch = stop_and_go.time_s, stop_and_go.channels
+    braking = (t > 2.5) & (t < 6.0)
+    a = run_observer("laukf", example_vehicle, tuning, t, ch)
+    b = run_observer("laukf", example_vehicle, with_terms, t, ch)
+    assert np.abs(a.beta1_rad[braking] - b.beta1_rad[braking]).max() > 1e-4
+    # 15 m/s before braking, and a constant-speed run: the same to rounding
+    np.testing.assert_allclose(a.beta1_rad[t < 1.8], b.beta1_rad[t < 1.8], rtol=1e-10, atol=1e-15)
+    steady = {**ch, "speed": np.full_like(t, 15.0)}
+    np.testing.assert_allclose(run_observer("kf", example_vehicle, tuning, t, steady).states,
+                               run_observer("kf", example_vehicle, with_terms, t, steady).states, rtol=1e-10, atol=1e-15)

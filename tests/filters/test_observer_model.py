@@ -195,3 +195,26 @@ def test_steady_turn_understeer_and_outward_roll(example_vehicle):
     # understeer gradient: excess grows ~ u^2 at speed
     assert gains[2] > 0
 
+
+
+@pytest.mark.parametrize("udot", [-3.0, 1.5])
+def test_speed_rate_terms_conserve_lateral_momentum_without_tyre_forces(example_vehicle, udot):
+    """With u' beta in a_i (tuning speed_rate_terms): no tyre force, no roll, no yaw -> the lateral
+    velocity u beta stays constant, so beta' = -(u'/u) beta, and the accelerometers read 0."""
+    from filters.model import measurement, model_arrays, speed_terms
+
+    arrays = model_arrays(example_vehicle)
+    u = 12.0
+    terms = speed_terms(arrays, np.array([u]), np.array([udot]))
+    x = np.zeros((1, 1, 8))
+    x[..., X.BETA1] = x[..., X.BETA2] = 0.05          # both units sliding sideways, no articulation rate
+    xdot = x @ terms.A0t                               # the dynamics with every tyre force zero
+    assert xdot[0, 0, X.BETA1] == pytest.approx(-udot / u * 0.05, rel=1e-9)
+    assert xdot[0, 0, X.BETA2] == pytest.approx(-udot / u * 0.05, rel=1e-9)
+    for s in (X.R1, X.R2, X.PHI1_DOT, X.PHI2_DOT):
+        assert abs(xdot[0, 0, s]) < 1e-12
+    z = measurement(terms, x, xdot)[0, 0]
+    assert abs(z[Z.TRACTOR_LAT_ACCEL]) < 1e-12 and abs(z[Z.TRAILER_LAT_ACCEL]) < 1e-12
+    # the paper's constant-speed model keeps beta constant instead
+    plain = speed_terms(arrays, np.array([u]))
+    assert abs((x @ plain.A0t)[0, 0, X.BETA1]) < 1e-12

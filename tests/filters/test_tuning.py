@@ -81,6 +81,8 @@ def _user_file(tmp_path, mutate=None):
 def _toml(v):
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
     return repr(float(v)) if isinstance(v, float) else str(v)
@@ -90,8 +92,10 @@ def test_user_file_loads_and_changes_take_effect(tmp_path):
     def change(d):
         d["name"] = "mine"
         d["kf"]["q"]["beta1"] = 3e-5
+        d["speed_rate_terms"] = True
     t = load_tuning(_user_file(tmp_path, change))
-    assert t.name == "mine" and t.observers["kf"].q[2] == 3e-5
+    assert t.name == "mine" and t.observers["kf"].q[2] == 3e-5 and t.speed_rate_terms is True
+    assert load_tuning("experiment").speed_rate_terms is False   # the paper's constant-speed model
     assert t.source.endswith("my_tuning.toml")
 
 
@@ -104,6 +108,7 @@ def test_user_file_loads_and_changes_take_effect(tmp_path):
     (lambda d: d["laukfe"].pop("eigenvalue_cap"), "eigenvalue_cap"),
     (lambda d: d["fukf"].__setitem__("typo", 1.0), "typo"),
     (lambda d: d["laukf"].__setitem__("stiffness_range", {"min_fraction": 1.5, "max_fraction": 3.0}), "stiffness_range"),
+    (lambda d: d.__setitem__("speed_rate_terms", "yes"), "speed_rate_terms"),
 ])
 def test_bad_user_file_names_file_and_key(tmp_path, mutate, key):
     path = _user_file(tmp_path, mutate)
