@@ -210,39 +210,59 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     subs_next = np.concatenate([subs[:, 1:], np.ones((B, 1), dtype=int)], axis=1)
     block, block_start = None, -BLOCK_STEPS
     terms_prev = None
+    # per-step flags as Python lists and per-step slices up front: the loop body is mostly numpy
+    # calls on tiny arrays, so every call saved counts
+    act = ~held
+    all_act = act.all(axis=0).tolist()
+    any_act = act.any(axis=0).tolist()
+    masks = present_z & act[:, :, None]
+    steer_t = np.ascontiguousarray(safe_steer.T)             # (N, B)
+    slips_t = np.ascontiguousarray(np.moveaxis(slips, 1, 0))  # (N, B, 5)
+    z_t = np.ascontiguousarray(np.moveaxis(z, 1, 0))          # (N, B, 6)
+    masks_t = np.ascontiguousarray(np.moveaxis(masks, 1, 0))
+    subs_t = np.ascontiguousarray(subs.T)
+    act_t = np.ascontiguousarray(act.T)
+    all_started = False
     for k in range(N):
-        active = ~held[:, k]
-        all_active = bool(active.all())
         if k - block_start >= BLOCK_STEPS:
             block_start = k
             stop = min(N, k + BLOCK_STEPS)
             block = obs.model.terms_block(safe_speed[:, k:stop], None if rate is None else rate[:, k:stop])
             obs.prepare_block(block, dt_next[k:stop], subs_next[:, k:stop])
-        if all_active or active.any():
-            u_k, d_k, s_k = safe_speed[:, k], safe_steer[:, k], slips[:, k]
+        if all_act[k] and all_started and all_act[k - 1]:
+            # the usual step: every variant filtered now and at k-1
+            active = act_t[k]
+            terms_k = block.step(k - block_start)
+            x, P = obs.predict(x, P, terms_prev, steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]), subs_t[k], active)
+            xu, Pu, nis = obs.update(x, P, terms_k, steer_t[k], slips_t[k], z_t[k], masks_t[k], active)
+            x, P = _reset_diverged(obs, xu, Pu, active)
+            nis_out[:, k] = nis
+            terms_prev = terms_k
+        elif any_act[k]:
+            active = act_t[k]
+            u_k, d_k, s_k = safe_speed[:, k], steer_t[k], slips_t[k]
             terms_k = block.step(k - block_start)
             predict = active & started_filter
             if predict.any():
-                prev_ok = ~held[:, k - 1]
+                prev_ok = act_t[k - 1]
                 if terms_prev is not None and prev_ok.all():
-                    terms_p, d_p, s_p = terms_prev, safe_steer[:, k - 1], slips[:, k - 1]
+                    terms_p, d_p, s_p = terms_prev, steer_t[k - 1], slips_t[k - 1]
                 else:
                     # re-entry: inputs of k for the variants whose k-1 was held
                     u_p = np.where(prev_ok, safe_speed[:, k - 1], u_k)
                     terms_p = obs.model.terms(u_p, None if rate is None else np.where(prev_ok, rate[:, k - 1], rate[:, k]))
-                    d_p = np.where(prev_ok, safe_steer[:, k - 1], d_k)
-                    s_p = np.where(prev_ok[:, None], slips[:, k - 1], s_k)
-                xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), subs[:, k], predict)
+                    d_p = np.where(prev_ok, steer_t[k - 1], d_k)
+                    s_p = np.where(prev_ok[:, None], slips_t[k - 1], s_k)
+                xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), subs_t[k], predict)
                 if predict.all():
                     x, P = xp, Pp
                 else:
                     x = np.where(predict[:, None], xp, x)
                     P = np.where(predict[:, None, None], Pp, P)
-            mask = present_z[:, k] & active[:, None]
             x, P = _reset_diverged(obs, x, P, active)
-            xu, Pu, nis = obs.update(x, P, terms_k, d_k, s_k, z[:, k], mask, active)
+            xu, Pu, nis = obs.update(x, P, terms_k, d_k, s_k, z_t[k], masks_t[k], active)
             xu, Pu = _reset_diverged(obs, xu, Pu, active)
-            if all_active:
+            if all_act[k]:
                 x, P = xu, Pu
                 nis_out[:, k] = nis
             else:
@@ -250,6 +270,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                 P = np.where(active[:, None, None], Pu, P)
                 nis_out[:, k] = np.where(active, nis, np.nan)
             started_filter |= active
+            all_started = bool(started_filter.all())
             terms_prev = terms_k
         else:
             terms_prev = None
