@@ -117,8 +117,10 @@ def test_appendix1_V_and_W(example_vehicle):
     p = _symbols(example_vehicle)
     pm = paper_matrices(example_vehicle, U)
     V = np.zeros((6, 8))
-    # printed V has 9 columns (a stray one); the legible entries: row 1 [0, -h1sr m1s/m1, u1, 0 ...],
-    # row 4 [..., -h2sr m2s/m2 (col 6), u1 (col 7)] once the stray column is removed.
+    # printed V has 9 columns (a stray one). Row 1 [0, -h1sr m1s/m1, u1, 0, ...] puts its entries on
+    # phi1'' and beta1'; row 4 [0 x6, -h2sr m2s/m2, u1, 0] prints them one column to the right of the
+    # same pattern for the trailer (phi2'', beta2' are columns 6, 7 of 8), so the stray column sits
+    # at the start of row 4 there. a_y = u (beta' + r) - (ms hsr / m) phi'' + g sin(phi) fixes which.
     V[0, 1], V[0, 2] = -p["h1sr"] * p["m1s"] / p["m1"], U
     V[3, 5], V[3, 6] = -p["h2sr"] * p["m2s"] / p["m2"], U
     np.testing.assert_allclose(pm.V, V, rtol=1e-12, atol=0)
