@@ -19,7 +19,8 @@ Diagnostics: ``covariance_repairs`` (Cholesky failures repaired by the eigenvalu
 ``held_samples``, ``skipped_measurements`` (missing values among filtered samples),
 ``skipped_by_channel``, ``eigenvalue_caps`` (laukfe), ``friction_clamps`` (fukf),
 ``stiffness_clamps`` (laekf/laukf/laukfe: estimate held inside the tuning's stiffness_range),
-``resets`` (a stage produced a non-finite x or P: the variant restarts from x0, P0), ``steps``
+``resets`` (a stage produced a non-finite x or P: the variant restarts from x0, P0),
+``gated_measurements`` (rows dropped by the tuning's innovation_gate, off by default), ``steps``
 (filtered samples), ``substeps_max``, ``nis_mean``, ``elapsed_s``.
 """
 
@@ -295,6 +296,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "friction_clamps": int(obs.counts["friction_clamps"][b]),
             "stiffness_clamps": int(obs.counts["stiffness_clamps"][b]),
             "resets": int(obs.counts["resets"][b]),
+            "gated_measurements": int(obs.counts["gated_measurements"][b]),
             "steps": int(active.sum()),
             "substeps_max": int(subs[b].max()),
             "nis_mean": float(np.nanmean(nis_b)) if np.isfinite(nis_b).any() else None,

@@ -122,11 +122,21 @@ def masked_update(x, P, y, Pxz, Szz, mask, *, H=None, R=None):
     return x, symmetrise(P), nis
 
 
-def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints, weights=None):
+def gate_rows(y, S, mask, sigmas: float):
+    """Innovation gate: drop present rows with |y_i| > sigmas sqrt(S_ii). Returns (mask, rejected)."""
+    with np.errstate(invalid="ignore"):
+        ok = np.abs(y) <= sigmas * np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))
+    rejected = mask & ~ok
+    return mask & ok, rejected
+
+
+def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints, weights=None,
+               gate: float = 0.0):
     """Unscented measurement update; sigma points redrawn from the predicted (x, P).
 
     z (B, m) with NaN where missing, mask (B, m), hx maps (B, 2n+1, n) -> (B, 2n+1, m), R (m, m) or
-    (B, m, m). Returns (x, P, nis, repaired).
+    (B, m, m); ``gate`` > 0 drops rows beyond that many innovation standard deviations.
+    Returns (x, P, nis, repaired, rejected (B, m)).
     """
     wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
     L, _, repaired = robust_cholesky(P)
@@ -137,8 +147,12 @@ def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points:
     dXw = ((X - x[:, None, :]) * wc[:, None]).mT  # (B, n, S)
     Szz = (dZ * wc[:, None]).mT @ dZ + R
     Pxz = dXw @ dZ
-    x, P, nis = masked_update(x, P, z - z_pred, Pxz, Szz, mask)
-    return x, P, nis, repaired
+    y = z - z_pred
+    rejected = None
+    if gate > 0:
+        mask, rejected = gate_rows(y, Szz, mask, gate)
+    x, P, nis = masked_update(x, P, y, Pxz, Szz, mask)
+    return x, P, nis, repaired, rejected
 
 
 def check_positive_definite(P):

@@ -32,7 +32,7 @@ import numpy as np
 from filters import linalg
 from filters.discrete import AugmentedModel
 from filters.errors import UsageError
-from filters.kalman import check_positive_definite, linear_predict, masked_update, ukf_predict, ukf_update
+from filters.kalman import check_positive_definite, gate_rows, linear_predict, masked_update, ukf_predict, ukf_update
 from filters.layout import OBSERVERS, STATE_NAMES
 from filters.sigma_points import ScaledSigmaPoints
 from filters.tuning import Tuning
@@ -120,7 +120,8 @@ class Observer:
         self.small_angle = False   # g phi instead of g sin(phi) in h (the linear Eq. 3); tests use it
         # per-variant counters (B,), read by the driver's diagnostics
         self.counts = {k: np.zeros(B, dtype=int) for k in ("covariance_repairs", "eigenvalue_caps", "friction_clamps",
-                                                                   "stiffness_clamps", "resets")}
+                                                                   "stiffness_clamps", "resets",
+                                                                   "gated_measurements")}
 
     # ---- post-stage constraints ----------------------------------------------------------------
     def _post(self, x, P, active):
@@ -242,21 +243,29 @@ class Observer:
     def update(self, x, P, terms, delta, slips, z, mask, active):
         kind = self.definition.filter
         repaired = np.zeros(x.shape[0], dtype=bool)
-        if kind == "kf":
-            C, D = self._output_matrices(terms)
-            y = z - (C @ x[..., None])[..., 0] - D * delta[:, None]
-            Ct = C.mT
-            x, P, nis = masked_update(x, P, y, P @ Ct, C @ P @ Ct + self.R, mask, H=C, R=self.R)
-            P, repaired = check_positive_definite(P)
-        elif kind == "ekf":
-            zp, H = self.model.h_and_jacobian(terms, x, delta, slips, small_angle=self.small_angle)
+        gate = self.tuning.innovation_gate
+        rejected = None
+        if kind in ("kf", "ekf"):
+            if kind == "kf":
+                C, D = self._output_matrices(terms)
+                y = z - (C @ x[..., None])[..., 0] - D * delta[:, None]
+                H = C
+            else:
+                zp, H = self.model.h_and_jacobian(terms, x, delta, slips, small_angle=self.small_angle)
+                y = z - zp
             Ht = H.mT
-            x, P, nis = masked_update(x, P, z - zp, P @ Ht, H @ P @ Ht + self.R, mask, H=H, R=self.R)
+            PHt = P @ Ht
+            S = H @ PHt + self.R
+            if gate > 0:
+                mask, rejected = gate_rows(y, S, mask, gate)
+            x, P, nis = masked_update(x, P, y, PHt, S, mask, H=H, R=self.R)
             P, repaired = check_positive_definite(P)
         else:
             def hx(X):
                 return self.model.h(terms, X, delta, slips, small_angle=self.small_angle)
-            x, P, nis, repaired = ukf_update(x, P, z, mask, hx, self.R, self.points, self.weights)
+            x, P, nis, repaired, rejected = ukf_update(x, P, z, mask, hx, self.R, self.points, self.weights, gate)
+        if rejected is not None:
+            self.counts["gated_measurements"] += rejected.sum(axis=1) * active
         self.counts["covariance_repairs"] += repaired & active
         x, P = self._post(x, P, active)
         return x, P, nis

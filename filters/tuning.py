@@ -66,6 +66,7 @@ class Tuning:
     sigma_kappa: float
     observers: Mapping[str, ObserverTuning]
     speed_rate_terms: bool = False      # add u' beta to a_i (ours; the paper's model has constant speed)
+    innovation_gate: float = 0.0        # > 0: drop measurement rows beyond this many sigma (ours); 0 = off
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -162,7 +163,7 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
 
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
     """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
-    allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", *OBSERVERS}
+    allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", "innovation_gate", *OBSERVERS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
@@ -183,7 +184,12 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
     rate_terms = data.get("speed_rate_terms", False)
     if not isinstance(rate_terms, bool):
         raise ConfigError(f"{prefix}speed_rate_terms must be true or false, found {rate_terms!r}", path=source)
+    gate = _number(data.get("innovation_gate", 0.0), f"{prefix}innovation_gate", source)
+    if gate < 0 or 0 < gate < 1:
+        raise ConfigError(f"{prefix}innovation_gate must be 0 (off) or at least 1 (standard deviations), found {gate}",
+                          path=source)
     return Tuning(
+        innovation_gate=gate,
         speed_rate_terms=rate_terms,
         name=str(data.get("name", Path(source).stem)),
         source=source,

@@ -166,3 +166,25 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
     steady = {**ch, "speed": np.full_like(t, 15.0)}
     np.testing.assert_allclose(run_observer("kf", example_vehicle, tuning, t, steady).states,
                                run_observer("kf", example_vehicle, with_terms, t, steady).states, rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
+def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_vehicle, tuning, stop_and_go, name):
+    """One 10 ms sample of 3 rad/s yaw rate: with innovation_gate = 5 the row is dropped (counted) and
+    the estimate barely moves; with the default (off, as in the paper) it is taken."""
+    from dataclasses import replace
+
+    t, ch = stop_and_go.time_s, dict(stop_and_go.channels)
+    clean = run_observer(name, example_vehicle, tuning, t, ch)
+    k = 150
+    glitch = {**ch, "tractor_yaw_rate": ch["tractor_yaw_rate"].copy()}
+    glitch["tractor_yaw_rate"][k] = 3.0
+    off = run_observer(name, example_vehicle, tuning, t, glitch)
+    on = run_observer(name, example_vehicle, replace(tuning, innovation_gate=5.0), t, glitch)
+    after = slice(k, k + 100)
+    dev_off = np.abs(off.beta1_rad[after] - clean.beta1_rad[after]).max()
+    dev_on = np.abs(on.beta1_rad[after] - clean.beta1_rad[after]).max()
+    assert off.diagnostics["gated_measurements"] == 0
+    assert on.diagnostics["gated_measurements"] >= 1
+    assert dev_on < 0.1 * dev_off, (dev_on, dev_off)
+    assert np.degrees(dev_off) > 0.2

@@ -109,6 +109,7 @@ def test_user_file_loads_and_changes_take_effect(tmp_path):
     (lambda d: d["fukf"].__setitem__("typo", 1.0), "typo"),
     (lambda d: d["laukf"].__setitem__("stiffness_range", {"min_fraction": 1.5, "max_fraction": 3.0}), "stiffness_range"),
     (lambda d: d.__setitem__("speed_rate_terms", "yes"), "speed_rate_terms"),
+    (lambda d: d.__setitem__("innovation_gate", 0.5), "innovation_gate"),
 ])
 def test_bad_user_file_names_file_and_key(tmp_path, mutate, key):
     path = _user_file(tmp_path, mutate)
