@@ -36,11 +36,34 @@ def looks_like_unix_time(t: float) -> bool:
     return UNIX_MIN_S < t < UNIX_MAX_S
 
 
+# A log longer than this many grid samples is refused: at 100 Hz it is 5.8 days, so a larger grid
+# means a wrong time unit (ns stamps read as s), not a test log.
+MAX_GRID_SAMPLES = 50_000_000
+
+
 def make_grid(t_first: float, t_last: float, rate_hz: float) -> np.ndarray:
-    """Uniform grid (s from ``t_first``) covering ``[t_first, t_last]`` at ``rate_hz`` -> (N,)."""
+    """Uniform grid (s from ``t_first``) covering ``[t_first, t_last]`` at ``rate_hz`` -> (N,).
+
+    The last sample is kept when ``t_last`` lies within 1e-3 of a period of a grid point: at Unix
+    times of 1.8e9 s a float64 difference carries ~2e-7 s of round-off, so a tighter tolerance
+    would drop the final sample of about half of all logs.
+    Raises :class:`GridTooLongError` (a ValueError) above ``MAX_GRID_SAMPLES`` samples.
+    """
     span = max(t_last - t_first, 0.0)
-    n = int(np.floor(span * rate_hz + 1e-9)) + 1
+    count = span * rate_hz
+    if not np.isfinite(count) or count >= MAX_GRID_SAMPLES:
+        raise GridTooLongError(span, rate_hz)
+    n = int(np.floor(count + 1e-3)) + 1
     return np.arange(n, dtype=np.float64) / rate_hz
+
+
+class GridTooLongError(ValueError):
+    """The log's time span at the grid rate exceeds ``MAX_GRID_SAMPLES``."""
+
+    def __init__(self, span_s: float, rate_hz: float):
+        super().__init__(f"span {span_s:.6g} s at {rate_hz:g} Hz")
+        self.span_s = span_s
+        self.rate_hz = rate_hz
 
 
 @dataclass

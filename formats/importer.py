@@ -17,7 +17,7 @@ import numpy as np
 from filters.errors import ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
 
-from formats.align import AlignInfo, align_series, looks_like_unix_time, make_grid
+from formats.align import MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, looks_like_unix_time, make_grid
 from formats.can_frames import CAN_SUFFIXES, is_python_can_csv, log_suffix
 from formats.config import ChannelSource, SideslipConfig
 from formats.units import SPEED, UNITS, is_wheel_speed
@@ -319,7 +319,14 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if canonical not in config.channels and canonical not in missing:
             missing[canonical] = "not mapped in [channels]"
 
-    grid = make_grid(raw.first_s, raw.last_s, rate)
+    try:
+        grid = make_grid(raw.first_s, raw.last_s, rate)
+    except GridTooLongError as exc:
+        raise LogError(
+            f"the log's timestamps span {exc.span_s:.4g} s ({exc.span_s / 86400:.3g} days), more than "
+            f"{MAX_GRID_SAMPLES:,} samples at {rate:g} Hz",
+            path=path, hint="check the time unit (e.g. [table] time_unit = \"ns\" for nanosecond stamps)",
+        ) from None
     channels: dict[str, np.ndarray] = {}
     resolution: dict[str, str] = {}
     infos: dict[str, AlignInfo] = {}

@@ -196,8 +196,14 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
                            "and columns named *time* or *stamp*)", path=path,
                            hint="set [table] time_column = \"...\" in sideslip.toml")
     raw_time = columns_raw[chosen]
-    t = _numeric(raw_time)
     unit = time_unit
+    if pd.api.types.is_datetime64_any_dtype(raw_time):
+        # A typed date column (Parquet timestamp, parsed CSV): Unix seconds, whatever its resolution.
+        stamps = raw_time.dt.tz_localize("UTC") if raw_time.dt.tz is None else raw_time.dt.tz_convert("UTC")
+        t = (stamps - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy(np.float64, na_value=np.nan)
+        unit = "s"
+    else:
+        t = _numeric(raw_time)
     if np.isfinite(t).sum() < max(1, len(t) // 2):
         parsed = pd.to_datetime(raw_time, errors="coerce", utc=True)
         if parsed.notna().sum() >= max(1, len(t) // 2):

@@ -30,8 +30,6 @@ def _folder(tmp_path, table_toml: str):
     return tmp_path
 
 
-@pytest.mark.xfail(strict=True, reason="formats.table_log.read_table takes a Parquet datetime64 time column as its "
-                                       "integer count (us in pandas 2) read as seconds: 1.78e15 s, a 6e8-point grid")
 def test_parquet_with_pandas_datetimes(tmp_path):
     from formats.table_log import read_table
 
@@ -56,8 +54,6 @@ def test_iso_text_dates_in_a_csv(tmp_path):
     assert aligned.start_time_unix_s == pytest.approx(stamps[0].timestamp())
 
 
-@pytest.mark.xfail(strict=True, reason="no bound on the aligned grid: nanosecond stamps declared time_unit = \"s\" "
-                                       "end in 'internal error: MemoryError' instead of a one-line error on the unit")
 def test_a_wrong_time_unit_is_a_one_line_error(tmp_path):
     t_ns = 1_781_602_200_000_000_000 + np.arange(ROWS) * 10_000_000
     log = tmp_path / "log.csv"

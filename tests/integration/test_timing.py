@@ -115,8 +115,6 @@ def test_ins_offset_is_undone_by_ins_x(tmp_path, base_run, base_result):
 
 
 @pytest.mark.parametrize("rows", [257, 261])
-@pytest.mark.xfail(strict=True, reason="formats.align.make_grid drops the last sample of a Unix-time log: its 1e-9 "
-                                       "tolerance is below float64 resolution at 1.8e9 s (2.4e-7 s)")
 def test_a_unix_time_log_keeps_its_last_sample(tmp_path, rows):
     """rows samples at exactly 100 Hz from a 2026 Unix time: the grid must have rows points."""
     from formats.config import load_config
