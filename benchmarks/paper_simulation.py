@@ -63,12 +63,14 @@ def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
         t_end = sim.time_s[-1]
         mid = valid & (sim.time_s >= t_end / 4) & (sim.time_s < t_end / 2)
         late = valid & (sim.time_s >= 3 * t_end / 4)
+        transient = valid & (sim.time_s >= scenario.turn_in_s) & (sim.time_s < scenario.turn_in_s + 2.0)
         results[name] = {
             "rms": float(np.sqrt(np.mean(e ** 2))),
             "max": float(np.max(np.abs(e))),
             # Drift: growth of the error from the second to the last quarter of the record, deg.
             "mid_rms": float(np.sqrt(np.mean(err[mid] ** 2))),
             "late_rms": float(np.sqrt(np.mean(err[late] ** 2))),
+            "transient_rms": float(np.sqrt(np.mean(err[transient] ** 2))),
             "seconds": time.perf_counter() - started,
         }
     peak_beta = float(np.max(np.abs(truth)))
@@ -83,10 +85,10 @@ def findings(table):
     lc_hi, lc_lo = table[key[("lane_change", 0.8)]], table[key[("lane_change", 0.2)]]
     out = []
     kf_hi = max(jt_hi["kf"]["rms"], lc_hi["kf"]["rms"])
-    kf_lo = min(jt_lo["kf"]["rms"], lc_lo["kf"]["rms"])
-    out.append(("(i) the KF is accurate only well below the limit of adhesion (mu = 0.8 RMS < 0.5 deg, "
-                "and at mu = 0.2 at least twice its mu = 0.8 RMS and above the LAUKF's)",
-                kf_hi < 0.5 and kf_lo > 2 * kf_hi and kf_lo > max(jt_lo["laukf"]["rms"], lc_lo["laukf"]["rms"]),
+    out.append(("(i) the KF is accurate only well below the limit of adhesion (mu = 0.8 RMS < 0.5 deg; on each "
+                "mu = 0.2 manoeuvre at least twice its mu = 0.8 RMS and above the LAUKF's)",
+                kf_hi < 0.5 and all(lo["kf"]["rms"] > 2 * hi["kf"]["rms"] and lo["kf"]["rms"] > lo["laukf"]["rms"]
+                                    for lo, hi in ((jt_lo, jt_hi), (lc_lo, lc_hi))),
                 f"KF RMS mu=0.8: {jt_hi['kf']['rms']:.3f} / {lc_hi['kf']['rms']:.3f} deg; "
                 f"mu=0.2: {jt_lo['kf']['rms']:.3f} / {lc_lo['kf']['rms']:.3f} deg (J-turn / lane change)"))
     fukf = [t["fukf"]["rms"] for t in (jt_hi, jt_lo, lc_hi, lc_lo)]
@@ -103,15 +105,19 @@ def findings(table):
                 all(e > 1.5 * u for e, u in zip(laekf_lo, laukf_lo)),
                 f"LAEKF / LAUKF RMS at mu=0.2: J-turn {laekf_lo[0]:.3f} / {laukf_lo[0]:.3f}, "
                 f"lane change {laekf_lo[1]:.3f} / {laukf_lo[1]:.3f} deg"))
-    drift = {o: jt_hi[o]["late_rms"] - jt_hi[o]["mid_rms"] for o in ("laukf", "laukfe")}
-    out.append(("(4.3) the LAUKF's error grows through the steady part of the mu = 0.8 J-turn, and the "
-                "eigenvalue cap (LAUKFe) removes that growth (last-quarter RMS below half the LAUKF's), with "
-                "negligible effect elsewhere (RMS within 0.1 deg)",
-                drift["laukf"] > 0.05 and jt_hi["laukfe"]["late_rms"] < 0.5 * jt_hi["laukf"]["late_rms"]
+    out.append(("(4.3) the LAUKF's error grows from the turn-in transient into the steady part of the mu = 0.8 "
+                "J-turn (last-quarter RMS over twice the transient's), and the eigenvalue cap (LAUKFe) removes "
+                "it (last-quarter RMS below half the LAUKF's), with negligible effect elsewhere (RMS within 0.1 deg)",
+                jt_hi["laukf"]["late_rms"] > 2 * jt_hi["laukf"]["transient_rms"]
+                and jt_hi["laukfe"]["late_rms"] < 0.5 * jt_hi["laukf"]["late_rms"]
                 and all(abs(t["laukfe"]["rms"] - t["laukf"]["rms"]) < 0.1 for t in (jt_lo, lc_hi, lc_lo)),
-                f"mu=0.8 J-turn error RMS second quarter -> last quarter: LAUKF {jt_hi['laukf']['mid_rms']:.3f} -> "
-                f"{jt_hi['laukf']['late_rms']:.3f} deg, LAUKFe {jt_hi['laukfe']['mid_rms']:.3f} -> "
-                f"{jt_hi['laukfe']['late_rms']:.3f} deg"))
+                f"mu=0.8 J-turn error RMS over the 2 s after turn-in / the second quarter / the last quarter: "
+                f"LAUKF {jt_hi['laukf']['transient_rms']:.3f} / {jt_hi['laukf']['mid_rms']:.3f} / "
+                f"{jt_hi['laukf']['late_rms']:.3f} deg, LAUKFe {jt_hi['laukfe']['transient_rms']:.3f} / "
+                f"{jt_hi['laukfe']['mid_rms']:.3f} / {jt_hi['laukfe']['late_rms']:.3f} deg; LAUKF / LAUKFe RMS "
+                f"elsewhere: J-turn 0.2 {jt_lo['laukf']['rms']:.3f} / {jt_lo['laukfe']['rms']:.3f}, lane change 0.8 "
+                f"{lc_hi['laukf']['rms']:.3f} / {lc_hi['laukfe']['rms']:.3f}, lane change 0.2 "
+                f"{lc_lo['laukf']['rms']:.3f} / {lc_lo['laukfe']['rms']:.3f} deg"))
     return out
 
 
@@ -162,6 +168,23 @@ def main() -> int:
         ]
         for text, ok, evidence in verdicts:
             md.append(f"- **{'Reproduced' if ok else 'Not reproduced'}**: {text}. {evidence}.")
+        md += [
+            "",
+            "## Reading the results",
+            "",
+            "- Where a finding is marked not reproduced, the evidence line gives the numbers that decide it. The "
+            "bounds (0.5 deg, 1.5x, 2x, 0.1 deg) are ours: the paper states its findings in words and figures.",
+            "- (iv) The LAEKF here uses the exact Jacobian of the same RK4-discretised model the LAUKF propagates "
+            "its sigma points through, with the same stiffness guard, so the two differ only by linearisation; on "
+            "this plant that difference stays small. The paper does not describe its LAEKF discretisation, and we "
+            "cannot tell which of its choices made the LAEKF fail at mu = 0.2.",
+            "- (4.3) The cap removes the LAUKF's steady-state error in the mu = 0.8 J-turn, as in the paper's "
+            "Figure 8(a); where it also costs accuracy elsewhere (the evidence line says), it is in the mu = 0.2 "
+            "J-turn, where the capped covariance slows the stiffness adaptation the sliding tyres need.",
+            "- The mu = 0.2 J-turn asks for the tyres' peak force (24.4 m/s on R = 300 m is 0.203 g): our plant "
+            "loses control in it (peak sideslip in the table), where the paper's plant oscillated marginally "
+            "(docs/plant.md). Its numbers are therefore harder than the paper's case.",
+        ]
         args.write.write_text("\n".join(md) + "\n", encoding="utf-8")
         print(f"\nwrote {args.write}")
     return 0
