@@ -26,24 +26,23 @@ def write_sensitivity_plots(path: Path, time_s: np.ndarray, beta_ref_deg: np.nda
             for factor, beta in sorted(by_factor.items()):
                 style = "-" if factor == 1.0 else "--"
                 ax.plot(time_s, beta, style, linewidth=1.2, label=f"{name} x {factor:g}")
-            ax.set_xlabel("time (s)", fontsize=12)
-            ax.set_ylabel("tractor sideslip (deg)", fontsize=12)
-            page = f"{title}: sensitivity to {name}"
-            ax.set_title(page, fontsize=13)
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=10)
-            pdf.savefig(fig)
-            titles.append(page)
+            titles.append(_finish_page(pdf, fig, ax, "time (s)", "tractor sideslip (deg)",
+                                       f"{title}: sensitivity to {name}"))
         fig = Figure(figsize=A4_LANDSCAPE_IN)
         ax = fig.add_subplot(1, 1, 1)
         for name, rows in table.groupby("parameter", sort=False):
             ax.plot(rows["factor"], rows["rms_deg"], "o-", label=name)
-        ax.set_xlabel("parameter / nominal value (-)", fontsize=12)
-        ax.set_ylabel("RMS sideslip error (deg)", fontsize=12)
-        page = f"{title}: RMS error against parameter factor"
-        ax.set_title(page, fontsize=13)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=10)
-        pdf.savefig(fig)
-        titles.append(page)
+        titles.append(_finish_page(pdf, fig, ax, "parameter / nominal value (-)", "RMS sideslip error (deg)",
+                                   f"{title}: RMS error against parameter factor"))
     return titles
+
+
+def _finish_page(pdf: PdfPages, fig: Figure, ax, xlabel: str, ylabel: str, title: str) -> str:
+    """Label, grid and legend a one-axes page, add it to ``pdf`` and return its title."""
+    ax.set_xlabel(xlabel, fontsize=12)
+    ax.set_ylabel(ylabel, fontsize=12)
+    ax.set_title(title, fontsize=13)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=10)
+    pdf.savefig(fig)
+    return title

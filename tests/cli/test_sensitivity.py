@@ -1,0 +1,47 @@
+"""``sideslip-cli sensitivity``: a batched parameter sweep whose nominal member equals ``run``."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from sideslip_cli.cli import main
+
+
+def test_sweep_writes_csv_and_pdf_and_its_nominal_member_equals_run(log_folder: Path, tmp_path: Path) -> None:
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia",
+                                       "--parameter", "trailer.roll_axis_to_cog", "--factors", "0.4,1,1.6",
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    folder = out / f"{log.stem}.sensitivity"
+    table = pd.read_csv(folder / "sensitivity.csv")
+    assert len(table) == 6
+    assert set(table["parameter"]) == {"trailer.yaw_inertia", "trailer.roll_axis_to_cog"}
+    nominal = table[(table["parameter"] == "trailer.yaw_inertia") & (table["factor"] == 1.0)]
+    assert float(nominal["value"].iloc[0]) == pytest.approx(4.0e5)
+    # The batched sweep's nominal member is the plain laukf run on the same log.
+    run = CliRunner().invoke(main, ["run", str(log), "--observers", "laukf", "--no-plots", "--out", str(tmp_path / "run")])
+    assert run.exit_code == 0, run.output
+    single = pd.read_csv(tmp_path / "run" / log.stem / "rms.csv")["rms_deg"].iloc[0]
+    for parameter in ("trailer.yaw_inertia", "trailer.roll_axis_to_cog"):
+        member = table[(table["parameter"] == parameter) & (table["factor"] == 1.0)]["rms_deg"].iloc[0]
+        assert member == pytest.approx(single, rel=1e-9, abs=1e-12)
+    # Changing the parameter changes the estimate (the sweep is not a copy of the nominal run).
+    assert table["rms_deg"].nunique() > 2
+    pdf = (folder / "sensitivity.pdf").read_bytes()
+    assert len(re.findall(rb"/Type\s*/Page\b", pdf)) == 3   # one page per parameter + RMS against factor
+    assert "trailer.yaw_inertia" in result.output
+
+
+def test_unknown_parameter_and_bad_factors_exit_2(log_folder: Path, tmp_path: Path) -> None:
+    log = str(next(iter(sorted(log_folder.glob("*.blf")))))
+    bad = CliRunner().invoke(main, ["sensitivity", log, "--parameter", "trailer.colour", "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "trailer.colour" in bad.output
+    bad = CliRunner().invoke(main, ["sensitivity", log, "--factors", "1,-2", "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "--factors" in bad.output
