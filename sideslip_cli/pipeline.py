@@ -136,7 +136,9 @@ def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[
 
 
 @dataclass(frozen=True)
-class _Setup:
+class LogSetup:
+    """A log's config, vehicle and tuning, with the hashes of every input and the result key."""
+
     config_path: Path
     config: Any
     vehicle: Vehicle
@@ -145,7 +147,7 @@ class _Setup:
     key: str
 
 
-def _setup(log: Path, options: RunOptions, label: str | None = None) -> _Setup:
+def prepare_setup(log: Path, options: RunOptions, label: str | None = None) -> LogSetup:
     from formats.config import find_config, load_config
     from filters.tuning import load_tuning
 
@@ -180,7 +182,7 @@ def _setup(log: Path, options: RunOptions, label: str | None = None) -> _Setup:
         "label": label or log.name,
     }
     key = hashlib.sha256(json.dumps(key_material, sort_keys=True).encode()).hexdigest()
-    return _Setup(config_path, config, vehicle, tuning, inputs, key)
+    return LogSetup(config_path, config, vehicle, tuning, inputs, key)
 
 
 def is_current(result_dir: Path, key: str, plots: bool) -> bool:
@@ -214,7 +216,7 @@ class Prepared:
     warnings: list[str]
 
 
-def prepare(aligned: Any, setup: _Setup) -> Prepared:
+def prepare(aligned: Any, setup: LogSetup) -> Prepared:
     """Slips, reference sideslip, RMS mask and the observers' input channels of one aligned log."""
     config, vehicle = setup.config, setup.vehicle
     warnings: list[str] = []
@@ -280,7 +282,7 @@ def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np
     }
 
 
-def estimate(aligned: Any, setup: _Setup, observers: Sequence[str], label: str | None = None) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
     Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
@@ -331,7 +333,7 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _config_summary(setup: _Setup, aligned: Any) -> dict[str, Any]:
+def _config_summary(setup: LogSetup, aligned: Any) -> dict[str, Any]:
     config = setup.config
     manoeuvre = config.manoeuvre_for(aligned.path)
     return {
@@ -366,7 +368,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
                                 hint="use `sideslip-cli batch FOLDER` for every log in a folder")
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
-        setup = _setup(log, options, label)
+        setup = prepare_setup(log, options, label)
         result_dir = Path(options.out_dir) / (name or result_name(log))
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):

@@ -15,7 +15,7 @@ import pandas as pd
 
 from filters.errors import ConfigError, UsageError
 from filters.reference import wrap_angle_rad
-from sideslip_cli.pipeline import RunOptions, _setup, manoeuvre_label, prepare, result_name, rms_row
+from sideslip_cli.pipeline import RunOptions, prepare_setup, manoeuvre_label, prepare, result_name, rms_row
 
 # The paper's three: trailer yaw inertia, trailer sprung-mass roll inertia, trailer CoG height.
 DEFAULT_PARAMETERS = ("trailer.yaw_inertia", "trailer.roll_inertia", "trailer.roll_axis_to_cog")
@@ -48,7 +48,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = 
     from reports.sensitivity_plot import write_sensitivity_plots
 
     log = Path(log)
-    setup = _setup(log, options)
+    setup = prepare_setup(log, options)
     for name in parameters:
         _base_value(setup.vehicle, name)
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
