@@ -41,7 +41,7 @@ from typing import Sequence
 
 import numpy as np
 
-from filters.layout import N_AXLES, Axle
+from filters.layout import Axle
 from filters.vehicle import Vehicle
 
 class Adaptive(IntEnum):

@@ -31,7 +31,6 @@ from filters.vehicle import Vehicle, load_vehicle
 from sideslip_cli import __version__
 
 UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
-STAGES = ("config", "import", "estimate", "write")
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from filters.driver import run_filter, run_observer, run_observer_batch
 from filters.errors import EstimationError, SideslipError, UsageError
 from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, STATE_NAMES, State
 from filters.observers import Observer
-from filters.truth import lane_change_steer, simulate_truth
+from filters.truth import simulate_truth
 from filters.tuning import load_tuning
 
 

@@ -15,7 +15,7 @@ from filters.layout import MEASUREMENT_CHANNELS, State
 from filters.observers import Definition, Observer, cap_eigenvalues
 from filters.truth import lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
-from filters.tyres import AdaptiveLinearTyres, FancherTyres, LinearTyres
+from filters.tyres import AdaptiveLinearTyres, LinearTyres
 
 DT = 0.01
 

@@ -6,7 +6,6 @@ import math
 
 import cantools
 import numpy as np
-import pytest
 
 from formats.can_db import load_databases
 from formats.can_decode import CompiledMessage, j1939_invalid_from

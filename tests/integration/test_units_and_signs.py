@@ -8,7 +8,6 @@ of the SI log (the only difference is the CSV's 10 significant digits).
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from filters.layout import ALL_WHEEL_SPEED_CHANNELS, OBSERVERS

@@ -62,7 +62,6 @@ def test_all_nan_columns_do_not_make_pages(tmp_path: Path) -> None:
 def test_axes_carry_units(full) -> None:
     path, _titles = full
     data = path.read_bytes()
-    runs = set(pdf_text_runs(data))
     for label in ("time (s)", "speed (km/h)", "speed (m/s)", "steer (deg)", "Vf (m/s)",
                   "tractor sideslip β1 (deg)", "sideslip error, estimate - reference (deg)",
                   "friction coefficient (-)"):
