@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from plant.export_examples import EXAMPLES, Example, write_example
 from test_export_fixtures import decode_can, decode_mcap
 
 REPO = Path(__file__).resolve().parents[2]
+MACHINE_PATH = re.compile(r"(?<![\w.])/(?:home|root|tmp|work|Users|mnt|var)/")
 EXAMPLES_DIR = REPO / "examples"
 MAX_BYTES = 1_500_000
 
@@ -54,7 +56,9 @@ def test_example_is_small_complete_and_loads(example: Example) -> None:
     assert set(names) == expected
     for p in folder.iterdir():
         assert p.stat().st_size < MAX_BYTES, f"{p.name} is {p.stat().st_size} bytes"
-        assert "/work/" not in p.read_bytes().decode("latin-1"), f"{p.name} names a machine path"
+        # No absolute path of the machine that generated them.
+        text = p.read_bytes().decode("latin-1")
+        assert str(REPO) not in text and not MACHINE_PATH.search(text), f"{p.name} names a machine path"
     config = load_config(folder / "sideslip.toml")
     assert config.manoeuvre_for(log) is not None
     load_vehicle(config.vehicle_path)
