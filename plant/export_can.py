@@ -117,15 +117,20 @@ def _engine_frames(t_rel: np.ndarray, sensors: Mapping[str, np.ndarray], start_u
     return out
 
 
+def _write_frames(writer, frames: list[can.Message]):
+    """Feed ``frames`` to a python-can writer and close it (also on error); returns the writer."""
+    try:
+        for frame in frames:
+            writer.on_message_received(frame)
+    finally:
+        writer.stop()
+    return writer
+
+
 def write_blf(path: Path, frames: list[can.Message]) -> Path:
     """Write ``frames`` to a Vector BLF file atomically (python-can's ``BLFWriter``)."""
     with atomic_path(path) as tmp:
-        writer = can.BLFWriter(tmp, channel=1)
-        try:
-            for frame in frames:
-                writer.on_message_received(frame)
-        finally:
-            writer.stop()
+        _write_frames(can.BLFWriter(tmp, channel=1), frames)
     return Path(path)
 
 
@@ -137,12 +142,7 @@ def write_asc(path: Path, frames: list[can.Message]) -> Path:
     the same wherever and whenever it is written (timestamps inside are relative to that start).
     """
     with atomic_path(path) as tmp:
-        writer = can.ASCWriter(tmp, channel=1)
-        try:
-            for frame in frames:
-                writer.on_message_received(frame)
-        finally:
-            writer.stop()
+        writer = _write_frames(can.ASCWriter(tmp, channel=1), frames)
         start = datetime.fromtimestamp(frames[0].timestamp if frames else 0.0, tz=timezone.utc)
         stamp = writer._format_header_datetime(start)  # noqa: SLF001 - the writer's own format
         lines = tmp.read_text(encoding="utf-8").split("\n")
