@@ -36,9 +36,15 @@ def _add_bad_logs(folder: Path) -> None:
     (sub / "sideslip.toml").write_text("\n".join(lines) + "\n")
 
 
+def _finished(out: Path) -> list[Path]:
+    """Finished per-log results; hidden folders are results still being written (atomic_directory)."""
+    return [p for p in out.glob("*/summary.json") if not p.parent.name.startswith(".")]
+
+
 def _result_files(out: Path) -> dict[str, bytes]:
     keep = ("rms.csv", "timeseries.csv")
-    files = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.name in keep}
+    files = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*")
+             if p.name in keep and not any(part.startswith(".") for part in p.relative_to(out).parts)}
     files["summary.csv"] = (out / "summary.csv").read_bytes()
     files["table.csv"] = (out / "table.csv").read_bytes()
     return files
@@ -85,11 +91,11 @@ def test_killed_batch_resumes_to_the_uninterrupted_results(log_folder: Path, tmp
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not list(out.glob("*/summary.json")):
+    while time.monotonic() < deadline and not _finished(out):
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    finished = list(out.glob("*/summary.json"))
+    finished = _finished(out)
     assert 1 <= len(finished) < 4, "the kill should land part way through the batch"
     assert not (out / "summary.csv").exists()
 
@@ -97,6 +103,7 @@ def test_killed_batch_resumes_to_the_uninterrupted_results(log_folder: Path, tmp
     assert resumed.exit_code == 0, resumed.output
     assert f"{len(finished)} skipped" in resumed.output
     assert _result_files(out) == _result_files(reference)
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")], "the killed run's temporaries remain"
 
 
 def test_dask_executor_gives_the_local_summary(log_folder: Path, tmp_path: Path) -> None:
