@@ -146,3 +146,22 @@ def pdf_has_text(data: bytes, text: str) -> bool:
     """True when one text object of the PDF draws exactly ``text`` (ligatures allowed)."""
     pattern = _text_pattern(text)
     return any(pattern.fullmatch(run) for run in pdf_text_runs(data))
+
+
+def kill_when_ready(args: list[str], ready: str) -> None:
+    """Start ``python -c`` with ``args``, wait for the line ``ready`` on its stdout, then SIGKILL it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", *args], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == ready
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import pytest
 
 from filters.errors import SideslipError
+from report_fixtures import kill_when_ready
 from reports.atomic import atomic_directory, atomic_write_bytes, atomic_write_text, remove_stale_temporaries
 
 REPO = Path(__file__).resolve().parents[2]
@@ -132,17 +130,7 @@ _KILLED_WRITER = textwrap.dedent("""
 
 
 def _start_and_kill(final: Path) -> None:
-    proc = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(final), str(REPO)],
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "writing"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    kill_when_ready([_KILLED_WRITER, str(final), str(REPO)], "writing")
 
 
 def test_sigkill_mid_write_leaves_no_result_and_next_writer_cleans_up(tmp_path: Path) -> None:
@@ -191,16 +179,7 @@ _KILLED_FILE_WRITER = textwrap.dedent("""
 def test_sigkill_mid_file_write_keeps_old_file(tmp_path: Path) -> None:
     target = tmp_path / "table.md"
     atomic_write_text(target, "old table\n")
-    proc = subprocess.Popen([sys.executable, "-c", _KILLED_FILE_WRITER, str(target), str(REPO)],
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "writing"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    kill_when_ready([_KILLED_FILE_WRITER, str(target), str(REPO)], "writing")
     assert target.read_text() == "old table\n"
     assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["table.md"]
     assert len(list(tmp_path.iterdir())) == 2  # the dead writer's hidden temporary

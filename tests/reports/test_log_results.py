@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from report_fixtures import make_rms, make_timeseries, pdf_page_count
+from report_fixtures import kill_when_ready, make_rms, make_timeseries, pdf_page_count
 from filters.errors import SideslipError
 from reports.log_results import RMS_COLUMNS, is_finished, summary_json_text, write_log_results
 
@@ -138,24 +138,11 @@ write_log_results(Path(sys.argv[1]), ts, make_rms(ts, ("kf",)), {"run": 2}, plot
 
 
 def test_sigkill_while_plotting_keeps_previous_result(tmp_path: Path) -> None:
-    import os
-    import signal
-    import subprocess
-    import sys
-
     out = _write(tmp_path / "x", plots=False, summary={"run": 1})
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     repo = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, "-c", _KILLED_DURING_PLOTS, str(out), str(repo),
-                             str(Path(__file__).parent)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "plotting"  # CSVs written, PDF half-written
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    # killed once the CSVs are written and the PDF is half-written
+    kill_when_ready([_KILLED_DURING_PLOTS, str(out), str(repo), str(Path(__file__).parent)], "plotting")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert json.loads((out / "summary.json").read_text())["run"] == 1
     # the killed writer's half folder is hidden, so a resumed batch never takes it for a result
