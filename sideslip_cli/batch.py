@@ -62,11 +62,6 @@ def find_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
     return found
 
 
-def result_names(logs: list[Path], folder: Path) -> dict[Path, str]:
-    """One result folder name per log: its stem, or its relative path joined by ``__`` when stems clash."""
-    return result_folder_names(logs, folder)
-
-
 @dataclass
 class BatchResult:
     outcomes: list[LogOutcome] = field(default_factory=list)
@@ -176,7 +171,7 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     if not logs:
         raise UsageError(f"no logs found under {folder}",
                          hint=f"logs end in {', '.join(LOG_SUFFIXES)} (or .gz); use --pattern to choose others")
-    names = result_names(logs, folder)
+    names = result_folder_names(logs, folder)
     work = [(log, names[log], log.relative_to(folder).as_posix()) for log in logs]
     progress = Progress(len(work), stream=progress_stream, quiet=quiet)
     n_jobs = jobs if jobs and jobs > 0 else (os.cpu_count() or 1)

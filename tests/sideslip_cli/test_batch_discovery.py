@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sideslip_cli.batch import find_logs, result_names
+from sideslip_cli.batch import find_logs
+from sideslip_cli.pipeline import result_folder_names as result_names
 
 
 def _touch(root: Path, *names: str) -> None:
