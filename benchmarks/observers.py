@@ -4,9 +4,12 @@ Run from the repository root:  python benchmarks/observers.py [--repeats 3] [--f
 (``--q-meaning`` instead runs the experiment that chose the meaning of Q in filters/tuning.toml.)
 
 Prints microseconds per step (median of the repeats; wall clock and process CPU time, the latter
-less disturbed by other processes on a shared machine), the factor over real time, filterpy's
-``UnscentedKalmanFilter`` running the same linear-adaptive model (same f, h, Q, R, sigma points)
-on the same data in the same process, the laukf/filterpy ratio, and a batch of 64 laukf variants.
+less disturbed by other processes on a shared machine) and the factor over real time for each
+observer with each engine (the numpy reference and the compiled kernels of filters/compiled,
+side by side), a batch of 64 laukf variants (aggregate real-time factor, wall clock: the compiled
+lanes use one thread per core), and filterpy's ``UnscentedKalmanFilter`` running the same
+linear-adaptive model (same f, h, Q, R, sigma points) on the same data in the same process, with
+the laukf/filterpy ratio.
 
 Targets (docs/observers.md): laukf >= 20x faster per step than filterpy; every observer < 50 us
 per 100 Hz step (>= 200x real time); 64 laukf variants >= 5000x real time in aggregate.
@@ -132,6 +135,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--filterpy-steps", type=int, default=1500)
     ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--engine", choices=("both", "numpy", "compiled"), default="both",
+                    help="numpy reference, compiled kernels (filters/compiled), or both side by side")
     args = ap.parse_args(argv)
 
     vehicle = load_vehicle(ROOT / "examples" / "vehicle.toml")
@@ -141,14 +146,37 @@ def main(argv=None) -> int:
     tuning = load_tuning("experiment")
     truth = manoeuvre(vehicle, tuning)
     N = truth.time_s.size
+    engines = ("numpy", "compiled") if args.engine == "both" else (args.engine,)
+    if "compiled" in engines:
+        # compile (or load the cached kernels) outside the timing
+        for name in OBSERVERS:
+            run_observer(name, vehicle, tuning, truth.time_s[:50], {k: v[:50] for k, v in truth.channels.items()},
+                         engine="compiled")
     print(f"manoeuvre: {DURATION_S:.0f} s at {RATE_HZ:.0f} Hz = {N} steps; median of {args.repeats} repeats")
-    print(f"{'observer':10s} {'us/step wall':>13s} {'us/step cpu':>12s} {'x real time':>12s} {'rms beta err deg':>17s}")
+    print(f"{'observer':10s} {'engine':9s} {'us/step wall':>13s} {'us/step cpu':>12s} {'x real time':>12s}"
+          f" {'rms beta err deg':>17s}")
     per_step = {}
     for name in OBSERVERS:
-        wall, cpu, run = timed(lambda: run_observer(name, vehicle, tuning, truth.time_s, truth.channels), args.repeats)
-        err = np.degrees(run.beta1_rad - truth.states[:, State.BETA1])
-        per_step[name] = cpu / N
-        print(f"{name:10s} {wall / N * 1e6:13.1f} {cpu / N * 1e6:12.1f} {DURATION_S / cpu:12.0f} {np.sqrt(np.mean(err**2)):17.3f}")
+        for engine in engines:
+            wall, cpu, run = timed(lambda: run_observer(name, vehicle, tuning, truth.time_s, truth.channels,
+                                                        engine=engine), args.repeats)
+            err = np.degrees(run.beta1_rad - truth.states[:, State.BETA1])
+            per_step[name, engine] = cpu / N
+            print(f"{name:10s} {engine:9s} {wall / N * 1e6:13.1f} {cpu / N * 1e6:12.1f} {DURATION_S / cpu:12.0f}"
+                  f" {np.sqrt(np.mean(err**2)):17.3f}", flush=True)
+        if len(engines) == 2:
+            print(f"{'':10s} compiled is {per_step[name, 'numpy'] / per_step[name, 'compiled']:.1f}x the numpy reference")
+
+    variants = [vehicle.with_changes(**{"trailer.yaw_inertia": vehicle.trailer.yaw_inertia * f})
+                for f in np.linspace(0.4, 1.6, args.batch)]
+    reps = max(1, args.repeats - 1)
+    for engine in engines:
+        # wall time: the compiled lanes run one chunk of variants per core
+        wall, cpu, _ = timed(lambda: run_observer_batch("laukf", variants, tuning, truth.time_s, truth.channels,
+                                                        engine=engine), reps)
+        print(f"batch of {args.batch} laukf variants ({engine}): {wall:.2f} s wall ({cpu:.2f} s cpu) for"
+              f" {args.batch} x {DURATION_S:.0f} s = {args.batch * DURATION_S / wall:.0f}x real time in aggregate"
+              f" (wall), {args.batch * DURATION_S / cpu:.0f}x per cpu-second", flush=True)
 
     try:
         import filterpy  # noqa: F401
@@ -160,16 +188,11 @@ def main(argv=None) -> int:
     ours = run_observer("laukf", vehicle, tuning, truth.time_s[:steps], {k: v[:steps] for k, v in truth.channels.items()})
     agree = np.max(np.abs(np.degrees(beta - ours.beta1_rad)))
     fp = cpu / steps
-    print(f"{'filterpy':10s} {wall / steps * 1e6:13.1f} {fp * 1e6:12.1f} {1.0 / RATE_HZ / fp:12.0f}"
+    print(f"{'filterpy':10s} {'python':9s} {wall / steps * 1e6:13.1f} {fp * 1e6:12.1f} {1.0 / RATE_HZ / fp:12.0f}"
           f"   (first {steps} steps; max |beta - laukf| = {agree:.2e} deg)")
-    print(f"laukf is {fp / per_step['laukf']:.1f}x faster per step than filterpy's UnscentedKalmanFilter")
-
-    variants = [vehicle.with_changes(**{"trailer.yaw_inertia": vehicle.trailer.yaw_inertia * f})
-                for f in np.linspace(0.4, 1.6, args.batch)]
-    reps = max(1, args.repeats - 1)
-    wall, cpu, _ = timed(lambda: run_observer_batch("laukf", variants, tuning, truth.time_s, truth.channels), reps)
-    print(f"batch of {args.batch} laukf variants: {cpu:.2f} s cpu ({wall:.2f} s wall) for {args.batch} x {DURATION_S:.0f} s"
-          f" = {args.batch * DURATION_S / cpu:.0f}x real time in aggregate, {cpu / N / args.batch * 1e6:.1f} us per variant-step")
+    for engine in engines:
+        print(f"laukf ({engine}) is {fp / per_step['laukf', engine]:.1f}x faster per step than filterpy's"
+              f" UnscentedKalmanFilter")
     return 0
 
 

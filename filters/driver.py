@@ -33,6 +33,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from filters.compiled import ENGINES, numba_version
 from filters.discrete import spectral_radius_table
 from filters.errors import EstimationError, UsageError
 from filters.layout import AXLE_TAGS, MEASUREMENT_CHANNELS, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, State
@@ -158,7 +159,7 @@ def _reset_diverged(obs: Observer, x, P, active):
 
 
 def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, time_s, channels: Mapping[str, Any],
-                       *, min_speed_m_s: float = 2.0) -> list[ObserverRun]:
+                       *, min_speed_m_s: float = 2.0, engine: str = "auto") -> list[ObserverRun]:
     """The same observer over B vehicle variants (or B logs of equal length) in one vectorised pass.
 
     ``channels`` arrays are (N,) (shared by every variant) or (B, N) (one row per variant).
@@ -170,20 +171,45 @@ def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, t
     if not vehicles:
         raise UsageError("run_observer_batch needs at least one vehicle")
     obs = Observer(name, vehicles, tuning)
-    runs, _ = run_filter(obs, time_s, channels, min_speed_m_s=min_speed_m_s, started=started)
+    runs, _ = run_filter(obs, time_s, channels, min_speed_m_s=min_speed_m_s, started=started, engine=engine)
     return runs
 
 
+def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
+    """The compiled kernels bound to ``obs``, or None where the numpy code runs (see filters.compiled)."""
+    if engine not in ENGINES:
+        raise UsageError(f"unknown engine {engine!r}", hint=f"choose from {', '.join(ENGINES)}")
+    if engine == "numpy":
+        return None
+    if numba_version() is None:
+        if engine == "compiled":
+            raise UsageError("engine 'compiled' needs numba, which does not import here",
+                             hint="pip install numba, or use engine 'auto' or 'numpy'")
+        return None
+    from filters.compiled.engine import CompiledSteps, supports
+
+    if full_covariance or not supports(obs):
+        if engine == "compiled":
+            raise UsageError(f"the compiled kernels do not implement this {obs.name} set-up"
+                             + (" with the full covariance" if full_covariance else ""),
+                             hint="use engine 'auto' or 'numpy'")
+        return None
+    return CompiledSteps(obs)
+
+
 def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
-               full_covariance: bool = False, started: float | None = None):
+               full_covariance: bool = False, started: float | None = None, engine: str = "auto"):
     """Run a bound :class:`Observer` over aligned arrays (the step rule of the module docstring).
 
-    Returns (runs, P) with P (B, N, n, n) the covariance after each sample if ``full_covariance``.
+    ``engine``: "auto" (numba kernels for the usual steps where available), "numpy" or "compiled"
+    (``filters.compiled``). Returns (runs, P) with P (B, N, n, n) the covariance after each sample
+    if ``full_covariance`` (always the numpy code).
     """
     started = time.perf_counter() if started is None else started
     if not (math.isfinite(min_speed_m_s) and min_speed_m_s > 0):
         raise UsageError(f"min_speed_m_s must be > 0, found {min_speed_m_s}",
                          hint="the model's 1/u terms need a positive minimum speed")
+    compiled = _compiled_steps(obs, engine, full_covariance)
     B = obs.model.batch
     name = obs.name
     t, speed, steer, z, slips, present = _prepare(time_s, channels, B)
@@ -209,8 +235,6 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     # inputs are known in advance: the speed-dependent matrices are evaluated for blocks of steps
     dt_next = np.concatenate([dt, [dt[-1] if dt.size else 0.0]])           # step k -> k+1
     subs_next = np.concatenate([subs[:, 1:], np.ones((B, 1), dtype=int)], axis=1)
-    block, block_start = None, -BLOCK_STEPS
-    terms_prev = None
     # per-step flags as Python lists and per-step slices up front: the loop body is mostly numpy
     # calls on tiny arrays, so every call saved counts
     act = ~held
@@ -224,30 +248,56 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     subs_t = np.ascontiguousarray(subs.T)
     act_t = np.ascontiguousarray(act.T)
     all_started = False
-    for k in range(N):
-        if k - block_start >= BLOCK_STEPS:
-            block_start = k
-            stop = min(N, k + BLOCK_STEPS)
-            block = obs.model.terms_block(safe_speed[:, k:stop], None if rate is None else rate[:, k:stop])
-            obs.prepare_block(block, dt_next[k:stop], subs_next[:, k:stop])
-        if all_act[k] and all_started and all_act[k - 1]:
+    # usual steps (every variant filtered at k-1 and k) end before the next index in `breaks`
+    breaks = np.append(np.flatnonzero(~(act.all(axis=0)[1:] & act.all(axis=0)[:-1])) + 1, N)
+    if compiled is not None:
+        compiled.bind_data(safe_speed, safe_steer, slips, z, masks, dt, subs, states, cov, nis_out)
+    blk = {"lo": 0, "stop": 0, "terms": None}
+
+    def terms_at(k: int, with_previous: bool = True):
+        """Model terms of step k from the current block, evaluating a new block when k (and, with
+        ``with_previous``, k-1) is not in it; blocks start one step early so that the predict into
+        k finds the terms of k-1."""
+        first = k - 1 if with_previous and k > 0 else k
+        if not (blk["lo"] <= first and k < blk["stop"]):
+            lo, stop = max(0, k - 1), min(N, k + BLOCK_STEPS)
+            block = obs.model.terms_block(safe_speed[:, lo:stop], None if rate is None else rate[:, lo:stop])
+            obs.prepare_block(block, dt_next[lo:stop], subs_next[:, lo:stop])
+            blk.update(lo=lo, stop=stop, terms=block)
+            if compiled is not None and compiled.needs_terms:
+                compiled.bind_block(block, lo)
+        return blk["terms"].step(k - blk["lo"])
+
+    k = 0
+    while k < N:
+        usual = all_act[k] and all_started and all_act[k - 1]
+        if compiled is not None and usual:
+            end = int(breaks[np.searchsorted(breaks, k, side="right")])
+            if compiled.needs_terms:
+                terms_at(k)
+                end = min(end, blk["stop"])
+            x, P, k_next = compiled.run(k, end, x, P)
+            if k_next > k:
+                k = k_next
+                continue
+            # the kernels stopped before k: the numpy code below runs it (repair or reset)
+        if usual:
             # the usual step: every variant filtered now and at k-1
             active = act_t[k]
-            terms_k = block.step(k - block_start)
-            x, P = obs.predict(x, P, terms_prev, steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]), subs_t[k], active)
+            terms_k = terms_at(k)
+            x, P = obs.predict(x, P, terms_at(k - 1, False), steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]), subs_t[k], active)
             xu, Pu, nis = obs.update(x, P, terms_k, steer_t[k], slips_t[k], z_t[k], masks_t[k], active)
             x, P = _reset_diverged(obs, xu, Pu, active)
             nis_out[:, k] = nis
-            terms_prev = terms_k
         elif any_act[k]:
             active = act_t[k]
             u_k, d_k, s_k = safe_speed[:, k], steer_t[k], slips_t[k]
-            terms_k = block.step(k - block_start)
+            terms_k = terms_at(k)
             predict = active & started_filter
             if predict.any():
                 prev_ok = act_t[k - 1]
-                if terms_prev is not None and prev_ok.all():
-                    terms_p, d_p, s_p = terms_prev, steer_t[k - 1], slips_t[k - 1]
+                if prev_ok.all():
+                    terms_p, d_p, s_p = terms_at(k - 1, False), steer_t[k - 1], slips_t[k - 1]
                 else:
                     # re-entry: inputs of k for the variants whose k-1 was held
                     u_p = np.where(prev_ok, safe_speed[:, k - 1], u_k)
@@ -272,13 +322,11 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                 nis_out[:, k] = np.where(active, nis, np.nan)
             started_filter |= active
             all_started = bool(started_filter.all())
-            terms_prev = terms_k
-        else:
-            terms_prev = None
         states[:, k] = x
         cov[:, k] = np.diagonal(P, axis1=-2, axis2=-1)
         if P_all is not None:
             P_all[:, k] = P
+        k += 1
     elapsed = time.perf_counter() - started
 
     runs = []
@@ -303,12 +351,16 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "elapsed_s": elapsed / B,
             "min_speed_m_s": float(min_speed_m_s),
             "batch_size": B,
+            "engine": "numpy" if compiled is None else f"numba {numba_version()}",
         }
         runs.append(ObserverRun(name, t.copy(), obs.state_names, states[b], cov[b], held[b].copy(), nis_b, diagnostics))
     return runs, P_all
 
 
 def run_observer(name: str, vehicle: Vehicle, tuning: Tuning, time_s, channels: Mapping[str, Any],
-                 *, min_speed_m_s: float = 2.0) -> ObserverRun:
-    """Run one observer over one aligned log (see the module docstring for the step rule)."""
-    return run_observer_batch(name, [vehicle], tuning, time_s, channels, min_speed_m_s=min_speed_m_s)[0]
+                 *, min_speed_m_s: float = 2.0, engine: str = "auto") -> ObserverRun:
+    """Run one observer over one aligned log (see the module docstring for the step rule).
+
+    ``engine``: "auto" | "numpy" | "compiled" (``filters.compiled``; same results to rounding).
+    """
+    return run_observer_batch(name, [vehicle], tuning, time_s, channels, min_speed_m_s=min_speed_m_s, engine=engine)[0]

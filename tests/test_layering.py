@@ -34,12 +34,17 @@ def _stdlib() -> set[str]:
     return set(sys.stdlib_module_names)
 
 
+# The one exception, measured in benchmarks/observers.py: the optional compiled kernels.
+COMPILED = REPO / "filters" / "compiled"
+
+
 @pytest.mark.parametrize("package", sorted(ALLOWED))
 def test_package_imports_only_what_its_layer_allows(package: str) -> None:
     stdlib = _stdlib()
     offending = {}
     for path in sorted((REPO / package).rglob("*.py")):
-        extra = _imports(path) - ALLOWED[package] - stdlib
+        allowed = ALLOWED[package] | ({"numba"} if COMPILED in path.parents else set())
+        extra = _imports(path) - allowed - stdlib
         if extra:
             offending[str(path.relative_to(REPO))] = sorted(extra)
     assert not offending, f"imports outside the {package} layer: {offending}"
@@ -61,3 +66,14 @@ def test_plant_dynamics_never_import_the_observer_model() -> None:
             if bad:
                 found[str(path.relative_to(REPO))] = bad
     assert not found, f"the plant must not share the observer model: {found}"
+
+
+def test_importing_the_filters_does_not_import_numba() -> None:
+    """numba is loaded only when a run uses the compiled engine (nothing happens at import)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, filters.driver, filters.observers, filters.compiled, filters.compiled.engine; "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -1,0 +1,234 @@
+"""Bind an :class:`filters.observers.Observer` to the numba kernels and run blocks of usual steps.
+
+The driver (``filters.driver.run_filter``) hands a run of usual steps (every variant filtered at
+k-1 and k) inside one block of precomputed model terms to :meth:`CompiledSteps.run`; the kernels
+do the predict and update of each step. A variant the kernels stop (a covariance without a
+Cholesky factor, a non-finite state) makes every variant stop at that step, which the driver then
+runs with the numpy reference code (repairs, resets); the kernels take over again after it.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from filters.layout import N_VEHICLE_STATES
+from filters.tyres import ADAPTIVE_GROUP, AdaptiveLinearTyres, FancherTyres, LinearTyres
+
+NV = N_VEHICLE_STATES
+PARALLEL_MIN_BATCH = 8    # threads pay off from about this many variants (benchmarks/observers.py)
+LANES_MIN_BATCH = 8       # from this many variants the UKF runs one SIMD lane per variant (lanes.py)
+
+_KINDS = {"kf": 0, "ekf": 1, "ukf": 2}
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _kernels():
+    from filters.compiled import kernels
+    return kernels
+
+
+def supports(obs) -> bool:
+    """Whether the kernels implement this observer's law and filter (else the numpy code runs)."""
+    law, kind = type(obs.model.law), obs.definition.filter
+    if law not in (LinearTyres, AdaptiveLinearTyres, FancherTyres):
+        return False
+    if kind == "ekf" and law is FancherTyres:      # the EKF kernel has the linear-law Jacobian only
+        return False
+    if kind == "kf" and law is not LinearTyres:
+        return False
+    return obs.tuning.q_meaning in ("spectral_density", "per_step")
+
+
+class CompiledSteps:
+    """The static data of one observer for the kernels (built once per run)."""
+
+    def __init__(self, obs, *, parallel: bool | None = None):
+        k = _kernels()
+        self.k = k
+        B, n = obs.model.batch, obs.model.n
+        law = obs.model.law
+        self.law = {LinearTyres: k.LAW_LINEAR, AdaptiveLinearTyres: k.LAW_ADAPTIVE, FancherTyres: k.LAW_FANCHER}[type(law)]
+        self.kind = _KINDS[obs.definition.filter]
+        tyres = obs.model.tyres
+        lo = getattr(law, "min_fraction", 0.0)
+        hi = getattr(law, "max_fraction", np.inf)
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        self.lp = (f(tyres.nominal_stiffness), f(tyres.share), np.asarray(ADAPTIVE_GROUP, dtype=np.int64),
+                   float(lo), float(hi), f(tyres.c1), f(tyres.c2), f(tyres.load_per_tyre), f(tyres.tyres))
+        if obs.dC_range is not None:
+            dc_lo, dc_hi = f(obs.dC_range[0]), f(obs.dC_range[1])
+        else:
+            dc_lo = dc_hi = np.zeros((B, 3))
+        cap_of_state = np.full(n, np.inf)
+        if obs.cap_states is not None:
+            cap_of_state[obs.cap_states] = obs.caps
+        c = obs.clamp or {"mu0_min": 0.0, "mu_ratio_min": 0.0, "mu_ratio_max": 0.0}
+        self.pp = (obs.dC_range is not None, dc_lo, dc_hi, obs.cap_states is not None, cap_of_state,
+                   obs.clamp is not None, float(c["mu0_min"]), float(c["mu_ratio_min"]), float(c["mu_ratio_max"]))
+        wm, wc, gamma, _ = obs.weights
+        self.fp_static = (f(obs.q), obs.tuning.q_meaning == "spectral_density", f(obs.R), f(wm), f(wc), float(gamma),
+                          f(obs.model.arrays.e))
+        self.small_angle = bool(obs.small_angle)
+        self.gate = float(obs.tuning.innovation_gate)
+        self.counts_to = obs.counts
+        self.batch, self.n = B, n
+        use_parallel = B >= PARALLEL_MIN_BATCH if parallel is None else parallel
+        self.parallel = use_parallel
+        self.run_block = k.run_block_parallel if use_parallel else k.run_block_serial
+        self._dummy4 = np.zeros((B, 1, 1, 1))
+        self._dummy3 = np.zeros((B, 1, 1))
+        # lanes: the UKF of a large batch, model terms evaluated inside the kernel
+        self.lanes = (self.kind == 2 and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms)
+        self.needs_terms = not self.lanes
+        if self.lanes:
+            self._bind_lanes(obs)
+
+    def _bind_lanes(self, obs) -> None:
+        """Model arrays, patterns and parameters with the variant axis last (filters.compiled.lanes)."""
+        from filters.compiled import lanes
+
+        self.lanes_mod = lanes
+        a = obs.model.arrays
+        last = lambda v: np.ascontiguousarray(np.moveaxis(np.asarray(v, dtype=float), 0, -1))
+        rhs_c, rhs_u, _ = a.transposed
+        self.model_l = (last(a.Mc), last(a.Mu), last(a.Mi), last(rhs_c), last(rhs_u), last(a.Lc), last(a.Li),
+                        last(a.Vc), last(a.Vu), last(a.Wc), last(a.Wu),
+                        np.ascontiguousarray(a.gravity_rows[0]))   # g: the same in every variant
+        # nonzero patterns: L, V, W from their coefficients; A0 and BG (rational in u) from the
+        # solve at three unrelated speeds, over every variant
+        from filters.model import speed_terms
+        pA = np.zeros((NV, NV), dtype=bool)
+        pB = np.zeros((NV, a.G.shape[-1]), dtype=bool)
+        for u in (3.7, 17.3, 41.9):
+            t = speed_terms(a, u)
+            pA |= (t.A0 != 0).any(axis=0)
+            pB |= (t.BG != 0).any(axis=0)
+        nz = lambda *arrs: np.ascontiguousarray(np.any([(np.asarray(v) != 0).any(axis=0) for v in arrs], axis=0))
+        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), nz(a.Lc, a.Li), nz(a.Vc, a.Vu), nz(a.Wc, a.Wu))
+        C0, share, group, lo, hi, c1, c2, load, tyres = self.lp
+        T = lambda v: np.ascontiguousarray(v.T)
+        self.lp_l = (T(C0), T(share), group, lo, hi, c1, c2, T(load), T(tyres))
+        use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, rmin, rmax = self.pp
+        self.pp_l = (use_dc, T(dc_lo), T(dc_hi), use_cap, cap_of_state, use_clamp, mu0_min, rmin, rmax)
+        q, q_per_dt, R, wm, wc, gamma, e = self.fp_static
+        self.fp_l = (T(np.diagonal(q, axis1=1, axis2=2)), q_per_dt, R, wm, wc, gamma, e, self.small_angle, self.gate)
+        # lanes split into one chunk per thread (each chunk's arrays contiguous)
+        threads = _threads() if self.parallel else 1
+        edges = np.linspace(0, self.batch, max(1, min(threads, self.batch // LANES_MIN_BATCH)) + 1).astype(int)
+        self.chunks = list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+        c = lambda v, b0, b1: np.ascontiguousarray(v[..., b0:b1])
+        self.static_c = []
+        for b0, b1 in self.chunks:
+            m = tuple(c(v, b0, b1) for v in self.model_l[:-1]) + (self.model_l[-1],)
+            lpc = (c(self.lp_l[0], b0, b1), c(self.lp_l[1], b0, b1), group, lo, hi, c(c1, b0, b1), c(c2, b0, b1),
+                   c(self.lp_l[7], b0, b1), c(self.lp_l[8], b0, b1))
+            ppc = (use_dc, c(self.pp_l[1], b0, b1), c(self.pp_l[2], b0, b1), use_cap, cap_of_state, use_clamp,
+                   mu0_min, rmin, rmax)
+            fpc = (c(self.fp_l[0], b0, b1),) + self.fp_l[1:]
+            self.static_c.append((m, lpc, ppc, fpc))
+
+    def bind_block(self, block, j0: int) -> None:
+        """The model terms of a block of steps (index k - j0), made contiguous for the kernels."""
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        cache = block.cache
+        if self.kind == 0:
+            Phi, Gam, Cm, Dm = f(cache["Phi"]), f(cache["Gam"]), f(cache["C"]), f(cache["D"])
+        else:
+            Phi, Cm, Gam, Dm = self._dummy4, self._dummy4, self._dummy3, self._dummy3
+        self.blk = (f(block.A0t), f(block.BGt), f(block.Lt), f(block.Vt), f(block.Wt), f(block.u), Phi, Gam, Cm, Dm)
+        self.gt = f(block.gravity_t)
+        self.j0 = j0
+
+    def bind_data(self, speed, steer, slips, z, mask, dt, subs, states, cov, nis) -> None:
+        """Per-step arrays of the log, (B, N, ...), and the driver's output arrays (written in place)."""
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        if self.lanes:
+            # step axis first, variant axis last, per chunk of lanes
+            tl = lambda a, b0, b1: np.ascontiguousarray(np.moveaxis(a[b0:b1], 0, -1))
+            self.data_c = [(f(tl(speed, b0, b1)), f(tl(steer, b0, b1)), f(tl(slips, b0, b1)), f(tl(z, b0, b1)),
+                            np.ascontiguousarray(tl(mask, b0, b1), dtype=np.bool_), f(dt),
+                            np.ascontiguousarray(tl(subs, b0, b1), dtype=np.int64)) for b0, b1 in self.chunks]
+        else:
+            self.data = (f(steer), f(slips), f(z), np.ascontiguousarray(mask, dtype=np.bool_), f(dt),
+                         np.ascontiguousarray(subs, dtype=np.int64))
+        self.out = (states, cov, nis)
+
+    def _run_lanes(self, k0: int, k1: int, x: np.ndarray, P: np.ndarray):
+        states, cov, nis = self.out
+        n_counts = self.k.N_COUNTS
+
+        def args(k_end):
+            xs = tuple(np.ascontiguousarray(np.moveaxis(x[b0:b1], 0, -1), dtype=float) for b0, b1 in self.chunks)
+            Ps = tuple(np.ascontiguousarray(np.moveaxis(P[b0:b1], 0, -1), dtype=float) for b0, b1 in self.chunks)
+            counts = tuple(np.zeros((n_counts, b1 - b0), dtype=np.int64) for b0, b1 in self.chunks)
+            outs = tuple((states[b0:b1], cov[b0:b1], nis[b0:b1], cnt) for (b0, b1), cnt in zip(self.chunks, counts))
+            return xs, Ps, counts, outs
+
+        def call(k_end, xs, Ps, outs):
+            """One chunk of lanes per thread (the kernel releases the GIL)."""
+            reached = np.empty(len(self.chunks), dtype=np.int64)
+            errors = []
+
+            def one(c):
+                m, lpc, ppc, fpc = self.static_c[c]
+                try:
+                    reached[c] = self.lanes_mod.lane_ukf_block(self.law, k0, k_end, xs[c], Ps[c], m, self.pat,
+                                                               self.data_c[c], lpc, ppc, fpc, outs[c])
+                except BaseException as exc:     # re-raised in the calling thread below
+                    errors.append(exc)
+            threads = [threading.Thread(target=one, args=(c,)) for c in range(1, len(self.chunks))]
+            for t in threads:
+                t.start()
+            one(0)
+            for t in threads:
+                t.join()
+            if errors:
+                raise errors[0]
+            return reached
+
+        xs, Ps, counts, outs = args(k1)
+        reached = call(k1, xs, Ps, outs)
+        if not (reached == reached.min()).all():
+            # chunks stopped at different steps: bring every chunk to the earliest
+            k_end = int(reached.min())
+            xs, Ps, counts, outs = args(k_end)
+            reached = call(k_end, xs, Ps, outs)
+        self._add_counts(np.concatenate([cnt.T for cnt in counts]))
+        x = np.concatenate([np.moveaxis(v, -1, 0) for v in xs])
+        P = np.concatenate([np.moveaxis(v, -1, 0) for v in Ps])
+        return np.ascontiguousarray(x), np.ascontiguousarray(P), int(reached.min())
+
+    def _add_counts(self, counts) -> None:
+        k = self.k
+        self.counts_to["stiffness_clamps"] += counts[:, k.COUNT_STIFFNESS]
+        self.counts_to["eigenvalue_caps"] += counts[:, k.COUNT_EIGEN]
+        self.counts_to["friction_clamps"] += counts[:, k.COUNT_FRICTION]
+        self.counts_to["gated_measurements"] += counts[:, k.COUNT_GATED]
+
+    def run(self, k0: int, k1: int, x: np.ndarray, P: np.ndarray):
+        """Run usual steps k0 <= k < k1. Returns (x, P, k reached): k1, or the step the numpy code
+        must run next (every variant is then at the state before it)."""
+        if self.lanes:
+            return self._run_lanes(k0, k1, x, P)
+        x = np.array(x, dtype=float, order="C")
+        P = np.array(P, dtype=float, order="C")
+        x0, P0 = x.copy(), P.copy()
+        counts = np.zeros((self.batch, self.k.N_COUNTS), dtype=np.int64)
+        fp = self.fp_static + (self.gt, self.small_angle, self.gate)
+        out = self.out + (counts,)
+        stop = self.run_block(self.kind, self.law, k0, k1, self.j0, x, P, self.blk, self.data, self.lp, self.pp, fp, out)
+        reached = int(stop.min())
+        if reached < k1 and not (stop == reached).all():
+            # some variants went further: bring every variant to the same step
+            x, P = x0.copy(), P0.copy()
+            counts[:] = 0
+            self.run_block(self.kind, self.law, k0, reached, self.j0, x, P, self.blk, self.data, self.lp, self.pp, fp, out)
+        self._add_counts(counts)
+        return x, P, reached

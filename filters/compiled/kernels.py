@@ -1,0 +1,765 @@
+"""numba kernels: the observers' usual step (predict + update) over a block of steps, per variant.
+
+The numpy code of ``filters.kalman``, ``filters.discrete``, ``filters.tyres`` and
+``filters.observers`` is the reference; these kernels compute the same thing in the same order
+of operations where it matters, on one variant at a time, with the sigma-point axis innermost so
+that the model's rates vectorise. Equality to the reference (to rounding) is tested for every
+observer in ``tests/filters/test_compiled.py``.
+
+A kernel never repairs anything: where the reference would repair a covariance (a Cholesky
+factor fails) or reset a variant (non-finite state), the kernel stops that variant *before* the
+step and reports the step index, and the driver runs that step with the numpy code
+(``filters.compiled.engine``).
+
+Shapes, for one variant: x (n,), P (n, n), sigma points (n, S) with S = 2n + 1; the model terms
+of a step are stored transposed as in ``filters.model.SpeedTerms``: A0t (8, 8), BGt (5, 8),
+Lt (8, 5), Vt (8, 6), Wt (8, 6), gravity_t (8, 6). Units are those of the model (SI).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+NV = 8          # vehicle states (filters.layout.State)
+NF = 5          # axles (filters.layout.Axle)
+
+LAW_LINEAR = 0     # filters.tyres.LinearTyres
+LAW_ADAPTIVE = 1   # filters.tyres.AdaptiveLinearTyres
+LAW_FANCHER = 2    # filters.tyres.FancherTyres
+
+# counters per variant, columns of ``counts``
+COUNT_STIFFNESS = 0
+COUNT_EIGEN = 1
+COUNT_FRICTION = 2
+COUNT_GATED = 3
+N_COUNTS = 4
+
+# LLVM may reorder sums and fuse multiply-adds (so reductions vectorise); it may *not* assume
+# finite numbers: the kernels test for NaN and infinity to hand such steps back to numpy.
+FAST = {"reassoc", "contract", "nsz"}
+
+SLIP_MIN = -10.0   # filters.tyres.SLIP_MIN
+SLIP_MAX = 1.0     # filters.tyres.SLIP_MAX
+
+
+# ---- small dense linear algebra ---------------------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def cholesky(A, L):
+    """Lower factor L of A (n, n) (lower triangle read). False if A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:       # also NaN
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, fastmath=FAST)
+def cholesky_solve(L, Bm):
+    """Bm <- (L L^T)^-1 Bm in place, Bm (m, k)."""
+    m, k = Bm.shape
+    for c in range(k):
+        for i in range(m):
+            t = Bm[i, c]
+            for j in range(i):
+                t -= L[i, j] * Bm[j, c]
+            Bm[i, c] = t / L[i, i]
+        for i in range(m - 1, -1, -1):
+            t = Bm[i, c]
+            for j in range(i + 1, m):
+                t -= L[j, i] * Bm[j, c]
+            Bm[i, c] = t / L[i, i]
+
+
+@njit(cache=True, fastmath=FAST)
+def symmetrise(P):
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+
+
+@njit(cache=True, fastmath=FAST)
+def all_finite(x, P):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i]
+        for j in range(P.shape[1]):
+            s += P[i, j]
+    return math.isfinite(s)
+
+
+# ---- tyre laws and the model's rates ----------------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def bind_law(law, X, u, slips, lp, bound):
+    """Per-step, per-point tyre data that does not depend on the slip angle (``Law.bind``).
+
+    X (n, S) points (extra states from row NV), u m/s, slips (5,). ``bound`` (5, S) receives the
+    secant stiffness (linear, adaptive) or is unused; for Fancher ``bound`` rows 0-2 hold mu_f,
+    mu0 - mu_f and -u / V_f per point. lp = (C0, share, group, lo, hi, c1, c2, load, tyres).
+    """
+    nf = bound.shape[0]
+    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    S = X.shape[1]
+    if law == LAW_LINEAR:
+        for a in range(nf):
+            for s in range(S):
+                bound[a, s] = C0[a]
+    elif law == LAW_ADAPTIVE:
+        # Eq. 4: C_n = C0_n + w_n dC_g(n), held within [lo, hi] x C0_n
+        for a in range(nf):
+            row = NV + group[a]
+            c0, w, lo_a, hi_a = C0[a], share[a], lo * C0[a], hi * C0[a]
+            for s in range(S):
+                c = c0 + w * X[row, s]
+                bound[a, s] = min(max(c, lo_a), hi_a)
+    else:
+        for s in range(S):
+            # clamp_friction: mu0 >= 0.01, 0.2 <= mu_f/mu0 <= 1, V_f >= 0.1 m/s
+            mu0 = max(X[NV + 0, s], 0.01)
+            ratio = min(max(X[NV + 1, s], 0.2), 1.0)
+            vf = max(X[NV + 2, s], 0.1)
+            muf = mu0 * ratio
+            bound[0, s] = muf
+            bound[1, s] = mu0 - muf
+            bound[2, s] = -u / vf
+
+
+@njit(cache=True, fastmath=FAST)
+def axle_forces(law, alpha, bound, slips, lp, F):
+    """Axle lateral forces F (5, S) N for slip angles alpha (5, S) rad (paper Eq. 1, 4, 6)."""
+    nf = alpha.shape[0]
+    S = alpha.shape[1]
+    if law != LAW_FANCHER:
+        for a in range(nf):
+            for s in range(S):
+                F[a, s] = -bound[a, s] * alpha[a, s]
+        return
+    c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
+    for a in range(nf):
+        lam = min(max(slips[a], SLIP_MIN), SLIP_MAX)
+        lam2 = lam * lam
+        one_m = 1.0 - lam
+        inv_one_m = 1.0 / max(one_m, 1e-300)
+        sx2 = (c2 * lam) ** 2
+        fz = load[a]
+        half_fz = 0.5 * fz * one_m
+        minus_n = -tyres[a]
+        for s in range(S):
+            ta = math.tan(alpha[a, s])
+            ta2 = ta * ta
+            sy = c1 * ta
+            sv = math.sqrt(sx2 + c1 * c1 * ta2)
+            s_safe = max(sv, 1e-300)
+            slide = math.sqrt(lam2 + ta2)
+            mu = bound[0, s] + bound[1, s] * math.exp(bound[2, s] * slide)
+            # x_n = mu F_z (1 - lambda) / (2 S'); elastic S x_n^2, sliding mu F_z (1 - x_n)
+            xc = min(mu * half_fz / s_safe, 1.0)
+            elastic = sv * xc * xc * inv_one_m
+            sliding = mu * fz * (1.0 - xc)
+            F[a, s] = minus_n * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
+
+
+@njit(cache=True, fastmath=FAST)
+def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
+    """out (8, S) = d/dt of the vehicle states xv (8, S) (paper Eq. 2 with the tyre law)."""
+    nv, nf = xv.shape[0], alpha.shape[0]
+    S = xv.shape[1]
+    # alpha = L x - e delta (model.md)
+    for a in range(nf):
+        ed = e[a] * delta
+        for s in range(S):
+            alpha[a, s] = -ed
+        for j in range(nv):
+            c = Lt[j, a]
+            if c != 0.0:
+                for s in range(S):
+                    alpha[a, s] += c * xv[j, s]
+    axle_forces(law, alpha, bound, slips, lp, F)
+    # x_dot = M^-1 (S0 x + G F) = A0 x + BG F
+    for i in range(nv):
+        for s in range(S):
+            out[i, s] = 0.0
+        for j in range(nv):
+            c = A0t[j, i]
+            if c != 0.0:
+                for s in range(S):
+                    out[i, s] += c * xv[j, s]
+        for a in range(nf):
+            c = BGt[a, i]
+            if c != 0.0:
+                for s in range(S):
+                    out[i, s] += c * F[a, s]
+
+
+@njit(cache=True, fastmath=FAST)
+def measure(xv, xdot, Vt, Wt, gt, small_angle, Z):
+    """Z (6, S) = V x_dot + W x + g sin(phi) (paper Eq. 3, +g: filters.model)."""
+    nv = xv.shape[0]
+    S = xv.shape[1]
+    m = Z.shape[0]
+    for r in range(m):
+        for s in range(S):
+            Z[r, s] = 0.0
+        for j in range(nv):
+            c = Vt[j, r]
+            if c != 0.0:
+                for s in range(S):
+                    Z[r, s] += c * xdot[j, s]
+            c = Wt[j, r]
+            if c != 0.0:
+                for s in range(S):
+                    Z[r, s] += c * xv[j, s]
+        for j in range(nv):
+            g = gt[j, r]
+            if g != 0.0:
+                for s in range(S):
+                    Z[r, s] += g * (xv[j, s] if small_angle else math.sin(xv[j, s]))
+
+
+# ---- post-stage constraints (Observer._post) --------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def post(x, P, pp, counts):
+    """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place."""
+    use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
+    n = x.shape[0]
+    if use_dc:
+        changed = False
+        for g in range(dc_lo.shape[0]):
+            v = x[NV + g]
+            c = min(max(v, dc_lo[g]), dc_hi[g])
+            if c != v:
+                changed = True
+                x[NV + g] = c
+        if changed:
+            counts[COUNT_STIFFNESS] += 1
+    if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
+        w, V = np.linalg.eigh(P)
+        capped = 0
+        for j in range(n):
+            owner = 0
+            best = -1.0
+            for i in range(n):
+                a = abs(V[i, j])
+                if a > best:
+                    best = a
+                    owner = i
+            excess = w[j] - cap_of_state[owner]
+            if excess > 0.0:
+                capped += 1
+                for i in range(n):
+                    vi = excess * V[i, j]
+                    for k in range(n):
+                        P[i, k] -= vi * V[k, j]
+        if capped:
+            symmetrise(P)
+            counts[COUNT_EIGEN] += capped
+    if use_clamp:
+        i0, ir = NV + 0, NV + 1
+        new0 = max(x[i0], mu0_min)
+        newr = min(max(x[ir], r_min), r_max)
+        if new0 != x[i0] or newr != x[ir]:
+            counts[COUNT_FRICTION] += 1
+        x[i0] = new0
+        x[ir] = newr
+
+
+# ---- the masked measurement update (filters.kalman.masked_update) ----------------------------
+
+@njit(cache=True, fastmath=FAST)
+def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G, K):
+    """Update x, P in place; returns (ok, nis). Pxz (n, m), Szz (m, m); H (m, n) for Joseph's form."""
+    n, m = x.shape[0], y.shape[0]
+    present = 0
+    for r in range(m):
+        if mask[r] and gate > 0.0 and not abs(y[r]) <= gate * math.sqrt(Szz[r, r]):
+            mask[r] = False
+            counts[COUNT_GATED] += 1
+        if mask[r]:
+            present += 1
+    # D S D + (I - D); y and Pxz columns of missing rows zero
+    for r in range(m):
+        for c in range(m):
+            Sm[r, c] = Szz[r, c] if (mask[r] and mask[c]) else (1.0 if r == c else 0.0)
+    if not cholesky(Sm, Ls):
+        return False, np.nan
+    for r in range(m):
+        for i in range(n):
+            G[r, i] = Pxz[i, r] if mask[r] else 0.0
+        G[r, n] = y[r] if mask[r] else 0.0
+    cholesky_solve(Ls, G)                 # [S^-1 PxzD^T | S^-1 y]
+    nis = 0.0
+    for r in range(m):
+        if mask[r]:
+            nis += y[r] * G[r, n]
+    for i in range(n):
+        t = 0.0
+        for r in range(m):
+            if mask[r]:
+                t += Pxz[i, r] * G[r, n]
+        x[i] += t
+    for i in range(n):
+        for r in range(m):
+            K[i, r] = G[r, i]
+    if joseph:
+        # P <- (I - K H) P (I - K H)^T + K R K^T
+        IKH = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                t = 1.0 if i == j else 0.0
+                for r in range(m):
+                    t -= K[i, r] * H[r, j]
+                IKH[i, j] = t
+        T = IKH @ P
+        KR = K @ R
+        for i in range(n):
+            for j in range(n):
+                t = 0.0
+                for k in range(n):
+                    t += T[i, k] * IKH[j, k]
+                for r in range(m):
+                    t += KR[i, r] * K[j, r]
+                P[i, j] = t
+    else:
+        # P <- P - K PxzD^T
+        for i in range(n):
+            for j in range(n):
+                t = 0.0
+                for r in range(m):
+                    if mask[r]:
+                        t += K[i, r] * Pxz[j, r]
+                P[i, j] -= t
+    symmetrise(P)
+    return True, (nis if present > 0 else np.nan)
+
+
+# ---- UKF (laukf, laukfe, fukf) ----------------------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def sigma_points(x, L, gamma, X):
+    """X (n, S): x, x + gamma L_j, x - gamma L_j (filters.sigma_points)."""
+    n = x.shape[0]
+    for i in range(n):
+        X[i, 0] = x[i]
+        for j in range(n):
+            X[i, 1 + j] = x[i] + gamma * L[i, j]
+            X[i, 1 + n + j] = x[i] - gamma * L[i, j]
+
+
+@njit(cache=True, fastmath=FAST)
+def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, lp, w):
+    """Unscented time update in place (filters.kalman.ukf_predict). False if P has no factor."""
+    nv = w[4].shape[0]
+    A0t, BGt, Lt, u, e = terms
+    L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
+    n, S = x.shape[0], X.shape[1]
+    if not cholesky(P, L):
+        return False
+    sigma_points(x, L, gamma, X)
+    bind_law(law, X, u, slips, lp, bound)
+    for i in range(nv):
+        for s in range(S):
+            xv[i, s] = X[i, s]
+    # RK4 over nsub equal sub-steps h, inputs held (filters.discrete.AugmentedModel.f)
+    for _ in range(nsub):
+        rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k1)
+        for i in range(nv):
+            for s in range(S):
+                tmp[i, s] = xv[i, s] + (0.5 * h) * k1[i, s]
+        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k2)
+        for i in range(nv):
+            for s in range(S):
+                tmp[i, s] = xv[i, s] + (0.5 * h) * k2[i, s]
+        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k3)
+        for i in range(nv):
+            for s in range(S):
+                tmp[i, s] = xv[i, s] + h * k3[i, s]
+        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k4)
+        for i in range(nv):
+            for s in range(S):
+                xv[i, s] = xv[i, s] + (h / 6.0) * (k1[i, s] + 2.0 * (k2[i, s] + k3[i, s]) + k4[i, s])
+    for i in range(nv):
+        for s in range(S):
+            X[i, s] = xv[i, s]
+    # mean, covariance + Q_d
+    for i in range(n):
+        t = 0.0
+        for s in range(S):
+            t += wm[s] * X[i, s]
+        x[i] = t
+    for i in range(n):
+        for s in range(S):
+            X[i, s] -= x[i]
+    for i in range(n):
+        for j in range(i, n):
+            t = 0.0
+            for s in range(S):
+                t += wc[s] * X[i, s] * X[j, s]
+            P[i, j] = t
+            P[j, i] = t
+        P[i, i] += q_d[i]
+    return True
+
+
+@njit(cache=True, fastmath=FAST)
+def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp, small_angle, gate, counts, w, uw):
+    """Unscented measurement update in place (filters.kalman.ukf_update). Returns (ok, nis)."""
+    nv = w[4].shape[0]
+    A0t, BGt, Lt, u, e, Vt, Wt, gt = terms
+    L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
+    Zs, zp, y, Szz, Pxz, Sm, Ls, G, K, msk = uw
+    n, S = x.shape[0], X.shape[1]
+    m = z.shape[0]
+    if not cholesky(P, L):
+        return False, np.nan
+    sigma_points(x, L, gamma, X)
+    bind_law(law, X, u, slips, lp, bound)
+    for i in range(nv):
+        for s in range(S):
+            xv[i, s] = X[i, s]
+    rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k1)
+    measure(xv, k1, Vt, Wt, gt, small_angle, Zs)
+    for r in range(m):
+        t = 0.0
+        for s in range(S):
+            t += wm[s] * Zs[r, s]
+        zp[r] = t
+    for r in range(m):
+        for s in range(S):
+            Zs[r, s] -= zp[r]
+    for i in range(n):
+        for s in range(S):
+            X[i, s] -= x[i]
+    for r in range(m):
+        for c in range(r, m):
+            t = 0.0
+            for s in range(S):
+                t += wc[s] * Zs[r, s] * Zs[c, s]
+            Szz[r, c] = t + R[r, c]
+            Szz[c, r] = t + R[c, r]
+    for i in range(n):
+        for r in range(m):
+            t = 0.0
+            for s in range(S):
+                t += wc[s] * X[i, s] * Zs[r, s]
+            Pxz[i, r] = t
+    for r in range(m):
+        y[r] = z[r] - zp[r]
+        msk[r] = mask[r]
+    return masked_update(x, P, y, Pxz, Szz, msk, Szz, R, False, gate, counts, Sm, Ls, G, K)
+
+
+# ---- EKF (laekf) and KF -----------------------------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def linear_law_stiffness(law, xa, lp, C, dC):
+    """Secant stiffness C (5,) and dC/d(extra states) (5, na) for the linear and adaptive laws."""
+    nf = C.shape[0]
+    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    for a in range(nf):
+        for g in range(dC.shape[1]):
+            dC[a, g] = 0.0
+        if law == LAW_LINEAR:
+            C[a] = C0[a]
+            continue
+        raw = C0[a] + share[a] * xa[group[a]]
+        lo_a, hi_a = lo * C0[a], hi * C0[a]
+        C[a] = min(max(raw, lo_a), hi_a)
+        if raw >= lo_a and raw <= hi_a:
+            dC[a, group[a]] = share[a]
+
+
+@njit(cache=True, fastmath=FAST)
+def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
+    """x <- f(x), P <- Phi P Phi^T + Q_d with Phi the exact derivative of the RK4 map
+    (filters.discrete.AugmentedModel._f_and_jacobian_linear_law)."""
+    A0t, BGt, Lt, u, e = terms
+    nv, nf = A0t.shape[1], BGt.shape[0]
+    n = x.shape[0]
+    na = n - NV
+    C = np.empty(NF)
+    dC = np.empty((NF, na))
+    linear_law_stiffness(law, x[NV:], lp, C, dC)
+    # x_v' = A_th x_v + b delta, A_th = A0 - BG diag(C) L, b = BG (C e)
+    A = np.empty((NV, NV))
+    b = np.empty(NV)
+    for i in range(nv):
+        for j in range(nv):
+            t = 0.0
+            for a in range(nf):
+                t += BGt[a, i] * C[a] * Lt[j, a]
+            A[i, j] = A0t[j, i] - t
+        t = 0.0
+        for a in range(nf):
+            t += BGt[a, i] * (C[a] * e[a])
+        b[i] = t * delta
+    xv = x[:NV].copy()
+    Phi = np.eye(n)
+    T0 = np.eye(NV, n)
+    ks = np.empty((4, NV))
+    Ds = np.empty((4, NV, n))
+    v = np.empty(NV)
+    T = np.empty((NV, n))
+    alpha = np.empty(NF)
+    step = np.eye(n)
+    for j in range(nsub):
+        for st in range(4):
+            c = 0.0 if st == 0 else (h if st == 3 else 0.5 * h)
+            for i in range(nv):
+                v[i] = xv[i] if st == 0 else xv[i] + c * ks[st - 1, i]
+                for col in range(n):
+                    T[i, col] = T0[i, col] if st == 0 else T0[i, col] + c * Ds[st - 1, i, col]
+            for a in range(nf):
+                t = -e[a] * delta
+                for jj in range(nv):
+                    t += Lt[jj, a] * v[jj]
+                alpha[a] = t
+            for i in range(nv):
+                t = 0.0
+                for jj in range(nv):
+                    t += A[i, jj] * v[jj]
+                ks[st, i] = t + b[i]
+                for col in range(n):
+                    t = 0.0
+                    for jj in range(nv):
+                        t += A[i, jj] * T[jj, col]
+                    Ds[st, i, col] = t
+                for g in range(na):
+                    t = 0.0
+                    for a in range(nf):
+                        t += -BGt[a, i] * (dC[a, g] * alpha[a])
+                    Ds[st, i, NV + g] += t
+        for i in range(nv):
+            xv[i] = xv[i] + (h / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
+            for col in range(n):
+                step[i, col] = T0[i, col] + (h / 6.0) * (Ds[0, i, col] + 2.0 * (Ds[1, i, col] + Ds[2, i, col]) + Ds[3, i, col])
+        Phi = step.copy() if j == 0 else step @ Phi
+    x[:NV] = xv
+    Pn = Phi @ P @ Phi.T
+    for i in range(n):
+        for k in range(n):
+            P[i, k] = Pn[i, k]
+        P[i, i] += q_d[i]
+    symmetrise(P)
+
+
+@njit(cache=True, fastmath=FAST)
+def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
+    """zp (6,) = h(x) and H (6, n) = dh/dx (filters.discrete.AugmentedModel.h_and_jacobian)."""
+    A0t, BGt, Lt, u, e, Vt, Wt, gt = terms
+    nv, nf = A0t.shape[1], BGt.shape[0]
+    n = x.shape[0]
+    na = n - NV
+    m = zp.shape[0]
+    C = np.empty(NF)
+    dC = np.empty((NF, na))
+    linear_law_stiffness(law, x[NV:], lp, C, dC)
+    alpha = np.empty(NF)
+    for a in range(nf):
+        t = -delta * e[a]
+        for j in range(nv):
+            t += Lt[j, a] * x[j]
+        alpha[a] = t
+    # rates = A0 x + BG F, F = -C alpha; J = [A0 + BG diag(-C) L | BG dF/daug]
+    xdot = np.empty(NV)
+    J = np.empty((NV, n))
+    for i in range(nv):
+        t = 0.0
+        for j in range(nv):
+            t += A0t[j, i] * x[j]
+        for a in range(nf):
+            t += BGt[a, i] * (-C[a] * alpha[a])
+        xdot[i] = t
+        for j in range(nv):
+            t = 0.0
+            for a in range(nf):
+                t += BGt[a, i] * (-C[a]) * Lt[j, a]
+            J[i, j] = A0t[j, i] + t
+        for g in range(na):
+            t = 0.0
+            for a in range(nf):
+                t += BGt[a, i] * (-(dC[a, g] * alpha[a]))
+            J[i, NV + g] = t
+    for r in range(m):
+        t = 0.0
+        for j in range(nv):
+            t += Vt[j, r] * xdot[j] + Wt[j, r] * x[j]
+            g = gt[j, r]
+            if g != 0.0:
+                t += g * (x[j] if small_angle else math.sin(x[j]))
+        zp[r] = t
+        for c in range(n):
+            t = 0.0
+            for i in range(nv):
+                t += Vt[i, r] * J[i, c]
+            if c < NV:
+                t += Wt[c, r] + (gt[c, r] if small_angle else gt[c, r] * math.cos(x[c]))
+            H[r, c] = t
+
+
+@njit(cache=True, fastmath=FAST)
+def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
+    """KF/EKF update with innovation y and H (6, n) (Joseph form), then the PD check."""
+    Zs, zp, yy, Szz, Pxz, Sm, Ls, G, K, msk = uw
+    n, m = x.shape[0], y.shape[0]
+    # PHt = P H^T, S = H PHt + R
+    for i in range(n):
+        for r in range(m):
+            t = 0.0
+            for k in range(n):
+                t += P[i, k] * H[r, k]
+            Pxz[i, r] = t
+    for r in range(m):
+        for c in range(m):
+            t = 0.0
+            for k in range(n):
+                t += H[r, k] * Pxz[k, c]
+            Szz[r, c] = t + R[r, c]
+        msk[r] = mask[r]
+    ok, nis = masked_update(x, P, y, Pxz, Szz, msk, H, R, True, gate, counts, Sm, Ls, G, K)
+    if not ok:
+        return False, nis
+    # check_positive_definite: a P without a Cholesky factor goes to the reference repair
+    L = np.empty((n, n))
+    return cholesky(P, L), nis
+
+
+# ---- the runners: one block of usual steps, variant by variant --------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
+    """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
+
+    kind 0 = KF, 1 = EKF, 2 = UKF. blk = (A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm) over block
+    steps (index k - j0), data = (steer, slips, z, mask, dt, subs) over log steps, fp = (q, q_per_dt,
+    R, wm, wc, gamma, e, gt, small_angle, gate), out = (states, cov, nis, counts).
+    Returns the first step not done (k1 if all were done).
+    """
+    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
+    steer, slips, z, mask, dt, subs = data
+    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    states, cov, nis_out, counts = out
+    n = x.shape[1]
+    m = R.shape[0]
+    S = 2 * n + 1
+    lpb = (lp[0][b], lp[1][b], lp[2], lp[3], lp[4], lp[5][b], lp[6][b], lp[7][b], lp[8][b])
+    ppb = (pp[0], pp[1][b], pp[2][b], pp[3], pp[4], pp[5], pp[6], pp[7], pp[8])
+    xb, Pb, cb = x[b], P[b], counts[b]
+    X = np.empty((n, S))
+    w = (np.empty((n, n)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NV, S)),
+         np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)))
+    uw = (np.empty((m, S)), np.empty(m), np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((m, m)),
+          np.empty((m, m)), np.empty((m, n + 1)), np.empty((n, m)), np.empty(m, dtype=np.bool_))
+    x_save = np.empty(n)
+    P_save = np.empty((n, n))
+    c_save = np.empty(N_COUNTS, dtype=counts.dtype)
+    zp = np.empty(m)
+    y = np.empty(m)
+    H = np.empty((m, n))
+    q_d = np.empty(n)
+    for k in range(k0, k1):
+        jp, jk = k - 1 - j0, k - j0
+        x_save[:] = xb
+        P_save[:, :] = Pb
+        c_save[:] = cb
+        d = dt[k - 1]
+        for i in range(n):
+            q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
+        nsub = subs[b, k]
+        h = d / nsub
+        ok = True
+        nis = np.nan
+        if kind == 2:
+            ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
+                             slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
+            if ok:
+                post(xb, Pb, ppb, cb)
+                ok, nis = ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk],
+                                                      Wt[b, jk], gt[b]),
+                                     steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb,
+                                     small_angle, gate, cb, w, uw)
+        else:
+            if kind == 1:
+                ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h,
+                            nsub, q_d, lpb)
+            else:
+                # x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step k-1 -> k)
+                Ph = Phi[b, jp]
+                xn = Ph @ xb
+                for i in range(n):
+                    xb[i] = xn[i] + Gam[b, jp, i] * steer[b, k - 1]
+                Pn = Ph @ Pb @ Ph.T
+                for i in range(n):
+                    for c in range(n):
+                        Pb[i, c] = Pn[i, c]
+                    Pb[i, i] += q_d[i]
+                symmetrise(Pb)
+            post(xb, Pb, ppb, cb)
+            if kind == 1:
+                ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk],
+                                          gt[b]), steer[b, k], lpb, small_angle, zp, H)
+            else:
+                Cb, Db = Cm[b, jk], Dm[b, jk]
+                for r in range(m):
+                    t = 0.0
+                    for c in range(n):
+                        t += Cb[r, c] * xb[c]
+                        H[r, c] = Cb[r, c]
+                    zp[r] = t + Db[r] * steer[b, k]
+            for r in range(m):
+                y[r] = z[b, k, r] - zp[r]
+            ok, nis = linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
+        if ok:
+            post(xb, Pb, ppb, cb)
+            ok = all_finite(xb, Pb)
+        if not ok:
+            # leave the step to the reference code (repair or reset), as it was before the step
+            xb[:] = x_save
+            Pb[:, :] = P_save
+            cb[:] = c_save
+            return k
+        states[b, k] = xb
+        for i in range(n):
+            cov[b, k, i] = Pb[i, i]
+        nis_out[b, k] = nis
+    return k1
+
+
+# The two drivers over the variants: the same steps, one thread or one variant per thread.
+# (Two functions, not one compiled twice: numba's cache would not tell the two apart.)
+
+@njit(cache=True, fastmath=FAST)
+def run_block_serial(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    """``variant_steps`` for every variant; returns stop (B,)."""
+    stop = np.empty(x.shape[0], dtype=np.int64)
+    for b in range(x.shape[0]):
+        stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+    return stop
+
+
+@njit(cache=True, fastmath=FAST, parallel=True)
+def run_block_parallel(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    """``run_block_serial`` with the variants spread over numba's threads."""
+    stop = np.empty(x.shape[0], dtype=np.int64)
+    for b in prange(x.shape[0]):
+        stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+    return stop

@@ -1,0 +1,532 @@
+"""numba UKF kernel for many variants at once: one SIMD lane per variant.
+
+``kernels`` runs one variant at a time (the sigma points vectorise); for a batch of B variants
+(a sensitivity sweep) this kernel keeps the variant axis innermost in every array, so each
+arithmetic line below runs over B contiguous numbers and the compiler vectorises across variants.
+It also evaluates the speed-dependent model terms itself, per step (``filters.model.speed_terms``:
+one LU solve with partial pivoting of M(u) [S0(u) | G] per variant), which for large batches cost
+more in numpy than the filter.
+
+Same filter as ``filters.kalman.ukf_predict`` / ``ukf_update`` and ``filters.observers`` (post
+constraints), same results to rounding (``tests/filters/test_compiled.py``). Layouts, B last:
+x (n, B), P (n, n, B), sigma points (n, S, B), model arrays (rows, cols, B). A step in which any
+variant would need the reference code (no Cholesky factor, non-finite state) is undone for all
+variants and reported; the driver runs it in numpy. The kernel releases the GIL, so chunks of
+lanes run in parallel threads (``filters.compiled.engine``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from filters.compiled.kernels import COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
+    LAW_FANCHER, LAW_LINEAR, NV, SLIP_MAX, SLIP_MIN
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_cholesky(A, L, ok):
+    """Lower factors L (n, n, B) of A (n, n, B); ok (B,) is cleared where A is not PD."""
+    n, B = A.shape[0], A.shape[2]
+    d = np.empty(B)
+    for j in range(n):
+        for b in range(B):
+            d[b] = A[j, j, b]
+        for k in range(j):
+            for b in range(B):
+                d[b] -= L[j, k, b] * L[j, k, b]
+        for b in range(B):
+            good = d[b] > 0.0
+            ok[b] = ok[b] and good
+            d[b] = math.sqrt(d[b]) if good else 1.0
+            L[j, j, b] = d[b]
+        for i in range(j + 1, n):
+            for b in range(B):
+                L[i, j, b] = A[i, j, b]
+            for k in range(j):
+                for b in range(B):
+                    L[i, j, b] -= L[i, k, b] * L[j, k, b]
+            for b in range(B):
+                L[i, j, b] /= d[b]
+        for i in range(j):
+            for b in range(B):
+                L[i, j, b] = 0.0
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_cholesky_solve(L, G):
+    """G <- (L L^T)^-1 G in place, L (m, m, B), G (m, k, B)."""
+    m, k, B = G.shape
+    for c in range(k):
+        for i in range(m):
+            for j in range(i):
+                for b in range(B):
+                    G[i, c, b] -= L[i, j, b] * G[j, c, b]
+            for b in range(B):
+                G[i, c, b] /= L[i, i, b]
+        for i in range(m - 1, -1, -1):
+            for j in range(i + 1, m):
+                for b in range(B):
+                    G[i, c, b] -= L[j, i, b] * G[j, c, b]
+            for b in range(B):
+                G[i, c, b] /= L[i, i, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_speed_terms(model, u, M, sol, Lm, Vm, Wm):
+    """Model terms at speeds u (B,) (filters.model.speed_terms, column-vector forms):
+    sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B)."""
+    Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, _ = model
+    nv, nc, B = Rc.shape
+    nf, nz = Lc.shape[0], Vc.shape[0]
+    # M(u) = Mc + u Mu + Mi / u ; rhs = [Sc + u Su | G]
+    for i in range(nv):
+        for j in range(nv):
+            for b in range(B):
+                M[i, j, b] = Mc[i, j, b] + u[b] * Mu[i, j, b] + Mi[i, j, b] / u[b]
+        for j in range(nc):
+            for b in range(B):
+                sol[i, j, b] = Rc[i, j, b] + u[b] * Ru[i, j, b]
+    # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv)
+    f = np.empty(B)
+    for col in range(nv):
+        for b in range(B):
+            p, best = col, abs(M[col, col, b])
+            for r in range(col + 1, nv):
+                a = abs(M[r, col, b])
+                if a > best:
+                    p, best = r, a
+            if p != col:
+                for j in range(nv):
+                    M[col, j, b], M[p, j, b] = M[p, j, b], M[col, j, b]
+                for j in range(nc):
+                    sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
+        for r in range(col + 1, nv):
+            for b in range(B):
+                f[b] = M[r, col, b] / M[col, col, b]
+            for j in range(col + 1, nv):
+                for b in range(B):
+                    M[r, j, b] -= f[b] * M[col, j, b]
+            for j in range(nc):
+                for b in range(B):
+                    sol[r, j, b] -= f[b] * sol[col, j, b]
+    for r in range(nv - 1, -1, -1):
+        for j in range(nc):
+            for c in range(r + 1, nv):
+                for b in range(B):
+                    sol[r, j, b] -= M[r, c, b] * sol[c, j, b]
+            for b in range(B):
+                sol[r, j, b] /= M[r, r, b]
+    # L(u) = Lc + Li / u ; V(u) = Vc + u Vu ; W(u) = Wc + u Wu
+    for a in range(nf):
+        for j in range(nv):
+            for b in range(B):
+                Lm[a, j, b] = Lc[a, j, b] + Li[a, j, b] / u[b]
+    for r in range(nz):
+        for j in range(nv):
+            for b in range(B):
+                Vm[r, j, b] = Vc[r, j, b] + u[b] * Vu[r, j, b]
+                Wm[r, j, b] = Wc[r, j, b] + u[b] * Wu[r, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_bind(law, X, u, lp, bound):
+    """Tyre data per point that does not depend on alpha (kernels.bind_law), bound (5, S, B)."""
+    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    nf, S, B = bound.shape
+    if law == LAW_LINEAR:
+        for a in range(nf):
+            for s in range(S):
+                for b in range(B):
+                    bound[a, s, b] = C0[a, b]
+    elif law == LAW_ADAPTIVE:
+        for a in range(nf):
+            row = NV + group[a]
+            for s in range(S):
+                for b in range(B):
+                    c = C0[a, b] + share[a, b] * X[row, s, b]
+                    bound[a, s, b] = min(max(c, lo * C0[a, b]), hi * C0[a, b])
+    else:
+        for s in range(S):
+            for b in range(B):
+                mu0 = max(X[NV + 0, s, b], 0.01)
+                ratio = min(max(X[NV + 1, s, b], 0.2), 1.0)
+                vf = max(X[NV + 2, s, b], 0.1)
+                muf = mu0 * ratio
+                bound[0, s, b] = muf
+                bound[1, s, b] = mu0 - muf
+                bound[2, s, b] = -u[b] / vf
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out):
+    """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2); pat = (A0, BG, L) nonzero patterns."""
+    nv, S, B = xv.shape
+    nf = alpha.shape[0]
+    pA, pB, pL = pat
+    for a in range(nf):
+        for s in range(S):
+            for b in range(B):
+                alpha[a, s, b] = -e[a] * delta[b]
+        for j in range(nv):
+            if pL[a, j]:
+                for s in range(S):
+                    for b in range(B):
+                        alpha[a, s, b] += Lm[a, j, b] * xv[j, s, b]
+    if law != LAW_FANCHER:
+        for a in range(nf):
+            for s in range(S):
+                for b in range(B):
+                    F[a, s, b] = -bound[a, s, b] * alpha[a, s, b]
+    else:
+        c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
+        for a in range(nf):
+            for s in range(S):
+                for b in range(B):
+                    lam = min(max(slips[a, b], SLIP_MIN), SLIP_MAX)
+                    one_m = 1.0 - lam
+                    sx2 = (c2[b] * lam) ** 2
+                    fz = load[a, b]
+                    ta = math.tan(alpha[a, s, b])
+                    ta2 = ta * ta
+                    sy = c1[b] * ta
+                    sv = math.sqrt(sx2 + c1[b] * c1[b] * ta2)
+                    s_safe = max(sv, 1e-300)
+                    slide = math.sqrt(lam * lam + ta2)
+                    mu = bound[0, s, b] + bound[1, s, b] * math.exp(bound[2, s, b] * slide)
+                    xc = min(mu * (0.5 * fz * one_m) / s_safe, 1.0)
+                    elastic = sv * xc * xc * (1.0 / max(one_m, 1e-300))
+                    sliding = mu * fz * (1.0 - xc)
+                    F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
+    for i in range(nv):
+        for s in range(S):
+            for b in range(B):
+                out[i, s, b] = 0.0
+        for j in range(nv):
+            if pA[i, j]:
+                for s in range(S):
+                    for b in range(B):
+                        out[i, s, b] += sol[i, j, b] * xv[j, s, b]
+        for a in range(nf):
+            if pB[i, a]:
+                for s in range(S):
+                    for b in range(B):
+                        out[i, s, b] += sol[i, nv + a, b] * F[a, s, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_sigma_points(x, L, gamma, X):
+    n, B = x.shape
+    for i in range(n):
+        for b in range(B):
+            X[i, 0, b] = x[i, b]
+        for j in range(n):
+            for b in range(B):
+                X[i, 1 + j, b] = x[i, b] + gamma * L[i, j, b]
+                X[i, 1 + n + j, b] = x[i, b] - gamma * L[i, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_moments(X, w_mean, w_cov, mean, dev):
+    """mean (r, B) = sum_s wm X; dev = X - mean (in ``dev``, (r, S, B))."""
+    r, S, B = X.shape
+    for i in range(r):
+        for b in range(B):
+            mean[i, b] = 0.0
+        for s in range(S):
+            for b in range(B):
+                mean[i, b] += w_mean[s] * X[i, s, b]
+        for s in range(S):
+            for b in range(B):
+                dev[i, s, b] = X[i, s, b] - mean[i, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_cross(D1, D2, wc, out, symmetric):
+    """out (r1, r2, B) = sum_s wc_s D1[:, s] D2[:, s]^T."""
+    r1, S, B = D1.shape
+    r2 = D2.shape[0]
+    for i in range(r1):
+        for j in range(i if symmetric else 0, r2):
+            for b in range(B):
+                out[i, j, b] = 0.0
+            for s in range(S):
+                for b in range(B):
+                    out[i, j, b] += wc[s] * D1[i, s, b] * D2[j, s, b]
+            if symmetric:
+                for b in range(B):
+                    out[j, i, b] = out[i, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_post(x, P, pp, counts):
+    """Observer._post for every lane: dC clamp, eigenvalue cap, friction clamps."""
+    use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
+    n, B = x.shape
+    if use_dc:
+        for b in range(B):
+            changed = False
+            for g in range(dc_lo.shape[0]):
+                v = x[NV + g, b]
+                c = min(max(v, dc_lo[g, b]), dc_hi[g, b])
+                if c != v:
+                    changed = True
+                    x[NV + g, b] = c
+            if changed:
+                counts[COUNT_STIFFNESS, b] += 1
+    if use_cap:
+        Pb = np.empty((n, n))
+        for b in range(B):
+            finite = True
+            for i in range(n):
+                for j in range(n):
+                    Pb[i, j] = P[i, j, b]
+                    finite = finite and math.isfinite(Pb[i, j])
+            if not finite:
+                continue
+            w, V = np.linalg.eigh(Pb)
+            capped = 0
+            for j in range(n):
+                owner, best = 0, -1.0
+                for i in range(n):
+                    if abs(V[i, j]) > best:
+                        owner, best = i, abs(V[i, j])
+                excess = w[j] - cap_of_state[owner]
+                if excess > 0.0:
+                    capped += 1
+                    for i in range(n):
+                        for k in range(n):
+                            P[i, k, b] -= excess * V[i, j] * V[k, j]
+            if capped:
+                for i in range(n):
+                    for k in range(i + 1, n):
+                        v = 0.5 * (P[i, k, b] + P[k, i, b])
+                        P[i, k, b] = v
+                        P[k, i, b] = v
+                counts[COUNT_EIGEN, b] += capped
+    if use_clamp:
+        for b in range(B):
+            new0 = max(x[NV, b], mu0_min)
+            newr = min(max(x[NV + 1, b], r_min), r_max)
+            if new0 != x[NV, b] or newr != x[NV + 1, b]:
+                counts[COUNT_FRICTION, b] += 1
+            x[NV, b] = new0
+            x[NV + 1, b] = newr
+
+
+@njit(cache=True, fastmath=FAST, nogil=True)
+def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
+    """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
+
+    model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
+    patterns of (A0, BG, L, V, W) (any lane); data = (u, steer (N, B), slips (N, 5, B), z, mask
+    (N, 6, B), dt (N-1,), subs (N, B)); fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
+    small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
+    Returns the first step not done (k1 if all were done); x, P are then as before that step.
+    """
+    grav = model[11]
+    u_all, steer, slips, z, mask, dt, subs = data
+    qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
+    states, cov, nis_out, counts = out
+    pA, pB, pL, pV, pW = pat
+    n, B = x.shape
+    S = 2 * n + 1
+    m = R.shape[0]
+    nv, nc = model[3].shape[0], model[3].shape[1]
+    nf = model[5].shape[0]
+    Mw = np.empty((nv, nv, B))
+    sol_p, sol_k = np.empty((nv, nc, B)), np.empty((nv, nc, B))
+    L_p, L_k = np.empty((nf, nv, B)), np.empty((nf, nv, B))
+    V_p, V_k = np.empty((m, nv, B)), np.empty((m, nv, B))
+    W_p, W_k = np.empty((m, nv, B)), np.empty((m, nv, B))
+    Lc = np.empty((n, n, B))
+    X = np.empty((n, S, B))
+    dev = np.empty((n, S, B))
+    xv = np.empty((nv, S, B))
+    tmp = np.empty((nv, S, B))
+    k1r, k2r, k3r, k4r = np.empty((nv, S, B)), np.empty((nv, S, B)), np.empty((nv, S, B)), np.empty((nv, S, B))
+    bound, alpha, F = np.empty((nf, S, B)), np.empty((nf, S, B)), np.empty((nf, S, B))
+    Zs, dZ = np.empty((m, S, B)), np.empty((m, S, B))
+    zp = np.empty((m, B))
+    Szz, Pxz = np.empty((m, m, B)), np.empty((n, m, B))
+    Sm, Ls = np.empty((m, m, B)), np.empty((m, m, B))
+    G = np.empty((m, n + 1, B))
+    msk = np.empty((m, B), dtype=np.bool_)
+    ok = np.empty(B, dtype=np.bool_)
+    x_save, P_save = np.empty((n, B)), np.empty((n, n, B))
+    c_save = np.empty_like(counts)
+    nis = np.empty(B)
+    present = np.empty(B, dtype=np.bool_)
+    delta = np.empty(B)
+    h = np.empty(B)
+    pat_r = (pA, pB, pL)
+    lane_speed_terms(model, u_all[k0 - 1], Mw, sol_p, L_p, V_p, W_p)
+    for k in range(k0, k1):
+        lane_speed_terms(model, u_all[k], Mw, sol_k, L_k, V_k, W_k)
+        x_save[:] = x
+        P_save[:] = P
+        c_save[:] = counts
+        for b in range(B):
+            ok[b] = True
+        d = dt[k - 1]
+        # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
+        lane_cholesky(P, Lc, ok)
+        lane_sigma_points(x, Lc, gamma, X)
+        lane_bind(law, X, u_all[k - 1], lp, bound)
+        for b in range(B):
+            delta[b] = steer[k - 1, b]
+            h[b] = d / subs[k, b]
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    xv[i, s, b] = X[i, s, b]
+        nmax = 1
+        for b in range(B):
+            nmax = max(nmax, subs[k, b])
+        for j in range(nmax):
+            lane_rates(law, xv, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k1r)
+            for i in range(nv):
+                for s in range(S):
+                    for b in range(B):
+                        tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k1r[i, s, b]
+            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k2r)
+            for i in range(nv):
+                for s in range(S):
+                    for b in range(B):
+                        tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k2r[i, s, b]
+            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k3r)
+            for i in range(nv):
+                for s in range(S):
+                    for b in range(B):
+                        tmp[i, s, b] = xv[i, s, b] + h[b] * k3r[i, s, b]
+            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k4r)
+            for i in range(nv):
+                for s in range(S):
+                    for b in range(B):
+                        if j < subs[k, b]:
+                            xv[i, s, b] = xv[i, s, b] + (h[b] / 6.0) * (
+                                k1r[i, s, b] + 2.0 * (k2r[i, s, b] + k3r[i, s, b]) + k4r[i, s, b])
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    X[i, s, b] = xv[i, s, b]
+        lane_moments(X, wm, wc, x, dev)
+        lane_cross(dev, dev, wc, P, True)
+        for i in range(n):
+            for b in range(B):
+                P[i, i, b] += qdiag[i, b] * d if q_per_dt else qdiag[i, b]
+        lane_post(x, P, pp, counts)
+        # ---- update (kalman.ukf_update) with the terms and inputs of k
+        lane_cholesky(P, Lc, ok)
+        lane_sigma_points(x, Lc, gamma, X)
+        lane_bind(law, X, u_all[k], lp, bound)
+        for b in range(B):
+            delta[b] = steer[k, b]
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    xv[i, s, b] = X[i, s, b]
+        lane_rates(law, xv, sol_k, L_k, e, delta, bound, slips[k], lp, pat_r, alpha, F, k1r)
+        # z = V x_dot + W x + g sin(phi)
+        for r in range(m):
+            for s in range(S):
+                for b in range(B):
+                    Zs[r, s, b] = 0.0
+            for j in range(nv):
+                if pV[r, j]:
+                    for s in range(S):
+                        for b in range(B):
+                            Zs[r, s, b] += V_k[r, j, b] * k1r[j, s, b]
+                if pW[r, j]:
+                    for s in range(S):
+                        for b in range(B):
+                            Zs[r, s, b] += W_k[r, j, b] * xv[j, s, b]
+                if grav[r, j] != 0.0:
+                    g = grav[r, j]
+                    for s in range(S):
+                        for b in range(B):
+                            Zs[r, s, b] += g * (xv[j, s, b] if small_angle else math.sin(xv[j, s, b]))
+        lane_moments(Zs, wm, wc, zp, dZ)
+        for i in range(n):
+            for s in range(S):
+                for b in range(B):
+                    dev[i, s, b] = X[i, s, b] - x[i, b]
+        lane_cross(dZ, dZ, wc, Szz, True)
+        for r in range(m):
+            for c in range(m):
+                for b in range(B):
+                    Szz[r, c, b] += R[r, c]
+        lane_cross(dev, dZ, wc, Pxz, False)
+        # masked update (kalman.masked_update; gate_rows first)
+        for b in range(B):
+            present[b] = False
+            for r in range(m):
+                y = z[k, r, b] - zp[r, b]
+                keep = mask[k, r, b]
+                if keep and gate > 0.0 and not abs(y) <= gate * math.sqrt(Szz[r, r, b]):
+                    keep = False
+                    counts[COUNT_GATED, b] += 1
+                msk[r, b] = keep
+                present[b] = present[b] or keep
+                G[r, n, b] = y if keep else 0.0
+        for r in range(m):
+            for c in range(m):
+                for b in range(B):
+                    Sm[r, c, b] = Szz[r, c, b] if (msk[r, b] and msk[c, b]) else (1.0 if r == c else 0.0)
+            for i in range(n):
+                for b in range(B):
+                    G[r, i, b] = Pxz[i, r, b] if msk[r, b] else 0.0
+        lane_cholesky(Sm, Ls, ok)
+        lane_cholesky_solve(Ls, G)
+        for b in range(B):
+            t = 0.0
+            for r in range(m):
+                if msk[r, b]:
+                    t += (z[k, r, b] - zp[r, b]) * G[r, n, b]
+            nis[b] = t if present[b] else np.nan
+        for i in range(n):
+            for r in range(m):
+                for b in range(B):
+                    if msk[r, b]:
+                        x[i, b] += Pxz[i, r, b] * G[r, n, b]
+        # P <- P - K PxzD^T, K = (S^-1 PxzD^T)^T
+        for i in range(n):
+            for j in range(n):
+                for r in range(m):
+                    for b in range(B):
+                        if msk[r, b]:
+                            P[i, j, b] -= G[r, i, b] * Pxz[j, r, b]
+        for i in range(n):
+            for j in range(i + 1, n):
+                for b in range(B):
+                    v = 0.5 * (P[i, j, b] + P[j, i, b])
+                    P[i, j, b] = v
+                    P[j, i, b] = v
+        lane_post(x, P, pp, counts)
+        all_ok = True
+        for b in range(B):
+            t = 0.0
+            for i in range(n):
+                t += x[i, b]
+                for j in range(n):
+                    t += P[i, j, b]
+            all_ok = all_ok and ok[b] and math.isfinite(t)
+        if not all_ok:
+            x[:] = x_save
+            P[:] = P_save
+            counts[:] = c_save
+            return k
+        for b in range(B):
+            for i in range(n):
+                states[b, k, i] = x[i, b]
+                cov[b, k, i] = P[i, i, b]
+            nis_out[b, k] = nis[b]
+        # the terms of k are the predict's terms of k+1
+        sol_p, sol_k = sol_k, sol_p
+        L_p, L_k = L_k, L_p
+        V_p, V_k = V_k, V_p
+        W_p, W_k = W_k, W_p
+    return k1
+

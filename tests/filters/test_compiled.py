@@ -1,0 +1,164 @@
+"""The compiled kernels (filters/compiled) against the numpy reference, observer by observer.
+
+Oracle: the same run with ``engine="numpy"``. The kernels reorder sums (fast-math reassociation),
+so results agree to rounding, amplified only where a clamp or the eigenvalue cap switches; the
+tolerances are a few orders above the differences measured on these runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from filters.driver import run_filter, run_observer, run_observer_batch
+from filters.errors import UsageError
+from filters.layout import OBSERVERS, State
+from filters.observers import Observer
+from filters.truth import simulate_truth
+from filters.tuning import load_tuning
+
+NV = 8
+# largest |compiled - numpy| allowed on the vehicle states (rad, rad/s), per observer
+VEHICLE_ATOL = {"kf": 1e-11, "laekf": 1e-10, "laukf": 1e-10, "laukfe": 1e-8, "fukf": 1e-7}
+# relative tolerance on the extra states (dC in N/rad, friction); the eigenvalue cap amplifies rounding
+EXTRA_RTOL = {"kf": 1e-6, "laekf": 1e-6, "laukf": 1e-6, "laukfe": 1e-3, "fukf": 1e-5}
+
+
+@pytest.fixture(scope="module")
+def tuning():
+    return load_tuning("experiment")
+
+
+@pytest.fixture(scope="module")
+def braking_stop(example_vehicle, tuning):
+    """Braking from 18 m/s to below min_speed and away again, steering, missing samples, slips."""
+    t = np.arange(0.0, 9.0, 0.01)
+    u = np.interp(t, [0, 1.5, 4.5, 5.5, 9], [18, 18, 1.0, 1.0, 12])
+    d = 0.035 * np.sin(2 * np.pi * t / 3.0)
+    slips = np.where(((t > 1.5) & (t < 4.5))[:, None], 0.06, 0.0) * np.ones(5)
+    truth = simulate_truth(example_vehicle, t, u, d, extra_states=(0.5, 0.8, 5.0), slips=slips,
+                           r_variances=tuning.r, seed=5)
+    ch = {k: np.array(v, dtype=float) for k, v in truth.channels.items()}
+    ch["trailer_roll_rate"][100:160] = np.nan      # a dropout of one sensor
+    ch["tractor_lat_accel"][300] = np.nan          # a single missing sample
+    return t, ch
+
+
+def _close(a, b, name):
+    atol = VEHICLE_ATOL[name]
+    np.testing.assert_allclose(b.states[:, :NV], a.states[:, :NV], rtol=0, atol=atol)
+    extra = a.states[:, NV:]
+    scale = np.abs(extra).max(axis=0) if extra.size else 0.0     # a dC near 0 N/rad: its run's scale
+    assert np.all(np.abs(b.states[:, NV:] - extra) <= EXTRA_RTOL[name] * (np.abs(extra) + scale) + 1e-9)
+    np.testing.assert_allclose(b.covariance_diag, a.covariance_diag, rtol=1e-5 if name != "laukfe" else 1e-4, atol=1e-14)
+    np.testing.assert_array_equal(np.isnan(b.nis), np.isnan(a.nis))
+    np.testing.assert_allclose(b.nis, a.nis, rtol=1e-4, equal_nan=True)
+    np.testing.assert_array_equal(b.held, a.held)
+
+
+@pytest.mark.parametrize("name", OBSERVERS)
+def test_compiled_run_equals_the_numpy_reference(example_vehicle, tuning, braking_stop, name):
+    t, ch = braking_stop
+    a = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
+    b = run_observer(name, example_vehicle, tuning, t, ch, engine="compiled")
+    assert a.diagnostics["engine"] == "numpy" and b.diagnostics["engine"].startswith("numba ")
+    _close(a, b, name)
+    for key in ("held_samples", "skipped_measurements", "steps", "covariance_repairs", "resets"):
+        assert b.diagnostics[key] == a.diagnostics[key], key
+    # an estimate that sits on a clamp's bound (mu_f/mu0 = 1, say) is clamped or not by rounding
+    # (1 + 1e-16 or 1 - 1e-16 after the predict): counts agree only to a few
+    for key, rel in (("stiffness_clamps", 0.05), ("eigenvalue_caps", 0.05), ("friction_clamps", 0.25)):
+        assert abs(b.diagnostics[key] - a.diagnostics[key]) <= 2 + rel * a.diagnostics[key], key
+    assert a.diagnostics["held_samples"] > 0 and a.diagnostics["skipped_measurements"] > 0
+
+
+def _variants(vehicle, B):
+    return [vehicle.with_changes(**{"trailer.yaw_inertia": vehicle.trailer.yaw_inertia * f,
+                                    "tractor.mass": vehicle.tractor.mass * (1.0 + 0.05 * np.sin(3 * f))})
+            for f in np.linspace(0.6, 1.4, B)]
+
+
+@pytest.mark.parametrize("name,B", [("laekf", 3), ("kf", 9), ("laukf", 3), ("laukf", 17), ("fukf", 16),
+                                    ("laukfe", 9)])
+def test_a_batch_equals_the_numpy_batch_member_by_member(example_vehicle, tuning, braking_stop, name, B):
+    """B >= 8 UKF batches run in lanes (chunks in threads), smaller ones variant by variant; one
+    row of the batch has its own speed (a log of its own) and so its own held samples."""
+    t, ch = braking_stop
+    rows = {k: np.tile(v, (B, 1)) for k, v in ch.items()}
+    rows["speed"][1] = np.interp(t, [0, 9], [25, 3])
+    rows["steer"][-1] *= -0.5
+    vehicles = _variants(example_vehicle, B)
+    a = run_observer_batch(name, vehicles, tuning, t, rows, engine="numpy")
+    b = run_observer_batch(name, vehicles, tuning, t, rows, engine="compiled")
+    for ra, rb in zip(a, b):
+        _close(ra, rb, name)
+    assert not np.array_equal(a[0].held, a[1].held)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.parametrize("B", [1, 16])
+def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle, tuning, braking_stop, B):
+    """A steer sample of 1e200 rad makes the state overflow: the kernel stops before that step,
+    the numpy code resets the variant (as it would alone), and the kernels take over again."""
+    t, ch = braking_stop
+    rows = {k: np.tile(v, (B, 1)) for k, v in ch.items()}
+    glitch = B - 1                                   # in a batch: a variant of the last chunk only
+    rows["steer"][glitch, 120] = 1e200
+    vehicles = _variants(example_vehicle, B)
+    a = run_observer_batch("laukf", vehicles, tuning, t, rows, engine="numpy")
+    b = run_observer_batch("laukf", vehicles, tuning, t, rows, engine="compiled")
+    assert a[glitch].diagnostics["resets"] >= 1
+    for ra, rb in zip(a, b):
+        assert rb.diagnostics["resets"] == ra.diagnostics["resets"]
+        _close(ra, rb, "laukf")
+
+
+@pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
+def test_innovation_gate_in_the_kernels(example_vehicle, tuning, braking_stop, name):
+    t, ch = braking_stop
+    ch = dict(ch, tractor_yaw_rate=ch["tractor_yaw_rate"].copy())
+    ch["tractor_yaw_rate"][50] += 3.0
+    gated = replace(tuning, innovation_gate=4.0)
+    a = run_observer(name, example_vehicle, gated, t, ch, engine="numpy")
+    b = run_observer(name, example_vehicle, gated, t, ch, engine="compiled")
+    assert a.diagnostics["gated_measurements"] >= 1
+    assert b.diagnostics["gated_measurements"] == a.diagnostics["gated_measurements"]
+    _close(a, b, name)
+
+
+@pytest.mark.parametrize("change", [dict(speed_rate_terms=True), dict(q_meaning="per_step")])
+def test_tuning_options_in_the_kernels(example_vehicle, tuning, braking_stop, change):
+    t, ch = braking_stop
+    tun = replace(tuning, **change)
+    for name, B in (("laukf", 1), ("laukf", 8), ("laekf", 1)):
+        vehicles = _variants(example_vehicle, B)
+        a = run_observer_batch(name, vehicles, tun, t, ch, engine="numpy")
+        b = run_observer_batch(name, vehicles, tun, t, ch, engine="compiled")
+        for ra, rb in zip(a, b):
+            _close(ra, rb, name)
+
+
+def test_small_angle_measurement_in_the_kernels(example_vehicle, tuning, braking_stop):
+    t, ch = braking_stop
+    runs = []
+    for engine in ("numpy", "compiled"):
+        obs = Observer("laekf", [example_vehicle], tuning)
+        obs.small_angle = True
+        runs.append(run_filter(obs, t, ch, engine=engine)[0][0])
+    _close(runs[0], runs[1], "laekf")
+    normal = run_observer("laekf", example_vehicle, tuning, t, ch, engine="numpy")
+    assert np.abs(normal.states[:, State.PHI1] - runs[0].states[:, State.PHI1]).max() > 0
+
+
+def test_engine_choice_errors(example_vehicle, tuning, braking_stop):
+    t, ch = braking_stop
+    with pytest.raises(UsageError, match="unknown engine"):
+        run_observer("kf", example_vehicle, tuning, t, ch, engine="fast")
+    obs = Observer("kf", [example_vehicle], tuning)
+    with pytest.raises(UsageError, match="full covariance"):
+        run_filter(obs, t, ch, engine="compiled", full_covariance=True)
+    # "auto" with the full covariance quietly runs the numpy code
+    runs, P = run_filter(obs, t, ch, engine="auto", full_covariance=True)
+    assert runs[0].diagnostics["engine"] == "numpy" and P.shape == (1, t.size, 8, 8)
