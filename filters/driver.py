@@ -241,12 +241,14 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     all_act = act.all(axis=0).tolist()
     any_act = act.any(axis=0).tolist()
     masks = present_z & act[:, :, None]
-    steer_t = np.ascontiguousarray(safe_steer.T)             # (N, B)
-    slips_t = np.ascontiguousarray(np.moveaxis(slips, 1, 0))  # (N, B, 5)
-    z_t = np.ascontiguousarray(np.moveaxis(z, 1, 0))          # (N, B, 6)
-    masks_t = np.ascontiguousarray(np.moveaxis(masks, 1, 0))
-    subs_t = np.ascontiguousarray(subs.T)
-    act_t = np.ascontiguousarray(act.T)
+    # (contiguous copies for the numpy loop; with the kernels few steps use them: views will do)
+    per_step = np.ascontiguousarray if compiled is None else np.asarray
+    steer_t = per_step(safe_steer.T)             # (N, B)
+    slips_t = per_step(np.moveaxis(slips, 1, 0))  # (N, B, 5)
+    z_t = per_step(np.moveaxis(z, 1, 0))          # (N, B, 6)
+    masks_t = per_step(np.moveaxis(masks, 1, 0))
+    subs_t = per_step(subs.T)
+    act_t = per_step(act.T)
     all_started = False
     # usual steps (every variant filtered at k-1 and k) end before the next index in `breaks`
     breaks = np.append(np.flatnonzero(~(act.all(axis=0)[1:] & act.all(axis=0)[:-1])) + 1, N)

@@ -75,34 +75,67 @@ def lane_cholesky_solve(L, G):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_speed_terms(model, u, M, sol, Lm, Vm, Wm):
+def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
     """Model terms at speeds u (B,) (filters.model.speed_terms, column-vector forms):
-    sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B)."""
+    sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B).
+    mpat = nonzero patterns of (Mu, Mi, Ru, Li, Vu, Wu): the speed terms are sparse."""
     Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, _ = model
+    pMu, pMi, pRu, pLi, pVu, pWu = mpat
     nv, nc, B = Rc.shape
     nf, nz = Lc.shape[0], Vc.shape[0]
+    inv_u = np.empty(B)
+    for b in range(B):
+        inv_u[b] = 1.0 / u[b]
     # M(u) = Mc + u Mu + Mi / u ; rhs = [Sc + u Su | G]
+    M[:] = Mc
+    sol[:] = Rc
     for i in range(nv):
         for j in range(nv):
-            for b in range(B):
-                M[i, j, b] = Mc[i, j, b] + u[b] * Mu[i, j, b] + Mi[i, j, b] / u[b]
+            if pMu[i, j]:
+                for b in range(B):
+                    M[i, j, b] += u[b] * Mu[i, j, b]
+            if pMi[i, j]:
+                for b in range(B):
+                    M[i, j, b] += Mi[i, j, b] * inv_u[b]
         for j in range(nc):
-            for b in range(B):
-                sol[i, j, b] = Rc[i, j, b] + u[b] * Ru[i, j, b]
-    # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv)
+            if pRu[i, j]:
+                for b in range(B):
+                    sol[i, j, b] += u[b] * Ru[i, j, b]
+    # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv;
+    # the variants of a batch usually agree, then the rows swap for all lanes at once)
     f = np.empty(B)
+    best = np.empty(B)
+    piv = np.empty(B, dtype=np.int64)
     for col in range(nv):
         for b in range(B):
-            p, best = col, abs(M[col, col, b])
-            for r in range(col + 1, nv):
+            best[b] = abs(M[col, col, b])
+            piv[b] = col
+        for r in range(col + 1, nv):
+            for b in range(B):
                 a = abs(M[r, col, b])
-                if a > best:
-                    p, best = r, a
+                if a > best[b]:
+                    best[b] = a
+                    piv[b] = r
+        same = True
+        for b in range(B):
+            same = same and piv[b] == piv[0]
+        if same:
+            p = piv[0]
             if p != col:
                 for j in range(nv):
-                    M[col, j, b], M[p, j, b] = M[p, j, b], M[col, j, b]
+                    for b in range(B):
+                        M[col, j, b], M[p, j, b] = M[p, j, b], M[col, j, b]
                 for j in range(nc):
-                    sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
+                    for b in range(B):
+                        sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
+        else:
+            for b in range(B):
+                p = piv[b]
+                if p != col:
+                    for j in range(nv):
+                        M[col, j, b], M[p, j, b] = M[p, j, b], M[col, j, b]
+                    for j in range(nc):
+                        sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
         for r in range(col + 1, nv):
             for b in range(B):
                 f[b] = M[r, col, b] / M[col, col, b]
@@ -120,15 +153,21 @@ def lane_speed_terms(model, u, M, sol, Lm, Vm, Wm):
             for b in range(B):
                 sol[r, j, b] /= M[r, r, b]
     # L(u) = Lc + Li / u ; V(u) = Vc + u Vu ; W(u) = Wc + u Wu
-    for a in range(nf):
-        for j in range(nv):
-            for b in range(B):
-                Lm[a, j, b] = Lc[a, j, b] + Li[a, j, b] / u[b]
-    for r in range(nz):
-        for j in range(nv):
-            for b in range(B):
-                Vm[r, j, b] = Vc[r, j, b] + u[b] * Vu[r, j, b]
-                Wm[r, j, b] = Wc[r, j, b] + u[b] * Wu[r, j, b]
+    Lm[:] = Lc
+    Vm[:] = Vc
+    Wm[:] = Wc
+    for j in range(nv):
+        for a in range(nf):
+            if pLi[a, j]:
+                for b in range(B):
+                    Lm[a, j, b] += Li[a, j, b] * inv_u[b]
+        for r in range(nz):
+            if pVu[r, j]:
+                for b in range(B):
+                    Vm[r, j, b] += u[b] * Vu[r, j, b]
+            if pWu[r, j]:
+                for b in range(B):
+                    Wm[r, j, b] += u[b] * Wu[r, j, b]
 
 
 @njit(cache=True, fastmath=FAST)
@@ -321,7 +360,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
 
     model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
-    patterns of (A0, BG, L, V, W) (any lane); data = (u, steer (N, B), slips (N, 5, B), z, mask
+    patterns (any lane) of (A0, BG, L, V, W, Mu, Mi, Ru, Li, Vu, Wu); data = (u, steer (N, B), slips (N, 5, B), z, mask
     (N, 6, B), dt (N-1,), subs (N, B)); fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
     small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
@@ -330,7 +369,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     u_all, steer, slips, z, mask, dt, subs = data
     qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
     states, cov, nis_out, counts = out
-    pA, pB, pL, pV, pW = pat
+    pA, pB, pL, pV, pW = pat[:5]
+    mpat = pat[5:]
     n, B = x.shape
     S = 2 * n + 1
     m = R.shape[0]
@@ -359,12 +399,13 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     c_save = np.empty_like(counts)
     nis = np.empty(B)
     present = np.empty(B, dtype=np.bool_)
+    acc = np.empty(B)
     delta = np.empty(B)
     h = np.empty(B)
     pat_r = (pA, pB, pL)
-    lane_speed_terms(model, u_all[k0 - 1], Mw, sol_p, L_p, V_p, W_p)
+    lane_speed_terms(model, mpat, u_all[k0 - 1], Mw, sol_p, L_p, V_p, W_p)
     for k in range(k0, k1):
-        lane_speed_terms(model, u_all[k], Mw, sol_k, L_k, V_k, W_k)
+        lane_speed_terms(model, mpat, u_all[k], Mw, sol_k, L_k, V_k, W_k)
         x_save[:] = x
         P_save[:] = P
         c_save[:] = counts
@@ -489,30 +530,29 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         for i in range(n):
             for r in range(m):
                 for b in range(B):
-                    if msk[r, b]:
-                        x[i, b] += Pxz[i, r, b] * G[r, n, b]
-        # P <- P - K PxzD^T, K = (S^-1 PxzD^T)^T
+                    x[i, b] += Pxz[i, r, b] * G[r, n, b]      # G[r, n] = 0 for a missing row
+        # P <- P - K PxzD^T, K = (S^-1 PxzD^T)^T (G's rows of missing measurements are zero)
         for i in range(n):
-            for j in range(n):
-                for r in range(m):
+            for r in range(m):
+                for j in range(i, n):
                     for b in range(B):
-                        if msk[r, b]:
-                            P[i, j, b] -= G[r, i, b] * Pxz[j, r, b]
+                        P[i, j, b] -= G[r, i, b] * Pxz[j, r, b]
         for i in range(n):
             for j in range(i + 1, n):
                 for b in range(B):
-                    v = 0.5 * (P[i, j, b] + P[j, i, b])
-                    P[i, j, b] = v
-                    P[j, i, b] = v
+                    P[j, i, b] = P[i, j, b]
         lane_post(x, P, pp, counts)
+        for b in range(B):
+            acc[b] = 0.0
+        for i in range(n):
+            for b in range(B):
+                acc[b] += x[i, b]
+            for j in range(n):
+                for b in range(B):
+                    acc[b] += P[i, j, b]
         all_ok = True
         for b in range(B):
-            t = 0.0
-            for i in range(n):
-                t += x[i, b]
-                for j in range(n):
-                    t += P[i, j, b]
-            all_ok = all_ok and ok[b] and math.isfinite(t)
+            all_ok = all_ok and ok[b] and math.isfinite(acc[b])
         if not all_ok:
             x[:] = x_save
             P[:] = P_save
