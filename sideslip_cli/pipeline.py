@@ -45,6 +45,7 @@ class RunOptions:
     plots: bool = True
     force: bool = True                     # False: skip logs whose finished result is current
     verbose: bool = False
+    engine: str = "auto"                   # filters.compiled: auto | numpy | compiled (same results)
 
 
 @dataclass
@@ -281,7 +282,8 @@ def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np
     }
 
 
-def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
+             engine: str = "auto") -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
     Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
@@ -306,7 +308,8 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
     log_name = label or Path(aligned.path).name
     manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
     for obs in observers:
-        run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s)
+        run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s,
+                           engine=engine)
         beta = np.degrees(run.beta1_rad)
         error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
         columns[f"beta_{obs}_deg"] = beta
@@ -383,7 +386,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
 
         stage = "estimate"
         t0 = time.perf_counter()
-        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label)
+        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label, options.engine)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
 

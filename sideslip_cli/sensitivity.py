@@ -69,7 +69,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = 
                     hint="choose --factors that keep the vehicle physical",
                 ) from None
         runs = run_observer_batch(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
-                                  min_speed_m_s=setup.config.min_speed_m_s)
+                                  min_speed_m_s=setup.config.min_speed_m_s, engine=options.engine)
         traces[name] = {}
         for factor, run in zip(factors, runs):
             error = np.degrees(wrap_angle_rad(run.beta1_rad - ready.beta_ref_rad))

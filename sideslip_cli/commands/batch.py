@@ -21,14 +21,15 @@ from sideslip_cli.pipeline import RunOptions, check_options
 @click.option("--scheduler", default=None, help="Dask scheduler address, with --executor dask.")
 @console.handle_errors
 def command(folder: Path, config_path: Path | None, observers: str, tuning: str, rate_hz: float | None,
-            out_dir: Path, no_plots: bool, jobs: int | None, pattern: str | None, force: bool,
+            out_dir: Path, no_plots: bool, engine: str, jobs: int | None, pattern: str | None, force: bool,
             executor: str, scheduler: str | None) -> int:
     """Process every log under FOLDER and write summary.csv, table.csv/.md, failures.csv, report.pdf."""
     from sideslip_cli.batch import run_batch
 
     verbose = console.settings().verbose
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
-                         tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=force, verbose=verbose)
+                         tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=force, verbose=verbose,
+                         engine=engine)
     check_options(options)
     result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
                        scheduler=scheduler, quiet=console.settings().quiet)

@@ -7,6 +7,7 @@ from typing import Any, Callable
 
 import click
 
+from filters.compiled import ENGINES
 from filters.layout import OBSERVERS
 from sideslip_cli.pipeline import LogOutcome
 
@@ -15,6 +16,12 @@ def parse_observers(value: str | None) -> tuple[str, ...]:
     if not value:
         return OBSERVERS
     return tuple(part.strip().lower() for part in value.split(",") if part.strip())
+
+
+engine_option = click.option(
+    "--engine", type=click.Choice(ENGINES), default="auto", show_default=True,
+    help="Observer arithmetic: compiled kernels where numba is installed (auto), the numpy reference, or "
+         "compiled only (an error without numba). The results are the same to rounding.")
 
 
 def shared_options(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -30,6 +37,7 @@ def shared_options(func: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False),
                      default=Path("sideslip-out"), show_default=True, help="Results folder."),
         click.option("--no-plots", is_flag=True, help="Skip the per-log plots.pdf."),
+        engine_option,
     ]
     for decorator in reversed(decorators):
         func = decorator(func)

@@ -36,11 +36,11 @@ def format_rms(outcome: LogOutcome) -> str:
 @shared_options
 @console.handle_errors
 def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tuning: str,
-            rate_hz: float | None, out_dir: Path, no_plots: bool) -> int:
+            rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str) -> int:
     """Decode, align, estimate and write results for each LOG."""
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=True,
-                         verbose=console.settings().verbose)
+                         verbose=console.settings().verbose, engine=engine)
     check_options(options)
     names = result_folder_names(list(logs))
     status = 0

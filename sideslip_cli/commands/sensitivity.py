@@ -8,6 +8,7 @@ import click
 
 from filters.errors import UsageError
 from sideslip_cli import console
+from sideslip_cli.commands.options import engine_option
 from sideslip_cli.pipeline import RunOptions, check_options
 from sideslip_cli.sensitivity import DEFAULT_FACTORS, DEFAULT_PARAMETERS
 
@@ -36,14 +37,15 @@ def _factors(text: str) -> tuple[float, ...]:
 @click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False), default=Path("sideslip-out"),
               show_default=True)
 @click.option("--no-plots", is_flag=True)
+@engine_option
 @console.handle_errors
 def command(log: Path, config_path: Path | None, parameters: tuple[str, ...], factors: str, observer: str,
-            tuning: str, rate_hz: float | None, out_dir: Path, no_plots: bool) -> int:
+            tuning: str, rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str) -> int:
     """Sideslip RMS of one observer on LOG against swept vehicle parameters (writes sensitivity.csv/.pdf)."""
     from sideslip_cli.sensitivity import run_sensitivity
 
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=(observer,), tuning=tuning,
-                         rate_hz=rate_hz, plots=not no_plots, verbose=console.settings().verbose)
+                         rate_hz=rate_hz, plots=not no_plots, verbose=console.settings().verbose, engine=engine)
     check_options(options)
     result = run_sensitivity(log, options, parameters or DEFAULT_PARAMETERS, _factors(factors), observer)
     console.info(f"{log.name}: {observer} RMS sideslip error (deg) by parameter factor")

@@ -107,3 +107,21 @@ def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["run", log, "--config", str(broken), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2, result.output
     assert "broken.toml" in result.output
+
+
+def test_engine_option_numpy_and_compiled_agree_and_are_recorded(log_folder: Path, tmp_path: Path) -> None:
+    log = _low_mu_log(log_folder)
+    rms, engines = {}, {}
+    for engine in ("numpy", "compiled"):
+        out = tmp_path / engine
+        result = _run("run", str(log), "--out", str(out), "--no-plots", "--engine", engine,
+                      "--observers", "kf,laukf")
+        assert result.exit_code == 0, result.output
+        rms[engine] = pd.read_csv(out / log.stem / "rms.csv").set_index("observer")["rms_deg"]
+        summary = json.loads((out / log.stem / "summary.json").read_text())
+        engines[engine] = {obs: d["engine"] for obs, d in summary["diagnostics"].items()}
+    assert engines["numpy"] == {"kf": "numpy", "laukf": "numpy"}
+    assert all(e.startswith("numba ") for e in engines["compiled"].values()), engines
+    np.testing.assert_allclose(rms["compiled"], rms["numpy"], rtol=1e-9)
+    bad = _run("run", str(log), "--out", str(tmp_path / "x"), "--engine", "gpu")
+    assert bad.exit_code == 2 and "gpu" in bad.output
