@@ -9,7 +9,9 @@ observer with each engine (the numpy reference and the compiled kernels of filte
 side by side), a batch of 64 laukf variants (aggregate real-time factor, wall clock: the compiled
 lanes use one thread per core), and filterpy's ``UnscentedKalmanFilter`` running the same
 linear-adaptive model (same f, h, Q, R, sigma points) on the same data in the same process, with
-the laukf/filterpy ratio.
+the laukf/filterpy ratio. (filterpy's update passes the predicted sigma points through h instead of
+drawing new ones from the predicted covariance, as ours does, so the two estimates differ by up to
+~0.07 deg of sideslip in the start-up transient.)
 
 Targets (docs/observers.md): laukf >= 20x faster per step than filterpy; every observer < 50 us
 per 100 Hz step (>= 200x real time); 64 laukf variants >= 5000x real time in aggregate.
