@@ -44,6 +44,7 @@ from filters.vehicle import Vehicle
 SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
 SPEED_GRID_TOP_M_S = 60.0  # top of the speed grid the spectral radius is tabulated on
 BLOCK_STEPS = 128        # steps whose speed-dependent matrices are evaluated together
+BLOCK_STEPS_ODD = 8      # the same where the kernels evaluate their own (numpy runs single steps)
 RK4_STABLE_STEP = 2.0    # rho * h kept below this (RK4's stability region reaches ~2.8 on both axes)
 
 
@@ -262,7 +263,9 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
         k finds the terms of k-1."""
         first = k - 1 if with_previous and k > 0 else k
         if not (blk["lo"] <= first and k < blk["stop"]):
-            lo, stop = max(0, k - 1), min(N, k + BLOCK_STEPS)
+            # the kernels that solve their own terms leave only the odd step to numpy: short blocks
+            steps = BLOCK_STEPS if compiled is None or compiled.needs_terms else BLOCK_STEPS_ODD
+            lo, stop = max(0, k - 1), min(N, k + steps)
             block = obs.model.terms_block(safe_speed[:, lo:stop], None if rate is None else rate[:, lo:stop])
             obs.prepare_block(block, dt_next[lo:stop], subs_next[:, lo:stop])
             blk.update(lo=lo, stop=stop, terms=block)

@@ -384,7 +384,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     Lc = np.empty((n, n, B))
     X = np.empty((n, S, B))
     dev = np.empty((n, S, B))
-    xv = np.empty((nv, S, B))
+    xv = X[:nv]                      # the vehicle rows of the sigma points, integrated in place
     tmp = np.empty((nv, S, B))
     k1r, k2r, k3r, k4r = np.empty((nv, S, B)), np.empty((nv, S, B)), np.empty((nv, S, B)), np.empty((nv, S, B))
     bound, alpha, F = np.empty((nf, S, B)), np.empty((nf, S, B)), np.empty((nf, S, B))
@@ -419,10 +419,6 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         for b in range(B):
             delta[b] = steer[k - 1, b]
             h[b] = d / subs[k, b]
-        for i in range(nv):
-            for s in range(S):
-                for b in range(B):
-                    xv[i, s, b] = X[i, s, b]
         nmax = 1
         for b in range(B):
             nmax = max(nmax, subs[k, b])
@@ -449,10 +445,6 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                         if j < subs[k, b]:
                             xv[i, s, b] = xv[i, s, b] + (h[b] / 6.0) * (
                                 k1r[i, s, b] + 2.0 * (k2r[i, s, b] + k3r[i, s, b]) + k4r[i, s, b])
-        for i in range(nv):
-            for s in range(S):
-                for b in range(B):
-                    X[i, s, b] = xv[i, s, b]
         lane_moments(X, wm, wc, x, dev)
         lane_cross(dev, dev, wc, P, True)
         for i in range(n):
@@ -465,10 +457,6 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         lane_bind(law, X, u_all[k], lp, bound)
         for b in range(B):
             delta[b] = steer[k, b]
-        for i in range(nv):
-            for s in range(S):
-                for b in range(B):
-                    xv[i, s, b] = X[i, s, b]
         lane_rates(law, xv, sol_k, L_k, e, delta, bound, slips[k], lp, pat_r, alpha, F, k1r)
         # z = V x_dot + W x + g sin(phi)
         for r in range(m):
