@@ -17,7 +17,7 @@ from filters.layout import N_VEHICLE_STATES
 from filters.tyres import ADAPTIVE_GROUP, AdaptiveLinearTyres, FancherTyres, LinearTyres
 
 NV = N_VEHICLE_STATES
-PARALLEL_MIN_BATCH = 8    # threads pay off from about this many variants (benchmarks/observers.py)
+PARALLEL_MIN_BATCH = 8    # from this many variants the chunks of variants run in one thread per core
 LANES_MIN_BATCH = 8       # from this many variants the UKF runs one SIMD lane per variant (lanes.py)
 
 _KINDS = {"kf": 0, "ekf": 1, "ukf": 2}
@@ -27,6 +27,38 @@ def _threads() -> int:
     import numba
 
     return int(numba.get_num_threads())
+
+
+def _chunks(B: int, parallel: bool, min_chunk: int) -> list[tuple[int, int]]:
+    """Variants [b0, b1) per thread: one chunk per core, each at least ``min_chunk`` variants."""
+    count = max(1, min(_threads(), B // min_chunk)) if parallel else 1
+    edges = np.linspace(0, B, count + 1).astype(int)
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+
+
+def _in_threads(work, count: int) -> None:
+    """work(c) for c in range(count), c > 0 each in its own thread (the kernels release the GIL);
+    the first exception is raised here."""
+    errors = []
+
+    def guarded(c):
+        try:
+            work(c)
+        except BaseException as exc:     # re-raised in the calling thread below
+            errors.append(exc)
+    threads = [threading.Thread(target=guarded, args=(c,)) for c in range(1, count)]
+    for t in threads:
+        t.start()
+    guarded(0)
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+
+
+def _cut(values: tuple, which: tuple[int, ...], b0: int, b1: int) -> tuple:
+    """``values`` with the entries at ``which`` (arrays with the variant axis first) cut to [b0, b1)."""
+    return tuple(v[b0:b1] if i in which else v for i, v in enumerate(values))
 
 
 def _kernels():
@@ -81,7 +113,7 @@ class CompiledSteps:
         self.batch, self.n = B, n
         use_parallel = B >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self.parallel = use_parallel
-        self.run_block = k.run_block_parallel if use_parallel else k.run_block_serial
+        self.chunks = _chunks(B, use_parallel, PARALLEL_MIN_BATCH // 2)
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
         # lanes: the UKF of a large batch, model terms evaluated inside the kernel
@@ -121,9 +153,7 @@ class CompiledSteps:
         q, q_per_dt, R, wm, wc, gamma, e = self.fp_static
         self.fp_l = (T(np.diagonal(q, axis1=1, axis2=2)), q_per_dt, R, wm, wc, gamma, e, self.small_angle, self.gate)
         # lanes split into one chunk per thread (each chunk's arrays contiguous)
-        threads = _threads() if self.parallel else 1
-        edges = np.linspace(0, self.batch, max(1, min(threads, self.batch // LANES_MIN_BATCH)) + 1).astype(int)
-        self.chunks = list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+        self.chunks = _chunks(self.batch, self.parallel, LANES_MIN_BATCH)
         c = lambda v, b0, b1: np.ascontiguousarray(v[..., b0:b1])
         self.static_c = []
         for b0, b1 in self.chunks:
@@ -173,25 +203,14 @@ class CompiledSteps:
             return xs, Ps, counts, outs
 
         def call(k_end, xs, Ps, outs):
-            """One chunk of lanes per thread (the kernel releases the GIL)."""
+            """One chunk of lanes per thread."""
             reached = np.empty(len(self.chunks), dtype=np.int64)
-            errors = []
 
             def one(c):
                 m, lpc, ppc, fpc = self.static_c[c]
-                try:
-                    reached[c] = self.lanes_mod.lane_ukf_block(self.law, k0, k_end, xs[c], Ps[c], m, self.pat,
-                                                               self.data_c[c], lpc, ppc, fpc, outs[c])
-                except BaseException as exc:     # re-raised in the calling thread below
-                    errors.append(exc)
-            threads = [threading.Thread(target=one, args=(c,)) for c in range(1, len(self.chunks))]
-            for t in threads:
-                t.start()
-            one(0)
-            for t in threads:
-                t.join()
-            if errors:
-                raise errors[0]
+                reached[c] = self.lanes_mod.lane_ukf_block(self.law, k0, k_end, xs[c], Ps[c], m, self.pat,
+                                                           self.data_c[c], lpc, ppc, fpc, outs[c])
+            _in_threads(one, len(self.chunks))
             return reached
 
         xs, Ps, counts, outs = args(k1)
@@ -218,18 +237,30 @@ class CompiledSteps:
         must run next (every variant is then at the state before it)."""
         if self.lanes:
             return self._run_lanes(k0, k1, x, P)
-        x = np.array(x, dtype=float, order="C")
-        P = np.array(P, dtype=float, order="C")
-        x0, P0 = x.copy(), P.copy()
-        counts = np.zeros((self.batch, self.k.N_COUNTS), dtype=np.int64)
+        x0 = np.array(x, dtype=float, order="C")
+        P0 = np.array(P, dtype=float, order="C")
         fp = self.fp_static + (self.gt, self.small_angle, self.gate)
-        out = self.out + (counts,)
-        stop = self.run_block(self.kind, self.law, k0, k1, self.j0, x, P, self.blk, self.data, self.lp, self.pp, fp, out)
+
+        def call(k_end):
+            x, P = x0.copy(), P0.copy()
+            counts = np.zeros((self.batch, self.k.N_COUNTS), dtype=np.int64)
+            out = self.out + (counts,)
+            stop = np.empty(self.batch, dtype=np.int64)
+
+            def one(c):
+                b0, b1 = self.chunks[c]
+                # blk, data (not dt), lp, pp, fp (q, gravity) and out carry the variant axis first
+                stop[b0:b1] = self.k.run_block(
+                    self.kind, self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], _cut(self.blk, tuple(range(10)), b0, b1),
+                    _cut(self.data, (0, 1, 2, 3, 5), b0, b1), _cut(self.lp, (0, 1, 5, 6, 7, 8), b0, b1),
+                    _cut(self.pp, (1, 2), b0, b1), _cut(fp, (0, 7), b0, b1), _cut(out, (0, 1, 2, 3), b0, b1))
+            _in_threads(one, len(self.chunks))
+            return x, P, counts, stop
+
+        x, P, counts, stop = call(k1)
         reached = int(stop.min())
         if reached < k1 and not (stop == reached).all():
             # some variants went further: bring every variant to the same step
-            x, P = x0.copy(), P0.copy()
-            counts[:] = 0
-            self.run_block(self.kind, self.law, k0, reached, self.j0, x, P, self.blk, self.data, self.lp, self.pp, fp, out)
+            x, P, counts, _ = call(reached)
         self._add_counts(counts)
         return x, P, reached

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 NV = 8          # vehicle states (filters.layout.State)
 NF = 5          # axles (filters.layout.Axle)
@@ -744,22 +744,11 @@ def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
     return k1
 
 
-# The two drivers over the variants: the same steps, one thread or one variant per thread.
-# (Two functions, not one compiled twice: numba's cache would not tell the two apart.)
-
-@njit(cache=True, fastmath=FAST)
-def run_block_serial(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
-    """``variant_steps`` for every variant; returns stop (B,)."""
+@njit(cache=True, fastmath=FAST, nogil=True)
+def run_block(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    """``variant_steps`` for every variant of the arrays given (the engine hands each thread a
+    chunk of variants; the kernel releases the GIL). Returns stop (B,)."""
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
-    return stop
-
-
-@njit(cache=True, fastmath=FAST, parallel=True)
-def run_block_parallel(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
-    """``run_block_serial`` with the variants spread over numba's threads."""
-    stop = np.empty(x.shape[0], dtype=np.int64)
-    for b in prange(x.shape[0]):
         stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
     return stop
