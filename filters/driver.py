@@ -211,6 +211,8 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
         raise UsageError(f"min_speed_m_s must be > 0, found {min_speed_m_s}",
                          hint="the model's 1/u terms need a positive minimum speed")
     compiled = _compiled_steps(obs, engine, full_covariance)
+    engine_used = "numpy" if compiled is None else f"numba {numba_version()}"
+    engine_note = None
     B = obs.model.batch
     name = obs.name
     t, speed, steer, z, slips, present = _prepare(time_s, channels, B)
@@ -281,7 +283,12 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             if compiled.needs_terms:
                 terms_at(k)
                 end = min(end, blk["stop"])
-            x, P, k_next = compiled.run(k, end, x, P)
+            try:
+                x, P, k_next = compiled.run(k, end, x, P)
+            except Exception as exc:     # a fault of ours in the kernels must not cost the log:
+                # the state is as before the call, the numpy reference carries on from step k
+                engine_note = f"numpy from step {k}: the compiled kernels failed ({type(exc).__name__}: {exc})"
+                compiled, k_next = None, k
             if k_next > k:
                 k = k_next
                 continue
@@ -356,7 +363,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "elapsed_s": elapsed / B,
             "min_speed_m_s": float(min_speed_m_s),
             "batch_size": B,
-            "engine": "numpy" if compiled is None else f"numba {numba_version()}",
+            "engine": engine_used if engine_note is None else f"{engine_used}, then {engine_note}",
         }
         runs.append(ObserverRun(name, t.copy(), obs.state_names, states[b], cov[b], held[b].copy(), nis_b, diagnostics))
     return runs, P_all

@@ -162,3 +162,28 @@ def test_engine_choice_errors(example_vehicle, tuning, braking_stop):
     # "auto" with the full covariance quietly runs the numpy code
     runs, P = run_filter(obs, t, ch, engine="auto", full_covariance=True)
     assert runs[0].diagnostics["engine"] == "numpy" and P.shape == (1, t.size, 8, 8)
+
+
+def test_a_failing_kernel_costs_nothing_but_speed(example_vehicle, tuning, braking_stop, monkeypatch):
+    """A fault inside the kernels (simulated here) leaves the state as before the call; the numpy
+    code finishes the log and the diagnostics say so."""
+    from filters.compiled import engine
+
+    t, ch = braking_stop
+    calls = []
+    real_run = engine.CompiledSteps.run
+
+    def failing_run(self, k0, k1, x, P):
+        calls.append(k0)
+        if len(calls) == 2:
+            raise FloatingPointError("simulated kernel fault")
+        return real_run(self, k0, k1, x, P)
+
+    monkeypatch.setattr(engine.CompiledSteps, "run", failing_run)
+    b = run_observer("laukf", example_vehicle, tuning, t, ch, engine="compiled")
+    monkeypatch.undo()
+    a = run_observer("laukf", example_vehicle, tuning, t, ch, engine="numpy")
+    assert len(calls) == 2
+    assert "kernels failed (FloatingPointError: simulated kernel fault)" in b.diagnostics["engine"]
+    assert f"numpy from step {calls[1]}" in b.diagnostics["engine"]
+    _close(a, b, "laukf")
