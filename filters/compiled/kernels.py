@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import literally, njit
 
 NV = 8          # vehicle states (filters.layout.State)
 NF = 5          # axles (filters.layout.Axle)
@@ -748,6 +748,8 @@ def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
 def run_block(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
     """``variant_steps`` for every variant of the arrays given (the engine hands each thread a
     chunk of variants; the kernel releases the GIL). Returns stop (B,)."""
+    # one build per filter kind (numba prunes the other kinds' branches): a run compiles what it uses
+    literally(kind)
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
         stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
