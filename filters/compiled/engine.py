@@ -114,6 +114,7 @@ class CompiledSteps:
         use_parallel = B >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self.parallel = use_parallel
         self.chunks = _chunks(B, use_parallel, PARALLEL_MIN_BATCH // 2)
+        self.run_block = (k.run_block_kf, k.run_block_ekf, k.run_block_ukf)[self.kind]
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
         # lanes: the UKF of a large batch, model terms evaluated inside the kernel
@@ -250,8 +251,8 @@ class CompiledSteps:
             def one(c):
                 b0, b1 = self.chunks[c]
                 # blk, data (not dt), lp, pp, fp (q, gravity) and out carry the variant axis first
-                stop[b0:b1] = self.k.run_block(
-                    self.kind, self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], _cut(self.blk, tuple(range(10)), b0, b1),
+                stop[b0:b1] = self.run_block(
+                    self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], _cut(self.blk, tuple(range(10)), b0, b1),
                     _cut(self.data, (0, 1, 2, 3, 5), b0, b1), _cut(self.lp, (0, 1, 5, 6, 7, 8), b0, b1),
                     _cut(self.pp, (1, 2), b0, b1), _cut(fp, (0, 7), b0, b1), _cut(out, (0, 1, 2, 3), b0, b1))
             _in_threads(one, len(self.chunks))

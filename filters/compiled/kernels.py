@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import literally, njit
+from numba import njit
 
 NV = 8          # vehicle states (filters.layout.State)
 NF = 5          # axles (filters.layout.Axle)
@@ -744,13 +744,30 @@ def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
     return k1
 
 
+# The entry points, one per filter kind: the kind is a constant in each, so numba builds
+# variant_steps once per kind with the other kinds' branches pruned (a run compiles what it uses).
+# The engine hands each thread a chunk of variants; the kernels release the GIL. Each returns
+# stop (B,), the first step not done per variant.
+
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_block(kind, law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
-    """``variant_steps`` for every variant of the arrays given (the engine hands each thread a
-    chunk of variants; the kernel releases the GIL). Returns stop (B,)."""
-    # one build per filter kind (numba prunes the other kinds' branches): a run compiles what it uses
-    literally(kind)
+def run_block_kf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(0, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+    return stop
+
+
+@njit(cache=True, fastmath=FAST, nogil=True)
+def run_block_ekf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    stop = np.empty(x.shape[0], dtype=np.int64)
+    for b in range(x.shape[0]):
+        stop[b] = variant_steps(1, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+    return stop
+
+
+@njit(cache=True, fastmath=FAST, nogil=True)
+def run_block_ukf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    stop = np.empty(x.shape[0], dtype=np.int64)
+    for b in range(x.shape[0]):
+        stop[b] = variant_steps(2, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
     return stop

@@ -187,3 +187,17 @@ def test_a_failing_kernel_costs_nothing_but_speed(example_vehicle, tuning, braki
     assert "kernels failed (FloatingPointError: simulated kernel fault)" in b.diagnostics["engine"]
     assert f"numpy from step {calls[1]}" in b.diagnostics["engine"]
     _close(a, b, "laukf")
+
+
+@pytest.mark.parametrize("name,B", [("kf", 1), ("laekf", 1), ("fukf", 1), ("laukf", 3), ("laukf", 16)])
+def test_a_second_run_compiles_nothing(example_vehicle, tuning, braking_stop, name, B):
+    """Once built, the kernels are called, not recompiled: a dispatch that re-entered numba's
+    compiler on every call (as numba.literally in an entry point does) cost 60 us per step."""
+    from numba.core import event
+
+    t, ch = braking_stop
+    vehicles = _variants(example_vehicle, B)
+    run_observer_batch(name, vehicles, tuning, t, ch, engine="compiled")
+    with event.install_recorder("numba:compile") as recorder:
+        run_observer_batch(name, vehicles, tuning, t[:400], {k: v[:400] for k, v in ch.items()}, engine="compiled")
+    assert recorder.buffer == []
