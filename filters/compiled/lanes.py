@@ -255,6 +255,35 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out)
                         out[i, s, b] += sol[i, nv + a, b] * F[a, s, b]
 
 
+SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
+
+
+@njit(cache=True, fastmath=FAST)
+def sin_poly(v):
+    """sin(v) for |v| <= SIN_POLY_MAX by its Taylor series to v^15 (truncation < 1e-17 relative);
+    a polynomial vectorises where a call to libm's sin does not."""
+    v2 = v * v
+    return v * (1.0 + v2 * (-1.0 / 6.0 + v2 * (1.0 / 120.0 + v2 * (-1.0 / 5040.0 + v2 * (
+        1.0 / 362880.0 + v2 * (-1.0 / 39916800.0 + v2 * (1.0 / 6227020800.0 - v2 / 1307674368000.0)))))))
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_add_sin(v, g, out):
+    """out += g sin(v), v and out (S, B): the polynomial for every roll angle, then libm's sin for
+    the rare ones beyond SIN_POLY_MAX (a unit rolled by more than 34 degrees)."""
+    S, B = v.shape
+    big = False
+    for s in range(S):
+        for b in range(B):
+            out[s, b] += g * sin_poly(v[s, b])
+            big = big or abs(v[s, b]) > SIN_POLY_MAX
+    if big:
+        for s in range(S):
+            for b in range(B):
+                if abs(v[s, b]) > SIN_POLY_MAX:
+                    out[s, b] += g * (math.sin(v[s, b]) - sin_poly(v[s, b]))
+
+
 @njit(cache=True, fastmath=FAST)
 def lane_sigma_points(x, L, gamma, X):
     n, B = x.shape
@@ -474,9 +503,12 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                             Zs[r, s, b] += W_k[r, j, b] * xv[j, s, b]
                 if grav[r, j] != 0.0:
                     g = grav[r, j]
-                    for s in range(S):
-                        for b in range(B):
-                            Zs[r, s, b] += g * (xv[j, s, b] if small_angle else math.sin(xv[j, s, b]))
+                    if small_angle:
+                        for s in range(S):
+                            for b in range(B):
+                                Zs[r, s, b] += g * xv[j, s, b]
+                    else:
+                        lane_add_sin(xv[j], g, Zs[r])
         lane_moments(Zs, wm, wc, zp, dZ)
         for i in range(n):
             for s in range(S):

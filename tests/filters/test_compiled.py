@@ -201,3 +201,16 @@ def test_a_second_run_compiles_nothing(example_vehicle, tuning, braking_stop, na
     with event.install_recorder("numba:compile") as recorder:
         run_observer_batch(name, vehicles, tuning, t[:400], {k: v[:400] for k, v in ch.items()}, engine="compiled")
     assert recorder.buffer == []
+
+
+def test_the_lanes_sine_is_libm_to_rounding_at_every_angle():
+    """lanes.py adds g sin(phi) by a polynomial below 0.6 rad and by libm's sin beyond it."""
+    from filters.compiled.lanes import SIN_POLY_MAX, lane_add_sin, sin_poly
+
+    phi = np.linspace(-SIN_POLY_MAX, SIN_POLY_MAX, 20001)
+    poly = np.array([sin_poly(v) for v in phi])
+    assert np.max(np.abs(poly - np.sin(phi)) / np.maximum(np.abs(np.sin(phi)), 1e-300)) < 5e-16
+    v = np.array([[-3.0, -0.7, -0.2, 0.0], [0.1, 0.59, 0.61, 2.5]])
+    out = np.full_like(v, 0.25)
+    lane_add_sin(v, 9.81, out)
+    np.testing.assert_allclose(out, 0.25 + 9.81 * np.sin(v), rtol=1e-15, atol=1e-15)
