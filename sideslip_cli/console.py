@@ -7,6 +7,7 @@ error (exit 1) with a hint to rerun with ``--verbose``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 import traceback
@@ -45,6 +46,40 @@ def warn(message: str) -> None:
 def info(message: str) -> None:
     if not settings().quiet:
         click.echo(message)
+
+
+@contextlib.contextmanager
+def kernel_compilation_notice(engine: str = "auto"):
+    """While the block runs, say once on stderr when numba starts compiling the observer kernels
+    (the first run after an install or upgrade: about a minute, then they come from numba's cache)."""
+    listener = None
+    if engine != "numpy" and not settings().quiet:
+        try:
+            from numba.core import event
+        except Exception:      # no numba (the numpy code runs) or a numba that does not import
+            event = None
+        if event is not None:
+            said: list[bool] = []
+
+            class Notice(event.Listener):
+                def on_start(self, ev) -> None:
+                    dispatcher = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+                    module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+                    if not said and module.startswith("filters.compiled"):
+                        said.append(True)
+                        click.echo("note: compiling the observer kernels (once after an install; about a minute)",
+                                   err=True)
+
+                def on_end(self, ev) -> None:
+                    pass
+
+            listener = (event, Notice())
+    if listener is None:
+        yield
+        return
+    event, notice = listener
+    with event.install_listener("numba:compile", notice):
+        yield
 
 
 def report_exception(exc: BaseException) -> int:

@@ -31,8 +31,9 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=force, verbose=verbose,
                          engine=engine)
     check_options(options)
-    result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
-                       scheduler=scheduler, quiet=console.settings().quiet)
+    with console.kernel_compilation_notice(engine):      # (said where the logs run in this process)
+        result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
+                           scheduler=scheduler, quiet=console.settings().quiet)
     for outcome in result.outcomes:
         for message in outcome.warnings:
             console.warn(f"{outcome.log}: {message}")

@@ -45,7 +45,8 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
     names = result_folder_names(list(logs))
     status = 0
     for log in logs:
-        outcome = process_log(log, options, name=names[log])
+        with console.kernel_compilation_notice(engine):
+            outcome = process_log(log, options, name=names[log])
         if outcome.status == "failed":
             if outcome.traceback and console.settings().verbose:
                 click.echo(outcome.traceback, err=True)

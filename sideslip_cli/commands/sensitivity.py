@@ -47,7 +47,8 @@ def command(log: Path, config_path: Path | None, parameters: tuple[str, ...], fa
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=(observer,), tuning=tuning,
                          rate_hz=rate_hz, plots=not no_plots, verbose=console.settings().verbose, engine=engine)
     check_options(options)
-    result = run_sensitivity(log, options, parameters or DEFAULT_PARAMETERS, _factors(factors), observer)
+    with console.kernel_compilation_notice(engine):
+        result = run_sensitivity(log, options, parameters or DEFAULT_PARAMETERS, _factors(factors), observer)
     console.info(f"{log.name}: {observer} RMS sideslip error (deg) by parameter factor")
     pivot = result.table.pivot(index="parameter", columns="factor", values="rms_deg")
     console.info(pivot.to_string(float_format=lambda v: f"{v:.3f}"))
