@@ -6,12 +6,17 @@ a vector component ``x``/``y``/``z`` is named after the column before it (``acc_
 on, by the nearest earlier column whose name is unique (vector components excepted) (``poi_1,acc_body,...`` ->
 ``poi_1.acc_body``); anything left is suffixed ``#2``, ``#3``.
 
+The delimiter is the one of ``,``, ``;`` and tab that splits the header into the most fields
+(``,`` on a tie). In a ``;``- or tab-separated file (a spreadsheet export in a locale that writes
+decimal commas) a column whose cells hold a comma is read with the comma as the decimal mark and
+any ``.`` before it as a thousands separator (``-1.234,5`` -> -1234.5); other columns as written.
+
 Rows wrapped in one more layer of CSV quoting (a row that parses to a single field while the
 header has many) are unwrapped and parsed again; rows that still do not have the header's
 number of fields are skipped and counted in a warning.
 
 The time column is ``[table] time_column`` when given, else the first of ``time``, ``time_s``,
-``t``, ``timestamp``, ``seconds`` present, else the column whose name contains "time" or "stamp"
+``t``, ``timestamp``, ``seconds`` present, else the column whose name contains "time", "stamp" or "zeit"
 whose values increase most consistently and most regularly (fraction of increasing steps
 minus half the relative median absolute deviation of the steps). Its unit is ``[table] time_unit``, else read from the
 name (``_ns``/``nsec``, ``_us``/``usec``, ``_ms``/``msec``, else s), else (no hint) from the
@@ -38,6 +43,7 @@ from formats.config import TIME_UNITS
 
 from formats.can_frames import is_python_can_csv  # noqa: F401  (re-exported: tables and CAN CSV told apart here)
 TIME_NAMES = ("time", "time_s", "t", "timestamp", "seconds")
+TIME_WORDS = ("time", "stamp", "zeit")   # a column named with one of these may be the time (zeit: German exports)
 COMPONENTS = ("x", "y", "z")
 
 
@@ -88,10 +94,21 @@ def unique_names(names: list[str]) -> list[str]:
     return final
 
 
-def _read_csv_rows(path: Path) -> tuple[list[str], list[list[str]], int, int]:
+DELIMITERS = (",", ";", "\t")
+
+
+def _delimiter(path: Path) -> str:
+    """The delimiter splitting the first non-empty line into the most fields (',' on a tie)."""
+    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+        first = next((line for line in fh if line.strip()), "")
+    counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in DELIMITERS}
+    return max(DELIMITERS, key=lambda d: (counts[d], d == ","))
+
+
+def _read_csv_rows(path: Path, delimiter: str = ",") -> tuple[list[str], list[list[str]], int, int]:
     """Header and rows with csv, unwrapping doubly quoted rows. Returns (header, rows, unwrapped, bad)."""
     with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
-        reader = csv.reader(fh)
+        reader = csv.reader(fh, delimiter=delimiter)
         try:
             header = next(reader)
         except StopIteration:
@@ -106,7 +123,7 @@ def _read_csv_rows(path: Path) -> tuple[list[str], list[list[str]], int, int]:
                 if not row:
                     continue
                 if len(row) == 1 and width > 1:
-                    row = next(csv.reader([row[0]]), [])
+                    row = next(csv.reader([row[0]], delimiter=delimiter), [])
                     unwrapped += 1
                 if len(row) != width:
                     bad += 1
@@ -130,16 +147,31 @@ def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
             raise LogError(f"not a readable Parquet file ({type(exc).__name__}: {exc})", path=path) from None
         header = [str(c) for c in frame.columns]
         return header, frame, warnings
-    header, rows, unwrapped, bad = _read_csv_rows(path)
+    delimiter = _delimiter(path)
+    header, rows, unwrapped, bad = _read_csv_rows(path, delimiter)
     if unwrapped:
         warnings.append(f"{path.name}: {unwrapped} rows were wrapped in an extra layer of quotes and were unwrapped")
     if bad:
         warnings.append(f"{path.name}: {bad} rows do not have the header's {len(header)} fields and were skipped")
     if not rows:
         raise LogError(f"CSV table has a header of {len(header)} columns but no row with that many fields",
-                       path=path, hint="check the delimiter (',' expected) and the quoting")
+                       path=path, hint="check the delimiter (',', ';' or tab) and the quoting")
     frame = pd.DataFrame(rows, columns=range(len(header)))
+    if delimiter != ",":
+        comma_columns = [c for c in frame.columns if frame[c].str.contains(",", regex=False).any()]
+        for c in comma_columns:
+            frame[c] = _decimal_comma(frame[c])
+        shown = "tab" if delimiter == "\t" else repr(delimiter)
+        warnings.append(f"{path.name}: read as {shown}-separated" + (
+            f", with decimal commas in {len(comma_columns)} columns" if comma_columns else ""))
     return header, frame, warnings
+
+
+def _decimal_comma(cells: pd.Series) -> pd.Series:
+    """'-1.234,5' -> '-1234.5': the comma is the decimal mark, a '.' before it groups thousands."""
+    has_comma = cells.str.contains(",", regex=False)
+    fixed = cells.str.replace(".", "", regex=False).str.replace(",", ".", regex=False)
+    return cells.where(~has_comma, fixed)
 
 
 def _numeric(series: pd.Series) -> np.ndarray:
@@ -193,7 +225,7 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
         chosen = _detect_time_column(columns_raw)
         if chosen is None:
             raise LogError("no time column found in the table (looked for time, time_s, t, timestamp, seconds "
-                           "and columns named *time* or *stamp*)", path=path,
+                           "and columns named *time*, *stamp* or *zeit*)", path=path,
                            hint="set [table] time_column = \"...\" in sideslip.toml")
     raw_time = columns_raw[chosen]
     unit = time_unit
@@ -234,7 +266,7 @@ def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:
     best, best_score = None, 0.0
     for name, col in columns.items():
         low = name.lower()
-        if "time" not in low and "stamp" not in low:
+        if not any(word in low for word in TIME_WORDS):
             continue
         values = _numeric(col)
         finite = values[np.isfinite(values)]

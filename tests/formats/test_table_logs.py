@@ -117,7 +117,32 @@ def test_rows_with_the_wrong_number_of_fields_are_skipped_and_counted(tmp_path):
     path.write_text("time,a,b\n0.0,1,2\n0.1,1\n0.2,3,4\n")
     table = read_table(path)
     assert table.rows == 2 and any("1 rows do not have the header's 3 fields" in w for w in table.warnings)
-    bad = tmp_path / "semicolons.csv"
-    bad.write_text("time;a;b\n0.0;1;2\n")
+    bad = tmp_path / "no_time.csv"
+    bad.write_text("a;b;c\n0,0;1;2\n")
     with pytest.raises(LogError, match="no time column"):
         read_table(bad)
+
+
+def test_semicolon_and_tab_tables_with_decimal_commas(tmp_path):
+    """A spreadsheet export from a decimal-comma locale: ';'-separated, '1.234,5' numbers."""
+    de = tmp_path / "export_de.csv"
+    de.write_text("Zeit_s;Geschwindigkeit_kmh;Gierrate;Kommentar\n0,00;80,5;-0,01;a\n0,01;80,6;-1.234,5;b, c\n"
+                  "0,02;80,7;0.5;\n", encoding="utf-8")
+    table = read_table(de)
+    np.testing.assert_allclose(table.time_s, [0.0, 0.01, 0.02])
+    np.testing.assert_allclose(table.columns["Geschwindigkeit_kmh"], [80.5, 80.6, 80.7])
+    np.testing.assert_allclose(table.columns["Gierrate"], [-0.01, -1234.5, 0.5])
+    assert any("';'-separated, with decimal commas in" in w for w in table.warnings)
+    # decimal points in a ';' file stay decimal points; a tab-separated file reads the same way
+    dots = tmp_path / "dots.csv"
+    dots.write_text("time;a\n0.0;1.5\n0.1;2.25\n")
+    np.testing.assert_allclose(read_table(dots).columns["a"], [1.5, 2.25])
+    tabs = tmp_path / "tabs.tsv.csv"
+    tabs.write_text("time\ta\tb\n0.0\t1,5\t2\n0.1\t2,5\t3\n")
+    table = read_table(tabs)
+    np.testing.assert_allclose(table.columns["a"], [1.5, 2.5])
+    assert any("tab-separated" in w for w in table.warnings)
+    # a comma file is read as before, without a note
+    plain = tmp_path / "plain.csv"
+    plain.write_text("time,a\n0.0,1\n0.1,2\n")
+    assert not any("separated" in w for w in read_table(plain).warnings)
