@@ -23,8 +23,17 @@ import math
 import numpy as np
 from numba import njit
 
-NV = 8          # vehicle states (filters.layout.State)
-NF = 5          # axles (filters.layout.Axle)
+from filters.layout import N_AXLES, N_VEHICLE_STATES
+from filters.tyres import MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
+
+NV = N_VEHICLE_STATES    # vehicle states (filters.layout.State), then the tyre law's extra states
+NF = N_AXLES             # axles (filters.layout.Axle)
+# the Fancher law's extra states in the augmented state (filters.tyres.Friction)
+X_MU0 = NV + int(Friction.MU0)
+X_MU_RATIO = NV + int(Friction.MU_RATIO)
+X_VF = NV + int(Friction.VF)
+# rows of a step's bound tyre data for the Fancher law (bind_law): mu_f, mu0 - mu_f, -u / V_f
+BOUND_MUF, BOUND_DMU, BOUND_RATE = 0, 1, 2
 
 LAW_LINEAR = 0     # filters.tyres.LinearTyres
 LAW_ADAPTIVE = 1   # filters.tyres.AdaptiveLinearTyres
@@ -41,8 +50,6 @@ N_COUNTS = 4
 # finite numbers: the kernels test for NaN and infinity to hand such steps back to numpy.
 FAST = {"reassoc", "contract", "nsz"}
 
-SLIP_MIN = -10.0   # filters.tyres.SLIP_MIN
-SLIP_MAX = 1.0     # filters.tyres.SLIP_MAX
 
 
 # ---- small dense linear algebra ---------------------------------------------------------------
@@ -134,13 +141,13 @@ def bind_law(law, X, u, slips, lp, bound):
     else:
         for s in range(S):
             # clamp_friction: mu0 >= 0.01, 0.2 <= mu_f/mu0 <= 1, V_f >= 0.1 m/s
-            mu0 = max(X[NV + 0, s], 0.01)
-            ratio = min(max(X[NV + 1, s], 0.2), 1.0)
-            vf = max(X[NV + 2, s], 0.1)
+            mu0 = max(X[X_MU0, s], MU0_MIN)
+            ratio = min(max(X[X_MU_RATIO, s], MU_RATIO_MIN), MU_RATIO_MAX)
+            vf = max(X[X_VF, s], VF_MIN_M_S)
             muf = mu0 * ratio
-            bound[0, s] = muf
-            bound[1, s] = mu0 - muf
-            bound[2, s] = -u / vf
+            bound[BOUND_MUF, s] = muf
+            bound[BOUND_DMU, s] = mu0 - muf
+            bound[BOUND_RATE, s] = -u / vf
 
 
 @njit(cache=True, fastmath=FAST)
@@ -170,7 +177,7 @@ def axle_forces(law, alpha, bound, slips, lp, F):
             sv = math.sqrt(sx2 + c1 * c1 * ta2)
             s_safe = max(sv, 1e-300)
             slide = math.sqrt(lam2 + ta2)
-            mu = bound[0, s] + bound[1, s] * math.exp(bound[2, s] * slide)
+            mu = bound[BOUND_MUF, s] + bound[BOUND_DMU, s] * math.exp(bound[BOUND_RATE, s] * slide)
             # x_n = mu F_z (1 - lambda) / (2 S'); elastic S x_n^2, sliding mu F_z (1 - x_n)
             xc = min(mu * half_fz / s_safe, 1.0)
             elastic = sv * xc * xc * inv_one_m
@@ -274,7 +281,7 @@ def post(x, P, pp, counts):
             symmetrise(P)
             counts[COUNT_EIGEN] += capped
     if use_clamp:
-        i0, ir = NV + 0, NV + 1
+        i0, ir = X_MU0, X_MU_RATIO
         new0 = max(x[i0], mu0_min)
         newr = min(max(x[ir], r_min), r_max)
         if new0 != x[i0] or newr != x[ir]:

@@ -23,7 +23,8 @@ import numpy as np
 from numba import njit
 
 from filters.compiled.kernels import COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
-    LAW_FANCHER, LAW_LINEAR, NV, SLIP_MAX, SLIP_MIN
+    LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
+from filters.tyres import MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
 
 
 @njit(cache=True, fastmath=FAST)
@@ -190,13 +191,13 @@ def lane_bind(law, X, u, lp, bound):
     else:
         for s in range(S):
             for b in range(B):
-                mu0 = max(X[NV + 0, s, b], 0.01)
-                ratio = min(max(X[NV + 1, s, b], 0.2), 1.0)
-                vf = max(X[NV + 2, s, b], 0.1)
+                mu0 = max(X[X_MU0, s, b], MU0_MIN)
+                ratio = min(max(X[X_MU_RATIO, s, b], MU_RATIO_MIN), MU_RATIO_MAX)
+                vf = max(X[X_VF, s, b], VF_MIN_M_S)
                 muf = mu0 * ratio
-                bound[0, s, b] = muf
-                bound[1, s, b] = mu0 - muf
-                bound[2, s, b] = -u[b] / vf
+                bound[BOUND_MUF, s, b] = muf
+                bound[BOUND_DMU, s, b] = mu0 - muf
+                bound[BOUND_RATE, s, b] = -u[b] / vf
 
 
 @njit(cache=True, fastmath=FAST)
@@ -234,7 +235,7 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out)
                     sv = math.sqrt(sx2 + c1[b] * c1[b] * ta2)
                     s_safe = max(sv, 1e-300)
                     slide = math.sqrt(lam * lam + ta2)
-                    mu = bound[0, s, b] + bound[1, s, b] * math.exp(bound[2, s, b] * slide)
+                    mu = bound[BOUND_MUF, s, b] + bound[BOUND_DMU, s, b] * math.exp(bound[BOUND_RATE, s, b] * slide)
                     xc = min(mu * (0.5 * fz * one_m) / s_safe, 1.0)
                     elastic = sv * xc * xc * (1.0 / max(one_m, 1e-300))
                     sliding = mu * fz * (1.0 - xc)
@@ -376,12 +377,12 @@ def lane_post(x, P, pp, counts):
                 counts[COUNT_EIGEN, b] += capped
     if use_clamp:
         for b in range(B):
-            new0 = max(x[NV, b], mu0_min)
-            newr = min(max(x[NV + 1, b], r_min), r_max)
-            if new0 != x[NV, b] or newr != x[NV + 1, b]:
+            new0 = max(x[X_MU0, b], mu0_min)
+            newr = min(max(x[X_MU_RATIO, b], r_min), r_max)
+            if new0 != x[X_MU0, b] or newr != x[X_MU_RATIO, b]:
                 counts[COUNT_FRICTION, b] += 1
-            x[NV, b] = new0
-            x[NV + 1, b] = newr
+            x[X_MU0, b] = new0
+            x[X_MU_RATIO, b] = newr
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
