@@ -201,6 +201,18 @@ def lane_bind(law, X, u, lp, bound):
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_add_product(out, coef, X, pattern):
+    """out (S, B) += sum_j coef[j] X[j] over the j where pattern[j]: one row of a per-lane matrix
+    (coef (J, B)) times the points X (J, S, B), the entries zero in every lane skipped."""
+    S, B = out.shape
+    for j in range(pattern.shape[0]):
+        if pattern[j]:
+            for s in range(S):
+                for b in range(B):
+                    out[s, b] += coef[j, b] * X[j, s, b]
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out):
     """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2); pat = (A0, BG, L) nonzero patterns."""
     nv, S, B = xv.shape
@@ -210,11 +222,7 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out)
         for s in range(S):
             for b in range(B):
                 alpha[a, s, b] = -e[a] * delta[b]
-        for j in range(nv):
-            if pL[a, j]:
-                for s in range(S):
-                    for b in range(B):
-                        alpha[a, s, b] += Lm[a, j, b] * xv[j, s, b]
+        lane_add_product(alpha[a], Lm[a], xv, pL[a])
     if law != LAW_FANCHER:
         for a in range(nf):
             for s in range(S):
@@ -244,16 +252,8 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out)
         for s in range(S):
             for b in range(B):
                 out[i, s, b] = 0.0
-        for j in range(nv):
-            if pA[i, j]:
-                for s in range(S):
-                    for b in range(B):
-                        out[i, s, b] += sol[i, j, b] * xv[j, s, b]
-        for a in range(nf):
-            if pB[i, a]:
-                for s in range(S):
-                    for b in range(B):
-                        out[i, s, b] += sol[i, nv + a, b] * F[a, s, b]
+        lane_add_product(out[i], sol[i, :nv], xv, pA[i])
+        lane_add_product(out[i], sol[i, nv:], F, pB[i])
 
 
 SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
@@ -493,15 +493,9 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             for s in range(S):
                 for b in range(B):
                     Zs[r, s, b] = 0.0
+            lane_add_product(Zs[r], V_k[r], k1r, pV[r])
+            lane_add_product(Zs[r], W_k[r], xv, pW[r])
             for j in range(nv):
-                if pV[r, j]:
-                    for s in range(S):
-                        for b in range(B):
-                            Zs[r, s, b] += V_k[r, j, b] * k1r[j, s, b]
-                if pW[r, j]:
-                    for s in range(S):
-                        for b in range(B):
-                            Zs[r, s, b] += W_k[r, j, b] * xv[j, s, b]
                 if grav[r, j] != 0.0:
                     g = grav[r, j]
                     if small_angle:
