@@ -73,9 +73,8 @@ def supports(obs) -> bool:
         return False
     if kind == "ekf" and law is FancherTyres:      # the EKF kernel has the linear-law Jacobian only
         return False
-    if kind == "kf" and law is not LinearTyres:
-        return False
-    return obs.tuning.q_meaning in ("spectral_density", "per_step")
+    # (any q_meaning: the kernels read it as Tuning.discrete_q does, Q dt for "spectral_density")
+    return not (kind == "kf" and law is not LinearTyres)
 
 
 class CompiledSteps:
