@@ -70,6 +70,20 @@ def robust_cholesky(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return L, P, repaired
 
 
+def sigma_factor(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Upper-triangular square roots U of P (B, n, n), P = U U^T, for the sigma points; repaired
+    as robust_cholesky does. Returns (U, repaired (B,)).
+
+    U is the lower Cholesky factor of P with the state order reversed, read back in the state's
+    order. Any square root gives the same unscented transform to second order; this one keeps
+    column j in states 0..j, so the points along the vehicle states (which come first) carry the
+    tyre law's extra states at their mean: for the linear tyre laws the compiled kernels then
+    propagate those points as one linear map (filters.compiled.lanes).
+    """
+    L, _, repaired = robust_cholesky(np.ascontiguousarray(P[:, ::-1, ::-1]))
+    return np.ascontiguousarray(L[:, ::-1, ::-1]), repaired
+
+
 def linear_predict(x, P, Phi, w, Qd):
     """x <- Phi x + w, P <- Phi P Phi^T + Qd (KF and EKF time update)."""
     x = (Phi @ x[..., None])[..., 0] + w
@@ -84,8 +98,8 @@ def ukf_predict(x, P, fx: Callable[[np.ndarray], np.ndarray], Qd, points: Scaled
     Returns (x, P, repaired (B,)): ``repaired`` flags a P that had to be repaired before sampling.
     """
     wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
-    L, _, repaired = robust_cholesky(P)
-    Y = fx(points.points(x, L, gamma, *rest))
+    U, repaired = sigma_factor(P)
+    Y = fx(points.points(x, U, gamma, *rest))
     x_new = (wm @ Y)                                             # (B, n)
     dY = Y - x_new[:, None, :]
     P_new = symmetrise((dY * wc[:, None]).mT @ dY + Qd)
@@ -139,8 +153,8 @@ def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points:
     Returns (x, P, nis, repaired, rejected (B, m)).
     """
     wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
-    L, _, repaired = robust_cholesky(P)
-    X = points.points(x, L, gamma, *rest)
+    U, repaired = sigma_factor(P)
+    X = points.points(x, U, gamma, *rest)
     Zs = hx(X)
     z_pred = wm @ Zs                                             # (B, m)
     dZ = Zs - z_pred[:, None, :]

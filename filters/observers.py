@@ -36,7 +36,8 @@ from filters.kalman import check_positive_definite, gate_rows, linear_predict, m
 from filters.layout import OBSERVERS, STATE_NAMES
 from filters.sigma_points import ScaledSigmaPoints
 from filters.tuning import Tuning
-from filters.tyres import ADAPTIVE_STATES, Adaptive, AdaptiveLinearTyres, FancherTyres, Friction, LinearTyres
+from filters.tyres import ADAPTIVE_STATES, CLAMP_COUNT_REL, Adaptive, AdaptiveLinearTyres, FancherTyres, Friction, \
+    LinearTyres
 from filters.vehicle import Vehicle
 
 NV = len(STATE_NAMES)
@@ -129,8 +130,8 @@ class Observer:
             lo, hi = self.dC_range
             dC = x[:, NV:NV + len(Adaptive)]
             clipped = np.minimum(np.maximum(dC, lo), hi)
-            changed = (clipped != dC).any(axis=1)
-            if changed.any():
+            changed = (np.abs(clipped - dC) > CLAMP_COUNT_REL * np.abs(clipped)).any(axis=1)
+            if (clipped != dC).any():
                 self.counts["stiffness_clamps"] += changed & active
                 x = x.copy()
                 x[:, NV:NV + len(Adaptive)] = clipped
@@ -143,7 +144,8 @@ class Observer:
             i0, ir = NV + Friction.MU0, NV + Friction.MU_RATIO
             new0 = np.maximum(x[:, i0], c["mu0_min"])
             newr = np.clip(x[:, ir], c["mu_ratio_min"], c["mu_ratio_max"])
-            changed = (new0 != x[:, i0]) | (newr != x[:, ir])
+            changed = ((np.abs(new0 - x[:, i0]) > CLAMP_COUNT_REL * np.abs(new0))
+                       | (np.abs(newr - x[:, ir]) > CLAMP_COUNT_REL * np.abs(newr)))
             self.counts["friction_clamps"] += changed & active
             x = x.copy()
             x[:, i0], x[:, ir] = new0, newr

@@ -2,7 +2,8 @@
 
 The paper refers to Julier & Uhlmann (1997) [24] for the UT without giving its parameters. We use
 the scaled symmetric set of Wan & van der Merwe (2000) [25]: 2n + 1 points
-x, x +- sqrt(n + lambda) S_i (S the lower Cholesky factor of P), lambda = alpha^2 (n + kappa) - n,
+x, x +- sqrt(n + lambda) S_i (S a square root of P, P = S S^T: the UKF takes the upper-triangular
+one, filters.kalman.sigma_factor), lambda = alpha^2 (n + kappa) - n,
 weights Wm_0 = lambda/(n + lambda), Wc_0 = Wm_0 + 1 - alpha^2 + beta, Wm_i = Wc_i = 1/(2(n + lambda)).
 Default alpha = 1, beta = 0, kappa = 0: lambda = 0, so no negative weights (which can break the
 positive definiteness of P for n = 11) and points at +-sqrt(n) sigma; for any parameters the set
@@ -39,7 +40,7 @@ class ScaledSigmaPoints:
 
     @staticmethod
     def points(x: np.ndarray, chol: np.ndarray, gamma: float, offsets: np.ndarray | None = None) -> np.ndarray:
-        """Sigma points (B, 2n+1, n) from means x (B, n) and lower Cholesky factors (B, n, n).
+        """Sigma points (B, 2n+1, n) from means x (B, n) and square roots of P (B, n, n).
 
         Rows x, x + gamma S_i, x - gamma S_i (S_i the columns of the factor), in one matmul.
         """

@@ -73,6 +73,11 @@ MU_RATIO_MAX = 1.0
 VF_MIN_M_S = 0.1        # our guard: V_f appears as exp(-V_s / V_f)
 SLIP_MIN = -10.0
 SLIP_MAX = 1.0
+# A clamp (dC range, friction bounds) is counted when the estimate went past its bound by more
+# than this fraction of the bound: an estimate that sits on its bound and moves by rounding
+# (1 ulp after a predict) is clamped as usual but not counted, so the counts are the filter's, not
+# the arithmetic's, and agree between the numpy and the compiled code.
+CLAMP_COUNT_REL = 1e-9
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from filters.layout import N_AXLES, N_VEHICLE_STATES
-from filters.tyres import MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
+from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
 
 NV = N_VEHICLE_STATES    # vehicle states (filters.layout.State), then the tyre law's extra states
 NF = N_AXLES             # axles (filters.layout.Axle)
@@ -73,6 +73,30 @@ def cholesky(A, L):
             L[i, j] = t / d
         for i in range(j):
             L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, fastmath=FAST)
+def upper_factor(A, U):
+    """Upper-triangular U with A = U U^T (A (n, n), upper triangle read): the lower Cholesky factor
+    of A with the order of rows and columns reversed (filters.kalman.sigma_factor). False if A is
+    not positive definite."""
+    n = A.shape[0]
+    for j in range(n - 1, -1, -1):
+        s = A[j, j]
+        for k in range(n - 1, j, -1):
+            s -= U[j, k] * U[j, k]
+        if not s > 0.0:       # also NaN
+            return False
+        d = math.sqrt(s)
+        U[j, j] = d
+        for i in range(j - 1, -1, -1):
+            t = A[i, j]
+            for k in range(n - 1, j, -1):
+                t -= U[i, k] * U[j, k]
+            U[i, j] = t / d
+        for i in range(j + 1, n):
+            U[i, j] = 0.0
     return True
 
 
@@ -254,9 +278,8 @@ def post(x, P, pp, counts):
         for g in range(dc_lo.shape[0]):
             v = x[NV + g]
             c = min(max(v, dc_lo[g]), dc_hi[g])
-            if c != v:
-                changed = True
-                x[NV + g] = c
+            changed = changed or abs(c - v) > CLAMP_COUNT_REL * abs(c)
+            x[NV + g] = c
         if changed:
             counts[COUNT_STIFFNESS] += 1
     if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
@@ -284,7 +307,7 @@ def post(x, P, pp, counts):
         i0, ir = X_MU0, X_MU_RATIO
         new0 = max(x[i0], mu0_min)
         newr = min(max(x[ir], r_min), r_max)
-        if new0 != x[i0] or newr != x[ir]:
+        if abs(new0 - x[i0]) > CLAMP_COUNT_REL * abs(new0) or abs(newr - x[ir]) > CLAMP_COUNT_REL * abs(newr):
             counts[COUNT_FRICTION] += 1
         x[i0] = new0
         x[ir] = newr
@@ -379,7 +402,7 @@ def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, 
     A0t, BGt, Lt, u, e = terms
     L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
     n, S = x.shape[0], X.shape[1]
-    if not cholesky(P, L):
+    if not upper_factor(P, L):
         return False
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound)
@@ -436,7 +459,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
     Zs, zp, y, Szz, Pxz, Sm, Ls, G, K, msk = uw
     n, S = x.shape[0], X.shape[1]
     m = z.shape[0]
-    if not cholesky(P, L):
+    if not upper_factor(P, L):
         return False, np.nan
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound)

@@ -24,7 +24,7 @@ from numba import njit
 
 from filters.compiled.kernels import COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
-from filters.tyres import MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
+from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
 
 
 @njit(cache=True, fastmath=FAST)
@@ -57,6 +57,35 @@ def lane_cholesky(A, L, ok):
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_upper_factor(A, U, ok):
+    """Upper factors U (n, n, B), A = U U^T (kernels.upper_factor); ok (B,) cleared where A is not PD."""
+    n, B = A.shape[0], A.shape[2]
+    d = np.empty(B)
+    for j in range(n - 1, -1, -1):
+        for b in range(B):
+            d[b] = A[j, j, b]
+        for k in range(n - 1, j, -1):
+            for b in range(B):
+                d[b] -= U[j, k, b] * U[j, k, b]
+        for b in range(B):
+            good = d[b] > 0.0
+            ok[b] = ok[b] and good
+            d[b] = math.sqrt(d[b]) if good else 1.0
+            U[j, j, b] = d[b]
+        for i in range(j - 1, -1, -1):
+            for b in range(B):
+                U[i, j, b] = A[i, j, b]
+            for k in range(n - 1, j, -1):
+                for b in range(B):
+                    U[i, j, b] -= U[i, k, b] * U[j, k, b]
+            for b in range(B):
+                U[i, j, b] /= d[b]
+        for i in range(j + 1, n):
+            for b in range(B):
+                U[i, j, b] = 0.0
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_cholesky_solve(L, G):
     """G <- (L L^T)^-1 G in place, L (m, m, B), G (m, k, B)."""
     m, k, B = G.shape
@@ -73,6 +102,15 @@ def lane_cholesky_solve(L, G):
                     G[i, c, b] -= L[j, i, b] * G[j, c, b]
             for b in range(B):
                 G[i, c, b] /= L[i, i, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_any_nonzero(v):
+    """Whether any lane of v (B,) is nonzero."""
+    for b in range(v.shape[0]):
+        if v[b] != 0.0:
+            return True
+    return False
 
 
 @njit(cache=True, fastmath=FAST)
@@ -138,6 +176,8 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
                     for j in range(nc):
                         sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
         for r in range(col + 1, nv):
+            if not lane_any_nonzero(M[r, col]):
+                continue                 # M is sparse: most rows have nothing to eliminate
             for b in range(B):
                 f[b] = M[r, col, b] / M[col, col, b]
             for j in range(col + 1, nv):
@@ -147,12 +187,16 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
                 for b in range(B):
                     sol[r, j, b] -= f[b] * sol[col, j, b]
     for r in range(nv - 1, -1, -1):
+        for c in range(r + 1, nv):
+            if lane_any_nonzero(M[r, c]):
+                for j in range(nc):
+                    for b in range(B):
+                        sol[r, j, b] -= M[r, c, b] * sol[c, j, b]
+        for b in range(B):
+            f[b] = 1.0 / M[r, r, b]
         for j in range(nc):
-            for c in range(r + 1, nv):
-                for b in range(B):
-                    sol[r, j, b] -= M[r, c, b] * sol[c, j, b]
             for b in range(B):
-                sol[r, j, b] /= M[r, r, b]
+                sol[r, j, b] *= f[b]
     # L(u) = Lc + Li / u ; V(u) = Vc + u Vu ; W(u) = Wc + u Wu
     Lm[:] = Lc
     Vm[:] = Vc
@@ -213,8 +257,9 @@ def lane_add_product(out, coef, X, pattern):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out):
-    """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2); pat = (A0, BG, L) nonzero patterns."""
+def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, out):
+    """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2) in the rows where rows (8,) is
+    set (the others are left as they were); pat = (A0, BG, L) nonzero patterns."""
     nv, S, B = xv.shape
     nf = alpha.shape[0]
     pA, pB, pL = pat
@@ -249,11 +294,88 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, alpha, F, out)
                     sliding = mu * fz * (1.0 - xc)
                     F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
     for i in range(nv):
+        if not rows[i]:
+            continue
         for s in range(S):
             for b in range(B):
                 out[i, s, b] = 0.0
         lane_add_product(out[i], sol[i, :nv], xv, pA[i])
         lane_add_product(out[i], sol[i, nv:], F, pB[i])
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
+             k4r):
+    """xv (nv, S, B) <- RK4 over subs_k[b] sub-steps h[b] of lane_rates, inputs held
+    (filters.discrete.AugmentedModel.f); the scratch arrays have xv's point count S."""
+    nv, S, B = xv.shape
+    for j in range(nmax):
+        lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k1r)
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k1r[i, s, b]
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k2r)
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k2r[i, s, b]
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k3r)
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    tmp[i, s, b] = xv[i, s, b] + h[b] * k3r[i, s, b]
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k4r)
+        for i in range(nv):
+            for s in range(S):
+                for b in range(B):
+                    if j < subs_k[b]:
+                        xv[i, s, b] = xv[i, s, b] + (h[b] / 6.0) * (
+                            k1r[i, s, b] + 2.0 * (k2r[i, s, b] + k3r[i, s, b]) + k4r[i, s, b])
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
+    """Ac (nv, nv, B) = A0 - BG C L, C the tyre stiffnesses of point 0 (bound[:, 0]): the linear
+    laws' state matrix (paper Eq. 1 in Eq. 2) at the mean's stiffnesses."""
+    nv, _, B = Ac.shape
+    nf = Lm.shape[0]
+    for i in range(nv):
+        for j in range(nv):
+            for b in range(B):
+                Ac[i, j, b] = sol[i, j, b] if pA[i, j] else 0.0
+        for a in range(nf):
+            if pB[i, a]:
+                for j in range(nv):
+                    if pL[a, j]:
+                        for b in range(B):
+                            Ac[i, j, b] -= sol[i, nv + a, b] * bound[a, 0, b] * Lm[a, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_rk4_linear(Ac, pAc, D, h, subs_k, nmax, v, w):
+    """D (nv, P, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
+    polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)))."""
+    nv, P, B = D.shape
+    for rep in range(nmax):
+        for q in (4.0, 3.0, 2.0, 1.0):
+            src = D if q == 4.0 else v
+            for i in range(nv):
+                for s in range(P):
+                    for b in range(B):
+                        w[i, s, b] = 0.0
+                lane_add_product(w[i], Ac[i], src, pAc[i])
+            if q != 1.0:
+                for i in range(nv):
+                    for s in range(P):
+                        for b in range(B):
+                            v[i, s, b] = D[i, s, b] + (h[b] / q) * w[i, s, b]
+            else:
+                for i in range(nv):
+                    for s in range(P):
+                        for b in range(B):
+                            if rep < subs_k[b]:
+                                D[i, s, b] = D[i, s, b] + h[b] * w[i, s, b]
 
 
 SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
@@ -330,6 +452,51 @@ def lane_cross(D1, D2, wc, out, symmetric):
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_cross_pairs(U, Zs, g, D, out):
+    """out (n, m, B) = sum_s wc_s (X_s - x)(Z_s - z)^T for the points X = x, x +- gamma U[:, j]
+    when wc_s = w for s >= 1 (g = gamma w): g sum_j U[:, j] (Z_{1+j} - Z_{1+n+j})^T, the factor
+    upper-triangular. Same sum as lane_cross on the deviations, a third of the work."""
+    n, m, B = out.shape
+    for r in range(m):
+        for j in range(n):
+            for b in range(B):
+                D[r, j, b] = g * (Zs[r, 1 + j, b] - Zs[r, 1 + n + j, b])
+    for i in range(n):
+        for r in range(m):
+            for b in range(B):
+                out[i, r, b] = 0.0
+            for j in range(i, n):
+                for b in range(B):
+                    out[i, r, b] += U[i, j, b] * D[r, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_cov_shared(dev, E, wc, out):
+    """out (n, n, B) = sum_s wc_s dev_s dev_s^T for propagated points X_{1+j}, X_{1+n+j} =
+    X_0 +- E_j (j < nv; E (nv, nv, B) the propagated deviations, zero in the extra states) and
+    wc_s = w for s >= 1: each such pair adds 2 w (d0 d0^T + E_j E_j^T), d0 = X_0 - x, so
+    out = (wc_0 + 2 nv w) d0 d0^T + 2 w sum_j E_j E_j^T + w sum over the other points. The same
+    sum as lane_cross, half the work."""
+    n, S, B = dev.shape
+    nv = E.shape[0]
+    w = wc[1]
+    c0 = wc[0] + 2.0 * nv * w
+    for i in range(n):
+        for k in range(i, n):
+            for b in range(B):
+                out[i, k, b] = c0 * dev[i, 0, b] * dev[k, 0, b]
+            for s in range(1 + nv, 1 + n):
+                for b in range(B):
+                    out[i, k, b] += w * (dev[i, s, b] * dev[k, s, b] + dev[i, s + n, b] * dev[k, s + n, b])
+            if k < nv:
+                for j in range(nv):
+                    for b in range(B):
+                        out[i, k, b] += (2.0 * w) * E[i, j, b] * E[k, j, b]
+            for b in range(B):
+                out[k, i, b] = out[i, k, b]
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_post(x, P, pp, counts):
     """Observer._post for every lane: dC clamp, eigenvalue cap, friction clamps."""
     use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
@@ -340,9 +507,8 @@ def lane_post(x, P, pp, counts):
             for g in range(dc_lo.shape[0]):
                 v = x[NV + g, b]
                 c = min(max(v, dc_lo[g, b]), dc_hi[g, b])
-                if c != v:
-                    changed = True
-                    x[NV + g, b] = c
+                changed = changed or abs(c - v) > CLAMP_COUNT_REL * abs(c)
+                x[NV + g, b] = c
             if changed:
                 counts[COUNT_STIFFNESS, b] += 1
     if use_cap:
@@ -379,7 +545,8 @@ def lane_post(x, P, pp, counts):
         for b in range(B):
             new0 = max(x[X_MU0, b], mu0_min)
             newr = min(max(x[X_MU_RATIO, b], r_min), r_max)
-            if new0 != x[X_MU0, b] or newr != x[X_MU_RATIO, b]:
+            if abs(new0 - x[X_MU0, b]) > CLAMP_COUNT_REL * abs(new0) or \
+                    abs(newr - x[X_MU_RATIO, b]) > CLAMP_COUNT_REL * abs(newr):
                 counts[COUNT_FRICTION, b] += 1
             x[X_MU0, b] = new0
             x[X_MU_RATIO, b] = newr
@@ -433,6 +600,29 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     delta = np.empty(B)
     h = np.empty(B)
     pat_r = (pA, pB, pL)
+    nF = 1 + 2 * (n - nv)               # points integrated in full by the linear laws' predict
+    Xf, Xd = np.empty((nv, nF, B)), np.empty((nv, nv, B))
+    bound_f = np.empty((nf, nF, B))
+    alpha_f, F_f = np.empty((nf, nF, B)), np.empty((nf, nF, B))
+    tmp_f, k1f, k2f, k3f, k4f = (np.empty((nv, nF, B)), np.empty((nv, nF, B)), np.empty((nv, nF, B)),
+                                 np.empty((nv, nF, B)), np.empty((nv, nF, B)))
+    tmp_d, k1d = np.empty((nv, nv, B)), np.empty((nv, nv, B))
+    Ac = np.empty((nv, nv, B))
+    pAc = np.empty((nv, nv), dtype=np.bool_)            # pattern of A0 - BG C L
+    for i in range(nv):
+        for j in range(nv):
+            pAc[i, j] = pA[i, j]
+            for a in range(nf):
+                pAc[i, j] = pAc[i, j] or (pB[i, a] and pL[a, j])
+    Dz = np.empty((m, n, B))
+    every_row = np.ones(nv, dtype=np.bool_)
+    measured_rows = np.zeros(nv, dtype=np.bool_)    # the rates the measurements read (V's columns)
+    for r in range(m):
+        for j in range(nv):
+            measured_rows[j] = measured_rows[j] or pV[r, j]
+    pair_weights = True              # the usual UKF weights: every point but the mean weighs the same
+    for s in range(2, S):
+        pair_weights = pair_weights and wc[s] == wc[1]
     lane_speed_terms(model, mpat, u_all[k0 - 1], Mw, sol_p, L_p, V_p, W_p)
     for k in range(k0, k1):
         lane_speed_terms(model, mpat, u_all[k], Mw, sol_k, L_k, V_k, W_k)
@@ -443,7 +633,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             ok[b] = True
         d = dt[k - 1]
         # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
-        lane_cholesky(P, Lc, ok)
+        lane_upper_factor(P, Lc, ok)
         lane_sigma_points(x, Lc, gamma, X)
         lane_bind(law, X, u_all[k - 1], lp, bound)
         for b in range(B):
@@ -452,42 +642,64 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         nmax = 1
         for b in range(B):
             nmax = max(nmax, subs[k, b])
-        for j in range(nmax):
-            lane_rates(law, xv, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k1r)
+        if law == LAW_FANCHER:
+            lane_rk4(law, xv, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, every_row, h, subs[k], nmax,
+                     alpha, F, tmp, k1r, k2r, k3r, k4r)
+        else:
+            # the points along the vehicle states' columns (j < NV) carry the extra states of the
+            # mean (the factor is upper-triangular), so the mean's tyre stiffnesses C; with them the
+            # model is x' = Ac x + c delta, Ac = A0 - BG C L, and RK4 affine in x:
+            # RK4(x0 + d) = RK4(x0) + T4(h Ac) d, T4 the RK4 polynomial of the linear map.
+            # 2 NV points then cost NV products with T4.
+            ne = n - nv
             for i in range(nv):
-                for s in range(S):
+                for b in range(B):
+                    Xf[i, 0, b] = X[i, 0, b]
+                for jj in range(ne):
                     for b in range(B):
-                        tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k1r[i, s, b]
-            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k2r)
+                        Xf[i, 1 + jj, b] = X[i, 1 + nv + jj, b]
+                        Xf[i, 1 + ne + jj, b] = X[i, 1 + n + nv + jj, b]
+                for j in range(nv):
+                    for b in range(B):
+                        Xd[i, j, b] = gamma * Lc[i, j, b]
+            for a in range(nf):
+                for b in range(B):
+                    bound_f[a, 0, b] = bound[a, 0, b]
+                for jj in range(ne):
+                    for b in range(B):
+                        bound_f[a, 1 + jj, b] = bound[a, 1 + nv + jj, b]
+                        bound_f[a, 1 + ne + jj, b] = bound[a, 1 + n + nv + jj, b]
+            lane_rk4(law, Xf, sol_p, L_p, e, delta, bound_f, slips[k - 1], lp, pat_r, every_row, h, subs[k], nmax,
+                     alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
+            lane_stiffness_matrix(sol_p, L_p, bound, pA, pB, pL, Ac)
+            lane_rk4_linear(Ac, pAc, Xd, h, subs[k], nmax, tmp_d, k1d)
             for i in range(nv):
-                for s in range(S):
+                for b in range(B):
+                    X[i, 0, b] = Xf[i, 0, b]
+                for j in range(nv):
                     for b in range(B):
-                        tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k2r[i, s, b]
-            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k3r)
-            for i in range(nv):
-                for s in range(S):
+                        X[i, 1 + j, b] = Xf[i, 0, b] + Xd[i, j, b]
+                        X[i, 1 + n + j, b] = Xf[i, 0, b] - Xd[i, j, b]
+                for jj in range(ne):
                     for b in range(B):
-                        tmp[i, s, b] = xv[i, s, b] + h[b] * k3r[i, s, b]
-            lane_rates(law, tmp, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, alpha, F, k4r)
-            for i in range(nv):
-                for s in range(S):
-                    for b in range(B):
-                        if j < subs[k, b]:
-                            xv[i, s, b] = xv[i, s, b] + (h[b] / 6.0) * (
-                                k1r[i, s, b] + 2.0 * (k2r[i, s, b] + k3r[i, s, b]) + k4r[i, s, b])
+                        X[i, 1 + nv + jj, b] = Xf[i, 1 + jj, b]
+                        X[i, 1 + n + nv + jj, b] = Xf[i, 1 + ne + jj, b]
         lane_moments(X, wm, wc, x, dev)
-        lane_cross(dev, dev, wc, P, True)
+        if law != LAW_FANCHER and pair_weights:
+            lane_cov_shared(dev, Xd, wc, P)
+        else:
+            lane_cross(dev, dev, wc, P, True)
         for i in range(n):
             for b in range(B):
                 P[i, i, b] += qdiag[i, b] * d if q_per_dt else qdiag[i, b]
         lane_post(x, P, pp, counts)
         # ---- update (kalman.ukf_update) with the terms and inputs of k
-        lane_cholesky(P, Lc, ok)
+        lane_upper_factor(P, Lc, ok)
         lane_sigma_points(x, Lc, gamma, X)
         lane_bind(law, X, u_all[k], lp, bound)
         for b in range(B):
             delta[b] = steer[k, b]
-        lane_rates(law, xv, sol_k, L_k, e, delta, bound, slips[k], lp, pat_r, alpha, F, k1r)
+        lane_rates(law, xv, sol_k, L_k, e, delta, bound, slips[k], lp, pat_r, measured_rows, alpha, F, k1r)
         # z = V x_dot + W x + g sin(phi)
         for r in range(m):
             for s in range(S):
@@ -505,16 +717,19 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                     else:
                         lane_add_sin(xv[j], g, Zs[r])
         lane_moments(Zs, wm, wc, zp, dZ)
-        for i in range(n):
-            for s in range(S):
-                for b in range(B):
-                    dev[i, s, b] = X[i, s, b] - x[i, b]
         lane_cross(dZ, dZ, wc, Szz, True)
         for r in range(m):
             for c in range(m):
                 for b in range(B):
                     Szz[r, c, b] += R[r, c]
-        lane_cross(dev, dZ, wc, Pxz, False)
+        if pair_weights:
+            lane_cross_pairs(Lc, Zs, gamma * wc[1], Dz, Pxz)
+        else:
+            for i in range(n):
+                for s in range(S):
+                    for b in range(B):
+                        dev[i, s, b] = X[i, s, b] - x[i, b]
+            lane_cross(dev, dZ, wc, Pxz, False)
         # masked update (kalman.masked_update; gate_rows first)
         for b in range(B):
             present[b] = False

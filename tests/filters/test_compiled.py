@@ -67,10 +67,12 @@ def test_compiled_run_equals_the_numpy_reference(example_vehicle, tuning, brakin
     _close(a, b, name)
     for key in ("held_samples", "skipped_measurements", "steps", "covariance_repairs", "resets"):
         assert b.diagnostics[key] == a.diagnostics[key], key
-    # an estimate that sits on a clamp's bound (mu_f/mu0 = 1, say) is clamped or not by rounding
-    # (1 + 1e-16 or 1 - 1e-16 after the predict): counts agree only to a few
-    for key, rel in (("stiffness_clamps", 0.05), ("eigenvalue_caps", 0.05), ("friction_clamps", 0.25)):
-        assert abs(b.diagnostics[key] - a.diagnostics[key]) <= 2 + rel * a.diagnostics[key], key
+    # an estimate that sits on a clamp's bound (mu_f/mu0 = 1, say) moves by rounding (1 +- 1e-16
+    # after a predict); that is not counted (filters.tyres.CLAMP_COUNT_REL), so the clamp counts
+    # agree exactly. An eigenvalue on its cap is capped again or not by rounding: to a few.
+    for key in ("stiffness_clamps", "friction_clamps"):
+        assert b.diagnostics[key] == a.diagnostics[key], key
+    assert abs(b.diagnostics["eigenvalue_caps"] - a.diagnostics["eigenvalue_caps"]) <= 2 + 0.05 * a.diagnostics["eigenvalue_caps"]
     assert a.diagnostics["held_samples"] > 0 and a.diagnostics["skipped_measurements"] > 0
 
 

@@ -10,12 +10,12 @@ from scipy import stats
 
 from filters.discrete import AugmentedModel
 from filters.driver import run_filter, run_observer, run_observer_batch
-from filters.kalman import masked_update, robust_cholesky
+from filters.kalman import masked_update, robust_cholesky, sigma_factor
 from filters.layout import MEASUREMENT_CHANNELS, State
 from filters.observers import Definition, Observer, cap_eigenvalues
 from filters.truth import lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
-from filters.tyres import AdaptiveLinearTyres, LinearTyres
+from filters.tyres import CLAMP_COUNT_REL, AdaptiveLinearTyres, LinearTyres
 
 DT = 0.01
 
@@ -262,3 +262,29 @@ def test_fukf_friction_states_stay_clamped(example_vehicle, tuning, braking_lane
     assert run.diagnostics["friction_clamps"] > 0
     assert run.state_names[8:] == ("mu0", "mu_ratio", "vf")
     assert run.states[0, 8] >= 0.01
+
+
+def test_a_clamp_is_counted_when_the_estimate_went_past_its_bound_not_for_rounding(example_vehicle, tuning):
+    obs = Observer("laukf", [example_vehicle] * 3, tuning)
+    lo, hi = obs.dC_range
+    x = np.zeros((3, obs.model.n))
+    g = 1
+    x[0, 8 + g] = hi[0, g] * (1.0 + 4e-16)           # on its bound, one ulp or so out
+    x[1, 8 + g] = hi[1, g] * (1.0 + 0.01)            # pushed past it
+    x[2, 8 + g] = lo[2, g] * (1.0 + 10 * CLAMP_COUNT_REL)
+    P = np.broadcast_to(np.eye(obs.model.n), (3, obs.model.n, obs.model.n)).copy()
+    x_c, _ = obs._post(x, P, np.ones(3, dtype=bool))
+    np.testing.assert_array_equal(x_c[:, 8 + g], [hi[0, g], hi[1, g], lo[2, g]])   # clamped all the same
+    np.testing.assert_array_equal(obs.counts["stiffness_clamps"], [0, 1, 1])
+
+
+def test_sigma_factor_is_an_upper_square_root_whose_vehicle_columns_leave_the_extras_alone():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 11, 11))
+    P = A @ A.mT + 11 * np.eye(11)
+    U, repaired = sigma_factor(P)
+    assert not repaired.any()
+    np.testing.assert_allclose(U @ U.mT, P, rtol=1e-12, atol=1e-12)
+    assert np.all(np.tril(U, -1) == 0.0)
+    # column j < 8 (a vehicle state's) has nothing in rows 8..10 (the tyre law's extra states)
+    assert np.all(U[:, 8:, :8] == 0.0)
