@@ -121,11 +121,15 @@ def _substeps(obs: Observer, speed: np.ndarray, held: np.ndarray, dt: np.ndarray
         return np.ones((B, N), dtype=int)
     hi = float(speed[ok].max())
     grid = np.geomspace(min_speed, max(SPEED_GRID_TOP_M_S, hi), 24)
-    rho = spectral_radius_table(obs.model.arrays, obs.model.tyres, grid)            # (B, G)
     # rho falls with speed: take it at the next lower grid speed (conservative)
     u_step = np.where(ok, speed, hi)
     idx = np.clip(np.searchsorted(grid, u_step, side="right") - 1, 0, len(grid) - 1)   # (B, N)
-    r = np.take_along_axis(rho, idx, axis=1) * obs.stiffness_margin
+    # tabulated at the grid speeds the log reaches only (the grid itself stays fixed)
+    used = np.flatnonzero(np.bincount(idx.ravel(), minlength=len(grid)))
+    column = np.zeros(len(grid), dtype=int)
+    column[used] = np.arange(used.size)
+    rho = spectral_radius_table(obs.model.arrays, obs.model.tyres, grid[used])      # (B, used)
+    r = np.take_along_axis(rho, column[idx], axis=1) * obs.stiffness_margin
     dt_full = np.concatenate([[dt[0] if dt.size else 0.0], dt])
     return np.maximum(1, np.ceil(r * dt_full / RK4_STABLE_STEP)).astype(int)
 
@@ -342,9 +346,10 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     elapsed = time.perf_counter() - started
 
     runs = []
+    missing = (~present_z & ~held[:, :, None]).sum(axis=1).tolist()      # (B, m): filtered steps without the row
     for b in range(B):
         active = ~held[b]
-        skipped = {ch: int((~present_z[b, active, j]).sum()) for j, ch in enumerate(MEASUREMENT_CHANNELS)}
+        skipped = dict(zip(MEASUREMENT_CHANNELS, missing[b]))
         nis_b = nis_out[b]
         diagnostics = {
             "covariance_repairs": int(obs.counts["covariance_repairs"][b]),

@@ -181,11 +181,12 @@ class CompiledSteps:
         """Per-step arrays of the log, (B, N, ...), and the driver's output arrays (written in place)."""
         f = lambda a: np.ascontiguousarray(a, dtype=float)
         if self.lanes:
-            # step axis first, variant axis last, per chunk of lanes
-            tl = lambda a, b0, b1: np.ascontiguousarray(np.moveaxis(a[b0:b1], 0, -1))
-            self.data_c = [(f(tl(speed, b0, b1)), f(tl(steer, b0, b1)), f(tl(slips, b0, b1)), f(tl(z, b0, b1)),
-                            np.ascontiguousarray(tl(mask, b0, b1), dtype=np.bool_), f(dt),
-                            np.ascontiguousarray(tl(subs, b0, b1), dtype=np.int64)) for b0, b1 in self.chunks]
+            # the variant axis first as given: a chunk of lanes is a view (the kernel reads one
+            # step's values into its lanes-last buffers)
+            speed, steer, slips, z, dt = f(speed), f(steer), f(slips), f(z), f(dt)
+            mask, subs = np.ascontiguousarray(mask, dtype=np.bool_), np.ascontiguousarray(subs, dtype=np.int64)
+            self.data_c = [(speed[b0:b1], steer[b0:b1], slips[b0:b1], z[b0:b1], mask[b0:b1], dt, subs[b0:b1])
+                           for b0, b1 in self.chunks]
         else:
             self.data = (f(steer), f(slips), f(z), np.ascontiguousarray(mask, dtype=np.bool_), f(dt),
                          np.ascontiguousarray(subs, dtype=np.int64))

@@ -335,6 +335,68 @@ def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k,
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd):
+    """Split the sigma points X (n, S, B) of the factor U for the linear laws: Xf (nv, nF, B) the
+    vehicle rows of the points integrated in full (the mean, then the + and - points along the
+    extra states' columns) with their tyre data bound_f; Xd (nv, nv, B) = gamma U[:nv, :nv], the
+    deviations of the points along the vehicle columns (which share the mean's tyre data)."""
+    nv, nF, B = Xf.shape
+    n = X.shape[0]
+    ne = n - nv
+    nf = bound.shape[0]
+    for i in range(nv):
+        for b in range(B):
+            Xf[i, 0, b] = X[i, 0, b]
+        for jj in range(ne):
+            for b in range(B):
+                Xf[i, 1 + jj, b] = X[i, 1 + nv + jj, b]
+                Xf[i, 1 + ne + jj, b] = X[i, 1 + n + nv + jj, b]
+        for j in range(nv):
+            for b in range(B):
+                Xd[i, j, b] = gamma * U[i, j, b]
+    for a in range(nf):
+        for b in range(B):
+            bound_f[a, 0, b] = bound[a, 0, b]
+        for jj in range(ne):
+            for b in range(B):
+                bound_f[a, 1 + jj, b] = bound[a, 1 + nv + jj, b]
+                bound_f[a, 1 + ne + jj, b] = bound[a, 1 + n + nv + jj, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_join_points(Yf, Yd, Y):
+    """The inverse of lane_split_points for values Y (r, S, B) of the points: Y_0 = Yf_0,
+    Y_{1+j}, Y_{1+n+j} = Yf_0 +- Yd_j for j < nv, the others from Yf. Only the first r rows."""
+    r, nF, B = Yf.shape
+    nv = Yd.shape[1]
+    ne = (nF - 1) // 2
+    n = nv + ne
+    for i in range(r):
+        for b in range(B):
+            Y[i, 0, b] = Yf[i, 0, b]
+        for j in range(nv):
+            for b in range(B):
+                Y[i, 1 + j, b] = Yf[i, 0, b] + Yd[i, j, b]
+                Y[i, 1 + n + j, b] = Yf[i, 0, b] - Yd[i, j, b]
+        for jj in range(ne):
+            for b in range(B):
+                Y[i, 1 + nv + jj, b] = Yf[i, 1 + jj, b]
+                Y[i, 1 + n + nv + jj, b] = Yf[i, 1 + ne + jj, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_measure_linear(V, W, rates, xv, pV, pW, Z):
+    """Z (m, P, B) = V rates + W xv for points (.., P, B): the measurement without its gravity term."""
+    m, P, B = Z.shape
+    for r in range(m):
+        for s in range(P):
+            for b in range(B):
+                Z[r, s, b] = 0.0
+        lane_add_product(Z[r], V[r], rates, pV[r])
+        lane_add_product(Z[r], W[r], xv, pW[r])
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
     """Ac (nv, nv, B) = A0 - BG C L, C the tyre stiffnesses of point 0 (bound[:, 0]): the linear
     laws' state matrix (paper Eq. 1 in Eq. 2) at the mean's stiffnesses."""
@@ -557,13 +619,13 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
 
     model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
-    patterns (any lane) of (A0, BG, L, V, W, Mu, Mi, Ru, Li, Vu, Wu); data = (u, steer (N, B), slips (N, 5, B), z, mask
-    (N, 6, B), dt (N-1,), subs (N, B)); fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
+    patterns (any lane) of (A0, BG, L, V, W, Mu, Mi, Ru, Li, Vu, Wu); data = (speed, steer (B, N), slips (B, N, 5), z, mask
+    (B, N, 6), dt (N-1,), subs (B, N)): the driver's arrays, variant axis first; fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
     small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
     """
     grav = model[11]
-    u_all, steer, slips, z, mask, dt, subs = data
+    speed, steer, slips, z, mask, dt, subs = data
     qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
     states, cov, nis_out, counts = out
     pA, pB, pL, pV, pW = pat[:5]
@@ -608,6 +670,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                                  np.empty((nv, nF, B)), np.empty((nv, nF, B)))
     tmp_d, k1d = np.empty((nv, nv, B)), np.empty((nv, nv, B))
     Ac = np.empty((nv, nv, B))
+    Zf, Zd = np.empty((m, nF, B)), np.empty((m, nv, B))
     pAc = np.empty((nv, nv), dtype=np.bool_)            # pattern of A0 - BG C L
     for i in range(nv):
         for j in range(nv):
@@ -623,9 +686,21 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     pair_weights = True              # the usual UKF weights: every point but the mean weighs the same
     for s in range(2, S):
         pair_weights = pair_weights and wc[s] == wc[1]
-    lane_speed_terms(model, mpat, u_all[k0 - 1], Mw, sol_p, L_p, V_p, W_p)
+    u_p, u_k = np.empty(B), np.empty(B)            # speeds, slips and sub-steps of k-1 and k, lanes last
+    sl_p, sl_k = np.empty((slips.shape[2], B)), np.empty((slips.shape[2], B))
+    sub_k = np.empty(B, dtype=np.int64)
+    for b in range(B):
+        u_p[b] = speed[b, k0 - 1]
+        for a in range(slips.shape[2]):
+            sl_p[a, b] = slips[b, k0 - 1, a]
+    lane_speed_terms(model, mpat, u_p, Mw, sol_p, L_p, V_p, W_p)
     for k in range(k0, k1):
-        lane_speed_terms(model, mpat, u_all[k], Mw, sol_k, L_k, V_k, W_k)
+        for b in range(B):
+            u_k[b] = speed[b, k]
+            sub_k[b] = subs[b, k]
+            for a in range(slips.shape[2]):
+                sl_k[a, b] = slips[b, k, a]
+        lane_speed_terms(model, mpat, u_k, Mw, sol_k, L_k, V_k, W_k)
         x_save[:] = x
         P_save[:] = P
         c_save[:] = counts
@@ -635,15 +710,15 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
         lane_upper_factor(P, Lc, ok)
         lane_sigma_points(x, Lc, gamma, X)
-        lane_bind(law, X, u_all[k - 1], lp, bound)
+        lane_bind(law, X, u_p, lp, bound)
         for b in range(B):
-            delta[b] = steer[k - 1, b]
-            h[b] = d / subs[k, b]
+            delta[b] = steer[b, k - 1]
+            h[b] = d / sub_k[b]
         nmax = 1
         for b in range(B):
-            nmax = max(nmax, subs[k, b])
+            nmax = max(nmax, sub_k[b])
         if law == LAW_FANCHER:
-            lane_rk4(law, xv, sol_p, L_p, e, delta, bound, slips[k - 1], lp, pat_r, every_row, h, subs[k], nmax,
+            lane_rk4(law, xv, sol_p, L_p, e, delta, bound, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
                      alpha, F, tmp, k1r, k2r, k3r, k4r)
         else:
             # the points along the vehicle states' columns (j < NV) carry the extra states of the
@@ -651,39 +726,12 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             # model is x' = Ac x + c delta, Ac = A0 - BG C L, and RK4 affine in x:
             # RK4(x0 + d) = RK4(x0) + T4(h Ac) d, T4 the RK4 polynomial of the linear map.
             # 2 NV points then cost NV products with T4.
-            ne = n - nv
-            for i in range(nv):
-                for b in range(B):
-                    Xf[i, 0, b] = X[i, 0, b]
-                for jj in range(ne):
-                    for b in range(B):
-                        Xf[i, 1 + jj, b] = X[i, 1 + nv + jj, b]
-                        Xf[i, 1 + ne + jj, b] = X[i, 1 + n + nv + jj, b]
-                for j in range(nv):
-                    for b in range(B):
-                        Xd[i, j, b] = gamma * Lc[i, j, b]
-            for a in range(nf):
-                for b in range(B):
-                    bound_f[a, 0, b] = bound[a, 0, b]
-                for jj in range(ne):
-                    for b in range(B):
-                        bound_f[a, 1 + jj, b] = bound[a, 1 + nv + jj, b]
-                        bound_f[a, 1 + ne + jj, b] = bound[a, 1 + n + nv + jj, b]
-            lane_rk4(law, Xf, sol_p, L_p, e, delta, bound_f, slips[k - 1], lp, pat_r, every_row, h, subs[k], nmax,
+            lane_split_points(X, bound, Lc, gamma, Xf, bound_f, Xd)
+            lane_rk4(law, Xf, sol_p, L_p, e, delta, bound_f, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
                      alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
             lane_stiffness_matrix(sol_p, L_p, bound, pA, pB, pL, Ac)
-            lane_rk4_linear(Ac, pAc, Xd, h, subs[k], nmax, tmp_d, k1d)
-            for i in range(nv):
-                for b in range(B):
-                    X[i, 0, b] = Xf[i, 0, b]
-                for j in range(nv):
-                    for b in range(B):
-                        X[i, 1 + j, b] = Xf[i, 0, b] + Xd[i, j, b]
-                        X[i, 1 + n + j, b] = Xf[i, 0, b] - Xd[i, j, b]
-                for jj in range(ne):
-                    for b in range(B):
-                        X[i, 1 + nv + jj, b] = Xf[i, 1 + jj, b]
-                        X[i, 1 + n + nv + jj, b] = Xf[i, 1 + ne + jj, b]
+            lane_rk4_linear(Ac, pAc, Xd, h, sub_k, nmax, tmp_d, k1d)
+            lane_join_points(Xf, Xd, X)
         lane_moments(X, wm, wc, x, dev)
         if law != LAW_FANCHER and pair_weights:
             lane_cov_shared(dev, Xd, wc, P)
@@ -696,17 +744,29 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # ---- update (kalman.ukf_update) with the terms and inputs of k
         lane_upper_factor(P, Lc, ok)
         lane_sigma_points(x, Lc, gamma, X)
-        lane_bind(law, X, u_all[k], lp, bound)
+        lane_bind(law, X, u_k, lp, bound)
         for b in range(B):
-            delta[b] = steer[k, b]
-        lane_rates(law, xv, sol_k, L_k, e, delta, bound, slips[k], lp, pat_r, measured_rows, alpha, F, k1r)
+            delta[b] = steer[b, k]
         # z = V x_dot + W x + g sin(phi)
+        if law == LAW_FANCHER:
+            lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, pat_r, measured_rows, alpha, F, k1r)
+            lane_measure_linear(V_k, W_k, k1r, xv, pV, pW, Zs)
+        else:
+            # as in the predict, x_dot(x0 +- d) = x_dot(x0) +- Ac d for the points along the vehicle
+            # columns: V x_dot + W x is affine in them, the gravity term is added for every point
+            lane_split_points(X, bound, Lc, gamma, Xf, bound_f, Xd)
+            lane_rates(law, Xf, sol_k, L_k, e, delta, bound_f, sl_k, lp, pat_r, measured_rows, alpha_f, F_f, k1f)
+            lane_measure_linear(V_k, W_k, k1f, Xf, pV, pW, Zf)
+            lane_stiffness_matrix(sol_k, L_k, bound, pA, pB, pL, Ac)
+            for i in range(nv):
+                if measured_rows[i]:
+                    for s in range(nv):
+                        for b in range(B):
+                            k1d[i, s, b] = 0.0
+                    lane_add_product(k1d[i], Ac[i], Xd, pAc[i])
+            lane_measure_linear(V_k, W_k, k1d, Xd, pV, pW, Zd)
+            lane_join_points(Zf, Zd, Zs)
         for r in range(m):
-            for s in range(S):
-                for b in range(B):
-                    Zs[r, s, b] = 0.0
-            lane_add_product(Zs[r], V_k[r], k1r, pV[r])
-            lane_add_product(Zs[r], W_k[r], xv, pW[r])
             for j in range(nv):
                 if grav[r, j] != 0.0:
                     g = grav[r, j]
@@ -734,8 +794,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         for b in range(B):
             present[b] = False
             for r in range(m):
-                y = z[k, r, b] - zp[r, b]
-                keep = mask[k, r, b]
+                y = z[b, k, r] - zp[r, b]
+                keep = mask[b, k, r]
                 if keep and gate > 0.0 and not abs(y) <= gate * math.sqrt(Szz[r, r, b]):
                     keep = False
                     counts[COUNT_GATED, b] += 1
@@ -755,7 +815,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             t = 0.0
             for r in range(m):
                 if msk[r, b]:
-                    t += (z[k, r, b] - zp[r, b]) * G[r, n, b]
+                    t += (z[b, k, r] - zp[r, b]) * G[r, n, b]
             nis[b] = t if present[b] else np.nan
         for i in range(n):
             for r in range(m):
@@ -798,5 +858,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         L_p, L_k = L_k, L_p
         V_p, V_k = V_k, V_p
         W_p, W_k = W_k, W_p
+        u_p, u_k = u_k, u_p
+        sl_p, sl_k = sl_k, sl_p
     return k1
 
