@@ -43,6 +43,7 @@ def lane_cholesky(A, L, ok):
             ok[b] = ok[b] and good
             d[b] = math.sqrt(d[b]) if good else 1.0
             L[j, j, b] = d[b]
+            d[b] = 1.0 / d[b]
         for i in range(j + 1, n):
             for b in range(B):
                 L[i, j, b] = A[i, j, b]
@@ -50,7 +51,7 @@ def lane_cholesky(A, L, ok):
                 for b in range(B):
                     L[i, j, b] -= L[i, k, b] * L[j, k, b]
             for b in range(B):
-                L[i, j, b] /= d[b]
+                L[i, j, b] *= d[b]
         for i in range(j):
             for b in range(B):
                 L[i, j, b] = 0.0
@@ -72,6 +73,7 @@ def lane_upper_factor(A, U, ok):
             ok[b] = ok[b] and good
             d[b] = math.sqrt(d[b]) if good else 1.0
             U[j, j, b] = d[b]
+            d[b] = 1.0 / d[b]
         for i in range(j - 1, -1, -1):
             for b in range(B):
                 U[i, j, b] = A[i, j, b]
@@ -79,29 +81,25 @@ def lane_upper_factor(A, U, ok):
                 for b in range(B):
                     U[i, j, b] -= U[i, k, b] * U[j, k, b]
             for b in range(B):
-                U[i, j, b] /= d[b]
+                U[i, j, b] *= d[b]
         for i in range(j + 1, n):
             for b in range(B):
                 U[i, j, b] = 0.0
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_cholesky_solve(L, G):
-    """G <- (L L^T)^-1 G in place, L (m, m, B), G (m, k, B)."""
+def lane_forward_solve(L, G, r):
+    """G <- L^-1 G in place, L (m, m, B) lower-triangular, G (m, k, B); r (B,) scratch."""
     m, k, B = G.shape
-    for c in range(k):
-        for i in range(m):
+    for i in range(m):
+        for b in range(B):
+            r[b] = 1.0 / L[i, i, b]
+        for c in range(k):
             for j in range(i):
                 for b in range(B):
                     G[i, c, b] -= L[i, j, b] * G[j, c, b]
             for b in range(B):
-                G[i, c, b] /= L[i, i, b]
-        for i in range(m - 1, -1, -1):
-            for j in range(i + 1, m):
-                for b in range(B):
-                    G[i, c, b] -= L[j, i, b] * G[j, c, b]
-            for b in range(B):
-                G[i, c, b] /= L[i, i, b]
+                G[i, c, b] *= r[b]
 
 
 @njit(cache=True, fastmath=FAST)
@@ -143,6 +141,7 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
     # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv;
     # the variants of a batch usually agree, then the rows swap for all lanes at once)
     f = np.empty(B)
+    inv_p = np.empty(B)
     best = np.empty(B)
     piv = np.empty(B, dtype=np.int64)
     for col in range(nv):
@@ -175,11 +174,13 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
                         M[col, j, b], M[p, j, b] = M[p, j, b], M[col, j, b]
                     for j in range(nc):
                         sol[col, j, b], sol[p, j, b] = sol[p, j, b], sol[col, j, b]
+        for b in range(B):
+            inv_p[b] = 1.0 / M[col, col, b]
         for r in range(col + 1, nv):
             if not lane_any_nonzero(M[r, col]):
                 continue                 # M is sparse: most rows have nothing to eliminate
             for b in range(B):
-                f[b] = M[r, col, b] / M[col, col, b]
+                f[b] = M[r, col, b] * inv_p[b]
             for j in range(col + 1, nv):
                 for b in range(B):
                     M[r, j, b] -= f[b] * M[col, j, b]
@@ -809,24 +810,25 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             for i in range(n):
                 for b in range(B):
                     G[r, i, b] = Pxz[i, r, b] if msk[r, b] else 0.0
+        # with S = Ls Ls^T and Y = Ls^-1 [PxzD^T | y] (G's rows of missing measurements are zero):
+        # x += PxzD S^-1 y = Y[:, :n]^T Y[:, n], P -= PxzD S^-1 PxzD^T = Y[:, :n]^T Y[:, :n],
+        # NIS = y^T S^-1 y = |Y[:, n]|^2
         lane_cholesky(Sm, Ls, ok)
-        lane_cholesky_solve(Ls, G)
+        lane_forward_solve(Ls, G, acc)
         for b in range(B):
             t = 0.0
             for r in range(m):
-                if msk[r, b]:
-                    t += (z[b, k, r] - zp[r, b]) * G[r, n, b]
+                t += G[r, n, b] * G[r, n, b]
             nis[b] = t if present[b] else np.nan
         for i in range(n):
             for r in range(m):
                 for b in range(B):
-                    x[i, b] += Pxz[i, r, b] * G[r, n, b]      # G[r, n] = 0 for a missing row
-        # P <- P - K PxzD^T, K = (S^-1 PxzD^T)^T (G's rows of missing measurements are zero)
+                    x[i, b] += G[r, i, b] * G[r, n, b]
         for i in range(n):
             for r in range(m):
                 for j in range(i, n):
                     for b in range(B):
-                        P[i, j, b] -= G[r, i, b] * Pxz[j, r, b]
+                        P[i, j, b] -= G[r, i, b] * G[r, j, b]
         for i in range(n):
             for j in range(i + 1, n):
                 for b in range(B):
