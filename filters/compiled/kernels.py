@@ -268,6 +268,202 @@ def measure(xv, xdot, Vt, Wt, gt, small_angle, Z):
 
 # ---- post-stage constraints (Observer._post) --------------------------------------------------
 
+TOP_EIGEN_ITERATIONS = 4     # subspace iterations for the capped states' eigenpairs (top_eigenpairs)
+TOP_EIGEN_RESIDUAL = 1e-13   # |P v - w v| allowed, relative to the largest eigenvalue
+
+
+@njit(cache=True, fastmath=FAST)
+def symmetric_jacobi(T, W):
+    """Eigen-decompose the small symmetric T (k, k) in place by cyclic Jacobi rotations: T becomes
+    diagonal (the eigenvalues), W (k, k) the eigenvectors (columns)."""
+    k = T.shape[0]
+    for i in range(k):
+        for j in range(k):
+            W[i, j] = 1.0 if i == j else 0.0
+    for _ in range(60):
+        off = 0.0
+        diag = 0.0
+        for i in range(k):
+            diag += T[i, i] * T[i, i]
+            for j in range(i + 1, k):
+                off += T[i, j] * T[i, j]
+        if off <= 1e-32 * diag:
+            return
+        for p in range(k):
+            for q in range(p + 1, k):
+                if T[p, q] == 0.0:
+                    continue
+                theta = (T[q, q] - T[p, p]) / (2.0 * T[p, q])
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                sn = t * c
+                for r in range(k):
+                    a, b = T[r, p], T[r, q]
+                    T[r, p] = c * a - sn * b
+                    T[r, q] = sn * a + c * b
+                for r in range(k):
+                    a, b = T[p, r], T[q, r]
+                    T[p, r] = c * a - sn * b
+                    T[q, r] = sn * a + c * b
+                for r in range(k):
+                    a, b = W[r, p], W[r, q]
+                    W[r, p] = c * a - sn * b
+                    W[r, q] = sn * a + c * b
+
+
+@njit(cache=True, fastmath=FAST)
+def top_eigenpairs(P, cols, w, V):
+    """The len(cols) largest eigenpairs of symmetric P (n, n): w (k,), V (n, k), by subspace
+    iteration from the unit vectors of the states ``cols`` and Rayleigh-Ritz. True when they are
+    accurate (every residual below TOP_EIGEN_RESIDUAL) and the other eigenvalues are at most
+    ``trace(P) - sum(w)`` (P positive semi-definite); False otherwise (decompose fully then).
+
+    The eigenvalue cap only lowers eigenvalues above a state's cap. When the capped states' variances
+    dwarf the others' (N^2/rad^2 against rad^2), their eigenpairs separate from the rest by many
+    orders of magnitude and a few iterations find them to rounding, at a tenth of a full LAPACK
+    eigh; the caller checks with the trace bound that no other eigenvalue can reach a cap.
+    """
+    n, k = V.shape
+    Q = np.zeros((n, k))
+    Y = np.empty((n, k))
+    for j in range(k):
+        Q[cols[j], j] = 1.0
+    for _ in range(TOP_EIGEN_ITERATIONS):
+        for i in range(n):
+            for j in range(k):
+                t = 0.0
+                for r in range(n):
+                    t += P[i, r] * Q[r, j]
+                Y[i, j] = t
+        # modified Gram-Schmidt: Q = orthonormal basis of Y's columns
+        for j in range(k):
+            for q in range(j):
+                d = 0.0
+                for i in range(n):
+                    d += Q[i, q] * Y[i, j]
+                for i in range(n):
+                    Y[i, j] -= d * Q[i, q]
+            nrm = 0.0
+            for i in range(n):
+                nrm += Y[i, j] * Y[i, j]
+            if not nrm > 0.0:
+                return False
+            nrm = 1.0 / math.sqrt(nrm)
+            for i in range(n):
+                Q[i, j] = Y[i, j] * nrm
+    # Rayleigh-Ritz: T = Q^T P Q, T = W diag(w) W^T, V = Q W
+    for i in range(n):
+        for j in range(k):
+            t = 0.0
+            for r in range(n):
+                t += P[i, r] * Q[r, j]
+            Y[i, j] = t
+    T = np.empty((k, k))
+    W = np.empty((k, k))
+    for a in range(k):
+        for b in range(k):
+            t = 0.0
+            for i in range(n):
+                t += Q[i, a] * Y[i, b]
+            T[a, b] = t
+    for a in range(k):
+        for b in range(a + 1, k):
+            T[a, b] = T[b, a] = 0.5 * (T[a, b] + T[b, a])
+    symmetric_jacobi(T, W)
+    top = 0.0
+    total = 0.0
+    for j in range(k):
+        w[j] = T[j, j]
+        top = max(top, abs(w[j]))
+        total += w[j]
+        for i in range(n):
+            t = 0.0
+            for a in range(k):
+                t += Q[i, a] * W[a, j]
+            V[i, j] = t
+    # residuals |P v - w v|
+    for j in range(k):
+        res = 0.0
+        for i in range(n):
+            t = -w[j] * V[i, j]
+            for a in range(k):
+                t += Y[i, a] * W[a, j]          # P V = (P Q) W
+            res += t * t
+        if not math.sqrt(res) <= TOP_EIGEN_RESIDUAL * top:
+            return False
+    trace = 0.0
+    for i in range(n):
+        trace += P[i, i]
+    rest = trace - total                            # the sum of the other eigenvalues
+    for j in range(k):
+        if rest >= w[j]:                           # not separated: some other could be as large
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=FAST)
+def capped_states(cap_of_state):
+    """Indices of the states with a finite cap."""
+    k = 0
+    for c in cap_of_state:
+        if math.isfinite(c):
+            k += 1
+    cols = np.empty(k, dtype=np.int64)
+    k = 0
+    for i in range(cap_of_state.shape[0]):
+        if math.isfinite(cap_of_state[i]):
+            cols[k] = i
+            k += 1
+    return cols
+
+
+@njit(cache=True, fastmath=FAST)
+def cap_eigen(P, cap_of_state, cols, w, V):
+    """The eigenvalue cap (filters.observers.cap_eigenvalues) on P (n, n) in place: an eigenvalue
+    above the cap of the state its eigenvector belongs to (largest component) is lowered to it.
+    Returns the number capped. The capped states' eigenpairs come from top_eigenpairs where they
+    separate from the rest, else from LAPACK's eigh."""
+    n = P.shape[0]
+    k = cols.shape[0]
+    cap_min = np.inf
+    for j in range(k):
+        cap_min = min(cap_min, cap_of_state[cols[j]])
+    if k > 0 and top_eigenpairs(P, cols, w[:k], V[:, :k]):
+        trace = 0.0
+        for i in range(n):
+            trace += P[i, i]
+        for j in range(k):
+            trace -= w[j]
+        m = k if trace <= cap_min else -1          # no other eigenvalue can exceed a cap
+    else:
+        m = -1
+    if m < 0:
+        wf, Vf = np.linalg.eigh(P)
+        m = n
+        for j in range(n):
+            w[j] = wf[j]
+            for i in range(n):
+                V[i, j] = Vf[i, j]
+    capped = 0
+    for j in range(m):
+        owner = 0
+        best = -1.0
+        for i in range(n):
+            a = abs(V[i, j])
+            if a > best:
+                best = a
+                owner = i
+        excess = w[j] - cap_of_state[owner]
+        if excess > 0.0:
+            capped += 1
+            for i in range(n):
+                vi = excess * V[i, j]
+                for c in range(n):
+                    P[i, c] -= vi * V[c, j]
+    return capped
+
 @njit(cache=True, fastmath=FAST)
 def post(x, P, pp, counts):
     """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place."""
@@ -283,23 +479,8 @@ def post(x, P, pp, counts):
         if changed:
             counts[COUNT_STIFFNESS] += 1
     if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
-        w, V = np.linalg.eigh(P)
-        capped = 0
-        for j in range(n):
-            owner = 0
-            best = -1.0
-            for i in range(n):
-                a = abs(V[i, j])
-                if a > best:
-                    best = a
-                    owner = i
-            excess = w[j] - cap_of_state[owner]
-            if excess > 0.0:
-                capped += 1
-                for i in range(n):
-                    vi = excess * V[i, j]
-                    for k in range(n):
-                        P[i, k] -= vi * V[k, j]
+        cols = capped_states(cap_of_state)
+        capped = cap_eigen(P, cap_of_state, cols, np.empty(n), np.empty((n, n)))
         if capped:
             symmetrise(P)
             counts[COUNT_EIGEN] += capped

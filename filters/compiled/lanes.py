@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from filters.compiled.kernels import COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
+from filters.compiled.kernels import cap_eigen, capped_states, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
 
@@ -576,6 +576,8 @@ def lane_post(x, P, pp, counts):
                 counts[COUNT_STIFFNESS, b] += 1
     if use_cap:
         Pb = np.empty((n, n))
+        w, V = np.empty(n), np.empty((n, n))
+        cols = capped_states(cap_of_state)
         for b in range(B):
             finite = True
             for i in range(n):
@@ -584,20 +586,11 @@ def lane_post(x, P, pp, counts):
                     finite = finite and math.isfinite(Pb[i, j])
             if not finite:
                 continue
-            w, V = np.linalg.eigh(Pb)
-            capped = 0
-            for j in range(n):
-                owner, best = 0, -1.0
-                for i in range(n):
-                    if abs(V[i, j]) > best:
-                        owner, best = i, abs(V[i, j])
-                excess = w[j] - cap_of_state[owner]
-                if excess > 0.0:
-                    capped += 1
-                    for i in range(n):
-                        for k in range(n):
-                            P[i, k, b] -= excess * V[i, j] * V[k, j]
+            capped = cap_eigen(Pb, cap_of_state, cols, w, V)
             if capped:
+                for i in range(n):
+                    for k in range(n):
+                        P[i, k, b] = Pb[i, k]
                 for i in range(n):
                     for k in range(i + 1, n):
                         v = 0.5 * (P[i, k, b] + P[k, i, b])

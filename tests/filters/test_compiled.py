@@ -216,3 +216,38 @@ def test_the_lanes_sine_is_libm_to_rounding_at_every_angle():
     out = np.full_like(v, 0.25)
     lane_add_sin(v, 9.81, out)
     np.testing.assert_allclose(out, 0.25 + 9.81 * np.sin(v), rtol=1e-15, atol=1e-15)
+
+
+def _covariance(rng, small, large):
+    """An 11-state covariance: vehicle variances ~small, three stiffness variances ~large, correlated."""
+    A = rng.normal(size=(11, 11))
+    scale = np.array([small] * 8 + [large] * 3) ** 0.5
+    return (A @ A.T + 11 * np.eye(11)) * np.outer(scale, scale)
+
+
+@pytest.mark.parametrize("small,large,separates", [(1e-4, 1e9, True), (1.0, 1.0, False)])
+def test_the_kernels_eigenvalue_cap_equals_the_reference_cap(small, large, separates):
+    """kernels.cap_eigen finds the capped states' eigenpairs by subspace iteration where they
+    separate from the rest (the usual case: N^2/rad^2 against rad^2), else by LAPACK; either way
+    the capped P is filters.observers.cap_eigenvalues' to rounding."""
+    from filters.compiled.kernels import cap_eigen, capped_states, top_eigenpairs
+    from filters.observers import cap_eigenvalues
+
+    rng = np.random.default_rng(7)
+    states = np.array([8, 9, 10])
+    for trial in range(20):
+        P = _covariance(rng, small, large)
+        w_ref = np.linalg.eigvalsh(P)
+        caps = np.sort(w_ref)[-3:] * rng.uniform(0.5, 1.2, 3)      # some above, some below
+        cap_of_state = np.full(11, np.inf)
+        cap_of_state[states] = caps
+        cols = capped_states(cap_of_state)
+        w, V = np.empty(3), np.empty((11, 3))
+        assert top_eigenpairs(P, cols, w, V) == separates
+        if separates:
+            np.testing.assert_allclose(np.sort(w), np.sort(w_ref)[-3:], rtol=1e-12)
+        P_ref, capped_ref = cap_eigenvalues(P[None], states, caps)
+        Pk = P.copy()
+        capped = cap_eigen(Pk, cap_of_state, cols, np.empty(11), np.empty((11, 11)))
+        assert capped == capped_ref[0]
+        np.testing.assert_allclose(Pk, P_ref[0], rtol=1e-9, atol=1e-12 * np.abs(P).max())
