@@ -18,7 +18,8 @@ Per sample k (the step rule):
 Diagnostics: ``covariance_repairs`` (Cholesky failures repaired by the eigenvalue floor, trap 4),
 ``held_samples``, ``skipped_measurements`` (missing values among filtered samples),
 ``skipped_by_channel``, ``eigenvalue_caps`` (laukfe), ``friction_clamps`` (fukf),
-``stiffness_clamps`` (laekf/laukf/laukfe: estimate held inside the tuning's stiffness_range),
+``stiffness_clamps`` (laekf/laukf/laukfe: estimate held inside the tuning's stiffness_range; a
+clamp counts when the estimate went past its bound by more than filters.tyres.CLAMP_COUNT_REL),
 ``resets`` (a stage produced a non-finite x or P: the variant restarts from x0, P0),
 ``gated_measurements`` (rows dropped by the tuning's innovation_gate, off by default), ``steps``
 (filtered samples), ``substeps_max``, ``nis_mean``, ``elapsed_s``.
