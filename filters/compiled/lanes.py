@@ -336,6 +336,58 @@ def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k,
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_predict_points(law, X, xv, U, gamma, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, pA, pB,
+                        pL, pAc, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r, k4r, alpha_f, F_f, tmp_f, k1f, k2f,
+                        k3f, k4f, tmp_d, k1d):
+    """RK4 of the vehicle rows xv of every sigma point X: the Fancher law in full; the linear laws
+    with the points along the vehicle columns as the mean's +- T4(h Ac) d (see lane_ukf_block)."""
+    if law == LAW_FANCHER:
+        lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
+                 k3r, k4r)
+    else:
+        lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd)
+        lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, pat, rows, h, subs_k, nmax, alpha_f, F_f, tmp_f,
+                 k1f, k2f, k3f, k4f)
+        lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac)
+        lane_rk4_linear(Ac, pAc, Xd, h, subs_k, nmax, tmp_d, k1d)
+        lane_join_points(Xf, Xd, X)
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_sigma_full(x, U, gamma, nv, Xn):
+    """Xn (n, nF, B): the sigma points integrated in full by the linear laws: x, then x + gamma U_j
+    and x - gamma U_j for the extra states' columns j >= nv (the order of lane_split_points)."""
+    n, nF, B = Xn.shape
+    ne = n - nv
+    for i in range(n):
+        for b in range(B):
+            Xn[i, 0, b] = x[i, b]
+        for jj in range(ne):
+            for b in range(B):
+                Xn[i, 1 + jj, b] = x[i, b] + gamma * U[i, nv + jj, b]
+                Xn[i, 1 + ne + jj, b] = x[i, b] - gamma * U[i, nv + jj, b]
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_moments_shared(Xn, nv, wm, mean, dev):
+    """mean (n, B) and dev = Xn - mean (n, nF, B) of the sigma set whose points along the vehicle
+    columns are the mean point's +- a deviation (pairs of equal weight wm_1 that sum to twice the
+    mean point): mean = (wm_0 + 2 nv wm_1) X_0 + wm_1 sum of the points in Xn after the first."""
+    n, nF, B = Xn.shape
+    c0 = wm[0] + 2.0 * nv * wm[1]
+    w = wm[1]
+    for i in range(n):
+        for b in range(B):
+            mean[i, b] = c0 * Xn[i, 0, b]
+        for s in range(1, nF):
+            for b in range(B):
+                mean[i, b] += w * Xn[i, s, b]
+        for s in range(nF):
+            for b in range(B):
+                dev[i, s, b] = Xn[i, s, b] - mean[i, b]
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd):
     """Split the sigma points X (n, S, B) of the factor U for the linear laws: Xf (nv, nF, B) the
     vehicle rows of the points integrated in full (the mean, then the + and - points along the
@@ -535,12 +587,13 @@ def lane_cross_pairs(U, Zs, g, D, out):
 
 @njit(cache=True, fastmath=FAST)
 def lane_cov_shared(dev, E, wc, out):
-    """out (n, n, B) = sum_s wc_s dev_s dev_s^T for propagated points X_{1+j}, X_{1+n+j} =
-    X_0 +- E_j (j < nv; E (nv, nv, B) the propagated deviations, zero in the extra states) and
-    wc_s = w for s >= 1: each such pair adds 2 w (d0 d0^T + E_j E_j^T), d0 = X_0 - x, so
-    out = (wc_0 + 2 nv w) d0 d0^T + 2 w sum_j E_j E_j^T + w sum over the other points. The same
-    sum as lane_cross, half the work."""
-    n, S, B = dev.shape
+    """out (n, n, B) = sum_s wc_s dev_s dev_s^T over the whole sigma set from the deviations from
+    the mean of its mean point and of its points along the extra states' columns, dev (n, nF, B),
+    and the propagated deviations E (nv, nv, B) of the points along the vehicle columns, which are
+    X_0 +- E_j (zero in the extra states). With wc_s = w for s >= 1 each such pair adds
+    2 w (d0 d0^T + E_j E_j^T), d0 = X_0 - x: out = (wc_0 + 2 nv w) d0 d0^T + 2 w sum_j E_j E_j^T
+    + w sum over the points in dev after the first. The same sum as lane_cross, a third of the work."""
+    n, nF, B = dev.shape
     nv = E.shape[0]
     w = wc[1]
     c0 = wc[0] + 2.0 * nv * w
@@ -548,9 +601,9 @@ def lane_cov_shared(dev, E, wc, out):
         for k in range(i, n):
             for b in range(B):
                 out[i, k, b] = c0 * dev[i, 0, b] * dev[k, 0, b]
-            for s in range(1 + nv, 1 + n):
+            for s in range(1, nF):
                 for b in range(B):
-                    out[i, k, b] += w * (dev[i, s, b] * dev[k, s, b] + dev[i, s + n, b] * dev[k, s + n, b])
+                    out[i, k, b] += w * dev[i, s, b] * dev[k, s, b]
             if k < nv:
                 for j in range(nv):
                     for b in range(B):
@@ -677,9 +730,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     for r in range(m):
         for j in range(nv):
             measured_rows[j] = measured_rows[j] or pV[r, j]
+    Xn, dev_n = np.empty((n, nF, B)), np.empty((n, nF, B))
     pair_weights = True              # the usual UKF weights: every point but the mean weighs the same
     for s in range(2, S):
-        pair_weights = pair_weights and wc[s] == wc[1]
+        pair_weights = pair_weights and wc[s] == wc[1] and wm[s] == wm[1]
     u_p, u_k = np.empty(B), np.empty(B)            # speeds, slips and sub-steps of k-1 and k, lanes last
     sl_p, sl_k = np.empty((slips.shape[2], B)), np.empty((slips.shape[2], B))
     sub_k = np.empty(B, dtype=np.int64)
@@ -703,33 +757,39 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         d = dt[k - 1]
         # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
         lane_upper_factor(P, Lc, ok)
-        lane_sigma_points(x, Lc, gamma, X)
-        lane_bind(law, X, u_p, lp, bound)
         for b in range(B):
             delta[b] = steer[b, k - 1]
             h[b] = d / sub_k[b]
         nmax = 1
         for b in range(B):
             nmax = max(nmax, sub_k[b])
-        if law == LAW_FANCHER:
-            lane_rk4(law, xv, sol_p, L_p, e, delta, bound, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
-                     alpha, F, tmp, k1r, k2r, k3r, k4r)
-        else:
+        if law != LAW_FANCHER and pair_weights:
             # the points along the vehicle states' columns (j < NV) carry the extra states of the
             # mean (the factor is upper-triangular), so the mean's tyre stiffnesses C; with them the
             # model is x' = Ac x + c delta, Ac = A0 - BG C L, and RK4 affine in x:
             # RK4(x0 + d) = RK4(x0) + T4(h Ac) d, T4 the RK4 polynomial of the linear map.
-            # 2 NV points then cost NV products with T4.
-            lane_split_points(X, bound, Lc, gamma, Xf, bound_f, Xd)
-            lane_rk4(law, Xf, sol_p, L_p, e, delta, bound_f, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
+            # Only the mean and the points along the extra states' columns are drawn and integrated
+            # in full (Xn); the 2 NV others are the mean's +- T4(h Ac) gamma U_j, which the moments
+            # and the covariance take as such.
+            lane_sigma_full(x, Lc, gamma, nv, Xn)
+            lane_bind(law, Xn, u_p, lp, bound_f)
+            lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
                      alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
-            lane_stiffness_matrix(sol_p, L_p, bound, pA, pB, pL, Ac)
+            lane_stiffness_matrix(sol_p, L_p, bound_f, pA, pB, pL, Ac)
+            for i in range(nv):
+                for j in range(nv):
+                    for b in range(B):
+                        Xd[i, j, b] = gamma * Lc[i, j, b]
             lane_rk4_linear(Ac, pAc, Xd, h, sub_k, nmax, tmp_d, k1d)
-            lane_join_points(Xf, Xd, X)
-        lane_moments(X, wm, wc, x, dev)
-        if law != LAW_FANCHER and pair_weights:
-            lane_cov_shared(dev, Xd, wc, P)
+            lane_moments_shared(Xn, nv, wm, x, dev_n)
+            lane_cov_shared(dev_n, Xd, wc, P)
         else:
+            lane_sigma_points(x, Lc, gamma, X)
+            lane_bind(law, X, u_p, lp, bound)
+            lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, pat_r, every_row, h,
+                                sub_k, nmax, pA, pB, pL, pAc, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r,
+                                k4r, alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f, tmp_d, k1d)
+            lane_moments(X, wm, wc, x, dev)
             lane_cross(dev, dev, wc, P, True)
         for i in range(n):
             for b in range(B):
