@@ -348,13 +348,16 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
 
     runs = []
     missing = (~present_z & ~held[:, :, None]).sum(axis=1).tolist()      # (B, m): filtered steps without the row
+    held_n, subs_max = held.sum(axis=1).tolist(), subs.max(axis=1).tolist()
+    nis_n = (~np.isnan(nis_out)).sum(axis=1)                               # np.nanmean per variant
+    nis_mean = (np.nansum(nis_out, axis=1) / np.maximum(nis_n, 1)).tolist()
+    nis_any = np.isfinite(nis_out).any(axis=1).tolist()
     for b in range(B):
-        active = ~held[b]
         skipped = dict(zip(MEASUREMENT_CHANNELS, missing[b]))
         nis_b = nis_out[b]
         diagnostics = {
             "covariance_repairs": int(obs.counts["covariance_repairs"][b]),
-            "held_samples": int(held[b].sum()),
+            "held_samples": held_n[b],
             "skipped_measurements": int(sum(skipped.values())),
             "skipped_by_channel": skipped,
             "channels_used": list(present),
@@ -363,9 +366,9 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "stiffness_clamps": int(obs.counts["stiffness_clamps"][b]),
             "resets": int(obs.counts["resets"][b]),
             "gated_measurements": int(obs.counts["gated_measurements"][b]),
-            "steps": int(active.sum()),
-            "substeps_max": int(subs[b].max()),
-            "nis_mean": float(np.nanmean(nis_b)) if np.isfinite(nis_b).any() else None,
+            "steps": N - held_n[b],
+            "substeps_max": subs_max[b],
+            "nis_mean": nis_mean[b] if nis_any[b] else None,
             "elapsed_s": elapsed / B,
             "min_speed_m_s": float(min_speed_m_s),
             "batch_size": B,
