@@ -798,20 +798,26 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # ---- update (kalman.ukf_update) with the terms and inputs of k
         lane_upper_factor(P, Lc, ok)
         lane_sigma_points(x, Lc, gamma, X)
-        lane_bind(law, X, u_k, lp, bound)
         for b in range(B):
             delta[b] = steer[b, k]
         # z = V x_dot + W x + g sin(phi)
         if law == LAW_FANCHER:
+            lane_bind(law, X, u_k, lp, bound)
             lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, pat_r, measured_rows, alpha, F, k1r)
             lane_measure_linear(V_k, W_k, k1r, xv, pV, pW, Zs)
         else:
             # as in the predict, x_dot(x0 +- d) = x_dot(x0) +- Ac d for the points along the vehicle
             # columns: V x_dot + W x is affine in them, the gravity term is added for every point
-            lane_split_points(X, bound, Lc, gamma, Xf, bound_f, Xd)
-            lane_rates(law, Xf, sol_k, L_k, e, delta, bound_f, sl_k, lp, pat_r, measured_rows, alpha_f, F_f, k1f)
-            lane_measure_linear(V_k, W_k, k1f, Xf, pV, pW, Zf)
-            lane_stiffness_matrix(sol_k, L_k, bound, pA, pB, pL, Ac)
+            lane_sigma_full(x, Lc, gamma, nv, Xn)
+            lane_bind(law, Xn, u_k, lp, bound_f)
+            for i in range(nv):
+                for j in range(nv):
+                    for b in range(B):
+                        Xd[i, j, b] = gamma * Lc[i, j, b]
+            lane_rates(law, Xn[:nv], sol_k, L_k, e, delta, bound_f, sl_k, lp, pat_r, measured_rows, alpha_f, F_f,
+                       k1f)
+            lane_measure_linear(V_k, W_k, k1f, Xn[:nv], pV, pW, Zf)
+            lane_stiffness_matrix(sol_k, L_k, bound_f, pA, pB, pL, Ac)
             for i in range(nv):
                 if measured_rows[i]:
                     for s in range(nv):
