@@ -347,8 +347,9 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     elapsed = time.perf_counter() - started
 
     runs = []
-    missing = (~present_z & ~held[:, :, None]).sum(axis=1).tolist()      # (B, m): filtered steps without the row
+    # (B, m): filtered steps without the row (masks: present and filtered)
     held_n, subs_max = held.sum(axis=1).tolist(), subs.max(axis=1).tolist()
+    missing = ((N - np.asarray(held_n))[:, None] - np.count_nonzero(masks, axis=1)).tolist()
     nis_n = (~np.isnan(nis_out)).sum(axis=1)                               # np.nanmean per variant
     nis_mean = (np.nansum(nis_out, axis=1) / np.maximum(nis_n, 1)).tolist()
     nis_any = np.isfinite(nis_out).any(axis=1).tolist()
