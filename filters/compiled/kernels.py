@@ -55,48 +55,32 @@ FAST = {"reassoc", "contract", "nsz"}
 # ---- small dense linear algebra ---------------------------------------------------------------
 
 @njit(cache=True, fastmath=FAST)
-def cholesky(A, L):
-    """Lower factor L of A (n, n) (lower triangle read). False if A is not positive definite."""
+def cholesky(A, L, reverse=False):
+    """Lower factor L of A (n, n), A = L L^T (lower triangle read); with ``reverse`` the upper
+    factor, A = L L^T with L upper-triangular (upper triangle read): the lower factor of A with the
+    order of its rows and columns reversed (filters.kalman.sigma_factor). False if A is not
+    positive definite."""
     n = A.shape[0]
-    for j in range(n):
+    for jj in range(n):                      # positions in the factorisation order
+        j = n - 1 - jj if reverse else jj
         s = A[j, j]
-        for k in range(j):
+        for kk in range(jj):
+            k = n - 1 - kk if reverse else kk
             s -= L[j, k] * L[j, k]
         if not s > 0.0:       # also NaN
             return False
         d = math.sqrt(s)
         L[j, j] = d
-        for i in range(j + 1, n):
+        for ii in range(jj + 1, n):
+            i = n - 1 - ii if reverse else ii
             t = A[i, j]
-            for k in range(j):
+            for kk in range(jj):
+                k = n - 1 - kk if reverse else kk
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / d
-        for i in range(j):
+        for ii in range(jj):
+            i = n - 1 - ii if reverse else ii
             L[i, j] = 0.0
-    return True
-
-
-@njit(cache=True, fastmath=FAST)
-def upper_factor(A, U):
-    """Upper-triangular U with A = U U^T (A (n, n), upper triangle read): the lower Cholesky factor
-    of A with the order of rows and columns reversed (filters.kalman.sigma_factor). False if A is
-    not positive definite."""
-    n = A.shape[0]
-    for j in range(n - 1, -1, -1):
-        s = A[j, j]
-        for k in range(n - 1, j, -1):
-            s -= U[j, k] * U[j, k]
-        if not s > 0.0:       # also NaN
-            return False
-        d = math.sqrt(s)
-        U[j, j] = d
-        for i in range(j - 1, -1, -1):
-            t = A[i, j]
-            for k in range(n - 1, j, -1):
-                t -= U[i, k] * U[j, k]
-            U[i, j] = t / d
-        for i in range(j + 1, n):
-            U[i, j] = 0.0
     return True
 
 
@@ -583,7 +567,7 @@ def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, 
     A0t, BGt, Lt, u, e = terms
     L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
     n, S = x.shape[0], X.shape[1]
-    if not upper_factor(P, L):
+    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
         return False
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound)
@@ -640,7 +624,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
     Zs, zp, y, Szz, Pxz, Sm, Ls, G, K, msk = uw
     n, S = x.shape[0], X.shape[1]
     m = z.shape[0]
-    if not upper_factor(P, L):
+    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
         return False, np.nan
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound)

@@ -28,14 +28,18 @@ from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, 
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_cholesky(A, L, ok):
-    """Lower factors L (n, n, B) of A (n, n, B); ok (B,) is cleared where A is not PD."""
+def lane_cholesky(A, L, ok, reverse):
+    """Lower factors L (n, n, B) of A (n, n, B), A = L L^T; with ``reverse`` the upper factors,
+    A = L L^T with L upper-triangular: the lower factor of A with the order of its rows and columns
+    reversed (kernels.cholesky). ok (B,) is cleared where A is not PD."""
     n, B = A.shape[0], A.shape[2]
     d = np.empty(B)
-    for j in range(n):
+    for jj in range(n):                      # positions in the factorisation order
+        j = n - 1 - jj if reverse else jj
         for b in range(B):
             d[b] = A[j, j, b]
-        for k in range(j):
+        for kk in range(jj):
+            k = n - 1 - kk if reverse else kk
             for b in range(B):
                 d[b] -= L[j, k, b] * L[j, k, b]
         for b in range(B):
@@ -44,47 +48,20 @@ def lane_cholesky(A, L, ok):
             d[b] = math.sqrt(d[b]) if good else 1.0
             L[j, j, b] = d[b]
             d[b] = 1.0 / d[b]
-        for i in range(j + 1, n):
+        for ii in range(jj + 1, n):
+            i = n - 1 - ii if reverse else ii
             for b in range(B):
                 L[i, j, b] = A[i, j, b]
-            for k in range(j):
+            for kk in range(jj):
+                k = n - 1 - kk if reverse else kk
                 for b in range(B):
                     L[i, j, b] -= L[i, k, b] * L[j, k, b]
             for b in range(B):
                 L[i, j, b] *= d[b]
-        for i in range(j):
+        for ii in range(jj):
+            i = n - 1 - ii if reverse else ii
             for b in range(B):
                 L[i, j, b] = 0.0
-
-
-@njit(cache=True, fastmath=FAST)
-def lane_upper_factor(A, U, ok):
-    """Upper factors U (n, n, B), A = U U^T (kernels.upper_factor); ok (B,) cleared where A is not PD."""
-    n, B = A.shape[0], A.shape[2]
-    d = np.empty(B)
-    for j in range(n - 1, -1, -1):
-        for b in range(B):
-            d[b] = A[j, j, b]
-        for k in range(n - 1, j, -1):
-            for b in range(B):
-                d[b] -= U[j, k, b] * U[j, k, b]
-        for b in range(B):
-            good = d[b] > 0.0
-            ok[b] = ok[b] and good
-            d[b] = math.sqrt(d[b]) if good else 1.0
-            U[j, j, b] = d[b]
-            d[b] = 1.0 / d[b]
-        for i in range(j - 1, -1, -1):
-            for b in range(B):
-                U[i, j, b] = A[i, j, b]
-            for k in range(n - 1, j, -1):
-                for b in range(B):
-                    U[i, j, b] -= U[i, k, b] * U[j, k, b]
-            for b in range(B):
-                U[i, j, b] *= d[b]
-        for i in range(j + 1, n):
-            for b in range(B):
-                U[i, j, b] = 0.0
 
 
 @njit(cache=True, fastmath=FAST)
@@ -756,7 +733,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             ok[b] = True
         d = dt[k - 1]
         # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
-        lane_upper_factor(P, Lc, ok)
+        lane_cholesky(P, Lc, ok, True)          # the upper factor (kalman.sigma_factor)
         for b in range(B):
             delta[b] = steer[b, k - 1]
             h[b] = d / sub_k[b]
@@ -796,7 +773,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                 P[i, i, b] += qdiag[i, b] * d if q_per_dt else qdiag[i, b]
         lane_post(x, P, pp, counts)
         # ---- update (kalman.ukf_update) with the terms and inputs of k
-        lane_upper_factor(P, Lc, ok)
+        lane_cholesky(P, Lc, ok, True)          # the upper factor (kalman.sigma_factor)
         lane_sigma_points(x, Lc, gamma, X)
         for b in range(B):
             delta[b] = steer[b, k]
@@ -872,7 +849,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # with S = Ls Ls^T and Y = Ls^-1 [PxzD^T | y] (G's rows of missing measurements are zero):
         # x += PxzD S^-1 y = Y[:, :n]^T Y[:, n], P -= PxzD S^-1 PxzD^T = Y[:, :n]^T Y[:, :n],
         # NIS = y^T S^-1 y = |Y[:, n]|^2
-        lane_cholesky(Sm, Ls, ok)
+        lane_cholesky(Sm, Ls, ok, False)
         lane_forward_solve(Ls, G, acc)
         for b in range(B):
             t = 0.0
