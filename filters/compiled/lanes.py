@@ -89,6 +89,17 @@ def lane_any_nonzero(v):
 
 
 @njit(cache=True, fastmath=FAST)
+def lane_add_scaled(out, coef, scale, pattern):
+    """out (r, c, B) += scale (B,) * coef (r, c, B) at the entries where pattern (r, c) is set."""
+    r, c, B = coef.shape
+    for i in range(r):
+        for j in range(c):
+            if pattern[i, j]:
+                for b in range(B):
+                    out[i, j, b] += scale[b] * coef[i, j, b]
+
+
+@njit(cache=True, fastmath=FAST)
 def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
     """Model terms at speeds u (B,) (filters.model.speed_terms, column-vector forms):
     sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B).
@@ -96,25 +107,15 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
     Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, _ = model
     pMu, pMi, pRu, pLi, pVu, pWu = mpat
     nv, nc, B = Rc.shape
-    nf, nz = Lc.shape[0], Vc.shape[0]
     inv_u = np.empty(B)
     for b in range(B):
         inv_u[b] = 1.0 / u[b]
     # M(u) = Mc + u Mu + Mi / u ; rhs = [Sc + u Su | G]
     M[:] = Mc
     sol[:] = Rc
-    for i in range(nv):
-        for j in range(nv):
-            if pMu[i, j]:
-                for b in range(B):
-                    M[i, j, b] += u[b] * Mu[i, j, b]
-            if pMi[i, j]:
-                for b in range(B):
-                    M[i, j, b] += Mi[i, j, b] * inv_u[b]
-        for j in range(nc):
-            if pRu[i, j]:
-                for b in range(B):
-                    sol[i, j, b] += u[b] * Ru[i, j, b]
+    lane_add_scaled(M, Mu, u, pMu)
+    lane_add_scaled(M, Mi, inv_u, pMi)
+    lane_add_scaled(sol, Ru, u, pRu)
     # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv;
     # the variants of a batch usually agree, then the rows swap for all lanes at once)
     f = np.empty(B)
@@ -179,18 +180,9 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
     Lm[:] = Lc
     Vm[:] = Vc
     Wm[:] = Wc
-    for j in range(nv):
-        for a in range(nf):
-            if pLi[a, j]:
-                for b in range(B):
-                    Lm[a, j, b] += Li[a, j, b] * inv_u[b]
-        for r in range(nz):
-            if pVu[r, j]:
-                for b in range(B):
-                    Vm[r, j, b] += u[b] * Vu[r, j, b]
-            if pWu[r, j]:
-                for b in range(B):
-                    Wm[r, j, b] += u[b] * Wu[r, j, b]
+    lane_add_scaled(Lm, Li, inv_u, pLi)
+    lane_add_scaled(Vm, Vu, u, pVu)
+    lane_add_scaled(Wm, Wu, u, pWu)
 
 
 @njit(cache=True, fastmath=FAST)
