@@ -150,6 +150,29 @@ def test_batch_of_logs_with_different_holds_equals_single_runs(example_vehicle, 
     assert both[0].held.sum() != both[1].held.sum()
 
 
+@pytest.mark.parametrize("engine", ["numpy", "auto"])
+def test_channels_shared_by_every_variant_equal_the_same_rows_given_per_variant(example_vehicle, tuning,
+                                                                                 stop_and_go, engine):
+    """(N,) channels are one row seen by every variant (the driver tests and looks them up once);
+    the same values as (B, N) rows give the same run, diagnostics included. NaNs in a measurement
+    and in a slip, a stop below min_speed and 9 variants (the lanes kernel with engine auto)."""
+    t, ch = stop_and_go.time_s[:900], {k: np.array(v[:900]) for k, v in stop_and_go.channels.items()}
+    ch["tractor_roll_rate"][200:230] = np.nan
+    ch["slip_1r"] = np.where(np.arange(t.size) % 50 == 0, np.nan, 0.02)
+    vehicles = [example_vehicle.with_changes(**{"tractor.mass": example_vehicle.tractor.mass * f})
+                for f in np.linspace(0.8, 1.2, 9)]
+    shared = run_observer_batch("laukf", vehicles, tuning, t, ch, engine=engine)
+    rows = run_observer_batch("laukf", vehicles, tuning, t, {k: np.tile(v, (9, 1)) for k, v in ch.items()},
+                              engine=engine)
+    for a, b in zip(shared, rows):
+        np.testing.assert_array_equal(a.states, b.states)
+        np.testing.assert_array_equal(a.held, b.held)
+        keep = {k: v for k, v in a.diagnostics.items() if k != "elapsed_s"}
+        assert keep == {k: v for k, v in b.diagnostics.items() if k != "elapsed_s"}
+    assert shared[0].diagnostics["held_samples"] > 0 and shared[0].diagnostics["skipped_measurements"] == 30
+    assert not np.array_equal(shared[0].states, shared[-1].states)     # the variants differ
+
+
 def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tuning, stop_and_go):
     """speed_rate_terms = true (u' beta in a_i, tested in test_observer_model.py) changes the estimate
     while braking and leaves a constant-speed run exactly as it was."""
