@@ -116,8 +116,11 @@ class CompiledSteps:
         self.run_block = (k.run_block_kf, k.run_block_ekf, k.run_block_ukf)[self.kind]
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
-        # lanes: the UKF of a large batch, model terms evaluated inside the kernel
-        self.lanes = (self.kind == 2 and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms)
+        # lanes: the UKF of a large batch, model terms evaluated inside the kernel, for the state size
+        # it is compiled for (lanes.NX: both UKF laws; another law runs one variant at a time)
+        from filters.compiled import lanes
+
+        self.lanes = (self.kind == 2 and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms and n == lanes.NX)
         self.needs_terms = not self.lanes
         if self.lanes:
             self._bind_lanes(obs)

@@ -25,6 +25,64 @@ from numba import njit
 from filters.compiled.kernels import cap_eigen, capped_states, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
+from filters.layout import N_AXLES, N_MEASUREMENTS
+
+# The sizes are module constants: the sums below (over states, axles, sigma points, measurements)
+# run inside the loop over the lanes with a trip count fixed at compile time, so the compiler
+# unrolls them and vectorises the lane loop around them. A sum over a runtime count inside the lane
+# loop does not vectorise, and the same sum written as one lane loop per term pays the loop's
+# set-up and an accumulator in memory once per term (measured: an 8 x 8 product per lane 61 against
+# 98 ns at 32 lanes). filters.compiled.engine uses this kernel only for observers of these sizes.
+N_EXTRA = 3                  # the tyre law's extra states (dC groups; the friction states)
+NX = NV + N_EXTRA            # states
+NS = 2 * NX + 1              # sigma points
+NF = 1 + 2 * N_EXTRA         # points the linear laws integrate in full (mean, +- the extra columns)
+NM = N_MEASUREMENTS
+
+
+@njit(cache=True, fastmath=FAST)
+def dot_nv(A, i, X, s, b):
+    """sum_j A[i, j, b] X[j, s, b] over the vehicle states j < NV (a scalar of lane b)."""
+    acc = 0.0
+    for j in range(NV):
+        acc += A[i, j, b] * X[j, s, b]
+    return acc
+
+
+@njit(cache=True, fastmath=FAST)
+def dot_axles(A, i, j0, X, s, b):
+    """sum_a A[i, j0 + a, b] X[a, s, b] over the axles a < N_AXLES (a scalar of lane b)."""
+    acc = 0.0
+    for a in range(N_AXLES):
+        acc += A[i, j0 + a, b] * X[a, s, b]
+    return acc
+
+
+@njit(cache=True, fastmath=FAST)
+def dot_full_points(D, i, k, b):
+    """sum_s D[i, s, b] D[k, s, b] over the fully integrated points after the mean, 1 <= s < NF."""
+    acc = 0.0
+    for s in range(1, NF):
+        acc += D[i, s, b] * D[k, s, b]
+    return acc
+
+
+@njit(cache=True, fastmath=FAST)
+def dot_columns_nv(E, i, k, b):
+    """sum_j E[i, j, b] E[k, j, b] over the columns j < NV."""
+    acc = 0.0
+    for j in range(NV):
+        acc += E[i, j, b] * E[k, j, b]
+    return acc
+
+
+@njit(cache=True, fastmath=FAST)
+def dot_measurements(G, i, j, b):
+    """sum_r G[r, i, b] G[r, j, b] over the measurements r < NM."""
+    acc = 0.0
+    for r in range(NM):
+        acc += G[r, i, b] * G[r, j, b]
+    return acc
 
 
 @njit(cache=True, fastmath=FAST)
@@ -215,29 +273,15 @@ def lane_bind(law, X, u, lp, bound):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_add_product(out, coef, X, pattern):
-    """out (S, B) += sum_j coef[j] X[j] over the j where pattern[j]: one row of a per-lane matrix
-    (coef (J, B)) times the points X (J, S, B), the entries zero in every lane skipped."""
-    S, B = out.shape
-    for j in range(pattern.shape[0]):
-        if pattern[j]:
-            for s in range(S):
-                for b in range(B):
-                    out[s, b] += coef[j, b] * X[j, s, b]
-
-
-@njit(cache=True, fastmath=FAST)
-def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, out):
+def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, out):
     """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2) in the rows where rows (8,) is
-    set (the others are left as they were); pat = (A0, BG, L) nonzero patterns."""
+    set (the others are left as they were)."""
     nv, S, B = xv.shape
     nf = alpha.shape[0]
-    pA, pB, pL = pat
     for a in range(nf):
         for s in range(S):
             for b in range(B):
-                alpha[a, s, b] = -e[a] * delta[b]
-        lane_add_product(alpha[a], Lm[a], xv, pL[a])
+                alpha[a, s, b] = dot_nv(Lm, a, xv, s, b) - e[a] * delta[b]
     if law != LAW_FANCHER:
         for a in range(nf):
             for s in range(S):
@@ -264,38 +308,35 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F
                     sliding = mu * fz * (1.0 - xc)
                     F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
     for i in range(nv):
-        if not rows[i]:
-            continue
-        for s in range(S):
-            for b in range(B):
-                out[i, s, b] = 0.0
-        lane_add_product(out[i], sol[i, :nv], xv, pA[i])
-        lane_add_product(out[i], sol[i, nv:], F, pB[i])
+        if rows[i]:
+            for s in range(S):
+                for b in range(B):
+                    out[i, s, b] = dot_nv(sol, i, xv, s, b) + dot_axles(sol, i, NV, F, s, b)
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
+def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
              k4r):
     """xv (nv, S, B) <- RK4 over subs_k[b] sub-steps h[b] of lane_rates, inputs held
     (filters.discrete.AugmentedModel.f); the scratch arrays have xv's point count S."""
     nv, S, B = xv.shape
     for j in range(nmax):
-        lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k1r)
+        lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k1r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k1r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k2r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k2r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k2r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k3r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k3r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + h[b] * k3r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, pat, rows, alpha, F, k4r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k4r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
@@ -305,20 +346,20 @@ def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k,
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_predict_points(law, X, xv, U, gamma, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, pA, pB,
-                        pL, pAc, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r, k4r, alpha_f, F_f, tmp_f, k1f, k2f,
+def lane_predict_points(law, X, xv, U, gamma, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, pA, pB,
+                        pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r, k4r, alpha_f, F_f, tmp_f, k1f, k2f,
                         k3f, k4f, tmp_d, k1d):
     """RK4 of the vehicle rows xv of every sigma point X: the Fancher law in full; the linear laws
     with the points along the vehicle columns as the mean's +- T4(h Ac) d (see lane_ukf_block)."""
     if law == LAW_FANCHER:
-        lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, pat, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
+        lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
                  k3r, k4r)
     else:
         lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd)
-        lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, pat, rows, h, subs_k, nmax, alpha_f, F_f, tmp_f,
+        lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, rows, h, subs_k, nmax, alpha_f, F_f, tmp_f,
                  k1f, k2f, k3f, k4f)
         lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac)
-        lane_rk4_linear(Ac, pAc, Xd, h, subs_k, nmax, tmp_d, k1d)
+        lane_rk4_linear(Ac, Xd, h, subs_k, nmax, tmp_d, k1d)
         lane_join_points(Xf, Xd, X)
 
 
@@ -347,10 +388,10 @@ def lane_moments_shared(Xn, nv, wm, mean, dev):
     w = wm[1]
     for i in range(n):
         for b in range(B):
-            mean[i, b] = c0 * Xn[i, 0, b]
-        for s in range(1, nF):
-            for b in range(B):
-                mean[i, b] += w * Xn[i, s, b]
+            acc = 0.0
+            for s in range(1, NF):
+                acc += Xn[i, s, b]
+            mean[i, b] = c0 * Xn[i, 0, b] + w * acc
         for s in range(nF):
             for b in range(B):
                 dev[i, s, b] = Xn[i, s, b] - mean[i, b]
@@ -407,15 +448,13 @@ def lane_join_points(Yf, Yd, Y):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_measure_linear(V, W, rates, xv, pV, pW, Z):
+def lane_measure_linear(V, W, rates, xv, Z):
     """Z (m, P, B) = V rates + W xv for points (.., P, B): the measurement without its gravity term."""
     m, P, B = Z.shape
     for r in range(m):
         for s in range(P):
             for b in range(B):
-                Z[r, s, b] = 0.0
-        lane_add_product(Z[r], V[r], rates, pV[r])
-        lane_add_product(Z[r], W[r], xv, pW[r])
+                Z[r, s, b] = dot_nv(V, r, rates, s, b) + dot_nv(W, r, xv, s, b)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -437,29 +476,30 @@ def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rk4_linear(Ac, pAc, D, h, subs_k, nmax, v, w):
+def lane_rk4_linear(Ac, D, h, subs_k, nmax, va, vb):
     """D (nv, P, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
-    polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)))."""
+    polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)));
+    va, vb scratch like D (the Horner stages alternate between them)."""
     nv, P, B = D.shape
     for rep in range(nmax):
-        for q in (4.0, 3.0, 2.0, 1.0):
-            src = D if q == 4.0 else v
-            for i in range(nv):
-                for s in range(P):
-                    for b in range(B):
-                        w[i, s, b] = 0.0
-                lane_add_product(w[i], Ac[i], src, pAc[i])
-            if q != 1.0:
-                for i in range(nv):
-                    for s in range(P):
-                        for b in range(B):
-                            v[i, s, b] = D[i, s, b] + (h[b] / q) * w[i, s, b]
-            else:
-                for i in range(nv):
-                    for s in range(P):
-                        for b in range(B):
-                            if rep < subs_k[b]:
-                                D[i, s, b] = D[i, s, b] + h[b] * w[i, s, b]
+        # v = D + h/4 Ac D, v = D + h/3 Ac v, v = D + h/2 Ac v, D += h Ac v (where rep < subs_k)
+        for i in range(nv):
+            for s in range(P):
+                for b in range(B):
+                    va[i, s, b] = D[i, s, b] + (0.25 * h[b]) * dot_nv(Ac, i, D, s, b)
+        for i in range(nv):
+            for s in range(P):
+                for b in range(B):
+                    vb[i, s, b] = D[i, s, b] + (h[b] / 3.0) * dot_nv(Ac, i, va, s, b)
+        for i in range(nv):
+            for s in range(P):
+                for b in range(B):
+                    va[i, s, b] = D[i, s, b] + (0.5 * h[b]) * dot_nv(Ac, i, vb, s, b)
+        for i in range(nv):
+            for s in range(P):
+                for b in range(B):
+                    if rep < subs_k[b]:
+                        D[i, s, b] = D[i, s, b] + h[b] * dot_nv(Ac, i, va, s, b)
 
 
 SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
@@ -509,10 +549,10 @@ def lane_moments(X, w_mean, w_cov, mean, dev):
     r, S, B = X.shape
     for i in range(r):
         for b in range(B):
-            mean[i, b] = 0.0
-        for s in range(S):
-            for b in range(B):
-                mean[i, b] += w_mean[s] * X[i, s, b]
+            acc = 0.0
+            for s in range(NS):
+                acc += w_mean[s] * X[i, s, b]
+            mean[i, b] = acc
         for s in range(S):
             for b in range(B):
                 dev[i, s, b] = X[i, s, b] - mean[i, b]
@@ -568,17 +608,17 @@ def lane_cov_shared(dev, E, wc, out):
     c0 = wc[0] + 2.0 * nv * w
     for i in range(n):
         for k in range(i, n):
-            for b in range(B):
-                out[i, k, b] = c0 * dev[i, 0, b] * dev[k, 0, b]
-            for s in range(1, nF):
-                for b in range(B):
-                    out[i, k, b] += w * dev[i, s, b] * dev[k, s, b]
             if k < nv:
-                for j in range(nv):
-                    for b in range(B):
-                        out[i, k, b] += (2.0 * w) * E[i, j, b] * E[k, j, b]
-            for b in range(B):
-                out[k, i, b] = out[i, k, b]
+                for b in range(B):
+                    v = c0 * dev[i, 0, b] * dev[k, 0, b] + w * dot_full_points(dev, i, k, b) + \
+                        (2.0 * w) * dot_columns_nv(E, i, k, b)
+                    out[i, k, b] = v
+                    out[k, i, b] = v
+            else:
+                for b in range(B):
+                    v = c0 * dev[i, 0, b] * dev[k, 0, b] + w * dot_full_points(dev, i, k, b)
+                    out[i, k, b] = v
+                    out[k, i, b] = v
 
 
 @njit(cache=True, fastmath=FAST)
@@ -644,7 +684,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     speed, steer, slips, z, mask, dt, subs = data
     qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
     states, cov, nis_out, counts = out
-    pA, pB, pL, pV, pW = pat[:5]
+    pA, pB, pL, pV = pat[:4]
     mpat = pat[5:]
     n, B = x.shape
     S = 2 * n + 1
@@ -677,7 +717,6 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     acc = np.empty(B)
     delta = np.empty(B)
     h = np.empty(B)
-    pat_r = (pA, pB, pL)
     nF = 1 + 2 * (n - nv)               # points integrated in full by the linear laws' predict
     Xf, Xd = np.empty((nv, nF, B)), np.empty((nv, nv, B))
     bound_f = np.empty((nf, nF, B))
@@ -687,12 +726,6 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     tmp_d, k1d = np.empty((nv, nv, B)), np.empty((nv, nv, B))
     Ac = np.empty((nv, nv, B))
     Zf, Zd = np.empty((m, nF, B)), np.empty((m, nv, B))
-    pAc = np.empty((nv, nv), dtype=np.bool_)            # pattern of A0 - BG C L
-    for i in range(nv):
-        for j in range(nv):
-            pAc[i, j] = pA[i, j]
-            for a in range(nf):
-                pAc[i, j] = pAc[i, j] or (pB[i, a] and pL[a, j])
     Dz = np.empty((m, n, B))
     every_row = np.ones(nv, dtype=np.bool_)
     measured_rows = np.zeros(nv, dtype=np.bool_)    # the rates the measurements read (V's columns)
@@ -742,21 +775,21 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             # and the covariance take as such.
             lane_sigma_full(x, Lc, gamma, nv, Xn)
             lane_bind(law, Xn, u_p, lp, bound_f)
-            lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, pat_r, every_row, h, sub_k, nmax,
+            lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, every_row, h, sub_k, nmax,
                      alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
             lane_stiffness_matrix(sol_p, L_p, bound_f, pA, pB, pL, Ac)
             for i in range(nv):
                 for j in range(nv):
                     for b in range(B):
                         Xd[i, j, b] = gamma * Lc[i, j, b]
-            lane_rk4_linear(Ac, pAc, Xd, h, sub_k, nmax, tmp_d, k1d)
+            lane_rk4_linear(Ac, Xd, h, sub_k, nmax, tmp_d, k1d)
             lane_moments_shared(Xn, nv, wm, x, dev_n)
             lane_cov_shared(dev_n, Xd, wc, P)
         else:
             lane_sigma_points(x, Lc, gamma, X)
             lane_bind(law, X, u_p, lp, bound)
-            lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, pat_r, every_row, h,
-                                sub_k, nmax, pA, pB, pL, pAc, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r,
+            lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, every_row, h,
+                                sub_k, nmax, pA, pB, pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r,
                                 k4r, alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f, tmp_d, k1d)
             lane_moments(X, wm, wc, x, dev)
             lane_cross(dev, dev, wc, P, True)
@@ -772,8 +805,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # z = V x_dot + W x + g sin(phi)
         if law == LAW_FANCHER:
             lane_bind(law, X, u_k, lp, bound)
-            lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, pat_r, measured_rows, alpha, F, k1r)
-            lane_measure_linear(V_k, W_k, k1r, xv, pV, pW, Zs)
+            lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, measured_rows, alpha, F, k1r)
+            lane_measure_linear(V_k, W_k, k1r, xv, Zs)
         else:
             # as in the predict, x_dot(x0 +- d) = x_dot(x0) +- Ac d for the points along the vehicle
             # columns: V x_dot + W x is affine in them, the gravity term is added for every point
@@ -783,17 +816,16 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                 for j in range(nv):
                     for b in range(B):
                         Xd[i, j, b] = gamma * Lc[i, j, b]
-            lane_rates(law, Xn[:nv], sol_k, L_k, e, delta, bound_f, sl_k, lp, pat_r, measured_rows, alpha_f, F_f,
+            lane_rates(law, Xn[:nv], sol_k, L_k, e, delta, bound_f, sl_k, lp, measured_rows, alpha_f, F_f,
                        k1f)
-            lane_measure_linear(V_k, W_k, k1f, Xn[:nv], pV, pW, Zf)
+            lane_measure_linear(V_k, W_k, k1f, Xn[:nv], Zf)
             lane_stiffness_matrix(sol_k, L_k, bound_f, pA, pB, pL, Ac)
             for i in range(nv):
                 if measured_rows[i]:
                     for s in range(nv):
                         for b in range(B):
-                            k1d[i, s, b] = 0.0
-                    lane_add_product(k1d[i], Ac[i], Xd, pAc[i])
-            lane_measure_linear(V_k, W_k, k1d, Xd, pV, pW, Zd)
+                            k1d[i, s, b] = dot_nv(Ac, i, Xd, s, b)
+            lane_measure_linear(V_k, W_k, k1d, Xd, Zd)
             lane_join_points(Zf, Zd, Zs)
         for r in range(m):
             for j in range(nv):
@@ -849,18 +881,14 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                 t += G[r, n, b] * G[r, n, b]
             nis[b] = t if present[b] else np.nan
         for i in range(n):
-            for r in range(m):
-                for b in range(B):
-                    x[i, b] += G[r, i, b] * G[r, n, b]
+            for b in range(B):
+                x[i, b] += dot_measurements(G, i, n, b)
         for i in range(n):
-            for r in range(m):
-                for j in range(i, n):
-                    for b in range(B):
-                        P[i, j, b] -= G[r, i, b] * G[r, j, b]
-        for i in range(n):
-            for j in range(i + 1, n):
+            for j in range(i, n):
                 for b in range(B):
-                    P[j, i, b] = P[i, j, b]
+                    v = P[i, j, b] - dot_measurements(G, i, j, b)
+                    P[i, j, b] = v
+                    P[j, i, b] = v
         lane_post(x, P, pp, counts)
         for b in range(B):
             acc[b] = 0.0

@@ -99,6 +99,25 @@ def test_a_batch_equals_the_numpy_batch_member_by_member(example_vehicle, tuning
     assert not np.array_equal(a[0].held, a[1].held)
 
 
+def test_a_ukf_of_another_state_size_runs_outside_the_lanes_kernel(example_vehicle, tuning, braking_stop):
+    """The lanes kernel is compiled for the UKF laws' 11 states (lanes.NX); a UKF on the linear law
+    (8 states) in a batch of 8 runs in the kernels one variant at a time, to the numpy result."""
+    from filters.compiled import lanes
+    from filters.compiled.engine import CompiledSteps
+    from filters.observers import Definition
+    from filters.tyres import LinearTyres
+
+    t, ch = braking_stop
+    vehicles = _variants(example_vehicle, 8)
+    linear = lambda: Observer("kf", vehicles, tuning, definition=Definition(LinearTyres, "ukf"))
+    assert not CompiledSteps(linear()).lanes and CompiledSteps(Observer("laukf", vehicles, tuning)).lanes
+    assert Observer("laukf", vehicles, tuning).model.n == lanes.NX != linear().model.n
+    a, _ = run_filter(linear(), t, ch, engine="numpy")
+    b, _ = run_filter(linear(), t, ch, engine="compiled")
+    for ra, rb in zip(a, b):
+        _close(ra, rb, "kf")
+
+
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
 @pytest.mark.parametrize("B", [1, 16])
 def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle, tuning, braking_stop, B):
