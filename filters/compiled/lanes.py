@@ -710,7 +710,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     G = np.empty((m, n + 1, B))
     msk = np.empty((m, B), dtype=np.bool_)
     ok = np.empty(B, dtype=np.bool_)
-    x_save, P_save = np.empty((n, B)), np.empty((n, n, B))
+    # each step writes its x, P into the other pair of buffers: the state before the step stays
+    # as it was, for the step the kernel hands back undone (no copy per step)
+    x_in, P_in = x, P
+    x_new, P_new = np.empty((n, B)), np.empty((n, n, B))
     c_save = np.empty_like(counts)
     nis = np.empty(B)
     present = np.empty(B, dtype=np.bool_)
@@ -751,14 +754,14 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             for a in range(slips.shape[2]):
                 sl_k[a, b] = slips[b, k, a]
         lane_speed_terms(model, mpat, u_k, Mw, sol_k, L_k, V_k, W_k)
-        x_save[:] = x
-        P_save[:] = P
+        x_old, P_old = x, P
+        x, P = x_new, P_new
         c_save[:] = counts
         for b in range(B):
             ok[b] = True
         d = dt[k - 1]
         # ---- predict (kalman.ukf_predict) with the terms and inputs of k-1
-        lane_cholesky(P, Lc, ok, True)          # the upper factor (kalman.sigma_factor)
+        lane_cholesky(P_old, Lc, ok, True)      # the upper factor (kalman.sigma_factor)
         for b in range(B):
             delta[b] = steer[b, k - 1]
             h[b] = d / sub_k[b]
@@ -773,7 +776,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             # Only the mean and the points along the extra states' columns are drawn and integrated
             # in full (Xn); the 2 NV others are the mean's +- T4(h Ac) gamma U_j, which the moments
             # and the covariance take as such.
-            lane_sigma_full(x, Lc, gamma, nv, Xn)
+            lane_sigma_full(x_old, Lc, gamma, nv, Xn)
             lane_bind(law, Xn, u_p, lp, bound_f)
             lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, every_row, h, sub_k, nmax,
                      alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
@@ -786,7 +789,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             lane_moments_shared(Xn, nv, wm, x, dev_n)
             lane_cov_shared(dev_n, Xd, wc, P)
         else:
-            lane_sigma_points(x, Lc, gamma, X)
+            lane_sigma_points(x_old, Lc, gamma, X)
             lane_bind(law, X, u_p, lp, bound)
             lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, every_row, h,
                                 sub_k, nmax, pA, pB, pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r,
@@ -902,9 +905,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         for b in range(B):
             all_ok = all_ok and ok[b] and math.isfinite(acc[b])
         if not all_ok:
-            x[:] = x_save
-            P[:] = P_save
             counts[:] = c_save
+            if x_old is not x_in:
+                x_in[:] = x_old
+                P_in[:] = P_old
             return k
         for b in range(B):
             for i in range(n):
@@ -918,5 +922,9 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         W_p, W_k = W_k, W_p
         u_p, u_k = u_k, u_p
         sl_p, sl_k = sl_k, sl_p
+        x_new, P_new = x_old, P_old
+    if x is not x_in:
+        x_in[:] = x
+        P_in[:] = P
     return k1
 
