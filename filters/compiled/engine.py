@@ -146,7 +146,7 @@ class CompiledSteps:
             pA |= (t.A0 != 0).any(axis=0)
             pB |= (t.BG != 0).any(axis=0)
         nz = lambda *arrs: np.ascontiguousarray(np.any([(np.asarray(v) != 0).any(axis=0) for v in arrs], axis=0))
-        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), nz(a.Lc, a.Li), nz(a.Vc, a.Vu), nz(a.Wc, a.Wu),
+        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), nz(a.Lc, a.Li), nz(a.Vc, a.Vu),
                     nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu))
         C0, share, group, lo, hi, c1, c2, load, tyres = self.lp
         T = lambda v: np.ascontiguousarray(v.T)
