@@ -61,6 +61,20 @@ def _cut(values: tuple, which: tuple[int, ...], b0: int, b1: int) -> tuple:
     return tuple(v[b0:b1] if i in which else v for i, v in enumerate(values))
 
 
+def sparse_rows(pattern: np.ndarray) -> np.ndarray:
+    """(r, 2) int64: for each row of the nonzero pattern (r, c) with at most two nonzero columns
+    those two (padded with a column that is zero in that row), for the others lanes.DENSE; the
+    lanes kernel sums such a row over its two columns only (lanes.dot_two)."""
+    from filters.compiled import lanes
+
+    out = np.full((pattern.shape[0], 2), lanes.DENSE, dtype=np.int64)
+    for i, row in enumerate(np.asarray(pattern, dtype=bool)):
+        cols, zeros = np.flatnonzero(row), np.flatnonzero(~row)
+        if len(cols) <= 2 and len(cols) + len(zeros) >= 2:
+            out[i] = np.concatenate([cols, zeros[:2 - len(cols)]])
+    return out
+
+
 def _kernels():
     from filters.compiled import kernels
     return kernels
@@ -146,8 +160,15 @@ class CompiledSteps:
             pA |= (t.A0 != 0).any(axis=0)
             pB |= (t.BG != 0).any(axis=0)
         nz = lambda *arrs: np.ascontiguousarray(np.any([(np.asarray(v) != 0).any(axis=0) for v in arrs], axis=0))
-        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), nz(a.Lc, a.Li), nz(a.Vc, a.Vu),
-                    nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu))
+        pL, pV, pW = nz(a.Lc, a.Li), nz(a.Vc, a.Vu), nz(a.Wc, a.Wu)
+        pAc = pA | (pB.astype(int) @ pL.astype(int) > 0)           # Ac = A0 - BG C L
+        # the rates' rows: [A0 | BG] over [x | F]; a row is summed over two states only if its tyre
+        # forces are all zero (a kinematic rate)
+        rows_A = sparse_rows(np.concatenate([pA, pB], axis=1))
+        rows_A[pB.any(axis=1)] = lanes.DENSE
+        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), pL, pV,
+                    nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu),
+                    sparse_rows(pL), rows_A, sparse_rows(pV), sparse_rows(pW), sparse_rows(pAc))
         C0, share, group, lo, hi, c1, c2, load, tyres = self.lp
         T = lambda v: np.ascontiguousarray(v.T)
         self.lp_l = (T(C0), T(share), group, lo, hi, c1, c2, T(load), T(tyres))

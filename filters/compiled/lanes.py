@@ -38,9 +38,13 @@ NX = NV + N_EXTRA            # states
 NS = 2 * NX + 1              # sigma points
 NF = 1 + 2 * N_EXTRA         # points the linear laws integrate in full (mean, +- the extra columns)
 NM = N_MEASUREMENTS
+# A row of a model matrix with at most two nonzero columns (a slip angle, a kinematic rate, most
+# measurements) is summed over those two only: ``sparse`` (filters.compiled.engine.sparse_rows)
+# holds, per matrix, the row's two columns, or -1 for a row summed in full.
+DENSE = -1
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, inline="always")
 def dot_nv(A, i, X, s, b):
     """sum_j A[i, j, b] X[j, s, b] over the vehicle states j < NV (a scalar of lane b)."""
     acc = 0.0
@@ -49,7 +53,13 @@ def dot_nv(A, i, X, s, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, inline="always")
+def dot_two(A, i, j0, j1, X, s, b):
+    """A[i, j0, b] X[j0, s, b] + A[i, j1, b] X[j1, s, b]: a row with nonzeros in columns j0, j1 only."""
+    return A[i, j0, b] * X[j0, s, b] + A[i, j1, b] * X[j1, s, b]
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
 def dot_axles(A, i, j0, X, s, b):
     """sum_a A[i, j0 + a, b] X[a, s, b] over the axles a < N_AXLES (a scalar of lane b)."""
     acc = 0.0
@@ -58,7 +68,7 @@ def dot_axles(A, i, j0, X, s, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, inline="always")
 def dot_full_points(D, i, k, b):
     """sum_s D[i, s, b] D[k, s, b] over the fully integrated points after the mean, 1 <= s < NF."""
     acc = 0.0
@@ -67,7 +77,7 @@ def dot_full_points(D, i, k, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, inline="always")
 def dot_columns_nv(E, i, k, b):
     """sum_j E[i, j, b] E[k, j, b] over the columns j < NV."""
     acc = 0.0
@@ -76,7 +86,7 @@ def dot_columns_nv(E, i, k, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, inline="always")
 def dot_measurements(G, i, j, b):
     """sum_r G[r, i, b] G[r, j, b] over the measurements r < NM."""
     acc = 0.0
@@ -273,15 +283,22 @@ def lane_bind(law, X, u, lp, bound):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, out):
+def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, out):
     """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2) in the rows where rows (8,) is
-    set (the others are left as they were)."""
+    set (the others are left as they were); sparse = the two-column rows (lane_ukf_block)."""
     nv, S, B = xv.shape
     nf = alpha.shape[0]
+    sL, sA = sparse[0], sparse[1]
     for a in range(nf):
-        for s in range(S):
-            for b in range(B):
-                alpha[a, s, b] = dot_nv(Lm, a, xv, s, b) - e[a] * delta[b]
+        j0, j1 = sL[a, 0], sL[a, 1]
+        if j0 == DENSE:
+            for s in range(S):
+                for b in range(B):
+                    alpha[a, s, b] = dot_nv(Lm, a, xv, s, b) - e[a] * delta[b]
+        else:
+            for s in range(S):
+                for b in range(B):
+                    alpha[a, s, b] = dot_two(Lm, a, j0, j1, xv, s, b) - e[a] * delta[b]
     if law != LAW_FANCHER:
         for a in range(nf):
             for s in range(S):
@@ -308,35 +325,42 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, out
                     sliding = mu * fz * (1.0 - xc)
                     F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
     for i in range(nv):
-        if rows[i]:
+        if not rows[i]:
+            continue
+        j0, j1 = sA[i, 0], sA[i, 1]
+        if j0 == DENSE:
             for s in range(S):
                 for b in range(B):
                     out[i, s, b] = dot_nv(sol, i, xv, s, b) + dot_axles(sol, i, NV, F, s, b)
+        else:                        # no tyre force in this row (a kinematic rate)
+            for s in range(S):
+                for b in range(B):
+                    out[i, s, b] = dot_two(sol, i, j0, j1, xv, s, b)
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
+def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
              k4r):
     """xv (nv, S, B) <- RK4 over subs_k[b] sub-steps h[b] of lane_rates, inputs held
     (filters.discrete.AugmentedModel.f); the scratch arrays have xv's point count S."""
     nv, S, B = xv.shape
     for j in range(nmax):
-        lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k1r)
+        lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, k1r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k1r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k2r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, k2r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + (0.5 * h[b]) * k2r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k3r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, k3r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
                     tmp[i, s, b] = xv[i, s, b] + h[b] * k3r[i, s, b]
-        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, alpha, F, k4r)
+        lane_rates(law, tmp, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, k4r)
         for i in range(nv):
             for s in range(S):
                 for b in range(B):
@@ -346,20 +370,20 @@ def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_predict_points(law, X, xv, U, gamma, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, pA, pB,
+def lane_predict_points(law, X, xv, U, gamma, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, pA, pB,
                         pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r, k4r, alpha_f, F_f, tmp_f, k1f, k2f,
                         k3f, k4f, tmp_d, k1d):
     """RK4 of the vehicle rows xv of every sigma point X: the Fancher law in full; the linear laws
     with the points along the vehicle columns as the mean's +- T4(h Ac) d (see lane_ukf_block)."""
     if law == LAW_FANCHER:
-        lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
+        lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
                  k3r, k4r)
     else:
         lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd)
-        lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, rows, h, subs_k, nmax, alpha_f, F_f, tmp_f,
+        lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, rows, sparse, h, subs_k, nmax, alpha_f, F_f, tmp_f,
                  k1f, k2f, k3f, k4f)
         lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac)
-        lane_rk4_linear(Ac, Xd, h, subs_k, nmax, tmp_d, k1d)
+        lane_rk4_linear(Ac, sparse[4], Xd, h, subs_k, nmax, tmp_d, k1d)
         lane_join_points(Xf, Xd, X)
 
 
@@ -448,13 +472,21 @@ def lane_join_points(Yf, Yd, Y):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_measure_linear(V, W, rates, xv, Z):
-    """Z (m, P, B) = V rates + W xv for points (.., P, B): the measurement without its gravity term."""
+def lane_measure_linear(V, W, sparse, rates, xv, Z):
+    """Z (m, P, B) = V rates + W xv for points (.., P, B): the measurement without its gravity term
+    (sparse: the two-column rows, lane_ukf_block)."""
     m, P, B = Z.shape
+    sV, sW = sparse[2], sparse[3]
     for r in range(m):
-        for s in range(P):
-            for b in range(B):
-                Z[r, s, b] = dot_nv(V, r, rates, s, b) + dot_nv(W, r, xv, s, b)
+        v0, v1, w0, w1 = sV[r, 0], sV[r, 1], sW[r, 0], sW[r, 1]
+        if v0 != DENSE and w0 != DENSE:
+            for s in range(P):
+                for b in range(B):
+                    Z[r, s, b] = dot_two(V, r, v0, v1, rates, s, b) + dot_two(W, r, w0, w1, xv, s, b)
+        else:
+            for s in range(P):
+                for b in range(B):
+                    Z[r, s, b] = dot_nv(V, r, rates, s, b) + dot_nv(W, r, xv, s, b)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -476,30 +508,39 @@ def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_rk4_linear(Ac, D, h, subs_k, nmax, va, vb):
+def lane_horner_stage(Ac, sparse_rows, D, X, c, h, out):
+    """out (nv, P, B) = D + c h Ac X, h (B,): one Horner stage of lane_rk4_linear (sparse_rows: the
+    two-column rows of Ac, lane_ukf_block)."""
+    nv, P, B = D.shape
+    for i in range(nv):
+        j0, j1 = sparse_rows[i, 0], sparse_rows[i, 1]
+        if j0 == DENSE:
+            for s in range(P):
+                for b in range(B):
+                    out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_nv(Ac, i, X, s, b)
+        else:
+            for s in range(P):
+                for b in range(B):
+                    out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_two(Ac, i, j0, j1, X, s, b)
+
+
+@njit(cache=True, fastmath=FAST)
+def lane_rk4_linear(Ac, sparse_rows, D, h, subs_k, nmax, va, vb):
     """D (nv, P, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
     polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)));
     va, vb scratch like D (the Horner stages alternate between them)."""
     nv, P, B = D.shape
     for rep in range(nmax):
         # v = D + h/4 Ac D, v = D + h/3 Ac v, v = D + h/2 Ac v, D += h Ac v (where rep < subs_k)
-        for i in range(nv):
-            for s in range(P):
-                for b in range(B):
-                    va[i, s, b] = D[i, s, b] + (0.25 * h[b]) * dot_nv(Ac, i, D, s, b)
-        for i in range(nv):
-            for s in range(P):
-                for b in range(B):
-                    vb[i, s, b] = D[i, s, b] + (h[b] / 3.0) * dot_nv(Ac, i, va, s, b)
-        for i in range(nv):
-            for s in range(P):
-                for b in range(B):
-                    va[i, s, b] = D[i, s, b] + (0.5 * h[b]) * dot_nv(Ac, i, vb, s, b)
+        lane_horner_stage(Ac, sparse_rows, D, D, 0.25, h, va)
+        lane_horner_stage(Ac, sparse_rows, D, va, 1.0 / 3.0, h, vb)
+        lane_horner_stage(Ac, sparse_rows, D, vb, 0.5, h, va)
+        lane_horner_stage(Ac, sparse_rows, D, va, 1.0, h, vb)
         for i in range(nv):
             for s in range(P):
                 for b in range(B):
                     if rep < subs_k[b]:
-                        D[i, s, b] = D[i, s, b] + h[b] * dot_nv(Ac, i, va, s, b)
+                        D[i, s, b] = vb[i, s, b]
 
 
 SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
@@ -675,7 +716,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
 
     model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
-    patterns (any lane) of (A0, BG, L, V, Mu, Mi, Ru, Li, Vu, Wu); data = (speed, steer (B, N), slips (B, N, 5), z, mask
+    patterns (any lane) of (A0, BG, L, V, Mu, Mi, Ru, Li, Vu, Wu), then the two-column rows
+    (columns (rows, 2), DENSE for a row summed in full) of L, [A0 | BG], V, W and Ac; data = (speed, steer (B, N), slips (B, N, 5), z, mask
     (B, N, 6), dt (N-1,), subs (B, N)): the driver's arrays, variant axis first; fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
     small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
@@ -685,7 +727,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
     states, cov, nis_out, counts = out
     pA, pB, pL, pV = pat[:4]
-    mpat = pat[4:]
+    mpat = pat[4:10]
+    sparse = pat[10:]
     n, B = x.shape
     S = 2 * n + 1
     m = R.shape[0]
@@ -778,20 +821,20 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
             # and the covariance take as such.
             lane_sigma_full(x_old, Lc, gamma, nv, Xn)
             lane_bind(law, Xn, u_p, lp, bound_f)
-            lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, every_row, h, sub_k, nmax,
+            lane_rk4(law, Xn[:nv], sol_p, L_p, e, delta, bound_f, sl_p, lp, every_row, sparse, h, sub_k, nmax,
                      alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f)
             lane_stiffness_matrix(sol_p, L_p, bound_f, pA, pB, pL, Ac)
             for i in range(nv):
                 for j in range(nv):
                     for b in range(B):
                         Xd[i, j, b] = gamma * Lc[i, j, b]
-            lane_rk4_linear(Ac, Xd, h, sub_k, nmax, tmp_d, k1d)
+            lane_rk4_linear(Ac, sparse[4], Xd, h, sub_k, nmax, tmp_d, k1d)
             lane_moments_shared(Xn, nv, wm, x, dev_n)
             lane_cov_shared(dev_n, Xd, wc, P)
         else:
             lane_sigma_points(x_old, Lc, gamma, X)
             lane_bind(law, X, u_p, lp, bound)
-            lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, every_row, h,
+            lane_predict_points(law, X, xv, Lc, gamma, sol_p, L_p, e, delta, bound, sl_p, lp, every_row, sparse, h,
                                 sub_k, nmax, pA, pB, pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r,
                                 k4r, alpha_f, F_f, tmp_f, k1f, k2f, k3f, k4f, tmp_d, k1d)
             lane_moments(X, wm, wc, x, dev)
@@ -808,8 +851,8 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         # z = V x_dot + W x + g sin(phi)
         if law == LAW_FANCHER:
             lane_bind(law, X, u_k, lp, bound)
-            lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, measured_rows, alpha, F, k1r)
-            lane_measure_linear(V_k, W_k, k1r, xv, Zs)
+            lane_rates(law, xv, sol_k, L_k, e, delta, bound, sl_k, lp, measured_rows, sparse, alpha, F, k1r)
+            lane_measure_linear(V_k, W_k, sparse, k1r, xv, Zs)
         else:
             # as in the predict, x_dot(x0 +- d) = x_dot(x0) +- Ac d for the points along the vehicle
             # columns: V x_dot + W x is affine in them, the gravity term is added for every point
@@ -819,16 +862,19 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                 for j in range(nv):
                     for b in range(B):
                         Xd[i, j, b] = gamma * Lc[i, j, b]
-            lane_rates(law, Xn[:nv], sol_k, L_k, e, delta, bound_f, sl_k, lp, measured_rows, alpha_f, F_f,
+            lane_rates(law, Xn[:nv], sol_k, L_k, e, delta, bound_f, sl_k, lp, measured_rows, sparse, alpha_f, F_f,
                        k1f)
-            lane_measure_linear(V_k, W_k, k1f, Xn[:nv], Zf)
+            lane_measure_linear(V_k, W_k, sparse, k1f, Xn[:nv], Zf)
             lane_stiffness_matrix(sol_k, L_k, bound_f, pA, pB, pL, Ac)
+            sAc = sparse[4]
             for i in range(nv):
                 if measured_rows[i]:
+                    j0, j1 = sAc[i, 0], sAc[i, 1]
                     for s in range(nv):
                         for b in range(B):
-                            k1d[i, s, b] = dot_nv(Ac, i, Xd, s, b)
-            lane_measure_linear(V_k, W_k, k1d, Xd, Zd)
+                            k1d[i, s, b] = dot_nv(Ac, i, Xd, s, b) if j0 == DENSE else \
+                                dot_two(Ac, i, j0, j1, Xd, s, b)
+            lane_measure_linear(V_k, W_k, sparse, k1d, Xd, Zd)
             lane_join_points(Zf, Zd, Zs)
         for r in range(m):
             for j in range(nv):

@@ -118,6 +118,43 @@ def test_a_ukf_of_another_state_size_runs_outside_the_lanes_kernel(example_vehic
         _close(ra, rb, "kf")
 
 
+def test_sparse_rows_names_the_two_columns_of_a_row_or_dense():
+    from filters.compiled.engine import sparse_rows
+    from filters.compiled.lanes import DENSE
+
+    pattern = np.array([[0, 1, 0, 1],      # two nonzeros: those two
+                        [0, 0, 1, 0],      # one: it, padded with a zero column of its row
+                        [0, 0, 0, 0],      # none: two zero columns
+                        [1, 1, 1, 0]], dtype=bool)
+    rows = sparse_rows(pattern)
+    assert rows.tolist()[:2] == [[1, 3], [2, 0]] and rows[3].tolist() == [DENSE, DENSE]
+    for i in range(3):
+        extra = [j for j in rows[i] if not pattern[i, j]]
+        assert set(np.flatnonzero(pattern[i])) <= set(rows[i]) and len(set(rows[i])) == 2
+        assert all(not pattern[i, j] for j in extra)
+
+
+@pytest.mark.parametrize("name", ["laukf", "fukf"])
+def test_the_lanes_two_column_sums_equal_the_full_sums(example_vehicle, tuning, braking_stop, name, monkeypatch):
+    """The lanes kernel sums rows with two nonzero columns (slip angles, kinematic rates, the
+    measurements) over those two; the same batch with every row summed in full agrees to rounding."""
+    from filters.compiled import engine
+    from filters.compiled.engine import CompiledSteps
+    from filters.compiled.lanes import DENSE
+
+    t, ch = braking_stop
+    vehicles = _variants(example_vehicle, 8)
+    steps = CompiledSteps(Observer(name, vehicles, tuning))
+    used = [int((rows[:, 0] != DENSE).sum()) for rows in steps.pat[10:]]
+    assert steps.lanes and all(u > 0 for u in used), used     # L, [A0 | BG], V, W, Ac each have some
+    a = run_observer_batch(name, vehicles, tuning, t, ch, engine="compiled")
+    monkeypatch.setattr(engine, "sparse_rows", lambda p: np.full((p.shape[0], 2), DENSE, dtype=np.int64))
+    assert (CompiledSteps(Observer(name, vehicles, tuning)).pat[10][:, 0] == DENSE).all()
+    b = run_observer_batch(name, vehicles, tuning, t, ch, engine="compiled")
+    for ra, rb in zip(a, b):
+        _close(ra, rb, name)
+
+
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
 @pytest.mark.parametrize("B", [1, 16])
 def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle, tuning, braking_stop, B):
