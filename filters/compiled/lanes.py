@@ -148,48 +148,53 @@ def lane_forward_solve(L, G, r):
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_any_nonzero(v):
-    """Whether any lane of v (B,) is nonzero."""
-    for b in range(v.shape[0]):
-        if v[b] != 0.0:
+def lane_any_nonzero(A, i, j):
+    """Whether any lane of A[i, j] (A (r, c, B)) is nonzero (indexed, not a view: a view of an
+    array the kernel allocated costs a reference count)."""
+    for b in range(A.shape[2]):
+        if A[i, j, b] != 0.0:
             return True
     return False
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_add_scaled(out, coef, scale, pattern):
-    """out (r, c, B) += scale (B,) * coef (r, c, B) at the entries where pattern (r, c) is set."""
+def lane_affine(out, const, coef, scale, pattern):
+    """out (r, c, B) = const + scale (B,) * coef (r, c, B), coef read only where pattern (r, c) is
+    set (const elsewhere). One loop over the lanes per entry: numba's slice copy (out[:] = const)
+    runs element by element, several times slower."""
     r, c, B = coef.shape
     for i in range(r):
         for j in range(c):
             if pattern[i, j]:
                 for b in range(B):
-                    out[i, j, b] += scale[b] * coef[i, j, b]
+                    out[i, j, b] = const[i, j, b] + scale[b] * coef[i, j, b]
+            else:
+                for b in range(B):
+                    out[i, j, b] = const[i, j, b]
 
 
 @njit(cache=True, fastmath=FAST)
-def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
+def lane_speed_terms(model, mpat, u, work, sol, Lm, Vm, Wm):
     """Model terms at speeds u (B,) (filters.model.speed_terms, column-vector forms):
     sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B).
-    mpat = nonzero patterns of (Mu, Mi, Ru, Li, Vu, Wu): the speed terms are sparse."""
+    mpat = nonzero patterns of (Mu, Mi, Ru, Li, Vu, Wu): the speed terms are sparse; work =
+    scratch (M (8, 8, B), then four (B,) arrays, the last int64)."""
     Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, _ = model
     pMu, pMi, pRu, pLi, pVu, pWu = mpat
     nv, nc, B = Rc.shape
-    inv_u = np.empty(B)
+    M, inv_u, f, inv_p, best, piv = work
     for b in range(B):
         inv_u[b] = 1.0 / u[b]
     # M(u) = Mc + u Mu + Mi / u ; rhs = [Sc + u Su | G]
-    M[:] = Mc
-    sol[:] = Rc
-    lane_add_scaled(M, Mu, u, pMu)
-    lane_add_scaled(M, Mi, inv_u, pMi)
-    lane_add_scaled(sol, Ru, u, pRu)
+    lane_affine(M, Mc, Mu, u, pMu)
+    for i in range(nv):
+        for j in range(nv):
+            if pMi[i, j]:
+                for b in range(B):
+                    M[i, j, b] += inv_u[b] * Mi[i, j, b]
+    lane_affine(sol, Rc, Ru, u, pRu)
     # Gaussian elimination with partial pivoting, each variant its own pivots (as LAPACK's dgesv;
     # the variants of a batch usually agree, then the rows swap for all lanes at once)
-    f = np.empty(B)
-    inv_p = np.empty(B)
-    best = np.empty(B)
-    piv = np.empty(B, dtype=np.int64)
     for col in range(nv):
         for b in range(B):
             best[b] = abs(M[col, col, b])
@@ -223,7 +228,7 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
         for b in range(B):
             inv_p[b] = 1.0 / M[col, col, b]
         for r in range(col + 1, nv):
-            if not lane_any_nonzero(M[r, col]):
+            if not lane_any_nonzero(M, r, col):
                 continue                 # M is sparse: most rows have nothing to eliminate
             for b in range(B):
                 f[b] = M[r, col, b] * inv_p[b]
@@ -235,7 +240,7 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
                     sol[r, j, b] -= f[b] * sol[col, j, b]
     for r in range(nv - 1, -1, -1):
         for c in range(r + 1, nv):
-            if lane_any_nonzero(M[r, c]):
+            if lane_any_nonzero(M, r, c):
                 for j in range(nc):
                     for b in range(B):
                         sol[r, j, b] -= M[r, c, b] * sol[c, j, b]
@@ -245,12 +250,9 @@ def lane_speed_terms(model, mpat, u, M, sol, Lm, Vm, Wm):
             for b in range(B):
                 sol[r, j, b] *= f[b]
     # L(u) = Lc + Li / u ; V(u) = Vc + u Vu ; W(u) = Wc + u Wu
-    Lm[:] = Lc
-    Vm[:] = Vc
-    Wm[:] = Wc
-    lane_add_scaled(Lm, Li, inv_u, pLi)
-    lane_add_scaled(Vm, Vu, u, pVu)
-    lane_add_scaled(Wm, Wu, u, pWu)
+    lane_affine(Lm, Lc, Li, inv_u, pLi)
+    lane_affine(Vm, Vc, Vu, u, pVu)
+    lane_affine(Wm, Wc, Wu, u, pWu)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -734,7 +736,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     m = R.shape[0]
     nv, nc = model[3].shape[0], model[3].shape[1]
     nf = model[5].shape[0]
-    Mw = np.empty((nv, nv, B))
+    work = (np.empty((nv, nv, B)), np.empty(B), np.empty(B), np.empty(B), np.empty(B), np.empty(B, dtype=np.int64))
     sol_p, sol_k = np.empty((nv, nc, B)), np.empty((nv, nc, B))
     L_p, L_k = np.empty((nf, nv, B)), np.empty((nf, nv, B))
     V_p, V_k = np.empty((m, nv, B)), np.empty((m, nv, B))
@@ -789,14 +791,14 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         u_p[b] = speed[b, k0 - 1]
         for a in range(slips.shape[2]):
             sl_p[a, b] = slips[b, k0 - 1, a]
-    lane_speed_terms(model, mpat, u_p, Mw, sol_p, L_p, V_p, W_p)
+    lane_speed_terms(model, mpat, u_p, work, sol_p, L_p, V_p, W_p)
     for k in range(k0, k1):
         for b in range(B):
             u_k[b] = speed[b, k]
             sub_k[b] = subs[b, k]
             for a in range(slips.shape[2]):
                 sl_k[a, b] = slips[b, k, a]
-        lane_speed_terms(model, mpat, u_k, Mw, sol_k, L_k, V_k, W_k)
+        lane_speed_terms(model, mpat, u_k, work, sol_k, L_k, V_k, W_k)
         x_old, P_old = x, P
         x, P = x_new, P_new
         c_save[:] = counts
