@@ -118,6 +118,30 @@ def test_a_ukf_of_another_state_size_runs_outside_the_lanes_kernel(example_vehic
         _close(ra, rb, "kf")
 
 
+def test_the_lanes_compiler_marks_array_arguments_unaliased():
+    """lanes.UnaliasedArrays sets numba's noalias flag: the compiled function's array pointers carry
+    LLVM's noalias (the default compiler gives them none), which lets the lane loops vectorise
+    without run-time overlap checks."""
+    import re
+
+    from numba import njit
+
+    from filters.compiled.lanes import UnaliasedArrays
+
+    def add_into(out, a):
+        for i in range(a.shape[0]):
+            out[i] += a[i]
+
+    def noalias_args(fn):
+        fn(np.zeros(3), np.ones(3))
+        ir = next(iter(fn.inspect_llvm().values()))
+        line = next(ln for ln in ir.splitlines() if ln.startswith("define") and "add_into" in ln)
+        return len(re.findall(r"noalias[^,]*%arg\.", line))
+
+    assert noalias_args(njit(pipeline_class=UnaliasedArrays)(add_into)) >= 2      # out's and a's data
+    assert noalias_args(njit(add_into)) == 0
+
+
 def test_sparse_rows_names_the_two_columns_of_a_row_or_dense():
     from filters.compiled.engine import sparse_rows
     from filters.compiled.lanes import DENSE
