@@ -344,7 +344,13 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha
         if not rows[i]:
             continue
         j0, j1 = sA[i, 0], sA[i, 1]
-        if j0 == DENSE:
+        if j0 == DENSE and S == NF:
+            # the points inside the lane loop at a compile-time count: row i of sol is loaded once
+            # per lane for all of them (this vectorises only with UnaliasedArrays)
+            for b in range(B):
+                for s in range(NF):
+                    out[i, s, b] = dot_nv(sol, i, xv, s, b) + dot_axles(sol, i, NV, F, s, b)
+        elif j0 == DENSE:
             for s in range(S):
                 for b in range(B):
                     out[i, s, b] = dot_nv(sol, i, xv, s, b) + dot_axles(sol, i, NV, F, s, b)
@@ -530,7 +536,11 @@ def lane_horner_stage(Ac, sparse_rows, D, X, c, h, out):
     nv, P, B = D.shape
     for i in range(nv):
         j0, j1 = sparse_rows[i, 0], sparse_rows[i, 1]
-        if j0 == DENSE:
+        if j0 == DENSE and P == NV:          # row i of Ac once per lane for all NV points
+            for b in range(B):
+                for s in range(NV):
+                    out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_nv(Ac, i, X, s, b)
+        elif j0 == DENSE:
             for s in range(P):
                 for b in range(B):
                     out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_nv(Ac, i, X, s, b)
