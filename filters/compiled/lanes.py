@@ -652,6 +652,17 @@ def lane_cross_pairs(U, Zs, g, D, out):
         for j in range(n):
             for b in range(B):
                 D[r, j, b] = g * (Zs[r, 1 + j, b] - Zs[r, 1 + n + j, b])
+    if n == NX and m == NM:
+        # over every column (the factor is zero left of its diagonal), the measurements inside the
+        # lane loop: row i of U is loaded once per lane for all of them
+        for i in range(NX):
+            for b in range(B):
+                for r in range(NM):
+                    acc = 0.0
+                    for j in range(NX):
+                        acc += U[i, j, b] * D[r, j, b]
+                    out[i, r, b] = acc
+        return
     for i in range(n):
         for r in range(m):
             for b in range(B):
