@@ -398,8 +398,8 @@ def lane_predict_points(law, X, U, gamma, sol, Lm, e, delta, bound, slips, lp, r
     """RK4 of the vehicle rows of every sigma point X: the Fancher law in full; the linear laws
     with the points along the vehicle columns as the mean's +- T4(h Ac) d (see lane_ukf_block)."""
     if law == LAW_FANCHER:
-        lane_rk4(law, X[:NV], sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, alpha, F, tmp, k1r, k2r,
-                 k3r, k4r)
+        lane_rk4(law, X[:NV], sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, alpha, F, tmp,
+                 k1r, k2r, k3r, k4r)
     else:
         lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd)
         lane_rk4(law, Xf, sol, Lm, e, delta, bound_f, slips, lp, rows, sparse, h, subs_k, nmax, alpha_f, F_f, tmp_f,
@@ -754,8 +754,9 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
 
     model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
     patterns (any lane) of (A0, BG, L, V, Mu, Mi, Ru, Li, Vu, Wu), then the two-column rows
-    (columns (rows, 2), DENSE for a row summed in full) of L, [A0 | BG], V, W and Ac; data = (speed, steer (B, N), slips (B, N, 5), z, mask
-    (B, N, 6), dt (N-1,), subs (B, N)): the driver's arrays, variant axis first; fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
+    (columns (rows, 2), DENSE for a row summed in full) of L, [A0 | BG], V, W and Ac;
+    data = (speed, steer (B, N), slips (B, N, 5), z, mask (B, N, 6), dt (N-1,), subs (B, N)): the
+    driver's arrays, variant axis first; fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
     small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
     """
