@@ -166,9 +166,10 @@ class CompiledSteps:
         # forces are all zero (a kinematic rate)
         rows_A = sparse_rows(np.concatenate([pA, pB], axis=1))
         rows_A[pB.any(axis=1)] = lanes.DENSE
-        self.pat = (np.ascontiguousarray(pA), np.ascontiguousarray(pB), pL, pV,
-                    nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu),
-                    sparse_rows(pL), rows_A, sparse_rows(pV), sparse_rows(pW), sparse_rows(pAc))
+        # (the kernel's patterns, the speed terms' patterns, the two-column rows)
+        self.pat = ((np.ascontiguousarray(pA), np.ascontiguousarray(pB), pL, pV),
+                    (nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu)),
+                    (sparse_rows(pL), rows_A, sparse_rows(pV), sparse_rows(pW), sparse_rows(pAc)))
         C0, share, group, lo, hi, c1, c2, load, tyres = self.lp
         T = lambda v: np.ascontiguousarray(v.T)
         self.lp_l = (T(C0), T(share), group, lo, hi, c1, c2, T(load), T(tyres))

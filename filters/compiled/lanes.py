@@ -752,9 +752,9 @@ def lane_post(x, P, pp, counts):
 def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
 
-    model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = nonzero
-    patterns (any lane) of (A0, BG, L, V, Mu, Mi, Ru, Li, Vu, Wu), then the two-column rows
-    (columns (rows, 2), DENSE for a row summed in full) of L, [A0 | BG], V, W and Ac;
+    model = (Mc, Mu, Mi, Rc, Ru, Lc, Li, Vc, Vu, Wc, Wu, gravity) with B last; pat = (the nonzero
+    patterns (any lane) of (A0, BG, L, V), those of the speed terms (Mu, Mi, Ru, Li, Vu, Wu), the
+    two-column rows (columns (rows, 2), DENSE for a row summed in full) of L, [A0 | BG], V, W, Ac);
     data = (speed, steer (B, N), slips (B, N, 5), z, mask (B, N, 6), dt (N-1,), subs (B, N)): the
     driver's arrays, variant axis first; fp = (qdiag (n, B), q_per_dt, R (m, m), wm, wc, gamma, e,
     small_angle, gate); out = (states (B, N, n), cov (B, N, n), nis (B, N), counts (4, B)).
@@ -764,9 +764,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     speed, steer, slips, z, mask, dt, subs = data
     qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
     states, cov, nis_out, counts = out
-    pA, pB, pL, pV = pat[:4]
-    mpat = pat[4:10]
-    sparse = pat[10:]
+    (pA, pB, pL, pV), mpat, sparse = pat
     n, B = x.shape
     S = 2 * n + 1
     m = R.shape[0]

@@ -169,11 +169,11 @@ def test_the_lanes_two_column_sums_equal_the_full_sums(example_vehicle, tuning, 
     t, ch = braking_stop
     vehicles = _variants(example_vehicle, 8)
     steps = CompiledSteps(Observer(name, vehicles, tuning))
-    used = [int((rows[:, 0] != DENSE).sum()) for rows in steps.pat[10:]]
+    used = [int((rows[:, 0] != DENSE).sum()) for rows in steps.pat[2]]
     assert steps.lanes and all(u > 0 for u in used), used     # L, [A0 | BG], V, W, Ac each have some
     a = run_observer_batch(name, vehicles, tuning, t, ch, engine="compiled")
     monkeypatch.setattr(engine, "sparse_rows", lambda p: np.full((p.shape[0], 2), DENSE, dtype=np.int64))
-    assert (CompiledSteps(Observer(name, vehicles, tuning)).pat[10][:, 0] == DENSE).all()
+    assert (CompiledSteps(Observer(name, vehicles, tuning)).pat[2][0][:, 0] == DENSE).all()
     b = run_observer_batch(name, vehicles, tuning, t, ch, engine="compiled")
     for ra, rb in zip(a, b):
         _close(ra, rb, name)
