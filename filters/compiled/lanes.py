@@ -531,28 +531,25 @@ def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_horner_stage(Ac, sparse_rows, D, X, c, h, out):
-    """out (nv, P, B) = D + c h Ac X, h (B,): one Horner stage of lane_rk4_linear (sparse_rows: the
-    two-column rows of Ac, lane_ukf_block)."""
-    nv, P, B = D.shape
-    for i in range(nv):
+    """out (NV, NV, B) = D + c h Ac X for D, X (NV, NV, B) (the deviations along the vehicle
+    columns), h (B,): one Horner stage of lane_rk4_linear (sparse_rows: the two-column rows of Ac,
+    lane_ukf_block)."""
+    B = D.shape[2]
+    for i in range(NV):
         j0, j1 = sparse_rows[i, 0], sparse_rows[i, 1]
-        if j0 == DENSE and P == NV:          # row i of Ac once per lane for all NV points
+        if j0 == DENSE:          # the points inside the lane loop: row i of Ac once per lane for all
             for b in range(B):
                 for s in range(NV):
                     out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_nv(Ac, i, X, s, b)
-        elif j0 == DENSE:
-            for s in range(P):
-                for b in range(B):
-                    out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_nv(Ac, i, X, s, b)
         else:
-            for s in range(P):
+            for s in range(NV):
                 for b in range(B):
                     out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_two(Ac, i, j0, j1, X, s, b)
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_rk4_linear(Ac, sparse_rows, D, h, subs_k, nmax, va, vb):
-    """D (nv, P, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
+    """D (NV, NV, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
     polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)));
     va, vb scratch like D (the Horner stages alternate between them)."""
     nv, P, B = D.shape
@@ -644,32 +641,23 @@ def lane_cross(D1, D2, wc, out, symmetric):
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_cross_pairs(U, Zs, g, D, out):
-    """out (n, m, B) = sum_s wc_s (X_s - x)(Z_s - z)^T for the points X = x, x +- gamma U[:, j]
+    """out (NX, NM, B) = sum_s wc_s (X_s - x)(Z_s - z)^T for the points X = x, x +- gamma U[:, j]
     when wc_s = w for s >= 1 (g = gamma w): g sum_j U[:, j] (Z_{1+j} - Z_{1+n+j})^T, the factor
     upper-triangular. Same sum as lane_cross on the deviations, a third of the work."""
-    n, m, B = out.shape
-    for r in range(m):
-        for j in range(n):
+    B = out.shape[2]
+    for r in range(NM):
+        for j in range(NX):
             for b in range(B):
-                D[r, j, b] = g * (Zs[r, 1 + j, b] - Zs[r, 1 + n + j, b])
-    if n == NX and m == NM:
-        # over every column (the factor is zero left of its diagonal), the measurements inside the
-        # lane loop: row i of U is loaded once per lane for all of them
-        for i in range(NX):
-            for b in range(B):
-                for r in range(NM):
-                    acc = 0.0
-                    for j in range(NX):
-                        acc += U[i, j, b] * D[r, j, b]
-                    out[i, r, b] = acc
-        return
-    for i in range(n):
-        for r in range(m):
-            for b in range(B):
-                out[i, r, b] = 0.0
-            for j in range(i, n):
-                for b in range(B):
-                    out[i, r, b] += U[i, j, b] * D[r, j, b]
+                D[r, j, b] = g * (Zs[r, 1 + j, b] - Zs[r, 1 + NX + j, b])
+    # over every column (the factor is zero left of its diagonal), the measurements inside the lane
+    # loop: row i of U is loaded once per lane for all of them
+    for i in range(NX):
+        for b in range(B):
+            for r in range(NM):
+                acc = 0.0
+                for j in range(NX):
+                    acc += U[i, j, b] * D[r, j, b]
+                out[i, r, b] = acc
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
