@@ -164,7 +164,7 @@ class CompiledSteps:
         pAc = pA | (pB.astype(int) @ pL.astype(int) > 0)           # Ac = A0 - BG C L
         # the rates' rows: [A0 | BG] over [x | F]; a row is summed over two states only if its tyre
         # forces are all zero (a kinematic rate)
-        rows_A = sparse_rows(np.concatenate([pA, pB], axis=1))
+        rows_A = sparse_rows(pA)
         rows_A[pB.any(axis=1)] = lanes.DENSE
         # (the kernel's patterns, the speed terms' patterns, the two-column rows)
         self.pat = ((np.ascontiguousarray(pA), np.ascontiguousarray(pB), pL, pV),
