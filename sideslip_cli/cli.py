@@ -25,7 +25,7 @@ class LazyGroup(click.Group):
     """Imports a sub-command's module only when it is used (keeps ``--help`` and start-up fast)."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return [name for name in COMMANDS if self._load(name) is not None]
+        return list(COMMANDS)
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         return self._load(name)
@@ -35,12 +35,9 @@ class LazyGroup(click.Group):
         module = COMMANDS.get(name)
         if module is None:
             return None
-        try:
-            mod = importlib.import_module(f"sideslip_cli.commands.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"sideslip_cli.commands.{module}":
-                return None  # not built yet
-            raise
+        # A command module that cannot be imported is a broken install, never "not there": the
+        # ImportError reaches the user (tests/test_packaging.py checks that the wheel holds them all).
+        mod = importlib.import_module(f"sideslip_cli.commands.{module}")
         return getattr(mod, "command")
 
 
