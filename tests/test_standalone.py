@@ -6,7 +6,8 @@ Three checks on the tracked files (``git ls-files``):
   spec, design notes and the paper's text); what the code relies on is written in ``docs/``
   (docs/interfaces.md, docs/model.md, docs/fancher.md). The one exception is tests/conftest.py,
   which locates the real third-party logs for the ``realdata`` fixture;
-* every relative link of a markdown file names a file that exists;
+* every relative link of a markdown file names a file that exists, and a ``#section`` of a
+  markdown file that it has (GitHub's heading anchors);
 * every test file and test function a file cites exists: ``tests/....py`` and
   ``tests/....py::test_x`` anywhere, a bare ``test_x`` (a test module or function) outside tests/.
 """
@@ -31,6 +32,7 @@ LINK = re.compile(r"!?\[[^\]\n]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 REFERENCE_LINK = re.compile(r"^\s{0,3}\[[^\]\n]+\]:\s*<?(\S+?)>?(?:\s|$)", re.MULTILINE)
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
 CODE_SPAN = re.compile(r"`[^`\n]*`")
+HEADING = re.compile(r"^#{1,6}[ \t]+(.+?)[ \t#]*$", re.MULTILINE)
 
 CITED_PATH = re.compile(rb"\btests/(?:[\w*-]+/)*[\w*-]+\.py(?:::(\w+))?")
 CITED_NAME = re.compile(rb"\btest_\w+\*?")
@@ -67,18 +69,35 @@ def link_targets(markdown: str) -> list[str]:
     return LINK.findall(text) + REFERENCE_LINK.findall(text)
 
 
+def heading_anchors(markdown: str) -> set[str]:
+    """The anchors GitHub gives the headings of a markdown text (lower case, punctuation dropped,
+    spaces to hyphens, a repeated heading numbered -1, -2, ...)."""
+    anchors: set[str] = set()
+    seen: dict[str, int] = {}
+    for match in HEADING.finditer(FENCE.sub("", markdown)):
+        slug = re.sub(r"[^\w\- ]", "", match.group(1).strip().lower()).replace(" ", "-")
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        anchors.add(slug if n == 0 else f"{slug}-{n}")
+    return anchors
+
+
 def dead_links(files: list[str]) -> list[str]:
-    """``file: target`` of every relative link whose file does not exist."""
+    """``file: target`` of every relative link whose file, or section of a markdown file, does not exist."""
     dead = []
     for rel in files:
         if not rel.endswith(".md"):
             continue
         md = REPO / rel
         for target in link_targets(md.read_text(encoding="utf-8")):
-            if re.match(r"^[a-zA-Z][a-zA-Z0-9+.-]*:", target) or target.startswith("#"):
-                continue  # a URL (https:, mailto:) or an anchor in the same file
-            path = target.split("#", 1)[0].split("?", 1)[0]
-            if not (md.parent / path).exists():
+            if re.match(r"^[a-zA-Z][a-zA-Z0-9+.-]*:", target):
+                continue  # a URL (https:, mailto:)
+            path, _, anchor = target.partition("#")
+            path = path.split("?", 1)[0]
+            linked = md.parent / path if path else md
+            if not linked.exists():
+                dead.append(f"{rel}: {target}")
+            elif anchor and linked.suffix == ".md" and anchor not in heading_anchors(linked.read_text(encoding="utf-8")):
                 dead.append(f"{rel}: {target}")
     return dead
 
@@ -144,12 +163,13 @@ def test_the_checks_find_what_they_look_for(tmp_path, monkeypatch):
     (tmp_path / "tests").mkdir()
     (tmp_path / "tests" / "test_real.py").write_text("def test_there():\n    pass\n", encoding="utf-8")
     (tmp_path / "docs" / "a.md").write_text(
-        "See [b](b.md), [gone](gone.md#x), [web](https://example.org), [here](#top), `[code](nope.md)`.\n"
-        "![img](../pic.png)\n\n```\n[fenced](nope.md)\n```\n", encoding="utf-8")
-    (tmp_path / "docs" / "b.md").write_text("ok\n", encoding="utf-8")
+        "# Top\n\nSee [b](b.md), [gone](gone.md#x), [web](https://example.org), [here](#top), `[code](nope.md)`.\n"
+        "![img](../pic.png) [sec](b.md#a-μ-section-2) [nosec](b.md#missing) [self](#nowhere)\n\n"
+        "```\n[fenced](nope.md)\n# not a heading\n```\n", encoding="utf-8")
+    (tmp_path / "docs" / "b.md").write_text("## A μ section (2.)\n", encoding="utf-8")
     (tmp_path / "tests" / "test_data.py").write_text("LOG = 'test_CanMessage.blf'  # tests/test_real.py\n")
     (tmp_path / "pic.png").write_bytes(b"")
-    outside = "../" + "shared/spec/x.md"
+    outside = "../" + "shared" + "/spec/x.md"
     (tmp_path / "code.py").write_text(
         f'"""See {outside}; tests/test_real.py::test_there, tests/test_real.py::test_gone,\n'
         'tests/test_missing.py, test_there, test_real, test_nothing, tests/test_re*.py."""\n', encoding="utf-8")
@@ -157,6 +177,6 @@ def test_the_checks_find_what_they_look_for(tmp_path, monkeypatch):
     files = ["docs/a.md", "docs/b.md", "code.py", "tests/test_real.py", "tests/test_data.py"]
     assert outside_references(files) == [f'code.py:1: """See {outside}; tests/test_real.py::test_there, '
                                          "tests/test_real.py::test_gone,"]
-    assert dead_links(files) == ["docs/a.md: gone.md#x"]
+    assert dead_links(files) == ["docs/a.md: gone.md#x", "docs/a.md: b.md#missing", "docs/a.md: #nowhere"]
     assert missing_citations(files) == ["code.py: tests/test_real.py::test_gone", "code.py: tests/test_missing.py",
                                         "code.py: test_nothing"]
