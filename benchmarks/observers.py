@@ -99,7 +99,7 @@ def filterpy_laukf(vehicle, tuning, truth, steps):
 
 
 def q_meaning_experiment(vehicle) -> None:
-    """Choose Q's meaning (model.md trap 2): RMS beta error under each reading of Appendix 2's Q.
+    """Choose Q's meaning (docs/model.md, trap 2): RMS beta error under each reading of Appendix 2's Q.
 
     Truth: the observer model with Fancher tyres at mu (filters.truth), the paper's four constant
     speed cases (88 km/h J-turn and lane change, mu = 0.8 and 0.2, open-loop steering), noise of

@@ -68,7 +68,7 @@ class AugmentedModel:
 
     @staticmethod
     def _rates(terms, xv, forces, e_delta):
-        # alpha = L x - e delta (model.md);  x_dot = M^-1 (S0 x + G F(alpha))  (Eq. 2)
+        # alpha = L x - e delta (docs/model.md);  x_dot = M^-1 (S0 x + G F(alpha))  (Eq. 2)
         return xv @ terms.A0t + forces(xv @ terms.Lt - e_delta) @ terms.BGt
 
     def continuous_jacobian(self, terms, x, delta, slips) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@ missing sample), optional ``slip_1f`` ... ``slip_2r`` (braking positive, 0 when 
 Per sample k (the step rule):
 
 1. held: u_k < min_speed_m_s, or u_k / delta_k not finite. A held sample is neither predicted into
-   nor updated (model.md trap 3: every 1/u term blows up as the vehicle stops); the state and P
+   nor updated (docs/model.md, trap 3: every 1/u term blows up as the vehicle stops); the state and P
    stay as they were, ``held[k]`` is True and ``nis[k]`` NaN.
 2. otherwise, if an earlier sample was filtered: predict from t_{k-1} to t_k with the inputs of
    k-1 held over the step (zero-order hold); if k-1 was held (re-entry after a stop, or the first

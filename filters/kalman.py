@@ -1,12 +1,12 @@
 """Kalman filter steps over a batch: linear KF / EKF predict, UKF predict, masked measurement update.
 
 Everything is batched over a leading axis B (vehicle variants or logs): x (B, n), P (B, n, n).
-A measurement row that is missing (mask False, e.g. NaN after alignment: model.md trap 5) is left
+A measurement row that is missing (mask False, e.g. NaN after alignment: docs/model.md, trap 5) is left
 out of the update exactly: with D = diag(mask), the innovation covariance used is
 D S D + (I - D), whose inverse is block-diagonal, so the gain columns of missing rows are zero and
 the present rows are updated as if the missing ones did not exist.
 
-Positive definiteness (model.md trap 4): P is symmetrised after every stage, and factored by
+Positive definiteness (docs/model.md, trap 4): P is symmetrised after every stage, and factored by
 Cholesky where a factor is needed (UKF sigma points) or checked (KF/EKF after each stage). If the
 factorisation fails, the defined fallback is an eigenvalue floor applied to the *correlation*
 matrix D^-1 P D^-1 (D = sqrt(diag P)), which is scale-invariant: P mixes rad^2 ~1e-8 with N^2 ~1e10

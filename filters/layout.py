@@ -1,7 +1,7 @@
 """State, input and measurement layouts, named once.
 
 Index with these names (``State.BETA1``), never with bare numbers. The measurement and input
-names are the canonical channel names of the channel map (``../shared/spec/interfaces.md``),
+names are the canonical channel names of the channel map (``docs/interfaces.md``, "Channels and units"),
 so aligned log channels plug straight into an observer.
 """
 
@@ -30,7 +30,7 @@ STATE_UNITS: tuple[str, ...] = ("rad", "rad/s", "rad", "rad/s", "rad", "rad/s", 
 
 
 class Measurement(IntEnum):
-    """The 6 measured outputs z (paper Eq. 3; rows 3 and 6 are roll *rates*, see model.md)."""
+    """The 6 measured outputs z (paper Eq. 3; rows 3 and 6 are roll *rates*, see docs/model.md)."""
 
     TRACTOR_LAT_ACCEL = 0   # m/s^2, accelerometer at the tractor CoG (includes +g sin(phi1))
     TRACTOR_YAW_RATE = 1    # rad/s

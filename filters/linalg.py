@@ -3,7 +3,7 @@
 numpy's ``linalg`` gufuncs cost 4-15 us of overhead per call on 6x6 to 11x11 matrices, which is
 most of a filter step for one log. For small batches (B <= SMALL_BATCH) these helpers call LAPACK
 per matrix through scipy (about 1-3 us each); for larger batches numpy's vectorised routines win.
-Results are the same to rounding (tests/filters/test_linalg.py).
+Results are the same to rounding (measured when written; no test compares the two paths yet).
 """
 
 from __future__ import annotations

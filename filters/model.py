@@ -11,15 +11,15 @@ lateral forces front to rear (``filters.layout.Axle``), z in ``filters.layout.Me
 With the linear tyre law F = -C alpha this is the paper's M x_dot = S x + E delta, so
 A = M^-1 S, B = M^-1 E, C = V A + W, D = V B (Appendix 1).
 
-Rows of M, S0 and G are the equations of ``../shared/design/model.md`` (re-derived and checked there
-and in ``tests/filters/test_model.py``): tractor yaw about the hitch, tractor roll, lateral (both
+Rows of M, S0 and G are the equations of ``docs/model.md`` (re-derived and checked there
+and in ``tests/filters/test_observer_model.py``): tractor yaw about the hitch, tractor roll, lateral (both
 units), trailer yaw about the hitch, trailer roll, hitch constraint (divided by -u as in the paper),
 and the two roll kinematics rows. The hitch force is eliminated.
 
 Deviation from the printed Appendix 1 (which reached us garbled): the accelerometer rows of W carry
 +g, not -g. A lateral accelerometer on a body rolled by phi (positive right side down, ISO 8855)
 reads the specific force's body-y component, a_y + g sin(phi); a vehicle at rest on a cross-slope
-proves the sign (``tests/filters/test_model.py::test_at_rest_on_cross_slope``).
+proves the sign (``tests/filters/test_observer_model.py::test_at_rest_on_cross_slope``).
 
 Every function accepts B vehicle variants at once (a leading batch axis) and many states per
 variant (a sigma-point axis), so the UKF and batched sensitivity runs vectorise.
@@ -101,7 +101,7 @@ class ModelArrays:
 
 
 def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
-    """Coefficient arrays of one vehicle (model.md "Equations of motion"; paper Appendix 1)."""
+    """Coefficient arrays of one vehicle (docs/model.md "Equations of motion"; paper Appendix 1)."""
     t, s, g = v.tractor, v.trailer, GRAVITY_M_S2
     m1, m1s, I1zz, I1xx, I1xz = t.mass, t.sprung_mass, t.yaw_inertia, t.roll_inertia, t.yaw_roll_product
     l1f, l1r, l1c, h1sr, h1cr = t.front_axle, t.rear_axle, t.hitch, t.roll_axis_to_cog, t.roll_axis_to_hitch
@@ -117,7 +117,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     Sc, Su = np.zeros((NX, NX)), np.zeros((NX, NX))
     G = np.zeros((NX, NF))
 
-    # model.md (1): I1zz r1' + m1 l1c a1 - (I1xz + m1s l1c h1sr) phi1'' = (l1f + l1c) F1f - (l1r - l1c) F1r,
+    # docs/model.md (1): I1zz r1' + m1 l1c a1 - (I1xz + m1s l1c h1sr) phi1'' = (l1f + l1c) F1f - (l1r - l1c) F1r,
     # a1 = u (beta1' + r1)
     Mc[R.TRACTOR_YAW, X.PHI1_DOT] = -(I1xz + m1s * l1c * h1sr)
     Mu[R.TRACTOR_YAW, X.BETA1] = m1 * l1c
@@ -126,7 +126,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     G[R.TRACTOR_YAW, A.TRACTOR_FRONT] = l1f + l1c
     G[R.TRACTOR_YAW, A.TRACTOR_REAR] = -(l1r - l1c)
 
-    # model.md (2): [I1xx + m1s h1sr (h1sr - h1cr)] phi1'' - I1xz r1' + (m1 h1cr - m1s h1sr) a1
+    # docs/model.md (2): [I1xx + m1s h1sr (h1sr - h1cr)] phi1'' - I1xz r1' + (m1 h1cr - m1s h1sr) a1
     #   = (m1s g h1sr - K1 - K12) phi1 - C1 phi1' + K12 phi2 + h1cr (F1f + F1r)
     Mc[R.TRACTOR_ROLL, X.PHI1_DOT] = I1xx + m1s * h1sr * (h1sr - h1cr)
     Mc[R.TRACTOR_ROLL, X.R1] = -I1xz
@@ -138,7 +138,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     G[R.TRACTOR_ROLL, A.TRACTOR_FRONT] = h1cr
     G[R.TRACTOR_ROLL, A.TRACTOR_REAR] = h1cr
 
-    # model.md (3): m1 a1 - m1s h1sr phi1'' + m2 a2 - m2s h2sr phi2'' = sum of all axle forces
+    # docs/model.md (3): m1 a1 - m1s h1sr phi1'' + m2 a2 - m2s h2sr phi2'' = sum of all axle forces
     Mc[R.LATERAL, X.PHI1_DOT] = -m1s * h1sr
     Mu[R.LATERAL, X.BETA1] = m1
     Su[R.LATERAL, X.R1] = -m1
@@ -147,7 +147,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     Su[R.LATERAL, X.R2] = -m2
     G[R.LATERAL, :] = 1.0
 
-    # model.md (4): I2zz r2' - m2 l2c a2 - (I2xz - m2s l2c h2sr) phi2'' = -sum_k (l2c + l2k) F2k
+    # docs/model.md (4): I2zz r2' - m2 l2c a2 - (I2xz - m2s l2c h2sr) phi2'' = -sum_k (l2c + l2k) F2k
     Mc[R.TRAILER_YAW, X.PHI2_DOT] = -(I2xz - m2s * l2c * h2sr)
     Mu[R.TRAILER_YAW, X.BETA2] = -m2 * l2c
     Mc[R.TRAILER_YAW, X.R2] = I2zz
@@ -156,7 +156,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
         G[R.TRAILER_YAW, axle] = -(l2c + lk)
         G[R.TRAILER_ROLL, axle] = h2cr
 
-    # model.md (5): [I2xx + m2s h2sr (h2sr - h2cr)] phi2'' - I2xz r2' + (m2 h2cr - m2s h2sr) a2
+    # docs/model.md (5): [I2xx + m2s h2sr (h2sr - h2cr)] phi2'' - I2xz r2' + (m2 h2cr - m2s h2sr) a2
     #   = K12 phi1 + (m2s g h2sr - K2 - K12) phi2 - C2 phi2' + h2cr sum_k F2k
     Mc[R.TRAILER_ROLL, X.PHI2_DOT] = I2xx + m2s * h2sr * (h2sr - h2cr)
     Mc[R.TRAILER_ROLL, X.R2] = -I2xz
@@ -166,7 +166,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     Sc[R.TRAILER_ROLL, X.PHI2] = m2s * g * h2sr - K2 - K12
     Sc[R.TRAILER_ROLL, X.PHI2_DOT] = -C2
 
-    # model.md (6) divided by -u (paper App. 1 row 6):
+    # docs/model.md (6) divided by -u (paper App. 1 row 6):
     # h1cr phi1''/u - (beta1' + r1) + l1c r1'/u - h2cr phi2''/u + (beta2' + r2) + l2c r2'/u = 0
     Mi[R.HITCH, X.PHI1_DOT] = h1cr
     Mc[R.HITCH, X.BETA1] = -1.0
@@ -177,13 +177,13 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
     Sc[R.HITCH, X.R1] = 1.0
     Sc[R.HITCH, X.R2] = -1.0
 
-    # model.md (7), (8): d/dt phi_i = phi_i_dot (M's column is the derivative of phi_i)
+    # docs/model.md (7), (8): d/dt phi_i = phi_i_dot (M's column is the derivative of phi_i)
     Mc[R.PHI1, X.PHI1] = 1.0
     Sc[R.PHI1, X.PHI1_DOT] = 1.0
     Mc[R.PHI2, X.PHI2] = 1.0
     Sc[R.PHI2, X.PHI2_DOT] = 1.0
 
-    # Axle slip angles (model.md): a1f = b1 + l1f r1/u - delta, a1r = b1 - l1r r1/u, a2k = b2 - l2k r2/u
+    # Axle slip angles (docs/model.md): a1f = b1 + l1f r1/u - delta, a1r = b1 - l1r r1/u, a2k = b2 - l2k r2/u
     Lc, Li = np.zeros((NF, NX)), np.zeros((NF, NX))
     e = np.zeros(NF)
     Lc[A.TRACTOR_FRONT, X.BETA1] = 1.0
@@ -195,7 +195,7 @@ def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
         Lc[axle, X.BETA2] = 1.0
         Li[axle, X.R2] = -lk
 
-    # Measurements (paper Eq. 3; model.md "Measurement model"), sensors at each unit's CoG:
+    # Measurements (paper Eq. 3; docs/model.md "Measurement model"), sensors at each unit's CoG:
     # a_yi = u (beta_i' + r_i) - (mis hisr / mi) phi_i'' + g sin(phi_i);  r_i;  phi_i'
     Z = Measurement
     Vc, Vu, Wc, Wu, grav = (np.zeros((NZ, NX)) for _ in range(5))
@@ -319,7 +319,7 @@ def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray, speed_rate_m_s
 
 def slip_angles(terms: SpeedTerms, xv: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Axle slip angles alpha = L(u) x - e delta, rad. xv (B,S,8), delta (B,) -> (B,S,5)."""
-    # model.md: alpha_1f = beta1 + l1f r1/u - delta, alpha_1r = beta1 - l1r r1/u, alpha_2k = beta2 - l2k r2/u
+    # docs/model.md: alpha_1f = beta1 + l1f r1/u - delta, alpha_1r = beta1 - l1r r1/u, alpha_2k = beta2 - l2k r2/u
     return xv @ terms.Lt - delta[:, None, None] * terms.e
 
 

@@ -25,7 +25,7 @@ def axle_slips(
 ) -> dict[str, np.ndarray]:
     """Mean longitudinal slip of each axle, unitless, braking positive.
 
-    Per wheel (fancher.md): lambda = 1 - omega R / u, with omega the wheel's angular speed (rad/s),
+    Per wheel (docs/fancher.md): lambda = 1 - omega R / u, with omega the wheel's angular speed (rad/s),
     R the rolling radius (m) and u the vehicle's forward speed (m/s). The axle's value is the mean
     over those of its wheels that have a sample (paper Eq. 6: "mean longitudinal wheel slip of the
     tyres of that axle"). Wheels left and right of an axle see u -/+ r*track/2; their mean is u, so

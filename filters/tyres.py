@@ -13,11 +13,11 @@ dC_2 between its three axles *in proportion to their nominal stiffness* (w_k = C
 so the trailer group's total stiffness is C0_2 + dC_2 as the paper's definition requires.
 
 Fancher (FUKF, Eq. 6): F_n = N_n g_F(alpha_n, lambda_n, F_zs,n / N_n, u) per tyre, friction states
-mu0, mu_f/mu0, V_f common to all axles. The reconstruction of ``../shared/design/fancher.md``, with
+mu0, mu_f/mu0, V_f common to all axles. The reconstruction of ``docs/fancher.md``, with
 its open points settled as follows (each checked in ``tests/filters/test_tyre_laws.py``):
 
-* friction law: mu = mu_f + (mu0 - mu_f) exp(-V_s / V_f). The exponential reproduces fancher.md's
-  sanity values (F_y/F_z = 0.12, 0.24, 0.47, 0.62, 0.65 at 1, 2, 4, 8, 15 deg) to +-0.01; the rational
+* friction law: mu = mu_f + (mu0 - mu_f) exp(-V_s / V_f). The exponential reproduces docs/fancher.md's
+  sanity values (F_y/F_z = 0.12, 0.24, 0.47, 0.62, 0.65 at 1, 2, 4, 8, 15 deg) within 0.006; the rational
   alternative mu0 - (mu0 - mu_f) V_s/(V_s + V_f) gives 0.67 at 15 deg and misses them.
 * direction: the elastic (adhesion) part S x_n^2 acts along the stiffness-weighted slip (S_x, S_y)/S,
   the sliding part mu F_z (1 - x_n) along the sliding velocity (lambda, tan alpha): Coulomb friction

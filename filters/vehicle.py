@@ -1,7 +1,7 @@
 """Vehicle parameters: frozen, validated dataclasses loaded from ``vehicle.toml``.
 
 Symbols follow the paper's nomenclature (Morrison & Cebon 2016, p. 1602); the TOML schema is in
-``../shared/spec/interfaces.md``. All values SI: kg, kg m^2, m, N/rad, N m/rad, N m s/rad, N.
+``docs/interfaces.md`` ("vehicle.toml"). All values SI: kg, kg m^2, m, N/rad, N m/rad, N m s/rad, N.
 The representative values shipped in ``examples/vehicle.toml`` are typical of a UK 38 t 4x2
 tractor with a laden tri-axle semitrailer; they are not a measured vehicle.
 """
@@ -76,7 +76,7 @@ class Hitch:
 
 @dataclass(frozen=True)
 class Tyre:
-    """Fancher tyre parameters per tyre at static load (fancher.md)."""
+    """Fancher tyre parameters per tyre at static load (docs/fancher.md)."""
 
     lateral_stiffness: float        # C1, N/rad
     longitudinal_stiffness: float   # C2, N per unit slip

@@ -2,7 +2,7 @@
 
 Paths inside the file are relative to the file. Every key is checked on load: a wrong or
 unknown key is a :class:`ConfigError` (exit status 2) that names the file and the key.
-See ``../shared/spec/interfaces.md`` for the format and ``docs/formats.md`` for the
+See ``docs/interfaces.md`` ("sideslip.toml") for the format and ``docs/formats.md`` for the
 additions (``[table]``, ``[align]``, ``[mcap]``).
 """
 
@@ -276,7 +276,7 @@ def load_config(path: Path) -> SideslipConfig:
                        "paths are relative to the sideslip.toml")
 
     rate = _number(path, "rate", data.get("rate", DEFAULT_RATE_HZ), positive=True)
-    # min_speed > 0: the observers' 1/u terms are undefined at a standstill (model.md, trap 3).
+    # min_speed > 0: the observers' 1/u terms are undefined at a standstill (docs/model.md, trap 3).
     min_speed = _number(path, "min_speed", data.get("min_speed", DEFAULT_MIN_SPEED_M_S), positive=True)
 
     ins = data.get("ins", {})

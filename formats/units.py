@@ -1,6 +1,6 @@
 """Units of the channel map and their conversion to SI (the one place it happens).
 
-Every unit a ``[channels]`` entry may name (``../shared/spec/interfaces.md``) has a physical
+Every unit a ``[channels]`` entry may name (``docs/interfaces.md``, "Channels and units") has a physical
 dimension and a factor to the SI unit of that dimension. A canonical channel accepts only units
 of its own dimension; wheel speeds (angular, rad/s inside) also accept linear speeds, which are
 divided by the rolling radius at import.

@@ -4,7 +4,7 @@ A real logger does not record SI / ISO 8855: an RT3000-style INS gives forward s
 lateral speed and acceleration with y to the *right*, yaw rate about a z axis pointing *down*;
 a steering sensor gives the steering-wheel angle in degrees; wheel-speed sensors give rpm. The
 exported log uses those units and signs, and the generated ``sideslip.toml`` undoes them with the
-channel map's ``unit``, ``scale`` and ``invert`` (``../shared/spec/interfaces.md``):
+channel map's ``unit``, ``scale`` and ``invert`` (``docs/interfaces.md``, "Channels and units"):
 
     si = log_value * unit_factor * scale * (-1 if invert else 1)
 
@@ -25,7 +25,7 @@ import numpy as np
 # Standard gravity for accelerometers that report in g (ISO 80000-3), m/s^2.
 STANDARD_GRAVITY_M_S2 = 9.80665
 
-# Channel-map units -> factor to SI (si = value * factor); the units of interfaces.md.
+# Channel-map units -> factor to SI (si = value * factor); the units of docs/interfaces.md.
 UNIT_TO_SI: dict[str, float] = {
     "m/s": 1.0,
     "km/h": 1.0 / 3.6,

@@ -18,7 +18,7 @@ from filters.vehicle import Vehicle
 
 from plant.export_layout import LogLayout, toml_float, toml_string
 
-# key -> (symbol, unit) for the comments, as in ../shared/spec/interfaces.md; {i} is 1 or 2
+# key -> (symbol, unit) for the comments, as in docs/interfaces.md ("vehicle.toml"); {i} is 1 or 2
 _KEY_NOTES = {
     "mass": ("m{i}", "kg, whole unit"), "sprung_mass": ("m{i}s", "kg"),
     "yaw_inertia": ("I{i}zz", "kg m^2, whole unit"), "roll_inertia": ("I{i}sxx", "kg m^2, sprung mass about its CoG"),

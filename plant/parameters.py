@@ -75,9 +75,10 @@ class BrakeParameters:
 class TyreFriction:
     """Friction shape of the Fancher tyre on a road of friction mu.
 
-    The scenario's road friction mu *is* the tyres' static coefficient mu0; the sliding
-    coefficient is mu * muf_ratio; Vf is the friction shaping velocity. muf/mu0 = 0.75 and
-    Vf = 5 m/s sit in the ranges of ``design/fancher.md`` (dry mu0 0.8-0.9, muf 0.6-0.75).
+    The scenario's road friction mu is the tyres' peak lateral force coefficient; mu0 is solved
+    for it (``plant.simulate.road_friction``), muf = mu0 * muf_ratio; Vf is the friction shaping
+    velocity. muf/mu0 = 0.75 and Vf = 5 m/s sit in the ranges of ``docs/fancher.md`` (dry mu0
+    0.8-0.9, muf 0.6-0.75).
     ``load_sensitivity`` a sets C(Fz) = C_static x (1 + a) / (1 + a x) with x = Fz / Fz_static:
     stiffness grows less than in proportion to load (a = 0 is proportional).
     """

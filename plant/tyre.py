@@ -1,6 +1,6 @@
-"""The plant's own Fancher combined-slip tyre (design/fancher.md), vectorised over tyres.
+"""The plant's own Fancher combined-slip tyre (docs/fancher.md), vectorised over tyres.
 
-Written independently of the observer side (``filters``). Choices where fancher.md is open:
+Written independently of the observer side (``filters``). Choices where docs/fancher.md is open:
 
 - friction law: exponential fall from mu0 to muf, mu = muf + (mu0 - muf) exp(-Vs / Vf);
 - direction: the adhesion (elastic) part acts along the stiffness-weighted slip (Sx, Sy), the

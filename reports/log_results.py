@@ -1,6 +1,6 @@
 """The result folder of one log: ``timeseries.csv``, ``rms.csv``, ``plots.pdf``, ``summary.json``.
 
-Columns are the contract of ``docs/architecture.md`` ("reports") and the interfaces spec
+Columns are the contract of ``docs/architecture.md`` ("reports") and ``docs/interfaces.md``
 ("Results"). The folder is built under a temporary name and renamed into place in one step
 (:func:`reports.atomic.atomic_directory`); inside it ``summary.json`` is written last, so a
 folder with a ``summary.json`` is a finished result and nothing else is.

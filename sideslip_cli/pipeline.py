@@ -35,7 +35,7 @@ UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
 
 @dataclass(frozen=True)
 class RunOptions:
-    """What ``run`` and ``batch`` were asked to do (the spec's shared options)."""
+    """What ``run`` and ``batch`` were asked to do (the shared options of docs/interfaces.md, "Commands")."""
 
     out_dir: Path = Path("sideslip-out")
     config_path: Path | None = None        # None: the nearest sideslip.toml of each log

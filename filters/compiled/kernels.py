@@ -198,7 +198,7 @@ def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
     """out (8, S) = d/dt of the vehicle states xv (8, S) (paper Eq. 2 with the tyre law)."""
     nv, nf = xv.shape[0], alpha.shape[0]
     S = xv.shape[1]
-    # alpha = L x - e delta (model.md)
+    # alpha = L x - e delta (docs/model.md)
     for a in range(nf):
         ed = e[a] * delta
         for s in range(S):

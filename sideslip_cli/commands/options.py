@@ -1,4 +1,4 @@
-"""Options shared by ``run`` and ``batch`` (../shared/spec/interfaces.md, "Commands")."""
+"""Options shared by ``run`` and ``batch`` (docs/interfaces.md, "Commands")."""
 
 from __future__ import annotations
 

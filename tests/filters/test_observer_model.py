@@ -35,7 +35,7 @@ def test_appendix1_M_legible_entries(example_vehicle):
     M = paper_matrices(example_vehicle, U).M
     u = U
     # Paper M, columns 1-4 (rows 1-8 as printed). The printed "I_1sxx" in row 1 col 2 and row 2 col 4
-    # is I_1sxz (the yaw-roll product): the roll inertia cannot couple yaw (model.md eq. 1, 2).
+    # is I_1sxz (the yaw-roll product): the roll inertia cannot couple yaw (docs/model.md eq. 1, 2).
     expected = {
         (0, 1): -(p["I1sxz"] + p["m1s"] * p["l1c"] * p["h1sr"]), (0, 2): p["m1"] * p["l1c"] * u, (0, 3): p["I1zz"],
         (1, 1): p["I1sxx"] + p["m1s"] * p["h1sr"] * (p["h1sr"] - p["h1cr"]),
@@ -89,7 +89,7 @@ def test_appendix1_S_and_E_legible_entries(example_vehicle):
     }
     for (i, j), value in expected.items():
         assert S[i, j] == pytest.approx(value, rel=1e-12, abs=1e-9), (i, j)
-    # The trailer columns 6-8 of S are not legible in the print: checked against model.md in
+    # The trailer columns 6-8 of S are not legible in the print: checked against docs/model.md in
     # test_trailer_columns_follow_model_md below.
     np.testing.assert_allclose(E, [(l1c + l1f) * Cf, p["h1cr"] * Cf, Cf, 0, 0, 0, 0, 0], rtol=1e-12)
 
@@ -102,7 +102,7 @@ def test_trailer_columns_follow_model_md(example_vehicle):
     l2k = np.array(v.trailer.axle_positions)
     l2c = p["l2c"]
     sumC, sumCl = 3 * C2, C2 * l2k.sum()
-    # model.md (3)-(6) with F2k = -C2 (beta2 - l2k r2 / u)
+    # docs/model.md (3)-(6) with F2k = -C2 (beta2 - l2k r2 / u)
     assert S[Row.LATERAL, X.BETA2] == pytest.approx(-sumC)
     assert S[Row.LATERAL, X.R2] == pytest.approx((sumCl - p["m2"] * u**2) / u)
     assert S[Row.TRAILER_YAW, X.BETA2] == pytest.approx(C2 * (l2c + l2k).sum())
@@ -175,7 +175,7 @@ def test_low_speed_steady_turn_is_kinematic(example_vehicle, u):
     wheelbase = v.tractor.front_axle + v.tractor.rear_axle
     assert xs[X.R1] == pytest.approx(u * delta / wheelbase, rel=1e-3)
     assert xs[X.R2] == pytest.approx(xs[X.R1], rel=1e-9)
-    assert xs[X.PHI1] > 0 and xs[X.PHI2] > 0  # outward roll in a left turn (model.md sign)
+    assert xs[X.PHI1] > 0 and xs[X.PHI2] > 0  # outward roll in a left turn (docs/model.md sign)
 
 
 def test_steady_turn_understeer_and_outward_roll(example_vehicle):

@@ -1,4 +1,4 @@
-"""Tyre laws: fancher.md's sanity values, limits, and the adaptive law's partial derivatives."""
+"""Tyre laws: docs/fancher.md's sanity values, limits, and the adaptive law's partial derivatives."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def test_fancher_sanity_values_of_fancher_md():
 
 
 def test_rational_friction_law_would_miss_the_sanity_values():
-    """The open point 'friction law': the rational form gives ~0.67 at 15 deg, outside fancher.md's 0.65."""
+    """The open point 'friction law': the rational form gives ~0.67 at 15 deg, outside docs/fancher.md's 0.65."""
     a = np.radians(15.0)
     vs = 20.0 * np.tan(a)
     mu_rational = 0.85 - (0.85 - 0.65) * vs / (vs + 5.0)

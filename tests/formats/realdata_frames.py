@@ -1,4 +1,4 @@
-"""Helpers that read the real CAN frames of ../shared/realdata for the tests (no copies)."""
+"""Helpers that read the real CAN frames of the real third-party logs (see tests/conftest.py), no copies."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The plant's Fancher tyre against the sanity values of design/fancher.md and physics."""
+"""The plant's Fancher tyre against the sanity values of docs/fancher.md and physics."""
 
 from __future__ import annotations
 
