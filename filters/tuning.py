@@ -67,6 +67,8 @@ class Tuning:
     observers: Mapping[str, ObserverTuning]
     speed_rate_terms: bool = False      # add u' beta to a_i (ours; the paper's model has constant speed)
     innovation_gate: float = 0.0        # > 0: drop measurement rows beyond this many sigma (ours); 0 = off
+    r_auto: tuple[str, ...] = ()        # measurement channels whose R is estimated per log (R = "auto",
+                                        # filters/noise.py); ``r`` holds their fallback (paper) values
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -161,6 +163,30 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
     return ObserverTuning(**kw)
 
 
+AUTO = "auto"
+
+
+def _measurement_noise(value: Any, prefix: str, source: str) -> tuple[tuple[float, ...], tuple[str, ...]]:
+    """(R variances in measurement order, channels estimated per log) from ``R = "auto"``, or an
+    [R] table of variances in which any entry may be "auto". An auto entry's variance is the
+    experiment preset's (the paper's Appendix 2), used where a log cannot give an estimate."""
+    if value == AUTO:
+        value = {name: AUTO for name in MEASUREMENT_CHANNELS}
+    if isinstance(value, Mapping) and any(v == AUTO for v in value.values()):
+        fallback = dict(zip(MEASUREMENT_CHANNELS, load_tuning("experiment").r))
+        auto = tuple(name for name in MEASUREMENT_CHANNELS if value.get(name) == AUTO)
+        value = {name: (fallback[name] if v == AUTO else v) for name, v in value.items()}
+    else:
+        auto = ()
+        if isinstance(value, str):
+            raise ConfigError(f'{prefix}R must be "auto" or a table of variances, found {value!r}', path=source,
+                              hint='write R = "auto" to estimate the sensor noise from each log')
+    r = _named_vector(value, MEASUREMENT_CHANNELS, f"{prefix}R", path=source)
+    if min(r) <= 0:
+        raise ConfigError(f"{prefix}R entries must be > 0 (measurement variances)", path=source)
+    return r, auto
+
+
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
     """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
     allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", "innovation_gate", *OBSERVERS}
@@ -174,9 +200,7 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
                           hint="say whether Q is a spectral density (Q dt per step) or per step")
     if "R" not in data:
         raise ConfigError(f"[{prefix}R] is missing", path=source)
-    r = _named_vector(data["R"], MEASUREMENT_CHANNELS, f"{prefix}R", path=source)
-    if min(r) <= 0:
-        raise ConfigError(f"{prefix}R entries must be > 0 (measurement variances)", path=source)
+    r, r_auto = _measurement_noise(data["R"], prefix, source)
     sp = data.get("sigma_points", {})
     if not isinstance(sp, Mapping) or set(sp) - {"alpha", "beta", "kappa"}:
         raise ConfigError(f"[{prefix}sigma_points] takes alpha, beta, kappa", path=source)
@@ -189,6 +213,7 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
         raise ConfigError(f"{prefix}innovation_gate must be 0 (off) or at least 1 (standard deviations), found {gate}",
                           path=source)
     return Tuning(
+        r_auto=r_auto,
         innovation_gate=gate,
         speed_rate_terms=rate_terms,
         name=str(data.get("name", Path(source).stem)),

@@ -286,12 +286,18 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
              engine: str = "auto") -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
-    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
+    Returns the timeseries frame, rms rows, per-observer diagnostics, warnings and the sensor noise
+    estimated for ``R = "auto"`` entries (filters.noise; empty without them).
     """
     from filters.driver import run_observer
+    from filters.noise import resolve_auto_noise
 
     config, vehicle = setup.config, setup.vehicle
     ready = prepare(aligned, setup)
+    rate_hz = float(1.0 / np.median(np.diff(ready.time_s))) if len(ready.time_s) > 1 else 100.0
+    tuning, noise, noise_warnings = resolve_auto_noise(setup.tuning, ready.observer_channels, rate_hz,
+                                                       MEASUREMENT_CHANNELS)
+    ready.warnings.extend(noise_warnings)
     t, beta_ref, valid, manoeuvre = ready.time_s, ready.beta_ref_rad, ready.valid, ready.manoeuvre
     ch = aligned.channels
 
@@ -308,7 +314,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
     log_name = label or Path(aligned.path).name
     manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
     for obs in observers:
-        run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s,
+        run = run_observer(obs, vehicle, tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s,
                            engine=engine)
         beta = np.degrees(run.beta1_rad)
         error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
@@ -320,7 +326,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
         rows.append(rms_row(log_name, manoeuvre_name, group, obs, t, error, valid))
         diagnostics[obs] = {k: _jsonable(v) for k, v in run.diagnostics.items()}
     columns["valid"] = valid.astype(int)
-    return pd.DataFrame(columns), rows, diagnostics, ready.warnings
+    return pd.DataFrame(columns), rows, diagnostics, ready.warnings, noise
 
 
 def _jsonable(value: Any) -> Any:
@@ -386,7 +392,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
 
         stage = "estimate"
         t0 = time.perf_counter()
-        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label, options.engine)
+        timeseries, rows, diagnostics, warnings, noise = estimate(aligned, setup, options.observers, label,
+                                                                  options.engine)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
 
@@ -406,6 +413,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "vehicle": _jsonable(asdict(setup.vehicle)),
             "nominal_cornering_stiffness_N_per_rad": nominal,
             "tuning": {"name": options.tuning, **_jsonable(_tuning_dict(setup.tuning))},
+            # R = "auto": the variance used per channel, estimated from this log (filters/noise.py)
+            "measurement_noise": _jsonable(noise),
             "observers": list(options.observers),
             "versions": software_versions(),
             "channels": {"resolved": _jsonable(aligned.resolution), "missing": _jsonable(aligned.missing)},
