@@ -88,7 +88,7 @@ def test_killed_batch_resumes_to_the_uninterrupted_results(log_folder: Path, tmp
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sideslip_cli", "-q", "batch", str(log_folder), "--out", str(out),
            "--jobs", "1", *FAST]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not _finished(out):
