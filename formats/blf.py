@@ -27,6 +27,7 @@ import numpy as np
 from filters.errors import LogError, TruncatedLogError
 
 from formats.can_frames import FrameChunk
+from formats.suffixes import is_compressed
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
 OBJ_BASE = struct.Struct("<4sHHLL")
@@ -79,7 +80,7 @@ class BLFFrameReader:
 
     # -- file level -------------------------------------------------------------------------
     def _open(self):
-        if self.path.suffix.lower() == ".gz":
+        if is_compressed(self.path):
             return gzip.open(self.path, "rb")
         return open(self.path, "rb")
 

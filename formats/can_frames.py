@@ -18,7 +18,8 @@ import numpy as np
 
 from filters.errors import LogError
 
-CAN_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4")
+from formats.suffixes import CAN_SUFFIXES, is_compressed, log_suffix  # noqa: F401 (re-exported)
+
 DEFAULT_CHUNK_FRAMES = 262_144
 
 
@@ -72,18 +73,6 @@ def is_python_can_csv(path: Path) -> bool:
     except OSError:
         return False
     return first.replace(" ", "").lower().startswith(PYTHON_CAN_CSV_HEADER)
-
-
-def log_suffix(path: Path) -> str:
-    """The format suffix without compression: ``a.blf.gz`` -> ``.blf``."""
-    suffixes = [s.lower() for s in Path(path).suffixes]
-    if suffixes and suffixes[-1] == ".gz":
-        return suffixes[-2] if len(suffixes) >= 2 else ""
-    return suffixes[-1] if suffixes else ""
-
-
-def is_compressed(path: Path) -> bool:
-    return Path(path).suffix.lower() == ".gz"
 
 
 def chunk_from_messages(messages: list, width: int | None = None) -> FrameChunk:

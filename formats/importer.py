@@ -18,12 +18,11 @@ from filters.errors import ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
 
 from formats.align import MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, looks_like_unix_time, make_grid
-from formats.can_frames import CAN_SUFFIXES, is_python_can_csv, log_suffix
+from formats.can_frames import is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
+from formats.suffixes import CAN_SUFFIXES, MCAP_SUFFIXES, TABLE_SUFFIXES, is_compressed, log_suffix
 from formats.units import SPEED, UNITS, is_wheel_speed
 
-MCAP_SUFFIXES = (".mcap",)
-TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
 
 @dataclass
@@ -255,7 +254,7 @@ def _sniff(path: Path, kind: str) -> None:
     if kind == "mcap" and head[:5] != b"\x89MCAP":
         raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {head[:5]!r}",
                        path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")
-    if suffix == ".blf" and not path.name.lower().endswith(".gz") and head[:4] != b"LOGG":
+    if suffix == ".blf" and not is_compressed(path) and head[:4] != b"LOGG":
         raise LogError(f"not a BLF log: expected the signature 'LOGG' at the start, found {head[:4]!r}", path=path,
                        hint="check the file; rename it if it is another format")
 

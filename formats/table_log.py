@@ -40,6 +40,7 @@ import pandas as pd
 from filters.errors import ConfigError, LogError
 
 from formats.config import TIME_UNITS
+from formats.suffixes import PARQUET_SUFFIXES, log_suffix
 
 from formats.can_frames import is_python_can_csv  # noqa: F401  (re-exported: tables and CAN CSV told apart here)
 TIME_NAMES = ("time", "time_s", "t", "timestamp", "seconds")
@@ -136,8 +137,7 @@ def _read_csv_rows(path: Path, delimiter: str = ",") -> tuple[list[str], list[li
 
 def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
     warnings: list[str] = []
-    suffix = path.suffix.lower()
-    if suffix == ".parquet" or suffix == ".pq":
+    if log_suffix(path) in PARQUET_SUFFIXES:
         try:
             frame = pd.read_parquet(path)
         except ImportError:

@@ -74,6 +74,22 @@ def write_csv_log(path: Path, time_s: np.ndarray, sensors: Mapping[str, np.ndarr
     return Path(path), written
 
 
+# The first columns of every truth file, then at least TRUTH_MARK_COLUMN: how a truth file is told
+# from a log (``batch`` leaves truth files out, whatever they are called).
+TRUTH_TIME_COLUMNS: tuple[str, str] = ("time_s", "time_unix_s")
+TRUTH_MARK_COLUMN = "beta1_rad"
+
+
+def is_truth_csv(path: Path) -> bool:
+    """True when ``path`` is a truth table written by :func:`write_truth_csv` (read from its header)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as handle:
+            header = handle.readline(65536).strip().split(",")
+    except OSError:
+        return False
+    return tuple(header[:2]) == TRUTH_TIME_COLUMNS and TRUTH_MARK_COLUMN in header
+
+
 def write_truth_csv(path: Path, time_s: np.ndarray, truth: Mapping[str, np.ndarray], start_unix_s: float) -> Path:
     """Every true state of the plant: ``time_s`` (s from the log's start), ``time_unix_s``, then ``truth``'s keys.
 
@@ -81,7 +97,7 @@ def write_truth_csv(path: Path, time_s: np.ndarray, truth: Mapping[str, np.ndarr
     """
     time_s = np.asarray(time_s, dtype=float)
     t_rel = time_s - time_s[0]
-    columns: dict[str, np.ndarray] = {"time_s": t_rel, "time_unix_s": start_unix_s + t_rel}
+    columns: dict[str, np.ndarray] = {TRUTH_TIME_COLUMNS[0]: t_rel, TRUTH_TIME_COLUMNS[1]: start_unix_s + t_rel}
     for key, values in truth.items():
         arr = np.asarray(values, dtype=float)
         if arr.ndim == 0:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sideslip_cli.batch import find_logs
+from sideslip_cli.batch import SKIP_CONFIG, SKIP_HIDDEN, SKIP_RESULT, SKIP_SUFFIX, SKIP_TRUTH, find_logs, scan_logs
 from sideslip_cli.pipeline import result_folder_names as result_names
 
 
@@ -15,11 +15,51 @@ def _touch(root: Path, *names: str) -> None:
         path.write_bytes(b"x")
 
 
+TRUTH_HEADER = "time_s,time_unix_s,beta1_rad,beta2_rad\n0.0,1781602200.0,0.0,0.0\n"
+
+
+def _truth(root: Path, *names: str) -> None:
+    """Truth tables as ``simulate`` writes them (plant.export_csv.write_truth_csv's header)."""
+    for name in names:
+        (root / name).write_text(TRUTH_HEADER)
+
+
 def test_logs_are_found_by_suffix_and_other_files_ignored(tmp_path: Path) -> None:
     _touch(tmp_path, "a.blf", "b.asc.gz", "c.mcap", "notes.txt", "sideslip.toml", "vehicle.dbc",
-           "a.truth.csv", "truth.csv", "d.csv", "sub/e.trc", ".hidden/f.blf", "out/g/timeseries.csv", "out/h.blf")
+           "d.csv", "sub/e.trc", ".hidden/f.blf", "out/g/timeseries.csv", "out/h.blf")
+    _truth(tmp_path, "a.truth.csv", "truth.csv")
     logs = find_logs(tmp_path, exclude=[tmp_path / "out"])
     assert [p.relative_to(tmp_path).as_posix() for p in logs] == ["a.blf", "b.asc.gz", "c.mcap", "d.csv", "sub/e.trc"]
+
+
+def test_every_suffix_run_reads_is_a_log_suffix_of_batch(tmp_path: Path) -> None:
+    # today .pq was read by run (formats.importer) and skipped by batch
+    _touch(tmp_path, "a.pq", "b.parquet", "c.csv.gz", "d.MF4", "e.log")
+    logs = find_logs(tmp_path)
+    assert [p.name for p in logs] == ["a.pq", "b.parquet", "c.csv.gz", "d.MF4", "e.log"]
+
+
+def test_a_log_named_truth_is_a_log_and_a_simulator_truth_file_is_not(tmp_path: Path) -> None:
+    # today any name holding "truth" was skipped, whatever the file was
+    _touch(tmp_path, "truth_lap.blf", "ground_truth_run.mcap")
+    (tmp_path / "truth_logger.csv").write_text("time,speed,steer\n0.0,1.0,0.0\n")
+    _truth(tmp_path, "lap.truth.csv")
+    logs = find_logs(tmp_path)
+    assert [p.name for p in logs] == ["ground_truth_run.mcap", "truth_lap.blf", "truth_logger.csv"]
+
+
+def test_what_is_left_out_is_said_with_a_count_and_an_example(tmp_path: Path) -> None:
+    _touch(tmp_path, "a.blf", "notes.txt", "photo.jpg", "readme", "sideslip.toml", "db.dbc", "old/rms.csv",
+           ".git/config", ".DS_Store")
+    _truth(tmp_path, "a.truth.csv", "b.truth.csv", "c.truth.csv")
+    scan = scan_logs(tmp_path)
+    assert [p.name for p in scan.logs] == ["a.blf"]
+    assert {reason: len(paths) for reason, paths in scan.skipped.items()} == {
+        SKIP_TRUTH: 3, SKIP_SUFFIX: 3, SKIP_CONFIG: 2, SKIP_RESULT: 1, SKIP_HIDDEN: 2}
+    lines = scan.skipped_lines(tmp_path)
+    assert lines[0] == f"not taken as logs: 3 {SKIP_TRUTH} (a.truth.csv, b.truth.csv and 1 more)"
+    assert any(line.startswith(f"not taken as logs: 1 {SKIP_RESULT} (old/rms.csv)") for line in lines)
+    assert len(lines) == 5
 
 
 def test_pattern_selects_by_glob(tmp_path: Path) -> None:
