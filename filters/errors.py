@@ -69,3 +69,14 @@ class MissingChannelError(LogError):
 
 class EstimationError(SideslipError):
     """An observer could not run on the data it was given (for example no samples above min_speed)."""
+
+
+def os_error_text(exc: OSError) -> str:
+    """One line for an ``OSError`` of the user's environment: the path(s), then the system's reason.
+
+    ``[Errno 28] No space left on device: 'out/x.csv'`` -> ``out/x.csv: No space left on device``.
+    """
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    paths = [str(p) for p in (exc.filename, getattr(exc, "filename2", None)) if p is not None]
+    return f"{' -> '.join(paths)}: {reason}" if paths else f"{type(exc).__name__}: {reason}"
+

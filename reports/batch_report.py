@@ -1,8 +1,12 @@
 """The top of a results folder: summary.csv, table.csv, table.md, failures.csv and report.pdf.
 
-``write_batch_outputs`` is called by ``batch`` with the rms rows of every finished log and the
-failures; ``rebuild_report`` makes the same files again from the per-log folders alone (for
-``sideslip-cli report``), without re-running anything. A per-log folder without summary.json is
+What a results folder holds is defined once, by :func:`current_result_folders`: when ``batch``
+wrote it, the finished per-log folders of the logs in that batch's list (``batch.json``, written
+by :func:`write_manifest`: a log deleted from the batch folder or left out by ``--pattern`` is
+not in it); without ``batch.json`` (folders written by ``run`` only), every finished per-log
+folder. ``batch`` and ``report`` both build their files with :func:`rebuild_report`, so they
+agree by construction; the finished folders left out are named, never dropped silently.
+``write_batch_outputs`` writes the same files from frames a caller already has. A per-log folder without summary.json is
 unfinished (summary.json is written last) and ignored; hidden folders (``.name.tmp-...``, an
 atomic write in progress) are never looked at.
 
@@ -27,7 +31,7 @@ import pandas as pd
 
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
-from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
+from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_rms_csv, read_summary
 from reports.tables import (
     GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, instance_keys, observer_heading, observer_order, paper_table,
     row_labels, table_csv_text, table_markdown, with_log_instances,
@@ -38,26 +42,15 @@ TABLE_CSV = "table.csv"
 TABLE_MD = "table.md"
 FAILURES_CSV = "failures.csv"
 REPORT_PDF = "report.pdf"
+MANIFEST_JSON = "batch.json"
 FAILURE_COLUMNS: tuple[str, ...] = ("log", "stage", "reason")
 FLOAT_FORMAT = "%.9g"
-_NUMERIC_RMS = ("rms_deg", "max_abs_deg", "window_start_s", "window_end_s")
 
 TABLE_ROWS_PER_PAGE = 18
 FAILURES_PER_PAGE = 28
 
 
 # --- reading results -----------------------------------------------------------------------------
-
-def read_rms_csv(path: Path) -> pd.DataFrame:
-    """An rms.csv as written: empty text stays "" (a log without group), empty numbers are NaN."""
-    frame = pd.read_csv(path, keep_default_na=False, na_values={c: [""] for c in _NUMERIC_RMS},
-                        dtype={"log": str, "manoeuvre": str, "group": str, "observer": str})
-    missing = [c for c in RMS_COLUMNS if c not in frame.columns]
-    if missing:
-        raise SideslipError(f"rms.csv lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
-                            path=path, hint="rerun that log with --force")
-    return frame.loc[:, list(RMS_COLUMNS)]
-
 
 def finished_folders(results_dir: Path) -> list[Path]:
     """Per-log folders under ``results_dir`` holding summary.json and rms.csv (hidden ones skipped)."""
@@ -67,6 +60,67 @@ def finished_folders(results_dir: Path) -> list[Path]:
     return sorted(p for p in results_dir.iterdir()
                   if p.is_dir() and not p.name.startswith(".")
                   and (p / SUMMARY_FILE).is_file() and (p / RMS_FILE).is_file())
+
+
+def write_manifest(out_dir: Path, batch_folder: Path, entries: Sequence[tuple[str, str]]) -> Path:
+    """Write ``batch.json``: the batch folder and, per log of the batch in order, its label and result folder.
+
+    ``entries``: (log path relative to the batch folder, result folder name under ``out_dir``).
+    """
+    import json
+
+    data = {"batch_folder": str(batch_folder),
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "logs": [{"log": label, "result": name} for label, name in entries]}
+    return atomic_write_text(Path(out_dir) / MANIFEST_JSON, json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+
+
+def read_manifest(results_dir: Path) -> list[dict] | None:
+    """The ``logs`` entries of ``batch.json`` (None when there is none); SideslipError when unreadable."""
+    import json
+
+    path = Path(results_dir) / MANIFEST_JSON
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        entries = [e for e in data["logs"] if isinstance(e, dict) and isinstance(e.get("result"), str)]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SideslipError(f"cannot read {MANIFEST_JSON}: expected the list of a batch's logs, found "
+                            f"{type(exc).__name__}: {exc}", path=path,
+                            hint="rerun the batch, or delete it to report every finished folder") from exc
+    return entries
+
+
+@dataclass(frozen=True)
+class ResultFolders:
+    """What a results folder holds (:func:`current_result_folders`).
+
+    included: the finished per-log folders that count, in the batch's order (else by name);
+    left_out: finished folders that do not count (not in the last batch's list);
+    unfinished: result folders of the batch's list without a finished result (failed, or not run);
+    from_batch: whether ``batch.json`` decided.
+    """
+
+    included: list[Path]
+    left_out: list[Path]
+    unfinished: list[str]
+    from_batch: bool
+
+
+def current_result_folders(results_dir: Path) -> ResultFolders:
+    """The one definition of what ``results_dir`` holds, used by ``batch`` and ``report`` alike."""
+    results_dir = Path(results_dir)
+    finished = finished_folders(results_dir)
+    entries = read_manifest(results_dir)
+    if entries is None:
+        return ResultFolders(finished, [], [], False)
+    by_name = {p.name: p for p in finished}
+    names = list(dict.fromkeys(e["result"] for e in entries))
+    included = [by_name[n] for n in names if n in by_name]
+    wanted = set(names)
+    return ResultFolders(included, [p for p in finished if p.name not in wanted],
+                         [n for n in names if n not in by_name], True)
 
 
 @dataclass
@@ -452,19 +506,23 @@ def _sort_key(result: _LogResult) -> tuple[str, str]:
 def rebuild_report(results_dir: Path) -> list[str]:
     """Rebuild the top-level files of ``results_dir`` from its finished per-log folders.
 
-    Reads ``*/rms.csv`` and ``*/summary.json`` (and ``*/timeseries.csv`` for the sideslip pages)
-    and an existing ``failures.csv``; nothing is re-run. A log both failed and finished counts
-    as whichever is newer (see :func:`_reconcile`). Logs are taken in the order of their
-    input paths (as ``batch`` ran them). Raises :class:`UsageError` (exit 2) when ``results_dir``
-    is not a folder and :class:`SideslipError` (exit 1) when it holds no finished result.
-    Returns the page titles of report.pdf.
+    Takes the folders of :func:`current_result_folders`: reads their ``rms.csv`` and
+    ``summary.json`` (and ``timeseries.csv`` for the sideslip pages) and an existing
+    ``failures.csv``; nothing is re-run. A log both failed and finished counts as whichever is
+    newer (see :func:`_reconcile`). Logs are taken in the batch's order (``batch.json``), else in
+    the order of their input paths. Raises :class:`UsageError` (exit 2) when ``results_dir`` is
+    not a folder and :class:`SideslipError` (exit 1) when it holds no finished result and no
+    batch wrote it. Returns the page titles of report.pdf.
     """
     results_dir = Path(results_dir)
     if not results_dir.is_dir():
         raise UsageError("results folder not found: expected a folder written by run or batch, found nothing",
                          path=results_dir, hint="give the --out folder of an earlier run or batch")
-    loaded = sorted((r for r in (_load(f) for f in finished_folders(results_dir)) if r is not None), key=_sort_key)
-    if not loaded:
+    folders = current_result_folders(results_dir)
+    loaded = [r for r in (_load(f) for f in folders.included) if r is not None]
+    if not folders.from_batch:
+        loaded.sort(key=_sort_key)
+    if not loaded and not folders.from_batch:
         unfinished = [p.name for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
         found = f"{len(unfinished)} folder(s) without summary.json" if unfinished else "no per-log folders"
         raise SideslipError(f"no finished results: expected per-log folders with summary.json and rms.csv, found {found}",

@@ -27,10 +27,16 @@ RMS_FILE = "rms.csv"
 SUMMARY_FILE = "summary.json"
 PLOTS_FILE = "plots.pdf"
 
+# The columns of rms.csv, in order: the one definition its writer and every reader import.
+# A column added here is text unless it is also named in RMS_NUMERIC_COLUMNS.
 RMS_COLUMNS: tuple[str, ...] = (
     "log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
     "window_start_s", "window_end_s",
 )
+# Numeric columns: an empty field is NaN (no sample counted). Every other column is text, and an
+# empty text field stays "" (a log without a group), never NaN.
+RMS_NUMERIC_COLUMNS: frozenset[str] = frozenset(
+    {"rms_deg", "max_abs_deg", "samples", "window_start_s", "window_end_s"})
 
 # 9 significant digits: float32 round-trips exactly, float64 to 5e-10 relative, far below any
 # sensor's resolution, and the files stay about half the size of full float64 precision.
@@ -146,6 +152,27 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
         # written last: its presence marks the folder as a finished result
         (tmp / SUMMARY_FILE).write_text(summary_json_text(summary_out), encoding="utf-8")
     return out_dir
+
+
+def read_rms_csv(path: Path) -> pd.DataFrame:
+    """An rms.csv as written, by the one NA rule: empty numbers are NaN, empty text stays "".
+
+    Returns exactly :data:`RMS_COLUMNS`, in order; raises :class:`SideslipError` naming the file
+    when one is missing or the file cannot be read.
+    """
+    path = Path(path)
+    numeric = [c for c in RMS_COLUMNS if c in RMS_NUMERIC_COLUMNS]
+    text = {c: str for c in RMS_COLUMNS if c not in RMS_NUMERIC_COLUMNS}
+    try:
+        frame = pd.read_csv(path, keep_default_na=False, na_values={c: [""] for c in numeric}, dtype=text)
+    except (OSError, ValueError, pd.errors.ParserError) as exc:
+        raise SideslipError(f"cannot read rms.csv: expected columns {', '.join(RMS_COLUMNS)}, found "
+                            f"{type(exc).__name__}: {exc}", path=path, hint="rerun that log with --force") from exc
+    missing = [c for c in RMS_COLUMNS if c not in frame.columns]
+    if missing:
+        raise SideslipError(f"rms.csv lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
+                            path=path, hint="rerun that log with --force")
+    return frame.loc[:, list(RMS_COLUMNS)]
 
 
 def is_finished(log_dir: Path) -> bool:

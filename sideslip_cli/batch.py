@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import fnmatch
 import os
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
@@ -20,46 +22,112 @@ from typing import Callable, Iterable
 import pandas as pd
 
 from filters.errors import UsageError
+from formats.can_db import DATABASE_SUFFIXES
+from formats.suffixes import LOG_SUFFIXES, has_log_suffix, log_suffix
 from sideslip_cli.pipeline import LogOutcome, RunOptions, process_log, result_folder_names
 
-# Suffixes of the logs a batch picks up (each also gzip-compressed).
-LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".csv", ".mf4", ".mcap", ".parquet")
-# CSV files that sideslip-cli itself or its simulator writes, never logs.
-NOT_LOGS = {"timeseries.csv", "rms.csv", "summary.csv", "table.csv", "failures.csv", "sensitivity.csv"}
+# Files that sideslip-cli itself writes into a results folder, never logs.
+RESULT_FILES = frozenset({"timeseries.csv", "rms.csv", "summary.csv", "table.csv", "failures.csv",
+                          "sensitivity.csv"})
+CONFIG_SUFFIXES = (".toml",) + DATABASE_SUFFIXES
+
+# Why a file under the batch folder was not taken as a log (LogScan.skipped keys), in print order.
+SKIP_TRUTH = "simulator truth files"
+SKIP_RESULT = "sideslip-cli result files"
+SKIP_CONFIG = "configuration and CAN database files"
+SKIP_SUFFIX = "files with a suffix that is not a log's"
+SKIP_HIDDEN = "hidden files and folders"
 
 
-def _is_log_name(name: str) -> bool:
-    lower = name.lower()
-    if lower.endswith(".gz"):
-        lower = lower[:-3]
-    if not lower.endswith(LOG_SUFFIXES):
-        return False
-    if lower in NOT_LOGS or "truth" in lower:
-        return False
-    return True
+def skip_reason(path: Path) -> str | None:
+    """Why ``path`` is not a log (one of the SKIP_* texts), or None when it is taken as one.
+
+    A log has a suffix of :data:`formats.suffixes.LOG_SUFFIXES` (optionally ``.gz``). A CSV is
+    left out when it is a result file of sideslip-cli or a truth table of ``simulate`` (told by
+    its header, not its name: ``truth_lap.csv`` of a logger is a log).
+    """
+    name = path.name
+    if name.startswith("."):
+        return SKIP_HIDDEN
+    if not has_log_suffix(path):
+        return SKIP_CONFIG if log_suffix(path) in CONFIG_SUFFIXES else SKIP_SUFFIX
+    if name.lower() in RESULT_FILES:
+        return SKIP_RESULT
+    if log_suffix(path) == ".csv":
+        from plant.export_csv import is_truth_csv
+
+        if is_truth_csv(path):
+            return SKIP_TRUTH
+    return None
 
 
-def find_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] = ()) -> list[Path]:
-    """Logs under ``folder``, sorted: by suffix, or by ``pattern`` (a glob on the relative path or name).
+@dataclass
+class LogScan:
+    """The logs found under a folder, and every file left out, by reason (SKIP_* -> paths)."""
 
-    Hidden folders and ``exclude`` (the results folder, when it lies inside) are not searched.
+    logs: list[Path] = field(default_factory=list)
+    skipped: dict[str, list[Path]] = field(default_factory=dict)
+
+    def skipped_lines(self, root: Path, examples: int = 2) -> list[str]:
+        """One line per reason: a count and the first names, relative to ``root``."""
+        lines = []
+        order = (SKIP_TRUTH, SKIP_RESULT, SKIP_CONFIG, SKIP_SUFFIX, SKIP_HIDDEN)
+        for reason in sorted(self.skipped, key=lambda r: order.index(r) if r in order else len(order)):
+            paths = self.skipped[reason]
+            shown = ", ".join(_relative(p, root) for p in paths[:examples])
+            more = f" and {len(paths) - examples} more" if len(paths) > examples else ""
+            lines.append(f"not taken as logs: {len(paths)} {reason} ({shown}{more})")
+        return lines
+
+
+def _relative(path: Path, root: Path) -> str:
+    try:
+        return path.relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def scan_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] = ()) -> LogScan:
+    """Logs under ``folder``, sorted: by suffix (:func:`skip_reason`), or by ``pattern`` (a glob on
+    the relative path or the name), with what was left out and why.
+
+    Hidden folders and ``exclude`` (the results folder, when it lies inside) are not searched;
+    a hidden entry is counted once, not walked. With ``pattern`` the files it does not match are
+    the user's choice and not listed.
     """
     folder = Path(folder)
     excluded = [Path(p).resolve() for p in exclude]
-    found: list[Path] = []
+    scan = LogScan()
     for root, dirs, files in os.walk(folder):
         root_path = Path(root)
-        dirs[:] = sorted(d for d in dirs if not d.startswith(".")
-                         and not any((root_path / d).resolve() == e for e in excluded))
+        keep = []
+        for d in sorted(dirs):
+            if any((root_path / d).resolve() == e for e in excluded):
+                continue
+            if d.startswith("."):
+                if pattern is None:
+                    scan.skipped.setdefault(SKIP_HIDDEN, []).append(root_path / d)
+                continue
+            keep.append(d)
+        dirs[:] = keep
         for name in sorted(files):
             path = root_path / name
-            rel = path.relative_to(folder).as_posix()
             if pattern is not None:
+                rel = path.relative_to(folder).as_posix()
                 if fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern):
-                    found.append(path)
-            elif _is_log_name(name):
-                found.append(path)
-    return found
+                    scan.logs.append(path)
+                continue
+            reason = skip_reason(path)
+            if reason is None:
+                scan.logs.append(path)
+            else:
+                scan.skipped.setdefault(reason, []).append(path)
+    return scan
+
+
+def find_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] = ()) -> list[Path]:
+    """The logs of :func:`scan_logs`."""
+    return scan_logs(folder, pattern, exclude).logs
 
 
 @dataclass
@@ -104,6 +172,110 @@ class Progress:
         self.stream.flush()
 
 
+# --- worker processes -----------------------------------------------------------------------------
+# A worker must never outlive the batch: it would write into --out for nobody and then wait for
+# work for ever. Three guards, each enough on its own where it exists:
+#   1. Linux: prctl(PR_SET_PDEATHSIG, SIGTERM), so the kernel signals the worker when its parent dies
+#      (kill -9 included);
+#   2. everywhere: a watchdog thread that sees the parent gone (the worker's parent pid changes, or
+#      the batch's pid is no more) within WATCHDOG_PERIOD_S and signals the worker itself;
+#   3. the parent, on SIGINT/SIGTERM or any error, terminates its workers before it exits.
+# A worker takes SIGTERM as "stop now": during a log it unwinds that log (its atomic result folder
+# is removed, nothing partial stays), between logs it exits at once. SIGINT (Ctrl-C, sent to the
+# whole terminal process group) is left to the parent, which then stops the workers.
+
+WATCHDOG_PERIOD_S = 0.5
+PR_SET_PDEATHSIG = 1          # <linux/prctl.h>
+
+_worker_busy = False          # set while a worker runs a log (module state of worker processes only)
+
+
+class _WorkerStop(BaseException):
+    """Raised in a worker by SIGTERM during a log: unwinds it like KeyboardInterrupt."""
+
+
+def _on_worker_sigterm(signum, _frame):
+    if _worker_busy:
+        raise _WorkerStop()
+    os._exit(128 + signum)
+
+
+def _set_parent_death_signal() -> bool:
+    """Ask Linux to SIGTERM this process when its parent dies; False where that is not available."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int, batch_pid: int) -> None:
+    while True:
+        time.sleep(WATCHDOG_PERIOD_S)
+        if os.getppid() != parent_pid or not _pid_alive(batch_pid):
+            if hasattr(signal, "SIGTERM") and os.name == "posix":
+                os.kill(os.getpid(), signal.SIGTERM)   # handled in the main thread: unwinds the log
+                time.sleep(10 * WATCHDOG_PERIOD_S)
+            os._exit(1)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def worker_initializer(batch_pid: int) -> None:
+    """Initializer of every local worker process: die with the batch, leave Ctrl-C to it.
+
+    (Room for more set-up, such as importing the observer kernels once per worker: add it here.)
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_worker_sigterm)
+    parent_pid = os.getppid()
+    _set_parent_death_signal()
+    if not _pid_alive(batch_pid):
+        os._exit(1)                   # the batch died before the death signal was set
+    threading.Thread(target=_watch_parent, args=(parent_pid, batch_pid), name="sideslip-watchdog",
+                     daemon=True).start()
+
+
+def worker_process_log(log: Path, options: RunOptions, name: str, label: str) -> LogOutcome:
+    """:func:`process_log` in a worker; a SIGTERM during the log unwinds it and ends the worker."""
+    global _worker_busy
+    _worker_busy = True
+    try:
+        return process_log(log, options, name=name, label=label)
+    except _WorkerStop:
+        os._exit(128 + int(signal.SIGTERM))
+    finally:
+        _worker_busy = False
+
+
+def _stop_workers(processes: list, timeout_s: float = 30.0) -> None:
+    """SIGTERM every worker process and wait (up to ``timeout_s``) until they are gone."""
+    for process in processes:
+        if process.is_alive():
+            try:
+                process.terminate()
+            except OSError:
+                pass
+    deadline = time.monotonic() + timeout_s
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join(1.0)
+
+
 def _run_local(jobs: list[tuple[Path, str, str]], options: RunOptions, n_jobs: int,
                on_done: Callable[[LogOutcome], None]) -> list[LogOutcome]:
     outcomes: list[LogOutcome] = []
@@ -113,20 +285,24 @@ def _run_local(jobs: list[tuple[Path, str, str]], options: RunOptions, n_jobs: i
             outcomes.append(outcome)
             on_done(outcome)
         return outcomes
-    with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-        pending: set[Future] = {pool.submit(process_log, log, options, name=name, label=label)
+    pool = ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), initializer=worker_initializer,
+                               initargs=(os.getpid(),))
+    try:
+        pending: set[Future] = {pool.submit(worker_process_log, log, options, name, label)
                                 for log, name, label in jobs}
-        try:
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    outcome = future.result()
-                    outcomes.append(outcome)
-                    on_done(outcome)
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                outcome = future.result()
+                outcomes.append(outcome)
+                on_done(outcome)
+    except BaseException:
+        # Ctrl-C, SIGTERM, a broken pool: no worker may go on writing or waiting for work
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        _stop_workers(processes)
+        raise
+    pool.shutdown(wait=True)
     return outcomes
 
 
@@ -158,16 +334,26 @@ def _run_dask(jobs: list[tuple[Path, str, str]], options: RunOptions, scheduler:
 
 def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pattern: str | None = None,
               executor: str = "local", scheduler: str | None = None, quiet: bool = False,
-              progress_stream=None) -> BatchResult:
-    """Process every log under ``folder`` and write the top-level comparison results."""
-    from reports.batch_report import write_batch_outputs
+              progress_stream=None, on_scan: Callable[[LogScan], None] | None = None) -> BatchResult:
+    """Process every log under ``folder`` and write the top-level comparison results.
+
+    ``on_scan`` is called with what was found (logs, and files left out by reason) before any
+    log runs. The top-level files are then made by :func:`reports.batch_report.rebuild_report`
+    from the results of this batch's logs (``batch.json`` lists them), exactly as ``report``
+    makes them.
+    """
+    from reports.atomic import atomic_write_text
+    from reports.batch_report import FAILURE_COLUMNS, FAILURES_CSV, rebuild_report, write_manifest
 
     folder = Path(folder).resolve()
     if not folder.is_dir():
         raise UsageError(f"{folder} is not a folder", hint="give the folder that holds the logs")
     out_dir = Path(options.out_dir).resolve()
     options = replace(options, out_dir=out_dir)
-    logs = find_logs(folder, pattern, exclude=[out_dir])
+    scan = scan_logs(folder, pattern, exclude=[out_dir])
+    if on_scan is not None:
+        on_scan(scan)
+    logs = scan.logs
     if not logs:
         raise UsageError(f"no logs found under {folder}",
                          hint=f"logs end in {', '.join(LOG_SUFFIXES)} (or .gz); use --pattern to choose others")
@@ -184,20 +370,13 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     order = {log: i for i, log in enumerate(logs)}
     outcomes.sort(key=lambda o: order[o.log])
 
-    frames = []
-    for outcome in outcomes:
-        if outcome.status in ("done", "skipped") and outcome.result_dir is not None:
-            frames.append(pd.read_csv(outcome.result_dir / "rms.csv", keep_default_na=False,
-                                      na_values={"rms_deg": [""], "max_abs_deg": [""],
-                                                 "window_start_s": [""], "window_end_s": [""]}))
-    columns = ["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
-               "window_start_s", "window_end_s"]
-    summary = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
     failures = pd.DataFrame(
         [{"log": o.log.relative_to(folder).as_posix(), "stage": o.stage, "reason": o.reason}
          for o in outcomes if o.status == "failed"],
-        columns=["log", "stage", "reason"],
+        columns=list(FAILURE_COLUMNS),
     )
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_batch_outputs(out_dir, summary, failures)
+    write_manifest(out_dir, folder, [(label, name) for _log, name, label in work])
+    atomic_write_text(out_dir / FAILURES_CSV, failures.to_csv(index=False, na_rep="", lineterminator="\n"))
+    rebuild_report(out_dir)
     return BatchResult(outcomes)

@@ -7,7 +7,7 @@ import importlib
 import click
 
 from sideslip_cli import __version__
-from sideslip_cli.console import Settings
+from sideslip_cli.console import Settings, configure_streams
 
 # command name -> module under sideslip_cli.commands that defines ``command``
 COMMANDS = {
@@ -51,4 +51,5 @@ class LazyGroup(click.Group):
 @click.pass_context
 def main(ctx: click.Context, verbose: bool, quiet: bool) -> None:
     """Tractor-semitrailer sideslip estimation from test logs (Morrison & Cebon 2016 observers)."""
+    configure_streams()
     ctx.obj = Settings(verbose=verbose, quiet=quiet)

@@ -1,14 +1,21 @@
 """How the click layer talks to the user: one-line errors, warnings, exit statuses.
 
 No Python traceback reaches the user unless ``--verbose`` is given. A :class:`SideslipError`
-becomes one line on stderr and its class's exit status; anything else is reported as an internal
-error (exit 1) with a hint to rerun with ``--verbose``.
+becomes one line on stderr and its class's exit status. What is the user's environment and not a
+fault of the tool is said as such, in one line: an ``OSError`` (disk full, permissions) names the
+path and the system's reason (exit 1); output piped into a reader that stopped (``| head``)
+ends the command quietly (exit 141, as a process killed by SIGPIPE); SIGINT/SIGTERM say
+"interrupted" (exit 130/143). Anything else is reported as an internal error (exit 1) with a
+hint to rerun with ``--verbose``. :func:`configure_streams` makes stdout and stderr print what
+an encoding cannot show as replacement characters instead of failing.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import os
+import signal
 import sys
 import traceback
 from dataclasses import dataclass
@@ -16,7 +23,10 @@ from typing import Any, Callable
 
 import click
 
-from filters.errors import SideslipError
+from filters.errors import SideslipError, os_error_text
+
+# exit status of a command whose output reader went away (128 + SIGPIPE, what a shell reports)
+BROKEN_PIPE_STATUS = 141
 
 
 @dataclass(frozen=True)
@@ -46,6 +56,73 @@ def warn(message: str) -> None:
 def info(message: str) -> None:
     if not settings().quiet:
         click.echo(message)
+
+
+def note(message: str) -> None:
+    """A remark on stderr (what was left out and why), silent with -q."""
+    if not settings().quiet:
+        click.echo(f"note: {message}", err=True)
+
+
+def configure_streams() -> None:
+    """Let stdout and stderr replace what their encoding cannot show (a latin-1 or ASCII terminal).
+
+    Log names, manoeuvre names and table headings may hold any character; printing them must
+    never fail after the work is done. Streams already writing UTF-8 are left as they are.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        encoding = (getattr(stream, "encoding", None) or "").lower().replace("-", "").replace("_", "")
+        reconfigure = getattr(stream, "reconfigure", None)
+        if encoding != "utf8" and callable(reconfigure):
+            with contextlib.suppress(Exception):
+                reconfigure(errors="replace")
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: unwinds like KeyboardInterrupt, so that partial writes are removed."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+
+@contextlib.contextmanager
+def interrupts_unwind():
+    """While the block runs (main thread only), SIGTERM and SIGINT raise :class:`Interrupted`."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise Interrupted(signum)
+
+    previous = {}
+    for name in ("SIGTERM", "SIGINT"):
+        signum = getattr(signal, name, None)
+        if signum is not None:
+            with contextlib.suppress(ValueError, OSError):
+                previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            with contextlib.suppress(ValueError, OSError, TypeError):
+                signal.signal(signum, old)
+
+
+def _quiet_broken_pipe() -> int:
+    """After EPIPE on stdout: point it at /dev/null so the interpreter's final flush stays silent."""
+    with contextlib.suppress(Exception):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return BROKEN_PIPE_STATUS
 
 
 @contextlib.contextmanager
@@ -89,6 +166,9 @@ def report_exception(exc: BaseException) -> int:
     if isinstance(exc, SideslipError):
         error(str(exc))
         return exc.exit_status
+    if isinstance(exc, OSError):  # the user's environment: disk full, permissions, a vanished file
+        error(os_error_text(exc))
+        return 1
     error(f"internal error: {type(exc).__name__}: {exc} (rerun with --verbose for the traceback)")
     return 1
 
@@ -102,9 +182,17 @@ def handle_errors(func: Callable[..., Any]) -> Callable[..., Any]:
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
-            status = func(*args, **kwargs)
+            with interrupts_unwind():
+                status = func(*args, **kwargs)
+                with contextlib.suppress(AttributeError, ValueError):
+                    sys.stdout.flush()      # a closed pipe shows here, not at interpreter exit
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
+        except BrokenPipeError:
+            sys.exit(_quiet_broken_pipe())
+        except Interrupted as exc:
+            error("interrupted")
+            sys.exit(exc.exit_status)
         except KeyboardInterrupt:
             error("interrupted")
             sys.exit(130)

@@ -23,11 +23,12 @@ from typing import Any, Sequence
 import numpy as np
 import pandas as pd
 
-from filters.errors import ConfigError, SideslipError, UsageError
+from filters.errors import ConfigError, SideslipError, UsageError, os_error_text
 from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, OBSERVERS, STEER_CHANNEL, SPEED_CHANNEL, LATERAL_SPEED_CHANNEL, ALL_WHEEL_SPEED_CHANNELS
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
 
+from reports.log_results import RMS_COLUMNS, RMS_FILE, read_rms_csv
 from sideslip_cli import __version__
 
 UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
@@ -375,7 +376,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):
             outcome.status = "skipped"
-            outcome.rms = pd.read_csv(result_dir / "rms.csv", keep_default_na=False, na_values=[""]).to_dict("records")
+            outcome.rms = read_rms_csv(result_dir / RMS_FILE).to_dict("records")
             return outcome
 
         stage = "import"
@@ -418,8 +419,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "rms": rows,
             "timing_s": {"import": t_import, "estimate": t_estimate},
         }
-        rms = pd.DataFrame(rows, columns=["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg",
-                                          "samples", "window_start_s", "window_end_s"])
+        rms = pd.DataFrame(rows, columns=list(RMS_COLUMNS))
         write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
                           observers=list(options.observers), title=title,
                           nominal_stiffness_N_per_rad=nominal)
@@ -429,6 +429,11 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         return outcome
     except SideslipError as exc:
         outcome.stage, outcome.reason, outcome.exit_status = stage, str(exc), exc.exit_status
+        if options.verbose:
+            outcome.traceback = traceback.format_exc()
+        return outcome
+    except OSError as exc:  # the environment (disk full, permissions): the path and the reason, no "internal"
+        outcome.stage, outcome.reason, outcome.exit_status = stage, os_error_text(exc), 1
         if options.verbose:
             outcome.traceback = traceback.format_exc()
         return outcome

@@ -11,6 +11,14 @@ from sideslip_cli.commands.options import failure_line, parse_observers, shared_
 from sideslip_cli.pipeline import RunOptions, check_options
 
 
+def left_out_note(left_out: list[Path]) -> None:
+    """Say which finished result folders the report does not count (not in the last batch's list)."""
+    if left_out:
+        shown = ", ".join(p.name for p in left_out[:3]) + (f" and {len(left_out) - 3} more" if len(left_out) > 3 else "")
+        console.note(f"{len(left_out)} finished result folder(s) in the results folder are not from logs of the "
+                     f"last batch and are left out of the report: {shown} (delete them, or batch their logs)")
+
+
 @click.command("batch")
 @click.argument("folder", type=click.Path(path_type=Path, file_okay=False))
 @shared_options
@@ -24,16 +32,25 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
             out_dir: Path, no_plots: bool, engine: str, jobs: int | None, pattern: str | None, force: bool,
             executor: str, scheduler: str | None) -> int:
     """Process every log under FOLDER and write summary.csv, table.csv/.md, failures.csv, report.pdf."""
+    from reports.batch_report import current_result_folders
     from sideslip_cli.batch import run_batch
+    from sideslip_cli.out_lock import locked_results_folder
 
     verbose = console.settings().verbose
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=force, verbose=verbose,
                          engine=engine)
     check_options(options)
-    with console.kernel_compilation_notice(engine):      # (said where the logs run in this process)
+
+    def said(scan) -> None:
+        for line in scan.skipped_lines(Path(folder).resolve()):
+            console.note(line)
+
+    with locked_results_folder(out_dir, "batch"), console.kernel_compilation_notice(engine):
+        # (the compile notice is said where the logs run in this process)
         result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
-                           scheduler=scheduler, quiet=console.settings().quiet)
+                           scheduler=scheduler, quiet=console.settings().quiet, on_scan=said)
+    left_out_note(current_result_folders(out_dir).left_out)
     for outcome in result.outcomes:
         for message in outcome.warnings:
             console.warn(f"{outcome.log}: {message}")

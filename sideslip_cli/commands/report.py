@@ -15,14 +15,23 @@ from sideslip_cli import console
 def command(results_dir: Path) -> int:
     """Rebuild summary.csv, table.csv/.md, failures.csv and report.pdf in RESULTS_DIR.
 
-    Reads the finished per-log folders (those with a summary.json) and an existing failures.csv;
-    nothing is re-run. Exit status 1 when RESULTS_DIR holds no finished result.
+    Reads the finished per-log folders (those with a summary.json) of the logs of the last batch
+    (batch.json; every finished folder when no batch wrote RESULTS_DIR) and an existing
+    failures.csv; nothing is re-run. Finished folders left out are named on stderr. Exit status 1
+    when RESULTS_DIR holds no finished result.
     """
-    from reports.batch_report import REPORT_PDF, TABLE_MD, finished_folders, rebuild_report
+    from reports.batch_report import REPORT_PDF, TABLE_MD, current_result_folders, rebuild_report
+    from sideslip_cli.commands.batch import left_out_note
+    from sideslip_cli.out_lock import locked_results_folder
 
-    pages = rebuild_report(results_dir)
-    n_logs = len(finished_folders(results_dir))
-    console.info(f"report rebuilt from {n_logs} finished result(s): {Path(results_dir) / REPORT_PDF} "
+    if Path(results_dir).is_dir():
+        with locked_results_folder(results_dir, "report"):
+            pages = rebuild_report(results_dir)
+    else:
+        pages = rebuild_report(results_dir)      # says what is wrong with it
+    folders = current_result_folders(results_dir)
+    left_out_note(folders.left_out)
+    console.info(f"report rebuilt from {len(folders.included)} finished result(s): {Path(results_dir) / REPORT_PDF} "
                  f"({len(pages)} pages)")
     table = Path(results_dir) / TABLE_MD
     if table.is_file():

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from sideslip_cli import console
+from sideslip_cli.out_lock import locked_results_folder
 from sideslip_cli.commands.options import failure_line, parse_observers, shared_options
 from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log, result_folder_names
 
@@ -43,6 +44,11 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
                          verbose=console.settings().verbose, engine=engine)
     check_options(options)
     names = result_folder_names(list(logs))
+    with locked_results_folder(out_dir, "run"):
+        return _run_logs(logs, names, options, engine)
+
+
+def _run_logs(logs: tuple[Path, ...], names: dict[Path, str], options: RunOptions, engine: str) -> int:
     status = 0
     for log in logs:
         with console.kernel_compilation_notice(engine):
