@@ -118,7 +118,7 @@ class Inputs:
     brake_rate: np.ndarray       # (10,) 1/s: d(T)/dt = (target - T) * rate (0 = hold)
     braking: bool                # brakes active: the speed controller is off
     speed_ref: float             # m/s
-    path: object                 # plant.paths path (nearest(x, y))
+    path: object                 # plant.paths path (nearest(x, y, heading_rad))
     mu0: float
     muf: float
     vf: float
@@ -243,7 +243,7 @@ def driver(m: PlantModel, x, inp: Inputs) -> tuple[float, float, float, float]:
     lp = max(d.preview_time_s * u, d.min_preview_m)
     cp, sp = math.cos(x[S_PSI1]), math.sin(x[S_PSI1])
     px, py = x[S_X] + lp * cp, x[S_Y] + lp * sp
-    qx, qy = inp.path.nearest(px, py)
+    qx, qy = inp.path.nearest(px, py, x[S_PSI1])
     # lateral error at the preview point, in the tractor's left direction
     e = -(qx - px) * sp + (qy - py) * cp
     gain = d.gain * 2.0 * (t.front_axle + t.rear_axle) / (lp * lp)

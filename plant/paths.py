@@ -1,9 +1,15 @@
 """Reference paths of the manoeuvres and the lateral offset of a point from them.
 
 A path lies in the road plane (X forward along the approach, Y left), starting at the origin
-heading along +X. ``offset(x, y)`` returns (qx, qy): the path point nearest (x, y) (exact for
-lines and circles; for the half-cosine lane change, the point at the same X, which is within
-0.5 % of the normal distance for the slopes of a lane change).
+heading along +X. ``nearest(x, y, heading_rad)`` returns (qx, qy): the path point nearest (x, y)
+(exact for lines and circles; for the half-cosine lane change, the point at the same X, which is
+within 0.5 % of the normal distance for the slopes of a lane change).
+
+A circle entered from a straight passes its entry point again after every lap, and from the
+position alone a point on the last quarter of a lap cannot be told from one on the approach. The
+heading (the tractor's yaw angle, unwrapped, rad) tells them apart: on the path it grows by the
+angle travelled round the circle, so the lap whose angle lies nearest the heading is the one the
+vehicle is on. A corner may therefore be any number of laps long.
 """
 
 from __future__ import annotations
@@ -26,13 +32,28 @@ class CirclePath:
     side: float
     full_circle: bool = False
 
-    def nearest(self, x: float, y: float) -> tuple[float, float]:
+    def travelled_rad(self, x: float, y: float, heading_rad: float | None = None) -> float:
+        """Angle travelled round the circle from its entry point (x0, 0) to (x, y), in the turn's sense.
+
+        Negative before the entry. Without ``heading_rad`` it lies in (-pi, pi]; with it, it is
+        taken on the lap nearest ``side * heading_rad`` (the heading on the path is the angle
+        travelled), so it keeps growing lap after lap.
+        """
+        cx, cy = self.x0, self.side * self.radius
+        dx, dy = x - cx, y - cy
+        sx, sy = 0.0, -cy
+        ang = math.atan2(self.side * (sx * dy - sy * dx), sx * dx + sy * dy)
+        if heading_rad is not None and math.isfinite(heading_rad):
+            laps = round((self.side * heading_rad - ang) / (2.0 * math.pi))
+            ang += 2.0 * math.pi * laps
+        return ang
+
+    def nearest(self, x: float, y: float, heading_rad: float | None = None) -> tuple[float, float]:
         cx, cy = self.x0, self.side * self.radius
         dx, dy = x - cx, y - cy
         if not self.full_circle:
-            # angle travelled round the circle from its start point (x0, 0), in the turn's sense
-            sx, sy = 0.0, -cy
-            ang = math.atan2(self.side * (sx * dy - sy * dx), sx * dx + sy * dy)
+            # before the entry (the quarter behind it, on the first lap only) the path is the straight
+            ang = self.travelled_rad(x, y, heading_rad)
             if -0.5 * math.pi < ang <= 0.0:
                 return x, 0.0
         d = math.hypot(dx, dy)
@@ -60,7 +81,7 @@ class LaneChangePath:
         # y = w/2 (1 - cos(pi s))
         return self.side * 0.5 * self.width * (1.0 - math.cos(math.pi * s))
 
-    def nearest(self, x: float, y: float) -> tuple[float, float]:
+    def nearest(self, x: float, y: float, heading_rad: float | None = None) -> tuple[float, float]:
         return x, self.lateral(x)
 
 

@@ -40,6 +40,21 @@ CORNER_EARLY_ENTRY_S = 1.0
 MU_RANGE = (0.05, 1.5)
 SPEED_RANGE_KMH = (5.0, 130.0)
 
+# What the plant accepts for each numeric scenario option: (lowest, highest, unit). The limits
+# are the range the plant was built and checked for (a radius below 15 m is tighter than an
+# articulated vehicle turns; 600 s is ten minutes of driving, about 15 minutes of computing on
+# one core); beyond them a ConfigError names the option and its limits. lane_change also needs
+# width_m <= length_m / 2 and every kind turn_in_s < duration_s.
+LIMITS: dict[str, tuple[float, float, str]] = {
+    "speed_kmh": (SPEED_RANGE_KMH[0], SPEED_RANGE_KMH[1], "km/h"),
+    "mu": (MU_RANGE[0], MU_RANGE[1], ""),
+    "radius_m": (15.0, 5000.0, "m"),
+    "width_m": (0.1, 20.0, "m"),
+    "length_m": (5.0, 2000.0, "m"),
+    "turn_in_s": (0.0, 600.0, "s"),
+    "duration_s": (0.1, 600.0, "s"),
+}
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -147,18 +162,13 @@ def scenario_from_options(kind: str, **options: object) -> Scenario:
     values["direction"] = _choice("direction", values["direction"], DIRECTIONS)
     values["entry"] = _choice("entry", values["entry"], CORNER_ENTRIES)
 
-    lo, hi = SPEED_RANGE_KMH
-    if not lo <= values["speed_kmh"] <= hi:
-        raise ConfigError(f"scenario speed_kmh must lie in [{lo:g}, {hi:g}] km/h, found {values['speed_kmh']:g}")
-    lo, hi = MU_RANGE
-    if not lo <= values["mu"] <= hi:
-        raise ConfigError(f"scenario mu must lie in [{lo:g}, {hi:g}], found {values['mu']:g}",
-                          hint="mu is the road's peak friction coefficient, e.g. 0.9 dry, 0.15 wet basalt")
-    for key in ("radius_m", "width_m", "length_m", "duration_s"):
-        if values[key] <= 0:
-            raise ConfigError(f"scenario {key} must be positive, found {values[key]:g}")
-    if kind in ("j_turn", "corner") and values["radius_m"] < 15.0:
-        raise ConfigError(f"scenario radius_m must be at least 15 m for an articulated vehicle, found {values['radius_m']:g}")
+    for key, (lo, hi, unit) in LIMITS.items():
+        if not lo <= values[key] <= hi:
+            unit_text = f" {unit}" if unit else ""
+            hint = ("mu is the road's peak friction coefficient, e.g. 0.9 dry, 0.15 wet basalt" if key == "mu"
+                    else "the range the plant is built and checked for")
+            raise ConfigError(f"scenario {key} must lie in [{lo:g}, {hi:g}]{unit_text}, found {values[key]:g}",
+                              hint=hint)
     if values["turn_in_s"] < 0 or values["turn_in_s"] >= values["duration_s"]:
         raise ConfigError(
             f"scenario turn_in_s must lie in [0, duration_s = {values['duration_s']:g}) s, found {values['turn_in_s']:g}")

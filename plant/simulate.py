@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,12 +217,15 @@ def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[s
 
 def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 100.0, seed: int = 0,
              sensors: SensorOptions | None = None, params: PlantParameters = DEFAULT_PLANT,
-             max_step_s: float | None = None, bank_rad: float = 0.0) -> SimulatedRun:
+             max_step_s: float | None = None, bank_rad: float = 0.0,
+             progress: Callable[[float, float], None] | None = None) -> SimulatedRun:
     """Simulate ``scenario`` with ``vehicle``; deterministic for a given seed.
 
     sensor_rate_hz: sample rate of the outputs; seed: noise seed; sensors: imperfections
     (default: noise only). params: plant-only parameters; max_step_s: integration step bound
     (default params.integration.max_step_s); bank_rad: road cross-slope (right side low positive).
+    progress: called as ``progress(simulated_s, duration_s)`` after every simulated second and
+    at the end (for a progress display; it must not raise).
     Returns a :class:`SimulatedRun` with every channel sampled at t = k / sensor_rate_hz.
     """
     if not (isinstance(sensor_rate_hz, (int, float)) and math.isfinite(sensor_rate_hz) and 1.0 <= sensor_rate_hz <= 2000.0):
@@ -266,6 +270,7 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
     reason = "duration"
     stop_speed = params.integration.stop_speed_m_s
     k_step = 0
+    progress_every = max(1, int(round(sensor_rate_hz)))     # samples in one simulated second
     for j in range(n_samples):
         t_now = j * period
         if not np.all(np.isfinite(x)):
@@ -279,6 +284,8 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
         if inp.braking and x[dyn.S_U1] < stop_speed:
             reason = "stopped"
             break
+        if progress is not None and j % progress_every == 0 and j:
+            progress(t_now, scenario.duration_s)
         if j == n_samples - 1:
             break
         for _ in range(sub):
@@ -292,6 +299,8 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
             x = _ros2_step(m, x, inp, h)
             k_step += 1
             steps += 1
+    if progress is not None:
+        progress(times[-1] if times else 0.0, scenario.duration_s)
     time_s = np.asarray(times)
     clean_arr = {k: np.asarray(v) for k, v in clean.items()}
     truth_arr = {k: np.asarray(v) for k, v in truth.items()}
