@@ -9,6 +9,8 @@ Table 1, into one folder with one ``sideslip.toml``.
 
 from __future__ import annotations
 
+import sys
+import time
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -16,6 +18,7 @@ from typing import Any
 import click
 
 from filters.errors import UsageError
+from plant.scenarios import LIMITS
 from sideslip_cli import console
 
 SCENARIOS = ("j-turn", "lane-change", "corner")
@@ -58,6 +61,51 @@ def _check_out(out_dir: Path) -> None:
                              path=config, hint="nothing was written; choose another --out folder")
 
 
+def _limited(key: str) -> click.FloatRange:
+    """The click type of a scenario option: a number within the plant's limits (plant.scenarios.LIMITS)."""
+    lo, hi, _unit = LIMITS[key]
+    return click.FloatRange(lo, hi)
+
+
+class SimulationProgress:
+    """How far a simulation is, on stderr: one updated line on a terminal; elsewhere (logs, CI) a
+    plain line at most every ``PLAIN_EVERY_S`` of wall time, so short simulations print nothing."""
+
+    PLAIN_EVERY_S = 15.0
+
+    def __init__(self, name: str, stream=None):
+        self.name = name
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.started = time.perf_counter()
+        self.last_plain = self.started
+        self.open_line = False
+
+    def __call__(self, simulated_s: float, duration_s: float) -> None:
+        now = time.perf_counter()
+        share = min(1.0, simulated_s / duration_s) if duration_s > 0 else 1.0
+        text = (f"  {self.name}: {simulated_s:.0f} of {duration_s:g} s simulated ({100 * share:3.0f} %), "
+                f"{now - self.started:.0f} s elapsed")
+        try:
+            if self.tty:
+                self.stream.write("\r" + text)
+                self.open_line = True
+                if share >= 1.0:
+                    self.stream.write("\n")
+                    self.open_line = False
+            elif now - self.last_plain >= self.PLAIN_EVERY_S and share < 1.0:
+                self.stream.write(text + "\n")
+                self.last_plain = now
+            self.stream.flush()
+        except (OSError, ValueError):       # a closed stderr must not stop the simulation
+            pass
+
+    def close(self) -> None:
+        if self.open_line:
+            self.stream.write("\n")
+            self.open_line = False
+
+
 def _defaults_epilog() -> str:
     """The plant's scenario defaults, for --help (read from plant.scenarios, not repeated here)."""
     from plant.scenarios import scenario_from_options
@@ -75,15 +123,15 @@ def _defaults_epilog() -> str:
 @click.argument("scenario", required=False, type=click.Choice(SCENARIOS, case_sensitive=False))
 @click.option("--suite", type=click.Choice(["paper", "field"], case_sensitive=False),
               help="Write a whole suite instead: the paper's 4 simulations or its 7 field-test manoeuvres.")
-@click.option("--speed", "speed_kmh", type=float, metavar="KMH", help="Initial forward speed, km/h.")
-@click.option("--mu", type=float, metavar="MU", help="Road friction coefficient (peak).")
+@click.option("--speed", "speed_kmh", type=_limited("speed_kmh"), metavar="KMH", help="Initial forward speed, km/h.")
+@click.option("--mu", type=_limited("mu"), metavar="MU", help="Road friction coefficient (peak).")
 @click.option("--braking", type=click.Choice(["none", "asd", "sc"], case_sensitive=False),
               help="Braking from turn-in: none, asd (anti-lock cycling), sc (slip control).")
-@click.option("--radius", "radius_m", type=float, metavar="M", help="Circle radius (j-turn, corner), m.")
-@click.option("--width", "width_m", type=float, metavar="M", help="Lane-change lateral shift, m.")
-@click.option("--length", "length_m", type=float, metavar="M", help="Lane-change length, m.")
-@click.option("--turn-in", "turn_in_s", type=float, metavar="S", help="Turn-in (and braking start) time, s.")
-@click.option("--duration", "duration_s", type=float, metavar="S", help="Length of the record, s.")
+@click.option("--radius", "radius_m", type=_limited("radius_m"), metavar="M", help="Circle radius (j-turn, corner), m.")
+@click.option("--width", "width_m", type=_limited("width_m"), metavar="M", help="Lane-change lateral shift, m.")
+@click.option("--length", "length_m", type=_limited("length_m"), metavar="M", help="Lane-change length, m.")
+@click.option("--turn-in", "turn_in_s", type=_limited("turn_in_s"), metavar="S", help="Turn-in (and braking start) time, s.")
+@click.option("--duration", "duration_s", type=_limited("duration_s"), metavar="S", help="Length of the record, s.")
 @click.option("--format", "fmt", type=click.Choice(["blf", "asc", "mcap", "csv"], case_sensitive=False),
               default="blf", show_default=True, help="Log format.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("sideslip-sim"),
@@ -94,7 +142,7 @@ def _defaults_epilog() -> str:
               help="vehicle.toml to simulate (default: the built-in example vehicle).")
 @click.option("--noise/--no-noise", default=True, show_default=True,
               help="Add the plant's sensor noise (--no-noise: exact readings).")
-@click.option("--dropout", type=float, default=0.0, show_default=True, metavar="P",
+@click.option("--dropout", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True, metavar="P",
               help="Probability that a sample is lost, per channel (its frame or message is not sent).")
 @console.handle_errors
 def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, seed: int,
@@ -127,9 +175,15 @@ def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, se
     else:
         scenarios = (scenario_from_options(scenario.lower().replace("-", "_"), **given),)
     runs = []
+    quiet = console.settings().quiet
     for i, sc in enumerate(scenarios):
         console.info(f"simulating {sc.name} ({sc.group}, {sc.speed_kmh:g} km/h, mu {sc.mu:g})")
-        runs.append(simulate(sc, vehicle, seed=seed + i, sensors=sensors))
+        progress = None if quiet else SimulationProgress(sc.name)
+        try:
+            runs.append(simulate(sc, vehicle, seed=seed + i, sensors=sensors, progress=progress))
+        finally:
+            if progress is not None:
+                progress.close()
     if suite is not None:
         written = write_suite(runs, out_dir, fmt)
         logs = written["logs"]
