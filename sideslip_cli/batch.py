@@ -188,6 +188,7 @@ WATCHDOG_PERIOD_S = 0.5
 PR_SET_PDEATHSIG = 1          # <linux/prctl.h>
 
 _worker_busy = False          # set while a worker runs a log (module state of worker processes only)
+_worker_parent_pid: int | None = None   # the worker's parent, recorded by worker_initializer
 
 
 class _WorkerStop(BaseException):
@@ -238,9 +239,10 @@ def worker_initializer(batch_pid: int) -> None:
 
     (Room for more set-up, such as importing the observer kernels once per worker: add it here.)
     """
+    global _worker_parent_pid
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_worker_sigterm)
-    parent_pid = os.getppid()
+    parent_pid = _worker_parent_pid = os.getppid()
     _set_parent_death_signal()
     if not _pid_alive(batch_pid):
         os._exit(1)                   # the batch died before the death signal was set
@@ -251,6 +253,8 @@ def worker_initializer(batch_pid: int) -> None:
 def worker_process_log(log: Path, options: RunOptions, name: str, label: str) -> LogOutcome:
     """:func:`process_log` in a worker; a SIGTERM during the log unwinds it and ends the worker."""
     global _worker_busy
+    if _worker_parent_pid is not None and os.getppid() != _worker_parent_pid:
+        os._exit(1)                   # orphaned between two logs: the batch is gone
     _worker_busy = True
     try:
         return process_log(log, options, name=name, label=label)

@@ -142,7 +142,7 @@ def _defaults_epilog() -> str:
               help="vehicle.toml to simulate (default: the built-in example vehicle).")
 @click.option("--noise/--no-noise", default=True, show_default=True,
               help="Add the plant's sensor noise (--no-noise: exact readings).")
-@click.option("--dropout", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True, metavar="P",
+@click.option("--dropout", type=float, default=0.0, show_default=True, metavar="P",
               help="Probability that a sample is lost, per channel (its frame or message is not sent).")
 @console.handle_errors
 def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, seed: int,

@@ -221,7 +221,7 @@ def test_suite_paper_writes_the_four_simulations(tmp_path: Path, monkeypatch) ->
     ((), "give either a SCENARIO"),
     (("corner", "--suite", "paper"), "give either a SCENARIO"),
     (("--suite", "paper", "--mu", "0.3"), "--mu do not apply to --suite paper"),
-    (("j-turn", "--mu", "7"), "mu must lie in"),
+    (("j-turn", "--mu", "7"), "--mu': 7.0 is not in the range 0.05<=x<=1.5"),
 ])
 def test_bad_usage_is_one_line_and_exit_2(tmp_path: Path, args, expected) -> None:
     result = _invoke("simulate", *args, "--out", str(tmp_path / "out"))
