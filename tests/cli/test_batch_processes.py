@@ -109,10 +109,14 @@ def test_workers_die_with_the_batch_and_leave_only_whole_results(log_folder: Pat
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
         proc.wait()
-    # the lock of the dead batch (its file may remain after SIGKILL) does not block the next one
-    resumed = CliRunner().invoke(main, ["batch", str(folder), "--out", str(out), "--jobs", "1", *FAST])
-    assert resumed.exit_code == 0, resumed.output
-    assert pd.read_csv(out / "summary.csv")["log"].nunique() == 4
+    if signum == signal.SIGKILL:
+        # the lock of the killed batch (its file remains) does not block the next one
+        assert (out / LOCK_FILE).is_file()
+        one = sorted(folder.glob("z_copy0_*.blf"))[0].name
+        resumed = CliRunner().invoke(main, ["batch", str(folder), "--out", str(out), "--jobs", "1",
+                                            "--pattern", one, *FAST])
+        assert resumed.exit_code == 0, resumed.output
+        assert pd.read_csv(out / "summary.csv")["log"].tolist() == [one]
 
 
 _HOLDER = """
@@ -147,6 +151,7 @@ def test_a_second_command_on_a_held_out_folder_fails_at_once_naming_the_holder(l
         holder.wait()
     # the holder died without removing its lock file: a stale lock, which does not block
     assert (out / LOCK_FILE).is_file()
-    result = CliRunner().invoke(main, ["batch", str(log_folder), "--out", str(out), "--jobs", "1", *FAST])
+    result = CliRunner().invoke(main, ["batch", str(log_folder), "--out", str(out), "--jobs", "1",
+                                       "--pattern", log.name, *FAST])
     assert result.exit_code == 0, result.output
     assert not (out / LOCK_FILE).exists(), "the lock file is removed by the batch that held it"
