@@ -16,6 +16,7 @@ import numpy as np
 
 from filters.errors import ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
+from filters.ranges import PHYSICAL_RANGES, outside_range
 
 from formats.align import MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, looks_like_unix_time, make_grid
 from formats.can_frames import CAN_SUFFIXES, is_python_can_csv, log_suffix
@@ -244,6 +245,23 @@ def to_si(values: np.ndarray, source: ChannelSource, canonical: str, wheel_radiu
     return out
 
 
+def drop_out_of_range(canonical: str, values_si: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Samples outside the channel's physical range (``filters.ranges``) become NaN, i.e. missing.
+
+    Returns the values (a copy when any was dropped) and, when any was, what was dropped:
+    ``{"samples", "of", "largest_abs", "low", "high", "unit"}`` (SI); else ``{}``. Alignment then
+    treats them like any missing sample (see ``formats.align``), so they never reach the observers.
+    """
+    bad = outside_range(canonical, values_si)
+    if not bad.any():
+        return values_si, {}
+    rng = PHYSICAL_RANGES[canonical]
+    worst = float(np.max(np.abs(values_si[bad])))
+    values = np.where(bad, np.nan, values_si)
+    return values, {"samples": int(np.count_nonzero(bad)), "of": int(values_si.size), "largest_abs": worst,
+                    "low": rng.low, "high": rng.high, "unit": rng.unit}
+
+
 def _sniff(path: Path, kind: str) -> None:
     """Cheap checks that the file is what its name says, before any config-level complaint."""
     size = path.stat().st_size
@@ -330,11 +348,15 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
     channels: dict[str, np.ndarray] = {}
     resolution: dict[str, str] = {}
     infos: dict[str, AlignInfo] = {}
+    out_of_range: dict[str, dict] = {}
     warnings = list(raw.warnings)
     for canonical in list(raw.channels):
         rc = raw.channels.pop(canonical)  # free each channel's raw samples once aligned
         src = sources[canonical]
         values = to_si(rc.values, src, canonical, wheel_radius_m)
+        values, dropped = drop_out_of_range(canonical, values)
+        if dropped:
+            out_of_range[canonical] = dropped
         aligned, info = align_series(rc.time_s - raw.first_s, values, grid, rate, discrete=rc.discrete,
                                      max_gap_s=config.max_gap_s)
         channels[canonical] = aligned
@@ -365,7 +387,9 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                  time_base="s from the first timestamp in the log",
                  channels={c: {"samples": i.samples, "median_period_s": i.median_period_s, "method": i.method,
                                "gap_limit_s": i.gap_limit_s, "gaps": len(i.gaps), "duplicates": i.duplicates,
-                               "unsorted": i.unsorted, "nan_dropped": i.nan_dropped} for c, i in infos.items()})
+                               "unsorted": i.unsorted, "nan_dropped": i.nan_dropped,
+                               "out_of_range": out_of_range.get(c, {}).get("samples", 0)} for c, i in infos.items()},
+                 out_of_range=out_of_range)
     return AlignedLog(
         path=path,
         time_s=grid,

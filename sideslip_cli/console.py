@@ -43,6 +43,12 @@ def warn(message: str) -> None:
         click.echo(f"warning: {message}", err=True)
 
 
+def finding(message: str) -> None:
+    """A plausibility finding (filters.plausibility): one line on stderr, ``finding: LOG: ...``."""
+    if not settings().quiet:
+        click.echo(f"finding: {message}", err=True)
+
+
 def info(message: str) -> None:
     if not settings().quiet:
         click.echo(message)

@@ -25,6 +25,7 @@ import pandas as pd
 
 from filters.errors import ConfigError, SideslipError, UsageError
 from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, OBSERVERS, STEER_CHANNEL, SPEED_CHANNEL, LATERAL_SPEED_CHANNEL, ALL_WHEEL_SPEED_CHANNELS
+from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
 
@@ -46,6 +47,7 @@ class RunOptions:
     force: bool = True                     # False: skip logs whose finished result is current
     verbose: bool = False
     engine: str = "auto"                   # filters.compiled: auto | numpy | compiled (same results)
+    strict: bool = False                   # a plausibility finding fails the log (its result is still written)
 
 
 @dataclass
@@ -62,6 +64,7 @@ class LogOutcome:
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
     traceback: str | None = None
+    findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
 
 
 def check_options(options: RunOptions) -> None:
@@ -376,6 +379,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         if not options.force and is_current(result_dir, setup.key, options.plots):
             outcome.status = "skipped"
             outcome.rms = pd.read_csv(result_dir / "rms.csv", keep_default_na=False, na_values=[""]).to_dict("records")
+            outcome.findings = recorded_findings(result_dir)
+            _apply_strict(outcome, options)
             return outcome
 
         stage = "import"
@@ -384,11 +389,15 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
                              wheel_radius_m=setup.vehicle.tyre.rolling_radius)
         t_import = time.perf_counter() - t0
 
+        stage = "checks"
+        checks = pre_estimation_checks(check_data(aligned, setup))
+
         stage = "estimate"
         t0 = time.perf_counter()
         timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label, options.engine)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
+        checks.append(nis_check(diagnostics))
 
         stage = "write"
         manoeuvre = setup.config.manoeuvre_for(log)
@@ -414,6 +423,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "samples": int(len(aligned.time_s)),
             "duration_s": float(aligned.time_s[-1] - aligned.time_s[0]) if len(aligned.time_s) else 0.0,
             "warnings": warnings,
+            "checks": checks_summary(checks),
             "diagnostics": diagnostics,
             "rms": rows,
             "timing_s": {"import": t_import, "estimate": t_estimate},
@@ -426,6 +436,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         outcome.status = "done"
         outcome.rms = rows
         outcome.warnings = warnings
+        outcome.findings = [f.text() for f in findings_of(checks)]
+        _apply_strict(outcome, options)
         return outcome
     except SideslipError as exc:
         outcome.stage, outcome.reason, outcome.exit_status = stage, str(exc), exc.exit_status
@@ -440,6 +452,42 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         return outcome
     finally:
         outcome.elapsed_s = time.perf_counter() - started
+
+
+def check_data(aligned: Any, setup: LogSetup) -> Any:
+    """The plausibility checks' view of an aligned log (``filters.plausibility.LogData``)."""
+    from filters.plausibility import LogData
+
+    config, vehicle = setup.config, setup.vehicle
+    manoeuvre = config.manoeuvre_for(aligned.path)
+    window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
+    return LogData(
+        time_s=np.asarray(aligned.time_s, dtype=float), channels=aligned.channels,
+        wheelbase_m=vehicle.tractor.front_axle + vehicle.tractor.rear_axle,
+        rolling_radius_m=vehicle.tyre.rolling_radius, min_speed_m_s=config.min_speed_m_s, window_s=window,
+        out_of_range=dict(getattr(aligned, "stats", {}).get("out_of_range", {})),
+        inverted={name: bool(getattr(src, "invert", False)) for name, src in config.channels.items()})
+
+
+def recorded_findings(result_dir: Path) -> list[str]:
+    """The plausibility findings a finished result recorded in its summary.json ([] if none or older)."""
+    try:
+        summary = json.loads((Path(result_dir) / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    checks = summary.get("checks") if isinstance(summary, dict) else None
+    messages = checks.get("messages") if isinstance(checks, dict) else None
+    return [str(m) for m in messages] if isinstance(messages, list) else []
+
+
+def _apply_strict(outcome: LogOutcome, options: RunOptions) -> None:
+    """--strict: a log with findings fails (stage "checks", exit 1); its result folder stays written."""
+    if options.strict and outcome.findings:
+        outcome.status = "failed"
+        outcome.stage = "checks"
+        outcome.exit_status = 1
+        outcome.reason = (f"{len(outcome.findings)} plausibility finding(s) with --strict: "
+                          + " | ".join(outcome.findings))
 
 
 def _tuning_dict(tuning: Any) -> dict[str, Any]:

@@ -44,6 +44,12 @@ def shared_options(func: Callable[..., Any]) -> Callable[..., Any]:
     return func
 
 
+strict_option = click.option(
+    "--strict", is_flag=True,
+    help="Fail a log (exit 1) when a plausibility check has a finding; its result folder is still written "
+         "(summary.json says why) but it is left out of the batch table (docs/checks.md).")
+
+
 def failure_line(outcome: LogOutcome) -> str:
     """``<log>: <stage>: <reason>``, naming the log once even when the reason starts with its path."""
     text = outcome.reason or "failed"

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from sideslip_cli import console
-from sideslip_cli.commands.options import failure_line, parse_observers, shared_options
+from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, strict_option
 from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log, result_folder_names
 
 
@@ -34,19 +34,22 @@ def format_rms(outcome: LogOutcome) -> str:
 @click.command("run")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @shared_options
+@strict_option
 @console.handle_errors
 def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tuning: str,
-            rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str) -> int:
+            rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str, strict: bool) -> int:
     """Decode, align, estimate and write results for each LOG."""
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=True,
-                         verbose=console.settings().verbose, engine=engine)
+                         verbose=console.settings().verbose, engine=engine, strict=strict)
     check_options(options)
     names = result_folder_names(list(logs))
     status = 0
     for log in logs:
         with console.kernel_compilation_notice(engine):
             outcome = process_log(log, options, name=names[log])
+        for message in outcome.findings:
+            console.finding(f"{log}: {message}")
         if outcome.status == "failed":
             if outcome.traceback and console.settings().verbose:
                 click.echo(outcome.traceback, err=True)

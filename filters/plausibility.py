@@ -1,0 +1,560 @@
+"""Plausibility checks of one aligned log: do its channels describe one vehicle, in SI and ISO 8855?
+
+The mistakes of a test day (a sign convention missed, km/h read as m/s, a DBC with the wrong byte
+order, a source that stops, a bit error) give an estimate that looks fine and is wrong. Each check
+here compares channels through physics the tool already has, on the canonical channels (SI, ISO
+8855: yaw rate, steer and lateral acceleration positive to the left, roll positive right side
+down), and says which channel is the likely culprit and what to change:
+
+``range``
+    samples outside ``filters.ranges.PHYSICAL_RANGES``, dropped at import (counted there).
+``coverage``
+    each channel over the manoeuvre (its window, else the whole log): a channel that starts late,
+    stops early or has a long gap.
+``lat_accel_vs_yaw`` (tractor, trailer)
+    the accelerometer reads a_y = u (r + beta') + g sin(phi): in quasi-steady driving, u r times
+    (1 + the roll gain, 0.05-0.15 for an HGV). The least-squares slope of a_y on u r must be
+    positive (sign) and within [0.5, 2] (scale: unit mix-ups are factors of 3.6, 9.8, 57).
+``yaw_vs_steer``
+    at low lateral acceleration the yaw rate follows the kinematic u delta / L with the same sign.
+``trailer_yaw_vs_tractor_yaw``
+    the trailer follows the tractor: the two yaw rates have the same sign.
+``roll_vs_lat_accel`` (tractor, trailer)
+    the body rolls outward (phi ~ a_y), so the roll rate has the sign of d a_y / dt.
+``wheel_slip``
+    the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
+    km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
+``nis`` (after estimation, :func:`nis_check`)
+    the observers' mean normalised innovation squared; for a model that fits the sensors it is
+    about the number of measurements per update, m. Far above (> ``NIS_FACTOR`` m) means the
+    measurements do not fit the model: a unit, sign, byte order or a wrong vehicle.
+
+A sign or scale check needs excitation (the manoeuvre must turn); without it it is "not
+applicable", never a finding. Thresholds are physics with margin and give no finding on the
+shipped examples, the simulated field suite and the real logs we have (docs/checks.md).
+numpy only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from filters.layout import ALL_WHEEL_SPEED_CHANNELS, MEASUREMENT_CHANNELS
+
+G_M_S2 = 9.80665
+
+# -- thresholds (SI) --------------------------------------------------------------------------
+SIGN_CORRELATION = -0.5        # a correlation below this is a sign error (clean logs: > +0.5)
+UNRELATED_CORRELATION = 0.3    # |correlation| below this with excitation: the channel does not follow
+# slope of tractor a_y on u r: 1 + the roll gain (~1.05) in quasi-steady turns, down to 0.65 in a
+# sliding low-mu lane change (the u beta' term); unit mix-ups are factors of 3.6, 9.8, 57 (and 2.2).
+# Judged on the tractor only: a swinging trailer's u beta2' term made the slope 0.39 on a clean log.
+ACCEL_SCALE_RANGE = (0.35, 2.0)
+MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.5   # RMS of u r needed to judge a_y against it
+MIN_EXCITATION_YAW_RATE_RAD_S = 0.02  # RMS of u delta / L (or of the tractor yaw rate) needed
+MIN_EXCITATION_JERK_M_S3 = 0.5        # RMS of d a_y / dt (smoothed) needed for the roll check
+LOW_LAT_ACCEL_M_S2 = 2.0       # "low lateral acceleration" of the kinematic yaw check (linear tyres)
+SMOOTH_S = 0.5                 # moving-average length of the roll check (roll rate and d a_y/dt), s
+ACCEL_LAG_S = 0.5              # a_y and u r may lead each other by this much (the u beta' term), s
+MAX_LAG_S = 1.0                # the response may lag its cause by up to this (yaw to steer, trailer), s
+MIN_CHECK_SAMPLES_S = 1.0      # at least this much usable data for a consistency check, s
+SLIP_LIMIT = 0.25              # |1 - median(omega R / u)| above this is a unit or radius error
+SLIP_MIN_SPEED_M_S = 3.0       # slips are judged above this speed only
+COVERAGE_MIN = 0.9             # a channel present for less of the manoeuvre than this: finding
+GAP_FINDING_S = 1.0            # a run of missing samples this long inside the manoeuvre: finding
+NIS_FACTOR = 20.0              # mean NIS above NIS_FACTOR x measurements per update: finding
+
+# Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
+UNIT_MIXUPS: dict[str, float] = {
+    "km/h read as m/s": 3.6, "m/s read as km/h": 1 / 3.6,
+    "mph read as m/s": 3600 / 1609.344, "m/s read as mph": 1609.344 / 3600,
+    "g read as m/s^2": 1 / G_M_S2, "m/s^2 read as g": G_M_S2,
+    "deg/s read as rad/s": 180 / math.pi, "rad/s read as deg/s": math.pi / 180,
+    "rpm read as rad/s": 60 / (2 * math.pi), "rad/s read as rpm": 2 * math.pi / 60,
+}
+
+STATUS_OK = "ok"
+STATUS_FINDING = "finding"
+STATUS_NOT_APPLICABLE = "not applicable"
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One problem: the check that found it, the channel to blame, what is wrong and the likely fix."""
+
+    check: str
+    channel: str
+    message: str
+    fix: str
+
+    def text(self) -> str:
+        return f"{self.message}: {self.fix}"
+
+    def to_dict(self) -> dict[str, str]:
+        return {"check": self.check, "channel": self.channel, "message": self.message, "fix": self.fix}
+
+
+@dataclass
+class CheckResult:
+    """A check that ran: ``status`` ok | finding | not applicable, its numbers (SI) and findings."""
+
+    name: str
+    status: str = STATUS_OK
+    numbers: dict[str, Any] = field(default_factory=dict)
+    findings: list[Finding] = field(default_factory=list)
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "status": self.status, "numbers": _plain(self.numbers)}
+        if self.reason:
+            out["reason"] = self.reason
+        out["findings"] = [f.to_dict() for f in self.findings]
+        return out
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return round(v, 6) if math.isfinite(v) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+@dataclass(frozen=True)
+class Fit:
+    """z ~ slope x through the origin over usable samples: slope, correlation, RMS of x, count."""
+
+    slope: float
+    correlation: float
+    rms_x: float
+    samples: int
+
+    def numbers(self) -> dict[str, float]:
+        return {"slope": self.slope, "correlation": self.correlation, "rms_x": self.rms_x, "samples": self.samples}
+
+
+def fit_through_origin(x: np.ndarray, z: np.ndarray, mask: np.ndarray | None = None) -> Fit:
+    """Least-squares slope of z on x through the origin and their (uncentred) correlation."""
+    x = np.asarray(x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    use = np.isfinite(x) & np.isfinite(z)
+    if mask is not None:
+        use &= mask
+    x, z = x[use], z[use]
+    n = int(x.size)
+    sxx, szz, sxz = float(x @ x), float(z @ z), float(x @ z)
+    if n == 0 or sxx <= 0 or szz <= 0:
+        return Fit(math.nan, math.nan, math.sqrt(sxx / n) if n else math.nan, n)
+    return Fit(sxz / sxx, sxz / math.sqrt(sxx * szz), math.sqrt(sxx / n), n)
+
+
+def lagged_fit(x: np.ndarray, z: np.ndarray, mask: np.ndarray | None, max_lag: int) -> tuple[Fit, int]:
+    """:func:`fit_through_origin` of z(t + lag) on x(t) at the lag in [0, max_lag] samples with the
+    largest |correlation| (z responds to x with a delay: yaw to steer, the trailer to the tractor);
+    a negative ``max_lag`` searches [max_lag, -max_lag] (either may lead)."""
+    x = np.asarray(x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    best, best_lag = fit_through_origin(x, z, mask), 0
+    lags = range(1, abs(int(max_lag)) + 1)
+    for lag in (lags if max_lag >= 0 else [-k for k in lags] + list(lags)):
+        if abs(lag) >= x.size:
+            break
+        if lag > 0:
+            fit = fit_through_origin(x[:-lag], z[lag:], None if mask is None else mask[:-lag] & mask[lag:])
+        else:
+            fit = fit_through_origin(x[-lag:], z[:lag], None if mask is None else mask[-lag:] & mask[:lag])
+        if abs(fit.correlation) > abs(best.correlation) or math.isnan(best.correlation):
+            best, best_lag = fit, lag
+    return best, best_lag
+
+
+def moving_average(values: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving average over ``width`` samples; NaN where the window holds a NaN."""
+    v = np.asarray(values, dtype=float)
+    if width <= 1 or v.size < width:
+        return v.copy()
+    finite = np.isfinite(v)
+    csum = np.concatenate(([0.0], np.cumsum(np.where(finite, v, 0.0))))
+    cnt = np.concatenate(([0], np.cumsum(finite)))
+    out = np.full(v.shape, np.nan)
+    half = width // 2
+    lo = np.arange(v.size) - half
+    hi = lo + width
+    ok = (lo >= 0) & (hi <= v.size)
+    lo_, hi_ = lo[ok], hi[ok]
+    full = (cnt[hi_] - cnt[lo_]) == width
+    out[np.flatnonzero(ok)[full]] = (csum[hi_] - csum[lo_])[full] / width
+    return out
+
+
+def unit_mixup(ratio: float, tolerance: float = 0.12) -> str | None:
+    """The unit mix-up whose factor is within ``tolerance`` (relative) of ``ratio``, if any."""
+    if not (ratio > 0 and math.isfinite(ratio)):
+        return None
+    best = min(UNIT_MIXUPS.items(), key=lambda item: abs(math.log(ratio / item[1])))
+    return best[0] if abs(math.log(ratio / best[1])) < tolerance else None
+
+
+@dataclass(frozen=True)
+class LogData:
+    """What the checks look at: one aligned log.
+
+    ``time_s`` (N,) s; ``channels`` canonical name -> (N,) SI/ISO (NaN missing); ``wheelbase_m``
+    (tractor l1f + l1r), ``rolling_radius_m``; ``min_speed_m_s``; ``window_s`` the manoeuvre's RMS
+    window or None; ``out_of_range`` canonical -> what import dropped (``formats.importer``);
+    ``inverted`` canonical -> whether sideslip.toml already sets invert (for the wording of a fix).
+    """
+
+    time_s: np.ndarray
+    channels: Mapping[str, np.ndarray]
+    wheelbase_m: float
+    rolling_radius_m: float
+    min_speed_m_s: float = 2.0
+    window_s: tuple[float, float] | None = None
+    out_of_range: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    inverted: Mapping[str, bool] = field(default_factory=dict)
+
+    def get(self, name: str) -> np.ndarray | None:
+        value = self.channels.get(name)
+        return None if value is None else np.asarray(value, dtype=float)
+
+    @property
+    def rate_hz(self) -> float:
+        t = np.asarray(self.time_s, dtype=float)
+        return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 1.0
+
+    def moving(self) -> np.ndarray:
+        """(N,) bool: speed at or above min_speed (the samples the observers filter)."""
+        u = self.get("speed")
+        if u is None:
+            return np.zeros(np.shape(self.time_s), dtype=bool)
+        with np.errstate(invalid="ignore"):
+            return u >= max(self.min_speed_m_s, 0.5)
+
+
+def _invert_fix(data: LogData, channel: str) -> str:
+    if data.inverted.get(channel):
+        return f"remove invert = true from {channel} in sideslip.toml"
+    return f"set invert = true for {channel} in sideslip.toml"
+
+
+def _enough(fit: Fit, data: LogData) -> bool:
+    return fit.samples >= MIN_CHECK_SAMPLES_S * data.rate_hz
+
+
+# -- the checks ---------------------------------------------------------------------------------
+def range_check(data: LogData) -> CheckResult:
+    result = CheckResult("range")
+    dropped = {c: dict(v) for c, v in data.out_of_range.items() if v and v.get("samples")}
+    result.numbers = {"dropped": dropped}
+    for channel, info in dropped.items():
+        share = info["samples"] / max(info.get("of", info["samples"]), 1)
+        many = share > 0.01
+        fix = ("check the unit, scale and the DBC's byte order of this signal" if many
+               else "a bit error or a decoding glitch; the samples were treated as missing")
+        result.findings.append(Finding(
+            "range", channel,
+            f"{channel}: {info['samples']} of {info.get('of', '?')} samples outside the physical range "
+            f"[{info['low']:g}, {info['high']:g}] {info['unit']} (largest |value| {info['largest_abs']:.3g}) were dropped",
+            fix))
+    result.status = STATUS_FINDING if result.findings else STATUS_OK
+    return result
+
+
+def coverage_check(data: LogData) -> CheckResult:
+    """Each present channel over the manoeuvre span: covered share, first/last sample, longest gap."""
+    result = CheckResult("coverage")
+    t = np.asarray(data.time_s, dtype=float)
+    span = np.ones(t.shape, dtype=bool)
+    if data.window_s is not None:
+        span = (t >= data.window_s[0]) & (t <= data.window_s[1])
+    if not span.any():
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "no sample inside the manoeuvre window"
+        return result
+    ts = t[span]
+    dt = 1.0 / data.rate_hz
+    per: dict[str, Any] = {}
+    for name, values in data.channels.items():
+        v = np.asarray(values, dtype=float)[span]
+        have = np.isfinite(v)
+        share = float(have.mean())
+        missing_runs = _runs(~have)
+        longest = max((b - a for a, b in missing_runs), default=0) * dt
+        first = float(ts[have][0]) if have.any() else math.nan
+        last = float(ts[have][-1]) if have.any() else math.nan
+        per[name] = {"covered": share, "first_s": first, "last_s": last, "longest_gap_s": longest}
+        if share >= COVERAGE_MIN and longest < GAP_FINDING_S:
+            continue
+        where = f"{ts[0]:.2f}-{ts[-1]:.2f} s"
+        if not have.any():
+            what = f"{name} has no sample in the manoeuvre ({where})"
+        elif last < ts[-1] - GAP_FINDING_S + dt and share < COVERAGE_MIN:
+            what = f"{name} stops at {last:.2f} s of the manoeuvre's {where} (covers {share:.0%})"
+        elif first > ts[0] + GAP_FINDING_S - dt and share < COVERAGE_MIN:
+            what = f"{name} starts at {first:.2f} s of the manoeuvre's {where} (covers {share:.0%})"
+        else:
+            what = f"{name} has a {longest:.2f} s gap in the manoeuvre's {where} (covers {share:.0%})"
+        result.findings.append(Finding(
+            "coverage", name, what,
+            "the estimate and the RMS cover only the part where it is present; check its source in the logger "
+            "(or give a [[manoeuvre]] window that it covers)"))
+    result.numbers = {"span_s": [float(ts[0]), float(ts[-1])], "channels": per}
+    result.status = STATUS_FINDING if result.findings else STATUS_OK
+    return result
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the runs of True in ``flags``."""
+    f = np.concatenate(([False], np.asarray(flags, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(f.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def lat_accel_fit(data: LogData, unit: str) -> tuple[Fit | None, str]:
+    u, r, a = data.get("speed"), data.get(f"{unit}_yaw_rate"), data.get(f"{unit}_lat_accel")
+    if u is None or r is None or a is None:
+        return None, f"needs speed, {unit}_yaw_rate and {unit}_lat_accel"
+    return lagged_fit(u * r, a, data.moving(), -int(round(ACCEL_LAG_S * data.rate_hz)))[0], ""
+
+
+def yaw_steer_fit(data: LogData) -> tuple[Fit | None, str]:
+    u, d, r = data.get("speed"), data.get("steer"), data.get("tractor_yaw_rate")
+    if u is None or d is None or r is None:
+        return None, "needs speed, steer and tractor_yaw_rate"
+    mask = data.moving()
+    a = data.get("tractor_lat_accel")
+    if a is not None:
+        with np.errstate(invalid="ignore"):
+            mask = mask & (np.abs(a) < LOW_LAT_ACCEL_M_S2)
+    return _lagged(data, u * d / data.wheelbase_m, r, mask), ""
+
+
+def _lagged(data: LogData, x: np.ndarray, z: np.ndarray, mask: np.ndarray) -> Fit:
+    return lagged_fit(x, z, mask, int(round(MAX_LAG_S * data.rate_hz)))[0]
+
+
+def trailer_yaw_fit(data: LogData) -> tuple[Fit | None, str]:
+    r1, r2 = data.get("tractor_yaw_rate"), data.get("trailer_yaw_rate")
+    if r1 is None or r2 is None:
+        return None, "needs tractor_yaw_rate and trailer_yaw_rate"
+    return _lagged(data, r1, r2, data.moving()), ""
+
+
+def roll_fit(data: LogData, unit: str) -> tuple[Fit | None, str]:
+    a, p = data.get(f"{unit}_lat_accel"), data.get(f"{unit}_roll_rate")
+    if a is None or p is None:
+        return None, f"needs {unit}_lat_accel and {unit}_roll_rate"
+    width = max(int(round(SMOOTH_S * data.rate_hz)), 1)
+    a_s = moving_average(a, width)
+    jerk = np.gradient(a_s, 1.0 / data.rate_hz) if a_s.size > 1 else np.full(a_s.shape, np.nan)
+    return _lagged(data, jerk, moving_average(p, width), data.moving()), ""
+
+
+def _judge(name: str, fit: Fit | None, why: str, data: LogData, min_rms_x: float) -> CheckResult:
+    result = CheckResult(name)
+    if fit is None:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, why
+        return result
+    result.numbers = fit.numbers()
+    if not _enough(fit, data):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of usable samples"
+    elif not fit.rms_x >= min_rms_x:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"too little excitation (RMS {fit.rms_x:.3g} < {min_rms_x:g})"
+    return result
+
+
+def _negative(result: CheckResult) -> bool:
+    return result.status != STATUS_NOT_APPLICABLE and result.numbers.get("correlation", 0.0) < SIGN_CORRELATION
+
+
+def _positive(result: CheckResult) -> bool:
+    return result.status != STATUS_NOT_APPLICABLE and result.numbers.get("correlation", 0.0) > -SIGN_CORRELATION
+
+
+def consistency_checks(data: LogData) -> list[CheckResult]:
+    """The sign and scale checks, judged together so that a finding names the likely channel."""
+    tractor_acc = _judge("lat_accel_vs_yaw.tractor", *lat_accel_fit(data, "tractor"), data, MIN_EXCITATION_LAT_ACCEL_M_S2)
+    trailer_acc = _judge("lat_accel_vs_yaw.trailer", *lat_accel_fit(data, "trailer"), data, MIN_EXCITATION_LAT_ACCEL_M_S2)
+    yaw_steer = _judge("yaw_vs_steer", *yaw_steer_fit(data), data, MIN_EXCITATION_YAW_RATE_RAD_S)
+    trailer_yaw = _judge("trailer_yaw_vs_tractor_yaw", *trailer_yaw_fit(data), data, MIN_EXCITATION_YAW_RATE_RAD_S)
+    tractor_roll = _judge("roll_vs_lat_accel.tractor", *roll_fit(data, "tractor"), data, MIN_EXCITATION_JERK_M_S3)
+    trailer_roll = _judge("roll_vs_lat_accel.trailer", *roll_fit(data, "trailer"), data, MIN_EXCITATION_JERK_M_S3)
+
+    def numbers(res: CheckResult) -> str:
+        return f"{res.name}: correlation {res.numbers.get('correlation', math.nan):+.2f}"
+
+    def flag(res: CheckResult, channel: str, message: str, fix: str) -> None:
+        res.findings.append(Finding(res.name, channel, message, fix))
+
+    # tractor yaw rate, steer, lateral acceleration: two relations, three channels
+    if _negative(yaw_steer) and _negative(tractor_acc):
+        flag(yaw_steer, "tractor_yaw_rate",
+             f"tractor_yaw_rate looks inverted ({numbers(yaw_steer)}, {numbers(tractor_acc)})",
+             _invert_fix(data, "tractor_yaw_rate"))
+    elif _negative(yaw_steer):
+        flag(yaw_steer, "steer",
+             f"steer looks inverted: the yaw rate turns against it ({numbers(yaw_steer)}"
+             + (f", {numbers(tractor_acc)}" if tractor_acc.status != STATUS_NOT_APPLICABLE else "") + ")",
+             _invert_fix(data, "steer") + " (or, if steer is right, invert both tractor_yaw_rate and tractor_lat_accel)")
+    elif _negative(tractor_acc):
+        sure = _positive(yaw_steer)
+        flag(tractor_acc, "tractor_lat_accel",
+             f"tractor_lat_accel looks inverted ({numbers(tractor_acc)}"
+             + (f"; {numbers(yaw_steer)}" if sure else "; the yaw-against-steer check could not run") + ")",
+             _invert_fix(data, "tractor_lat_accel") + ("" if sure else " (or the same for tractor_yaw_rate)"))
+    # trailer yaw rate against the tractor's, then the trailer accelerometer against u r2
+    tractor_yaw_inverted = any(f.channel == "tractor_yaw_rate" for f in yaw_steer.findings)
+    if tractor_yaw_inverted and _positive(trailer_yaw):
+        flag(trailer_yaw, "trailer_yaw_rate",
+             f"trailer_yaw_rate looks inverted as well: it turns with the inverted tractor_yaw_rate ({numbers(trailer_yaw)})",
+             _invert_fix(data, "trailer_yaw_rate"))
+    elif _negative(trailer_yaw) and not tractor_yaw_inverted:
+        flag(trailer_yaw, "trailer_yaw_rate",
+             f"trailer_yaw_rate looks inverted: the trailer turns against the tractor ({numbers(trailer_yaw)})",
+             _invert_fix(data, "trailer_yaw_rate"))
+    elif _negative(trailer_acc):
+        flag(trailer_acc, "trailer_lat_accel", f"trailer_lat_accel looks inverted ({numbers(trailer_acc)})",
+             _invert_fix(data, "trailer_lat_accel"))
+    # roll rates against the rate of change of their unit's lateral acceleration
+    for unit, roll, acc in (("tractor", tractor_roll, tractor_acc), ("trailer", trailer_roll, trailer_acc)):
+        accel_inverted = any(f.channel == f"{unit}_lat_accel" for f in acc.findings)
+        if _negative(roll) and not accel_inverted:
+            flag(roll, f"{unit}_roll_rate",
+                 f"{unit}_roll_rate looks inverted: the body rolls inward ({numbers(roll)}; ISO 8855: roll "
+                 "positive right side down, outward in a left turn)", _invert_fix(data, f"{unit}_roll_rate"))
+    # scale of the lateral accelerations against u r, and channels that follow nothing
+    for unit, acc in (("tractor", tractor_acc), ("trailer", trailer_acc)):
+        if acc.status == STATUS_NOT_APPLICABLE or acc.findings:
+            continue
+        if unit == "trailer" and any(f.channel == "trailer_yaw_rate" for f in trailer_yaw.findings):
+            continue
+        slope, corr = acc.numbers["slope"], acc.numbers["correlation"]
+        low, high = ACCEL_SCALE_RANGE
+        if abs(corr) < UNRELATED_CORRELATION:
+            flag(acc, f"{unit}_lat_accel",
+                 f"{unit}_lat_accel does not follow speed x {unit}_yaw_rate (correlation {corr:+.2f}): one of the "
+                 "three is not the signal it claims", f"check the DBC (byte order, start bit, factor) or the "
+                 f"source of {unit}_lat_accel, {unit}_yaw_rate and speed")
+        elif unit == "tractor" and corr > 0 and not low <= slope <= high:
+            mixup = unit_mixup(slope)
+            hint = f" (like {mixup} in one of them)" if mixup else ""
+            flag(acc, f"{unit}_lat_accel",
+                 f"{unit}_lat_accel is {slope:.3g} x speed x {unit}_yaw_rate, expected {low:g}-{high:g}{hint}",
+                 f"check the unit and scale of speed, {unit}_yaw_rate and {unit}_lat_accel in sideslip.toml")
+    results = [tractor_acc, trailer_acc, yaw_steer, trailer_yaw, tractor_roll, trailer_roll]
+    for res in results:
+        if res.findings:
+            res.status = STATUS_FINDING
+    return results
+
+
+def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> CheckResult:
+    """Median omega R / u per wheel above SLIP_MIN_SPEED_M_S; a slip beyond SLIP_LIMIT is a finding."""
+    result = CheckResult("wheel_slip")
+    u = data.get("speed")
+    wheels = {c: data.get(c) for c in ALL_WHEEL_SPEED_CHANNELS if data.get(c) is not None}
+    if u is None or not wheels:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs speed and wheel speeds"
+        return result
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fast = u >= max(SLIP_MIN_SPEED_M_S, data.min_speed_m_s)
+        ratios = {c: w * data.rolling_radius_m / u for c, w in wheels.items()}
+    medians = {}
+    for c, q in ratios.items():
+        q = q[fast & np.isfinite(q)]
+        if q.size >= MIN_CHECK_SAMPLES_S * data.rate_hz:
+            medians[c] = float(np.median(q))
+    if not medians:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s"
+        return result
+    slips = {c: 1.0 - q for c, q in medians.items()}
+    result.numbers = {"median_wheel_over_speed": medians, "median_slip": slips}
+    bad = {c: q for c, q in medians.items() if abs(1.0 - q) > SLIP_LIMIT}
+    if not bad:
+        return result
+    result.status = STATUS_FINDING
+    all_bad = len(bad) == len(medians) and len(medians) > 1
+    ratio = float(np.median(list(bad.values())))
+    speed_suspect = False
+    if all_bad and lat_accel is not None and lat_accel.status != STATUS_NOT_APPLICABLE:
+        slope = lat_accel.numbers.get("slope", math.nan)
+        # speed wrong by a factor f: a_y / (u r) = 1 / f and omega R / u = 1 / f as well
+        speed_suspect = slope > 0 and abs(math.log(slope / ratio)) < 0.3
+    if speed_suspect:
+        mixup = unit_mixup(1.0 / ratio)
+        result.findings.append(Finding(
+            "wheel_slip", "speed",
+            f"speed reads {1 / ratio:.3g} x the wheel speeds (slip {1 - ratio:.2f} on every wheel) and "
+            f"{1 / ratio:.3g} x a_y / r" + (f": {mixup}?" if mixup else ""),
+            "check the unit of speed in sideslip.toml" + (' (unit = "km/h")' if mixup == "km/h read as m/s" else "")))
+        return result
+    names = sorted(bad) if not all_bad else ["every wheel speed"]
+    mixup = unit_mixup(ratio)
+    channel = "wheel_speed" if all_bad else names[0]
+    result.findings.append(Finding(
+        "wheel_slip", channel,
+        f"{', '.join(names)}: median omega R / u {ratio:.3g} (slip {1 - ratio:.2f}, expected within "
+        f"+-{SLIP_LIMIT:g})" + (f": {mixup}?" if mixup else ""),
+        "check the unit of the wheel speeds (and of speed) in sideslip.toml and tyre.rolling_radius in vehicle.toml"))
+    return result
+
+
+def pre_estimation_checks(data: LogData) -> list[CheckResult]:
+    """Every check that needs the aligned channels only, in a fixed order."""
+    consistency = consistency_checks(data)
+    return [range_check(data), coverage_check(data), *consistency, wheel_slip_check(data, consistency[0])]
+
+
+def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
+    """Per observer: mean NIS against the mean number of measurements per update (``filters.driver``)."""
+    result = CheckResult("nis")
+    per: dict[str, Any] = {}
+    for observer, diag in diagnostics.items():
+        nis = diag.get("nis_mean")
+        steps = int(diag.get("steps") or 0)
+        if nis is None or steps <= 0:
+            continue
+        skipped = diag.get("skipped_by_channel") or {}
+        used = [c for c in diag.get("channels_used", MEASUREMENT_CHANNELS)]
+        updates = sum(max(steps - int(skipped.get(c, 0)), 0) for c in used)
+        m = updates / steps
+        per[observer] = {"nis_mean": float(nis), "measurements_per_update": m,
+                         "ratio": float(nis) / m if m > 0 else math.nan}
+    result.numbers = {"observers": per, "limit_ratio": NIS_FACTOR}
+    if not per:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "no observer updated"
+        return result
+    high = {o: v for o, v in per.items() if v["ratio"] > NIS_FACTOR}
+    if high:
+        result.status = STATUS_FINDING
+        worst = max(high.values(), key=lambda v: v["ratio"])
+        result.findings.append(Finding(
+            "nis", "measurements",
+            f"observers {', '.join(high)}: mean NIS up to {worst['nis_mean']:.3g} for "
+            f"{worst['measurements_per_update']:.1f} measurements per update (limit {NIS_FACTOR:g} x): the "
+            "measurements do not fit the vehicle model",
+            "check the units, signs and DBC (byte order, factor) of the measurement channels and vehicle.toml"))
+    return result
+
+
+def findings_of(results: Sequence[CheckResult]) -> list[Finding]:
+    return [f for r in results for f in r.findings]
+
+
+def checks_summary(results: Sequence[CheckResult]) -> dict[str, Any]:
+    """The ``checks`` section of summary.json: every check, its status and numbers, and the findings."""
+    findings = findings_of(results)
+    return {
+        "findings": len(findings),
+        "messages": [f.text() for f in findings],
+        "checks": [r.to_dict() for r in results],
+    }
