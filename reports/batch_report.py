@@ -29,8 +29,8 @@ from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
 from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
 from reports.tables import (
-    GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, instance_keys, observer_heading, observer_order, paper_table,
-    row_labels, table_csv_text, table_markdown, with_log_instances,
+    CHECKS_HEADING, FINDING_MARK, GROUP_LEVEL, MANOEUVRE_LEVEL, check_mark, display_rows, instance_keys,
+    observer_heading, observer_order, paper_table, row_labels, table_csv_text, table_markdown, with_log_instances,
 )
 
 SUMMARY_CSV = "summary.csv"
@@ -181,9 +181,13 @@ def _figure(title: str):
     return fig
 
 
-def _table_pages(table: pd.DataFrame, provenance: list[str]) -> list[tuple[str, object]]:
+def _table_pages(table: pd.DataFrame, provenance: list[str],
+                 checks: Sequence[int | None] | None = None) -> list[tuple[str, object]]:
     headings = ["Group", "Manoeuvre"] + [observer_heading(o).replace(" RMS", "\nRMS") for o in table.columns]
     rows = display_rows(table)
+    if checks is not None:
+        headings.append(CHECKS_HEADING)
+        rows = [row + [check_mark(n)] for row, n in zip(rows, checks)]
     chunks = [rows[i:i + TABLE_ROWS_PER_PAGE] for i in range(0, len(rows), TABLE_ROWS_PER_PAGE)] or [[]]
     pages = []
     for index, chunk in enumerate(chunks):
@@ -199,6 +203,8 @@ def _table_pages(table: pd.DataFrame, provenance: list[str]) -> list[tuple[str, 
                 chunk = [[group_of_first] + chunk[0][1:]] + chunk[1:]
             n_obs = len(table.columns)
             widths = [0.16, 0.34] + [0.5 / max(n_obs, 1)] * n_obs
+            if checks is not None:
+                widths = [0.15, 0.31] + [0.46 / max(n_obs, 1)] * n_obs + [0.08]
             cells = ax_table.table(cellText=chunk, colLabels=headings, colWidths=widths, loc="upper center",
                                    cellLoc="center")
             cells.auto_set_font_size(False)
@@ -335,14 +341,64 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
     return title, fig
 
 
+def check_marks(labelled: pd.DataFrame, results: dict[tuple[str, int], _LogResult]
+                ) -> tuple[list[int | None] | None, list[tuple[str, list[str]]]]:
+    """Per table row (the order of :func:`row_labels`): the number of plausibility findings its log's
+    summary.json records (None: not recorded), and (manoeuvre label, finding lines) of flagged logs.
+    None instead of the list when no log records its checks (no Checks column then)."""
+    if not len(labelled):
+        return None, []
+    labels = row_labels(labelled)
+    instance_of = dict(zip(labelled["log"], labelled["_instance"]))
+    marks: list[int | None] = []
+    notes: list[tuple[str, list[str]]] = []
+    for log, label in zip(labels["log"], labels[MANOEUVRE_LEVEL]):
+        result = results.get(instance_of[log])
+        checks = result.summary.get("checks") if result is not None else None
+        if not isinstance(checks, dict) or not isinstance(checks.get("findings"), int):
+            marks.append(None)
+            continue
+        marks.append(checks["findings"])
+        if checks["findings"]:
+            notes.append((label, [str(m) for m in checks.get("messages") or []]))
+    if all(m is None for m in marks):
+        return None, notes      # results made before the checks existed: the table as it was
+    return marks, notes
+
+
+def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[str, object]]:
+    rows = [[_shorten(label, 40), _shorten(message, 150)] for label, messages in notes for message in messages]
+    pages = []
+    for index in range(0, len(rows), FAILURES_PER_PAGE):
+        title = f"{FINDING_MARK} Plausibility findings ({len(notes)} logs)" + (" (continued)" if index else "")
+        fig = _figure(title)
+        ax = fig.subplots()
+        ax.axis("off")
+        cells = ax.table(cellText=rows[index:index + FAILURES_PER_PAGE], colLabels=["manoeuvre", "finding"],
+                         colWidths=[0.2, 0.8], loc="upper center", cellLoc="left")
+        cells.auto_set_font_size(False)
+        cells.set_fontsize(8)
+        cells.scale(1.0, 1.3)
+        for (r, _c), cell in cells.get_celld().items():
+            cell.PAD = 0.01
+            if r == 0:
+                cell.set_text_props(weight="bold")
+                cell.set_facecolor("0.92")
+        pages.append((title, fig))
+    return pages
+
+
 def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFrame,
                 results: dict[tuple[str, int], _LogResult], provenance: list[str]) -> tuple[bytes, list[str]]:
     from matplotlib.backends.backend_pdf import PdfPages
 
+    marks, notes = check_marks(labelled, results)
     pages: list[tuple[str, object]] = []
-    pages += _table_pages(table, provenance)
+    pages += _table_pages(table, provenance, marks)
     if len(table):
         pages.append(_bar_page(table))
+    if notes:
+        pages += _findings_pages(notes)
     if len(failures):
         pages += _failure_pages(failures)
     labels = row_labels(labelled) if len(labelled) else pd.DataFrame(columns=["log", GROUP_LEVEL, MANOEUVRE_LEVEL])
@@ -390,8 +446,9 @@ def _write_all(out_dir: Path, summary: pd.DataFrame, failures: pd.DataFrame,
     pdf_bytes, titles = _report_pdf(table, labelled, failures, results, provenance)
     atomic_write_text(out_dir / SUMMARY_CSV, summary.to_csv(index=False, float_format=FLOAT_FORMAT, na_rep="",
                                                             lineterminator="\n"))
-    atomic_write_text(out_dir / TABLE_CSV, table_csv_text(table))
-    atomic_write_text(out_dir / TABLE_MD, table_markdown(table))
+    marks, notes = check_marks(labelled, results)
+    atomic_write_text(out_dir / TABLE_CSV, table_csv_text(table, marks))
+    atomic_write_text(out_dir / TABLE_MD, table_markdown(table, checks=marks, notes=notes))
     atomic_write_text(out_dir / FAILURES_CSV, failures.to_csv(index=False, na_rep="", lineterminator="\n"))
     atomic_write_bytes(out_dir / REPORT_PDF, pdf_bytes)
     return titles

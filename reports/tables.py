@@ -21,6 +21,10 @@ from filters.layout import OBSERVERS
 from reports.atomic import atomic_write_text
 
 MISSING = "–"  # en dash, as in the paper's tables
+# Plausibility checks (docs/checks.md): an extra last column, the spec's columns stay as they are.
+CHECKS_COLUMN = "check_findings"   # table.csv: findings of the log's checks, 0 none, blank not recorded
+CHECKS_HEADING = "Checks"          # table.md / report.pdf: "ok", "⚠ N" (N findings) or "–"
+FINDING_MARK = "⚠"
 GROUP_LEVEL = "group"
 MANOEUVRE_LEVEL = "manoeuvre"
 TABLE_CSV_FLOAT_FORMAT = "%.9g"
@@ -135,27 +139,52 @@ def display_rows(table: pd.DataFrame, digits: int = 2) -> list[list[str]]:
     return rows
 
 
+def check_mark(findings: int | None) -> str:
+    """The Checks cell of one log: "ok", "⚠ N" or "–" (a result made before the checks existed)."""
+    if findings is None:
+        return MISSING
+    return "ok" if findings == 0 else f"{FINDING_MARK} {findings}"
+
+
 def _md_cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def table_markdown(table: pd.DataFrame, *, digits: int = 2) -> str:
+def table_markdown(table: pd.DataFrame, *, digits: int = 2, checks: Sequence[int | None] | None = None,
+                   notes: Sequence[tuple[str, Sequence[str]]] = ()) -> str:
     """The table as GitHub Markdown, like the paper's Table 1.
 
     First column the group (shown once per group), then the manoeuvre, then one right-aligned
-    column per observer headed "KF RMS error (°)" etc.; missing values as "–".
+    column per observer headed "KF RMS error (°)" etc.; missing values as "–". ``checks`` (one per
+    row: the number of plausibility findings, None if not recorded) adds a last column "Checks";
+    ``notes`` ((manoeuvre label, finding lines) per flagged log) are listed under the table.
     """
     headings = ["Group", "Manoeuvre"] + [observer_heading(o) for o in table.columns]
-    lines = ["| " + " | ".join(headings) + " |",
-             "|" + "|".join([" --- ", " --- "] + [" ---: "] * len(table.columns)) + "|"]
-    for row in display_rows(table, digits):
+    aligns = [" --- ", " --- "] + [" ---: "] * len(table.columns)
+    if checks is not None:
+        headings.append(CHECKS_HEADING)
+        aligns.append(" :---: ")
+    lines = ["| " + " | ".join(headings) + " |", "|" + "|".join(aligns) + "|"]
+    for index, row in enumerate(display_rows(table, digits)):
+        if checks is not None:
+            row = row + [check_mark(checks[index])]
         lines.append("| " + " | ".join(_md_cell(c) for c in row) + " |")
+    if notes:
+        lines.append("")
+        lines.append(f"{FINDING_MARK} Plausibility findings (see each log's summary.json, docs/checks.md):")
+        lines.append("")
+        for label, messages in notes:
+            for message in messages:
+                lines.append(f"- {_md_cell(label)}: {_md_cell(message)}")
     return "\n".join(lines) + "\n"
 
 
-def table_csv_text(table: pd.DataFrame) -> str:
-    """CSV text: ``group, manoeuvre, <observer>...`` (observer names as columns), RMS in degrees, NaN blank."""
+def table_csv_text(table: pd.DataFrame, checks: Sequence[int | None] | None = None) -> str:
+    """CSV text: ``group, manoeuvre, <observer>...`` (observer names as columns), RMS in degrees, NaN blank;
+    with ``checks`` a last column ``check_findings`` (findings per log, blank where not recorded)."""
     frame = table.reset_index()
+    if checks is not None:
+        frame[CHECKS_COLUMN] = pd.array(list(checks), dtype="Int64")
     return frame.to_csv(index=False, float_format=TABLE_CSV_FLOAT_FORMAT, na_rep="", lineterminator="\n")
 
 
