@@ -26,8 +26,8 @@ down), and says which channel is the likely culprit and what to change:
     km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
 ``nis`` (after estimation, :func:`nis_check`)
     the observers' mean normalised innovation squared; for a model that fits the sensors it is
-    about the number of measurements per update, m. Far above (> ``NIS_FACTOR`` m) means the
-    measurements do not fit the model: a unit, sign, byte order or a wrong vehicle.
+    about the number of measurements per update, m. Every observer far above (> ``NIS_FACTOR`` m)
+    means the measurements do not fit the model: a unit, sign, byte order or a wrong vehicle.
 
 A sign or scale check needs excitation (the manoeuvre must turn); without it it is "not
 applicable", never a finding. Thresholds are physics with margin and give no finding on the
@@ -533,16 +533,18 @@ def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
     if not per:
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no observer updated"
         return result
-    high = {o: v for o, v in per.items() if v["ratio"] > NIS_FACTOR}
-    if high:
+    # Only when even the best-fitting observer cannot explain the measurements: one observer far
+    # above (the linear KF in a braking corner at the limit, ratio 5 on the field suite) is that
+    # observer's model at its limits, which the RMS table shows; every observer far above is the data.
+    best = min(per.items(), key=lambda item: item[1]["ratio"])
+    if best[1]["ratio"] > NIS_FACTOR:
         result.status = STATUS_FINDING
-        worst = max(high.values(), key=lambda v: v["ratio"])
         result.findings.append(Finding(
             "nis", "measurements",
-            f"observers {', '.join(high)}: mean NIS up to {worst['nis_mean']:.3g} for "
-            f"{worst['measurements_per_update']:.1f} measurements per update (limit {NIS_FACTOR:g} x): the "
-            "measurements do not fit the vehicle model",
-            "check the units, signs and DBC (byte order, factor) of the measurement channels and vehicle.toml"))
+            f"every observer's mean NIS is above {NIS_FACTOR:g} x its measurements per update (lowest: {best[0]} "
+            f"{best[1]['nis_mean']:.3g} for {best[1]['measurements_per_update']:.1f} measurements): the measurements "
+            "do not fit the vehicle model",
+            "check the units, signs and DBC (byte order, factor) of the measurement channels, and vehicle.toml"))
     return result
 
 

@@ -1,0 +1,195 @@
+"""filters.plausibility and filters.ranges on channels made from the physics they check.
+
+A quasi-steady lane change of 20 m/s is written down directly (no plant): yaw rate r(t), steer
+delta = r (L + K u^2) / u (understeer K), lateral acceleration u r (1 + roll gain), roll rate the
+derivative of phi = k a_y, wheel speeds u / R. Each mistake of a test day is then made on it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from filters import plausibility as P
+from filters.layout import CANONICAL_CHANNELS
+from filters.ranges import PHYSICAL_RANGES, outside_range
+
+RATE_HZ = 100.0
+WHEELBASE_M = 3.7
+RADIUS_M = 0.5
+U_M_S = 20.0
+
+
+def lane_change(seconds: float = 6.0, seed: int = 3) -> dict[str, np.ndarray]:
+    t = np.arange(0.0, seconds, 1.0 / RATE_HZ)
+    rng = np.random.default_rng(seed)
+    r = 0.12 * np.sin(2 * np.pi * 0.35 * t) * np.exp(-((t - 3.0) / 2.0) ** 2)
+    u = np.full(t.shape, U_M_S)
+    a = 1.08 * u * r
+    phi = 0.007 * a                                   # 4 deg/g roll gradient
+    ch = {
+        "speed": u + rng.normal(0, 0.02, t.size),
+        "steer": r * (WHEELBASE_M + 0.004 * U_M_S ** 2) / u + rng.normal(0, 3e-4, t.size),
+        "tractor_yaw_rate": r + rng.normal(0, 0.004, t.size),
+        "tractor_lat_accel": a + rng.normal(0, 0.3, t.size),
+        "tractor_roll_rate": np.gradient(phi, 1 / RATE_HZ) + rng.normal(0, 0.005, t.size),
+        "trailer_yaw_rate": np.interp(t - 0.3, t, r) + rng.normal(0, 0.003, t.size),
+        "trailer_lat_accel": np.interp(t - 0.3, t, a) + rng.normal(0, 0.22, t.size),
+        "trailer_roll_rate": np.gradient(np.interp(t - 0.3, t, 1.5 * phi), 1 / RATE_HZ) + rng.normal(0, 0.007, t.size),
+    }
+    for name in ("wheel_speed_1fl", "wheel_speed_1fr", "wheel_speed_2rl"):
+        ch[name] = u / RADIUS_M + rng.normal(0, 0.05, t.size)
+    return {"time_s": t, **ch}
+
+
+def data(channels: dict[str, np.ndarray], **kw) -> P.LogData:
+    channels = dict(channels)
+    t = channels.pop("time_s")
+    return P.LogData(t, channels, WHEELBASE_M, RADIUS_M, **kw)
+
+
+def findings(channels, **kw) -> list[P.Finding]:
+    return P.findings_of(P.pre_estimation_checks(data(channels, **kw)))
+
+
+def test_the_clean_manoeuvre_gives_no_finding_and_every_check_runs():
+    results = P.pre_estimation_checks(data(lane_change()))
+    assert P.findings_of(results) == []
+    status = {r.name: r.status for r in results}
+    assert set(status.values()) == {"ok"}, status
+    tractor = next(r for r in results if r.name == "lat_accel_vs_yaw.tractor")
+    assert tractor.numbers["slope"] == pytest.approx(1.08, abs=0.1)
+
+
+@pytest.mark.parametrize("channel, fix", [
+    ("tractor_yaw_rate", "set invert = true for tractor_yaw_rate"),
+    ("tractor_lat_accel", "set invert = true for tractor_lat_accel"),
+    ("steer", "set invert = true for steer"),
+    ("trailer_yaw_rate", "set invert = true for trailer_yaw_rate"),
+    ("trailer_lat_accel", "set invert = true for trailer_lat_accel"),
+    ("tractor_roll_rate", "set invert = true for tractor_roll_rate"),
+    ("trailer_roll_rate", "set invert = true for trailer_roll_rate"),
+])
+def test_one_inverted_channel_is_named_alone(channel, fix):
+    ch = lane_change()
+    ch[channel] = -ch[channel]
+    found = findings(ch)
+    assert [f.channel for f in found] == [channel], [f.text() for f in found]
+    assert fix in found[0].fix
+
+
+def test_an_already_inverted_channel_is_told_to_drop_its_invert():
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = -ch["tractor_yaw_rate"]
+    found = findings(ch, inverted={"tractor_yaw_rate": True})
+    assert found[0].fix.startswith("remove invert = true from tractor_yaw_rate")
+
+
+def test_inverting_the_tractor_yaw_rate_and_the_trailer_too_names_both():
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = -ch["tractor_yaw_rate"]
+    ch["trailer_yaw_rate"] = -ch["trailer_yaw_rate"]
+    assert sorted(f.channel for f in findings(ch)) == ["tractor_yaw_rate", "trailer_yaw_rate"]
+
+
+def test_speed_in_kmh_read_as_m_s_names_speed():
+    ch = lane_change()
+    ch["speed"] = ch["speed"] * 3.6
+    found = findings(ch)
+    assert "speed" in [f.channel for f in found], [f.text() for f in found]
+    slip = next(f for f in found if f.check == "wheel_slip")
+    assert "km/h read as m/s" in slip.message and 'unit = "km/h"' in slip.fix
+
+
+@pytest.mark.parametrize("factor, mixup", [(3.6, "km/h read as m/s"), (2 * math.pi / 60, "rad/s read as rpm")])
+def test_wheel_speeds_in_the_wrong_unit_name_the_wheels(factor, mixup):
+    ch = lane_change()
+    for name in ("wheel_speed_1fl", "wheel_speed_1fr", "wheel_speed_2rl"):
+        ch[name] = ch[name] * factor
+    found = [f for f in findings(ch) if f.check == "wheel_slip"]
+    assert len(found) == 1 and found[0].channel == "wheel_speed" and mixup in found[0].message
+
+
+@pytest.mark.parametrize("factor", [1 / 9.80665, 180 / math.pi])
+def test_a_lateral_acceleration_in_the_wrong_unit_is_a_scale_finding(factor):
+    ch = lane_change()
+    ch["tractor_lat_accel"] = ch["tractor_lat_accel"] * factor
+    found = findings(ch)
+    assert [f.channel for f in found] == ["tractor_lat_accel"] and "expected 0.35-2" in found[0].message
+
+
+def test_a_signal_that_follows_nothing_is_found():
+    ch = lane_change()
+    rng = np.random.default_rng(0)
+    ch["tractor_lat_accel"] = rng.normal(0, 3.0, ch["time_s"].size)       # garbage of the right size
+    found = findings(ch)
+    assert any(f.channel == "tractor_lat_accel" and "does not follow" in f.message for f in found)
+
+
+def test_straight_driving_is_not_applicable_never_a_finding():
+    ch = lane_change()
+    for name in ("steer", "tractor_yaw_rate", "tractor_lat_accel", "trailer_yaw_rate", "trailer_lat_accel",
+                 "tractor_roll_rate", "trailer_roll_rate"):
+        ch[name] = ch[name] * 0.01
+    ch["tractor_yaw_rate"] = -ch["tractor_yaw_rate"]                         # sign unknowable without turning
+    results = P.pre_estimation_checks(data(ch))
+    assert P.findings_of(results) == []
+    assert {r.name: r.status for r in results}["yaw_vs_steer"] == "not applicable"
+
+
+def test_coverage_finds_a_channel_that_stops_and_a_long_gap():
+    ch = lane_change()
+    t = ch["time_s"]
+    ch["speed"] = np.where(t > 1.0, np.nan, ch["speed"])
+    ch["trailer_yaw_rate"] = np.where((t > 2.0) & (t < 3.5), np.nan, ch["trailer_yaw_rate"])
+    result = P.coverage_check(data(ch))
+    messages = {f.channel: f.message for f in result.findings}
+    assert messages["speed"].startswith("speed stops at 1.00 s") and "covers 17%" in messages["speed"]
+    assert messages["trailer_yaw_rate"].startswith("trailer_yaw_rate has a 1.49 s gap")
+    assert result.numbers["channels"]["tractor_yaw_rate"]["covered"] == 1.0
+    # the same channel inside a window it covers is fine
+    assert P.coverage_check(data(ch, window_s=(0.0, 0.9))).findings == []
+
+
+def test_range_findings_say_what_was_dropped():
+    dropped = {"samples": 1, "of": 600, "largest_abs": 1e30, "low": -5.0, "high": 5.0, "unit": "rad/s"}
+    result = P.range_check(data(lane_change(), out_of_range={"tractor_yaw_rate": dropped}))
+    assert result.status == "finding"
+    assert result.findings[0].message.startswith("tractor_yaw_rate: 1 of 600 samples outside the physical range [-5, 5] rad/s")
+
+
+def test_nis_finding_only_when_no_observer_fits():
+    diag = lambda nis: {"nis_mean": nis, "steps": 100, "channels_used": ["tractor_yaw_rate", "tractor_lat_accel"],
+                        "skipped_by_channel": {"tractor_yaw_rate": 0, "tractor_lat_accel": 50}}
+    ok = P.nis_check({"kf": diag(40.0), "laukf": diag(2.0)})            # one model at its limits
+    assert ok.status == "ok" and ok.numbers["observers"]["kf"]["measurements_per_update"] == 1.5
+    bad = P.nis_check({"kf": diag(5.7e5), "laukf": diag(4e4)})
+    assert bad.status == "finding" and "lowest: laukf 4e+04 for 1.5 measurements" in bad.findings[0].message
+    assert P.nis_check({"kf": {"nis_mean": None, "steps": 0}}).status == "not applicable"
+
+
+def test_the_summary_section_lists_every_check_with_numbers():
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = -ch["tractor_yaw_rate"]
+    section = P.checks_summary(P.pre_estimation_checks(data(ch)))
+    assert section["findings"] == 1 and section["messages"][0].startswith("tractor_yaw_rate looks inverted")
+    names = [c["name"] for c in section["checks"]]
+    assert names[:3] == ["range", "coverage", "lat_accel_vs_yaw.tractor"] and "wheel_slip" in names
+    assert all("status" in c and "numbers" in c for c in section["checks"])
+
+
+def test_every_canonical_channel_has_a_physical_range_in_its_si_unit():
+    assert set(PHYSICAL_RANGES) == set(CANONICAL_CHANNELS)
+    for name, rng in PHYSICAL_RANGES.items():
+        assert rng.unit == CANONICAL_CHANNELS[name] and rng.low < 0 < rng.high and rng.why
+
+
+def test_outside_range_flags_impossible_values_never_missing_ones():
+    values = np.array([0.1, np.nan, 1e30, -np.inf, 4.99, -5.01])
+    assert outside_range("tractor_yaw_rate", values).tolist() == [False, False, True, True, False, True]
+    # what a vehicle does stays inside, with margin: an HGV at 90 km/h, a car spinning, 1.5 g
+    assert not outside_range("speed", np.array([25.0, -5.0])).any()
+    assert not outside_range("tractor_yaw_rate", np.array([2.5])).any()
+    assert not outside_range("tractor_lat_accel", np.array([1.5 * 9.81])).any()
