@@ -193,3 +193,71 @@ def test_outside_range_flags_impossible_values_never_missing_ones():
     assert not outside_range("speed", np.array([25.0, -5.0])).any()
     assert not outside_range("tractor_yaw_rate", np.array([2.5])).any()
     assert not outside_range("tractor_lat_accel", np.array([1.5 * 9.81])).any()
+
+
+# -- real logs (tests/conftest.py: skipped cleanly without ../shared/realdata) ----------------------
+OBD_TOML = """[channels]
+speed = { column = "speedo_obd", unit = "km/h" }
+steer = { column = "SW_pos_obd", unit = "deg", scale = 0.0625 }
+tractor_yaw_rate = { column = "yaw_rate", unit = "deg/s" }
+tractor_lat_accel = { column = "LatAcc_obd", unit = "m/s^2"%s }
+wheel_speed_1fl = { column = "VelFL_obd", unit = "km/h" }
+wheel_speed_1fr = { column = "VelFR_obd", unit = "km/h" }
+wheel_speed_1rl = { column = "VelRL_obd", unit = "km/h" }
+wheel_speed_1rr = { column = "VelRR_obd", unit = "km/h" }
+"""
+CAR_WHEELBASE_M = 2.8      # a mid-size passenger car; only the excitation threshold depends on it
+
+
+def _obd(realdata, tmp_path, invert_accel: bool):
+    from formats.config import load_config
+    from formats.importer import import_log
+
+    (tmp_path / "sideslip.toml").write_text(OBD_TOML % (", invert = true" if invert_accel else ""))
+    config = load_config(tmp_path / "sideslip.toml")
+    log = import_log(realdata / "uahl-revsted/OBD_Sample.csv", config, wheel_radius_m=0.3)
+    return P.LogData(log.time_s, log.channels, CAR_WHEELBASE_M, 0.3, out_of_range=log.stats["out_of_range"],
+                     inverted={c: s.invert for c, s in config.channels.items()})
+
+
+def test_real_cornering_car_log_gives_no_finding_when_mapped_right(realdata, tmp_path):
+    """UAHL ReV-StED OBD sample: a real 50 Hz cornering manoeuvre (yaw rate to -37 deg/s). Its
+    on-board lateral acceleration is positive to the right (SOURCE.md gives no sign; the checks
+    found it): mapped with invert, every applicable check is ok."""
+    results = P.pre_estimation_checks(_obd(realdata, tmp_path, invert_accel=True))
+    assert P.findings_of(results) == []
+    status = {r.name: r for r in results}
+    for name in ("lat_accel_vs_yaw.tractor", "yaw_vs_steer", "wheel_slip", "coverage", "range"):
+        assert status[name].status == "ok", name
+    assert status["lat_accel_vs_yaw.tractor"].numbers["correlation"] > 0.9
+    assert status["yaw_vs_steer"].numbers["correlation"] > 0.9
+    # the speedometer reads high (by regulation): a few per cent of apparent slip, far from 0.25
+    assert all(0.0 < s < 0.1 for s in status["wheel_slip"].numbers["median_slip"].values())
+
+
+def test_real_log_with_its_accelerometer_sign_missed_is_named(realdata, tmp_path):
+    found = P.findings_of(P.pre_estimation_checks(_obd(realdata, tmp_path, invert_accel=False)))
+    assert [f.channel for f in found] == ["tractor_lat_accel"]
+    assert found[0].fix.startswith("set invert = true for tractor_lat_accel")
+
+
+def test_real_highway_minute_gives_no_finding(realdata):
+    """comma2k19 RAV4, 60 s of highway: too straight for the sign checks (not applicable), wheel
+    slips and the roll check apply and pass. Phone IMU axes forward, right, down -> ISO 8855."""
+    base = realdata / "comma2k19/b0c9d2329ad1606b_2018-08-02--08-34-47/40/processed_log"
+    load = lambda p: np.load(base / p, allow_pickle=False)
+    series = {"speed": ("CAN/speed", lambda v: v[:, 0]), "steer": ("CAN/steering_angle", lambda v: np.radians(np.ravel(v)) / 14.3),
+              "tractor_lat_accel": ("IMU/accelerometer", lambda v: -v[:, 1]),
+              "tractor_yaw_rate": ("IMU/gyro", lambda v: -v[:, 2]), "tractor_roll_rate": ("IMU/gyro", lambda v: v[:, 0])}
+    series.update({f"wheel_speed_{n}": ("CAN/wheel_speed", lambda v, i=i: v[:, i] / 0.35)
+                   for i, n in enumerate(("1fl", "1fr", "1rl", "1rr"))})
+    raw = {name: (load(f"{path}/t"), how(load(f"{path}/value"))) for name, (path, how) in series.items()}
+    t0 = max(t[0] for t, _v in raw.values())
+    t1 = min(t[-1] for t, _v in raw.values())
+    grid = np.arange(0.0, t1 - t0, 0.01)
+    channels = {name: np.interp(grid + t0, t, v) for name, (t, v) in raw.items()}
+    results = P.pre_estimation_checks(P.LogData(grid, channels, 2.66, 0.35))
+    assert P.findings_of(results) == []
+    status = {r.name: r.status for r in results}
+    assert status["wheel_slip"] == status["roll_vs_lat_accel.tractor"] == "ok"
+    assert status["yaw_vs_steer"] == "not applicable"
