@@ -196,6 +196,12 @@ def moving_average(values: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
+def factor_mixup(ratio: float) -> str | None:
+    """"km/h vs m/s" etc. when ``ratio`` or its inverse is a unit mix-up's factor (direction unknown)."""
+    name = unit_mixup(ratio)
+    return name.replace(" read as ", " vs ") if name else None
+
+
 def unit_mixup(ratio: float, tolerance: float = 0.12) -> str | None:
     """The unit mix-up whose factor is within ``tolerance`` (relative) of ``ratio``, if any."""
     if not (ratio > 0 and math.isfinite(ratio)):
@@ -445,8 +451,8 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
                  "three is not the signal it claims", f"check the DBC (byte order, start bit, factor) or the "
                  f"source of {unit}_lat_accel, {unit}_yaw_rate and speed")
         elif unit == "tractor" and corr > 0 and not low <= slope <= high:
-            mixup = unit_mixup(slope)
-            hint = f" (like {mixup} in one of them)" if mixup else ""
+            mixup = factor_mixup(slope)
+            hint = f" (a factor {max(slope, 1 / slope):.3g}, as {mixup} in one of them)" if mixup else ""
             flag(acc, f"{unit}_lat_accel",
                  f"{unit}_lat_accel is {slope:.3g} x speed x {unit}_yaw_rate, expected {low:g}-{high:g}{hint}",
                  f"check the unit and scale of speed, {unit}_yaw_rate and {unit}_lat_accel in sideslip.toml")
@@ -511,7 +517,13 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
 def pre_estimation_checks(data: LogData) -> list[CheckResult]:
     """Every check that needs the aligned channels only, in a fixed order."""
     consistency = consistency_checks(data)
-    return [range_check(data), coverage_check(data), *consistency, wheel_slip_check(data, consistency[0])]
+    slips = wheel_slip_check(data, consistency[0])
+    tractor_acc = consistency[0]
+    if any(f.channel == "speed" for f in slips.findings) and tractor_acc.findings:
+        # the same factor, already named on speed by the wheel slips: one finding, not two
+        tractor_acc.findings = [f for f in tractor_acc.findings if "x speed x" not in f.message]
+        tractor_acc.status = STATUS_FINDING if tractor_acc.findings else STATUS_OK
+    return [range_check(data), coverage_check(data), *consistency, slips]
 
 
 def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
