@@ -176,3 +176,20 @@ def test_batch_marks_the_log_with_findings_and_counts_it_last(inverted_yaw_log, 
     failures = pd.read_csv(out / "failures.csv")
     assert list(failures["stage"]) == ["checks"]
     assert list(pd.read_csv(out / "table.csv")["manoeuvre"]) == ["clean"]
+
+
+@pytest.mark.parametrize("log", ["blf-lane-change/lane_change_88kmh_mu020.blf", "mcap-j-turn/j_turn_88kmh_mu080.mcap",
+                                 "asc-braking-corner/corner_35kmh_mu015_sc.asc"])
+def test_the_shipped_examples_give_no_finding_before_estimation(log):
+    """The checks that need no observer, on the three shipped logs (the NIS check too is clean on
+    them: docs/checks.md, measured with run --engine numpy)."""
+    from filters.plausibility import findings_of, pre_estimation_checks
+    from formats.importer import import_log
+    from sideslip_cli.pipeline import RunOptions, check_data, prepare_setup
+
+    path = Path(__file__).resolve().parents[2] / "examples" / log
+    setup = prepare_setup(path, RunOptions())
+    aligned = import_log(path, setup.config, wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+    results = pre_estimation_checks(check_data(aligned, setup))
+    assert findings_of(results) == [], [f.text() for f in findings_of(results)]
+    assert {r.name: r.status for r in results}["lat_accel_vs_yaw.tractor"] == "ok"
