@@ -367,20 +367,28 @@ def check_marks(labelled: pd.DataFrame, results: dict[tuple[str, int], _LogResul
 
 
 def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[str, object]]:
-    rows = [[_shorten(label, 40), _shorten(message, 150)] for label, messages in notes for message in messages]
+    import textwrap
+
+    # a finding ends with its fix: wrapped onto more lines, never cut
+    rows = [[_shorten(label, 40), "\n".join(textwrap.wrap(message, 140))] for label, messages in notes
+            for message in messages]
+    per_page = FAILURES_PER_PAGE // 2
     pages = []
-    for index in range(0, len(rows), FAILURES_PER_PAGE):
+    for index in range(0, len(rows), per_page):
         title = f"{FINDING_MARK} Plausibility findings ({len(notes)} logs)" + (" (continued)" if index else "")
         fig = _figure(title)
         ax = fig.subplots()
         ax.axis("off")
-        cells = ax.table(cellText=rows[index:index + FAILURES_PER_PAGE], colLabels=["manoeuvre", "finding"],
-                         colWidths=[0.2, 0.8], loc="upper center", cellLoc="left")
+        chunk = rows[index:index + per_page]
+        cells = ax.table(cellText=chunk, colLabels=["manoeuvre", "finding"],
+                         colWidths=[0.15, 0.85], loc="upper center", cellLoc="left")
         cells.auto_set_font_size(False)
         cells.set_fontsize(8)
         cells.scale(1.0, 1.3)
         for (r, _c), cell in cells.get_celld().items():
             cell.PAD = 0.01
+            if r > 0:
+                cell.set_height(cell.get_height() * chunk[r - 1][1].count("\n") + cell.get_height())
             if r == 0:
                 cell.set_text_props(weight="bold")
                 cell.set_facecolor("0.92")
