@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import pandas as pd
 
 from report_fixtures import make_rms, make_timeseries, pdf_has_text
