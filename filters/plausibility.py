@@ -54,7 +54,8 @@ UNRELATED_CORRELATION = 0.3    # |correlation| below this with excitation: the c
 # sliding low-mu lane change (the u beta' term); unit mix-ups are factors of 3.6, 9.8, 57 (and 2.2).
 # Judged on the tractor only: a swinging trailer's u beta2' term made the slope 0.39 on a clean log.
 ACCEL_SCALE_RANGE = (0.35, 2.0)
-MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.5   # RMS of u r needed to judge a_y against it
+MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.15  # RMS of u r (smoothed) needed to judge a_y against it
+ACCEL_SMOOTH_S = 0.25          # moving mean of a_y and u r before they are compared, s
 MIN_EXCITATION_YAW_RATE_RAD_S = 0.02  # RMS of u delta / L (or of the tractor yaw rate) needed
 MIN_EXCITATION_JERK_M_S3 = 0.5        # RMS of d a_y / dt (smoothed) needed for the roll check
 LOW_LAT_ACCEL_M_S2 = 2.0       # "low lateral acceleration" of the kinematic yaw check (linear tyres)
@@ -329,7 +330,11 @@ def lat_accel_fit(data: LogData, unit: str) -> tuple[Fit | None, str]:
     u, r, a = data.get("speed"), data.get(f"{unit}_yaw_rate"), data.get(f"{unit}_lat_accel")
     if u is None or r is None or a is None:
         return None, f"needs speed, {unit}_yaw_rate and {unit}_lat_accel"
-    return lagged_fit(u * r, a, data.moving(), -int(round(ACCEL_LAG_S * data.rate_hz)))[0], ""
+    # both through the same moving mean (a linear filter keeps a proportional relation's slope):
+    # the accelerometer's noise (0.3 m/s^2) would otherwise hide a gentle low-mu manoeuvre
+    width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    return lagged_fit(moving_average(u * r, width), moving_average(a, width), data.moving(),
+                      -int(round(ACCEL_LAG_S * data.rate_hz)))[0], ""
 
 
 def yaw_steer_fit(data: LogData) -> tuple[Fit | None, str]:
@@ -406,10 +411,14 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
         flag(yaw_steer, "tractor_yaw_rate",
              f"tractor_yaw_rate looks inverted ({numbers(yaw_steer)}, {numbers(tractor_acc)})",
              _invert_fix(data, "tractor_yaw_rate"))
+    elif _negative(yaw_steer) and tractor_acc.status == STATUS_NOT_APPLICABLE:
+        flag(yaw_steer, "tractor_yaw_rate",
+             f"tractor_yaw_rate or steer looks inverted: the yaw rate turns against the steer ({numbers(yaw_steer)}; "
+             f"the lateral acceleration cannot tell which: {tractor_acc.reason})",
+             _invert_fix(data, "tractor_yaw_rate") + ", or for steer if the yaw rate is right")
     elif _negative(yaw_steer):
         flag(yaw_steer, "steer",
-             f"steer looks inverted: the yaw rate turns against it ({numbers(yaw_steer)}"
-             + (f", {numbers(tractor_acc)}" if tractor_acc.status != STATUS_NOT_APPLICABLE else "") + ")",
+             f"steer looks inverted: the yaw rate turns against it ({numbers(yaw_steer)}, {numbers(tractor_acc)})",
              _invert_fix(data, "steer") + " (or, if steer is right, invert both tractor_yaw_rate and tractor_lat_accel)")
     elif _negative(tractor_acc):
         sure = _positive(yaw_steer)
