@@ -195,7 +195,7 @@ def test_outside_range_flags_impossible_values_never_missing_ones():
     assert not outside_range("tractor_lat_accel", np.array([1.5 * 9.81])).any()
 
 
-# -- real logs (tests/conftest.py: skipped cleanly without ../shared/realdata) ----------------------
+# -- real logs (tests/conftest.py: skipped cleanly without the real third-party logs) ----------------------
 OBD_TOML = """[channels]
 speed = { column = "speedo_obd", unit = "km/h" }
 steer = { column = "SW_pos_obd", unit = "deg", scale = 0.0625 }
