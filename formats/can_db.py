@@ -5,11 +5,25 @@ extended frame without an exact match matches a J1939 message (``protocol == "j1
 cantools, from ``VFrameFormat = J1939PG``) of the same PGN, whatever its priority and source
 address (``id & 0x03FFFF00``; for PDU1 PGNs, PF < 240, also whatever the destination address,
 ``id & 0x03FF0000``; SAE J1939-21).
+
+Parsing a database with cantools (and importing cantools, which imports python-can and asammdf)
+takes most of a second; a batch did it once per log. :func:`load_databases` therefore keeps the
+compiled messages of each database file in a cache keyed by the SHA-256 of the file's bytes (plus
+the cantools version and this package's decoder source), in the user's cache folder
+(:func:`user_cache_dir`), never beside the user's file, and in memory for the rest of the process.
+An edited file has another hash and is parsed again; a cache that cannot be read or written is
+skipped (the file is parsed, as without it). Cached messages carry no cantools object
+(``CompiledMessage.message`` is None); everything the decoder and the lookups use is there.
 """
 
 from __future__ import annotations
 
 import difflib
+import hashlib
+import os
+import pickle
+import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,10 +82,12 @@ class CanDatabase:
         return close
 
 
-def load_databases(paths) -> CanDatabase:
-    """Load and compile CAN databases; a missing or unreadable one is a :class:`ConfigError`."""
-    import cantools
+def load_databases(paths, *, cache: bool = True) -> CanDatabase:
+    """Load and compile CAN databases; a missing or unreadable one is a :class:`ConfigError`.
 
+    ``cache``: take the compiled messages of a file parsed before from the cache (see the module
+    docstring) and keep those of a newly parsed one there; False always parses with cantools.
+    """
     db = CanDatabase(paths=tuple(Path(p) for p in paths))
     for path in db.paths:
         if not path.is_file():
@@ -79,15 +95,143 @@ def load_databases(paths) -> CanDatabase:
         if path.suffix.lower() not in DATABASE_SUFFIXES:
             raise ConfigError(f"not a CAN database (suffix {path.suffix!r}); expected {', '.join(DATABASE_SUFFIXES)}",
                               path=path)
-        try:
-            loaded = cantools.database.load_file(str(path), strict=False)
-        except Exception as exc:  # cantools raises parser-specific errors
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise ConfigError(f"cannot parse the CAN database ({type(exc).__name__}: {first})", path=path,
-                              hint="check that it is a valid DBC/ARXML/KCD/SYM file") from None
-        messages = getattr(loaded, "messages", None)
+        messages = _cached_messages(path) if cache else None
         if messages is None:
-            raise ConfigError("not a CAN database (no messages; a diagnostics database?)", path=path)
+            messages = _parse(path)
+            if cache:
+                _store(path, messages)
         for message in messages:
-            db.add(CompiledMessage(message, database_name=path.name))
+            db.add(message)
     return db
+
+
+def _parse(path: Path) -> list[CompiledMessage]:
+    """The compiled messages of one database file, parsed by cantools."""
+    import cantools
+
+    try:
+        loaded = cantools.database.load_file(str(path), strict=False)
+    except Exception as exc:  # cantools raises parser-specific errors
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"cannot parse the CAN database ({type(exc).__name__}: {first})", path=path,
+                          hint="check that it is a valid DBC/ARXML/KCD/SYM file") from None
+    messages = getattr(loaded, "messages", None)
+    if messages is None:
+        raise ConfigError("not a CAN database (no messages; a diagnostics database?)", path=path)
+    return [CompiledMessage(message, database_name=path.name) for message in messages]
+
+
+# -- the cache of compiled databases ------------------------------------------------------------
+CACHE_ENV = "SIDESLIP_CLI_CACHE_DIR"   # overrides the cache folder (tests, read-only homes)
+_CACHE_FORMAT = 1
+_memory: dict[tuple[str, str], list[CompiledMessage]] = {}   # (cache key, file name) -> messages
+_stamps: dict[tuple[str, int, int], str] = {}                # (path, size, mtime ns) -> cache key
+
+
+def user_cache_dir() -> Path:
+    """sideslip-cli's folder in the user's cache folder: ``$SIDESLIP_CLI_CACHE_DIR`` when set, else
+    ``%LOCALAPPDATA%\\sideslip-cli\\Cache`` (Windows), ``~/Library/Caches/sideslip-cli`` (macOS),
+    ``$XDG_CACHE_HOME/sideslip-cli`` or ``~/.cache/sideslip-cli``."""
+    override = os.environ.get(CACHE_ENV)
+    if override:
+        return Path(override)
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA")
+        return (Path(base) if base else Path.home() / "AppData" / "Local") / "sideslip-cli" / "Cache"
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches" / "sideslip-cli"
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "sideslip-cli"
+
+
+def _code_version() -> str:
+    """What else a compiled database depends on: the cantools version and the decoder's source."""
+    from importlib import metadata
+
+    try:
+        cantools_version = metadata.version("cantools")
+    except metadata.PackageNotFoundError:
+        cantools_version = "none"
+    digest = hashlib.sha256(f"{_CACHE_FORMAT}:{cantools_version}".encode())
+    for module in ("can_decode.py", "can_db.py"):
+        try:
+            digest.update((Path(__file__).with_name(module)).read_bytes())
+        except OSError:
+            digest.update(module.encode())
+    return digest.hexdigest()
+
+
+_code_key: list[str] = []
+
+
+def _cache_key(path: Path) -> str:
+    """SHA-256 of the file's bytes and of :func:`_code_version` (remembered per size and mtime)."""
+    stat = path.stat()
+    stamp = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if stamp in _stamps:
+        return _stamps[stamp]
+    if not _code_key:
+        _code_key.append(_code_version())
+    digest = hashlib.sha256(_code_key[0].encode())
+    digest.update(path.read_bytes())
+    key = digest.hexdigest()
+    _stamps[stamp] = key
+    return key
+
+
+def _cache_file(key: str) -> Path:
+    return user_cache_dir() / "can-databases" / f"{key}.pickle"
+
+
+def _cached_messages(path: Path) -> list[CompiledMessage] | None:
+    """The compiled messages of ``path`` from memory or the cache folder, or None."""
+    try:
+        key = _cache_key(path)
+    except OSError:
+        return None
+    found = _memory.get((key, path.name))
+    if found is not None:
+        return found
+    try:
+        with _cache_file(key).open("rb") as fh:
+            stored = pickle.load(fh)
+        if stored.get("key") != key:
+            return None
+        messages = [_restore(state, path.name) for state in stored["messages"]]
+    except Exception:  # noqa: BLE001 - absent, unreadable, another version: parse the file again
+        return None
+    _memory[(key, path.name)] = messages
+    return messages
+
+
+def _store(path: Path, messages: list[CompiledMessage]) -> None:
+    """Keep ``messages`` in memory and, when the cache folder can be written, on disk."""
+    try:
+        key = _cache_key(path)
+    except OSError:
+        return
+    _memory[(key, path.name)] = messages
+    target = _cache_file(key)
+    states = [{k: v for k, v in vars(m).items() if k != "message"} for m in messages]
+    written: str | None = None
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("wb", dir=target.parent, prefix=".tmp-", delete=False) as fh:
+            written = fh.name
+            pickle.dump({"key": key, "messages": states}, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(written, target)
+    except Exception:  # noqa: BLE001 - no cache folder (read-only home, ...): parse next time
+        if written is not None:
+            try:
+                os.unlink(written)
+            except OSError:
+                pass
+
+
+def _restore(state: dict, database_name: str) -> CompiledMessage:
+    """A :class:`CompiledMessage` from its cached attributes (no cantools object)."""
+    message = CompiledMessage.__new__(CompiledMessage)
+    message.__dict__.update(state)
+    message.message = None
+    message.database_name = database_name
+    return message

@@ -11,6 +11,13 @@ Pages, each only when the timeseries holds what it shows:
 The samples that count for the RMS (``valid`` = 1) are shaded on every time axis. Figures
 are built with :class:`matplotlib.figure.Figure` and written with ``PdfPages``: no pyplot,
 no global backend or rcParams change, nothing happens at import.
+
+Long logs are decimated for display only (:func:`display_decimate`): a trace of more than
+``2 * DISPLAY_BUCKETS`` samples is drawn through the smallest and the largest sample of each of
+``DISPLAY_BUCKETS`` equal runs of samples, in time order, so every spike and every extreme of the
+full-rate data stays visible and every point drawn is a real sample. The RMS, rms.csv and
+timeseries.csv never see it: they are computed and written from the full-rate samples before any
+plot is made.
 """
 
 from __future__ import annotations
@@ -20,8 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_pdf import PdfPages
-from matplotlib.figure import Figure
 
 from filters.layout import AXLE_TAGS, OBSERVERS
 
@@ -55,6 +60,60 @@ PAGE_STIFFNESS = "cornering stiffness"
 PAGE_FRICTION = "FUKF friction"
 PAGE_INPUTS = "inputs"
 
+# Page margins, inches: the title's baseline band, and the room for tick labels and axis labels.
+PAGE_MARGINS_IN = {"left": 1.25, "right": 0.3, "right_axis": 1.0, "top": 0.75, "bottom": 0.65,
+                   "between": 0.15, "title": 0.25}
+
+# Buckets per trace when decimating for display (each gives its min and max sample): 1,000 buckets
+# on the ~10 in wide axes of an A4 page are ~100 per inch, about as fine as a 1.3 pt line is wide.
+# None draws every sample (the plotting path before decimation; benchmarks compare against it).
+DISPLAY_BUCKETS: int | None = 1000
+
+
+def display_decimate(x: np.ndarray, y: np.ndarray, buckets: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) thinned for drawing, extremes kept: for display only, never for a number.
+
+    ``x`` (N,) and ``y`` (N,) are one trace (time in s and any quantity). With more than
+    ``2 * buckets`` samples (default :data:`DISPLAY_BUCKETS`), the samples are cut into
+    ``buckets`` runs of equal length and each run gives its smallest and its largest finite sample,
+    in the order they occur (one sample when they are the same). A run without a finite sample
+    gives one NaN point, so a gap at least one run long stays a gap in the line. Every returned
+    point is a sample of the input; shapes (M,), M <= 2 * buckets. Shorter traces, and
+    ``buckets=None`` with :data:`DISPLAY_BUCKETS` None, come back unchanged.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    buckets = DISPLAY_BUCKETS if buckets is None else buckets
+    n = y.size
+    if buckets is None or n <= 2 * buckets:
+        return x, y
+    size = -(-n // buckets)                       # samples per run (the last run may be shorter)
+    runs = -(-n // size)
+    padded = np.full(runs * size, np.nan)
+    padded[:n] = y
+    rows = padded.reshape(runs, size)
+    finite = np.isfinite(rows)
+    lo = np.where(finite, rows, np.inf).argmin(axis=1)
+    hi = np.where(finite, rows, -np.inf).argmax(axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    start = np.arange(runs) * size
+    index = np.stack([start + first, start + second], axis=1)   # (runs, 2), in time order
+    keep = np.ones((runs, 2), dtype=bool)
+    keep[:, 1] = second != first                  # one point when min and max are the same sample
+    empty = ~finite.any(axis=1)
+    keep[empty, 1] = False
+    index = index[keep]
+    xs, ys = x[np.minimum(index, n - 1)], y[np.minimum(index, n - 1)]
+    empty_points = np.repeat(empty, keep.sum(axis=1))
+    ys[empty_points] = np.nan
+    return xs, ys
+
+
+def _line(ax, time_s: np.ndarray, values: np.ndarray, **style):
+    """``ax.plot`` of one trace, decimated for display (:func:`display_decimate`)."""
+    x, y = display_decimate(time_s, values)
+    return ax.plot(x, y, **style)
+
 
 def observer_colour(name: str, observers: Sequence[str] = OBSERVERS) -> str:
     """The colour of an observer; unknown names get spare colours in their order in ``observers``."""
@@ -77,9 +136,26 @@ def _values(frame: pd.DataFrame, column: str) -> np.ndarray:
     return pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
 
 
-def _new_page(page_title: str, rows: int) -> tuple[Figure, list]:
-    fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained")
-    fig.suptitle(page_title, fontsize=TITLE_PT)
+def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
+    """A page of ``rows`` axes over each other sharing the time axis.
+
+    The margins are fixed (inches on the A4 page, :data:`PAGE_MARGINS_IN`), not found by a layout
+    engine: constrained layout draws every page three times to place it, which was most of the
+    time plots.pdf took. They hold a two-line y label with tick labels of six characters on the
+    left and, with ``right_axis``, a secondary y axis on the right.
+    """
+    from matplotlib.figure import Figure
+
+    width, height = A4_LANDSCAPE_IN
+    margins = PAGE_MARGINS_IN
+    gap = margins["between"]
+    axes_height = (height - margins["top"] - margins["bottom"] - (rows - 1) * gap) / rows
+    fig = Figure(figsize=A4_LANDSCAPE_IN)
+    fig.subplots_adjust(left=margins["left"] / width,
+                        right=1 - margins["right_axis" if right_axis else "right"] / width,
+                        bottom=margins["bottom"] / height, top=1 - margins["top"] / height,
+                        hspace=gap / axes_height)
+    fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - margins["title"] / height)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0].tolist()
     for ax in axes:
         ax.tick_params(labelsize=TICK_PT)
@@ -88,13 +164,34 @@ def _new_page(page_title: str, rows: int) -> tuple[Figure, list]:
     return fig, axes
 
 
+def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
+    """(start s, end s) of each run of consecutive valid samples that spans a time (a lone valid
+    sample spans none): what is shaded as the RMS window."""
+    valid = np.asarray(valid, dtype=bool)
+    if not valid.any():
+        return []
+    edges = np.diff(np.concatenate([[False], valid, [False]]).astype(np.int8))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(time_s[a]), float(time_s[b])) for a, b in zip(starts, ends) if time_s[b] > time_s[a]]
+
+
 def _shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
-    """Shade the samples that count for the RMS (valid = 1) over the full height of ``ax``."""
+    """Shade the samples that count for the RMS (valid = 1) over the full height of ``ax``: one
+    rectangle per run of valid samples, from its first to its last sample."""
     if valid is None or not valid.any():
         return
-    ax.fill_between(time_s, 0, 1, where=valid, step="mid", transform=ax.get_xaxis_transform(),
-                    color=WINDOW_COLOUR, linewidth=0, zorder=0,
-                    label="RMS window (valid samples)" if label else None)
+    from matplotlib.collections import PolyCollection
+
+    spans = valid_spans(time_s, valid)
+    if not spans:
+        return
+    boxes = [[(a, 0.0), (a, 1.0), (b, 1.0), (b, 0.0)] for a, b in spans]
+    shade = PolyCollection(boxes, transform=ax.get_xaxis_transform(), facecolors=WINDOW_COLOUR,
+                           edgecolors="none", linewidths=0, zorder=0,
+                           label="RMS window (valid samples)" if label else None)
+    ax.add_collection(shade, autolim=False)
+    ax.update_datalim([(spans[0][0], 0.0), (spans[-1][1], 0.0)], updatey=False)
+    ax.autoscale_view(scaley=False)
 
 
 def _legend(ax) -> None:
@@ -110,37 +207,37 @@ def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
     return values.astype(bool)
 
 
-def _sideslip_page(frame, time_s, valid, observers, page_title) -> Figure:
+def _sideslip_page(frame, time_s, valid, observers, page_title):
     fig, (ax,) = _new_page(page_title, 1)
     _shade_window(ax, time_s, valid, label=True)
     if _has_data(frame, "beta_ref_deg"):
-        ax.plot(time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
+        _line(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
                 label="reference (INS)", zorder=3)
     for name in observers:
         column = f"beta_{name}_deg"
         if _has_data(frame, column):
-            ax.plot(time_s, _values(frame, column), color=observer_colour(name, observers),
+            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
     ax.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig
 
 
-def _error_page(frame, time_s, valid, observers, page_title) -> Figure:
+def _error_page(frame, time_s, valid, observers, page_title):
     fig, (ax,) = _new_page(page_title, 1)
     _shade_window(ax, time_s, valid, label=True)
     ax.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     for name in observers:
         column = f"error_{name}_deg"
         if _has_data(frame, column):
-            ax.plot(time_s, _values(frame, column), color=observer_colour(name, observers),
+            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name))
     ax.set_ylabel("sideslip error, estimate - reference (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig
 
 
-def _stiffness_page(frame, time_s, valid, observers, nominal, page_title) -> Figure:
+def _stiffness_page(frame, time_s, valid, observers, nominal, page_title):
     fig, axes = _new_page(page_title, len(STIFFNESS_TAGS))
     for index, (ax, tag) in enumerate(zip(axes, STIFFNESS_TAGS)):
         _shade_window(ax, time_s, valid, label=index == 0)
@@ -155,43 +252,43 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title) -> Fig
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
-                ax.plot(time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
+                _line(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
                         linewidth=1.3, label=display_name(name))
         ax.set_ylabel(ylabel, fontsize=LABEL_PT)
         _legend(ax)
     return fig
 
 
-def _friction_page(frame, time_s, valid, observers, page_title) -> Figure:
+def _friction_page(frame, time_s, valid, observers, page_title):
     fig, (ax_mu, ax_vf) = _new_page(page_title, 2)
     colour = observer_colour("fukf", observers)
     _shade_window(ax_mu, time_s, valid, label=True)
     _shade_window(ax_vf, time_s, valid, label=False)
     if _has_data(frame, "mu0_fukf"):
         mu0 = _values(frame, "mu0_fukf")
-        ax_mu.plot(time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
+        _line(ax_mu, time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
         if _has_data(frame, "mu_ratio_fukf"):
-            ax_mu.plot(time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
+            _line(ax_mu, time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
                        linewidth=1.5, label="sliding friction μf = μ0 · (μf/μ0)")
     ax_mu.set_ylabel("friction coefficient (-)", fontsize=LABEL_PT)
     _legend(ax_mu)
     if _has_data(frame, "vf_fukf"):
-        ax_vf.plot(time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
+        _line(ax_vf, time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
                    label="friction decay speed Vf")
     ax_vf.set_ylabel("Vf (m/s)", fontsize=LABEL_PT)
     _legend(ax_vf)
     return fig
 
 
-def _input_page(frame, time_s, valid, page_title) -> Figure:
+def _input_page(frame, time_s, valid, page_title):
     slip_columns = [f"slip_{tag}" for tag in AXLE_TAGS if _has_data(frame, f"slip_{tag}")]
     rows = 2 + (1 if slip_columns else 0)
-    fig, axes = _new_page(page_title, rows)
+    fig, axes = _new_page(page_title, rows, right_axis=True)
     for index, ax in enumerate(axes):
         _shade_window(ax, time_s, valid, label=index == 0)
     ax_speed, ax_steer = axes[0], axes[1]
     if _has_data(frame, "speed_m_s"):
-        ax_speed.plot(time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
+        _line(ax_speed, time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
                       label="forward speed u")
     ax_speed.set_ylabel("speed (km/h)", fontsize=LABEL_PT)
     right = ax_speed.secondary_yaxis("right", functions=(lambda kmh: kmh / 3.6, lambda ms: ms * 3.6))
@@ -199,14 +296,14 @@ def _input_page(frame, time_s, valid, page_title) -> Figure:
     right.tick_params(labelsize=TICK_PT)
     _legend(ax_speed)
     if _has_data(frame, "steer_rad"):
-        ax_steer.plot(time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
+        _line(ax_steer, time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
                       label="road-wheel steer angle (positive left)")
     ax_steer.set_ylabel("steer (deg)", fontsize=LABEL_PT)
     _legend(ax_steer)
     if slip_columns:
         ax_slip = axes[2]
         for column in slip_columns:
-            ax_slip.plot(time_s, 100.0 * _values(frame, column), color=AXLE_COLOURS.get(column[5:], "0.4"),
+            _line(ax_slip, time_s, 100.0 * _values(frame, column), color=AXLE_COLOURS.get(column[5:], "0.4"),
                          linewidth=1.2, label=f"axle {column[5:]}")
         ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
         _legend(ax_slip)
@@ -261,6 +358,8 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
     kinds = planned_pages(frame, observers)
     if not kinds:
         return []
+    from matplotlib.backends.backend_pdf import PdfPages
+
     pages = _build_pages(frame, kinds, observers, nominal, title)
     with PdfPages(path, metadata={"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
         for _page_title, fig in pages:
@@ -269,7 +368,7 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
 
 
 def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
-                 title: str) -> list[tuple[str, Figure]]:
+                 title: str) -> list[tuple[str, object]]:
     """(page title, figure) for each page kind."""
     time_s = _values(frame, "time") if "time" in frame.columns else np.arange(len(frame), dtype=float)
     valid = _valid_mask(frame)

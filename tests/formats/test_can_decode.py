@@ -56,7 +56,7 @@ def test_toyota_dbc_on_every_real_comma2k19_frame(realdata):
 
 def test_css_j1939_and_canmod_dbcs_on_every_real_mf4_frame(realdata, css_mf4_messages):
     """Real CANedge MF4: J1939 messages matched by PGN (the log's SA is 0x00, the DBC's 0xFE)."""
-    database = load_databases([realdata / p for p in CSS_DBCS])
+    database = load_databases([realdata / p for p in CSS_DBCS], cache=False)  # msg.message: cantools
     matched = {}
     for chunk in [chunk_from_messages(css_mf4_messages)]:
         for i in range(len(chunk)):
