@@ -11,7 +11,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -111,9 +111,45 @@ def _check_timeseries(timeseries: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
     return frame.loc[:, ordered]
 
 
+CSV_ROWS_PER_BLOCK = 20_000   # rows formatted at once: bounds the memory of a long log's CSV text
+
+
+def write_timeseries_csv(path: Path, frame: pd.DataFrame) -> None:
+    """``frame`` as CSV, byte for byte what ``frame.to_csv(path, index=False, float_format=FLOAT_FORMAT,
+    na_rep="", lineterminator="\\n")`` writes, about four times faster.
+
+    Floats are formatted with :data:`FLOAT_FORMAT` (NaN as an empty field), integers and booleans
+    as pandas writes them. A frame with other columns (text, dates) or column names that need
+    quoting is written by pandas itself.
+    """
+    plain = all(frame[c].dtype.kind in "fiub" for c in frame.columns) and not any(
+        any(ch in str(c) for ch in ',"\r\n') for c in frame.columns)
+    if not plain:
+        frame.to_csv(path, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
+        return
+    columns = [frame[c].to_numpy() for c in frame.columns]
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(str(c) for c in frame.columns) + "\n")
+        for start in range(0, len(frame), CSV_ROWS_PER_BLOCK):
+            block = [_csv_fields(values[start:start + CSV_ROWS_PER_BLOCK]) for values in columns]
+            fh.write("\n".join(map(",".join, zip(*block))))
+            fh.write("\n")
+
+
+def _csv_fields(values: np.ndarray) -> list[str]:
+    """The CSV text of one column's values (pandas' spelling: floats by FLOAT_FORMAT, NaN empty)."""
+    if values.dtype.kind == "f":
+        fields = [FLOAT_FORMAT % v for v in values.tolist()]
+        for i in np.flatnonzero(np.isnan(values)).tolist():
+            fields[i] = ""
+        return fields
+    return [str(v) for v in values.tolist()]
+
+
 def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame, summary: dict, *,
                       plots: bool, observers: Sequence[str], title: str,
-                      nominal_stiffness_N_per_rad: Mapping[str, float]) -> Path:
+                      nominal_stiffness_N_per_rad: Mapping[str, float],
+                      progress: Callable[[str], None] | None = None) -> Path:
     """Write one log's result folder ``out_dir`` whole, replacing any previous one; return it.
 
     ``timeseries``: one row per aligned sample, columns as in docs/architecture.md ("reports")
@@ -122,23 +158,23 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
     ``summary``: anything JSON-like; numpy values, paths and NaN are converted (NaN -> null).
     A ``"files"`` entry (file names written) and, with ``plots``, ``"plot_pages"`` (page
     titles of plots.pdf) are added to the copy written. ``observers`` and
-    ``nominal_stiffness_N_per_rad`` (keys ``1f``, ``1r``, ``2``) go to the plots.
+    ``nominal_stiffness_N_per_rad`` (keys ``1f``, ``1r``, ``2``) go to the plots. ``progress``,
+    when given, is called with the name of each file as its writing starts.
     """
     out_dir = Path(out_dir)
+    say = progress or (lambda _what: None)
     rms_out = _check_rms(rms, out_dir)
     ts_out = _check_timeseries(timeseries, out_dir)
     summary_out = dict(summary)
     with atomic_directory(out_dir) as tmp:
-        ts_out.to_csv(tmp / TIMESERIES_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
-                      lineterminator="\n")
+        say(TIMESERIES_FILE)
+        write_timeseries_csv(tmp / TIMESERIES_FILE, ts_out)
         rms_out.to_csv(tmp / RMS_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
                        lineterminator="\n")
         files = [TIMESERIES_FILE, RMS_FILE]
         if plots:
-            from reports.plots import write_log_plots  # matplotlib only when plots are asked for
-
-            pages = write_log_plots(tmp / PLOTS_FILE, ts_out, observers, title=title,
-                                    nominal_stiffness_N_per_rad=nominal_stiffness_N_per_rad)
+            say(PLOTS_FILE)
+            pages = _write_plots(tmp / PLOTS_FILE, ts_out, observers, title, nominal_stiffness_N_per_rad)
             files.append(PLOTS_FILE)
             summary_out["plot_pages"] = pages
         files.append(SUMMARY_FILE)
@@ -146,6 +182,15 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
         # written last: its presence marks the folder as a finished result
         (tmp / SUMMARY_FILE).write_text(summary_json_text(summary_out), encoding="utf-8")
     return out_dir
+
+
+def _write_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], title: str,
+                 nominal_stiffness_N_per_rad: Mapping[str, float]) -> list[str]:
+    """plots.pdf; matplotlib is imported here, only when plots are asked for."""
+    from reports.plots import write_log_plots
+
+    return write_log_plots(path, timeseries, observers, title=title,
+                           nominal_stiffness_N_per_rad=nominal_stiffness_N_per_rad)
 
 
 def is_finished(log_dir: Path) -> bool:

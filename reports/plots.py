@@ -61,7 +61,7 @@ PAGE_FRICTION = "FUKF friction"
 PAGE_INPUTS = "inputs"
 
 # Page margins, inches: the title's baseline band, and the room for tick labels and axis labels.
-PAGE_MARGINS_IN = {"left": 1.25, "right": 0.3, "right_axis": 1.0, "top": 0.75, "bottom": 0.65,
+PAGE_MARGINS_IN = {"left": 1.25, "right": 0.3, "right_axis": 1.0, "top": 0.6, "bottom": 0.65,
                    "between": 0.15, "title": 0.25}
 
 # Buckets per trace when decimating for display (each gives its min and max sample): 1,000 buckets

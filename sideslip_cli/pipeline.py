@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -283,10 +283,12 @@ def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np
 
 
 def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
-             engine: str = "auto") -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
+             engine: str = "auto", progress: Callable[[str], None] | None = None,
+             ) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
-    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
+    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings. ``progress``,
+    when given, is called with what starts next ("observer laukf (3/5)").
     """
     from filters.driver import run_observer
 
@@ -307,7 +309,9 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
     diagnostics: dict[str, Any] = {}
     log_name = label or Path(aligned.path).name
     manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
-    for obs in observers:
+    for number, obs in enumerate(observers, start=1):
+        if progress is not None:
+            progress(f"observer {obs} ({number}/{len(observers)})")
         run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s,
                            engine=engine)
         beta = np.degrees(run.beta1_rad)
@@ -350,12 +354,14 @@ def _config_summary(setup: LogSetup, aligned: Any) -> dict[str, Any]:
     }
 
 
-def process_log(log: Path, options: RunOptions, *, name: str | None = None, label: str | None = None) -> LogOutcome:
+def process_log(log: Path, options: RunOptions, *, name: str | None = None, label: str | None = None,
+                progress: Callable[[str], None] | None = None) -> LogOutcome:
     """Run one log end to end and write its result folder whole (or not at all).
 
     ``name`` is the result folder under ``options.out_dir`` (default: the log's stem); ``label`` is
     what the ``log`` column of rms.csv says (default: the file name; batch gives the path relative
-    to its folder so that equal names in different sub-folders stay apart).
+    to its folder so that equal names in different sub-folders stay apart). ``progress``, when
+    given, is called with what starts next ("reading the log", "observer kf (1/5)", "plots.pdf").
     """
     from formats.importer import import_log
     from reports.log_results import write_log_results
@@ -379,6 +385,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             return outcome
 
         stage = "import"
+        if progress is not None:
+            progress("reading the log")
         t0 = time.perf_counter()
         aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
                              wheel_radius_m=setup.vehicle.tyre.rolling_radius)
@@ -386,7 +394,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
 
         stage = "estimate"
         t0 = time.perf_counter()
-        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label, options.engine)
+        timeseries, rows, diagnostics, warnings = estimate(aligned, setup, options.observers, label, options.engine,
+                                                           progress)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
 
@@ -422,7 +431,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
                                           "samples", "window_start_s", "window_end_s"])
         write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
                           observers=list(options.observers), title=title,
-                          nominal_stiffness_N_per_rad=nominal)
+                          nominal_stiffness_N_per_rad=nominal, progress=progress)
         outcome.status = "done"
         outcome.rms = rows
         outcome.warnings = warnings

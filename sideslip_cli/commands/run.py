@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+import threading
+import time
 from pathlib import Path
 
 import click
@@ -31,6 +34,82 @@ def format_rms(outcome: LogOutcome) -> str:
     return "\n".join(lines)
 
 
+PROGRESS_DELAY_S = 2.0   # a log done sooner shows no progress
+
+
+class LogProgress:
+    """What ``run`` is doing to one log, on stderr, once the log has taken longer than ``delay_s``.
+
+    On a terminal one line, redrawn every ``tick_s`` with the elapsed time and cleared when the log
+    is done (so that the RMS table follows on a clean line); elsewhere (a file, CI) one plain line
+    per stage that starts, or is still running, after the delay. Nothing with ``quiet``, and
+    nothing for a log done within the delay. Use as a context manager around the log's work and
+    pass :meth:`stage` to :func:`sideslip_cli.pipeline.process_log` as its ``progress``.
+    """
+
+    def __init__(self, log_name: str, *, stream=None, quiet: bool = False, delay_s: float | None = None,
+                 tick_s: float = 0.25):
+        self.log_name = log_name
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.delay_s = PROGRESS_DELAY_S if delay_s is None else delay_s
+        self.tick_s = tick_s
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.current = "starting"
+        self._announced = False     # plain lines: the current stage has had its line
+        self._drawn = 0             # terminal: width of the line on screen
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.started = time.perf_counter()
+
+    def __enter__(self) -> "LogProgress":
+        self.started = time.perf_counter()
+        if not self.quiet:
+            self._thread = threading.Thread(target=self._tick, name="sideslip-progress", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._lock:
+            if self._drawn:
+                self.stream.write("\r" + " " * self._drawn + "\r")
+                self.stream.flush()
+                self._drawn = 0
+
+    def stage(self, what: str) -> None:
+        """The pipeline's hook: ``what`` starts now."""
+        with self._lock:
+            self.current, self._announced = what, False
+            self._show()
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.tick_s):
+            with self._lock:
+                self._show()
+
+    def _show(self) -> None:
+        """Draw (terminal) or print (plain) the current stage, once past the delay (lock held)."""
+        if self.quiet or self._stop.is_set():
+            return
+        elapsed = time.perf_counter() - self.started
+        if elapsed < self.delay_s:
+            return
+        if self.tty:
+            text = f"{self.log_name[:40]}: {self.current} ... {elapsed:5.1f} s"
+            self.stream.write("\r" + text.ljust(self._drawn))
+            self._drawn = max(self._drawn, len(text))
+        elif not self._announced:
+            self.stream.write(f"{self.log_name}: {self.current} ({elapsed:.1f} s)\n")
+            self._announced = True
+        else:
+            return
+        self.stream.flush()
+
+
 @click.command("run")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @shared_options
@@ -45,8 +124,9 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
     names = result_folder_names(list(logs))
     status = 0
     for log in logs:
-        with console.kernel_compilation_notice(engine):
-            outcome = process_log(log, options, name=names[log])
+        with console.kernel_compilation_notice(engine), \
+                LogProgress(log.name, quiet=console.settings().quiet) as progress:
+            outcome = process_log(log, options, name=names[log], progress=progress.stage)
         if outcome.status == "failed":
             if outcome.traceback and console.settings().verbose:
                 click.echo(outcome.traceback, err=True)

@@ -147,3 +147,27 @@ def test_sigkill_while_plotting_keeps_previous_result(tmp_path: Path) -> None:
     assert json.loads((out / "summary.json").read_text())["run"] == 1
     # the killed writer's half folder is hidden, so a resumed batch never takes it for a result
     assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == ["x"]
+
+
+def test_timeseries_csv_is_what_pandas_writes(tmp_path: Path) -> None:
+    """The fast CSV writer against pandas' own to_csv (the oracle): NaN, inf, -0, tiny and huge
+    values, integers, booleans, an empty frame, and more rows than one formatting block."""
+    from reports import log_results
+    from reports.log_results import FLOAT_FORMAT, write_timeseries_csv
+
+    rng = np.random.default_rng(5)
+    n = log_results.CSV_ROWS_PER_BLOCK + 7
+    frame = pd.DataFrame({
+        "time": np.arange(n) / 100.0,
+        "x": rng.standard_normal(n) * 10.0 ** rng.integers(-12, 12, n),
+        "valid": (np.arange(n) % 3 == 0).astype(np.int8),
+        "flag": np.arange(n) % 2 == 0,
+        "f32": rng.standard_normal(n).astype(np.float32),
+    })
+    frame.loc[[0, 5, n - 1], "x"] = [np.nan, np.inf, -0.0]
+    frame.loc[3, "f32"] = np.nan
+    for case in (frame, frame.iloc[:0], frame.assign(text="a,b")):
+        ours, theirs = tmp_path / "ours.csv", tmp_path / "theirs.csv"
+        write_timeseries_csv(ours, case)
+        case.to_csv(theirs, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
+        assert ours.read_bytes() == theirs.read_bytes()
