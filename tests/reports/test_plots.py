@@ -119,3 +119,61 @@ def test_no_pyplot_no_global_state(tmp_path: Path) -> None:
                           text=True, env={"PYTHONPATH": str(repo), "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "p.pdf").is_file()
+
+
+def test_display_decimation_keeps_every_extreme_and_only_real_samples() -> None:
+    from reports.plots import display_decimate
+
+    rng = np.random.default_rng(1)
+    n, buckets = 10_007, 100
+    t = np.arange(n) / 100.0
+    y = np.sin(t) + 0.01 * rng.standard_normal(n)
+    y[4321] = 25.0                       # a one-sample spike
+    y[777] = -30.0
+    y[6000:6400] = np.nan                # a 4 s gap (longer than a bucket)
+    x_out, y_out = display_decimate(t, y, buckets)
+    assert x_out.size <= 2 * buckets and x_out.size < n / 10
+    assert np.all(np.diff(x_out) > 0)                             # in time order
+    kept = np.isfinite(y_out)
+    index = np.searchsorted(t, x_out)
+    np.testing.assert_array_equal(y_out[kept], y[index[kept]])   # every point is a real sample
+    assert 25.0 in y_out and -30.0 in y_out
+    # each run's extremes are drawn
+    size = -(-n // buckets)
+    for start in range(0, n, size):
+        run = y[start:start + size]
+        inside = (x_out >= t[start]) & (x_out <= t[min(start + size, n) - 1])
+        if np.isfinite(run).any():
+            assert np.nanmax(run) in y_out[inside] and np.nanmin(run) in y_out[inside]
+    # the gap stays a gap: NaN points inside it, no finite point
+    in_gap = (x_out >= t[6000]) & (x_out < t[6400])
+    assert np.isnan(y_out[in_gap]).any() and not np.isfinite(y_out[in_gap]).any()
+    # short traces are drawn as they are
+    x_short, y_short = display_decimate(t[:150], y[:150], buckets)
+    assert x_short is not None and np.array_equal(y_short, y[:150])
+
+
+def test_long_logs_keep_every_page_and_label(tmp_path: Path, monkeypatch) -> None:
+    import reports.plots as plots
+
+    monkeypatch.setattr(plots, "DISPLAY_BUCKETS", 50)   # decimate a short frame, to keep the test fast
+    ts = make_timeseries(ALL, n=3000)
+    path = tmp_path / "plots.pdf"
+    titles = write_log_plots(path, ts, ALL, title="long", nominal_stiffness_N_per_rad=NOMINAL)
+    assert [t.split(": ", 1)[1] for t in titles] == ["tractor sideslip", "sideslip error", "cornering stiffness",
+                                                     "FUKF friction", "inputs"]
+    data = path.read_bytes()
+    assert pdf_page_count(data) == 5
+    for label in ("RMS window (valid samples)", "reference (INS)", "LAUKF", "time (s)", "speed (m/s)",
+                  "tractor sideslip β1 (deg)", "nominal C0 = 450 kN/rad"):
+        assert pdf_has_text(data, label), label
+
+
+def test_the_rms_window_is_shaded_from_the_first_to_the_last_valid_sample() -> None:
+    from reports.plots import valid_spans
+
+    t = np.arange(10) * 0.5
+    valid = np.array([0, 1, 1, 1, 0, 1, 0, 1, 1, 0], dtype=bool)
+    assert valid_spans(t, valid) == [(0.5, 1.5), (3.5, 4.0)]      # a lone valid sample spans no time
+    assert valid_spans(t, np.zeros(10, dtype=bool)) == []
+    assert valid_spans(t, np.ones(10, dtype=bool)) == [(0.0, 4.5)]
