@@ -140,8 +140,8 @@ def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
     """A page of ``rows`` axes over each other sharing the time axis.
 
     The margins are fixed (inches on the A4 page, :data:`PAGE_MARGINS_IN`), not found by a layout
-    engine: constrained layout draws every page three times to place it, which was most of the
-    time plots.pdf took. They hold a two-line y label with tick labels of six characters on the
+    engine: constrained layout drew every page three times to place it, nearly half of the time
+    plots.pdf took. They hold a two-line y label with tick labels of six characters on the
     left and, with ``right_axis``, a secondary y axis on the right.
     """
     from matplotlib.figure import Figure

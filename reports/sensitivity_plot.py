@@ -1,4 +1,8 @@
-"""sensitivity.pdf: observer sideslip for each parameter variant (paper Figure 15) and RMS per factor."""
+"""sensitivity.pdf: observer sideslip for each parameter variant (paper Figure 15) and RMS per factor.
+
+Traces are decimated for display like plots.pdf (:func:`reports.plots.display_decimate`); the RMS
+table is computed from the full-rate samples before. matplotlib is imported only when writing.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,8 @@ from typing import Mapping
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_pdf import PdfPages
-from matplotlib.figure import Figure
+
+from reports.plots import display_decimate
 
 A4_LANDSCAPE_IN = (11.69, 8.27)
 
@@ -17,15 +21,18 @@ def write_sensitivity_plots(path: Path, time_s: np.ndarray, beta_ref_deg: np.nda
                             traces: Mapping[str, Mapping[float, np.ndarray]], table: pd.DataFrame,
                             *, title: str) -> list[str]:
     """One page per parameter (sideslip of every variant against the reference), then RMS vs factor."""
+    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.figure import Figure
+
     titles: list[str] = []
     with PdfPages(path) as pdf:
         for name, by_factor in traces.items():
             fig = Figure(figsize=A4_LANDSCAPE_IN)
             ax = fig.add_subplot(1, 1, 1)
-            ax.plot(time_s, beta_ref_deg, color="black", linewidth=2.0, label="reference")
+            ax.plot(*display_decimate(time_s, beta_ref_deg), color="black", linewidth=2.0, label="reference")
             for factor, beta in sorted(by_factor.items()):
                 style = "-" if factor == 1.0 else "--"
-                ax.plot(time_s, beta, style, linewidth=1.2, label=f"{name} x {factor:g}")
+                ax.plot(*display_decimate(time_s, beta), style, linewidth=1.2, label=f"{name} x {factor:g}")
             titles.append(_finish_page(pdf, fig, ax, "time (s)", "tractor sideslip (deg)",
                                        f"{title}: sensitivity to {name}"))
         fig = Figure(figsize=A4_LANDSCAPE_IN)
@@ -37,7 +44,7 @@ def write_sensitivity_plots(path: Path, time_s: np.ndarray, beta_ref_deg: np.nda
     return titles
 
 
-def _finish_page(pdf: PdfPages, fig: Figure, ax, xlabel: str, ylabel: str, title: str) -> str:
+def _finish_page(pdf, fig, ax, xlabel: str, ylabel: str, title: str) -> str:
     """Label, grid and legend a one-axes page, add it to ``pdf`` and return its title."""
     ax.set_xlabel(xlabel, fontsize=12)
     ax.set_ylabel(ylabel, fontsize=12)
