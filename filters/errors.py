@@ -55,6 +55,10 @@ class LogError(SideslipError):
     """A log file cannot be read or decoded (exit status 1; a batch carries on)."""
 
 
+class ClockJumpError(LogError):
+    """A log's clock jumps back (a logger resync): samples of two moments would share one time."""
+
+
 class TruncatedLogError(LogError):
     """A log ends in the middle of a record and nothing before the damage could be read."""
 

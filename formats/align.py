@@ -8,7 +8,10 @@ Per channel (``align_series``):
 
 * samples with a NaN value or a non-finite time are dropped (a J1939 "not available" sample
   is a missing sample, not a number);
-* timestamps are sorted (stable), and samples sharing one timestamp are averaged;
+* timestamps are sorted (stable); of several samples sharing one timestamp the first in the
+  file is kept, never an average (identical copies are dropped silently, differing ones are
+  counted in ``AlignInfo.conflicting`` for a warning): a second sample at the same instant is a
+  copy (logger echo, replay, a second interface), and an average is a value no sensor reported;
 * continuous signals: when the channel is sampled faster than twice the grid rate its samples
   are averaged over each grid cell ``[t - dt/2, t + dt/2)`` (a boxcar anti-alias filter),
   otherwise linearly interpolated; discrete signals (enumerations, multiplexers, flags) hold
@@ -76,12 +79,14 @@ class AlignInfo:
     gap_limit_s: float = float("nan")
     gaps: list[tuple[float, float]] = field(default_factory=list)
     unsorted: int = 0
-    duplicates: int = 0
+    duplicates: int = 0            # samples dropped because an earlier one has the same timestamp
+    conflicting: int = 0           # timestamps whose samples disagree (the first was kept)
+    conflict_max: float = 0.0      # the largest disagreement among them (the channel's unit)
     nan_dropped: int = 0
 
 
 def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.ndarray, np.ndarray]:
-    """Drop NaN/inf, sort by time (stable) and average samples sharing one timestamp."""
+    """Drop NaN/inf, sort by time (stable) and keep the first of the samples sharing one timestamp."""
     t = np.asarray(t, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     keep = np.isfinite(t) & np.isfinite(v)
@@ -95,10 +100,58 @@ def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.nda
         same = np.diff(t) == 0
         if same.any():
             info.duplicates = int(np.count_nonzero(same))
-            uniq, inverse = np.unique(t, return_inverse=True)
-            v = np.bincount(inverse, weights=v) / np.bincount(inverse)
-            t = uniq
+            first = np.concatenate(([True], ~same))       # the first sample of each timestamp
+            group = np.cumsum(first) - 1
+            spread = np.abs(v - v[first][group])           # each sample against its group's first
+            differs = np.zeros(int(first.sum()), bool)
+            np.logical_or.at(differs, group, spread > 0)
+            info.conflicting = int(np.count_nonzero(differs))
+            info.conflict_max = float(spread.max())
+            t, v = t[first], v[first]
     return t, v
+
+
+# A step back in time within one channel (file order) longer than this many of the channel's
+# median sample periods, and than CLOCK_JUMP_MIN_S, is a clock jump, not reordering.
+CLOCK_JUMP_PERIODS = 2.0
+CLOCK_JUMP_MIN_S = 0.01
+
+
+@dataclass(frozen=True)
+class ClockJump:
+    """The largest step back of one channel's clock: its sample ``index`` (file order, from 0) is
+    at ``to_s``, ``back_s`` earlier than the (finite) sample before it at ``from_s`` (both in the
+    log's own clock, s)."""
+
+    index: int
+    from_s: float
+    to_s: float
+
+    @property
+    def back_s(self) -> float:
+        return self.from_s - self.to_s
+
+
+def find_clock_jump(t_file_order: np.ndarray) -> ClockJump | None:
+    """The largest step back in ``t_file_order`` (s) if it is a clock jump (see CLOCK_JUMP_*), else None.
+
+    A step back shorter than the limit (two frames swapped, jitter) is left to the sort of
+    :func:`clean_samples`; a longer one means samples of two moments would share the time base.
+    """
+    t_all = np.asarray(t_file_order, dtype=np.float64)
+    finite = np.flatnonzero(np.isfinite(t_all))
+    t = t_all[finite]
+    if t.size < 2:
+        return None
+    steps = np.diff(t)
+    i = int(np.argmin(steps))
+    if steps[i] >= 0:
+        return None
+    forward = steps[steps > 0]
+    period = float(np.median(forward)) if forward.size else 0.0
+    if -steps[i] <= max(CLOCK_JUMP_PERIODS * period, CLOCK_JUMP_MIN_S):
+        return None
+    return ClockJump(index=int(finite[i + 1]), from_s=float(t[i]), to_s=float(t[i + 1]))
 
 
 def align_series(t_rel: np.ndarray, values: np.ndarray, grid: np.ndarray, rate_hz: float, *,

@@ -110,17 +110,22 @@ class BLFFrameReader:
                 if not base:
                     break
                 if len(base) < OBJ_BASE.size:
-                    self._truncated(offset)
+                    self._truncated(offset, len(base), None)
                     break
                 signature, _, _, obj_size, obj_type = OBJ_BASE.unpack(base)
                 if signature != b"LOBJ":
-                    self.warnings.append(f"{self.path.name}: no object signature at byte {offset} "
+                    self.warnings.append(f"{self.path.name}: no object signature at byte {offset}{self._where} "
                                          f"(found {signature!r}); the rest of the file is ignored")
                     break
-                body = fh.read(max(obj_size - OBJ_BASE.size, 0))
+                try:
+                    body = fh.read(max(obj_size - OBJ_BASE.size, 0))
+                    fh.read(obj_size % 4)
+                except (OSError, EOFError, zlib.error) as exc:
+                    self.warnings.append(f"{self.path.name}: compressed file damaged inside the object at byte "
+                                         f"{offset} of the decompressed data ({exc}); frames after it are missing")
+                    break
                 truncated = len(body) < obj_size - OBJ_BASE.size
-                fh.read(obj_size % 4)
-                offset += obj_size + obj_size % 4
+                start, offset = offset, offset + obj_size + obj_size % 4
                 if obj_type == LOG_CONTAINER and len(body) >= CONTAINER.size:
                     method, _ = CONTAINER.unpack_from(body)
                     payload = body[CONTAINER.size:]
@@ -130,8 +135,8 @@ class BLFFrameReader:
                         try:
                             data = zlib.decompressobj().decompress(payload)
                         except zlib.error as exc:
-                            self.warnings.append(f"{self.path.name}: container at byte {offset} does not "
-                                                 f"decompress ({exc}); skipped")
+                            self.warnings.append(f"{self.path.name}: container at byte {start}{self._where} does "
+                                                 f"not decompress ({exc}); skipped")
                             data = b""
                     else:
                         self.warnings.append(f"{self.path.name}: unknown compression method {method}; "
@@ -146,15 +151,24 @@ class BLFFrameReader:
                 elif obj_type != LOG_CONTAINER:
                     self.stats["other_objects"] += 1
                 if truncated:
-                    self._truncated(offset)
+                    self._truncated(start, OBJ_BASE.size + len(body), obj_size)
                     break
             if pending:
                 yield b"".join(pending)
 
-    def _truncated(self, offset: int) -> None:
-        self.warnings.append(f"{self.path.name}: file ends inside an object near byte {offset} (truncated); "
-                             "frames up to the damage were read")
+    @property
+    def _where(self) -> str:
+        return " of the decompressed data" if self.path.suffix.lower() == ".gz" else ""
+
+    def _truncated(self, start: int, present: int, size: int | None) -> None:
+        """The file ends ``present`` bytes into the object at byte ``start`` (``size`` long if known)."""
+        whole = f" of {size}" if size is not None else ""
+        self.warnings.append(f"{self.path.name}: the file ends at byte {start + present}{self._where}, "
+                             f"{present}{whole} bytes into the object that starts at byte {start} (truncated); "
+                             "the frames before the cut were read")
         self.stats["truncated"] = True
+        self.stats["truncated_at_byte"] = start + present
+        self.stats["truncated_object_at_byte"] = start
 
     # -- container level --------------------------------------------------------------------
     def chunks(self) -> Iterator[FrameChunk]:

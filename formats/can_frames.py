@@ -10,6 +10,7 @@ holds at most ``chunk_frames`` frames.
 from __future__ import annotations
 
 import gzip
+import locale
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -117,7 +118,12 @@ def _channel_int(channel) -> int:
     return -1
 
 
-def _python_can_reader(path: Path):
+TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
+
+
+def _python_can_reader(path: Path, warnings: list[str] | None = None):
+    """python-can's reader for ``path``; a text log whose last line is cut is read without that line
+    (a warning, with the line number, goes to ``warnings``; see :mod:`formats.text_tail`)."""
     import can
 
     suffix = log_suffix(path)
@@ -141,12 +147,83 @@ def _python_can_reader(path: Path):
     if is_compressed(path):
         binary = suffix == ".blf"
         return cls(gzip.open(path, "rb" if binary else "rt"), **kwargs)
+    if suffix in TEXT_CAN_SUFFIXES:
+        from formats.text_tail import find_cut_last_line, missing_asc_end, open_text_prefix
+
+        cut = find_cut_last_line(path)
+        if cut is not None and _is_complete_frame_line(cls, path, suffix, cut.text, kwargs):
+            cut = None  # only the final line end is missing: the record itself is whole
+        if cut is not None:
+            if warnings is not None:
+                warnings.append(cut.warning(path))
+            # the encoding python-can itself opens text logs with
+            stream = open_text_prefix(path, cut.offset, encoding=locale.getpreferredencoding(False))
+            return cls(stream, **kwargs)
+        if suffix == ".asc" and warnings is not None and missing_asc_end(path):
+            warnings.append(f"{path.name}: no 'End TriggerBlock' line at the end: the log may stop early "
+                            "(the logger stopped without closing it, or the file was cut at a line end)")
     return cls(str(path), **kwargs)
+
+
+_HEX = set("0123456789abcdefABCDEF")
+
+
+def _is_complete_frame_line(cls, path: Path, suffix: str, line: str, kwargs: dict) -> bool:
+    """True if ``line`` (a text log's last line, without its line end) is a whole frame record.
+
+    The line is read alone by python-can's reader, after the file's header lines: whole means one
+    frame comes out and it is a remote or error frame, or carries as many data bytes as its DLC
+    says with the last not cut to a single hex digit. An ASC ``End TriggerBlock`` is whole too.
+    A cut at a byte boundary of a candump line (which has no DLC) cannot be told from a short frame.
+    """
+    import io
+    import logging
+
+    if suffix == ".asc" and line.strip().lower().startswith("end triggerblock"):
+        return True
+    header = header_lines(path, suffix)
+    if header is None:
+        return False
+    can_logger = logging.getLogger("can")
+    level = can_logger.level
+    can_logger.setLevel(logging.ERROR)  # the reader's own "failed to parse" notes: the answer is here
+    try:
+        messages = list(cls(io.StringIO("".join(header) + line + "\n"), **kwargs))
+    except Exception:  # noqa: BLE001 - python-can raises whatever its parser hits on a cut line
+        return False
+    finally:
+        can_logger.setLevel(level)
+    if len(messages) != 1:
+        return False
+    msg = messages[0]
+    if msg.is_remote_frame or msg.is_error_frame:
+        return True
+    last = line.split()[-1] if line.split() else ""
+    return len(msg.data) == msg.dlc and not (len(last) == 1 and last in _HEX)
+
+
+def header_lines(path: Path, suffix: str, limit: int = 1 << 16) -> list[str] | None:
+    """The lines before a text CAN log's first frame that its reader needs (None if none is found)."""
+    with open(path, "r", encoding="utf-8", errors="replace", newline="") as fh:
+        head = fh.read(limit).splitlines(keepends=True)
+    if suffix == ".log":
+        return []
+    if suffix == ".csv":
+        return head[:1]
+    out = []
+    for line in head:
+        text = line.strip()
+        if suffix == ".trc" and not text.startswith(";"):
+            return out
+        if suffix == ".asc" and text[:1].isdigit():
+            return out
+        out.append(line)
+    return None
 
 
 def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
     try:
-        reader = _python_can_reader(path)
+        reader = _python_can_reader(path, source.warnings)
     except LogError:
         raise
     except Exception as exc:  # python-can raises whatever its parser hits on a non-log

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from filters.errors import ConfigError, LogError, MissingChannelError
+from filters.errors import ClockJumpError, ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
 
-from formats.align import MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, looks_like_unix_time, make_grid
+from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
+                           looks_like_unix_time, make_grid)
 from formats.can_frames import CAN_SUFFIXES, is_python_can_csv, log_suffix
 from formats.config import ChannelSource, SideslipConfig
 from formats.units import SPEED, UNITS, is_wheel_speed
@@ -88,6 +89,26 @@ def log_kind(path: Path) -> str:
                    hint="expected a CAN log (.blf .asc .log .trc .csv .mf4, optionally .gz), .mcap, or a .csv/.parquet table")
 
 
+def check_clock(path: Path, t_file_order: np.ndarray, log_first_s: float, what: str, *,
+                locate=None) -> None:
+    """:class:`ClockJumpError` if ``t_file_order`` (s, one channel's or the table's clock) jumps back.
+
+    The time base is one clock: a log whose clock jumps back (a logger resync) would put samples
+    of two moments at one time, so it is refused with the time and the size of the jump rather
+    than sorted or averaged (see ``formats.align.find_clock_jump`` for what counts as a jump).
+    ``locate``: sample index -> where it is in the file (e.g. "line 12"), for the message.
+    """
+    jump = find_clock_jump(t_file_order)
+    if jump is None:
+        return
+    where = f" ({locate(jump.index)})" if locate is not None else ""
+    raise ClockJumpError(
+        f"the clock jumps back {jump.back_s:.6g} s in {what}: from t = {jump.from_s - log_first_s:.6g} s to "
+        f"{jump.to_s - log_first_s:.6g} s after the log's start{where} (log clock {jump.from_s:.6f} -> "
+        f"{jump.to_s:.6f} s); samples of two moments would share one time base",
+        path=path, hint="split the log at the jump (each part is then one clock) or correct the logger's clock")
+
+
 def _nearest(name: str, pool, n: int = 3) -> str:
     close = difflib.get_close_matches(name, list(pool), n=n, cutoff=0.4)
     return ", ".join(close) if close else "none close"
@@ -156,6 +177,9 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
                               hint='add message = "..." to choose one')
         m, t, v = with_samples[0]
         buses = scan.buses(m.name, src.signal)
+        for b in buses if (src.bus is None and len(buses) > 1) else (None,):
+            t_bus = t if b is None else scan.series(m.name, src.signal, b)[0]
+            check_clock(path, t_bus, scan.first_s, f"{canonical} (CAN {m.name}{'' if b is None else f', bus {b}'})")
         if src.bus is None and len(buses) > 1:
             raw.warnings.append(f"{canonical}: {m.name} arrives on buses {', '.join(map(str, buses))}; their samples "
                                 f"are merged (add bus = N to the channel source to pick one)")
@@ -201,6 +225,7 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
             why = f"field {src.field!r} not found or not a number ({err})" if err else f"field {src.field!r} is never a number"
             raw.missing[canonical] = f"{src.topic}: {why}; nearest fields: {_nearest(src.field, topic.fields)}"
             continue
+        check_clock(path, t, scan.first_s, f"{canonical} (MCAP topic {src.topic})")
         raw.channels[canonical] = RawChannel(t, v, f"MCAP {src.topic}:{src.field} ({topic.schema}, {topic.encoding})")
     return raw
 
@@ -215,6 +240,7 @@ def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSo
     finite = t[np.isfinite(t)]
     if finite.size == 0:
         raise LogError(f"the table has no rows with a valid time (column {table.time_column!r})", path=path)
+    check_clock(path, t, float(finite.min()), f"the time column {table.time_column!r}", locate=table.locate)
     raw = RawLog(kind="table", first_s=float(finite.min()), last_s=float(finite.max()), warnings=list(table.warnings))
     raw.stats.update(format=path.suffix.lstrip(".").lower(), reader="table", rows=table.rows,
                      time_column=table.time_column, time_unit=table.time_unit, columns=len(table.columns))
@@ -349,8 +375,10 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                             f"(longest {longest[1] - longest[0]:.3g} s from t = {longest[0]:.3f} s); NaN there")
         if info.unsorted:
             warnings.append(f"{canonical}: {info.unsorted} timestamps out of order; samples were sorted by time")
-        if info.duplicates:
-            warnings.append(f"{canonical}: {info.duplicates} samples share a timestamp with another; averaged")
+        if info.conflicting:
+            warnings.append(f"{canonical}: {info.conflicting} timestamps carry samples with different values "
+                            f"(up to {info.conflict_max:.4g} {CANONICAL_CHANNELS[canonical]} apart); the first in "
+                            f"the file was kept at each, not an average")
         if info.samples and np.isnan(aligned).all():
             warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
 
@@ -358,6 +386,9 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         _raise_missing_required(path, config, missing, [c for c in REQUIRED_CHANNELS if c not in channels])
     for canonical in channels:
         missing.pop(canonical, None)
+    for canonical in config.channels:  # mapped in [channels], optional, and not found: say so once
+        if canonical in missing and canonical not in REQUIRED_CHANNELS:
+            warnings.append(f"optional channel {canonical} not used: {missing[canonical]}")
 
     stats = dict(raw.stats)
     stats.update(kind=kind, rate_hz=rate, samples=int(grid.size), duration_s=float(grid[-1]) if grid.size else 0.0,
@@ -365,7 +396,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
                  time_base="s from the first timestamp in the log",
                  channels={c: {"samples": i.samples, "median_period_s": i.median_period_s, "method": i.method,
                                "gap_limit_s": i.gap_limit_s, "gaps": len(i.gaps), "duplicates": i.duplicates,
-                               "unsorted": i.unsorted, "nan_dropped": i.nan_dropped} for c, i in infos.items()})
+                               "conflicting_duplicates": i.conflicting, "unsorted": i.unsorted, "nan_dropped": i.nan_dropped} for c, i in infos.items()})
     return AlignedLog(
         path=path,
         time_s=grid,

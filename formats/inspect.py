@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from filters.errors import LogError, MissingChannelError
+from filters.errors import ClockJumpError, LogError, MissingChannelError
 
 from formats.align import looks_like_unix_time
 from formats.config import SideslipConfig
@@ -230,7 +230,7 @@ def inspect_log(path: Path, config: SideslipConfig | None = None, *, databases=(
     if config is not None and config.channels:
         try:
             aligned = import_log(path, base, wheel_radius_m=wheel_radius_m, require_channels=False)
-        except MissingChannelError as exc:  # not raised with require_channels=False; kept for safety
+        except (MissingChannelError, ClockJumpError) as exc:  # inspect shows what a run would refuse
             report.warnings.append(str(exc))
         else:
             report.resolved = dict(aligned.resolution)

@@ -199,15 +199,21 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
         salvaged = _SalvageRecords(path)
         scan = consume(salvaged)
         if scan.messages == 0:
-            raise TruncatedLogError(f"MCAP file is damaged or truncated before any complete message ({detail})",
+            raise TruncatedLogError(f"MCAP file is damaged or truncated before any complete message ({detail}): "
+                                    f"{salvaged.damage}",
                                     path=path, hint="copy the recording again") from None
-        scan.warnings.append(f"{path.name}: MCAP file is damaged or truncated ({detail}) near byte "
-                             f"{salvaged.stopped_at}; the {scan.messages} messages before the damage were read")
+        scan.warnings.append(f"{path.name}: MCAP file is damaged or truncated ({detail}): {salvaged.damage}; "
+                             f"the {scan.messages} messages before the damage were read")
     for topic in scan.topics.values():
         if topic.undecodable and (topic.topic in wanted):
             scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
                                  f"{topic.undecodable}")
     return scan
+
+
+RECORD_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
+                0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
+                0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
 
 
 class _SalvageRecords:
@@ -219,33 +225,50 @@ class _SalvageRecords:
     """
 
     CHUNK = 0x06
+    FOOTER = 0x02
 
     def __init__(self, path: Path):
         self.path = path
         self.stopped_at = 0
+        self.damage = "the damage is not located"   # where, in words, once iterated
 
     def __iter__(self):
         data = self.path.read_bytes()
+        size = len(data)
         pos = 8
-        while pos + 9 <= len(data):
+        first_bad_chunk = None
+        while pos + 9 <= size:
             opcode = data[pos]
             length = int.from_bytes(data[pos + 1:pos + 9], "little")
             end = pos + 9 + length
-            complete = end <= len(data)
+            complete = end <= size
             if opcode == self.CHUNK:
-                yield from self._chunk(data[pos + 9:min(end, len(data))])
+                whole = yield from self._chunk(data[pos + 9:min(end, size)])
+                if not whole and complete and first_bad_chunk is None:
+                    first_bad_chunk = pos
             elif complete:
                 yield from _records_from(data[pos:end])
             if not complete:
+                name = RECORD_NAMES.get(opcode, f"opcode 0x{opcode:02X}")
+                self.damage = (f"the file ends at byte {size}, {size - pos} of the {9 + length} bytes of the {name} "
+                               f"record that starts at byte {pos}")
+                break
+            if opcode == self.FOOTER:
                 break
             pos = end
-        self.stopped_at = min(pos, len(data))
+        else:
+            if pos < size and size - pos < 9:
+                self.damage = f"the file ends at byte {size}, inside the header of the record that starts at byte {pos}"
+        if first_bad_chunk is not None and self.damage.startswith("the damage"):
+            self.damage = f"the chunk that starts at byte {first_bad_chunk} does not decode"
+        self.stopped_at = min(pos, size)
 
     @staticmethod
     def _chunk(body: bytes):
+        """Yield the records of a (possibly cut) chunk body; return True if every byte decoded."""
         # chunk: start u64, end u64, uncompressed size u64, crc u32, compression (u32 len + str), records (u64 len + bytes)
         if len(body) < 32:
-            return
+            return False
         clen = int.from_bytes(body[28:32], "little")
         compression = body[32:32 + clen].decode("ascii", "replace")
         offset = 32 + clen + 8
@@ -262,20 +285,23 @@ class _SalvageRecords:
             elif compression == "":
                 records = raw
             else:
-                return
+                return False
         except Exception:  # noqa: BLE001 - a corrupt compressed stream: nothing more to salvage
-            return
-        yield from _records_from(records)
+            return False
+        return (yield from _records_from(records))
 
 
 def _records_from(data: bytes):
-    """Complete records of a record stream without magic (stops quietly at a cut-off record)."""
+    """Complete records of a record stream without magic (stops quietly at a cut-off record).
+
+    Returns True if the whole stream was read, False if it stopped at damage."""
     from mcap.stream_reader import StreamReader
 
     try:
         yield from StreamReader(io.BytesIO(data), skip_magic=True).records
     except Exception:  # noqa: BLE001 - the end of what survived
-        return
+        return False
+    return True
 
 
 def _on_message(scan, record, channels, schemas, decoders, factories, wanted, use_publish, list_fields) -> None:

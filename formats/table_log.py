@@ -40,6 +40,7 @@ import pandas as pd
 from filters.errors import ConfigError, LogError
 
 from formats.config import TIME_UNITS
+from formats.text_tail import find_cut_last_line, open_text_prefix
 
 from formats.can_frames import is_python_can_csv  # noqa: F401  (re-exported: tables and CAN CSV told apart here)
 TIME_NAMES = ("time", "time_s", "t", "timestamp", "seconds")
@@ -58,6 +59,13 @@ class TableLog:
     original_names: list[str] = field(default_factory=list)
     renamed: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    lines: np.ndarray | None = None      # (rows,) 1-based line of the file each CSV row starts on
+
+    def locate(self, row: int) -> str:
+        """Where row ``row`` (0-based, as in ``time_s``) is in the file, as a user looks for it."""
+        if self.lines is not None:
+            return f"line {int(self.lines[row])}"
+        return f"row {row + 1} after the header"
 
     def nearest(self, name: str, n: int = 3) -> list[str]:
         return difflib.get_close_matches(name, list(self.columns), n=n, cutoff=0.4)
@@ -105,9 +113,17 @@ def _delimiter(path: Path) -> str:
     return max(DELIMITERS, key=lambda d: (counts[d], d == ","))
 
 
-def _read_csv_rows(path: Path, delimiter: str = ",") -> tuple[list[str], list[list[str]], int, int]:
-    """Header and rows with csv, unwrapping doubly quoted rows. Returns (header, rows, unwrapped, bad)."""
-    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+def _read_csv_rows(path: Path, delimiter: str = ",", limit: int | None = None
+                   ) -> tuple[list[str], list[list[str]], int, int, list[int]]:
+    """Header and rows with csv, unwrapping doubly quoted rows; only the first ``limit`` bytes if given.
+
+    Returns (header, rows, unwrapped, bad, lines): ``lines`` the 1-based line each row starts on.
+    """
+    if limit is None:
+        stream = open(path, "r", encoding="utf-8-sig", errors="replace", newline="")
+    else:
+        stream = open_text_prefix(path, limit, encoding="utf-8-sig", errors="replace", newline="")
+    with stream as fh:
         reader = csv.reader(fh, delimiter=delimiter)
         try:
             header = next(reader)
@@ -116,10 +132,13 @@ def _read_csv_rows(path: Path, delimiter: str = ",") -> tuple[list[str], list[li
         except csv.Error as exc:
             raise LogError(f"not a readable CSV table ({exc})", path=path) from None
         rows: list[list[str]] = []
+        lines: list[int] = []
         unwrapped = bad = 0
         width = len(header)
+        start = reader.line_num + 1
         try:
             for row in reader:
+                line, start = start, reader.line_num + 1
                 if not row:
                     continue
                 if len(row) == 1 and width > 1:
@@ -129,12 +148,14 @@ def _read_csv_rows(path: Path, delimiter: str = ",") -> tuple[list[str], list[li
                     bad += 1
                     continue
                 rows.append(row)
+                lines.append(line)
         except csv.Error as exc:
             raise LogError(f"CSV table is malformed after {len(rows)} rows ({exc})", path=path) from None
-    return header, rows, unwrapped, bad
+    return header, rows, unwrapped, bad, lines
 
 
-def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
+def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str], list[int] | None]:
+    """(header, cells, warnings, the 1-based line of each CSV row or None for Parquet)."""
     warnings: list[str] = []
     suffix = path.suffix.lower()
     if suffix == ".parquet" or suffix == ".pq":
@@ -146,9 +167,14 @@ def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
         except Exception as exc:  # pyarrow raises ArrowInvalid and friends
             raise LogError(f"not a readable Parquet file ({type(exc).__name__}: {exc})", path=path) from None
         header = [str(c) for c in frame.columns]
-        return header, frame, warnings
+        return header, frame, warnings, None
     delimiter = _delimiter(path)
-    header, rows, unwrapped, bad = _read_csv_rows(path, delimiter)
+    cut = find_cut_last_line(path)
+    if cut is not None and _whole_last_row(path, cut, delimiter):
+        cut = None
+    if cut is not None:
+        warnings.append(cut.warning(path))
+    header, rows, unwrapped, bad, lines = _read_csv_rows(path, delimiter, None if cut is None else cut.offset)
     if unwrapped:
         warnings.append(f"{path.name}: {unwrapped} rows were wrapped in an extra layer of quotes and were unwrapped")
     if bad:
@@ -164,7 +190,23 @@ def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str]]:
         shown = "tab" if delimiter == "\t" else repr(delimiter)
         warnings.append(f"{path.name}: read as {shown}-separated" + (
             f", with decimal commas in {len(comma_columns)} columns" if comma_columns else ""))
-    return header, frame, warnings
+    return header, frame, warnings, lines
+
+
+def _whole_last_row(path: Path, cut, delimiter: str) -> bool:
+    """True if a last row without a line end looks whole: as many fields as the row before, its
+    last field no shorter (a cut number is shorter: ``12.345`` -> ``12.3``)."""
+    with open(path, "rb") as fh:
+        fh.seek(max(0, cut.offset - (1 << 16)))
+        before = fh.read(cut.offset - fh.tell()).decode("utf-8", "replace").splitlines()
+        last = fh.read().decode("utf-8", "replace")
+    previous = next((line for line in reversed(before) if line.strip()), None)
+    if previous is None:
+        return False
+    prev_row = next(csv.reader([previous], delimiter=delimiter), [])
+    last_row = next(csv.reader([last], delimiter=delimiter), [])
+    return (len(last_row) == len(prev_row) > 0
+            and len(last_row[-1].strip()) >= len(prev_row[-1].strip()) > 0)
 
 
 def _decimal_comma(cells: pd.Series) -> pd.Series:
@@ -210,7 +252,7 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
     path = Path(path)
     if not path.is_file():
         raise LogError("log file not found", path=path)
-    header, frame, warnings = _load_frame(path)
+    header, frame, warnings, lines = _load_frame(path)
     names = unique_names(header)
     renamed = {new: old for new, old in zip(names, header) if new != old.strip()}
     columns_raw = {name: frame.iloc[:, i] for i, name in enumerate(names)}
@@ -255,7 +297,8 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
         warnings.append(f"{path.name}: {bad_time} rows have no valid time in column {chosen!r} and are ignored")
     columns = {name: _numeric(col) for name, col in columns_raw.items()}
     return TableLog(path=path, columns=columns, time_column=chosen, time_unit=unit, time_s=time_s,
-                    rows=len(time_s), original_names=header, renamed=renamed, warnings=warnings)
+                    rows=len(time_s), original_names=header, renamed=renamed, warnings=warnings,
+                    lines=None if lines is None else np.asarray(lines, dtype=np.int64))
 
 
 def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:

@@ -55,12 +55,12 @@ def test_unsorted_duplicated_and_nan_samples():
     v = 5.0 * t
     order = rng.permutation(t.size)
     t_dup = np.concatenate([t[order], [0.5, 0.5]])
-    v_dup = np.concatenate([v[order], [2.5 + 1.0, 2.5 - 1.0]])  # duplicates average to the true value
+    v_dup = np.concatenate([v[order], [2.5 + 1.0, 2.5 - 1.0]])  # later copies of t = 0.5: the first is kept
     t_dup = np.concatenate([t_dup, [0.7]])
     v_dup = np.concatenate([v_dup, [np.nan]])                    # a "not available" sample
     grid = make_grid(0.0, 0.99, 100.0)
     out, info = align_series(t_dup, v_dup, grid, 100.0)
-    assert info.unsorted > 0 and info.duplicates == 2 and info.nan_dropped == 1
+    assert info.unsorted > 0 and info.duplicates == 2 and info.conflicting == 1 and info.nan_dropped == 1
     np.testing.assert_allclose(out, 5.0 * grid, atol=1e-9)
 
 

@@ -91,3 +91,37 @@ def test_optional_channel_missing_goes_into_missing_with_the_reason(tmp_path):
     assert "VelForward" in log.missing["lateral_speed"]
     assert "cannot come from a table log" in log.missing["trailer_yaw_rate"]
     assert "lateral_speed" not in log.channels
+
+
+@pytest.mark.parametrize("fmt, extra, source", [
+    ("table.csv", 'lateral_speed = { column = "VelLat", unit = "m/s" }', "column 'VelLat'"),
+    ("asc", 'lateral_speed = { signal = "VelLat", unit = "m/s" }', "signal VelLat"),
+    ("mcap", 'lateral_speed = { topic = "/ins", field = "vel.y", unit = "m/s" }', "topic /ins"),
+    ("mcap", 'lateral_speed = { topic = "/vehicle", field = "vel_lat", unit = "m/s" }', "field 'vel_lat'"),
+])
+def test_an_optional_channel_not_in_the_log_is_one_warning_naming_channel_and_source(tmp_path, fmt, extra, source):
+    """Today: exit 0 and no warning, the channel silently absent."""
+    path = synth.write(tmp_path, fmt)
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(toml.read_text() + extra + "\n")
+    log = import_log(path, load_config(toml))
+    about = [w for w in log.warnings if "lateral_speed" in w]
+    assert len(about) == 1 and source in about[0] and "optional channel lateral_speed not used" in about[0], about
+    assert "lateral_speed" not in log.channels
+
+
+@pytest.mark.parametrize("fmt, old, new, source", [
+    ("table.csv", '"AngRateZ"', '"AngRate_Z"', "column 'AngRate_Z'"),
+    ("asc", '"AngRateZ"', '"AngRate_Z"', "signal AngRate_Z"),
+    ("mcap", 'field = "rates[2]"', 'field = "rate[2]"', "field 'rate[2]'"),
+])
+def test_a_required_channel_not_in_the_log_names_file_channel_source_and_fix(tmp_path, fmt, old, new, source):
+    path = synth.write(tmp_path, fmt)
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(toml.read_text().replace(old, new))
+    with pytest.raises(MissingChannelError) as info:
+        import_log(path, load_config(toml))
+    text = str(info.value)
+    assert str(path) in text and "'tractor_yaw_rate'" in text and source in text and str(toml) in text
+    assert "map it in [channels]" in text and "nearest" in text
+    _one_line(info.value, path)

@@ -174,7 +174,7 @@ def test_a_message_on_two_buses_is_merged_with_a_warning_or_picked_by_bus(realda
     (tmp_path / "bus7.toml").write_text(text + 'trailer_lat_accel = { signal = "ACCEL_X", unit = "m/s^2", bus = 7 }\n')
     merged = import_log(path, load_config(tmp_path / "merged.toml"), require_channels=False)
     info = merged.stats["channels"]["trailer_lat_accel"]
-    assert info["samples"] + info["duplicates"] == 3687  # frames at one instant on both buses averaged
+    assert info["samples"] + info["duplicates"] == 3687  # frames at one instant on both buses: one kept
     assert any("arrives on buses 0, 1; their samples are merged" in w for w in merged.warnings)
     bus0 = import_log(path, load_config(tmp_path / "bus0.toml"), require_channels=False)
     assert bus0.stats["channels"]["trailer_lat_accel"]["samples"] == 2487 and "bus 0" in bus0.resolution["trailer_lat_accel"]

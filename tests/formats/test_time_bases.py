@@ -1,0 +1,154 @@
+"""One clock per log: a clock that jumps back is an error, duplicates keep one sample, never an average."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from filters.errors import ClockJumpError
+from formats.align import align_series, find_clock_jump, make_grid
+from formats.config import load_config
+from formats.importer import import_log
+
+import synth_logs as synth
+
+JUMP_AT_S, JUMP_S = 4.0, 3.0  # from 4 s on, the logger's clock reads 3 s less (a resync)
+
+
+def _jumped(t_rel: np.ndarray) -> np.ndarray:
+    return np.where(t_rel >= JUMP_AT_S, t_rel - JUMP_S, t_rel)
+
+
+def _assert_names_the_jump(exc: ClockJumpError, path) -> None:
+    text = str(exc)
+    assert "\n" not in text and str(path) in text
+    back = float(re.search(r"jumps back ([0-9.]+) s", text).group(1))
+    assert JUMP_S - 0.03 <= back <= JUMP_S          # the size (one sample period short at most)
+    start = float(re.search(r"from t = ([0-9.]+) s", text).group(1))
+    assert JUMP_AT_S - 0.03 <= start <= JUMP_AT_S   # and the time, in s from the log's start
+
+
+def test_a_clock_jump_back_in_an_asc_log_is_one_clear_error(tmp_path):
+    """Today: 38 warnings and the samples of two moments averaged into one record."""
+    path = synth.write(tmp_path, "asc")
+    out = []
+    for line in path.read_text().splitlines(keepends=True):
+        m = re.match(r"^(\s*)(\d+\.\d+)( \d .*)$", line, re.S)
+        if m and float(m.group(2)) >= JUMP_AT_S:
+            line = f"{m.group(1)}{float(m.group(2)) - JUMP_S:.6f}{m.group(3)}"
+        out.append(line)
+    path.write_text("".join(out))
+    with pytest.raises(ClockJumpError) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _assert_names_the_jump(info.value, path)
+
+
+def test_a_clock_jump_back_in_a_blf_log_is_an_error(tmp_path):
+    import can
+
+    synth.write(tmp_path, "blf")  # the DBC and sideslip.toml
+    path = tmp_path / "jump.blf"
+    writer = can.BLFWriter(str(path))
+    for m in synth.can_messages():
+        m.timestamp = synth.START_UNIX_S + float(_jumped(np.array(m.timestamp - synth.START_UNIX_S)))
+        writer.on_message_received(m)
+    writer.stop()
+    with pytest.raises(ClockJumpError) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _assert_names_the_jump(info.value, path)
+
+
+def test_a_clock_jump_back_in_a_table_names_the_line(tmp_path):
+    path = synth.write(tmp_path, "table.csv")
+    frame = synth.table_frame()
+    rel = frame["time"].to_numpy() - synth.START_UNIX_S
+    frame["time"] = synth.START_UNIX_S + _jumped(rel)
+    frame.to_csv(path, index=False, float_format="%.9f")
+    with pytest.raises(ClockJumpError, match=r"the time column 'time'.*\(line (\d+)\)") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _assert_names_the_jump(info.value, path)
+    line = int(re.search(r"\(line (\d+)\)", str(info.value)).group(1))
+    assert line == 2 + int(np.argmax(rel >= JUMP_AT_S))  # header on line 1, rows from line 2
+
+
+def test_a_clock_jump_back_in_an_mcap_log_is_an_error(tmp_path):
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    original = synth.write(tmp_path, "mcap")
+    path = tmp_path / "jump.mcap"
+    with open(original, "rb") as src, open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="sideslip tests")
+        schema = w.register_schema(name="any", encoding="jsonschema", data=b"{}")
+        ids = {}
+        for _, channel, message in make_reader(src).iter_messages():
+            if channel.topic not in ids:
+                ids[channel.topic] = w.register_channel(topic=channel.topic, message_encoding="json", schema_id=schema)
+            rel = message.log_time / 1e9 - synth.START_UNIX_S
+            ns = int(round((synth.START_UNIX_S + float(_jumped(np.array(rel)))) * 1e9))
+            w.add_message(ids[channel.topic], log_time=ns, publish_time=ns, data=message.data)
+        w.finish()
+    with pytest.raises(ClockJumpError) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _assert_names_the_jump(info.value, path)
+
+
+def test_two_swapped_frames_are_reordering_not_a_clock_jump():
+    t = np.arange(0.0, 1.0, 0.01)
+    t[[40, 41]] = t[[41, 40]]
+    assert find_clock_jump(t) is None
+    t[60:] -= 0.5
+    jump = find_clock_jump(t)
+    assert jump is not None and jump.index == 60 and jump.back_s == pytest.approx(0.49)
+
+
+# -- duplicates ------------------------------------------------------------------------------------
+def test_conflicting_duplicates_keep_the_first_sample_never_an_average():
+    t = np.arange(0.0, 1.0, 0.01)
+    v = 10.0 + 0.0 * t
+    t_dup = np.concatenate([t, t[50:60]])            # ten samples repeated later in the file ...
+    v_dup = np.concatenate([v, np.zeros(10)])        # ... with another value (0: the speed would halve)
+    out, info = align_series(t_dup, v_dup, make_grid(0.0, 0.99, 100.0), 100.0)
+    np.testing.assert_array_equal(out, 10.0)
+    assert info.duplicates == 10 and info.conflicting == 10 and info.conflict_max == 10.0
+    same, info = align_series(np.concatenate([t, t[50:60]]), np.concatenate([v, v[50:60]]),
+                              make_grid(0.0, 0.99, 100.0), 100.0)
+    assert info.duplicates == 10 and info.conflicting == 0
+
+
+def test_duplicate_frames_with_other_values_keep_the_first_and_say_so_once_per_channel(tmp_path):
+    """Today: averaged (the speed halves) and reported as 'averaged'."""
+    path = synth.write(tmp_path, "asc")
+    lines = path.read_text().splitlines(keepends=True)
+    copies = []
+    for line in lines:
+        m = re.match(r"^\s*(\d+\.\d+) 1\s+100\s+Rx\s+d 8 (.*)$", line)
+        if m and 2.0 <= float(m.group(1)) < 2.5:  # VEH frames: a copy with speed 0 km/h after each
+            copies.append((line, line.replace(m.group(2), "00 00 " + m.group(2)[6:])))
+    text = "".join(lines)
+    for line, copy in copies:
+        text = text.replace(line, line + copy, 1)
+    path.write_text(text)
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    about = [w for w in log.warnings if w.startswith("speed:")]
+    assert len(about) == 1 and "first in the file was kept" in about[0] and "average" in about[0]
+    truth = synth.truth(log.time_s)["speed"]
+    window = (log.time_s >= 2.0) & (log.time_s < 2.5)
+    np.testing.assert_allclose(log.channels["speed"][window], truth[window], atol=0.01)
+    assert log.stats["channels"]["speed"]["conflicting_duplicates"] == len(copies)
+
+
+def test_identical_duplicate_frames_are_dropped_silently(tmp_path):
+    path = synth.write(tmp_path, "asc")
+    lines = path.read_text().splitlines(keepends=True)
+    doubled = [x for line in lines for x in ((line, line) if re.match(r"^\s*[0-9.]+ 1\s+100\s+Rx", line) else (line,))]
+    path.write_text("".join(doubled))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert not [w for w in log.warnings if "timestamp" in w or "duplicate" in w]
+    assert log.stats["channels"]["speed"]["duplicates"] == 301
+    truth = synth.truth(log.time_s)["speed"]
+    ok = np.isfinite(log.channels["speed"])
+    np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=0.01)
