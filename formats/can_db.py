@@ -88,6 +88,12 @@ def load_databases(paths) -> CanDatabase:
         messages = getattr(loaded, "messages", None)
         if messages is None:
             raise ConfigError("not a CAN database (no messages; a diagnostics database?)", path=path)
+        seen: dict[tuple[int, bool], str] = {}
         for message in messages:
+            key = (message.frame_id, bool(message.is_extended_frame))
+            if key in seen:  # a frame could be decoded by either: say so rather than pick one
+                raise ConfigError(f"messages {seen[key]} and {message.name} have the same id 0x{message.frame_id:X}",
+                                  path=path, hint="a CAN database needs one message per id; remove or renumber one")
+            seen[key] = message.name
             db.add(CompiledMessage(message, database_name=path.name))
     return db

@@ -125,3 +125,15 @@ def test_a_required_channel_not_in_the_log_names_file_channel_source_and_fix(tmp
     assert str(path) in text and "'tractor_yaw_rate'" in text and source in text and str(toml) in text
     assert "map it in [channels]" in text and "nearest" in text
     _one_line(info.value, path)
+
+
+def test_a_dbc_with_two_messages_of_one_id_is_a_config_error_not_a_crash(tmp_path):
+    """Found by tests/formats/test_fuzz.py (dbc:30, a BO_ line duplicated): KeyError 'AngRateZ' before."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    lines = dbc.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if line.startswith("BO_ 2566852862 RATES"))
+    dbc.write_text("".join(lines[:at + 1] + lines[at:]))
+    with pytest.raises(ConfigError, match=r"messages RATES and RATES have the same id 0x18FF10FE") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert info.value.path == dbc
