@@ -275,4 +275,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
                           hint="set `vehicle = ...` in sideslip.toml or run `sideslip-cli init`") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML ({exc})", path=path) from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the bytes as UTF-8 itself
+        raise ConfigError(f"not a UTF-8 text file (byte {exc.start}: {exc.reason})", path=path,
+                          hint="save vehicle.toml as UTF-8") from None
     return vehicle_from_mapping(data, path)

@@ -109,3 +109,13 @@ def test_given_static_loads_must_carry_the_weight() -> None:
                             "trailer_middle": 7.5e4, "trailer_rear": 7e4}
     with pytest.raises(ConfigError, match=r"\[static_loads\] add up to"):
         vehicle_from_mapping(data, "v.toml")
+
+
+def test_a_vehicle_file_that_is_not_utf8_is_a_config_error(tmp_path: Path) -> None:
+    """Found by tests/formats/test_fuzz.py (vehicle_toml, 35 of 100 inputs): UnicodeDecodeError before."""
+    example = (Path(__file__).resolve().parents[2] / "examples" / "vehicle.toml").read_bytes()
+    path = tmp_path / "vehicle.toml"
+    path.write_bytes(example.replace(b"#", b"\xe9#", 1))
+    with pytest.raises(ConfigError, match=r"not a UTF-8 text file \(byte \d+") as info:
+        load_vehicle(path)
+    assert info.value.path == path
