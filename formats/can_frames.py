@@ -9,8 +9,13 @@ holds at most ``chunk_frames`` frames.
 
 from __future__ import annotations
 
+import gc
 import gzip
+import io
 import locale
+import logging
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -137,7 +142,18 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                            hint="pip install 'sideslip-cli[mf4]'") from None
         if is_compressed(path):
             raise LogError("compressed MF4 (.mf4.gz) is not supported", path=path, hint="gunzip it first")
-        return can.MF4Reader(str(path))
+        reader = can.MF4Reader.__new__(can.MF4Reader)
+        try:
+            reader.__init__(str(path))
+        except BaseException as exc:
+            # python-can and asammdf each opened the file before asammdf failed on it: close both
+            # now (else they wait for the garbage collector, with a ResourceWarning)
+            handle = getattr(reader, "file", None)
+            if handle is not None:
+                handle.close()
+            _close_files_in_traceback(exc, path)
+            raise
+        return reader
     cls = readers.get(suffix)
     if cls is None:
         raise LogError(f"not a CAN log format python-can reads (suffix {suffix or 'none'!r})", path=path,
@@ -221,46 +237,98 @@ def header_lines(path: Path, suffix: str, limit: int = 1 << 16) -> list[str] | N
     return None
 
 
-def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
+@contextmanager
+def _quiet_readers():
+    """While a third-party reader runs: its own log output and asammdf's failed-destructor noise
+    stay off stderr (asammdf prints its errors with tracebacks through its own handler, python-can
+    logs parse notes). What went wrong reaches the user as our one warning or error instead."""
+    loggers = [logging.getLogger(name) for name in ("can", "asammdf")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    previous_hook = sys.unraisablehook
+
+    def hook(unraisable):
+        if not getattr(unraisable.object, "__module__", "").startswith("asammdf"):
+            previous_hook(unraisable)
+
+    sys.unraisablehook = hook
+    state = {"failed": False}
     try:
-        reader = _python_can_reader(path, source.warnings)
-    except LogError:
-        raise
-    except Exception as exc:  # python-can raises whatever its parser hits on a non-log
-        raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
-                       path=path, hint="check that the file is a complete log of that format") from None
-    count = 0
+        yield state
+    finally:
+        if state["failed"]:
+            gc.collect()  # a half-built reader of a damaged file is finalised here, while the hook is on
+        sys.unraisablehook = previous_hook
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def _close_files_in_traceback(exc: BaseException, path: Path) -> None:
+    """Close the open binary files on ``path`` held by the frames an exception unwound through."""
+    name = str(path)
+    tb = exc.__traceback__
+    while tb is not None:
+        for value in tb.tb_frame.f_locals.values():
+            if isinstance(value, io.BufferedReader) and not value.closed and str(getattr(value, "name", "")) == name:
+                value.close()
+        tb = tb.tb_next
+
+
+def _next_batch(iterator, size: int, finalise: bool) -> tuple[list, str | None, bool]:
+    """Up to ``size`` messages; (messages, what stopped the reader or None, reader exhausted).
+
+    ``finalise``: collect garbage after a failure (asammdf leaves half-built objects behind)."""
     batch: list = []
+    with _quiet_readers() as state:
+        try:
+            for _ in range(size):
+                batch.append(next(iterator))
+        except StopIteration:
+            return batch, None, True
+        except Exception as exc:  # noqa: BLE001 - damage in the middle of the file: keep what was read
+            state["failed"] = finalise
+            return batch, f"{type(exc).__name__}: {exc}", True
+    return batch, None, False
+
+
+def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
+    failure = None
+    with _quiet_readers() as state:
+        try:
+            reader = _python_can_reader(path, source.warnings)
+            iterator = iter(reader)
+        except LogError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - python-can raises whatever its parser hits on a non-log
+            state["failed"] = log_suffix(path) == ".mf4"  # asammdf leaves objects to finalise
+            failure = f"{type(exc).__name__}: {exc}"
+    if failure is not None:  # raised here, not in the except: the reader's traceback is not kept alive
+        raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({failure})",
+                       path=path, hint="check that the file is a complete log of that format")
+    count = 0
     try:
-        iterator = iter(reader)
         while True:
-            try:
-                msg = next(iterator)
-            except StopIteration:
-                break
-            except Exception as exc:  # damage in the middle of the file: keep what was read
-                if count + len(batch) == 0:
-                    raise LogError(f"not a readable {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
-                                   path=path, hint="check the file format and that it is not truncated") from None
-                source.warnings.append(
-                    f"{path.name}: reading stopped after {count + len(batch)} frames "
-                    f"({type(exc).__name__}: {exc}); the rest of the file is ignored")
-                break
-            batch.append(msg)
-            if len(batch) >= chunk_frames:
+            batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
+            if failure is not None and count + len(batch) == 0:
+                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})",
+                               path=path, hint="check the file format and that it is not truncated")
+            if failure is not None:
+                source.warnings.append(f"{path.name}: reading stopped after {count + len(batch)} frames "
+                                       f"({failure}); the rest of the file is ignored")
+            if batch:
                 count += len(batch)
                 yield chunk_from_messages(batch)
-                batch = []
-        if batch:
-            count += len(batch)
-            yield chunk_from_messages(batch)
+            if done:
+                break
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:
-            try:
-                stop()
-            except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
-                pass
+            with _quiet_readers():
+                try:
+                    stop()
+                except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
+                    pass
     source.stats["frames_read"] = count
 
 

@@ -137,3 +137,32 @@ def test_a_dbc_with_two_messages_of_one_id_is_a_config_error_not_a_crash(tmp_pat
     with pytest.raises(ConfigError, match=r"messages RATES and RATES have the same id 0x18FF10FE") as info:
         import_log(path, load_config(tmp_path / "sideslip.toml"))
     assert info.value.path == dbc
+
+
+@pytest.mark.parametrize("garbage", [b"\x00" * 8, bytes(range(256)) * 4])
+def test_a_damaged_mf4_is_one_clean_error_with_nothing_else_on_stderr(tmp_path, caplog, garbage):
+    """Found by tests/formats/test_fuzz.py (mf4: 87 of 100 inputs): asammdf logged its errors with
+    tracebacks through its own stderr handler, its half-built MDF4's __del__ raised (printed as
+    'Exception ignored in'), and both python-can's and asammdf's file handles leaked (ResourceWarning)."""
+    import gc
+    import sys
+    import warnings
+
+    pytest.importorskip("asammdf")
+    path = synth.write(tmp_path, "mf4")
+    path.write_bytes(path.read_bytes()[:8] + garbage)  # a valid "MDF     " magic, nothing valid after it
+    unraisable = []
+    previous = sys.unraisablehook
+    sys.unraisablehook = unraisable.append
+    try:
+        with warnings.catch_warnings(record=True) as caught, caplog.at_level("WARNING"):
+            warnings.simplefilter("always")
+            with pytest.raises(LogError, match="cannot open as a .mf4 CAN log") as info:
+                import_log(path, load_config(tmp_path / "sideslip.toml"))
+            gc.collect()
+    finally:
+        sys.unraisablehook = previous
+    _one_line(info.value, path)
+    assert not caught, [str(w.message) for w in caught]
+    assert not [r for r in caplog.records if r.name.startswith(("asammdf", "can"))]
+    assert not unraisable
