@@ -10,6 +10,7 @@ address (``id & 0x03FFFF00``; for PDU1 PGNs, PF < 240, also whatever the destina
 from __future__ import annotations
 
 import difflib
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,12 +80,17 @@ def load_databases(paths) -> CanDatabase:
         if path.suffix.lower() not in DATABASE_SUFFIXES:
             raise ConfigError(f"not a CAN database (suffix {path.suffix!r}); expected {', '.join(DATABASE_SUFFIXES)}",
                               path=path)
+        cantools_log = logging.getLogger("cantools")
+        level = cantools_log.level
+        cantools_log.setLevel(logging.CRITICAL + 1)  # its notes would reach stderr besides our one line
         try:
             loaded = cantools.database.load_file(str(path), strict=False)
         except Exception as exc:  # cantools raises parser-specific errors
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ConfigError(f"cannot parse the CAN database ({type(exc).__name__}: {first})", path=path,
                               hint="check that it is a valid DBC/ARXML/KCD/SYM file") from None
+        finally:
+            cantools_log.setLevel(level)
         messages = getattr(loaded, "messages", None)
         if messages is None:
             raise ConfigError("not a CAN database (no messages; a diagnostics database?)", path=path)

@@ -166,3 +166,15 @@ def test_a_damaged_mf4_is_one_clean_error_with_nothing_else_on_stderr(tmp_path, 
     assert not caught, [str(w.message) for w in caught]
     assert not [r for r in caplog.records if r.name.startswith(("asammdf", "can"))]
     assert not unraisable
+
+
+def test_a_dbc_error_is_our_one_line_without_cantools_notes_on_stderr(tmp_path, caplog):
+    """Found by tests/formats/test_fuzz.py (dbc:30): cantools logged 'Overwriting message' (stderr)."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    lines = dbc.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if line.startswith("BO_ 256 VEH"))
+    dbc.write_text("".join(lines[:at + 1] + lines[at:]))
+    with caplog.at_level("WARNING"), pytest.raises(ConfigError, match="have the same id 0x100"):
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert not [r for r in caplog.records if r.name.startswith("cantools")]
