@@ -87,10 +87,10 @@ TOLERANCE = {"speed": 0.01 / 3.6, "steer": math.radians(0.001), "tractor_yaw_rat
              "tractor_lat_accel": 0.0001 * G}
 
 
-def samples():
+def samples(duration_s: float = DURATION_S):
     """(t_veh (50 Hz), t_rates (100 Hz, with the gap)) in s from the start."""
-    t_veh = np.arange(0, DURATION_S + 1e-9, 0.02)
-    t_rates = np.arange(0.005, DURATION_S, 0.01)
+    t_veh = np.arange(0, duration_s + 1e-9, 0.02)
+    t_rates = np.arange(0.005, duration_s, 0.01)
     t_rates = t_rates[(t_rates < GAP[0]) | (t_rates > GAP[1])]
     return t_veh, t_rates
 
@@ -106,13 +106,13 @@ def logged_values(t_veh, t_rates):
     }
 
 
-def can_messages():
+def can_messages(duration_s: float = DURATION_S):
     import can
     import cantools
 
     db = cantools.database.load_string(DBC, "dbc", strict=False)
     veh, rates = db.get_message_by_name("VEH"), db.get_message_by_name("RATES")
-    t_veh, t_rates = samples()
+    t_veh, t_rates = samples(duration_s)
     vals = logged_values(t_veh, t_rates)
     out = []
     for i, t in enumerate(t_veh):
@@ -135,7 +135,7 @@ def can_messages():
 CAN_FORMATS = ("blf", "blf.gz", "asc", "asc.gz", "log", "trc", "csv", "mf4")
 
 
-def write_can(folder: Path, fmt: str) -> Path:
+def write_can(folder: Path, fmt: str, duration_s: float = DURATION_S) -> Path:
     import can
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -143,7 +143,7 @@ def write_can(folder: Path, fmt: str) -> Path:
     (folder / "sideslip.toml").write_text(CONFIG_CAN)
     base = fmt.removesuffix(".gz")
     path = folder / f"synth.{base}"
-    messages = can_messages()
+    messages = can_messages(duration_s)
     if base == "mf4":
         messages = [m for m in messages if not m.is_error_frame]
     writer_cls = {"blf": can.BLFWriter, "asc": can.ASCWriter, "log": can.CanutilsLogWriter, "trc": can.TRCWriter,
@@ -161,13 +161,13 @@ def write_can(folder: Path, fmt: str) -> Path:
     return path
 
 
-def write_mcap(folder: Path) -> Path:
+def write_mcap(folder: Path, duration_s: float = DURATION_S) -> Path:
     from mcap.writer import Writer
 
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "sideslip.toml").write_text(CONFIG_MCAP)
     path = folder / "synth.mcap"
-    t_veh, t_rates = samples()
+    t_veh, t_rates = samples(duration_s)
     vals = logged_values(t_veh, t_rates)
     events = [(t, "veh", i) for i, t in enumerate(t_veh)] + [(t, "imu", i) for i, t in enumerate(t_rates)]
     events.sort()
@@ -189,10 +189,10 @@ def write_mcap(folder: Path) -> Path:
     return path
 
 
-def table_frame():
+def table_frame(duration_s: float = DURATION_S):
     import pandas as pd
 
-    t = np.round(np.arange(0, DURATION_S + 1e-9, 0.01), 6)
+    t = np.round(np.arange(0, duration_s + 1e-9, 0.01), 6)
     tv = truth(t)
     frame = pd.DataFrame({
         "time": START_UNIX_S + t,
@@ -206,10 +206,10 @@ def table_frame():
     return frame
 
 
-def write_table(folder: Path, fmt: str) -> Path:
+def write_table(folder: Path, fmt: str, duration_s: float = DURATION_S) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "sideslip.toml").write_text(CONFIG_TABLE)
-    frame = table_frame()
+    frame = table_frame(duration_s)
     path = folder / f"synth.{fmt}"
     if fmt == "csv":
         frame.to_csv(path, index=False, float_format="%.9f")
@@ -221,9 +221,10 @@ def write_table(folder: Path, fmt: str) -> Path:
 ALL_FORMATS = CAN_FORMATS + ("mcap", "table.csv", "table.parquet")
 
 
-def write(folder: Path, fmt: str) -> Path:
+def write(folder: Path, fmt: str, duration_s: float = DURATION_S) -> Path:
+    """The synthetic log in format ``fmt`` (one of ALL_FORMATS), ``duration_s`` long, with its config."""
     if fmt == "mcap":
-        return write_mcap(folder)
+        return write_mcap(folder, duration_s)
     if fmt.startswith("table."):
-        return write_table(folder, fmt.split(".", 1)[1])
-    return write_can(folder, fmt)
+        return write_table(folder, fmt.split(".", 1)[1], duration_s)
+    return write_can(folder, fmt, duration_s)
