@@ -96,7 +96,11 @@ class BLFFrameReader:
             header = FILE_HEADER.unpack(head)
             self.start_timestamp = _systemtime_to_unix(header[14:22])
             self.stats["objects_in_header"] = header[12]
-            fh.read(max(header[1] - FILE_HEADER.size, 0))
+            try:
+                fh.read(max(header[1] - FILE_HEADER.size, 0))
+            except (OSError, EOFError, zlib.error) as exc:  # gzip.BadGzipFile is an OSError
+                raise LogError(f"cannot read the BLF file header of {header[1]} bytes ({exc})", path=self.path,
+                               hint="the file is damaged; copy the log again from the logger") from None
             pending: list[bytes] = []
             size = 0
             offset = header[1]

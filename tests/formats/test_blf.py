@@ -123,3 +123,22 @@ def test_not_a_blf_file(tmp_path):
     path.write_bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8).tobytes())
     with pytest.raises(LogError, match="not a BLF log: expected the signature 'LOGG'"):
         _frames(path)
+
+
+def test_a_blf_gz_whose_header_size_runs_into_a_bad_gzip_crc_is_a_log_error(tmp_path):
+    """Found by tests/formats/test_fuzz.py (full run, blf:614): gzip.BadGzipFile escaped."""
+    import struct
+
+    from formats.blf import BLFFrameReader
+
+    import synth_logs as synth
+
+    plain = synth.write(tmp_path, "blf", duration_s=1.0).read_bytes()
+    header = bytearray(plain)
+    struct.pack_into("<L", header, 4, len(plain) + 1000)   # a header size beyond the data
+    gz = bytearray(gzip.compress(bytes(header)))
+    gz[-8] ^= 0xFF                                          # and a wrong CRC at the end
+    path = tmp_path / "damaged.blf.gz"
+    path.write_bytes(bytes(gz))
+    with pytest.raises(LogError, match="cannot read the BLF file header"):
+        list(BLFFrameReader(path).chunks())
