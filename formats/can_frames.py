@@ -14,6 +14,7 @@ import gzip
 import io
 import locale
 import logging
+import math
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -114,13 +115,29 @@ def chunk_from_messages(messages: list, width: int | None = None) -> FrameChunk:
     )
 
 
+MAX_CAN_ID = 0x1FFFFFFF
+_INT16 = (-(1 << 15), (1 << 15) - 1)
+
+
+def sane_messages(messages: list) -> tuple[list, int]:
+    """The messages a damaged text line cannot have produced, and how many others were dropped.
+
+    A text reader turns a damaged line into whatever it parses to: an identifier beyond 29 bits
+    (a hex digit too many) or a timestamp that is not a finite number is no frame of the bus.
+    """
+    kept = [m for m in messages
+            if isinstance(m.arbitration_id, int) and 0 <= m.arbitration_id <= MAX_CAN_ID
+            and isinstance(m.timestamp, (int, float)) and math.isfinite(m.timestamp)]
+    return kept, len(messages) - len(kept)
+
+
 def _channel_int(channel) -> int:
-    if isinstance(channel, int):
-        return channel
     if isinstance(channel, str):
         digits = "".join(ch for ch in channel if ch.isdigit())
-        return int(digits) if digits else -1
-    return -1
+        channel = int(digits) if digits else -1
+    if isinstance(channel, int) and _INT16[0] <= channel <= _INT16[1]:
+        return channel
+    return -1  # unknown (or a damaged number no bus channel has)
 
 
 TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
@@ -306,7 +323,7 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
     if failure is not None:  # raised here, not in the except: the reader's traceback is not kept alive
         raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({failure})",
                        path=path, hint="check that the file is a complete log of that format")
-    count = 0
+    count = insane = 0
     try:
         while True:
             batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
@@ -316,6 +333,8 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
             if failure is not None:
                 source.warnings.append(f"{path.name}: reading stopped after {count + len(batch)} frames "
                                        f"({failure}); the rest of the file is ignored")
+            batch, dropped = sane_messages(batch)
+            insane += dropped
             if batch:
                 count += len(batch)
                 yield chunk_from_messages(batch)
@@ -330,6 +349,9 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
                 except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
                     pass
     source.stats["frames_read"] = count
+    if insane:
+        source.warnings.append(f"{path.name}: {insane} frames with an identifier beyond 29 bits or a timestamp that "
+                               "is not a number were skipped (damaged lines)")
 
 
 def open_frames(path: Path, *, chunk_frames: int = DEFAULT_CHUNK_FRAMES, fast_blf: bool = True) -> FrameSource:

@@ -178,3 +178,21 @@ def test_a_dbc_error_is_our_one_line_without_cantools_notes_on_stderr(tmp_path, 
     with caplog.at_level("WARNING"), pytest.raises(ConfigError, match="have the same id 0x100"):
         import_log(path, load_config(tmp_path / "sideslip.toml"))
     assert not [r for r in caplog.records if r.name.startswith("cantools")]
+
+
+@pytest.mark.parametrize("fmt, damage", [
+    ("asc", lambda line: line.replace(" 1  100 ", " 1  1000000000 ", 1)),     # an id of 37 bits
+    ("asc", lambda line: line.replace(" 1  100 ", " 1102170  100 ", 1)),      # a channel no int16 holds
+    ("csv", lambda line: line.replace(",0x100,", ",0x1000000000,", 1)),
+])
+def test_a_damaged_text_line_with_an_impossible_id_or_channel_is_skipped_not_a_crash(tmp_path, fmt, damage):
+    """Found by the full fuzz run (asc:651, asc:979, trc:825, can_csv:379/861): OverflowError while packing."""
+    path = synth.write(tmp_path, fmt)
+    lines = path.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if (" 1  100 " in line or ",0x100," in line))
+    lines[at] = damage(lines[at])
+    path.write_text("".join(lines))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert np.isfinite(log.channels["speed"]).sum() > 500
+    if "1102170" not in lines[at]:
+        assert any("1 frames with an identifier beyond 29 bits" in w for w in log.warnings), log.warnings
