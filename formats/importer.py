@@ -298,6 +298,25 @@ def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[st
         path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
 
 
+# More grid samples than this per frame, message or row of the whole log means a damaged timestamp
+# (one frame days away from the rest) or a wrong time unit, not a test log: a 1 Hz table on a
+# 100 Hz grid has 100.
+MAX_GRID_PER_RECORD = 1000
+
+
+def _check_density(path: Path, raw: RawLog, rate: float) -> None:
+    """LogError when the log's time span would give far more grid samples than it has records."""
+    records = raw.stats.get("frames") or raw.stats.get("messages") or raw.stats.get("rows") or 0
+    span = raw.last_s - raw.first_s
+    if not (records and np.isfinite(span)) or span * rate <= MAX_GRID_PER_RECORD * max(records, 1000):
+        return
+    raise LogError(
+        f"the log's timestamps span {span:.6g} s ({span / 86400:.3g} days, {span * rate:,.0f} samples at "
+        f"{rate:g} Hz) but it holds {records} records: more than {MAX_GRID_PER_RECORD} grid samples each, "
+        f"so a timestamp is damaged (or the time unit is wrong); first {raw.first_s:.6f} s, last {raw.last_s:.6f} s",
+        path=path, hint="check the log's timestamps (sideslip-cli inspect LOG shows each id's span)")
+
+
 def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = None,
                wheel_radius_m: float | None = None, require_channels: bool = True) -> AlignedLog:
     """Read, decode, convert and align the configured channels of one log.
@@ -345,6 +364,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if canonical not in config.channels and canonical not in missing:
             missing[canonical] = "not mapped in [channels]"
 
+    _check_density(path, raw, rate)
     try:
         grid = make_grid(raw.first_s, raw.last_s, rate)
     except GridTooLongError as exc:

@@ -196,3 +196,21 @@ def test_a_damaged_text_line_with_an_impossible_id_or_channel_is_skipped_not_a_c
     assert np.isfinite(log.channels["speed"]).sum() > 500
     if "1102170" not in lines[at]:
         assert any("1 frames with an identifier beyond 29 bits" in w for w in log.warnings), log.warnings
+
+
+def test_one_frame_with_a_timestamp_days_away_is_an_error_not_a_huge_grid(tmp_path):
+    """Found by the full fuzz run (blf:366, a copied chunk gave one frame a time 3 days on): a
+    26-million-sample grid for 112 frames (20 s and hundreds of MB per channel) before."""
+    import can
+
+    synth.write(tmp_path, "blf")
+    path = tmp_path / "outlier.blf"
+    messages = synth.can_messages(duration_s=1.0)
+    messages[-1].timestamp += 3 * 86400.0
+    writer = can.BLFWriter(str(path))
+    for m in messages:
+        writer.on_message_received(m)
+    writer.stop()
+    with pytest.raises(LogError, match=r"span 259201 s \(3 days.*so a timestamp is damaged") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _one_line(info.value, path)
