@@ -112,9 +112,11 @@ def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.nda
 
 
 # A step back in time within one channel (file order) longer than this many of the channel's
-# median sample periods, and than CLOCK_JUMP_MIN_S, is a clock jump, not reordering.
+# median sample periods, and than CLOCK_JUMP_MIN_S, is a clock jump if the samples after it
+# overlap in time those before it (see find_clock_jump).
 CLOCK_JUMP_PERIODS = 2.0
 CLOCK_JUMP_MIN_S = 0.01
+CLOCK_JUMP_CHECKED = 64   # the largest steps back examined for overlap
 
 
 @dataclass(frozen=True)
@@ -133,10 +135,13 @@ class ClockJump:
 
 
 def find_clock_jump(t_file_order: np.ndarray) -> ClockJump | None:
-    """The largest step back in ``t_file_order`` (s) if it is a clock jump (see CLOCK_JUMP_*), else None.
+    """The largest clock jump in ``t_file_order`` (s), or None (see CLOCK_JUMP_*).
 
-    A step back shorter than the limit (two frames swapped, jitter) is left to the sort of
-    :func:`clean_samples`; a longer one means samples of two moments would share the time base.
+    A step back is a clock jump when it is longer than the limit and the samples after it
+    interleave in time with those before it: the clock was set back and then ran over times
+    already logged, so two moments would share the time base. A step back shorter than the limit
+    (two frames swapped, jitter), or a block of samples written late whose times fill the hole it
+    left (one clock, out of order), is left to the sort of :func:`clean_samples`.
     """
     t_all = np.asarray(t_file_order, dtype=np.float64)
     finite = np.flatnonzero(np.isfinite(t_all))
@@ -144,14 +149,20 @@ def find_clock_jump(t_file_order: np.ndarray) -> ClockJump | None:
     if t.size < 2:
         return None
     steps = np.diff(t)
-    i = int(np.argmin(steps))
-    if steps[i] >= 0:
+    if not (steps < 0).any():
         return None
     forward = steps[steps > 0]
     period = float(np.median(forward)) if forward.size else 0.0
-    if -steps[i] <= max(CLOCK_JUMP_PERIODS * period, CLOCK_JUMP_MIN_S):
-        return None
-    return ClockJump(index=int(finite[i + 1]), from_s=float(t[i]), to_s=float(t[i + 1]))
+    limit = max(CLOCK_JUMP_PERIODS * period, CLOCK_JUMP_MIN_S)
+    back = np.flatnonzero(steps < -limit)
+    for i in back[np.argsort(steps[back], kind="stable")][:CLOCK_JUMP_CHECKED]:  # largest first
+        frm, to = t[i], t[i + 1]
+        before, after = t[:i + 1], t[i + 1:]
+        a = before[(before >= to) & (before <= frm)]
+        b = after[(after >= to) & (after <= frm)]
+        if a.size and b.size and b.min() < a.max() and a.min() < b.max():
+            return ClockJump(index=int(finite[i + 1]), from_s=float(frm), to_s=float(to))
+    return None
 
 
 def align_series(t_rel: np.ndarray, values: np.ndarray, grid: np.ndarray, rate_hz: float, *,

@@ -103,6 +103,9 @@ def test_two_swapped_frames_are_reordering_not_a_clock_jump():
     t[60:] -= 0.5
     jump = find_clock_jump(t)
     assert jump is not None and jump.index == 60 and jump.back_s == pytest.approx(0.49)
+    late = np.arange(0.0, 1.0, 0.01)
+    late = np.concatenate([late[:20], late[40:70], late[20:40], late[70:]])  # a block written late
+    assert find_clock_jump(late) is None
 
 
 # -- duplicates ------------------------------------------------------------------------------------
@@ -152,3 +155,18 @@ def test_identical_duplicate_frames_are_dropped_silently(tmp_path):
     truth = synth.truth(log.time_s)["speed"]
     ok = np.isfinite(log.channels["speed"])
     np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=0.01)
+
+
+def test_a_block_of_rows_written_late_is_sorted_not_a_clock_jump(tmp_path):
+    """One clock, rows out of order (a block moved later in the file): sorting restores the truth."""
+    path = synth.write(tmp_path, "table.csv")
+    frame = synth.table_frame()
+    rows = list(range(len(frame)))
+    order = rows[:100] + rows[150:400] + rows[100:150] + rows[400:]
+    frame.iloc[order].to_csv(path, index=False, float_format="%.9f")
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert any("out of order; samples were sorted" in w for w in log.warnings)
+    truth = synth.truth(log.time_s)["speed"]
+    ok = np.isfinite(log.channels["speed"])
+    np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=1e-6)
+    assert ok.sum() > 550
