@@ -315,16 +315,20 @@ def _example(root: Path, name: str) -> Seed:
     return Seed(f"examples/{name} (first {TINY_S:g} s)", path, f"examples/{name}/{log.name}, first {TINY_S:g} s")
 
 
+_PLANT_RUN: list = []
+
+
 def _plant(root: Path, fmt: str) -> Seed:
-    """A fresh 1.5 s plant run (full fuzz run only: the simulation takes seconds)."""
+    """A fresh 1.5 s plant run (full fuzz run only: the simulation takes seconds; made once)."""
     from filters.vehicle import load_vehicle
     from plant.export import write_run
     from plant.scenarios import scenario_from_options
     from plant.simulate import simulate
 
-    run = simulate(scenario_from_options("lane_change", speed_kmh=60, mu=0.5, duration_s=1.5),
-                   load_vehicle(REPO / "examples" / "vehicle.toml"))
-    written = write_run(run, _folder(root, f"plant-{fmt}"), fmt)
+    if not _PLANT_RUN:
+        _PLANT_RUN.append(simulate(scenario_from_options("lane_change", speed_kmh=60, mu=0.5, duration_s=1.5),
+                                   load_vehicle(REPO / "examples" / "vehicle.toml")))
+    written = write_run(_PLANT_RUN[0], _folder(root, f"plant-{fmt}"), fmt)
     return Seed(f"plant lane change ({fmt})", written["log"], "plant.simulate, 1.5 s lane change")
 
 
@@ -386,8 +390,8 @@ def build_seeds(kind: str, root: Path, realdata: Path | None, *, full: bool) -> 
         if real:
             mf4 = "css-electronics/LOG/11111111/00000012/00000001.MF4"
             seeds.append(_real_can(root, realdata, mf4, first=300))
-            if full:
-                seeds.append(_real_can(root, realdata, mf4))
+            if full:  # the whole 2 MB file costs ~5 s of CPU an input: its first 3000 frames instead
+                seeds.append(_real_can(root, realdata, mf4, first=3000))
     elif kind == "mcap":
         seeds.append(_synth(root, "mcap"))
         seeds.append(_example(root, "mcap-j-turn"))

@@ -1,6 +1,6 @@
 """Fuzzing the importers: mutated logs and config files end in a result or one clean SideslipError.
 
-Every input must end within ``SIDESLIP_FUZZ_TIMEOUT`` s (default 20) with a result or a
+Every input must end within ``SIDESLIP_FUZZ_TIMEOUT`` s of CPU time (default 20) with a result or a
 :class:`SideslipError`: no other exception type, no hang, no Python or numpy warning. Inputs are
 mutations (``fuzz_inputs.mutate``) of seeds (``fuzz_inputs.build_seeds``): real logs of
 ../shared/realdata when present (the ``realdata`` fixture; without it only simulated seeds are
@@ -13,7 +13,8 @@ used), small simulated logs and the shipped configs.
     SIDESLIP_FUZZ_VERBOSE=1 ...    # print every input's outcome (use with -s)
 
 The default is 40 inputs per kind (13 kinds, about 10 s of CPU); at N >= 1000 the large seeds (the
-whole CSS MF4, nav2 MCAP and OBD table, 120 rows of the ADMA table, fresh plant runs) join. Each failure prints the base seed, kind, index,
+first 3000 frames of the CSS MF4, the whole nav2 MCAP and OBD table, 120 rows of the ADMA table,
+a fresh plant run) join. Each failure prints the base seed, kind, index,
 seed file and mutation, so it can be rerun.
 """
 
@@ -84,17 +85,23 @@ def watch_stderr():
 
 
 @contextmanager
-def time_limit(seconds: float):
+def time_limit(cpu_s: float):
+    """Hang if the input takes more than ``cpu_s`` of CPU time, or 6x that (at least 120 s) of wall
+    time: CPU time, because on a shared machine wall time measures the neighbours."""
     def on_alarm(signum, frame):
-        raise Hang(f"no result after {seconds:g} s")
+        raise Hang(f"no result after {cpu_s:g} s of CPU time" if signum == signal.SIGPROF
+                   else f"no result after {max(6 * cpu_s, 120):g} s of wall time")
 
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    previous = {sig: signal.signal(sig, on_alarm) for sig in (signal.SIGPROF, signal.SIGALRM)}
+    signal.setitimer(signal.ITIMER_PROF, cpu_s)
+    signal.setitimer(signal.ITIMER_REAL, max(6 * cpu_s, 120))
     try:
         yield
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 @pytest.fixture(scope="module")
