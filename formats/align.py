@@ -134,18 +134,21 @@ class ClockJump:
         return self.from_s - self.to_s
 
 
-def find_clock_jump(t_file_order: np.ndarray) -> ClockJump | None:
+def find_clock_jump(t_file_order: np.ndarray, values: np.ndarray | None = None) -> ClockJump | None:
     """The largest clock jump in ``t_file_order`` (s), or None (see CLOCK_JUMP_*).
 
     A step back is a clock jump when it is longer than the limit and the samples after it
     interleave in time with those before it: the clock was set back and then ran over times
-    already logged, so two moments would share the time base. A step back shorter than the limit
-    (two frames swapped, jitter), or a block of samples written late whose times fill the hole it
-    left (one clock, out of order), is left to the sort of :func:`clean_samples`.
+    already logged, so two moments would share the time base. Left to the sort and de-duplication
+    of :func:`clean_samples` instead: a step back shorter than the limit (two frames swapped,
+    jitter), a block of samples written late whose times fill the hole it left (one clock, out of
+    order), and a block written again (``values`` (n,) or (n, k), same time and same values as
+    samples before it: a replayed buffer, two overlapping exports joined).
     """
     t_all = np.asarray(t_file_order, dtype=np.float64)
     finite = np.flatnonzero(np.isfinite(t_all))
     t = t_all[finite]
+    rows = None if values is None else np.asarray(values, dtype=np.float64)[finite]
     if t.size < 2:
         return None
     steps = np.diff(t)
@@ -157,9 +160,12 @@ def find_clock_jump(t_file_order: np.ndarray) -> ClockJump | None:
     back = np.flatnonzero(steps < -limit)
     for i in back[np.argsort(steps[back], kind="stable")][:CLOCK_JUMP_CHECKED]:  # largest first
         frm, to = t[i], t[i + 1]
-        before, after = t[:i + 1], t[i + 1:]
-        a = before[(before >= to) & (before <= frm)]
-        b = after[(after >= to) & (after <= frm)]
+        in_a = np.flatnonzero((t[:i + 1] >= to) & (t[:i + 1] <= frm))
+        in_b = i + 1 + np.flatnonzero((t[i + 1:] >= to) & (t[i + 1:] <= frm))
+        if rows is not None and in_a.size and in_b.size:  # drop exact repeats of earlier samples
+            seen = {(t[j], rows[j].tobytes()) for j in in_a}
+            in_b = in_b[[(t[j], rows[j].tobytes()) not in seen for j in in_b]]
+        a, b = t[in_a], t[in_b]
         if a.size and b.size and b.min() < a.max() and a.min() < b.max():
             return ClockJump(index=int(finite[i + 1]), from_s=float(frm), to_s=float(to))
     return None

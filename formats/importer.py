@@ -90,15 +90,16 @@ def log_kind(path: Path) -> str:
 
 
 def check_clock(path: Path, t_file_order: np.ndarray, log_first_s: float, what: str, *,
-                locate=None) -> None:
+                values: np.ndarray | None = None, locate=None) -> None:
     """:class:`ClockJumpError` if ``t_file_order`` (s, one channel's or the table's clock) jumps back.
 
     The time base is one clock: a log whose clock jumps back (a logger resync) would put samples
     of two moments at one time, so it is refused with the time and the size of the jump rather
     than sorted or averaged (see ``formats.align.find_clock_jump`` for what counts as a jump).
-    ``locate``: sample index -> where it is in the file (e.g. "line 12"), for the message.
+    ``values``: the samples' values ((n,) or (n, k)), so that a block written twice is not taken
+    for a jump. ``locate``: sample index -> where it is in the file (e.g. "line 12"), for the message.
     """
-    jump = find_clock_jump(t_file_order)
+    jump = find_clock_jump(t_file_order, values)
     if jump is None:
         return
     where = f" ({locate(jump.index)})" if locate is not None else ""
@@ -178,8 +179,9 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         m, t, v = with_samples[0]
         buses = scan.buses(m.name, src.signal)
         for b in buses if (src.bus is None and len(buses) > 1) else (None,):
-            t_bus = t if b is None else scan.series(m.name, src.signal, b)[0]
-            check_clock(path, t_bus, scan.first_s, f"{canonical} (CAN {m.name}{'' if b is None else f', bus {b}'})")
+            t_bus, v_bus = (t, v) if b is None else scan.series(m.name, src.signal, b)
+            check_clock(path, t_bus, scan.first_s, f"{canonical} (CAN {m.name}{'' if b is None else f', bus {b}'})",
+                        values=v_bus)
         if src.bus is None and len(buses) > 1:
             raw.warnings.append(f"{canonical}: {m.name} arrives on buses {', '.join(map(str, buses))}; their samples "
                                 f"are merged (add bus = N to the channel source to pick one)")
@@ -225,7 +227,7 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
             why = f"field {src.field!r} not found or not a number ({err})" if err else f"field {src.field!r} is never a number"
             raw.missing[canonical] = f"{src.topic}: {why}; nearest fields: {_nearest(src.field, topic.fields)}"
             continue
-        check_clock(path, t, scan.first_s, f"{canonical} (MCAP topic {src.topic})")
+        check_clock(path, t, scan.first_s, f"{canonical} (MCAP topic {src.topic})", values=v)
         raw.channels[canonical] = RawChannel(t, v, f"MCAP {src.topic}:{src.field} ({topic.schema}, {topic.encoding})")
     return raw
 
@@ -240,7 +242,9 @@ def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSo
     finite = t[np.isfinite(t)]
     if finite.size == 0:
         raise LogError(f"the table has no rows with a valid time (column {table.time_column!r})", path=path)
-    check_clock(path, t, float(finite.min()), f"the time column {table.time_column!r}", locate=table.locate)
+    mapped = [table.columns[s.column] for s in sources.values() if s.column in table.columns]
+    check_clock(path, t, float(finite.min()), f"the time column {table.time_column!r}", locate=table.locate,
+                values=np.column_stack(mapped) if mapped else None)
     raw = RawLog(kind="table", first_s=float(finite.min()), last_s=float(finite.max()), warnings=list(table.warnings))
     raw.stats.update(format=path.suffix.lstrip(".").lower(), reader="table", rows=table.rows,
                      time_column=table.time_column, time_unit=table.time_unit, columns=len(table.columns))

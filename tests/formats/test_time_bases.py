@@ -170,3 +170,20 @@ def test_a_block_of_rows_written_late_is_sorted_not_a_clock_jump(tmp_path):
     ok = np.isfinite(log.channels["speed"])
     np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=1e-6)
     assert ok.sum() > 550
+
+
+@pytest.mark.parametrize("fmt", ["table.csv", "asc"])
+def test_a_block_written_twice_is_deduplicated_not_a_clock_jump(tmp_path, fmt):
+    """The same lines again later in the file (a replayed buffer, two overlapping exports joined)."""
+    path = synth.write(tmp_path, fmt)
+    lines = path.read_text().splitlines(keepends=True)
+    start = 1 if fmt == "table.csv" else next(i for i, line in enumerate(lines) if re.match(r"^\s*1\.0\d* ", line))
+    block = lines[start:start + 60]
+    lines[start + 300:start + 300] = block
+    path.write_text("".join(lines))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert not [w for w in log.warnings if "different values" in w]
+    truth = synth.truth(log.time_s)["speed"]
+    ok = np.isfinite(log.channels["speed"])
+    np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=0.01)
+    assert log.stats["channels"]["speed"]["duplicates"] > 0
