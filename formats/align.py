@@ -128,6 +128,7 @@ class ClockJump:
     index: int
     from_s: float
     to_s: float
+    lone: bool = False   # one sample out of line with its neighbours (a damaged timestamp), not a jump
 
     @property
     def back_s(self) -> float:
@@ -144,6 +145,10 @@ def find_clock_jump(t_file_order: np.ndarray, values: np.ndarray | None = None) 
     jitter), a block of samples written late whose times fill the hole it left (one clock, out of
     order), and a block written again (``values`` (n,) or (n, k), same time and same values as
     samples before it: a replayed buffer, two overlapping exports joined).
+    One sample alone out of line with its neighbours (before and after it in the file, the times
+    run on as if it were not there) and beyond every other sample is returned with ``lone=True``:
+    a damaged timestamp, which sorted would stretch the time base. Inside the other samples' span
+    (two lines swapped) it is left to the sort.
     """
     t_all = np.asarray(t_file_order, dtype=np.float64)
     finite = np.flatnonzero(np.isfinite(t_all))
@@ -160,6 +165,12 @@ def find_clock_jump(t_file_order: np.ndarray, values: np.ndarray | None = None) 
     back = np.flatnonzero(steps < -limit)
     for i in back[np.argsort(steps[back], kind="stable")][:CLOCK_JUMP_CHECKED]:  # largest first
         frm, to = t[i], t[i + 1]
+        # one sample alone out of line, and beyond every other sample: sorted, it would stretch the
+        # time base with a time its neighbours deny (a damaged timestamp)
+        if i >= 1 and t[i - 1] <= to and frm > np.max(np.delete(t, i)):
+            return ClockJump(index=int(finite[i]), from_s=float(t[i - 1]), to_s=float(frm), lone=True)
+        if i + 2 < t.size and t[i + 2] >= frm and to < np.min(np.delete(t, i + 1)):
+            return ClockJump(index=int(finite[i + 1]), from_s=float(frm), to_s=float(to), lone=True)
         in_a = np.flatnonzero((t[:i + 1] >= to) & (t[:i + 1] <= frm))
         in_b = i + 1 + np.flatnonzero((t[i + 1:] >= to) & (t[i + 1:] <= frm))
         if rows is not None and in_a.size and in_b.size:  # drop exact repeats of earlier samples

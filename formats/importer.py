@@ -103,6 +103,12 @@ def check_clock(path: Path, t_file_order: np.ndarray, log_first_s: float, what: 
     if jump is None:
         return
     where = f" ({locate(jump.index)})" if locate is not None else ""
+    if jump.lone:
+        raise LogError(
+            f"a damaged timestamp in {what}: one sample{where} is at t = {jump.to_s - log_first_s:.6g} s after the "
+            f"log's start while its neighbours are near t = {jump.from_s - log_first_s:.6g} s (log clock "
+            f"{jump.to_s:.6f} s); its time cannot be trusted", path=path,
+            hint="the log is damaged there; copy it again from the logger")
     raise ClockJumpError(
         f"the clock jumps back {jump.back_s:.6g} s in {what}: from t = {jump.from_s - log_first_s:.6g} s to "
         f"{jump.to_s - log_first_s:.6g} s after the log's start{where} (log clock {jump.from_s:.6f} -> "

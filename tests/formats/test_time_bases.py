@@ -187,3 +187,25 @@ def test_a_block_written_twice_is_deduplicated_not_a_clock_jump(tmp_path, fmt):
     ok = np.isfinite(log.channels["speed"])
     np.testing.assert_allclose(log.channels["speed"][ok], truth[ok], atol=0.01)
     assert log.stats["channels"]["speed"]["duplicates"] > 0
+
+
+def test_one_sample_with_a_damaged_timestamp_is_named_as_such_not_as_a_clock_jump(tmp_path):
+    """Seen in the full fuzz run (log:960, a flipped digit put one frame 1.5e10 s on): it was reported
+    as a clock jumping back 1.5e10 s."""
+    from filters.errors import LogError
+
+    path = synth.write(tmp_path, "table.csv")
+    frame = synth.table_frame()
+    frame.loc[200, "time"] += 1000.0                     # row 200 (line 202) alone is 1000 s late
+    frame.to_csv(path, index=False, float_format="%.9f")
+    with pytest.raises(LogError, match=r"a damaged timestamp in the time column 'time': one sample \(line 202\) "
+                                       r"is at t = 1002 s") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert not isinstance(info.value, ClockJumpError)
+    t = np.arange(0.0, 1.0, 0.01) + 1.0
+    t[50] = 0.2                                          # one sample early, before all others
+    jump = find_clock_jump(t)
+    assert jump is not None and jump.lone and jump.index == 50
+    swapped = np.arange(0.0, 1.0, 0.01)
+    swapped[[20, 70]] = swapped[[70, 20]]                # two lines far apart swapped: a sort fixes it
+    assert find_clock_jump(swapped) is None
