@@ -30,6 +30,7 @@ import csv
 import difflib
 import io
 import re
+import warnings as py_warnings  # (read_table keeps a list called warnings)
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -279,7 +280,9 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
     else:
         t = _numeric(raw_time)
     if np.isfinite(t).sum() < max(1, len(t) // 2):
-        parsed = pd.to_datetime(raw_time, errors="coerce", utc=True)
+        with py_warnings.catch_warnings():  # pandas warns (on stderr) when it cannot infer one date format
+            py_warnings.filterwarnings("ignore", message="Could not infer format", category=UserWarning)
+            parsed = pd.to_datetime(raw_time, errors="coerce", utc=True)
         if parsed.notna().sum() >= max(1, len(t) // 2):
             t = (parsed - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy(np.float64, na_value=np.nan)
             unit = "s"

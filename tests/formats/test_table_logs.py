@@ -146,3 +146,19 @@ def test_semicolon_and_tab_tables_with_decimal_commas(tmp_path):
     plain = tmp_path / "plain.csv"
     plain.write_text("time,a\n0.0,1\n0.1,2\n")
     assert not any("separated" in w for w in read_table(plain).warnings)
+
+
+def test_a_time_column_of_text_no_date_format_fits_is_an_error_without_a_pandas_warning(tmp_path):
+    """Found by the full fuzz run (table_csv:228, 5000 random bytes after the header's first 8):
+    pandas' 'Could not infer format' UserWarning reached stderr besides the error."""
+    import warnings
+
+    from filters.errors import LogError
+
+    path = tmp_path / "log.csv"
+    path.write_text("time,speed\n" + "".join(f"{w}x{i},1.0\n" for i, w in enumerate(["ab", "3/4", "mon", "b7"] * 5)))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(LogError, match="holds neither numbers nor dates"):
+            read_table(path)
+    assert not caught, [str(w.message) for w in caught]
