@@ -8,7 +8,10 @@ Per channel (``align_series``):
 
 * samples with a NaN value or a non-finite time are dropped (a J1939 "not available" sample
   is a missing sample, not a number);
-* timestamps are sorted (stable), and samples sharing one timestamp are averaged;
+* timestamps are sorted (stable); of several samples sharing one timestamp the first in the
+  file is kept, never an average (identical copies are dropped silently, differing ones are
+  counted in ``AlignInfo.conflicting`` for a warning): a second sample at the same instant is a
+  copy (logger echo, replay, a second interface), and an average is a value no sensor reported;
 * continuous signals: when the channel is sampled faster than twice the grid rate its samples
   are averaged over each grid cell ``[t - dt/2, t + dt/2)`` (a boxcar anti-alias filter),
   otherwise linearly interpolated; discrete signals (enumerations, multiplexers, flags) hold
@@ -76,12 +79,14 @@ class AlignInfo:
     gap_limit_s: float = float("nan")
     gaps: list[tuple[float, float]] = field(default_factory=list)
     unsorted: int = 0
-    duplicates: int = 0
+    duplicates: int = 0            # samples dropped because an earlier one has the same timestamp
+    conflicting: int = 0           # timestamps whose samples disagree (the first was kept)
+    conflict_max: float = 0.0      # the largest disagreement among them (the channel's unit)
     nan_dropped: int = 0
 
 
 def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.ndarray, np.ndarray]:
-    """Drop NaN/inf, sort by time (stable) and average samples sharing one timestamp."""
+    """Drop NaN/inf, sort by time (stable) and keep the first of the samples sharing one timestamp."""
     t = np.asarray(t, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     keep = np.isfinite(t) & np.isfinite(v)
@@ -95,10 +100,86 @@ def clean_samples(t: np.ndarray, v: np.ndarray, info: AlignInfo) -> tuple[np.nda
         same = np.diff(t) == 0
         if same.any():
             info.duplicates = int(np.count_nonzero(same))
-            uniq, inverse = np.unique(t, return_inverse=True)
-            v = np.bincount(inverse, weights=v) / np.bincount(inverse)
-            t = uniq
+            first = np.concatenate(([True], ~same))       # the first sample of each timestamp
+            group = np.cumsum(first) - 1
+            spread = np.abs(v - v[first][group])           # each sample against its group's first
+            differs = np.zeros(int(first.sum()), bool)
+            np.logical_or.at(differs, group, spread > 0)
+            info.conflicting = int(np.count_nonzero(differs))
+            info.conflict_max = float(spread.max())
+            t, v = t[first], v[first]
     return t, v
+
+
+# A step back in time within one channel (file order) longer than this many of the channel's
+# median sample periods, and than CLOCK_JUMP_MIN_S, is a clock jump if the samples after it
+# overlap in time those before it (see find_clock_jump).
+CLOCK_JUMP_PERIODS = 2.0
+CLOCK_JUMP_MIN_S = 0.01
+CLOCK_JUMP_CHECKED = 64   # the largest steps back examined for overlap
+
+
+@dataclass(frozen=True)
+class ClockJump:
+    """The largest step back of one channel's clock: its sample ``index`` (file order, from 0) is
+    at ``to_s``, ``back_s`` earlier than the (finite) sample before it at ``from_s`` (both in the
+    log's own clock, s)."""
+
+    index: int
+    from_s: float
+    to_s: float
+    lone: bool = False   # one sample out of line with its neighbours (a damaged timestamp), not a jump
+
+    @property
+    def back_s(self) -> float:
+        return self.from_s - self.to_s
+
+
+def find_clock_jump(t_file_order: np.ndarray, values: np.ndarray | None = None) -> ClockJump | None:
+    """The largest clock jump in ``t_file_order`` (s), or None (see CLOCK_JUMP_*).
+
+    A step back is a clock jump when it is longer than the limit and the samples after it
+    interleave in time with those before it: the clock was set back and then ran over times
+    already logged, so two moments would share the time base. Left to the sort and de-duplication
+    of :func:`clean_samples` instead: a step back shorter than the limit (two frames swapped,
+    jitter), a block of samples written late whose times fill the hole it left (one clock, out of
+    order), and a block written again (``values`` (n,) or (n, k), same time and same values as
+    samples before it: a replayed buffer, two overlapping exports joined).
+    One sample alone out of line with its neighbours (before and after it in the file, the times
+    run on as if it were not there) and beyond every other sample is returned with ``lone=True``:
+    a damaged timestamp, which sorted would stretch the time base. Inside the other samples' span
+    (two lines swapped) it is left to the sort.
+    """
+    t_all = np.asarray(t_file_order, dtype=np.float64)
+    finite = np.flatnonzero(np.isfinite(t_all))
+    t = t_all[finite]
+    rows = None if values is None else np.asarray(values, dtype=np.float64)[finite]
+    if t.size < 2:
+        return None
+    steps = np.diff(t)
+    if not (steps < 0).any():
+        return None
+    forward = steps[steps > 0]
+    period = float(np.median(forward)) if forward.size else 0.0
+    limit = max(CLOCK_JUMP_PERIODS * period, CLOCK_JUMP_MIN_S)
+    back = np.flatnonzero(steps < -limit)
+    for i in back[np.argsort(steps[back], kind="stable")][:CLOCK_JUMP_CHECKED]:  # largest first
+        frm, to = t[i], t[i + 1]
+        # one sample alone out of line, and beyond every other sample: sorted, it would stretch the
+        # time base with a time its neighbours deny (a damaged timestamp)
+        if i >= 1 and t[i - 1] <= to and frm > np.max(np.delete(t, i)):
+            return ClockJump(index=int(finite[i]), from_s=float(t[i - 1]), to_s=float(frm), lone=True)
+        if i + 2 < t.size and t[i + 2] >= frm and to < np.min(np.delete(t, i + 1)):
+            return ClockJump(index=int(finite[i + 1]), from_s=float(frm), to_s=float(to), lone=True)
+        in_a = np.flatnonzero((t[:i + 1] >= to) & (t[:i + 1] <= frm))
+        in_b = i + 1 + np.flatnonzero((t[i + 1:] >= to) & (t[i + 1:] <= frm))
+        if rows is not None and in_a.size and in_b.size:  # drop exact repeats of earlier samples
+            seen = {(t[j], rows[j].tobytes()) for j in in_a}
+            in_b = in_b[[(t[j], rows[j].tobytes()) not in seen for j in in_b]]
+        a, b = t[in_a], t[in_b]
+        if a.size and b.size and b.min() < a.max() and a.min() < b.max():
+            return ClockJump(index=int(finite[i + 1]), from_s=float(frm), to_s=float(to))
+    return None
 
 
 def align_series(t_rel: np.ndarray, values: np.ndarray, grid: np.ndarray, rate_hz: float, *,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import logging
 import os
 import pickle
 import sys
@@ -109,15 +110,27 @@ def _parse(path: Path) -> list[CompiledMessage]:
     """The compiled messages of one database file, parsed by cantools."""
     import cantools
 
+    cantools_log = logging.getLogger("cantools")
+    level = cantools_log.level
+    cantools_log.setLevel(logging.CRITICAL + 1)  # its notes would reach stderr besides our one line
     try:
         loaded = cantools.database.load_file(str(path), strict=False)
     except Exception as exc:  # cantools raises parser-specific errors
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError(f"cannot parse the CAN database ({type(exc).__name__}: {first})", path=path,
                           hint="check that it is a valid DBC/ARXML/KCD/SYM file") from None
+    finally:
+        cantools_log.setLevel(level)
     messages = getattr(loaded, "messages", None)
     if messages is None:
         raise ConfigError("not a CAN database (no messages; a diagnostics database?)", path=path)
+    seen: dict[tuple[int, bool], str] = {}
+    for message in messages:
+        key = (message.frame_id, bool(message.is_extended_frame))
+        if key in seen:  # a frame could be decoded by either: say so rather than pick one
+            raise ConfigError(f"messages {seen[key]} and {message.name} have the same id 0x{message.frame_id:X}",
+                              path=path, hint="a CAN database needs one message per id; remove or renumber one")
+        seen[key] = message.name
     return [CompiledMessage(message, database_name=path.name) for message in messages]
 
 

@@ -9,7 +9,14 @@ holds at most ``chunk_frames`` frames.
 
 from __future__ import annotations
 
+import gc
 import gzip
+import io
+import locale
+import logging
+import math
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -97,16 +104,37 @@ def chunk_from_messages(messages: list, width: int | None = None) -> FrameChunk:
     )
 
 
+MAX_CAN_ID = 0x1FFFFFFF
+_INT16 = (-(1 << 15), (1 << 15) - 1)
+
+
+def sane_messages(messages: list) -> tuple[list, int]:
+    """The messages a damaged text line cannot have produced, and how many others were dropped.
+
+    A text reader turns a damaged line into whatever it parses to: an identifier beyond 29 bits
+    (a hex digit too many) or a timestamp that is not a finite number is no frame of the bus.
+    """
+    kept = [m for m in messages
+            if isinstance(m.arbitration_id, int) and 0 <= m.arbitration_id <= MAX_CAN_ID
+            and isinstance(m.timestamp, (int, float)) and math.isfinite(m.timestamp)]
+    return kept, len(messages) - len(kept)
+
+
 def _channel_int(channel) -> int:
-    if isinstance(channel, int):
-        return channel
     if isinstance(channel, str):
         digits = "".join(ch for ch in channel if ch.isdigit())
-        return int(digits) if digits else -1
-    return -1
+        channel = int(digits) if digits else -1
+    if isinstance(channel, int) and _INT16[0] <= channel <= _INT16[1]:
+        return channel
+    return -1  # unknown (or a damaged number no bus channel has)
 
 
-def _python_can_reader(path: Path):
+TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
+
+
+def _python_can_reader(path: Path, warnings: list[str] | None = None):
+    """python-can's reader for ``path``; a text log whose last line is cut is read without that line
+    (a warning, with the line number, goes to ``warnings``; see :mod:`formats.text_tail`)."""
     import can
 
     suffix = log_suffix(path)
@@ -120,7 +148,18 @@ def _python_can_reader(path: Path):
                            hint="pip install 'sideslip-cli[mf4]'") from None
         if is_compressed(path):
             raise LogError("compressed MF4 (.mf4.gz) is not supported", path=path, hint="gunzip it first")
-        return can.MF4Reader(str(path))
+        reader = can.MF4Reader.__new__(can.MF4Reader)
+        try:
+            reader.__init__(str(path))
+        except BaseException as exc:
+            # python-can and asammdf each opened the file before asammdf failed on it: close both
+            # now (else they wait for the garbage collector, with a ResourceWarning)
+            handle = getattr(reader, "file", None)
+            if handle is not None:
+                handle.close()
+            _close_files_in_traceback(exc, path)
+            raise
+        return reader
     cls = readers.get(suffix)
     if cls is None:
         raise LogError(f"not a CAN log format python-can reads (suffix {suffix or 'none'!r})", path=path,
@@ -130,50 +169,178 @@ def _python_can_reader(path: Path):
     if is_compressed(path):
         binary = suffix == ".blf"
         return cls(gzip.open(path, "rb" if binary else "rt"), **kwargs)
+    if suffix in TEXT_CAN_SUFFIXES:
+        from formats.text_tail import find_cut_last_line, missing_asc_end, open_text_prefix
+
+        cut = find_cut_last_line(path)
+        if cut is not None and _is_complete_frame_line(cls, path, suffix, cut.text, kwargs):
+            cut = None  # only the final line end is missing: the record itself is whole
+        if cut is not None:
+            if warnings is not None:
+                warnings.append(cut.warning(path))
+            # the encoding python-can itself opens text logs with
+            stream = open_text_prefix(path, cut.offset, encoding=locale.getpreferredencoding(False))
+            return cls(stream, **kwargs)
+        if suffix == ".asc" and warnings is not None and missing_asc_end(path):
+            warnings.append(f"{path.name}: no 'End TriggerBlock' line at the end: the log may stop early "
+                            "(the logger stopped without closing it, or the file was cut at a line end)")
     return cls(str(path), **kwargs)
 
 
-def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
+_HEX = set("0123456789abcdefABCDEF")
+
+
+def _is_complete_frame_line(cls, path: Path, suffix: str, line: str, kwargs: dict) -> bool:
+    """True if ``line`` (a text log's last line, without its line end) is a whole frame record.
+
+    The line is read alone by python-can's reader, after the file's header lines: whole means one
+    frame comes out and it is a remote or error frame, or carries as many data bytes as its DLC
+    says with the last not cut to a single hex digit. An ASC ``End TriggerBlock`` is whole too.
+    A cut at a byte boundary of a candump line (which has no DLC) cannot be told from a short frame.
+    """
+    import io
+    import logging
+
+    if suffix == ".asc" and line.strip().lower().startswith("end triggerblock"):
+        return True
+    header = header_lines(path, suffix)
+    if header is None:
+        return False
+    can_logger = logging.getLogger("can")
+    level = can_logger.level
+    can_logger.setLevel(logging.ERROR)  # the reader's own "failed to parse" notes: the answer is here
     try:
-        reader = _python_can_reader(path)
-    except LogError:
-        raise
-    except Exception as exc:  # python-can raises whatever its parser hits on a non-log
-        raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
-                       path=path, hint="check that the file is a complete log of that format") from None
-    count = 0
+        messages = list(cls(io.StringIO("".join(header) + line + "\n"), **kwargs))
+    except Exception:  # noqa: BLE001 - python-can raises whatever its parser hits on a cut line
+        return False
+    finally:
+        can_logger.setLevel(level)
+    if len(messages) != 1:
+        return False
+    msg = messages[0]
+    if msg.is_remote_frame or msg.is_error_frame:
+        return True
+    last = line.split()[-1] if line.split() else ""
+    return len(msg.data) == msg.dlc and not (len(last) == 1 and last in _HEX)
+
+
+def header_lines(path: Path, suffix: str, limit: int = 1 << 16) -> list[str] | None:
+    """The lines before a text CAN log's first frame that its reader needs (None if none is found)."""
+    with open(path, "r", encoding="utf-8", errors="replace", newline="") as fh:
+        head = fh.read(limit).splitlines(keepends=True)
+    if suffix == ".log":
+        return []
+    if suffix == ".csv":
+        return head[:1]
+    out = []
+    for line in head:
+        text = line.strip()
+        if suffix == ".trc" and not text.startswith(";"):
+            return out
+        if suffix == ".asc" and text[:1].isdigit():
+            return out
+        out.append(line)
+    return None
+
+
+@contextmanager
+def _quiet_readers():
+    """While a third-party reader runs: its own log output and asammdf's failed-destructor noise
+    stay off stderr (asammdf prints its errors with tracebacks through its own handler, python-can
+    logs parse notes). What went wrong reaches the user as our one warning or error instead."""
+    loggers = [logging.getLogger(name) for name in ("can", "asammdf")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    previous_hook = sys.unraisablehook
+
+    def hook(unraisable):
+        if not getattr(unraisable.object, "__module__", "").startswith("asammdf"):
+            previous_hook(unraisable)
+
+    sys.unraisablehook = hook
+    state = {"failed": False}
+    try:
+        yield state
+    finally:
+        if state["failed"]:
+            gc.collect()  # a half-built reader of a damaged file is finalised here, while the hook is on
+        sys.unraisablehook = previous_hook
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def _close_files_in_traceback(exc: BaseException, path: Path) -> None:
+    """Close the open binary files on ``path`` held by the frames an exception unwound through."""
+    name = str(path)
+    tb = exc.__traceback__
+    while tb is not None:
+        for value in tb.tb_frame.f_locals.values():
+            if isinstance(value, io.BufferedReader) and not value.closed and str(getattr(value, "name", "")) == name:
+                value.close()
+        tb = tb.tb_next
+
+
+def _next_batch(iterator, size: int, finalise: bool) -> tuple[list, str | None, bool]:
+    """Up to ``size`` messages; (messages, what stopped the reader or None, reader exhausted).
+
+    ``finalise``: collect garbage after a failure (asammdf leaves half-built objects behind)."""
     batch: list = []
+    with _quiet_readers() as state:
+        try:
+            for _ in range(size):
+                batch.append(next(iterator))
+        except StopIteration:
+            return batch, None, True
+        except Exception as exc:  # noqa: BLE001 - damage in the middle of the file: keep what was read
+            state["failed"] = finalise
+            return batch, f"{type(exc).__name__}: {exc}", True
+    return batch, None, False
+
+
+def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iterator[FrameChunk]:
+    failure = None
+    with _quiet_readers() as state:
+        try:
+            reader = _python_can_reader(path, source.warnings)
+            iterator = iter(reader)
+        except LogError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - python-can raises whatever its parser hits on a non-log
+            state["failed"] = log_suffix(path) == ".mf4"  # asammdf leaves objects to finalise
+            failure = f"{type(exc).__name__}: {exc}"
+    if failure is not None:  # raised here, not in the except: the reader's traceback is not kept alive
+        raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({failure})",
+                       path=path, hint="check that the file is a complete log of that format")
+    count = insane = 0
     try:
-        iterator = iter(reader)
         while True:
-            try:
-                msg = next(iterator)
-            except StopIteration:
-                break
-            except Exception as exc:  # damage in the middle of the file: keep what was read
-                if count + len(batch) == 0:
-                    raise LogError(f"not a readable {log_suffix(path)} CAN log ({type(exc).__name__}: {exc})",
-                                   path=path, hint="check the file format and that it is not truncated") from None
-                source.warnings.append(
-                    f"{path.name}: reading stopped after {count + len(batch)} frames "
-                    f"({type(exc).__name__}: {exc}); the rest of the file is ignored")
-                break
-            batch.append(msg)
-            if len(batch) >= chunk_frames:
+            batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
+            if failure is not None and count + len(batch) == 0:
+                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})",
+                               path=path, hint="check the file format and that it is not truncated")
+            if failure is not None:
+                source.warnings.append(f"{path.name}: reading stopped after {count + len(batch)} frames "
+                                       f"({failure}); the rest of the file is ignored")
+            batch, dropped = sane_messages(batch)
+            insane += dropped
+            if batch:
                 count += len(batch)
                 yield chunk_from_messages(batch)
-                batch = []
-        if batch:
-            count += len(batch)
-            yield chunk_from_messages(batch)
+            if done:
+                break
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:
-            try:
-                stop()
-            except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
-                pass
+            with _quiet_readers():
+                try:
+                    stop()
+                except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
+                    pass
     source.stats["frames_read"] = count
+    if insane:
+        source.warnings.append(f"{path.name}: {insane} frames with an identifier beyond 29 bits or a timestamp that "
+                               "is not a number were skipped (damaged lines)")
 
 
 def open_frames(path: Path, *, chunk_frames: int = DEFAULT_CHUNK_FRAMES, fast_blf: bool = True) -> FrameSource:

@@ -91,3 +91,126 @@ def test_optional_channel_missing_goes_into_missing_with_the_reason(tmp_path):
     assert "VelForward" in log.missing["lateral_speed"]
     assert "cannot come from a table log" in log.missing["trailer_yaw_rate"]
     assert "lateral_speed" not in log.channels
+
+
+@pytest.mark.parametrize("fmt, extra, source", [
+    ("table.csv", 'lateral_speed = { column = "VelLat", unit = "m/s" }', "column 'VelLat'"),
+    ("asc", 'lateral_speed = { signal = "VelLat", unit = "m/s" }', "signal VelLat"),
+    ("mcap", 'lateral_speed = { topic = "/ins", field = "vel.y", unit = "m/s" }', "topic /ins"),
+    ("mcap", 'lateral_speed = { topic = "/vehicle", field = "vel_lat", unit = "m/s" }', "field 'vel_lat'"),
+])
+def test_an_optional_channel_not_in_the_log_is_one_warning_naming_channel_and_source(tmp_path, fmt, extra, source):
+    """Today: exit 0 and no warning, the channel silently absent."""
+    path = synth.write(tmp_path, fmt)
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(toml.read_text() + extra + "\n")
+    log = import_log(path, load_config(toml))
+    about = [w for w in log.warnings if "lateral_speed" in w]
+    assert len(about) == 1 and source in about[0] and "optional channel lateral_speed not used" in about[0], about
+    assert "lateral_speed" not in log.channels
+
+
+@pytest.mark.parametrize("fmt, old, new, source", [
+    ("table.csv", '"AngRateZ"', '"AngRate_Z"', "column 'AngRate_Z'"),
+    ("asc", '"AngRateZ"', '"AngRate_Z"', "signal AngRate_Z"),
+    ("mcap", 'field = "rates[2]"', 'field = "rate[2]"', "field 'rate[2]'"),
+])
+def test_a_required_channel_not_in_the_log_names_file_channel_source_and_fix(tmp_path, fmt, old, new, source):
+    path = synth.write(tmp_path, fmt)
+    toml = tmp_path / "sideslip.toml"
+    toml.write_text(toml.read_text().replace(old, new))
+    with pytest.raises(MissingChannelError) as info:
+        import_log(path, load_config(toml))
+    text = str(info.value)
+    assert str(path) in text and "'tractor_yaw_rate'" in text and source in text and str(toml) in text
+    assert "map it in [channels]" in text and "nearest" in text
+    _one_line(info.value, path)
+
+
+def test_a_dbc_with_two_messages_of_one_id_is_a_config_error_not_a_crash(tmp_path):
+    """Found by tests/formats/test_fuzz.py (dbc:30, a BO_ line duplicated): KeyError 'AngRateZ' before."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    lines = dbc.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if line.startswith("BO_ 2566852862 RATES"))
+    dbc.write_text("".join(lines[:at + 1] + lines[at:]))
+    with pytest.raises(ConfigError, match=r"messages RATES and RATES have the same id 0x18FF10FE") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert info.value.path == dbc
+
+
+@pytest.mark.parametrize("garbage", [b"\x00" * 8, bytes(range(256)) * 4])
+def test_a_damaged_mf4_is_one_clean_error_with_nothing_else_on_stderr(tmp_path, caplog, garbage):
+    """Found by tests/formats/test_fuzz.py (mf4: 87 of 100 inputs): asammdf logged its errors with
+    tracebacks through its own stderr handler, its half-built MDF4's __del__ raised (printed as
+    'Exception ignored in'), and both python-can's and asammdf's file handles leaked (ResourceWarning)."""
+    import gc
+    import sys
+    import warnings
+
+    pytest.importorskip("asammdf")
+    path = synth.write(tmp_path, "mf4")
+    path.write_bytes(path.read_bytes()[:8] + garbage)  # a valid "MDF     " magic, nothing valid after it
+    unraisable = []
+    previous = sys.unraisablehook
+    sys.unraisablehook = unraisable.append
+    try:
+        with warnings.catch_warnings(record=True) as caught, caplog.at_level("WARNING"):
+            warnings.simplefilter("always")
+            with pytest.raises(LogError, match="cannot open as a .mf4 CAN log") as info:
+                import_log(path, load_config(tmp_path / "sideslip.toml"))
+            gc.collect()
+    finally:
+        sys.unraisablehook = previous
+    _one_line(info.value, path)
+    assert not caught, [str(w.message) for w in caught]
+    assert not [r for r in caplog.records if r.name.startswith(("asammdf", "can"))]
+    assert not unraisable
+
+
+def test_a_dbc_error_is_our_one_line_without_cantools_notes_on_stderr(tmp_path, caplog):
+    """Found by tests/formats/test_fuzz.py (dbc:30): cantools logged 'Overwriting message' (stderr)."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    lines = dbc.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if line.startswith("BO_ 256 VEH"))
+    dbc.write_text("".join(lines[:at + 1] + lines[at:]))
+    with caplog.at_level("WARNING"), pytest.raises(ConfigError, match="have the same id 0x100"):
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert not [r for r in caplog.records if r.name.startswith("cantools")]
+
+
+@pytest.mark.parametrize("fmt, damage", [
+    ("asc", lambda line: line.replace(" 1  100 ", " 1  1000000000 ", 1)),     # an id of 37 bits
+    ("asc", lambda line: line.replace(" 1  100 ", " 1102170  100 ", 1)),      # a channel no int16 holds
+    ("csv", lambda line: line.replace(",0x100,", ",0x1000000000,", 1)),
+])
+def test_a_damaged_text_line_with_an_impossible_id_or_channel_is_skipped_not_a_crash(tmp_path, fmt, damage):
+    """Found by the full fuzz run (asc:651, asc:979, trc:825, can_csv:379/861): OverflowError while packing."""
+    path = synth.write(tmp_path, fmt)
+    lines = path.read_text().splitlines(keepends=True)
+    at = next(i for i, line in enumerate(lines) if (" 1  100 " in line or ",0x100," in line))
+    lines[at] = damage(lines[at])
+    path.write_text("".join(lines))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert np.isfinite(log.channels["speed"]).sum() > 500
+    if "1102170" not in lines[at]:
+        assert any("1 frames with an identifier beyond 29 bits" in w for w in log.warnings), log.warnings
+
+
+def test_one_frame_with_a_timestamp_days_away_is_an_error_not_a_huge_grid(tmp_path):
+    """Found by the full fuzz run (blf:366, a copied chunk gave one frame a time 3 days on): a
+    26-million-sample grid for 112 frames (20 s and hundreds of MB per channel) before."""
+    import can
+
+    synth.write(tmp_path, "blf")
+    path = tmp_path / "outlier.blf"
+    messages = synth.can_messages(duration_s=1.0)
+    messages[-1].timestamp += 3 * 86400.0
+    writer = can.BLFWriter(str(path))
+    for m in messages:
+        writer.on_message_received(m)
+    writer.stop()
+    with pytest.raises(LogError, match=r"span 259201 s \(3 days.*so a timestamp is damaged") as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    _one_line(info.value, path)
