@@ -48,10 +48,15 @@ def info(message: str) -> None:
         click.echo(message)
 
 
+# said on stderr (not with -q) when numba starts compiling an observer kernel the run needs
+COMPILE_NOTE = ("note: compiling the observer kernels this run uses with numba (once after an install or upgrade, "
+                "up to a minute; later runs load them from numba's cache)")
+
+
 @contextlib.contextmanager
 def kernel_compilation_notice(engine: str = "auto"):
-    """While the block runs, say once on stderr when numba starts compiling the observer kernels
-    (the first run after an install or upgrade: about a minute, then they come from numba's cache)."""
+    """While the block runs, say once on stderr (COMPILE_NOTE) when numba starts compiling an
+    observer kernel: the first run after an install or upgrade; then they come from numba's cache."""
     listener = None
     if engine != "numpy" and not settings().quiet:
         try:
@@ -67,8 +72,7 @@ def kernel_compilation_notice(engine: str = "auto"):
                     module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
                     if not said and module.startswith("filters.compiled"):
                         said.append(True)
-                        click.echo("note: compiling the observer kernels (once after an install; about a minute)",
-                                   err=True)
+                        click.echo(COMPILE_NOTE, err=True)
 
                 def on_end(self, ev) -> None:
                     pass

@@ -20,7 +20,6 @@ NV = N_VEHICLE_STATES
 PARALLEL_MIN_BATCH = 8    # from this many variants the chunks of variants run in one thread per core
 LANES_MIN_BATCH = 8       # from this many variants the UKF runs one SIMD lane per variant (lanes.py)
 
-_KINDS = {"kf": 0, "ekf": 1, "ukf": 2}
 
 
 def _threads() -> int:
@@ -80,15 +79,38 @@ def _kernels():
     return kernels
 
 
+def combination(obs) -> tuple[int, int, bool, bool] | None:
+    """(filter kind, law, eigenvalue cap, friction clamp) of an observer in the kernels' codes
+    (kernels.KIND_*, LAW_*), or None for a law they do not know."""
+    k = _kernels()
+    law = {LinearTyres: k.LAW_LINEAR, AdaptiveLinearTyres: k.LAW_ADAPTIVE, FancherTyres: k.LAW_FANCHER}.get(
+        type(obs.model.law))
+    kind = {"kf": k.KIND_KF, "ekf": k.KIND_EKF, "ukf": k.KIND_UKF}.get(obs.definition.filter)
+    if law is None or kind is None:
+        return None
+    return kind, law, obs.cap_states is not None, obs.clamp is not None
+
+
 def supports(obs) -> bool:
-    """Whether the kernels implement this observer's law and filter (else the numpy code runs)."""
-    law, kind = type(obs.model.law), obs.definition.filter
-    if law not in (LinearTyres, AdaptiveLinearTyres, FancherTyres):
+    """Whether the kernels implement this observer's law, filter and eigenvalue cap (an entry point
+    in kernels.ENTRY_POINTS), else the numpy code runs. (Any q_meaning: the kernels read it as
+    Tuning.discrete_q does, Q dt for "spectral_density".)"""
+    k = _kernels()
+    combo = combination(obs)
+    if combo is None:
         return False
-    if kind == "ekf" and law is FancherTyres:      # the EKF kernel has the linear-law Jacobian only
+    kind, law, cap, _ = combo
+    if kind == k.KIND_EKF and law == k.LAW_FANCHER:     # the EKF kernel has the linear-law Jacobian only
         return False
-    # (any q_meaning: the kernels read it as Tuning.discrete_q does, Q dt for "spectral_density")
-    return not (kind == "kf" and law is not LinearTyres)
+    if kind == k.KIND_KF and law != k.LAW_LINEAR:
+        return False
+    return (kind, cap) in k.ENTRY_POINTS
+
+
+def entry_point_name(obs) -> str:
+    """The name of the kernels' entry point that runs this observer (kernels.ENTRY_POINTS)."""
+    kind, _, cap, _ = combination(obs)
+    return _kernels().ENTRY_POINTS[(kind, cap)]
 
 
 class CompiledSteps:
@@ -99,8 +121,7 @@ class CompiledSteps:
         self.k = k
         B, n = obs.model.batch, obs.model.n
         law = obs.model.law
-        self.law = {LinearTyres: k.LAW_LINEAR, AdaptiveLinearTyres: k.LAW_ADAPTIVE, FancherTyres: k.LAW_FANCHER}[type(law)]
-        self.kind = _KINDS[obs.definition.filter]
+        self.kind, self.law, _, _ = combination(obs)
         tyres = obs.model.tyres
         lo = getattr(law, "min_fraction", 0.0)
         hi = getattr(law, "max_fraction", np.inf)
@@ -127,14 +148,18 @@ class CompiledSteps:
         use_parallel = B >= PARALLEL_MIN_BATCH if parallel is None else parallel
         self.parallel = use_parallel
         self.chunks = _chunks(B, use_parallel, PARALLEL_MIN_BATCH // 2)
-        self.run_block = (k.run_block_kf, k.run_block_ekf, k.run_block_ukf)[self.kind]
+        self.entry_point = entry_point_name(obs)
+        self.run_block = getattr(k, self.entry_point)
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
         # lanes: the UKF of a large batch, model terms evaluated inside the kernel, for the state size
-        # it is compiled for (lanes.NX: both UKF laws; another law runs one variant at a time)
-        from filters.compiled import lanes
+        # it is compiled for (lanes.NX: both UKF laws; another law runs one variant at a time). A
+        # smaller batch (one log) does not even import it.
+        self.lanes = False
+        if self.kind == k.KIND_UKF and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms:
+            from filters.compiled import lanes
 
-        self.lanes = (self.kind == 2 and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms and n == lanes.NX)
+            self.lanes = n == lanes.NX
         self.needs_terms = not self.lanes
         if self.lanes:
             self._bind_lanes(obs)
@@ -194,7 +219,7 @@ class CompiledSteps:
         """The model terms of a block of steps (index k - j0), made contiguous for the kernels."""
         f = lambda a: np.ascontiguousarray(a, dtype=float)
         cache = block.cache
-        if self.kind == 0:
+        if self.kind == self.k.KIND_KF:
             Phi, Gam, Cm, Dm = f(cache["Phi"]), f(cache["Gam"]), f(cache["C"]), f(cache["D"])
         else:
             Phi, Cm, Gam, Dm = self._dummy4, self._dummy4, self._dummy3, self._dummy3

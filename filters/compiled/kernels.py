@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from filters.layout import N_AXLES, N_VEHICLE_STATES
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
@@ -38,6 +39,10 @@ BOUND_MUF, BOUND_DMU, BOUND_RATE = 0, 1, 2
 LAW_LINEAR = 0     # filters.tyres.LinearTyres
 LAW_ADAPTIVE = 1   # filters.tyres.AdaptiveLinearTyres
 LAW_FANCHER = 2    # filters.tyres.FancherTyres
+
+KIND_KF = 0        # filters.observers.Definition.filter "kf"
+KIND_EKF = 1       # "ekf"
+KIND_UKF = 2       # "ukf"
 
 # counters per variant, columns of ``counts``
 COUNT_STIFFNESS = 0
@@ -109,6 +114,42 @@ def symmetrise(P):
             v = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = v
             P[j, i] = v
+
+
+@njit(cache=True, fastmath=FAST)
+def matmul(A, B, out):
+    """out (n, k) = A (n, m) B (m, k), by loops (numba's @ compiles BLAS glue and its error
+    messages' string formatting: seconds of compilation for 8 x 8 products)."""
+    n, m = A.shape
+    k = B.shape[1]
+    for i in range(n):
+        for j in range(k):
+            t = 0.0
+            for r in range(m):
+                t += A[i, r] * B[r, j]
+            out[i, j] = t
+
+
+@njit(cache=True, fastmath=FAST)
+def congruence(A, P, out, tmp):
+    """out (n, n) = A P A^T for A (n, n), P (n, n); tmp (n, n) scratch (= A P afterwards)."""
+    n = A.shape[0]
+    matmul(A, P, tmp)
+    for i in range(n):
+        for j in range(n):
+            t = 0.0
+            for r in range(n):
+                t += tmp[i, r] * A[j, r]
+            out[i, j] = t
+
+
+@njit(cache=True, fastmath=FAST)
+def copy_matrix(src, dst):
+    """dst[:, :] = src by loops (numba's 2-d slice assignment compiles its shape-mismatch message's
+    string formatting: seconds of compilation)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @njit(cache=True, fastmath=FAST)
@@ -449,10 +490,32 @@ def cap_eigen(P, cap_of_state, cols, w, V):
     return capped
 
 @njit(cache=True, fastmath=FAST)
-def post(x, P, pp, counts):
-    """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place."""
+def cap_eigenvalues(P, cap_of_state):
+    """cap_eigen on P (n, n) in place for the states with a finite cap; the number capped."""
+    n = P.shape[0]
+    return cap_eigen(P, cap_of_state, capped_states(cap_of_state), np.empty(n), np.empty((n, n)))
+
+
+def eigen_cap(cap, P, cap_of_state):
+    """cap_eigenvalues(P, cap_of_state) where the constant ``cap`` is True; where it is False
+    nothing (0), and no eigen-decomposition is compiled (the overload below picks the code at
+    compile time from the literal)."""
+
+
+@overload(eigen_cap, prefer_literal=True)
+def _eigen_cap(cap, P, cap_of_state):
+    if not isinstance(cap, types.BooleanLiteral):
+        return None
+    if cap.literal_value:
+        return lambda cap, P, cap_of_state: cap_eigenvalues(P, cap_of_state)
+    return lambda cap, P, cap_of_state: 0
+
+
+@njit(cache=True, fastmath=FAST)
+def post(x, P, pp, counts, cap):
+    """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place.
+    ``cap``: the entry point's constant, whether it has the eigenvalue cap at all (eigen_cap)."""
     use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
-    n = x.shape[0]
     if use_dc:
         changed = False
         for g in range(dc_lo.shape[0]):
@@ -463,8 +526,7 @@ def post(x, P, pp, counts):
         if changed:
             counts[COUNT_STIFFNESS] += 1
     if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
-        cols = capped_states(cap_of_state)
-        capped = cap_eigen(P, cap_of_state, cols, np.empty(n), np.empty((n, n)))
+        capped = eigen_cap(cap, P, cap_of_state)
         if capped:
             symmetrise(P)
             counts[COUNT_EIGEN] += capped
@@ -524,8 +586,10 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
                 for r in range(m):
                     t -= K[i, r] * H[r, j]
                 IKH[i, j] = t
-        T = IKH @ P
-        KR = K @ R
+        T = np.empty((n, n))
+        matmul(IKH, P, T)
+        KR = np.empty((n, m))
+        matmul(K, R, KR)
         for i in range(n):
             for j in range(n):
                 t = 0.0
@@ -716,6 +780,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     T = np.empty((NV, n))
     alpha = np.empty(NF)
     step = np.eye(n)
+    prod = np.empty((n, n))
     for j in range(nsub):
         for st in range(4):
             c = 0.0 if st == 0 else (h if st == 3 else 0.5 * h)
@@ -747,9 +812,14 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
             xv[i] = xv[i] + (h / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
             for col in range(n):
                 step[i, col] = T0[i, col] + (h / 6.0) * (Ds[0, i, col] + 2.0 * (Ds[1, i, col] + Ds[2, i, col]) + Ds[3, i, col])
-        Phi = step.copy() if j == 0 else step @ Phi
+        if j == 0:
+            copy_matrix(step, Phi)
+        else:
+            matmul(step, Phi, prod)
+            copy_matrix(prod, Phi)
     x[:NV] = xv
-    Pn = Phi @ P @ Phi.T
+    Pn = np.empty((n, n))
+    congruence(Phi, P, Pn, prod)
     for i in range(n):
         for k in range(n):
             P[i, k] = Pn[i, k]
@@ -841,17 +911,104 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 # ---- the runners: one block of usual steps, variant by variant --------------------------------
 
 @njit(cache=True, fastmath=FAST)
-def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
-    """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
-
-    kind 0 = KF, 1 = EKF, 2 = UKF. blk = (A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm) over block
-    steps (index k - j0), data = (steer, slips, z, mask, dt, subs) over log steps, fp = (q, q_per_dt,
-    R, wm, wc, gamma, e, gt, small_angle, gate), out = (states, cov, nis, counts).
-    Returns the first step not done (k1 if all were done).
-    """
+def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+    """The UKF's predict into step k (terms jp of k-1), post constraints, update (terms jk).
+    Returns (ok, nis); not ok: the step must go to the reference code (variant_steps)."""
     A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
     steer, slips, z, mask, dt, subs = data
     q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
+    ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
+                     slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
+    if not ok:
+        return False, np.nan
+    post(xb, Pb, ppb, cb, cap)
+    return ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+                      steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb, small_angle, gate, cb, w,
+                      uw)
+
+
+@njit(cache=True, fastmath=FAST)
+def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+    """The EKF's predict, post constraints and update of step k (as ukf_step)."""
+    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
+    steer, slips, z, mask, dt, subs = data
+    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
+    ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h, nsub, q_d, lpb)
+    post(xb, Pb, ppb, cb, cap)
+    ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+                    steer[b, k], lpb, small_angle, zp, H)
+    for r in range(zp.shape[0]):
+        y[r] = z[b, k, r] - zp[r]
+    return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
+
+
+@njit(cache=True, fastmath=FAST)
+def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+    """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
+    k-1 -> k), post constraints and update of step k (as ukf_step)."""
+    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
+    steer, slips, z, mask, dt, subs = data
+    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
+    n, m = xb.shape[0], zp.shape[0]
+    Ph = Phi[b, jp]
+    for i in range(n):
+        t = 0.0
+        for c in range(n):
+            t += Ph[i, c] * xb[c]
+        xn[i] = t
+    for i in range(n):
+        xb[i] = xn[i] + Gam[b, jp, i] * steer[b, k - 1]
+    congruence(Ph, Pb, Pn, P_tmp)
+    for i in range(n):
+        for c in range(n):
+            Pb[i, c] = Pn[i, c]
+        Pb[i, i] += q_d[i]
+    symmetrise(Pb)
+    post(xb, Pb, ppb, cb, cap)
+    Cb, Db = Cm[b, jk], Dm[b, jk]
+    for r in range(m):
+        t = 0.0
+        for c in range(n):
+            t += Cb[r, c] * xb[c]
+            H[r, c] = Cb[r, c]
+        zp[r] = t + Db[r] * steer[b, k]
+    for r in range(m):
+        y[r] = z[b, k, r] - zp[r]
+    return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
+
+
+def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+    """The step of the filter ``kind``, a constant: kf_step, ekf_step or ukf_step (the overload
+    below picks it at compile time from the literal; the others are not compiled)."""
+
+
+@overload(filter_step, prefer_literal=True)
+def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+    if not isinstance(kind, types.IntegerLiteral):
+        return None
+    step = {KIND_KF: kf_step, KIND_EKF: ekf_step, KIND_UKF: ukf_step}[kind.literal_value]
+
+    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
+    return impl
+
+
+@njit(cache=True, fastmath=FAST)
+def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
+    """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
+
+    kind (KIND_*) and cap (the eigenvalue cap or not) are the entry point's constants: numba builds
+    this function once per pair (literal arguments), with only that filter's code (filter_step).
+    blk = (A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm) over block steps (index k - j0), data =
+    (steer, slips, z, mask, dt, subs) over log steps, fp = (q, q_per_dt, R, wm, wc, gamma, e, gt,
+    small_angle, gate), out = (states, cov, nis, counts).
+    Returns the first step not done (k1 if all were done).
+    """
+    steer, slips, z, mask, dt, subs = data
+    q, q_per_dt, R = fp[0], fp[1], fp[2]
     states, cov, nis_out, counts = out
     n = x.shape[1]
     m = R.shape[0]
@@ -859,77 +1016,35 @@ def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
     lpb = (lp[0][b], lp[1][b], lp[2], lp[3], lp[4], lp[5][b], lp[6][b], lp[7][b], lp[8][b])
     ppb = (pp[0], pp[1][b], pp[2][b], pp[3], pp[4], pp[5], pp[6], pp[7], pp[8])
     xb, Pb, cb = x[b], P[b], counts[b]
-    X = np.empty((n, S))
     w = (np.empty((n, n)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NV, S)),
          np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)))
     uw = (np.empty((m, S)), np.empty(m), np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((m, m)),
           np.empty((m, m)), np.empty((m, n + 1)), np.empty((n, m)), np.empty(m, dtype=np.bool_))
+    # X, w, uw, zp, y, H, then the KF's predict (x, P, a product)
+    scratch = (np.empty((n, S)), w, uw, np.empty(m), np.empty(m), np.empty((m, n)), np.empty(n), np.empty((n, n)),
+               np.empty((n, n)))
     x_save = np.empty(n)
     P_save = np.empty((n, n))
     c_save = np.empty(N_COUNTS, dtype=counts.dtype)
-    zp = np.empty(m)
-    y = np.empty(m)
-    H = np.empty((m, n))
     q_d = np.empty(n)
     for k in range(k0, k1):
         jp, jk = k - 1 - j0, k - j0
         x_save[:] = xb
-        P_save[:, :] = Pb
+        copy_matrix(Pb, P_save)
         c_save[:] = cb
         d = dt[k - 1]
         for i in range(n):
             q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
         nsub = subs[b, k]
         h = d / nsub
-        ok = True
-        nis = np.nan
-        if kind == 2:
-            ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
-                             slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
-            if ok:
-                post(xb, Pb, ppb, cb)
-                ok, nis = ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk],
-                                                      Wt[b, jk], gt[b]),
-                                     steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb,
-                                     small_angle, gate, cb, w, uw)
-        else:
-            if kind == 1:
-                ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h,
-                            nsub, q_d, lpb)
-            else:
-                # x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step k-1 -> k)
-                Ph = Phi[b, jp]
-                xn = Ph @ xb
-                for i in range(n):
-                    xb[i] = xn[i] + Gam[b, jp, i] * steer[b, k - 1]
-                Pn = Ph @ Pb @ Ph.T
-                for i in range(n):
-                    for c in range(n):
-                        Pb[i, c] = Pn[i, c]
-                    Pb[i, i] += q_d[i]
-                symmetrise(Pb)
-            post(xb, Pb, ppb, cb)
-            if kind == 1:
-                ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk],
-                                          gt[b]), steer[b, k], lpb, small_angle, zp, H)
-            else:
-                Cb, Db = Cm[b, jk], Dm[b, jk]
-                for r in range(m):
-                    t = 0.0
-                    for c in range(n):
-                        t += Cb[r, c] * xb[c]
-                        H[r, c] = Cb[r, c]
-                    zp[r] = t + Db[r] * steer[b, k]
-            for r in range(m):
-                y[r] = z[b, k, r] - zp[r]
-            ok, nis = linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
+        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
         if ok:
-            post(xb, Pb, ppb, cb)
+            post(xb, Pb, ppb, cb, cap)
             ok = all_finite(xb, Pb)
         if not ok:
             # leave the step to the reference code (repair or reset), as it was before the step
             xb[:] = x_save
-            Pb[:, :] = P_save
+            copy_matrix(P_save, Pb)
             cb[:] = c_save
             return k
         states[b, k] = xb
@@ -939,30 +1054,51 @@ def variant_steps(kind, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
     return k1
 
 
-# The entry points, one per filter kind: the kind is a constant in each, so numba builds
-# variant_steps once per kind with the other kinds' branches pruned (a run compiles what it uses).
+# ---- the entry points: one per (filter kind, eigenvalue cap) -----------------------------------
+#
+# Each passes its filter kind and its cap to variant_steps as constants, which numba then builds
+# for that pair only (literal arguments, filter_step, eigen_cap): an entry point holds the code of one filter (the KF's entry point no UKF, EKF or
+# eigen-decomposition), and a run compiles, or loads from numba's cache, the entry points of its
+# observers only. The law (kernels.LAW_*) is an argument: its branches are small.
 # The engine hands each thread a chunk of variants; the kernels release the GIL. Each returns
 # stop (B,), the first step not done per variant.
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_block_kf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_kf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(0, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
     return stop
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_block_ekf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_ekf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(1, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
     return stop
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_block_ukf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_ukf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(2, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
     return stop
+
+
+@njit(cache=True, fastmath=FAST, nogil=True)
+def run_ukf_capped(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+    stop = np.empty(x.shape[0], dtype=np.int64)
+    for b in range(x.shape[0]):
+        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+    return stop
+
+
+# (filter kind, eigenvalue cap) -> the name of its entry point above
+ENTRY_POINTS = {
+    (KIND_KF, False): "run_kf",
+    (KIND_EKF, False): "run_ekf",
+    (KIND_UKF, False): "run_ukf",
+    (KIND_UKF, True): "run_ukf_capped",
+}

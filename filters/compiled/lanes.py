@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 from numba.core.compiler import Compiler
 
-from filters.compiled.kernels import cap_eigen, capped_states, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
+from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
 from filters.layout import N_AXLES, N_MEASUREMENTS
@@ -736,6 +736,17 @@ def lane_post(x, P, pp, counts):
             x[X_MU_RATIO, b] = newr
 
 
+@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+def copy_cube(src, dst):
+    """dst[:] = src for (r, c, B) arrays by loops (numba's slice assignment of arrays of more than
+    one dimension compiles its shape-mismatch message's string formatting: seconds)."""
+    r, c, B = src.shape
+    for i in range(r):
+        for j in range(c):
+            for b in range(B):
+                dst[i, j, b] = src[i, j, b]
+
+
 @njit(cache=True, fastmath=FAST, nogil=True, pipeline_class=UnaliasedArrays)
 def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
@@ -823,7 +834,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         lane_speed_terms(model, mpat, u_k, work, sol_k, L_k, V_k, W_k)
         x_old, P_old = x, P
         x, P = x_new, P_new
-        c_save[:] = counts
+        copy_matrix(counts, c_save)
         for b in range(B):
             ok[b] = True
         d = dt[k - 1]
@@ -975,10 +986,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         for b in range(B):
             all_ok = all_ok and ok[b] and math.isfinite(acc[b])
         if not all_ok:
-            counts[:] = c_save
+            copy_matrix(c_save, counts)
             if x_old is not x_in:
-                x_in[:] = x_old
-                P_in[:] = P_old
+                copy_matrix(x_old, x_in)
+                copy_cube(P_old, P_in)
             return k
         for b in range(B):
             for i in range(n):
@@ -994,7 +1005,7 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
         sl_p, sl_k = sl_k, sl_p
         x_new, P_new = x_old, P_old
     if x is not x_in:
-        x_in[:] = x
-        P_in[:] = P
+        copy_matrix(x, x_in)
+        copy_cube(P, P_in)
     return k1
 

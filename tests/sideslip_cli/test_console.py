@@ -17,13 +17,13 @@ def _compile_event(dispatcher) -> None:
 @pytest.mark.parametrize("engine,expected", [("auto", 1), ("compiled", 1), ("numpy", 0)])
 def test_the_first_kernel_compilation_is_announced_once(capsys, engine, expected):
     with console.kernel_compilation_notice(engine):
-        _compile_event(kernels.run_block_kf)
-        _compile_event(kernels.run_block_ukf)
+        _compile_event(kernels.run_kf)
+        _compile_event(kernels.run_ukf)
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.count("compiling the observer kernels") == expected
     # outside the block nothing listens any more
-    _compile_event(kernels.run_block_kf)
+    _compile_event(kernels.run_kf)
     assert capsys.readouterr().err == ""
 
 
