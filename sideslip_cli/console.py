@@ -49,8 +49,8 @@ def info(message: str) -> None:
 
 
 # said on stderr (not with -q) when numba starts compiling an observer kernel the run needs
-COMPILE_NOTE = ("note: compiling the observer kernels this run uses with numba (once after an install or upgrade, "
-                "up to a minute; later runs load them from numba's cache)")
+COMPILE_NOTE = ("note: compiling the observer kernels this run uses with numba (once after an install or upgrade: "
+                "a minute or two; later runs load them from numba's cache in about a second)")
 
 
 @contextlib.contextmanager
