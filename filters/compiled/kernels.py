@@ -144,6 +144,14 @@ def congruence(A, P, out, tmp):
 
 
 @njit(cache=True, fastmath=FAST)
+def copy_vector(src, dst):
+    """dst[:] = src by a loop (numba's slice assignment of a row view compiles its shape-mismatch
+    message's string formatting: seconds of compilation)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, fastmath=FAST)
 def copy_matrix(src, dst):
     """dst[:, :] = src by loops (numba's 2-d slice assignment compiles its shape-mismatch message's
     string formatting: seconds of compilation)."""
@@ -817,7 +825,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
         else:
             matmul(step, Phi, prod)
             copy_matrix(prod, Phi)
-    x[:NV] = xv
+    copy_vector(xv, x[:NV])
     Pn = np.empty((n, n))
     congruence(Phi, P, Pn, prod)
     for i in range(n):
@@ -1029,9 +1037,9 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     q_d = np.empty(n)
     for k in range(k0, k1):
         jp, jk = k - 1 - j0, k - j0
-        x_save[:] = xb
+        copy_vector(xb, x_save)
         copy_matrix(Pb, P_save)
-        c_save[:] = cb
+        copy_vector(cb, c_save)
         d = dt[k - 1]
         for i in range(n):
             q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
@@ -1043,11 +1051,11 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
             ok = all_finite(xb, Pb)
         if not ok:
             # leave the step to the reference code (repair or reset), as it was before the step
-            xb[:] = x_save
+            copy_vector(x_save, xb)
             copy_matrix(P_save, Pb)
-            cb[:] = c_save
+            copy_vector(c_save, cb)
             return k
-        states[b, k] = xb
+        copy_vector(xb, states[b, k])
         for i in range(n):
             cov[b, k, i] = Pb[i, i]
         nis_out[b, k] = nis
