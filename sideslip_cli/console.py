@@ -131,10 +131,15 @@ def _quiet_broken_pipe() -> int:
     return BROKEN_PIPE_STATUS
 
 
+# said on stderr (not with -q) when numba starts compiling an observer kernel the run needs
+COMPILE_NOTE = ("note: compiling the observer kernels this run uses with numba (once after an install or upgrade: "
+                "a minute or two; later runs load them from numba's cache in about a second)")
+
+
 @contextlib.contextmanager
 def kernel_compilation_notice(engine: str = "auto"):
-    """While the block runs, say once on stderr when numba starts compiling the observer kernels
-    (the first run after an install or upgrade: about a minute, then they come from numba's cache)."""
+    """While the block runs, say once on stderr (COMPILE_NOTE) when numba starts compiling an
+    observer kernel: the first run after an install or upgrade; then they come from numba's cache."""
     listener = None
     if engine != "numpy" and not settings().quiet:
         try:
@@ -150,8 +155,7 @@ def kernel_compilation_notice(engine: str = "auto"):
                     module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
                     if not said and module.startswith("filters.compiled"):
                         said.append(True)
-                        click.echo("note: compiling the observer kernels (once after an install; about a minute)",
-                                   err=True)
+                        click.echo(COMPILE_NOTE, err=True)
 
                 def on_end(self, ev) -> None:
                     pass

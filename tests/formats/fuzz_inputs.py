@@ -1,6 +1,6 @@
 """Fuzzing helpers: seed files of every kind the importers read, and reproducible mutations of them.
 
-A *seed* is a real log of ../shared/realdata (used in place, or cut down to its first records when
+A *seed* is a real third-party log (tests/conftest.py) (used in place, or cut down to its first records when
 it is large, so that a default run stays short), a small simulated log (``synth_logs``, the
 shipped ``examples/`` written by the plant, cut to their first second, and in the full run a fresh
 ``plant.simulate`` run), or a config file (sideslip.toml, vehicle.toml, a tuning TOML, a DBC).

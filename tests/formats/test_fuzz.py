@@ -3,7 +3,7 @@
 Every input must end within ``SIDESLIP_FUZZ_TIMEOUT`` s of CPU time (default 20) with a result or a
 :class:`SideslipError`: no other exception type, no hang, no Python or numpy warning. Inputs are
 mutations (``fuzz_inputs.mutate``) of seeds (``fuzz_inputs.build_seeds``): real logs of
-../shared/realdata when present (the ``realdata`` fixture; without it only simulated seeds are
+the real third-party logs when present (the ``realdata`` fixture; without it only simulated seeds are
 used), small simulated logs and the shipped configs.
 
     SIDESLIP_FUZZ_N=1000 python -m pytest -q tests/formats/test_fuzz.py   # the full run (docs/reliability.md)
@@ -235,7 +235,7 @@ def _indices(kind: str) -> range | list[int]:
 
 @pytest.fixture(scope="module")
 def realdata_or_none(request):
-    """../shared/realdata when it is there; None (simulated seeds only) when it is not."""
+    """The real third-party logs when they are there; None (simulated seeds only) when it is not."""
     try:
         return request.getfixturevalue("realdata")
     except pytest.skip.Exception:
