@@ -51,6 +51,37 @@ class RunOptions:
     strict: bool = False                   # a plausibility finding fails the log (its result is still written)
 
 
+# The default engine ("auto") compiles the observer kernels (numba) the first time they are used,
+# which takes minutes on 2 cores, while the numpy reference runs a short log in seconds with the
+# same results to rounding. So a log on "auto" whose kernels are not in numba's cache yet runs on
+# the numpy engine unless its estimated numpy time exceeds COMPILE_PAYS_OFF_S; `--engine compiled`
+# builds them on request. Per-step costs of the numpy reference on one 100 Hz log, s (the
+# observers benchmark, benchmarks/observers.py, rounded up).
+COMPILE_PAYS_OFF_S = 60.0
+NUMPY_STEP_COST_S = {"kf": 80e-6, "laekf": 280e-6, "laukf": 200e-6, "laukfe": 270e-6, "fukf": 360e-6}
+KERNELS_NOT_BUILT_NOTE = ("the compiled observer kernels are not built yet, and this log is short: it runs on the "
+                          "numpy engine (same results to rounding). Build them once with `--engine compiled` "
+                          "(a few minutes) for runs several times faster; long logs build them by themselves")
+
+
+def engine_for_log(engine: str, observers: Sequence[str], steps: int) -> tuple[str, str | None]:
+    """(engine to run this log on, a note for the user or None); see COMPILE_PAYS_OFF_S."""
+    if engine != "auto":
+        return engine, None
+    from filters.compiled import numba_version
+
+    if numba_version() is None:
+        return engine, None
+    from filters.compiled.engine import kernels_cached
+
+    if kernels_cached(observers):
+        return engine, None
+    numpy_s = steps * sum(NUMPY_STEP_COST_S.get(name, max(NUMPY_STEP_COST_S.values())) for name in observers)
+    if numpy_s < COMPILE_PAYS_OFF_S:
+        return "numpy", KERNELS_NOT_BUILT_NOTE
+    return engine, None
+
+
 @dataclass
 class LogOutcome:
     """What happened to one log. ``status`` is "done", "skipped" (result current) or "failed"."""
@@ -63,6 +94,7 @@ class LogOutcome:
     reason: str | None = None
     exit_status: int = 0
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)     # remarks for the user (stderr, not with -q)
     elapsed_s: float = 0.0
     traceback: str | None = None
     findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
@@ -409,8 +441,11 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
 
         stage = "estimate"
         t0 = time.perf_counter()
+        engine, engine_note = engine_for_log(options.engine, options.observers, len(aligned.time_s))
+        if engine_note is not None:
+            outcome.notes.append(engine_note)
         timeseries, rows, diagnostics, warnings, noise = estimate(aligned, setup, options.observers, label,
-                                                                  options.engine, progress)
+                                                                  engine, progress)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
         checks.append(nis_check(diagnostics))

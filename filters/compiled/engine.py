@@ -315,3 +315,23 @@ class CompiledSteps:
             x, P, counts, _ = call(reached)
         self._add_counts(counts)
         return x, P, reached
+
+
+def entry_points_for(names) -> set[str]:
+    """The kernels' entry points the named observers run on (filters.observers.DEFINITIONS)."""
+    from filters.observers import DEFINITIONS
+
+    k = _kernels()
+    kinds = {"kf": k.KIND_KF, "ekf": k.KIND_EKF, "ukf": k.KIND_UKF}
+    return {k.ENTRY_POINTS[(kinds[DEFINITIONS[n].filter], DEFINITIONS[n].eigen_cap)] for n in names}
+
+
+def kernels_cached(names) -> bool:
+    """Whether numba's on-disk cache holds, for the current source, every entry point the named
+    observers need, so a run would load them (about a second) rather than compile them (minutes).
+    Reads numba's cache index only; any doubt (a numba whose cache internals differ) says False."""
+    k = _kernels()
+    try:
+        return all(bool(getattr(k, name)._cache._cache_file._load_index()) for name in entry_points_for(names))
+    except Exception:   # noqa: BLE001 - private numba API: when it moves, assume nothing is cached
+        return False

@@ -52,6 +52,8 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
         result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
                            scheduler=scheduler, quiet=console.settings().quiet, on_scan=said)
     left_out_note(current_result_folders(out_dir).left_out)
+    for message in dict.fromkeys(m for outcome in result.outcomes for m in outcome.notes):
+        console.note(message)                  # once per batch, not once per log
     for outcome in result.outcomes:
         for message in outcome.warnings:
             console.warn(f"{outcome.log}: {message}")

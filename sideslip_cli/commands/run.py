@@ -130,10 +130,15 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
 
 def _run_logs(logs: tuple[Path, ...], names: dict[Path, str], options: RunOptions, engine: str) -> int:
     status = 0
+    noted: set[str] = set()
     for log in logs:
         with console.kernel_compilation_notice(engine), \
                 LogProgress(log.name, quiet=console.settings().quiet) as progress:
             outcome = process_log(log, options, name=names[log], progress=progress.stage)
+        for message in outcome.notes:          # once per run, not once per log
+            if message not in noted:
+                noted.add(message)
+                console.note(message)
         for message in outcome.findings:
             console.finding(f"{log}: {message}")
         if outcome.status == "failed":
