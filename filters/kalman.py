@@ -137,11 +137,33 @@ def masked_update(x, P, y, Pxz, Szz, mask, *, H=None, R=None):
 
 
 def gate_rows(y, S, mask, sigmas: float):
-    """Innovation gate: drop present rows with |y_i| > sigmas sqrt(S_ii). Returns (mask, rejected)."""
-    with np.errstate(invalid="ignore"):
-        ok = np.abs(y) <= sigmas * np.sqrt(np.diagonal(S, axis1=-2, axis2=-1))
-    rejected = mask & ~ok
-    return mask & ok, rejected
+    """The innovation gate, a covariance-inflating (robust) update of each measurement row.
+
+    A present row whose innovation lies beyond ``sigmas`` predicted standard deviations,
+    |y_i| > sigmas sqrt(S_ii), is kept with its variance raised to S_ii' = (y_i / sigmas)^2, so that
+    its normalised innovation is exactly ``sigmas``: the row still pulls the state, by less the
+    larger the outlier (its correction falls as 1 / |y_i|: a 3 rad/s yaw-rate glitch, some 600
+    standard deviations, moves the state ~1/100 as far as a 5-sigma innovation), and P shrinks by
+    less, so a real change whose innovations stay large is never locked out: P grows and the rows
+    come back inside the gate. A row whose inflated variance would not be finite (|y_i| ~ 1e154 and
+    beyond, or a non-finite prediction) is dropped.
+
+    y (B, m), S (B, m, m), mask (B, m) present rows. Returns (S', mask', gated (B, m) bool: rows
+    inflated or dropped); S' is S itself when no row was inflated. For a Joseph-form update the
+    measurement noise is R + (S' - S) (the raise is on the diagonal only).
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        a = np.abs(y)
+        gated = mask & ~(a <= sigmas * np.sqrt(np.diagonal(S, axis1=-2, axis2=-1)))
+        if not gated.any():
+            return S, mask, gated
+        raised = (a / sigmas) ** 2
+    drop = gated & ~np.isfinite(raised)
+    b, r = np.nonzero(gated & ~drop)
+    if b.size:
+        S = S.copy()
+        S[b, r, r] = raised[b, r]
+    return S, mask & ~drop, gated
 
 
 def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points: ScaledSigmaPoints, weights=None,
@@ -149,8 +171,8 @@ def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points:
     """Unscented measurement update; sigma points redrawn from the predicted (x, P).
 
     z (B, m) with NaN where missing, mask (B, m), hx maps (B, 2n+1, n) -> (B, 2n+1, m), R (m, m) or
-    (B, m, m); ``gate`` > 0 drops rows beyond that many innovation standard deviations.
-    Returns (x, P, nis, repaired, rejected (B, m)).
+    (B, m, m); ``gate`` > 0: rows beyond that many innovation standard deviations are inflated
+    (:func:`gate_rows`). Returns (x, P, nis, repaired, gated (B, m) or None).
     """
     wm, wc, gamma, *rest = weights if weights is not None else points.weights(x.shape[-1])
     U, repaired = sigma_factor(P)
@@ -164,7 +186,7 @@ def ukf_update(x, P, z, mask, hx: Callable[[np.ndarray], np.ndarray], R, points:
     y = z - z_pred
     rejected = None
     if gate > 0:
-        mask, rejected = gate_rows(y, Szz, mask, gate)
+        Szz, mask, rejected = gate_rows(y, Szz, mask, gate)
     x, P, nis = masked_update(x, P, y, Pxz, Szz, mask)
     return x, P, nis, repaired, rejected
 

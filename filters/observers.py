@@ -258,9 +258,12 @@ class Observer:
             Ht = H.mT
             PHt = P @ Ht
             S = H @ PHt + self.R
+            R = self.R
             if gate > 0:
-                mask, rejected = gate_rows(y, S, mask, gate)
-            x, P, nis = masked_update(x, P, y, PHt, S, mask, H=H, R=self.R)
+                S_gated, mask, rejected = gate_rows(y, S, mask, gate)
+                if S_gated is not S:
+                    R, S = R + (S_gated - S), S_gated   # Joseph's form with the raised noise
+            x, P, nis = masked_update(x, P, y, PHt, S, mask, H=H, R=R)
             P, repaired = check_positive_definite(P)
         else:
             def hx(X):

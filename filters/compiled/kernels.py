@@ -485,16 +485,25 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
     """Update x, P in place; returns (ok, nis). Pxz (n, m), Szz (m, m); H (m, n) for Joseph's form."""
     n, m = x.shape[0], y.shape[0]
     present = 0
-    for r in range(m):
-        if mask[r] and gate > 0.0 and not abs(y[r]) <= gate * math.sqrt(Szz[r, r]):
-            mask[r] = False
-            counts[COUNT_GATED] += 1
-        if mask[r]:
-            present += 1
     # D S D + (I - D); y and Pxz columns of missing rows zero
     for r in range(m):
         for c in range(m):
             Sm[r, c] = Szz[r, c] if (mask[r] and mask[c]) else (1.0 if r == c else 0.0)
+    # the gate (kalman.gate_rows): a row beyond gate sigmas has its variance raised to (y / gate)^2,
+    # or is dropped where that is not finite; Sm - Szz on the diagonal is the raise
+    for r in range(m):
+        if mask[r] and gate > 0.0 and not abs(y[r]) <= gate * math.sqrt(Szz[r, r]):
+            counts[COUNT_GATED] += 1
+            raised = (y[r] / gate) ** 2
+            if math.isfinite(raised):
+                Sm[r, r] = raised
+            else:
+                mask[r] = False
+                for c in range(m):
+                    Sm[r, c] = 1.0 if r == c else 0.0
+                    Sm[c, r] = 1.0 if r == c else 0.0
+        if mask[r]:
+            present += 1
     if not cholesky(Sm, Ls):
         return False, np.nan
     for r in range(m):
@@ -533,6 +542,8 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
                     t += T[i, k] * IKH[j, k]
                 for r in range(m):
                     t += KR[i, r] * K[j, r]
+                    if mask[r] and Sm[r, r] != Szz[r, r]:     # the gate's raise of R
+                        t += (Sm[r, r] - Szz[r, r]) * K[i, r] * K[j, r]
                 P[i, j] = t
     else:
         # P <- P - K PxzD^T

@@ -924,15 +924,20 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
                     for b in range(B):
                         dev[i, s, b] = X[i, s, b] - x[i, b]
             lane_cross(dev, dZ, wc, Pxz, False)
-        # masked update (kalman.masked_update; gate_rows first)
+        # masked update (kalman.masked_update; gate_rows first: raise the variance of a row beyond
+        # the gate to (y / gate)^2, drop it where that is not finite)
         for b in range(B):
             present[b] = False
             for r in range(m):
                 y = z[b, k, r] - zp[r, b]
                 keep = mask[b, k, r]
                 if keep and gate > 0.0 and not abs(y) <= gate * math.sqrt(Szz[r, r, b]):
-                    keep = False
                     counts[COUNT_GATED, b] += 1
+                    raised = (y / gate) ** 2
+                    if math.isfinite(raised):
+                        Szz[r, r, b] = raised
+                    else:
+                        keep = False
                 msk[r, b] = keep
                 present[b] = present[b] or keep
                 G[r, n, b] = y if keep else 0.0

@@ -197,17 +197,38 @@ def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle
         _close(ra, rb, "laukf")
 
 
+def _glitched(ch):
+    """A yaw-rate glitch (taken at a raised variance) and a lateral acceleration whose raised
+    variance would overflow (dropped): both branches of the gate (filters.kalman.gate_rows)."""
+    ch = dict(ch, tractor_yaw_rate=ch["tractor_yaw_rate"].copy(), tractor_lat_accel=ch["tractor_lat_accel"].copy())
+    ch["tractor_yaw_rate"][50] += 3.0
+    ch["tractor_lat_accel"][70] = 1e300
+    return ch
+
+
 @pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
 def test_innovation_gate_in_the_kernels(example_vehicle, tuning, braking_stop, name):
     t, ch = braking_stop
-    ch = dict(ch, tractor_yaw_rate=ch["tractor_yaw_rate"].copy())
-    ch["tractor_yaw_rate"][50] += 3.0
+    ch = _glitched(ch)
     gated = replace(tuning, innovation_gate=4.0)
     a = run_observer(name, example_vehicle, gated, t, ch, engine="numpy")
     b = run_observer(name, example_vehicle, gated, t, ch, engine="compiled")
-    assert a.diagnostics["gated_measurements"] >= 1
+    assert a.diagnostics["gated_measurements"] >= 2
     assert b.diagnostics["gated_measurements"] == a.diagnostics["gated_measurements"]
     _close(a, b, name)
+
+
+def test_innovation_gate_in_the_lanes_kernel(example_vehicle, tuning, braking_stop):
+    """The UKF batch of >= 8 variants runs in lanes (lanes.py): the same gate, variant by variant."""
+    t, ch = braking_stop
+    ch = _glitched(ch)
+    vehicles = _variants(example_vehicle, 8)
+    a = run_observer_batch("laukf", vehicles, tuning, t, ch, engine="numpy")
+    b = run_observer_batch("laukf", vehicles, tuning, t, ch, engine="compiled")
+    for ra, rb in zip(a, b):
+        assert ra.diagnostics["gated_measurements"] >= 2
+        assert rb.diagnostics["gated_measurements"] == ra.diagnostics["gated_measurements"]
+        _close(ra, rb, "laukf")
 
 
 @pytest.mark.parametrize("change", [dict(speed_rate_terms=True), dict(q_meaning="per_step")])
