@@ -6,9 +6,10 @@ missing sample), optional ``slip_1f`` ... ``slip_2r`` (braking positive, 0 when 
 
 Per sample k (the step rule):
 
-1. held: u_k < min_speed_m_s, or u_k / delta_k not finite. A held sample is neither predicted into
-   nor updated (model.md trap 3: every 1/u term blows up as the vehicle stops); the state and P
-   stay as they were, ``held[k]`` is True and ``nis[k]`` NaN.
+1. held: u_k < min_speed_m_s, or u_k / delta_k not finite or outside the model's domain
+   (u_k > MAX_SPEED_M_S, |delta_k| > MAX_STEER_RAD: an absurd value that reached the observer). A
+   held sample is neither predicted into nor updated (model.md trap 3: every 1/u term blows up as
+   the vehicle stops); the state and P stay as they were, ``held[k]`` is True and ``nis[k]`` NaN.
 2. otherwise, if an earlier sample was filtered: predict from t_{k-1} to t_k with the inputs of
    k-1 held over the step (zero-order hold); if k-1 was held (re-entry after a stop, or the first
    sample after a gap in the inputs) the inputs of k are used instead, so no predict ever runs
@@ -21,7 +22,9 @@ Diagnostics: ``covariance_repairs`` (Cholesky failures repaired by the eigenvalu
 ``stiffness_clamps`` (laekf/laukf/laukfe: estimate held inside the tuning's stiffness_range; a
 clamp counts when the estimate went past its bound by more than filters.tyres.CLAMP_COUNT_REL),
 ``resets`` (a stage produced a non-finite x or P: the variant restarts from x0, P0),
-``gated_measurements`` (rows dropped by the tuning's innovation_gate, off by default), ``steps``
+``gated_measurements`` (rows beyond the tuning's innovation_gate, taken at a raised variance or,
+where that is not finite, dropped: filters.kalman.gate_rows), ``implausible_inputs`` (samples whose
+speed or steer was held, or slip taken as 0, for being outside the model's domain), ``steps``
 (filtered samples), ``substeps_max``, ``nis_mean``, ``elapsed_s``.
 """
 
@@ -47,6 +50,13 @@ SPEED_GRID_TOP_M_S = 60.0  # top of the speed grid the spectral radius is tabula
 BLOCK_STEPS = 128        # steps whose speed-dependent matrices are evaluated together
 BLOCK_STEPS_ODD = 8      # the same where the kernels evaluate their own (numpy runs single steps)
 RK4_STABLE_STEP = 2.0    # rho * h kept below this (RK4's stability region reaches ~2.8 on both axes)
+# The model's domain for its inputs. A value beyond it is not a reading (a bit error, a unit slip)
+# and is treated like a missing one: speed and steer hold the sample (step rule 1), a slip is 0.
+# Import drops implausible values before this; these keep the filters alive if one gets through
+# (a speed of 1e30 m/s asked RK4 for ~1e30 sub-steps, a steer of 1e30 rad drove the state to 1e29).
+MAX_SPEED_M_S = 100.0            # 360 km/h
+MAX_STEER_RAD = 0.5 * math.pi    # a road-wheel angle beyond 90 degrees is not one
+MAX_ABS_SLIP = 1.0               # longitudinal slip 1 - omega R / u: 1 is a locked wheel
 
 
 @dataclass
@@ -112,8 +122,18 @@ def _prepare(time_s, channels: Mapping[str, Any], B: int):
             s = _as_rows(name, channels[name], B, N)
             # (a row shared by every variant is cleaned once)
             s = s[:1] if _shared_rows(s) else s
-            slips[:, :, j] = np.where(np.isfinite(s), s, 0.0)
+            slips[:, :, j] = np.where(np.abs(s) <= MAX_ABS_SLIP, s, 0.0)     # NaN and beyond: 0
     return t, speed, steer, z, slips, present
+
+
+def _implausible_slips(channels: Mapping[str, Any], B: int, N: int) -> np.ndarray:
+    """(B,) samples of the slip channels that are finite but beyond MAX_ABS_SLIP (taken as 0)."""
+    count = np.zeros(B, dtype=np.int64)
+    for name in SLIP_CHANNELS:
+        if name in channels and channels[name] is not None:
+            s = np.broadcast_to(np.asarray(channels[name], dtype=float), (B, N))
+            count += (np.isfinite(s) & (np.abs(s) > MAX_ABS_SLIP)).sum(axis=1)
+    return count
 
 
 def _shared_rows(a: np.ndarray) -> bool:
@@ -152,7 +172,7 @@ SPEED_RATE_WINDOW_S = 0.2   # moving average of the speed derivative for the u' 
 def _speed_rate(t: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """du/dt (B, N) m/s^2: central differences of the speed, averaged over SPEED_RATE_WINDOW_S;
     0 where the speed is missing."""
-    u = np.where(np.isfinite(speed), speed, np.nan)
+    u = np.where(np.abs(speed) <= MAX_SPEED_M_S, speed, np.nan)
     if t.size < 3:
         return np.zeros_like(speed)
     rate = np.gradient(u, t, axis=1)
@@ -235,16 +255,19 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     N = t.size
     # (B, N); inputs shared by every variant are tested once
     rows = slice(0, 1) if _shared_rows(speed) and _shared_rows(steer) else slice(None)
-    held = np.broadcast_to(~(np.isfinite(speed[rows]) & np.isfinite(steer[rows]) & (speed[rows] >= min_speed_m_s)),
-                           (B, N))
+    u_r, d_r = speed[rows], steer[rows]
+    in_domain = (np.abs(u_r) <= MAX_SPEED_M_S) & (np.abs(d_r) <= MAX_STEER_RAD)      # False where NaN
+    held = np.broadcast_to(~(in_domain & (u_r >= min_speed_m_s)), (B, N))
+    beyond = (np.isfinite(u_r) & (np.abs(u_r) > MAX_SPEED_M_S)) | (np.isfinite(d_r) & (np.abs(d_r) > MAX_STEER_RAD))
+    implausible = np.broadcast_to(beyond.sum(axis=1), (B,)) + _implausible_slips(channels, B, N)
     if held.all():
         raise EstimationError(f"no sample with speed >= {min_speed_m_s} m/s and a finite steer angle",
                               hint="lower min_speed in sideslip.toml or check the speed channel's unit")
     n = obs.model.n
     dt = np.diff(t)
     subs = _substeps(obs, speed, held, dt, min_speed_m_s)
-    safe_speed = np.where(held, np.maximum(np.nan_to_num(speed, nan=min_speed_m_s), min_speed_m_s), speed)
-    safe_steer = np.where(np.isfinite(steer), steer, 0.0)
+    safe_speed = np.where(held, np.clip(np.nan_to_num(speed, nan=min_speed_m_s), min_speed_m_s, MAX_SPEED_M_S), speed)
+    safe_steer = np.where(np.abs(steer) <= MAX_STEER_RAD, steer, 0.0)
     present_z = np.isfinite(z)
 
     states = np.empty((B, N, n))
@@ -383,6 +406,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             "stiffness_clamps": int(obs.counts["stiffness_clamps"][b]),
             "resets": int(obs.counts["resets"][b]),
             "gated_measurements": int(obs.counts["gated_measurements"][b]),
+            "implausible_inputs": int(implausible[b]),
             "steps": N - held_n[b],
             "substeps_max": subs_max[b],
             "nis_mean": nis_mean[b] if nis_any[b] else None,

@@ -45,8 +45,9 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
                    r_variances=None, seed: int = 0, oversample: int = 4, speed_rate_terms: bool = False) -> TruthRun:
     """Integrate the model (RK4 at dt/oversample, inputs linearly interpolated) and sample it.
 
-    law: a tyre law (default Fancher) with its fixed extra states ``extra_states`` (Fancher: mu0,
-    mu_f/mu0, V_f). r_variances (6,) adds noise; None = clean. speed_rate_terms: include u' beta in
+    law: a tyre law (default Fancher) with its extra states ``extra_states`` (Fancher: mu0,
+    mu_f/mu0, V_f): fixed (na,), or one row per sample (N, na), held over each step (a step in
+    friction). r_variances (6,) adds noise; None = clean. speed_rate_terms: include u' beta in
     the lateral accelerations (``filters.model._speed_rate_terms``), u' from the speed profile.
     """
     law = law if law is not None else FancherTyres()
@@ -54,8 +55,9 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
     t = np.asarray(time_s, float)
     N = t.size
     slips = np.zeros((N, 5)) if slips is None else np.asarray(slips, float)
-    aug = np.asarray(extra_states, float)[: len(law.aug_names)]
-    x = np.concatenate([np.zeros(NV), aug])[None, None, :]
+    na = len(law.aug_names)
+    aug = np.broadcast_to(np.asarray(extra_states, float)[..., :na], (N, na))
+    x = np.concatenate([np.zeros(NV), aug[0]])[None, None, :]
     states = np.zeros((N, NV))
     clean = np.zeros((N, len(MEASUREMENT_CHANNELS)))
     rate = np.gradient(np.asarray(speed_m_s, float), t) if speed_rate_terms and N > 1 else None
@@ -64,6 +66,7 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
         return model.terms(np.array([u]), None if rate is None else np.array([r]))
 
     for k in range(N):
+        x[0, 0, NV:] = aug[k]
         terms = terms_at(speed_m_s[k], 0.0 if rate is None else rate[k])
         states[k] = x[0, 0, :NV]
         clean[k] = model.h(terms, x, np.array([steer_rad[k]]), slips[k][None])[0, 0]
