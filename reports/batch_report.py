@@ -27,7 +27,8 @@ import pandas as pd
 
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
-from reports.log_results import RMS_COLUMNS, RMS_FILE, SUMMARY_FILE, TIMESERIES_FILE, read_summary
+from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SPEC_RMS_COLUMNS, SUMMARY_FILE,
+                                 TIMESERIES_FILE, read_summary, with_failure_column)
 from reports.tables import (
     GROUP_LEVEL, MANOEUVRE_LEVEL, display_rows, instance_keys, observer_heading, observer_order, paper_table,
     row_labels, table_csv_text, table_markdown, with_log_instances,
@@ -51,12 +52,12 @@ FAILURES_PER_PAGE = 28
 def read_rms_csv(path: Path) -> pd.DataFrame:
     """An rms.csv as written: empty text stays "" (a log without group), empty numbers are NaN."""
     frame = pd.read_csv(path, keep_default_na=False, na_values={c: [""] for c in _NUMERIC_RMS},
-                        dtype={"log": str, "manoeuvre": str, "group": str, "observer": str})
-    missing = [c for c in RMS_COLUMNS if c not in frame.columns]
+                        dtype={"log": str, "manoeuvre": str, "group": str, "observer": str, FAILURE_COLUMN: str})
+    missing = [c for c in SPEC_RMS_COLUMNS if c not in frame.columns]
     if missing:
         raise SideslipError(f"rms.csv lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
                             path=path, hint="rerun that log with --force")
-    return frame.loc[:, list(RMS_COLUMNS)]
+    return with_failure_column(frame).loc[:, list(RMS_COLUMNS)]
 
 
 def finished_folders(results_dir: Path) -> list[Path]:
@@ -362,11 +363,11 @@ def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFr
 # --- the public entry points ---------------------------------------------------------------------
 
 def _check_frames(summary: pd.DataFrame, failures: pd.DataFrame | None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    missing = [c for c in RMS_COLUMNS if c not in summary.columns]
+    missing = [c for c in SPEC_RMS_COLUMNS if c not in summary.columns]
     if missing:
         raise SideslipError(f"batch summary lacks columns {missing}: expected {', '.join(RMS_COLUMNS)}",
                             hint="this is a bug in the caller; please report it")
-    summary = summary.loc[:, list(RMS_COLUMNS)].reset_index(drop=True)
+    summary = with_failure_column(summary).loc[:, list(RMS_COLUMNS)].reset_index(drop=True)
     for column in ("log", "manoeuvre", "group", "observer"):
         summary[column] = summary[column].map(lambda v: "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
     if failures is None:

@@ -27,10 +27,21 @@ RMS_FILE = "rms.csv"
 SUMMARY_FILE = "summary.json"
 PLOTS_FILE = "plots.pdf"
 
-RMS_COLUMNS: tuple[str, ...] = (
+# the interface spec's columns of rms.csv, then ours: ``failure`` is empty for an observer that ran
+# and the reason for one that failed numerically (its rms_deg is then empty: sideslip_cli.pipeline)
+SPEC_RMS_COLUMNS: tuple[str, ...] = (
     "log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
     "window_start_s", "window_end_s",
 )
+FAILURE_COLUMN = "failure"
+RMS_COLUMNS: tuple[str, ...] = SPEC_RMS_COLUMNS + (FAILURE_COLUMN,)
+
+
+def with_failure_column(rms: pd.DataFrame) -> pd.DataFrame:
+    """``rms`` with an empty ``failure`` column where it has none (rows made or written before it)."""
+    if FAILURE_COLUMN in rms.columns:
+        return rms.assign(**{FAILURE_COLUMN: rms[FAILURE_COLUMN].map(lambda v: "" if v is None or v != v else str(v))})
+    return rms.assign(**{FAILURE_COLUMN: ""})
 
 # 9 significant digits: float32 round-trips exactly, float64 to 5e-10 relative, far below any
 # sensor's resolution, and the files stay about half the size of full float64 precision.
@@ -88,14 +99,14 @@ def summary_json_text(summary: Mapping[str, Any]) -> str:
 
 
 def _check_rms(rms: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
-    missing = [c for c in RMS_COLUMNS if c not in rms.columns]
+    missing = [c for c in SPEC_RMS_COLUMNS if c not in rms.columns]
     extra = [c for c in rms.columns if c not in RMS_COLUMNS]
     if missing or extra:
         raise SideslipError(
             f"rms table for {out_dir.name} has the wrong columns: expected {', '.join(RMS_COLUMNS)}; "
             f"missing {missing or 'none'}, unexpected {extra or 'none'}",
             path=out_dir, hint="this is a bug in the pipeline; please report it")
-    return rms.loc[:, list(RMS_COLUMNS)]
+    return with_failure_column(rms).loc[:, list(RMS_COLUMNS)]
 
 
 def _check_timeseries(timeseries: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
@@ -118,7 +129,8 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
 
     ``timeseries``: one row per aligned sample, columns as in docs/architecture.md ("reports")
     with ``time`` in s first and ``valid`` 0/1; NaN is written as an empty field.
-    ``rms``: one row per observer with exactly :data:`RMS_COLUMNS` (degrees, seconds).
+    ``rms``: one row per observer with :data:`RMS_COLUMNS` (degrees, seconds; ``failure`` may be
+    left out: empty).
     ``summary``: anything JSON-like; numpy values, paths and NaN are converted (NaN -> null).
     A ``"files"`` entry (file names written) and, with ``plots``, ``"plot_pages"`` (page
     titles of plots.pdf) are added to the copy written. ``observers`` and

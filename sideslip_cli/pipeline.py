@@ -27,6 +27,7 @@ from filters.errors import ConfigError, SideslipError, UsageError
 from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, OBSERVERS, STEER_CHANNEL, SPEED_CHANNEL, LATERAL_SPEED_CHANNEL, ALL_WHEEL_SPEED_CHANNELS
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
+from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS
 
 from sideslip_cli import __version__
 
@@ -282,18 +283,77 @@ def rms_row(log_name: str, manoeuvre: str, group: str, observer: str, time_s: np
     }
 
 
+OBSERVER_WARNINGS_KEPT = 5     # distinct numeric warnings kept per observer in summary.json
+
+
+@dataclass
+class ObserverOutcome:
+    """One observer over one log: its run, or why it failed (``failure``), and the numeric
+    warnings (numpy RuntimeWarning etc.) it raised, which never reach stderr."""
+
+    run: Any | None
+    failure: str | None
+    warnings: list[str]
+
+
+def _warning_text(caught: Sequence[Any]) -> list[str]:
+    """Distinct warnings as ``"Category: message (file:line) xN"``, first OBSERVER_WARNINGS_KEPT."""
+    counts: dict[str, int] = {}
+    for w in caught:
+        text = f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})"
+        counts[text] = counts.get(text, 0) + 1
+    return [f"{text} x{n}" if n > 1 else text for text, n in list(counts.items())[:OBSERVER_WARNINGS_KEPT]]
+
+
+def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.ndarray, channels: dict[str, np.ndarray],
+                         *, min_speed_m_s: float, engine: str) -> ObserverOutcome:
+    """``filters.driver.run_observer`` such that one observer's numerical failure costs that
+    observer only: LinAlgError, FloatingPointError and any other unexpected exception of the run,
+    or a state that is not finite at the end (the driver resets a diverged filter, so this means it
+    could not repair it), become ``failure`` (a one-line reason). A :class:`SideslipError` (the input
+    or the options are wrong: the same for every observer) is raised as before. Warnings raised
+    during the run are caught and returned, never printed."""
+    import warnings
+
+    from filters.driver import run_observer
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            run = run_observer(obs, vehicle, tuning, time_s, channels, min_speed_m_s=min_speed_m_s, engine=engine)
+        except SideslipError:
+            raise
+        except (np.linalg.LinAlgError, ArithmeticError) as exc:
+            return ObserverOutcome(None, f"numerical failure ({type(exc).__name__}: {exc})", _warning_text(caught))
+        except Exception as exc:  # noqa: BLE001 - a fault in one observer must not cost the others
+            return ObserverOutcome(None, f"internal error ({type(exc).__name__}: {exc})", _warning_text(caught))
+    noted = _warning_text(caught)
+    bad = ~np.isfinite(run.states).all(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        reason = (f"non-finite state from t = {float(run.time_s[first]):.2f} s that the driver could not repair"
+                  + (f" (first numeric warning: {noted[0]})" if noted else ""))
+        return ObserverOutcome(None, reason, noted)
+    return ObserverOutcome(run, None, noted)
+
+
 def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
              engine: str = "auto") -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str]]:
     """Slips, reference and observers over one aligned log.
 
-    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings.
+    Returns the timeseries frame, rms rows, per-observer diagnostics and warnings. An observer that
+    fails (:func:`run_observer_guarded`) gets NaN columns, an rms row with NaN figures and its
+    reason in ``failure``, ``failure`` in its diagnostics and a warning; the others are unaffected.
+    If every observer fails the log fails (EstimationError naming each reason).
     """
-    from filters.driver import run_observer
+    from filters.errors import EstimationError
+    from filters.tuning import OBSERVER_EXTRA_STATES
 
     config, vehicle = setup.config, setup.vehicle
     ready = prepare(aligned, setup)
     t, beta_ref, valid, manoeuvre = ready.time_s, ready.beta_ref_rad, ready.valid, ready.manoeuvre
     ch = aligned.channels
+    warnings = list(ready.warnings)
 
     columns: dict[str, np.ndarray] = {"time": t}
     for name in CANONICAL_CHANNELS:
@@ -305,22 +365,41 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
 
     rows: list[dict[str, Any]] = []
     diagnostics: dict[str, Any] = {}
+    failures: dict[str, str] = {}
     log_name = label or Path(aligned.path).name
     manoeuvre_name, group = manoeuvre_label(Path(aligned.path), manoeuvre)
     for obs in observers:
-        run = run_observer(obs, vehicle, setup.tuning, t, ready.observer_channels, min_speed_m_s=config.min_speed_m_s,
-                           engine=engine)
-        beta = np.degrees(run.beta1_rad)
-        error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
-        columns[f"beta_{obs}_deg"] = beta
-        columns[f"error_{obs}_deg"] = error
-        for index, state in enumerate(run.state_names):
-            if state.startswith("dC_") or state in ("mu0", "mu_ratio", "vf"):
-                columns[f"{state}_{obs}"] = run.states[:, index]
-        rows.append(rms_row(log_name, manoeuvre_name, group, obs, t, error, valid))
-        diagnostics[obs] = {k: _jsonable(v) for k, v in run.diagnostics.items()}
+        outcome = run_observer_guarded(obs, vehicle, setup.tuning, t, ready.observer_channels,
+                                       min_speed_m_s=config.min_speed_m_s, engine=engine)
+        run = outcome.run
+        if run is None:
+            failures[obs] = outcome.failure
+            nothing = np.full(t.shape, np.nan)
+            columns[f"beta_{obs}_deg"] = columns[f"error_{obs}_deg"] = nothing
+            for state in OBSERVER_EXTRA_STATES[obs]:
+                columns[f"{state}_{obs}"] = nothing
+            row = rms_row(log_name, manoeuvre_name, group, obs, t, nothing, valid)
+            diagnostics[obs] = {"failure": outcome.failure, "numeric_warnings": outcome.warnings}
+            warnings.append(f"observer {obs} failed: {outcome.failure}; its rms_deg is empty in rms.csv, "
+                            "the other observers are unaffected")
+        else:
+            beta = np.degrees(run.beta1_rad)
+            error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
+            columns[f"beta_{obs}_deg"] = beta
+            columns[f"error_{obs}_deg"] = error
+            for index, state in enumerate(run.state_names):
+                if state.startswith("dC_") or state in ("mu0", "mu_ratio", "vf"):
+                    columns[f"{state}_{obs}"] = run.states[:, index]
+            row = rms_row(log_name, manoeuvre_name, group, obs, t, error, valid)
+            diagnostics[obs] = {**{k: _jsonable(v) for k, v in run.diagnostics.items()},
+                                "failure": None, "numeric_warnings": outcome.warnings}
+        row[FAILURE_COLUMN] = outcome.failure or ""
+        rows.append(row)
+    if observers and len(failures) == len(observers):
+        raise EstimationError("every observer failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()),
+                              path=aligned.path, hint="rerun with --verbose, or report it with the log")
     columns["valid"] = valid.astype(int)
-    return pd.DataFrame(columns), rows, diagnostics, ready.warnings
+    return pd.DataFrame(columns), rows, diagnostics, warnings
 
 
 def _jsonable(value: Any) -> Any:
@@ -418,8 +497,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "rms": rows,
             "timing_s": {"import": t_import, "estimate": t_estimate},
         }
-        rms = pd.DataFrame(rows, columns=["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg",
-                                          "samples", "window_start_s", "window_end_s"])
+        rms = pd.DataFrame(rows, columns=list(RMS_COLUMNS))
         write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
                           observers=list(options.observers), title=title,
                           nominal_stiffness_N_per_rad=nominal)

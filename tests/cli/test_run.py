@@ -14,8 +14,9 @@ from click.testing import CliRunner
 from filters.layout import OBSERVERS
 from sideslip_cli.cli import main
 
+# the interface spec's columns, then ours: failure (empty unless the observer failed numerically)
 RMS_COLUMNS = ["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
-               "window_start_s", "window_end_s"]
+               "window_start_s", "window_end_s", "failure"]
 
 
 def _run(*args: str) -> "CliRunner.Result":

@@ -193,8 +193,9 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
 
 @pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
 def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_vehicle, tuning, stop_and_go, name):
-    """One 10 ms sample of 3 rad/s yaw rate: with innovation_gate = 5 the row is dropped (counted) and
-    the estimate barely moves; with the default (off, as in the paper) it is taken."""
+    """One 10 ms sample of 3 rad/s yaw rate: with the presets' gate the row is taken at a variance
+    raised to the gate (counted) and the estimate barely moves; with the gate off (0, the paper) it
+    is taken at face value."""
     from dataclasses import replace
 
     t, ch = stop_and_go.time_s, dict(stop_and_go.channels)
@@ -202,8 +203,9 @@ def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_veh
     k = 150
     glitch = {**ch, "tractor_yaw_rate": ch["tractor_yaw_rate"].copy()}
     glitch["tractor_yaw_rate"][k] = 3.0
-    off = run_observer(name, example_vehicle, tuning, t, glitch)
-    on = run_observer(name, example_vehicle, replace(tuning, innovation_gate=5.0), t, glitch)
+    off = run_observer(name, example_vehicle, replace(tuning, innovation_gate=0.0), t, glitch)
+    on = run_observer(name, example_vehicle, tuning, t, glitch)
+    assert tuning.innovation_gate > 0
     after = slice(k, k + 100)
     dev_off = np.abs(off.beta1_rad[after] - clean.beta1_rad[after]).max()
     dev_on = np.abs(on.beta1_rad[after] - clean.beta1_rad[after]).max()

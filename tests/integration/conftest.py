@@ -106,14 +106,15 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
     return log
 
 
-def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None):
+def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None,
+                 engine: str = "auto"):
     """``process_log`` without plots -> (outcome, rms by observer as a Series, timeseries frame, summary)."""
     import json
 
     from sideslip_cli.pipeline import RunOptions, process_log
 
     outcome = process_log(log, RunOptions(out_dir=out, plots=False, observers=tuple(observers),
-                                          rate_hz=rate_hz, config_path=config))
+                                          rate_hz=rate_hz, config_path=config, engine=engine))
     if outcome.status != "done":
         return outcome, None, None, None
     folder = outcome.result_dir

@@ -65,7 +65,7 @@ def make_rms(timeseries: pd.DataFrame, observers, *, log: str = "lc_high_mu", ma
         rows.append({"log": log, "manoeuvre": manoeuvre, "group": group, "observer": name,
                      "rms_deg": float(np.sqrt(np.mean(err ** 2))), "max_abs_deg": float(np.max(np.abs(err))),
                      "samples": int(valid.sum()), "window_start_s": float(t[valid][0]),
-                     "window_end_s": float(t[valid][-1])})
+                     "window_end_s": float(t[valid][-1]), "failure": ""})
     return pd.DataFrame(rows)
 
 
