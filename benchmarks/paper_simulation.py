@@ -43,8 +43,8 @@ def observer_vehicle(vehicle):
     })
 
 
-def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
-    sim = simulate(scenario, vehicle, sensor_rate_hz=rate_hz, seed=seed)
+def observer_inputs(sim, vehicle):
+    """The observers' input channels of a simulated run: its sensors, slips from the wheel speeds."""
     channels = {"speed": sim.sensors["speed"], "steer": sim.sensors["steer"]}
     for name in MEASUREMENT_CHANNELS:
         channels[name] = sim.sensors[name]
@@ -52,6 +52,12 @@ def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
     slips = axle_slips(sim.sensors["speed"], wheels, vehicle.tyre.rolling_radius)
     for tag in AXLE_TAGS:
         channels[f"slip_{tag}"] = np.nan_to_num(slips[tag])
+    return channels
+
+
+def run_scenario(scenario, vehicle, obs_vehicle, tuning, rate_hz, seed):
+    sim = simulate(scenario, vehicle, sensor_rate_hz=rate_hz, seed=seed)
+    channels = observer_inputs(sim, vehicle)
     truth = np.degrees(sim.truth["beta1_rad"])
     valid = sim.sensors["speed"] >= MIN_SPEED_M_S
     results = {}

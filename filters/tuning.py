@@ -66,7 +66,8 @@ class Tuning:
     sigma_kappa: float
     observers: Mapping[str, ObserverTuning]
     speed_rate_terms: bool = False      # add u' beta to a_i (ours; the paper's model has constant speed)
-    innovation_gate: float = 0.0        # > 0: drop measurement rows beyond this many sigma (ours); 0 = off
+    innovation_gate: float = 0.0        # > 0: rows beyond this many sigma get a raised variance (ours,
+                                        # filters.kalman.gate_rows; on in the presets); 0 = off
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
