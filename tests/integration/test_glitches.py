@@ -59,18 +59,18 @@ def _estimate_with_gate(log, gate):
 
 
 @pytest.fixture(scope="module")
-def low_mu_braking_corner(example_vehicle):
-    """3 s of the paper's hardest field case: a 100 m corner at 35 km/h on mu = 0.15 with slip-control
-    braking from 0.5 s, where the adaptive observers live on large innovations."""
+def low_mu_lane_change(example_vehicle):
+    """3 s of a low-mu field case: a 3 m lane change at 40 km/h on mu = 0.12, where the adaptive
+    observers live on large innovations (the corners of the field suite: benchmarks/gate.py)."""
     from plant.scenarios import scenario_from_options
     from plant.simulate import simulate
 
-    scenario = scenario_from_options("corner", speed_kmh=35.0, mu=0.15, radius_m=100.0, braking="sc", turn_in_s=0.5,
-                                     duration_s=3.0, name="QA low-mu braking corner", group="QA")
+    scenario = scenario_from_options("lane_change", speed_kmh=40.0, mu=0.12, width_m=3.0, length_m=30.0,
+                                     turn_in_s=0.5, duration_s=3.0, name="QA low-mu lane change", group="QA")
     return simulate(scenario, example_vehicle, seed=3)
 
 
-@pytest.mark.parametrize("which", ["base_run", "low_mu_braking_corner"])
+@pytest.mark.parametrize("which", ["base_run", "low_mu_lane_change"])
 def test_the_gate_costs_no_clean_log_more_than_3_percent(tmp_path, request, which):
     """No regression on clean logs: the presets' gate against no gate, every observer (the full
     field and paper suites, and where the gate starts to hurt: benchmarks/gate.py)."""
