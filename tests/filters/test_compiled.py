@@ -182,16 +182,23 @@ def test_the_lanes_two_column_sums_equal_the_full_sums(example_vehicle, tuning, 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
 @pytest.mark.parametrize("B", [1, 16])
 def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle, tuning, braking_stop, B):
-    """A steer sample of 1e200 rad makes the state overflow: the kernel stops before that step,
-    the numpy code resets the variant (as it would alone), and the kernels take over again."""
+    """A lateral-acceleration sample of 1e300 m/s^2 with the gate off makes the state overflow
+    (an absurd steer is held by the driver now, and the gate drops such a row): the kernel stops
+    before that step, the numpy code resets the variant (as it would alone), and the kernels take
+    over again."""
     t, ch = braking_stop
+    tuning = replace(tuning, innovation_gate=0.0)
     rows = {k: np.tile(v, (B, 1)) for k, v in ch.items()}
     glitch = B - 1                                   # in a batch: a variant of the last chunk only
-    rows["steer"][glitch, 120] = 1e200
+    rows["tractor_lat_accel"][glitch, 120] = 1e300
     vehicles = _variants(example_vehicle, B)
     a = run_observer_batch("laukf", vehicles, tuning, t, rows, engine="numpy")
     b = run_observer_batch("laukf", vehicles, tuning, t, rows, engine="compiled")
     assert a[glitch].diagnostics["resets"] >= 1
+    # the overflowing sample itself (a state of ~1e296, equal to rounding) is compared relatively
+    np.testing.assert_allclose(b[glitch].states[120], a[glitch].states[120], rtol=1e-9)
+    for run in (a[glitch], b[glitch]):
+        run.states[120] = 0.0
     for ra, rb in zip(a, b):
         assert rb.diagnostics["resets"] == ra.diagnostics["resets"]
         _close(ra, rb, "laukf")
