@@ -117,8 +117,15 @@ def locked_results_folder(out_dir: Path, command: str) -> Iterator[Path]:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                os.close(fd)
-                raise _in_use(out_dir, _read_holder(lock)) from None
+                holder = _read_holder(lock)
+                if holder.get("host") == socket.gethostname() and not _pid_alive(holder.get("pid")):
+                    # the holder named in the file is dead, and whatever still holds the flock
+                    # (a forked worker on its way out after its batch was killed) writes nothing
+                    # more: a stale lock does not block
+                    use_flock = False
+                else:
+                    os.close(fd)
+                    raise _in_use(out_dir, holder) from None
             except OSError as exc:
                 if exc.errno not in _NO_FLOCK:
                     os.close(fd)
