@@ -68,6 +68,7 @@ SLIP_MIN_SPEED_M_S = 3.0       # slips are judged above this speed only
 COVERAGE_MIN = 0.9             # a channel present for less of the manoeuvre than this: finding
 GAP_FINDING_S = 1.0            # a run of missing samples this long inside the manoeuvre: finding
 NIS_FACTOR = 20.0              # mean NIS above NIS_FACTOR x measurements per update: finding
+GATED_FRACTION = 0.02   # share of measurement rows the innovation gate acted on, in every observer
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -548,23 +549,29 @@ def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
         used = [c for c in diag.get("channels_used", MEASUREMENT_CHANNELS)]
         updates = sum(max(steps - int(skipped.get(c, 0)), 0) for c in used)
         m = updates / steps
+        gated = int(diag.get("gated_measurements") or 0)
         per[observer] = {"nis_mean": float(nis), "measurements_per_update": m,
-                         "ratio": float(nis) / m if m > 0 else math.nan}
-    result.numbers = {"observers": per, "limit_ratio": NIS_FACTOR}
+                         "ratio": float(nis) / m if m > 0 else math.nan,
+                         "gated_fraction": gated / updates if updates > 0 else 0.0}
+    result.numbers = {"observers": per, "limit_ratio": NIS_FACTOR, "limit_gated_fraction": GATED_FRACTION}
     if not per:
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no observer updated"
         return result
     # Only when even the best-fitting observer cannot explain the measurements: one observer far
     # above (the linear KF in a braking corner at the limit, ratio 5 on the field suite) is that
     # observer's model at its limits, which the RMS table shows; every observer far above is the data.
+    # The innovation gate (on in the presets) caps each row's NIS near gate^2, so a share of gated
+    # rows far above a clean log's (none at 10 sigma on the field and paper suites) says the same.
+    misfit = lambda v: v["ratio"] > NIS_FACTOR or v["gated_fraction"] > GATED_FRACTION
     best = min(per.items(), key=lambda item: item[1]["ratio"])
-    if best[1]["ratio"] > NIS_FACTOR:
+    if all(misfit(v) for v in per.values()):
         result.status = STATUS_FINDING
         result.findings.append(Finding(
             "nis", "measurements",
-            f"every observer's mean NIS is above {NIS_FACTOR:g} x its measurements per update (lowest: {best[0]} "
-            f"{best[1]['nis_mean']:.3g} for {best[1]['measurements_per_update']:.1f} measurements): the measurements "
-            "do not fit the vehicle model",
+            f"every observer's mean NIS is above {NIS_FACTOR:g} x its measurements per update or more than "
+            f"{GATED_FRACTION:.0%} of its measurements were gated (lowest NIS: {best[0]} "
+            f"{best[1]['nis_mean']:.3g} for {best[1]['measurements_per_update']:.1f} measurements, "
+            f"{best[1]['gated_fraction']:.0%} gated): the measurements do not fit the vehicle model",
             "check the units, signs and DBC (byte order, factor) of the measurement channels, and vehicle.toml"))
     return result
 

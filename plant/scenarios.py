@@ -49,7 +49,7 @@ LIMITS: dict[str, tuple[float, float, str]] = {
     "speed_kmh": (SPEED_RANGE_KMH[0], SPEED_RANGE_KMH[1], "km/h"),
     "mu": (MU_RANGE[0], MU_RANGE[1], ""),
     "radius_m": (15.0, 5000.0, "m"),
-    "width_m": (0.1, 20.0, "m"),
+    "width_m": (0.001, 20.0, "m"),   # a near-zero shift: driving straight
     "length_m": (5.0, 2000.0, "m"),
     "turn_in_s": (0.0, 600.0, "s"),
     "duration_s": (0.1, 600.0, "s"),

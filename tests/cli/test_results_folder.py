@@ -59,7 +59,7 @@ def test_every_rms_column_is_written_and_read_by_one_rule(tmp_path: Path) -> Non
         if column in RMS_NUMERIC_COLUMNS:
             assert (math.isnan(first) if column != "samples" else first == 0) and second == rows[1][column]
         else:
-            assert first == rows[0][column] and second == rows[1][column], column   # text stays text
+            assert first == rows[0].get(column, "") and second == rows[1].get(column, ""), column   # text stays text
 
 
 def test_a_skipped_log_reports_the_rows_its_run_wrote(log_folder: Path, tmp_path: Path) -> None:

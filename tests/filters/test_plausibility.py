@@ -166,8 +166,12 @@ def test_nis_finding_only_when_no_observer_fits():
     ok = P.nis_check({"kf": diag(40.0), "laukf": diag(2.0)})            # one model at its limits
     assert ok.status == "ok" and ok.numbers["observers"]["kf"]["measurements_per_update"] == 1.5
     bad = P.nis_check({"kf": diag(5.7e5), "laukf": diag(4e4)})
-    assert bad.status == "finding" and "lowest: laukf 4e+04 for 1.5 measurements" in bad.findings[0].message
+    assert bad.status == "finding" and "lowest NIS: laukf 4e+04 for 1.5 measurements" in bad.findings[0].message
     assert P.nis_check({"kf": {"nis_mean": None, "steps": 0}}).status == "not applicable"
+    # the innovation gate caps NIS: a large share of gated rows in every observer says the same
+    gated = lambda share: {**diag(3.0), "gated_measurements": int(share * 150)}
+    assert P.nis_check({"kf": gated(0.3), "laukf": gated(0.25)}).status == "finding"
+    assert P.nis_check({"kf": gated(0.3), "laukf": gated(0.0)}).status == "ok"
 
 
 def test_the_summary_section_lists_every_check_with_numbers():
