@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.integration.conftest import Source, cli, si_sources, write_table_log
+from .conftest import Source, cli, si_sources, write_table_log
 
 
 FAST = ("--no-plots", "--engine", "numpy", "--observers", "kf,laukf")   # what the checks need, quickly
