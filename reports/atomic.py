@@ -113,15 +113,19 @@ def _fsync_tree(root: Path) -> None:
         _fsync_directory(Path(dirpath))
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: object) -> bool:
+    """Whether a process with this pid exists on this host (one owned by another user counts);
+    anything but a positive int is no process. The one definition batch, the results-folder lock
+    and the stale-temporary sweep use."""
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
-        return True  # exists, belongs to someone else
-    except OSError:
+    except OSError:  # PermissionError and the like: it exists, it belongs to someone else
         return True
+    return True
     return True
 
 
@@ -143,7 +147,7 @@ def remove_stale_temporaries(final: str | Path) -> list[Path]:
             if not entry.name.startswith(prefix):
                 continue
             pid_text = entry.name[len(prefix):].split("-", 1)[0]
-            if not pid_text.isdigit() or _pid_alive(int(pid_text)):
+            if not pid_text.isdigit() or pid_alive(int(pid_text)):
                 continue
             if entry.is_dir() and not entry.is_symlink():
                 shutil.rmtree(entry, ignore_errors=True)

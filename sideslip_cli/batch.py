@@ -24,6 +24,7 @@ import pandas as pd
 from filters.errors import UsageError
 from formats.can_db import DATABASE_SUFFIXES
 from formats.suffixes import LOG_SUFFIXES, has_log_suffix, log_suffix
+from reports.atomic import pid_alive
 from sideslip_cli.pipeline import LogOutcome, RunOptions, process_log, result_folder_names
 
 # Files that sideslip-cli itself writes into a results folder, never logs.
@@ -217,20 +218,13 @@ def _set_parent_death_signal() -> bool:
 def _watch_parent(parent_pid: int, batch_pid: int) -> None:
     while True:
         time.sleep(WATCHDOG_PERIOD_S)
-        if os.getppid() != parent_pid or not _pid_alive(batch_pid):
+        if os.getppid() != parent_pid or not pid_alive(batch_pid):
             if hasattr(signal, "SIGTERM") and os.name == "posix":
                 os.kill(os.getpid(), signal.SIGTERM)   # handled in the main thread: unwinds the log
                 time.sleep(10 * WATCHDOG_PERIOD_S)
             os._exit(1)
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
     return True
 
 
@@ -244,7 +238,7 @@ def worker_initializer(batch_pid: int) -> None:
     signal.signal(signal.SIGTERM, _on_worker_sigterm)
     parent_pid = _worker_parent_pid = os.getppid()
     _set_parent_death_signal()
-    if not _pid_alive(batch_pid):
+    if not pid_alive(batch_pid):
         os._exit(1)                   # the batch died before the death signal was set
     threading.Thread(target=_watch_parent, args=(parent_pid, batch_pid), name="sideslip-watchdog",
                      daemon=True).start()

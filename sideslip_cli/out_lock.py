@@ -24,6 +24,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from filters.errors import UsageError
+from reports.atomic import pid_alive
 
 LOCK_FILE = ".sideslip-cli.lock"
 
@@ -56,15 +57,6 @@ def _describe(holder: dict) -> str:
             f"{holder.get('host', '?')}, started {holder.get('started_utc', '?')})")
 
 
-def _pid_alive(pid: object) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # exists, someone else's
-        return True
     return True
 
 
@@ -118,7 +110,7 @@ def locked_results_folder(out_dir: Path, command: str) -> Iterator[Path]:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 holder = _read_holder(lock)
-                if holder.get("host") == socket.gethostname() and not _pid_alive(holder.get("pid")):
+                if holder.get("host") == socket.gethostname() and not pid_alive(holder.get("pid")):
                     # the holder named in the file is dead, and whatever still holds the flock
                     # (a forked worker on its way out after its batch was killed) writes nothing
                     # more: a stale lock does not block
@@ -137,7 +129,7 @@ def locked_results_folder(out_dir: Path, command: str) -> Iterator[Path]:
         if not use_flock:
             holder = _read_holder(lock)
             if (holder.get("host") == socket.gethostname() and holder.get("pid") != os.getpid()
-                    and _pid_alive(holder.get("pid"))):
+                    and pid_alive(holder.get("pid"))):
                 os.close(fd)
                 raise _in_use(out_dir, holder)
         break
