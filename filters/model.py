@@ -35,12 +35,14 @@ from typing import Sequence
 import numpy as np
 
 from filters import linalg
-from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES, Axle, Measurement, State
+from filters.layout import ModelLayout
 from filters.vehicle import GRAVITY_M_S2, Vehicle
 
 
 class Row(IntEnum):
-    """The equations (rows of M, S, E), in the paper's order (Appendix 1)."""
+    """The equations (rows of M, S, E) of the paper's vehicle, in the paper's order (Appendix 1).
+
+    Other layouts have rows in the same order unit by unit (``_vehicle_arrays``)."""
 
     TRACTOR_YAW = 0     # yaw of the tractor, moments about the hitch
     TRACTOR_ROLL = 1    # roll of the tractor sprung mass (+ h1cr x tractor lateral)
@@ -52,22 +54,19 @@ class Row(IntEnum):
     PHI2 = 7            # d/dt phi2 = phi2_dot
 
 
-NX = N_VEHICLE_STATES
-NF = N_AXLES
-NZ = N_MEASUREMENTS
-
 
 @dataclass(frozen=True)
 class ModelArrays:
     """Speed-independent coefficient arrays of B vehicle variants (leading axis B).
 
-    M(u) = Mc + u Mu + Mi / u                (B, 8, 8)
-    S0(u) = Sc + u Su                        (B, 8, 8)   non-tyre terms of S
-    G                                        (B, 8, 5)   axle forces into the equations, m or 1
-    L(u) = Lc + Li / u;  alpha = L x - e delta (B, 5, 8), e (5,)
-    V(u) = Vu u + Vc;  W(u) = Wu u + Wc      (B, 6, 8)   W without gravity
-    gravity_rows (B, 6, 8): g at [a_y1, phi1] and [a_y2, phi2] (multiplies sin(phi))
-    nominal_stiffness (B, 5) N/rad, tyre-independent geometry for the tyre laws.
+    M(u) = Mc + u Mu + Mi / u                (B, nx, nx)
+    S0(u) = Sc + u Su                        (B, nx, nx)   non-tyre terms of S
+    G                                        (B, nx, nf)   axle forces into the equations, m or 1
+    L(u) = Lc + Li / u;  alpha = L x - e delta (B, nf, nx), e (nf,) steer ratios
+    V(u) = Vu u + Vc;  W(u) = Wu u + Wc      (B, nz, nx)   W without gravity
+    gravity_rows (B, nz, nx): g at [a_yi, phi_i] (multiplies sin(phi_i))
+    nominal_stiffness (B, nf) N/rad, tyre-independent geometry for the tyre laws.
+    layout: the vehicles' ``ModelLayout`` (8 states, 6 measurements, 5 axles for the paper's vehicle).
     """
 
     Mc: np.ndarray
@@ -85,10 +84,20 @@ class ModelArrays:
     Wu: np.ndarray
     gravity_rows: np.ndarray
     nominal_stiffness: np.ndarray
+    layout: ModelLayout = field(compare=False, repr=False)
 
     @property
     def batch(self) -> int:
         return self.Mc.shape[0]
+
+    @property
+    def nx(self) -> int:
+        return self.Mc.shape[-1]
+
+    @cached_property
+    def accelerometers(self) -> tuple[tuple[int, int, int | None], ...]:
+        """(measurement row, beta state, phi state or None) of each unit's lateral accelerometer."""
+        return tuple((u.lat_accel, u.beta, u.phi) for u in self.layout.units)
 
     @cached_property
     def transposed(self):
@@ -101,116 +110,163 @@ class ModelArrays:
 
 
 def _vehicle_arrays(v: Vehicle) -> dict[str, np.ndarray]:
-    """Coefficient arrays of one vehicle (docs/model.md "Equations of motion"; paper Appendix 1)."""
-    t, s, g = v.tractor, v.trailer, GRAVITY_M_S2
-    m1, m1s, I1zz, I1xx, I1xz = t.mass, t.sprung_mass, t.yaw_inertia, t.roll_inertia, t.yaw_roll_product
-    l1f, l1r, l1c, h1sr, h1cr = t.front_axle, t.rear_axle, t.hitch, t.roll_axis_to_cog, t.roll_axis_to_hitch
-    K1, C1 = t.roll_stiffness, t.roll_damping
-    m2, m2s, I2zz, I2xx, I2xz = s.mass, s.sprung_mass, s.yaw_inertia, s.roll_inertia, s.yaw_roll_product
-    l2c, h2sr, h2cr = s.hitch, s.roll_axis_to_cog, s.roll_axis_to_hitch
-    K2, C2 = s.roll_stiffness, s.roll_damping
-    K12 = v.hitch.roll_stiffness
-    l2k = s.axle_positions  # front, middle, rear axle behind the trailer CoG
+    """Coefficient arrays of one vehicle, assembled unit by unit (docs/model.md "Equations of motion").
 
-    R, X, A = Row, State, Axle
-    Mc, Mu, Mi = (np.zeros((NX, NX)) for _ in range(3))
-    Sc, Su = np.zeros((NX, NX)), np.zeros((NX, NX))
-    G = np.zeros((NX, NF))
+    Each unit i contributes Newton-Euler equations with the lateral force of each coupling j as an
+    extra unknown F_cj (on the unit behind, leftward positive; minus that on the unit ahead):
 
-    # docs/model.md (1): I1zz r1' + m1 l1c a1 - (I1xz + m1s l1c h1sr) phi1'' = (l1f + l1c) F1f - (l1r - l1c) F1r,
-    # a1 = u (beta1' + r1)
-    Mc[R.TRACTOR_YAW, X.PHI1_DOT] = -(I1xz + m1s * l1c * h1sr)
-    Mu[R.TRACTOR_YAW, X.BETA1] = m1 * l1c
-    Mc[R.TRACTOR_YAW, X.R1] = I1zz
-    Su[R.TRACTOR_YAW, X.R1] = -m1 * l1c
-    G[R.TRACTOR_YAW, A.TRACTOR_FRONT] = l1f + l1c
-    G[R.TRACTOR_YAW, A.TRACTOR_REAR] = -(l1r - l1c)
+      lateral:  m_i a_i - m_is h_isr phi_i'' - F_c(on i)                = sum_k F_k
+      yaw:      I_izz r_i' - I_ixz phi_i'' - x_c F_c(on i)              = sum_k x_k F_k
+      roll:     (I_ixx + m_is h_isr^2) phi_i'' - I_ixz r_i' - m_is h_isr a_i + h_c F_c(on i)
+                = (m_is g h_isr - K_i) phi_i - C_i phi_i' - K_c (phi_i - phi_other)
+      with a_i = u (beta_i' + r_i), x the position (forward of the CoG), h the height above the
+      unit's roll axis of the coupling. Tyre forces act at the roll centre (no roll moment).
 
-    # docs/model.md (2): [I1xx + m1s h1sr (h1sr - h1cr)] phi1'' - I1xz r1' + (m1 h1cr - m1s h1sr) a1
-    #   = (m1s g h1sr - K1 - K12) phi1 - C1 phi1' + K12 phi2 + h1cr (F1f + F1r)
-    Mc[R.TRACTOR_ROLL, X.PHI1_DOT] = I1xx + m1s * h1sr * (h1sr - h1cr)
-    Mc[R.TRACTOR_ROLL, X.R1] = -I1xz
-    Mu[R.TRACTOR_ROLL, X.BETA1] = m1 * h1cr - m1s * h1sr
-    Su[R.TRACTOR_ROLL, X.R1] = -(m1 * h1cr - m1s * h1sr)
-    Sc[R.TRACTOR_ROLL, X.PHI1] = m1s * g * h1sr - K1 - K12
-    Sc[R.TRACTOR_ROLL, X.PHI1_DOT] = -C1
-    Sc[R.TRACTOR_ROLL, X.PHI2] = K12
-    G[R.TRACTOR_ROLL, A.TRACTOR_FRONT] = h1cr
-    G[R.TRACTOR_ROLL, A.TRACTOR_REAR] = h1cr
+    The coupling forces are eliminated as the paper does (App. 1): a unit's yaw and roll rows take
+    the sum of the lateral rows of the units on *its* side of each of its couplings (which holds
+    that coupling's force alone); the lateral rows become one, the sum over all units. Then each
+    coupling's velocity constraint, divided by -u (paper App. 1 row 6), and d/dt phi_i = phi_i_dot.
+    Row order: unit 1 yaw, roll; total lateral; units 2.. yaw, roll; couplings; roll kinematics —
+    for the paper's vehicle exactly ``Row`` and the printed Appendix 1 (tests/filters/
+    test_observer_model.py checks the entries; tests/filters/test_layouts.py the legacy oracle).
+    """
+    lay = v.layout
+    g = GRAVITY_M_S2
+    nx, nf, nz, nu = lay.nx, lay.nf, lay.nz, len(v.units)
+    nc = nu - 1
+    ncol = nx + nc                     # unknowns: x_dot, then the coupling forces
+    # raw equations: lateral (nu), yaw (nu), roll (units with roll)
+    lat_row = {i: i for i in range(nu)}
+    yaw_row = {i: nu + i for i in range(nu)}
+    roll_row, r0 = {}, 2 * nu
+    for i, ul in enumerate(lay.units):
+        if ul.phi is not None:
+            roll_row[i] = r0
+            r0 += 1
+    nraw = r0
+    Mc_r, Mu_r = np.zeros((nraw, ncol)), np.zeros((nraw, ncol))
+    Sc_r, Su_r = np.zeros((nraw, nx)), np.zeros((nraw, nx))
+    G_r = np.zeros((nraw, nf))
 
-    # docs/model.md (3): m1 a1 - m1s h1sr phi1'' + m2 a2 - m2s h2sr phi2'' = sum of all axle forces
-    Mc[R.LATERAL, X.PHI1_DOT] = -m1s * h1sr
-    Mu[R.LATERAL, X.BETA1] = m1
-    Su[R.LATERAL, X.R1] = -m1
-    Mc[R.LATERAL, X.PHI2_DOT] = -m2s * h2sr
-    Mu[R.LATERAL, X.BETA2] = m2
-    Su[R.LATERAL, X.R2] = -m2
-    G[R.LATERAL, :] = 1.0
+    def accel(row: int, i: int, coef: float) -> None:
+        """coef * a_i = coef * u (beta_i' + r_i): u beta_i' in M, -u r_i to the right-hand side."""
+        Mu_r[row, lay.units[i].beta] += coef
+        Su_r[row, lay.units[i].r] -= coef
 
-    # docs/model.md (4): I2zz r2' - m2 l2c a2 - (I2xz - m2s l2c h2sr) phi2'' = -sum_k (l2c + l2k) F2k
-    Mc[R.TRAILER_YAW, X.PHI2_DOT] = -(I2xz - m2s * l2c * h2sr)
-    Mu[R.TRAILER_YAW, X.BETA2] = -m2 * l2c
-    Mc[R.TRAILER_YAW, X.R2] = I2zz
-    Su[R.TRAILER_YAW, X.R2] = m2 * l2c
-    for axle, lk in zip((A.TRAILER_FRONT, A.TRAILER_MIDDLE, A.TRAILER_REAR), l2k):
-        G[R.TRAILER_YAW, axle] = -(l2c + lk)
-        G[R.TRAILER_ROLL, axle] = h2cr
+    for i, (unit, ul) in enumerate(zip(v.units, lay.units)):
+        roll = unit.roll
+        # lateral: m_i a_i - m_is h_isr phi_i'' - F_c(on i) = sum_k F_k
+        accel(lat_row[i], i, unit.mass)
+        # yaw about the CoG: I_izz r_i' - I_ixz phi_i'' - x_c F_c(on i) = sum_k x_k F_k
+        Mc_r[yaw_row[i], ul.r] = unit.yaw_inertia
+        if roll is not None:
+            Mc_r[lat_row[i], ul.phi_dot] = -roll.sprung_mass * roll.roll_axis_to_cog
+            Mc_r[yaw_row[i], ul.phi_dot] = -roll.yaw_roll_product
+            # roll of the sprung mass about the roll axis
+            rr = roll_row[i]
+            Mc_r[rr, ul.phi_dot] = roll.roll_inertia + roll.sprung_mass * roll.roll_axis_to_cog ** 2
+            Mc_r[rr, ul.r] = -roll.yaw_roll_product
+            accel(rr, i, -roll.sprung_mass * roll.roll_axis_to_cog)
+            Sc_r[rr, ul.phi] = roll.sprung_mass * g * roll.roll_axis_to_cog - roll.roll_stiffness
+            Sc_r[rr, ul.phi_dot] = -roll.roll_damping
+        for k in range(nf):
+            if lay.axle_unit[k] == i:
+                G_r[lat_row[i], k] = 1.0
+                G_r[yaw_row[i], k] = v.axles[k].x
+    for j, coupling in enumerate(v.couplings):
+        col = nx + j
+        for i, sign, x, h in ((j, -1.0, v.units[j].rear_coupling,
+                               v.units[j].roll.roll_axis_to_rear_coupling if v.units[j].roll else None),
+                              (j + 1, 1.0, v.units[j + 1].front_coupling,
+                               v.units[j + 1].roll.roll_axis_to_front_coupling if v.units[j + 1].roll else None)):
+            # F_c(on i) = sign F_cj, moved to the left-hand side
+            Mc_r[lat_row[i], col] -= sign
+            Mc_r[yaw_row[i], col] -= sign * x
+            if i in roll_row:
+                Mc_r[roll_row[i], col] += sign * h
+        a, b = lay.units[j], lay.units[j + 1]
+        if a.phi is not None and b.phi is not None:
+            K = coupling.roll_stiffness
+            # -K_c (phi_a - phi_b) on a, -K_c (phi_b - phi_a) on b
+            Sc_r[roll_row[j], a.phi] -= K
+            Sc_r[roll_row[j], b.phi] += K
+            Sc_r[roll_row[j + 1], b.phi] -= K
+            Sc_r[roll_row[j + 1], a.phi] += K
 
-    # docs/model.md (5): [I2xx + m2s h2sr (h2sr - h2cr)] phi2'' - I2xz r2' + (m2 h2cr - m2s h2sr) a2
-    #   = K12 phi1 + (m2s g h2sr - K2 - K12) phi2 - C2 phi2' + h2cr sum_k F2k
-    Mc[R.TRAILER_ROLL, X.PHI2_DOT] = I2xx + m2s * h2sr * (h2sr - h2cr)
-    Mc[R.TRAILER_ROLL, X.R2] = -I2xz
-    Mu[R.TRAILER_ROLL, X.BETA2] = m2 * h2cr - m2s * h2sr
-    Su[R.TRAILER_ROLL, X.R2] = -(m2 * h2cr - m2s * h2sr)
-    Sc[R.TRAILER_ROLL, X.PHI1] = K12
-    Sc[R.TRAILER_ROLL, X.PHI2] = m2s * g * h2sr - K2 - K12
-    Sc[R.TRAILER_ROLL, X.PHI2_DOT] = -C2
+    # Eliminate the coupling forces: T (nx - nc - n_roll, nraw) combines raw rows (docstring).
+    def side_sum(j: int, i: int) -> np.ndarray:
+        """Sum of the lateral rows of the units on unit i's side of coupling j (holds F_cj only)."""
+        t = np.zeros(nraw)
+        for k in (range(j + 1) if i <= j else range(j + 1, nu)):
+            t[lat_row[k]] = 1.0
+        return t
 
-    # docs/model.md (6) divided by -u (paper App. 1 row 6):
-    # h1cr phi1''/u - (beta1' + r1) + l1c r1'/u - h2cr phi2''/u + (beta2' + r2) + l2c r2'/u = 0
-    Mi[R.HITCH, X.PHI1_DOT] = h1cr
-    Mc[R.HITCH, X.BETA1] = -1.0
-    Mi[R.HITCH, X.R1] = l1c
-    Mi[R.HITCH, X.PHI2_DOT] = -h2cr
-    Mc[R.HITCH, X.BETA2] = 1.0
-    Mi[R.HITCH, X.R2] = l2c
-    Sc[R.HITCH, X.R1] = 1.0
-    Sc[R.HITCH, X.R2] = -1.0
+    def eliminated(row: int, i: int) -> np.ndarray:
+        t = np.zeros(nraw)
+        t[row] = 1.0
+        for j in range(nc):
+            coef = Mc_r[row, nx + j]
+            if coef != 0.0:
+                s = side_sum(j, i)
+                t -= coef / (s @ Mc_r[:, nx + j]) * s
+        return t
 
-    # docs/model.md (7), (8): d/dt phi_i = phi_i_dot (M's column is the derivative of phi_i)
-    Mc[R.PHI1, X.PHI1] = 1.0
-    Sc[R.PHI1, X.PHI1_DOT] = 1.0
-    Mc[R.PHI2, X.PHI2] = 1.0
-    Sc[R.PHI2, X.PHI2_DOT] = 1.0
+    total = np.zeros(nraw)
+    total[[lat_row[i] for i in range(nu)]] = 1.0     # the couplings' forces cancel in the sum
+    combos = []
+    for i in range(nu):
+        combos.append(eliminated(yaw_row[i], i))
+        if i in roll_row:
+            combos.append(eliminated(roll_row[i], i))
+        if i == 0:
+            combos.append(total)
+    T = np.array(combos)
+    Mc, Mu = np.zeros((nx, nx)), np.zeros((nx, nx))
+    Mi = np.zeros((nx, nx))
+    Sc, Su, G = np.zeros((nx, nx)), np.zeros((nx, nx)), np.zeros((nx, nf))
+    ne = len(combos)
+    Mc[:ne], Mu[:ne] = (T @ Mc_r)[:, :nx], (T @ Mu_r)[:, :nx]
+    Sc[:ne], Su[:ne], G[:ne] = T @ Sc_r, T @ Su_r, T @ G_r
+    # coupling j's velocity constraint, divided by -u (paper App. 1 row 6):
+    # -(beta_a' + r_a) - x_a r_a'/u + h_a phi_a''/u + (beta_b' + r_b) + x_b r_b'/u - h_b phi_b''/u = 0
+    row = ne
+    for j in range(nc):
+        a, b = lay.units[j], lay.units[j + 1]
+        ua, ub = v.units[j], v.units[j + 1]
+        Mc[row, a.beta], Mc[row, b.beta] = -1.0, 1.0
+        Mi[row, a.r], Mi[row, b.r] = -ua.rear_coupling, ub.front_coupling
+        if a.phi is not None:
+            Mi[row, a.phi_dot] = ua.roll.roll_axis_to_rear_coupling
+        if b.phi is not None:
+            Mi[row, b.phi_dot] = -ub.roll.roll_axis_to_front_coupling
+        Sc[row, a.r], Sc[row, b.r] = 1.0, -1.0
+        row += 1
+    # d/dt phi_i = phi_i_dot (M's column is the derivative of phi_i)
+    for ul in lay.roll_units:
+        Mc[row, ul.phi] = 1.0
+        Sc[row, ul.phi_dot] = 1.0
+        row += 1
 
-    # Axle slip angles (docs/model.md): a1f = b1 + l1f r1/u - delta, a1r = b1 - l1r r1/u, a2k = b2 - l2k r2/u
-    Lc, Li = np.zeros((NF, NX)), np.zeros((NF, NX))
-    e = np.zeros(NF)
-    Lc[A.TRACTOR_FRONT, X.BETA1] = 1.0
-    Li[A.TRACTOR_FRONT, X.R1] = l1f
-    e[A.TRACTOR_FRONT] = 1.0
-    Lc[A.TRACTOR_REAR, X.BETA1] = 1.0
-    Li[A.TRACTOR_REAR, X.R1] = -l1r
-    for axle, lk in zip((A.TRAILER_FRONT, A.TRAILER_MIDDLE, A.TRAILER_REAR), l2k):
-        Lc[axle, X.BETA2] = 1.0
-        Li[axle, X.R2] = -lk
+    # Axle slip angles (docs/model.md): alpha_k = beta_i + x_k r_i / u - s_k delta
+    Lc, Li = np.zeros((nf, nx)), np.zeros((nf, nx))
+    e = np.zeros(nf)
+    for k, axle in enumerate(v.axles):
+        ul = lay.units[lay.axle_unit[k]]
+        Lc[k, ul.beta] = 1.0
+        Li[k, ul.r] = axle.x
+        e[k] = axle.steer_ratio
 
     # Measurements (paper Eq. 3; docs/model.md "Measurement model"), sensors at each unit's CoG:
-    # a_yi = u (beta_i' + r_i) - (mis hisr / mi) phi_i'' + g sin(phi_i);  r_i;  phi_i'
-    Z = Measurement
-    Vc, Vu, Wc, Wu, grav = (np.zeros((NZ, NX)) for _ in range(5))
-    Vu[Z.TRACTOR_LAT_ACCEL, X.BETA1] = 1.0
-    Vc[Z.TRACTOR_LAT_ACCEL, X.PHI1_DOT] = -m1s * h1sr / m1
-    Wu[Z.TRACTOR_LAT_ACCEL, X.R1] = 1.0
-    grav[Z.TRACTOR_LAT_ACCEL, X.PHI1] = g
-    Wc[Z.TRACTOR_YAW_RATE, X.R1] = 1.0
-    Wc[Z.TRACTOR_ROLL_RATE, X.PHI1_DOT] = 1.0
-    Vu[Z.TRAILER_LAT_ACCEL, X.BETA2] = 1.0
-    Vc[Z.TRAILER_LAT_ACCEL, X.PHI2_DOT] = -m2s * h2sr / m2
-    Wu[Z.TRAILER_LAT_ACCEL, X.R2] = 1.0
-    grav[Z.TRAILER_LAT_ACCEL, X.PHI2] = g
-    Wc[Z.TRAILER_YAW_RATE, X.R2] = 1.0
-    Wc[Z.TRAILER_ROLL_RATE, X.PHI2_DOT] = 1.0
+    # a_yi = u (beta_i' + r_i) - (m_is h_isr / m_i) phi_i'' + g sin(phi_i);  r_i;  phi_i'
+    Vc, Vu, Wc, Wu, grav = (np.zeros((nz, nx)) for _ in range(5))
+    for unit, ul in zip(v.units, lay.units):
+        Vu[ul.lat_accel, ul.beta] = 1.0
+        Wu[ul.lat_accel, ul.r] = 1.0
+        Wc[ul.yaw_rate, ul.r] = 1.0
+        if ul.phi is not None:
+            Vc[ul.lat_accel, ul.phi_dot] = -unit.roll.sprung_mass * unit.roll.roll_axis_to_cog / unit.mass
+            grav[ul.lat_accel, ul.phi] = g
+            Wc[ul.roll_rate, ul.phi_dot] = 1.0
 
     return dict(Mc=Mc, Mu=Mu, Mi=Mi, Sc=Sc, Su=Su, G=G, Lc=Lc, Li=Li, e=e, Vc=Vc, Vu=Vu, Wc=Wc, Wu=Wu,
                 gravity_rows=grav, nominal_stiffness=np.asarray(v.nominal_cornering_stiffness, dtype=float))
@@ -220,19 +276,30 @@ def model_arrays(vehicles: Vehicle | Sequence[Vehicle]) -> ModelArrays:
     """Stack the coefficient arrays of one or B vehicles (leading axis B)."""
     if isinstance(vehicles, Vehicle):
         vehicles = [vehicles]
+    layout = vehicles[0].layout
+    for v in vehicles[1:]:
+        if v.layout != layout or v.layout.axle_tags != layout.axle_tags:
+            from filters.errors import UsageError
+
+            raise UsageError("vehicle variants of one batch must share one layout",
+                             hint=f"found {vehicles[0].layout_name} and {v.layout_name}")
     parts = [_vehicle_arrays(v) for v in vehicles]
     stacked = {k: np.stack([p[k] for p in parts]) for k in parts[0]}
+    if any(not np.array_equal(p["e"], parts[0]["e"]) for p in parts):
+        from filters.errors import UsageError
+
+        raise UsageError("vehicle variants of one batch must share their steer ratios")
     stacked["e"] = parts[0]["e"]
-    return ModelArrays(**stacked)
+    return ModelArrays(layout=layout, **stacked)
 
 
 @dataclass(frozen=True)
 class SpeedTerms:
     """Everything of the model that depends on the forward speed u only, for one step.
 
-    Stored transposed for row-vector states (x @ A0t): A0t = (M^-1 S0)^T (B,8,8) 1/s,
-    BGt = (M^-1 G)^T (B,5,8), Lt (B,8,5) slip map, Vt, Wt (B,8,6) measurement maps (W without
-    gravity), gravity_t (B,8,6); u (B,) m/s; e (5,) steer column of alpha. The properties A0, BG,
+    Stored transposed for row-vector states (x @ A0t): A0t = (M^-1 S0)^T (B,nx,nx) 1/s,
+    BGt = (M^-1 G)^T (B,nf,nx), Lt (B,nx,nf) slip map, Vt, Wt (B,nx,nz) measurement maps (W without
+    gravity), gravity_t (B,nx,nz); u (B,) m/s; e (nf,) steer column of alpha. The properties A0, BG,
     L, V, W, gravity_rows give the column-vector forms.
     """
 
@@ -244,13 +311,14 @@ class SpeedTerms:
     Wt: np.ndarray
     gravity_t: np.ndarray
     e: np.ndarray
+    accelerometers: tuple = ()          # (row, beta, phi) per unit (ModelArrays.accelerometers)
     cache: dict = field(default_factory=dict, compare=False, repr=False)  # filters' per-step matrices
 
     def step(self, j: int) -> "SpeedTerms":
         """Step j of a block made by ``speed_terms_block`` (leading axes (B, K) -> (B,))."""
         return SpeedTerms(u=self.u[:, j], A0t=self.A0t[:, j], BGt=self.BGt[:, j], Lt=self.Lt[:, j],
                           Vt=self.Vt[:, j], Wt=self.Wt[:, j], gravity_t=self.gravity_t, e=self.e,
-                          cache={k: v[:, j] for k, v in self.cache.items()})
+                          accelerometers=self.accelerometers, cache={k: v[:, j] for k, v in self.cache.items()})
 
     A0 = property(lambda self: self.A0t.mT)
     BG = property(lambda self: self.BGt.mT)
@@ -260,18 +328,18 @@ class SpeedTerms:
     gravity_rows = property(lambda self: self.gravity_t.mT)
 
 
-def _speed_rate_terms(M, rhs, Wt, udot, uc) -> None:
+def _speed_rate_terms(M, rhs, Wt, udot, uc, accelerometers) -> None:
     """Add the u' beta part of a_i = u beta_i' + u' beta_i + u r_i (in place).
 
     The paper's model has constant speed (a_i = u (beta_i' + r_i)). While braking, d(u beta)/dt
     also carries u' beta: every equation that holds a_i gains -(u'/u) M[:, beta_i] beta_i (M's
-    beta_i' column is u times a_i's coefficient, also in the hitch row divided by -u), and each
+    beta_i' column is u times a_i's coefficient, also in the coupling rows divided by -u), and each
     accelerometer row gains u' beta_i.
     """
-    beta = [State.BETA1, State.BETA2]
+    beta = [b for _, b, _ in accelerometers]
     rhs[..., :, beta] -= (udot[..., None, None] / uc) * M[..., :, beta]
-    Wt[..., State.BETA1, Measurement.TRACTOR_LAT_ACCEL] += udot
-    Wt[..., State.BETA2, Measurement.TRAILER_LAT_ACCEL] += udot
+    for row, b, _ in accelerometers:
+        Wt[..., b, row] += udot
 
 
 def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float, speed_rate_m_s2=None) -> SpeedTerms:
@@ -290,11 +358,14 @@ def speed_terms(arrays: ModelArrays, speed_m_s: np.ndarray | float, speed_rate_m
     rhs = rhs_c + uc * rhs_u
     Wt = tr["Wct"] + uc * tr["Wut"]
     if speed_rate_m_s2 is not None:
-        _speed_rate_terms(M, rhs, Wt, np.broadcast_to(np.asarray(speed_rate_m_s2, float), u.shape), uc)
+        _speed_rate_terms(M, rhs, Wt, np.broadcast_to(np.asarray(speed_rate_m_s2, float), u.shape), uc,
+                          arrays.accelerometers)
     sol = linalg.solve(M, rhs)
     solt = np.ascontiguousarray(sol.mT)   # matmul is 3x slower on transposed views
-    return SpeedTerms(u=u, A0t=solt[:, :NX], BGt=solt[:, NX:], Lt=tr["Lct"] + tr["Lit"] / uc,
-                      Vt=tr["Vct"] + uc * tr["Vut"], Wt=Wt, gravity_t=tr["gt"], e=arrays.e)
+    nx = arrays.nx
+    return SpeedTerms(u=u, A0t=solt[:, :nx], BGt=solt[:, nx:], Lt=tr["Lct"] + tr["Lit"] / uc,
+                      Vt=tr["Vct"] + uc * tr["Vut"], Wt=Wt, gravity_t=tr["gt"], e=arrays.e,
+                      accelerometers=arrays.accelerometers)
 
 
 def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray, speed_rate_m_s2=None) -> SpeedTerms:
@@ -310,11 +381,13 @@ def speed_terms_block(arrays: ModelArrays, speed_m_s: np.ndarray, speed_rate_m_s
     rhs = rhs_c[:, None] + uc * rhs_u[:, None]
     Wt = tr["Wct"][:, None] + uc * tr["Wut"][:, None]
     if speed_rate_m_s2 is not None:
-        _speed_rate_terms(M, rhs, Wt, np.asarray(speed_rate_m_s2, float), uc)
+        _speed_rate_terms(M, rhs, Wt, np.asarray(speed_rate_m_s2, float), uc, arrays.accelerometers)
     sol = np.linalg.solve(M, rhs)
     solt = np.ascontiguousarray(sol.mT)
-    return SpeedTerms(u=u, A0t=solt[:, :, :NX], BGt=solt[:, :, NX:], Lt=tr["Lct"][:, None] + tr["Lit"][:, None] / uc,
-                      Vt=tr["Vct"][:, None] + uc * tr["Vut"][:, None], Wt=Wt, gravity_t=tr["gt"], e=arrays.e)
+    nx = arrays.nx
+    return SpeedTerms(u=u, A0t=solt[:, :, :nx], BGt=solt[:, :, nx:], Lt=tr["Lct"][:, None] + tr["Lit"][:, None] / uc,
+                      Vt=tr["Vct"][:, None] + uc * tr["Vut"][:, None], Wt=Wt, gravity_t=tr["gt"], e=arrays.e,
+                      accelerometers=arrays.accelerometers)
 
 
 def slip_angles(terms: SpeedTerms, xv: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -334,8 +407,10 @@ def measurement(terms: SpeedTerms, xv: np.ndarray, xdot: np.ndarray, *, small_an
     ``small_angle=True`` uses g phi instead of g sin(phi) (the linear model of Eq. 3).
     """
     z = xdot @ terms.Vt + xv @ terms.Wt
-    # accelerometers: + g sin(phi_i) (sin of the two roll angles only)
-    for row, state in ((Measurement.TRACTOR_LAT_ACCEL, State.PHI1), (Measurement.TRAILER_LAT_ACCEL, State.PHI2)):
+    # accelerometers: + g sin(phi_i) (sin of the roll angles of the units with roll only)
+    for row, _, state in terms.accelerometers:
+        if state is None:
+            continue
         phi = xv[..., state]
         z[..., row] += GRAVITY_M_S2 * (phi if small_angle else np.sin(phi))
     return z

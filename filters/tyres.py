@@ -96,7 +96,7 @@ class TyreContext:
     def from_vehicles(cls, vehicles: Sequence[Vehicle]) -> "TyreContext":
         c0 = np.array([v.nominal_cornering_stiffness for v in vehicles], dtype=float)
         tyres = np.array([v.tyres_per_axle for v in vehicles], dtype=float)
-        loads = np.array([v.static_loads.as_tuple() for v in vehicles], dtype=float)
+        loads = np.array([v.static_loads for v in vehicles], dtype=float)
         group = np.asarray(ADAPTIVE_GROUP)
         share = np.empty_like(c0)
         for g in Adaptive:

@@ -1,16 +1,23 @@
-"""Vehicle parameters: frozen, validated dataclasses loaded from ``vehicle.toml``.
+"""Vehicle parameters of any layout: frozen, validated dataclasses loaded from ``vehicle.toml``.
 
-Symbols follow the paper's nomenclature (Morrison & Cebon 2016, p. 1602); the TOML schema is in
-``docs/interfaces.md`` ("vehicle.toml"). All values SI: kg, kg m^2, m, N/rad, N m/rad, N m s/rad, N.
-The representative values shipped in ``examples/vehicle.toml`` are typical of a UK 38 t 4x2
-tractor with a laden tri-axle semitrailer; they are not a measured vehicle.
+One to three units front to back (a car, a rigid truck or bus, a solo tractor; a tractor and a
+semitrailer; a B-double), each with its own axles, joined by couplings. The TOML schema is in
+``docs/interfaces.md`` ("vehicle.toml" and "The general vehicle form"); the `[tractor]`/`[trailer]`
+form is read by ``filters/vehicle_legacy.py`` and translated into this one, so everything
+downstream sees this form only. All values SI: kg, kg m^2, m, N/rad, N m/rad, N m s/rad, N.
+Positions ``x`` are measured from the unit's whole-mass CoG, forward positive (ISO 8855).
+
+Symbols follow the paper's nomenclature (Morrison & Cebon 2016, p. 1602) where the paper has them;
+the representative values shipped in ``examples/`` are typical values, not measured vehicles.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -20,58 +27,7 @@ GRAVITY_M_S2 = 9.81
 # Given static axle loads must carry the vehicle's weight to within this fraction (weighbridge
 # readings and catalogue masses rarely agree better than a few per cent).
 STATIC_LOAD_TOLERANCE = 0.05
-
-
-@dataclass(frozen=True)
-class Tractor:
-    mass: float                     # m1, whole mass, kg
-    sprung_mass: float              # m1s, kg
-    yaw_inertia: float              # I1zz, whole mass about its CoG, kg m^2
-    roll_inertia: float             # I1sxx, sprung mass about its own CoG, kg m^2
-    yaw_roll_product: float         # I1sxz, kg m^2
-    front_axle: float               # l1f, CoG to front axle (ahead), m
-    rear_axle: float                # l1r, CoG to rear axle (behind), m
-    hitch: float                    # l1c, CoG to hitch (behind), m
-    roll_axis_to_cog: float         # h1sr, roll axis up to sprung-mass CoG, m
-    roll_axis_to_hitch: float       # h1cr, roll axis up to hitch, m
-    roll_stiffness: float           # K1*, composite, N m/rad
-    roll_damping: float             # C1*, composite, N m s/rad
-    front_cornering_stiffness: float  # C_alpha(0),1f, whole axle, N/rad
-    rear_cornering_stiffness: float   # C_alpha(0),1r, whole axle, N/rad
-    front_tyres: int                # N_a,1f
-    rear_tyres: int                 # N_a,1r
-
-
-@dataclass(frozen=True)
-class Trailer:
-    mass: float                     # m2, kg
-    sprung_mass: float              # m2s, kg
-    yaw_inertia: float              # I2zz, kg m^2
-    roll_inertia: float             # I2sxx, kg m^2
-    yaw_roll_product: float         # I2sxz, kg m^2
-    hitch: float                    # l2c, hitch to CoG (the hitch is ahead of the CoG), m
-    middle_axle: float              # l2r, CoG to middle axle (behind), m
-    axle_spacing: float             # l2aa, m
-    roll_axis_to_cog: float         # h2sr, m
-    roll_axis_to_hitch: float       # h2cr, m
-    roll_stiffness: float           # K2*, N m/rad
-    roll_damping: float             # C2*, N m s/rad
-    axle_cornering_stiffness: float  # C_alpha(0) of each of the three axles, N/rad
-    axle_tyres: int                 # tyres per trailer axle
-
-    @property
-    def axle_positions(self) -> tuple[float, float, float]:
-        """l2k: distance of the front, middle and rear axle behind the trailer CoG, m."""
-        return (
-            self.middle_axle - self.axle_spacing,
-            self.middle_axle,
-            self.middle_axle + self.axle_spacing,
-        )
-
-
-@dataclass(frozen=True)
-class Hitch:
-    roll_stiffness: float           # K12, fifth-wheel roll stiffness, N m/rad
+MAX_UNITS = 3
 
 
 @dataclass(frozen=True)
@@ -84,184 +40,533 @@ class Tyre:
 
 
 @dataclass(frozen=True)
-class StaticLoads:
-    """Static normal load of each of the five axles, N (front to rear)."""
+class AxleSpec:
+    """One axle of a unit (single-track: both sides lumped)."""
 
-    tractor_front: float
-    tractor_rear: float
-    trailer_front: float
-    trailer_middle: float
-    trailer_rear: float
+    x: float                        # m from the unit's CoG, forward positive
+    cornering_stiffness: float      # C_alpha(0) of the whole axle at its static load, N/rad
+    tyres: int                      # tyres on the axle (a dual pair counts 2 per side)
+    steer_ratio: float = 0.0        # road-wheel angle of this axle / the `steer` channel; 0: not steered
+    adaptive_group: str | None = None   # axles with one name share one adaptive stiffness state
+    static_load: float | None = None    # N; given for all axles or derived (static_axle_loads)
 
-    def as_tuple(self) -> tuple[float, float, float, float, float]:
-        return (self.tractor_front, self.tractor_rear, self.trailer_front, self.trailer_middle, self.trailer_rear)
+
+@dataclass(frozen=True)
+class RollSpec:
+    """The roll group of a unit with a sprung mass (absent: a planar unit, no roll states)."""
+
+    sprung_mass: float              # m_is, kg
+    roll_inertia: float             # I_isxx, sprung mass about its own CoG, kg m^2
+    yaw_roll_product: float         # I_isxz, kg m^2
+    roll_axis_to_cog: float         # h_isr, roll axis up to the sprung-mass CoG, m
+    roll_stiffness: float           # K_i*, composite, N m/rad
+    roll_damping: float             # C_i*, composite, N m s/rad
+    roll_axis_to_front_coupling: float | None = None   # h above the roll axis of the front coupling, m
+    roll_axis_to_rear_coupling: float | None = None    # h above the roll axis of the rear coupling, m
+
+
+@dataclass(frozen=True)
+class UnitSpec:
+    name: str                       # free text: plots, tables, diagnostics
+    mass: float                     # m_i, whole mass, kg
+    yaw_inertia: float              # I_izz, whole mass about its CoG, kg m^2
+    axles: tuple[AxleSpec, ...]     # front to back
+    roll: RollSpec | None = None
+    front_coupling: float | None = None   # x of the coupling to the unit ahead, m (> 0: ahead of the CoG)
+    rear_coupling: float | None = None    # x of the coupling to the unit behind, m (< 0: behind)
+
+
+@dataclass(frozen=True)
+class CouplingSpec:
+    roll_stiffness: float | None = None   # K_c between the two units' roll angles, N m/rad (both must roll)
+
+
+def axle_letters(n: int) -> tuple[str, ...]:
+    """Axle tag letters of a unit with n axles: f, r (two); f, m, r (three); m (one); a, b, c, ... (more)."""
+    if n == 1:
+        return ("m",)
+    if n == 2:
+        return ("f", "r")
+    if n == 3:
+        return ("f", "m", "r")
+    return tuple(chr(ord("a") + k) for k in range(n))
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^0-9a-z]+", "_", name.strip().lower()).strip("_")
 
 
 @dataclass(frozen=True)
 class Vehicle:
-    tractor: Tractor
-    trailer: Trailer
-    hitch: Hitch
-    tyre: Tyre
-    static_loads: StaticLoads
-    source: str = "<built in>"      # where the values came from (file path or description)
+    """A vehicle of any layout. Build it with :func:`load_vehicle`, :func:`vehicle_from_mapping`
+    or :func:`finish_vehicle` (which resolves the default adaptive groups and static loads)."""
+
+    units: tuple[UnitSpec, ...]
+    couplings: tuple[CouplingSpec, ...]
+    tyre: Tyre | None = None                 # the Fancher observer and wheel slips need it
+    source: str = "<built in>"               # where the values came from (file path or description)
+    legacy: Any = field(default=None, compare=False, repr=False)  # the [tractor]/[trailer] form it came from
+    static_loads_given: bool = False         # the file gave every axle's static_load
+
+    # ---- derived views (every consumer uses these; nothing indexes units or axles by position) ----
+    @cached_property
+    def axles(self) -> tuple[AxleSpec, ...]:
+        """Every axle, front to back over the units."""
+        return tuple(a for u in self.units for a in u.axles)
+
+    @cached_property
+    def axle_unit(self) -> tuple[int, ...]:
+        """Index (0-based) of the unit of each axle."""
+        return tuple(i for i, u in enumerate(self.units) for _ in u.axles)
+
+    @cached_property
+    def axle_tags(self) -> tuple[str, ...]:
+        """Axle tags: unit number and letter ("1f", "1r", "2f", "2m", "2r" for the paper's vehicle)."""
+        return tuple(f"{i + 1}{letter}" for i, u in enumerate(self.units) for letter in axle_letters(len(u.axles)))
+
+    @cached_property
+    def layout(self):
+        """The model's state, measurement and axle layout (``filters.layout.ModelLayout``)."""
+        from filters.layout import model_layout
+
+        return model_layout(self)
 
     @property
-    def nominal_cornering_stiffness(self) -> tuple[float, float, float, float, float]:
-        """C_alpha(0),n of the five axles, N/rad (paper Eq. 1)."""
-        c2 = self.trailer.axle_cornering_stiffness
-        return (self.tractor.front_cornering_stiffness, self.tractor.rear_cornering_stiffness, c2, c2, c2)
+    def nominal_cornering_stiffness(self) -> tuple[float, ...]:
+        """C_alpha(0) of every axle, N/rad (paper Eq. 1)."""
+        return tuple(a.cornering_stiffness for a in self.axles)
 
     @property
-    def tyres_per_axle(self) -> tuple[int, int, int, int, int]:
-        n2 = self.trailer.axle_tyres
-        return (self.tractor.front_tyres, self.tractor.rear_tyres, n2, n2, n2)
+    def tyres_per_axle(self) -> tuple[int, ...]:
+        return tuple(a.tyres for a in self.axles)
 
+    @property
+    def static_loads(self) -> tuple[float, ...]:
+        """Static normal load of every axle, N (given, or derived by :func:`static_axle_loads`)."""
+        return tuple(float(a.static_load) for a in self.axles)
+
+    @cached_property
+    def adaptive_groups(self) -> tuple[str, ...]:
+        """Adaptive-stiffness group names in order of first appearance, front to back."""
+        names: list[str] = []
+        for a in self.axles:
+            if a.adaptive_group not in names:
+                names.append(a.adaptive_group)
+        return tuple(names)
+
+    @cached_property
+    def axle_group(self) -> tuple[int, ...]:
+        """Index into ``adaptive_groups`` of each axle."""
+        return tuple(self.adaptive_groups.index(a.adaptive_group) for a in self.axles)
+
+    @cached_property
+    def adaptive_state_names(self) -> tuple[str, ...]:
+        """``dC_<group>`` per adaptive group (dC_1f, dC_1r, dC_2 for the default groups)."""
+        return tuple(f"dC_{_slug(g)}" for g in self.adaptive_groups)
+
+    @property
+    def total_mass(self) -> float:
+        return sum(u.mass for u in self.units)
+
+    @property
+    def rolling_radius(self) -> float | None:
+        """Tyre rolling radius, m, or None when the file has no [tyre] (no wheel slips then)."""
+        return None if self.tyre is None else self.tyre.rolling_radius
+
+    @property
+    def layout_name(self) -> str:
+        """A short description: "2 units (tractor 2 axles, semitrailer 3 axles)"."""
+        parts = ", ".join(f"{u.name} {len(u.axles)} axle{'s' if len(u.axles) > 1 else ''}"
+                          + ("" if u.roll else ", planar") for u in self.units)
+        return f"{len(self.units)} unit{'s' if len(self.units) > 1 else ''} ({parts})"
+
+    # ---- the legacy form's sections, for code that was written for it --------------------------
+    def _legacy(self, what: str):
+        if self.legacy is None:
+            raise ConfigError(f"this vehicle is in the general [[unit]] form and has no [{what}] table",
+                              path=None if self.source == "<built in>" else self.source,
+                              hint="use the units and axles of the general form")
+        return getattr(self.legacy, what)
+
+    tractor = property(lambda self: self._legacy("tractor"))
+    trailer = property(lambda self: self._legacy("trailer"))
+    hitch = property(lambda self: self._legacy("hitch"))
+
+    # ---- changes -------------------------------------------------------------------------------
     def with_changes(self, **changes: float) -> "Vehicle":
-        """A copy with dotted-name changes, e.g. ``with_changes(**{"trailer.yaw_inertia": 2e5})``.
+        """A copy with dotted-name changes, validated.
 
-        Static loads are re-derived from the new masses and geometry unless they were given
-        explicitly (``static_loads.*``) in the changes.
+        General names: ``unit2.yaw_inertia``, ``unit1.sprung_mass`` (roll keys too),
+        ``unit1.axle2.cornering_stiffness``, ``coupling1.roll_stiffness``, ``tyre.rolling_radius``,
+        ``group.<adaptive group>.cornering_stiffness_scale`` (multiplies the group's axles).
+        A vehicle read from the `[tractor]`/`[trailer]` form also takes that form's names
+        (``trailer.yaw_inertia``, ``tractor.front_cornering_stiffness``), applied to it and
+        translated again. Static loads are re-derived unless the file gave them.
         """
-        parts = {"tractor": self.tractor, "trailer": self.trailer, "hitch": self.hitch, "tyre": self.tyre}
-        loads = self.static_loads
-        explicit_loads = False
-        for name, value in changes.items():
-            section, _, key = name.partition(".")
-            if section == "static_loads":
-                loads = replace(loads, **{key: float(value)})
-                explicit_loads = True
-                continue
-            if section not in parts or key not in {f.name for f in fields(parts[section])}:
-                raise ConfigError(
-                    f"unknown vehicle parameter {name!r}",
-                    hint="use a dotted name such as trailer.yaw_inertia",
-                )
-            parts[section] = replace(parts[section], **{key: value})
-        vehicle = Vehicle(static_loads=loads, source=self.source, **parts)
-        if not explicit_loads:
-            vehicle = replace(vehicle, static_loads=derive_static_loads(vehicle.tractor, vehicle.trailer))
-        validate(vehicle)
-        return vehicle
+        from filters.vehicle_legacy import is_legacy_name, legacy_with_changes
+
+        if self.legacy is not None and all(is_legacy_name(k) for k in changes):
+            return legacy_with_changes(self, changes)
+        legacy_names = {k: v for k, v in changes.items() if is_legacy_name(k) and not k.startswith("tyre.")}
+        vehicle = self
+        if legacy_names:
+            if self.legacy is None:
+                raise ConfigError(f"unknown vehicle parameter {next(iter(legacy_names))!r} for a vehicle in the "
+                                  "general [[unit]] form", hint="use a name such as unit2.yaw_inertia")
+            vehicle = legacy_with_changes(self, legacy_names)
+        general = {k: v for k, v in changes.items() if k not in legacy_names}
+        if not general:
+            return vehicle
+        units = list(vehicle.units)
+        couplings = list(vehicle.couplings)
+        tyre = vehicle.tyre
+        for name, value in general.items():
+            parts = name.split(".")
+            value = float(value)
+            m_unit = re.fullmatch(r"unit(\d+)", parts[0])
+            m_coupling = re.fullmatch(r"coupling(\d+)", parts[0])
+            if parts[0] == "tyre" and len(parts) == 2 and tyre is not None and parts[1] in {f.name for f in fields(Tyre)}:
+                tyre = replace(tyre, **{parts[1]: value})
+            elif parts[0] == "group" and len(parts) == 3 and parts[2] == "cornering_stiffness_scale" \
+                    and parts[1] in vehicle.adaptive_groups:
+                for i, u in enumerate(units):
+                    units[i] = replace(u, axles=tuple(
+                        replace(a, cornering_stiffness=a.cornering_stiffness * value) if a.adaptive_group == parts[1] else a
+                        for a in u.axles))
+            elif m_unit and 1 <= int(m_unit.group(1)) <= len(units):
+                i = int(m_unit.group(1)) - 1
+                units[i] = _change_unit(units[i], parts[1:], value, name)
+            elif m_coupling and 1 <= int(m_coupling.group(1)) <= len(couplings) and parts[1:] == ["roll_stiffness"]:
+                couplings[int(m_coupling.group(1)) - 1] = CouplingSpec(value)
+            else:
+                raise ConfigError(f"unknown vehicle parameter {name!r}",
+                                  hint="use a dotted name such as unit2.yaw_inertia, unit1.axle1.cornering_stiffness, "
+                                       "coupling1.roll_stiffness or group.<name>.cornering_stiffness_scale")
+        if not vehicle.static_loads_given:
+            units = [replace(u, axles=tuple(replace(a, static_load=None) for a in u.axles)) for u in units]
+        return finish_vehicle(replace(vehicle, units=tuple(units), couplings=tuple(couplings), tyre=tyre, legacy=None))
 
 
-def derive_static_loads(tractor: Tractor, trailer: Trailer) -> StaticLoads:
-    """Static axle loads from masses and geometry, N.
+_UNIT_KEYS = ("mass", "yaw_inertia", "front_coupling", "rear_coupling")
+_ROLL_KEYS = tuple(f.name for f in fields(RollSpec))
+_AXLE_KEYS = ("x", "cornering_stiffness", "tyres", "steer_ratio", "static_load")
 
-    The trailer rests on the fifth wheel and its axle group (equal load sharing between the three
-    axles, as a tri-axle air suspension does). The kingpin load then sits on the tractor at l1c
-    behind its CoG; moments about the tractor front axle give the rear axle load.
+
+def _change_unit(unit: UnitSpec, rest: list[str], value: float, name: str) -> UnitSpec:
+    if len(rest) == 1 and rest[0] in _UNIT_KEYS:
+        return replace(unit, **{rest[0]: value})
+    if len(rest) == 1 and rest[0] in _ROLL_KEYS and unit.roll is not None:
+        return replace(unit, roll=replace(unit.roll, **{rest[0]: value}))
+    m = re.fullmatch(r"axle(\d+)", rest[0]) if rest else None
+    if m and len(rest) == 2 and rest[1] in _AXLE_KEYS and 1 <= int(m.group(1)) <= len(unit.axles):
+        k = int(m.group(1)) - 1
+        v: Any = int(value) if rest[1] == "tyres" else value
+        axles = list(unit.axles)
+        axles[k] = replace(axles[k], **{rest[1]: v})
+        return replace(unit, axles=tuple(axles))
+    raise ConfigError(f"unknown vehicle parameter {name!r}", hint=f"unit keys: {', '.join(_UNIT_KEYS + _ROLL_KEYS)}; "
+                                                                 f"axle keys (unitN.axleK.*): {', '.join(_AXLE_KEYS)}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Completion: default adaptive groups and static loads, then validation
+# ---------------------------------------------------------------------------------------------
+
+def default_adaptive_group(unit_index: int, axle: AxleSpec) -> str:
+    """The paper's grouping: steered axles of unit 1 ("1f"), its other axles ("1r"), and all axles
+    of each later unit ("2", "3") — dC_1f, dC_1r, dC_2 of paper Eq. 4 for its vehicle."""
+    if unit_index == 0:
+        return "1f" if axle.steer_ratio != 0.0 else "1r"
+    return str(unit_index + 1)
+
+
+def _load_groups(unit: UnitSpec) -> list[list[int]]:
+    """Runs of consecutive axles of one adaptive group: they share their load equally."""
+    groups: list[list[int]] = []
+    for k, a in enumerate(unit.axles):
+        if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    return groups
+
+
+def static_axle_loads(vehicle: Vehicle, where: str | None = None) -> tuple[tuple[float, ...], ...]:
+    """Static axle loads from masses and geometry, N, per unit (front to back).
+
+    Rule (docs/interfaces.md, "Static loads"): consecutive axles of one adaptive group form a load
+    group (a tandem or tri-axle bogie) whose axles carry equal loads, as load-equalising
+    suspensions do. A unit standing on one load group rests its front on the coupling ahead (a
+    semitrailer's kingpin), which then loads the unit ahead at its rear coupling; a unit with two
+    load groups stands on them alone. Each unit's vertical force and pitch-moment balance about its
+    CoG then gives the loads, last unit first. Anything else (three or more load groups on a unit,
+    one group and no coupling ahead) is statically indeterminate: give ``static_load`` per axle.
     """
     g = GRAVITY_M_S2
-    group = trailer.middle_axle  # the group's centre is the middle axle
-    kingpin = trailer.mass * g * group / (trailer.hitch + group)
-    trailer_axle = (trailer.mass * g - kingpin) / 3.0
-    wheelbase = tractor.front_axle + tractor.rear_axle
-    rear = (tractor.mass * g * tractor.front_axle + kingpin * (tractor.front_axle + tractor.hitch)) / wheelbase
-    front = tractor.mass * g + kingpin - rear
-    return StaticLoads(front, rear, trailer_axle, trailer_axle, trailer_axle)
-
-
-_POSITIVE = {
-    "tractor": ("mass", "sprung_mass", "yaw_inertia", "roll_inertia", "front_axle", "rear_axle",
-                "roll_stiffness", "front_cornering_stiffness", "rear_cornering_stiffness",
-                "front_tyres", "rear_tyres"),
-    "trailer": ("mass", "sprung_mass", "yaw_inertia", "roll_inertia", "hitch", "middle_axle",
-                "roll_stiffness", "axle_cornering_stiffness", "axle_tyres"),
-    "hitch": ("roll_stiffness",),
-    "tyre": ("lateral_stiffness", "longitudinal_stiffness", "rolling_radius"),
-    "static_loads": ("tractor_front", "tractor_rear", "trailer_front", "trailer_middle", "trailer_rear"),
-}
-_NON_NEGATIVE = {
-    "tractor": ("hitch", "roll_damping", "roll_axis_to_cog", "roll_axis_to_hitch"),
-    "trailer": ("axle_spacing", "roll_damping", "roll_axis_to_cog", "roll_axis_to_hitch"),
-}
-
-
-def validate(vehicle: Vehicle, path: str | Path | None = None) -> None:
-    """Raise :class:`ConfigError` naming the key if a value is not physical."""
-    where = path if path is not None else (vehicle.source if vehicle.source != "<built in>" else None)
-    for section, keys in _POSITIVE.items():
-        obj = getattr(vehicle, section)
-        for key in keys:
-            value = getattr(obj, key)
-            if not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"[{section}] {key} must be a positive number, found {value}", path=where)
-    for section, keys in _NON_NEGATIVE.items():
-        obj = getattr(vehicle, section)
-        for key in keys:
-            value = getattr(obj, key)
-            if not math.isfinite(value) or value < 0:
-                raise ConfigError(f"[{section}] {key} must be zero or positive, found {value}", path=where)
-    for section in ("tractor", "trailer"):
-        unit = getattr(vehicle, section)
-        if not math.isfinite(unit.yaw_roll_product):
-            raise ConfigError(f"[{section}] yaw_roll_product must be a finite number", path=where)
-        if unit.sprung_mass > unit.mass:
+    n = len(vehicle.units)
+    per_unit: list[tuple[float, ...]] = [()] * n
+    load_from_behind = 0.0   # vertical load of the unit behind on this unit's rear coupling, N
+    for i in range(n - 1, -1, -1):
+        unit = vehicle.units[i]
+        groups = _load_groups(unit)
+        xs = [sum(unit.axles[k].x for k in grp) / len(grp) for grp in groups]
+        weight = unit.mass * g
+        x_rear = unit.rear_coupling if unit.rear_coupling is not None else 0.0
+        # unknowns: group loads (and the front coupling's load if one group)
+        # sum F = weight + load_from_behind; sum F x = load_from_behind * x_rear (moments about the CoG)
+        total = weight + load_from_behind
+        moment = load_from_behind * x_rear
+        label = f'unit {i + 1} "{unit.name}"'
+        if len(groups) == 2:
+            (x1, x2) = xs
+            if x1 == x2:
+                raise ConfigError(f"{label}: its two axle groups sit at the same x; cannot share the static load",
+                                  path=where, hint="give static_load for every axle")
+            g1 = (moment - total * x2) / (x1 - x2)
+            group_loads = [g1, total - g1]
+            front_load = 0.0
+        elif len(groups) == 1 and unit.front_coupling is not None:
+            xg, xf = xs[0], unit.front_coupling
+            if xf == xg:
+                raise ConfigError(f"{label}: its axle group sits under the front coupling", path=where,
+                                  hint="give static_load for every axle")
+            gl = (moment - total * xf) / (xg - xf)
+            group_loads = [gl]
+            front_load = total - gl
+        else:
             raise ConfigError(
-                f"[{section}] sprung_mass ({unit.sprung_mass} kg) exceeds mass ({unit.mass} kg)",
-                path=where, hint="mass is the whole mass of the unit, sprung_mass a part of it",
-            )
-    weight = (vehicle.tractor.mass + vehicle.trailer.mass) * GRAVITY_M_S2
-    carried = sum(vehicle.static_loads.as_tuple())
-    if abs(carried - weight) > STATIC_LOAD_TOLERANCE * weight:
-        raise ConfigError(
-            f"[static_loads] add up to {carried:.0f} N but the masses weigh {weight:.0f} N "
-            f"((m1 + m2) g; more than {STATIC_LOAD_TOLERANCE:.0%} apart)",
-            path=where, hint="check the axle loads (N, not kg) or the masses, or leave [static_loads] out to derive them",
-        )
-    if vehicle.tractor.hitch > vehicle.tractor.rear_axle + vehicle.tractor.front_axle:
-        raise ConfigError("[tractor] hitch lies behind the whole wheelbase; check the distances", path=where)
-    if vehicle.trailer.axle_spacing >= vehicle.trailer.middle_axle + vehicle.trailer.hitch:
-        raise ConfigError("[trailer] axle_spacing puts the front axle ahead of the hitch", path=where)
+                f"{label}: the static loads of {len(groups)} axle group(s) cannot be derived from masses and geometry",
+                path=where, hint="give static_load (N) for every axle of the vehicle")
+        loads = [0.0] * len(unit.axles)
+        for grp, gl in zip(groups, group_loads):
+            for k in grp:
+                loads[k] = gl / len(grp)
+        if min(loads) <= 0:
+            raise ConfigError(f"{label}: the derived static loads {', '.join(f'{v:.0f}' for v in loads)} N are not all "
+                              "positive; check the axle and coupling positions (x forward from the CoG)",
+                              path=where, hint="or give static_load for every axle")
+        per_unit[i] = tuple(loads)
+        load_from_behind = front_load
+    return tuple(per_unit)
 
 
-def _section(data: Mapping[str, Any], cls: type, name: str, path: Path, *, optional: bool = False):
-    table = data.get(name)
-    if table is None:
-        if optional:
-            return None
-        raise ConfigError(f"missing table [{name}]", path=path, hint="see examples/vehicle.toml for the schema")
+def finish_vehicle(vehicle: Vehicle) -> Vehicle:
+    """Resolve default adaptive groups and static loads, then validate. Returns the finished vehicle."""
+    where = None if vehicle.source == "<built in>" else vehicle.source
+    units = tuple(replace(u, axles=tuple(
+        a if a.adaptive_group else replace(a, adaptive_group=default_adaptive_group(i, a)) for a in u.axles))
+        for i, u in enumerate(vehicle.units))
+    vehicle = replace(vehicle, units=units)
+    validate(vehicle, where)
+    given = [a.static_load is not None for a in vehicle.axles]
+    if any(given) and not all(given):
+        raise ConfigError("static_load is given for some axles but not all", path=where,
+                          hint="give static_load for every axle of the vehicle, or for none")
+    if all(given):
+        vehicle = replace(vehicle, static_loads_given=True)
+        weight = vehicle.total_mass * GRAVITY_M_S2
+        carried = sum(vehicle.static_loads)
+        if abs(carried - weight) > STATIC_LOAD_TOLERANCE * weight:
+            raise ConfigError(
+                f"static loads add up to {carried:.0f} N but the masses weigh {weight:.0f} N "
+                f"(more than {STATIC_LOAD_TOLERANCE:.0%} apart)", path=where,
+                hint="check the axle loads (N, not kg) or the masses, or leave the static loads out to derive them")
+    else:
+        loads = static_axle_loads(vehicle, where)
+        vehicle = replace(vehicle, static_loads_given=False, units=tuple(
+            replace(u, axles=tuple(replace(a, static_load=v) for a, v in zip(u.axles, lu)))
+            for u, lu in zip(vehicle.units, loads)))
+    return vehicle
+
+
+def _check(cond: bool, where, label: str, message: str, hint: str | None = None) -> None:
+    if not cond:
+        raise ConfigError(f"{label}: {message}", path=where, hint=hint)
+
+
+def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
+    """Raise :class:`ConfigError` naming the unit and axle if the description is not physical."""
+    n = len(vehicle.units)
+    _check(1 <= n <= MAX_UNITS, where, "vehicle", f"needs 1 to {MAX_UNITS} [[unit]] tables, found {n}")
+    _check(len(vehicle.couplings) == n - 1, where, "vehicle",
+           f"{n} units need {n - 1} [[coupling]] table(s), found {len(vehicle.couplings)}",
+           hint="one [[coupling]] joins each pair of units")
+    pos = lambda v: v is not None and math.isfinite(v) and v > 0
+    nonneg = lambda v: v is not None and math.isfinite(v) and v >= 0
+    fin = lambda v: v is not None and math.isfinite(v)
+    for i, u in enumerate(vehicle.units):
+        label = f'unit {i + 1} "{u.name}"'
+        _check(pos(u.mass), where, label, f"mass must be > 0, found {u.mass}")
+        _check(pos(u.yaw_inertia), where, label, f"yaw_inertia must be > 0, found {u.yaw_inertia}")
+        if i > 0:
+            _check(fin(u.front_coupling), where, label, "needs front_coupling (x of the coupling to the unit ahead, m)")
+        else:
+            _check(u.front_coupling is None, where, label, "is the first unit and cannot have front_coupling")
+        if i < n - 1:
+            _check(fin(u.rear_coupling), where, label, "needs rear_coupling (x of the coupling to the unit behind, m)")
+        else:
+            _check(u.rear_coupling is None, where, label, "is the last unit and cannot have rear_coupling",
+                   hint="remove rear_coupling or add the unit it tows")
+        r = u.roll
+        if r is not None:
+            _check(pos(r.sprung_mass), where, label, f"sprung_mass must be > 0, found {r.sprung_mass}")
+            _check(r.sprung_mass <= u.mass, where, label, f"sprung_mass ({r.sprung_mass} kg) exceeds mass ({u.mass} kg)",
+                   hint="mass is the whole mass of the unit, sprung_mass a part of it")
+            _check(pos(r.roll_inertia), where, label, f"roll_inertia must be > 0, found {r.roll_inertia}")
+            _check(fin(r.yaw_roll_product), where, label, "yaw_roll_product must be a finite number")
+            _check(nonneg(r.roll_axis_to_cog), where, label, f"roll_axis_to_cog must be >= 0, found {r.roll_axis_to_cog}")
+            _check(pos(r.roll_stiffness), where, label, f"roll_stiffness must be > 0, found {r.roll_stiffness}")
+            _check(nonneg(r.roll_damping), where, label, f"roll_damping must be >= 0, found {r.roll_damping}")
+            if i > 0:
+                _check(fin(r.roll_axis_to_front_coupling), where, label,
+                       "has roll and a front coupling, so it needs roll_axis_to_front_coupling (m)")
+            if i < n - 1:
+                _check(fin(r.roll_axis_to_rear_coupling), where, label,
+                       "has roll and a rear coupling, so it needs roll_axis_to_rear_coupling (m)")
+        _check(len(u.axles) >= 1, where, label, "needs at least one [[unit.axle]]")
+        previous = math.inf
+        for k, a in enumerate(u.axles):
+            alabel = f"{label}, axle {k + 1}"
+            _check(fin(a.x), where, alabel, f"x must be a finite number, found {a.x}")
+            _check(a.x <= previous, where, alabel, "axles must be listed front to back (x decreasing)")
+            previous = a.x
+            _check(pos(a.cornering_stiffness), where, alabel,
+                   f"cornering_stiffness must be > 0, found {a.cornering_stiffness}")
+            _check(isinstance(a.tyres, int) and a.tyres > 0, where, alabel, f"tyres must be a whole number > 0, found {a.tyres}")
+            _check(fin(a.steer_ratio), where, alabel, f"steer_ratio must be a finite number, found {a.steer_ratio}")
+            _check(a.static_load is None or pos(a.static_load), where, alabel,
+                   f"static_load must be > 0 N, found {a.static_load}")
+    _check(any(a.steer_ratio != 0.0 for a in vehicle.axles), where, "vehicle", "no axle is steered",
+           hint="set steer_ratio = 1.0 on the steered axle(s) of unit 1")
+    for j, c in enumerate(vehicle.couplings):
+        both_roll = vehicle.units[j].roll is not None and vehicle.units[j + 1].roll is not None
+        label = f"coupling {j + 1}"
+        if both_roll:
+            _check(pos(c.roll_stiffness), where, label,
+                   f"joins two units with roll, so it needs roll_stiffness > 0 (N m/rad), found {c.roll_stiffness}")
+        elif c.roll_stiffness is not None:
+            _check(nonneg(c.roll_stiffness), where, label, f"roll_stiffness must be >= 0, found {c.roll_stiffness}")
+    if vehicle.tyre is not None:
+        for key in ("lateral_stiffness", "longitudinal_stiffness", "rolling_radius"):
+            _check(pos(getattr(vehicle.tyre, key)), where, "[tyre]", f"{key} must be > 0, found {getattr(vehicle.tyre, key)}")
+    slugs = [_slug(g) for g in vehicle.adaptive_groups]
+    _check(all(slugs) and len(set(slugs)) == len(slugs), where, "vehicle",
+           f"adaptive_group names {', '.join(repr(g) for g in vehicle.adaptive_groups)} must differ in letters and digits")
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the general form
+# ---------------------------------------------------------------------------------------------
+
+def _number(table: Mapping[str, Any], key: str, label: str, path: Path, *, required: bool = True,
+            whole: bool = False):
+    if key not in table:
+        if required:
+            raise ConfigError(f"{label}: missing {key}", path=path, hint="see docs/interfaces.md, the general vehicle form")
+        return None
+    raw = table[key]
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        raise ConfigError(f"{label}: {key} must be a number, found {raw!r}", path=path)
+    if whole:
+        if not math.isfinite(float(raw)) or float(raw) != int(raw):
+            raise ConfigError(f"{label}: {key} must be a whole number, found {raw}", path=path)
+        return int(raw)
+    return float(raw)
+
+
+def _known(table: Any, known: tuple[str, ...], label: str, path: Path) -> Mapping[str, Any]:
     if not isinstance(table, Mapping):
-        raise ConfigError(f"[{name}] must be a table", path=path)
-    known = {f.name: f for f in fields(cls)}
+        raise ConfigError(f"{label} must be a table", path=path)
     unknown = sorted(set(table) - set(known))
     if unknown:
-        raise ConfigError(f"[{name}] has unknown key(s) {', '.join(unknown)}", path=path,
-                          hint=f"known keys: {', '.join(known)}")
-    values = {}
-    for key, f in known.items():
-        if key not in table:
-            raise ConfigError(f"[{name}] is missing {key}", path=path, hint="see examples/vehicle.toml")
-        raw = table[key]
-        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-            raise ConfigError(f"[{name}] {key} must be a number, found {raw!r}", path=path)
-        if f.type in ("int", int):
-            if float(raw) != int(raw):
-                raise ConfigError(f"[{name}] {key} must be a whole number, found {raw}", path=path)
-            values[key] = int(raw)
-        else:
-            values[key] = float(raw)
-    return cls(**values)
+        raise ConfigError(f"{label} has unknown key(s) {', '.join(unknown)}", path=path, hint=f"known keys: {', '.join(known)}")
+    return table
+
+
+_ROLL_GROUP = ("sprung_mass", "roll_inertia", "yaw_roll_product", "roll_axis_to_cog", "roll_stiffness", "roll_damping")
+_UNIT_TOML = ("name", "mass", "yaw_inertia", "front_coupling", "rear_coupling", "axle", *_ROLL_GROUP,
+              "roll_axis_to_front_coupling", "roll_axis_to_rear_coupling")
+_AXLE_TOML = ("x", "cornering_stiffness", "tyres", "steer_ratio", "adaptive_group", "static_load")
+
+
+def _unit_from_table(i: int, table: Any, path: Path) -> UnitSpec:
+    label = f"unit {i + 1}"
+    table = _known(table, _UNIT_TOML, label, path)
+    name = table.get("name", f"unit {i + 1}")
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"{label}: name must be text", path=path)
+    label = f'unit {i + 1} "{name}"'
+    present = [k for k in _ROLL_GROUP if k in table]
+    roll = None
+    if present:
+        missing = [k for k in _ROLL_GROUP if k not in table]
+        if missing:
+            raise ConfigError(f"{label}: the roll group is incomplete, missing {', '.join(missing)}", path=path,
+                              hint="give the whole roll group, or none of it for a planar unit (no roll states)")
+        roll = RollSpec(**{k: _number(table, k, label, path) for k in _ROLL_GROUP},
+                        roll_axis_to_front_coupling=_number(table, "roll_axis_to_front_coupling", label, path, required=False),
+                        roll_axis_to_rear_coupling=_number(table, "roll_axis_to_rear_coupling", label, path, required=False))
+    else:
+        for k in ("roll_axis_to_front_coupling", "roll_axis_to_rear_coupling"):
+            if k in table:
+                raise ConfigError(f"{label}: {k} is given but the unit has no roll group", path=path,
+                                  hint=f"give the roll group ({', '.join(_ROLL_GROUP)}) or remove {k}")
+    axle_tables = table.get("axle", [])
+    if not isinstance(axle_tables, list) or not axle_tables:
+        raise ConfigError(f"{label}: needs at least one [[unit.axle]]", path=path)
+    axles = []
+    for k, at in enumerate(axle_tables):
+        alabel = f"{label}, axle {k + 1}"
+        at = _known(at, _AXLE_TOML, alabel, path)
+        group = at.get("adaptive_group")
+        if group is not None and (not isinstance(group, str) or not group.strip()):
+            raise ConfigError(f"{alabel}: adaptive_group must be a name", path=path)
+        axles.append(AxleSpec(
+            x=_number(at, "x", alabel, path),
+            cornering_stiffness=_number(at, "cornering_stiffness", alabel, path),
+            tyres=_number(at, "tyres", alabel, path, whole=True),
+            steer_ratio=_number(at, "steer_ratio", alabel, path, required=False) or 0.0,
+            adaptive_group=group,
+            static_load=_number(at, "static_load", alabel, path, required=False),
+        ))
+    return UnitSpec(name=name.strip(), mass=_number(table, "mass", label, path),
+                    yaw_inertia=_number(table, "yaw_inertia", label, path), axles=tuple(axles), roll=roll,
+                    front_coupling=_number(table, "front_coupling", label, path, required=False),
+                    rear_coupling=_number(table, "rear_coupling", label, path, required=False))
+
+
+def general_from_mapping(data: Mapping[str, Any], path: Path) -> Vehicle:
+    """Parse and validate the general ``[[unit]]`` form."""
+    unknown = sorted(set(data) - {"unit", "coupling", "tyre"})
+    if unknown:
+        raise ConfigError(f"unknown table(s) {', '.join(unknown)} next to [[unit]]", path=path,
+                          hint="the general form has [[unit]] (with [[unit.axle]]), [[coupling]] and [tyre]; "
+                               "do not mix it with [tractor]/[trailer]")
+    unit_tables = data["unit"]
+    if not isinstance(unit_tables, list):
+        raise ConfigError("unit must be an array of tables ([[unit]])", path=path)
+    units = tuple(_unit_from_table(i, t, path) for i, t in enumerate(unit_tables))
+    coupling_tables = data.get("coupling", [])
+    if not isinstance(coupling_tables, list):
+        raise ConfigError("coupling must be an array of tables ([[coupling]])", path=path)
+    couplings = tuple(CouplingSpec(_number(_known(t, ("roll_stiffness",), f"coupling {j + 1}", path), "roll_stiffness",
+                                           f"coupling {j + 1}", path, required=False))
+                      for j, t in enumerate(coupling_tables))
+    tyre = None
+    if "tyre" in data:
+        t = _known(data["tyre"], tuple(f.name for f in fields(Tyre)), "[tyre]", path)
+        tyre = Tyre(**{f.name: _number(t, f.name, "[tyre]", path) for f in fields(Tyre)})
+    return finish_vehicle(Vehicle(units=units, couplings=couplings, tyre=tyre, source=str(path)))
 
 
 def vehicle_from_mapping(data: Mapping[str, Any], path: str | Path = "<mapping>") -> Vehicle:
-    """Build and validate a :class:`Vehicle` from parsed TOML. Errors name the key and ``path``."""
+    """Build and validate a :class:`Vehicle` from parsed TOML (either form). Errors name the key and ``path``."""
     path = Path(path)
-    unknown = sorted(set(data) - {"tractor", "trailer", "hitch", "tyre", "static_loads"})
-    if unknown:
-        raise ConfigError(f"unknown table(s) {', '.join(unknown)}", path=path,
-                          hint="vehicle.toml has [tractor], [trailer], [hitch], [tyre] and optional [static_loads]")
-    tractor = _section(data, Tractor, "tractor", path)
-    trailer = _section(data, Trailer, "trailer", path)
-    hitch = _section(data, Hitch, "hitch", path)
-    tyre = _section(data, Tyre, "tyre", path)
-    loads = _section(data, StaticLoads, "static_loads", path, optional=True)
-    if loads is None:
-        loads = derive_static_loads(tractor, trailer)
-    vehicle = Vehicle(tractor, trailer, hitch, tyre, loads, source=str(path))
-    validate(vehicle, path)
-    return vehicle
+    if "unit" in data:
+        return general_from_mapping(data, path)
+    from filters.vehicle_legacy import legacy_from_mapping
+
+    return legacy_from_mapping(data, path)
 
 
 def load_vehicle(path: str | Path) -> Vehicle:

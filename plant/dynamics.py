@@ -86,7 +86,7 @@ def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
     wheel_y = WHEEL_SIDE * track[WHEEL_AXLE] / 2.0
     per_side = np.array(vehicle.tyres_per_axle, dtype=float) / 2.0
     tyres = per_side[WHEEL_AXLE]
-    loads = np.array(vehicle.static_loads.as_tuple())
+    loads = np.array(vehicle.static_loads)
     fz_static = loads[WHEEL_AXLE] / 2.0
     w = params.wheels
     # a single tyre per wheel position, or dual pairs (more than two tyres: pairs side by side)

@@ -42,6 +42,12 @@ _SECTION_NOTES = {
 }
 
 
+def _legacy_loads(vehicle: Vehicle):
+    from filters.vehicle_legacy import StaticLoads
+
+    return StaticLoads(*vehicle.static_loads)
+
+
 def _where(source: str) -> str:
     """The vehicle's source without this machine's folders (an absolute path keeps its file name)."""
     path = Path(source)
@@ -76,7 +82,7 @@ def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[fl
     if note:
         lines.extend(f"# {line}" for line in note.splitlines())
     sections = (("tractor", tractor), ("trailer", trailer), ("hitch", vehicle.hitch), ("tyre", vehicle.tyre),
-                ("static_loads", vehicle.static_loads))
+                ("static_loads", _legacy_loads(vehicle)))
     for name, obj in sections:
         lines.append("")
         lines.append(f"[{name}]")

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from filters.errors import ConfigError
-from filters.vehicle import GRAVITY_M_S2, derive_static_loads, load_vehicle, vehicle_from_mapping
+from filters.vehicle import GRAVITY_M_S2, load_vehicle, vehicle_from_mapping
+from filters.vehicle_legacy import derive_static_loads
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "vehicle.toml"
@@ -28,6 +29,8 @@ def test_example_vehicle_loads_with_the_spec_values(example_vehicle) -> None:
 def test_static_loads_carry_the_whole_weight_and_balance_moments(example_vehicle) -> None:
     tractor, trailer = example_vehicle.tractor, example_vehicle.trailer
     loads = derive_static_loads(tractor, trailer)
+    # the general rule (filters.vehicle.static_axle_loads) gives the legacy layout's loads
+    assert example_vehicle.static_loads == pytest.approx(loads.as_tuple(), rel=1e-12)
     g = GRAVITY_M_S2
     assert sum(loads.as_tuple()) == pytest.approx((tractor.mass + trailer.mass) * g)
     # Trailer: moments about the kingpin of its weight and its three axle loads.
@@ -80,7 +83,7 @@ def test_given_static_loads_are_used_as_they_are() -> None:
     data["static_loads"] = {"tractor_front": 6e4, "tractor_rear": 9e4, "trailer_front": 7e4,
                             "trailer_middle": 7.5e4, "trailer_rear": 7e4}
     vehicle = vehicle_from_mapping(data)
-    assert vehicle.static_loads.as_tuple() == (6e4, 9e4, 7e4, 7.5e4, 7e4)
+    assert vehicle.static_loads == (6e4, 9e4, 7e4, 7.5e4, 7e4)
 
 
 def test_missing_and_malformed_files(tmp_path: Path) -> None:
@@ -96,7 +99,7 @@ def test_missing_and_malformed_files(tmp_path: Path) -> None:
 def test_with_changes_rederives_loads_and_validates(example_vehicle) -> None:
     heavier = example_vehicle.with_changes(**{"trailer.mass": 32000.0})
     assert heavier.trailer.mass == 32000.0
-    assert sum(heavier.static_loads.as_tuple()) == pytest.approx((7500.0 + 32000.0) * GRAVITY_M_S2)
+    assert sum(heavier.static_loads) == pytest.approx((7500.0 + 32000.0) * GRAVITY_M_S2)
     with pytest.raises(ConfigError, match="exceeds mass"):
         example_vehicle.with_changes(**{"trailer.mass": 1000.0})
     with pytest.raises(ConfigError, match="unknown vehicle parameter"):
