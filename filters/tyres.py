@@ -82,39 +82,52 @@ CLAMP_COUNT_REL = 1e-9
 
 @dataclass(frozen=True)
 class TyreContext:
-    """Per-variant tyre data (B variants): nominal stiffness C0 (B,5) N/rad, tyres per axle (B,5),
-    static load per tyre (B,5) N, Fancher C1, C2 per tyre (B,) N/rad and N/unit slip."""
+    """Per-variant tyre data (B variants, nf axles, G adaptive groups): nominal stiffness C0 (B,nf)
+    N/rad, tyres per axle (B,nf), static load per tyre (B,nf) N, Fancher C1, C2 per tyre (B,) N/rad
+    and N/unit slip (NaN without a [tyre] table), the adaptive group of each axle ``group`` (nf,)
+    int64 and ``share`` (B,nf), the weight of an axle in its group (its share of the group's
+    nominal stiffness)."""
 
     nominal_stiffness: np.ndarray
     tyres: np.ndarray
     load_per_tyre: np.ndarray
     c1: np.ndarray
     c2: np.ndarray
-    share: np.ndarray = field(repr=False)  # (B,5) weight of an axle in its adaptive group
+    share: np.ndarray = field(repr=False)
+    group: np.ndarray = field(default_factory=lambda: np.asarray(ADAPTIVE_GROUP, dtype=np.int64), repr=False)
+    group_state_names: tuple[str, ...] = ADAPTIVE_STATES
 
     @classmethod
     def from_vehicles(cls, vehicles: Sequence[Vehicle]) -> "TyreContext":
         c0 = np.array([v.nominal_cornering_stiffness for v in vehicles], dtype=float)
         tyres = np.array([v.tyres_per_axle for v in vehicles], dtype=float)
         loads = np.array([v.static_loads for v in vehicles], dtype=float)
-        group = np.asarray(ADAPTIVE_GROUP)
+        group = np.asarray(vehicles[0].axle_group, dtype=np.int64)
+        names = vehicles[0].adaptive_state_names
         share = np.empty_like(c0)
-        for g in Adaptive:
+        for g in range(len(names)):
             cols = group == g
             share[:, cols] = c0[:, cols] / c0[:, cols].sum(axis=1, keepdims=True)
+        nan = float("nan")
         return cls(
             nominal_stiffness=c0,
             tyres=tyres,
             load_per_tyre=loads / tyres,
-            c1=np.array([v.tyre.lateral_stiffness for v in vehicles], dtype=float),
-            c2=np.array([v.tyre.longitudinal_stiffness for v in vehicles], dtype=float),
+            c1=np.array([v.tyre.lateral_stiffness if v.tyre else nan for v in vehicles], dtype=float),
+            c2=np.array([v.tyre.longitudinal_stiffness if v.tyre else nan for v in vehicles], dtype=float),
             share=share,
+            group=group,
+            group_state_names=names,
         )
 
+    @property
+    def n_groups(self) -> int:
+        return len(self.group_state_names)
+
     def adaptive_group_stiffness(self) -> np.ndarray:
-        """C0 of the three adaptive groups (1f, 1r, trailer total), (B,3) N/rad."""
+        """C0 of each adaptive group (the sum over its axles), (B,G) N/rad."""
         c0 = self.nominal_stiffness
-        return np.stack([c0[:, Axle.TRACTOR_FRONT], c0[:, Axle.TRACTOR_REAR], c0[:, Axle.TRAILER_FRONT:].sum(axis=1)], axis=1)
+        return np.stack([c0[:, self.group == g].sum(axis=1) for g in range(self.n_groups)], axis=1)
 
 
 class LinearTyres:

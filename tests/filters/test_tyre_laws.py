@@ -114,7 +114,7 @@ def test_fancher_law_is_linear_law_at_small_slip_and_saturates(example_vehicle):
     np.testing.assert_allclose(-F[0, 0] / 1e-5, ctx.tyres[0] * ctx.c1[0], rtol=1e-6)
     big = np.full((1, 1, 5), np.radians(25.0))
     F = FancherTyres().forces(big, aug, ctx, speed, slips)
-    loads = np.array(example_vehicle.static_loads.as_tuple())
+    loads = np.array(example_vehicle.static_loads)
     assert np.all(-F[0, 0] <= 0.8 * loads * (1 + 1e-9))
     assert np.all(-F[0, 0] > 0.6 * loads)
 
