@@ -1,6 +1,7 @@
 """The model discretised for the filters: f(x, u, p, dt), h(x, u, p) and their analytic Jacobians.
 
-The state is augmented, x = [vehicle states (8), extra states of the tyre law (na)]; the extra
+The state is augmented, x = [vehicle states (nx, the vehicle's ``ModelLayout``: 8 for the paper's
+tractor-semitrailer, 2 for a planar car, 12 for a B-double), extra states of the tyre law (na)]; the extra
 states are random walks (d/dt = 0, their noise comes from Q). Inputs per step: road-wheel angle
 delta and forward speed u (held over the step, changing every step), the axle slips lambda (FUKF).
 
@@ -20,22 +21,23 @@ the analytic continuous Jacobian (tyre-law partials), not a finite difference.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
 
-from filters.layout import N_VEHICLE_STATES
 from filters.model import (ModelArrays, SpeedTerms, measurement, model_arrays, slip_angles, speed_terms,
                            speed_terms_block, vehicle_derivative)
 from filters.tyres import TyreContext
 from filters.vehicle import Vehicle
 
-NV = N_VEHICLE_STATES
-
 
 @dataclass(frozen=True)
 class AugmentedModel:
-    """One vehicle model (B variants) with one tyre law: the 'model describes' half."""
+    """One vehicle model (B variants of one layout) with one tyre law: the 'model describes' half.
+
+    Sizes: ``nv`` vehicle states (``arrays.layout``), ``extra_names`` the law's extra states (from
+    the tyre context), n = nv + na; nf axles, nz measurements."""
 
     arrays: ModelArrays
     tyres: TyreContext
@@ -46,8 +48,23 @@ class AugmentedModel:
         return cls(model_arrays(list(vehicles)), TyreContext.from_vehicles(list(vehicles)), law)
 
     @property
+    def layout(self):
+        """The vehicles' ``filters.layout.ModelLayout``."""
+        return self.arrays.layout
+
+    @property
+    def nv(self) -> int:
+        """Vehicle states (the layout's nx)."""
+        return self.arrays.nx
+
+    @cached_property
+    def extra_names(self) -> tuple[str, ...]:
+        """Names of the tyre law's extra states (after the vehicle states)."""
+        return tuple(self.law.extra_state_names(self.tyres))
+
+    @property
     def n(self) -> int:
-        return NV + len(self.law.aug_names)
+        return self.nv + len(self.extra_names)
 
     @property
     def batch(self) -> int:
@@ -62,9 +79,10 @@ class AugmentedModel:
 
     # ---- continuous dynamics -------------------------------------------------------------------
     def vehicle_rates(self, terms: SpeedTerms, x: np.ndarray, delta: np.ndarray, slips: np.ndarray) -> np.ndarray:
-        """d/dt of the vehicle states (B,S,8) for augmented states x (B,S,n) (paper Eq. 2, 5, 7)."""
-        forces = self.law.bind(x[..., NV:], self.tyres, terms.u, slips)
-        return self._rates(terms, x[..., :NV], forces, delta[:, None, None] * terms.e)
+        """d/dt of the vehicle states (B,S,nv) for augmented states x (B,S,n) (paper Eq. 2, 5, 7)."""
+        nv = self.nv
+        forces = self.law.bind(x[..., nv:], self.tyres, terms.u, slips)
+        return self._rates(terms, x[..., :nv], forces, delta[:, None, None] * terms.e)
 
     @staticmethod
     def _rates(terms, xv, forces, e_delta):
@@ -72,13 +90,13 @@ class AugmentedModel:
         return xv @ terms.A0t + forces(xv @ terms.Lt - e_delta) @ terms.BGt
 
     def continuous_jacobian(self, terms, x, delta, slips) -> tuple[np.ndarray, np.ndarray]:
-        """(x_dot_v (B,S,8), J (B,S,8,n)) with J = d x_dot_v / d x, analytic (LAEKF)."""
-        xv, aug = x[..., :NV], x[..., NV:]
+        """(x_dot_v (B,S,nv), J (B,S,nv,n)) with J = d x_dot_v / d x, analytic (LAEKF)."""
+        xv, aug = x[..., :self.nv], x[..., self.nv:]
         alpha = slip_angles(terms, xv, delta)
         forces = self.law.forces(alpha, aug, self.tyres, terms.u, slips)
         dF_da, dF_daug = self.law.jacobians(alpha, aug, self.tyres, terms.u, slips)
         rates = vehicle_derivative(terms, xv, forces)
-        BG = terms.BG[:, None]                                          # (B,1,8,5)
+        BG = terms.BG[:, None]                                          # (B,1,nv,nf)
         # d/dxv = A0 + BG diag(dF/dalpha) L ;  d/daug = BG dF/daug
         Jv = terms.A0[:, None] + (BG * dF_da[..., None, :]) @ terms.L[:, None]
         Ja = BG @ dF_daug
@@ -93,7 +111,7 @@ class AugmentedModel:
         """
         n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
         hb = h[:, None, None]
-        xv, aug = x[..., :NV], x[..., NV:]
+        xv, aug = x[..., :self.nv], x[..., self.nv:]
         forces = self.law.bind(aug, self.tyres, terms.u, slips)
         e_delta = delta[:, None, None] * terms.e
         rates = self._rates
@@ -116,21 +134,21 @@ class AugmentedModel:
         """The same for laws F = -C(aug) alpha (linear, adaptive): over a step the vehicle part is
         x_v' = A_th x_v + b_th delta with A_th = A0 - BG diag(C) L, b_th = BG (C e) fixed, and
         d x_v'/d aug = -BG (dC/daug * alpha) depends on the stage's alpha only."""
-        n = self.n
+        n, NV = self.n, self.nv
         n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
         h = h[:, None]
         aug = x[:, NV:]
-        C, dC = self.law.linear_stiffness(aug, self.tyres)                 # (B,5), (B,5,na)
-        A_th = terms.A0 - (terms.BG * C[:, None, :]) @ terms.L            # (B,8,8)
-        b_d = (terms.BG @ (C * terms.e)[..., None])[..., 0] * delta[:, None]   # (B,8)
-        e_d = terms.e * delta[:, None]                                      # (B,5)
+        C, dC = self.law.linear_stiffness(aug, self.tyres)                 # (B,nf), (B,nf,na)
+        A_th = terms.A0 - (terms.BG * C[:, None, :]) @ terms.L            # (B,nv,nv)
+        b_d = (terms.BG @ (C * terms.e)[..., None])[..., 0] * delta[:, None]   # (B,nv)
+        e_d = terms.e * delta[:, None]                                      # (B,nf)
         minus_BG = -terms.BG
 
         def stage(v, T):
-            alpha = (terms.L @ v[..., None])[..., 0] - e_d                  # (B,5)
+            alpha = (terms.L @ v[..., None])[..., 0] - e_d                  # (B,nf)
             k = (A_th @ v[..., None])[..., 0] + b_d
             D = A_th @ T
-            D[:, :, NV:] += minus_BG @ (dC * alpha[..., None])               # (B,8,na)
+            D[:, :, NV:] += minus_BG @ (dC * alpha[..., None])               # (B,nv,na)
             return k, D
 
         xv = x[:, :NV]
@@ -155,7 +173,7 @@ class AugmentedModel:
 
     def _f_and_jacobian_generic(self, terms, x: np.ndarray, delta, slips, dt: float, substeps: int = 1):
         """Any law with ``jacobians``: chain rule through the RK4 stages of the full dynamics."""
-        n = self.n
+        n, NV = self.n, self.nv
         n_b, n_max, h = _substep_plan(substeps, dt, self.batch)
         h = h[:, None, None]
         hm = h
@@ -188,12 +206,13 @@ class AugmentedModel:
 
     # ---- measurement ---------------------------------------------------------------------------
     def h(self, terms: SpeedTerms, x: np.ndarray, delta, slips, *, small_angle: bool = False) -> np.ndarray:
-        """z = h(x, u, p) (B,S,6): paper Eq. 3 with x_dot from the dynamics and +g sin(phi)."""
+        """z = h(x, u, p) (B,S,nz): paper Eq. 3 with x_dot from the dynamics and +g sin(phi)."""
         rates = self.vehicle_rates(terms, x, delta, slips)
-        return measurement(terms, x[..., :NV], rates, small_angle=small_angle)
+        return measurement(terms, x[..., :self.nv], rates, small_angle=small_angle)
 
     def h_and_jacobian(self, terms, x: np.ndarray, delta, slips, *, small_angle: bool = False):
-        """(h(x) (B,6), H = dh/dx (B,6,n)) for x (B,n)."""
+        """(h(x) (B,nz), H = dh/dx (B,nz,n)) for x (B,n)."""
+        NV = self.nv
         xs = x[:, None, :]
         rates, J = self.continuous_jacobian(terms, xs, delta, slips)
         z = measurement(terms, xs[..., :NV], rates, small_angle=small_angle)[:, 0]

@@ -1,8 +1,12 @@
 """Run an observer over aligned arrays: one log (``run_observer``) or B variants/logs (``run_observer_batch``).
 
 Inputs: time (N,) s, strictly increasing; ``channels`` with canonical names (``filters.layout``):
-``speed`` (m/s) and ``steer`` (rad) required, any subset of the six measurement channels (NaN =
-missing sample), optional ``slip_1f`` ... ``slip_2r`` (braking positive, 0 when absent or NaN).
+``speed`` (m/s) and ``steer`` (rad) required, any subset of the vehicle layout's measurement channels
+(``ModelLayout.measurement_channels``: six for the paper's vehicle, two for a planar car, nine for a
+B-double; NaN = missing sample, an absent channel is a NaN row), optional ``slip_<tag>`` per axle
+tag of the layout (``ModelLayout.slip_channels``: slip_1f ... slip_2r for the paper's vehicle;
+braking positive, 0 when absent or NaN). Channels the layout has no row for (a planar unit's roll
+rate) are not used.
 
 Per sample k (the step rule):
 
@@ -40,11 +44,13 @@ import numpy as np
 from filters.compiled import ENGINES, numba_version
 from filters.discrete import spectral_radius_table
 from filters.errors import EstimationError, UsageError
-from filters.layout import AXLE_TAGS, MEASUREMENT_CHANNELS, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, State
+from filters.layout import AXLE_TAGS, N_AXLES, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, ModelLayout
 from filters.observers import Observer
-from filters.tuning import Tuning
+from filters.tuning import ResolvedTuning, Tuning
+from filters.tyres import ADAPTIVE_GROUP
 from filters.vehicle import Vehicle
 
+# The PAPER vehicle's slip channels; any layout's are ModelLayout.slip_channels (slip_<axle tag>).
 SLIP_CHANNELS: tuple[str, ...] = tuple(f"slip_{tag}" for tag in AXLE_TAGS)
 SPEED_GRID_TOP_M_S = 60.0  # top of the speed grid the spectral radius is tabulated on
 BLOCK_STEPS = 128        # steps whose speed-dependent matrices are evaluated together
@@ -74,8 +80,8 @@ class ObserverRun:
 
     @property
     def beta1_rad(self) -> np.ndarray:
-        """Tractor sideslip estimate (N,) rad."""
-        return self.states[:, State.BETA1]
+        """Sideslip estimate of the first unit (tractor, rigid, car) at its CoG (N,) rad."""
+        return self.state("beta1")
 
     def state(self, name: str) -> np.ndarray:
         return self.states[:, self.state_names.index(name)]
@@ -91,7 +97,7 @@ def _as_rows(name: str, value: Any, B: int, N: int) -> np.ndarray:
                           hint="pass arrays aligned to time_s (one row per variant in a batch)")
 
 
-def _prepare(time_s, channels: Mapping[str, Any], B: int):
+def _prepare(time_s, channels: Mapping[str, Any], B: int, layout: ModelLayout):
     t = np.asarray(time_s, dtype=float)
     if t.ndim != 1 or t.size < 1:
         raise EstimationError(f"time_s must be a 1-D array with samples, found shape {t.shape}")
@@ -105,9 +111,9 @@ def _prepare(time_s, channels: Mapping[str, Any], B: int):
                                   hint="map it in sideslip.toml [channels]")
     speed = _as_rows(SPEED_CHANNEL, channels[SPEED_CHANNEL], B, N)
     steer = _as_rows(STEER_CHANNEL, channels[STEER_CHANNEL], B, N)
-    z = np.empty((B, N, len(MEASUREMENT_CHANNELS)))
+    z = np.empty((B, N, layout.nz))
     present = []
-    for j, name in enumerate(MEASUREMENT_CHANNELS):
+    for j, name in enumerate(layout.measurement_channels):
         if name in channels and channels[name] is not None:
             z[:, :, j] = _as_rows(name, channels[name], B, N)
             present.append(name)
@@ -115,9 +121,9 @@ def _prepare(time_s, channels: Mapping[str, Any], B: int):
             z[:, :, j] = np.nan
     if not present:
         raise EstimationError("no measurement channel for the observer",
-                              hint=f"give at least one of {', '.join(MEASUREMENT_CHANNELS)}")
-    slips = np.zeros((B, N, len(SLIP_CHANNELS)))
-    for j, name in enumerate(SLIP_CHANNELS):
+                              hint=f"give at least one of {', '.join(layout.measurement_channels)}")
+    slips = np.zeros((B, N, layout.nf))
+    for j, name in enumerate(layout.slip_channels):
         if name in channels and channels[name] is not None:
             s = _as_rows(name, channels[name], B, N)
             # (a row shared by every variant is cleaned once)
@@ -126,10 +132,10 @@ def _prepare(time_s, channels: Mapping[str, Any], B: int):
     return t, speed, steer, z, slips, present
 
 
-def _implausible_slips(channels: Mapping[str, Any], B: int, N: int) -> np.ndarray:
+def _implausible_slips(channels: Mapping[str, Any], B: int, N: int, layout: ModelLayout) -> np.ndarray:
     """(B,) samples of the slip channels that are finite but beyond MAX_ABS_SLIP (taken as 0)."""
     count = np.zeros(B, dtype=np.int64)
-    for name in SLIP_CHANNELS:
+    for name in layout.slip_channels:
         if name in channels and channels[name] is not None:
             s = np.broadcast_to(np.asarray(channels[name], dtype=float), (B, N))
             count += (np.isfinite(s) & (np.abs(s) > MAX_ABS_SLIP)).sum(axis=1)
@@ -195,11 +201,13 @@ def _reset_diverged(obs: Observer, x, P, active):
     return np.where(ok[:, None], x, obs.x0), np.where(ok[:, None, None], P, obs.P0)
 
 
-def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, time_s, channels: Mapping[str, Any],
+def run_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning | ResolvedTuning, time_s, channels: Mapping[str, Any],
                        *, min_speed_m_s: float = 2.0, engine: str = "auto") -> list[ObserverRun]:
     """The same observer over B vehicle variants (or B logs of equal length) in one vectorised pass.
 
-    ``channels`` arrays are (N,) (shared by every variant) or (B, N) (one row per variant).
+    ``channels`` arrays are (N,) (shared by every variant) or (B, N) (one row per variant). The
+    variants share one layout. Raises :class:`filters.errors.ObserverUnavailable` for an observer the
+    vehicle cannot have (the fukf without [tyre]).
     """
     started = time.perf_counter()
     if name not in OBSERVERS:
@@ -225,6 +233,15 @@ def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
         return None
     from filters.compiled.engine import CompiledSteps, supports
 
+    if not _paper_sized(obs):
+        # LAYOUT GUARD (until the compiled helper makes the kernels layout-generic): the kernels are
+        # built for the paper vehicle's sizes only; every other layout runs the numpy code.
+        if engine == "compiled":
+            raise UsageError(f"the compiled kernels run the paper's tractor-semitrailer layout only, not "
+                             f"{obs.layout.nx} vehicle states / {obs.layout.nf} axles / "
+                             f"{obs.model.tyres.n_groups} adaptive groups",
+                             hint="use engine 'auto' (numpy on this layout) or 'numpy'")
+        return None
     if full_covariance or not supports(obs):
         if engine == "compiled":
             raise UsageError(f"the compiled kernels do not implement this {obs.name} set-up"
@@ -232,6 +249,14 @@ def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
                              hint="use engine 'auto' or 'numpy'")
         return None
     return CompiledSteps(obs)
+
+
+def _paper_sized(obs: Observer) -> bool:
+    """Whether ``obs`` has the paper vehicle's sizes the compiled kernels are built for: 8 vehicle
+    states (+ the law's extras), 6 measurements, 5 axles, 3 adaptive groups grouped as the paper's."""
+    lay, tyres = obs.layout, obs.model.tyres
+    return (lay.nx == 8 and lay.nz == 6 and lay.nf == N_AXLES and tyres.n_groups == len(set(ADAPTIVE_GROUP))
+            and tuple(int(g) for g in tyres.group) == tuple(int(g) for g in ADAPTIVE_GROUP))
 
 
 def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
@@ -251,7 +276,8 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     engine_note = None
     B = obs.model.batch
     name = obs.name
-    t, speed, steer, z, slips, present = _prepare(time_s, channels, B)
+    layout = obs.layout
+    t, speed, steer, z, slips, present = _prepare(time_s, channels, B, layout)
     N = t.size
     # (B, N); inputs shared by every variant are tested once
     rows = slice(0, 1) if _shared_rows(speed) and _shared_rows(steer) else slice(None)
@@ -259,7 +285,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     in_domain = (np.abs(u_r) <= MAX_SPEED_M_S) & (np.abs(d_r) <= MAX_STEER_RAD)      # False where NaN
     held = np.broadcast_to(~(in_domain & (u_r >= min_speed_m_s)), (B, N))
     beyond = (np.isfinite(u_r) & (np.abs(u_r) > MAX_SPEED_M_S)) | (np.isfinite(d_r) & (np.abs(d_r) > MAX_STEER_RAD))
-    implausible = np.broadcast_to(beyond.sum(axis=1), (B,)) + _implausible_slips(channels, B, N)
+    implausible = np.broadcast_to(beyond.sum(axis=1), (B,)) + _implausible_slips(channels, B, N, layout)
     if held.all():
         raise EstimationError(f"no sample with speed >= {min_speed_m_s} m/s and a finite steer angle",
                               hint="lower min_speed in sideslip.toml or check the speed channel's unit")
@@ -289,8 +315,8 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     # (contiguous copies for the numpy loop; with the kernels few steps use them: views will do)
     per_step = np.ascontiguousarray if compiled is None else np.asarray
     steer_t = per_step(safe_steer.T)             # (N, B)
-    slips_t = per_step(np.moveaxis(slips, 1, 0))  # (N, B, 5)
-    z_t = per_step(np.moveaxis(z, 1, 0))          # (N, B, 6)
+    slips_t = per_step(np.moveaxis(slips, 1, 0))  # (N, B, nf)
+    z_t = per_step(np.moveaxis(z, 1, 0))          # (N, B, nz)
     masks_t = per_step(np.moveaxis(masks, 1, 0))
     subs_t = per_step(subs.T)
     act_t = per_step(act.T)
@@ -393,7 +419,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     nis_mean = (np.nansum(nis_out, axis=1) / np.maximum(nis_n, 1)).tolist()
     nis_any = np.isfinite(nis_out).any(axis=1).tolist()
     for b in range(B):
-        skipped = dict(zip(MEASUREMENT_CHANNELS, missing[b]))
+        skipped = dict(zip(layout.measurement_channels, missing[b]))
         nis_b = nis_out[b]
         diagnostics = {
             "covariance_repairs": int(obs.counts["covariance_repairs"][b]),
@@ -419,7 +445,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     return runs, P_all
 
 
-def run_observer(name: str, vehicle: Vehicle, tuning: Tuning, time_s, channels: Mapping[str, Any],
+def run_observer(name: str, vehicle: Vehicle, tuning: Tuning | ResolvedTuning, time_s, channels: Mapping[str, Any],
                  *, min_speed_m_s: float = 2.0, engine: str = "auto") -> ObserverRun:
     """Run one observer over one aligned log (see the module docstring for the step rule).
 

@@ -75,6 +75,12 @@ class EstimationError(SideslipError):
     """An observer could not run on the data it was given (for example no samples above min_speed)."""
 
 
+class ObserverUnavailable(EstimationError):
+    """One observer cannot run on this vehicle (the fukf without the vehicle's [tyre] table). It
+    concerns that observer only: a caller running several observers records ``str(error)`` (one
+    line) as that observer's failure and carries on with the others."""
+
+
 def os_error_text(exc: OSError) -> str:
     """One line for an ``OSError`` of the user's environment: the path(s), then the system's reason.
 

@@ -109,8 +109,14 @@ def resolve_auto_noise(tuning: Any, channels: Mapping[str, np.ndarray], rate_hz:
     Returns (tuning with R filled in, a report for summary.json per auto channel, warnings). A
     channel that is absent or too short keeps the tuning's fallback value (the paper's R), said in
     a warning. A tuning without auto entries comes back as it is.
+
+    ``measurement_names`` names the entries of ``tuning.r`` in order: on any layout pass
+    ``tuning.resolve(vehicle)`` (a ResolvedTuning, R in the layout's order) with
+    ``vehicle.layout.measurement_channels``; a plain Tuning holds the paper vehicle's six
+    (filters.layout.MEASUREMENT_CHANNELS). Auto entries of channels not in ``measurement_names``
+    are left to the resolution.
     """
-    auto = tuple(getattr(tuning, "r_auto", ()))
+    auto = tuple(n for n in getattr(tuning, "r_auto", ()) if n in measurement_names)
     if not auto:
         return tuning, {}, []
     r = list(tuning.r)

@@ -3,10 +3,16 @@
 | name   | tyre law        | filter                        | extra states          | paper      |
 |--------|-----------------|-------------------------------|-----------------------|------------|
 | kf     | linear          | linear KF                     | -                     | Sec. 2     |
-| laekf  | linear adaptive | EKF, analytic Jacobians       | dC_1f, dC_1r, dC_2    | Sec. 3.1   |
-| laukf  | linear adaptive | UKF                           | dC_1f, dC_1r, dC_2    | Sec. 3.2   |
-| laukfe | linear adaptive | UKF + eigenvalue cap on P     | dC_1f, dC_1r, dC_2    | Sec. 4.3   |
+| laekf  | linear adaptive | EKF, analytic Jacobians       | dC_<group> per group  | Sec. 3.1   |
+| laukf  | linear adaptive | UKF                           | dC_<group> per group  | Sec. 3.2   |
+| laukfe | linear adaptive | UKF + eigenvalue cap on P     | dC_<group> per group  | Sec. 4.3   |
 | fukf   | Fancher         | UKF + friction clamps         | mu0, mu_ratio, vf     | Sec. 3.3   |
+
+Any layout: every size comes from the vehicles' model layout (nx vehicle states, nz measurements,
+nf axles, G adaptive groups: dC_1f, dC_1r, dC_2 for the paper's vehicle); the state is the layout's
+states then the law's extra states (``Observer.state_names``); the tuning is resolved on the layout
+by kind (``filters.tuning.Tuning.resolve``). The fukf needs the vehicle's [tyre] table: without it
+the observer raises :class:`filters.errors.ObserverUnavailable` (that observer only).
 
 The KF is written on its own (state-space matrices A, B, C, D of App. 1, discretised by the
 4th-order Taylor polynomial of exp(A dt), which equals RK4 on a linear system) so that the tests can
@@ -14,7 +20,8 @@ show the EKF and UKF machinery reduce to it on the linear model.
 
 Eigenvalue cap (LAUKFe): after each predict and update P = V diag(w) V^T is decomposed; an
 eigenvector "belongs" to the state of its largest |component|; eigenvalues of vectors belonging to
-dC states are capped at 5e8, 1e9, 1.5e9 N^2. P is recomposed as P - V diag(w - cap)+ V^T (a rank-<=3
+dC states are capped at 5e8, 1e9, 1.5e9 N^2 (paper vehicle; per group by kind on any layout). P is
+recomposed as P - V diag(w - cap)+ V^T (a rank-<=G
 downdate), which keeps the small vehicle-state eigenvalues exactly as they were (recomposing all of
 V diag(w) V^T would lose them: |P| ~ 1e10 N^2 against ~1e-8 rad^2).
 
@@ -31,16 +38,13 @@ import numpy as np
 
 from filters import linalg
 from filters.discrete import AugmentedModel
-from filters.errors import UsageError
+from filters.errors import ObserverUnavailable, UsageError
 from filters.kalman import check_positive_definite, gate_rows, linear_predict, masked_update, ukf_predict, ukf_update
-from filters.layout import OBSERVERS, STATE_NAMES
+from filters.layout import OBSERVERS
 from filters.sigma_points import ScaledSigmaPoints
-from filters.tuning import Tuning
-from filters.tyres import ADAPTIVE_STATES, CLAMP_COUNT_REL, Adaptive, AdaptiveLinearTyres, FancherTyres, Friction, \
-    LinearTyres
+from filters.tuning import ResolvedTuning, Tuning
+from filters.tyres import CLAMP_COUNT_REL, AdaptiveLinearTyres, FancherTyres, Friction, LinearTyres
 from filters.vehicle import Vehicle
-
-NV = len(STATE_NAMES)
 
 
 @dataclass(frozen=True)
@@ -79,38 +83,51 @@ def cap_eigenvalues(P: np.ndarray, states: np.ndarray, caps: np.ndarray) -> tupl
 class Observer:
     """One observer over B vehicle variants. The driver calls predict/update; this class computes."""
 
-    def __init__(self, name: str, vehicles: Sequence[Vehicle], tuning: Tuning, *, definition: Definition | None = None):
+    def __init__(self, name: str, vehicles: Sequence[Vehicle], tuning: Tuning | ResolvedTuning, *,
+                 definition: Definition | None = None):
         """``definition`` overrides the law/filter of ``name`` (tests build e.g. a UKF on the linear law
-        with the kf tuning); ``name`` still chooses the tuning table."""
+        with the kf tuning); ``name`` still chooses the tuning table. ``vehicles`` share one layout;
+        ``tuning`` is resolved on it (``Tuning.resolve``; a ResolvedTuning must be this layout's)."""
         if name not in DEFINITIONS:
             raise UsageError(f"unknown observer {name!r}", hint=f"choose from {', '.join(OBSERVERS)}")
+        vehicles = list(vehicles)
         self.name = name
         self.definition = d = definition if definition is not None else DEFINITIONS[name]
-        self.tuning = tuning
+        if d.law is FancherTyres and any(v.tyre is None for v in vehicles):
+            raise ObserverUnavailable(f"observer {name} needs the vehicle's [tyre] table (the Fancher tyre's "
+                                      f"lateral_stiffness and longitudinal_stiffness), which {vehicles[0].source} "
+                                      "does not have", hint="add [tyre] to the vehicle file or leave this observer out")
+        self.tuning = tuning = tuning.resolve(vehicles[0])
         t = tuning.for_observer(name)
         adaptive = d.law is AdaptiveLinearTyres
         law = d.law(*t.stiffness_range) if adaptive else d.law()
         self.model = AugmentedModel.build(vehicles, law)
+        self.layout = self.model.layout
+        self.nv = nv = self.model.nv
         # RK4 sub-step margin: the stiffest the tyres can get relative to nominal
         self.stiffness_margin = t.stiffness_range[1] if adaptive else 1.0
         B, n = self.model.batch, self.model.n
-        self.state_names = STATE_NAMES + tuple(self.model.law.aug_names)
+        self.state_names = tuple(self.layout.state_names) + self.model.extra_names
         q = np.broadcast_to(np.asarray(t.q, float), (B, len(t.q))).copy()
         p0 = np.broadcast_to(np.asarray(t.p0, float), (B, len(t.p0))).copy()
-        if t.q_dC:
-            c0sq = self.model.tyres.adaptive_group_stiffness() ** 2      # (B,3) N^2/rad^2 -> N^2 per unit dC
+        if adaptive and t.q_dC:
+            c0sq = self.model.tyres.adaptive_group_stiffness() ** 2      # (B,G) N^2/rad^2 -> N^2 per unit dC
             q = np.concatenate([q, np.asarray(t.q_dC) * c0sq], axis=1)
             p0 = np.concatenate([p0, np.asarray(t.p0_dC) * c0sq], axis=1)
+        if q.shape[1] != n:
+            raise UsageError(f"tuning {tuning.name!r} [{name}] gives {q.shape[1]} noise entries for the "
+                             f"{n} states of this {self.definition.law.__name__} set-up")
         self.q = np.einsum("bi,ij->bij", q, np.eye(n))
         self.P0 = np.einsum("bi,ij->bij", p0, np.eye(n))
         self.x0 = np.zeros((B, n))
-        if t.x0_extra:
-            self.x0[:, NV:] = t.x0_extra
+        if t.x0_extra and n > nv:
+            self.x0[:, nv:] = t.x0_extra
         self.R = np.diag(np.asarray(tuning.r, float))
         self.points = ScaledSigmaPoints(tuning.sigma_alpha, tuning.sigma_beta, tuning.sigma_kappa)
         wm, wc, gamma = self.points.weights(n)
         self.weights = (wm, wc, gamma, self.points.offsets(n, gamma))
-        self.cap_states = np.arange(NV, NV + len(ADAPTIVE_STATES)) if d.eigen_cap else None
+        n_groups = self.model.tyres.n_groups
+        self.cap_states = np.arange(nv, nv + n_groups) if d.eigen_cap else None
         self.caps = np.asarray(t.eigenvalue_cap, float) if d.eigen_cap else None
         self.clamp = dict(t.clamp) if d.friction_clamp else None
         if adaptive:
@@ -126,22 +143,23 @@ class Observer:
 
     # ---- post-stage constraints ----------------------------------------------------------------
     def _post(self, x, P, active):
+        nv = self.nv
         if self.dC_range is not None:
             lo, hi = self.dC_range
-            dC = x[:, NV:NV + len(Adaptive)]
+            dC = x[:, nv:nv + lo.shape[1]]
             clipped = np.minimum(np.maximum(dC, lo), hi)
             changed = (np.abs(clipped - dC) > CLAMP_COUNT_REL * np.abs(clipped)).any(axis=1)
             if (clipped != dC).any():
                 self.counts["stiffness_clamps"] += changed & active
                 x = x.copy()
-                x[:, NV:NV + len(Adaptive)] = clipped
+                x[:, nv:nv + lo.shape[1]] = clipped
         if self.cap_states is not None:
             P_c, capped = cap_eigenvalues(P, self.cap_states, self.caps)
             self.counts["eigenvalue_caps"] += np.where(active, capped, 0)
             P = P_c
         if self.clamp is not None:
             c = self.clamp
-            i0, ir = NV + Friction.MU0, NV + Friction.MU_RATIO
+            i0, ir = nv + Friction.MU0, nv + Friction.MU_RATIO
             new0 = np.maximum(x[:, i0], c["mu0_min"])
             newr = np.clip(x[:, ir], c["mu_ratio_min"], c["mu_ratio_max"])
             changed = ((np.abs(new0 - x[:, i0]) > CLAMP_COUNT_REL * np.abs(new0))
@@ -153,7 +171,7 @@ class Observer:
 
     # ---- linear KF (paper Sec. 2) ---------------------------------------------------------------
     def _linear_matrices(self, terms):
-        """A (.., 8, 8), b (.., 8) of x' = A x + b delta, nominal tyres (works on (B,) and (B, K) terms)."""
+        """A (.., nv, nv), b (.., nv) of x' = A x + b delta, nominal tyres (works on (B,) and (B, K) terms)."""
         if "A" in terms.cache:
             return terms.cache["A"], terms.cache["b"]
         C0 = self.model.tyres.nominal_stiffness

@@ -1,7 +1,7 @@
 """Truth data from the observer's own model, for tests, benchmarks and choosing Q's meaning.
 
 This is *not* the built-in plant (``plant/`` is the independent nonlinear simulator); it integrates
-the 5-DoF model of ``filters.model`` with a chosen tyre law (usually Fancher at a given friction) and
+the yaw-roll model of ``filters.model`` (any vehicle layout) with a chosen tyre law (usually Fancher at a given friction) and
 open-loop steering, at a fine step, then samples it and adds white measurement noise of variance R.
 Because the observers share this model, agreement here shows the filters work, not that the model
 is right: the plant tests do that.
@@ -14,19 +14,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from filters.discrete import AugmentedModel
-from filters.layout import MEASUREMENT_CHANNELS, N_VEHICLE_STATES
+from filters.errors import ConfigError
 from filters.tyres import FancherTyres
 from filters.vehicle import Vehicle
-
-NV = N_VEHICLE_STATES
 
 
 @dataclass(frozen=True)
 class TruthRun:
+    """States and channels in the vehicle's layout (``vehicle.layout``): nx states, nz measurements."""
+
     time_s: np.ndarray            # (N,) s
-    states: np.ndarray            # (N, 8) true vehicle states
-    channels: dict                # canonical channels: speed, steer, six noisy measurements, slips
-    clean: np.ndarray             # (N, 6) noise-free measurements
+    states: np.ndarray            # (N, nx) true vehicle states, layout.state_names order
+    channels: dict                # canonical channels: speed, steer, the layout's noisy measurements, slip_<tag>
+    clean: np.ndarray             # (N, nz) noise-free measurements, layout.measurement_channels order
+    state_names: tuple[str, ...] = ()
+
+    def state(self, name: str) -> np.ndarray:
+        return self.states[:, self.state_names.index(name)]
 
 
 def lane_change_steer(t, *, start_s=2.0, period_s=3.0, amplitude_rad=0.02):
@@ -46,29 +50,43 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
     """Integrate the model (RK4 at dt/oversample, inputs linearly interpolated) and sample it.
 
     law: a tyre law (default Fancher) with its extra states ``extra_states`` (Fancher: mu0,
-    mu_f/mu0, V_f): fixed (na,), or one row per sample (N, na), held over each step (a step in
-    friction). r_variances (6,) adds noise; None = clean. speed_rate_terms: include u' beta in
-    the lateral accelerations (``filters.model._speed_rate_terms``), u' from the speed profile.
+    mu_f/mu0, V_f; adaptive: one dC per group, at least as many values as the law has states,
+    the first na used): fixed (na,), or one row per sample (N, na), held over each step (a step in
+    friction). slips (N, nf) per axle (layout order). r_variances (nz,) in the layout's
+    measurement order adds noise (e.g. ``tuning.resolve(vehicle).r``); None = clean.
+    speed_rate_terms: include u' beta in the lateral accelerations
+    (``filters.model._speed_rate_terms``), u' from the speed profile.
     """
     law = law if law is not None else FancherTyres()
+    if isinstance(law, FancherTyres) and vehicle.tyre is None:
+        raise ConfigError("the Fancher tyre law needs the vehicle's [tyre] table", path=vehicle.source,
+                          hint="add [tyre] or simulate with another tyre law")
     model = AugmentedModel.build([vehicle], law)
+    lay = model.layout
+    nv, nf = model.nv, lay.nf
     t = np.asarray(time_s, float)
     N = t.size
-    slips = np.zeros((N, 5)) if slips is None else np.asarray(slips, float)
-    na = len(law.aug_names)
-    aug = np.broadcast_to(np.asarray(extra_states, float)[..., :na], (N, na))
-    x = np.concatenate([np.zeros(NV), aug[0]])[None, None, :]
-    states = np.zeros((N, NV))
-    clean = np.zeros((N, len(MEASUREMENT_CHANNELS)))
+    slips = np.zeros((N, nf)) if slips is None else np.asarray(slips, float)
+    if slips.shape != (N, nf):
+        raise ValueError(f"slips must be ({N}, {nf}) for this layout, found {slips.shape}")
+    na = len(model.extra_names)
+    given = np.asarray(extra_states, float)
+    if given.shape[-1] < na:
+        raise ValueError(f"extra_states needs {na} values for this tyre law ({', '.join(model.extra_names)}), "
+                         f"found {given.shape[-1]}")
+    aug = np.broadcast_to(given[..., :na], (N, na))
+    x = np.concatenate([np.zeros(nv), aug[0]])[None, None, :]
+    states = np.zeros((N, nv))
+    clean = np.zeros((N, lay.nz))
     rate = np.gradient(np.asarray(speed_m_s, float), t) if speed_rate_terms and N > 1 else None
 
     def terms_at(u, r):
         return model.terms(np.array([u]), None if rate is None else np.array([r]))
 
     for k in range(N):
-        x[0, 0, NV:] = aug[k]
+        x[0, 0, nv:] = aug[k]
         terms = terms_at(speed_m_s[k], 0.0 if rate is None else rate[k])
-        states[k] = x[0, 0, :NV]
+        states[k] = x[0, 0, :nv]
         clean[k] = model.h(terms, x, np.array([steer_rad[k]]), slips[k][None])[0, 0]
         if k + 1 < N:
             h = (t[k + 1] - t[k]) / oversample
@@ -81,10 +99,14 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
     rng = np.random.default_rng(seed)
     noisy = clean.copy()
     if r_variances is not None:
-        noisy = clean + rng.standard_normal(clean.shape) * np.sqrt(np.asarray(r_variances, float))
+        r = np.asarray(r_variances, float)
+        if r.shape != (lay.nz,):
+            raise ValueError(f"r_variances must have the layout's {lay.nz} entries "
+                             f"({', '.join(lay.measurement_channels)}), found shape {r.shape}")
+        noisy = clean + rng.standard_normal(clean.shape) * np.sqrt(r)
     channels = {"speed": np.asarray(speed_m_s, float), "steer": np.asarray(steer_rad, float)}
-    for j, name in enumerate(MEASUREMENT_CHANNELS):
+    for j, name in enumerate(lay.measurement_channels):
         channels[name] = noisy[:, j]
-    for j, tag in enumerate(("1f", "1r", "2f", "2m", "2r")):
-        channels[f"slip_{tag}"] = slips[:, j]
-    return TruthRun(t, states, channels, clean)
+    for j, name in enumerate(lay.slip_channels):
+        channels[name] = slips[:, j]
+    return TruthRun(t, states, channels, clean, lay.state_names)

@@ -4,11 +4,29 @@
 (paper Appendix 2; the file's header says what Q means and where our own choices are). A user file
 has the layout of one preset at its top level. Errors are :class:`ConfigError` naming the file and
 the key.
+
+Any layout: tuning by kind (docs/observers.md, "Tuning on any layout"). The presets are written for
+the paper's tractor-semitrailer (states phi1 ... r2, channels tractor_* and trailer_*, groups dC_1f,
+dC_1r, dC_2). :meth:`Tuning.resolve` (the one place the rule lives) gives the vectors of any
+vehicle's layout, each state, channel and group from the entry of its own name where the file gives
+one, else from the entry of its kind:
+
+* states: unit 1's phi, phi_dot, beta, r from phi1, phi1_dot, beta1, r1; units 2 and 3 from phi2,
+  phi2_dot, beta2, r2;
+* R: unit 1's channels from tractor_*, units 2 and 3 from trailer_* (an "auto" entry carries over);
+* dC (q, p0 per nominal squared, eigenvalue caps): the group holding unit 1's steered axle(s) from
+  dC_1f, unit 1's other groups from dC_1r, groups of later units from dC_2.
+
+A user file must give the paper's entries (they are every layout's defaults) and may add the
+layout's own names (beta3, trailer2_yaw_rate, dC_tractor_rear), which win. A name that is not a
+state, channel or group name at all is a ConfigError at load; one that the vehicle does not have
+(beta3 on a car) is a ConfigError at :meth:`Tuning.resolve`, both naming the file and the key.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -17,14 +35,26 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from filters.errors import ConfigError
-from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, STATE_NAMES
+from filters.errors import ConfigError, UsageError
+from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, SENSOR_KINDS, STATE_NAMES, UNIT_CHANNEL_PREFIXES
 from filters.tyres import ADAPTIVE_STATES, FRICTION_STATES
 
 PRESETS = ("experiment", "simulation")
 Q_MEANINGS = ("spectral_density", "per_step")
 
-# extra states of each observer (after the 8 vehicle states)
+# Names a tuning file may give beyond the paper vehicle's: any layout's states, channels, groups.
+STATE_NAME_PATTERN = re.compile(r"phi[1-3](?:_dot)?|beta[1-3]|r[1-3]")
+GROUP_NAME_PATTERN = re.compile(r"dC_[0-9a-z_]+")
+ALL_MEASUREMENT_CHANNELS: tuple[str, ...] = tuple(f"{p}_{k}" for p in UNIT_CHANNEL_PREFIXES for k in SENSOR_KINDS)
+# The kind rule (module docstring): the preset entry a state kind of unit 1 / of units 2-3 takes.
+KIND_SOURCE: dict[str, tuple[str, str]] = {"phi": ("phi1", "phi2"), "phi_dot": ("phi1_dot", "phi2_dot"),
+                                           "beta": ("beta1", "beta2"), "r": ("r1", "r2")}
+CHANNEL_KIND_SOURCE: tuple[str, str] = ("tractor", "trailer")      # prefix of unit 1's / units 2-3's
+GROUP_KIND_SOURCE: dict[str, str] = {"steered": "dC_1f", "unit1": "dC_1r", "later": "dC_2"}
+
+# Extra states of each observer on the PAPER vehicle (after its 8 vehicle states). On any layout the
+# adaptive observers' names are the vehicle's (vehicle.adaptive_state_names; ObserverRun.state_names
+# after the layout's states); see :func:`observer_extra_states`.
 OBSERVER_EXTRA_STATES: dict[str, tuple[str, ...]] = {
     "kf": (),
     "laekf": ADAPTIVE_STATES,
@@ -32,6 +62,14 @@ OBSERVER_EXTRA_STATES: dict[str, tuple[str, ...]] = {
     "laukfe": ADAPTIVE_STATES,
     "fukf": FRICTION_STATES,
 }
+
+
+def observer_extra_states(name: str, vehicle) -> tuple[str, ...]:
+    """Names of observer ``name``'s extra states on ``vehicle`` (dC_<group> per adaptive group of
+    the vehicle for laekf/laukf/laukfe, mu0, mu_ratio, vf for the fukf, none for the kf)."""
+    if OBSERVER_EXTRA_STATES[name] == ADAPTIVE_STATES:
+        return tuple(vehicle.adaptive_state_names)
+    return OBSERVER_EXTRA_STATES[name]
 
 
 @dataclass(frozen=True)
@@ -42,6 +80,9 @@ class ObserverTuning:
     of the nominal group stiffness squared (N^2 per (N/rad)^2); friction entries in q/p0 directly.
     x0_extra: start of the extra states (dC: 0; friction: paper Section 4.1).
     eigenvalue_cap: N^2 per dC state (laukfe), else empty. clamp: friction clamps (fukf).
+    These vectors are in the PAPER vehicle's names (STATE_NAMES, ADAPTIVE_STATES): the kind defaults.
+    named: entries a user file gave under a layout's own names, per table ("q", "p0", "q_dC",
+    "p0_dC", "eigenvalue_cap") -> {name: value}; they win in :meth:`Tuning.resolve`.
     """
 
     q: tuple[float, ...]
@@ -52,6 +93,7 @@ class ObserverTuning:
     eigenvalue_cap: tuple[float, ...] = ()
     clamp: Mapping[str, float] = field(default_factory=dict)
     stiffness_range: tuple[float, float] = (0.02, 3.0)   # total C / C0 kept within (ours, not the paper's)
+    named: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -70,6 +112,8 @@ class Tuning:
                                         # filters.kalman.gate_rows; on in the presets); 0 = off
     r_auto: tuple[str, ...] = ()        # measurement channels whose R is estimated per log (R = "auto",
                                         # filters/noise.py); ``r`` holds their fallback (paper) values
+    r_named: Mapping[str, float] = field(default_factory=dict)   # R of channels beyond the paper's six
+                                        # (trailer2_*), by name; they win in :meth:`resolve`
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -87,6 +131,140 @@ class Tuning:
                           for k, v in self.observers.items()}
         return d
 
+    def resolve(self, vehicle) -> "ResolvedTuning":
+        """This tuning on ``vehicle``'s layout: q, p0, R and the dC entries as vectors in the layout's
+        order, by the kind rule of the module docstring (the one place it is applied)."""
+        return _resolve(self, vehicle)
+
+
+def _group_kind(vehicle, g: int) -> str:
+    """"steered" (holds a steered axle of unit 1), "unit1" (unit 1's other groups) or "later"."""
+    axles = [k for k, gg in enumerate(vehicle.axle_group) if gg == g]
+    if any(vehicle.axle_unit[k] == 0 and vehicle.axles[k].steer_ratio != 0.0 for k in axles):
+        return "steered"
+    return "unit1" if vehicle.axle_unit[axles[0]] == 0 else "later"
+
+
+@dataclass(frozen=True)
+class ResolvedObserverTuning:
+    """One observer's tuning on one layout. q, p0: the vehicle states in the layout's order, then the
+    law's extra states other than dC (the fukf's mu0, mu_ratio, vf); q_dC, p0_dC (multiples of each
+    group's nominal stiffness squared) and eigenvalue_cap (N^2) per adaptive group in the vehicle's
+    group order."""
+
+    q: tuple[float, ...]
+    p0: tuple[float, ...]
+    q_dC: tuple[float, ...] = ()
+    p0_dC: tuple[float, ...] = ()
+    x0_extra: tuple[float, ...] = ()
+    eigenvalue_cap: tuple[float, ...] = ()
+    clamp: Mapping[str, float] = field(default_factory=dict)
+    stiffness_range: tuple[float, float] = (0.02, 3.0)
+
+
+@dataclass(frozen=True)
+class ResolvedTuning:
+    """A :class:`Tuning` resolved on one vehicle layout (``Tuning.resolve``). ``r`` (nz,) in
+    ``measurement_channels`` order, ``r_auto`` the layout's channels estimated per log (R = "auto");
+    ``sources`` says which file entry each state, channel and group took ("beta3" -> "beta2")."""
+
+    name: str
+    source: str
+    description: str
+    q_meaning: str
+    r: tuple[float, ...]
+    sigma_alpha: float
+    sigma_beta: float
+    sigma_kappa: float
+    observers: Mapping[str, ResolvedObserverTuning]
+    state_names: tuple[str, ...]
+    measurement_channels: tuple[str, ...]
+    group_names: tuple[str, ...]
+    sources: Mapping[str, str] = field(default_factory=dict)
+    speed_rate_terms: bool = False
+    innovation_gate: float = 0.0
+    r_auto: tuple[str, ...] = ()
+
+    for_observer = Tuning.for_observer
+    discrete_q = Tuning.discrete_q
+    to_dict = Tuning.to_dict
+
+    def resolve(self, vehicle) -> "ResolvedTuning":
+        """Itself, if it was resolved for ``vehicle``'s layout (a UsageError otherwise)."""
+        lay = vehicle.layout
+        if (lay.state_names, lay.measurement_channels, tuple(vehicle.adaptive_state_names)) != \
+                (self.state_names, self.measurement_channels, self.group_names):
+            raise UsageError(f"tuning {self.name!r} was resolved for another vehicle layout "
+                             f"(states {', '.join(self.state_names)}), not for {vehicle.layout_name}",
+                             hint="resolve the Tuning on this vehicle (Tuning.resolve)")
+        return self
+
+
+def _resolve(t: Tuning, vehicle) -> ResolvedTuning:
+    lay = vehicle.layout
+    groups = tuple(vehicle.adaptive_state_names)
+    where = t.source if t.source != "<preset>" else None
+    sources: dict[str, str] = {}
+
+    def check_named(named: Mapping[str, Any], known: tuple[str, ...], key: str, what: str) -> None:
+        for extra in named:
+            if extra not in known:
+                raise ConfigError(f"{key}.{extra} names no {what} of the vehicle ({vehicle.layout_name}: "
+                                  f"{', '.join(known)})", path=where,
+                                  hint=f"remove {extra} or use this vehicle's names")
+
+    state_src = []
+    for name, kind, unit in zip(lay.state_names, lay.state_kinds, lay.state_unit):
+        state_src.append(name if name in STATE_NAMES else KIND_SOURCE[kind][0 if unit == 0 else 1])
+    group_src = [g if g in ADAPTIVE_STATES else GROUP_KIND_SOURCE[_group_kind(vehicle, i)]
+                 for i, g in enumerate(groups)]
+
+    def states(vec: tuple[float, ...], named: Mapping[str, float]) -> tuple[float, ...]:
+        return tuple(float(named[n]) if n in named else vec[STATE_NAMES.index(s)]
+                     for n, s in zip(lay.state_names, state_src))
+
+    def dC(vec: tuple[float, ...], named: Mapping[str, float]) -> tuple[float, ...]:
+        return tuple(float(named[g]) if g in named else vec[ADAPTIVE_STATES.index(s)] for g, s in zip(groups, group_src))
+
+    observers = {}
+    for obs, ot in t.observers.items():
+        named = {k: dict(v) for k, v in ot.named.items()}
+        for table in ("q", "p0"):
+            check_named(named.get(table, {}), lay.state_names, f"{obs}.{table}", "state")
+        for table in ("q_dC", "p0_dC", "eigenvalue_cap"):
+            check_named(named.get(table, {}), groups, f"{obs}.{table}", "adaptive group")
+        nv = len(STATE_NAMES)
+        adaptive = bool(ot.q_dC)
+        observers[obs] = ResolvedObserverTuning(
+            q=states(ot.q[:nv], named.get("q", {})) + tuple(ot.q[nv:]),
+            p0=states(ot.p0[:nv], named.get("p0", {})) + tuple(ot.p0[nv:]),
+            q_dC=dC(ot.q_dC, named.get("q_dC", {})) if adaptive else (),
+            p0_dC=dC(ot.p0_dC, named.get("p0_dC", {})) if adaptive else (),
+            x0_extra=(0.0,) * len(groups) if adaptive else tuple(ot.x0_extra),
+            eigenvalue_cap=dC(ot.eigenvalue_cap, named.get("eigenvalue_cap", {})) if ot.eigenvalue_cap else (),
+            clamp=dict(ot.clamp), stiffness_range=tuple(ot.stiffness_range))
+        for n, s in zip(lay.state_names, state_src):
+            sources.setdefault(n, s)
+        if adaptive:
+            for g, s in zip(groups, group_src):
+                sources.setdefault(g, s)
+    # R: the channel's own entry, else its kind's (unit 1 tractor_*, units 2-3 trailer_*)
+    check_named(t.r_named, lay.measurement_channels, "R", "measurement channel")
+    given = dict(zip(MEASUREMENT_CHANNELS, t.r)) | dict(t.r_named)
+    r, auto = [], []
+    for name, kind, unit in zip(lay.measurement_channels, lay.measurement_kinds, lay.measurement_unit):
+        src = name if name in given else f"{CHANNEL_KIND_SOURCE[0 if unit == 0 else 1]}_{kind}"
+        r.append(float(given[src]))
+        if src in t.r_auto:
+            auto.append(name)
+        sources[name] = src
+    return ResolvedTuning(
+        name=t.name, source=t.source, description=t.description, q_meaning=t.q_meaning, r=tuple(r),
+        sigma_alpha=t.sigma_alpha, sigma_beta=t.sigma_beta, sigma_kappa=t.sigma_kappa, observers=observers,
+        state_names=lay.state_names, measurement_channels=lay.measurement_channels, group_names=groups,
+        sources=sources, speed_rate_terms=t.speed_rate_terms, innovation_gate=t.innovation_gate,
+        r_auto=tuple(auto))
+
 
 def _number(value: Any, key: str, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
@@ -94,23 +272,35 @@ def _number(value: Any, key: str, path: str) -> float:
     return float(value)
 
 
-def _named_vector(table: Any, names: tuple[str, ...], key: str, path: str, *, positive: bool = True) -> tuple[float, ...]:
+def _named_vector(table: Any, names: tuple[str, ...], key: str, path: str, *, positive: bool = True,
+                  extra=None) -> tuple[float, ...] | tuple[tuple[float, ...], dict[str, float]]:
+    """The entries ``names`` of ``table`` in that order. With ``extra`` (a compiled pattern or a
+    collection of names: a layout's own names) also returns {extra name: value} of the others."""
     if not isinstance(table, Mapping):
         raise ConfigError(f"{key} must be a table of {', '.join(names)}", path=path)
-    unknown = sorted(set(table) - set(names))
+
+    def allowed(n: str) -> bool:
+        if extra is None:
+            return False
+        return bool(extra.fullmatch(n)) if hasattr(extra, "fullmatch") else n in extra
+    unknown = sorted(n for n in set(table) - set(names) if not allowed(n))
     missing = [n for n in names if n not in table]
     if unknown or missing:
         raise ConfigError(
-            f"{key} must name exactly {', '.join(names)}; "
+            f"{key} must name {'exactly ' if extra is None else ''}{', '.join(names)}"
+            + ("" if extra is None else " (and may add a layout's own names)") + "; "
             + (f"unknown {', '.join(unknown)}" if unknown else "") + ("; " if unknown and missing else "")
             + (f"missing {', '.join(missing)}" if missing else ""), path=path)
-    out = []
-    for n in names:
+    out, more = [], {}
+    for n in list(names) + sorted(set(table) - set(names)):
         v = _number(table[n], f"{key}.{n}", path)
         if positive and v < 0:
             raise ConfigError(f"{key}.{n} must be >= 0 (a variance), found {v}", path=path)
-        out.append(v)
-    return tuple(out)
+        if n in names:
+            out.append(v)
+        else:
+            more[n] = v
+    return tuple(out) if extra is None else (tuple(out), more)
 
 
 def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
@@ -131,11 +321,18 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
     for req in sorted(allowed - {"clamp", "stiffness_range"}):
         if req not in table:
             raise ConfigError(f"[{key}] is missing {req}", path=path, hint="see filters/tuning.toml for the layout")
-    kw: dict[str, Any] = dict(q=_named_vector(table["q"], names, f"{key}.q", path),
-                              p0=_named_vector(table["p0"], names, f"{key}.p0", path))
+    named: dict[str, dict[str, float]] = {}
+
+    def vector(entry: str, vec_names, pattern, slot: str):
+        values, more = _named_vector(table[entry], vec_names, f"{key}.{entry}", path, extra=pattern)
+        if more:
+            named[slot] = more
+        return values
+    kw: dict[str, Any] = dict(q=vector("q", names, STATE_NAME_PATTERN, "q"),
+                              p0=vector("p0", names, STATE_NAME_PATTERN, "p0"))
     if adaptive:
-        kw["q_dC"] = _named_vector(table["q_dC_per_nominal_squared"], extra, f"{key}.q_dC_per_nominal_squared", path)
-        kw["p0_dC"] = _named_vector(table["p0_dC_per_nominal_squared"], extra, f"{key}.p0_dC_per_nominal_squared", path)
+        kw["q_dC"] = vector("q_dC_per_nominal_squared", extra, GROUP_NAME_PATTERN, "q_dC")
+        kw["p0_dC"] = vector("p0_dC_per_nominal_squared", extra, GROUP_NAME_PATTERN, "p0_dC")
         kw["x0_extra"] = (0.0,) * len(extra)
         if "stiffness_range" in table:
             rng = table["stiffness_range"]
@@ -148,8 +345,8 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
                                   path=path)
             kw["stiffness_range"] = (lo, hi)
     if name == "laukfe":
-        cap = _named_vector(table["eigenvalue_cap"], extra, f"{key}.eigenvalue_cap", path)
-        if min(cap) <= 0:
+        cap = vector("eigenvalue_cap", extra, GROUP_NAME_PATTERN, "eigenvalue_cap")
+        if min(cap + tuple(named.get("eigenvalue_cap", {}).values())) <= 0:
             raise ConfigError(f"{key}.eigenvalue_cap entries must be > 0 N^2", path=path)
         kw["eigenvalue_cap"] = cap
     if name == "fukf":
@@ -161,31 +358,34 @@ def _observer(name: str, table: Any, prefix: str, path: str) -> ObserverTuning:
                 raise ConfigError(f"{key}.clamp takes {', '.join(clamp)}", path=path)
             clamp.update({k: _number(v, f"{key}.clamp.{k}", path) for k, v in given.items()})
         kw["clamp"] = clamp
-    return ObserverTuning(**kw)
+    return ObserverTuning(**kw, named=named)
 
 
 AUTO = "auto"
 
 
-def _measurement_noise(value: Any, prefix: str, source: str) -> tuple[tuple[float, ...], tuple[str, ...]]:
-    """(R variances in measurement order, channels estimated per log) from ``R = "auto"``, or an
-    [R] table of variances in which any entry may be "auto". An auto entry's variance is the
-    experiment preset's (the paper's Appendix 2), used where a log cannot give an estimate."""
+def _measurement_noise(value: Any, prefix: str, source: str):
+    """(R variances of the paper's six channels, channels estimated per log, {other channel: R}) from
+    ``R = "auto"``, or an [R] table of variances in which any entry may be "auto". An auto entry's
+    variance is the experiment preset's (the paper's Appendix 2; a trailer2_* entry the trailer_*
+    one), used where a log cannot give an estimate. The table may add any layout's channels
+    (trailer2_yaw_rate); the others follow by kind (:meth:`Tuning.resolve`)."""
     if value == AUTO:
         value = {name: AUTO for name in MEASUREMENT_CHANNELS}
     if isinstance(value, Mapping) and any(v == AUTO for v in value.values()):
         fallback = dict(zip(MEASUREMENT_CHANNELS, load_tuning("experiment").r))
-        auto = tuple(name for name in MEASUREMENT_CHANNELS if value.get(name) == AUTO)
-        value = {name: (fallback[name] if v == AUTO else v) for name, v in value.items()}
+        auto = tuple(name for name in ALL_MEASUREMENT_CHANNELS if value.get(name) == AUTO)
+        value = {name: (fallback[name.replace("trailer2_", "trailer_")] if v == AUTO and name in ALL_MEASUREMENT_CHANNELS
+                        else v) for name, v in value.items()}
     else:
         auto = ()
         if isinstance(value, str):
             raise ConfigError(f'{prefix}R must be "auto" or a table of variances, found {value!r}', path=source,
                               hint='write R = "auto" to estimate the sensor noise from each log')
-    r = _named_vector(value, MEASUREMENT_CHANNELS, f"{prefix}R", path=source)
-    if min(r) <= 0:
+    r, more = _named_vector(value, MEASUREMENT_CHANNELS, f"{prefix}R", path=source, extra=ALL_MEASUREMENT_CHANNELS)
+    if min(r + tuple(more.values())) <= 0:
         raise ConfigError(f"{prefix}R entries must be > 0 (measurement variances)", path=source)
-    return r, auto
+    return r, auto, more
 
 
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
@@ -201,7 +401,7 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
                           hint="say whether Q is a spectral density (Q dt per step) or per step")
     if "R" not in data:
         raise ConfigError(f"[{prefix}R] is missing", path=source)
-    r, r_auto = _measurement_noise(data["R"], prefix, source)
+    r, r_auto, r_named = _measurement_noise(data["R"], prefix, source)
     sp = data.get("sigma_points", {})
     if not isinstance(sp, Mapping) or set(sp) - {"alpha", "beta", "kappa"}:
         raise ConfigError(f"[{prefix}sigma_points] takes alpha, beta, kappa", path=source)
@@ -215,6 +415,7 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
                           path=source)
     return Tuning(
         r_auto=r_auto,
+        r_named=r_named,
         innovation_gate=gate,
         speed_rate_terms=rate_terms,
         name=str(data.get("name", Path(source).stem)),

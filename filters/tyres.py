@@ -1,19 +1,23 @@
 """Tyre laws that plug into the one yaw-roll model (``filters.model``): linear, linear adaptive, Fancher.
 
-A law maps axle slip angles alpha (B,S,5) rad and its extra ("augmented") states (B,S,na) to the
-five axle lateral forces F (B,S,5) N, ISO 8855 signs (a positive slip angle gives a negative force).
-B is the vehicle-variant axis, S the sigma-point (or any) axis. Laws with analytic partial
+A law maps axle slip angles alpha (B,S,nf) rad and its extra ("augmented") states (B,S,na) to the
+nf axle lateral forces F (B,S,nf) N, ISO 8855 signs (a positive slip angle gives a negative force).
+B is the vehicle-variant axis, S the sigma-point (or any) axis, nf the vehicle's axles (5 for the
+paper's vehicle). Every size comes from the :class:`TyreContext` (built from the vehicle), never from
+a module constant; ``law.extra_state_names(ctx)`` names the extra states. Laws with analytic partial
 derivatives (``jacobians``) serve the EKF.
 
 Linear (KF, paper Eq. 1): F_n = -C_alpha0,n alpha_n.
 
-Linear adaptive (LAEKF/LAUKF/LAUKFe, Eq. 4): F_n = -(C_alpha0,n + dC_n) alpha_n with three states
-dC_1f, dC_1r, dC_2. The paper defines C_alpha,2 = C_2f + C_2m + C_2r; we share the trailer's single
-dC_2 between its three axles *in proportion to their nominal stiffness* (w_k = C0_k / sum C0_2),
-so the trailer group's total stiffness is C0_2 + dC_2 as the paper's definition requires.
+Linear adaptive (LAEKF/LAUKF/LAUKFe, Eq. 4): F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n with one state
+per adaptive group of the vehicle (``ctx.group_state_names``; dC_1f, dC_1r, dC_2 for the paper's
+vehicle). The paper defines C_alpha,2 = C_2f + C_2m + C_2r; we share a group's single dC between its
+axles *in proportion to their nominal stiffness* (w_k = C0_k / sum over the group), so the group's
+total stiffness is C0_g + dC_g as the paper's definition requires.
 
 Fancher (FUKF, Eq. 6): F_n = N_n g_F(alpha_n, lambda_n, F_zs,n / N_n, u) per tyre, friction states
-mu0, mu_f/mu0, V_f common to all axles. The reconstruction of ``docs/fancher.md``, with
+mu0, mu_f/mu0, V_f common to all axles. It needs the vehicle's [tyre] table (C1, C2): without it the
+FUKF is unavailable (``filters.observers`` raises ObserverUnavailable for that observer only). The reconstruction of ``docs/fancher.md``, with
 its open points settled as follows (each checked in ``tests/filters/test_tyre_laws.py``):
 
 * friction law: mu = mu_f + (mu0 - mu_f) exp(-V_s / V_f). The exponential reproduces docs/fancher.md's
@@ -45,7 +49,8 @@ from filters.layout import Axle
 from filters.vehicle import Vehicle
 
 class Adaptive(IntEnum):
-    """Extra states of the linear adaptive law, N/rad (after the 8 vehicle states)."""
+    """The PAPER vehicle's adaptive groups (dC states after its 8 vehicle states), N/rad. Sizes and
+    indices on any layout come from the TyreContext (``ctx.group``, ``ctx.n_groups``)."""
 
     DC_1F = 0
     DC_1R = 1
@@ -53,18 +58,21 @@ class Adaptive(IntEnum):
 
 
 class Friction(IntEnum):
-    """Extra states of the Fancher law (after the 8 vehicle states)."""
+    """Extra states of the Fancher law (after the vehicle states, whatever the layout)."""
 
     MU0 = 0        # static friction coefficient mu0
     MU_RATIO = 1   # mu_f / mu0
     VF = 2         # friction shaping velocity, m/s
 
 
-# Augmented-state names (ObserverRun.state_names after the vehicle states).
+# Augmented-state names (ObserverRun.state_names after the vehicle states). ADAPTIVE_STATES and
+# ADAPTIVE_GROUP are the PAPER vehicle's (its default grouping, and the tuning presets' kind names);
+# on any layout the adaptive law takes both from the TyreContext (vehicle.adaptive_state_names,
+# vehicle.axle_group). The compiled engine's paper-size guard compares against ADAPTIVE_GROUP.
 ADAPTIVE_STATES: tuple[str, ...] = ("dC_1f", "dC_1r", "dC_2")
 FRICTION_STATES: tuple[str, ...] = ("mu0", "mu_ratio", "vf")
 
-# Which adaptive state each axle uses (Eq. 4): 1f -> dC_1f, 1r -> dC_1r, 2f/2m/2r -> dC_2.
+# Which adaptive state each axle of the paper vehicle uses (Eq. 4): 1f -> dC_1f, 1r -> dC_1r, 2f/2m/2r -> dC_2.
 ADAPTIVE_GROUP: tuple[int, ...] = (Adaptive.DC_1F, Adaptive.DC_1R, Adaptive.DC_2, Adaptive.DC_2, Adaptive.DC_2)
 
 MU0_MIN = 0.01          # paper Section 4.1 clamp
@@ -94,8 +102,8 @@ class TyreContext:
     c1: np.ndarray
     c2: np.ndarray
     share: np.ndarray = field(repr=False)
-    group: np.ndarray = field(default_factory=lambda: np.asarray(ADAPTIVE_GROUP, dtype=np.int64), repr=False)
-    group_state_names: tuple[str, ...] = ADAPTIVE_STATES
+    group: np.ndarray = field(repr=False)
+    group_state_names: tuple[str, ...]
 
     @classmethod
     def from_vehicles(cls, vehicles: Sequence[Vehicle]) -> "TyreContext":
@@ -121,6 +129,11 @@ class TyreContext:
         )
 
     @property
+    def has_tyre_data(self) -> bool:
+        """Whether every variant has the [tyre] table (C1, C2) the Fancher law needs."""
+        return bool(np.isfinite(self.c1).all() and np.isfinite(self.c2).all())
+
+    @property
     def n_groups(self) -> int:
         return len(self.group_state_names)
 
@@ -133,7 +146,8 @@ class TyreContext:
 class LinearTyres:
     """F_n = -C_alpha0,n alpha_n (paper Eq. 1). No extra states."""
 
-    aug_names: tuple[str, ...] = ()
+    def extra_state_names(self, ctx: TyreContext) -> tuple[str, ...]:
+        return ()
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
         """alpha -> F for one step (extra states and inputs fixed over the step)."""
@@ -141,7 +155,7 @@ class LinearTyres:
         return lambda alpha: minus_c * alpha
 
     def linear_stiffness(self, aug, ctx: TyreContext):
-        """F = -C alpha with C (B,5) independent of alpha; dC/daug (B,5,0)."""
+        """F = -C alpha with C (B,nf) independent of alpha; dC/daug (B,nf,0)."""
         c0 = ctx.nominal_stiffness
         return c0, np.zeros(c0.shape + (0,))
 
@@ -154,7 +168,9 @@ class LinearTyres:
 
 
 class AdaptiveLinearTyres:
-    """F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n (paper Eq. 4); states dC_1f, dC_1r, dC_2 in N/rad.
+    """F_n = -(C_alpha0,n + w_n dC_g(n)) alpha_n (paper Eq. 4); one state per adaptive group in N/rad
+    (``ctx.group_state_names``: dC_1f, dC_1r, dC_2 for the paper's vehicle), axle n in group
+    ``ctx.group[n]``.
 
     Guard (ours, not the paper's): the total stiffness of a sigma point is kept within
     [min_fraction, max_fraction] x C_alpha0,n. A secant cornering stiffness below zero would mean a
@@ -163,16 +179,16 @@ class AdaptiveLinearTyres:
     The observers clamp the estimate to the same range (``filters.observers``).
     """
 
-    aug_names: tuple[str, ...] = ADAPTIVE_STATES
-    _group = np.asarray(ADAPTIVE_GROUP)
-
     def __init__(self, min_fraction: float = 0.0, max_fraction: float = np.inf):
         self.min_fraction = float(min_fraction)
         self.max_fraction = float(max_fraction)
 
+    def extra_state_names(self, ctx: TyreContext) -> tuple[str, ...]:
+        return tuple(ctx.group_state_names)
+
     def _raw(self, aug, ctx: TyreContext):
-        # Eq. 4: C_alpha,n = C_alpha0,n + dC_alpha,n (trailer dC shared by nominal share)
-        return ctx.nominal_stiffness[:, None, :] + ctx.share[:, None, :] * aug[..., self._group]
+        # Eq. 4: C_alpha,n = C_alpha0,n + dC_alpha,n (a group's dC shared by nominal share)
+        return ctx.nominal_stiffness[:, None, :] + ctx.share[:, None, :] * aug[..., ctx.group]
 
     def stiffness(self, aug, ctx: TyreContext):
         c0 = ctx.nominal_stiffness[:, None, :]
@@ -183,19 +199,19 @@ class AdaptiveLinearTyres:
         return lambda alpha: minus_c * alpha
 
     def linear_stiffness(self, aug, ctx: TyreContext):
-        """F = -C alpha: C (B,5) for extra states aug (B,3), and dC/daug (B,5,3) (zero where clamped)."""
+        """F = -C alpha: C (B,nf) for extra states aug (B,G), and dC/daug (B,nf,G) (zero where clamped)."""
         a = aug[:, None, :]
         raw, c0 = self._raw(a, ctx)[:, 0], ctx.nominal_stiffness
         inside = (raw >= self.min_fraction * c0) & (raw <= self.max_fraction * c0)
-        dC = (ctx.share * inside)[..., None] * np.eye(len(Adaptive))[self._group]
+        dC = (ctx.share * inside)[..., None] * np.eye(ctx.n_groups)[ctx.group]
         return self.stiffness(a, ctx)[:, 0], dC
 
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
         return -self.stiffness(aug, ctx) * alpha
 
     def jacobians(self, alpha, aug, ctx: TyreContext, speed, slips):
-        """dF/dalpha (B,S,5) (diagonal) and dF/daug (B,S,5,3)."""
-        onehot = np.eye(3)[self._group]                       # (5,3)
+        """dF/dalpha (B,S,nf) (diagonal) and dF/daug (B,S,nf,G)."""
+        onehot = np.eye(ctx.n_groups)[ctx.group]             # (nf,G)
         raw, c0 = self._raw(aug, ctx), ctx.nominal_stiffness[:, None, :]
         inside = (raw >= self.min_fraction * c0) & (raw <= self.max_fraction * c0)
         dF_daug = -(ctx.share[:, None, :, None] * alpha[..., None] * inside[..., None]) * onehot
@@ -247,7 +263,8 @@ def clamp_friction(mu0, ratio, vf):
 class FancherTyres:
     """F_n = N_n g_F(alpha_n, lambda_n, F_zs,n / N_n, u) (paper Eq. 6); states mu0, mu_f/mu0, V_f."""
 
-    aug_names: tuple[str, ...] = FRICTION_STATES
+    def extra_state_names(self, ctx: TyreContext) -> tuple[str, ...]:
+        return FRICTION_STATES
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
         """alpha -> axle F_y for one step: ``fancher_tyre``'s lateral force with everything that does
@@ -284,7 +301,7 @@ class FancherTyres:
         return forces
 
     def forces(self, alpha, aug, ctx: TyreContext, speed, slips):
-        """alpha (B,S,5), aug (B,S,3), speed (B,), slips (B,5) -> axle F_y (B,S,5) N."""
+        """alpha (B,S,nf), aug (B,S,3), speed (B,), slips (B,nf) -> axle F_y (B,S,nf) N."""
         return self.bind(aug, ctx, speed, slips)(alpha)
 
 
