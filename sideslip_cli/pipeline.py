@@ -350,11 +350,14 @@ def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.nda
     import warnings
 
     from filters.driver import run_observer
+    from filters.errors import ObserverUnavailable
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             run = run_observer(obs, vehicle, tuning, time_s, channels, min_speed_m_s=min_speed_m_s, engine=engine)
+        except ObserverUnavailable as exc:    # this observer cannot run on this vehicle (fukf without [tyre])
+            return ObserverOutcome(None, str(exc), _warning_text(caught))
         except SideslipError:
             raise
         except (np.linalg.LinAlgError, ArithmeticError) as exc:

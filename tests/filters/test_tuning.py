@@ -132,3 +132,105 @@ def test_unknown_preset_and_broken_toml(tmp_path):
 def test_tuning_to_dict_is_plain():
     d = load_tuning("experiment").to_dict()
     assert d["q_meaning"] and d["observers"]["laukfe"]["eigenvalue_cap"] == [5e8, 1e9, 1.5e9]
+
+
+# ---- tuning on any layout: resolution by state kind (filters.tuning.Tuning.resolve) ----------------
+
+def _example(name):
+    from pathlib import Path
+
+    from filters.vehicle import load_vehicle
+    root = Path(__file__).resolve().parents[2] / "examples"
+    return load_vehicle(root / "vehicle.toml" if name == "paper" else root / "vehicles" / f"{name}.toml")
+
+
+def test_resolution_by_kind_on_every_layout():
+    t = load_tuning("experiment")
+    paper = t.resolve(_example("paper"))
+    assert paper.r == t.r and paper.observers["laukf"].q == t.observers["laukf"].q      # the paper's, unchanged
+    assert paper.observers["laukfe"].eigenvalue_cap == t.observers["laukfe"].eigenvalue_cap
+    b = t.resolve(_example("b-double"))
+    kf = dict(zip(b.state_names, b.observers["laukf"].q))
+    assert b.state_names[8:] == ("phi3", "phi3_dot", "beta3", "r3")
+    assert [kf[n] for n in ("phi3", "phi3_dot", "beta3", "r3")] == [kf[n] for n in ("phi2", "phi2_dot", "beta2", "r2")]
+    assert kf["r3"] == 2e-2 and kf["beta3"] == 1e-6
+    r = dict(zip(b.measurement_channels, b.r))
+    assert r["trailer2_yaw_rate"] == r["trailer_yaw_rate"] == 1.1e-5 and r["tractor_lat_accel"] == 0.096
+    assert b.sources["beta3"] == "beta2" and b.sources["trailer2_roll_rate"] == "trailer_roll_rate"
+    assert b.group_names == ("dC_1f", "dC_1r", "dC_2", "dC_3") and b.sources["dC_3"] == "dC_2"
+    assert b.observers["laukf"].q_dC == pytest.approx((1 / 14, 1 / 6, 1 / 4, 1 / 4))
+    car = t.resolve(_example("car"))
+    assert car.state_names == ("beta1", "r1") and car.observers["kf"].q == (1e-4, 1e-4)
+    assert car.r == (0.096, 1.5e-5) and car.observers["laukfe"].eigenvalue_cap == (5e8, 1e9)
+    tandem = t.resolve(_example("tractor-6x4-tandem"))
+    # named groups by kind: the steered front from dC_1f, the drive tandem from dC_1r
+    assert tandem.group_names == ("dC_tractor_front", "dC_tractor_rear", "dC_2")
+    assert [tandem.sources[g] for g in tandem.group_names] == ["dC_1f", "dC_1r", "dC_2"]
+    assert tandem.observers["laukf"].p0_dC == (0.01, 0.01, 0.01)
+
+
+def test_user_names_of_the_layout_win(tmp_path):
+    def change(d):
+        d["laukfe"]["q"]["beta3"] = 7e-7
+        d["laukfe"]["eigenvalue_cap"]["dC_3"] = 2e9
+        d["R"]["trailer2_yaw_rate"] = 3e-5
+    t = load_tuning(_user_file(tmp_path, change))
+    b = t.resolve(_example("b-double"))
+    q = dict(zip(b.state_names, b.observers["laukfe"].q))
+    assert q["beta3"] == 7e-7 and q["beta2"] == 1e-6
+    assert b.observers["laukfe"].eigenvalue_cap == (5e8, 1e9, 1.5e9, 2e9)
+    assert dict(zip(b.measurement_channels, b.r))["trailer2_yaw_rate"] == 3e-5 and b.sources["trailer2_yaw_rate"] == "trailer2_yaw_rate"
+    # the observer uses the resolved vectors: beta3 is state 10 of the B-double
+    obs = Observer("laukfe", [_example("b-double")], t)
+    assert obs.q[0, 10, 10] == 7e-7 and obs.R[7, 7] == 3e-5
+
+
+def test_tandem_group_name_overrides_its_kind(tmp_path):
+    t = load_tuning(_user_file(tmp_path, lambda d: d["laukf"]["q_dC_per_nominal_squared"].__setitem__("dC_tractor_rear", 0.5)))
+    tandem = _example("tractor-6x4-tandem")
+    assert t.resolve(tandem).observers["laukf"].q_dC == pytest.approx((1 / 14, 0.5, 1 / 4))
+    c0 = tandem.nominal_cornering_stiffness
+    obs = Observer("laukf", [tandem], t)
+    assert obs.q[0, 9, 9] == pytest.approx(0.5 * (c0[1] + c0[2]) ** 2)
+
+
+def test_r_auto_applies_per_layout_channel(tmp_path):
+    t = load_tuning(_user_file(tmp_path, lambda d: d["R"].__setitem__("trailer_yaw_rate", "auto")))
+    b = t.resolve(_example("b-double"))
+    assert b.r_auto == ("trailer_yaw_rate", "trailer2_yaw_rate")
+    assert t.resolve(_example("car")).r_auto == ()
+
+
+@pytest.mark.parametrize("mutate, key", [
+    (lambda d: d["kf"]["q"].__setitem__("beta4", 1e-4), "kf.q"),          # no layout has a unit 4
+    (lambda d: d["laukf"]["q_dC_per_nominal_squared"].__setitem__("dc_rear", 0.1), "dc_rear"),
+    (lambda d: d["R"].__setitem__("trailer3_yaw_rate", 1e-5), "trailer3_yaw_rate"),
+])
+def test_unknown_names_are_config_errors_at_load(tmp_path, mutate, key):
+    with pytest.raises(ConfigError) as info:
+        load_tuning(_user_file(tmp_path, mutate))
+    assert "my_tuning.toml" in str(info.value) and key in str(info.value)
+
+
+@pytest.mark.parametrize("mutate, key", [
+    (lambda d: d["kf"]["q"].__setitem__("beta3", 1e-4), "kf.q.beta3"),
+    (lambda d: d["laukf"]["p0_dC_per_nominal_squared"].__setitem__("dC_tractor_rear", 0.1), "laukf.p0_dC.dC_tractor_rear"),
+    (lambda d: d["R"].__setitem__("trailer2_lat_accel", 0.05), "R.trailer2_lat_accel"),
+])
+def test_names_the_vehicle_lacks_are_config_errors_at_resolve(tmp_path, mutate, key):
+    t = load_tuning(_user_file(tmp_path, mutate))
+    car = _example("car")
+    with pytest.raises(ConfigError) as info:
+        t.resolve(car)
+    message = str(info.value)
+    assert "my_tuning.toml" in message and key in message and info.value.exit_status == 2
+    with pytest.raises(ConfigError):
+        Observer("laukf" if "laukf" in key else "kf", [car], t)
+
+
+def test_a_resolved_tuning_belongs_to_its_layout():
+    from filters.errors import UsageError
+    resolved = load_tuning("experiment").resolve(_example("car"))
+    assert Observer("kf", [_example("car")], resolved).R.shape == (2, 2)
+    with pytest.raises(UsageError, match="another vehicle layout"):
+        Observer("kf", [_example("b-double")], resolved)
