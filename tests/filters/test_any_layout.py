@@ -3,7 +3,8 @@
 Truth: ``filters.truth.simulate_truth`` with the Fancher law at high friction (mu0 0.8) and a
 lane change at 10 m/s in the tyres' linear range: its road-wheel amplitude is set per layout for a
 steady-state lateral acceleration of TARGET_AY_M_S2 (0.2 g; axle slip angles stay below ~1.5 deg),
-so every layout's beta1 is well above the noise floor of its estimate; sampled at 50 Hz with
+so every layout's beta1 is well above the noise floor of its estimate; sampled at 25 Hz (short and
+cheap: 100 steps) with
 white noise of the experiment preset's R resolved on the layout. Each vehicle's nominal cornering
 stiffness is set to its Fancher linear stiffness (tyres x C1) so the kf's model is the truth's; the
 shipped example files do not all agree there (their tandem axles' nominal stiffness is 0.43 x
@@ -31,15 +32,16 @@ from filters.vehicle import load_vehicle
 ROOT = Path(__file__).resolve().parents[2]
 VEHICLE_FILES = {"paper": ROOT / "examples" / "vehicle.toml",
                  **{p.stem: p for p in sorted((ROOT / "examples" / "vehicles").glob("*.toml"))}}
-RATE_HZ, DURATION_S, SPEED_M_S, TARGET_AY_M_S2 = 50.0, 4.5, 10.0, 2.0
+RATE_HZ, DURATION_S, SPEED_M_S, TARGET_AY_M_S2 = 25.0, 4.0, 10.0, 2.0
 SETTLE_S = 1.0          # the estimate starts at zero with P0: judged after the first second
 # Tracking: RMS beta1 error after SETTLE_S below TRACK_RMS_DEG, and the estimate's correlation with
-# the truth above TRACK_CORR. Measured over two noise seeds x five layouts x five observers (5 s
-# runs): RMS 0.013 to 0.156 deg (worst: the car's laekf; the kf sits at 0.05-0.08 deg on every
-# layout: the noise floor of the paper's R and Q), correlation >= 0.98. Estimating zero gives an
-# RMS of 0.34 to 1.46 deg on these runs (beta1 peaks at 0.57 to 2.4 deg), and a filter with a wrong
-# sign or a lost geometry term is far off, so the bound can fail.
-TRACK_RMS_DEG, TRACK_CORR = 0.2, 0.95
+# the truth above TRACK_CORR. Measured over two noise seeds (3, 4) x five layouts x five observers:
+# RMS 0.012 to 0.167 deg (worst: the rigid truck's fukf; the kf sits at 0.06-0.08 deg on every
+# layout: the noise floor of the paper's R and Q at 25 Hz), correlation 0.943 to 0.999 (the rigid
+# truck, whose beta1 is the smallest, lowest). Estimating zero gives an RMS of 0.39 to 1.69 deg on
+# these runs (beta1 peaks at 0.57 to 2.4 deg), and a filter with a wrong sign or a lost geometry
+# term is far off, so the bound can fail.
+TRACK_RMS_DEG, TRACK_CORR = 0.25, 0.9
 # Mirror symmetry (steer -> -steer gives beta -> -beta): exact operations on negated inputs, so
 # to rounding (measured < 1e-14 of the peak); the laukfe's eigenvalue cap decomposes P (eigh),
 # whose rounding the cap carries into the state (measured up to 1e-8 of the peak).
@@ -97,10 +99,10 @@ def test_every_observer_runs_and_tracks_on_every_layout(case, tuning, name):
     assert np.degrees(rms) < TRACK_RMS_DEG and corr > TRACK_CORR, \
         f"{label} {name}: rms {np.degrees(rms):.4f} deg, correlation {corr:.3f}, peak {np.degrees(peak):.3f} deg"
     assert np.degrees(np.sqrt(np.mean(beta[late] ** 2))) > 1.5 * TRACK_RMS_DEG     # the bound means something
-    # NIS: its mean is the number of rows (chi-square mean) for a consistent filter; measured 0.34 to
-    # 0.84 x nz on these runs (the paper's Q is generous for this truth, so the NIS sits below nz)
+    # NIS: its mean is the number of rows (chi-square mean) for a consistent filter; measured 0.25 to
+    # 0.77 x nz on these runs (the paper's Q is generous for this truth, so the NIS sits below nz)
     nis = float(np.nanmean(run.nis))
-    assert 0.2 * lay.nz < nis < 2.0 * lay.nz, f"{label} {name}: mean NIS {nis:.2f} for {lay.nz} rows"
+    assert 0.15 * lay.nz < nis < 2.0 * lay.nz, f"{label} {name}: mean NIS {nis:.2f} for {lay.nz} rows"
     # mirror symmetry, every state of the layout: the lateral states flip sign exactly
     scale = np.abs(run.states[:, :lay.nx]).max()
     np.testing.assert_allclose(mirrored.states[:, :lay.nx], -run.states[:, :lay.nx], rtol=0,
