@@ -13,10 +13,8 @@ import threading
 
 import numpy as np
 
-from filters.layout import N_VEHICLE_STATES
-from filters.tyres import ADAPTIVE_GROUP, AdaptiveLinearTyres, FancherTyres, LinearTyres
+from filters.tyres import AdaptiveLinearTyres, FancherTyres, LinearTyres
 
-NV = N_VEHICLE_STATES
 PARALLEL_MIN_BATCH = 8    # from this many variants the chunks of variants run in one thread per core
 LANES_MIN_BATCH = 8       # from this many variants the UKF runs one SIMD lane per variant (lanes.py)
 
@@ -107,6 +105,18 @@ def supports(obs) -> bool:
     return (kind, cap) in k.ENTRY_POINTS
 
 
+def fits_lanes(obs) -> bool:
+    """Whether the observer's sizes are those filters.compiled.lanes is compiled for (its sums run
+    over compile-time counts, which is what vectorises them): lanes.NV vehicle states, lanes.NX
+    states, lanes.N_AXLES axles, lanes.NM measurements. Such a layout need not be the paper
+    vehicle (a 6x4 tractor with a tandem trailer has its counts)."""
+    from filters.compiled import lanes
+
+    a = obs.model.arrays
+    return (obs.model.n == lanes.NX and a.nx == lanes.NV and a.G.shape[-1] == lanes.N_AXLES
+            and obs.R.shape[0] == lanes.NM)
+
+
 def entry_point_name(obs) -> str:
     """The name of the kernels' entry point that runs this observer (kernels.ENTRY_POINTS)."""
     kind, _, cap, _ = combination(obs)
@@ -126,12 +136,12 @@ class CompiledSteps:
         lo = getattr(law, "min_fraction", 0.0)
         hi = getattr(law, "max_fraction", np.inf)
         f = lambda a: np.ascontiguousarray(a, dtype=float)
-        self.lp = (f(tyres.nominal_stiffness), f(tyres.share), np.asarray(ADAPTIVE_GROUP, dtype=np.int64),
+        self.lp = (f(tyres.nominal_stiffness), f(tyres.share), np.ascontiguousarray(tyres.group, dtype=np.int64),
                    float(lo), float(hi), f(tyres.c1), f(tyres.c2), f(tyres.load_per_tyre), f(tyres.tyres))
         if obs.dC_range is not None:
             dc_lo, dc_hi = f(obs.dC_range[0]), f(obs.dC_range[1])
         else:
-            dc_lo = dc_hi = np.zeros((B, 3))
+            dc_lo = dc_hi = np.zeros((B, tyres.n_groups))
         cap_of_state = np.full(n, np.inf)
         if obs.cap_states is not None:
             cap_of_state[obs.cap_states] = obs.caps
@@ -152,14 +162,12 @@ class CompiledSteps:
         self.run_block = getattr(k, self.entry_point)
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
-        # lanes: the UKF of a large batch, model terms evaluated inside the kernel, for the state size
-        # it is compiled for (lanes.NX: both UKF laws; another law runs one variant at a time). A
-        # smaller batch (one log) does not even import it.
+        # lanes: the UKF of a large batch, model terms evaluated inside the kernel, for the sizes it
+        # is compiled for (fits_lanes: the paper vehicle's counts; another layout or law runs one
+        # variant at a time). A smaller batch (one log) does not even import it.
         self.lanes = False
         if self.kind == k.KIND_UKF and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms:
-            from filters.compiled import lanes
-
-            self.lanes = n == lanes.NX
+            self.lanes = fits_lanes(obs)
         self.needs_terms = not self.lanes
         if self.lanes:
             self._bind_lanes(obs)
@@ -178,8 +186,8 @@ class CompiledSteps:
         # nonzero patterns: L, V, W from their coefficients; A0 and BG (rational in u) from the
         # solve at three unrelated speeds, over every variant
         from filters.model import speed_terms
-        pA = np.zeros((NV, NV), dtype=bool)
-        pB = np.zeros((NV, a.G.shape[-1]), dtype=bool)
+        pA = np.zeros((a.nx, a.nx), dtype=bool)
+        pB = np.zeros((a.nx, a.G.shape[-1]), dtype=bool)
         for u in (3.7, 17.3, 41.9):
             t = speed_terms(a, u)
             pA |= (t.A0 != 0).any(axis=0)

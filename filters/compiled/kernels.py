@@ -12,8 +12,11 @@ step and reports the step index, and the driver runs that step with the numpy co
 (``filters.compiled.engine``).
 
 Shapes, for one variant: x (n,), P (n, n), sigma points (n, S) with S = 2n + 1; the model terms
-of a step are stored transposed as in ``filters.model.SpeedTerms``: A0t (8, 8), BGt (5, 8),
-Lt (8, 5), Vt (8, 6), Wt (8, 6), gravity_t (8, 6). Units are those of the model (SI).
+of a step are stored transposed as in ``filters.model.SpeedTerms``: A0t (nv, nv), BGt (nf, nv),
+Lt (nv, nf), Vt (nv, m), Wt (nv, m), gravity_t (nv, m), with nv vehicle states, nf axles and m
+measurements of the vehicle's layout (filters.layout.ModelLayout; the paper vehicle: 8, 5, 6).
+Every size is read from the arrays: one compiled kernel serves every layout (numba compiles per
+array dimensionality and type, not per size). Units are those of the model (SI).
 """
 
 from __future__ import annotations
@@ -24,15 +27,12 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
-from filters.layout import N_AXLES, N_VEHICLE_STATES
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
 
-NV = N_VEHICLE_STATES    # vehicle states (filters.layout.State), then the tyre law's extra states
-NF = N_AXLES             # axles (filters.layout.Axle)
-# the Fancher law's extra states in the augmented state (filters.tyres.Friction)
-X_MU0 = NV + int(Friction.MU0)
-X_MU_RATIO = NV + int(Friction.MU_RATIO)
-X_VF = NV + int(Friction.VF)
+# the Fancher law's extra states after the nv vehicle states (filters.tyres.Friction): row nv + FR_*
+FR_MU0 = int(Friction.MU0)
+FR_MU_RATIO = int(Friction.MU_RATIO)
+FR_VF = int(Friction.VF)
 # rows of a step's bound tyre data for the Fancher law (bind_law): mu_f, mu0 - mu_f, -u / V_f
 BOUND_MUF, BOUND_DMU, BOUND_RATE = 0, 1, 2
 
@@ -173,10 +173,10 @@ def all_finite(x, P):
 # ---- tyre laws and the model's rates ----------------------------------------------------------
 
 @njit(cache=True, fastmath=FAST)
-def bind_law(law, X, u, slips, lp, bound):
+def bind_law(law, X, u, slips, lp, bound, nv):
     """Per-step, per-point tyre data that does not depend on the slip angle (``Law.bind``).
 
-    X (n, S) points (extra states from row NV), u m/s, slips (5,). ``bound`` (5, S) receives the
+    X (n, S) points (extra states from row nv), u m/s, slips (nf,). ``bound`` (nf, S) receives the
     secant stiffness (linear, adaptive) or is unused; for Fancher ``bound`` rows 0-2 hold mu_f,
     mu0 - mu_f and -u / V_f per point. lp = (C0, share, group, lo, hi, c1, c2, load, tyres).
     """
@@ -190,7 +190,7 @@ def bind_law(law, X, u, slips, lp, bound):
     elif law == LAW_ADAPTIVE:
         # Eq. 4: C_n = C0_n + w_n dC_g(n), held within [lo, hi] x C0_n
         for a in range(nf):
-            row = NV + group[a]
+            row = nv + group[a]
             c0, w, lo_a, hi_a = C0[a], share[a], lo * C0[a], hi * C0[a]
             for s in range(S):
                 c = c0 + w * X[row, s]
@@ -198,9 +198,9 @@ def bind_law(law, X, u, slips, lp, bound):
     else:
         for s in range(S):
             # clamp_friction: mu0 >= 0.01, 0.2 <= mu_f/mu0 <= 1, V_f >= 0.1 m/s
-            mu0 = max(X[X_MU0, s], MU0_MIN)
-            ratio = min(max(X[X_MU_RATIO, s], MU_RATIO_MIN), MU_RATIO_MAX)
-            vf = max(X[X_VF, s], VF_MIN_M_S)
+            mu0 = max(X[nv + FR_MU0, s], MU0_MIN)
+            ratio = min(max(X[nv + FR_MU_RATIO, s], MU_RATIO_MIN), MU_RATIO_MAX)
+            vf = max(X[nv + FR_VF, s], VF_MIN_M_S)
             muf = mu0 * ratio
             bound[BOUND_MUF, s] = muf
             bound[BOUND_DMU, s] = mu0 - muf
@@ -520,17 +520,18 @@ def _eigen_cap(cap, P, cap_of_state):
 
 
 @njit(cache=True, fastmath=FAST)
-def post(x, P, pp, counts, cap):
+def post(x, P, pp, counts, cap, nv):
     """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place.
+    nv: the vehicle states (the extra states follow them).
     ``cap``: the entry point's constant, whether it has the eigenvalue cap at all (eigen_cap)."""
     use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
     if use_dc:
         changed = False
         for g in range(dc_lo.shape[0]):
-            v = x[NV + g]
+            v = x[nv + g]
             c = min(max(v, dc_lo[g]), dc_hi[g])
             changed = changed or abs(c - v) > CLAMP_COUNT_REL * abs(c)
-            x[NV + g] = c
+            x[nv + g] = c
         if changed:
             counts[COUNT_STIFFNESS] += 1
     if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
@@ -539,7 +540,7 @@ def post(x, P, pp, counts, cap):
             symmetrise(P)
             counts[COUNT_EIGEN] += capped
     if use_clamp:
-        i0, ir = X_MU0, X_MU_RATIO
+        i0, ir = nv + FR_MU0, nv + FR_MU_RATIO
         new0 = max(x[i0], mu0_min)
         newr = min(max(x[ir], r_min), r_max)
         if abs(new0 - x[i0]) > CLAMP_COUNT_REL * abs(new0) or abs(newr - x[ir]) > CLAMP_COUNT_REL * abs(newr):
@@ -653,7 +654,7 @@ def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, 
     if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
         return False
     sigma_points(x, L, gamma, X)
-    bind_law(law, X, u, slips, lp, bound)
+    bind_law(law, X, u, slips, lp, bound, nv)
     for i in range(nv):
         for s in range(S):
             xv[i, s] = X[i, s]
@@ -710,7 +711,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
     if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
         return False, np.nan
     sigma_points(x, L, gamma, X)
-    bind_law(law, X, u, slips, lp, bound)
+    bind_law(law, X, u, slips, lp, bound, nv)
     for i in range(nv):
         for s in range(S):
             xv[i, s] = X[i, s]
@@ -773,13 +774,13 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     A0t, BGt, Lt, u, e = terms
     nv, nf = A0t.shape[1], BGt.shape[0]
     n = x.shape[0]
-    na = n - NV
-    C = np.empty(NF)
-    dC = np.empty((NF, na))
-    linear_law_stiffness(law, x[NV:], lp, C, dC)
+    na = n - nv
+    C = np.empty(nf)
+    dC = np.empty((nf, na))
+    linear_law_stiffness(law, x[nv:], lp, C, dC)
     # x_v' = A_th x_v + b delta, A_th = A0 - BG diag(C) L, b = BG (C e)
-    A = np.empty((NV, NV))
-    b = np.empty(NV)
+    A = np.empty((nv, nv))
+    b = np.empty(nv)
     for i in range(nv):
         for j in range(nv):
             t = 0.0
@@ -790,14 +791,14 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
         for a in range(nf):
             t += BGt[a, i] * (C[a] * e[a])
         b[i] = t * delta
-    xv = x[:NV].copy()
+    xv = x[:nv].copy()
     Phi = np.eye(n)
-    T0 = np.eye(NV, n)
-    ks = np.empty((4, NV))
-    Ds = np.empty((4, NV, n))
-    v = np.empty(NV)
-    T = np.empty((NV, n))
-    alpha = np.empty(NF)
+    T0 = np.eye(nv, n)
+    ks = np.empty((4, nv))
+    Ds = np.empty((4, nv, n))
+    v = np.empty(nv)
+    T = np.empty((nv, n))
+    alpha = np.empty(nf)
     step = np.eye(n)
     prod = np.empty((n, n))
     for j in range(nsub):
@@ -826,7 +827,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
                     t = 0.0
                     for a in range(nf):
                         t += -BGt[a, i] * (dC[a, g] * alpha[a])
-                    Ds[st, i, NV + g] += t
+                    Ds[st, i, nv + g] += t
         for i in range(nv):
             xv[i] = xv[i] + (h / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
             for col in range(n):
@@ -836,7 +837,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
         else:
             matmul(step, Phi, prod)
             copy_matrix(prod, Phi)
-    copy_vector(xv, x[:NV])
+    copy_vector(xv, x[:nv])
     Pn = np.empty((n, n))
     congruence(Phi, P, Pn, prod)
     for i in range(n):
@@ -852,20 +853,20 @@ def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
     A0t, BGt, Lt, u, e, Vt, Wt, gt = terms
     nv, nf = A0t.shape[1], BGt.shape[0]
     n = x.shape[0]
-    na = n - NV
+    na = n - nv
     m = zp.shape[0]
-    C = np.empty(NF)
-    dC = np.empty((NF, na))
-    linear_law_stiffness(law, x[NV:], lp, C, dC)
-    alpha = np.empty(NF)
+    C = np.empty(nf)
+    dC = np.empty((nf, na))
+    linear_law_stiffness(law, x[nv:], lp, C, dC)
+    alpha = np.empty(nf)
     for a in range(nf):
         t = -delta * e[a]
         for j in range(nv):
             t += Lt[j, a] * x[j]
         alpha[a] = t
     # rates = A0 x + BG F, F = -C alpha; J = [A0 + BG diag(-C) L | BG dF/daug]
-    xdot = np.empty(NV)
-    J = np.empty((NV, n))
+    xdot = np.empty(nv)
+    J = np.empty((nv, n))
     for i in range(nv):
         t = 0.0
         for j in range(nv):
@@ -882,7 +883,7 @@ def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
             t = 0.0
             for a in range(nf):
                 t += BGt[a, i] * (-(dC[a, g] * alpha[a]))
-            J[i, NV + g] = t
+            J[i, nv + g] = t
     for r in range(m):
         t = 0.0
         for j in range(nv):
@@ -895,7 +896,7 @@ def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
             t = 0.0
             for i in range(nv):
                 t += Vt[i, r] * J[i, c]
-            if c < NV:
+            if c < nv:
                 t += Wt[c, r] + (gt[c, r] if small_angle else gt[c, r] * math.cos(x[c]))
             H[r, c] = t
 
@@ -941,7 +942,7 @@ def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
                      slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
     if not ok:
         return False, np.nan
-    post(xb, Pb, ppb, cb, cap)
+    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
     return ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
                       steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb, small_angle, gate, cb, w,
                       uw)
@@ -955,7 +956,7 @@ def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
     q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
     ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h, nsub, q_d, lpb)
-    post(xb, Pb, ppb, cb, cap)
+    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
     ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
                     steer[b, k], lpb, small_angle, zp, H)
     for r in range(zp.shape[0]):
@@ -986,7 +987,7 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
             Pb[i, c] = Pn[i, c]
         Pb[i, i] += q_d[i]
     symmetrise(Pb)
-    post(xb, Pb, ppb, cb, cap)
+    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
     Cb, Db = Cm[b, jk], Dm[b, jk]
     for r in range(m):
         t = 0.0
@@ -1032,11 +1033,12 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     n = x.shape[1]
     m = R.shape[0]
     S = 2 * n + 1
+    nv, nf = blk[0].shape[2], blk[1].shape[2]      # vehicle states, axles (A0t (B, J, nv, nv), BGt (B, J, nf, nv))
     lpb = (lp[0][b], lp[1][b], lp[2], lp[3], lp[4], lp[5][b], lp[6][b], lp[7][b], lp[8][b])
     ppb = (pp[0], pp[1][b], pp[2][b], pp[3], pp[4], pp[5], pp[6], pp[7], pp[8])
     xb, Pb, cb = x[b], P[b], counts[b]
-    w = (np.empty((n, n)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NF, S)), np.empty((NV, S)),
-         np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)), np.empty((NV, S)))
+    w = (np.empty((n, n)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nv, S)),
+         np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)))
     uw = (np.empty((m, S)), np.empty(m), np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((m, m)),
           np.empty((m, m)), np.empty((m, n + 1)), np.empty((n, m)), np.empty(m, dtype=np.bool_))
     # X, w, uw, zp, y, H, then the KF's predict (x, P, a product)
@@ -1058,7 +1060,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
         h = d / nsub
         ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
         if ok:
-            post(xb, Pb, ppb, cb, cap)
+            post(xb, Pb, ppb, cb, cap, nv)
             ok = all_finite(xb, Pb)
         if not ok:
             # leave the step to the reference code (repair or reset), as it was before the step

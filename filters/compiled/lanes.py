@@ -24,9 +24,9 @@ from numba import njit
 from numba.core.compiler import Compiler
 
 from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
-    LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
+    LAW_FANCHER, LAW_LINEAR, FR_MU0, FR_MU_RATIO, FR_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
-from filters.layout import N_AXLES, N_MEASUREMENTS
+from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES
 
 # The sizes are module constants: the sums below (over states, axles, sigma points, measurements)
 # run inside the loop over the lanes with a trip count fixed at compile time, so the compiler
@@ -34,6 +34,11 @@ from filters.layout import N_AXLES, N_MEASUREMENTS
 # loop does not vectorise, and the same sum written as one lane loop per term pays the loop's
 # set-up and an accumulator in memory once per term (measured: an 8 x 8 product per lane 61 against
 # 98 ns at 32 lanes). filters.compiled.engine uses this kernel only for observers of these sizes.
+# The sizes are those of the paper's tractor-semitrailer (and of any layout with its counts: a
+# 2-unit vehicle with roll, 5 axles, 3 adaptive groups): filters.compiled.engine.fits_lanes. Every
+# other layout runs its batches in filters.compiled.kernels, one variant at a time (sizes from the
+# arrays there).
+NV = N_VEHICLE_STATES        # vehicle states
 N_EXTRA = 3                  # the tyre law's extra states (dC groups; the friction states)
 NX = NV + N_EXTRA            # states
 NS = 2 * NX + 1              # sigma points
@@ -289,9 +294,9 @@ def lane_bind(law, X, u, lp, bound):
     else:
         for s in range(S):
             for b in range(B):
-                mu0 = max(X[X_MU0, s, b], MU0_MIN)
-                ratio = min(max(X[X_MU_RATIO, s, b], MU_RATIO_MIN), MU_RATIO_MAX)
-                vf = max(X[X_VF, s, b], VF_MIN_M_S)
+                mu0 = max(X[NV + FR_MU0, s, b], MU0_MIN)
+                ratio = min(max(X[NV + FR_MU_RATIO, s, b], MU_RATIO_MIN), MU_RATIO_MAX)
+                vf = max(X[NV + FR_VF, s, b], VF_MIN_M_S)
                 muf = mu0 * ratio
                 bound[BOUND_MUF, s, b] = muf
                 bound[BOUND_DMU, s, b] = mu0 - muf
@@ -727,13 +732,13 @@ def lane_post(x, P, pp, counts):
                 counts[COUNT_EIGEN, b] += capped
     if use_clamp:
         for b in range(B):
-            new0 = max(x[X_MU0, b], mu0_min)
-            newr = min(max(x[X_MU_RATIO, b], r_min), r_max)
-            if abs(new0 - x[X_MU0, b]) > CLAMP_COUNT_REL * abs(new0) or \
-                    abs(newr - x[X_MU_RATIO, b]) > CLAMP_COUNT_REL * abs(newr):
+            new0 = max(x[NV + FR_MU0, b], mu0_min)
+            newr = min(max(x[NV + FR_MU_RATIO, b], r_min), r_max)
+            if abs(new0 - x[NV + FR_MU0, b]) > CLAMP_COUNT_REL * abs(new0) or \
+                    abs(newr - x[NV + FR_MU_RATIO, b]) > CLAMP_COUNT_REL * abs(newr):
                 counts[COUNT_FRICTION, b] += 1
-            x[X_MU0, b] = new0
-            x[X_MU_RATIO, b] = newr
+            x[NV + FR_MU0, b] = new0
+            x[NV + FR_MU_RATIO, b] = newr
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
