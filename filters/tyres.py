@@ -41,6 +41,7 @@ from typing import Sequence
 
 import numpy as np
 
+from filters import tyre_laws
 from filters.layout import Axle
 from filters.vehicle import Vehicle
 
@@ -214,28 +215,13 @@ def fancher_tyre(alpha, slip, normal_load, c1, c2, mu0, muf, vf, speed):
     c2 N/unit slip, mu0, muf, vf m/s, speed V m/s. Returns (F_x, F_y) in N, ISO 8855: forces oppose
     the slip (braking slip gives F_x < 0, a positive slip angle F_y < 0).
     """
-    lam = np.clip(slip, SLIP_MIN, SLIP_MAX)
-    one_m = 1.0 - lam
+    # the law of filters.tyre_laws (the compiled kernels inline the same functions)
+    lam, lam2, sx2, half_load, inv_one_m = tyre_laws.fancher_slip_terms(slip, c2, normal_load, SLIP_MIN, SLIP_MAX)
     tan_a = np.tan(alpha)
-    # sliding speed V_s = V sqrt(lambda^2 + tan^2 alpha)
-    slide = np.sqrt(lam**2 + tan_a**2)
-    mu = friction_coefficient(speed * slide, mu0, muf, vf)
-    # elastic terms times (1 - lambda): S_x' = C2 lambda, S_y' = C1 tan alpha, S' = |S'|
-    sx, sy = c2 * lam, c1 * tan_a
-    s = np.sqrt(sx**2 + sy**2)
-    s_safe = np.where(s > 0.0, s, 1.0)
-    muf_z = mu * normal_load
-    # adhesion length x_n = mu F_z / (2 S) = mu F_z (1 - lambda) / (2 S')
-    xn = np.where(s > 0.0, muf_z * one_m / (2.0 * s_safe), np.inf)
-    adhesive = xn >= 1.0
-    xn_c = np.minimum(xn, 1.0)
-    # F = S (x_n >= 1); else S x_n^2 + mu F_z (1 - x_n), with S x_n^2 = mu^2 F_z^2 (1 - lambda) / (4 S')
-    elastic = np.where(adhesive, s / np.where(one_m > 0.0, one_m, 1.0), muf_z**2 * one_m / (4.0 * s_safe))
-    elastic = np.where(s > 0.0, elastic, 0.0)
-    sliding = np.where(adhesive, 0.0, muf_z * (1.0 - xn_c))
-    slide_safe = np.where(slide > 0.0, slide, 1.0)
-    fx = -(elastic * sx / s_safe + sliding * lam / slide_safe)
-    fy = -(elastic * sy / s_safe + sliding * tan_a / slide_safe)
+    k_e, k_s = tyre_laws.fancher_factors(tan_a, lam2, sx2, c1, normal_load, half_load, inv_one_m, muf, mu0 - muf,
+                                         -speed / vf)
+    fx = -(k_e * (c2 * lam) + k_s * lam)
+    fy = -(k_e * (c1 * tan_a) + k_s * tan_a)
     return fx, fy
 
 
@@ -268,18 +254,10 @@ class FancherTyres:
         minus_n = -ctx.tyres[:, None, :]
 
         def forces(alpha):
-            ta = np.tan(alpha)
-            ta2 = ta * ta
-            sy = c1 * ta
-            s = np.sqrt(sx2 + c1 * c1 * ta2)
-            s_safe = np.maximum(s, 1e-300)
-            slide = np.sqrt(lam2 + ta2)
-            mu = muf + dmu * np.exp(rate * slide)
-            # x_n = mu F_z (1 - lambda) / (2 S'), elastic S x_n^2 (x_n <= 1), sliding mu F_z (1 - x_n)
-            xc = np.minimum(mu * half_fz / s_safe, 1.0)
-            elastic = s * xc * xc * inv_one_m
-            sliding = mu * fz * (1.0 - xc)
-            return minus_n * (elastic * sy / s_safe + sliding * ta / np.maximum(slide, 1e-300))
+            # tyre_laws.fancher_lateral_force per tyre (the compiled kernels inline the same function)
+            # (-minus_n: the tyres per axle N_n, exactly)
+            return (-minus_n) * tyre_laws.fancher_lateral_force(alpha, lam2, sx2, c1, fz, half_fz, inv_one_m, muf,
+                                                                dmu, rate)
 
         return forces
 

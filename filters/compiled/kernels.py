@@ -27,6 +27,8 @@ import numpy as np
 from numba import njit, types
 from numba.extending import overload
 
+from filters.compiled.laws import adaptive_raw_stiffness, adaptive_stiffness, fancher_lateral_force, \
+    fancher_slip_terms, friction_terms, linear_force
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
 
 # the Fancher law's extra states after the nv vehicle states (filters.tyres.Friction): row nv + FR_*
@@ -191,55 +193,37 @@ def bind_law(law, X, u, slips, lp, bound, nv):
         # Eq. 4: C_n = C0_n + w_n dC_g(n), held within [lo, hi] x C0_n
         for a in range(nf):
             row = nv + group[a]
-            c0, w, lo_a, hi_a = C0[a], share[a], lo * C0[a], hi * C0[a]
             for s in range(S):
-                c = c0 + w * X[row, s]
-                bound[a, s] = min(max(c, lo_a), hi_a)
+                bound[a, s] = adaptive_stiffness(C0[a], share[a], X[row, s], lo, hi)
     else:
         for s in range(S):
             # clamp_friction: mu0 >= 0.01, 0.2 <= mu_f/mu0 <= 1, V_f >= 0.1 m/s
-            mu0 = max(X[nv + FR_MU0, s], MU0_MIN)
-            ratio = min(max(X[nv + FR_MU_RATIO, s], MU_RATIO_MIN), MU_RATIO_MAX)
-            vf = max(X[nv + FR_VF, s], VF_MIN_M_S)
-            muf = mu0 * ratio
+            muf, dmu, rate = friction_terms(X[nv + FR_MU0, s], X[nv + FR_MU_RATIO, s], X[nv + FR_VF, s], u,
+                                            MU0_MIN, MU_RATIO_MIN, MU_RATIO_MAX, VF_MIN_M_S)
             bound[BOUND_MUF, s] = muf
-            bound[BOUND_DMU, s] = mu0 - muf
-            bound[BOUND_RATE, s] = -u / vf
+            bound[BOUND_DMU, s] = dmu
+            bound[BOUND_RATE, s] = rate
 
 
 @njit(cache=True, fastmath=FAST)
 def axle_forces(law, alpha, bound, slips, lp, F):
-    """Axle lateral forces F (5, S) N for slip angles alpha (5, S) rad (paper Eq. 1, 4, 6)."""
+    """Axle lateral forces F (nf, S) N for slip angles alpha (nf, S) rad (paper Eq. 1, 4, 6: the
+    laws of filters.tyre_laws, inlined)."""
     nf = alpha.shape[0]
     S = alpha.shape[1]
     if law != LAW_FANCHER:
         for a in range(nf):
             for s in range(S):
-                F[a, s] = -bound[a, s] * alpha[a, s]
+                F[a, s] = linear_force(bound[a, s], alpha[a, s])
         return
     c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
     for a in range(nf):
-        lam = min(max(slips[a], SLIP_MIN), SLIP_MAX)
-        lam2 = lam * lam
-        one_m = 1.0 - lam
-        inv_one_m = 1.0 / max(one_m, 1e-300)
-        sx2 = (c2 * lam) ** 2
         fz = load[a]
-        half_fz = 0.5 * fz * one_m
-        minus_n = -tyres[a]
+        _, lam2, sx2, half_fz, inv_one_m = fancher_slip_terms(slips[a], c2, fz, SLIP_MIN, SLIP_MAX)
+        n_tyres = tyres[a]
         for s in range(S):
-            ta = math.tan(alpha[a, s])
-            ta2 = ta * ta
-            sy = c1 * ta
-            sv = math.sqrt(sx2 + c1 * c1 * ta2)
-            s_safe = max(sv, 1e-300)
-            slide = math.sqrt(lam2 + ta2)
-            mu = bound[BOUND_MUF, s] + bound[BOUND_DMU, s] * math.exp(bound[BOUND_RATE, s] * slide)
-            # x_n = mu F_z (1 - lambda) / (2 S'); elastic S x_n^2, sliding mu F_z (1 - x_n)
-            xc = min(mu * half_fz / s_safe, 1.0)
-            elastic = sv * xc * xc * inv_one_m
-            sliding = mu * fz * (1.0 - xc)
-            F[a, s] = minus_n * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
+            F[a, s] = n_tyres * fancher_lateral_force(alpha[a, s], lam2, sx2, c1, fz, half_fz, inv_one_m,
+                                                      bound[BOUND_MUF, s], bound[BOUND_DMU, s], bound[BOUND_RATE, s])
 
 
 @njit(cache=True, fastmath=FAST)
@@ -760,10 +744,9 @@ def linear_law_stiffness(law, xa, lp, C, dC):
         if law == LAW_LINEAR:
             C[a] = C0[a]
             continue
-        raw = C0[a] + share[a] * xa[group[a]]
-        lo_a, hi_a = lo * C0[a], hi * C0[a]
-        C[a] = min(max(raw, lo_a), hi_a)
-        if raw >= lo_a and raw <= hi_a:
+        raw = adaptive_raw_stiffness(C0[a], share[a], xa[group[a]])
+        C[a] = adaptive_stiffness(C0[a], share[a], xa[group[a]], lo, hi)
+        if raw >= lo * C0[a] and raw <= hi * C0[a]:
             dC[a, group[a]] = share[a]
 
 

@@ -25,6 +25,8 @@ from numba.core.compiler import Compiler
 
 from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, FR_MU0, FR_MU_RATIO, FR_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
+from filters.compiled.laws import adaptive_stiffness, fancher_lateral_force, fancher_slip_terms, friction_terms, \
+    linear_force
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
 from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES
 
@@ -289,18 +291,15 @@ def lane_bind(law, X, u, lp, bound):
             row = NV + group[a]
             for s in range(S):
                 for b in range(B):
-                    c = C0[a, b] + share[a, b] * X[row, s, b]
-                    bound[a, s, b] = min(max(c, lo * C0[a, b]), hi * C0[a, b])
+                    bound[a, s, b] = adaptive_stiffness(C0[a, b], share[a, b], X[row, s, b], lo, hi)
     else:
         for s in range(S):
             for b in range(B):
-                mu0 = max(X[NV + FR_MU0, s, b], MU0_MIN)
-                ratio = min(max(X[NV + FR_MU_RATIO, s, b], MU_RATIO_MIN), MU_RATIO_MAX)
-                vf = max(X[NV + FR_VF, s, b], VF_MIN_M_S)
-                muf = mu0 * ratio
+                muf, dmu, rate = friction_terms(X[NV + FR_MU0, s, b], X[NV + FR_MU_RATIO, s, b], X[NV + FR_VF, s, b],
+                                                u[b], MU0_MIN, MU_RATIO_MIN, MU_RATIO_MAX, VF_MIN_M_S)
                 bound[BOUND_MUF, s, b] = muf
-                bound[BOUND_DMU, s, b] = mu0 - muf
-                bound[BOUND_RATE, s, b] = -u[b] / vf
+                bound[BOUND_DMU, s, b] = dmu
+                bound[BOUND_RATE, s, b] = rate
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
@@ -324,27 +323,17 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha
         for a in range(nf):
             for s in range(S):
                 for b in range(B):
-                    F[a, s, b] = -bound[a, s, b] * alpha[a, s, b]
+                    F[a, s, b] = linear_force(bound[a, s, b], alpha[a, s, b])
     else:
         c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
         for a in range(nf):
             for s in range(S):
                 for b in range(B):
-                    lam = min(max(slips[a, b], SLIP_MIN), SLIP_MAX)
-                    one_m = 1.0 - lam
-                    sx2 = (c2[b] * lam) ** 2
                     fz = load[a, b]
-                    ta = math.tan(alpha[a, s, b])
-                    ta2 = ta * ta
-                    sy = c1[b] * ta
-                    sv = math.sqrt(sx2 + c1[b] * c1[b] * ta2)
-                    s_safe = max(sv, 1e-300)
-                    slide = math.sqrt(lam * lam + ta2)
-                    mu = bound[BOUND_MUF, s, b] + bound[BOUND_DMU, s, b] * math.exp(bound[BOUND_RATE, s, b] * slide)
-                    xc = min(mu * (0.5 * fz * one_m) / s_safe, 1.0)
-                    elastic = sv * xc * xc * (1.0 / max(one_m, 1e-300))
-                    sliding = mu * fz * (1.0 - xc)
-                    F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
+                    _, lam2, sx2, half_fz, inv_one_m = fancher_slip_terms(slips[a, b], c2[b], fz, SLIP_MIN, SLIP_MAX)
+                    F[a, s, b] = tyres[a, b] * fancher_lateral_force(
+                        alpha[a, s, b], lam2, sx2, c1[b], fz, half_fz, inv_one_m, bound[BOUND_MUF, s, b],
+                        bound[BOUND_DMU, s, b], bound[BOUND_RATE, s, b])
     for i in range(nv):
         if not rows[i]:
             continue
