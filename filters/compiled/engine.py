@@ -13,6 +13,7 @@ import threading
 
 import numpy as np
 
+from filters.compiled.records import BlockTerms, FilterData, LogData, Outputs, PostData, TyreData
 from filters.tyres import AdaptiveLinearTyres, FancherTyres, LinearTyres
 
 PARALLEL_MIN_BATCH = 8    # from this many variants the chunks of variants run in one thread per core
@@ -51,11 +52,6 @@ def _in_threads(work, count: int) -> None:
         t.join()
     if errors:
         raise errors[0]
-
-
-def _cut(values: tuple, which: tuple[int, ...], b0: int, b1: int) -> tuple:
-    """``values`` with the entries at ``which`` (arrays with the variant axis first) cut to [b0, b1)."""
-    return tuple(v[b0:b1] if i in which else v for i, v in enumerate(values))
 
 
 def sparse_rows(pattern: np.ndarray) -> np.ndarray:
@@ -136,8 +132,8 @@ class CompiledSteps:
         lo = getattr(law, "min_fraction", 0.0)
         hi = getattr(law, "max_fraction", np.inf)
         f = lambda a: np.ascontiguousarray(a, dtype=float)
-        self.lp = (f(tyres.nominal_stiffness), f(tyres.share), np.ascontiguousarray(tyres.group, dtype=np.int64),
-                   float(lo), float(hi), f(tyres.c1), f(tyres.c2), f(tyres.load_per_tyre), f(tyres.tyres))
+        self.lp = TyreData(f(tyres.nominal_stiffness), f(tyres.share), np.ascontiguousarray(tyres.group, dtype=np.int64),
+                           float(lo), float(hi), f(tyres.c1), f(tyres.c2), f(tyres.load_per_tyre), f(tyres.tyres))
         if obs.dC_range is not None:
             dc_lo, dc_hi = f(obs.dC_range[0]), f(obs.dC_range[1])
         else:
@@ -146,13 +142,14 @@ class CompiledSteps:
         if obs.cap_states is not None:
             cap_of_state[obs.cap_states] = obs.caps
         c = obs.clamp or {"mu0_min": 0.0, "mu_ratio_min": 0.0, "mu_ratio_max": 0.0}
-        self.pp = (obs.dC_range is not None, dc_lo, dc_hi, obs.cap_states is not None, cap_of_state,
-                   obs.clamp is not None, float(c["mu0_min"]), float(c["mu_ratio_min"]), float(c["mu_ratio_max"]))
+        self.pp = PostData(obs.dC_range is not None, dc_lo, dc_hi, obs.cap_states is not None, cap_of_state,
+                           obs.clamp is not None, float(c["mu0_min"]), float(c["mu_ratio_min"]),
+                           float(c["mu_ratio_max"]))
         wm, wc, gamma, _ = obs.weights
-        self.fp_static = (f(obs.q), obs.tuning.q_meaning == "spectral_density", f(obs.R), f(wm), f(wc), float(gamma),
-                          f(obs.model.arrays.e))
-        self.small_angle = bool(obs.small_angle)
-        self.gate = float(obs.tuning.innovation_gate)
+        # the gravity terms gt come with each block (bind_block)
+        self.fp = FilterData(f(obs.q), obs.tuning.q_meaning == "spectral_density", f(obs.R), f(wm), f(wc),
+                             float(gamma), f(obs.model.arrays.e), np.zeros((B, 1, 1)), bool(obs.small_angle),
+                             float(obs.tuning.innovation_gate))
         self.counts_to = obs.counts
         self.batch, self.n = B, n
         use_parallel = B >= PARALLEL_MIN_BATCH if parallel is None else parallel
@@ -203,25 +200,19 @@ class CompiledSteps:
         self.pat = ((np.ascontiguousarray(pA), np.ascontiguousarray(pB), pL, pV),
                     (nz(a.Mu), nz(a.Mi), nz(rhs_u), nz(a.Li), nz(a.Vu), nz(a.Wu)),
                     (sparse_rows(pL), rows_A, sparse_rows(pV), sparse_rows(pW), sparse_rows(pAc)))
-        C0, share, group, lo, hi, c1, c2, load, tyres = self.lp
-        T = lambda v: np.ascontiguousarray(v.T)
-        self.lp_l = (T(C0), T(share), group, lo, hi, c1, c2, T(load), T(tyres))
-        use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, rmin, rmax = self.pp
-        self.pp_l = (use_dc, T(dc_lo), T(dc_hi), use_cap, cap_of_state, use_clamp, mu0_min, rmin, rmax)
-        q, q_per_dt, R, wm, wc, gamma, e = self.fp_static
-        self.fp_l = (T(np.diagonal(q, axis1=1, axis2=2)), q_per_dt, R, wm, wc, gamma, e, self.small_angle, self.gate)
+        # the records with the variant axis last (records.*.cut_lanes): the process noise's diagonal
+        # (n, B); the gravity terms are the model's (model_l)
+        T = lambda v: np.ascontiguousarray(np.moveaxis(v, 0, -1))
+        lp_l = self.lp._replace(**{k: T(getattr(self.lp, k)) for k in TyreData.PER_VARIANT})
+        pp_l = self.pp._replace(dc_lo=T(self.pp.dc_lo), dc_hi=T(self.pp.dc_hi))
+        fp_l = self.fp._replace(q=T(np.diagonal(self.fp.q, axis1=1, axis2=2)), gt=np.zeros((1, 1, self.batch)))
         # lanes split into one chunk per thread (each chunk's arrays contiguous)
         self.chunks = _chunks(self.batch, self.parallel, LANES_MIN_BATCH)
         c = lambda v, b0, b1: np.ascontiguousarray(v[..., b0:b1])
         self.static_c = []
         for b0, b1 in self.chunks:
             m = tuple(c(v, b0, b1) for v in self.model_l[:-1]) + (self.model_l[-1],)
-            lpc = (c(self.lp_l[0], b0, b1), c(self.lp_l[1], b0, b1), group, lo, hi, c(c1, b0, b1), c(c2, b0, b1),
-                   c(self.lp_l[7], b0, b1), c(self.lp_l[8], b0, b1))
-            ppc = (use_dc, c(self.pp_l[1], b0, b1), c(self.pp_l[2], b0, b1), use_cap, cap_of_state, use_clamp,
-                   mu0_min, rmin, rmax)
-            fpc = (c(self.fp_l[0], b0, b1),) + self.fp_l[1:]
-            self.static_c.append((m, lpc, ppc, fpc))
+            self.static_c.append((m, lp_l.cut_lanes(b0, b1), pp_l.cut_lanes(b0, b1), fp_l.cut_lanes(b0, b1)))
 
     def bind_block(self, block, j0: int) -> None:
         """The model terms of a block of steps (index k - j0), made contiguous for the kernels."""
@@ -231,7 +222,8 @@ class CompiledSteps:
             Phi, Gam, Cm, Dm = f(cache["Phi"]), f(cache["Gam"]), f(cache["C"]), f(cache["D"])
         else:
             Phi, Cm, Gam, Dm = self._dummy4, self._dummy4, self._dummy3, self._dummy3
-        self.blk = (f(block.A0t), f(block.BGt), f(block.Lt), f(block.Vt), f(block.Wt), f(block.u), Phi, Gam, Cm, Dm)
+        self.blk = BlockTerms(f(block.A0t), f(block.BGt), f(block.Lt), f(block.Vt), f(block.Wt), f(block.u), Phi, Gam,
+                              Cm, Dm)
         self.gt = f(block.gravity_t)
         self.j0 = j0
 
@@ -243,11 +235,11 @@ class CompiledSteps:
             # step's values into its lanes-last buffers)
             speed, steer, slips, z, dt = f(speed), f(steer), f(slips), f(z), f(dt)
             mask, subs = np.ascontiguousarray(mask, dtype=np.bool_), np.ascontiguousarray(subs, dtype=np.int64)
-            self.data_c = [(speed[b0:b1], steer[b0:b1], slips[b0:b1], z[b0:b1], mask[b0:b1], dt, subs[b0:b1])
-                           for b0, b1 in self.chunks]
+            data = LogData(speed, steer, slips, z, mask, dt, subs)
+            self.data_c = [data.cut(b0, b1) for b0, b1 in self.chunks]
         else:
-            self.data = (f(steer), f(slips), f(z), np.ascontiguousarray(mask, dtype=np.bool_), f(dt),
-                         np.ascontiguousarray(subs, dtype=np.int64))
+            self.data = LogData(f(speed), f(steer), f(slips), f(z), np.ascontiguousarray(mask, dtype=np.bool_), f(dt),
+                                np.ascontiguousarray(subs, dtype=np.int64))
         self.out = (states, cov, nis)
 
     def _run_lanes(self, k0: int, k1: int, x: np.ndarray, P: np.ndarray):
@@ -258,7 +250,7 @@ class CompiledSteps:
             xs = tuple(np.ascontiguousarray(np.moveaxis(x[b0:b1], 0, -1), dtype=float) for b0, b1 in self.chunks)
             Ps = tuple(np.ascontiguousarray(np.moveaxis(P[b0:b1], 0, -1), dtype=float) for b0, b1 in self.chunks)
             counts = tuple(np.zeros((n_counts, b1 - b0), dtype=np.int64) for b0, b1 in self.chunks)
-            outs = tuple((states[b0:b1], cov[b0:b1], nis[b0:b1], cnt) for (b0, b1), cnt in zip(self.chunks, counts))
+            outs = tuple(Outputs(states[b0:b1], cov[b0:b1], nis[b0:b1], cnt) for (b0, b1), cnt in zip(self.chunks, counts))
             return xs, Ps, counts, outs
 
         def call(k_end, xs, Ps, outs):
@@ -298,21 +290,20 @@ class CompiledSteps:
             return self._run_lanes(k0, k1, x, P)
         x0 = np.array(x, dtype=float, order="C")
         P0 = np.array(P, dtype=float, order="C")
-        fp = self.fp_static + (self.gt, self.small_angle, self.gate)
+        fp = self.fp._replace(gt=self.gt)
 
         def call(k_end):
             x, P = x0.copy(), P0.copy()
             counts = np.zeros((self.batch, self.k.N_COUNTS), dtype=np.int64)
-            out = self.out + (counts,)
+            out = Outputs(*self.out, counts)
             stop = np.empty(self.batch, dtype=np.int64)
 
             def one(c):
                 b0, b1 = self.chunks[c]
-                # blk, data (not dt), lp, pp, fp (q, gravity) and out carry the variant axis first
+                # every record carries the variant axis first: the chunk's variants are views
                 stop[b0:b1] = self.run_block(
-                    self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], _cut(self.blk, tuple(range(10)), b0, b1),
-                    _cut(self.data, (0, 1, 2, 3, 5), b0, b1), _cut(self.lp, (0, 1, 5, 6, 7, 8), b0, b1),
-                    _cut(self.pp, (1, 2), b0, b1), _cut(fp, (0, 7), b0, b1), _cut(out, (0, 1, 2, 3), b0, b1))
+                    self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], self.blk.cut(b0, b1), self.data.cut(b0, b1),
+                    self.lp.cut(b0, b1), self.pp.cut(b0, b1), fp.cut(b0, b1), out.cut(b0, b1))
             _in_threads(one, len(self.chunks))
             return x, P, counts, stop
 

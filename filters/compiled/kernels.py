@@ -29,6 +29,7 @@ from numba.extending import overload
 
 from filters.compiled.laws import adaptive_raw_stiffness, adaptive_stiffness, fancher_lateral_force, \
     fancher_slip_terms, friction_terms, linear_force
+from filters.compiled.records import PostData, TyreData
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S, Friction
 
 # the Fancher law's extra states after the nv vehicle states (filters.tyres.Friction): row nv + FR_*
@@ -180,10 +181,10 @@ def bind_law(law, X, u, slips, lp, bound, nv):
 
     X (n, S) points (extra states from row nv), u m/s, slips (nf,). ``bound`` (nf, S) receives the
     secant stiffness (linear, adaptive) or is unused; for Fancher ``bound`` rows 0-2 hold mu_f,
-    mu0 - mu_f and -u / V_f per point. lp = (C0, share, group, lo, hi, c1, c2, load, tyres).
+    mu0 - mu_f and -u / V_f per point. lp: one variant's records.TyreData.
     """
     nf = bound.shape[0]
-    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
     S = X.shape[1]
     if law == LAW_LINEAR:
         for a in range(nf):
@@ -216,7 +217,7 @@ def axle_forces(law, alpha, bound, slips, lp, F):
             for s in range(S):
                 F[a, s] = linear_force(bound[a, s], alpha[a, s])
         return
-    c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
+    c1, c2, load, tyres = lp.c1, lp.c2, lp.load, lp.tyres
     for a in range(nf):
         fz = load[a]
         _, lam2, sx2, half_fz, inv_one_m = fancher_slip_terms(slips[a], c2, fz, SLIP_MIN, SLIP_MAX)
@@ -508,8 +509,8 @@ def post(x, P, pp, counts, cap, nv):
     """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place.
     nv: the vehicle states (the extra states follow them).
     ``cap``: the entry point's constant, whether it has the eigenvalue cap at all (eigen_cap)."""
-    use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
-    if use_dc:
+    dc_lo, dc_hi, cap_of_state = pp.dc_lo, pp.dc_hi, pp.cap_of_state
+    if pp.use_dc:
         changed = False
         for g in range(dc_lo.shape[0]):
             v = x[nv + g]
@@ -518,15 +519,15 @@ def post(x, P, pp, counts, cap, nv):
             x[nv + g] = c
         if changed:
             counts[COUNT_STIFFNESS] += 1
-    if use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
+    if pp.use_cap and all_finite(x, P):      # a non-finite P is left to the reference (reset)
         capped = eigen_cap(cap, P, cap_of_state)
         if capped:
             symmetrise(P)
             counts[COUNT_EIGEN] += capped
-    if use_clamp:
+    if pp.use_clamp:
         i0, ir = nv + FR_MU0, nv + FR_MU_RATIO
-        new0 = max(x[i0], mu0_min)
-        newr = min(max(x[ir], r_min), r_max)
+        new0 = max(x[i0], pp.mu0_min)
+        newr = min(max(x[ir], pp.ratio_min), pp.ratio_max)
         if abs(new0 - x[i0]) > CLAMP_COUNT_REL * abs(new0) or abs(newr - x[ir]) > CLAMP_COUNT_REL * abs(newr):
             counts[COUNT_FRICTION] += 1
         x[i0] = new0
@@ -737,7 +738,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
 def linear_law_stiffness(law, xa, lp, C, dC):
     """Secant stiffness C (5,) and dC/d(extra states) (5, na) for the linear and adaptive laws."""
     nf = C.shape[0]
-    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
     for a in range(nf):
         for g in range(dC.shape[1]):
             dC[a, g] = 0.0
@@ -917,9 +918,9 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
     """The UKF's predict into step k (terms jp of k-1), post constraints, update (terms jk).
     Returns (ok, nis); not ok: the step must go to the reference code (variant_steps)."""
-    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
-    steer, slips, z, mask, dt, subs = data
-    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
+    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+    R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
     ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
                      slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
@@ -934,9 +935,9 @@ def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
 @njit(cache=True, fastmath=FAST)
 def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
     """The EKF's predict, post constraints and update of step k (as ukf_step)."""
-    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
-    steer, slips, z, mask, dt, subs = data
-    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
+    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+    R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
     ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h, nsub, q_d, lpb)
     post(xb, Pb, ppb, cb, cap, A0t.shape[3])
@@ -951,9 +952,9 @@ def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
 def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
     """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
     k-1 -> k), post constraints and update of step k (as ukf_step)."""
-    A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm = blk
-    steer, slips, z, mask, dt, subs = data
-    q, q_per_dt, R, wm, wc, gamma, e, gt, small_angle, gate = fp
+    A0t, Phi, Gam, Cm, Dm = blk.A0t, blk.Phi, blk.Gam, blk.Cm, blk.Dm
+    steer, z, mask = data.steer, data.z, data.mask
+    R, gate = fp.R, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
     n, m = xb.shape[0], zp.shape[0]
     Ph = Phi[b, jp]
@@ -1005,20 +1006,21 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
 
     kind (KIND_*) and cap (the eigenvalue cap or not) are the entry point's constants: numba builds
     this function once per pair (literal arguments), with only that filter's code (filter_step).
-    blk = (A0t, BGt, Lt, Vt, Wt, u, Phi, Gam, Cm, Dm) over block steps (index k - j0), data =
-    (steer, slips, z, mask, dt, subs) over log steps, fp = (q, q_per_dt, R, wm, wc, gamma, e, gt,
-    small_angle, gate), out = (states, cov, nis, counts).
+    The records (filters.compiled.records, variant axis first): blk BlockTerms over block steps
+    (index k - j0), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
     Returns the first step not done (k1 if all were done).
     """
-    steer, slips, z, mask, dt, subs = data
-    q, q_per_dt, R = fp[0], fp[1], fp[2]
-    states, cov, nis_out, counts = out
+    dt, subs = data.dt, data.subs
+    q, q_per_dt, R = fp.q, fp.q_per_dt, fp.R
+    states, cov, nis_out, counts = out.states, out.cov, out.nis, out.counts
     n = x.shape[1]
     m = R.shape[0]
     S = 2 * n + 1
-    nv, nf = blk[0].shape[2], blk[1].shape[2]      # vehicle states, axles (A0t (B, J, nv, nv), BGt (B, J, nf, nv))
-    lpb = (lp[0][b], lp[1][b], lp[2], lp[3], lp[4], lp[5][b], lp[6][b], lp[7][b], lp[8][b])
-    ppb = (pp[0], pp[1][b], pp[2][b], pp[3], pp[4], pp[5], pp[6], pp[7], pp[8])
+    nv, nf = blk.A0t.shape[2], blk.BGt.shape[2]      # vehicle states, axles
+    lpb = TyreData(lp.stiffness[b], lp.share[b], lp.group, lp.min_fraction, lp.max_fraction, lp.c1[b], lp.c2[b],
+                   lp.load[b], lp.tyres[b])
+    ppb = PostData(pp.use_dc, pp.dc_lo[b], pp.dc_hi[b], pp.use_cap, pp.cap_of_state, pp.use_clamp, pp.mu0_min,
+                   pp.ratio_min, pp.ratio_max)
     xb, Pb, cb = x[b], P[b], counts[b]
     w = (np.empty((n, n)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nv, S)),
          np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)))

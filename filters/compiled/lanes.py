@@ -279,7 +279,7 @@ def lane_speed_terms(model, mpat, u, work, sol, Lm, Vm, Wm):
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_bind(law, X, u, lp, bound):
     """Tyre data per point that does not depend on alpha (kernels.bind_law), bound (5, S, B)."""
-    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
     nf, S, B = bound.shape
     if law == LAW_LINEAR:
         for a in range(nf):
@@ -325,7 +325,7 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha
                 for b in range(B):
                     F[a, s, b] = linear_force(bound[a, s, b], alpha[a, s, b])
     else:
-        c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
+        c1, c2, load, tyres = lp.c1, lp.c2, lp.load, lp.tyres
         for a in range(nf):
             for s in range(S):
                 for b in range(B):
@@ -684,7 +684,8 @@ def lane_cov_shared(dev, E, wc, out):
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_post(x, P, pp, counts):
     """Observer._post for every lane: dC clamp, eigenvalue cap, friction clamps."""
-    use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
+    use_dc, dc_lo, dc_hi, use_cap, cap_of_state = pp.use_dc, pp.dc_lo, pp.dc_hi, pp.use_cap, pp.cap_of_state
+    use_clamp, mu0_min, r_min, r_max = pp.use_clamp, pp.mu0_min, pp.ratio_min, pp.ratio_max
     n, B = x.shape
     if use_dc:
         for b in range(B):
@@ -754,9 +755,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
     """
     grav = model[11]
-    speed, steer, slips, z, mask, dt, subs = data
-    qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
-    states, cov, nis_out, counts = out
+    speed, steer, slips, z, mask, dt, subs = data.speed, data.steer, data.slips, data.z, data.mask, data.dt, data.subs
+    qdiag, q_per_dt, R, wm, wc, gamma, e = fp.q, fp.q_per_dt, fp.R, fp.wm, fp.wc, fp.gamma, fp.e
+    small_angle, gate = fp.small_angle, fp.gate
+    states, cov, nis_out, counts = out.states, out.cov, out.nis, out.counts
     (pA, pB, pL, pV), mpat, sparse = pat
     n, B = x.shape
     S = 2 * n + 1
