@@ -13,8 +13,17 @@ the laukf/filterpy ratio. (filterpy's update passes the predicted sigma points t
 drawing new ones from the predicted covariance, as ours does, so the two estimates differ by up to
 ~0.07 deg of sideslip in the start-up transient.)
 
+Then the same figures for every vehicle layout shipped (examples/vehicles/*.toml and the paper
+vehicle examples/vehicle.toml; ``--layouts off`` skips them): each observer's CPU us/step with each
+engine over a shorter manoeuvre (``--layout-seconds``, default 20 s) and the batch of 64 laukf
+variants (unit 1's yaw inertia varied; compiled only, the numpy batch is in the first table). The
+kernels run every layout from the same compiled code; the lanes kernel (one SIMD lane per variant)
+is compiled for the paper vehicle's sizes and serves the layouts that have them, the others run
+their batches in the per-variant kernels (the "batch kernel" column says which).
+
 Targets (docs/observers.md): laukf >= 20x faster per step than filterpy; every observer < 50 us
-per 100 Hz step (>= 200x real time); 64 laukf variants >= 5000x real time in aggregate.
+per 100 Hz step (>= 200x real time); 64 laukf variants >= 5000x real time in aggregate; for
+today's tractor-semitrailer laukf <= 20 us per step on one log.
 Not a test: numbers depend on the machine. Needs ``pip install filterpy`` (extra "bench").
 """
 
@@ -42,12 +51,14 @@ RATE_HZ = 100.0
 DURATION_S = 60.0
 
 
-def manoeuvre(vehicle, tuning):
-    """60 s: repeated lane changes at 80 km/h, a braking phase to 30 km/h and back, on mu = 0.3."""
-    t = np.arange(0.0, DURATION_S, 1.0 / RATE_HZ)
-    u = np.interp(t, [0, 20, 30, 40, 60], [22.0, 22.0, 8.0, 22.0, 22.0])
-    d = sum(lane_change_steer(t, start_s=s0, period_s=4.0, amplitude_rad=0.025) for s0 in range(2, 58, 6))
-    slips = np.where(((t > 20) & (t < 30))[:, None], 0.05, 0.0) * np.ones(5)
+def manoeuvre(vehicle, tuning, duration_s=DURATION_S):
+    """60 s: repeated lane changes at 80 km/h, a braking phase to 30 km/h and back, on mu = 0.3
+    (a shorter duration: the same profile, time scaled)."""
+    t = np.arange(0.0, duration_s, 1.0 / RATE_HZ)
+    f = duration_s / DURATION_S
+    u = np.interp(t, np.array([0, 20, 30, 40, 60]) * f, [22.0, 22.0, 8.0, 22.0, 22.0])
+    d = sum(lane_change_steer(t, start_s=s0 * f, period_s=4.0, amplitude_rad=0.025) for s0 in range(2, 58, 6))
+    slips = np.where(((t > 20 * f) & (t < 30 * f))[:, None], 0.05, 0.0) * np.ones(len(vehicle.axles))
     return simulate_truth(vehicle, t, u, d, extra_states=(0.3, 0.8, 5.0), slips=slips,
                           r_variances=tuning.r, seed=0, oversample=2)
 
@@ -131,6 +142,45 @@ def q_meaning_experiment(vehicle) -> None:
                   + " ".join(f"{c:6.3f}" for c in cells[4:]), flush=True)
 
 
+def layout_table(tuning, engines, repeats, seconds, batch) -> None:
+    """us/step (CPU, median) of every observer on every shipped layout, and 64 laukf variants."""
+    from filters.compiled.engine import fits_lanes
+
+    paths = sorted((ROOT / "examples" / "vehicles").glob("*.toml")) + [ROOT / "examples" / "vehicle.toml"]
+    print(f"\nevery layout: {seconds:.0f} s manoeuvre at {RATE_HZ:.0f} Hz, CPU us/step, median of {repeats}; "
+          f"{batch} laukf variants (compiled) x real time per wall second and per cpu-second")
+    head = " ".join(f"{n + ' ' + e[:2]:>9s}" for n in OBSERVERS for e in engines)
+    print(f"{'layout':20s} {'states':>6s} {head} {'batch kernel':>12s} {'batch x rt wall':>15s} {'x rt cpu':>9s}")
+    for path in paths:
+        vehicle = load_vehicle(path)
+        try:
+            truth = manoeuvre(vehicle, tuning, seconds)
+        except Exception as exc:  # noqa: BLE001 - a layout the truth simulation does not take yet
+            print(f"{path.stem:20s} no truth simulation for this layout ({type(exc).__name__}: {exc})")
+            continue
+        N = truth.time_s.size
+        cells = []
+        for name in OBSERVERS:
+            for engine in engines:
+                if name == "fukf" and vehicle.tyre is None:
+                    cells.append(f"{'-':>9s}")
+                    continue
+                run = lambda: run_observer(name, vehicle, tuning, truth.time_s, truth.channels, engine=engine)
+                if engine == "compiled":
+                    run_observer(name, vehicle, tuning, truth.time_s[:50],
+                                 {k: v[:50] for k, v in truth.channels.items()}, engine="compiled")
+                _, cpu, _ = timed(run, repeats)
+                cells.append(f"{cpu / N * 1e6:9.1f}")
+        variants = [vehicle.with_changes(**{"unit1.yaw_inertia": vehicle.units[0].yaw_inertia * f})
+                    for f in np.linspace(0.6, 1.4, batch)]
+        lanes = fits_lanes(Observer("laukf", variants, tuning))
+        wall, cpu, _ = timed(lambda: run_observer_batch("laukf", variants, tuning, truth.time_s, truth.channels,
+                                                        engine="compiled"), max(1, repeats - 1))
+        print(f"{path.stem:20s} {len(vehicle.layout.state_names):6d} {' '.join(cells)} "
+              f"{'lanes' if lanes else 'per variant':>12s} {batch * seconds / wall:15.0f} {batch * seconds / cpu:9.0f}",
+              flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q-meaning", action="store_true", help="run the Q-meaning experiment instead of the timing")
@@ -139,6 +189,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--engine", choices=("both", "numpy", "compiled"), default="both",
                     help="numpy reference, compiled kernels (filters/compiled), or both side by side")
+    ap.add_argument("--layouts", choices=("on", "off"), default="on", help="the table for every shipped layout")
+    ap.add_argument("--layout-seconds", type=float, default=20.0, help="the manoeuvre's length in that table")
     args = ap.parse_args(argv)
 
     vehicle = load_vehicle(ROOT / "examples" / "vehicle.toml")
@@ -184,7 +236,16 @@ def main(argv=None) -> int:
         import filterpy  # noqa: F401
     except ImportError:
         print("filterpy not installed: pip install filterpy (the 'bench' extra) for the comparison")
-        return 0
+        filterpy = None
+    if filterpy is not None:
+        filterpy_table(vehicle, tuning, truth, args, engines, per_step, N)
+    if args.layouts == "on" and "compiled" in engines:
+        layout_table(tuning, engines, args.repeats, args.layout_seconds, args.batch)
+    return 0
+
+
+def filterpy_table(vehicle, tuning, truth, args, engines, per_step, N) -> None:
+    """filterpy's UKF on the same model and data, and laukf's factor over it."""
     steps = min(args.filterpy_steps, N)
     wall, cpu, beta = timed(lambda: filterpy_laukf(vehicle, tuning, truth, steps), args.repeats)
     ours = run_observer("laukf", vehicle, tuning, truth.time_s[:steps], {k: v[:steps] for k, v in truth.channels.items()})
@@ -195,7 +256,6 @@ def main(argv=None) -> int:
     for engine in engines:
         print(f"laukf ({engine}) is {fp / per_step['laukf', engine]:.1f}x faster per step than filterpy's"
               f" UnscentedKalmanFilter")
-    return 0
 
 
 if __name__ == "__main__":
