@@ -24,9 +24,11 @@ from numba import njit
 from numba.core.compiler import Compiler
 
 from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
-    LAW_FANCHER, LAW_LINEAR, NV, X_MU0, X_MU_RATIO, X_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
+    LAW_FANCHER, LAW_LINEAR, FR_MU0, FR_MU_RATIO, FR_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
+from filters.compiled.laws import adaptive_stiffness, fancher_lateral_force, fancher_slip_terms, friction_terms, \
+    linear_force
 from filters.tyres import CLAMP_COUNT_REL, MU0_MIN, MU_RATIO_MAX, MU_RATIO_MIN, SLIP_MAX, SLIP_MIN, VF_MIN_M_S
-from filters.layout import N_AXLES, N_MEASUREMENTS
+from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES
 
 # The sizes are module constants: the sums below (over states, axles, sigma points, measurements)
 # run inside the loop over the lanes with a trip count fixed at compile time, so the compiler
@@ -34,6 +36,11 @@ from filters.layout import N_AXLES, N_MEASUREMENTS
 # loop does not vectorise, and the same sum written as one lane loop per term pays the loop's
 # set-up and an accumulator in memory once per term (measured: an 8 x 8 product per lane 61 against
 # 98 ns at 32 lanes). filters.compiled.engine uses this kernel only for observers of these sizes.
+# The sizes are those of the paper's tractor-semitrailer (and of any layout with its counts: a
+# 2-unit vehicle with roll, 5 axles, 3 adaptive groups): filters.compiled.engine.fits_lanes. Every
+# other layout runs its batches in filters.compiled.kernels, one variant at a time (sizes from the
+# arrays there).
+NV = N_VEHICLE_STATES        # vehicle states
 N_EXTRA = 3                  # the tyre law's extra states (dC groups; the friction states)
 NX = NV + N_EXTRA            # states
 NS = 2 * NX + 1              # sigma points
@@ -272,7 +279,7 @@ def lane_speed_terms(model, mpat, u, work, sol, Lm, Vm, Wm):
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_bind(law, X, u, lp, bound):
     """Tyre data per point that does not depend on alpha (kernels.bind_law), bound (5, S, B)."""
-    C0, share, group, lo, hi = lp[0], lp[1], lp[2], lp[3], lp[4]
+    C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
     nf, S, B = bound.shape
     if law == LAW_LINEAR:
         for a in range(nf):
@@ -284,18 +291,15 @@ def lane_bind(law, X, u, lp, bound):
             row = NV + group[a]
             for s in range(S):
                 for b in range(B):
-                    c = C0[a, b] + share[a, b] * X[row, s, b]
-                    bound[a, s, b] = min(max(c, lo * C0[a, b]), hi * C0[a, b])
+                    bound[a, s, b] = adaptive_stiffness(C0[a, b], share[a, b], X[row, s, b], lo, hi)
     else:
         for s in range(S):
             for b in range(B):
-                mu0 = max(X[X_MU0, s, b], MU0_MIN)
-                ratio = min(max(X[X_MU_RATIO, s, b], MU_RATIO_MIN), MU_RATIO_MAX)
-                vf = max(X[X_VF, s, b], VF_MIN_M_S)
-                muf = mu0 * ratio
+                muf, dmu, rate = friction_terms(X[NV + FR_MU0, s, b], X[NV + FR_MU_RATIO, s, b], X[NV + FR_VF, s, b],
+                                                u[b], MU0_MIN, MU_RATIO_MIN, MU_RATIO_MAX, VF_MIN_M_S)
                 bound[BOUND_MUF, s, b] = muf
-                bound[BOUND_DMU, s, b] = mu0 - muf
-                bound[BOUND_RATE, s, b] = -u[b] / vf
+                bound[BOUND_DMU, s, b] = dmu
+                bound[BOUND_RATE, s, b] = rate
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
@@ -319,27 +323,17 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha
         for a in range(nf):
             for s in range(S):
                 for b in range(B):
-                    F[a, s, b] = -bound[a, s, b] * alpha[a, s, b]
+                    F[a, s, b] = linear_force(bound[a, s, b], alpha[a, s, b])
     else:
-        c1, c2, load, tyres = lp[5], lp[6], lp[7], lp[8]
+        c1, c2, load, tyres = lp.c1, lp.c2, lp.load, lp.tyres
         for a in range(nf):
             for s in range(S):
                 for b in range(B):
-                    lam = min(max(slips[a, b], SLIP_MIN), SLIP_MAX)
-                    one_m = 1.0 - lam
-                    sx2 = (c2[b] * lam) ** 2
                     fz = load[a, b]
-                    ta = math.tan(alpha[a, s, b])
-                    ta2 = ta * ta
-                    sy = c1[b] * ta
-                    sv = math.sqrt(sx2 + c1[b] * c1[b] * ta2)
-                    s_safe = max(sv, 1e-300)
-                    slide = math.sqrt(lam * lam + ta2)
-                    mu = bound[BOUND_MUF, s, b] + bound[BOUND_DMU, s, b] * math.exp(bound[BOUND_RATE, s, b] * slide)
-                    xc = min(mu * (0.5 * fz * one_m) / s_safe, 1.0)
-                    elastic = sv * xc * xc * (1.0 / max(one_m, 1e-300))
-                    sliding = mu * fz * (1.0 - xc)
-                    F[a, s, b] = -tyres[a, b] * (elastic * sy / s_safe + sliding * ta / max(slide, 1e-300))
+                    _, lam2, sx2, half_fz, inv_one_m = fancher_slip_terms(slips[a, b], c2[b], fz, SLIP_MIN, SLIP_MAX)
+                    F[a, s, b] = tyres[a, b] * fancher_lateral_force(
+                        alpha[a, s, b], lam2, sx2, c1[b], fz, half_fz, inv_one_m, bound[BOUND_MUF, s, b],
+                        bound[BOUND_DMU, s, b], bound[BOUND_RATE, s, b])
     for i in range(nv):
         if not rows[i]:
             continue
@@ -690,7 +684,8 @@ def lane_cov_shared(dev, E, wc, out):
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
 def lane_post(x, P, pp, counts):
     """Observer._post for every lane: dC clamp, eigenvalue cap, friction clamps."""
-    use_dc, dc_lo, dc_hi, use_cap, cap_of_state, use_clamp, mu0_min, r_min, r_max = pp
+    use_dc, dc_lo, dc_hi, use_cap, cap_of_state = pp.use_dc, pp.dc_lo, pp.dc_hi, pp.use_cap, pp.cap_of_state
+    use_clamp, mu0_min, r_min, r_max = pp.use_clamp, pp.mu0_min, pp.ratio_min, pp.ratio_max
     n, B = x.shape
     if use_dc:
         for b in range(B):
@@ -727,13 +722,13 @@ def lane_post(x, P, pp, counts):
                 counts[COUNT_EIGEN, b] += capped
     if use_clamp:
         for b in range(B):
-            new0 = max(x[X_MU0, b], mu0_min)
-            newr = min(max(x[X_MU_RATIO, b], r_min), r_max)
-            if abs(new0 - x[X_MU0, b]) > CLAMP_COUNT_REL * abs(new0) or \
-                    abs(newr - x[X_MU_RATIO, b]) > CLAMP_COUNT_REL * abs(newr):
+            new0 = max(x[NV + FR_MU0, b], mu0_min)
+            newr = min(max(x[NV + FR_MU_RATIO, b], r_min), r_max)
+            if abs(new0 - x[NV + FR_MU0, b]) > CLAMP_COUNT_REL * abs(new0) or \
+                    abs(newr - x[NV + FR_MU_RATIO, b]) > CLAMP_COUNT_REL * abs(newr):
                 counts[COUNT_FRICTION, b] += 1
-            x[X_MU0, b] = new0
-            x[X_MU_RATIO, b] = newr
+            x[NV + FR_MU0, b] = new0
+            x[NV + FR_MU_RATIO, b] = newr
 
 
 @njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
@@ -760,9 +755,10 @@ def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     Returns the first step not done (k1 if all were done); x, P are then as before that step.
     """
     grav = model[11]
-    speed, steer, slips, z, mask, dt, subs = data
-    qdiag, q_per_dt, R, wm, wc, gamma, e, small_angle, gate = fp
-    states, cov, nis_out, counts = out
+    speed, steer, slips, z, mask, dt, subs = data.speed, data.steer, data.slips, data.z, data.mask, data.dt, data.subs
+    qdiag, q_per_dt, R, wm, wc, gamma, e = fp.q, fp.q_per_dt, fp.R, fp.wm, fp.wc, fp.gamma, fp.e
+    small_angle, gate = fp.small_angle, fp.gate
+    states, cov, nis_out, counts = out.states, out.cov, out.nis, out.counts
     (pA, pB, pL, pV), mpat, sparse = pat
     n, B = x.shape
     S = 2 * n + 1
