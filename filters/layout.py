@@ -80,6 +80,9 @@ AXLE_TAGS: tuple[str, ...] = ("1f", "1r", "2f", "2m", "2r")
 STEER_CHANNEL = "steer"
 SPEED_CHANNEL = "speed"
 LATERAL_SPEED_CHANNEL = "lateral_speed"
+# A directly measured sideslip of unit 1 at its CoG (an optical Correvit or an INS's sideslip
+# output), rad, positive left. The RMS reference when lateral_speed is absent (filters.reference).
+SIDESLIP_CHANNEL = "sideslip"
 
 # Wheel-speed channels (angular speed, rad/s) by axle; the mean longitudinal slip of an axle
 # is computed from its wheels (tractor rear: one sensor per side).
@@ -109,6 +112,7 @@ CANONICAL_CHANNELS: dict[str, str] = {
     SPEED_CHANNEL: "m/s",
     LATERAL_SPEED_CHANNEL: "m/s",
     STEER_CHANNEL: "rad",
+    SIDESLIP_CHANNEL: "rad",
     **{f"{prefix}_{kind}": unit for prefix in UNIT_CHANNEL_PREFIXES for kind, unit in SENSOR_KINDS.items()},
     **{c: "rad/s" for c in ALL_WHEEL_SPEED_CHANNELS},
 }
@@ -121,6 +125,17 @@ def canonical_unit(name: str) -> str | None:
     if WHEEL_SPEED_PATTERN.fullmatch(name):
         return "rad/s"
     return None
+
+
+def is_wheel_speed_channel(name: str) -> bool:
+    """True for a wheel-speed channel of any layout (``wheel_speed_<axle tag><l|r>``)."""
+    return WHEEL_SPEED_PATTERN.fullmatch(name) is not None
+
+
+def canonical_name(name: str) -> str:
+    """The canonical channel a [channels] key stands for: unit 1's aliases (yaw_rate, lat_accel,
+    roll_rate) are stored under their tractor_* names; every other name is itself."""
+    return UNIT1_ALIASES.get(name, name)
 
 
 def wheel_speed_channels(axle_tag: str) -> tuple[str, str]:

@@ -11,15 +11,16 @@ down), and says which channel is the likely culprit and what to change:
 ``coverage``
     each channel over the manoeuvre (its window, else the whole log): a channel that starts late,
     stops early or has a long gap.
-``lat_accel_vs_yaw`` (tractor, trailer)
+``lat_accel_vs_yaw`` (every unit: tractor, trailer, trailer2 = units 1, 2, 3)
     the accelerometer reads a_y = u (r + beta') + g sin(phi): in quasi-steady driving, u r times
     (1 + the roll gain, 0.05-0.15 for an HGV). The least-squares slope of a_y on u r must be
     positive (sign) and within [0.5, 2] (scale: unit mix-ups are factors of 3.6, 9.8, 57).
 ``yaw_vs_steer``
-    at low lateral acceleration the yaw rate follows the kinematic u delta / L with the same sign.
-``trailer_yaw_vs_tractor_yaw``
-    the trailer follows the tractor: the two yaw rates have the same sign.
-``roll_vs_lat_accel`` (tractor, trailer)
+    at low lateral acceleration the yaw rate follows the kinematic u delta / L with the same sign
+    (L: unit 1's wheelbase from its steered axles to its rear axle group, :func:`unit1_wheelbase_m`).
+``trailer_yaw_vs_tractor_yaw`` (and ``trailer2_yaw_vs_trailer_yaw`` for a third unit)
+    each following unit follows the one ahead: the two yaw rates have the same sign.
+``roll_vs_lat_accel`` (every unit)
     the body rolls outward (phi ~ a_y), so the roll rate has the sign of d a_y / dt.
 ``wheel_slip``
     the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
@@ -43,7 +44,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS, MEASUREMENT_CHANNELS
+from filters.layout import MEASUREMENT_CHANNELS, UNIT_CHANNEL_PREFIXES, is_wheel_speed_channel
 
 G_M_S2 = 9.80665
 
@@ -217,7 +218,9 @@ class LogData:
     """What the checks look at: one aligned log.
 
     ``time_s`` (N,) s; ``channels`` canonical name -> (N,) SI/ISO (NaN missing); ``wheelbase_m``
-    (tractor l1f + l1r), ``rolling_radius_m``; ``min_speed_m_s``; ``window_s`` the manoeuvre's RMS
+    (unit 1's, :func:`unit1_wheelbase_m`: tractor l1f + l1r for the paper's vehicle), ``rolling_radius_m``
+    (None or NaN: no [tyre], no wheel-slip check); ``unit_prefixes`` the channel prefixes of the
+    vehicle's units (``ModelLayout.units[i].prefix``); ``min_speed_m_s``; ``window_s`` the manoeuvre's RMS
     window or None; ``out_of_range`` canonical -> what import dropped (``formats.importer``);
     ``inverted`` canonical -> whether sideslip.toml already sets invert (for the wording of a fix).
     """
@@ -225,11 +228,12 @@ class LogData:
     time_s: np.ndarray
     channels: Mapping[str, np.ndarray]
     wheelbase_m: float
-    rolling_radius_m: float
+    rolling_radius_m: float | None
     min_speed_m_s: float = 2.0
     window_s: tuple[float, float] | None = None
     out_of_range: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     inverted: Mapping[str, bool] = field(default_factory=dict)
+    unit_prefixes: tuple[str, ...] = UNIT_CHANNEL_PREFIXES[:2]
 
     def get(self, name: str) -> np.ndarray | None:
         value = self.channels.get(name)
@@ -354,11 +358,30 @@ def _lagged(data: LogData, x: np.ndarray, z: np.ndarray, mask: np.ndarray) -> Fi
     return lagged_fit(x, z, mask, int(round(MAX_LAG_S * data.rate_hz)))[0]
 
 
-def trailer_yaw_fit(data: LogData) -> tuple[Fit | None, str]:
-    r1, r2 = data.get("tractor_yaw_rate"), data.get("trailer_yaw_rate")
+def follower_yaw_fit(data: LogData, ahead: str, unit: str) -> tuple[Fit | None, str]:
+    """The yaw rate of a following unit (prefix ``unit``) against that of the unit ahead of it."""
+    r1, r2 = data.get(f"{ahead}_yaw_rate"), data.get(f"{unit}_yaw_rate")
     if r1 is None or r2 is None:
-        return None, "needs tractor_yaw_rate and trailer_yaw_rate"
+        return None, f"needs {ahead}_yaw_rate and {unit}_yaw_rate"
     return _lagged(data, r1, r2, data.moving()), ""
+
+
+def trailer_yaw_fit(data: LogData) -> tuple[Fit | None, str]:
+    return follower_yaw_fit(data, "tractor", "trailer")
+
+
+def unit1_wheelbase_m(vehicle: Any) -> float:
+    """Unit 1's kinematic wheelbase divided by its steer ratio, m: from the mean x of its steered
+    axles to the mean x of its rear group (the axles that do not steer), over the steered axles'
+    mean steer ratio, so that u * steer / L is the kinematic yaw rate. The paper's tractor: l1f + l1r.
+    A unit 1 whose every axle steers uses its front and rear axles."""
+    axles = vehicle.units[0].axles
+    rear = [a for a in axles if a.steer_ratio == 0.0] or [axles[-1]]
+    x_rear = sum(a.x for a in rear) / len(rear)
+    front = [a for a in axles if a.steer_ratio != 0.0 and a.x > x_rear] or [axles[0]]
+    x_front = sum(a.x for a in front) / len(front)
+    ratio = sum(a.steer_ratio for a in front) / len(front) or 1.0
+    return (x_front - x_rear) / ratio
 
 
 def roll_fit(data: LogData, unit: str) -> tuple[Fit | None, str]:
@@ -393,13 +416,21 @@ def _positive(result: CheckResult) -> bool:
 
 
 def consistency_checks(data: LogData) -> list[CheckResult]:
-    """The sign and scale checks, judged together so that a finding names the likely channel."""
-    tractor_acc = _judge("lat_accel_vs_yaw.tractor", *lat_accel_fit(data, "tractor"), data, MIN_EXCITATION_LAT_ACCEL_M_S2)
-    trailer_acc = _judge("lat_accel_vs_yaw.trailer", *lat_accel_fit(data, "trailer"), data, MIN_EXCITATION_LAT_ACCEL_M_S2)
+    """The sign and scale checks, judged together so that a finding names the likely channel.
+
+    Per unit (``data.unit_prefixes``): lat_accel_vs_yaw and roll_vs_lat_accel; yaw_vs_steer for
+    unit 1; each following unit's yaw rate against the one ahead (``<unit>_yaw_vs_<ahead>_yaw``).
+    """
+    prefixes = tuple(data.unit_prefixes)
+    acc = {p: _judge(f"lat_accel_vs_yaw.{p}", *lat_accel_fit(data, p), data, MIN_EXCITATION_LAT_ACCEL_M_S2)
+           for p in prefixes}
     yaw_steer = _judge("yaw_vs_steer", *yaw_steer_fit(data), data, MIN_EXCITATION_YAW_RATE_RAD_S)
-    trailer_yaw = _judge("trailer_yaw_vs_tractor_yaw", *trailer_yaw_fit(data), data, MIN_EXCITATION_YAW_RATE_RAD_S)
-    tractor_roll = _judge("roll_vs_lat_accel.tractor", *roll_fit(data, "tractor"), data, MIN_EXCITATION_JERK_M_S3)
-    trailer_roll = _judge("roll_vs_lat_accel.trailer", *roll_fit(data, "trailer"), data, MIN_EXCITATION_JERK_M_S3)
+    follow = {p: _judge(f"{p}_yaw_vs_{ahead}_yaw", *follower_yaw_fit(data, ahead, p), data,
+                        MIN_EXCITATION_YAW_RATE_RAD_S) for ahead, p in zip(prefixes, prefixes[1:])}
+    roll = {p: _judge(f"roll_vs_lat_accel.{p}", *roll_fit(data, p), data, MIN_EXCITATION_JERK_M_S3)
+            for p in prefixes}
+    first = prefixes[0]
+    tractor_acc = acc[first]
 
     def numbers(res: CheckResult) -> str:
         return f"{res.name}: correlation {res.numbers.get('correlation', math.nan):+.2f}"
@@ -427,46 +458,50 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
              f"tractor_lat_accel looks inverted ({numbers(tractor_acc)}"
              + (f"; {numbers(yaw_steer)}" if sure else "; the yaw-against-steer check could not run") + ")",
              _invert_fix(data, "tractor_lat_accel") + ("" if sure else " (or the same for tractor_yaw_rate)"))
-    # trailer yaw rate against the tractor's, then the trailer accelerometer against u r2
-    tractor_yaw_inverted = any(f.channel == "tractor_yaw_rate" for f in yaw_steer.findings)
-    if tractor_yaw_inverted and _positive(trailer_yaw):
-        flag(trailer_yaw, "trailer_yaw_rate",
-             f"trailer_yaw_rate looks inverted as well: it turns with the inverted tractor_yaw_rate ({numbers(trailer_yaw)})",
-             _invert_fix(data, "trailer_yaw_rate"))
-    elif _negative(trailer_yaw) and not tractor_yaw_inverted:
-        flag(trailer_yaw, "trailer_yaw_rate",
-             f"trailer_yaw_rate looks inverted: the trailer turns against the tractor ({numbers(trailer_yaw)})",
-             _invert_fix(data, "trailer_yaw_rate"))
-    elif _negative(trailer_acc):
-        flag(trailer_acc, "trailer_lat_accel", f"trailer_lat_accel looks inverted ({numbers(trailer_acc)})",
-             _invert_fix(data, "trailer_lat_accel"))
+    # each following unit's yaw rate against the one ahead, then its accelerometer against u r_i
+    inverted_yaw = {first: any(f.channel == "tractor_yaw_rate" for f in yaw_steer.findings)}
+    for ahead, unit in zip(prefixes, prefixes[1:]):
+        res = follow[unit]
+        channel = f"{unit}_yaw_rate"
+        if inverted_yaw[ahead] and _positive(res):
+            flag(res, channel, f"{channel} looks inverted as well: it turns with the inverted {ahead}_yaw_rate "
+                 f"({numbers(res)})", _invert_fix(data, channel))
+        elif _negative(res) and not inverted_yaw[ahead]:
+            flag(res, channel, f"{channel} looks inverted: the {unit} unit turns against the {ahead} unit "
+                 f"({numbers(res)})", _invert_fix(data, channel))
+        elif _negative(acc[unit]):
+            flag(acc[unit], f"{unit}_lat_accel", f"{unit}_lat_accel looks inverted ({numbers(acc[unit])})",
+                 _invert_fix(data, f"{unit}_lat_accel"))
+        inverted_yaw[unit] = any(f.channel == channel for f in res.findings)
     # roll rates against the rate of change of their unit's lateral acceleration
-    for unit, roll, acc in (("tractor", tractor_roll, tractor_acc), ("trailer", trailer_roll, trailer_acc)):
-        accel_inverted = any(f.channel == f"{unit}_lat_accel" for f in acc.findings)
-        if _negative(roll) and not accel_inverted:
-            flag(roll, f"{unit}_roll_rate",
-                 f"{unit}_roll_rate looks inverted: the body rolls inward ({numbers(roll)}; ISO 8855: roll "
+    for unit in prefixes:
+        accel_inverted = any(f.channel == f"{unit}_lat_accel" for f in acc[unit].findings)
+        if _negative(roll[unit]) and not accel_inverted:
+            flag(roll[unit], f"{unit}_roll_rate",
+                 f"{unit}_roll_rate looks inverted: the body rolls inward ({numbers(roll[unit])}; ISO 8855: roll "
                  "positive right side down, outward in a left turn)", _invert_fix(data, f"{unit}_roll_rate"))
     # scale of the lateral accelerations against u r, and channels that follow nothing
-    for unit, acc in (("tractor", tractor_acc), ("trailer", trailer_acc)):
-        if acc.status == STATUS_NOT_APPLICABLE or acc.findings:
+    for unit in prefixes:
+        res = acc[unit]
+        if res.status == STATUS_NOT_APPLICABLE or res.findings:
             continue
-        if unit == "trailer" and any(f.channel == "trailer_yaw_rate" for f in trailer_yaw.findings):
+        if unit != first and inverted_yaw.get(unit):
             continue
-        slope, corr = acc.numbers["slope"], acc.numbers["correlation"]
+        slope, corr = res.numbers["slope"], res.numbers["correlation"]
         low, high = ACCEL_SCALE_RANGE
         if abs(corr) < UNRELATED_CORRELATION:
-            flag(acc, f"{unit}_lat_accel",
+            flag(res, f"{unit}_lat_accel",
                  f"{unit}_lat_accel does not follow speed x {unit}_yaw_rate (correlation {corr:+.2f}): one of the "
                  "three is not the signal it claims", f"check the DBC (byte order, start bit, factor) or the "
                  f"source of {unit}_lat_accel, {unit}_yaw_rate and speed")
-        elif unit == "tractor" and corr > 0 and not low <= slope <= high:
+        elif unit == first and corr > 0 and not low <= slope <= high:
             mixup = factor_mixup(slope)
             hint = f" (a factor {max(slope, 1 / slope):.3g}, as {mixup} in one of them)" if mixup else ""
-            flag(acc, f"{unit}_lat_accel",
+            flag(res, f"{unit}_lat_accel",
                  f"{unit}_lat_accel is {slope:.3g} x speed x {unit}_yaw_rate, expected {low:g}-{high:g}{hint}",
                  f"check the unit and scale of speed, {unit}_yaw_rate and {unit}_lat_accel in sideslip.toml")
-    results = [tractor_acc, trailer_acc, yaw_steer, trailer_yaw, tractor_roll, trailer_roll]
+    # the paper vehicle's order: accelerometers, yaw vs steer, followers, roll
+    results = [*acc.values(), yaw_steer, *follow.values(), *roll.values()]
     for res in results:
         if res.findings:
             res.status = STATUS_FINDING
@@ -477,9 +512,12 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
     """Median omega R / u per wheel above SLIP_MIN_SPEED_M_S; a slip beyond SLIP_LIMIT is a finding."""
     result = CheckResult("wheel_slip")
     u = data.get("speed")
-    wheels = {c: data.get(c) for c in ALL_WHEEL_SPEED_CHANNELS if data.get(c) is not None}
+    wheels = {c: data.get(c) for c in data.channels if is_wheel_speed_channel(c)}
     if u is None or not wheels:
         result.status, result.reason = STATUS_NOT_APPLICABLE, "needs speed and wheel speeds"
+        return result
+    if data.rolling_radius_m is None or not data.rolling_radius_m > 0:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs the rolling radius ([tyre] of vehicle.toml)"
         return result
     with np.errstate(invalid="ignore", divide="ignore"):
         fast = u >= max(SLIP_MIN_SPEED_M_S, data.min_speed_m_s)

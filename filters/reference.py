@@ -12,7 +12,7 @@ from typing import Mapping
 
 import numpy as np
 
-from filters.layout import AXLE_TAGS, WHEEL_SPEED_CHANNELS
+from filters.layout import AXLE_TAGS, wheel_speed_channels
 
 # Below this forward speed a slip ratio is meaningless (0/0); slips are NaN there.
 SLIP_MIN_SPEED_M_S = 0.5
@@ -22,6 +22,7 @@ def axle_slips(
     speed_m_s: np.ndarray,
     wheel_speeds_rad_s: Mapping[str, np.ndarray],
     rolling_radius_m: float,
+    axle_tags: tuple[str, ...] = AXLE_TAGS,
 ) -> dict[str, np.ndarray]:
     """Mean longitudinal slip of each axle, unitless, braking positive.
 
@@ -31,7 +32,10 @@ def axle_slips(
     tyres of that axle"). Wheels left and right of an axle see u -/+ r*track/2; their mean is u, so
     the yaw-rate terms cancel in the mean.
 
-    Returns ``{"1f": (N,), "1r": ..., "2f": ..., "2m": ..., "2r": ...}``; an axle with no wheel-speed
+    ``axle_tags`` are the vehicle's axles (``vehicle.axle_tags``; default the paper's five), whose
+    wheels are ``wheel_speed_<tag>l`` and ``wheel_speed_<tag>r``.
+    Returns ``{tag: (N,)}`` for every tag (``{"1f": ..., "1r": ..., "2f": ..., "2m": ..., "2r": ...}``
+    for the paper's vehicle); an axle with no wheel-speed
     channel at all, or a sample where none of its wheels has a value or u < 0.5 m/s, is NaN.
     Values are limited to [-1, 1] (a locked wheel is 1; spinning faster than twice the road speed
     is clipped at -1).
@@ -40,10 +44,10 @@ def axle_slips(
     slow = ~(np.abs(u) >= SLIP_MIN_SPEED_M_S)
     safe_u = np.where(slow, np.nan, u)
     slips: dict[str, np.ndarray] = {}
-    for tag in AXLE_TAGS:
+    for tag in axle_tags:
         per_wheel = [
             1.0 - np.asarray(wheel_speeds_rad_s[name], dtype=float) * rolling_radius_m / safe_u
-            for name in WHEEL_SPEED_CHANNELS[tag]
+            for name in wheel_speed_channels(tag)
             if name in wheel_speeds_rad_s
         ]
         if not per_wheel:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from filters.errors import ConfigError
-from filters.layout import CANONICAL_CHANNELS
+from filters.layout import CANONICAL_CHANNELS, UNIT1_ALIASES, canonical_name, canonical_unit
 
 from formats.units import Unit, parse_unit
 
@@ -183,16 +183,18 @@ def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...]) -
 
 def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
     key = f"[channels] {name}"
-    if name not in CANONICAL_CHANNELS:
-        close = difflib.get_close_matches(name, CANONICAL_CHANNELS, n=1)
+    if canonical_unit(canonical_name(name)) is None:
+        known = list(CANONICAL_CHANNELS) + list(UNIT1_ALIASES)
+        close = difflib.get_close_matches(name, known, n=1)
         raise _err(path, key, "not a canonical channel name",
-                   (f"did you mean {close[0]!r}? " if close else "") + f"known: {', '.join(CANONICAL_CHANNELS)}")
+                   (f"did you mean {close[0]!r}? " if close else "") + f"known: {', '.join(known)}; wheel speeds "
+                   "of any layout are wheel_speed_<axle tag><l|r> (axle tags 1f, 1r, 1m, 2f, ...: docs/interfaces.md)")
     if not isinstance(value, dict):
         raise _err(path, key, f"expected an inline table such as {{ signal = \"...\", unit = \"...\" }}, found {value!r}")
     _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS)
     if "unit" not in value:
         raise _err(path, key, "no unit", 'add unit = "..." (m/s, km/h, mph, rad, deg, rad/s, deg/s, rpm, m/s^2, g)')
-    unit = parse_unit(value["unit"], canonical=name, path=path)
+    unit = parse_unit(value["unit"], canonical=canonical_name(name), path=path)
     strings = {k: _string(path, f"{key}.{k}", value[k]) for k in ("signal", "message", "topic", "field", "column")
                if k in value}
     kinds = [k for k, present in (("signal", "signal" in strings), ("topic", "topic" in strings),
@@ -288,7 +290,16 @@ def load_config(path: Path) -> SideslipConfig:
     channels_table = data.get("channels", {})
     if not isinstance(channels_table, dict):
         raise _err(path, "channels", f"expected a table [channels], found {channels_table!r}")
-    channels = {name: _channel_source(path, name, value) for name, value in channels_table.items()}
+    channels: dict[str, ChannelSource] = {}
+    given_as: dict[str, str] = {}
+    for name, value in channels_table.items():
+        source = _channel_source(path, name, value)
+        canonical = canonical_name(name)   # unit 1's aliases are stored under the tractor_* name
+        if canonical in channels:
+            raise _err(path, f"[channels] {name}", f"maps the same channel as {given_as[canonical]} "
+                       f"(both are {canonical}, unit 1's sensor)", f"keep one of {given_as[canonical]} and {name}")
+        channels[canonical] = source
+        given_as[canonical] = name
 
     manoeuvres = data.get("manoeuvre", [])
     if isinstance(manoeuvres, dict):

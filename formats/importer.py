@@ -16,7 +16,7 @@ import numpy as np
 
 from filters.errors import ClockJumpError, ConfigError, LogError, MissingChannelError
 from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
-from filters.ranges import PHYSICAL_RANGES, outside_range
+from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
                            looks_like_unix_time, make_grid)
@@ -290,7 +290,7 @@ def drop_out_of_range(canonical: str, values_si: np.ndarray) -> tuple[np.ndarray
     bad = outside_range(canonical, values_si)
     if not bad.any():
         return values_si, {}
-    rng = PHYSICAL_RANGES[canonical]
+    rng = physical_range(canonical)
     worst = float(np.max(np.abs(values_si[bad])))
     values = np.where(bad, np.nan, values_si)
     return values, {"samples": int(np.count_nonzero(bad)), "of": int(values_si.size), "largest_abs": worst,
@@ -457,7 +457,8 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         start_time_unix_s=raw.first_s if looks_like_unix_time(raw.first_s) else None,
         channels=channels,
         resolution=resolution,
-        missing={c: missing[c] for c in CANONICAL_CHANNELS if c in missing},
+        missing={**{c: missing[c] for c in CANONICAL_CHANNELS if c in missing},
+                 **{c: why for c, why in missing.items() if c not in CANONICAL_CHANNELS}},
         warnings=warnings,
         stats=stats,
     )

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from filters.errors import UnitError
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS
+from filters.layout import canonical_unit, is_wheel_speed_channel
 
 SPEED = "speed"
 ANGLE = "angle"
@@ -53,11 +53,12 @@ _SI_DIMENSION = {"m/s": SPEED, "rad": ANGLE, "rad/s": ANGULAR_RATE, "m/s^2": ACC
 
 def channel_dimension(canonical: str) -> str:
     """The physical dimension of a canonical channel (from its SI unit in ``filters.layout``)."""
-    return _SI_DIMENSION[CANONICAL_CHANNELS[canonical]]
+    return _SI_DIMENSION[canonical_unit(canonical)]
 
 
 def is_wheel_speed(canonical: str) -> bool:
-    return canonical in ALL_WHEEL_SPEED_CHANNELS
+    """A wheel speed of any layout (``wheel_speed_<axle tag><l|r>``, filters.layout.WHEEL_SPEED_PATTERN)."""
+    return is_wheel_speed_channel(canonical)
 
 
 def parse_unit(name: object, *, canonical: str, path=None) -> Unit:
