@@ -164,7 +164,8 @@ def _csv_fields(values: np.ndarray) -> list[str]:
 def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame, summary: dict, *,
                       plots: bool, observers: Sequence[str], title: str,
                       nominal_stiffness_N_per_rad: Mapping[str, float],
-                      progress: Callable[[str], None] | None = None) -> Path:
+                      progress: Callable[[str], None] | None = None,
+                      labels: Mapping | None = None) -> Path:
     """Write one log's result folder ``out_dir`` whole, replacing any previous one; return it.
 
     ``timeseries``: one row per aligned sample, columns as in docs/architecture.md ("reports")
@@ -174,7 +175,9 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
     ``summary``: anything JSON-like; numpy values, paths and NaN are converted (NaN -> null).
     A ``"files"`` entry (file names written) and, with ``plots``, ``"plot_pages"`` (page
     titles of plots.pdf) are added to the copy written. ``observers`` and
-    ``nominal_stiffness_N_per_rad`` (keys ``1f``, ``1r``, ``2``) go to the plots. ``progress``,
+    ``nominal_stiffness_N_per_rad`` (keys: the adaptive groups' ``dC_<key>`` suffixes, ``1f``, ``1r``,
+    ``2`` on the paper's vehicle) and ``labels`` (reports.plots.PlotLabels fields: the names of unit 1,
+    the groups and the axles; default the paper's) go to the plots. ``progress``,
     when given, is called with the name of each file as its writing starts.
     """
     out_dir = Path(out_dir)
@@ -190,7 +193,7 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
         files = [TIMESERIES_FILE, RMS_FILE]
         if plots:
             say(PLOTS_FILE)
-            pages = _write_plots(tmp / PLOTS_FILE, ts_out, observers, title, nominal_stiffness_N_per_rad)
+            pages = _write_plots(tmp / PLOTS_FILE, ts_out, observers, title, nominal_stiffness_N_per_rad, labels)
             files.append(PLOTS_FILE)
             summary_out["plot_pages"] = pages
         files.append(SUMMARY_FILE)
@@ -222,12 +225,12 @@ def read_rms_csv(path: Path) -> pd.DataFrame:
 
 
 def _write_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], title: str,
-                 nominal_stiffness_N_per_rad: Mapping[str, float]) -> list[str]:
+                 nominal_stiffness_N_per_rad: Mapping[str, float], labels: Mapping | None = None) -> list[str]:
     """plots.pdf; matplotlib is imported here, only when plots are asked for."""
     from reports.plots import write_log_plots
 
     return write_log_plots(path, timeseries, observers, title=title,
-                           nominal_stiffness_N_per_rad=nominal_stiffness_N_per_rad)
+                           nominal_stiffness_N_per_rad=nominal_stiffness_N_per_rad, labels=labels)
 
 
 def is_finished(log_dir: Path) -> bool:

@@ -2,11 +2,15 @@
 
 Pages, each only when the timeseries holds what it shows:
 
-1. tractor sideslip of every observer against the reference (deg),
+1. unit 1's sideslip of every observer against the reference (deg; "tractor sideslip" on the paper's vehicle),
 2. sideslip error per observer (deg),
 3. adaptive cornering stiffness C0 + ΔC of laekf/laukf/laukfe against the nominal values (kN/rad),
+   one axis per adaptive group of the vehicle,
 4. FUKF friction estimates μ0, μf = μ0 · ratio and Vf,
 5. the inputs: speed (km/h and m/s), steer (deg), mean longitudinal slip per axle (%).
+
+What the pages call the units, axles and adaptive groups comes from ``labels`` (:class:`PlotLabels`,
+built by the pipeline from vehicle.toml); without it, the paper vehicle's names.
 
 The samples that count for the RMS (``valid`` = 1) are shaded on every time axis. Figures
 are built with :class:`matplotlib.figure.Figure` and written with ``PdfPages``: no pyplot,
@@ -23,6 +27,7 @@ plot is made.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +57,44 @@ STIFFNESS_TAGS: tuple[str, ...] = ("1f", "1r", "2")
 STIFFNESS_LABELS = {"1f": "tractor front axle 1f", "1r": "tractor rear axle 1r", "2": "trailer axles 2"}
 # mean longitudinal slip per axle, one colour each (not the observer colours)
 AXLE_COLOURS = {"1f": "#0072B2", "1r": "#56B4E9", "2f": "#D55E00", "2m": "#E69F00", "2r": "#882255"}
+_SPARE_AXLE_COLOURS = ("#009E73", "#CC79A7", "#F0E442", "#44AA99", "#999999", "#332288", "#117733", "#AA4499")
 DISPLAY_NAMES: dict[str, str] = {name: name.upper() for name in OBSERVERS}
+
+
+@dataclass(frozen=True)
+class PlotLabels:
+    """What the pages call the vehicle's parts (the pipeline builds it from vehicle.toml).
+
+    ``unit1``: unit 1's name ("tractor"); ``groups``: adaptive group by its state suffix
+    (``dC_<suffix>_<observer>`` columns) -> label, in order; ``axles``: axle tag -> label, in order;
+    ``reference``: what the reference sideslip is (legend).
+    """
+
+    unit1: str = "tractor"
+    groups: Mapping[str, str] = field(default_factory=lambda: dict(STIFFNESS_LABELS))
+    axles: Mapping[str, str] = field(default_factory=lambda: {tag: f"axle {tag}" for tag in AXLE_TAGS})
+    reference: str = "reference (INS)"
+
+    @classmethod
+    def from_mapping(cls, labels: Mapping | None) -> "PlotLabels":
+        if labels is None:
+            return cls()
+        if isinstance(labels, PlotLabels):
+            return labels
+        known = {k: labels[k] for k in ("unit1", "groups", "axles", "reference") if k in labels}
+        return cls(**known)
+
+    @property
+    def sideslip_page(self) -> str:
+        return f"{self.unit1} sideslip"
+
+
+def axle_colour(tag: str, tags: Sequence[str]) -> str:
+    """The paper's axle colours for its tags; spare colours for other layouts' tags, in order."""
+    if tag in AXLE_COLOURS:
+        return AXLE_COLOURS[tag]
+    others = [t for t in tags if t not in AXLE_COLOURS]
+    return _SPARE_AXLE_COLOURS[others.index(tag) % len(_SPARE_AXLE_COLOURS)] if tag in others else "0.4"
 
 PAGE_SIDESLIP = "tractor sideslip"
 PAGE_ERROR = "sideslip error"
@@ -207,18 +249,18 @@ def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
     return values.astype(bool)
 
 
-def _sideslip_page(frame, time_s, valid, observers, page_title):
+def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabels):
     fig, (ax,) = _new_page(page_title, 1)
     _shade_window(ax, time_s, valid, label=True)
     if _has_data(frame, "beta_ref_deg"):
         _line(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
-                label="reference (INS)", zorder=3)
+                label=labels.reference, zorder=3)
     for name in observers:
         column = f"beta_{name}_deg"
         if _has_data(frame, column):
             _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
-    ax.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
+    ax.set_ylabel(f"{labels.unit1} sideslip β1 (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig
 
@@ -237,18 +279,19 @@ def _error_page(frame, time_s, valid, observers, page_title):
     return fig
 
 
-def _stiffness_page(frame, time_s, valid, observers, nominal, page_title):
-    fig, axes = _new_page(page_title, len(STIFFNESS_TAGS))
-    for index, (ax, tag) in enumerate(zip(axes, STIFFNESS_TAGS)):
+def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels: PlotLabels):
+    tags = list(labels.groups)
+    fig, axes = _new_page(page_title, len(tags))
+    for index, (ax, tag) in enumerate(zip(axes, tags)):
         _shade_window(ax, time_s, valid, label=index == 0)
         c0 = nominal.get(tag)
         if c0 is not None and np.isfinite(c0):
             ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
                        label=f"nominal C0 = {c0 / 1e3:.0f} kN/rad")
-            ylabel = f"C0 + ΔC (kN/rad)\n{STIFFNESS_LABELS[tag]}"
+            ylabel = f"C0 + ΔC (kN/rad)\n{labels.groups[tag]}"
         else:
             c0 = 0.0
-            ylabel = f"ΔC (kN/rad)\n{STIFFNESS_LABELS[tag]}, no nominal"
+            ylabel = f"ΔC (kN/rad)\n{labels.groups[tag]}, no nominal"
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
@@ -280,8 +323,9 @@ def _friction_page(frame, time_s, valid, observers, page_title):
     return fig
 
 
-def _input_page(frame, time_s, valid, page_title):
-    slip_columns = [f"slip_{tag}" for tag in AXLE_TAGS if _has_data(frame, f"slip_{tag}")]
+def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
+    tags = list(labels.axles)
+    slip_columns = [f"slip_{tag}" for tag in tags if _has_data(frame, f"slip_{tag}")]
     rows = 2 + (1 if slip_columns else 0)
     fig, axes = _new_page(page_title, rows, right_axis=True)
     for index, ax in enumerate(axes):
@@ -303,23 +347,26 @@ def _input_page(frame, time_s, valid, page_title):
     if slip_columns:
         ax_slip = axes[2]
         for column in slip_columns:
-            _line(ax_slip, time_s, 100.0 * _values(frame, column), color=AXLE_COLOURS.get(column[5:], "0.4"),
-                         linewidth=1.2, label=f"axle {column[5:]}")
+            _line(ax_slip, time_s, 100.0 * _values(frame, column), color=axle_colour(column[5:], tags),
+                         linewidth=1.2, label=labels.axles[column[5:]])
         ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
         _legend(ax_slip)
     return fig
 
 
-def planned_pages(timeseries: pd.DataFrame, observers: Sequence[str]) -> list[str]:
-    """The page kinds ``write_log_plots`` writes for this timeseries (``PAGE_*`` names, in order)."""
+def planned_pages(timeseries: pd.DataFrame, observers: Sequence[str], labels: PlotLabels | Mapping | None = None
+                  ) -> list[str]:
+    """The page kinds ``write_log_plots`` writes for this timeseries (``PAGE_*`` names, in order;
+    the sideslip page is named after unit 1: "tractor sideslip" on the paper's vehicle)."""
+    labels = PlotLabels.from_mapping(labels)
     frame = timeseries
     pages = []
     if _has_data(frame, "beta_ref_deg") or any(_has_data(frame, f"beta_{o}_deg") for o in observers):
-        pages.append(PAGE_SIDESLIP)
+        pages.append(labels.sideslip_page)
     if any(_has_data(frame, f"error_{o}_deg") for o in observers):
         pages.append(PAGE_ERROR)
     if any(_has_data(frame, f"dC_{tag}_{o}") for o in observers if o in ADAPTIVE_OBSERVERS
-           for tag in STIFFNESS_TAGS):
+           for tag in labels.groups):
         pages.append(PAGE_STIFFNESS)
     if "fukf" in observers and any(_has_data(frame, c) for c in ("mu0_fukf", "mu_ratio_fukf", "vf_fukf")):
         pages.append(PAGE_FRICTION)
@@ -342,25 +389,30 @@ def _normalise_nominal(nominal: Mapping[str, float]) -> dict[str, float]:
 
 
 def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], *, title: str,
-                    nominal_stiffness_N_per_rad: Mapping[str, float]) -> list[str]:
+                    nominal_stiffness_N_per_rad: Mapping[str, float],
+                    labels: PlotLabels | Mapping | None = None) -> list[str]:
     """Write the plots of one log to the PDF ``path``; return the page titles in page order.
 
     ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...);
     ``observers`` the observers to draw, in the order of the legend; ``title`` heads every page
     (``"<title>: <page kind>"``); ``nominal_stiffness_N_per_rad`` the nominal axle cornering
     stiffness C0 in N/rad by axle tag (``1f``, ``1r``, ``2``), drawn as C0 + dC (without a
-    nominal, dC alone). Writes nothing and returns [] when there is nothing to plot.
+    nominal, dC alone), keyed by adaptive group (the suffix of its ``dC_<group>`` columns);
+    ``labels`` (:class:`PlotLabels` or a mapping of its fields) names unit 1, the groups and the
+    axles as vehicle.toml does (default: the paper's vehicle). Writes nothing and returns [] when
+    there is nothing to plot.
     """
+    labels = PlotLabels.from_mapping(labels)
     path = Path(path)
     observers = list(observers)
     nominal = _normalise_nominal(nominal_stiffness_N_per_rad)
     frame = timeseries.reset_index(drop=True)
-    kinds = planned_pages(frame, observers)
+    kinds = planned_pages(frame, observers, labels)
     if not kinds:
         return []
     from matplotlib.backends.backend_pdf import PdfPages
 
-    pages = _build_pages(frame, kinds, observers, nominal, title)
+    pages = _build_pages(frame, kinds, observers, nominal, title, labels)
     with PdfPages(path, metadata={"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
         for _page_title, fig in pages:
             pdf.savefig(fig)
@@ -368,22 +420,22 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
 
 
 def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
-                 title: str) -> list[tuple[str, object]]:
+                 title: str, labels: PlotLabels) -> list[tuple[str, object]]:
     """(page title, figure) for each page kind."""
     time_s = _values(frame, "time") if "time" in frame.columns else np.arange(len(frame), dtype=float)
     valid = _valid_mask(frame)
     pages = []
     for kind in kinds:
         page_title = f"{title}: {kind}"
-        if kind == PAGE_SIDESLIP:
-            fig = _sideslip_page(frame, time_s, valid, observers, page_title)
+        if kind == labels.sideslip_page:
+            fig = _sideslip_page(frame, time_s, valid, observers, page_title, labels)
         elif kind == PAGE_ERROR:
             fig = _error_page(frame, time_s, valid, observers, page_title)
         elif kind == PAGE_STIFFNESS:
-            fig = _stiffness_page(frame, time_s, valid, observers, nominal, page_title)
+            fig = _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels)
         elif kind == PAGE_FRICTION:
             fig = _friction_page(frame, time_s, valid, observers, page_title)
         else:
-            fig = _input_page(frame, time_s, valid, page_title)
+            fig = _input_page(frame, time_s, valid, page_title, labels)
         pages.append((page_title, fig))
     return pages

@@ -24,7 +24,9 @@ import numpy as np
 import pandas as pd
 
 from filters.errors import ConfigError, SideslipError, UsageError, os_error_text
-from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, OBSERVERS, STEER_CHANNEL, SPEED_CHANNEL, LATERAL_SPEED_CHANNEL, ALL_WHEEL_SPEED_CHANNELS
+from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS, SIDESLIP_CHANNEL, SPEED_CHANNEL,
+                            SENSOR_KINDS, STEER_CHANNEL, UNIT_CHANNEL_PREFIXES, canonical_unit,
+                            is_wheel_speed_channel)
 from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
@@ -234,7 +236,101 @@ def is_current(result_dir: Path, key: str, plots: bool) -> bool:
 
 
 def _channel_column(name: str) -> str:
-    return f"{name}_{UNIT_TAGS[CANONICAL_CHANNELS[name]]}"
+    return f"{name}_{UNIT_TAGS[canonical_unit(name)]}"
+
+
+def channel_order(channels: Any) -> list[str]:
+    """The aligned channels in timeseries order: the fixed canonical names first (filters.layout
+    order), then any layout's wheel speeds in the order of their names."""
+    fixed = [name for name in CANONICAL_CHANNELS if name in channels]
+    return fixed + sorted(name for name in channels if name not in CANONICAL_CHANNELS and canonical_unit(name))
+
+
+def observer_extra_states(observer: str, vehicle: Vehicle) -> tuple[str, ...]:
+    """The extra states an observer estimates on this vehicle, for the columns of one that failed:
+    the vehicle's adaptive groups (``dC_<group>``) for laekf/laukf/laukfe, mu0/mu_ratio/vf for fukf."""
+    from filters.tuning import FRICTION_STATES
+
+    if observer in ("laekf", "laukf", "laukfe"):
+        return tuple(vehicle.adaptive_state_names)
+    if observer == "fukf":
+        return tuple(FRICTION_STATES)
+    return ()
+
+
+def extra_state_names(run: Any, vehicle: Vehicle) -> list[tuple[int, str]]:
+    """(index, name) of the states of an ObserverRun beyond the vehicle's own (its layout)."""
+    own = set(vehicle.layout.state_names)
+    return [(i, name) for i, name in enumerate(run.state_names) if name not in own]
+
+
+def nominal_group_stiffness(vehicle: Vehicle) -> dict[str, float]:
+    """Nominal cornering stiffness of each adaptive group, N/rad: the sum of C_alpha(0) of its axles,
+    keyed by group name ("1f", "1r", "2" for the paper's vehicle: C1f, C1r, 3 C2)."""
+    totals = {name: 0.0 for name in vehicle.adaptive_groups}
+    for axle, group in zip(vehicle.axles, vehicle.axle_group):
+        totals[vehicle.adaptive_groups[group]] += axle.cornering_stiffness
+    return totals
+
+
+def group_labels(vehicle: Vehicle) -> dict[str, str]:
+    """Plot label of each adaptive group by its state suffix ("1f" -> "tractor axle 1f"):
+    the unit names and axle tags it holds, so the plots name them as vehicle.toml does."""
+    labels: dict[str, str] = {}
+    for g, (name, state) in enumerate(zip(vehicle.adaptive_groups, vehicle.adaptive_state_names)):
+        members = [i for i, grp in enumerate(vehicle.axle_group) if grp == g]
+        units = []
+        for i in members:
+            unit = vehicle.units[vehicle.axle_unit[i]].name
+            if unit not in units:
+                units.append(unit)
+        tags = ", ".join(vehicle.axle_tags[i] for i in members)
+        word = "axle" if len(members) == 1 else "axles"
+        labels[state.removeprefix("dC_")] = f"{' + '.join(units)} {word} {tags}" + (
+            "" if name == state.removeprefix("dC_") else f' (group "{name}")')
+    return labels
+
+
+def axle_labels(vehicle: Vehicle) -> dict[str, str]:
+    """Plot label of each axle tag: "1f: tractor axle 1"."""
+    labels = {}
+    for i, tag in enumerate(vehicle.axle_tags):
+        unit = vehicle.units[vehicle.axle_unit[i]]
+        k = sum(1 for j in range(i) if vehicle.axle_unit[j] == vehicle.axle_unit[i]) + 1
+        labels[tag] = f"{tag}: {unit.name} axle {k}"
+    return labels
+
+
+def layout_summary(vehicle: Vehicle, channels: Any) -> dict[str, Any]:
+    """The vehicle's layout for summary.json: units, axles, adaptive groups, and the channels the
+    layout cannot use (a planar unit's roll rate) that the log maps anyway."""
+    layout = vehicle.layout
+    used = set(layout.measurement_channels)
+    sensors = {f"{prefix}_{kind}" for prefix in UNIT_CHANNEL_PREFIXES for kind in SENSOR_KINDS}
+    unused = [name for name in channel_order(channels)
+              if (name in sensors and name not in used)     # a planar unit's roll rate; a unit it lacks
+              or (is_wheel_speed_channel(name) and name.removeprefix("wheel_speed_")[:-1] not in vehicle.axle_tags)]
+    return {
+        "description": vehicle.layout_name,
+        "units": [{"name": u.name, "channel_prefix": lu.prefix, "roll": u.roll is not None,
+                   "axles": [tag for tag, k in zip(vehicle.axle_tags, vehicle.axle_unit) if k == i]}
+                  for i, (u, lu) in enumerate(zip(vehicle.units, layout.units))],
+        "axle_tags": list(vehicle.axle_tags),
+        "adaptive_groups": {name: {"state": state, "axles": [t for t, g in zip(vehicle.axle_tags, vehicle.axle_group)
+                                                              if vehicle.adaptive_groups[g] == name]}
+                            for name, state in zip(vehicle.adaptive_groups, vehicle.adaptive_state_names)},
+        "state_names": list(layout.state_names),
+        "measurement_channels": list(layout.measurement_channels),
+        "unused_channels": unused,
+    }
+
+
+def unused_channel_warning(unused: Sequence[str], vehicle: Vehicle) -> str | None:
+    if not unused:
+        return None
+    return (f"{', '.join(unused)} {'is' if len(unused) == 1 else 'are'} mapped but unused: the vehicle "
+            f"({vehicle.layout_name}) has no state {'it' if len(unused) == 1 else 'they'} could measure "
+            "(a planar unit has no roll; a unit or axle the vehicle does not have)")
 
 
 @dataclass
@@ -259,19 +355,19 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
     ch = aligned.channels
     speed = ch[SPEED_CHANNEL]
 
-    wheels = {name: ch[name] for name in ALL_WHEEL_SPEED_CHANNELS if name in ch}
-    slips = axle_slips(speed, wheels, vehicle.tyre.rolling_radius)
-    if not wheels:
-        warnings.append("no wheel-speed channels: slips assumed zero (constant-speed assumption of the paper, Section 3.3)")
-
-    if LATERAL_SPEED_CHANNEL in ch:
-        beta_ref = reference_sideslip(
-            speed, ch[LATERAL_SPEED_CHANNEL], ch.get("tractor_yaw_rate"), ch.get("tractor_roll_rate"),
-            tuple(config.ins_offset_m),
-        )
+    tags = vehicle.axle_tags
+    wheels = {name: ch[name] for name in ch if is_wheel_speed_channel(name)}
+    if vehicle.rolling_radius is None:
+        slips = {tag: np.full(t.shape, np.nan) for tag in tags}
+        warnings.append("vehicle.toml has no [tyre]: no rolling radius, so no wheel slips (taken as zero) and "
+                        "no fukf" + (f"; the wheel speeds {', '.join(sorted(wheels))} are unused" if wheels else ""))
     else:
-        beta_ref = np.full(t.shape, np.nan)
-        warnings.append("no lateral_speed channel: no reference sideslip, so no RMS error")
+        slips = axle_slips(speed, wheels, vehicle.rolling_radius, tags)
+        if not wheels:
+            warnings.append("no wheel-speed channels: slips assumed zero (constant-speed assumption of the paper, "
+                            "Section 3.3)")
+
+    beta_ref = reference_from_channels(ch, t, tuple(config.ins_offset_m), warnings)
 
     manoeuvre = config.manoeuvre_for(aligned.path)
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
@@ -283,13 +379,34 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
         )
 
     observer_channels: dict[str, np.ndarray] = {SPEED_CHANNEL: speed, STEER_CHANNEL: ch[STEER_CHANNEL]}
-    for name in MEASUREMENT_CHANNELS:
+    for name in vehicle.layout.measurement_channels:
         if name in ch:
             observer_channels[name] = ch[name]
-    for tag in AXLE_TAGS:
+    for tag in tags:
         # A slip sample that cannot be formed (no wheel speed, standstill) is taken as zero.
         observer_channels[f"slip_{tag}"] = np.nan_to_num(slips[tag], nan=0.0)
     return Prepared(t, observer_channels, slips, beta_ref, valid, window, manoeuvre, warnings)
+
+
+def reference_from_channels(ch: Any, t: np.ndarray, ins_offset_m: tuple[float, float, float],
+                            warnings: list[str]) -> np.ndarray:
+    """Reference sideslip of unit 1 at its CoG, rad (NaN: none).
+
+    Precedence: ``lateral_speed`` (the INS's, moved to the CoG with [ins] and the yaw and roll
+    rates: the paper's reference) when mapped; else a measured ``sideslip`` channel (an optical
+    Correvit or an INS sideslip output, taken as unit 1's sideslip at its CoG); else none. When
+    both are there the lateral speed is used and the note says so (the sideslip channel stays in
+    timeseries.csv as sideslip_rad)."""
+    if LATERAL_SPEED_CHANNEL in ch:
+        if SIDESLIP_CHANNEL in ch:
+            warnings.append("both lateral_speed and sideslip are mapped: the reference sideslip is the one from "
+                            "lateral_speed (moved to the CoG); the sideslip channel is kept in timeseries.csv only")
+        return reference_sideslip(ch[SPEED_CHANNEL], ch[LATERAL_SPEED_CHANNEL], ch.get("tractor_yaw_rate"),
+                                  ch.get("tractor_roll_rate"), ins_offset_m)
+    if SIDESLIP_CHANNEL in ch:
+        return wrap_angle_rad(np.asarray(ch[SIDESLIP_CHANNEL], dtype=float))
+    warnings.append("no lateral_speed or sideslip channel: no reference sideslip, so no RMS error")
+    return np.full(t.shape, np.nan)
 
 
 def manoeuvre_label(log: Path, manoeuvre: Any) -> tuple[str, str]:
@@ -385,23 +502,20 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
     """
     from filters.errors import EstimationError
     from filters.noise import resolve_auto_noise
-    from filters.tuning import OBSERVER_EXTRA_STATES
-
     config, vehicle = setup.config, setup.vehicle
     ready = prepare(aligned, setup)
     rate_hz = float(1.0 / np.median(np.diff(ready.time_s))) if len(ready.time_s) > 1 else 100.0
     tuning, noise, noise_warnings = resolve_auto_noise(setup.tuning, ready.observer_channels, rate_hz,
-                                                       MEASUREMENT_CHANNELS)
+                                                       vehicle.layout.measurement_channels)
     ready.warnings.extend(noise_warnings)
     t, beta_ref, valid, manoeuvre = ready.time_s, ready.beta_ref_rad, ready.valid, ready.manoeuvre
     ch = aligned.channels
     warnings = list(ready.warnings)
 
     columns: dict[str, np.ndarray] = {"time": t}
-    for name in CANONICAL_CHANNELS:
-        if name in ch:
-            columns[_channel_column(name)] = ch[name]
-    for tag in AXLE_TAGS:
+    for name in channel_order(ch):
+        columns[_channel_column(name)] = ch[name]
+    for tag in vehicle.axle_tags:
         columns[f"slip_{tag}"] = ready.slips[tag]
     columns["beta_ref_deg"] = np.degrees(beta_ref)
 
@@ -420,7 +534,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
             failures[obs] = outcome.failure
             nothing = np.full(t.shape, np.nan)
             columns[f"beta_{obs}_deg"] = columns[f"error_{obs}_deg"] = nothing
-            for state in OBSERVER_EXTRA_STATES[obs]:
+            for state in observer_extra_states(obs, vehicle):
                 columns[f"{state}_{obs}"] = nothing
             row = rms_row(log_name, manoeuvre_name, group, obs, t, nothing, valid)
             diagnostics[obs] = {"failure": outcome.failure, "numeric_warnings": outcome.warnings}
@@ -431,9 +545,8 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
             error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
             columns[f"beta_{obs}_deg"] = beta
             columns[f"error_{obs}_deg"] = error
-            for index, state in enumerate(run.state_names):
-                if state.startswith("dC_") or state in ("mu0", "mu_ratio", "vf"):
-                    columns[f"{state}_{obs}"] = run.states[:, index]
+            for index, state in extra_state_names(run, vehicle):
+                columns[f"{state}_{obs}"] = run.states[:, index]
             row = rms_row(log_name, manoeuvre_name, group, obs, t, error, valid)
             diagnostics[obs] = {**{k: _jsonable(v) for k, v in run.diagnostics.items()},
                                 "failure": None, "numeric_warnings": outcome.warnings}
@@ -510,7 +623,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             progress("reading the log")
         t0 = time.perf_counter()
         aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
-                             wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+                             wheel_radius_m=setup.vehicle.rolling_radius)
         t_import = time.perf_counter() - t0
 
         stage = "checks"
@@ -525,14 +638,18 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
                                                                   engine, progress)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
+        layout = layout_summary(setup.vehicle, aligned.channels)
+        unused_note = unused_channel_warning(layout["unused_channels"], setup.vehicle)
+        if unused_note:
+            warnings.append(unused_note)
         checks.append(nis_check(diagnostics))
 
         stage = "write"
         manoeuvre = setup.config.manoeuvre_for(log)
         title = f"{manoeuvre.name} - {log.name}" if manoeuvre is not None and manoeuvre.name else log.name
-        nominal = dict(zip(("1f", "1r", "2"), (setup.vehicle.tractor.front_cornering_stiffness,
-                                               setup.vehicle.tractor.rear_cornering_stiffness,
-                                               3 * setup.vehicle.trailer.axle_cornering_stiffness)))
+        nominal = nominal_group_stiffness(setup.vehicle)
+        by_state = {state.removeprefix("dC_"): nominal[name]
+                    for name, state in zip(setup.vehicle.adaptive_groups, setup.vehicle.adaptive_state_names)}
         summary = {
             "sideslip_cli_version": __version__,
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -541,6 +658,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "inputs": setup.inputs,
             "config": _config_summary(setup, aligned),
             "vehicle": _jsonable(asdict(setup.vehicle)),
+            "layout": layout,
+            # per adaptive group (its name in vehicle.toml): the sum of its axles' C_alpha(0)
             "nominal_cornering_stiffness_N_per_rad": nominal,
             "tuning": {"name": options.tuning, **_jsonable(_tuning_dict(setup.tuning))},
             # R = "auto": the variance used per channel, estimated from this log (filters/noise.py)
@@ -561,7 +680,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         rms = pd.DataFrame(rows, columns=list(RMS_COLUMNS))
         write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
                           observers=list(options.observers), title=title,
-                          nominal_stiffness_N_per_rad=nominal, progress=progress)
+                          nominal_stiffness_N_per_rad=by_state, progress=progress,
+                          labels=plot_labels(setup.vehicle, aligned.channels))
         outcome.status = "done"
         outcome.rms = rows
         outcome.warnings = warnings
@@ -590,17 +710,25 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
 
 def check_data(aligned: Any, setup: LogSetup) -> Any:
     """The plausibility checks' view of an aligned log (``filters.plausibility.LogData``)."""
-    from filters.plausibility import LogData
+    from filters.plausibility import LogData, unit1_wheelbase_m
 
     config, vehicle = setup.config, setup.vehicle
     manoeuvre = config.manoeuvre_for(aligned.path)
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     return LogData(
         time_s=np.asarray(aligned.time_s, dtype=float), channels=aligned.channels,
-        wheelbase_m=vehicle.tractor.front_axle + vehicle.tractor.rear_axle,
-        rolling_radius_m=vehicle.tyre.rolling_radius, min_speed_m_s=config.min_speed_m_s, window_s=window,
+        wheelbase_m=unit1_wheelbase_m(vehicle), unit_prefixes=tuple(u.prefix for u in vehicle.layout.units),
+        rolling_radius_m=vehicle.rolling_radius, min_speed_m_s=config.min_speed_m_s, window_s=window,
         out_of_range=dict(getattr(aligned, "stats", {}).get("out_of_range", {})),
         inverted={name: bool(getattr(src, "invert", False)) for name, src in config.channels.items()})
+
+
+def plot_labels(vehicle: Vehicle, channels: Any = ()) -> dict[str, Any]:
+    """What plots.pdf calls things on this vehicle (reports.plots.PlotLabels as a mapping)."""
+    reference = ("reference (measured sideslip)" if SIDESLIP_CHANNEL in channels and LATERAL_SPEED_CHANNEL not in channels
+                 else "reference (INS)")
+    return {"unit1": vehicle.units[0].name, "groups": group_labels(vehicle), "axles": axle_labels(vehicle),
+            "reference": reference}
 
 
 def recorded_findings(result_dir: Path) -> list[str]:

@@ -52,7 +52,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = 
     for name in parameters:
         _base_value(setup.vehicle, name)
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
-                         wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+                         wheel_radius_m=setup.vehicle.rolling_radius)
     ready = prepare(aligned, setup)
     manoeuvre_name, group = manoeuvre_label(log, ready.manoeuvre)
     rows = []

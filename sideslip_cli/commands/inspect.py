@@ -49,6 +49,7 @@ def _rolling_radius(vehicle_path: Path | None) -> float | None:
     try:
         from filters.vehicle import load_vehicle
 
-        return float(load_vehicle(vehicle_path).tyre.rolling_radius)
+        radius = load_vehicle(vehicle_path).rolling_radius
+        return None if radius is None else float(radius)
     except Exception:  # noqa: BLE001 - a broken vehicle.toml is run's business, not inspect's
         return None
