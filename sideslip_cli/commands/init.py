@@ -1,23 +1,102 @@
-"""``sideslip-cli init [DIR]``: write a commented sideslip.toml and vehicle.toml to start from."""
+"""``sideslip-cli init [DIR] [--layout NAME]``: a commented sideslip.toml and vehicle.toml to start from.
+
+The vehicle templates ship in the wheel (``sideslip_cli/templates/vehicle*.toml``); the example
+vehicles of ``examples/`` are byte-for-byte copies of them (tests/cli/test_init.py). The
+sideslip.toml's ``[channels]`` are written for the chosen layout (:func:`channel_lines`): one
+sensor set per unit, the roll rate only for units with roll, and the wheel speeds of its axles.
+"""
 
 from __future__ import annotations
 
+import tomllib
 from importlib import resources
 from pathlib import Path
 
 import click
 
 from filters.errors import UsageError
+from filters.layout import wheel_speed_channels
 from sideslip_cli import console
 
 TEMPLATES = ("sideslip.toml", "vehicle.toml")
+CHANNELS_MARKER = "# @CHANNELS@"
+# --layout name -> vehicle template (sideslip_cli/templates/), and its example copy in the repository
+LAYOUTS: dict[str, str] = {
+    "car": "vehicle-car.toml",
+    "rigid": "vehicle-rigid-truck.toml",
+    "tractor-semitrailer": "vehicle.toml",
+    "tractor-6x4-tandem": "vehicle-tractor-6x4-tandem.toml",
+    "b-double": "vehicle-b-double.toml",
+}
+DEFAULT_LAYOUT = "tractor-semitrailer"
+EXAMPLE_COPIES: dict[str, str] = {   # repository path of each template's example copy
+    "car": "examples/vehicles/car.toml",
+    "rigid": "examples/vehicles/rigid-truck.toml",
+    "tractor-semitrailer": "examples/vehicle.toml",
+    "tractor-6x4-tandem": "examples/vehicles/tractor-6x4-tandem.toml",
+    "b-double": "examples/vehicles/b-double.toml",
+}
+# Illustrative CAN signal names of each unit's IMU, by channel prefix (replace with the log's own)
+_IMU_SIGNALS = {"tractor": ("AccelLateral", "AngRateZ", "AngRateX"),
+                "trailer": ("TrlAccelY", "TrlRateZ", "TrlRateX"),
+                "trailer2": ("Trl2AccelY", "Trl2RateZ", "Trl2RateX")}
+
+
+def template_text(name: str) -> str:
+    return (resources.files("sideslip_cli") / "templates" / name).read_text(encoding="utf-8")
+
+
+def channel_lines(vehicle) -> list[str]:
+    """The [channels] lines of sideslip.toml for ``vehicle``'s layout (``filters.layout.ModelLayout``)."""
+    layout = vehicle.layout
+    lines = [
+        'speed             = { signal = "VelForward", unit = "km/h" }',
+        'lateral_speed     = { signal = "VelLateral", unit = "m/s", invert = true }',
+        '# sideslip        = { signal = "Correvit_Angle", unit = "deg" }   # used when lateral_speed is absent',
+        'steer             = { signal = "RoadWheelAngle", unit = "deg" }',
+    ]
+    for unit_spec, unit in zip(vehicle.units, layout.units):
+        accel, yaw, roll = _IMU_SIGNALS[unit.prefix]
+        lines.append(f'# unit {layout.units.index(unit) + 1}, "{unit_spec.name}": {unit.prefix}_*')
+        prefix = unit.prefix
+        first = prefix == "tractor"
+        comment = "" if first else "# "
+        lines.append(f'{comment}{prefix + "_lat_accel":<17} = {{ signal = "{accel}", unit = '
+                     + ('"g", invert = true' if first else '"m/s^2"') + ' }')
+        lines.append(f'{comment}{prefix + "_yaw_rate":<17} = {{ signal = "{yaw}", unit = "deg/s" }}')
+        if unit.roll_rate is not None:
+            lines.append(f'{comment}{prefix + "_roll_rate":<17} = {{ signal = "{roll}", unit = "deg/s" }}')
+        else:
+            lines.append(f"# ({prefix}_roll_rate: this unit is planar, a roll-rate channel would be unused)")
+    tags = [tag for tag in vehicle.axle_tags]
+    lines.append(f"# wheel speeds (slips, the FUKF when braking), wheel_speed_<axle tag><l|r>; axles {', '.join(tags)}:")
+    for tag in tags:
+        for name, side in zip(wheel_speed_channels(tag), ("L", "R")):
+            lines.append(f'# {name:<17} = {{ signal = "WheelSpeed{tag.upper()}{side}", unit = "rpm" }}')
+    lines.append("")
+    return lines
+
+
+def sideslip_toml_text(vehicle) -> str:
+    """The sideslip.toml template with the channel map of ``vehicle``'s layout."""
+    text = template_text("sideslip.toml")
+    marker = next(line for line in text.splitlines() if line.startswith(CHANNELS_MARKER))
+    return text.replace(marker, "\n".join(channel_lines(vehicle)))
+
+
+def vehicle_of_template(layout: str):
+    from filters.vehicle import vehicle_from_mapping
+
+    return vehicle_from_mapping(tomllib.loads(template_text(LAYOUTS[layout])), LAYOUTS[layout])
 
 
 @click.command("init")
 @click.argument("directory", required=False, type=click.Path(path_type=Path, file_okay=False), default=Path("."))
+@click.option("--layout", "layout", type=click.Choice(list(LAYOUTS)), default=DEFAULT_LAYOUT, show_default=True,
+              help="The vehicle layout of vehicle.toml (and of the channel map of sideslip.toml).")
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
 @console.handle_errors
-def command(directory: Path, force: bool) -> int:
+def command(directory: Path, layout: str, force: bool) -> int:
     """Write a commented sideslip.toml and vehicle.toml into DIRECTORY (default: here)."""
     directory.mkdir(parents=True, exist_ok=True)
     existing = [name for name in TEMPLATES if (directory / name).exists()]
@@ -26,10 +105,11 @@ def command(directory: Path, force: bool) -> int:
             f"{', '.join(existing)} already exist in {directory}",
             hint="nothing was written; pass --force to overwrite them",
         )
-    package = resources.files("sideslip_cli") / "templates"
+    vehicle_text = template_text(LAYOUTS[layout])
+    texts = {"sideslip.toml": sideslip_toml_text(vehicle_of_template(layout)), "vehicle.toml": vehicle_text}
     for name in TEMPLATES:
-        text = (package / name).read_text(encoding="utf-8")
-        (directory / name).write_text(text, encoding="utf-8")
+        (directory / name).write_text(texts[name], encoding="utf-8")
         console.info(f"wrote {directory / name}")
-    console.info("edit the [channels] of sideslip.toml to name your log's signals, and vehicle.toml for your vehicle")
+    console.info(f"edit the [channels] of sideslip.toml to name your log's signals, and vehicle.toml ({layout}) "
+                 "for your vehicle")
     return 0
