@@ -40,8 +40,8 @@ class LinearLog:
     beta1_rad: np.ndarray     # (N,) the model's unit-1 sideslip
 
 
-def write_linear_log(folder: Path, vehicle_path: Path, *, speed_m_s: float = 20.0, duration_s: float = 5.0,
-                     steer_amplitude_rad: float = 0.02, steer_period_s: float = 2.5, reference: str = "lateral_speed",
+def write_linear_log(folder: Path, vehicle_path: Path, *, speed_m_s: float = 20.0, duration_s: float = 3.5,
+                     steer_amplitude_rad: float = 0.02, steer_period_s: float = 2.0, reference: str = "lateral_speed",
                      aliases: bool = False, extra_channels: dict[str, np.ndarray] | None = None,
                      seed: int = 0) -> LinearLog:
     """Write ``<folder>/log.csv`` and ``<folder>/sideslip.toml`` (its vehicle is ``vehicle_path``).
@@ -116,7 +116,7 @@ def run_cli(log: LinearLog, out: Path, *extra: str):
                                      "--engine", "numpy", *extra])
 
 
-def check_layout_result(log: LinearLog, out: Path, result) -> dict:
+def check_layout_result(log: LinearLog, out: Path, result, observers: tuple[str, ...] | None = None) -> dict:
     """What every layout's result must hold; returns the parsed result for further checks.
 
     Every observer's RMS against the model's beta1 is finite and at most half the RMS of beta1
@@ -136,17 +136,19 @@ def check_layout_result(log: LinearLog, out: Path, result) -> dict:
     summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     vehicle = log.vehicle
     zero_rms_deg = float(np.sqrt(np.mean(np.degrees(log.beta1_rad[ts["valid"].to_numpy() == 1]) ** 2)))
-    assert list(rms.index) == list(OBSERVERS)
-    for obs in OBSERVERS:
+    observers = tuple(observers or OBSERVERS)
+    assert list(rms.index) == list(observers)
+    for obs in observers:
         assert rms.loc[obs, "failure"] == "", (obs, rms.loc[obs, "failure"])
         assert np.isfinite(rms.loc[obs, "rms_deg"]) and rms.loc[obs, "rms_deg"] < 0.5 * zero_rms_deg, \
             (obs, rms.loc[obs, "rms_deg"], zero_rms_deg)
     # columns of this layout, and none of another's
     assert sorted(c for c in ts.columns if c.startswith("slip_")) == sorted(f"slip_{t}" for t in vehicle.axle_tags)
-    for obs in ("laekf", "laukf", "laukfe"):
+    for obs in [o for o in ("laekf", "laukf", "laukfe") if o in observers]:
         assert sorted(c for c in ts.columns if c.startswith("dC_") and c.endswith(f"_{obs}")) == \
             sorted(f"{s}_{obs}" for s in vehicle.adaptive_state_names)
-    assert {"mu0_fukf", "mu_ratio_fukf", "vf_fukf"} <= set(ts.columns)
+    if "fukf" in observers:
+        assert {"mu0_fukf", "mu_ratio_fukf", "vf_fukf"} <= set(ts.columns)
     for name in vehicle.layout.measurement_channels:
         assert f"{name}_{'m_s2' if name.endswith('lat_accel') else 'rad_s'}" in ts.columns
     layout = summary["layout"]

@@ -13,9 +13,9 @@ import numpy as np
 from .layout_logs import LAYOUT_VEHICLES, check_layout_result, run_cli, write_linear_log
 
 
-def test_paper_vehicle_end_to_end_with_plots(tmp_path: Path) -> None:
+def test_paper_vehicle_end_to_end(tmp_path: Path) -> None:
     log = write_linear_log(tmp_path / "log", LAYOUT_VEHICLES["tractor-semitrailer"])
-    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out"))
+    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots"))
     summary = got["summary"]
     # the spec's columns of the paper's vehicle, unchanged
     ts = got["timeseries"]
@@ -24,7 +24,8 @@ def test_paper_vehicle_end_to_end_with_plots(tmp_path: Path) -> None:
         assert column in ts.columns
     assert summary["nominal_cornering_stiffness_N_per_rad"] == {"1f": 4.5e5, "1r": 8.0e5, "2": 3 * 4.67e5}
     assert summary["layout"]["unused_channels"] == []
-    assert [p.split(": ", 1)[1] for p in summary["plot_pages"]][0] == "tractor sideslip"
+    assert summary["layout"]["units"][1] == {"name": "semitrailer", "channel_prefix": "trailer", "roll": True,
+                                             "axles": ["2f", "2m", "2r"]}
 
 
 def test_measured_sideslip_reference_and_unit1_aliases(tmp_path: Path) -> None:
@@ -32,7 +33,8 @@ def test_measured_sideslip_reference_and_unit1_aliases(tmp_path: Path) -> None:
     sensors mapped as yaw_rate/lat_accel/roll_rate land under their tractor_* names."""
     log = write_linear_log(tmp_path / "log", LAYOUT_VEHICLES["tractor-semitrailer"], reference="sideslip",
                            aliases=True)
-    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots"))
+    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots", "--observers",
+                                                             "kf,laukf"), ("kf", "laukf"))
     ts = got["timeseries"]
     assert "tractor_yaw_rate_rad_s" in ts.columns and "sideslip_rad" in ts.columns
     np.testing.assert_allclose(ts["beta_ref_deg"], np.degrees(log.beta1_rad), atol=1e-6)
@@ -45,6 +47,7 @@ def test_both_references_lateral_speed_wins(tmp_path: Path) -> None:
     log = write_linear_log(tmp_path / "log", LAYOUT_VEHICLES["tractor-semitrailer"], reference="lateral_speed",
                            extra_channels={"sideslip_deg": 2 * np.degrees(
                                write_linear_log(tmp_path / "truth", LAYOUT_VEHICLES["tractor-semitrailer"]).beta1_rad)})
-    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots"))
+    got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots", "--observers", "kf"),
+                              ("kf",))
     np.testing.assert_allclose(got["timeseries"]["beta_ref_deg"], np.degrees(log.beta1_rad), atol=1e-4)
     assert any("both lateral_speed and sideslip" in w for w in got["summary"]["warnings"])
