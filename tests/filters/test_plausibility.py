@@ -265,3 +265,48 @@ def test_real_highway_minute_gives_no_finding(realdata):
     status = {r.name: r.status for r in results}
     assert status["wheel_slip"] == status["roll_vs_lat_accel.tractor"] == "ok"
     assert status["yaw_vs_steer"] == "not applicable"
+
+
+def _b_double(seed: int = 3) -> dict[str, np.ndarray]:
+    """The lane change with a third unit following the second 0.3 s later (a B-trailer)."""
+    ch = lane_change(seed=seed)
+    t = ch["time_s"]
+    rng = np.random.default_rng(seed + 1)
+    for kind, sigma in (("yaw_rate", 0.003), ("lat_accel", 0.22), ("roll_rate", 0.007)):
+        ch[f"trailer2_{kind}"] = np.interp(t - 0.3, t, ch[f"trailer_{kind}"]) + rng.normal(0, sigma, t.size)
+    ch["wheel_speed_3ml"] = ch.pop("wheel_speed_2rl")   # a wheel of another layout's axle
+    return ch
+
+
+def test_a_third_unit_is_checked_against_the_one_ahead():
+    clean = P.pre_estimation_checks(data(_b_double(), unit_prefixes=("tractor", "trailer", "trailer2")))
+    status = {r.name: r.status for r in clean}
+    assert P.findings_of(clean) == []
+    assert status["trailer2_yaw_vs_trailer_yaw"] == status["lat_accel_vs_yaw.trailer2"] == "ok", status
+    assert status["roll_vs_lat_accel.trailer2"] == status["wheel_slip"] == "ok", status
+    wrong = _b_double()
+    wrong["trailer2_yaw_rate"] = -wrong["trailer2_yaw_rate"]
+    found = P.findings_of(P.pre_estimation_checks(data(wrong, unit_prefixes=("tractor", "trailer", "trailer2"))))
+    assert [(f.check, f.channel) for f in found] == [("trailer2_yaw_vs_trailer_yaw", "trailer2_yaw_rate")]
+    assert "set invert = true for trailer2_yaw_rate" in found[0].fix
+
+
+def test_a_single_unit_has_no_follower_checks_and_no_tyre_no_slip_check():
+    ch = lane_change()
+    results = P.pre_estimation_checks(P.LogData(ch.pop("time_s"), ch, WHEELBASE_M, None, unit_prefixes=("tractor",)))
+    names = [r.name for r in results]
+    assert not any("trailer" in n for n in names)
+    assert {r.name: r.status for r in results}["wheel_slip"] == "not applicable"
+
+
+def test_unit1_wheelbase_from_steered_axles_to_the_rear_group():
+    from pathlib import Path
+
+    from filters.vehicle import load_vehicle
+
+    examples = Path(__file__).resolve().parents[2] / "examples"
+    paper = load_vehicle(examples / "vehicle.toml")
+    assert P.unit1_wheelbase_m(paper) == pytest.approx(1.3 + 2.4)         # l1f + l1r
+    six_by_four = load_vehicle(examples / "vehicles" / "tractor-6x4-tandem.toml")
+    axles = six_by_four.units[0].axles
+    assert P.unit1_wheelbase_m(six_by_four) == pytest.approx(axles[0].x - (axles[1].x + axles[2].x) / 2)

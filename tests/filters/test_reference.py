@@ -74,3 +74,16 @@ def test_rms_stats() -> None:
 
 def test_wrap_angle() -> None:
     np.testing.assert_allclose(wrap_angle_rad(np.array([np.pi + 0.1, -np.pi - 0.1, 0.3])), [-np.pi + 0.1, np.pi - 0.1, 0.3])
+
+
+def test_slips_per_axle_tag_of_any_layout() -> None:
+    """A 6x4 tractor's axles 1f, 1m, 1r: each axle's slip from its own wheels; an axle without wheels is NaN."""
+    u = np.full(3, 20.0)
+    radius = 0.5
+    wheels = {"wheel_speed_1ml": np.full(3, 36.0), "wheel_speed_1mr": np.full(3, 36.0),   # 18 m/s: slip 0.1
+              "wheel_speed_1rl": np.full(3, 40.0)}                                         # free rolling
+    slips = axle_slips(u, wheels, radius, ("1f", "1m", "1r"))
+    assert list(slips) == ["1f", "1m", "1r"]
+    assert np.isnan(slips["1f"]).all()
+    np.testing.assert_allclose(slips["1m"], 0.1)
+    np.testing.assert_allclose(slips["1r"], 0.0)

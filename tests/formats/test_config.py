@@ -146,3 +146,46 @@ wheel_speed_1fl = { column = "w", unit = "km/h" }
         import_log(tmp_path / "t.csv", load_config(path))
     log = import_log(tmp_path / "t.csv", load_config(path), wheel_radius_m=0.5)
     assert log.channels["wheel_speed_1fl"][0] == pytest.approx(2.0 / 3.6 / 0.5)
+
+
+def test_any_layout_channels_aliases_and_the_sideslip_reference(tmp_path):
+    """Unit 1's aliases are stored under tractor_*; trailer2_*, any layout's wheel speeds and a measured
+    sideslip are canonical; units are checked per dimension for all of them."""
+    c = load_config(_write(tmp_path, """
+[channels]
+yaw_rate = { column = "r", unit = "deg/s" }
+lat_accel = { column = "ay", unit = "g", invert = true }
+roll_rate = { column = "p", unit = "deg/s" }
+trailer2_yaw_rate = { column = "r3", unit = "rad/s" }
+trailer2_lat_accel = { column = "ay3", unit = "m/s^2" }
+wheel_speed_1ml = { column = "w1ml", unit = "km/h" }
+wheel_speed_3rr = { column = "w3rr", unit = "rpm" }
+wheel_speed_1dl = { column = "w1dl", unit = "rad/s" }
+sideslip = { column = "beta", unit = "deg" }
+"""))
+    assert set(c.channels) == {"tractor_yaw_rate", "tractor_lat_accel", "tractor_roll_rate", "trailer2_yaw_rate",
+                               "trailer2_lat_accel", "wheel_speed_1ml", "wheel_speed_3rr", "wheel_speed_1dl", "sideslip"}
+    assert c.channels["tractor_lat_accel"].invert and c.channels["tractor_lat_accel"].unit == "g"
+    assert to_si([1.0], c.channels["sideslip"], "sideslip", None)[0] == pytest.approx(math.pi / 180)
+    with pytest.raises(UnitError, match="sideslip"):
+        load_config(_write(tmp_path, '[channels]\nsideslip = { column = "b", unit = "deg/s" }\n'))
+    with pytest.raises(UnitError, match="trailer2_lat_accel"):
+        load_config(_write(tmp_path, '[channels]\ntrailer2_lat_accel = { column = "a", unit = "deg" }\n'))
+
+
+def test_an_alias_and_its_tractor_name_together_are_an_error(tmp_path):
+    path = _write(tmp_path, """
+[channels]
+tractor_yaw_rate = { column = "r", unit = "deg/s" }
+yaw_rate = { column = "r2", unit = "deg/s" }
+""")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    text = str(info.value)
+    assert "yaw_rate" in text and "tractor_yaw_rate" in text and "sideslip.toml" in text
+
+
+@pytest.mark.parametrize("name", ["wheel_speed_4fl", "wheel_speed_1xl", "wheel_speed_1f", "trailer3_yaw_rate", "sideslip_deg"])
+def test_names_outside_every_layout_are_rejected(tmp_path, name):
+    with pytest.raises(ConfigError, match="not a canonical channel name"):
+        load_config(_write(tmp_path, f'[channels]\n{name} = {{ column = "x", unit = "rad/s" }}\n'))
