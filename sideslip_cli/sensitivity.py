@@ -31,16 +31,53 @@ class SensitivityResult:
     out_dir: Path
 
 
+def default_parameters(vehicle) -> tuple[str, ...]:
+    """The paper's three on a vehicle of the [tractor]/[trailer] form; on the general form the same
+    three of the last unit (yaw inertia, roll inertia, CoG height above its roll axis), or for a
+    planar last unit its yaw inertia and the cornering stiffness of each adaptive group."""
+    if vehicle.legacy is not None:
+        return DEFAULT_PARAMETERS
+    n = len(vehicle.units)
+    if vehicle.units[-1].roll is not None:
+        return (f"unit{n}.yaw_inertia", f"unit{n}.roll_inertia", f"unit{n}.roll_axis_to_cog")
+    return (f"unit{n}.yaw_inertia", *(f"group.{g}.cornering_stiffness_scale" for g in vehicle.adaptive_groups))
+
+
 def _base_value(vehicle, name: str) -> float:
-    section, _, key = name.partition(".")
-    part = getattr(vehicle, section, None)
-    if part is None or not hasattr(part, key):
+    """The value of a dotted parameter name (either form's names; a group scale is 1.0)."""
+    import re
+
+    parts = name.split(".")
+    unit = re.fullmatch(r"unit(\d+)", parts[0])
+    coupling = re.fullmatch(r"coupling(\d+)", parts[0])
+    value = None
+    if parts[0] == "group" and len(parts) == 3 and parts[2] == "cornering_stiffness_scale" \
+            and parts[1] in vehicle.adaptive_groups:
+        value = 1.0
+    elif unit and 1 <= int(unit.group(1)) <= len(vehicle.units) and len(parts) in (2, 3):
+        spec = vehicle.units[int(unit.group(1)) - 1]
+        axle = re.fullmatch(r"axle(\d+)", parts[1]) if len(parts) == 3 else None
+        if axle and 1 <= int(axle.group(1)) <= len(spec.axles):
+            value = getattr(spec.axles[int(axle.group(1)) - 1], parts[2], None)
+        elif len(parts) == 2:
+            value = getattr(spec, parts[1], None)
+            if value is None and spec.roll is not None:
+                value = getattr(spec.roll, parts[1], None)
+    elif coupling and 1 <= int(coupling.group(1)) <= len(vehicle.couplings) and parts[1:] == ["roll_stiffness"]:
+        value = vehicle.couplings[int(coupling.group(1)) - 1].roll_stiffness
+    elif parts[0] == "tyre" and len(parts) == 2 and vehicle.tyre is not None:
+        value = getattr(vehicle.tyre, parts[1], None)
+    elif vehicle.legacy is not None and len(parts) == 2:
+        value = getattr(getattr(vehicle.legacy, parts[0], None), parts[1], None)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UsageError(f"unknown vehicle parameter {name!r}",
-                         hint="use a dotted vehicle.toml name such as trailer.yaw_inertia")
-    return float(getattr(part, key))
+                         hint="use a dotted vehicle.toml name such as unit2.yaw_inertia, unit1.axle1.cornering_stiffness, "
+                              "coupling1.roll_stiffness, group.<name>.cornering_stiffness_scale (or trailer.yaw_inertia "
+                              "on the [tractor]/[trailer] form)")
+    return float(value)
 
 
-def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = DEFAULT_PARAMETERS,
+def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | None = None,
                     factors: Sequence[float] = DEFAULT_FACTORS, observer: str = "laukf") -> SensitivityResult:
     from formats.importer import import_log
     from filters.driver import run_observer_batch
@@ -49,6 +86,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] = 
 
     log = Path(log)
     setup = prepare_setup(log, options)
+    parameters = tuple(parameters) if parameters else default_parameters(setup.vehicle)
     for name in parameters:
         _base_value(setup.vehicle, name)
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,

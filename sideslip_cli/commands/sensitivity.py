@@ -28,7 +28,8 @@ def _factors(text: str) -> tuple[float, ...]:
 @click.option("--config", "config_path", type=click.Path(path_type=Path, dir_okay=False),
               help="sideslip.toml to use (default: the nearest one).")
 @click.option("--parameter", "parameters", multiple=True,
-              help=f"Dotted vehicle.toml parameter to sweep; repeatable (default: {', '.join(DEFAULT_PARAMETERS)}).")
+              help=f"Dotted vehicle.toml parameter to sweep; repeatable (default: {', '.join(DEFAULT_PARAMETERS)}; "
+                   "on the general [[unit]] form the same of the last unit, unitN.yaw_inertia ...).")
 @click.option("--factors", default=",".join(f"{f:g}" for f in DEFAULT_FACTORS), show_default=True,
               help="Multipliers of the nominal value.")
 @click.option("--observer", default="laukf", show_default=True)
@@ -48,7 +49,7 @@ def command(log: Path, config_path: Path | None, parameters: tuple[str, ...], fa
                          rate_hz=rate_hz, plots=not no_plots, verbose=console.settings().verbose, engine=engine)
     check_options(options)
     with console.kernel_compilation_notice(engine):
-        result = run_sensitivity(log, options, parameters or DEFAULT_PARAMETERS, _factors(factors), observer)
+        result = run_sensitivity(log, options, parameters or None, _factors(factors), observer)
     console.info(f"{log.name}: {observer} RMS sideslip error (deg) by parameter factor")
     pivot = result.table.pivot(index="parameter", columns="factor", values="rms_deg")
     console.info(pivot.to_string(float_format=lambda v: f"{v:.3f}"))

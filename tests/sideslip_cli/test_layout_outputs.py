@@ -89,3 +89,22 @@ def test_prepare_slips_follow_the_axle_tags_and_no_tyre_means_no_slips():
     assert np.isnan(ready.slips["1f"]).all() and (ready.observer_channels["slip_1f"] == 0).all()
     notes = [w for w in ready.warnings if "[tyre]" in w]
     assert len(notes) == 1 and "wheel_speed_1fl" in notes[0]
+
+
+def test_sensitivity_parameters_of_the_general_form():
+    from filters.errors import UsageError
+    from sideslip_cli.sensitivity import DEFAULT_PARAMETERS, _base_value, default_parameters
+
+    paper, car, bdouble = (load_vehicle(VEHICLES[n]) for n in ("paper", "car", "b-double"))
+    assert default_parameters(paper) == DEFAULT_PARAMETERS and _base_value(paper, "trailer.yaw_inertia") == 4.0e5
+    assert default_parameters(car) == ("unit1.yaw_inertia", "group.1f.cornering_stiffness_scale",
+                                       "group.1r.cornering_stiffness_scale")
+    assert default_parameters(bdouble) == ("unit3.yaw_inertia", "unit3.roll_inertia", "unit3.roll_axis_to_cog")
+    for name in default_parameters(bdouble) + ("unit1.axle2.cornering_stiffness", "coupling1.roll_stiffness"):
+        base = _base_value(bdouble, name)
+        changed = bdouble.with_changes(**{name: 1.3 * base})   # every default is a name with_changes takes
+        assert changed != bdouble
+    assert _base_value(car, "group.1r.cornering_stiffness_scale") == 1.0
+    for bad in ("unit4.mass", "unit1.axle9.x", "trailer.yaw_inertia", "unit1.roll_inertia"):
+        with pytest.raises(UsageError):
+            _base_value(car, bad)
