@@ -133,6 +133,14 @@ class _LogResult:
     summary: dict = field(default_factory=dict)
 
 
+def unit1_name(summary: dict) -> str:
+    """Unit 1's name from a summary.json's layout section ("tractor" for results written before it)."""
+    try:
+        return str(summary["layout"]["units"][0]["name"])
+    except (KeyError, IndexError, TypeError):
+        return "tractor"
+
+
 def _load(folder: Path) -> _LogResult | None:
     try:
         rms = read_rms_csv(folder / RMS_FILE)
@@ -375,7 +383,8 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         ax.tick_params(labelsize=TICK_PT)
     if "beta_ref_deg" in ts.columns:
         ax_beta.plot(t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
-                     label="reference (INS)", zorder=3)
+                     label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
+                     and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
     rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
     for name in observers:
         colour = observer_colour(name, observers)
@@ -387,7 +396,7 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         if f"error_{name}_deg" in ts.columns:
             ax_err.plot(t, ts[f"error_{name}_deg"].to_numpy(float), color=colour, linewidth=1.2)
     ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
-    ax_beta.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
+    ax_beta.set_ylabel(f"{unit1_name(result.summary)} sideslip β1 (deg)", fontsize=LABEL_PT)
     ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)
     ax_err.set_xlabel("time (s)", fontsize=LABEL_PT)
     handles, _labels = ax_beta.get_legend_handles_labels()
