@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from filters.errors import ClockJumpError, ConfigError, LogError, MissingChannelError
-from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
+from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS, canonical_unit
 from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
@@ -419,7 +419,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         conversion = f"{src.unit}" + (f" x {src.scale:g}" if src.scale != 1 else "") + (", inverted" if src.invert else "")
         if is_wheel_speed(canonical) and UNITS[src.unit].dimension == SPEED:
             conversion += f", / {wheel_radius_m:g} m rolling radius"
-        resolution[canonical] = f"{rc.where} [{conversion} -> {CANONICAL_CHANNELS[canonical]}; {info.method}]"
+        resolution[canonical] = f"{rc.where} [{conversion} -> {canonical_unit(canonical)}; {info.method}]"
         if info.gaps:
             longest = max(info.gaps, key=lambda g: g[1] - g[0])
             warnings.append(f"{canonical}: {len(info.gaps)} gap(s) longer than {info.gap_limit_s:.3g} s "
@@ -428,7 +428,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
             warnings.append(f"{canonical}: {info.unsorted} timestamps out of order; samples were sorted by time")
         if info.conflicting:
             warnings.append(f"{canonical}: {info.conflicting} timestamps carry samples with different values "
-                            f"(up to {info.conflict_max:.4g} {CANONICAL_CHANNELS[canonical]} apart); the first in "
+                            f"(up to {info.conflict_max:.4g} {canonical_unit(canonical)} apart); the first in "
                             f"the file was kept at each, not an average")
         if info.samples and np.isnan(aligned).all():
             warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
