@@ -177,3 +177,29 @@ def test_the_rms_window_is_shaded_from_the_first_to_the_last_valid_sample() -> N
     assert valid_spans(t, valid) == [(0.5, 1.5), (3.5, 4.0)]      # a lone valid sample spans no time
     assert valid_spans(t, np.zeros(10, dtype=bool)) == []
     assert valid_spans(t, np.ones(10, dtype=bool)) == [(0.0, 4.5)]
+
+
+def test_other_layouts_are_labelled_with_their_units_axles_and_groups(tmp_path: Path) -> None:
+    """A B-double-like frame: four adaptive groups (one named), nine axles; the pages name them as
+    vehicle.toml does and draw one stiffness axis per group."""
+    ts = make_timeseries(["laukf"], n=400)
+    ts = ts[[c for c in ts.columns if not c.startswith(("dC_", "slip_"))]].copy()
+    groups = {"tractor_front": 'tractor axle 1f (group "tractor front")', "1r": "tractor axles 1m, 1r",
+              "2": "A-trailer axles 2f, 2m, 2r", "3": "B-trailer axles 3f, 3m, 3r"}
+    axles = {tag: f"{tag}: unit {tag[0]} axle {k}" for tag, k in
+             (("1f", 1), ("1m", 2), ("1r", 3), ("2f", 1), ("2m", 2), ("2r", 3), ("3f", 1), ("3m", 2), ("3r", 3))}
+    for g in groups:
+        ts[f"dC_{g}_laukf"] = np.linspace(0, -1e4, len(ts))
+    for tag in axles:
+        ts[f"slip_{tag}"] = 0.01
+    path = tmp_path / "plots.pdf"
+    labels = {"unit1": "prime mover", "groups": groups, "axles": axles, "reference": "reference (measured sideslip)"}
+    titles = write_log_plots(path, ts, ["laukf"], title="bd", labels=labels,
+                             nominal_stiffness_N_per_rad={"tractor_front": 4.5e5, "1r": 8e5, "2": 1.4e6, "3": 1.4e6})
+    assert [t.split(": ", 1)[1] for t in titles] == ["prime mover sideslip", "sideslip error", "cornering stiffness",
+                                                     "inputs"]
+    data = path.read_bytes()
+    for label in ("prime mover sideslip β1 (deg)", "reference (measured sideslip)", "B-trailer axles 3f, 3m, 3r",
+                  "nominal C0 = 1400 kN/rad", "3m: unit 3 axle 2", "1m: unit 1 axle 2"):
+        assert pdf_has_text(data, label), label
+    assert planned_pages(ts, ["laukf"], labels)[0] == "prime mover sideslip"
