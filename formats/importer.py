@@ -322,7 +322,8 @@ def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[st
     cfg = config.path if config.path is not None else "no sideslip.toml"
     raise MissingChannelError(
         f"required channel {first!r} not found: {missing.get(first, 'not mapped in [channels]')}{others}; config {cfg}",
-        path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
+        path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)"
+        + ("; unit 1's sensors may also be named yaw_rate, lat_accel, roll_rate" if first.startswith("tractor_") else ""))
 
 
 # More grid samples than this per frame, message or row of the whole log means a damaged timestamp
