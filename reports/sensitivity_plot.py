@@ -19,8 +19,9 @@ A4_LANDSCAPE_IN = (11.69, 8.27)
 
 def write_sensitivity_plots(path: Path, time_s: np.ndarray, beta_ref_deg: np.ndarray,
                             traces: Mapping[str, Mapping[float, np.ndarray]], table: pd.DataFrame,
-                            *, title: str) -> list[str]:
-    """One page per parameter (sideslip of every variant against the reference), then RMS vs factor."""
+                            *, title: str, unit1: str = "tractor") -> list[str]:
+    """One page per parameter (sideslip of every variant against the reference), then RMS vs factor.
+    ``unit1`` names the vehicle's first unit (whose sideslip is estimated) on the axes."""
     from matplotlib.backends.backend_pdf import PdfPages
     from matplotlib.figure import Figure
 
@@ -33,7 +34,7 @@ def write_sensitivity_plots(path: Path, time_s: np.ndarray, beta_ref_deg: np.nda
             for factor, beta in sorted(by_factor.items()):
                 style = "-" if factor == 1.0 else "--"
                 ax.plot(*display_decimate(time_s, beta), style, linewidth=1.2, label=f"{name} x {factor:g}")
-            titles.append(_finish_page(pdf, fig, ax, "time (s)", "tractor sideslip (deg)",
+            titles.append(_finish_page(pdf, fig, ax, "time (s)", f"{unit1} sideslip (deg)",
                                        f"{title}: sensitivity to {name}"))
         fig = Figure(figsize=A4_LANDSCAPE_IN)
         ax = fig.add_subplot(1, 1, 1)

@@ -120,5 +120,6 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
         table.to_csv(tmp / "sensitivity.csv", index=False, float_format="%.9g")
         if options.plots:
             write_sensitivity_plots(tmp / "sensitivity.pdf", ready.time_s, np.degrees(ready.beta_ref_rad),
-                                    traces, table, title=f"{manoeuvre_name} - {log.name} ({observer})")
+                                    traces, table, title=f"{manoeuvre_name} - {log.name} ({observer})",
+                                    unit1=setup.vehicle.units[0].name)
     return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir)
