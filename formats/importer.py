@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from filters.errors import ClockJumpError, ConfigError, LogError, MissingChannelError
-from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS
-from filters.ranges import PHYSICAL_RANGES, outside_range
+from filters.layout import CANONICAL_CHANNELS, REQUIRED_CHANNELS, canonical_unit
+from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
                            looks_like_unix_time, make_grid)
@@ -290,7 +290,7 @@ def drop_out_of_range(canonical: str, values_si: np.ndarray) -> tuple[np.ndarray
     bad = outside_range(canonical, values_si)
     if not bad.any():
         return values_si, {}
-    rng = PHYSICAL_RANGES[canonical]
+    rng = physical_range(canonical)
     worst = float(np.max(np.abs(values_si[bad])))
     values = np.where(bad, np.nan, values_si)
     return values, {"samples": int(np.count_nonzero(bad)), "of": int(values_si.size), "largest_abs": worst,
@@ -322,7 +322,8 @@ def _raise_missing_required(path: Path, config: SideslipConfig, missing: dict[st
     cfg = config.path if config.path is not None else "no sideslip.toml"
     raise MissingChannelError(
         f"required channel {first!r} not found: {missing.get(first, 'not mapped in [channels]')}{others}; config {cfg}",
-        path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)")
+        path=path, hint="map it in [channels] of sideslip.toml (see sideslip-cli inspect LOG)"
+        + ("; unit 1's sensors may also be named yaw_rate, lat_accel, roll_rate" if first.startswith("tractor_") else ""))
 
 
 # More grid samples than this per frame, message or row of the whole log means a damaged timestamp
@@ -419,7 +420,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         conversion = f"{src.unit}" + (f" x {src.scale:g}" if src.scale != 1 else "") + (", inverted" if src.invert else "")
         if is_wheel_speed(canonical) and UNITS[src.unit].dimension == SPEED:
             conversion += f", / {wheel_radius_m:g} m rolling radius"
-        resolution[canonical] = f"{rc.where} [{conversion} -> {CANONICAL_CHANNELS[canonical]}; {info.method}]"
+        resolution[canonical] = f"{rc.where} [{conversion} -> {canonical_unit(canonical)}; {info.method}]"
         if info.gaps:
             longest = max(info.gaps, key=lambda g: g[1] - g[0])
             warnings.append(f"{canonical}: {len(info.gaps)} gap(s) longer than {info.gap_limit_s:.3g} s "
@@ -428,7 +429,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
             warnings.append(f"{canonical}: {info.unsorted} timestamps out of order; samples were sorted by time")
         if info.conflicting:
             warnings.append(f"{canonical}: {info.conflicting} timestamps carry samples with different values "
-                            f"(up to {info.conflict_max:.4g} {CANONICAL_CHANNELS[canonical]} apart); the first in "
+                            f"(up to {info.conflict_max:.4g} {canonical_unit(canonical)} apart); the first in "
                             f"the file was kept at each, not an average")
         if info.samples and np.isnan(aligned).all():
             warnings.append(f"{canonical}: no aligned sample (its {info.samples} samples fall outside the grid)")
@@ -457,7 +458,8 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         start_time_unix_s=raw.first_s if looks_like_unix_time(raw.first_s) else None,
         channels=channels,
         resolution=resolution,
-        missing={c: missing[c] for c in CANONICAL_CHANNELS if c in missing},
+        missing={**{c: missing[c] for c in CANONICAL_CHANNELS if c in missing},
+                 **{c: why for c, why in missing.items() if c not in CANONICAL_CHANNELS}},
         warnings=warnings,
         stats=stats,
     )
