@@ -1,21 +1,26 @@
-"""Equations of motion of the nonlinear tractor-semitrailer plant (see docs/plant.md).
+"""Equations of motion of the nonlinear plant of any layout (see docs/plant.md).
 
-Degrees of freedom (16): tractor planar position and yaw (X, Y, psi1), articulation theta =
-psi1 - psi2 (exact, any angle), roll of the two sprung masses (phi1, phi2) and the spin of the ten
-wheel positions. The trailer's planar motion follows from the tractor's through the exact hitch
-kinematics, so the coupling never drifts. Each step solves an 8 x 8 linear system for the
-accelerations (u1', v1', r1', phi1'', r2', phi2'') and the planar hitch force (Hx, Hy) from the
-Newton-Euler equations of both units (Eqs. P1-P8 of docs/plant.md).
+One to three units (car, rigid truck or bus, solo tractor; tractor-semitrailer; B-double), any
+number of axles per unit. Degrees of freedom: unit 1's planar position and yaw (X, Y, psi1),
+the exact articulation angle theta_j = psi_j - psi_{j+1} of each coupling (any angle), the roll
+of each unit with a roll group (a planar unit has none) and the spin of every wheel position
+(two per axle; dual tyres share a hub). The later units' planar motion follows from unit 1's
+through the exact coupling kinematics, so a coupling never drifts. Each evaluation solves one
+linear system for the accelerations q = (u1', v1', r1', [phi1''], r2', [phi2''], ...) and the
+planar coupling forces (Hx, Hy) of every coupling from the Newton-Euler equations of every unit
+(longitudinal, lateral, yaw, and roll of its sprung mass: Eqs. P1-P4 of docs/plant.md per unit).
 
 Conventions: ISO 8855 (x forward, y left, z up, roll positive right side down), SI units. Each
-unit's reference point A_i is the point of its roll axis below the whole-mass CoG; (u_i, v_i) is
-A_i's velocity in the unit's yaw frame. The sprung mass rolls about the roll axis; the unsprung
-masses do not roll. Two-track tyres at every wheel position (the tractor rear duals are two
-tyres on one hub), lateral load transfer from the roll moments and roll-centre forces,
-longitudinal load transfer from the pitch balance of each unit (quasi-static, through first-order
-lagged inputs), the plant's own Fancher tyre (``plant.tyre``).
+unit's reference point A_i is the point of its roll axis below the whole-mass CoG (the CoG of a
+planar unit); (u_i, v_i) is A_i's velocity in the unit's yaw frame. The sprung mass rolls about
+the roll axis; the unsprung masses do not roll. Two-track tyres at every wheel position, lateral
+load transfer from the roll moments and roll-centre forces, longitudinal load transfer from the
+pitch balance of each unit (quasi-static, through first-order lagged inputs), the plant's own
+Fancher tyre (``plant.tyre``). Plant-only values (tracks, heights, inertias, brakes) come from
+``plant.parameters`` by vehicle class and axle role.
 
-The state vector layout is named once here (``S_*``, ``OMEGA``, ``BRAKE``, ``LAG``).
+The state vector layout is fixed for unit 1 (``S_*``) and otherwise held by the model
+(``PlantModel.i_*``, ``omega``, ``brake``, ``lag_*``).
 """
 
 from __future__ import annotations
@@ -25,88 +30,318 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS
-from filters.vehicle import GRAVITY_M_S2, Vehicle
-from plant.parameters import PlantParameters
+from filters.errors import ConfigError
+from filters.vehicle import GRAVITY_M_S2, Tyre, Vehicle
+from plant.parameters import LIGHT_VEHICLE_MAX_MASS_KG, ClassParameters, PlantParameters
 from plant.tyre import fancher_forces, load_factor
 
-# ---- state layout -------------------------------------------------------------------------
-S_X, S_Y, S_PSI1, S_U1, S_V1, S_R1, S_THETA, S_R2 = range(8)
-S_PHI1, S_PHID1, S_PHI2, S_PHID2 = range(8, 12)
-S_STEER, S_EINT, S_EFILT, S_VINT = range(12, 16)
-N_BODY = 16
-N_WHEELS = 10
-OMEGA = slice(N_BODY, N_BODY + N_WHEELS)                    # wheel spin, rad/s
-BRAKE = slice(N_BODY + N_WHEELS, N_BODY + 2 * N_WHEELS)     # brake torque, N m
-LAG0 = N_BODY + 2 * N_WHEELS
-# lagged load-transfer inputs: ax1, ax2 (m/s^2), Hx on tractor, Hx on trailer (N), Fy per axle (5, N)
-L_AX1, L_AX2, L_HX1, L_HX2 = range(LAG0, LAG0 + 4)
-L_FY = slice(LAG0 + 4, LAG0 + 9)
-N_STATES = LAG0 + 9
+# ---- fixed part of the state layout (unit 1's planar motion; the rest is per model) -------
+S_X, S_Y, S_PSI1, S_U1, S_V1, S_R1 = range(6)
 
-# ---- wheel layout: the canonical order of filters.layout.ALL_WHEEL_SPEED_CHANNELS ----------
-WHEEL_TAGS: tuple[str, ...] = tuple(c.removeprefix("wheel_speed_") for c in ALL_WHEEL_SPEED_CHANNELS)
-WHEEL_AXLE = np.array([0, 0, 1, 1, 2, 2, 3, 3, 4, 4])
-WHEEL_UNIT = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1, 1])
-WHEEL_SIDE = np.array([1.0, -1.0] * 5)                      # +1 left, -1 right
-STEERED = np.array([True, True] + [False] * 8)
-DRIVEN = np.array([False, False, True, True] + [False] * 6)
+
+def vehicle_class(vehicle: Vehicle, params: PlantParameters) -> ClassParameters:
+    """The class of plant-only values for ``vehicle``: light up to 3.5 t in total, heavy above."""
+    return params.light if vehicle.total_mass <= LIGHT_VEHICLE_MAX_MASS_KG else params.heavy
+
+
+def plant_tyre(vehicle: Vehicle, params: PlantParameters) -> Tyre:
+    """The Fancher tyre the plant uses: the vehicle's [tyre], or one derived from the axle stiffnesses.
+
+    Without [tyre]: C1 = mean over axles of C_alpha(0) / tyres, C2 = ratio * C1 (WheelParameters),
+    R from the vehicle class.
+    """
+    if vehicle.tyre is not None:
+        return vehicle.tyre
+    c1 = float(np.mean([a.cornering_stiffness / a.tyres for a in vehicle.axles]))
+    return Tyre(lateral_stiffness=c1, longitudinal_stiffness=params.wheels.longitudinal_to_lateral_stiffness * c1,
+                rolling_radius=vehicle_class(vehicle, params).rolling_radius_m)
+
+
+def load_groups(unit) -> list[list[int]]:
+    """Runs of consecutive axles of one adaptive group on a unit: a bogie whose axles share load equally."""
+    groups: list[list[int]] = []
+    for k, a in enumerate(unit.axles):
+        if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    return groups
+
+
+@dataclass(frozen=True)
+class UnitModel:
+    """One unit as the equations see it (reference point A: the roll-axis point below the whole-mass
+    CoG, or the CoG of a planar unit). Lengths m from A (x forward), heights m."""
+
+    mass: float
+    yaw_inertia: float
+    roll: bool
+    sprung_mass: float           # 0 for a planar unit
+    roll_axis_to_cog: float      # h_sr (0 planar)
+    roll_inertia_axis: float     # I_sxx + m_s h_sr^2, about the roll axis
+    yaw_roll_product: float
+    roll_stiffness: float
+    roll_damping: float
+    front_x: float               # x of the coupling ahead (nan: none)
+    front_h: float               # its height above the roll axis
+    rear_x: float                # x of the coupling behind (nan: none)
+    rear_h: float
+    cog_height: float            # whole-mass CoG above ground
+    sensor_height: float         # whole-mass CoG (accelerometer, INS) above the roll axis (0 planar)
+    i_r: int                     # state index of r
+    i_phi: int                   # state index of phi (-1 planar); phi_dot at i_phi + 1
+    q_r: int                     # index of r' in the acceleration vector q
+    q_phi: int                   # index of phi'' in q (-1 planar)
+    support_x: tuple[float, ...]  # x of its vertical supports: load groups (+ the front coupling if it bears load)
+    support_matrix: np.ndarray   # (k, 2): support load changes = M @ (vertical force, pitch moment)
+    front_bears_load: bool
 
 
 @dataclass(frozen=True)
 class PlantModel:
-    """Everything the equations need, precomputed from a Vehicle and PlantParameters."""
+    """Everything the equations need, precomputed from a Vehicle and PlantParameters.
+
+    W wheel positions (two per axle, left then right, axles front to back: the order of
+    ``wheel_tags``), A axles, n units, n - 1 couplings. The state vector (``n_states``): X, Y,
+    psi1, u1, v1, r1; per coupling j its articulation theta_j = psi_j - psi_{j+1} and r_{j+1};
+    per rolling unit phi, phi_dot; steer, driver integral, driver derivative filter, speed
+    integral (``i_steer`` ...); wheel spins ``omega``; brake torques ``brake``; lagged
+    load-transfer inputs (ax per unit, the coupling's Hx on its front and rear unit, Fy per axle).
+    """
 
     vehicle: Vehicle
     params: PlantParameters
-    wheel_x: np.ndarray          # (10,) longitudinal position from A_i, m (+ forward)
-    wheel_y: np.ndarray          # (10,) lateral position, m (+ left)
-    tyres: np.ndarray            # (10,) tyres per wheel position
-    fz_static: np.ndarray        # (10,) static load per wheel position, N
-    inertia: np.ndarray          # (10,) spin inertia per wheel position, kg m^2
-    max_brake: np.ndarray        # (10,) full-pressure brake torque, N m
-    axle_roll_k: np.ndarray      # (5,) roll stiffness per axle, N m/rad
-    axle_roll_c: np.ndarray      # (5,) roll damping per axle, N m s/rad
-    axle_track: np.ndarray       # (5,) m
-    axle_roll_height: np.ndarray  # (5,) roll-axis height above ground, m
-    kingpin_static: float        # static kingpin load, N
-    cog_height_1: float          # whole-mass CoG height above ground, m
-    cog_height_2: float
-    sensor_height_1: float       # whole-mass CoG (accelerometer, INS) above the roll axis, m
-    sensor_height_2: float
+    cls: ClassParameters
+    tyre: Tyre
+    units: tuple[UnitModel, ...]
+    coupling_roll_stiffness: tuple[float, ...]   # (n-1,) N m/rad (0: none)
+    coupling_height: tuple[float, ...]           # (n-1,) above ground, m
+    coupling_static_load: tuple[float, ...]      # (n-1,) vertical, N (down on the front unit)
+    i_theta: tuple[int, ...]
+    i_steer: int
+    i_eint: int
+    i_efilt: int
+    i_vint: int
+    omega: slice
+    brake: slice
+    lag_ax: slice                # (n,)
+    lag_hx: slice                # (2 (n-1),): Hx on the front unit, Hx on the rear unit, per coupling
+    lag_fy: slice                # (A,)
+    n_states: int
+    nq: int
+    axle_tags: tuple[str, ...]
+    wheel_tags: tuple[str, ...]  # "1fl", "1fr", ...
+    wheel_unit: np.ndarray       # (W,) int
+    wheel_axle: np.ndarray       # (W,) int
+    wheel_side: np.ndarray       # (W,) +1 left, -1 right
+    wheel_x: np.ndarray          # (W,) from A of its unit, m
+    wheel_y: np.ndarray          # (W,) m, + left
+    steer_ratio: np.ndarray      # (W,) road-wheel angle / steer
+    driven: np.ndarray           # (W,) bool
+    tyres: np.ndarray            # (W,) tyres per wheel position
+    fz_static: np.ndarray        # (W,) N
+    inertia: np.ndarray          # (W,) kg m^2
+    max_brake: np.ndarray        # (W,) N m
+    axle_unit: np.ndarray        # (A,) int
+    axle_roll_k: np.ndarray      # (A,) N m/rad
+    axle_roll_c: np.ndarray      # (A,) N m s/rad
+    axle_track: np.ndarray       # (A,) m
+    axle_roll_height: np.ndarray  # (A,) roll-axis (planar: CoG) height above ground, m
+    axle_support: tuple[tuple[int, int], ...]   # (A,): (unit, support index, ) of each axle's load group
+    axle_group_size: np.ndarray  # (A,) axles in its load group
+    steer_wheelbase: float       # m of wheelbase per unit steer ratio (driver gain)
+    reference_wheel: int         # the wheel whose tyre defines the road's mu (road_friction)
     radius: float                # rolling radius, m
     total_mass: float
 
+    @property
+    def n_units(self) -> int:
+        return len(self.units)
+
+    @property
+    def n_wheels(self) -> int:
+        return len(self.wheel_tags)
+
+    # unit-1 and paper-layout conveniences
+    @property
+    def sensor_height_1(self) -> float:
+        return self.units[0].sensor_height
+
+
+def _support_matrix(xs: list[float]) -> np.ndarray:
+    """(k, 2) M with dF = M @ (F, Mo): sum dF = F, sum dF x = Mo; least-norm beyond two supports."""
+    if len(xs) == 1:
+        return np.array([[1.0, 0.0]])
+    if len(xs) == 2:
+        xa, xb = xs
+        return np.array([[-xb, 1.0], [xa, -1.0]]) / (xa - xb)
+    return np.linalg.pinv(np.array([np.ones(len(xs)), xs]))
+
 
 def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
-    t, s, g = vehicle.tractor, vehicle.trailer, params.geometry
-    l2f, l2m, l2r = s.axle_positions
-    wheel_x = np.array([t.front_axle] * 2 + [-t.rear_axle] * 2 + [-l2f] * 2 + [-l2m] * 2 + [-l2r] * 2)
-    track = np.array([g.track_1f_m, g.track_1r_m, g.track_2_m, g.track_2_m, g.track_2_m])
-    wheel_y = WHEEL_SIDE * track[WHEEL_AXLE] / 2.0
-    per_side = np.array(vehicle.tyres_per_axle, dtype=float) / 2.0
-    tyres = per_side[WHEEL_AXLE]
-    loads = np.array(vehicle.static_loads)
-    fz_static = loads[WHEEL_AXLE] / 2.0
-    w = params.wheels
-    # a single tyre per wheel position, or dual pairs (more than two tyres: pairs side by side)
-    inertia = np.where(tyres > 1.5, w.inertia_dual_kg_m2 * tyres / 2.0, w.inertia_single_kg_m2 * tyres)
-    b = params.brakes
-    max_brake = np.array([b.max_torque_1f_N_m] * 2 + [b.max_torque_1r_N_m] * 2 + [b.max_torque_2_N_m] * 6)
-    share = g.front_roll_share_1
-    axle_roll_k = np.array([share * t.roll_stiffness, (1 - share) * t.roll_stiffness] + [s.roll_stiffness / 3.0] * 3)
-    axle_roll_c = np.array([share * t.roll_damping, (1 - share) * t.roll_damping] + [s.roll_damping / 3.0] * 3)
-    roll_h = np.array([g.roll_axis_height_1_m] * 2 + [g.roll_axis_height_2_m] * 3)
-    kingpin = s.mass * GRAVITY_M_S2 - float(loads[2:].sum())
-    h_s1 = t.sprung_mass * t.roll_axis_to_cog / t.mass
-    h_s2 = s.sprung_mass * s.roll_axis_to_cog / s.mass
+    """The plant of ``vehicle`` (any layout: 1-3 units, any axles, planar or rolling units)."""
+    cls = vehicle_class(vehicle, params)
+    tyre = plant_tyre(vehicle, params)
+    g = GRAVITY_M_S2
+    n = len(vehicle.units)
+    if not any(a.steer_ratio != 0.0 for a in vehicle.units[0].axles):
+        raise ConfigError("the plant's driver steers unit 1, which has no steered axle",
+                          path=None if vehicle.source == "<built in>" else vehicle.source,
+                          hint="give steer_ratio on a front axle of unit 1")
+    idx = 6
+    i_theta, i_r = [], [S_R1]
+    for _ in range(n - 1):
+        i_theta.append(idx)
+        i_r.append(idx + 1)
+        idx += 2
+    i_phi = []
+    for u in vehicle.units:
+        if u.roll is not None:
+            i_phi.append(idx)
+            idx += 2
+        else:
+            i_phi.append(-1)
+    i_steer, i_eint, i_efilt, i_vint = idx, idx + 1, idx + 2, idx + 3
+    idx += 4
+    tags = vehicle.axle_tags
+    n_axles = len(tags)
+    n_wheels = 2 * n_axles
+    omega = slice(idx, idx + n_wheels)
+    brake = slice(idx + n_wheels, idx + 2 * n_wheels)
+    idx += 2 * n_wheels
+    lag_ax = slice(idx, idx + n)
+    lag_hx = slice(idx + n, idx + n + 2 * (n - 1))
+    lag_fy = slice(idx + n + 2 * (n - 1), idx + n + 2 * (n - 1) + n_axles)
+    n_states = lag_fy.stop
+    # acceleration vector q: u1', v1', r1', [phi1''], then per later unit r', [phi'']
+    q_r, q_phi, nq = [], [], 0
+    for i, u in enumerate(vehicle.units):
+        if i == 0:
+            nq = 2
+        q_r.append(nq)
+        nq += 1
+        if u.roll is not None:
+            q_phi.append(nq)
+            nq += 1
+        else:
+            q_phi.append(-1)
+
+    loads = np.array(vehicle.static_loads, dtype=float)
+    axle_unit = np.array(vehicle.axle_unit)
+    # static vertical coupling loads, last unit first (down on the front unit)
+    coupling_static = [0.0] * (n - 1)
+    from_behind = 0.0
+    for i in range(n - 1, -1, -1):
+        carried = float(loads[axle_unit == i].sum())
+        if i > 0:
+            coupling_static[i - 1] = vehicle.units[i].mass * g + from_behind - carried
+            from_behind = coupling_static[i - 1]
+
+    units: list[UnitModel] = []
+    axle_support: list[tuple[int, int]] = []
+    group_size: list[int] = []
+    axle_k, axle_c, roll_h = [], [], []
+    nan = float("nan")
+    for i, u in enumerate(vehicle.units):
+        towed = u.front_coupling is not None
+        r = u.roll
+        if r is not None:
+            hs = r.sprung_mass * r.roll_axis_to_cog / u.mass
+            axis_h = cls.towed_roll_axis_height_m if towed else cls.motor_roll_axis_height_m
+            cog_h = axis_h + hs
+        else:
+            hs, axis_h = 0.0, cls.planar_cog_height_m
+            cog_h = axis_h
+        groups = load_groups(u)
+        support_x = [float(sum(u.axles[k].x for k in grp) / len(grp)) for grp in groups]
+        bears = towed and len(groups) == 1
+        if bears:
+            support_x.append(float(u.front_coupling))
+        for s_i, grp in enumerate(groups):
+            for _ in grp:
+                axle_support.append((i, s_i))
+                group_size.append(len(grp))
+        steered = [a.steer_ratio != 0.0 for a in u.axles]
+        n_st = sum(steered)
+        share = cls.front_roll_share if (not towed and 0 < n_st < len(u.axles)) else None
+        for a, st in zip(u.axles, steered):
+            if r is None:
+                k_a, c_a = 0.0, 0.0
+            elif share is None:
+                k_a, c_a = r.roll_stiffness / len(u.axles), r.roll_damping / len(u.axles)
+            else:
+                frac = share / n_st if st else (1 - share) / (len(u.axles) - n_st)
+                k_a, c_a = frac * r.roll_stiffness, frac * r.roll_damping
+            axle_k.append(k_a)
+            axle_c.append(c_a)
+            roll_h.append(axis_h)
+        units.append(UnitModel(
+            mass=u.mass, yaw_inertia=u.yaw_inertia, roll=r is not None,
+            sprung_mass=r.sprung_mass if r else 0.0, roll_axis_to_cog=r.roll_axis_to_cog if r else 0.0,
+            roll_inertia_axis=(r.roll_inertia + r.sprung_mass * r.roll_axis_to_cog * r.roll_axis_to_cog) if r else 0.0,
+            yaw_roll_product=r.yaw_roll_product if r else 0.0,
+            roll_stiffness=r.roll_stiffness if r else 0.0, roll_damping=r.roll_damping if r else 0.0,
+            front_x=float(u.front_coupling) if towed else nan,
+            front_h=float((r.roll_axis_to_front_coupling or 0.0) if r else 0.0),
+            rear_x=float(u.rear_coupling) if u.rear_coupling is not None else nan,
+            rear_h=float((r.roll_axis_to_rear_coupling or 0.0) if r else 0.0),
+            cog_height=cog_h, sensor_height=hs, i_r=i_r[i], i_phi=i_phi[i], q_r=q_r[i], q_phi=q_phi[i],
+            support_x=tuple(support_x), support_matrix=_support_matrix(support_x), front_bears_load=bears))
+
+    axles = vehicle.axles
+    wheel_axle = np.repeat(np.arange(n_axles), 2)
+    wheel_side = np.tile([1.0, -1.0], n_axles)
+    wheel_unit = axle_unit[wheel_axle]
+    steered = np.array([a.steer_ratio != 0.0 for a in axles])
+    tyres_axle = np.array([a.tyres for a in axles], dtype=float)
+    dual = tyres_axle > 2
+    track = np.where(steered, cls.steered_track_m, np.where(dual, cls.dual_track_m, cls.single_track_m))
+    per_side = tyres_axle / 2.0
+    tyres = per_side[wheel_axle]
+    inertia = np.where(tyres > 1.5, cls.inertia_dual_kg_m2 * tyres / 2.0, cls.inertia_single_kg_m2 * tyres)
+    max_brake_axle = np.where(steered, cls.max_brake_steered_N_m,
+                              np.where(dual, cls.max_brake_dual_N_m, cls.max_brake_single_N_m))
+    # driven: the first load group of unit 1 without a steered axle (rear-wheel drive; a 6x4's tandem)
+    driven_axle = np.zeros(n_axles, dtype=bool)
+    for grp in load_groups(vehicle.units[0]):
+        if not any(vehicle.units[0].axles[k].steer_ratio != 0.0 for k in grp):
+            driven_axle[grp] = True
+            break
+    else:
+        driven_axle[[k for k, a in enumerate(vehicle.units[0].axles) if a.steer_ratio != 0.0]] = True
+    u1 = vehicle.units[0]
+    st_x = [a.x for a in u1.axles if a.steer_ratio != 0.0]
+    st_e = [a.steer_ratio for a in u1.axles if a.steer_ratio != 0.0]
+    rest_x = [a.x for a in u1.axles if a.steer_ratio == 0.0]
+    if rest_x and len(st_x) == 1 and len(rest_x) == 1:
+        wheelbase = st_x[0] - rest_x[0]
+    elif rest_x:
+        wheelbase = float(np.mean(st_x) - np.mean(rest_x))
+    else:
+        wheelbase = float(max(st_x) - min(st_x)) or 1.0
+    mean_e = float(np.mean(st_e))
+    steer_wheelbase = wheelbase if mean_e == 1.0 else wheelbase / mean_e
+    last = vehicle.units[-1]
+    first_axle_last = n_axles - len(last.axles)
+    reference_wheel = 2 * (first_axle_last + len(last.axles) // 2)
     return PlantModel(
-        vehicle=vehicle, params=params, wheel_x=wheel_x, wheel_y=wheel_y, tyres=tyres, fz_static=fz_static,
-        inertia=inertia, max_brake=max_brake, axle_roll_k=axle_roll_k, axle_roll_c=axle_roll_c,
-        axle_track=track, axle_roll_height=roll_h, kingpin_static=kingpin,
-        cog_height_1=g.roll_axis_height_1_m + h_s1, cog_height_2=g.roll_axis_height_2_m + h_s2,
-        sensor_height_1=h_s1, sensor_height_2=h_s2, radius=vehicle.tyre.rolling_radius,
-        total_mass=t.mass + s.mass,
+        vehicle=vehicle, params=params, cls=cls, tyre=tyre, units=tuple(units),
+        coupling_roll_stiffness=tuple(
+            float(c.roll_stiffness) if (c.roll_stiffness is not None and units[j].roll and units[j + 1].roll) else 0.0
+            for j, c in enumerate(vehicle.couplings)),
+        coupling_height=tuple(cls.coupling_height_m for _ in range(n - 1)),
+        coupling_static_load=tuple(coupling_static), i_theta=tuple(i_theta),
+        i_steer=i_steer, i_eint=i_eint, i_efilt=i_efilt, i_vint=i_vint, omega=omega, brake=brake,
+        lag_ax=lag_ax, lag_hx=lag_hx, lag_fy=lag_fy, n_states=n_states, nq=nq,
+        axle_tags=tags, wheel_tags=tuple(f"{t}{side}" for t in tags for side in "lr"),
+        wheel_unit=wheel_unit, wheel_axle=wheel_axle, wheel_side=wheel_side,
+        wheel_x=np.array([a.x for a in axles])[wheel_axle], wheel_y=wheel_side * track[wheel_axle] / 2.0,
+        steer_ratio=np.array([a.steer_ratio for a in axles], dtype=float)[wheel_axle], driven=driven_axle[wheel_axle],
+        tyres=tyres, fz_static=loads[wheel_axle] / 2.0, inertia=inertia, max_brake=max_brake_axle[wheel_axle],
+        axle_unit=axle_unit, axle_roll_k=np.array(axle_k), axle_roll_c=np.array(axle_c), axle_track=track,
+        axle_roll_height=np.array(roll_h), axle_support=tuple(axle_support), axle_group_size=np.array(group_size, float),
+        steer_wheelbase=float(steer_wheelbase), reference_wheel=reference_wheel,
+        radius=tyre.rolling_radius, total_mass=vehicle.total_mass,
     )
 
 
@@ -114,8 +349,8 @@ def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
 class Inputs:
     """What is held constant through one integration step (set by the controllers)."""
 
-    brake_target: np.ndarray     # (10,) N m
-    brake_rate: np.ndarray       # (10,) 1/s: d(T)/dt = (target - T) * rate (0 = hold)
+    brake_target: np.ndarray     # (W,) N m
+    brake_rate: np.ndarray       # (W,) 1/s: d(T)/dt = (target - T) * rate (0 = hold)
     braking: bool                # brakes active: the speed controller is off
     speed_ref: float             # m/s
     path: object                 # plant.paths path (nearest(x, y, heading_rad))
@@ -125,39 +360,90 @@ class Inputs:
     bank_rad: float = 0.0        # road cross-slope, positive = right side low
 
 
-def trailer_velocity(m: PlantModel, x: np.ndarray) -> tuple[float, float, float, float, float, float]:
-    """(u2, v2) of the trailer reference point and the tractor hitch velocity (vh1x, vh1y), and cos/sin theta.
 
-    Exact hitch kinematics: v_h2 = Rot(theta) v_h1 (velocities of the coupling point on each unit).
+
+class Kinematics:
+    """Velocities of every unit's reference point (its own yaw frame) from the state, exactly.
+
+    Coupling j joins unit j's rear coupling point to unit j+1's front one; each point's velocity
+    on its rolling body is (u + r h sin phi, v + r x_c - h cos phi phi'), and
+    (u_{j+1}, v_{j+1}) = Rot(theta_j) v_c,j - (r h' sin phi', r x_f - h' cos phi' phi').
+    With ``accel`` it also holds (u_i', v_i') = T_i q + t0_i, linear in q (docs/plant.md).
     """
-    t, s = m.vehicle.tractor, m.vehicle.trailer
-    u1, v1, r1, r2 = x[S_U1], x[S_V1], x[S_R1], x[S_R2]
-    s1, c1 = math.sin(x[S_PHI1]), math.cos(x[S_PHI1])
-    s2, c2 = math.sin(x[S_PHI2]), math.cos(x[S_PHI2])
-    ct, st = math.cos(x[S_THETA]), math.sin(x[S_THETA])
-    h1, h2 = t.roll_axis_to_hitch, s.roll_axis_to_hitch
-    # v_h1 = (u1 + r1 h1cr sin phi1, v1 - r1 l1c - h1cr cos phi1 phi1')
-    vhx = u1 + r1 * h1 * s1
-    vhy = v1 - r1 * t.hitch - h1 * c1 * x[S_PHID1]
-    # (u2, v2) = Rot(theta) v_h1 - (r2 h2cr sin phi2, r2 l2c - h2cr cos phi2 phi2')
-    u2 = ct * vhx - st * vhy - r2 * h2 * s2
-    v2 = st * vhx + ct * vhy - (r2 * s.hitch - h2 * c2 * x[S_PHID2])
-    return u2, v2, vhx, vhy, ct, st
+
+    __slots__ = ("u", "v", "r", "s", "c", "pd", "cos_t", "sin_t", "T", "t0")
+
+    def __init__(self, m: PlantModel, x: np.ndarray, accel: bool = False):
+        n = m.n_units
+        self.r = [x[un.i_r] for un in m.units]
+        self.s, self.c, self.pd = [], [], []
+        for un in m.units:
+            if un.roll:
+                phi = x[un.i_phi]
+                self.s.append(math.sin(phi))
+                self.c.append(math.cos(phi))
+                self.pd.append(x[un.i_phi + 1])
+            else:
+                self.s.append(0.0)
+                self.c.append(1.0)
+                self.pd.append(0.0)
+        self.u, self.v = [x[S_U1]], [x[S_V1]]
+        self.cos_t, self.sin_t = [], []
+        if accel:
+            t = np.zeros((2, m.nq))
+            t[0, 0] = 1.0
+            t[1, 1] = 1.0
+            self.T, self.t0 = [t], [(0.0, 0.0)]
+        for j in range(n - 1):
+            a, b = m.units[j], m.units[j + 1]
+            ra, sa, ca, pa = self.r[j], self.s[j], self.c[j], self.pd[j]
+            rb, sb, cb, pb = self.r[j + 1], self.s[j + 1], self.c[j + 1], self.pd[j + 1]
+            h, xr = a.rear_h, a.rear_x
+            cx = self.u[j] + ra * h * sa
+            cy = self.v[j] + ra * xr - h * ca * pa
+            th = x[m.i_theta[j]]
+            ct, st = math.cos(th), math.sin(th)
+            self.cos_t.append(ct)
+            self.sin_t.append(st)
+            hb, xf = b.front_h, b.front_x
+            self.u.append(ct * cx - st * cy - rb * hb * sb)
+            self.v.append(st * cx + ct * cy - (rb * xf - hb * cb * pb))
+            if accel:
+                tc = self.T[j].copy()
+                tc[0, a.q_r] += h * sa
+                tc[1, a.q_r] += xr
+                if a.roll:
+                    tc[1, a.q_phi] -= h * ca
+                t0x = self.t0[j][0] + ra * h * ca * pa
+                t0y = self.t0[j][1] + h * sa * pa * pa
+                thd = ra - rb
+                ax_in, ay_in = t0x - thd * cy, t0y + thd * cx
+                tb = np.empty_like(tc)
+                tb[0] = ct * tc[0] - st * tc[1]
+                tb[1] = st * tc[0] + ct * tc[1]
+                tb[0, b.q_r] -= hb * sb
+                tb[1, b.q_r] -= xf
+                if b.roll:
+                    tb[1, b.q_phi] += hb * cb
+                self.T.append(tb)
+                self.t0.append((ct * ax_in - st * ay_in - rb * hb * cb * pb,
+                                st * ax_in + ct * ay_in - hb * sb * pb * pb))
 
 
-def wheel_kinematics(m: PlantModel, x: np.ndarray):
-    """Longitudinal and lateral velocity of each wheel in its own (steered) frame, and steer cos/sin."""
-    u2, v2, *_ = trailer_velocity(m, x)
-    u = np.where(WHEEL_UNIT == 0, x[S_U1], u2)
-    v = np.where(WHEEL_UNIT == 0, x[S_V1], v2)
-    r = np.where(WHEEL_UNIT == 0, x[S_R1], x[S_R2])
+def wheel_kinematics(m: PlantModel, x: np.ndarray, kin: Kinematics | None = None):
+    """Longitudinal and lateral velocity of each wheel in its own (steered) frame (W,), steer cos/sin (W,), kinematics."""
+    kin = Kinematics(m, x) if kin is None else kin
+    wu = m.wheel_unit
+    u = np.asarray(kin.u)[wu]
+    v = np.asarray(kin.v)[wu]
+    r = np.asarray(kin.r)[wu]
     vwx = u - r * m.wheel_y
     vwy = v + r * m.wheel_x
-    delta = np.where(STEERED, x[S_STEER], 0.0)
+    delta = m.steer_ratio * x[m.i_steer]
     cd, sd = np.cos(delta), np.sin(delta)
     vlx = cd * vwx + sd * vwy
     vly = -sd * vwx + cd * vwy
-    return vlx, vly, cd, sd, (u2, v2)
+    return vlx, vly, cd, sd, kin
 
 
 def wheel_slip(m: PlantModel, vlx: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -167,27 +453,53 @@ def wheel_slip(m: PlantModel, vlx: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return (vlx - wr) / np.maximum(np.maximum(vlx, wr), vmin)
 
 
-def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, float]:
-    """Normal load of each wheel position (N, >= 0) and the kingpin load (N)."""
-    t, s = m.vehicle.tractor, m.vehicle.trailer
-    zh = m.params.geometry.hitch_height_m
-    # trailer pitch balance about its axle group: dFkp = (-m2 ax2 z2 + z_h Hx2) / (l2c + l2r)
-    d_kp = (-s.mass * x[L_AX2] * m.cog_height_2 + zh * x[L_HX2]) / (s.hitch + s.middle_axle)
-    # tractor pitch balance about its rear axle: dRf = (dFkp (l1r - l1c) - m1 ax1 z1 + z_h Hx1) / wheelbase
-    d_front = (d_kp * (t.rear_axle - t.hitch) - t.mass * x[L_AX1] * m.cog_height_1 + zh * x[L_HX1]) / (
-        t.front_axle + t.rear_axle)
-    d_axle = np.array([d_front, d_kp - d_front, -d_kp / 3.0, -d_kp / 3.0, -d_kp / 3.0])
-    phi = np.array([x[S_PHI1]] * 2 + [x[S_PHI2]] * 3)
-    phid = np.array([x[S_PHID1]] * 2 + [x[S_PHID2]] * 3)
+def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, tuple[float, ...]]:
+    """Normal load of each wheel position (W,) (N, >= 0) and the vertical load of each coupling (N).
+
+    Longitudinal transfer: quasi-static pitch balance of each unit, last unit first: its supports
+    (load groups, and the front coupling of a unit on one group) carry the unit's share of the
+    coupling load from behind and the pitch moment of the inertial force (-m ax at the CoG
+    height) and the coupling forces (Hx at the coupling height). Lateral transfer per axle:
+    Fz_R - Fz_L = 2 (K_a phi + C_a phi' + h_ra Fy_a) / t_a.
+    """
+    n = m.n_units
+    ax = x[m.lag_ax]
+    hx = x[m.lag_hx]
+    d_group: list[np.ndarray] = [None] * n  # type: ignore[list-item]
+    d_coupling = [0.0] * (n - 1)
+    from_behind = 0.0      # dynamic vertical load of the unit behind, down on this unit's rear coupling
+    for i in range(n - 1, -1, -1):
+        un = m.units[i]
+        moment = -un.mass * ax[i] * un.cog_height
+        if i < n - 1:
+            moment += m.coupling_height[i] * hx[2 * i]          # Hx on this unit at its rear coupling
+        if i > 0:
+            moment += m.coupling_height[i - 1] * hx[2 * i - 1]  # Hx on this unit at its front coupling
+        force = from_behind
+        if i < n - 1:
+            moment += from_behind * un.rear_x
+        d = un.support_matrix @ np.array([force, moment])
+        if un.front_bears_load:
+            d_coupling[i - 1] = float(d[-1])
+            from_behind = float(d[-1])
+            d = d[:-1]
+        else:
+            from_behind = 0.0
+            if i > 0:
+                d_coupling[i - 1] = 0.0
+        d_group[i] = d
+    d_axle = np.array([d_group[u][s] for u, s in m.axle_support]) / m.axle_group_size
+    phi = np.array([x[m.units[u].i_phi] if m.units[u].roll else 0.0 for u in m.axle_unit])
+    phid = np.array([x[m.units[u].i_phi + 1] if m.units[u].roll else 0.0 for u in m.axle_unit])
     # roll moment carried by each axle: M = K_a phi + C_a phi' + h_ra Fy_a; Fz_R - Fz_L = 2 M / t
-    moment = m.axle_roll_k * phi + m.axle_roll_c * phid + m.axle_roll_height * x[L_FY]
-    transfer = (moment / m.axle_track)[WHEEL_AXLE]
-    fz = m.fz_static + d_axle[WHEEL_AXLE] / 2.0 - WHEEL_SIDE * transfer
-    return np.maximum(fz, 0.0), m.kingpin_static + d_kp
+    moment_a = m.axle_roll_k * phi + m.axle_roll_c * phid + m.axle_roll_height * x[m.lag_fy]
+    transfer = (moment_a / m.axle_track)[m.wheel_axle]
+    fz = m.fz_static + d_axle[m.wheel_axle] / 2.0 - m.wheel_side * transfer
+    return np.maximum(fz, 0.0), tuple(s + d for s, d in zip(m.coupling_static_load, d_coupling))
 
 
-def tyre_forces(m: PlantModel, vlx, vly, omega, fz, inp: Inputs):
-    """Per wheel position: tyre Fx, Fy in the wheel frame (N, summed over its tyres)."""
+def tyre_forces(m: PlantModel, vlx, vly, omega, fz, inp: "Inputs"):
+    """Per wheel position: tyre Fx, Fy in the wheel frame (N, summed over its tyres), and the slip."""
     vmin = m.params.integration.min_speed_m_s
     tan_alpha = vly / np.maximum(vlx, vmin)
     lam = wheel_slip(m, vlx, omega)
@@ -195,8 +507,8 @@ def tyre_forces(m: PlantModel, vlx, vly, omega, fz, inp: Inputs):
     n = m.tyres
     fz_t = fz / n
     k = load_factor(fz, m.fz_static, m.params.friction.load_sensitivity)
-    c1 = m.vehicle.tyre.lateral_stiffness * k
-    c2 = m.vehicle.tyre.longitudinal_stiffness * k
+    c1 = m.tyre.lateral_stiffness * k
+    c2 = m.tyre.longitudinal_stiffness * k
     fx, fy = fancher_forces(tan_alpha, lam, fz_t, speed, c1, c2, inp.mu0, inp.muf, inp.vf)
     return fx * n, fy * n, lam
 
@@ -204,53 +516,52 @@ def tyre_forces(m: PlantModel, vlx, vly, omega, fz, inp: Inputs):
 def wheel_accel(m: PlantModel, x, fx, omega, drive_torque):
     """omega' = (-R Fx + T_drive - T_brake w / sqrt(w^2 + w_eps^2)) / I_w  (rad/s^2)."""
     eps = m.params.integration.brake_lock_speed_rad_s
-    brake = x[BRAKE] * omega / np.sqrt(omega * omega + eps * eps)
+    brake = x[m.brake] * omega / np.sqrt(omega * omega + eps * eps)
     return (-m.radius * fx + drive_torque - brake) / m.inertia
 
 
-def drive_torque(m: PlantModel, x, inp: Inputs, slip: np.ndarray) -> tuple[np.ndarray, float]:
+def drive_torque(m: PlantModel, x, inp: "Inputs", slip: np.ndarray) -> tuple[np.ndarray, float]:
     """Torque on each wheel (N m) from the PI speed controller, and d(integral)/dt.
 
-    The axle torque is limited by the engine (max torque, and max power / speed) and, per driven
-    wheel, by a traction control that fades the torque out as the drive slip (-lambda) rises
-    from tcs_slip to tcs_slip + tcs_band, as an ASR system does.
+    The torque of the driven axles is limited by the engine (max torque, and max power / speed),
+    split equally over the driven wheels (open differentials) and, per driven wheel, faded out by
+    a traction control as the drive slip (-lambda) rises from tcs_slip to tcs_slip + tcs_band.
     """
+    n_w = m.n_wheels
     if inp.braking:
-        return np.zeros(N_WHEELS), 0.0
+        return np.zeros(n_w), 0.0
     sp = m.params.speed
     kp = m.total_mass / sp.time_constant_s
     err = inp.speed_ref - x[S_U1]
-    force = kp * err + x[S_VINT]
+    force = kp * err + x[m.i_vint]
     torque = force * m.radius
-    limit = min(sp.max_drive_torque_N_m, sp.max_power_W * m.radius / max(x[S_U1], 1.0))
+    limit = min(m.cls.max_drive_torque_N_m, m.cls.max_power_W * m.radius / max(x[S_U1], 1.0))
     saturated = abs(torque) >= limit and torque * err > 0
     torque = min(max(torque, -limit), limit)
-    wheel = np.where(DRIVEN, torque / 2.0, 0.0)
+    wheel = np.where(m.driven, torque / float(np.count_nonzero(m.driven)), 0.0)
     if torque > 0:
-        # traction control on each driven wheel: drive slip is -lambda
         fade = np.clip(1.0 - (-slip - sp.tcs_slip) / sp.tcs_band, 0.0, 1.0)
-        wheel = wheel * np.where(DRIVEN, fade, 1.0)
-        saturated = saturated or bool(np.any(fade[DRIVEN] < 1.0) and err > 0)
+        wheel = wheel * np.where(m.driven, fade, 1.0)
+        saturated = saturated or bool(np.any(fade[m.driven] < 1.0) and err > 0)
     dint = 0.0 if saturated else kp * err / sp.integral_time_s
     return wheel, dint
 
 
-def driver(m: PlantModel, x, inp: Inputs) -> tuple[float, float, float, float]:
+def driver(m: PlantModel, x, inp: "Inputs") -> tuple[float, float, float, float]:
     """Preview-point PID driver: (steer command rad, e, d(eint)/dt, d(efilt)/dt)."""
     d = m.params.driver
-    t = m.vehicle.tractor
     u = max(x[S_U1], m.params.integration.min_speed_m_s)
     lp = max(d.preview_time_s * u, d.min_preview_m)
     cp, sp = math.cos(x[S_PSI1]), math.sin(x[S_PSI1])
     px, py = x[S_X] + lp * cp, x[S_Y] + lp * sp
     qx, qy = inp.path.nearest(px, py, x[S_PSI1])
-    # lateral error at the preview point, in the tractor's left direction
+    # lateral error at the preview point, in unit 1's left direction
     e = -(qx - px) * sp + (qy - py) * cp
-    gain = d.gain * 2.0 * (t.front_axle + t.rear_axle) / (lp * lp)
-    edot = (e - x[S_EFILT]) / d.derivative_filter_s
+    gain = d.gain * 2.0 * m.steer_wheelbase / (lp * lp)
+    edot = (e - x[m.i_efilt]) / d.derivative_filter_s
     # PID on the preview error; the integral state is kept in steer units (rad) and clamped
     # (anti-windup), as a driver does not wind the wheel up indefinitely at the limit
-    integral = x[S_EINT]
+    integral = x[m.i_eint]
     cmd = gain * (e + d.derivative_time_s * edot) + integral
     cmd = min(max(cmd, -d.max_steer_rad), d.max_steer_rad)
     dint = gain * e / d.integral_time_s
@@ -259,22 +570,13 @@ def driver(m: PlantModel, x, inp: Inputs) -> tuple[float, float, float, float]:
     return cmd, e, dint, edot
 
 
-def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: bool = False, want_aux: bool = False):
-    """dx/dt (N_STATES,), optionally the diagonal d(omega')/d(omega) (10,) and auxiliary outputs."""
-    veh = m.vehicle
-    t, s = veh.tractor, veh.trailer
+def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: bool = False, want_aux: bool = False):
+    """dx/dt (n_states,), optionally the diagonal d(omega')/d(omega) (W,) and auxiliary outputs."""
     g = GRAVITY_M_S2
-    u1, v1, r1, r2 = x[S_U1], x[S_V1], x[S_R1], x[S_R2]
-    phi1, phid1, phi2, phid2 = x[S_PHI1], x[S_PHID1], x[S_PHI2], x[S_PHID2]
-    s1, c1 = math.sin(phi1), math.cos(phi1)
-    s2, c2 = math.sin(phi2), math.cos(phi2)
-    theta = x[S_THETA]
-    psi1 = x[S_PSI1]
-    psi2 = psi1 - theta
-
-    vlx, vly, cd, sd, (u2, v2) = wheel_kinematics(m, x)
-    _, _, vhx, vhy, ct, st = trailer_velocity(m, x)
-    omega = x[OMEGA]
+    n = m.n_units
+    kin = Kinematics(m, x, accel=True)
+    vlx, vly, cd, sd, _ = wheel_kinematics(m, x, kin)
+    omega = x[m.omega]
     fz, f_kp = normal_loads(m, x)
     fxw, fyw, lam = tyre_forces(m, vlx, vly, omega, fz, inp)
     t_drive, dvint = drive_torque(m, x, inp, lam)
@@ -285,126 +587,126 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: boo
     fx_body = fxw - rr
     fxu = cd * fx_body - sd * fyw
     fyu = sd * fx_body + cd * fyw
-    tr = WHEEL_UNIT == 0
-    fx1, fy1 = float(fxu[tr].sum()), float(fyu[tr].sum())
-    fx2, fy2 = float(fxu[~tr].sum()), float(fyu[~tr].sum())
-    nz = m.wheel_x * fyu - m.wheel_y * fxu
-    n1, n2 = float(nz[tr].sum()), float(nz[~tr].sum())
-    fy_axle = fyu.reshape(5, 2).sum(axis=1)
+    nzw = m.wheel_x * fyu - m.wheel_y * fxu
+    fx_u = np.bincount(m.wheel_unit, weights=fxu, minlength=n)
+    fy_u = np.bincount(m.wheel_unit, weights=fyu, minlength=n)
+    nz_u = np.bincount(m.wheel_unit, weights=nzw, minlength=n)
+    fy_axle = fyu[0::2] + fyu[1::2]
 
     # gravity in each unit's yaw frame on a road banked by sigma about X (right side low)
     sb, cb = math.sin(inp.bank_rad), math.cos(inp.bank_rad)
-    gx1, gy1 = -g * sb * math.sin(psi1), -g * sb * math.cos(psi1)
-    gx2, gy2 = -g * sb * math.sin(psi2), -g * sb * math.cos(psi2)
+    psi = [x[S_PSI1]]
+    for j in range(n - 1):
+        psi.append(psi[-1] - x[m.i_theta[j]])
     gz = -g * cb
     w = m.params.wheels
-    f_aero = -0.5 * w.air_density_kg_m3 * w.drag_area_m2 * u1 * abs(u1)
+    f_aero = -0.5 * w.air_density_kg_m3 * m.cls.drag_area_m2 * x[S_U1] * abs(x[S_U1])
 
-    m1, m1s, h1s, h1c, l1c = t.mass, t.sprung_mass, t.roll_axis_to_cog, t.roll_axis_to_hitch, t.hitch
-    m2, m2s, h2s, h2c, l2c = s.mass, s.sprung_mass, s.roll_axis_to_cog, s.roll_axis_to_hitch, s.hitch
-    i1xx = t.roll_inertia + m1s * h1s * h1s
-    i2xx = s.roll_inertia + m2s * h2s * h2s
-
-    # trailer accelerations (u2', v2') = T q + t0, q = [u1', v1', r1', phi1'', r2', phi2'']
-    # from d/dt of (u2, v2) = Rot(theta) v_h1 - (r2 h2cr s2, r2 l2c - h2cr c2 phi2')
-    thd = r1 - r2
-    c1vx, c1vy = r1 * h1c * c1 * phid1, h1c * s1 * phid1 * phid1
-    ax_in, ay_in = c1vx - thd * vhy, c1vy + thd * vhx
-    t0x = ct * ax_in - st * ay_in - r2 * h2c * c2 * phid2
-    t0y = st * ax_in + ct * ay_in - h2c * s2 * phid2 * phid2
-    # Rot(theta) L1 - L2 with L1 = [[1,0,h1 s1,0,0,0],[0,1,-l1c,-h1 c1,0,0]], L2 = [[0,0,0,0,h2 s2,0],[0,0,0,0,l2c,-h2 c2]]
-    tx = (ct, -st, ct * h1c * s1 + st * l1c, st * h1c * c1, -h2c * s2, 0.0)
-    ty = (st, ct, st * h1c * s1 - ct * l1c, -ct * h1c * c1, -l2c, h2c * c2)
-
-    a = np.zeros((8, 8))
-    b = np.zeros(8)
-    # P1 tractor longitudinal: m1 (u1' - v1 r1) = sum Fx1 + Hx + m1 gx + F_aero
-    a[0, 0] = m1
-    a[0, 6] = -1.0
-    b[0] = fx1 + m1 * v1 * r1 + m1 * gx1 + f_aero
-    # P2 tractor lateral: m1 (v1' + u1 r1) - m1s h1sr (c1 phi1'' - s1 phi1'^2) = sum Fy1 + Hy + m1 gy
-    a[1, 1] = m1
-    a[1, 3] = -m1s * h1s * c1
-    a[1, 7] = -1.0
-    b[1] = fy1 + m1 * gy1 - m1 * u1 * r1 - m1s * h1s * s1 * phid1 * phid1
-    # P3 tractor yaw about A1: I1zz r1' - I1xz phi1'' = N1 - l1c Hy + h1cr s1 Hx
-    a[2, 2] = t.yaw_inertia
-    a[2, 3] = -t.yaw_roll_product
-    a[2, 6] = -h1c * s1
-    a[2, 7] = l1c
-    b[2] = n1
-    # P4 tractor sprung roll about its roll axis:
-    # (I1xx + m1s h^2) phi1'' - I1xz r1' - m1s h c1 (v1' + u1 r1)
-    #   = -m1s h (s1 gz + c1 gy) - K1 phi1 - C1 phi1' + K12 (phi2 - phi1) + h1cr s1 Fkp - h1cr c1 Hy
-    a[3, 1] = -m1s * h1s * c1
-    a[3, 2] = -t.yaw_roll_product
-    a[3, 3] = i1xx
-    a[3, 7] = h1c * c1
-    k12 = veh.hitch.roll_stiffness
-    b[3] = (m1s * h1s * c1 * u1 * r1 - m1s * h1s * (s1 * gz + c1 * gy1) - t.roll_stiffness * phi1
-            - t.roll_damping * phid1 + k12 * (phi2 - phi1) + h1c * s1 * f_kp)
-    # P5 trailer longitudinal: m2 (u2' - v2 r2) = sum Fx2 - (Rot H)_x + m2 gx
-    a[4, :6] = m2 * np.array(tx)
-    a[4, 6] = ct
-    a[4, 7] = -st
-    b[4] = fx2 + m2 * gx2 - m2 * (t0x - v2 * r2)
-    # P6 trailer lateral: m2 (v2' + u2 r2) - m2s h2sr (c2 phi2'' - s2 phi2'^2) = sum Fy2 - (Rot H)_y + m2 gy
-    a[5, :6] = m2 * np.array(ty)
-    a[5, 5] -= m2s * h2s * c2
-    a[5, 6] = st
-    a[5, 7] = ct
-    b[5] = fy2 + m2 * gy2 - m2 * (t0y + u2 * r2) - m2s * h2s * s2 * phid2 * phid2
-    # P7 trailer yaw about A2: I2zz r2' - I2xz phi2'' = N2 - l2c (Rot H)_y - h2cr s2 (Rot H)_x
-    a[6, 4] = s.yaw_inertia
-    a[6, 5] = -s.yaw_roll_product
-    a[6, 6] = l2c * st + h2c * s2 * ct
-    a[6, 7] = l2c * ct - h2c * s2 * st
-    b[6] = n2
-    # P8 trailer sprung roll: (I2xx + m2s h^2) phi2'' - I2xz r2' - m2s h c2 (v2' + u2 r2)
-    #   = -m2s h (s2 gz + c2 gy) - K2 phi2 - C2 phi2' - K12 (phi2 - phi1) - h2cr s2 Fkp + h2cr c2 (Rot H)_y
-    a[7, :6] = -m2s * h2s * c2 * np.array(ty)
-    a[7, 4] += -s.yaw_roll_product
-    a[7, 5] += i2xx
-    a[7, 6] = -h2c * c2 * st
-    a[7, 7] = -h2c * c2 * ct
-    b[7] = (m2s * h2s * c2 * (t0y + u2 * r2) - m2s * h2s * (s2 * gz + c2 * gy2) - s.roll_stiffness * phi2
-            - s.roll_damping * phid2 - k12 * (phi2 - phi1) - h2c * s2 * f_kp)
+    nq = m.nq
+    size = nq + 2 * (n - 1)
+    a = np.zeros((size, size))
+    b = np.zeros(size)
+    rows = []
+    row = 0
+    gys = []
+    for i, un in enumerate(m.units):
+        u, v, r = kin.u[i], kin.v[i], kin.r[i]
+        s, c, pd = kin.s[i], kin.c[i], kin.pd[i]
+        T, (t0x, t0y) = kin.T[i], kin.t0[i]
+        gx, gy = -g * sb * math.sin(psi[i]), -g * sb * math.cos(psi[i])
+        gys.append(gy)
+        mi = un.mass
+        lo, la, ya = row, row + 1, row + 2
+        ro = row + 3 if un.roll else -1
+        rows.append((lo, la, ya, ro))
+        row += 4 if un.roll else 3
+        # longitudinal: m (u' - v r) = sum Fx + H + m gx (+ air drag on unit 1)
+        a[lo, :nq] = mi * T[0]
+        b[lo] = fx_u[i] + mi * gx - mi * (t0x - v * r) + (f_aero if i == 0 else 0.0)
+        # lateral: m (v' + u r) - ms h (c phi'' - s phi'^2) = sum Fy + H + m gy
+        a[la, :nq] = mi * T[1]
+        b[la] = fy_u[i] + mi * gy - mi * (t0y + u * r)
+        # yaw about A: Izz r' - Ixz phi'' = N + coupling moments
+        a[ya, un.q_r] = un.yaw_inertia
+        b[ya] = nz_u[i]
+        if un.roll:
+            msh = un.sprung_mass * un.roll_axis_to_cog
+            a[la, un.q_phi] -= msh * c
+            b[la] -= msh * s * pd * pd
+            a[ya, un.q_phi] = -un.yaw_roll_product
+            # roll of the sprung mass about its roll axis:
+            # (Ixx + ms h^2) phi'' - Ixz r' - ms h c (v' + u r) = -ms h (s gz + c gy) - K phi - C phi' + ...
+            a[ro, :nq] = -msh * c * T[1]
+            a[ro, un.q_r] += -un.yaw_roll_product
+            a[ro, un.q_phi] += un.roll_inertia_axis
+            b[ro] = (msh * c * (t0y + u * r) - msh * (s * gz + c * gy) - un.roll_stiffness * x[un.i_phi]
+                     - un.roll_damping * pd)
+    for j in range(n - 1):
+        fa, fb = m.units[j], m.units[j + 1]
+        (lo_a, la_a, ya_a, ro_a), (lo_b, la_b, ya_b, ro_b) = rows[j], rows[j + 1]
+        hxc, hyc = nq + 2 * j, nq + 2 * j + 1
+        sa, ca, sbb, cbb = kin.s[j], kin.c[j], kin.s[j + 1], kin.c[j + 1]
+        ct, st = kin.cos_t[j], kin.sin_t[j]
+        # on the front unit: H = (Hx, Hy) at (rear_x, height rear_h above its roll axis)
+        a[lo_a, hxc] = -1.0
+        a[la_a, hyc] = -1.0
+        a[ya_a, hxc] = -fa.rear_h * sa
+        a[ya_a, hyc] = -fa.rear_x
+        # on the rear unit: -Rot(theta) H at (front_x, front_h)
+        a[lo_b, hxc], a[lo_b, hyc] = ct, -st
+        a[la_b, hxc], a[la_b, hyc] = st, ct
+        a[ya_b, hxc] = fb.front_x * st + fb.front_h * sbb * ct
+        a[ya_b, hyc] = fb.front_x * ct - fb.front_h * sbb * st
+        k12 = m.coupling_roll_stiffness[j]
+        if fa.roll:
+            a[ro_a, hyc] = fa.rear_h * ca
+            b[ro_a] += fa.rear_h * sa * f_kp[j]
+        if fb.roll:
+            a[ro_b, hxc] = -fb.front_h * cbb * st
+            a[ro_b, hyc] = -fb.front_h * cbb * ct
+            b[ro_b] -= fb.front_h * sbb * f_kp[j]
+        if k12:
+            twist = x[fb.i_phi] - x[fa.i_phi]
+            b[ro_a] += k12 * twist
+            b[ro_b] -= k12 * twist
     z = np.linalg.solve(a, b)
-    du1, dv1, dr1, ddphi1, dr2, ddphi2, hx, hy = z
-
-    du2 = float(np.dot(tx, z[:6])) + t0x
-    dv2 = float(np.dot(ty, z[:6])) + t0y
-    ax1 = du1 - v1 * r1
-    ax2 = du2 - v2 * r2
-    hx2 = -(ct * hx - st * hy)
+    q = z[:nq]
 
     steer_cmd, e, deint, defilt = driver(m, x, inp)
-    dx = np.empty(N_STATES)
-    cp, sp = math.cos(psi1), math.sin(psi1)
+    dx = np.empty(m.n_states)
+    cp, sp = math.cos(psi[0]), math.sin(psi[0])
+    u1, v1 = x[S_U1], x[S_V1]
     dx[S_X] = u1 * cp - v1 * sp
     dx[S_Y] = u1 * sp + v1 * cp
-    dx[S_PSI1] = r1
-    dx[S_U1] = du1
-    dx[S_V1] = dv1
-    dx[S_R1] = dr1
-    dx[S_THETA] = thd
-    dx[S_R2] = dr2
-    dx[S_PHI1] = phid1
-    dx[S_PHID1] = ddphi1
-    dx[S_PHI2] = phid2
-    dx[S_PHID2] = ddphi2
-    dx[S_STEER] = (steer_cmd - x[S_STEER]) / m.params.driver.steer_time_constant_s
-    dx[S_EINT] = deint
-    dx[S_EFILT] = defilt
-    dx[S_VINT] = dvint
-    dx[OMEGA] = domega
-    dx[BRAKE] = (inp.brake_target - x[BRAKE]) * inp.brake_rate
+    dx[S_PSI1] = kin.r[0]
+    dx[S_U1] = q[0]
+    dx[S_V1] = q[1]
+    ax, ay = [], []
+    for i, un in enumerate(m.units):
+        du = float(np.dot(kin.T[i][0], q)) + kin.t0[i][0]
+        dv = float(np.dot(kin.T[i][1], q)) + kin.t0[i][1]
+        ax.append(du - kin.v[i] * kin.r[i])
+        ay.append(dv + kin.u[i] * kin.r[i])
+        dx[un.i_r] = q[un.q_r]
+        if un.roll:
+            dx[un.i_phi] = x[un.i_phi + 1]
+            dx[un.i_phi + 1] = q[un.q_phi]
+    hx_lag = np.empty(2 * (n - 1))
+    for j in range(n - 1):
+        dx[m.i_theta[j]] = kin.r[j] - kin.r[j + 1]
+        hx, hy = z[nq + 2 * j], z[nq + 2 * j + 1]
+        hx_lag[2 * j] = hx
+        hx_lag[2 * j + 1] = -(kin.cos_t[j] * hx - kin.sin_t[j] * hy)
+    dx[m.i_steer] = (steer_cmd - x[m.i_steer]) / m.params.driver.steer_time_constant_s
+    dx[m.i_eint] = deint
+    dx[m.i_efilt] = defilt
+    dx[m.i_vint] = dvint
+    dx[m.omega] = domega
+    dx[m.brake] = (inp.brake_target - x[m.brake]) * inp.brake_rate
     tau = m.params.integration.load_lag_s
-    dx[L_AX1] = (ax1 - x[L_AX1]) / tau
-    dx[L_AX2] = (ax2 - x[L_AX2]) / tau
-    dx[L_HX1] = (hx - x[L_HX1]) / tau
-    dx[L_HX2] = (hx2 - x[L_HX2]) / tau
-    dx[L_FY] = (fy_axle - x[L_FY]) / tau
+    dx[m.lag_ax] = (np.array(ax) - x[m.lag_ax]) / tau
+    dx[m.lag_hx] = (hx_lag - x[m.lag_hx]) / tau
+    dx[m.lag_fy] = (fy_axle - x[m.lag_fy]) / tau
 
     jac = None
     if want_jacobian:
@@ -413,8 +715,8 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: Inputs, *, want_jacobian: boo
         jac = np.minimum((wheel_accel(m, x, fx_p, omega + step, t_drive) - domega) / step, 0.0)
     aux = None
     if want_aux:
-        aux = dict(u2=u2, v2=v2, ay1=dv1 + u1 * r1, ay2=dv2 + u2 * r2, ddphi1=ddphi1, ddphi2=ddphi2,
-                   ax1=ax1, ax2=ax2, fz=fz, slip=lam, kingpin=f_kp, hitch_x=hx, hitch_y=hy,
-                   fx_wheel=fxw, fy_wheel=fyw, lateral_error=e, gravity=(gx1, gy1, gx2, gy2, gz),
-                   drive_torque=t_drive, mu0=inp.mu0, muf=inp.muf)
+        aux = dict(kin=kin, ay=ay, ax=ax, ddphi=[q[un.q_phi] if un.roll else 0.0 for un in m.units],
+                   gravity_y=gys, gravity_z=gz, fz=fz, slip=lam, coupling_load=f_kp,
+                   hitch=[(z[nq + 2 * j], z[nq + 2 * j + 1]) for j in range(n - 1)],
+                   fx_wheel=fxw, fy_wheel=fyw, lateral_error=e, drive_torque=t_drive, mu0=inp.mu0, muf=inp.muf)
     return dx, jac, aux

@@ -3,8 +3,10 @@
 ``filters.vehicle.Vehicle`` holds the values the observers share with the plant (masses,
 inertias, lengths, roll stiffness, tyre stiffness). The two-track plant also needs track widths,
 heights above ground, wheel inertias, brakes, friction shape, the driver and the speed
-controller. None of these are measured: they are typical of a 4x2 tractor with a tri-axle
-semitrailer on 22.5-inch wheels, chosen once here and documented in ``docs/plant.md``.
+controller. None of these are measured: they are typical values per class of vehicle (heavy:
+the paper's 4x2 tractor with a tri-axle semitrailer on 22.5-inch wheels; light: a car), given to
+each axle and unit by its role (``ClassParameters``), chosen once here and documented in
+``docs/plant.md``.
 Every length m, mass kg, inertia kg m^2, torque N m, time s.
 """
 
@@ -14,45 +16,82 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
-class Geometry:
-    """Two-track geometry and heights (typical EU/UK tractor-semitrailer values)."""
+class ClassParameters:
+    """Plant-only values typical of one class of vehicle, applied to each axle and unit by its role.
 
-    track_1f_m: float = 2.05          # steer axle track (typical 2.0-2.1 m)
-    track_1r_m: float = 1.83          # drive axle, between the centres of the dual pairs
-    track_2_m: float = 2.04           # trailer axles (wide-base singles on 22.5" rims)
-    roll_axis_height_1_m: float = 0.60  # tractor roll axis above ground
-    roll_axis_height_2_m: float = 0.70  # trailer roll axis above ground (air suspension)
-    hitch_height_m: float = 1.20      # fifth-wheel coupling above ground
-    front_roll_share_1: float = 0.40  # share of the tractor's K1*, C1* carried by its steer axle
+    Roles: a *steered* axle (steer_ratio != 0), a *dual* axle (more than two tyres), any other
+    (*single*) axle; a *motor* unit (no coupling ahead: car, rigid, tractor) and a *towed* unit
+    (semitrailer, trailer). The heavy class holds the paper vehicle's values (a 4x2 tractor with a
+    tri-axle semitrailer on 22.5-inch wheels, typical EU/UK figures); the light class those of a
+    mid-size car. ``plant.dynamics.vehicle_class`` picks the class by total mass.
+    """
+
+    steered_track_m: float            # steer axle track
+    dual_track_m: float               # between the centres of the dual pairs
+    single_track_m: float             # other axles (wide-base singles on a trailer)
+    motor_roll_axis_height_m: float   # roll axis above ground, motor unit
+    towed_roll_axis_height_m: float   # roll axis above ground, towed unit (air suspension)
+    planar_cog_height_m: float        # whole-mass CoG above ground of a unit without a roll group
+    coupling_height_m: float          # coupling (fifth wheel, drawbar eye) above ground
+    front_roll_share: float           # share of a motor unit's K*, C* carried by its steered axles
+    inertia_single_kg_m2: float       # spin inertia of a single wheel (hub, brake, rim, tyre)
+    inertia_dual_kg_m2: float         # ... of a dual pair with its hub and drum
+    max_brake_steered_N_m: float      # full-pressure brake torque per wheel position
+    max_brake_dual_N_m: float
+    max_brake_single_N_m: float
+    drag_area_m2: float               # Cd*A of the whole vehicle
+    max_drive_torque_N_m: float       # at the driven axles together
+    max_power_W: float                # at the wheels
+    rolling_radius_m: float           # used only when vehicle.toml has no [tyre]
+
+
+# A 315/80 R22.5 tyre on a steel rim has about 10-13 kg m^2 of spin inertia, a dual pair with its
+# hub and drum about twice that (figures used in heavy-vehicle ABS studies); a 22.5-inch air disc
+# brake gives roughly 15-20 kN m; Cd*A of an articulated truck 5-7 m^2; 25 kN m at the axle is
+# about 2500 N m engine x 10 overall ratio, 330 kW a 450 hp tractor.
+HEAVY = ClassParameters(
+    steered_track_m=2.05, dual_track_m=1.83, single_track_m=2.04,
+    motor_roll_axis_height_m=0.60, towed_roll_axis_height_m=0.70, planar_cog_height_m=1.20,
+    coupling_height_m=1.20, front_roll_share=0.40,
+    inertia_single_kg_m2=12.0, inertia_dual_kg_m2=25.0,
+    max_brake_steered_N_m=15000.0, max_brake_dual_N_m=20000.0, max_brake_single_N_m=16000.0,
+    drag_area_m2=6.0, max_drive_torque_N_m=25000.0, max_power_W=330000.0, rolling_radius_m=0.51,
+)
+# A mid-size car on 16-inch wheels: track 1.55 m, CoG 0.55 m, wheel and brake disc ~1 kg m^2,
+# ~2.5 kN m of brake torque per wheel (enough to lock a wheel on a dry road), Cd*A 0.7 m^2,
+# 4 kN m and 100 kW at the driven wheels; a light trailer's coupling at the tow-ball height.
+LIGHT = ClassParameters(
+    steered_track_m=1.55, dual_track_m=1.55, single_track_m=1.55,
+    motor_roll_axis_height_m=0.10, towed_roll_axis_height_m=0.30, planar_cog_height_m=0.55,
+    coupling_height_m=0.45, front_roll_share=0.55,
+    inertia_single_kg_m2=1.0, inertia_dual_kg_m2=2.0,
+    max_brake_steered_N_m=2500.0, max_brake_dual_N_m=2500.0, max_brake_single_N_m=1500.0,
+    drag_area_m2=0.7, max_drive_torque_N_m=4000.0, max_power_W=100000.0, rolling_radius_m=0.31,
+)
+
+# Vehicles up to this total mass take the light class (the EU M1/N1 limit of 3.5 t), kg.
+LIGHT_VEHICLE_MAX_MASS_KG = 3500.0
 
 
 @dataclass(frozen=True)
 class WheelParameters:
-    """Spin inertia per wheel position (hub, drum/disc, rim, tyre) and rolling resistance.
+    """Rolling resistance and air density (the same for every class)."""
 
-    A 315/80 R22.5 tyre on a steel rim has about 10-13 kg m^2 of spin inertia; a dual pair with
-    its hub and drum about twice that (typical figures used in heavy-vehicle ABS studies).
-    """
-
-    inertia_single_kg_m2: float = 12.0   # steer axle and trailer wide-base single
-    inertia_dual_kg_m2: float = 25.0     # tractor drive axle dual pair
-    rolling_resistance: float = 0.005    # coefficient (typical truck tyre on asphalt)
-    drag_area_m2: float = 6.0            # Cd*A of the combination (typical 5-7 m^2)
+    rolling_resistance: float = 0.005    # coefficient (typical tyre on asphalt)
     air_density_kg_m3: float = 1.2
+    # a Fancher tyre for a vehicle.toml without [tyre]: C1 = axle C_alpha / tyres, C2 = ratio * C1
+    longitudinal_to_lateral_stiffness: float = 1.4
 
 
 @dataclass(frozen=True)
 class BrakeParameters:
-    """Brake torque limits and pneumatic actuation (typical air disc brakes, 22.5" wheels).
+    """Pneumatic (or hydraulic) actuation and the anti-lock / slip-control logic.
 
-    Full-pressure torque per wheel position: a 22.5-inch air disc brake gives roughly 15-20 kN m;
-    the lags stand for the pneumatic line and chamber fill (~0.1-0.2 s) and for the fast
-    modulator valves of the slip control system.
+    The full-pressure torques are per class (``ClassParameters``); the lags stand for the
+    pneumatic line and chamber fill (~0.1-0.2 s) and for the fast modulator valves of the slip
+    control system.
     """
 
-    max_torque_1f_N_m: float = 15000.0
-    max_torque_1r_N_m: float = 20000.0
-    max_torque_2_N_m: float = 16000.0
     apply_time_constant_s: float = 0.15   # pressure build towards full (ASD apply, brake onset)
     dump_time_constant_s: float = 0.06    # pressure dump (ASD)
     sc_time_constant_s: float = 0.04      # slip-control valve and chamber lag
@@ -105,12 +144,10 @@ class DriverParameters:
 
 @dataclass(frozen=True)
 class SpeedControlParameters:
-    """PI speed hold acting on the tractor drive axle (braking "none")."""
+    """PI speed hold acting on the driven axles of unit 1 (braking "none"); torque limits per class."""
 
     time_constant_s: float = 2.0      # P gain = total mass / time constant (N per m/s)
     integral_time_s: float = 4.0
-    max_drive_torque_N_m: float = 25000.0   # at the axle (about 2500 N m engine x 10 overall ratio)
-    max_power_W: float = 330000.0           # engine power at the wheels (a 450 hp tractor)
     tcs_slip: float = 0.008                 # traction control: drive slip where torque starts to fade
     tcs_band: float = 0.008                 # ... and is gone this much later
 
@@ -127,7 +164,8 @@ class IntegrationParameters:
 
 @dataclass(frozen=True)
 class PlantParameters:
-    geometry: Geometry = Geometry()
+    heavy: ClassParameters = HEAVY
+    light: ClassParameters = LIGHT
     wheels: WheelParameters = WheelParameters()
     brakes: BrakeParameters = BrakeParameters()
     friction: TyreFriction = TyreFriction()

@@ -24,10 +24,22 @@ from typing import Mapping
 import numpy as np
 
 from filters.errors import ConfigError
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS
+from filters.layout import (ALL_WHEEL_SPEED_CHANNELS, MEASUREMENT_CHANNELS, WHEEL_SPEED_PATTERN, canonical_unit,
+                            wheel_speed_channels)
+from filters.vehicle import axle_letters
 
 # Morrison & Cebon 2016, Appendix 2: R = diag(0.096, 1.5e-5, 4.5e-4, 0.049, 1.1e-5, 4.7e-5)
 PAPER_R: dict[str, float] = dict(zip(MEASUREMENT_CHANNELS, (0.096, 1.5e-5, 4.5e-4, 0.049, 1.1e-5, 4.7e-5)))
+
+# Every channel the plant can write, in the order of their noise streams. The paper vehicle's
+# channels come first in the order they have always had (so its noise stays the same); then the
+# third unit's sensors and every other wheel-speed channel a layout of up to three units with up
+# to eight axles each can have.
+_FIRST = ("speed", "lateral_speed", "steer", *MEASUREMENT_CHANNELS, *ALL_WHEEL_SPEED_CHANNELS)
+_MORE_WHEELS = tuple(c for unit in (1, 2, 3) for n in range(1, 9) for letter in axle_letters(n)
+                     for c in wheel_speed_channels(f"{unit}{letter}"))
+PLANT_CHANNELS: tuple[str, ...] = tuple(dict.fromkeys(
+    _FIRST + ("trailer2_lat_accel", "trailer2_yaw_rate", "trailer2_roll_rate") + _MORE_WHEELS))
 
 # Small noise on the other channels (standard deviations, SI): an RT3000-class INS speed
 # (~0.05 km/h), a calibrated string-pot steer sensor, ABS wheel-speed sensors.
@@ -35,8 +47,11 @@ OTHER_STD: dict[str, float] = {
     "speed": 0.02,
     "lateral_speed": 0.02,
     "steer": 3.0e-4,
-    **{c: 0.05 for c in ALL_WHEEL_SPEED_CHANNELS},
+    **{c: 0.05 for c in PLANT_CHANNELS if WHEEL_SPEED_PATTERN.fullmatch(c)},
 }
+# the third unit's instruments: the trailer's variances (Appendix 2 has two units)
+_THIRD = {"trailer2_lat_accel": "trailer_lat_accel", "trailer2_yaw_rate": "trailer_yaw_rate",
+          "trailer2_roll_rate": "trailer_roll_rate"}
 
 
 def lateral_accelerometer(phi: float, phi_dot: float, phi_ddot: float, ay_roll_axis: float, height_m: float,
@@ -59,16 +74,17 @@ def lateral_accelerometer(phi: float, phi_dot: float, phi_ddot: float, ay_roll_a
 def noise_std() -> dict[str, float]:
     """Standard deviation of the noise added to each canonical channel (SI)."""
     out = {c: float(np.sqrt(v)) for c, v in PAPER_R.items()}
+    out.update({c: out[like] for c, like in _THIRD.items()})
     out.update(OTHER_STD)
     return out
 
 
 def _frozen_map(value: Mapping[str, float] | None, what: str) -> Mapping[str, float]:
     value = dict(value or {})
-    unknown = sorted(set(value) - set(CANONICAL_CHANNELS))
+    unknown = sorted(k for k in value if canonical_unit(k) is None)
     if unknown:
         raise ConfigError(f"sensor {what} name unknown channel(s) {', '.join(unknown)}",
-                          hint=f"use canonical channel names: {', '.join(CANONICAL_CHANNELS)}")
+                          hint=f"use canonical channel names: {', '.join(PLANT_CHANNELS[:19])}, ...")
     out = {}
     for key, v in value.items():
         try:
@@ -118,12 +134,15 @@ def apply_sensor_options(time_s: np.ndarray, clean: Mapping[str, np.ndarray], op
     """Noisy, biased, delayed readings with dropped samples; deterministic for a given seed.
 
     time_s (N,) uniform; clean: canonical channel -> (N,) exact readings. Each channel draws from
-    its own stream of ``numpy.random.SeedSequence(seed)`` in canonical-channel order, so adding an
-    option never changes another channel's noise.
+    its own stream of ``numpy.random.SeedSequence(seed)`` in ``PLANT_CHANNELS`` order, so adding an
+    option or a channel never changes another channel's noise.
     """
-    names = [c for c in CANONICAL_CHANNELS if c in clean]
-    streams = np.random.SeedSequence(seed).spawn(2 * len(CANONICAL_CHANNELS))
-    index = {c: i for i, c in enumerate(CANONICAL_CHANNELS)}
+    unknown = sorted(set(clean) - set(PLANT_CHANNELS))
+    if unknown:
+        raise ConfigError(f"the plant has no noise model for channel(s) {', '.join(unknown)}")
+    names = [c for c in PLANT_CHANNELS if c in clean]
+    streams = np.random.SeedSequence(seed).spawn(2 * len(PLANT_CHANNELS))
+    index = {c: i for i, c in enumerate(PLANT_CHANNELS)}
     std = noise_std()
     out: dict[str, np.ndarray] = {}
     for name in names:

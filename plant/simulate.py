@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from filters.errors import ConfigError
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS, AXLE_TAGS
+from filters.layout import UNIT_CHANNEL_PREFIXES
 from filters.vehicle import GRAVITY_M_S2, Vehicle
 from plant import dynamics as dyn
 from plant.parameters import DEFAULT_PLANT, PlantParameters
@@ -49,30 +49,30 @@ class SimulatedRun:
 
 
 def nominal_cornering_stiffness(vehicle: Vehicle, params: PlantParameters = DEFAULT_PLANT) -> tuple[float, ...]:
-    """Sum of the plant's tyre lateral stiffnesses on each axle at static load, N/rad (5 axles).
+    """Sum of the plant's tyre lateral stiffnesses on each axle at static load, N/rad (one per axle).
 
     Paper Section 4.1: the observers' nominal C_alpha(0),n. In this plant every tyre has the
     lateral stiffness C1 of vehicle.toml at its own static load, so axle n gives N_a,n * C1.
     """
     m = dyn.build_model(vehicle, params)
     k = load_factor(m.fz_static, m.fz_static, params.friction.load_sensitivity)  # = 1 at static load
-    per_wheel = vehicle.tyre.lateral_stiffness * k * m.tyres
-    return tuple(float(per_wheel[dyn.WHEEL_AXLE == a].sum()) for a in range(5))
+    per_wheel = m.tyre.lateral_stiffness * k * m.tyres
+    return tuple(float(per_wheel[m.wheel_axle == a].sum()) for a in range(len(m.axle_tags)))
 
 
 def road_friction(m: dyn.PlantModel, scenario: Scenario) -> tuple[float, float, float]:
     """Fancher (mu0, muf, Vf) of every tyre on the scenario's road.
 
     The scenario's mu is the road's *peak lateral force coefficient* at the manoeuvre speed:
-    mu0 is scaled so that the plant's tyre (a trailer tyre at static load, pure lateral slip)
+    mu0 is scaled so that the plant's tyre (a tyre of the last unit at static load, pure lateral slip)
     peaks at Fy / Fz = mu; muf = mu0 * muf_ratio. With the exponential friction law the
     lateral force never reaches mu0 Fz (about 0.75-0.9 mu0 at 10-25 m/s), so taking mu0 = mu
     would leave the vehicle well short of the friction the scenario names.
     """
     fr = m.params.friction
-    wheel = 6  # trailer middle axle, left
+    wheel = m.reference_wheel  # the last unit's middle (or first of the rear half) axle, left
     fz = m.fz_static[wheel] / m.tyres[wheel]
-    c1 = m.vehicle.tyre.lateral_stiffness
+    c1 = m.tyre.lateral_stiffness
 
     def excess(mu0: float) -> float:
         return peak_lateral_coefficient(fz, c1, scenario.speed_m_s, mu0, fr.muf_ratio, fr.shaping_velocity_m_s) - scenario.mu
@@ -91,16 +91,16 @@ class _BrakeController:
         self.m, self.mode, self.b = m, scenario.braking, m.params.brakes
         self.start = scenario.turn_in_s
         self.mu0, self.muf, self.vf = mu0, muf, vf
-        self.state = np.zeros(dyn.N_WHEELS, dtype=int)   # ASD: 0 apply, 1 hold, 2 dump
+        self.state = np.zeros(m.n_wheels, dtype=int)   # ASD: 0 apply, 1 hold, 2 dump
         self.prev_omega: np.ndarray | None = None
-        self.sc_integral = np.zeros(dyn.N_WHEELS)
+        self.sc_integral = np.zeros(m.n_wheels)
         self.dumps = 0
 
     def update(self, t: float, x: np.ndarray, inp: dyn.Inputs, fx_wheel: np.ndarray | None, fz: np.ndarray | None) -> None:
         """Set the brake targets held through the next steps (fx_wheel, fz needed only while braking)."""
         m, b = self.m, self.b
-        n = dyn.N_WHEELS
-        omega = x[dyn.OMEGA]
+        n = m.n_wheels
+        omega = x[m.omega]
         if self.mode == "none" or t < self.start - 1e-12:
             inp.braking = False
             inp.brake_target = np.zeros(n)
@@ -124,7 +124,7 @@ class _BrakeController:
         else:  # "sc": hold each wheel at the slip of peak braking force
             n_t = m.tyres
             k = load_factor(fz, m.fz_static, m.params.friction.load_sensitivity)
-            c2 = m.vehicle.tyre.longitudinal_stiffness * k
+            c2 = m.tyre.longitudinal_stiffness * k
             speed = np.maximum(vlx, m.params.integration.min_speed_m_s)
             target = peak_slip(fz / n_t, speed, c2, self.mu0, self.muf, self.vf, b.sc_slip_min, b.sc_slip_max)
             gain = b.sc_gain_N_m_s_per_m * speed * n_t
@@ -141,32 +141,36 @@ class _BrakeController:
 # ---- initial state -------------------------------------------------------------------------
 
 def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np.ndarray:
-    veh = m.vehicle
-    t = veh.tractor
     v = scenario.speed_m_s
-    x = np.zeros(dyn.N_STATES)
+    x = np.zeros(m.n_states)
     x[dyn.S_U1] = v
     on_circle = scenario.kind == "corner" and scenario.entry == "on_circle"
     if on_circle:
         side, radius = scenario.side, scenario.radius_m
         r = side * v / radius
-        x[dyn.S_R1] = r
-        x[dyn.S_R2] = r
-        x[dyn.S_V1] = r * t.rear_axle            # kinematic sideslip guess; the settling phase corrects it
-        x[dyn.S_THETA] = side * (veh.trailer.hitch + veh.trailer.middle_axle - (t.rear_axle - t.hitch)) / radius
+        for un in m.units:
+            x[un.i_r] = r
+        # kinematic sideslip guess (the settling phase corrects it): each unit turns about the
+        # line through its rearmost load group; theta_j follows from the coupling offsets
+        turn_x = [un.support_x[-2] if un.front_bears_load else un.support_x[-1] for un in m.units]
+        x[dyn.S_V1] = -r * turn_x[0]
+        for j in range(m.n_units - 1):
+            a, b = m.units[j], m.units[j + 1]
+            x[m.i_theta[j]] = side * ((b.front_x - turn_x[j + 1]) - (a.rear_x - turn_x[j])) / radius
         # start the settling phase where the vehicle reaches the origin, heading +X, at t = 0
         arc = -v * m.params.integration.corner_settle_s / radius
         x[dyn.S_X] = radius * math.sin(arc)
         x[dyn.S_Y] = side * radius * (1.0 - math.cos(arc))
         x[dyn.S_PSI1] = side * arc
-        steer = side * (t.front_axle + t.rear_axle) / radius
-        x[dyn.S_STEER] = steer
-        x[dyn.S_EINT] = steer                    # the driver's integral action holds the steady steer
+        steer = side * m.steer_wheelbase / radius
+        x[m.i_steer] = steer
+        x[m.i_eint] = steer                    # the driver's integral action holds the steady steer
     w = m.params.wheels
-    resist = w.rolling_resistance * m.total_mass * GRAVITY_M_S2 + 0.5 * w.air_density_kg_m3 * w.drag_area_m2 * v * v
-    x[dyn.S_VINT] = resist
+    resist = (w.rolling_resistance * m.total_mass * GRAVITY_M_S2
+              + 0.5 * w.air_density_kg_m3 * m.cls.drag_area_m2 * v * v)
+    x[m.i_vint] = resist
     vlx, _, _, _, _ = dyn.wheel_kinematics(m, x)
-    x[dyn.OMEGA] = vlx / m.radius
+    x[m.omega] = vlx / m.radius
     return x
 
 
@@ -178,40 +182,43 @@ _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float) -> np.ndarray:
     """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only)."""
     f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True)
-    wdiag = np.ones(dyn.N_STATES)
-    wdiag[dyn.OMEGA] = 1.0 - _GAMMA * h * jac
+    wdiag = np.ones(m.n_states)
+    wdiag[m.omega] = 1.0 - _GAMMA * h * jac
     k1 = f0 / wdiag
     f1, _, _ = dyn.derivatives(m, x + h * k1, inp)
     k2 = (f1 - 2.0 * k1) / wdiag
     x_new = x + 1.5 * h * k1 + 0.5 * h * k2
-    x_new[dyn.OMEGA] = np.maximum(x_new[dyn.OMEGA], 0.0)
-    x_new[dyn.BRAKE] = np.maximum(x_new[dyn.BRAKE], 0.0)
+    x_new[m.omega] = np.maximum(x_new[m.omega], 0.0)
+    x_new[m.brake] = np.maximum(x_new[m.brake], 0.0)
     return x_new
 
 
 def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[str, float], dict]:
     """Exact sensor readings (canonical channels) and the auxiliary outputs at state x."""
     _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
-    gx1, gy1, gx2, gy2, gz = aux["gravity"]
+    kin = aux["kin"]
+    gz = aux["gravity_z"]
     out: dict[str, float] = {}
-    for unit, (phi, phid, ddphi, ay, r, gy, hs) in enumerate((
-            (x[dyn.S_PHI1], x[dyn.S_PHID1], aux["ddphi1"], aux["ay1"], x[dyn.S_R1], gy1, m.sensor_height_1),
-            (x[dyn.S_PHI2], x[dyn.S_PHID2], aux["ddphi2"], aux["ay2"], x[dyn.S_R2], gy2, m.sensor_height_2))):
+    cog_ay = []
+    for i, un in enumerate(m.units):
+        prefix = UNIT_CHANNEL_PREFIXES[i]
+        phi = x[un.i_phi] if un.roll else 0.0
+        phid, ddphi, ay, hs = kin.pd[i], aux["ddphi"][i], aux["ay"][i], un.sensor_height
         c = math.cos(phi)
-        reading = lateral_accelerometer(phi, phid, ddphi, ay, hs, gy, gz)
+        reading = lateral_accelerometer(phi, phid, ddphi, ay, hs, aux["gravity_y"][i], gz)
         # true lateral acceleration of the whole-mass CoG (sensor point) in the yaw frame, without gravity
-        a_py = ay - hs * (ddphi * c - phid * phid * math.sin(phi))
-        prefix = "tractor" if unit == 0 else "trailer"
+        cog_ay.append(ay - hs * (ddphi * c - phid * phid * math.sin(phi)))
         out[f"{prefix}_lat_accel"] = reading
-        out[f"{prefix}_yaw_rate"] = r * c
-        out[f"{prefix}_roll_rate"] = phid
-        aux[f"ay{unit + 1}_cog"] = a_py
-    hs1, s1, c1 = m.sensor_height_1, math.sin(x[dyn.S_PHI1]), math.cos(x[dyn.S_PHI1])
+        out[f"{prefix}_yaw_rate"] = kin.r[i] * c
+        if un.roll:
+            out[f"{prefix}_roll_rate"] = phid
+    aux["ay_cog"] = cog_ay
+    hs1, s1, c1 = m.units[0].sensor_height, kin.s[0], kin.c[0]
     out["speed"] = x[dyn.S_U1] + x[dyn.S_R1] * hs1 * s1
-    out["lateral_speed"] = x[dyn.S_V1] - hs1 * c1 * x[dyn.S_PHID1]
-    out["steer"] = x[dyn.S_STEER]
-    for name, w in zip(ALL_WHEEL_SPEED_CHANNELS, x[dyn.OMEGA]):
-        out[name] = float(w)
+    out["lateral_speed"] = x[dyn.S_V1] - hs1 * c1 * kin.pd[0]
+    out["steer"] = x[m.i_steer]
+    for tag, w in zip(m.wheel_tags, x[m.omega]):
+        out[f"wheel_speed_{tag}"] = float(w)
     return out, aux
 
 
@@ -248,7 +255,7 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
     sub = max(1, int(math.ceil(period / h_max - 1e-9)))
     h = period / sub
     mu0, muf, vf = road_friction(m, scenario)
-    inp = dyn.Inputs(brake_target=np.zeros(dyn.N_WHEELS), brake_rate=np.full(dyn.N_WHEELS, 10.0),
+    inp = dyn.Inputs(brake_target=np.zeros(m.n_wheels), brake_rate=np.full(m.n_wheels, 10.0),
                      braking=False, speed_ref=scenario.speed_m_s, path=path_for(scenario),
                      mu0=mu0, muf=muf, vf=vf, bank_rad=float(bank_rad))
     ctrl = _BrakeController(m, scenario, mu0, muf, vf)
@@ -311,42 +318,56 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
 
 
 def _record_truth(truth: dict, m: dyn.PlantModel, x: np.ndarray, aux: dict, scenario: Scenario) -> None:
+    """Truth keys: unit i (1-based) beta{i}_rad, r{i}_rad_s, psi{i}_rad, ay{i}_m_s2, phi{i}_rad and
+    phi{i}_dot_rad_s (rolling units); coupling 1 articulation_rad, kingpin_load_N, hitch_force_x/y_N,
+    coupling 2 the same with a 2 (articulation2_rad, ...); units 2 and 3 speeds trailer_, trailer2_."""
     def put(key, value):
         truth.setdefault(key, []).append(float(value))
 
-    u1, v1 = x[dyn.S_U1], x[dyn.S_V1]
-    put("beta1_rad", math.atan2(v1, u1))
-    put("beta2_rad", math.atan2(aux["v2"], aux["u2"]))
-    put("r1_rad_s", x[dyn.S_R1])
-    put("r2_rad_s", x[dyn.S_R2])
-    put("phi1_rad", x[dyn.S_PHI1])
-    put("phi2_rad", x[dyn.S_PHI2])
-    put("phi1_dot_rad_s", x[dyn.S_PHID1])
-    put("phi2_dot_rad_s", x[dyn.S_PHID2])
-    put("articulation_rad", x[dyn.S_THETA])
+    kin = aux["kin"]
+    units = list(enumerate(m.units, start=1))
+    for k, un in units:
+        put(f"beta{k}_rad", math.atan2(kin.v[k - 1], kin.u[k - 1]))
+    for k, un in units:
+        put(f"r{k}_rad_s", kin.r[k - 1])
+    for k, un in units:
+        if un.roll:
+            put(f"phi{k}_rad", x[un.i_phi])
+    for k, un in units:
+        if un.roll:
+            put(f"phi{k}_dot_rad_s", x[un.i_phi + 1])
+    for j in range(m.n_units - 1):
+        put("articulation_rad" if j == 0 else f"articulation{j + 1}_rad", x[m.i_theta[j]])
     put("x_m", x[dyn.S_X])
     put("y_m", x[dyn.S_Y])
-    put("psi1_rad", x[dyn.S_PSI1])
-    put("psi2_rad", x[dyn.S_PSI1] - x[dyn.S_THETA])
-    put("speed_m_s", u1)
-    put("lateral_speed_m_s", v1)
-    put("trailer_speed_m_s", aux["u2"])
-    put("trailer_lateral_speed_m_s", aux["v2"])
-    put("ay1_m_s2", aux["ay1_cog"])
-    put("ay2_m_s2", aux["ay2_cog"])
-    put("ax1_m_s2", aux["ax1"])
-    put("steer_rad", x[dyn.S_STEER])
+    psi = x[dyn.S_PSI1]
+    for i in range(m.n_units):
+        put(f"psi{i + 1}_rad", psi)
+        if i < m.n_units - 1:
+            psi = psi - x[m.i_theta[i]]
+    put("speed_m_s", x[dyn.S_U1])
+    put("lateral_speed_m_s", x[dyn.S_V1])
+    for i in range(1, m.n_units):
+        prefix = UNIT_CHANNEL_PREFIXES[i]
+        put(f"{prefix}_speed_m_s", kin.u[i])
+        put(f"{prefix}_lateral_speed_m_s", kin.v[i])
+    for i in range(m.n_units):
+        put(f"ay{i + 1}_m_s2", aux["ay_cog"][i])
+    put("ax1_m_s2", aux["ax"][0])
+    put("steer_rad", x[m.i_steer])
     put("mu", scenario.mu)
     put("mu0", aux["mu0"])
     put("muf", aux["muf"])
     put("lateral_error_m", aux["lateral_error"])
-    put("kingpin_load_N", aux["kingpin"])
-    put("hitch_force_x_N", aux["hitch_x"])
-    put("hitch_force_y_N", aux["hitch_y"])
+    for j in range(m.n_units - 1):
+        suffix = "" if j == 0 else str(j + 1)
+        put(f"kingpin{suffix}_load_N", aux["coupling_load"][j])
+        put(f"hitch{suffix}_force_x_N", aux["hitch"][j][0])
+        put(f"hitch{suffix}_force_y_N", aux["hitch"][j][1])
     slip = aux["slip"]
-    for a, tag in enumerate(AXLE_TAGS):
-        put(f"slip_{tag}", slip[dyn.WHEEL_AXLE == a].mean())
-    for i, tag in enumerate(dyn.WHEEL_TAGS):
+    for a, tag in enumerate(m.axle_tags):
+        put(f"slip_{tag}", slip[m.wheel_axle == a].mean())
+    for i, tag in enumerate(m.wheel_tags):
         put(f"fz_{tag}_N", aux["fz"][i])
-        put(f"brake_torque_{tag}_N_m", x[dyn.BRAKE][i])
+        put(f"brake_torque_{tag}_N_m", x[m.brake][i])
         put(f"slip_{tag}", slip[i])
