@@ -21,12 +21,12 @@ import numpy as np
 
 from filters.errors import UsageError
 
-from plant.dbc import DATABASE_NAME, can_layout, database_text
+from plant.dbc import DATABASE_NAME, can_layout, database_text, messages_for
 from plant.export_can import can_frames, write_asc, write_blf
 from plant.export_csv import TIME_COLUMN, csv_layout, write_csv_log, write_truth_csv
 from plant.export_files import write_text_atomic
 from plant.export_layout import LogLayout
-from plant.export_mcap import mcap_layout, mcap_messages, write_mcap
+from plant.export_mcap import mcap_layout, mcap_messages, topics_for, write_mcap
 from plant.export_toml import ManoeuvreEntry, sideslip_toml_text, vehicle_toml_text
 
 FORMATS: tuple[str, ...] = ("blf", "asc", "mcap", "csv")
@@ -38,14 +38,14 @@ DEFAULT_START_UNIX_S = 1781602200.0
 SUITE_SPACING_S = 600.0
 
 
-def layout_for(fmt: str) -> LogLayout:
-    """The channel layout of a log format."""
+def layout_for(fmt: str, channels: set[str] | None = None) -> LogLayout:
+    """The channel layout of a log format for a vehicle with sensors ``channels`` (default: the paper's)."""
     if fmt in CAN_FORMATS:
-        return can_layout()
+        return can_layout() if channels is None else can_layout(messages_for(channels))
     if fmt == "mcap":
-        return mcap_layout()
+        return mcap_layout(channels)
     if fmt == "csv":
-        return csv_layout()
+        return csv_layout(channels)
     raise UsageError(f"unknown log format {fmt!r}", hint=f"use one of {', '.join(FORMATS)}")
 
 
@@ -98,7 +98,7 @@ def _write_log(run: Any, path: Path, fmt: str, start_unix_s: float) -> tuple[set
         return export.channels, notes
     if fmt == "mcap":
         messages, channels, dropped = mcap_messages(run.time_s, run.sensors, start_unix_s)
-        write_mcap(path, messages)
+        write_mcap(path, messages, topics_for(run.sensors))
         lost = {k: v for k, v in dropped.items() if v}
         if lost:
             notes.append(f"{path.name}: messages not written (dropped samples): "
@@ -187,11 +187,16 @@ def write_suite(runs: Sequence[Any], out_dir: Path, fmt: str, *, stems: Sequence
                                       mu=float(getattr(sc, "mu", float("nan"))), window=_window(run)))
     databases: list[str] = []
     if fmt in CAN_FORMATS:
-        result["database"] = write_text_atomic(out_dir / DATABASE_NAME, database_text())
+        sensors = set().union(*(r.sensors for r in runs))
+        result["database"] = write_text_atomic(out_dir / DATABASE_NAME, database_text(messages_for(sensors)))
         databases = [DATABASE_NAME]
     stiffness = _nominal_stiffness(vehicle, nominal_stiffness_N_per_rad)
-    result["vehicle"] = write_text_atomic(out_dir / "vehicle.toml", vehicle_toml_text(vehicle, stiffness))
-    config = sideslip_toml_text(layout_for(fmt), channels, entries, databases=databases, rate_hz=rate,
+    from plant.dynamics import plant_tyre
+    from plant.parameters import DEFAULT_PLANT
+
+    result["vehicle"] = write_text_atomic(out_dir / "vehicle.toml", vehicle_toml_text(
+        vehicle, stiffness, tyre=plant_tyre(vehicle, DEFAULT_PLANT)))
+    config = sideslip_toml_text(layout_for(fmt, set().union(*(r.sensors for r in runs))), channels, entries, databases=databases, rate_hz=rate,
                                 ins_offset_m=_ins_offset(vehicle, ins_offset_m),
                                 table_time_column=TIME_COLUMN if fmt == "csv" else None, notes=notes)
     result["config"] = write_text_atomic(out_dir / "sideslip.toml", config)
@@ -206,7 +211,7 @@ def write_run(run: Any, out_dir: Path, fmt: str, *, stem: str | None = None,
 
     The log is ``<stem>.<fmt>`` (default stem from the scenario, ``run_stem``), the truth
     ``truth.csv``, the database ``sideslip-sim.dbc``; ``sideslip.toml`` and ``vehicle.toml``
-    sit beside them. ``nominal_stiffness_N_per_rad`` (5 axle values) defaults to
+    sit beside them. ``nominal_stiffness_N_per_rad`` (one value per axle) defaults to
     ``plant.simulate.nominal_cornering_stiffness(run.vehicle)``.
     """
     written = write_suite([run], out_dir, fmt, stems=[stem or run_stem(run.scenario)], start_unix_s=start_unix_s,

@@ -1,6 +1,7 @@
 """CAN logs (Vector BLF and ASC) of a simulated run, encoded with the database of ``plant.dbc``.
 
-Each frame of ``plant.dbc.MESSAGES`` is sent every ``every``-th sensor sample at the sample
+Each frame of ``plant.dbc.messages_for(the run's channels)`` (the paper vehicle's:
+``plant.dbc.MESSAGES``) is sent every ``every``-th sensor sample at the sample
 instant plus the frame's bus latency ``offset_s``, with absolute timestamps from
 ``start_unix_s``. A frame whose mapped channels include a dropped sample (NaN) is not sent (its
 rolling counter still advances, as a lost frame's would); values outside a signal's range are
@@ -17,8 +18,8 @@ from typing import Mapping
 import can
 import numpy as np
 
-from plant.dbc import (ENGINE_PER_WHEEL_SPEED, MESSAGES, UNDESCRIBED_FRAMES, MessageSpec, can_layout,
-                       database_text, load_database_text)
+from plant.dbc import (ENGINE_PER_WHEEL_SPEED, UNDESCRIBED_FRAMES, MessageSpec, can_layout, database_text,
+                       load_database_text, messages_for)
 from plant.export_files import atomic_path
 from plant.export_layout import UNIT_TO_SI, LogLayout
 
@@ -59,13 +60,14 @@ def can_frames(time_s: np.ndarray, sensors: Mapping[str, np.ndarray], start_unix
     ``time_s`` (N,) is the sensor time, s; frame timestamps are ``start_unix_s + time_s -
     time_s[0] + offset_s`` (absolute, s since the Unix epoch), sorted.
     """
-    db = load_database_text(database_text())
-    layout = can_layout()
+    messages = messages_for(sensors)
+    db = load_database_text(database_text(messages))
+    layout = can_layout(messages)
     time_s = np.asarray(time_s, dtype=float)
     t_rel = time_s - time_s[0]
     frames: list[can.Message] = []
     export = CanExport(frames=frames, channels=set())
-    for spec in MESSAGES:
+    for spec in messages:
         idx = np.arange(0, len(time_s), spec.every)
         values = _signal_values(spec, sensors, layout, idx)
         if values is None:

@@ -14,7 +14,7 @@ from typing import Mapping
 
 import numpy as np
 
-from filters.layout import WHEEL_SPEED_CHANNELS
+from filters.layout import WHEEL_SPEED_CHANNELS, WHEEL_SPEED_PATTERN
 
 from plant.export_files import write_text_atomic
 from plant.export_layout import STEERING_RATIO, LoggedChannel, LogLayout
@@ -33,14 +33,24 @@ _COLUMNS: dict[str, tuple[str, str, float, bool]] = {
     "trailer_yaw_rate": ("trailer_gyro_z_rads", "rad/s", 1.0, False),
     "trailer_roll_rate": ("trailer_gyro_x_rads", "rad/s", 1.0, False),
     **{c: (f"{c}_rpm", "rpm", 1.0, False) for pair in WHEEL_SPEED_CHANNELS.values() for c in pair},
+    "trailer2_lat_accel": ("trailer2_accel_y_ms2", "m/s^2", 1.0, False),
+    "trailer2_yaw_rate": ("trailer2_gyro_z_rads", "rad/s", 1.0, False),
+    "trailer2_roll_rate": ("trailer2_gyro_x_rads", "rad/s", 1.0, False),
 }
 
 
-def csv_layout() -> LogLayout:
-    """Where each canonical channel is in the CSV log, and how to bring it back to SI / ISO."""
+def csv_layout(sensors=None) -> LogLayout:
+    """Where each canonical channel is in the CSV log, and how to bring it back to SI / ISO.
+
+    ``sensors``: the run's channels; their wheel speeds of other axles than the paper vehicle's
+    get a ``<channel>_rpm`` column too (in sorted order after the fixed columns)."""
+    columns = dict(_COLUMNS)
+    for c in sorted(sensors or ()):
+        if c not in columns and WHEEL_SPEED_PATTERN.fullmatch(c):
+            columns[c] = (f"{c}_rpm", "rpm", 1.0, False)
     return LogLayout("csv", {
         name: LoggedChannel(name, unit, (("column", column),), scale=scale, invert=invert)
-        for name, (column, unit, scale, invert) in _COLUMNS.items()
+        for name, (column, unit, scale, invert) in columns.items()
     })
 
 
@@ -62,7 +72,7 @@ def _table_text(columns: dict[str, np.ndarray], formats: dict[str, str]) -> str:
 def write_csv_log(path: Path, time_s: np.ndarray, sensors: Mapping[str, np.ndarray],
                   start_unix_s: float) -> tuple[Path, set[str]]:
     """Write the sensor channels present in ``sensors`` as a CSV log; return it and the channels."""
-    layout = csv_layout()
+    layout = csv_layout(sensors)
     time_s = np.asarray(time_s, dtype=float)
     columns: dict[str, np.ndarray] = {TIME_COLUMN: start_unix_s + (time_s - time_s[0])}
     written = set()

@@ -19,13 +19,15 @@ dropped sample (NaN) is not written.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 from mcap.writer import Writer
 
+from filters.layout import (ALL_WHEEL_SPEED_CHANNELS, MEASUREMENT_CHANNELS, UNIT_CHANNEL_PREFIXES,
+                            WHEEL_SPEED_PATTERN)
 from plant.export_files import atomic_path
 from plant.export_layout import STEERING_RATIO, LoggedChannel, LogLayout
 
@@ -50,43 +52,76 @@ class TopicSpec:
     description: str
 
 
-_WHEELS_1 = ("fl", "fr", "rl", "rr")
-_WHEELS_2 = ("fl", "fr", "ml", "mr", "rl", "rr")
+def _imu(prefix: str, label: str, deg: bool, what: str) -> TopicSpec:
+    unit = "deg/s" if deg else "rad/s"
+    return TopicSpec(f"/{prefix}/imu", f"sideslip_sim/{label}Imu", f"{prefix}_imu", 1,
+                     {"tractor": 0.0004, "trailer": 0.0023, "trailer2": 0.0027}[prefix], (
+        FieldSpec("angular_velocity.x", f"{prefix}_roll_rate", unit),
+        FieldSpec("angular_velocity.z", f"{prefix}_yaw_rate", unit),
+        FieldSpec("linear_acceleration.y", f"{prefix}_lat_accel", "m/s^2"),
+    ), f"{what} IMU at its CoG, x forward, y left, z up; rates in {unit}, specific force in m/s^2")
 
-TOPICS: tuple[TopicSpec, ...] = (
-    TopicSpec("/ins/velocity", "sideslip_sim/InsVelocity", "ins_frd", 1, 0.0000, (
-        FieldSpec("velocity.forward", "speed", "km/h"),
-        FieldSpec("velocity.lateral", "lateral_speed", "m/s", invert=True),
-    ), "INS velocity at the INS, frame x forward, y right, z down; forward in km/h, lateral in m/s"),
-    TopicSpec("/tractor/imu", "sideslip_sim/TractorImu", "tractor_imu", 1, 0.0004, (
-        FieldSpec("angular_velocity.x", "tractor_roll_rate", "deg/s"),
-        FieldSpec("angular_velocity.z", "tractor_yaw_rate", "deg/s"),
-        FieldSpec("linear_acceleration.y", "tractor_lat_accel", "m/s^2"),
-    ), "Tractor IMU at its CoG, x forward, y left, z up; rates in deg/s, specific force in m/s^2"),
-    TopicSpec("/steering", "sideslip_sim/Steering", "steering_column", 1, 0.0011, (
-        FieldSpec("steering_wheel_angle", "steer", "deg", scale=1.0 / STEERING_RATIO),
-        FieldSpec("counter", None),
-    ), f"Steering-wheel angle in deg, positive counter-clockwise (road wheel = / {STEERING_RATIO:g})"),
-    TopicSpec("/trailer/imu", "sideslip_sim/TrailerImu", "trailer_imu", 1, 0.0023, (
-        FieldSpec("angular_velocity.x", "trailer_roll_rate", "rad/s"),
-        FieldSpec("angular_velocity.z", "trailer_yaw_rate", "rad/s"),
-        FieldSpec("linear_acceleration.y", "trailer_lat_accel", "m/s^2"),
-    ), "Semitrailer IMU at its CoG, x forward, y left, z up; rates in rad/s, specific force in m/s^2"),
-    TopicSpec("/tractor/wheel_speeds", "sideslip_sim/TractorWheelSpeeds", "tractor", 2, 0.0037, tuple(
-        FieldSpec(f"rpm.{w}", f"wheel_speed_1{w}", "rpm") for w in _WHEELS_1
-    ), "Tractor wheel speeds in rpm"),
-    TopicSpec("/trailer/wheel_speeds", "sideslip_sim/TrailerWheelSpeeds", "trailer", 2, 0.0041, tuple(
-        FieldSpec(f"rpm.{w}", f"wheel_speed_2{w}", "rpm") for w in _WHEELS_2
-    ), "Semitrailer wheel speeds in rpm"),
-)
+
+def _wheels(unit: int, channels) -> TopicSpec:
+    prefix = UNIT_CHANNEL_PREFIXES[unit - 1]
+    label = {1: "Tractor", 2: "Trailer", 3: "Trailer2"}[unit]
+    what = {1: "Tractor", 2: "Semitrailer", 3: "Second trailer"}[unit]
+    wheels = [m.group(1)[1] + m.group(2) for c in sorted(channels, key=_wheel_order)
+              if (m := WHEEL_SPEED_PATTERN.fullmatch(c)) and m.group(1)[0] == str(unit)]
+    return TopicSpec(f"/{prefix}/wheel_speeds", f"sideslip_sim/{label}WheelSpeeds", prefix, 2,
+                     {1: 0.0037, 2: 0.0041, 3: 0.0045}[unit],
+                     tuple(FieldSpec(f"rpm.{w}", f"wheel_speed_{unit}{w}", "rpm") for w in wheels),
+                     f"{what} wheel speeds in rpm")
+
+
+def _wheel_order(channel: str) -> tuple[int, int]:
+    m = WHEEL_SPEED_PATTERN.fullmatch(channel)
+    if m is None:
+        return (99, 0)
+    letter = m.group(1)[1]
+    return ("fmrabcdefgh".index(letter), m.group(2) == "r")
+
+
+def topics_for(channels) -> tuple[TopicSpec, ...]:
+    """The topics of a vehicle whose sensors are ``channels``: fields of channels it has not (a
+    planar unit's roll rate) are left out, topics left empty go. The paper vehicle's: :data:`TOPICS`."""
+    channels = set(channels)
+    specs = (
+        TopicSpec("/ins/velocity", "sideslip_sim/InsVelocity", "ins_frd", 1, 0.0000, (
+            FieldSpec("velocity.forward", "speed", "km/h"),
+            FieldSpec("velocity.lateral", "lateral_speed", "m/s", invert=True),
+        ), "INS velocity at the INS, frame x forward, y right, z down; forward in km/h, lateral in m/s"),
+        _imu("tractor", "Tractor", True, "Tractor"),
+        TopicSpec("/steering", "sideslip_sim/Steering", "steering_column", 1, 0.0011, (
+            FieldSpec("steering_wheel_angle", "steer", "deg", scale=1.0 / STEERING_RATIO),
+            FieldSpec("counter", None),
+        ), f"Steering-wheel angle in deg, positive counter-clockwise (road wheel = / {STEERING_RATIO:g})"),
+        _imu("trailer", "Trailer", False, "Semitrailer"),
+        _wheels(1, channels),
+        _wheels(2, channels),
+        _imu("trailer2", "Trailer2", False, "Second trailer"),
+        _wheels(3, channels),
+    )
+    out = []
+    for spec in specs:
+        kept = tuple(f for f in spec.fields if f.channel is None or f.channel in channels)
+        if any(f.channel is not None for f in kept):
+            out.append(spec if kept == spec.fields else replace(spec, fields=kept))
+    return tuple(out)
+
+
+PAPER_CHANNELS: frozenset[str] = frozenset(("speed", "lateral_speed", "steer", *MEASUREMENT_CHANNELS,
+                                            *ALL_WHEEL_SPEED_CHANNELS))
+TOPICS: tuple[TopicSpec, ...] = topics_for(PAPER_CHANNELS)
 
 COUNTER_MODULUS = 256
 
 
-def mcap_layout() -> LogLayout:
-    """Where each canonical channel is in the MCAP log, and how to bring it back to SI / ISO."""
+def mcap_layout(sensors=None) -> LogLayout:
+    """Where each canonical channel is in the MCAP log of a vehicle with ``sensors`` (default: the
+    paper vehicle's), and how to bring it back to SI / ISO."""
     channels: dict[str, LoggedChannel] = {}
-    for topic in TOPICS:
+    for topic in (TOPICS if sensors is None else topics_for(sensors)):
         for f in topic.fields:
             if f.channel is not None:
                 channels[f.channel] = LoggedChannel(f.channel, f.unit, (("topic", topic.topic), ("field", f.path)),
@@ -132,14 +167,15 @@ def mcap_messages(time_s: np.ndarray, sensors: Mapping[str, np.ndarray],
     ``time_s`` (N,) is the sensor time in s and ``sensors`` the canonical channels (SI / ISO, (N,)).
     A topic whose channels are not all in ``sensors`` is left out.
     """
-    layout = mcap_layout()
+    topics = topics_for(sensors)
+    layout = mcap_layout(sensors)
     time_s = np.asarray(time_s, dtype=float)
     t_rel = time_s - time_s[0]
     start_ns = int(round(start_unix_s * 1e9))
     out: list[tuple[int, str, dict[str, Any]]] = []
     written: set[str] = set()
     dropped: dict[str, int] = {}
-    for topic in TOPICS:
+    for topic in topics:
         channels = [f.channel for f in topic.fields if f.channel is not None]
         if any(c not in sensors for c in channels):
             continue
@@ -163,15 +199,17 @@ def mcap_messages(time_s: np.ndarray, sensors: Mapping[str, np.ndarray],
     return out, written, dropped
 
 
-def write_mcap(path: Path, messages: list[tuple[int, str, dict[str, Any]]]) -> Path:
-    """Write the messages of :func:`mcap_messages` to an MCAP file atomically (zstd chunks)."""
-    by_topic = {t.topic: t for t in TOPICS}
+def write_mcap(path: Path, messages: list[tuple[int, str, dict[str, Any]]],
+               topics: tuple[TopicSpec, ...] = TOPICS) -> Path:
+    """Write the messages of :func:`mcap_messages` to an MCAP file atomically (zstd chunks);
+    ``topics``: the run's (``topics_for(run.sensors)``)."""
+    by_topic = {t.topic: t for t in topics}
     with atomic_path(path) as tmp, tmp.open("wb") as fh:
         writer = Writer(fh)
         writer.start(profile="", library="sideslip-cli plant.export")
         schema_ids: dict[str, int] = {}
         channel_ids: dict[str, int] = {}
-        for topic in TOPICS:
+        for topic in topics:
             if not any(m[1] == topic.topic for m in messages):
                 continue
             if topic.schema_name not in schema_ids:

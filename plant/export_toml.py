@@ -1,6 +1,8 @@
 """The ``vehicle.toml`` and ``sideslip.toml`` written beside a simulated log, by hand (no TOML writer).
 
-``vehicle.toml`` carries the plant's vehicle with the nominal axle cornering stiffnesses of
+``vehicle.toml`` is in the form the vehicle was read from (the legacy ``[tractor]``/``[trailer]``
+form for the paper vehicle, so the shipped examples stay as they are; the general ``[[unit]]``
+form otherwise). It carries the plant's vehicle with the nominal axle cornering stiffnesses of
 its tyre model at static load (paper Section 4.1: the observers are given the tyre model's
 linearisation, not the values of the input file), and its static axle loads written out, so
 the observers see exactly the plant's parameters. ``sideslip.toml`` maps the logger's units and
@@ -14,7 +16,7 @@ from pathlib import Path
 from typing import Sequence
 
 from filters.errors import UsageError
-from filters.vehicle import Vehicle
+from filters.vehicle import Tyre, Vehicle
 
 from plant.export_layout import LogLayout, toml_float, toml_string
 
@@ -58,15 +60,91 @@ def _value(value: float | int) -> str:
     return str(value) if isinstance(value, int) and not isinstance(value, bool) else toml_float(value)
 
 
-def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[float], *, note: str = "") -> str:
-    """``vehicle.toml`` text: ``vehicle`` with the five nominal axle cornering stiffnesses (N/rad).
+def vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[float], *, note: str = "",
+                      tyre: Tyre | None = None) -> str:
+    """``vehicle.toml`` text: ``vehicle`` with the plant's nominal axle cornering stiffnesses (N/rad, one per axle).
+
+    A vehicle read from the legacy ``[tractor]``/``[trailer]`` form is written in that form (as
+    the shipped examples are); any other in the general ``[[unit]]`` form, with every axle's
+    static load written out and ``tyre`` (the plant's tyre; default the vehicle's own).
+    """
+    c = [float(v) for v in nominal_stiffness_N_per_rad]
+    if len(c) != len(vehicle.axles):
+        raise UsageError(f"expected {len(vehicle.axles)} nominal axle cornering stiffnesses "
+                         f"({', '.join(vehicle.axle_tags)}), found {len(c)}")
+    if vehicle.legacy is not None and len(c) == 5:
+        return _legacy_vehicle_toml_text(vehicle, c, note=note)
+    return _general_vehicle_toml_text(vehicle, c, note=note, tyre=tyre or vehicle.tyre)
+
+
+def _line(key: str, value, comment: str = "", indent: str = "") -> str:
+    text = f"{indent}{key} = {toml_string(value) if isinstance(value, str) else _value(value)}"
+    return f"{text:<44} # {comment}" if comment else text
+
+
+def _general_vehicle_toml_text(vehicle: Vehicle, c: list[float], *, note: str, tyre: Tyre | None) -> str:
+    lines = [
+        "# The simulated vehicle, written by sideslip-cli simulate (plant.export).",
+        f"# Parameters from: {_where(vehicle.source)}",
+        "# Cornering stiffnesses: the plant's Fancher tyres linearised at static load (paper 4.1).",
+        "# Static loads: the ones the plant used, written out. SI units; x from each unit's CoG, forward.",
+    ]
+    if note:
+        lines.extend(f"# {line}" for line in note.splitlines())
+    k = 0
+    for i, unit in enumerate(vehicle.units):
+        lines += ["", "[[unit]]", _line("name", unit.name), _line("mass", unit.mass, f"m{i + 1}, kg, whole unit"),
+                  _line("yaw_inertia", unit.yaw_inertia, f"I{i + 1}zz, kg m^2, whole unit")]
+        if unit.front_coupling is not None:
+            lines.append(_line("front_coupling", unit.front_coupling, "m, coupling ahead (x)"))
+        if unit.rear_coupling is not None:
+            lines.append(_line("rear_coupling", unit.rear_coupling, "m, coupling behind (x)"))
+        r = unit.roll
+        if r is not None:
+            for f in fields(r):
+                value = getattr(r, f.name)
+                if value is not None:
+                    symbol, unit_text = _ROLL_NOTES.get(f.name, ("", ""))
+                    lines.append(_line(f.name, value, f"{symbol.format(i=i + 1)}, {unit_text}" if symbol else ""))
+        for axle in unit.axles:
+            tag = vehicle.axle_tags[k]
+            lines += ["", "  [[unit.axle]]" + f"{'':<30}# {tag}",
+                      _line("x", axle.x, "m from the CoG, forward", "  "),
+                      _line("cornering_stiffness", c[k], f"C_alpha(0),{tag}, N/rad, whole axle", "  "),
+                      _line("tyres", int(axle.tyres), "", "  ")]
+            if axle.steer_ratio != 0.0:
+                lines.append(_line("steer_ratio", axle.steer_ratio, "road-wheel angle / steer", "  "))
+            if axle.adaptive_group is not None:
+                lines.append(_line("adaptive_group", axle.adaptive_group, "", "  "))
+            lines.append(_line("static_load", float(vehicle.static_loads[k]), f"Fzs,{tag}, N", "  "))
+            k += 1
+    for j, coupling in enumerate(vehicle.couplings):
+        lines += ["", "[[coupling]]"]
+        if coupling.roll_stiffness is not None:
+            lines.append(_line("roll_stiffness", coupling.roll_stiffness, f"K{j + 1}{j + 2}, N m/rad"))
+    if tyre is not None:
+        lines += ["", "[tyre]"]
+        for f in fields(tyre):
+            symbol, unit_text = _KEY_NOTES[f.name]
+            lines.append(_line(f.name, getattr(tyre, f.name), f"{symbol}, {unit_text}"))
+    return "\n".join(lines) + "\n"
+
+
+_ROLL_NOTES = {
+    "sprung_mass": ("m{i}s", "kg"), "roll_inertia": ("I{i}sxx", "kg m^2, sprung mass about its CoG"),
+    "yaw_roll_product": ("I{i}sxz", "kg m^2"), "roll_axis_to_cog": ("h{i}sr", "m"),
+    "roll_stiffness": ("K{i}", "N m/rad"), "roll_damping": ("C{i}", "N m s/rad"),
+    "roll_axis_to_front_coupling": ("h{i}c,front", "m"), "roll_axis_to_rear_coupling": ("h{i}c,rear", "m"),
+}
+
+
+def _legacy_vehicle_toml_text(vehicle: Vehicle, nominal_stiffness_N_per_rad: Sequence[float], *, note: str = "") -> str:
+    """The legacy ``[tractor]``/``[trailer]`` text of a vehicle read from that form (5 axle stiffnesses, N/rad).
 
     The trailer has one stiffness for its three axles; if the plant's three differ (unequal
     static loads) their mean is written and the comment says so.
     """
     c = [float(v) for v in nominal_stiffness_N_per_rad]
-    if len(c) != 5:
-        raise UsageError(f"expected 5 nominal axle cornering stiffnesses (1f, 1r, 2f, 2m, 2r), found {len(c)}")
     trailer_c = sum(c[2:]) / 3.0
     spread = max(c[2:]) - min(c[2:])
     tractor = replace(vehicle.tractor, front_cornering_stiffness=c[0], rear_cornering_stiffness=c[1])

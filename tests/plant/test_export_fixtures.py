@@ -22,7 +22,7 @@ import cantools
 import numpy as np
 from mcap.reader import make_reader
 
-from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS
+from filters.layout import WHEEL_SPEED_PATTERN
 
 # The channel map's units, written out independently of plant.export_layout.
 UNITS_TO_SI = {"m/s": 1.0, "km/h": 1000.0 / 3600.0, "mph": 1609.344 / 3600.0, "rad": 1.0, "deg": math.pi / 180,
@@ -42,15 +42,18 @@ class FakeRun:
 
 
 def fake_run(vehicle, *, duration_s: float = 4.0, rate_hz: float = 100.0, dropouts: bool = True) -> FakeRun:
-    """Sine signals of realistic size on every canonical channel; a few dropped samples (NaN)."""
+    """Sine signals of realistic size on every channel the vehicle's layout has; a few dropped samples (NaN)."""
     t = np.arange(int(round(duration_s * rate_hz))) / rate_hz
     w = 2 * math.pi * 0.5
     sensors: dict[str, np.ndarray] = {}
-    for i, name in enumerate(CANONICAL_CHANNELS):
+    lay = vehicle.layout
+    names = ("speed", "lateral_speed", "steer", *lay.measurement_channels,
+             *(c for tag in lay.axle_tags for c in lay.wheel_speed_channels[tag]))
+    for i, name in enumerate(names):
         phase = 0.7 * i
         if name == "speed":
             sensors[name] = 24.4 - 0.8 * t + 0.05 * np.sin(w * t + phase)
-        elif name in ALL_WHEEL_SPEED_CHANNELS:
+        elif WHEEL_SPEED_PATTERN.fullmatch(name):
             sensors[name] = (24.4 - 0.8 * t) / 0.51 * (1 + 0.01 * np.sin(w * t + phase))
         elif name == "steer":
             sensors[name] = math.radians(1.5) * np.sin(w * t)
@@ -63,8 +66,10 @@ def fake_run(vehicle, *, duration_s: float = 4.0, rate_hz: float = 100.0, dropou
     if dropouts:  # needs at least 1 s of samples
         n = len(t)
         sensors["tractor_yaw_rate"][[37, 38, n * 5 // 8]] = np.nan
-        sensors["wheel_speed_2rl"][[10, 11]] = np.nan
-        sensors["trailer_lat_accel"][n // 2] = np.nan
+        if "wheel_speed_2rl" in sensors:
+            sensors["wheel_speed_2rl"][[10, 11]] = np.nan
+        if "trailer_lat_accel" in sensors:
+            sensors["trailer_lat_accel"][n // 2] = np.nan
     scenario = SimpleNamespace(kind="lane_change", speed_kmh=88.0, mu=0.2, braking="none",
                                name="Lane change (low mu)", group="Constant speed", duration_s=duration_s)
     truth = {"beta1": 0.01 * np.sin(w * t), "r1": sensors["tractor_yaw_rate"].copy(), "mu": np.float64(0.2)}

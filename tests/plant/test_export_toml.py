@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -20,14 +19,13 @@ def test_vehicle_toml_is_the_plant_vehicle_with_the_nominal_stiffnesses(tmp_path
     stiffness = (4.123456789e5, 7.65e5, 4.4e5, 4.4e5, 4.4e5)
     paths = write_run(fake_run(example_vehicle), tmp_path, "blf", nominal_stiffness_N_per_rad=stiffness)
     written = load_vehicle(paths["vehicle"])
-    expected = replace(
-        example_vehicle,
-        tractor=replace(example_vehicle.tractor, front_cornering_stiffness=stiffness[0],
-                        rear_cornering_stiffness=stiffness[1]),
-        trailer=replace(example_vehicle.trailer, axle_cornering_stiffness=stiffness[2]),
-        source=str(paths["vehicle"]),
-    )
-    assert written == expected            # bit for bit, static loads included
+    expected = example_vehicle.with_changes(**{
+        "tractor.front_cornering_stiffness": stiffness[0], "tractor.rear_cornering_stiffness": stiffness[1],
+        "trailer.axle_cornering_stiffness": stiffness[2]})
+    assert written.legacy is not None     # the paper vehicle keeps the legacy form
+    # bit for bit, static loads included (written out, so given in the file)
+    assert (written.units, written.couplings, written.tyre) == (expected.units, expected.couplings, expected.tyre)
+    assert written.static_loads == example_vehicle.static_loads
 
 
 def test_unequal_trailer_stiffnesses_are_averaged_and_said(tmp_path: Path, example_vehicle) -> None:
