@@ -139,7 +139,9 @@ def _defaults_epilog() -> str:
 @click.option("--seed", type=int, metavar="N", default=0, show_default=True,
               help="Seed of the sensor noise (in a suite, log i uses SEED + i).")
 @click.option("--vehicle", "vehicle_path", type=click.Path(path_type=Path, dir_okay=False),
-              help="vehicle.toml to simulate (default: the built-in example vehicle).")
+              help="vehicle.toml to simulate, any layout: the [tractor]/[trailer] form or the general "
+                   "[[unit]] form (car, rigid, tractor-semitrailer, B-double; default: the built-in example "
+                   "vehicle, the paper's tractor-semitrailer).")
 @click.option("--noise/--no-noise", default=True, show_default=True,
               help="Add the plant's sensor noise (--no-noise: exact readings).")
 @click.option("--dropout", type=float, default=0.0, show_default=True, metavar="P",
