@@ -68,7 +68,7 @@ def test_slip_control_holds_each_wheel_near_the_peak_friction_slip(sc_stop, exam
     run = sc_stop
     t = run.time_s
     settled = (t > 1.5) & (run.truth["speed_m_s"] > 3.0)
-    fz = 0.5 * example_vehicle.static_loads.trailer_middle
+    fz = 0.5 * example_vehicle.static_loads[3]   # 2m
     c2 = example_vehicle.tyre.longitudinal_stiffness
     speeds = run.truth["speed_m_s"][settled]
     mu0, muf = run.truth["mu0"][0], run.truth["muf"][0]

@@ -49,11 +49,11 @@ def test_the_driver_steers_the_same_on_every_quarter_of_the_lap(example_vehicle)
     """The driver's command is the same wherever on the circle the vehicle is (the circle is round)."""
     m = dyn.build_model(example_vehicle, DEFAULT_PLANT)
     path = CirclePath(ENTRY_X_M, RADIUS_M, 1.0)
-    inp = dyn.Inputs(brake_target=np.zeros(dyn.N_WHEELS), brake_rate=np.zeros(dyn.N_WHEELS), braking=False,
+    inp = dyn.Inputs(brake_target=np.zeros(m.n_wheels), brake_rate=np.zeros(m.n_wheels), braking=False,
                      speed_ref=10.0, path=path, mu0=0.9, muf=0.7, vf=6.0)
     commands = []
     for travelled in (0.5 * math.pi, math.pi, 1.6 * math.pi, 1.9 * math.pi, 2.5 * math.pi):
-        x = np.zeros(dyn.N_STATES)
+        x = np.zeros(m.n_states)
         x[dyn.S_X], x[dyn.S_Y] = _on_circle(path, travelled)
         x[dyn.S_PSI1] = travelled
         x[dyn.S_U1] = 10.0

@@ -33,7 +33,8 @@ def test_noise_has_the_paper_r_variances(noisy_run) -> None:
 def test_same_seed_same_run_other_seed_other_noise(noisy_run, example_vehicle) -> None:
     again = simulate(noisy_run.scenario, example_vehicle, seed=7)
     other = simulate(noisy_run.scenario, example_vehicle, seed=8)
-    for ch in CANONICAL_CHANNELS:
+    assert set(again.sensors) == set(noisy_run.sensors)
+    for ch in noisy_run.sensors:
         np.testing.assert_array_equal(again.sensors[ch], noisy_run.sensors[ch])
     assert not np.allclose(other.sensors["tractor_lat_accel"], noisy_run.sensors["tractor_lat_accel"])
     np.testing.assert_array_equal(other.truth["beta1_rad"], noisy_run.truth["beta1_rad"])

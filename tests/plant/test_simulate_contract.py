@@ -23,7 +23,8 @@ def run(example_vehicle) -> SimulatedRun:
 def test_channels_truth_and_time(run) -> None:
     n = 201
     np.testing.assert_allclose(run.time_s, np.arange(n) / 200.0)
-    assert set(run.sensors) == set(CANONICAL_CHANNELS)
+    # the paper vehicle's sensors: every canonical channel but the (absent) third unit's
+    assert set(run.sensors) == {c for c in CANONICAL_CHANNELS if not c.startswith("trailer2_")}
     wheels = ("1fl", "1fr", "1rl", "1rr", "2fl", "2fr", "2ml", "2mr", "2rl", "2rr")
     keys = set(TRUTH_KEYS) | {f"slip_{a}" for a in AXLE_TAGS} | {f"fz_{w}_N" for w in wheels}
     assert keys <= set(run.truth)
@@ -37,10 +38,10 @@ def test_channels_truth_and_time(run) -> None:
 def test_static_loads_are_the_vehicles_when_driving_straight(run, example_vehicle) -> None:
     loads = example_vehicle.static_loads
     fz = run.truth
-    np.testing.assert_allclose(fz["fz_1fl_N"][0] + fz["fz_1fr_N"][0], loads.tractor_front, rtol=1e-9)
-    np.testing.assert_allclose(fz["fz_2ml_N"][0] + fz["fz_2mr_N"][0], loads.trailer_middle, rtol=1e-9)
+    np.testing.assert_allclose(fz["fz_1fl_N"][0] + fz["fz_1fr_N"][0], loads[0], rtol=1e-9)
+    np.testing.assert_allclose(fz["fz_2ml_N"][0] + fz["fz_2mr_N"][0], loads[3], rtol=1e-9)
     total = sum(fz[f"fz_{w}_N"] for w in ("1fl", "1fr", "1rl", "1rr", "2fl", "2fr", "2ml", "2mr", "2rl", "2rr"))
-    np.testing.assert_allclose(total, sum(loads.as_tuple()), rtol=1e-9)  # load transfer conserves the weight
+    np.testing.assert_allclose(total, sum(loads), rtol=1e-9)  # load transfer conserves the weight
 
 
 def test_wheel_speeds_are_angular_and_match_the_speed(run, example_vehicle) -> None:
@@ -65,7 +66,7 @@ def test_road_mu_is_the_peak_lateral_force_coefficient_of_the_plant_tyre(example
         sc = scenario_from_options("corner", speed_kmh=speed_kmh, mu=mu)
         mu0, muf, vf = road_friction(m, sc)
         assert mu0 > mu and muf == pytest.approx(0.75 * mu0)
-        fz = example_vehicle.static_loads.trailer_middle / 2
+        fz = example_vehicle.static_loads[3] / 2   # 2m
         alpha = np.radians(np.linspace(0.01, 45.0, 20000))
         _, fy = fancher_forces(np.tan(alpha), 0 * alpha, fz + 0 * alpha, sc.speed_m_s + 0 * alpha,
                                example_vehicle.tyre.lateral_stiffness, 0.0, mu0, muf, vf)
