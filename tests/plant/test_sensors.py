@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from filters.errors import ConfigError
-from filters.layout import CANONICAL_CHANNELS, MEASUREMENT_CHANNELS
+from filters.layout import MEASUREMENT_CHANNELS
 from plant.scenarios import scenario_from_options
 from plant.sensors import PAPER_R, SensorOptions, apply_sensor_options
 from plant.simulate import simulate
