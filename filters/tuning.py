@@ -246,3 +246,56 @@ def load_tuning(name_or_path: str | Path) -> Tuning:
     except UnicodeDecodeError:
         raise ConfigError("not a UTF-8 text file", path=path) from None
     return tuning_from_mapping(data, str(path))
+
+
+def _toml_number(value: float) -> str:
+    text = repr(float(value))
+    return text if any(c in text for c in ".eEn") else text + ".0"
+
+
+def _toml_inline(names: tuple[str, ...], values: tuple[float, ...]) -> str:
+    return "{ " + ", ".join(f"{n} = {_toml_number(v)}" for n, v in zip(names, values)) + " }"
+
+
+def tuning_toml_text(tuning: Tuning, header: str = "") -> str:
+    """A user tuning file (one preset's layout at the top level) that :func:`load_tuning` reads back
+    as ``tuning``; ``header`` lines become comments at the top. R is written as numbers (an
+    ``auto`` entry as the value it holds)."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [
+        f"name = {_toml_string(tuning.name)}",
+        f"description = {_toml_string(tuning.description)}",
+        f"q_meaning = {_toml_string(tuning.q_meaning)}",
+        f"speed_rate_terms = {'true' if tuning.speed_rate_terms else 'false'}",
+        f"innovation_gate = {_toml_number(tuning.innovation_gate)}",
+        "",
+        "[sigma_points]",
+        f"alpha = {_toml_number(tuning.sigma_alpha)}",
+        f"beta = {_toml_number(tuning.sigma_beta)}",
+        f"kappa = {_toml_number(tuning.sigma_kappa)}",
+        "",
+        "[R]                         # measurement noise variances, SI units squared",
+    ]
+    lines += [f"{name} = {_toml_number(v)}" for name, v in zip(MEASUREMENT_CHANNELS, tuning.r)]
+    for name in OBSERVERS:
+        if name not in tuning.observers:
+            continue
+        t = tuning.observers[name]
+        extra = OBSERVER_EXTRA_STATES[name]
+        adaptive = extra == ADAPTIVE_STATES
+        names = STATE_NAMES + (() if adaptive else extra)
+        lines += ["", f"[{name}]", f"q = {_toml_inline(names, t.q)}", f"p0 = {_toml_inline(names, t.p0)}"]
+        if adaptive:
+            lines += [f"q_dC_per_nominal_squared = {_toml_inline(extra, t.q_dC)}",
+                      f"p0_dC_per_nominal_squared = {_toml_inline(extra, t.p0_dC)}",
+                      "stiffness_range = " + _toml_inline(("min_fraction", "max_fraction"), t.stiffness_range)]
+        if name == "laukfe":
+            lines.append(f"eigenvalue_cap = {_toml_inline(extra, t.eigenvalue_cap)}")
+        if name == "fukf":
+            lines.append(f"x0 = {_toml_inline(extra, t.x0_extra)}")
+            lines.append("clamp = " + _toml_inline(tuple(t.clamp), tuple(t.clamp.values())))
+    return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'

@@ -17,6 +17,7 @@ COMMANDS = {
     "inspect": "inspect",
     "simulate": "simulate",
     "sensitivity": "sensitivity",
+    "calibrate": "calibrate",
     "init": "init",
 }
 

@@ -1,0 +1,518 @@
+"""Calibration: fit the adaptive groups' nominal cornering stiffness and each observer's Q scales
+to logs with an INS reference, cross-validated. Arrays in, fit out (numpy/scipy and filters only).
+
+Objective (both stages): least squares of the tractor sideslip error beta_est - beta_ref (rad)
+over the samples that count for the RMS (``valid``) of the fitting folds; the held-out folds are
+never fitted. What is fitted, as log-scale factors of the starting values:
+
+1. **vehicle** (inner model: the ``kf``): one factor per adaptive group's nominal stiffness
+   (``filters.calibration_groups``). The KF is the observer whose sideslip depends on the nominal
+   stiffness directly (the adaptive observers estimate dC and so partly hide it; on linear-range
+   logs their RMS is nearly flat in C0 and its minimum is not at the true value), and it is the
+   cheapest. Bounds: [1/3, 3] x start.
+2. **tuning**, per observer asked for, with that fit's vehicle: one factor per state kind of Q
+   (:data:`STATE_KINDS`: roll, sideslip, yaw, stiffness, friction). Bounds: [1e-3, 1e3] x start.
+
+R is not searched: it is the sensor noise estimated from the logs themselves (``filters.noise``,
+the 10-30 Hz content), pooled over the logs (median per channel) and used throughout. Searching R
+with Q would be degenerate: scaling Q and R together leaves the estimate unchanged, so the Q
+scales with R fixed span what R and Q together can do.
+
+Optimiser: Levenberg-Marquardt on the log factors with forward-difference Jacobians, every fit
+(each cross-validation fold and the final fit on all data) in lockstep, so that one observer pass
+over a log runs every variant of every fit at once (``filters.driver.run_filter`` on B vehicles,
+with per-variant Q). An iteration is two passes: the current point and one step along each factor
+(P + 1 variants per fit), then three damped Gauss-Newton steps (3 variants per fit); the best point
+seen is kept. A fixed budget of iterations per stage; a fit stops early when its objective improves
+by less than ``tol`` (relative).
+
+Uncertainty: from the curvature of the objective at the final fit, sigma^2 (J^T J)^-1 with sigma^2
+= SSR / (n - P) and n the effective number of independent samples (n (1 - rho) / (1 + rho), rho the
+lag-one autocorrelation of the residuals: 100 Hz residuals are far from independent), and the
+spread of the fitted values across the folds; both on the log factor (a relative uncertainty).
+
+Cross-validation: by log when there are at least two logs (round-robin into ``folds`` folds, at
+most one per log), or by contiguous time blocks with equal numbers of counted samples within one
+log. The observer runs over each whole log (its state is continuous); only which samples enter the
+objective changes. Every counted sample is held out exactly once, so the held-out RMS "before"
+(start vehicle and tuning) and "after" (each fold's own fit) cover the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
+from filters.errors import UsageError
+from filters.layout import MEASUREMENT_CHANNELS
+from filters.noise import noise_variance
+from filters.reference import wrap_angle_rad
+from filters.tuning import ObserverTuning, Tuning
+from filters.tyres import ADAPTIVE_STATES, FRICTION_STATES
+from filters.vehicle import Vehicle
+
+# Q entries grouped by what they stand for; one scale factor per kind present in an observer.
+STATE_KINDS: dict[str, tuple[str, ...]] = {
+    "roll": ("phi1", "phi1_dot", "phi2", "phi2_dot"),
+    "sideslip": ("beta1", "beta2"),
+    "yaw": ("r1", "r2"),
+    "stiffness": ADAPTIVE_STATES,
+    "friction": FRICTION_STATES,
+}
+STIFFNESS_BOUNDS = (1.0 / 3.0, 3.0)      # factor on the starting nominal stiffness
+Q_BOUNDS = (1e-3, 1e3)                   # factor on the starting Q of a kind
+STIFFNESS_STEP = 0.03                    # finite-difference step, log factor
+Q_STEP = 0.3
+DAMPING = (1e-3, 1e-1, 1.0)              # Levenberg-Marquardt lambda, relative to diag(J^T J)
+INNER_OBSERVER = "kf"
+
+
+@dataclass(frozen=True)
+class CalibrationLog:
+    """One log made ready for the observers. Shapes (N,); ``channels`` canonical (speed, steer,
+    measurements, slips; SI/ISO, NaN = missing); ``beta_ref_rad`` the INS reference; ``valid`` the
+    samples that count for the RMS."""
+
+    name: str
+    time_s: np.ndarray
+    channels: Mapping[str, np.ndarray]
+    beta_ref_rad: np.ndarray
+    valid: np.ndarray
+    min_speed_m_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class Folds:
+    """``held_out[f][i]`` (N_i,) bool: the counted samples of log i that fold f holds out."""
+
+    kind: str                              # "logs" | "time blocks"
+    held_out: tuple[tuple[np.ndarray, ...], ...]
+    description: tuple[str, ...]           # per fold, what it holds out
+
+    @property
+    def count(self) -> int:
+        return len(self.held_out)
+
+
+@dataclass
+class FittedValue:
+    name: str
+    start: float
+    value: float
+    factor: float
+    rel_sigma_curvature: float             # of the factor, from the objective's curvature (inf: flat)
+    rel_sigma_folds: float                 # spread of the folds' factors (log), nan with one fold
+    fold_values: list[float]
+    unit: str
+
+
+@dataclass
+class CalibrationResult:
+    vehicle: Vehicle                       # start vehicle with the fitted stiffnesses
+    tuning: Tuning                         # start tuning with pooled R and fitted Q scales
+    stiffness: list[FittedValue]
+    q_scales: dict[str, list[FittedValue]]  # observer -> per state kind
+    noise: dict[str, Any]                  # R per channel: pooled value, per-log values
+    folds: Folds
+    held_out_rms_deg: dict[str, dict[str, float]]   # observer -> {"start": .., "fitted": .., "samples": ..}
+    training_rms_deg: dict[str, dict[str, float]]
+    passes: int
+    variant_runs: int
+    notes: list[str] = field(default_factory=list)
+
+    def worse_observers(self) -> list[str]:
+        """Observers whose held-out RMS after the fit is above the start's (or not finite)."""
+        out = []
+        for name, rms in self.held_out_rms_deg.items():
+            if not (math.isfinite(rms["fitted"]) and rms["fitted"] <= rms["start"]):
+                out.append(name)
+        return out
+
+
+# ---- folds -------------------------------------------------------------------------------------
+def make_folds(logs: Sequence[CalibrationLog], folds: int = 3, by: str = "auto") -> Folds:
+    """Cross-validation folds: by log (``by`` "logs", or "auto" with two logs or more) or by
+    contiguous time blocks of equal numbers of counted samples within each log ("time")."""
+    if folds < 2:
+        raise UsageError(f"--folds must be at least 2, found {folds}", hint="cross-validation needs a held-out part")
+    if by not in ("auto", "logs", "time"):
+        raise UsageError(f"cross-validation by {by!r}?", hint="choose auto, logs or time")
+    counted = [int(np.count_nonzero(log.valid)) for log in logs]
+    if by == "auto":
+        by = "logs" if len(logs) >= 2 else "time"
+    if by == "logs":
+        if len(logs) < 2:
+            raise UsageError("cross-validation by log needs at least two logs", hint="use --cv time for one log")
+        k = min(folds, len(logs))
+        held = []
+        desc = []
+        for f in range(k):
+            members = [i for i in range(len(logs)) if i % k == f]
+            held.append(tuple(np.asarray(log.valid, bool) & (i in members) for i, log in enumerate(logs)))
+            desc.append("logs " + ", ".join(logs[i].name for i in members))
+        return Folds("logs", tuple(held), tuple(desc))
+    for log, n in zip(logs, counted):
+        if n < 10 * folds:
+            raise UsageError(f"{log.name}: {n} counted samples are too few for {folds} time blocks",
+                             hint="give a longer log, or fewer --folds")
+    held, desc = [], []
+    for f in range(folds):
+        masks, spans = [], []
+        for log in logs:
+            valid = np.asarray(log.valid, bool)
+            rank = np.cumsum(valid) - 1                        # index among the counted samples
+            n = int(valid.sum())
+            lo, hi = (f * n) // folds, ((f + 1) * n) // folds
+            mask = valid & (rank >= lo) & (rank < hi)
+            masks.append(mask)
+            t = np.asarray(log.time_s)[mask]
+            spans.append(f"{log.name} {t[0]:.1f}-{t[-1]:.1f} s")
+        held.append(tuple(masks))
+        desc.append("; ".join(spans))
+    return Folds("time blocks", tuple(held), tuple(desc))
+
+
+# ---- R from the data ---------------------------------------------------------------------------
+def pooled_noise(logs: Sequence[CalibrationLog], tuning: Tuning) -> tuple[Tuning, dict[str, Any]]:
+    """``tuning`` with every measurement channel's R the median over the logs of its estimated
+    noise variance (``filters.noise``); a channel no log can estimate keeps its R."""
+    r = list(tuning.r)
+    report: dict[str, Any] = {}
+    for j, name in enumerate(MEASUREMENT_CHANNELS):
+        per_log = {}
+        for log in logs:
+            if name in log.channels:
+                t = np.asarray(log.time_s)
+                rate = float(1.0 / np.median(np.diff(t))) if t.size > 1 else 100.0
+                est = noise_variance(np.asarray(log.channels[name], float), rate)
+                if est is not None:
+                    per_log[log.name] = est.variance
+        if per_log:
+            r[j] = float(np.median(list(per_log.values())))
+            report[name] = {"variance": r[j], "source": "median of the logs' noise estimates (filters.noise)",
+                            "per_log": per_log}
+        else:
+            report[name] = {"variance": r[j], "source": "start tuning (no log gives an estimate)", "per_log": {}}
+    return replace(tuning, r=tuple(r), r_auto=()), report
+
+
+# ---- evaluation --------------------------------------------------------------------------------
+def q_kinds(observer: str, tuning: Tuning) -> tuple[str, ...]:
+    """The state kinds of ``observer``'s Q (the kinds with at least one state)."""
+    from filters.tuning import OBSERVER_EXTRA_STATES
+    from filters.layout import STATE_NAMES
+
+    names = STATE_NAMES + OBSERVER_EXTRA_STATES[observer]
+    return tuple(kind for kind, states in STATE_KINDS.items() if any(s in names for s in states))
+
+
+def _q_factor_rows(state_names: Sequence[str], kinds: Sequence[str], factors: np.ndarray) -> np.ndarray:
+    """(B, n) multipliers of Q's diagonal from (B, len(kinds)) per-kind factors."""
+    out = np.ones((factors.shape[0], len(state_names)))
+    for j, kind in enumerate(kinds):
+        for i, s in enumerate(state_names):
+            if s in STATE_KINDS[kind]:
+                out[:, i] = factors[:, j]
+    return out
+
+
+def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, log: CalibrationLog,
+                 q_factors: np.ndarray | None = None, kinds: Sequence[str] = (), engine: str = "auto") -> np.ndarray:
+    """Sideslip error (B, N) rad of ``observer`` over ``log`` for B vehicle variants, each with its
+    Q scaled per kind by ``q_factors`` (B, len(kinds)) (None: the tuning's Q). NaN where a
+    variant failed numerically."""
+    from filters.driver import run_filter
+    from filters.observers import Observer
+
+    obs = Observer(observer, list(vehicles), tuning)
+    if q_factors is not None and len(kinds):
+        rows = _q_factor_rows(obs.state_names, kinds, np.asarray(q_factors, float))
+        obs.q = obs.q * rows[:, :, None] * np.eye(rows.shape[1])[None]
+    with np.errstate(all="ignore"):
+        runs, _ = run_filter(obs, log.time_s, log.channels, min_speed_m_s=log.min_speed_m_s, engine=engine)
+    beta = np.stack([run.beta1_rad for run in runs])
+    err = wrap_angle_rad(beta - np.asarray(log.beta_ref_rad)[None, :])
+    bad = ~np.isfinite(beta).all(axis=1)
+    err[bad] = np.nan
+    return err
+
+
+def _ssr(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Sum of squares (V,) over ``mask``; inf where a counted sample is not finite."""
+    e = err[:, mask]
+    out = np.sum(e * e, axis=1)
+    return np.where(np.isfinite(out), out, np.inf)
+
+
+# ---- the lockstep Levenberg-Marquardt ----------------------------------------------------------
+@dataclass
+class _Stage:
+    name: str
+    params: tuple[str, ...]
+    lower: np.ndarray                      # log bounds (P,)
+    upper: np.ndarray
+    step: np.ndarray                       # finite-difference steps (P,)
+    # (fits (F',), thetas (F', V, P)) -> errors per log, each (F', V, N_i); fits: which fits they are
+    evaluate: Callable[[np.ndarray, np.ndarray], list[np.ndarray]]
+
+
+def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, tol: float,
+        progress: Callable[[str], None] | None, counter: dict[str, int]) -> tuple[np.ndarray, np.ndarray, list]:
+    """Fit every fold's theta (F, P) from 0. Returns (theta, ssr (F,), final Jacobian data per fit)."""
+    F, P = len(train), len(stage.params)
+    theta = np.zeros((F, P))
+    best = np.full(F, np.inf)
+    active = np.ones(F, dtype=bool)
+    last_jac: list = [None] * F
+
+    def run(which: np.ndarray, thetas: np.ndarray) -> list[np.ndarray]:
+        counter["passes"] += 1
+        counter["variant_runs"] += thetas.shape[0] * thetas.shape[1]
+        return stage.evaluate(np.asarray(which), thetas)
+
+    def stacked(errs: list[np.ndarray], f: int, v: int) -> np.ndarray:
+        return np.concatenate([e[f, v][m] for e, m in zip(errs, train[f])])
+
+    for it in range(iterations + 1):
+        fits = np.flatnonzero(active)
+        if fits.size == 0:
+            break
+        # pass A: the current point and one step along each factor
+        steps = np.where(theta[fits] + stage.step > stage.upper, -stage.step, stage.step)   # (F', P)
+        thetas = np.repeat(theta[fits][:, None, :], P + 1, axis=1)
+        for p in range(P):
+            thetas[:, p + 1, p] += steps[:, p]
+        errs = run(fits, thetas)
+        candidates = []
+        for a, f in enumerate(fits):
+            r0 = stacked(errs, a, 0)
+            ssr0 = float(r0 @ r0) if np.isfinite(r0).all() else math.inf
+            if it > 0 and ssr0 > best[f]:
+                ssr0 = best[f]   # (the point was accepted from pass B: same value, kept)
+            best[f] = min(best[f], ssr0)
+            cols = []
+            for p in range(P):
+                rp = stacked(errs, a, p + 1)
+                cols.append((rp - r0) / steps[a, p])
+            J = np.stack(cols, axis=1) if cols else np.zeros((r0.size, 0))
+            last_jac[f] = (J, r0)
+            if it == iterations or not np.isfinite(J).all() or not np.isfinite(r0).all():
+                candidates.append(None)
+                continue
+            JtJ, g = J.T @ J, J.T @ r0
+            scale = np.maximum(np.diag(JtJ), 1e-30)
+            cand = []
+            for lam in DAMPING:
+                try:
+                    delta = -np.linalg.solve(JtJ + lam * np.diag(scale), g)
+                except np.linalg.LinAlgError:
+                    delta = -g / (scale * (1 + lam))
+                cand.append(np.clip(theta[f] + delta, stage.lower, stage.upper))
+            candidates.append(np.stack(cand))
+        if it == iterations:
+            break
+        go = [a for a, c in enumerate(candidates) if c is not None]
+        if not go:
+            break
+        thetas_b = np.stack([candidates[a] for a in go])            # (F'', 3, P)
+        errs_b = run(fits[go], thetas_b)
+        for b, a in enumerate(go):
+            f = fits[a]
+            # (errs_b holds only the fits in `go`, in that order)
+            ssr = [float(np.sum(np.concatenate([e[b, v][m] for e, m in zip(errs_b, train[f])]) ** 2))
+                   for v in range(len(DAMPING))]
+            ssr = [s if math.isfinite(s) else math.inf for s in ssr]
+            v = int(np.argmin(ssr))
+            previous = best[f]
+            if ssr[v] < best[f]:
+                best[f] = ssr[v]
+                theta[f] = candidates[a][v]
+            if not previous < math.inf or (previous - best[f]) <= tol * previous:
+                active[f] = False
+        if progress is not None:
+            n = [int(sum(m.sum() for m in train[f])) for f in range(F)]
+            rms = [math.degrees(math.sqrt(best[f] / max(n[f], 1))) for f in range(F)]
+            progress(f"{stage.name}: iteration {it + 1}/{iterations}, training RMS "
+                     + " ".join(f"{x:.3f}" for x in rms) + " deg (folds, all)")
+    return theta, best, last_jac
+
+
+def _curvature_sigma(jac: tuple[np.ndarray, np.ndarray] | None, P: int) -> np.ndarray:
+    """Standard error (P,) of the log factors from J^T J with an effective sample count."""
+    if jac is None:
+        return np.full(P, np.inf)
+    J, r = jac
+    n = r.size
+    if n <= P + 1 or not np.isfinite(J).all():
+        return np.full(P, np.inf)
+    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if n > 2 and np.std(r) > 0 else 0.0
+    rho = min(max(rho if math.isfinite(rho) else 0.0, 0.0), 0.999)
+    n_eff = max(n * (1 - rho) / (1 + rho), P + 2.0)
+    sigma2 = float(r @ r) / (n_eff - P)
+    # J^T J over n samples stands for n_eff independent ones
+    info = (J.T @ J) * (n_eff / n)
+    try:
+        cov = np.linalg.pinv(info) * sigma2
+    except np.linalg.LinAlgError:
+        return np.full(P, np.inf)
+    d = np.diag(cov)
+    return np.where((d > 0) & np.isfinite(d), np.sqrt(np.abs(d)), np.inf)
+
+
+def _fitted_values(names, starts, theta, jac_final, unit) -> list[FittedValue]:
+    F = theta.shape[0]
+    sig = _curvature_sigma(jac_final, len(names))
+    out = []
+    for p, name in enumerate(names):
+        folds = theta[:F - 1, p]
+        out.append(FittedValue(
+            name=name, start=float(starts[p]), value=float(starts[p] * math.exp(theta[-1, p])),
+            factor=float(math.exp(theta[-1, p])),
+            rel_sigma_curvature=float(math.expm1(sig[p])) if math.isfinite(sig[p]) else math.inf,
+            rel_sigma_folds=float(np.std(folds, ddof=1)) if folds.size > 1 else math.nan,
+            fold_values=[float(starts[p] * math.exp(x)) for x in folds], unit=unit))
+    return out
+
+
+def scaled_tuning(tuning: Tuning, observer: str, kinds: Sequence[str], factors: Sequence[float]) -> Tuning:
+    """``tuning`` with ``observer``'s Q entries of each kind multiplied by its factor (q and, for the
+    adaptive observers, q_dC_per_nominal_squared)."""
+    from filters.layout import STATE_NAMES
+    from filters.tuning import OBSERVER_EXTRA_STATES
+
+    t: ObserverTuning = tuning.for_observer(observer)
+    extra = OBSERVER_EXTRA_STATES[observer]
+    adaptive = extra == ADAPTIVE_STATES
+    q_names = STATE_NAMES + (() if adaptive else extra)
+    mult = dict.fromkeys(q_names + (extra if adaptive else ()), 1.0)
+    for kind, factor in zip(kinds, factors):
+        for s in STATE_KINDS[kind]:
+            if s in mult:
+                mult[s] = float(factor)
+    q = tuple(v * mult[s] for s, v in zip(q_names, t.q))
+    q_dC = tuple(v * mult[s] for s, v in zip(extra, t.q_dC)) if adaptive else t.q_dC
+    observers = dict(tuning.observers)
+    observers[observer] = replace(t, q=q, q_dC=q_dC)
+    return replace(tuning, observers=observers)
+
+
+def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, observers: Sequence[str] = ("laukf",),
+              *, folds: int = 3, cv: str = "auto", iterations: int = 6, tol: float = 1e-3, engine: str = "auto",
+              fit_stiffness: bool = True, fit_q: bool = True,
+              progress: Callable[[str], None] | None = None) -> CalibrationResult:
+    """Fit the stiffness factors (stage 1, the KF) and the Q scales of each of ``observers``
+    (stage 2) on every fold and on all data; score start and fits on the held-out samples.
+
+    ``iterations``: Levenberg-Marquardt iterations per stage (two passes each, plus one for the
+    final curvature): the fixed evaluation budget. Raises UsageError when no log has counted
+    samples (no INS reference)."""
+    logs = list(logs)
+    if not logs:
+        raise UsageError("calibrate needs at least one log")
+    if not any(np.any(log.valid) for log in logs):
+        raise UsageError("no log has samples that count for the RMS (an INS reference, speed above min_speed)",
+                         hint="calibrate needs logs with the lateral_speed channel")
+    plan = make_folds(logs, folds, cv)
+    K = plan.count
+    # training masks: fold f fits on every counted sample it does not hold out; the last fit on all
+    train = [tuple(np.asarray(log.valid, bool) & ~plan.held_out[f][i] for i, log in enumerate(logs)) for f in range(K)]
+    train.append(tuple(np.asarray(log.valid, bool) for log in logs))
+    F = K + 1
+    counter = {"passes": 0, "variant_runs": 0}
+    notes: list[str] = []
+    fitted_tuning, noise = pooled_noise(logs, tuning)
+    groups = stiffness_groups(vehicle)
+    starts_c = [group_stiffness(vehicle, g) for g in groups]
+
+    def vehicles_for(theta_c: np.ndarray) -> list[Vehicle]:
+        """(F, V, Pc) -> F * V vehicles, fit-major."""
+        return [scaled_vehicle(vehicle, np.exp(row)) for row in theta_c.reshape(-1, theta_c.shape[-1])]
+
+    # stage 1: the stiffness factors, on the KF
+    Pc = len(groups)
+    theta_c = np.zeros((F, Pc))
+    stiffness: list[FittedValue] = []
+    if fit_stiffness:
+        def eval_c(fits, thetas):
+            vs = vehicles_for(thetas)
+            return [run_variants(INNER_OBSERVER, vs, fitted_tuning, log, engine=engine).reshape(
+                thetas.shape[0], thetas.shape[1], -1) for log in logs]
+
+        stage = _Stage("vehicle (kf)", tuple(g.name for g in groups), np.full(Pc, math.log(STIFFNESS_BOUNDS[0])),
+                       np.full(Pc, math.log(STIFFNESS_BOUNDS[1])), np.full(Pc, STIFFNESS_STEP), eval_c)
+        if INNER_OBSERVER not in tuning.observers:
+            raise UsageError(f"the tuning has no [{INNER_OBSERVER}] table, which calibrate fits the stiffness on",
+                             hint="use a tuning file with every observer's table (see filters/tuning.toml)")
+        theta_c, _, jac = _lm(stage, train, iterations, tol, progress, counter)
+        stiffness = _fitted_values(stage.params, starts_c, theta_c, jac[-1], "N/rad")
+    fold_vehicles = [scaled_vehicle(vehicle, np.exp(theta_c[f])) for f in range(F)]
+
+    # stage 2: Q scales per observer, with each fit's own vehicle
+    q_scales: dict[str, list[FittedValue]] = {}
+    q_theta: dict[str, np.ndarray] = {}
+    for name in observers:
+        kinds = q_kinds(name, tuning)
+        Pq = len(kinds)
+        q_theta[name] = np.zeros((F, Pq))
+        if not fit_q or Pq == 0:
+            continue
+
+        def eval_q(fits, thetas, name=name, kinds=kinds, Pq=Pq):
+            Fp, V, _ = thetas.shape
+            vs = [fold_vehicles[f] for f in fits for _ in range(V)]
+            return [run_variants(name, vs, fitted_tuning, log, np.exp(thetas.reshape(-1, Pq)), kinds,
+                                 engine=engine).reshape(Fp, V, -1) for log in logs]
+
+        stage = _Stage(f"tuning ({name})", kinds, np.full(Pq, math.log(Q_BOUNDS[0])),
+                       np.full(Pq, math.log(Q_BOUNDS[1])), np.full(Pq, Q_STEP), eval_q)
+        theta_q, _, jac = _lm(stage, train, iterations, tol, progress, counter)
+        q_theta[name] = theta_q
+        starts_q = [1.0] * Pq
+        q_scales[name] = _fitted_values(kinds, starts_q, theta_q, jac[-1], "factor on the start Q")
+
+    # the tunings of every fit
+    def tuning_of(f: int) -> Tuning:
+        t = fitted_tuning
+        for name in observers:
+            t = scaled_tuning(t, name, q_kinds(name, tuning), np.exp(q_theta[name][f]))
+        return t
+
+    # held-out and training RMS: start (vehicle and tuning as given) against each fold's fit
+    held_out: dict[str, dict[str, float]] = {}
+    training: dict[str, dict[str, float]] = {}
+    tunings = [tuning_of(f) for f in range(F)]
+    for name in observers:
+        se_start = se_fit = 0.0
+        n_held = 0
+        tr_start = tr_fit = 0.0
+        n_tr = 0
+        for i, log in enumerate(logs):
+            start_err = run_variants(name, [vehicle], tuning, log, engine=engine)[0]
+            counter["passes"] += 1
+            counter["variant_runs"] += 1 + K
+            fit_errs = [run_variants(name, [fold_vehicles[f]], tunings[f], log, engine=engine)[0] for f in range(K)]
+            all_err = run_variants(name, [fold_vehicles[-1]], tunings[-1], log, engine=engine)[0]
+            for f in range(K):
+                m = plan.held_out[f][i]
+                se_start += float(np.sum(start_err[m] ** 2))
+                se_fit += float(np.sum(fit_errs[f][m] ** 2))
+                n_held += int(m.sum())
+            m = np.asarray(log.valid, bool)
+            tr_start += float(np.sum(start_err[m] ** 2))
+            tr_fit += float(np.sum(all_err[m] ** 2))
+            n_tr += int(m.sum())
+        held_out[name] = {"start": math.degrees(math.sqrt(se_start / max(n_held, 1))),
+                          "fitted": math.degrees(math.sqrt(se_fit / max(n_held, 1))), "samples": n_held}
+        training[name] = {"start": math.degrees(math.sqrt(tr_start / max(n_tr, 1))),
+                          "fitted": math.degrees(math.sqrt(tr_fit / max(n_tr, 1))), "samples": n_tr}
+    for fv in stiffness:
+        if not fv.rel_sigma_curvature < 0.5:
+            notes.append(f"the {fv.name} stiffness is poorly determined by these logs "
+                         f"(relative uncertainty {fv.rel_sigma_curvature:.0%}): it barely changes the sideslip")
+    return CalibrationResult(vehicle=fold_vehicles[-1], tuning=tunings[-1], stiffness=stiffness, q_scales=q_scales,
+                             noise=noise, folds=plan, held_out_rms_deg=held_out, training_rms_deg=training,
+                             passes=counter["passes"], variant_runs=counter["variant_runs"], notes=notes)

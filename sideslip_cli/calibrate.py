@@ -1,0 +1,298 @@
+"""``calibrate``: the logs through the pipeline's import, the fit of ``filters.calibration``, and the
+calibrated ``vehicle.toml``, ``tuning.toml`` and ``calibration.json`` written into ``--out``.
+
+The logs are read exactly as ``run`` reads them (``pipeline.prepare_setup``, ``import_log``,
+``pipeline.prepare``: the same reference sideslip and RMS mask). Every log must use the same
+vehicle file: one vehicle is calibrated. vehicle.toml is the user's own file with only the fitted
+keys' values changed (comments, layout and every other value kept) and a header naming
+calibration.json; tuning.toml is written whole (``filters.tuning.tuning_toml_text``) from the
+start tuning with the pooled R and the fitted Q. Files are written only when every asked-for
+observer's held-out RMS is no worse than the start's; calibration.json goes last (its presence
+marks a finished calibration, and it holds the SHA-256 of the other two).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+import tomllib
+from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from filters.calibration import CalibrationLog, CalibrationResult, calibrate
+from filters.calibration_groups import TomlLocation, field_values, stiffness_groups
+from filters.errors import ConfigError, SideslipError, UsageError
+from filters.vehicle import Vehicle, load_vehicle
+from sideslip_cli import __version__
+from sideslip_cli.pipeline import RunOptions, prepare, prepare_setup, sha256_file, software_versions
+
+CALIBRATION_FILE = "calibration.json"
+VEHICLE_FILE = "vehicle.toml"
+TUNING_FILE = "tuning.toml"
+
+
+@dataclass(frozen=True)
+class CalibrateOptions:
+    out_dir: Path
+    config_path: Path | None = None
+    observers: tuple[str, ...] = ("laukf",)
+    tuning: str = "experiment"
+    rate_hz: float | None = None
+    folds: int = 3
+    cv: str = "auto"                 # auto | logs | time
+    iterations: int = 6              # Levenberg-Marquardt iterations per stage (the budget)
+    engine: str = "auto"
+
+
+@dataclass
+class CalibrateOutcome:
+    result: CalibrationResult
+    logs: list[dict[str, str]]       # path and SHA-256 of every log
+    vehicle_path: Path
+    written: bool
+    refused_reason: str | None
+    elapsed_s: float
+    cpu_s: float
+
+
+class CalibrationRefused(SideslipError):
+    """The fit is worse than the start on held-out data: nothing is written (exit 1)."""
+
+
+def load_logs(logs: Sequence[Path], options: CalibrateOptions,
+              progress: Callable[[str], None] | None = None) -> tuple[list[CalibrationLog], Any, list[dict[str, str]]]:
+    """(logs made ready, their shared setup, [{"path", "sha256"}]). Raises for any log that cannot be
+    read (a calibration needs all of its logs) and when the logs name different vehicle files."""
+    from formats.importer import import_log
+
+    run_options = RunOptions(config_path=options.config_path, tuning=options.tuning, rate_hz=options.rate_hz,
+                             observers=options.observers)
+    ready: list[CalibrationLog] = []
+    hashes: list[dict[str, str]] = []
+    first = None
+    for number, log in enumerate(logs, start=1):
+        log = Path(log)
+        if not log.is_file():
+            raise SideslipError("log file not found", path=log, hint="check the path")
+        if progress is not None:
+            progress(f"reading {log.name} ({number}/{len(logs)})")
+        setup = prepare_setup(log, run_options)
+        if first is None:
+            first = setup
+        elif Path(setup.config.vehicle_path).resolve() != Path(first.config.vehicle_path).resolve():
+            raise UsageError(f"{log}: its sideslip.toml names {setup.config.vehicle_path}, the first log's "
+                             f"{first.config.vehicle_path}", hint="calibrate the logs of one vehicle together")
+        aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
+                             wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+        p = prepare(aligned, setup)
+        if not p.valid.any():
+            raise SideslipError("no sample counts for the RMS (no INS reference, or below min_speed)", path=log,
+                                hint="calibrate needs logs with the lateral_speed channel")
+        ready.append(CalibrationLog(name=log.name, time_s=p.time_s, channels=p.observer_channels,
+                                    beta_ref_rad=p.beta_ref_rad, valid=p.valid,
+                                    min_speed_m_s=setup.config.min_speed_m_s))
+        hashes.append({"path": str(log), "sha256": sha256_file(log)})
+    names = [r.name for r in ready]
+    if len(set(names)) != len(names):   # fold descriptions name logs: keep them apart
+        ready = [CalibrationLog(**{**r.__dict__, "name": h["path"]}) for r, h in zip(ready, hashes)]
+    return ready, first, hashes
+
+
+# ---- vehicle.toml: the user's file with the fitted keys changed --------------------------------
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\" ]+?)\s*\]\]?\s*(#.*)?$")
+_KEY = re.compile(r"^(\s*)([A-Za-z0-9_\-]+)(\s*=\s*)([^#\s][^#]*?)(\s*(#.*)?)$")
+
+
+def _number_text(value: float) -> str:
+    return f"{value:.9g}" if "e" in f"{value:.9g}" or "." in f"{value:.9g}" else f"{value:.9g}.0"
+
+
+def rewrite_vehicle_toml(text: str, values: dict[TomlLocation, float], header: Sequence[str] = ()) -> str:
+    """``text`` (a vehicle.toml) with the value of each located key replaced, everything else kept;
+    ``header`` lines are put on top as comments. Raises ConfigError when a key is not found or when
+    the result does not read back with exactly those keys changed."""
+    lines = text.splitlines(keepends=True)
+    table, seen = "", {}
+    done: set[TomlLocation] = set()
+    for i, line in enumerate(lines):
+        m = _HEADER.match(line.rstrip("\r\n"))
+        if m:
+            table = m.group(2).replace('"', "").strip()
+            seen[table] = seen.get(table, -1) + 1
+            continue
+        m = _KEY.match(line.rstrip("\r\n"))
+        if not m:
+            continue
+        for loc, value in values.items():
+            if loc.table == table and loc.key == m.group(2) and loc.index == seen.get(table, 0):
+                end = line[len(line.rstrip("\r\n")):]
+                lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{_number_text(value)}{m.group(5)}{end}"
+                done.add(loc)
+    missing = [loc for loc in values if loc not in done]
+    if missing:
+        raise ConfigError("cannot find " + ", ".join(f"[{l.table}] {l.key}" for l in missing) + " to rewrite",
+                          hint="write the key on its own line as `key = value` in the vehicle file")
+    out = "".join(f"# {h}\n" if h else "#\n" for h in header) + "".join(lines)
+    before, after = tomllib.loads(text), tomllib.loads(out)
+    for loc, value in values.items():
+        table_before = _table(before, loc)
+        table_after = _table(after, loc)
+        if not math.isclose(float(table_after[loc.key]), float(_number_text(value)), rel_tol=1e-12):
+            raise ConfigError(f"rewriting [{loc.table}] {loc.key} did not take", hint="report it with the vehicle file")
+        table_before = dict(table_before)
+        table_before[loc.key] = table_after[loc.key]
+        _set_table(before, loc, table_before)
+    if before != after:
+        raise ConfigError("rewriting the vehicle file would change more than the fitted keys",
+                          hint="report it with the vehicle file")
+    return out
+
+
+def _table(data: dict, loc: TomlLocation) -> dict:
+    node: Any = data
+    for part in loc.table.split("."):
+        node = node[part]
+        if isinstance(node, list):
+            node = node[loc.index]
+    return node
+
+
+def _set_table(data: dict, loc: TomlLocation, table: dict) -> None:
+    parts = loc.table.split(".")
+    node: Any = data
+    for part in parts[:-1]:
+        node = node[part]
+        if isinstance(node, list):
+            node = node[loc.index]
+    if isinstance(node[parts[-1]], list):
+        node[parts[-1]][loc.index] = table
+    else:
+        node[parts[-1]] = table
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _fitted_json(values) -> list[dict[str, Any]]:
+    return [{"name": v.name, "start": v.start, "fitted": v.value, "factor": v.factor, "unit": v.unit,
+             "relative_sigma_curvature": _finite(v.rel_sigma_curvature),
+             "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values} for v in values]
+
+
+def _uncertainty_text(v) -> str:
+    parts = []
+    if math.isfinite(v.rel_sigma_curvature):
+        parts.append(f"+-{v.rel_sigma_curvature:.1%} (curvature)")
+    else:
+        parts.append("not determined by the logs (flat objective)")
+    if math.isfinite(v.rel_sigma_folds):
+        parts.append(f"+-{v.rel_sigma_folds:.1%} (folds)")
+    return ", ".join(parts)
+
+
+def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
+                  progress: Callable[[str], None] | None = None) -> CalibrateOutcome:
+    """Read, fit, check on held-out data and (if no worse) write DIR/vehicle.toml, tuning.toml,
+    calibration.json. Raises :class:`CalibrationRefused` (exit 1, nothing written) when an
+    observer's held-out RMS after the fit is worse than the start's."""
+    from filters.tuning import tuning_toml_text
+    from reports.atomic import atomic_write_text
+
+    started, cpu0 = time.perf_counter(), time.process_time()
+    ready, setup, hashes = load_logs(logs, options, progress)
+    vehicle_path = Path(setup.config.vehicle_path)
+    start_vehicle: Vehicle = setup.vehicle
+    result = calibrate(ready, start_vehicle, setup.tuning, options.observers, folds=options.folds, cv=options.cv,
+                       iterations=options.iterations, engine=options.engine, progress=progress)
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu0
+    worse = result.worse_observers()
+    if worse:
+        figures = "; ".join(f"{o} {result.held_out_rms_deg[o]['fitted']:.4f} deg against {result.held_out_rms_deg[o]['start']:.4f} deg"
+                            for o in worse)
+        outcome = CalibrateOutcome(result, hashes, vehicle_path, False, figures, elapsed, cpu)
+        raise CalibrationRefused(
+            f"calibration refused: the fit is worse than the start on held-out data ({figures}); nothing written",
+            path=options.out_dir, hint="add logs (linear-range manoeuvres with the INS), or keep the start files")
+
+    created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    out = Path(options.out_dir)
+    groups = stiffness_groups(start_vehicle)
+    values: dict[TomlLocation, float] = {}
+    for group in groups:
+        for loc, value in zip(group.locations, field_values(result.vehicle, group)):
+            values[loc] = value
+    header = [f"Calibrated by sideslip-cli {__version__} calibrate, {created}, from {vehicle_path.name}:",
+              f"only the adaptive groups' cornering stiffnesses changed; provenance in {CALIBRATION_FILE}."]
+    for v in result.stiffness:
+        header.append(f"  {v.name}: {v.start:.6g} -> {v.value:.6g} N/rad (group), {_uncertainty_text(v)}")
+    vehicle_text = rewrite_vehicle_toml(vehicle_path.read_text(encoding="utf-8"), values, header)
+    tuning_header = [f"Calibrated by sideslip-cli {__version__} calibrate, {created}, from tuning {options.tuning!r};",
+                     f"provenance in {CALIBRATION_FILE}. R: the logs' own sensor noise (filters/noise.py), median",
+                     "over the logs. Q: the start's, scaled per state kind:"]
+    for name, fitted in result.q_scales.items():
+        for v in fitted:
+            header_line = f"  {name} {v.name}: x {v.factor:.4g}, {_uncertainty_text(v)}"
+            tuning_header.append(header_line)
+    tuning_text = tuning_toml_text(result.tuning, "\n".join(tuning_header))
+
+    import hashlib
+    record = {
+        "sideslip_cli_version": __version__,
+        "created_utc": created,
+        "method": {
+            "objective": "least squares of the tractor sideslip error against the INS reference over the RMS "
+                         "mask of the fitting folds",
+            "stiffness": "Levenberg-Marquardt on log factors of each adaptive group's nominal stiffness, inner "
+                         "observer kf",
+            "q": "Levenberg-Marquardt on log factors of Q per state kind, per observer, with the fold's vehicle",
+            "r": "sensor noise from the logs (filters/noise.py), median over the logs; not searched",
+            "uncertainty": "curvature: sigma^2 (J^T J)^-1 with an effective sample count from the residuals' "
+                           "lag-one autocorrelation; folds: standard deviation of the folds' log factors",
+            "iterations_per_stage": options.iterations,
+            "engine": options.engine,
+        },
+        "logs": hashes,
+        "config": str(setup.config_path),
+        "start_vehicle": {"path": str(vehicle_path), "sha256": sha256_file(vehicle_path)},
+        "start_tuning": options.tuning,
+        "observers": list(options.observers),
+        "folds": {"kind": result.folds.kind, "count": result.folds.count,
+                  "held_out": list(result.folds.description)},
+        "stiffness": _fitted_json(result.stiffness),
+        "q_scales": {k: _fitted_json(v) for k, v in result.q_scales.items()},
+        "measurement_noise": result.noise,
+        "held_out_rms_deg": result.held_out_rms_deg,
+        "training_rms_deg_all_data": result.training_rms_deg,
+        "notes": result.notes,
+        "passes": result.passes,
+        "variant_runs": result.variant_runs,
+        "timing_s": {"wall": elapsed, "cpu": cpu},
+        "outputs": {VEHICLE_FILE: hashlib.sha256(vehicle_text.encode()).hexdigest(),
+                    TUNING_FILE: hashlib.sha256(tuning_text.encode()).hexdigest()},
+        "versions": software_versions(),
+    }
+    # a stale calibration.json first: until the new one is written the folder is not a finished one
+    (out / CALIBRATION_FILE).unlink(missing_ok=True)
+    atomic_write_text(out / VEHICLE_FILE, vehicle_text)
+    atomic_write_text(out / TUNING_FILE, tuning_text)
+    atomic_write_text(out / CALIBRATION_FILE, json.dumps(record, indent=2, default=_json_default) + "\n")
+    # what was written reads back as the fitted vehicle and tuning (the contract with run and batch)
+    load_vehicle(out / VEHICLE_FILE)
+    return CalibrateOutcome(result, hashes, vehicle_path, True, None, elapsed, cpu)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    raise TypeError(f"not JSON: {type(value).__name__}")
