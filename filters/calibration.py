@@ -1,16 +1,21 @@
 """Calibration: fit the adaptive groups' nominal cornering stiffness and each observer's Q scales
 to logs with an INS reference, cross-validated. Arrays in, fit out (numpy/scipy and filters only).
 
-Objective (both stages): least squares of the tractor sideslip error beta_est - beta_ref (rad)
-over the samples that count for the RMS (``valid``) of the fitting folds; the held-out folds are
-never fitted. What is fitted, as log-scale factors of the starting values:
+Objective: least squares over the samples that count for the RMS (``valid``) of the fitting
+folds; the held-out folds are never fitted. What is fitted, as log-scale factors of the starting
+values:
 
 1. **vehicle** (inner model: the ``kf``): one factor per adaptive group's nominal stiffness
    (``filters.calibration_groups``). The KF is the observer whose sideslip depends on the nominal
    stiffness directly (the adaptive observers estimate dC and so partly hide it; on linear-range
    logs their RMS is nearly flat in C0 and its minimum is not at the true value), and it is the
-   cheapest. Bounds: [1/3, 3] x start.
-2. **tuning**, per observer asked for, with that fit's vehicle: one factor per state kind of Q
+   cheapest. The trailer's measurement channels are withheld from it, and the residuals are the
+   tractor sideslip error against the INS (rad) and the KF's trailer yaw rate against the
+   withheld trailer gyro (rad/s), each kind divided by its RMS at the start: the tractor sideslip
+   alone barely depends on the trailer's stiffness, the trailer's yaw rate predicted from the
+   tractor's motion does. Bounds: [1/3, 3] x start.
+2. **tuning**, per observer asked for, with that fit's vehicle, on the tractor sideslip error
+   against the INS (rad) with every channel the observer uses: one factor per state kind of Q
    (:data:`STATE_KINDS`: roll, sideslip, yaw, stiffness, friction). Bounds: [1e-3, 1e3] x start.
 
 R is not searched: it is the sensor noise estimated from the logs themselves (``filters.noise``,
@@ -69,6 +74,9 @@ STIFFNESS_STEP = 0.03                    # finite-difference step, log factor
 Q_STEP = 0.3
 DAMPING = (1e-3, 1e-1, 1.0)              # Levenberg-Marquardt lambda, relative to diag(J^T J)
 INNER_OBSERVER = "kf"
+# withheld from the inner KF in stage 1: its trailer yaw rate is then the model's, and the trailer
+# gyro tests it (the tractor's sideslip alone hardly depends on the trailer's stiffness)
+TRAILER_CHANNELS = ("trailer_lat_accel", "trailer_yaw_rate", "trailer_roll_rate")
 
 
 @dataclass(frozen=True)
@@ -221,10 +229,16 @@ def _q_factor_rows(state_names: Sequence[str], kinds: Sequence[str], factors: np
 
 
 def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, log: CalibrationLog,
-                 q_factors: np.ndarray | None = None, kinds: Sequence[str] = (), engine: str = "auto") -> np.ndarray:
+                 q_factors: np.ndarray | None = None, kinds: Sequence[str] = (), engine: str = "auto",
+                 withhold_trailer: bool = False) -> np.ndarray:
     """Sideslip error (B, N) rad of ``observer`` over ``log`` for B vehicle variants, each with its
     Q scaled per kind by ``q_factors`` (B, len(kinds)) (None: the tuning's Q). NaN where a
-    variant failed numerically."""
+    variant failed numerically.
+
+    ``withhold_trailer``: the trailer's measurement channels are not given to the observer, and
+    the result is (B, 2N): the sideslip error, then the error of the observer's trailer yaw rate
+    (state r2, predicted from the tractor's sensors through the model) against the withheld trailer
+    gyro, rad/s (NaN where the log has none)."""
     from filters.driver import run_filter
     from filters.observers import Observer
 
@@ -232,10 +246,17 @@ def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, log
     if q_factors is not None and len(kinds):
         rows = _q_factor_rows(obs.state_names, kinds, np.asarray(q_factors, float))
         obs.q = obs.q * rows[:, :, None] * np.eye(rows.shape[1])[None]
+    channels = log.channels
+    if withhold_trailer:
+        channels = {k: v for k, v in channels.items() if k not in TRAILER_CHANNELS}
     with np.errstate(all="ignore"):
-        runs, _ = run_filter(obs, log.time_s, log.channels, min_speed_m_s=log.min_speed_m_s, engine=engine)
+        runs, _ = run_filter(obs, log.time_s, channels, min_speed_m_s=log.min_speed_m_s, engine=engine)
     beta = np.stack([run.beta1_rad for run in runs])
     err = wrap_angle_rad(beta - np.asarray(log.beta_ref_rad)[None, :])
+    if withhold_trailer:
+        gyro = np.asarray(log.channels.get("trailer_yaw_rate", np.full(err.shape[1], np.nan)), float)
+        r2 = np.stack([run.state("r2") for run in runs])
+        err = np.concatenate([err, r2 - gyro[None, :]], axis=1)
     bad = ~np.isfinite(beta).all(axis=1)
     err[bad] = np.nan
     return err
@@ -258,6 +279,7 @@ class _Stage:
     step: np.ndarray                       # finite-difference steps (P,)
     # (fits (F',), thetas (F', V, P)) -> errors per log, each (F', V, N_i); fits: which fits they are
     evaluate: Callable[[np.ndarray, np.ndarray], list[np.ndarray]]
+    in_degrees: bool = True                # residuals in rad (progress in deg) or normalised
 
 
 def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, tol: float,
@@ -335,9 +357,11 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
                 active[f] = False
         if progress is not None:
             n = [int(sum(m.sum() for m in train[f])) for f in range(F)]
-            rms = [math.degrees(math.sqrt(best[f] / max(n[f], 1))) for f in range(F)]
-            progress(f"{stage.name}: iteration {it + 1}/{iterations}, training RMS "
-                     + " ".join(f"{x:.3f}" for x in rms) + " deg (folds, all)")
+            rms = [math.sqrt(best[f] / max(n[f], 1)) for f in range(F)]
+            what = "training RMS (deg)" if stage.in_degrees else "normalised training RMS"
+            rms = [math.degrees(x) for x in rms] if stage.in_degrees else rms
+            progress(f"{stage.name}: iteration {it + 1}/{iterations}, {what} of the folds and all: "
+                     + " ".join(f"{x:.3f}" for x in rms))
     return theta, best, last_jac
 
 
@@ -437,17 +461,36 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     theta_c = np.zeros((F, Pc))
     stiffness: list[FittedValue] = []
     if fit_stiffness:
+        # residuals: sideslip error and withheld trailer yaw-rate error, each kind divided by its
+        # RMS at the start over every counted sample (so that both count alike; a scale only)
+        start_errs = [run_variants(INNER_OBSERVER, [vehicle], fitted_tuning, log, engine=engine,
+                                   withhold_trailer=True)[0] for log in logs]
+        counter["passes"] += 1
+        counter["variant_runs"] += 1
+        weights = []
+        for kind in (0, 1):
+            parts = [e.reshape(2, -1)[kind][np.asarray(log.valid, bool)] for e, log in zip(start_errs, logs)]
+            both = np.concatenate(parts)
+            both = both[np.isfinite(both)]
+            rms = float(np.sqrt(np.mean(both ** 2))) if both.size else 0.0
+            weights.append(1.0 / rms if rms > 0 else 0.0)
+        weight_row = [np.concatenate([np.full(len(log.time_s), weights[0]), np.full(len(log.time_s), weights[1])])
+                      for log in logs]
+        stage1_train = [tuple(np.concatenate([m, m & np.isfinite(e.reshape(2, -1)[1]) & (weights[1] > 0)])
+                              for m, e in zip(fit, start_errs)) for fit in train]
+
         def eval_c(fits, thetas):
             vs = vehicles_for(thetas)
-            return [run_variants(INNER_OBSERVER, vs, fitted_tuning, log, engine=engine).reshape(
-                thetas.shape[0], thetas.shape[1], -1) for log in logs]
+            return [run_variants(INNER_OBSERVER, vs, fitted_tuning, log, engine=engine, withhold_trailer=True)
+                    .reshape(thetas.shape[0], thetas.shape[1], -1) * w for log, w in zip(logs, weight_row)]
 
         stage = _Stage("vehicle (kf)", tuple(g.name for g in groups), np.full(Pc, math.log(STIFFNESS_BOUNDS[0])),
-                       np.full(Pc, math.log(STIFFNESS_BOUNDS[1])), np.full(Pc, STIFFNESS_STEP), eval_c)
+                       np.full(Pc, math.log(STIFFNESS_BOUNDS[1])), np.full(Pc, STIFFNESS_STEP), eval_c,
+                       in_degrees=False)
         if INNER_OBSERVER not in tuning.observers:
             raise UsageError(f"the tuning has no [{INNER_OBSERVER}] table, which calibrate fits the stiffness on",
                              hint="use a tuning file with every observer's table (see filters/tuning.toml)")
-        theta_c, _, jac = _lm(stage, train, iterations, tol, progress, counter)
+        theta_c, _, jac = _lm(stage, stage1_train, iterations, tol, progress, counter)
         stiffness = _fitted_values(stage.params, starts_c, theta_c, jac[-1], "N/rad")
     fold_vehicles = [scaled_vehicle(vehicle, np.exp(theta_c[f])) for f in range(F)]
 
