@@ -396,7 +396,7 @@ def _fitted_values(names, starts, theta, jac_final, unit) -> list[FittedValue]:
         out.append(FittedValue(
             name=name, start=float(starts[p]), value=float(starts[p] * math.exp(theta[-1, p])),
             factor=float(math.exp(theta[-1, p])),
-            rel_sigma_curvature=float(math.expm1(sig[p])) if math.isfinite(sig[p]) else math.inf,
+            rel_sigma_curvature=float(math.expm1(sig[p])) if sig[p] < 50.0 else math.inf,
             rel_sigma_folds=float(np.std(folds, ddof=1)) if folds.size > 1 else math.nan,
             fold_values=[float(starts[p] * math.exp(x)) for x in folds], unit=unit))
     return out

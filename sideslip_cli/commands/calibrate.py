@@ -57,6 +57,8 @@ def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, obs
     if unknown or not names:
         raise UsageError(f"unknown observer(s) {', '.join(unknown) or '(none given)'}",
                          hint=f"choose from {','.join(OBSERVERS)}")
+    if folds < 2:
+        raise UsageError(f"--folds must be at least 2, found {folds}", hint="cross-validation needs a held-out part")
     if iterations < 1:
         raise UsageError(f"--iterations must be at least 1, found {iterations}")
     if rate_hz is not None and not rate_hz > 0:

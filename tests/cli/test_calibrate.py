@@ -1,0 +1,146 @@
+"""``sideslip-cli calibrate``: files that run takes as they are, provenance, refusal, one log by time.
+
+The session's two simulated logs (tests/cli/conftest.py) as CSV tables, with a vehicle file whose
+cornering stiffnesses are 40 % too high; the KF on the numpy engine at 50 Hz keeps it short.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from filters.tuning import load_tuning
+from filters.vehicle import load_vehicle
+from sideslip_cli.cli import main
+
+STIFFNESS_KEYS = ("front_cornering_stiffness", "rear_cornering_stiffness", "axle_cornering_stiffness")
+FAST = ["--observers", "kf", "--engine", "numpy", "--rate", "50", "--iterations", "2", "--folds", "2"]
+
+
+@pytest.fixture(scope="session")
+def simulated_csv_folder(tmp_path_factory, simulated_runs) -> Path:
+    from plant.export import write_suite
+
+    folder = tmp_path_factory.mktemp("sim-csv")
+    write_suite(simulated_runs, folder, "csv")
+    return folder
+
+
+def _scale_stiffness(text: str, factor: float) -> str:
+    def scaled(m: re.Match) -> str:
+        return f"{m.group(1)}{float(m.group(2)) * factor!r}"
+    return re.sub(rf"^((?:{'|'.join(STIFFNESS_KEYS)})\s*=\s*)([0-9.eE+]+)", scaled, text, flags=re.M)
+
+
+@pytest.fixture()
+def wrong_folder(tmp_path: Path, simulated_csv_folder: Path) -> Path:
+    """The CSV logs with a vehicle.toml 40 % too stiff (and a comment of the user's own)."""
+    target = tmp_path / "day"
+    shutil.copytree(simulated_csv_folder, target)
+    vehicle = target / "vehicle.toml"
+    vehicle.write_text("# my own note: tyres as fitted on the test day\n"
+                       + _scale_stiffness(vehicle.read_text(encoding="utf-8"), 1.4), encoding="utf-8")
+    return target
+
+
+def _logs(folder: Path) -> list[str]:
+    return [str(p) for p in sorted(folder.glob("*.csv")) if not p.name.endswith(".truth.csv")]
+
+
+def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cal"
+    start_text = (wrong_folder / "vehicle.toml").read_text(encoding="utf-8")
+    result = CliRunner().invoke(main, ["calibrate", *_logs(wrong_folder), "--out", str(out), *FAST])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["calibration.json", "tuning.toml", "vehicle.toml"]
+    start = load_vehicle(wrong_folder / "vehicle.toml")
+    fitted = load_vehicle(out / "vehicle.toml")
+    assert fitted.tractor.front_cornering_stiffness < start.tractor.front_cornering_stiffness
+    # only the fitted keys changed: every other value and every comment of the user's file is kept
+    before = tomllib.loads(start_text)
+    after = tomllib.loads((out / "vehicle.toml").read_text(encoding="utf-8"))
+    for table, keys in before.items():
+        for key, value in keys.items():
+            if key not in STIFFNESS_KEYS:
+                assert after[table][key] == value, (table, key)
+    text = (out / "vehicle.toml").read_text(encoding="utf-8")
+    for line in start_text.splitlines():
+        if "#" in line:
+            assert line[line.index("#"):] in text
+    assert "calibration.json" in text.splitlines()[1]
+    load_tuning(out / "tuning.toml")
+    assert "calibration.json" in (out / "tuning.toml").read_text(encoding="utf-8")
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    logs = _logs(wrong_folder)
+    assert [entry["path"] for entry in record["logs"]] == logs
+    assert [entry["sha256"] for entry in record["logs"]] == [hashlib.sha256(Path(p).read_bytes()).hexdigest()
+                                                            for p in logs]
+    assert record["outputs"]["vehicle.toml"] == hashlib.sha256((out / "vehicle.toml").read_bytes()).hexdigest()
+    assert record["folds"]["kind"] == "logs" and record["folds"]["count"] == 2
+    held = record["held_out_rms_deg"]["kf"]
+    assert held["fitted"] <= held["start"]
+    assert [s["name"] for s in record["stiffness"]] == ["tractor front", "tractor rear", "trailer"]
+    assert all("relative_sigma_curvature" in s for s in record["stiffness"])
+    assert "held-out RMS" in result.output and "calibrate:" in result.output   # figures and progress
+
+    # run takes the files as they are: `vehicle = ` in sideslip.toml and --tuning
+    config = wrong_folder / "sideslip.toml"
+    config.write_text(re.sub(r'^vehicle = .*$', f'vehicle = "{(out / "vehicle.toml").as_posix()}"',
+                             config.read_text(encoding="utf-8"), flags=re.M), encoding="utf-8")
+    run = CliRunner().invoke(main, ["run", logs[0], "--observers", "kf", "--engine", "numpy", "--no-plots",
+                                    "--tuning", str(out / "tuning.toml"), "--out", str(tmp_path / "run")])
+    assert run.exit_code == 0, run.output
+    rms = pd.read_csv(next((tmp_path / "run").glob("*/rms.csv")))
+    assert rms["rms_deg"].notna().all()
+
+
+def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Path, simulated_csv_folder: Path) -> None:
+    # the true vehicle file; one log's INS lateral speed is scaled by 3 (a wrong unit in the
+    # logger): the fold fitted on it moves the vehicle away, the clean log it holds out gets worse
+    folder = tmp_path / "day"
+    shutil.copytree(simulated_csv_folder, folder)
+    logs = _logs(folder)
+    frame = pd.read_csv(logs[1])
+    frame["ins_vel_lateral_ms"] *= 3.0
+    frame.to_csv(logs[1], index=False)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *FAST])
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.output.splitlines() if "refused" in line]
+    assert len(lines) == 1 and "held-out" in lines[0], result.output
+    assert not out.exists()
+    # a folder that held an earlier calibration keeps it untouched
+    out.mkdir()
+    (out / "vehicle.toml").write_text("# earlier\n", encoding="utf-8")
+    again = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *FAST])
+    assert again.exit_code == 1
+    assert sorted(p.name for p in out.iterdir()) == ["vehicle.toml"]
+    assert (out / "vehicle.toml").read_text(encoding="utf-8") == "# earlier\n"
+
+
+def test_one_log_is_cross_validated_by_time_blocks(wrong_folder: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cal"
+    log = _logs(wrong_folder)[0]
+    result = CliRunner().invoke(main, ["calibrate", log, "--out", str(out), "--observers", "kf", "--engine", "numpy",
+                                       "--rate", "50", "--iterations", "1", "--folds", "2"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    assert record["folds"]["kind"] == "time blocks" and record["folds"]["count"] == 2
+    assert record["held_out_rms_deg"]["kf"]["fitted"] < record["held_out_rms_deg"]["kf"]["start"]
+
+
+def test_bad_options_exit_2(wrong_folder: Path, tmp_path: Path) -> None:
+    log = _logs(wrong_folder)[0]
+    bad = CliRunner().invoke(main, ["calibrate", log, "--out", str(tmp_path / "x"), "--observers", "ekf"])
+    assert bad.exit_code == 2 and "ekf" in bad.output
+    bad = CliRunner().invoke(main, ["calibrate", log, "--out", str(tmp_path / "x"), "--folds", "1"])
+    assert bad.exit_code == 2 and "--folds" in bad.output
+    assert not (tmp_path / "x").exists()
