@@ -228,38 +228,91 @@ def _q_factor_rows(state_names: Sequence[str], kinds: Sequence[str], factors: np
     return out
 
 
-def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, log: CalibrationLog,
+PACK_CELLS = 4_000_000     # rows x samples of one packed observer run (memory: ~8 bytes x channels each)
+
+
+def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, logs: Sequence[CalibrationLog],
                  q_factors: np.ndarray | None = None, kinds: Sequence[str] = (), engine: str = "auto",
-                 withhold_trailer: bool = False) -> np.ndarray:
-    """Sideslip error (B, N) rad of ``observer`` over ``log`` for B vehicle variants, each with its
-    Q scaled per kind by ``q_factors`` (B, len(kinds)) (None: the tuning's Q). NaN where a
+                 withhold_trailer: bool = False) -> list[np.ndarray]:
+    """Sideslip error (B, N_i) rad of ``observer`` over each log for B vehicle variants, each with
+    its Q scaled per kind by ``q_factors`` (B, len(kinds)) (None: the tuning's Q). NaN where a
     variant failed numerically.
 
+    The logs of one sample interval are packed into one batched run (rows: log-major, B per log),
+    each padded to the longest with missing speed, which the driver holds (step rule 1): a packed
+    row runs as it would alone, and a pass over a dozen logs costs the interpreter one log's steps.
+
     ``withhold_trailer``: the trailer's measurement channels are not given to the observer, and
-    the result is (B, 2N): the sideslip error, then the error of the observer's trailer yaw rate
-    (state r2, predicted from the tractor's sensors through the model) against the withheld trailer
-    gyro, rad/s (NaN where the log has none)."""
+    each result is (B, 2 N_i): the sideslip error, then the error of the observer's trailer yaw
+    rate (state r2, predicted from the tractor's sensors through the model) against the withheld
+    trailer gyro, rad/s (NaN where the log has none)."""
     from filters.driver import run_filter
     from filters.observers import Observer
 
-    obs = Observer(observer, list(vehicles), tuning)
+    vehicles = list(vehicles)
+    B = len(vehicles)
+    out: list[np.ndarray | None] = [None] * len(logs)
+    groups: dict[float, list[int]] = {}
+    for i, log in enumerate(logs):
+        t = np.asarray(log.time_s, float)
+        dt = round(float(np.median(np.diff(t))) if t.size > 1 else 0.01, 9)
+        groups.setdefault(dt, []).append(i)
+    for dt, members in groups.items():
+        members = sorted(members, key=lambda i: len(logs[i].time_s))
+        chunk: list[int] = []
+        chunks = []
+        for i in members:     # chunks within the memory budget (longest log sets the width)
+            if chunk and (len(chunk) + 1) * B * len(logs[i].time_s) > PACK_CELLS:
+                chunks.append(chunk)
+                chunk = []
+            chunk.append(i)
+        chunks.append(chunk)
+        for chunk in chunks:
+            _run_chunk(observer, vehicles, tuning, [logs[i] for i in chunk], dt, q_factors, kinds, engine,
+                       withhold_trailer, run_filter, Observer, out, chunk)
+    return out  # type: ignore[return-value]
+
+
+def _run_chunk(observer, vehicles, tuning, chunk_logs, dt, q_factors, kinds, engine, withhold_trailer,
+               run_filter, Observer, out, indices) -> None:
+    B, L = len(vehicles), len(chunk_logs)
+    n_max = max(len(log.time_s) for log in chunk_logs)
+    obs = Observer(observer, vehicles * L, tuning)
     if q_factors is not None and len(kinds):
-        rows = _q_factor_rows(obs.state_names, kinds, np.asarray(q_factors, float))
+        rows = _q_factor_rows(obs.state_names, kinds, np.tile(np.asarray(q_factors, float), (L, 1)))
         obs.q = obs.q * rows[:, :, None] * np.eye(rows.shape[1])[None]
-    channels = log.channels
+    names = set().union(*(log.channels for log in chunk_logs))
     if withhold_trailer:
-        channels = {k: v for k, v in channels.items() if k not in TRAILER_CHANNELS}
+        names -= set(TRAILER_CHANNELS)
+    channels: dict[str, np.ndarray] = {}
+    for name in names:
+        padded = np.full((L, n_max), np.nan)
+        for j, log in enumerate(chunk_logs):
+            if name in log.channels:
+                padded[j, :len(log.time_s)] = log.channels[name]
+        if name.startswith("slip_"):
+            padded = np.nan_to_num(padded, nan=0.0)
+        # one log: a row every variant shares (the driver treats it once); several: one row each
+        channels[name] = padded[0] if L == 1 else np.repeat(padded, B, axis=0)
+    t0 = float(np.asarray(chunk_logs[0].time_s)[0])
+    time_s = t0 + dt * np.arange(n_max)
+    if L == 1:
+        time_s = np.asarray(chunk_logs[0].time_s, float)
+    min_speed = max(log.min_speed_m_s for log in chunk_logs)
     with np.errstate(all="ignore"):
-        runs, _ = run_filter(obs, log.time_s, channels, min_speed_m_s=log.min_speed_m_s, engine=engine)
-    beta = np.stack([run.beta1_rad for run in runs])
-    err = wrap_angle_rad(beta - np.asarray(log.beta_ref_rad)[None, :])
-    if withhold_trailer:
-        gyro = np.asarray(log.channels.get("trailer_yaw_rate", np.full(err.shape[1], np.nan)), float)
-        r2 = np.stack([run.state("r2") for run in runs])
-        err = np.concatenate([err, r2 - gyro[None, :]], axis=1)
-    bad = ~np.isfinite(beta).all(axis=1)
-    err[bad] = np.nan
-    return err
+        runs, _ = run_filter(obs, time_s, channels, min_speed_m_s=min_speed, engine=engine)
+    for j, (log, index) in enumerate(zip(chunk_logs, indices)):
+        n = len(log.time_s)
+        part = runs[j * B:(j + 1) * B]
+        beta = np.stack([run.beta1_rad[:n] for run in part])
+        err = wrap_angle_rad(beta - np.asarray(log.beta_ref_rad)[None, :])
+        if withhold_trailer:
+            gyro = np.asarray(log.channels.get("trailer_yaw_rate", np.full(n, np.nan)), float)
+            r2 = np.stack([run.state("r2")[:n] for run in part])
+            err = np.concatenate([err, r2 - gyro[None, :]], axis=1)
+        bad = ~np.isfinite(beta).all(axis=1)
+        err[bad] = np.nan
+        out[index] = err
 
 
 def _ssr(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -463,8 +516,8 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     if fit_stiffness:
         # residuals: sideslip error and withheld trailer yaw-rate error, each kind divided by its
         # RMS at the start over every counted sample (so that both count alike; a scale only)
-        start_errs = [run_variants(INNER_OBSERVER, [vehicle], fitted_tuning, log, engine=engine,
-                                   withhold_trailer=True)[0] for log in logs]
+        start_errs = [e[0] for e in run_variants(INNER_OBSERVER, [vehicle], fitted_tuning, logs, engine=engine,
+                                                 withhold_trailer=True)]
         counter["passes"] += 1
         counter["variant_runs"] += 1
         weights = []
@@ -481,8 +534,8 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
 
         def eval_c(fits, thetas):
             vs = vehicles_for(thetas)
-            return [run_variants(INNER_OBSERVER, vs, fitted_tuning, log, engine=engine, withhold_trailer=True)
-                    .reshape(thetas.shape[0], thetas.shape[1], -1) * w for log, w in zip(logs, weight_row)]
+            errs = run_variants(INNER_OBSERVER, vs, fitted_tuning, logs, engine=engine, withhold_trailer=True)
+            return [e.reshape(thetas.shape[0], thetas.shape[1], -1) * w for e, w in zip(errs, weight_row)]
 
         stage = _Stage("vehicle (kf)", tuple(g.name for g in groups), np.full(Pc, math.log(STIFFNESS_BOUNDS[0])),
                        np.full(Pc, math.log(STIFFNESS_BOUNDS[1])), np.full(Pc, STIFFNESS_STEP), eval_c,
@@ -507,8 +560,8 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         def eval_q(fits, thetas, name=name, kinds=kinds, Pq=Pq):
             Fp, V, _ = thetas.shape
             vs = [fold_vehicles[f] for f in fits for _ in range(V)]
-            return [run_variants(name, vs, fitted_tuning, log, np.exp(thetas.reshape(-1, Pq)), kinds,
-                                 engine=engine).reshape(Fp, V, -1) for log in logs]
+            errs = run_variants(name, vs, fitted_tuning, logs, np.exp(thetas.reshape(-1, Pq)), kinds, engine=engine)
+            return [e.reshape(Fp, V, -1) for e in errs]
 
         stage = _Stage(f"tuning ({name})", kinds, np.full(Pq, math.log(Q_BOUNDS[0])),
                        np.full(Pq, math.log(Q_BOUNDS[1])), np.full(Pq, Q_STEP), eval_q)
@@ -533,12 +586,13 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         n_held = 0
         tr_start = tr_fit = 0.0
         n_tr = 0
+        start_errs = run_variants(name, [vehicle], tuning, logs, engine=engine)
+        fit_errs_all = run_variants(name, fold_vehicles, fitted_tuning, logs, np.exp(q_theta[name]),
+                                    q_kinds(name, tuning), engine=engine)
+        counter["passes"] += 2
+        counter["variant_runs"] += 1 + F
         for i, log in enumerate(logs):
-            start_err = run_variants(name, [vehicle], tuning, log, engine=engine)[0]
-            counter["passes"] += 1
-            counter["variant_runs"] += 1 + K
-            fit_errs = [run_variants(name, [fold_vehicles[f]], tunings[f], log, engine=engine)[0] for f in range(K)]
-            all_err = run_variants(name, [fold_vehicles[-1]], tunings[-1], log, engine=engine)[0]
+            start_err, fit_errs, all_err = start_errs[i][0], fit_errs_all[i][:K], fit_errs_all[i][K]
             for f in range(K):
                 m = plan.held_out[f][i]
                 se_start += float(np.sum(start_err[m] ** 2))

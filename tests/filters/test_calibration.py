@@ -52,7 +52,7 @@ def _held_out_rms(result, vehicle, tuning, logs, observer="kf"):
     """RMS (deg) of ``vehicle`` and ``tuning`` over the samples the result's folds held out."""
     se, n = 0.0, 0
     for i, log in enumerate(logs):
-        err = run_variants(observer, [vehicle], tuning, log, engine="numpy")[0]
+        err = run_variants(observer, [vehicle], tuning, [log], engine="numpy")[0][0]
         for held in result.folds.held_out:
             se += float(np.sum(err[held[i]] ** 2))
             n += int(held[i].sum())
@@ -165,3 +165,15 @@ def test_folds_by_log_hold_each_log_out_once(logs):
     assert folds.kind == "logs" and folds.count == 2
     for i, log in enumerate(logs):
         assert sum(int(held[i].any()) for held in folds.held_out) == 1
+
+
+def test_packed_logs_run_as_each_would_alone(vehicle, logs):
+    # logs of different lengths in one batched run (padded, held) give each log's own result
+    tuning = load_tuning("experiment")
+    variants = [vehicle, scaled_vehicle(vehicle, [0.8, 1.2, 1.0])]
+    packed = run_variants("kf", variants, tuning, logs[1:], engine="numpy", withhold_trailer=True)
+    for log, together in zip(logs[1:], packed):
+        alone = run_variants("kf", variants, tuning, [log], engine="numpy", withhold_trailer=True)[0]
+        assert together.shape == (2, 2 * len(log.time_s))
+        np.testing.assert_allclose(together, alone, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(packed[0][0], packed[0][1])      # the variants differ
