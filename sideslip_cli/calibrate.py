@@ -176,6 +176,20 @@ def _set_table(data: dict, loc: TomlLocation, table: dict) -> None:
         node[parts[-1]] = table
 
 
+# variant-steps of a calibration per counted log step and LM iteration (two stages, ~four fits of
+# ~six variants over two passes), for the engine choice only
+VARIANT_STEPS_PER_STEP_AND_ITERATION = 50
+
+
+def calibration_engine(options: CalibrateOptions, logs: Sequence[CalibrationLog]) -> tuple[str, str | None]:
+    """The engine to calibrate on: ``run``'s rule (``pipeline.engine_for_log``) applied to the
+    calibration's whole work, so that a small calibration on unbuilt kernels runs on numpy."""
+    from sideslip_cli.pipeline import engine_for_log
+
+    steps = sum(len(log.time_s) for log in logs) * options.iterations * VARIANT_STEPS_PER_STEP_AND_ITERATION
+    return engine_for_log(options.engine, ("kf",) + tuple(options.observers), steps)
+
+
 def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -209,8 +223,11 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     ready, setup, hashes = load_logs(logs, options, progress)
     vehicle_path = Path(setup.config.vehicle_path)
     start_vehicle: Vehicle = setup.vehicle
+    engine, note = calibration_engine(options, ready)
+    if note is not None and progress is not None:
+        progress(note)
     result = calibrate(ready, start_vehicle, setup.tuning, options.observers, folds=options.folds, cv=options.cv,
-                       iterations=options.iterations, engine=options.engine, progress=progress)
+                       iterations=options.iterations, engine=engine, progress=progress)
     elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu0
     worse = result.worse_observers()
     if worse:

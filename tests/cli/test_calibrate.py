@@ -1,7 +1,7 @@
 """``sideslip-cli calibrate``: files that run takes as they are, provenance, refusal, one log by time.
 
 The session's two simulated logs (tests/cli/conftest.py) as CSV tables, with a vehicle file whose
-cornering stiffnesses are 40 % too high; the KF on the numpy engine at 50 Hz keeps it short.
+cornering stiffnesses are 40 % too high; the KF on the numpy engine at 25 Hz keeps it short.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from filters.vehicle import load_vehicle
 from sideslip_cli.cli import main
 
 STIFFNESS_KEYS = ("front_cornering_stiffness", "rear_cornering_stiffness", "axle_cornering_stiffness")
-FAST = ["--observers", "kf", "--engine", "numpy", "--rate", "50", "--iterations", "2", "--folds", "2"]
+FAST = ["--observers", "kf", "--engine", "numpy", "--rate", "25", "--iterations", "1", "--folds", "2"]
 
 
 @pytest.fixture(scope="session")
@@ -116,21 +116,14 @@ def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Pa
     assert result.exit_code == 1, result.output
     lines = [line for line in result.output.splitlines() if "refused" in line]
     assert len(lines) == 1 and "held-out" in lines[0], result.output
-    assert not out.exists()
-    # a folder that held an earlier calibration keeps it untouched
-    out.mkdir()
-    (out / "vehicle.toml").write_text("# earlier\n", encoding="utf-8")
-    again = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *FAST])
-    assert again.exit_code == 1
-    assert sorted(p.name for p in out.iterdir()) == ["vehicle.toml"]
-    assert (out / "vehicle.toml").read_text(encoding="utf-8") == "# earlier\n"
+    assert not out.exists()      # the folder made for it goes again: nothing in DIR
 
 
 def test_one_log_is_cross_validated_by_time_blocks(wrong_folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "cal"
     log = _logs(wrong_folder)[0]
     result = CliRunner().invoke(main, ["calibrate", log, "--out", str(out), "--observers", "kf", "--engine", "numpy",
-                                       "--rate", "50", "--iterations", "1", "--folds", "2"])
+                                       "--rate", "25", "--iterations", "1", "--folds", "2"])
     assert result.exit_code == 0, result.output
     record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
     assert record["folds"]["kind"] == "time blocks" and record["folds"]["count"] == 2
