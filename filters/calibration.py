@@ -27,8 +27,9 @@ Optimiser: Levenberg-Marquardt on the log factors with forward-difference Jacobi
 (each cross-validation fold and the final fit on all data) in lockstep, so that one observer pass
 over a log runs every variant of every fit at once (``filters.driver.run_filter`` on B vehicles,
 with per-variant Q). An iteration is two passes: the current point and one step along each factor
-(P + 1 variants per fit), then three damped Gauss-Newton steps (3 variants per fit); the best point
-seen is kept. A fixed budget of iterations per stage; a fit stops early when its objective improves
+(P + 1 variants per fit), then three damped Gauss-Newton steps (3 variants per fit; Marquardt's
+damping plus a small ridge, RIDGE, so that a factor the logs barely see stays near its start);
+the best point seen is kept. A fixed budget of iterations per stage; a fit stops early when its objective improves
 by less than ``tol`` (relative).
 
 Uncertainty: from the curvature of the objective at the final fit, sigma^2 (J^T J)^-1 with sigma^2
@@ -73,6 +74,9 @@ Q_BOUNDS = (1e-3, 1e3)                   # factor on the starting Q of a kind
 STIFFNESS_STEP = 0.03                    # finite-difference step, log factor
 Q_STEP = 0.3
 DAMPING = (1e-3, 1e-1, 1.0)              # Levenberg-Marquardt lambda, relative to diag(J^T J)
+# a ridge of this fraction of the largest diag(J^T J) on every factor: a factor the logs barely
+# see (a flat direction) stays near its start instead of taking a large step for nothing
+RIDGE = 1e-3
 INNER_OBSERVER = "kf"
 # withheld from the inner KF in stage 1: its trailer yaw rate is then the model's, and the trailer
 # gyro tests it (the tractor's sideslip alone hardly depends on the trailer's stiffness)
@@ -380,10 +384,11 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
                 continue
             JtJ, g = J.T @ J, J.T @ r0
             scale = np.maximum(np.diag(JtJ), 1e-30)
+            ridge = RIDGE * float(scale.max()) * np.eye(P)
             cand = []
             for lam in DAMPING:
                 try:
-                    delta = -np.linalg.solve(JtJ + lam * np.diag(scale), g)
+                    delta = -np.linalg.solve(JtJ + lam * np.diag(scale) + ridge, g)
                 except np.linalg.LinAlgError:
                     delta = -g / (scale * (1 + lam))
                 cand.append(np.clip(theta[f] + delta, stage.lower, stage.upper))

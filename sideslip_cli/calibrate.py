@@ -233,7 +233,6 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     if worse:
         figures = "; ".join(f"{o} {result.held_out_rms_deg[o]['fitted']:.4f} deg against {result.held_out_rms_deg[o]['start']:.4f} deg"
                             for o in worse)
-        outcome = CalibrateOutcome(result, hashes, vehicle_path, False, figures, elapsed, cpu)
         raise CalibrationRefused(
             f"calibration refused: the fit is worse than the start on held-out data ({figures}); nothing written",
             path=options.out_dir, hint="add logs (linear-range manoeuvres with the INS), or keep the start files")
