@@ -29,8 +29,9 @@ over a log runs every variant of every fit at once (``filters.driver.run_filter`
 with per-variant Q). An iteration is two passes: the current point and one step along each factor
 (P + 1 variants per fit), then three damped Gauss-Newton steps (3 variants per fit; Marquardt's
 damping plus a small ridge, RIDGE, so that a factor the logs barely see stays near its start);
-the best point seen is kept. A fixed budget of iterations per stage; a fit stops early when its objective improves
-by less than ``tol`` (relative).
+the best point seen is kept. When no step descends, that fit's damping rises 100-fold for the next
+iteration. A fixed budget of iterations per stage; a fit stops early when an accepted step
+improves its objective by less than ``tol`` (relative), or when its damping passes MAX_BOOST.
 
 Uncertainty: from the curvature of the objective at the final fit, sigma^2 (J^T J)^-1 with sigma^2
 = SSR / (n - P) and n the effective number of independent samples (n (1 - rho) / (1 + rho), rho the
@@ -73,7 +74,9 @@ STIFFNESS_BOUNDS = (1.0 / 3.0, 3.0)      # factor on the starting nominal stiffn
 Q_BOUNDS = (1e-3, 1e3)                   # factor on the starting Q of a kind
 STIFFNESS_STEP = 0.03                    # finite-difference step, log factor
 Q_STEP = 0.3
-DAMPING = (1e-3, 1e-1, 1.0)              # Levenberg-Marquardt lambda, relative to diag(J^T J)
+DAMPING = np.array([1e-3, 1e-1, 1.0])    # Levenberg-Marquardt lambda, relative to diag(J^T J)
+BOOST_ON_FAILURE = 100.0                 # after an iteration whose steps all failed to descend
+MAX_BOOST = 1e6
 # a ridge of this fraction of the largest diag(J^T J) on every factor: a factor the logs barely
 # see (a flat direction) stays near its start instead of taking a large step for nothing
 RIDGE = 1e-3
@@ -346,6 +349,8 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
     theta = np.zeros((F, P))
     best = np.full(F, np.inf)
     active = np.ones(F, dtype=bool)
+    boost = np.ones(F)                     # per fit: factor on DAMPING, raised after a failed step
+    moved = np.ones(F, dtype=bool)         # theta changed since its Jacobian was taken
     last_jac: list = [None] * F
 
     def run(which: np.ndarray, thetas: np.ndarray) -> list[np.ndarray]:
@@ -356,29 +361,34 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
     def stacked(errs: list[np.ndarray], f: int, v: int) -> np.ndarray:
         return np.concatenate([e[f, v][m] for e, m in zip(errs, train[f])])
 
+    def refresh(fresh: np.ndarray) -> None:
+        """Residuals and forward-difference Jacobian at the current theta of the fits ``fresh``."""
+        if not fresh.size:
+            return
+        steps = np.where(theta[fresh] + stage.step > stage.upper, -stage.step, stage.step)   # (F', P)
+        thetas = np.repeat(theta[fresh][:, None, :], P + 1, axis=1)
+        for p in range(P):
+            thetas[:, p + 1, p] += steps[:, p]
+        errs = run(fresh, thetas)
+        for a, f in enumerate(fresh):
+            r0 = stacked(errs, a, 0)
+            ssr0 = float(r0 @ r0) if np.isfinite(r0).all() else math.inf
+            best[f] = min(best[f], ssr0)
+            cols = [(stacked(errs, a, p + 1) - r0) / steps[a, p] for p in range(P)]
+            J = np.stack(cols, axis=1) if cols else np.zeros((r0.size, 0))
+            last_jac[f] = (J, r0)
+            moved[f] = False
+
     for it in range(iterations + 1):
         fits = np.flatnonzero(active)
         if fits.size == 0:
             break
-        # pass A: the current point and one step along each factor
-        steps = np.where(theta[fits] + stage.step > stage.upper, -stage.step, stage.step)   # (F', P)
-        thetas = np.repeat(theta[fits][:, None, :], P + 1, axis=1)
-        for p in range(P):
-            thetas[:, p + 1, p] += steps[:, p]
-        errs = run(fits, thetas)
+        # pass A: the current point and one step along each factor (only for the fits that
+        # moved: a fit whose last steps all failed keeps its Jacobian and tries harder damping)
+        refresh(np.asarray([f for f in fits if moved[f]], dtype=int))
         candidates = []
-        for a, f in enumerate(fits):
-            r0 = stacked(errs, a, 0)
-            ssr0 = float(r0 @ r0) if np.isfinite(r0).all() else math.inf
-            if it > 0 and ssr0 > best[f]:
-                ssr0 = best[f]   # (the point was accepted from pass B: same value, kept)
-            best[f] = min(best[f], ssr0)
-            cols = []
-            for p in range(P):
-                rp = stacked(errs, a, p + 1)
-                cols.append((rp - r0) / steps[a, p])
-            J = np.stack(cols, axis=1) if cols else np.zeros((r0.size, 0))
-            last_jac[f] = (J, r0)
+        for f in fits:
+            J, r0 = last_jac[f]
             if it == iterations or not np.isfinite(J).all() or not np.isfinite(r0).all():
                 candidates.append(None)
                 continue
@@ -386,7 +396,7 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
             scale = np.maximum(np.diag(JtJ), 1e-30)
             ridge = RIDGE * float(scale.max()) * np.eye(P)
             cand = []
-            for lam in DAMPING:
+            for lam in DAMPING * np.asarray(boost[f]):
                 try:
                     delta = -np.linalg.solve(JtJ + lam * np.diag(scale) + ridge, g)
                 except np.linalg.LinAlgError:
@@ -408,11 +418,20 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
             ssr = [s if math.isfinite(s) else math.inf for s in ssr]
             v = int(np.argmin(ssr))
             previous = best[f]
-            if ssr[v] < best[f]:
+            if not previous < math.inf:
+                active[f] = False            # the start itself failed: nothing to descend from
+            elif ssr[v] < previous:
                 best[f] = ssr[v]
                 theta[f] = candidates[a][v]
-            if not previous < math.inf or (previous - best[f]) <= tol * previous:
-                active[f] = False
+                moved[f] = True
+                boost[f] = max(boost[f] / 10.0, 1.0)
+                if previous - best[f] <= tol * previous:
+                    active[f] = False        # converged
+            else:
+                # no step descended (too long for a curved valley): damp harder, stop at the limit
+                boost[f] *= BOOST_ON_FAILURE
+                if boost[f] > MAX_BOOST:
+                    active[f] = False
         if progress is not None:
             n = [int(sum(m.sum() for m in train[f])) for f in range(F)]
             rms = [math.sqrt(best[f] / max(n[f], 1)) for f in range(F)]
@@ -420,6 +439,8 @@ def _lm(stage: _Stage, train: Sequence[Sequence[np.ndarray]], iterations: int, t
             rms = [math.degrees(x) for x in rms] if stage.in_degrees else rms
             progress(f"{stage.name}: iteration {it + 1}/{iterations}, {what} of the folds and all: "
                      + " ".join(f"{x:.3f}" for x in rms))
+    # the final fit's Jacobian at its final point (for the curvature), if it moved since
+    refresh(np.asarray([F - 1] if moved[F - 1] else [], dtype=int))
     return theta, best, last_jac
 
 
