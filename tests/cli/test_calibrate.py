@@ -137,3 +137,19 @@ def test_bad_options_exit_2(wrong_folder: Path, tmp_path: Path) -> None:
     bad = CliRunner().invoke(main, ["calibrate", log, "--out", str(tmp_path / "x"), "--folds", "1"])
     assert bad.exit_code == 2 and "--folds" in bad.output
     assert not (tmp_path / "x").exists()
+
+
+def test_vehicle_rewrite_changes_only_the_located_values() -> None:
+    from filters.calibration_groups import TomlLocation
+    from filters.errors import ConfigError
+    from sideslip_cli.calibrate import rewrite_vehicle_toml
+
+    text = ("# mine\n[tractor]\nmass = 7500.0   # kg\nfront_cornering_stiffness = 4.5e5   # my tyres\n"
+            "[trailer]\nfront_cornering_stiffness = 1.0\n")
+    out = rewrite_vehicle_toml(text, {TomlLocation("tractor", "front_cornering_stiffness"): 321000.5}, ["fitted"])
+    assert out.splitlines()[0] == "# fitted"
+    assert "front_cornering_stiffness = 321000.5   # my tyres" in out
+    assert tomllib.loads(out)["trailer"]["front_cornering_stiffness"] == 1.0    # the other table's key kept
+    assert tomllib.loads(out)["tractor"]["mass"] == 7500.0 and "# mine" in out
+    with pytest.raises(ConfigError, match="cannot find"):
+        rewrite_vehicle_toml(text, {TomlLocation("tractor", "rear_cornering_stiffness"): 1.0})

@@ -177,3 +177,17 @@ def test_packed_logs_run_as_each_would_alone(vehicle, logs):
         assert together.shape == (2, 2 * len(log.time_s))
         np.testing.assert_allclose(together, alone, rtol=1e-9, atol=1e-12)
     assert not np.allclose(packed[0][0], packed[0][1])      # the variants differ
+
+
+@pytest.mark.parametrize("preset", ["experiment", "simulation"])
+def test_tuning_toml_text_reads_back_as_the_tuning(preset, tmp_path):
+    from dataclasses import replace
+
+    from filters.tuning import tuning_toml_text
+
+    tuning = scaled_tuning(load_tuning(preset), "laukfe", ("roll", "stiffness"), (3.0, 0.25))
+    path = tmp_path / "t.toml"
+    path.write_text(tuning_toml_text(tuning, "first line\nsecond line"), encoding="utf-8")
+    back = load_tuning(path)
+    assert replace(back, source=tuning.source) == tuning
+    assert path.read_text(encoding="utf-8").startswith("# first line\n# second line\n")
