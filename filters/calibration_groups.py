@@ -27,8 +27,8 @@ from filters.vehicle import Vehicle
 
 @dataclass(frozen=True)
 class TomlLocation:
-    """One key of vehicle.toml: ``key`` in the table ``table`` (its ``index``-th occurrence for an
-    array of tables such as ``[[unit.axle]]``; 0 for a plain table)."""
+    """One key of vehicle.toml: ``key`` in the table ``table``; ``index`` counts that table's headers
+    in the file from 0 (the k-th ``[[unit.axle]]`` of the whole file; 0 for a plain table)."""
 
     table: str
     key: str

@@ -139,41 +139,31 @@ def rewrite_vehicle_toml(text: str, values: dict[TomlLocation, float], header: S
         raise ConfigError("cannot find " + ", ".join(f"[{l.table}] {l.key}" for l in missing) + " to rewrite",
                           hint="write the key on its own line as `key = value` in the vehicle file")
     out = "".join(f"# {h}\n" if h else "#\n" for h in header) + "".join(lines)
-    before, after = tomllib.loads(text), tomllib.loads(out)
-    for loc, value in values.items():
-        table_before = _table(before, loc)
-        table_after = _table(after, loc)
-        if not math.isclose(float(table_after[loc.key]), float(_number_text(value)), rel_tol=1e-12):
-            raise ConfigError(f"rewriting [{loc.table}] {loc.key} did not take", hint="report it with the vehicle file")
-        table_before = dict(table_before)
-        table_before[loc.key] = table_after[loc.key]
-        _set_table(before, loc, table_before)
-    if before != after:
-        raise ConfigError("rewriting the vehicle file would change more than the fitted keys",
+    # read back: exactly the located keys differ, each now holding its value (any table layout)
+    before, after = _leaves(tomllib.loads(text)), _leaves(tomllib.loads(out))
+    changed = {path for path in set(before) | set(after) if before.get(path) != after.get(path)}
+    wanted = sorted(float(_number_text(v)) for v in values.values())
+    got = sorted(float(after[path]) for path in changed if path in after)
+    if (len(changed) != len(values) or any(path[-1] not in {l.key for l in values} for path in changed)
+            or not all(math.isclose(g, w, rel_tol=1e-12) for g, w in zip(got, wanted))):
+        raise ConfigError("rewriting the vehicle file would change more or other than the fitted keys",
                           hint="report it with the vehicle file")
     return out
 
 
-def _table(data: dict, loc: TomlLocation) -> dict:
-    node: Any = data
-    for part in loc.table.split("."):
-        node = node[part]
-        if isinstance(node, list):
-            node = node[loc.index]
-    return node
-
-
-def _set_table(data: dict, loc: TomlLocation, table: dict) -> None:
-    parts = loc.table.split(".")
-    node: Any = data
-    for part in parts[:-1]:
-        node = node[part]
-        if isinstance(node, list):
-            node = node[loc.index]
-    if isinstance(node[parts[-1]], list):
-        node[parts[-1]][loc.index] = table
-    else:
-        node[parts[-1]] = table
+def _leaves(node: Any, path: tuple = ()) -> dict[tuple, Any]:
+    """Every value of a parsed TOML document by its path (table names, array indices, key)."""
+    if isinstance(node, dict):
+        out: dict[tuple, Any] = {}
+        for key, value in node.items():
+            out.update(_leaves(value, path + (key,)))
+        return out
+    if isinstance(node, list) and node and all(isinstance(v, dict) for v in node):
+        out = {}
+        for i, value in enumerate(node):
+            out.update(_leaves(value, path + (i,)))
+        return out
+    return {path: node}
 
 
 # variant-steps of a calibration per counted log step and LM iteration (two stages, ~four fits of
