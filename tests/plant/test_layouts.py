@@ -205,3 +205,17 @@ def test_the_sensors_are_the_layouts(name: str) -> None:
     for i in range(len(vehicle.units)):
         assert f"beta{i + 1}_rad" in run.truth and f"r{i + 1}_rad_s" in run.truth
     assert {f"slip_{t}" for t in lay.axle_tags} <= set(run.truth)
+
+
+def test_a_vehicle_without_a_tyre_table_gets_a_tyre_from_its_axle_stiffnesses() -> None:
+    """No [tyre]: C1 = mean axle C_alpha / tyres, so the plant's nominal stiffnesses are the file's
+    when every axle has the same per-tyre stiffness, and the gains still agree."""
+    car = _layout("car")
+    bare = replace(car, tyre=None)
+    m = dyn.build_model(bare, DEFAULT_PLANT)
+    per_tyre = [a.cornering_stiffness / a.tyres for a in car.axles]
+    assert m.tyre.lateral_stiffness == pytest.approx(np.mean(per_tyre), rel=1e-15)
+    assert m.tyre.rolling_radius == DEFAULT_PLANT.light.rolling_radius_m
+    assert nominal_cornering_stiffness(bare) == pytest.approx([np.mean(per_tyre) * a.tyres for a in car.axles])
+    errors = gain_errors(plant_gains(bare, SPEED_M_S, STEER_RAD), model_gains(bare, SPEED_M_S))
+    assert max(errors.values()) <= GAIN_RTOL
