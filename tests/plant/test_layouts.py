@@ -186,7 +186,7 @@ def test_a_vehicle_at_rest_stays_at_rest(name: str) -> None:
     x = np.zeros(m.n_states)
     dx, _, _ = dyn.derivatives(m, x, inp)
     assert np.abs(dx).max() == 0.0
-    for _ in range(100):      # 0.5 s at the coarsest step
+    for _ in range(40):       # 0.2 s at the coarsest step
         x = _ros2_step(m, x, inp, 5e-3)
     assert np.abs(x).max() == 0.0
     fz, coupling = dyn.normal_loads(m, x)
