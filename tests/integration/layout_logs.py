@@ -30,6 +30,16 @@ LAYOUT_VEHICLES = {
     "b-double": REPO / "examples" / "vehicles" / "b-double.toml",
 }
 RATE_HZ = 100.0
+# (speed m/s, steer amplitude rad) per layout, so that beta1 is well excited: a car at 20 m/s is near
+# the speed where its sideslip changes sign (RMS 0.06 deg), at 10 m/s with 0.05 rad it is 0.59 deg
+MANOEUVRE = {"car": (10.0, 0.05)}
+DEFAULT_MANOEUVRE = (20.0, 0.02)
+
+
+def layout_log(folder: Path, layout: str, **options) -> "LinearLog":
+    """:func:`write_linear_log` of a shipped layout with its manoeuvre (:data:`MANOEUVRE`)."""
+    speed, steer = MANOEUVRE.get(layout, DEFAULT_MANOEUVRE)
+    return write_linear_log(folder, LAYOUT_VEHICLES[layout], speed_m_s=speed, steer_amplitude_rad=steer, **options)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from click.testing import CliRunner
 from filters.layout import OBSERVERS
 from sideslip_cli.cli import main
 
-from .layout_logs import LAYOUT_VEHICLES, check_layout_result, run_cli, write_linear_log
+from .layout_logs import check_layout_result, layout_log, run_cli
 
 DATA = Path(__file__).resolve().parent / "data" / "uahl-revsted"
 
@@ -32,7 +32,7 @@ DATA = Path(__file__).resolve().parent / "data" / "uahl-revsted"
 @pytest.mark.parametrize("layout", ["car", "rigid", "tractor-6x4-tandem", "b-double"])
 def test_layout_end_to_end(tmp_path: Path, layout: str) -> None:
     plots = () if layout == "b-double" else ("--no-plots",)
-    log = write_linear_log(tmp_path / "log", LAYOUT_VEHICLES[layout], aliases=layout == "car")
+    log = layout_log(tmp_path / "log", layout, aliases=layout == "car")
     got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", *plots))
     if layout == "b-double":
         pages = [p.split(": ", 1)[1] for p in got["summary"]["plot_pages"]]
@@ -41,9 +41,8 @@ def test_layout_end_to_end(tmp_path: Path, layout: str) -> None:
 
 def test_planar_car_notes_its_unused_roll_rate(tmp_path: Path) -> None:
     """A roll-rate channel of a planar unit is unused, and the summary says so."""
-    car = LAYOUT_VEHICLES["car"]
-    probe = write_linear_log(tmp_path / "probe", car)
-    log = write_linear_log(tmp_path / "log", car, extra_channels={"tractor_roll_rate": np.zeros(probe.beta1_rad.size)})
+    probe = layout_log(tmp_path / "probe", "car")
+    log = layout_log(tmp_path / "log", "car", extra_channels={"tractor_roll_rate": np.zeros(probe.beta1_rad.size)})
     got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots"))
     assert got["summary"]["layout"]["unused_channels"] == ["tractor_roll_rate"]
     assert any("tractor_roll_rate is mapped but unused" in w for w in got["summary"]["warnings"])
