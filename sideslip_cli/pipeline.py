@@ -325,6 +325,17 @@ def layout_summary(vehicle: Vehicle, channels: Any) -> dict[str, Any]:
     }
 
 
+def missing_for_vehicle(missing: dict[str, str], vehicle: Vehicle, channels: Any) -> dict[str, str]:
+    """The import's missing channels that matter for this vehicle: everything mapped but not found,
+    and of the unmapped ones those its layout can use (its units' sensors, its axles' wheel speeds,
+    speed, steer, lateral_speed; the measured sideslip only when lateral_speed is not there either)."""
+    usable = {SPEED_CHANNEL, STEER_CHANNEL, LATERAL_SPEED_CHANNEL, *vehicle.layout.measurement_channels,
+              *(name for pair in vehicle.layout.wheel_speed_channels.values() for name in pair)}
+    if LATERAL_SPEED_CHANNEL not in channels:
+        usable.add(SIDESLIP_CHANNEL)
+    return {name: why for name, why in missing.items() if why != "not mapped in [channels]" or name in usable}
+
+
 def unused_channel_warning(unused: Sequence[str], vehicle: Vehicle) -> str | None:
     if not unused:
         return None
@@ -666,7 +677,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "measurement_noise": _jsonable(noise),
             "observers": list(options.observers),
             "versions": software_versions(),
-            "channels": {"resolved": _jsonable(aligned.resolution), "missing": _jsonable(aligned.missing)},
+            "channels": {"resolved": _jsonable(aligned.resolution),
+                         "missing": _jsonable(missing_for_vehicle(aligned.missing, setup.vehicle, aligned.channels))},
             "import": _jsonable(getattr(aligned, "stats", {})),
             "start_time_unix_s": getattr(aligned, "start_time_unix_s", None),
             "samples": int(len(aligned.time_s)),

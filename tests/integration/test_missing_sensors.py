@@ -35,7 +35,8 @@ def test_missing_sensors(tmp_path, base_run, base_result, case):
     log = write_table_log(tmp_path / "logs", base_run, stem="log", sources=si_sources(channels))
     outcome, rms, ts, summary = run_pipeline(log, tmp_path / "out")
     assert outcome.status == "done", outcome.reason
-    absent = sorted(set(ALL + WHEELS) - set(channels))
+    # the paper vehicle's channels that are absent; with no lateral_speed the measured sideslip too
+    absent = sorted(set(ALL + WHEELS) - set(channels) | ({"sideslip"} if "lateral_speed" not in channels else set()))
     assert sorted(summary["channels"]["missing"]) == absent
     for obs in OBSERVERS:
         beta = ts[f"beta_{obs}_deg"]

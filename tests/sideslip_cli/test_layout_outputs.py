@@ -108,3 +108,15 @@ def test_sensitivity_parameters_of_the_general_form():
     for bad in ("unit4.mass", "unit1.axle9.x", "trailer.yaw_inertia", "unit1.roll_inertia"):
         with pytest.raises(UsageError):
             _base_value(car, bad)
+
+
+def test_missing_channels_are_those_the_vehicle_could_use():
+    car = load_vehicle(VEHICLES["car"])
+    missing = {"trailer_yaw_rate": "not mapped in [channels]", "tractor_roll_rate": "not mapped in [channels]",
+               "wheel_speed_1fl": "not mapped in [channels]", "wheel_speed_2rl": "not mapped in [channels]",
+               "sideslip": "not mapped in [channels]", "lateral_speed": "not mapped in [channels]",
+               "trailer2_lat_accel": "column 'x' is not in the table"}
+    assert PL.missing_for_vehicle(missing, car, {"speed": 0}) == {
+        "wheel_speed_1fl": "not mapped in [channels]", "sideslip": "not mapped in [channels]",
+        "lateral_speed": "not mapped in [channels]", "trailer2_lat_accel": "column 'x' is not in the table"}
+    assert "sideslip" not in PL.missing_for_vehicle(missing, car, {"lateral_speed": 0})
