@@ -1,7 +1,9 @@
 """``run`` end to end on every other layout, and on the real passenger car: to be enabled (renamed
 ``test_layouts_end_to_end_other.py``) once the observers run on every layout (issue 14, the
 observers part). On the pipeline branch alone the observers still assume the paper's 8 states,
-so every observer of these runs fails inside filters/ and the checks below fail.
+so every observer of these runs fails inside filters/ and the checks below fail. With the
+observers branch (c6bd859) merged all six pass (83 s wall, 34 s CPU on a shared 2-core machine;
+the real car is 20 s CPU of it).
 
 Every layout (examples/vehicles/*.toml): a linear-model CSV log through ``sideslip-cli run`` with
 every observer (layout_logs.check_layout_result). The real car: UAHL-RevStED's OBD_Sample.csv
