@@ -1,7 +1,9 @@
 """``run`` end to end on every other layout, and on the real passenger car: to be enabled (renamed
 ``test_layouts_end_to_end_other.py``) once the observers run on every layout (issue 14, the
 observers part). On the pipeline branch alone the observers still assume the paper's 8 states,
-so every observer of these runs fails inside filters/ and the checks below fail.
+so every observer of these runs fails inside filters/ and the checks below fail. With the
+observers branch (c6bd859) merged all six pass (83 s wall, 34 s CPU on a shared 2-core machine;
+the real car is 20 s CPU of it).
 
 Every layout (examples/vehicles/*.toml): a linear-model CSV log through ``sideslip-cli run`` with
 every observer (layout_logs.check_layout_result). The real car: UAHL-RevStED's OBD_Sample.csv
@@ -24,7 +26,7 @@ from click.testing import CliRunner
 from filters.layout import OBSERVERS
 from sideslip_cli.cli import main
 
-from .layout_logs import LAYOUT_VEHICLES, check_layout_result, run_cli, write_linear_log
+from .layout_logs import check_layout_result, layout_log, run_cli
 
 DATA = Path(__file__).resolve().parent / "data" / "uahl-revsted"
 
@@ -32,7 +34,7 @@ DATA = Path(__file__).resolve().parent / "data" / "uahl-revsted"
 @pytest.mark.parametrize("layout", ["car", "rigid", "tractor-6x4-tandem", "b-double"])
 def test_layout_end_to_end(tmp_path: Path, layout: str) -> None:
     plots = () if layout == "b-double" else ("--no-plots",)
-    log = write_linear_log(tmp_path / "log", LAYOUT_VEHICLES[layout], aliases=layout == "car")
+    log = layout_log(tmp_path / "log", layout, aliases=layout == "car")
     got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", *plots))
     if layout == "b-double":
         pages = [p.split(": ", 1)[1] for p in got["summary"]["plot_pages"]]
@@ -41,9 +43,8 @@ def test_layout_end_to_end(tmp_path: Path, layout: str) -> None:
 
 def test_planar_car_notes_its_unused_roll_rate(tmp_path: Path) -> None:
     """A roll-rate channel of a planar unit is unused, and the summary says so."""
-    car = LAYOUT_VEHICLES["car"]
-    probe = write_linear_log(tmp_path / "probe", car)
-    log = write_linear_log(tmp_path / "log", car, extra_channels={"tractor_roll_rate": np.zeros(probe.beta1_rad.size)})
+    probe = layout_log(tmp_path / "probe", "car")
+    log = layout_log(tmp_path / "log", "car", extra_channels={"tractor_roll_rate": np.zeros(probe.beta1_rad.size)})
     got = check_layout_result(log, tmp_path / "out", run_cli(log, tmp_path / "out", "--no-plots"))
     assert got["summary"]["layout"]["unused_channels"] == ["tractor_roll_rate"]
     assert any("tractor_roll_rate is mapped but unused" in w for w in got["summary"]["warnings"])
