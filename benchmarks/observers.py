@@ -206,6 +206,8 @@ def main(argv=None) -> int:
         for name in OBSERVERS:
             run_observer(name, vehicle, tuning, truth.time_s[:50], {k: v[:50] for k, v in truth.channels.items()},
                          engine="compiled")
+        run_observer_batch("laukf", [vehicle] * 8, tuning, truth.time_s[:50],
+                           {k: v[:50] for k, v in truth.channels.items()}, engine="compiled")    # the lanes kernel
     print(f"manoeuvre: {DURATION_S:.0f} s at {RATE_HZ:.0f} Hz = {N} steps; median of {args.repeats} repeats")
     print(f"{'observer':10s} {'engine':9s} {'us/step wall':>13s} {'us/step cpu':>12s} {'x real time':>12s}"
           f" {'rms beta err deg':>17s}")
