@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -235,18 +235,24 @@ def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
 
 
 def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
-               full_covariance: bool = False, started: float | None = None, engine: str = "auto"):
+               full_covariance: bool = False, started: float | None = None, engine: str = "auto",
+               on_predict: Callable[..., None] | None = None):
     """Run a bound :class:`Observer` over aligned arrays (the step rule of the module docstring).
 
     ``engine``: "auto" (numba kernels for the usual steps where available), "numpy" or "compiled"
     (``filters.compiled``). Returns (runs, P) with P (B, N, n, n) the covariance after each sample
     if ``full_covariance`` (always the numpy code).
+
+    ``on_predict`` (the smoother's recorder, filters.smoothing; implies the numpy code): called
+    after every predict into step k as ``on_predict(k, x_prev, P_prev, x_pred, P_pred, terms,
+    delta, slips, dt, substeps, mask)`` with the filtered (x, P) it started from, the predicted
+    (x, P) the update then used, the inputs of that predict and ``mask`` (B,) the variants it applied to.
     """
     started = time.perf_counter() if started is None else started
     if not (math.isfinite(min_speed_m_s) and min_speed_m_s > 0):
         raise UsageError(f"min_speed_m_s must be > 0, found {min_speed_m_s}",
                          hint="the model's 1/u terms need a positive minimum speed")
-    compiled = _compiled_steps(obs, engine, full_covariance)
+    compiled = _compiled_steps(obs, engine, full_covariance or on_predict is not None)
     engine_used = "numpy" if compiled is None else f"numba {numba_version()}"
     engine_note = None
     B = obs.model.batch
@@ -339,7 +345,11 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
             # the usual step: every variant filtered now and at k-1
             active = act_t[k]
             terms_k = terms_at(k)
-            x, P = obs.predict(x, P, terms_at(k - 1, False), steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]), subs_t[k], active)
+            x_prev, P_prev, terms_p = x, P, terms_at(k - 1, False)
+            x, P = obs.predict(x, P, terms_p, steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]), subs_t[k], active)
+            if on_predict is not None:
+                on_predict(k, x_prev, P_prev, x, P, terms_p, steer_t[k - 1], slips_t[k - 1], float(dt[k - 1]),
+                           subs_t[k], active)
             xu, Pu, nis = obs.update(x, P, terms_k, steer_t[k], slips_t[k], z_t[k], masks_t[k], active)
             x, P = _reset_diverged(obs, xu, Pu, active)
             nis_out[:, k] = nis
@@ -359,6 +369,8 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
                     d_p = np.where(prev_ok, steer_t[k - 1], d_k)
                     s_p = np.where(prev_ok[:, None], slips_t[k - 1], s_k)
                 xp, Pp = obs.predict(x, P, terms_p, d_p, s_p, float(dt[k - 1]), subs_t[k], predict)
+                if on_predict is not None:
+                    on_predict(k, x, P, xp, Pp, terms_p, d_p, s_p, float(dt[k - 1]), subs_t[k], predict)
                 if predict.all():
                     x, P = xp, Pp
                 else:

@@ -1,0 +1,217 @@
+"""Fixed-interval smoothing for offline analysis: the backward pass over an observer's filtered run.
+
+The causal estimate (what an observer on the truck would see) stays the default; ``--smooth``
+adds the smoothed one beside it. One smoother per filter kind, each the textbook backward pass
+x_s,k = x_k + G_k (x_s,k+1 - m_k+1),  P_s,k = P_k + G_k (P_s,k+1 - P^-_k+1) G_k^T,
+G_k = C_k+1 (P^-_k+1)^-1, with (m, P^-) the filter's own prediction into k+1 and C its cross
+covariance with the filtered state at k:
+
+| observer            | smoother                                  | C_k+1 = cov(x_k, x^-_k+1)          |
+|---------------------|-------------------------------------------|------------------------------------|
+| kf                  | Rauch-Tung-Striebel (RTS)                 | P_k Phi_k^T (the discrete transition) |
+| laekf               | extended RTS (ERTS)                       | P_k F_k^T (the predict's Jacobian)  |
+| laukf, laukfe, fukf | unscented RTS (URTSS, Sarkka 2008)        | sum_i w_i (X_i - x_k)(Y_i - m)^T, Y = f(X) |
+
+The smoother can never disagree with the filter: the forward pass is the filter itself
+(``filters.driver.run_filter``, numpy code) and its recorder (:class:`PredictionRecorder`) stores,
+after every predict, the predicted (m, P^-) the update then used (after the filter's clamps and
+eigenvalue cap) and computes C from the very (x_k, P_k), inputs, sub-steps and sigma points that
+predict used. The compiled kernels return neither P nor these, so a smoothed run always runs its
+forward pass on the numpy code.
+
+Steps without a predict into k+1 pass the smoothed estimate through (x_s,k = x_s,k+1, P_s,k =
+P_s,k+1): a held sample (below min speed, step rule 1 of filters.driver) freezes the state, an
+identity transition without noise, so G = I; the samples before the first filtered one hold the
+prior (x0, P0) the first update started from, the same identity. The smoothed mean gets the
+filter's own post-stage constraints (friction clamps, stiffness range, eigenvalue cap on P:
+``Observer._post``); P_s is symmetrised and, if its Cholesky factorisation fails, repaired as the
+filter repairs P (filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
+``smoothing_clamps`` (samples whose smoothed mean a clamp moved), ``smoothing_breaks`` (a
+prediction that was not finite or a singular P^-: the smoothed estimate restarts from the
+filtered one there).
+
+G is solved in the correlation scaling of P^- (D^-1 P^- D^-1, D = sqrt(diag P^-)): P mixes rad^2
+~1e-8 with N^2 ~1e10, and an unscaled solve would lose the small states.
+
+Memory: the forward pass keeps P, P^- and C for every sample, 3 n^2 doubles (n = 11: 2.9 kB) per
+sample and variant, e.g. 170 MB for a 10-minute log at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from filters.driver import ObserverRun, run_filter
+from filters.errors import UsageError
+from filters.kalman import robust_cholesky, sigma_factor, symmetrise
+from filters.layout import OBSERVERS
+from filters.observers import Observer
+from filters.tuning import Tuning
+from filters.vehicle import Vehicle
+
+SMOOTHED_SUFFIX = "+rts"       # rms.csv observer name of a smoothed estimate: "<observer>+rts"
+SMOOTHERS: dict[str, str] = {"kf": "RTS", "ekf": "ERTS", "ukf": "URTSS"}   # per filter kind
+
+
+def smoothed_name(observer: str) -> str:
+    """The name of ``observer``'s smoothed estimate in rms.csv and the batch tables ("laukf+rts")."""
+    return observer + SMOOTHED_SUFFIX
+
+
+def smoother_kind(obs: Observer) -> str:
+    """"RTS" | "ERTS" | "URTSS" for a bound observer."""
+    return SMOOTHERS[obs.definition.filter]
+
+
+def cross_covariance(obs: Observer, x, P, terms, delta, slips, dt: float, substeps) -> np.ndarray:
+    """C = cov(x_k, x^-_k+1) (B, n, n) of the observer's predict from (x (B, n), P (B, n, n)) with
+    these inputs: the same transition, Jacobian or sigma points as ``Observer.predict``."""
+    kind = obs.definition.filter
+    if kind == "kf":
+        Phi, _ = obs._kf_discrete(terms, dt, substeps)
+        return P @ Phi.mT
+    if kind == "ekf":
+        _, F = obs.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
+        return P @ F.mT
+    wm, wc, gamma, offsets = obs.weights
+    U, _ = sigma_factor(P)
+    X = obs.points.points(x, U, gamma, offsets)
+    Y = obs.model.f(terms, X, delta, slips, dt, substeps)
+    m = wm @ Y
+    return ((X - x[:, None, :]) * wc[:, None]).mT @ (Y - m[:, None, :])
+
+
+class PredictionRecorder:
+    """``run_filter``'s ``on_predict``: per sample k the prediction into k (m, P^-, C), and whether
+    there was one (``predicted`` (B, N) bool)."""
+
+    def __init__(self, obs: Observer, N: int):
+        B, n = obs.model.batch, obs.model.n
+        self.obs = obs
+        self.x_pred = np.zeros((B, N, n))
+        self.P_pred = np.zeros((B, N, n, n))
+        self.C = np.zeros((B, N, n, n))
+        self.predicted = np.zeros((B, N), dtype=bool)
+
+    def __call__(self, k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask) -> None:
+        C = cross_covariance(self.obs, x_prev, P_prev, terms, delta, slips, dt, substeps)
+        if mask.all():
+            self.x_pred[:, k], self.P_pred[:, k], self.C[:, k] = x_pred, P_pred, C
+        else:
+            self.x_pred[mask, k], self.P_pred[mask, k], self.C[mask, k] = x_pred[mask], P_pred[mask], C[mask]
+        self.predicted[:, k] = mask
+
+
+def _gain(C: np.ndarray, P_pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """G = C (P^-)^-1 (B, n, n), solved in the correlation scaling of P^-; and ok (B,) where P^-
+    was finite and positive definite (elsewhere G is 0)."""
+    d = np.sqrt(np.abs(np.diagonal(P_pred, axis1=-2, axis2=-1)))
+    ok = np.isfinite(P_pred).all(axis=(-1, -2)) & np.isfinite(C).all(axis=(-1, -2)) & (d > 0).all(axis=-1)
+    G = np.zeros_like(C)
+    for b in np.flatnonzero(ok):
+        inv_d = 1.0 / d[b]
+        corr = P_pred[b] * inv_d[:, None] * inv_d[None, :]
+        try:
+            L = np.linalg.cholesky(symmetrise(corr))
+        except np.linalg.LinAlgError:
+            ok[b] = False
+            continue
+        # G = C D^-1 corr^-1 D^-1  ->  G^T = D^-1 corr^-1 (D^-1 C^T)
+        rhs = inv_d[:, None] * C[b].T
+        sol = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+        G[b] = (inv_d[:, None] * sol).T
+    return G, ok
+
+
+def rts_backward(obs: Observer, x_f: np.ndarray, P_f: np.ndarray, rec: PredictionRecorder,
+                 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The backward pass. x_f (B, N, n), P_f (B, N, n, n) the filtered run, ``rec`` its predictions.
+
+    Returns (x_s (B, N, n), P_s (B, N, n, n), counts: dict of (B,) int arrays).
+    """
+    B, N, n = x_f.shape
+    xs = np.empty_like(x_f)
+    Ps = np.empty_like(P_f)
+    xs[:, N - 1], Ps[:, N - 1] = x_f[:, N - 1], P_f[:, N - 1]
+    counts = {k: np.zeros(B, dtype=int) for k in ("smoothing_covariance_repairs", "smoothing_clamps",
+                                                  "smoothing_breaks")}
+    saved = {k: v.copy() for k, v in obs.counts.items()}
+    everyone = np.ones(B, dtype=bool)
+    for k in range(N - 2, -1, -1):
+        pred = rec.predicted[:, k + 1]
+        x_next, P_next = xs[:, k + 1], Ps[:, k + 1]
+        if not pred.any():
+            xs[:, k], Ps[:, k] = x_next, P_next
+            continue
+        G, ok = _gain(rec.C[:, k + 1], rec.P_pred[:, k + 1])
+        use = pred & ok
+        counts["smoothing_breaks"] += pred & ~ok
+        dx = x_next - rec.x_pred[:, k + 1]
+        dP = P_next - rec.P_pred[:, k + 1]
+        x_k = x_f[:, k] + (G @ dx[..., None])[..., 0]
+        P_k = symmetrise(P_f[:, k] + G @ dP @ G.mT)
+        _, P_k, repaired = robust_cholesky(P_k)
+        counts["smoothing_covariance_repairs"] += repaired & use
+        before = obs.counts["stiffness_clamps"] + obs.counts["friction_clamps"]
+        x_k, P_k = obs._post(x_k, P_k, everyone)
+        counts["smoothing_clamps"] += (obs.counts["stiffness_clamps"] + obs.counts["friction_clamps"] - before) * use
+        # no predict into k+1 (held / before the first update): pass through; a break: the filtered
+        xs[:, k] = np.where(use[:, None], x_k, np.where(pred[:, None], x_f[:, k], x_next))
+        Ps[:, k] = np.where(use[:, None, None], P_k, np.where(pred[:, None, None], P_f[:, k], P_next))
+    for key, value in saved.items():       # the smoother's clamps are not the filter's
+        obs.counts[key] = value
+    return xs, Ps, counts
+
+
+def run_smoother(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
+                 ) -> list[tuple[ObserverRun, ObserverRun]]:
+    """Filter (numpy code) and smooth: per variant (causal run, smoothed run).
+
+    The smoothed run has the causal run's time, held, nis and state names, the smoothed states and
+    covariance diagonal, and diagnostics ``smoother`` ("RTS" | "ERTS" | "URTSS"), the counts of the
+    module docstring and ``smoothing_elapsed_s``.
+    """
+    started = time.perf_counter()
+    N = np.asarray(time_s).size
+    rec = PredictionRecorder(obs, N)
+    runs, P_f = run_filter(obs, time_s, channels, min_speed_m_s=min_speed_m_s, full_covariance=True,
+                           started=started, engine="numpy", on_predict=rec)
+    x_f = np.stack([r.states for r in runs])
+    t0 = time.perf_counter()
+    xs, Ps, counts = rts_backward(obs, x_f, P_f, rec)
+    elapsed = time.perf_counter() - t0
+    out = []
+    kind = smoother_kind(obs)
+    for b, run in enumerate(runs):
+        diagnostics = {
+            "smoother": kind,
+            **{key: int(value[b]) for key, value in counts.items()},
+            "smoothing_elapsed_s": elapsed / len(runs),
+            "forward_engine": "numpy",
+        }
+        smoothed = replace(run, name=smoothed_name(run.name), states=xs[b],
+                           covariance_diag=np.diagonal(Ps[b], axis1=-2, axis2=-1).copy(), diagnostics=diagnostics)
+        out.append((run, smoothed))
+    return out
+
+
+def smooth_observer_batch(name: str, vehicles: Sequence[Vehicle], tuning: Tuning, time_s,
+                          channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,
+                          ) -> list[tuple[ObserverRun, ObserverRun]]:
+    """``run_observer_batch`` with smoothing: per variant (causal run, smoothed run)."""
+    if name not in OBSERVERS:
+        raise UsageError(f"unknown observer {name!r}", hint=f"choose from {', '.join(OBSERVERS)}")
+    vehicles = list(vehicles)
+    if not vehicles:
+        raise UsageError("smooth_observer_batch needs at least one vehicle")
+    return run_smoother(Observer(name, vehicles, tuning), time_s, channels, min_speed_m_s=min_speed_m_s)
+
+
+def smooth_observer(name: str, vehicle: Vehicle, tuning: Tuning, time_s, channels: Mapping[str, Any],
+                    *, min_speed_m_s: float = 2.0) -> tuple[ObserverRun, ObserverRun]:
+    """``run_observer`` with smoothing: (causal run, smoothed run) of one log."""
+    return smooth_observer_batch(name, [vehicle], tuning, time_s, channels, min_speed_m_s=min_speed_m_s)[0]

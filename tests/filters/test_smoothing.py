@@ -1,0 +1,213 @@
+"""The fixed-interval smoothers (filters/smoothing.py): oracles, held samples, and RMS on the plant."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from filters.driver import run_filter
+from filters.observers import DEFINITIONS, Definition, Observer
+from filters.smoothing import SMOOTHED_SUFFIX, PredictionRecorder, cross_covariance, run_smoother, smooth_observer
+from filters.truth import lane_change_steer, simulate_truth
+from filters.tuning import load_tuning
+from filters.tyres import LinearTyres
+
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def tuning():
+    return load_tuning("experiment")
+
+
+@pytest.fixture(scope="module")
+def lane_change(example_vehicle, tuning):
+    """1.2 s at 100 Hz of a lane change at 20 m/s, noisy measurements from the observer's model."""
+    t = np.arange(0.0, 1.2, DT)
+    u = np.full(t.size, 20.0)
+    d = lane_change_steer(t, start_s=0.1, period_s=1.0, amplitude_rad=0.03)
+    return simulate_truth(example_vehicle, t, u, d, extra_states=(0.6, 0.8, 5.0), r_variances=tuning.r, seed=3)
+
+
+def _recording_kf(obs: Observer):
+    """Wrap obs.update to record the linear measurement model of each update: (k-order list)."""
+    updates = []
+    original = obs.update
+
+    def update(x, P, terms, delta, slips, z, mask, active):
+        C, D = obs._output_matrices(terms)
+        updates.append((C[0].copy(), (D[0] * delta[0]).copy(), z[0].copy(), mask[0].copy()))
+        return original(x, P, terms, delta, slips, z, mask, active)
+
+    obs.update = update
+    return updates
+
+
+def test_rts_equals_the_batch_least_squares_solution(example_vehicle, tuning, lane_change):
+    """Oracle: on the linear-Gaussian model of the KF (its own Phi, Gamma, Qd, C, D, R, x0, P0) the
+    RTS smoother's means and covariances are the dense information-form batch solution."""
+    tun = dataclasses.replace(tuning, innovation_gate=0.0)
+    obs = Observer("kf", [example_vehicle], tun)
+    updates = _recording_kf(obs)
+    transitions = []
+    N = 40
+    t = lane_change.time_s[:N]
+    ch = {k: v[:N] for k, v in lane_change.channels.items()}
+    # a missing yaw rate sample: the masked rows must be left out of both
+    ch["tractor_yaw_rate"] = ch["tractor_yaw_rate"].copy()
+    ch["tractor_yaw_rate"][10] = np.nan
+    rec = PredictionRecorder(obs, N)
+
+    def on_predict(k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask):
+        Phi, Gam = obs._kf_discrete(terms, dt, substeps)
+        transitions.append((Phi[0].copy(), (Gam[0] * delta[0]).copy(), tun.discrete_q(obs.q, dt)[0]))
+        rec(k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask)
+
+    runs, P_f = run_filter(obs, t, ch, full_covariance=True, engine="numpy", on_predict=on_predict)
+    assert len(updates) == N and len(transitions) == N - 1
+    from filters.smoothing import rts_backward
+    xs, Ps, counts = rts_backward(obs, np.stack([r.states for r in runs]), P_f, rec)
+
+    n = obs.model.n
+    J = np.zeros((N * n, N * n))
+    h = np.zeros(N * n)
+
+    def add(rows_op, info, target):
+        """Add the residual (rows_op @ X - target) with information matrix ``info``."""
+        J[...] += rows_op.T @ info @ rows_op
+        h[...] += rows_op.T @ info @ target
+
+    E0 = np.zeros((n, N * n))
+    E0[:, :n] = np.eye(n)
+    add(E0, np.linalg.inv(obs.P0[0]), obs.x0[0])
+    for k, (Phi, w, Q) in enumerate(transitions):
+        op = np.zeros((n, N * n))
+        op[:, (k + 1) * n:(k + 2) * n] = np.eye(n)
+        op[:, k * n:(k + 1) * n] = -Phi
+        add(op, np.linalg.inv(Q), w)
+    R = obs.R
+    for k, (C, Dd, z, mask) in enumerate(updates):
+        rows = np.flatnonzero(mask)
+        op = np.zeros((rows.size, N * n))
+        op[:, k * n:(k + 1) * n] = C[rows]
+        add(op, np.linalg.inv(R[np.ix_(rows, rows)]), z[rows] - Dd[rows])
+    # scaled solve (the states' magnitudes differ)
+    s = 1.0 / np.sqrt(np.diag(J))
+    Js = J * s[:, None] * s[None, :]
+    cov = np.linalg.inv(Js) * s[:, None] * s[None, :]
+    X = cov @ h
+    X = X.reshape(N, n)
+    sd = np.sqrt(np.diagonal(Ps[0], axis1=-2, axis2=-1))
+    np.testing.assert_allclose((xs[0] - X) / sd, 0.0, atol=1e-6)
+    blocks = np.stack([cov[k * n:(k + 1) * n, k * n:(k + 1) * n] for k in range(N)])
+    np.testing.assert_allclose(Ps[0], blocks, rtol=1e-6, atol=1e-6 * np.abs(blocks).max(axis=(1, 2))[:, None, None].min())
+    np.testing.assert_allclose(np.diagonal(Ps[0], axis1=-2, axis2=-1), np.diagonal(blocks, axis1=-2, axis2=-1),
+                               rtol=1e-6)
+    # and the filtered estimate at the last sample is the smoothed one (nothing after it)
+    np.testing.assert_array_equal(xs[0, -1], runs[0].states[-1])
+    assert counts["smoothing_covariance_repairs"][0] == 0 and counts["smoothing_breaks"][0] == 0
+
+
+def test_unscented_rts_on_the_linear_model_equals_rts(example_vehicle, tuning, lane_change):
+    """URTSS of a UKF on the linear tyre law and the small-angle h equals the KF's RTS to rounding."""
+    kf = Observer("kf", [example_vehicle], tuning)
+    ukf = Observer("kf", [example_vehicle], tuning, definition=Definition(LinearTyres, "ukf"))
+    kf.small_angle = ukf.small_angle = True
+    (kc, ks), = run_smoother(kf, lane_change.time_s, lane_change.channels)
+    (uc, us), = run_smoother(ukf, lane_change.time_s, lane_change.channels)
+    assert ks.diagnostics["smoother"] == "RTS" and us.diagnostics["smoother"] == "URTSS"
+    scale = np.sqrt(ks.covariance_diag)
+    np.testing.assert_allclose((uc.states - kc.states) / scale, 0.0, atol=1e-6)
+    np.testing.assert_allclose((us.states - ks.states) / scale, 0.0, atol=1e-6)
+    np.testing.assert_allclose(us.covariance_diag, ks.covariance_diag, rtol=1e-6)
+    # smoothing used the data after each sample: the variance fell everywhere but at the end
+    assert np.all(ks.covariance_diag[:-1] <= kc.covariance_diag[:-1] * (1 + 1e-9))
+    assert np.mean(ks.covariance_diag[:-1] < kc.covariance_diag[:-1]) > 0.9
+
+
+@pytest.mark.parametrize("name", ["laekf", "laukf", "fukf"])
+def test_cross_covariance_repeats_the_filters_own_prediction(example_vehicle, tuning, lane_change, name):
+    """The recorder's predicted (m, P^-) are the filter's; the cross covariance's sigma points /
+    Jacobian are those of the same predict: for the UKF C equals the unscented cross covariance
+    recomputed from scratch, for the EKF P F^T with F by finite differences."""
+    obs = Observer(name, [example_vehicle], tuning)
+    N = 30
+    rec = PredictionRecorder(obs, N)
+    seen = []
+
+    def on_predict(k, x_prev, P_prev, *rest):
+        rec(k, x_prev, P_prev, *rest)
+        if k == 20:
+            seen.append((x_prev.copy(), P_prev.copy(), rest))
+
+    runs, P_f = run_filter(obs, lane_change.time_s[:N], {k: v[:N] for k, v in lane_change.channels.items()},
+                           full_covariance=True, engine="numpy", on_predict=on_predict)
+    assert rec.predicted[0, 1:].all() and not rec.predicted[0, 0]
+    x_prev, P_prev, (x_pred, P_pred, terms, delta, slips, dt, subs, mask) = seen[0]
+    np.testing.assert_array_equal(x_prev[0], runs[0].states[19])
+    np.testing.assert_array_equal(P_prev[0], P_f[0, 19])
+    C = rec.C[:, 20]
+    if name == "laekf":
+        F = np.empty((obs.model.n, obs.model.n))
+        for j in range(obs.model.n):
+            step = 1e-6 * max(np.sqrt(P_prev[0, j, j]), 1e-9)
+            xp, xm = x_prev.copy(), x_prev.copy()
+            xp[0, j] += step
+            xm[0, j] -= step
+            fp = obs.model.f(terms, xp[:, None], delta, slips, dt, subs)[0, 0]
+            fm = obs.model.f(terms, xm[:, None], delta, slips, dt, subs)[0, 0]
+            F[:, j] = (fp - fm) / (2 * step)
+        expected = P_prev[0] @ F.T
+    else:
+        wm, wc, gamma, _ = obs.weights
+        L = np.linalg.cholesky(P_prev[0][::-1, ::-1])[::-1, ::-1]
+        X = np.concatenate([x_prev, x_prev + gamma * L.T, x_prev - gamma * L.T])
+        Y = obs.model.f(terms, X[None], delta, slips, dt, subs)[0]
+        m = wm @ Y
+        expected = ((X - x_prev) * wc[:, None]).T @ (Y - m)
+        if not DEFINITIONS[name].friction_clamp:
+            np.testing.assert_allclose(rec.x_pred[0, 20], m, rtol=1e-9, atol=1e-12)
+    scale = np.sqrt(np.outer(np.diag(P_prev[0]), np.diag(P_pred[0])))
+    np.testing.assert_allclose(C[0] / scale, expected / scale, atol=1e-6)
+
+
+def test_held_samples_pass_through_and_the_last_sample_is_the_filter(example_vehicle, tuning):
+    """A stop below min speed: the smoothed state is frozen over the held samples (at the value the
+    re-entry's smoothing gives the last held one); the last sample equals the filter."""
+    t = np.arange(0.0, 3.0, DT)
+    u = np.interp(t, [0, 0.8, 1.2, 1.8, 2.2, 3.0], [12, 12, 1.0, 1.0, 10, 10])
+    d = 0.03 * np.sin(2 * np.pi * t / 1.5)
+    truth = simulate_truth(example_vehicle, t, u, d, extra_states=(0.6, 0.8, 5.0), r_variances=tuning.r, seed=5)
+    for name in ("kf", "laukf"):
+        causal, smoothed = smooth_observer(name, example_vehicle, tuning, t, truth.channels)
+        held = np.flatnonzero(causal.held)
+        assert held.size > 20
+        first, last = held[0], held[-1]
+        np.testing.assert_array_equal(smoothed.states[first - 1:last + 1],
+                                      np.broadcast_to(smoothed.states[last], (last - first + 2, smoothed.states.shape[1])))
+        np.testing.assert_array_equal(smoothed.held, causal.held)
+        np.testing.assert_array_equal(smoothed.states[-1], causal.states[-1])
+        assert smoothed.name == name + SMOOTHED_SUFFIX
+        assert np.all(np.isfinite(smoothed.states)) and np.all(smoothed.covariance_diag > 0)
+
+
+def test_a_single_sample_smooths_to_the_filter(example_vehicle, tuning, lane_change):
+    ch = {k: v[:1] for k, v in lane_change.channels.items()}
+    for name in ("kf", "laekf", "fukf"):
+        causal, smoothed = smooth_observer(name, example_vehicle, tuning, lane_change.time_s[:1], ch)
+        np.testing.assert_array_equal(smoothed.states, causal.states)
+        np.testing.assert_array_equal(smoothed.covariance_diag, causal.covariance_diag)
+
+
+def test_cross_covariance_of_the_kf_is_p_phi_transpose(example_vehicle, tuning):
+    obs = Observer("kf", [example_vehicle], tuning)
+    terms = obs.model.terms(np.array([15.0]))
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(8, 8))
+    P = (A @ A.T + np.eye(8))[None] * 1e-4
+    x = rng.normal(size=(1, 8)) * 0.01
+    Phi, _ = obs._kf_discrete(terms, DT, np.array([1]))
+    C = cross_covariance(obs, x, P, terms, np.array([0.01]), np.zeros((1, 5)), DT, np.array([1]))
+    np.testing.assert_allclose(C, P @ Phi.mT, rtol=1e-12)
