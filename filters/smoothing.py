@@ -53,13 +53,7 @@ from filters.observers import Observer
 from filters.tuning import Tuning
 from filters.vehicle import Vehicle
 
-SMOOTHED_SUFFIX = "+rts"       # rms.csv observer name of a smoothed estimate: "<observer>+rts"
 SMOOTHERS: dict[str, str] = {"kf": "RTS", "ekf": "ERTS", "ukf": "URTSS"}   # per filter kind
-
-
-def smoothed_name(observer: str) -> str:
-    """The name of ``observer``'s smoothed estimate in rms.csv and the batch tables ("laukf+rts")."""
-    return observer + SMOOTHED_SUFFIX
 
 
 def smoother_kind(obs: Observer) -> str:
@@ -171,7 +165,7 @@ def run_smoother(obs: Observer, time_s, channels: Mapping[str, Any], *, min_spee
                  ) -> list[tuple[ObserverRun, ObserverRun]]:
     """Filter (numpy code) and smooth: per variant (causal run, smoothed run).
 
-    The smoothed run has the causal run's time, held, nis and state names, the smoothed states and
+    The smoothed run has the causal run's name, time, held, nis and state names, the smoothed states and
     covariance diagonal, and diagnostics ``smoother`` ("RTS" | "ERTS" | "URTSS"), the counts of the
     module docstring and ``smoothing_elapsed_s``.
     """
@@ -193,7 +187,7 @@ def run_smoother(obs: Observer, time_s, channels: Mapping[str, Any], *, min_spee
             "smoothing_elapsed_s": elapsed / len(runs),
             "forward_engine": "numpy",
         }
-        smoothed = replace(run, name=smoothed_name(run.name), states=xs[b],
+        smoothed = replace(run, states=xs[b],
                            covariance_diag=np.diagonal(Ps[b], axis1=-2, axis2=-1).copy(), diagnostics=diagnostics)
         out.append((run, smoothed))
     return out

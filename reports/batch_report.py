@@ -32,7 +32,8 @@ import pandas as pd
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
 from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SPEC_RMS_COLUMNS, SUMMARY_FILE,
-                                 TIMESERIES_FILE, read_rms_csv, read_summary, with_failure_column)
+                                 TIMESERIES_FILE, base_observer, estimate_columns, read_rms_csv, read_summary,
+                                 with_failure_column)
 from reports.tables import (
     CHECKS_HEADING, FINDING_MARK, GROUP_LEVEL, MANOEUVRE_LEVEL, check_mark, display_rows, instance_keys,
     observer_heading, observer_order, paper_table, row_labels, table_csv_text, table_markdown, with_log_instances,
@@ -295,8 +296,10 @@ def _bar_page(table: pd.DataFrame) -> tuple[str, object]:
     for k, name in enumerate(observers):
         values = table[name].to_numpy(dtype=float)
         offsets = x - 0.4 + width * (k + 0.5)
+        observer, smoothed = base_observer(name)    # a smoothed estimate: its observer's colour, hatched
         ax.bar(offsets, np.where(np.isfinite(values), values, 0.0), width, label=name.upper(),
-               color=observer_colour(name, observers), edgecolor="white", linewidth=0.5)
+               color=observer_colour(observer, [base_observer(o)[0] for o in observers]), edgecolor="white",
+               linewidth=0.5, hatch="//" if smoothed else None)
         for xo, v in zip(offsets, values):
             if not np.isfinite(v):  # a missing result is marked, never drawn as a zero bar
                 ax.text(xo, 0, "n/a", rotation=90, ha="center", va="bottom", fontsize=8, color="0.4")
@@ -349,12 +352,14 @@ def _shorten(text: str, limit: int) -> str:
 
 def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str]) -> tuple[str, object] | None:
     from reports.plots import (
-        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, TICK_PT, WINDOW_COLOUR, display_name, observer_colour,
+        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, TICK_PT, WINDOW_COLOUR, display_name,
+        observer_colour,
     )
 
     if result is None or not (result.folder / TIMESERIES_FILE).is_file():
         return None
-    wanted = {"time", "valid", "beta_ref_deg"} | {f"beta_{o}_deg" for o in observers} | {f"error_{o}_deg" for o in observers}
+    columns = {o: estimate_columns(o) for o in observers}     # "<observer>+rts": its smoothed columns
+    wanted = {"time", "valid", "beta_ref_deg"} | {c for pair in columns.values() for c in pair}
     try:
         ts = pd.read_csv(result.folder / TIMESERIES_FILE, usecols=lambda c: c in wanted)
     except (OSError, ValueError, pd.errors.ParserError):
@@ -378,14 +383,18 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
                      label="reference (INS)", zorder=3)
     rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
     for name in observers:
-        colour = observer_colour(name, observers)
+        observer, smoothed = base_observer(name)
+        colour = observer_colour(observer, [base_observer(o)[0] for o in observers])
+        style = SMOOTHED_STYLE if smoothed else {}
         value = rms.get(name, float("nan"))
         suffix = f" (RMS {value:.2f} deg)" if np.isfinite(value) else " (no RMS)"
-        if f"beta_{name}_deg" in ts.columns:
-            ax_beta.plot(t, ts[f"beta_{name}_deg"].to_numpy(float), color=colour, linewidth=1.3,
-                         label=display_name(name) + suffix)
-        if f"error_{name}_deg" in ts.columns:
-            ax_err.plot(t, ts[f"error_{name}_deg"].to_numpy(float), color=colour, linewidth=1.2)
+        beta_col, error_col = columns[name]
+        if beta_col in ts.columns:
+            ax_beta.plot(t, ts[beta_col].to_numpy(float), **{"color": colour, "linewidth": 1.3, **style},
+                         label=(SMOOTHED_LABEL.format(name=display_name(observer)) if smoothed else display_name(name))
+                         + suffix)
+        if error_col in ts.columns:
+            ax_err.plot(t, ts[error_col].to_numpy(float), **{"color": colour, "linewidth": 1.2, **style})
     ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     ax_beta.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
     ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)

@@ -42,6 +42,36 @@ def with_failure_column(rms: pd.DataFrame) -> pd.DataFrame:
     if FAILURE_COLUMN in rms.columns:
         return rms.assign(**{FAILURE_COLUMN: rms[FAILURE_COLUMN].map(lambda v: "" if v is None or v != v else str(v))})
     return rms.assign(**{FAILURE_COLUMN: ""})
+# An observer's smoothed estimate (``--smooth``, filters.smoothing): rms.csv / table rows and
+# columns "<observer>+rts", timeseries.csv columns beta_<observer>_smoothed_deg, error_..._deg
+SMOOTHED_SUFFIX = "+rts"
+SMOOTHED_TAG = "smoothed"
+
+
+def smoothed_observer(observer: str) -> str:
+    """The rms.csv ``observer`` of ``observer``'s smoothed estimate ("laukf+rts")."""
+    return observer + SMOOTHED_SUFFIX
+
+
+def base_observer(name: str) -> tuple[str, bool]:
+    """(observer, smoothed) of an rms.csv ``observer`` value: "laukf+rts" -> ("laukf", True)."""
+    if name.endswith(SMOOTHED_SUFFIX):
+        return name[: -len(SMOOTHED_SUFFIX)], True
+    return name, False
+
+
+def estimate_columns(name: str) -> tuple[str, str]:
+    """timeseries.csv (sideslip, error) columns, deg, of an rms.csv ``observer`` value (causal or smoothed)."""
+    observer, smoothed = base_observer(name)
+    return smoothed_columns(observer) if smoothed else (f"beta_{observer}_deg", f"error_{observer}_deg")
+
+
+def smoothed_columns(observer: str) -> tuple[str, str]:
+    """(``beta_<observer>_smoothed_deg``, ``error_<observer>_smoothed_deg``): the smoothed sideslip
+    and its error against the reference, deg, beside the causal ``beta_<observer>_deg``."""
+    return f"beta_{observer}_{SMOOTHED_TAG}_deg", f"error_{observer}_{SMOOTHED_TAG}_deg"
+
+
 # Numeric columns: an empty field is NaN (no sample counted). Every other column is text, and an
 # empty text field stays "" (a log without a group), never NaN.
 RMS_NUMERIC_COLUMNS: frozenset[str] = frozenset(

@@ -8,6 +8,10 @@ Pages, each only when the timeseries holds what it shows:
 4. FUKF friction estimates μ0, μf = μ0 · ratio and Vf,
 5. the inputs: speed (km/h and m/s), steer (deg), mean longitudinal slip per axle (%).
 
+With ``--smooth`` (``beta_<observer>_smoothed_deg`` and ``error_<observer>_smoothed_deg``
+columns), pages 1 and 2 draw each observer's smoothed estimate beside its causal one, in the
+observer's colour, dashed (:data:`SMOOTHED_STYLE`).
+
 The samples that count for the RMS (``valid`` = 1) are shaded on every time axis. Figures
 are built with :class:`matplotlib.figure.Figure` and written with ``PdfPages``: no pyplot,
 no global backend or rcParams change, nothing happens at import.
@@ -29,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from filters.layout import AXLE_TAGS, OBSERVERS
+from reports.log_results import smoothed_columns
 
 A4_LANDSCAPE_IN = (11.69, 8.27)
 TITLE_PT = 15
@@ -53,6 +58,8 @@ STIFFNESS_LABELS = {"1f": "tractor front axle 1f", "1r": "tractor rear axle 1r",
 # mean longitudinal slip per axle, one colour each (not the observer colours)
 AXLE_COLOURS = {"1f": "#0072B2", "1r": "#56B4E9", "2f": "#D55E00", "2m": "#E69F00", "2r": "#882255"}
 DISPLAY_NAMES: dict[str, str] = {name: name.upper() for name in OBSERVERS}
+SMOOTHED_STYLE = {"linestyle": (0, (4, 2)), "linewidth": 1.3}     # a smoothed estimate: dashed
+SMOOTHED_LABEL = "{name} smoothed"
 
 PAGE_SIDESLIP = "tractor sideslip"
 PAGE_ERROR = "sideslip error"
@@ -207,6 +214,14 @@ def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
     return values.astype(bool)
 
 
+def _smoothed_line(ax, frame, time_s, name, observers, which: int, **style) -> None:
+    """The smoothed estimate (which 0) or its error (1) of ``name``, where the timeseries has it."""
+    column = smoothed_columns(name)[which]
+    if _has_data(frame, column):
+        _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+              label=SMOOTHED_LABEL.format(name=display_name(name)), **SMOOTHED_STYLE, **style)
+
+
 def _sideslip_page(frame, time_s, valid, observers, page_title):
     fig, (ax,) = _new_page(page_title, 1)
     _shade_window(ax, time_s, valid, label=True)
@@ -218,6 +233,7 @@ def _sideslip_page(frame, time_s, valid, observers, page_title):
         if _has_data(frame, column):
             _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
+        _smoothed_line(ax, frame, time_s, name, observers, 0, zorder=2)
     ax.set_ylabel("tractor sideslip β1 (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig
@@ -232,6 +248,7 @@ def _error_page(frame, time_s, valid, observers, page_title):
         if _has_data(frame, column):
             _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name))
+        _smoothed_line(ax, frame, time_s, name, observers, 1)
     ax.set_ylabel("sideslip error, estimate - reference (deg)", fontsize=LABEL_PT)
     _legend(ax)
     return fig

@@ -19,6 +19,7 @@ import pandas as pd
 from filters.errors import SideslipError
 from filters.layout import OBSERVERS
 from reports.atomic import atomic_write_text
+from reports.log_results import base_observer
 
 MISSING = "–"  # en dash, as in the paper's tables
 # Plausibility checks (docs/checks.md): an extra last column, the spec's columns stay as they are.
@@ -31,9 +32,12 @@ TABLE_CSV_FLOAT_FORMAT = "%.9g"
 
 
 def observer_order(names: Sequence[str]) -> list[str]:
-    """Distinct ``names`` in the order of ``filters.layout.OBSERVERS``, unknown names after, as met."""
+    """Distinct ``names`` in the order of ``filters.layout.OBSERVERS``, unknown names after, as met;
+    a smoothed estimate ("laukf+rts", ``--smooth``) right after its observer."""
     seen = list(dict.fromkeys(str(n) for n in names))
-    return [o for o in OBSERVERS if o in seen] + [o for o in seen if o not in OBSERVERS]
+    base = {n: base_observer(n)[0] for n in seen}
+    bases = [o for o in OBSERVERS if o in base.values()] + [b for b in dict.fromkeys(base.values()) if b not in OBSERVERS]
+    return [n for b in bases for n in sorted((n for n in seen if base[n] == b), key=lambda n: n != b)]
 
 
 def observer_heading(name: str) -> str:

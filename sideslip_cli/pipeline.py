@@ -28,7 +28,7 @@ from filters.layout import AXLE_TAGS, CANONICAL_CHANNELS, MEASUREMENT_CHANNELS, 
 from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
-from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv
+from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, smoothed_columns, smoothed_observer
 from sideslip_cli import __version__
 
 UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
@@ -48,6 +48,7 @@ class RunOptions:
     verbose: bool = False
     engine: str = "auto"                   # filters.compiled: auto | numpy | compiled (same results)
     strict: bool = False                   # a plausibility finding fails the log (its result is still written)
+    smooth: bool = False                   # also the smoothed estimates (filters.smoothing), numpy forward pass
 
 
 # The default engine ("auto") compiles the observer kernels (numba) the first time they are used,
@@ -61,6 +62,12 @@ NUMPY_STEP_COST_S = {"kf": 80e-6, "laekf": 280e-6, "laukf": 200e-6, "laukfe": 27
 KERNELS_NOT_BUILT_NOTE = ("the compiled observer kernels are not built yet, and this log is short: it runs on the "
                           "numpy engine (same results to rounding). Build them once with `--engine compiled` "
                           "(a few minutes) for runs several times faster; long logs build them by themselves")
+
+
+SMOOTH_ENGINE_NOTE = ("--smooth: the observers run on the numpy engine (the smoother needs every step's full "
+                      "covariance and prediction, which the compiled kernels do not return)")
+SMOOTH_COMPILED_NOTE = ("--smooth: the causal estimates come from the compiled kernels; the smoother's forward "
+                        "pass runs again on the numpy engine (it needs every step's full covariance)")
 
 
 def engine_for_log(engine: str, observers: Sequence[str], steps: int) -> tuple[str, str | None]:
@@ -215,6 +222,7 @@ def prepare_setup(log: Path, options: RunOptions, label: str | None = None) -> L
         "observers": list(options.observers),
         "rate_hz": options.rate_hz,
         "label": label or log.name,
+        **({"smooth": True} if options.smooth else {}),
     }
     key = hashlib.sha256(json.dumps(key_material, sort_keys=True).encode()).hexdigest()
     return LogSetup(config_path, config, vehicle, tuning, inputs, key)
@@ -328,6 +336,8 @@ class ObserverOutcome:
     run: Any | None
     failure: str | None
     warnings: list[str]
+    smoothed: Any | None = None            # the smoothed run (``smooth``), or None
+    smoothing_failure: str | None = None   # why there is none although it was asked for
 
 
 def _warning_text(caught: Sequence[Any]) -> list[str]:
@@ -340,21 +350,43 @@ def _warning_text(caught: Sequence[Any]) -> list[str]:
 
 
 def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.ndarray, channels: dict[str, np.ndarray],
-                         *, min_speed_m_s: float, engine: str) -> ObserverOutcome:
+                         *, min_speed_m_s: float, engine: str, smooth: bool = False) -> ObserverOutcome:
     """``filters.driver.run_observer`` such that one observer's numerical failure costs that
     observer only: LinAlgError, FloatingPointError and any other unexpected exception of the run,
     or a state that is not finite at the end (the driver resets a diverged filter, so this means it
     could not repair it), become ``failure`` (a one-line reason). A :class:`SideslipError` (the input
     or the options are wrong: the same for every observer) is raised as before. Warnings raised
-    during the run are caught and returned, never printed."""
+    during the run are caught and returned, never printed.
+
+    ``smooth``: also the smoothed run (filters.smoothing), whose forward pass is the numpy code: on
+    engine "compiled" the causal run stays the kernels' and the smoother's forward pass runs on
+    numpy besides; otherwise one numpy pass gives both. A smoother's own failure costs the
+    smoothed run only (``smoothing_failure``)."""
     import warnings
 
     from filters.driver import run_observer
 
+    smoothed, smoothing_failure = None, None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            run = run_observer(obs, vehicle, tuning, time_s, channels, min_speed_m_s=min_speed_m_s, engine=engine)
+            run = None
+            if smooth:
+                from filters.smoothing import smooth_observer
+
+                try:
+                    causal, smoothed = smooth_observer(obs, vehicle, tuning, time_s, channels,
+                                                       min_speed_m_s=min_speed_m_s)
+                    if engine != "compiled":
+                        run = causal
+                except SideslipError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - the causal run below still counts
+                    smoothing_failure = f"smoothing failed ({type(exc).__name__}: {exc})"
+                if smoothed is not None and not np.isfinite(smoothed.states).all():
+                    smoothed, smoothing_failure = None, "the smoothed state is not finite"
+            if run is None:
+                run = run_observer(obs, vehicle, tuning, time_s, channels, min_speed_m_s=min_speed_m_s, engine=engine)
         except SideslipError:
             raise
         except (np.linalg.LinAlgError, ArithmeticError) as exc:
@@ -368,11 +400,11 @@ def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.nda
         reason = (f"non-finite state from t = {float(run.time_s[first]):.2f} s that the driver could not repair"
                   + (f" (first numeric warning: {noted[0]})" if noted else ""))
         return ObserverOutcome(None, reason, noted)
-    return ObserverOutcome(run, None, noted)
+    return ObserverOutcome(run, None, noted, smoothed, smoothing_failure)
 
 
 def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
-             engine: str = "auto", progress: Callable[[str], None] | None = None,
+             engine: str = "auto", progress: Callable[[str], None] | None = None, smooth: bool = False,
              ) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str], dict[str, Any]]:
     """Slips, reference and observers over one aligned log.
 
@@ -382,6 +414,10 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
     (:func:`run_observer_guarded`) gets NaN columns, an rms row with NaN figures and its reason in
     ``failure``, ``failure`` in its diagnostics and a warning; the others are unaffected. If every
     observer fails the log fails (EstimationError naming each reason).
+
+    ``smooth``: per observer also ``beta_<obs>_smoothed_deg``, ``error_<obs>_smoothed_deg`` and an
+    rms row ``<obs>+rts`` (filters.smoothing), right after the causal ones, and the smoother's
+    diagnostics under ``smoothing`` in the observer's diagnostics.
     """
     from filters.errors import EstimationError
     from filters.noise import resolve_auto_noise
@@ -414,7 +450,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
         if progress is not None:
             progress(f"observer {obs} ({number}/{len(observers)})")
         outcome = run_observer_guarded(obs, vehicle, tuning, t, ready.observer_channels,
-                                       min_speed_m_s=config.min_speed_m_s, engine=engine)
+                                       min_speed_m_s=config.min_speed_m_s, engine=engine, smooth=smooth)
         run = outcome.run
         if run is None:
             failures[obs] = outcome.failure
@@ -439,11 +475,38 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
                                 "failure": None, "numeric_warnings": outcome.warnings}
         row[FAILURE_COLUMN] = outcome.failure or ""
         rows.append(row)
+        if smooth:
+            rows.append(_smoothed_results(outcome, obs, columns, diagnostics, warnings, beta_ref, valid,
+                                          (log_name, manoeuvre_name, group, t)))
     if observers and len(failures) == len(observers):
         raise EstimationError("every observer failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()),
                               path=aligned.path, hint="rerun with --verbose, or report it with the log")
     columns["valid"] = valid.astype(int)
     return pd.DataFrame(columns), rows, diagnostics, warnings, noise
+
+
+def _smoothed_results(outcome: ObserverOutcome, obs: str, columns: dict[str, np.ndarray], diagnostics: dict[str, Any],
+                      warnings: list[str], beta_ref: np.ndarray, valid: np.ndarray, where: tuple) -> dict[str, Any]:
+    """The smoothed estimate of one observer into ``columns`` and its diagnostics; its rms row."""
+    log_name, manoeuvre_name, group, t = where
+    beta_col, error_col = smoothed_columns(obs)
+    run = outcome.smoothed
+    failure = outcome.failure or outcome.smoothing_failure
+    if run is None:
+        nothing = np.full(t.shape, np.nan)
+        columns[beta_col] = columns[error_col] = nothing
+        error = nothing
+        if outcome.run is not None:
+            warnings.append(f"observer {obs}: {failure}; its smoothed columns and {smoothed_observer(obs)} row are empty")
+            diagnostics[obs]["smoothing"] = {"failure": failure}
+    else:
+        error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
+        columns[beta_col] = np.degrees(run.beta1_rad)
+        columns[error_col] = error
+        diagnostics[obs]["smoothing"] = {**{k: _jsonable(v) for k, v in run.diagnostics.items()}, "failure": None}
+    row = rms_row(log_name, manoeuvre_name, group, smoothed_observer(obs), t, error, valid)
+    row[FAILURE_COLUMN] = failure or ""
+    return row
 
 
 def _jsonable(value: Any) -> Any:
@@ -456,6 +519,13 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     return value
+
+
+def _smoothing_summary(options: RunOptions, diagnostics: dict[str, Any]) -> dict[str, Any]:
+    """summary.json "smoothing": whether it was asked for, and per observer the smoother and its counts."""
+    if not options.smooth:
+        return {"enabled": False}
+    return {"enabled": True, "observers": {obs: diag.get("smoothing") for obs, diag in diagnostics.items()}}
 
 
 def _config_summary(setup: LogSetup, aligned: Any) -> dict[str, Any]:
@@ -519,10 +589,14 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         stage = "estimate"
         t0 = time.perf_counter()
         engine, engine_note = engine_for_log(options.engine, options.observers, len(aligned.time_s))
+        if options.smooth and options.engine != "compiled":
+            engine, engine_note = "numpy", None     # one numpy pass gives the causal and the smoothed runs
         if engine_note is not None:
             outcome.notes.append(engine_note)
+        if options.smooth:
+            outcome.notes.append(SMOOTH_ENGINE_NOTE if engine != "compiled" else SMOOTH_COMPILED_NOTE)
         timeseries, rows, diagnostics, warnings, noise = estimate(aligned, setup, options.observers, label,
-                                                                  engine, progress)
+                                                                  engine, progress, smooth=options.smooth)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
         checks.append(nis_check(diagnostics))
@@ -546,6 +620,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             # R = "auto": the variance used per channel, estimated from this log (filters/noise.py)
             "measurement_noise": _jsonable(noise),
             "observers": list(options.observers),
+            "smoothing": _smoothing_summary(options, diagnostics),
             "versions": software_versions(),
             "channels": {"resolved": _jsonable(aligned.resolution), "missing": _jsonable(aligned.missing)},
             "import": _jsonable(getattr(aligned, "stats", {})),

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from sideslip_cli import console
-from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, strict_option
+from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, smooth_option, strict_option
 from sideslip_cli.pipeline import RunOptions, check_options
 
 
@@ -28,10 +28,11 @@ def left_out_note(left_out: list[Path]) -> None:
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True)
 @click.option("--scheduler", default=None, help="Dask scheduler address, with --executor dask.")
 @strict_option
+@smooth_option
 @console.handle_errors
 def command(folder: Path, config_path: Path | None, observers: str, tuning: str, rate_hz: float | None,
             out_dir: Path, no_plots: bool, engine: str, jobs: int | None, pattern: str | None, force: bool,
-            executor: str, scheduler: str | None, strict: bool) -> int:
+            executor: str, scheduler: str | None, strict: bool, smooth: bool) -> int:
     """Process every log under FOLDER and write summary.csv, table.csv/.md, failures.csv, report.pdf."""
     from reports.batch_report import current_result_folders
     from sideslip_cli.batch import run_batch
@@ -40,7 +41,7 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
     verbose = console.settings().verbose
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=force, verbose=verbose,
-                         engine=engine, strict=strict)
+                         engine=engine, strict=strict, smooth=smooth)
     check_options(options)
 
     def said(scan) -> None:

@@ -50,6 +50,13 @@ strict_option = click.option(
          "(summary.json says why) but it is left out of the batch table (docs/checks.md).")
 
 
+smooth_option = click.option(
+    "--smooth", is_flag=True,
+    help="Also write each observer's fixed-interval smoothed estimate (RTS for the KF, extended RTS for the "
+         "LAEKF, unscented RTS for the UKFs) beside the causal one: offline analysis only, the causal estimate "
+         "is what an observer on the truck sees. Runs the observers on the numpy engine (docs/observers.md).")
+
+
 def failure_line(outcome: LogOutcome) -> str:
     """``<log>: <stage>: <reason>``, naming the log once even when the reason starts with its path."""
     text = outcome.reason or "failed"

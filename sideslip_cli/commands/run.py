@@ -11,7 +11,7 @@ import click
 
 from sideslip_cli import console
 from sideslip_cli.out_lock import locked_results_folder
-from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, strict_option
+from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, smooth_option, strict_option
 from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log, result_folder_names
 
 
@@ -23,7 +23,8 @@ def format_rms(outcome: LogOutcome) -> str:
         group = first.get("group") or ""
         if label or group:
             lines.append(f"  {label}" + (f"  [{group}]" if group else ""))
-        lines.append(f"  {'observer':<8} {'rms_deg':>8} {'max_abs_deg':>12} {'samples':>8}  window_s")
+        width = max([8] + [len(str(row["observer"])) for row in outcome.rms])   # "laukfe+rts" with --smooth
+        lines.append(f"  {'observer':<{width}} {'rms_deg':>8} {'max_abs_deg':>12} {'samples':>8}  window_s")
         for row in outcome.rms:
             rms = row["rms_deg"]
             mx = row["max_abs_deg"]
@@ -31,7 +32,7 @@ def format_rms(outcome: LogOutcome) -> str:
             max_text = f"{mx:12.3f}" if mx == mx else f"{'-':>12}"
             ws, we = row["window_start_s"], row["window_end_s"]
             window = f"{ws:.2f}-{we:.2f}" if ws == ws else "-"
-            lines.append(f"  {row['observer']:<8} {rms_text} {max_text} {int(row['samples']):>8}  {window}")
+            lines.append(f"  {row['observer']:<{width}} {rms_text} {max_text} {int(row['samples']):>8}  {window}")
     return "\n".join(lines)
 
 
@@ -115,13 +116,14 @@ class LogProgress:
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @shared_options
 @strict_option
+@smooth_option
 @console.handle_errors
 def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tuning: str,
-            rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str, strict: bool) -> int:
+            rate_hz: float | None, out_dir: Path, no_plots: bool, engine: str, strict: bool, smooth: bool) -> int:
     """Decode, align, estimate and write results for each LOG."""
     options = RunOptions(out_dir=out_dir, config_path=config_path, observers=parse_observers(observers),
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=True,
-                         verbose=console.settings().verbose, engine=engine, strict=strict)
+                         verbose=console.settings().verbose, engine=engine, strict=strict, smooth=smooth)
     check_options(options)
     names = result_folder_names(list(logs))
     with locked_results_folder(out_dir, "run"):

@@ -9,7 +9,7 @@ import pytest
 
 from filters.driver import run_filter
 from filters.observers import DEFINITIONS, Definition, Observer
-from filters.smoothing import SMOOTHED_SUFFIX, PredictionRecorder, cross_covariance, run_smoother, smooth_observer
+from filters.smoothing import PredictionRecorder, cross_covariance, run_smoother, smooth_observer
 from filters.truth import lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
 from filters.tyres import LinearTyres
@@ -189,7 +189,7 @@ def test_held_samples_pass_through_and_the_last_sample_is_the_filter(example_veh
                                       np.broadcast_to(smoothed.states[last], (last - first + 2, smoothed.states.shape[1])))
         np.testing.assert_array_equal(smoothed.held, causal.held)
         np.testing.assert_array_equal(smoothed.states[-1], causal.states[-1])
-        assert smoothed.name == name + SMOOTHED_SUFFIX
+        assert smoothed.name == name and smoothed.diagnostics["smoother"] == ("RTS" if name == "kf" else "URTSS")
         assert np.all(np.isfinite(smoothed.states)) and np.all(smoothed.covariance_diag > 0)
 
 
