@@ -124,3 +124,15 @@ def test_same_file_name_twice_stays_two_rows() -> None:
                                  ("Constant speed", "Lane change (low μ) [lc.blf #2]")]
     np.testing.assert_allclose(table.loc[("Constant speed", "Lane change (low μ) [lc.blf #2]")].to_numpy(),
                                [3.6, 1.4, 2.4])
+
+
+def test_smoothed_estimates_are_their_own_columns_after_their_observer() -> None:
+    """``--smooth`` rows "<observer>+rts" become columns right after their observer, in csv and md."""
+    summary = paper_summary()
+    smoothed = summary.assign(observer=summary["observer"] + "+rts", rms_deg=summary["rms_deg"] * 0.5)
+    table = paper_table(pd.concat([smoothed, summary]))
+    assert list(table.columns) == ["kf", "kf+rts", "laukf", "laukf+rts", "fukf", "fukf+rts"]
+    np.testing.assert_array_equal(table["laukf+rts"].to_numpy(), 0.5 * table["laukf"].to_numpy())
+    csv = pd.read_csv(io.StringIO(table_csv_text(table)))
+    assert "laukf+rts" in csv.columns
+    assert "LAUKF+RTS RMS error (°)" in table_markdown(table)
