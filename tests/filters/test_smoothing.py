@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from filters.driver import run_filter
+from filters.layout import MEASUREMENT_CHANNELS, State
 from filters.observers import DEFINITIONS, Definition, Observer
 from filters.smoothing import PredictionRecorder, cross_covariance, run_smoother, smooth_observer
 from filters.truth import lane_change_steer, simulate_truth
@@ -211,3 +212,27 @@ def test_cross_covariance_of_the_kf_is_p_phi_transpose(example_vehicle, tuning):
     Phi, _ = obs._kf_discrete(terms, DT, np.array([1]))
     C = cross_covariance(obs, x, P, terms, np.array([0.01]), np.zeros((1, 5)), DT, np.array([1]))
     np.testing.assert_allclose(C, P @ Phi.mT, rtol=1e-12)
+
+
+def test_smoothing_lowers_the_error_on_data_from_the_observers_model(example_vehicle, tuning):
+    """A lane change at 20 m/s, mu 0.8 (the Fancher tyre of filters.truth, well below the limit),
+    four noise draws as one batch of variants: every smoother lowers the mean square error of the
+    tractor sideslip over the draws, the KF's and the FUKF's (whose tyre laws fit these small slips
+    best) by at least 20 %; the linear-adaptive observers' gain varies with the draw (0.4-0.95 of
+    the causal MSE over seeds 8-10). On the independent plant near the limit smoothing does not
+    always lower it: docs/observers.md, "Smoothing"."""
+    t = np.arange(0.0, 3.0, DT)
+    u = np.full(t.size, 20.0)
+    d = lane_change_steer(t, start_s=0.3, period_s=2.0, amplitude_rad=0.015)
+    clean = simulate_truth(example_vehicle, t, u, d, extra_states=(0.8, 0.8, 5.0))
+    draws = 4
+    rng = np.random.default_rng(8)
+    channels = {k: np.broadcast_to(v, (draws, t.size)) for k, v in clean.channels.items()}
+    for j, name in enumerate(MEASUREMENT_CHANNELS):
+        channels[name] = clean.clean[:, j] + rng.standard_normal((draws, t.size)) * np.sqrt(tuning.r[j])
+    beta = clean.states[:, State.BETA1]
+    for name in ("kf", "laekf", "laukf", "laukfe", "fukf"):
+        pairs = run_smoother(Observer(name, [example_vehicle] * draws, tuning), t, channels)
+        causal = np.mean([np.mean((c.beta1_rad - beta) ** 2) for c, _ in pairs])
+        smoothed = np.mean([np.mean((s.beta1_rad - beta) ** 2) for _, s in pairs])
+        assert smoothed < (0.8 if name in ("kf", "fukf") else 1.0) * causal, (name, np.sqrt(causal), np.sqrt(smoothed))
