@@ -15,8 +15,11 @@ covariance with the filtered state at k:
 The smoother can never disagree with the filter: the forward pass is the filter itself
 (``filters.driver.run_filter``, numpy code) and its recorder (:class:`PredictionRecorder`) stores,
 after every predict, the predicted (m, P^-) the update then used (after the filter's clamps and
-eigenvalue cap) and computes C from the very (x_k, P_k), inputs, sub-steps and sigma points that
-predict used. The compiled kernels return neither P nor these, so a smoothed run always runs its
+eigenvalue cap) and the gain G = C P_t^-1 from the very (x_k, P_k), inputs, sub-steps and sigma
+points that predict used, with C and P_t = P^- before the constraints both from that transform.
+(Only the LAUKFe's cap makes P_t differ from P^-: a gain from the capped P^- and the uncapped C
+is not a regression coefficient of any joint Gaussian and grew P_s without bound in the J-turn at
+mu 0.2; with P_t it is, and P_s = P_k + G (P_s - P^-) G^T stays on the side of caution, P^- <= P_t.) The compiled kernels return neither P nor these, so a smoothed run always runs its
 forward pass on the numpy code.
 
 Steps without a predict into k+1 pass the smoothed estimate through (x_s,k = x_s,k+1, P_s,k =
@@ -27,13 +30,13 @@ filter's own post-stage constraints (friction clamps, stiffness range, eigenvalu
 ``Observer._post``); P_s is symmetrised and, if its Cholesky factorisation fails, repaired as the
 filter repairs P (filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
 ``smoothing_clamps`` (samples whose smoothed mean a clamp moved), ``smoothing_breaks`` (a
-prediction that was not finite or a singular P^-: the smoothed estimate restarts from the
-filtered one there).
+prediction covariance that was not finite or positive definite, or a smoothed step that was not
+finite: the smoothed estimate restarts from the filtered one there).
 
 G is solved in the correlation scaling of P^- (D^-1 P^- D^-1, D = sqrt(diag P^-)): P mixes rad^2
 ~1e-8 with N^2 ~1e10, and an unscaled solve would lose the small states.
 
-Memory: the forward pass keeps P, P^- and C for every sample, 3 n^2 doubles (n = 11: 2.9 kB) per
+Memory: the forward pass keeps P, P^- and G for every sample, 3 n^2 doubles (n = 11: 2.9 kB) per
 sample and variant, e.g. 170 MB for a 10-minute log at 100 Hz.
 """
 
@@ -61,43 +64,59 @@ def smoother_kind(obs: Observer) -> str:
     return SMOOTHERS[obs.definition.filter]
 
 
-def cross_covariance(obs: Observer, x, P, terms, delta, slips, dt: float, substeps) -> np.ndarray:
-    """C = cov(x_k, x^-_k+1) (B, n, n) of the observer's predict from (x (B, n), P (B, n, n)) with
-    these inputs: the same transition, Jacobian or sigma points as ``Observer.predict``."""
+def transition_moments(obs: Observer, x, P, terms, delta, slips, dt: float, substeps,
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """(C, P^-) (B, n, n) of the observer's predict from (x (B, n), P (B, n, n)) with these inputs,
+    before its post-stage constraints: C = cov(x_k, x^-_k+1) and P^- = cov(x^-_k+1), by the same
+    transition, Jacobian or sigma points as ``Observer.predict`` (so the joint covariance
+    [[P, C], [C^T, P^-]] is positive semi-definite, which the gain needs: the LAUKFe's cap lowers
+    the P^- the filter goes on with but not C)."""
     kind = obs.definition.filter
-    if kind == "kf":
-        Phi, _ = obs._kf_discrete(terms, dt, substeps)
-        return P @ Phi.mT
-    if kind == "ekf":
-        _, F = obs.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
-        return P @ F.mT
+    Qd = obs.tuning.discrete_q(obs.q, dt)
+    if kind in ("kf", "ekf"):
+        if kind == "kf":
+            F, _ = obs._kf_discrete(terms, dt, substeps)
+        else:
+            _, F = obs.model.f_and_jacobian(terms, x, delta, slips, dt, substeps)
+        C = P @ F.mT
+        return C, symmetrise(F @ C + Qd)
     wm, wc, gamma, offsets = obs.weights
     U, _ = sigma_factor(P)
     X = obs.points.points(x, U, gamma, offsets)
     Y = obs.model.f(terms, X, delta, slips, dt, substeps)
-    m = wm @ Y
-    return ((X - x[:, None, :]) * wc[:, None]).mT @ (Y - m[:, None, :])
+    dY = Y - (wm @ Y)[:, None, :]
+    dYw = (dY * wc[:, None]).mT
+    return ((X - x[:, None, :]) * wc[:, None]).mT @ dY, symmetrise(dYw @ dY + Qd)
+
+
+def cross_covariance(obs: Observer, x, P, terms, delta, slips, dt: float, substeps) -> np.ndarray:
+    """C = cov(x_k, x^-_k+1) (B, n, n) (:func:`transition_moments`)."""
+    return transition_moments(obs, x, P, terms, delta, slips, dt, substeps)[0]
 
 
 class PredictionRecorder:
-    """``run_filter``'s ``on_predict``: per sample k the prediction into k (m, P^-, C), and whether
-    there was one (``predicted`` (B, N) bool)."""
+    """``run_filter``'s ``on_predict``: per sample k the prediction into k (m, P^-) the filter's
+    update used, the smoother gain G of the step into k, whether there was a predict
+    (``predicted`` (B, N) bool) and whether its gain could be formed (``gain_ok``)."""
 
     def __init__(self, obs: Observer, N: int):
         B, n = obs.model.batch, obs.model.n
         self.obs = obs
         self.x_pred = np.zeros((B, N, n))
         self.P_pred = np.zeros((B, N, n, n))
-        self.C = np.zeros((B, N, n, n))
+        self.G = np.zeros((B, N, n, n))
         self.predicted = np.zeros((B, N), dtype=bool)
+        self.gain_ok = np.zeros((B, N), dtype=bool)
 
     def __call__(self, k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask) -> None:
-        C = cross_covariance(self.obs, x_prev, P_prev, terms, delta, slips, dt, substeps)
+        C, P_joint = transition_moments(self.obs, x_prev, P_prev, terms, delta, slips, dt, substeps)
+        G, ok = _gain(C, P_joint)
         if mask.all():
-            self.x_pred[:, k], self.P_pred[:, k], self.C[:, k] = x_pred, P_pred, C
+            self.x_pred[:, k], self.P_pred[:, k], self.G[:, k] = x_pred, P_pred, G
         else:
-            self.x_pred[mask, k], self.P_pred[mask, k], self.C[mask, k] = x_pred[mask], P_pred[mask], C[mask]
+            self.x_pred[mask, k], self.P_pred[mask, k], self.G[mask, k] = x_pred[mask], P_pred[mask], G[mask]
         self.predicted[:, k] = mask
+        self.gain_ok[:, k] = ok & mask
 
 
 def _gain(C: np.ndarray, P_pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,13 +160,18 @@ def rts_backward(obs: Observer, x_f: np.ndarray, P_f: np.ndarray, rec: Predictio
         if not pred.any():
             xs[:, k], Ps[:, k] = x_next, P_next
             continue
-        G, ok = _gain(rec.C[:, k + 1], rec.P_pred[:, k + 1])
-        use = pred & ok
-        counts["smoothing_breaks"] += pred & ~ok
+        G = rec.G[:, k + 1]
         dx = x_next - rec.x_pred[:, k + 1]
         dP = P_next - rec.P_pred[:, k + 1]
-        x_k = x_f[:, k] + (G @ dx[..., None])[..., 0]
-        P_k = symmetrise(P_f[:, k] + G @ dP @ G.mT)
+        with np.errstate(over="ignore", invalid="ignore"):
+            x_k = x_f[:, k] + (G @ dx[..., None])[..., 0]
+            P_k = symmetrise(P_f[:, k] + G @ dP @ G.mT)
+        finite = np.isfinite(x_k).all(axis=-1) & np.isfinite(P_k).all(axis=(-1, -2))
+        use = pred & rec.gain_ok[:, k + 1] & finite
+        counts["smoothing_breaks"] += pred & ~use
+        if not finite.all():
+            x_k = np.where(finite[:, None], x_k, x_f[:, k])
+            P_k = np.where(finite[:, None, None], P_k, P_f[:, k])
         _, P_k, repaired = robust_cholesky(P_k)
         counts["smoothing_covariance_repairs"] += repaired & use
         before = obs.counts["stiffness_clamps"] + obs.counts["friction_clamps"]

@@ -10,8 +10,8 @@ import pytest
 from filters.driver import run_filter
 from filters.layout import MEASUREMENT_CHANNELS, State
 from filters.observers import DEFINITIONS, Definition, Observer
-from filters.smoothing import PredictionRecorder, cross_covariance, run_smoother, smooth_observer
-from filters.truth import lane_change_steer, simulate_truth
+from filters.smoothing import PredictionRecorder, cross_covariance, run_smoother, smooth_observer, transition_moments
+from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
 from filters.tyres import LinearTyres
 
@@ -149,7 +149,10 @@ def test_cross_covariance_repeats_the_filters_own_prediction(example_vehicle, tu
     x_prev, P_prev, (x_pred, P_pred, terms, delta, slips, dt, subs, mask) = seen[0]
     np.testing.assert_array_equal(x_prev[0], runs[0].states[19])
     np.testing.assert_array_equal(P_prev[0], P_f[0, 19])
-    C = rec.C[:, 20]
+    C, P_joint = transition_moments(obs, x_prev, P_prev, terms, delta, slips, dt, subs)
+    # no eigenvalue cap here: the transform's P^- is the filter's (the clamps move the mean only)
+    np.testing.assert_allclose(P_joint, P_pred, rtol=1e-9, atol=1e-12 * np.abs(P_pred).max())
+    np.testing.assert_allclose(rec.G[:, 20] @ P_joint, C, rtol=1e-6, atol=1e-9 * np.abs(C).max())
     if name == "laekf":
         F = np.empty((obs.model.n, obs.model.n))
         for j in range(obs.model.n):
@@ -236,3 +239,21 @@ def test_smoothing_lowers_the_error_on_data_from_the_observers_model(example_veh
         causal = np.mean([np.mean((c.beta1_rad - beta) ** 2) for c, _ in pairs])
         smoothed = np.mean([np.mean((s.beta1_rad - beta) ** 2) for _, s in pairs])
         assert smoothed < (0.8 if name in ("kf", "fukf") else 1.0) * causal, (name, np.sqrt(causal), np.sqrt(smoothed))
+
+
+def test_the_eigenvalue_cap_keeps_the_smoothed_covariance_bounded(example_vehicle):
+    """LAUKFe in a J-turn at mu 0.2 (observer-model truth), `simulation` tuning: its cap lowers the
+    P^- the filter goes on with, not the cross covariance; the gain is formed from the transform's
+    own (uncapped) P^-, so P_s stays positive definite and below the filtered P (a gain from the
+    capped P^- needed 250 covariance repairs here and, over 8 s, reached variances of 1e194)."""
+    tun = load_tuning("simulation")
+    t = np.arange(0.0, 4.0, DT)
+    d = j_turn_steer(t, start_s=1.0, ramp_s=1.0, amplitude_rad=0.03)
+    truth = simulate_truth(example_vehicle, t, np.full(t.size, 24.0), d, extra_states=(0.2, 0.8, 5.0),
+                           r_variances=tun.r, seed=2)
+    causal, smoothed = smooth_observer("laukfe", example_vehicle, tun, t, truth.channels)
+    assert causal.diagnostics["eigenvalue_caps"] > 0
+    assert smoothed.diagnostics["smoothing_covariance_repairs"] == 0
+    assert smoothed.diagnostics["smoothing_breaks"] == 0
+    assert np.all(smoothed.covariance_diag <= causal.covariance_diag * (1 + 1e-6))
+    assert np.all(np.isfinite(smoothed.states))
