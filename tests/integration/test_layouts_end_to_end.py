@@ -1,7 +1,7 @@
 """``run`` on simulated CSV logs of the paper's vehicle built from the linear model, every observer.
 
 The same checks for every other layout (car, rigid truck, 6x4 tractor + tandem, B-double) are in
-``layouts_end_to_end_pending.py`` until the observers run on every layout (issue 14, observers part).
+``test_layouts_end_to_end_other.py`` until the observers run on every layout (issue 14, observers part).
 """
 
 from __future__ import annotations

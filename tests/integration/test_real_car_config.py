@@ -5,7 +5,7 @@ Checks what the observers do not need to run: the signs and scales of the channe
 physics (no plausibility finding; a_y against u r and the yaw rate against the kinematic u delta / L
 with the assumed 15:1 steering ratio and 2.70 m wheelbase both have slopes near 1), the slips of
 the corrected speedometer are small, and the Correvit reference is there at 100 Hz. The estimates
-themselves are tested in layouts_end_to_end_pending.py (test_real_passenger_car).
+themselves are tested in test_layouts_end_to_end_other.py (test_real_passenger_car).
 """
 
 from __future__ import annotations
