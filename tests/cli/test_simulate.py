@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 import plant.scenarios
 from filters.reference import reference_sideslip
 from filters.vehicle import load_vehicle
+from sideslip_cli.pipeline import missing_for_vehicle
 from formats.config import load_config
 from formats.importer import import_log
 from plant.scenarios import scenario_from_options
@@ -68,7 +69,9 @@ def _check_imports(log: Path, run, lsb: dict[str, float] | None = None) -> None:
     LSB (``lsb``: SI size per channel, CAN only).
     """
     aligned = import_log(log, load_config(log.parent / "sideslip.toml"))
-    assert not aligned.missing, aligned.missing
+    # nothing this vehicle could use is missing (the paper vehicle has no trailer2_* sensors)
+    missing = missing_for_vehicle(aligned.missing, load_vehicle(log.parent / "vehicle.toml"), aligned.channels)
+    assert not missing, missing
     assert set(run.sensors) <= set(aligned.channels)
     n = len(run.time_s)
     assert len(aligned.time_s) == n
