@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from sideslip_cli.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
-FAST = ["--observers", "kf,laukf", "--no-plots"]
+FAST = ["--observers", "kf,laukf", "--no-plots", "--engine", "numpy"]
 
 
 def _batch(folder: Path, out: Path, *extra: str):

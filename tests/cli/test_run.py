@@ -90,7 +90,7 @@ def test_one_bad_log_fails_alone(log_folder: Path, tmp_path: Path) -> None:
     bad.write_bytes(b"this is not a BLF file at all" * 10)
     good = _low_mu_log(log_folder)
     result = CliRunner().invoke(main, ["run", str(bad), str(good), "--out", str(tmp_path / "o"),
-                                       "--observers", "kf,laukf", "--no-plots"])
+                                       "--observers", "kf,laukf", "--no-plots", "--engine", "numpy"])
     assert result.exit_code == 1
     errors = [line for line in result.output.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "broken.blf" in errors[0], result.output

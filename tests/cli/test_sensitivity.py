@@ -17,7 +17,7 @@ def test_sweep_writes_csv_and_pdf_and_its_nominal_member_equals_run(log_folder: 
     out = tmp_path / "out"
     result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia",
                                        "--parameter", "trailer.roll_axis_to_cog", "--factors", "0.4,1,1.6",
-                                       "--out", str(out)])
+                                       "--out", str(out), "--engine", "numpy"])
     assert result.exit_code == 0, result.output
     folder = out / f"{log.stem}.sensitivity"
     table = pd.read_csv(folder / "sensitivity.csv")
@@ -26,7 +26,7 @@ def test_sweep_writes_csv_and_pdf_and_its_nominal_member_equals_run(log_folder: 
     nominal = table[(table["parameter"] == "trailer.yaw_inertia") & (table["factor"] == 1.0)]
     assert float(nominal["value"].iloc[0]) == pytest.approx(4.0e5)
     # The batched sweep's nominal member is the plain laukf run on the same log.
-    run = CliRunner().invoke(main, ["run", str(log), "--observers", "laukf", "--no-plots", "--out", str(tmp_path / "run")])
+    run = CliRunner().invoke(main, ["run", str(log), "--observers", "laukf", "--no-plots", "--engine", "numpy", "--out", str(tmp_path / "run")])
     assert run.exit_code == 0, run.output
     single = pd.read_csv(tmp_path / "run" / log.stem / "rms.csv")["rms_deg"].iloc[0]
     for parameter in ("trailer.yaw_inertia", "trailer.roll_axis_to_cog"):

@@ -168,7 +168,7 @@ def test_sideslip_cli_run_works_on_the_written_folder_as_is(tmp_path: Path) -> N
     result = _invoke("simulate", "lane-change", "--duration", "3", "--turn-in", "0.3", "--no-noise", "--out", str(sim))
     assert result.exit_code == 0, result.output
     log = sim / "lane_change_88kmh_mu080.blf"
-    result = _invoke("run", str(log), "--observers", "kf,laukf", "--no-plots", "--out", str(out))
+    result = _invoke("run", str(log), "--observers", "kf,laukf", "--no-plots", "--engine", "numpy", "--out", str(out))
     assert result.exit_code == 0, result.output
     rms = pd.read_csv(out / log.stem / "rms.csv")
     assert list(rms["observer"]) == ["kf", "laukf"]

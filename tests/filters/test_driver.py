@@ -1,4 +1,4 @@
-"""The driver: ObserverRun contract, the low-speed hold, bad input, and a 10-minute braking run."""
+"""The driver: ObserverRun contract, the low-speed hold, bad input, and repeated braking stops."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def stop_and_go(example_vehicle, tuning):
 
 def test_observer_run_contract(example_vehicle, tuning, stop_and_go):
     for name in OBSERVERS:
-        run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels)
+        run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, engine="numpy")
         N = stop_and_go.time_s.size
         assert run.name == name
         assert run.state_names[:8] == STATE_NAMES
@@ -45,7 +45,7 @@ def test_observer_run_contract(example_vehicle, tuning, stop_and_go):
 
 @pytest.mark.parametrize("name", ["kf", "laukf", "fukf"])
 def test_low_speed_hold_and_clean_reentry(example_vehicle, tuning, stop_and_go, name):
-    run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, min_speed_m_s=2.0)
+    run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, min_speed_m_s=2.0, engine="numpy")
     u = stop_and_go.channels["speed"]
     np.testing.assert_array_equal(run.held, u < 2.0)
     assert run.diagnostics["held_samples"] == int((u < 2.0).sum())
@@ -63,11 +63,12 @@ def test_low_speed_hold_and_clean_reentry(example_vehicle, tuning, stop_and_go, 
     assert np.sqrt(np.mean((run.states[after, State.R1] - truth[after]) ** 2)) < 0.01
 
 
-def test_covariances_stay_symmetric_positive_definite_over_a_10_minute_braking_run(example_vehicle, tuning):
-    """600 s: fifteen 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
+def test_covariances_stay_symmetric_positive_definite_over_repeated_braking_stops(example_vehicle, tuning):
+    """120 s: three 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
     throughout, 20 Hz to keep the test short. The truth of one cycle is tiled (the inputs are
-    40 s-periodic), noise is drawn fresh for the whole run."""
-    rate, cycle_s, cycles = 20.0, 40.0, 15
+    40 s-periodic), noise is drawn fresh for the whole run. (Fifteen cycles, 10 minutes, cost a
+    minute of the suite; hours-long logs are benchmarks/long_log.py's.)"""
+    rate, cycle_s, cycles = 20.0, 40.0, 3
     t1 = np.arange(0.0, cycle_s, 1 / rate)
     u1 = np.interp(t1, [0, 8, 15, 17, 40], [25, 25, 1.5, 1.5, 25])
     d1 = 0.03 * np.sin(2 * np.pi * t1 / 5.0) + 0.01 * np.sin(2 * np.pi * t1 / 20.0)
@@ -78,17 +79,17 @@ def test_covariances_stay_symmetric_positive_definite_over_a_10_minute_braking_r
     channels = {k: np.tile(v, cycles) for k, v in one.channels.items()}
     for j, name in enumerate(MEASUREMENT_CHANNELS):
         channels[name] = channels[name] + rng.standard_normal(t.size) * np.sqrt(tuning.r[j])
-    for name, n_cycles in (("kf", cycles), ("laukfe", cycles), ("fukf", cycles), ("laekf", 3)):
-        # the LAEKF (analytic Jacobians through RK4, the slowest per step) over 2 minutes only
+    for name, n_cycles in (("kf", cycles), ("laukfe", cycles), ("fukf", cycles), ("laekf", 1)):
+        # the LAEKF (analytic Jacobians through RK4, the slowest per step) over one cycle only
         N = n_cycles * t1.size
         runs, P = run_filter(Observer(name, [example_vehicle], tuning), t[:N], {k: v[:N] for k, v in channels.items()},
-                             full_covariance=True)
+                             full_covariance=True, engine="numpy")
         P = P[0]
         np.testing.assert_array_equal(P, np.swapaxes(P, -1, -2))
         sd = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
         corr = P / (sd[:, :, None] * sd[:, None, :])
         assert np.linalg.eigvalsh(corr).min() > 0, name
-        np.linalg.cholesky(P)          # every one of the 12 000 factorises
+        np.linalg.cholesky(P)          # every one of the 2 400 factorises
         assert runs[0].diagnostics["held_samples"] == n_cycles * int((u1 < 2.0).sum())
         assert runs[0].diagnostics["resets"] == 0
         assert np.all(np.isfinite(runs[0].states)), name
@@ -97,19 +98,19 @@ def test_covariances_stay_symmetric_positive_definite_over_a_10_minute_braking_r
 def test_bad_input_raises_sideslip_errors(example_vehicle, tuning, stop_and_go):
     t, ch = stop_and_go.time_s, stop_and_go.channels
     with pytest.raises(UsageError, match="unknown observer"):
-        run_observer("ekf2", example_vehicle, tuning, t, ch)
+        run_observer("ekf2", example_vehicle, tuning, t, ch, engine="numpy")
     with pytest.raises(EstimationError, match="speed"):
-        run_observer("kf", example_vehicle, tuning, t, {k: v for k, v in ch.items() if k != "speed"})
+        run_observer("kf", example_vehicle, tuning, t, {k: v for k, v in ch.items() if k != "speed"}, engine="numpy")
     with pytest.raises(EstimationError, match="increasing"):
-        run_observer("kf", example_vehicle, tuning, t[::-1], ch)
+        run_observer("kf", example_vehicle, tuning, t[::-1], ch, engine="numpy")
     with pytest.raises(EstimationError, match="shape"):
-        run_observer("kf", example_vehicle, tuning, t, {**ch, "steer": ch["steer"][:-1]})
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "steer": ch["steer"][:-1]}, engine="numpy")
     with pytest.raises(EstimationError, match="no measurement"):
-        run_observer("kf", example_vehicle, tuning, t, {"speed": ch["speed"], "steer": ch["steer"]})
+        run_observer("kf", example_vehicle, tuning, t, {"speed": ch["speed"], "steer": ch["steer"]}, engine="numpy")
     with pytest.raises(EstimationError, match="min_speed|speed >="):
-        run_observer("kf", example_vehicle, tuning, t, {**ch, "speed": np.full_like(t, 0.5)})
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "speed": np.full_like(t, 0.5)}, engine="numpy")
     with pytest.raises(UsageError):
-        run_observer("kf", example_vehicle, tuning, t, ch, min_speed_m_s=0.0)
+        run_observer("kf", example_vehicle, tuning, t, ch, min_speed_m_s=0.0, engine="numpy")
     assert issubclass(EstimationError, SideslipError)
 
 
@@ -119,7 +120,7 @@ def test_nan_inputs_are_held_not_propagated(example_vehicle, tuning, stop_and_go
     steer = ch["steer"].copy()
     speed[100:110] = np.nan
     steer[300:305] = np.nan
-    run = run_observer("laukf", example_vehicle, tuning, stop_and_go.time_s, {**ch, "speed": speed, "steer": steer})
+    run = run_observer("laukf", example_vehicle, tuning, stop_and_go.time_s, {**ch, "speed": speed, "steer": steer}, engine="numpy")
     assert run.held[100:110].all() and run.held[300:305].all()
     assert np.all(np.isfinite(run.states))
 
@@ -129,8 +130,8 @@ def test_slip_channels_change_only_the_fukf(example_vehicle, tuning, stop_and_go
     no_slip = {k: v for k, v in ch.items() if not k.startswith("slip_")}
     t = stop_and_go.time_s
     for name, changes in (("laukf", False), ("fukf", True)):
-        a = run_observer(name, example_vehicle, tuning, t, ch)
-        b = run_observer(name, example_vehicle, tuning, t, no_slip)
+        a = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
+        b = run_observer(name, example_vehicle, tuning, t, no_slip, engine="numpy")
         assert (not np.array_equal(a.states, b.states)) == changes, name
 
 
@@ -142,9 +143,9 @@ def test_batch_of_logs_with_different_holds_equals_single_runs(example_vehicle, 
     other["speed"] = np.where((t > 3.0) & (t < 3.6), 1.0, ch["speed"] + 1.5)  # a short stop of its own
     rows = {k: np.stack([ch[k], other[k]]) for k in ch}
     for name in ("kf", "laukf"):
-        both = run_observer_batch(name, [example_vehicle] * 2, tuning, t, rows)
+        both = run_observer_batch(name, [example_vehicle] * 2, tuning, t, rows, engine="numpy")
         for b, single_ch in enumerate((ch, other)):
-            single = run_observer(name, example_vehicle, tuning, t, single_ch)
+            single = run_observer(name, example_vehicle, tuning, t, single_ch, engine="numpy")
             np.testing.assert_array_equal(both[b].held, single.held)
             np.testing.assert_allclose(both[b].states, single.states, rtol=1e-9, atol=1e-12, err_msg=name)
     assert both[0].held.sum() != both[1].held.sum()
@@ -181,14 +182,14 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
     with_terms = replace(tuning, speed_rate_terms=True)
     t, ch = stop_and_go.time_s, stop_and_go.channels
     braking = (t > 2.5) & (t < 6.0)
-    a = run_observer("laukf", example_vehicle, tuning, t, ch)
-    b = run_observer("laukf", example_vehicle, with_terms, t, ch)
+    a = run_observer("laukf", example_vehicle, tuning, t, ch, engine="numpy")
+    b = run_observer("laukf", example_vehicle, with_terms, t, ch, engine="numpy")
     assert np.abs(a.beta1_rad[braking] - b.beta1_rad[braking]).max() > 1e-4
     # 15 m/s before braking, and a constant-speed run: the same to rounding
     np.testing.assert_allclose(a.beta1_rad[t < 1.8], b.beta1_rad[t < 1.8], rtol=1e-10, atol=1e-15)
     steady = {**ch, "speed": np.full_like(t, 15.0)}
-    np.testing.assert_allclose(run_observer("kf", example_vehicle, tuning, t, steady).states,
-                               run_observer("kf", example_vehicle, with_terms, t, steady).states, rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(run_observer("kf", example_vehicle, tuning, t, steady, engine="numpy").states,
+                               run_observer("kf", example_vehicle, with_terms, t, steady, engine="numpy").states, rtol=1e-10, atol=1e-15)
 
 
 @pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
@@ -199,12 +200,12 @@ def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_veh
     from dataclasses import replace
 
     t, ch = stop_and_go.time_s, dict(stop_and_go.channels)
-    clean = run_observer(name, example_vehicle, tuning, t, ch)
+    clean = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
     k = 150
     glitch = {**ch, "tractor_yaw_rate": ch["tractor_yaw_rate"].copy()}
     glitch["tractor_yaw_rate"][k] = 3.0
-    off = run_observer(name, example_vehicle, replace(tuning, innovation_gate=0.0), t, glitch)
-    on = run_observer(name, example_vehicle, tuning, t, glitch)
+    off = run_observer(name, example_vehicle, replace(tuning, innovation_gate=0.0), t, glitch, engine="numpy")
+    on = run_observer(name, example_vehicle, tuning, t, glitch, engine="numpy")
     assert tuning.innovation_gate > 0
     after = slice(k, k + 100)
     dev_off = np.abs(off.beta1_rad[after] - clean.beta1_rad[after]).max()

@@ -35,7 +35,7 @@ def braking_lane_change(example_vehicle, tuning):
 
 
 def _run(obs, truth, **kw):
-    runs, P = run_filter(obs, truth.time_s, truth.channels, **kw)
+    runs, P = run_filter(obs, truth.time_s, truth.channels, **kw, engine="numpy")
     return runs[0], P
 
 
@@ -133,7 +133,7 @@ def test_kf_is_consistent_on_data_from_its_own_model(example_vehicle, tuning):
         Phi, Gam = obs._kf_discrete(terms, DT, 1)
         x = np.einsum("bij,bj->bi", Phi, x) + Gam * d[k] + rng.standard_normal((runs_b, 8)) @ Lq.T
     channels = {"speed": u, "steer": d, **{name: z[:, :, j] for j, name in enumerate(MEASUREMENT_CHANNELS)}}
-    runs, P = run_filter(obs, t, channels, full_covariance=True, min_speed_m_s=1.0)
+    runs, P = run_filter(obs, t, channels, full_covariance=True, min_speed_m_s=1.0, engine="numpy")
     est = np.stack([r.states for r in runs])
     err = est - truth
     nees = np.einsum("bki,bki->bk", err, np.linalg.solve(P, err[..., None])[..., 0])   # (B, N)
@@ -175,8 +175,8 @@ def test_missing_trailer_imu_equals_all_nan_trailer_channels(example_vehicle, tu
     trailer = [c for c in MEASUREMENT_CHANNELS if c.startswith("trailer")]
     absent = {k: v for k, v in ch.items() if k not in trailer}
     nan = {**ch, **{c: np.full_like(ch[c], np.nan) for c in trailer}}
-    a = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, absent)
-    b = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, nan)
+    a = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, absent, engine="numpy")
+    b = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, nan, engine="numpy")
     np.testing.assert_array_equal(a.states, b.states)
     assert b.diagnostics["skipped_measurements"] == 3 * len(braking_lane_change.time_s)
     assert a.diagnostics["channels_used"] == [c for c in MEASUREMENT_CHANNELS if c not in trailer]
@@ -193,13 +193,13 @@ def test_random_missing_samples_are_skipped_not_zeroed(example_vehicle, tuning, 
         drop = rng.random(ch[name].size) < 0.2
         holes += int(drop.sum())
         ch[name] = np.where(drop, np.nan, ch[name])
-    run = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, ch)
+    run = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, ch, engine="numpy")
     assert run.diagnostics["skipped_measurements"] == holes
     assert np.all(np.isfinite(run.states))
     err = np.degrees(run.beta1_rad - braking_lane_change.states[:, State.BETA1])
     # zero-filled holes would read as a straight-running vehicle; skipped ones keep the estimate
     zeroed = {k: (np.nan_to_num(v) if k in MEASUREMENT_CHANNELS else v) for k, v in ch.items()}
-    bad = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, zeroed)
+    bad = run_observer("laukf", example_vehicle, tuning, braking_lane_change.time_s, zeroed, engine="numpy")
     err_bad = np.degrees(bad.beta1_rad - braking_lane_change.states[:, State.BETA1])
     assert np.sqrt(np.mean(err**2)) < 0.5 * np.sqrt(np.mean(err_bad**2))
 
@@ -210,15 +210,15 @@ def test_batch_equals_single_runs(example_vehicle, tuning, braking_lane_change):
     t = braking_lane_change.time_s[:200]
     ch = {k: v[:200] for k, v in braking_lane_change.channels.items()}
     for name in ("kf", "laukfe", "fukf"):
-        batch = run_observer_batch(name, variants, tuning, t, ch)
+        batch = run_observer_batch(name, variants, tuning, t, ch, engine="numpy")
         for v, b in zip(variants, batch):
-            single = run_observer(name, v, tuning, t, ch)
+            single = run_observer(name, v, tuning, t, ch, engine="numpy")
             np.testing.assert_allclose(b.states, single.states, rtol=1e-9, atol=1e-12, err_msg=name)
             assert b.diagnostics["eigenvalue_caps"] == single.diagnostics["eigenvalue_caps"]
     # and B logs of equal length with one vehicle: rows of (B, N) channels
     rows = {k: np.stack([v, v[::-1]]) if k != "speed" else np.stack([v, v]) for k, v in ch.items()}
-    two = run_observer_batch("laukf", [example_vehicle] * 2, tuning, t, rows)
-    rev = run_observer("laukf", example_vehicle, tuning, t, {k: (v[1]) for k, v in rows.items()})
+    two = run_observer_batch("laukf", [example_vehicle] * 2, tuning, t, rows, engine="numpy")
+    rev = run_observer("laukf", example_vehicle, tuning, t, {k: (v[1]) for k, v in rows.items()}, engine="numpy")
     np.testing.assert_allclose(two[1].states, rev.states, rtol=1e-9, atol=1e-12)
 
 
@@ -256,7 +256,7 @@ def test_eigenvalue_cap_caps_dC_eigenvalues_and_keeps_the_vehicle_block():
 
 
 def test_fukf_friction_states_stay_clamped(example_vehicle, tuning, braking_lane_change):
-    run = run_observer("fukf", example_vehicle, tuning, braking_lane_change.time_s, braking_lane_change.channels)
+    run = run_observer("fukf", example_vehicle, tuning, braking_lane_change.time_s, braking_lane_change.channels, engine="numpy")
     mu0, ratio = run.state("mu0"), run.state("mu_ratio")
     assert mu0.min() >= 0.01 and 0.2 <= ratio.min() and ratio.max() <= 1.0
     assert run.diagnostics["friction_clamps"] > 0

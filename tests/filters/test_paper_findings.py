@@ -34,7 +34,7 @@ def _case(vehicle, tuning, steer, mu):
 
 def test_eigenvalue_cap_removes_the_laukf_drift_in_the_steady_high_mu_j_turn(example_vehicle, tuning):
     truth = _case(example_vehicle, tuning, lambda t: j_turn_steer(t, start_s=2.0, ramp_s=1.0, amplitude_rad=0.018), 0.8)
-    runs = {n: run_observer(n, example_vehicle, tuning, truth.time_s, truth.channels) for n in ("kf", "laukf", "laukfe")}
+    runs = {n: run_observer(n, example_vehicle, tuning, truth.time_s, truth.channels, engine="numpy") for n in ("kf", "laukf", "laukfe")}
     err = {n: _rms(r, truth) for n, r in runs.items()}
     assert err["laukfe"] < 0.3 * err["laukf"], err           # Section 4.3
     assert err["kf"] < 0.2, err                              # below the limit the KF is accurate
@@ -43,7 +43,7 @@ def test_eigenvalue_cap_removes_the_laukf_drift_in_the_steady_high_mu_j_turn(exa
 
 def test_kf_fails_at_low_mu_where_the_adaptive_and_fancher_observers_do_not(example_vehicle, tuning):
     truth = _case(example_vehicle, tuning, lambda t: lane_change_steer(t, start_s=2.0, period_s=2.5, amplitude_rad=0.03), 0.2)
-    err = {n: _rms(run_observer(n, example_vehicle, tuning, truth.time_s, truth.channels), truth)
+    err = {n: _rms(run_observer(n, example_vehicle, tuning, truth.time_s, truth.channels, engine="numpy"), truth)
            for n in ("kf", "laukf", "fukf")}
     assert err["laukf"] < 0.3 * err["kf"] and err["fukf"] < 0.3 * err["kf"], err
     assert err["laukf"] < 0.15 and err["fukf"] < 0.15, err

@@ -107,8 +107,9 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
 
 
 def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None,
-                 engine: str = "auto"):
-    """``process_log`` without plots -> (outcome, rms by observer as a Series, timeseries frame, summary)."""
+                 engine: str = "numpy"):
+    """``process_log`` without plots (numpy engine unless told: the compiled kernels are
+    tests/filters/test_compiled.py's) -> (outcome, rms by observer as a Series, timeseries frame, summary)."""
     import json
 
     from sideslip_cli.pipeline import RunOptions, process_log

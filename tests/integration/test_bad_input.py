@@ -89,7 +89,7 @@ CASES = [
 def test_bad_input_is_one_line_naming_the_file(blf_copy, tmp_path, case, breaker, status, word, names):
     log = blf_copy / breaker(blf_copy)
     out = tmp_path / "out"
-    result = cli("run", log, "--out", out, "--no-plots", "--observers", "kf")
+    result = cli("run", log, "--out", out, "--no-plots", "--engine", "numpy", "--observers", "kf")
     assert result.exit_code == status, (case, result.stdout, result.stderr)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, lines
@@ -101,7 +101,7 @@ def test_bad_input_is_one_line_naming_the_file(blf_copy, tmp_path, case, breaker
 def test_min_speed_zero_is_refused_with_exit_2_and_nothing_written(blf_copy, tmp_path):
     """min_speed = 0 would put 1/u terms at a standstill: refused (and at the config stage: next test)."""
     _edit(blf_copy / "sideslip.toml", "min_speed = 2.0", "min_speed = 0.0")
-    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--observers", "kf")
+    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--engine", "numpy", "--observers", "kf")
     assert result.exit_code == 2
     assert "Traceback" not in result.stderr and "min_speed" in result.stderr
     assert files_under(tmp_path / "out") == []
@@ -109,7 +109,7 @@ def test_min_speed_zero_is_refused_with_exit_2_and_nothing_written(blf_copy, tmp
 
 def test_min_speed_zero_fails_at_the_config_stage(blf_copy, tmp_path):
     _edit(blf_copy / "sideslip.toml", "min_speed = 2.0", "min_speed = 0.0")
-    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--observers", "kf")
+    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--engine", "numpy", "--observers", "kf")
     assert result.exit_code == 2
     assert ": config:" in result.stderr and "sideslip.toml" in result.stderr, result.stderr
 
@@ -119,6 +119,6 @@ def test_static_loads_that_do_not_carry_the_vehicle_are_rejected(blf_copy, tmp_p
     text = vehicle.read_text()
     line = next(l for l in text.splitlines() if l.startswith("tractor_front"))
     vehicle.write_text(text.replace(line, "tractor_front = 6200.0"))  # was ~55.8 kN
-    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--observers", "kf")
+    result = cli("run", blf_copy / LOG, "--out", tmp_path / "out", "--no-plots", "--engine", "numpy", "--observers", "kf")
     assert result.exit_code == 2, result.stdout
     assert "vehicle.toml" in result.stderr and "static_loads" in result.stderr

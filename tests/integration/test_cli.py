@@ -21,7 +21,7 @@ def _bad_copy(good: Path, target: Path, text: bytes = b"") -> Path:
 def test_run_on_several_logs_with_one_bad(blf_copy, tmp_path):
     bad = _bad_copy(blf_copy, tmp_path / "bad")
     out = tmp_path / "out"
-    result = cli("run", blf_copy / LOG, bad, "--out", out, "--no-plots", "--observers", "kf,laukf")
+    result = cli("run", blf_copy / LOG, bad, "--out", out, "--no-plots", "--engine", "numpy", "--observers", "kf,laukf")
     assert result.exit_code == 1, result.stderr
     errors = [l for l in result.stderr.splitlines() if l.startswith("error")]
     assert len(errors) == 1 and str(bad) in errors[0] and "empty" in errors[0], result.stderr
@@ -40,7 +40,7 @@ def test_batch_on_a_mixed_folder(blf_folder, tmp_path):
     cfg.write_text("\n".join(l for l in cfg.read_text().splitlines() if not l.startswith("lateral_speed")) + "\n")
     (folder / "good" / "notes.txt").write_text("driver: A. Test\n")
     out = tmp_path / "out"
-    result = cli("batch", folder, "--out", out, "--no-plots", "--observers", "kf,laukf", "--jobs", "1")
+    result = cli("batch", folder, "--out", out, "--no-plots", "--engine", "numpy", "--observers", "kf,laukf", "--jobs", "1")
     assert result.exit_code == 1, result.stderr
     assert "Traceback" not in result.stderr
     failures = pd.read_csv(out / "failures.csv")
@@ -61,7 +61,7 @@ def test_batch_on_a_mixed_folder(blf_folder, tmp_path):
 def test_batch_error_line_names_the_log_once(blf_folder, tmp_path):
     folder = tmp_path / "campaign"
     _bad_copy(blf_folder, folder / "broken")
-    result = cli("batch", folder, "--out", tmp_path / "out", "--no-plots", "--observers", "kf", "--jobs", "1")
+    result = cli("batch", folder, "--out", tmp_path / "out", "--no-plots", "--engine", "numpy", "--observers", "kf", "--jobs", "1")
     errors = [l for l in result.stderr.splitlines() if l.startswith("error")]
     assert len(errors) == 1
     assert errors[0].count("lc60.blf") == 1, errors[0]
@@ -73,9 +73,9 @@ def test_batch_reports_a_missing_reference_on_stderr(blf_folder, tmp_path):
     shutil.copytree(blf_folder, folder / "no_reference")
     cfg = folder / "no_reference" / "sideslip.toml"
     cfg.write_text("\n".join(l for l in cfg.read_text().splitlines() if not l.startswith("lateral_speed")) + "\n")
-    run = cli("run", folder / "no_reference" / LOG, "--out", tmp_path / "run", "--no-plots", "--observers", "kf")
+    run = cli("run", folder / "no_reference" / LOG, "--out", tmp_path / "run", "--no-plots", "--engine", "numpy", "--observers", "kf")
     assert run.exit_code == 0 and "lateral_speed" in run.stderr  # run says so
-    batch = cli("batch", folder, "--out", tmp_path / "batch", "--no-plots", "--observers", "kf", "--jobs", "1")
+    batch = cli("batch", folder, "--out", tmp_path / "batch", "--no-plots", "--engine", "numpy", "--observers", "kf", "--jobs", "1")
     assert batch.exit_code == 0
     assert "lateral_speed" in batch.stderr, batch.stderr
 
@@ -101,7 +101,7 @@ def test_run_keeps_logs_with_the_same_name_apart(blf_folder, tmp_path):
     shutil.copytree(blf_folder, folder / "monday")
     shutil.copytree(blf_folder, folder / "tuesday")
     out = tmp_path / "out"
-    result = cli("run", folder / "monday" / LOG, folder / "tuesday" / LOG, "--out", out, "--no-plots",
+    result = cli("run", folder / "monday" / LOG, folder / "tuesday" / LOG, "--out", out, "--no-plots", "--engine", "numpy",
                  "--observers", "kf")
     if result.exit_code == 2:  # refusing the ambiguity is also a correct answer
         assert "lc60" in result.stderr and files_under(out) == []
@@ -113,6 +113,6 @@ def test_run_keeps_logs_with_the_same_name_apart(blf_folder, tmp_path):
 
 def test_sensitivity_names_the_sweep_not_the_file_for_an_impossible_variant(blf_folder, tmp_path):
     result = cli("sensitivity", blf_folder / LOG, "--parameter", "tractor.mass", "--factors", "0.4,1",
-                 "--out", tmp_path / "out", "--no-plots")
+                 "--out", tmp_path / "out", "--no-plots", "--engine", "numpy")
     assert "Traceback" not in result.stderr
     assert "0.4" in result.stderr and "tractor.mass" in result.stderr, result.stderr
