@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from click.testing import CliRunner
 
 from filters.layout import OBSERVERS
@@ -110,6 +111,7 @@ def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     assert "broken.toml" in result.output
 
 
+@pytest.mark.xdist_group("numba-steps")     # tests/filters/test_compiled.py: one worker compiles run_kf, run_ukf
 def test_engine_option_numpy_and_compiled_agree_and_are_recorded(log_folder: Path, tmp_path: Path) -> None:
     log = _low_mu_log(log_folder)
     rms, engines = {}, {}

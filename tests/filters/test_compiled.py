@@ -20,6 +20,11 @@ from filters.truth import simulate_truth
 from filters.tuning import load_tuning
 
 NV = 8
+# Under parallel workers (tests/conftest.py) each group of kernels is compiled by one worker only:
+# numba's cache is shared, but two processes that miss it at once both compile (a minute or two).
+STEPS = pytest.mark.xdist_group("numba-steps")        # run_kf, run_ukf, run_ukf_capped
+LANES = pytest.mark.xdist_group("numba-lanes-ekf")    # lanes.lane_ukf_block, run_ekf
+GROUP = {"kf": STEPS, "laekf": LANES, "laukf": STEPS, "laukfe": STEPS, "fukf": STEPS}
 # largest |compiled - numpy| allowed on the vehicle states (rad, rad/s), per observer
 VEHICLE_ATOL = {"kf": 1e-11, "laekf": 1e-10, "laukf": 1e-10, "laukfe": 1e-8, "fukf": 1e-7}
 # relative tolerance on the extra states (dC in N/rad, friction); the eigenvalue cap amplifies rounding
@@ -58,7 +63,7 @@ def _close(a, b, name):
     np.testing.assert_array_equal(b.held, a.held)
 
 
-@pytest.mark.parametrize("name", OBSERVERS)
+@pytest.mark.parametrize("name", [pytest.param(name, marks=GROUP[name]) for name in OBSERVERS])
 def test_compiled_run_equals_the_numpy_reference(example_vehicle, tuning, braking_stop, name):
     t, ch = braking_stop
     a = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
@@ -82,8 +87,9 @@ def _variants(vehicle, B):
             for f in np.linspace(0.6, 1.4, B)]
 
 
-@pytest.mark.parametrize("name,B", [("laekf", 3), ("kf", 9), ("laukf", 3), ("laukf", 17), ("fukf", 16),
-                                    ("laukfe", 9)])
+@pytest.mark.parametrize("name,B", [pytest.param("laekf", 3, marks=LANES), pytest.param("kf", 9, marks=STEPS),
+                                    pytest.param("laukf", 3, marks=STEPS), pytest.param("laukf", 17, marks=LANES),
+                                    pytest.param("fukf", 16, marks=LANES), pytest.param("laukfe", 9, marks=LANES)])
 def test_a_batch_equals_the_numpy_batch_member_by_member(example_vehicle, tuning, braking_stop, name, B):
     """B >= 8 UKF batches run in lanes (chunks in threads), smaller ones variant by variant; one
     row of the batch has its own speed (a log of its own) and so its own held samples."""
@@ -99,6 +105,7 @@ def test_a_batch_equals_the_numpy_batch_member_by_member(example_vehicle, tuning
     assert not np.array_equal(a[0].held, a[1].held)
 
 
+@STEPS
 def test_a_ukf_of_another_state_size_runs_outside_the_lanes_kernel(example_vehicle, tuning, braking_stop):
     """The lanes kernel is compiled for the UKF laws' 11 states (lanes.NX); a UKF on the linear law
     (8 states) in a batch of 8 runs in the kernels one variant at a time, to the numpy result."""
@@ -158,6 +165,7 @@ def test_sparse_rows_names_the_two_columns_of_a_row_or_dense():
         assert all(not pattern[i, j] for j in extra)
 
 
+@LANES
 @pytest.mark.parametrize("name", ["laukf", "fukf"])
 def test_the_lanes_two_column_sums_equal_the_full_sums(example_vehicle, tuning, braking_stop, name, monkeypatch):
     """The lanes kernel sums rows with two nonzero columns (slip angles, kinematic rates, the
@@ -180,7 +188,7 @@ def test_the_lanes_two_column_sums_equal_the_full_sums(example_vehicle, tuning, 
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
-@pytest.mark.parametrize("B", [1, 16])
+@pytest.mark.parametrize("B", [pytest.param(1, marks=STEPS), pytest.param(16, marks=LANES)])
 def test_a_step_the_kernels_cannot_take_is_run_by_the_numpy_code(example_vehicle, tuning, braking_stop, B):
     """A lateral-acceleration sample of 1e300 m/s^2 with the gate off makes the state overflow
     (an absurd steer is held by the driver now, and the gate drops such a row): the kernel stops
@@ -213,7 +221,7 @@ def _glitched(ch):
     return ch
 
 
-@pytest.mark.parametrize("name", ["kf", "laekf", "laukf"])
+@pytest.mark.parametrize("name", [pytest.param(name, marks=GROUP[name]) for name in ("kf", "laekf", "laukf")])
 def test_innovation_gate_in_the_kernels(example_vehicle, tuning, braking_stop, name):
     t, ch = braking_stop
     ch = _glitched(ch)
@@ -225,6 +233,7 @@ def test_innovation_gate_in_the_kernels(example_vehicle, tuning, braking_stop, n
     _close(a, b, name)
 
 
+@LANES
 def test_innovation_gate_in_the_lanes_kernel(example_vehicle, tuning, braking_stop):
     """The UKF batch of >= 8 variants runs in lanes (lanes.py): the same gate, variant by variant."""
     t, ch = braking_stop
@@ -239,17 +248,19 @@ def test_innovation_gate_in_the_lanes_kernel(example_vehicle, tuning, braking_st
 
 
 @pytest.mark.parametrize("change", [dict(speed_rate_terms=True), dict(q_meaning="per_step")])
-def test_tuning_options_in_the_kernels(example_vehicle, tuning, braking_stop, change):
+@pytest.mark.parametrize("name,B", [pytest.param("laukf", 1, marks=STEPS), pytest.param("laukf", 8, marks=LANES),
+                                    pytest.param("laekf", 1, marks=LANES)])
+def test_tuning_options_in_the_kernels(example_vehicle, tuning, braking_stop, change, name, B):
     t, ch = braking_stop
     tun = replace(tuning, **change)
-    for name, B in (("laukf", 1), ("laukf", 8), ("laekf", 1)):
-        vehicles = _variants(example_vehicle, B)
-        a = run_observer_batch(name, vehicles, tun, t, ch, engine="numpy")
-        b = run_observer_batch(name, vehicles, tun, t, ch, engine="compiled")
-        for ra, rb in zip(a, b):
-            _close(ra, rb, name)
+    vehicles = _variants(example_vehicle, B)
+    a = run_observer_batch(name, vehicles, tun, t, ch, engine="numpy")
+    b = run_observer_batch(name, vehicles, tun, t, ch, engine="compiled")
+    for ra, rb in zip(a, b):
+        _close(ra, rb, name)
 
 
+@LANES
 def test_small_angle_measurement_in_the_kernels(example_vehicle, tuning, braking_stop):
     t, ch = braking_stop
     runs = []
@@ -274,6 +285,7 @@ def test_engine_choice_errors(example_vehicle, tuning, braking_stop):
     assert runs[0].diagnostics["engine"] == "numpy" and P.shape == (1, t.size, 8, 8)
 
 
+@STEPS
 def test_a_failing_kernel_costs_nothing_but_speed(example_vehicle, tuning, braking_stop, monkeypatch):
     """A fault inside the kernels (simulated here) leaves the state as before the call; the numpy
     code finishes the log and the diagnostics say so."""
@@ -299,7 +311,9 @@ def test_a_failing_kernel_costs_nothing_but_speed(example_vehicle, tuning, braki
     _close(a, b, "laukf")
 
 
-@pytest.mark.parametrize("name,B", [("kf", 1), ("laekf", 1), ("fukf", 1), ("laukf", 3), ("laukf", 16)])
+@pytest.mark.parametrize("name,B", [pytest.param("kf", 1, marks=STEPS), pytest.param("laekf", 1, marks=LANES),
+                                    pytest.param("fukf", 1, marks=STEPS), pytest.param("laukf", 3, marks=STEPS),
+                                    pytest.param("laukf", 16, marks=LANES)])
 def test_a_second_run_compiles_nothing(example_vehicle, tuning, braking_stop, name, B):
     """Once built, the kernels are called, not recompiled: a dispatch that re-entered numba's
     compiler on every call (as numba.literally in an entry point does) cost 60 us per step."""
@@ -313,6 +327,7 @@ def test_a_second_run_compiles_nothing(example_vehicle, tuning, braking_stop, na
     assert recorder.buffer == []
 
 
+@LANES
 def test_the_lanes_sine_is_libm_to_rounding_at_every_angle():
     """lanes.py adds g sin(phi) by a polynomial below 0.6 rad and by libm's sin beyond it."""
     from filters.compiled.lanes import SIN_POLY_MAX, lane_add_sin, sin_poly
@@ -333,6 +348,7 @@ def _covariance(rng, small, large):
     return (A @ A.T + 11 * np.eye(11)) * np.outer(scale, scale)
 
 
+@STEPS
 @pytest.mark.parametrize("small,large,separates", [(1e-4, 1e9, True), (1.0, 1.0, False)])
 def test_the_kernels_eigenvalue_cap_equals_the_reference_cap(small, large, separates):
     """kernels.cap_eigen finds the capped states' eigenpairs by subspace iteration where they

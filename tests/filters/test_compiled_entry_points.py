@@ -65,11 +65,17 @@ print(json.dumps({"bound": bound, "lanes_imported": "filters.compiled.lanes" in 
 """
 
 
+@pytest.mark.xdist_group("numba-steps")     # tests/filters/test_compiled.py: one worker compiles these
 def test_a_single_log_run_binds_only_the_entry_points_of_its_observers():
     """In a fresh process (numba's cache as the suite leaves it: loaded, or compiled if absent):
     kf and laukf on one log bind run_kf and run_ukf and nothing else; the lanes
     kernel (batches of UKF variants) is not even imported."""
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # the filters package this test process imported (the installed wheel under CI): its kernels'
+    # cache is the one the suite's compiled tests filled (the source tree's would be compiled anew)
+    import filters
+
+    here = str(Path(filters.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=here + os.pathsep + os.environ.get("PYTHONPATH", ""))
     done = subprocess.run([sys.executable, "-c", PROBE, str(REPO / "examples" / "vehicle.toml"), "kf", "laukf"],
                           capture_output=True, text=True, env=env, cwd=REPO, timeout=600)
     assert done.returncode == 0, done.stderr

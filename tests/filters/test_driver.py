@@ -151,7 +151,7 @@ def test_batch_of_logs_with_different_holds_equals_single_runs(example_vehicle, 
     assert both[0].held.sum() != both[1].held.sum()
 
 
-@pytest.mark.parametrize("engine", ["numpy", "auto"])
+@pytest.mark.parametrize("engine", ["numpy", pytest.param("auto", marks=pytest.mark.xdist_group("numba-lanes-ekf"))])
 def test_channels_shared_by_every_variant_equal_the_same_rows_given_per_variant(example_vehicle, tuning,
                                                                                  stop_and_go, engine):
     """(N,) channels are one row seen by every variant (the driver tests and looks them up once);

@@ -58,6 +58,7 @@ def test_an_empty_cache_says_nothing_is_cached(tmp_path):
     assert out.stdout.strip() == "False"
 
 
+@pytest.mark.xdist_group("numba-steps")     # tests/filters/test_compiled.py: one worker compiles run_kf
 def test_after_a_compiled_run_the_check_says_cached():
     from filters.compiled.engine import entry_points_for, kernels_cached
     from filters.driver import run_observer
