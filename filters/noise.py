@@ -27,7 +27,6 @@ from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
-from scipy import signal
 
 from filters.layout import CANONICAL_CHANNELS
 
@@ -58,13 +57,21 @@ def noise_band(rate_hz: float) -> tuple[float, float]:
     return low, low + UPPER_FRACTION * (nyquist - low)
 
 
+def _signal():
+    """scipy.signal, imported on first use: it costs ~2 s of CPU (scipy.stats, .interpolate,
+    .optimize), and a run imports this module whether or not its tuning has an ``auto`` R."""
+    from scipy import signal
+
+    return signal
+
+
 def _band_filter(rate_hz: float) -> np.ndarray:
-    return signal.butter(FILTER_ORDER, noise_band(rate_hz), btype="bandpass", fs=rate_hz, output="sos")
+    return _signal().butter(FILTER_ORDER, noise_band(rate_hz), btype="bandpass", fs=rate_hz, output="sos")
 
 
 def white_noise_gain(rate_hz: float) -> float:
     """Fraction of white noise's power passed by the forward-backward band-pass (mean |H|^4)."""
-    _, h = signal.sosfreqz(_band_filter(rate_hz), worN=8192, fs=rate_hz)
+    _, h = _signal().sosfreqz(_band_filter(rate_hz), worN=8192, fs=rate_hz)
     return float(np.mean(np.abs(h) ** 4))
 
 
@@ -93,7 +100,8 @@ def noise_variance(x: np.ndarray, rate_hz: float) -> NoiseEstimate | None:
     if count < MIN_SAMPLES:
         return None
     sos = _band_filter(rate_hz)
-    band = np.concatenate([signal.sosfiltfilt(sos, r - np.median(r)) for r in runs])
+    sosfiltfilt = _signal().sosfiltfilt
+    band = np.concatenate([sosfiltfilt(sos, r - np.median(r)) for r in runs])
     mad = float(np.median(np.abs(band - np.median(band))))
     variance = (MAD_TO_SIGMA * mad) ** 2 / white_noise_gain(rate_hz)
     variance = max(variance, quantisation_floor(x))
