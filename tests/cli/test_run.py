@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from click.testing import CliRunner
 
 from filters.layout import OBSERVERS
@@ -90,7 +91,7 @@ def test_one_bad_log_fails_alone(log_folder: Path, tmp_path: Path) -> None:
     bad.write_bytes(b"this is not a BLF file at all" * 10)
     good = _low_mu_log(log_folder)
     result = CliRunner().invoke(main, ["run", str(bad), str(good), "--out", str(tmp_path / "o"),
-                                       "--observers", "kf,laukf", "--no-plots"])
+                                       "--observers", "kf,laukf", "--no-plots", "--engine", "numpy"])
     assert result.exit_code == 1
     errors = [line for line in result.output.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "broken.blf" in errors[0], result.output
@@ -110,6 +111,7 @@ def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     assert "broken.toml" in result.output
 
 
+@pytest.mark.xdist_group("numba-steps")     # tests/filters/test_compiled.py: one worker compiles run_kf, run_ukf
 def test_engine_option_numpy_and_compiled_agree_and_are_recorded(log_folder: Path, tmp_path: Path) -> None:
     log = _low_mu_log(log_folder)
     rms, engines = {}, {}
