@@ -189,11 +189,12 @@ class AdaptiveLinearTyres:
 
     def _raw(self, aug, ctx: TyreContext):
         # Eq. 4: C_alpha,n = C_alpha0,n + dC_alpha,n (a group's dC shared by nominal share)
-        return ctx.nominal_stiffness[:, None, :] + ctx.share[:, None, :] * aug[..., ctx.group]
+        return tyre_laws.adaptive_raw_stiffness(ctx.nominal_stiffness[:, None, :], ctx.share[:, None, :],
+                                                aug[..., ctx.group])
 
     def stiffness(self, aug, ctx: TyreContext):
-        c0 = ctx.nominal_stiffness[:, None, :]
-        return np.minimum(np.maximum(self._raw(aug, ctx), self.min_fraction * c0), self.max_fraction * c0)
+        return tyre_laws.adaptive_stiffness(ctx.nominal_stiffness[:, None, :], ctx.share[:, None, :],
+                                            aug[..., ctx.group], self.min_fraction, self.max_fraction)
 
     def bind(self, aug, ctx: TyreContext, speed, slips):
         minus_c = -self.stiffness(aug, ctx)
@@ -256,17 +257,13 @@ class FancherTyres:
         """alpha -> axle F_y for one step: ``fancher_tyre``'s lateral force with everything that does
         not depend on alpha computed once (equal to it to rounding, tests/filters/test_tyre_laws.py)."""
         F = Friction
-        mu0, ratio, vf = clamp_friction(aug[..., F.MU0:F.MU0 + 1], aug[..., F.MU_RATIO:F.MU_RATIO + 1], aug[..., F.VF:F.VF + 1])
-        muf = mu0 * ratio
-        dmu = mu0 - muf
-        rate = -speed[:, None, None] / vf                     # exp(-V_s / V_f) = exp(rate * slide)
-        lam = np.clip(slips[:, None, :], SLIP_MIN, SLIP_MAX)
-        lam2 = lam * lam
-        one_m = 1.0 - lam
-        inv_one_m = 1.0 / np.maximum(one_m, 1e-300)            # only multiplies x_n^2 = 0 at lambda = 1
-        sx2 = (ctx.c2[:, None, None] * lam) ** 2
+        # the guards and the slip terms of filters.tyre_laws (the compiled kernels inline the same)
+        muf, dmu, rate = tyre_laws.friction_terms(aug[..., F.MU0:F.MU0 + 1], aug[..., F.MU_RATIO:F.MU_RATIO + 1],
+                                                  aug[..., F.VF:F.VF + 1], speed[:, None, None], MU0_MIN,
+                                                  MU_RATIO_MIN, MU_RATIO_MAX, VF_MIN_M_S)
         fz = ctx.load_per_tyre[:, None, :]
-        half_fz = 0.5 * fz * one_m
+        _, lam2, sx2, half_fz, inv_one_m = tyre_laws.fancher_slip_terms(slips[:, None, :], ctx.c2[:, None, None], fz,
+                                                                         SLIP_MIN, SLIP_MAX)
         c1 = ctx.c1[:, None, None]
         minus_n = -ctx.tyres[:, None, :]
 
