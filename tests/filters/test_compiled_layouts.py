@@ -75,9 +75,12 @@ def _observers(vehicle):
 
 
 CASES = [(path, name) for path in LAYOUT_FILES for name in _observers(load_vehicle(path))]
+# each case on the xdist worker that compiles its kernels (tests/filters/test_compiled.py)
+_GROUP = {"laekf": "numba-lanes-ekf"}
 
 
-@pytest.mark.parametrize("path,name", CASES, ids=[f"{p.stem}-{n}" for p, n in CASES])
+@pytest.mark.parametrize("path,name", [pytest.param(p, n, marks=pytest.mark.xdist_group(_GROUP.get(n, "numba-steps")))
+                                       for p, n in CASES], ids=[f"{p.stem}-{n}" for p, n in CASES])
 def test_compiled_equals_numpy_on_every_layout(tuning, path, name):
     vehicle = load_vehicle(path)
     t, ch = synthetic_log(vehicle)
@@ -91,6 +94,7 @@ def test_compiled_equals_numpy_on_every_layout(tuning, path, name):
         assert b.diagnostics[key] == a.diagnostics[key], key
 
 
+@pytest.mark.xdist_group("numba-lanes-ekf")   # the lanes kernel (and run_ukf where the layout does not fit it)
 @pytest.mark.parametrize("path", LAYOUT_FILES, ids=[p.stem for p in LAYOUT_FILES])
 def test_a_batch_on_every_layout_equals_the_numpy_batch(tuning, path):
     """8 laukf variants: the lanes kernel where the layout has its sizes, else variant by variant."""
