@@ -31,8 +31,10 @@ LAYOUT_VEHICLES = {
 }
 RATE_HZ = 100.0
 # (speed m/s, steer amplitude rad) per layout, so that beta1 is well excited: a car at 20 m/s is near
-# the speed where its sideslip changes sign (RMS 0.06 deg), at 10 m/s with 0.05 rad it is 0.59 deg
-MANOEUVRE = {"car": (10.0, 0.05)}
+# the speed where its sideslip changes sign (RMS 0.06 deg), at 10 m/s with 0.05 rad it is 0.59 deg;
+# the 6x4 tractor's and the B-double's steady beta1 gain is near zero at 20 m/s (0.09, 0.03), 0.33
+# and 0.30 at 12 m/s
+MANOEUVRE = {"car": (10.0, 0.05), "tractor-6x4-tandem": (12.0, 0.03), "b-double": (12.0, 0.03)}
 DEFAULT_MANOEUVRE = (20.0, 0.02)
 
 

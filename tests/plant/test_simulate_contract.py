@@ -24,7 +24,8 @@ def test_channels_truth_and_time(run) -> None:
     n = 201
     np.testing.assert_allclose(run.time_s, np.arange(n) / 200.0)
     # the paper vehicle's sensors: every canonical channel but the (absent) third unit's
-    assert set(run.sensors) == {c for c in CANONICAL_CHANNELS if not c.startswith("trailer2_")}
+    # (and no measured sideslip channel: the plant's reference is the INS lateral speed)
+    assert set(run.sensors) == {c for c in CANONICAL_CHANNELS if not c.startswith("trailer2_") and c != "sideslip"}
     wheels = ("1fl", "1fr", "1rl", "1rr", "2fl", "2fr", "2ml", "2mr", "2rl", "2rr")
     keys = set(TRUTH_KEYS) | {f"slip_{a}" for a in AXLE_TAGS} | {f"fz_{w}_N" for w in wheels}
     assert keys <= set(run.truth)
