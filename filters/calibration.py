@@ -1,5 +1,5 @@
 """Calibration: fit the adaptive groups' nominal cornering stiffness and each observer's Q scales
-to logs with an INS reference, cross-validated. Arrays in, fit out (numpy/scipy and filters only).
+to logs with a reference sideslip (INS or measured), cross-validated, on any vehicle layout. Arrays in, fit out (numpy/scipy and filters only).
 
 Objective: least squares over the samples that count for the RMS (``valid``) of the fitting
 folds; the held-out folds are never fitted. What is fitted, as log-scale factors of the starting
@@ -9,14 +9,16 @@ values:
    (``filters.calibration_groups``). The KF is the observer whose sideslip depends on the nominal
    stiffness directly (the adaptive observers estimate dC and so partly hide it; on linear-range
    logs their RMS is nearly flat in C0 and its minimum is not at the true value), and it is the
-   cheapest. The trailer's measurement channels are withheld from it, and the residuals are the
-   tractor sideslip error against the INS (rad) and the KF's trailer yaw rate against the
-   withheld trailer gyro (rad/s), each kind divided by its RMS at the start: the tractor sideslip
-   alone barely depends on the trailer's stiffness, the trailer's yaw rate predicted from the
-   tractor's motion does. Bounds: [1/3, 3] x start.
+   cheapest. Every following unit's measurement channels (trailers, dollies) are withheld from
+   it, and the residuals are the first unit's sideslip error against the reference (rad) and, per
+   following unit, the KF's yaw rate of that unit against its withheld gyro (rad/s), each kind
+   divided by its RMS at the start: the first unit's sideslip alone barely depends on a trailer's
+   stiffness, the trailer's yaw rate predicted from the tractor's motion does. A single unit (a
+   car, a rigid truck) has the sideslip residual only. Bounds: [1/3, 3] x start.
 2. **tuning**, per observer asked for, with that fit's vehicle, on the tractor sideslip error
    against the INS (rad) with every channel the observer uses: one factor per state kind of Q
-   (:data:`STATE_KINDS`: roll, sideslip, yaw, stiffness, friction). Bounds: [1e-3, 1e3] x start.
+   (:data:`Q_KINDS`: roll, sideslip, yaw, stiffness, friction; the vehicle states' kinds from the
+   layout, ``ModelLayout.state_kinds``). Bounds: [1e-3, 1e3] x start.
 
 R is not searched: it is the sensor noise estimated from the logs themselves (``filters.noise``,
 the 10-30 Hz content), pooled over the logs (median per channel) and used throughout. Searching R
@@ -40,14 +42,18 @@ spread of the fitted values across the folds; both on the log factor (a relative
 
 Cross-validation: by log when there are at least two logs (round-robin into ``folds`` folds, at
 most one per log), or by contiguous time blocks with equal numbers of counted samples within one
-log. The observer runs over each whole log (its state is continuous); only which samples enter the
-objective changes. Every counted sample is held out exactly once, so the held-out RMS "before"
-(start vehicle and tuning) and "after" (each fold's own fit) cover the same samples.
+log; or ("last") one fold that fits the first part of each log and holds out the rest (the last
+``holdout`` fraction of its counted samples), as a calibration is judged: fitted on a drive's
+first half, scored on its second. The observer runs over each whole log (its state is
+continuous); only which samples enter the objective changes. Every counted sample is held out
+exactly once (with "last": every sample of the last part), so the held-out RMS "before" (start
+vehicle and tuning) and "after" (each fold's own fit) cover the same samples.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence
 
@@ -55,21 +61,21 @@ import numpy as np
 
 from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
 from filters.errors import UsageError
-from filters.layout import MEASUREMENT_CHANNELS
+from filters.layout import MEASUREMENT_CHANNELS, SENSOR_KINDS, ModelLayout
 from filters.noise import noise_variance
 from filters.reference import wrap_angle_rad
 from filters.tuning import ObserverTuning, Tuning
 from filters.tyres import ADAPTIVE_STATES, FRICTION_STATES
 from filters.vehicle import Vehicle
 
-# Q entries grouped by what they stand for; one scale factor per kind present in an observer.
-STATE_KINDS: dict[str, tuple[str, ...]] = {
-    "roll": ("phi1", "phi1_dot", "phi2", "phi2_dot"),
-    "sideslip": ("beta1", "beta2"),
-    "yaw": ("r1", "r2"),
-    "stiffness": ADAPTIVE_STATES,
-    "friction": FRICTION_STATES,
-}
+# Q entries grouped by what they stand for; one scale factor per kind present in an observer. The
+# vehicle states' kinds come from the layout (ModelLayout.state_kinds: phi, phi_dot, beta, r of
+# every unit), the extra states' from the observer: dC_<group> (adaptive) and the fukf's friction.
+Q_KINDS = ("roll", "sideslip", "yaw", "stiffness", "friction")
+LAYOUT_KIND_TO_Q_KIND = {"phi": "roll", "phi_dot": "roll", "beta": "sideslip", "r": "yaw"}
+# a state's kind by its name (a tuning file's vectors and named entries: phi3_dot, beta2, dC_drive)
+_NAME_KIND = (("roll", re.compile(r"phi\d(_dot)?")), ("sideslip", re.compile(r"beta\d")),
+              ("yaw", re.compile(r"r\d")), ("stiffness", re.compile(r"dC_[0-9a-z_]+")))
 STIFFNESS_BOUNDS = (1.0 / 3.0, 3.0)      # factor on the starting nominal stiffness
 Q_BOUNDS = (1e-3, 1e3)                   # factor on the starting Q of a kind
 STIFFNESS_STEP = 0.03                    # finite-difference step, log factor
@@ -81,9 +87,18 @@ MAX_BOOST = 1e6
 # see (a flat direction) stays near its start instead of taking a large step for nothing
 RIDGE = 1e-3
 INNER_OBSERVER = "kf"
-# withheld from the inner KF in stage 1: its trailer yaw rate is then the model's, and the trailer
-# gyro tests it (the tractor's sideslip alone hardly depends on the trailer's stiffness)
-TRAILER_CHANNELS = ("trailer_lat_accel", "trailer_yaw_rate", "trailer_roll_rate")
+
+
+def following_units(layout: ModelLayout):
+    """The units behind the first (trailers, dollies): their sensors are withheld from the inner KF
+    in stage 1, so that its yaw rate of each is the model's and that unit's gyro tests it (the first
+    unit's sideslip alone hardly depends on a trailer's stiffness). None for a single unit."""
+    return layout.units[1:]
+
+
+def withheld_channels(layout: ModelLayout) -> tuple[str, ...]:
+    """Every measurement channel of the following units (``following_units``)."""
+    return tuple(f"{u.prefix}_{k}" for u in following_units(layout) for k in SENSOR_KINDS)
 
 
 @dataclass(frozen=True)
@@ -104,7 +119,7 @@ class CalibrationLog:
 class Folds:
     """``held_out[f][i]`` (N_i,) bool: the counted samples of log i that fold f holds out."""
 
-    kind: str                              # "logs" | "time blocks"
+    kind: str                              # "logs" | "time blocks" | "last part"
     held_out: tuple[tuple[np.ndarray, ...], ...]
     description: tuple[str, ...]           # per fold, what it holds out
 
@@ -149,13 +164,33 @@ class CalibrationResult:
 
 
 # ---- folds -------------------------------------------------------------------------------------
-def make_folds(logs: Sequence[CalibrationLog], folds: int = 3, by: str = "auto") -> Folds:
-    """Cross-validation folds: by log (``by`` "logs", or "auto" with two logs or more) or by
-    contiguous time blocks of equal numbers of counted samples within each log ("time")."""
+def make_folds(logs: Sequence[CalibrationLog], folds: int = 3, by: str = "auto", holdout: float = 0.5) -> Folds:
+    """Cross-validation folds: by log (``by`` "logs", or "auto" with two logs or more), by
+    contiguous time blocks of equal numbers of counted samples within each log ("time"), or one
+    fold holding out the last ``holdout`` fraction of each log's counted samples ("last": the first
+    part fits, the last part scores, as a calibration is judged on a later drive; ``folds`` unused)."""
+    if by not in ("auto", "logs", "time", "last"):
+        raise UsageError(f"cross-validation by {by!r}?", hint="choose auto, logs, time or last")
+    if by == "last":
+        if not 0.0 < holdout < 1.0:
+            raise UsageError(f"--holdout must be a fraction between 0 and 1, found {holdout}",
+                             hint="0.5: the first half fits, the second half scores")
+        masks, spans = [], []
+        for log in logs:
+            valid = np.asarray(log.valid, bool)
+            n = int(valid.sum())
+            first_held = int(round((1.0 - holdout) * n))
+            if first_held < 10 or n - first_held < 10:
+                raise UsageError(f"{log.name}: {n} counted samples are too few to hold out the last {holdout:.0%}",
+                                 hint="give a longer log, or another --holdout")
+            rank = np.cumsum(valid) - 1
+            mask = valid & (rank >= first_held)
+            masks.append(mask)
+            t = np.asarray(log.time_s)[mask]
+            spans.append(f"{log.name} {t[0]:.1f}-{t[-1]:.1f} s")
+        return Folds("last part", (tuple(masks),), ("; ".join(spans),))
     if folds < 2:
         raise UsageError(f"--folds must be at least 2, found {folds}", hint="cross-validation needs a held-out part")
-    if by not in ("auto", "logs", "time"):
-        raise UsageError(f"cross-validation by {by!r}?", hint="choose auto, logs or time")
     counted = [int(np.count_nonzero(log.valid)) for log in logs]
     if by == "auto":
         by = "logs" if len(logs) >= 2 else "time"
@@ -192,12 +227,17 @@ def make_folds(logs: Sequence[CalibrationLog], folds: int = 3, by: str = "auto")
 
 
 # ---- R from the data ---------------------------------------------------------------------------
-def pooled_noise(logs: Sequence[CalibrationLog], tuning: Tuning) -> tuple[Tuning, dict[str, Any]]:
-    """``tuning`` with every measurement channel's R the median over the logs of its estimated
-    noise variance (``filters.noise``); a channel no log can estimate keeps its R."""
+def pooled_noise(logs: Sequence[CalibrationLog], tuning: Tuning,
+                 vehicle: Vehicle | None = None) -> tuple[Tuning, dict[str, Any]]:
+    """``tuning`` with every measurement channel of ``vehicle``'s layout (the paper vehicle's six
+    without one) taking as R the median over the logs of its estimated noise variance
+    (``filters.noise``); a channel no log can estimate keeps its R. Channels beyond the paper's
+    six (trailer2_*) go into ``r_named``."""
     r = list(tuning.r)
+    r_named = dict(tuning.r_named)
     report: dict[str, Any] = {}
-    for j, name in enumerate(MEASUREMENT_CHANNELS):
+    channels = MEASUREMENT_CHANNELS if vehicle is None else vehicle.layout.measurement_channels
+    for name in channels:
         per_log = {}
         for log in logs:
             if name in log.channels:
@@ -206,31 +246,56 @@ def pooled_noise(logs: Sequence[CalibrationLog], tuning: Tuning) -> tuple[Tuning
                 est = noise_variance(np.asarray(log.channels[name], float), rate)
                 if est is not None:
                     per_log[log.name] = est.variance
+        j = MEASUREMENT_CHANNELS.index(name) if name in MEASUREMENT_CHANNELS else None
         if per_log:
-            r[j] = float(np.median(list(per_log.values())))
-            report[name] = {"variance": r[j], "source": "median of the logs' noise estimates (filters.noise)",
+            value = float(np.median(list(per_log.values())))
+            if j is None:
+                r_named[name] = value
+            else:
+                r[j] = value
+            report[name] = {"variance": value, "source": "median of the logs' noise estimates (filters.noise)",
                             "per_log": per_log}
         else:
-            report[name] = {"variance": r[j], "source": "start tuning (no log gives an estimate)", "per_log": {}}
-    return replace(tuning, r=tuple(r), r_auto=()), report
+            value = r[j] if j is not None else r_named.get(name)
+            report[name] = {"variance": value, "source": "start tuning (no log gives an estimate)", "per_log": {}}
+    return replace(tuning, r=tuple(r), r_named=r_named, r_auto=()), report
 
 
 # ---- evaluation --------------------------------------------------------------------------------
-def q_kinds(observer: str, tuning: Tuning) -> tuple[str, ...]:
-    """The state kinds of ``observer``'s Q (the kinds with at least one state)."""
-    from filters.tuning import OBSERVER_EXTRA_STATES
-    from filters.layout import STATE_NAMES
+def kind_of_name(state: str) -> str:
+    """The Q kind (:data:`Q_KINDS`) of a state by its name: phi1, phi2_dot -> roll; beta3 ->
+    sideslip; r2 -> yaw; dC_<group> -> stiffness; mu0, mu_ratio, vf -> friction."""
+    if state in FRICTION_STATES:
+        return "friction"
+    for kind, pattern in _NAME_KIND:
+        if pattern.fullmatch(state):
+            return kind
+    raise UsageError(f"state {state!r} has no Q kind", hint="report it: filters/calibration.py knows the state names")
 
-    names = STATE_NAMES + OBSERVER_EXTRA_STATES[observer]
-    return tuple(kind for kind, states in STATE_KINDS.items() if any(s in names for s in states))
+
+def observer_state_kinds(observer: str, vehicle: Vehicle) -> tuple[str, ...]:
+    """Q kind of every state of ``observer`` on ``vehicle``, in the observer's state order: the
+    layout's states (``ModelLayout.state_kinds``), then the observer's extra states."""
+    from filters.tuning import observer_extra_states
+
+    vehicle_kinds = tuple(LAYOUT_KIND_TO_Q_KIND[k] for k in vehicle.layout.state_kinds)
+    return vehicle_kinds + tuple(kind_of_name(s) for s in observer_extra_states(observer, vehicle))
 
 
-def _q_factor_rows(state_names: Sequence[str], kinds: Sequence[str], factors: np.ndarray) -> np.ndarray:
-    """(B, n) multipliers of Q's diagonal from (B, len(kinds)) per-kind factors."""
-    out = np.ones((factors.shape[0], len(state_names)))
+def q_kinds(observer: str, vehicle: Vehicle) -> tuple[str, ...]:
+    """The state kinds of ``observer``'s Q on ``vehicle``'s layout (the kinds with at least one
+    state), in :data:`Q_KINDS` order: a planar car has no roll."""
+    present = set(observer_state_kinds(observer, vehicle))
+    return tuple(k for k in Q_KINDS if k in present)
+
+
+def _q_factor_rows(state_kinds: Sequence[str], kinds: Sequence[str], factors: np.ndarray) -> np.ndarray:
+    """(B, n) multipliers of Q's diagonal from (B, len(kinds)) per-kind factors; ``state_kinds``
+    (n,) the kind of each state."""
+    out = np.ones((factors.shape[0], len(state_kinds)))
     for j, kind in enumerate(kinds):
-        for i, s in enumerate(state_names):
-            if s in STATE_KINDS[kind]:
+        for i, s in enumerate(state_kinds):
+            if s == kind:
                 out[:, i] = factors[:, j]
     return out
 
@@ -249,10 +314,11 @@ def run_variants(observer: str, vehicles: Sequence[Vehicle], tuning: Tuning, log
     each padded to the longest with missing speed, which the driver holds (step rule 1): a packed
     row runs as it would alone, and a pass over a dozen logs costs the interpreter one log's steps.
 
-    ``withhold_trailer``: the trailer's measurement channels are not given to the observer, and
-    each result is (B, 2 N_i): the sideslip error, then the error of the observer's trailer yaw
-    rate (state r2, predicted from the tractor's sensors through the model) against the withheld
-    trailer gyro, rad/s (NaN where the log has none)."""
+    ``withhold_trailer``: the following units' measurement channels (:func:`withheld_channels`)
+    are not given to the observer, and each result is (B, (1 + U') N_i) for U' following units:
+    the sideslip error, then per following unit the error of the observer's yaw rate of that unit
+    (state r2, r3: predicted from the first unit's sensors through the model) against its
+    withheld gyro, rad/s (NaN where the log has none). A single unit: the sideslip error alone."""
     from filters.driver import run_filter
     from filters.observers import Observer
 
@@ -286,11 +352,16 @@ def _run_chunk(observer, vehicles, tuning, chunk_logs, dt, q_factors, kinds, eng
     n_max = max(len(log.time_s) for log in chunk_logs)
     obs = Observer(observer, vehicles * L, tuning)
     if q_factors is not None and len(kinds):
-        rows = _q_factor_rows(obs.state_names, kinds, np.tile(np.asarray(q_factors, float), (L, 1)))
+        # Observer.q (B, n, n) as built from the tuning resolved on this layout, scaled per state
+        state_kinds = observer_state_kinds(observer, vehicles[0])
+        if len(state_kinds) != obs.q.shape[1]:
+            raise UsageError(f"{observer}: {obs.q.shape[1]} Q entries for {len(state_kinds)} states")
+        rows = _q_factor_rows(state_kinds, kinds, np.tile(np.asarray(q_factors, float), (L, 1)))
         obs.q = obs.q * rows[:, :, None] * np.eye(rows.shape[1])[None]
+    layout = vehicles[0].layout
     names = set().union(*(log.channels for log in chunk_logs))
     if withhold_trailer:
-        names -= set(TRAILER_CHANNELS)
+        names -= set(withheld_channels(layout))
     channels: dict[str, np.ndarray] = {}
     for name in names:
         padded = np.full((L, n_max), np.nan)
@@ -314,9 +385,12 @@ def _run_chunk(observer, vehicles, tuning, chunk_logs, dt, q_factors, kinds, eng
         beta = np.stack([run.beta1_rad[:n] for run in part])
         err = wrap_angle_rad(beta - np.asarray(log.beta_ref_rad)[None, :])
         if withhold_trailer:
-            gyro = np.asarray(log.channels.get("trailer_yaw_rate", np.full(n, np.nan)), float)
-            r2 = np.stack([run.state("r2")[:n] for run in part])
-            err = np.concatenate([err, r2 - gyro[None, :]], axis=1)
+            parts = [err]
+            for u in following_units(layout):
+                gyro = np.asarray(log.channels.get(f"{u.prefix}_yaw_rate", np.full(n, np.nan)), float)
+                r_u = np.stack([run.state(layout.state_names[u.r])[:n] for run in part])
+                parts.append(r_u - gyro[None, :])
+            err = np.concatenate(parts, axis=1)
         bad = ~np.isfinite(beta).all(axis=1)
         err[bad] = np.nan
         out[index] = err
@@ -483,7 +557,10 @@ def _fitted_values(names, starts, theta, jac_final, unit) -> list[FittedValue]:
 
 def scaled_tuning(tuning: Tuning, observer: str, kinds: Sequence[str], factors: Sequence[float]) -> Tuning:
     """``tuning`` with ``observer``'s Q entries of each kind multiplied by its factor (q and, for the
-    adaptive observers, q_dC_per_nominal_squared)."""
+    adaptive observers, q_dC_per_nominal_squared), the kind defaults (the paper vehicle's names,
+    which ``Tuning.resolve`` maps onto any layout by kind) and the entries named for a layout
+    (``ObserverTuning.named``) alike, so that the result resolves on the layout to the start's Q
+    with each kind scaled."""
     from filters.layout import STATE_NAMES
     from filters.tuning import OBSERVER_EXTRA_STATES
 
@@ -491,20 +568,44 @@ def scaled_tuning(tuning: Tuning, observer: str, kinds: Sequence[str], factors: 
     extra = OBSERVER_EXTRA_STATES[observer]
     adaptive = extra == ADAPTIVE_STATES
     q_names = STATE_NAMES + (() if adaptive else extra)
-    mult = dict.fromkeys(q_names + (extra if adaptive else ()), 1.0)
-    for kind, factor in zip(kinds, factors):
-        for s in STATE_KINDS[kind]:
-            if s in mult:
-                mult[s] = float(factor)
-    q = tuple(v * mult[s] for s, v in zip(q_names, t.q))
-    q_dC = tuple(v * mult[s] for s, v in zip(extra, t.q_dC)) if adaptive else t.q_dC
+    factor_of = dict(zip(kinds, (float(f) for f in factors)))
+
+    def scaled(name: str, value: float) -> float:
+        return value * factor_of.get(kind_of_name(name), 1.0)
+
+    q = tuple(scaled(s, v) for s, v in zip(q_names, t.q))
+    q_dC = tuple(scaled(s, v) for s, v in zip(extra, t.q_dC)) if adaptive else t.q_dC
+    named = {table: dict(entries) for table, entries in t.named.items()}
+    for table in ("q", "q_dC"):
+        if table in named:
+            named[table] = {s: scaled(s, v) for s, v in named[table].items()}
     observers = dict(tuning.observers)
-    observers[observer] = replace(t, q=q, q_dC=q_dC)
+    observers[observer] = replace(t, q=q, q_dC=q_dC, named=named)
     return replace(tuning, observers=observers)
 
 
+def start_errors(observer: str, vehicle: Vehicle, tuning: Tuning, logs: Sequence[CalibrationLog],
+                 engine: str = "auto") -> list[np.ndarray]:
+    """Sideslip error (1, N_i) rad of ``observer`` with the start vehicle and tuning over each log,
+    exactly as ``run`` computes it: a tuning with ``R = "auto"`` entries has them estimated from
+    each log's own channels (``filters.noise.resolve_auto_noise``, as the pipeline does), so the
+    start's RMS over a log's counted samples is ``run``'s."""
+    from filters.noise import resolve_auto_noise
+
+    if not tuning.r_auto:
+        return run_variants(observer, [vehicle], tuning, logs, engine=engine)
+    out: list[np.ndarray] = []
+    for log in logs:
+        t = np.asarray(log.time_s, float)
+        rate_hz = float(1.0 / np.median(np.diff(t))) if t.size > 1 else 100.0
+        own, _, _ = resolve_auto_noise(tuning, log.channels, rate_hz, vehicle.layout.measurement_channels)
+        out.extend(run_variants(observer, [vehicle], own, [log], engine=engine))
+    return out
+
+
 def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, observers: Sequence[str] = ("laukf",),
-              *, folds: int = 3, cv: str = "auto", iterations: int = 6, tol: float = 1e-3, engine: str = "auto",
+              *, folds: int = 3, cv: str = "auto", holdout: float = 0.5, iterations: int = 6, tol: float = 1e-3,
+              engine: str = "auto",
               fit_stiffness: bool = True, fit_q: bool = True,
               progress: Callable[[str], None] | None = None) -> CalibrationResult:
     """Fit the stiffness factors (stage 1, the KF) and the Q scales of each of ``observers``
@@ -519,7 +620,7 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     if not any(np.any(log.valid) for log in logs):
         raise UsageError("no log has samples that count for the RMS (an INS reference, speed above min_speed)",
                          hint="calibrate needs logs with the lateral_speed channel")
-    plan = make_folds(logs, folds, cv)
+    plan = make_folds(logs, folds, cv, holdout)
     K = plan.count
     # training masks: fold f fits on every counted sample it does not hold out; the last fit on all
     train = [tuple(np.asarray(log.valid, bool) & ~plan.held_out[f][i] for i, log in enumerate(logs)) for f in range(K)]
@@ -527,7 +628,7 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     F = K + 1
     counter = {"passes": 0, "variant_runs": 0}
     notes: list[str] = []
-    fitted_tuning, noise = pooled_noise(logs, tuning)
+    fitted_tuning, noise = pooled_noise(logs, tuning, vehicle)
     groups = stiffness_groups(vehicle)
     starts_c = [group_stiffness(vehicle, g) for g in groups]
 
@@ -540,22 +641,24 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     theta_c = np.zeros((F, Pc))
     stiffness: list[FittedValue] = []
     if fit_stiffness:
-        # residuals: sideslip error and withheld trailer yaw-rate error, each kind divided by its
-        # RMS at the start over every counted sample (so that both count alike; a scale only)
+        # residuals: sideslip error and, per following unit, its withheld yaw-rate error, each kind
+        # divided by its RMS at the start over every counted sample (so that all count alike; a
+        # scale only). A single unit: the sideslip error alone.
         start_errs = [e[0] for e in run_variants(INNER_OBSERVER, [vehicle], fitted_tuning, logs, engine=engine,
                                                  withhold_trailer=True)]
         counter["passes"] += 1
         counter["variant_runs"] += 1
+        nk = 1 + len(following_units(vehicle.layout))
         weights = []
-        for kind in (0, 1):
-            parts = [e.reshape(2, -1)[kind][np.asarray(log.valid, bool)] for e, log in zip(start_errs, logs)]
+        for kind in range(nk):
+            parts = [e.reshape(nk, -1)[kind][np.asarray(log.valid, bool)] for e, log in zip(start_errs, logs)]
             both = np.concatenate(parts)
             both = both[np.isfinite(both)]
             rms = float(np.sqrt(np.mean(both ** 2))) if both.size else 0.0
             weights.append(1.0 / rms if rms > 0 else 0.0)
-        weight_row = [np.concatenate([np.full(len(log.time_s), weights[0]), np.full(len(log.time_s), weights[1])])
-                      for log in logs]
-        stage1_train = [tuple(np.concatenate([m, m & np.isfinite(e.reshape(2, -1)[1]) & (weights[1] > 0)])
+        weight_row = [np.concatenate([np.full(len(log.time_s), w) for w in weights]) for log in logs]
+        stage1_train = [tuple(np.concatenate([m] + [m & np.isfinite(e.reshape(nk, -1)[k]) & (weights[k] > 0)
+                                                    for k in range(1, nk)])
                               for m, e in zip(fit, start_errs)) for fit in train]
 
         def eval_c(fits, thetas):
@@ -577,7 +680,7 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     q_scales: dict[str, list[FittedValue]] = {}
     q_theta: dict[str, np.ndarray] = {}
     for name in observers:
-        kinds = q_kinds(name, tuning)
+        kinds = q_kinds(name, vehicle)
         Pq = len(kinds)
         q_theta[name] = np.zeros((F, Pq))
         if not fit_q or Pq == 0:
@@ -600,7 +703,7 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     def tuning_of(f: int) -> Tuning:
         t = fitted_tuning
         for name in observers:
-            t = scaled_tuning(t, name, q_kinds(name, tuning), np.exp(q_theta[name][f]))
+            t = scaled_tuning(t, name, q_kinds(name, vehicle), np.exp(q_theta[name][f]))
         return t
 
     # held-out and training RMS: start (vehicle and tuning as given) against each fold's fit
@@ -612,9 +715,9 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         n_held = 0
         tr_start = tr_fit = 0.0
         n_tr = 0
-        start_errs = run_variants(name, [vehicle], tuning, logs, engine=engine)
+        start_errs = start_errors(name, vehicle, tuning, logs, engine)
         fit_errs_all = run_variants(name, fold_vehicles, fitted_tuning, logs, np.exp(q_theta[name]),
-                                    q_kinds(name, tuning), engine=engine)
+                                    q_kinds(name, vehicle), engine=engine)
         counter["passes"] += 2
         counter["variant_runs"] += 1 + F
         for i, log in enumerate(logs):

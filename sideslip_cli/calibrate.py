@@ -45,7 +45,8 @@ class CalibrateOptions:
     tuning: str = "experiment"
     rate_hz: float | None = None
     folds: int = 3
-    cv: str = "auto"                 # auto | logs | time
+    cv: str = "auto"                 # auto | logs | time | last
+    holdout: float = 0.5             # with cv "last": the fraction of each log that scores
     iterations: int = 6              # Levenberg-Marquardt iterations per stage (the budget)
     engine: str = "auto"
 
@@ -89,11 +90,11 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
             raise UsageError(f"{log}: its sideslip.toml names {setup.config.vehicle_path}, the first log's "
                              f"{first.config.vehicle_path}", hint="calibrate the logs of one vehicle together")
         aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
-                             wheel_radius_m=setup.vehicle.tyre.rolling_radius)
+                             wheel_radius_m=setup.vehicle.rolling_radius)
         p = prepare(aligned, setup)
         if not p.valid.any():
             raise SideslipError("no sample counts for the RMS (no INS reference, or below min_speed)", path=log,
-                                hint="calibrate needs logs with the lateral_speed channel")
+                                hint="calibrate needs logs with the lateral_speed or the sideslip channel")
         ready.append(CalibrationLog(name=log.name, time_s=p.time_s, channels=p.observer_channels,
                                     beta_ref_rad=p.beta_ref_rad, valid=p.valid,
                                     min_speed_m_s=setup.config.min_speed_m_s))
@@ -217,6 +218,7 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     if note is not None and progress is not None:
         progress(note)
     result = calibrate(ready, start_vehicle, setup.tuning, options.observers, folds=options.folds, cv=options.cv,
+                       holdout=options.holdout,
                        iterations=options.iterations, engine=engine, progress=progress)
     elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu0
     worse = result.worse_observers()

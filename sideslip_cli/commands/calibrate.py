@@ -38,15 +38,19 @@ class _Progress:
 @click.option("--rate", "rate_hz", type=float, default=None, help="Rate of the aligned channels, Hz.")
 @click.option("--folds", type=int, default=3, show_default=True,
               help="Cross-validation folds (by log, or by time blocks within one log).")
-@click.option("--cv", type=click.Choice(["auto", "logs", "time"]), default="auto", show_default=True,
-              help="Fold by log (auto with two logs or more) or by time blocks (auto with one log).")
+@click.option("--cv", type=click.Choice(["auto", "logs", "time", "last"]), default="auto", show_default=True,
+              help="Fold by log (auto with two logs or more), by time blocks (auto with one log), or 'last': "
+                   "the first part of each log fits, the last part (--holdout) scores.")
+@click.option("--holdout", type=float, default=0.5, show_default=True,
+              help="With --cv last: the fraction of each log's counted samples, at its end, that scores.")
 @click.option("--iterations", type=int, default=6, show_default=True,
               help="Levenberg-Marquardt iterations per stage: the evaluation budget.")
 @engine_option
 @console.handle_errors
 def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, observers: str, tuning: str,
-            rate_hz: float | None, folds: int, cv: str, iterations: int, engine: str) -> int:
-    """Fit cornering stiffnesses and Q to LOGS with the INS reference; write calibrated vehicle.toml
+            rate_hz: float | None, folds: int, cv: str, holdout: float, iterations: int, engine: str) -> int:
+    """Fit cornering stiffnesses and Q to LOGS with a reference sideslip (INS lateral_speed or a measured
+    sideslip channel); write calibrated vehicle.toml
     and tuning.toml into --out (only when no worse than the start on held-out data)."""
     from filters.tuning import load_tuning
     from sideslip_cli.calibrate import CalibrateOptions, run_calibrate
@@ -57,6 +61,9 @@ def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, obs
     if unknown or not names:
         raise UsageError(f"unknown observer(s) {', '.join(unknown) or '(none given)'}",
                          hint=f"choose from {','.join(OBSERVERS)}")
+    if cv == "last" and not 0.0 < holdout < 1.0:
+        raise UsageError(f"--holdout must be a fraction between 0 and 1, found {holdout}",
+                         hint="0.5: the first half fits, the second half scores")
     if folds < 2:
         raise UsageError(f"--folds must be at least 2, found {folds}", hint="cross-validation needs a held-out part")
     if iterations < 1:
@@ -67,7 +74,8 @@ def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, obs
         raise UsageError("config file not found", path=config_path)
     load_tuning(tuning)
     options = CalibrateOptions(out_dir=out_dir, config_path=config_path, observers=names, tuning=tuning,
-                               rate_hz=rate_hz, folds=folds, cv=cv, iterations=iterations, engine=engine)
+                               rate_hz=rate_hz, folds=folds, cv=cv, holdout=holdout, iterations=iterations,
+                               engine=engine)
     existed = out_dir.exists()
     progress = _Progress()
     try:
