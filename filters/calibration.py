@@ -736,7 +736,11 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         training[name] = {"start": math.degrees(math.sqrt(tr_start / max(n_tr, 1))),
                           "fitted": math.degrees(math.sqrt(tr_fit / max(n_tr, 1))), "samples": n_tr}
     for fv in stiffness:
-        if not fv.rel_sigma_curvature < 0.5:
+        if any(abs(math.log(fv.factor / b)) < 1e-6 for b in STIFFNESS_BOUNDS):
+            notes.append(f"the {fv.name} stiffness stopped at the bound of the search (x{fv.factor:.3g} the start): "
+                         "the stiffness alone cannot fit these logs; check the axle positions, masses and the "
+                         "sensors' signs and scales before trusting it")
+        elif not fv.rel_sigma_curvature < 0.5:
             notes.append(f"the {fv.name} stiffness is poorly determined by these logs "
                          f"(relative uncertainty {fv.rel_sigma_curvature:.0%}): it barely changes the sideslip")
     return CalibrationResult(vehicle=fold_vehicles[-1], tuning=tunings[-1], stiffness=stiffness, q_scales=q_scales,
