@@ -255,10 +255,12 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
         "sideslip_cli_version": __version__,
         "created_utc": created,
         "method": {
-            "objective": "least squares of the tractor sideslip error against the INS reference over the RMS "
+            "objective": "least squares of the first unit's sideslip error against the reference sideslip "
+                         "(run's: INS lateral_speed when mapped, else the measured sideslip channel) over the RMS "
                          "mask of the fitting folds",
             "stiffness": "Levenberg-Marquardt on log factors of each adaptive group's nominal stiffness, inner "
-                         "observer kf",
+                         "observer kf with every following unit's sensors withheld (their yaw-rate gyros a "
+                         "further residual)",
             "q": "Levenberg-Marquardt on log factors of Q per state kind, per observer, with the fold's vehicle",
             "r": "sensor noise from the logs (filters/noise.py), median over the logs; not searched",
             "uncertainty": "curvature: sigma^2 (J^T J)^-1 with an effective sample count from the residuals' "

@@ -1,5 +1,5 @@
 """``sideslip-cli calibrate LOGS... --out DIR``: fit the vehicle's cornering stiffnesses and the
-observers' Q to logs with the INS reference (docs/workflow.md, docs/interfaces.md)."""
+observers' Q to logs with a reference sideslip (INS or measured), any layout (docs/workflow.md)."""
 
 from __future__ import annotations
 
