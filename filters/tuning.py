@@ -478,6 +478,7 @@ def tuning_toml_text(tuning: Tuning, header: str = "") -> str:
         "[R]                         # measurement noise variances, SI units squared",
     ]
     lines += [f"{name} = {_toml_number(v)}" for name, v in zip(MEASUREMENT_CHANNELS, tuning.r)]
+    lines += [f"{name} = {_toml_number(v)}" for name, v in tuning.r_named.items()]   # a layout's own channels
     for name in OBSERVERS:
         if name not in tuning.observers:
             continue
@@ -485,13 +486,18 @@ def tuning_toml_text(tuning: Tuning, header: str = "") -> str:
         extra = OBSERVER_EXTRA_STATES[name]
         adaptive = extra == ADAPTIVE_STATES
         names = STATE_NAMES + (() if adaptive else extra)
-        lines += ["", f"[{name}]", f"q = {_toml_inline(names, t.q)}", f"p0 = {_toml_inline(names, t.p0)}"]
+
+        def inline(vec_names, values, slot, t=t):
+            """The kind defaults, then the entries named for a layout (ObserverTuning.named)."""
+            own = dict(t.named.get(slot, {}))
+            return _toml_inline(tuple(vec_names) + tuple(own), tuple(values) + tuple(own.values()))
+        lines += ["", f"[{name}]", f"q = {inline(names, t.q, 'q')}", f"p0 = {inline(names, t.p0, 'p0')}"]
         if adaptive:
-            lines += [f"q_dC_per_nominal_squared = {_toml_inline(extra, t.q_dC)}",
-                      f"p0_dC_per_nominal_squared = {_toml_inline(extra, t.p0_dC)}",
+            lines += [f"q_dC_per_nominal_squared = {inline(extra, t.q_dC, 'q_dC')}",
+                      f"p0_dC_per_nominal_squared = {inline(extra, t.p0_dC, 'p0_dC')}",
                       "stiffness_range = " + _toml_inline(("min_fraction", "max_fraction"), t.stiffness_range)]
         if name == "laukfe":
-            lines.append(f"eigenvalue_cap = {_toml_inline(extra, t.eigenvalue_cap)}")
+            lines.append(f"eigenvalue_cap = {inline(extra, t.eigenvalue_cap, 'eigenvalue_cap')}")
         if name == "fukf":
             lines.append(f"x0 = {_toml_inline(extra, t.x0_extra)}")
             lines.append("clamp = " + _toml_inline(tuple(t.clamp), tuple(t.clamp.values())))

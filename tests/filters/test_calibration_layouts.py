@@ -132,3 +132,29 @@ def test_last_part_fold_fits_the_first_part_and_scores_the_rest(car_logs) -> Non
         n = len(log.time_s)
         assert held.sum() == n - round(0.75 * n)
         assert held[-1] and not held[0] and np.all(np.diff(held.astype(int)) >= 0)   # one block at the end
+
+
+def test_calibrated_tuning_of_a_b_double_keeps_its_own_channels_and_named_entries(tmp_path: Path) -> None:
+    """pooled R of trailer2_* and Q entries named for a layout survive tuning.toml (read back equal)."""
+    from dataclasses import replace
+
+    from filters.calibration import pooled_noise
+    from filters.tuning import tuning_toml_text
+
+    vehicle = load_vehicle(REPO / "examples" / "vehicles" / "b-double.toml")
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 20.0, 0.01)
+    channels = {name: rng.normal(0.0, 0.01 * (1 + i), t.size) for i, name in enumerate(vehicle.layout.measurement_channels)}
+    log = CalibrationLog("noise", t, channels, np.zeros(t.size), np.ones(t.size, bool))
+    tuning = load_tuning("experiment")
+    kf = tuning.for_observer("kf")
+    tuning = replace(tuning, observers={**tuning.observers, "kf": replace(kf, named={"q": {"beta3": 1e-3}})})
+    pooled, report = pooled_noise([log], tuning, vehicle)
+    assert "trailer2_yaw_rate" in pooled.r_named and report["trailer2_yaw_rate"]["per_log"]
+    scaled = scaled_tuning(pooled, "kf", ("sideslip",), (4.0,))
+    path = tmp_path / "tuning.toml"
+    path.write_text(tuning_toml_text(scaled, "calibrated"))
+    back = load_tuning(path)
+    assert back.resolve(vehicle).r == pytest.approx(scaled.resolve(vehicle).r, rel=1e-9)
+    assert back.resolve(vehicle).for_observer("kf").q == pytest.approx(scaled.resolve(vehicle).for_observer("kf").q)
+    assert back.for_observer("kf").named["q"]["beta3"] == pytest.approx(4e-3)
