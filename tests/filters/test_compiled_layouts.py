@@ -22,7 +22,11 @@ from filters.vehicle import load_vehicle
 from tests.filters.test_compiled import EXTRA_RTOL, VEHICLE_ATOL
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-LAYOUT_FILES = sorted((EXAMPLES / "vehicles").glob("*.toml")) + [EXAMPLES / "vehicle.toml"]
+# The compiled engine runs the paper vehicle's sizes only (filters/driver.py, LAYOUT GUARD): on the
+# rigid truck the laekf kernel corrupted memory (an abort a few numpy calls later). The other
+# layouts' cases come back here when that is found; until then they run numpy
+# (tests/filters/test_any_layout.py checks the refusal).
+LAYOUT_FILES = [EXAMPLES / "vehicle.toml"]
 STEPS = 150          # 1.5 s at 100 Hz
 
 
