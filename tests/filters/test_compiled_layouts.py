@@ -19,7 +19,7 @@ from filters.layout import OBSERVERS
 from filters.tuning import load_tuning
 from filters.vehicle import load_vehicle
 
-from tests.filters.test_compiled import EXTRA_RTOL, VEHICLE_ATOL
+from test_compiled import EXTRA_RTOL, VEHICLE_ATOL
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # The compiled engine runs the paper vehicle's sizes only (filters/driver.py, LAYOUT GUARD): on the

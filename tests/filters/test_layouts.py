@@ -15,7 +15,7 @@ import pytest
 from filters import model
 from filters.errors import ConfigError
 from filters.vehicle import GRAVITY_M_S2, load_vehicle, vehicle_from_mapping
-from tests.filters.paper_model_oracle import paper_vehicle_arrays
+from paper_model_oracle import paper_vehicle_arrays
 
 REPO = Path(__file__).resolve().parents[2]
 LAYOUTS = sorted((REPO / "examples" / "vehicles").glob("*.toml"))
