@@ -280,8 +280,9 @@ def default_adaptive_group(unit_index: int, axle: AxleSpec) -> str:
     return str(unit_index + 1)
 
 
-def _load_groups(unit: UnitSpec) -> list[list[int]]:
-    """Runs of consecutive axles of one adaptive group: they share their load equally."""
+def load_groups(unit: UnitSpec) -> list[list[int]]:
+    """Runs of consecutive axles of one adaptive group on a unit (axle indices): a bogie whose axles
+    share their load equally."""
     groups: list[list[int]] = []
     for k, a in enumerate(unit.axles):
         if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
@@ -308,7 +309,7 @@ def static_axle_loads(vehicle: Vehicle, where: str | None = None) -> tuple[tuple
     load_from_behind = 0.0   # vertical load of the unit behind on this unit's rear coupling, N
     for i in range(n - 1, -1, -1):
         unit = vehicle.units[i]
-        groups = _load_groups(unit)
+        groups = load_groups(unit)
         xs = [sum(unit.axles[k].x for k in grp) / len(grp) for grp in groups]
         weight = unit.mass * g
         x_rear = unit.rear_coupling if unit.rear_coupling is not None else 0.0

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from filters.errors import ConfigError
-from filters.vehicle import GRAVITY_M_S2, Tyre, Vehicle
+from filters.vehicle import GRAVITY_M_S2, Tyre, Vehicle, load_groups
 from plant.parameters import LIGHT_VEHICLE_MAX_MASS_KG, ClassParameters, PlantParameters
 from plant.tyre import fancher_forces, load_factor
 
@@ -55,17 +55,6 @@ def plant_tyre(vehicle: Vehicle, params: PlantParameters) -> Tyre:
     c1 = float(np.mean([a.cornering_stiffness / a.tyres for a in vehicle.axles]))
     return Tyre(lateral_stiffness=c1, longitudinal_stiffness=params.wheels.longitudinal_to_lateral_stiffness * c1,
                 rolling_radius=vehicle_class(vehicle, params).rolling_radius_m)
-
-
-def load_groups(unit) -> list[list[int]]:
-    """Runs of consecutive axles of one adaptive group on a unit: a bogie whose axles share load equally."""
-    groups: list[list[int]] = []
-    for k, a in enumerate(unit.axles):
-        if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
-            groups[-1].append(k)
-        else:
-            groups.append([k])
-    return groups
 
 
 @dataclass(frozen=True)
