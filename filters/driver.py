@@ -44,10 +44,9 @@ import numpy as np
 from filters.compiled import ENGINES, numba_version
 from filters.discrete import spectral_radius_table
 from filters.errors import EstimationError, UsageError
-from filters.layout import AXLE_TAGS, N_AXLES, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, ModelLayout
+from filters.layout import AXLE_TAGS, OBSERVERS, SPEED_CHANNEL, STEER_CHANNEL, ModelLayout
 from filters.observers import Observer
 from filters.tuning import ResolvedTuning, Tuning
-from filters.tyres import ADAPTIVE_GROUP
 from filters.vehicle import Vehicle
 
 # The PAPER vehicle's slip channels; any layout's are ModelLayout.slip_channels (slip_<axle tag>).
@@ -233,17 +232,6 @@ def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
         return None
     from filters.compiled.engine import CompiledSteps, supports
 
-    if not _paper_sized(obs):
-        # LAYOUT GUARD: the kernels read every size from the arrays, but on a rigid truck (4 vehicle
-        # states + 2 dC) the EKF kernel corrupted memory (an abort in a later numpy call,
-        # tests/filters/test_compiled_layouts.py); until that is found, only the paper vehicle's
-        # sizes, which the compiled-vs-numpy tests cover, run compiled. Every other layout runs numpy.
-        if engine == "compiled":
-            raise UsageError(f"the compiled kernels run the paper's tractor-semitrailer layout only, not "
-                             f"{obs.layout.nx} vehicle states / {obs.layout.nf} axles / "
-                             f"{obs.model.tyres.n_groups} adaptive groups",
-                             hint="use engine 'auto' (numpy on this layout) or 'numpy'")
-        return None
     if full_covariance or not supports(obs):
         if engine == "compiled":
             raise UsageError(f"the compiled kernels do not implement this {obs.name} set-up"
@@ -251,14 +239,6 @@ def _compiled_steps(obs: Observer, engine: str, full_covariance: bool):
                              hint="use engine 'auto' or 'numpy'")
         return None
     return CompiledSteps(obs)
-
-
-def _paper_sized(obs: Observer) -> bool:
-    """Whether ``obs`` has the paper vehicle's sizes the compiled kernels are built for: 8 vehicle
-    states (+ the law's extras), 6 measurements, 5 axles, 3 adaptive groups grouped as the paper's."""
-    lay, tyres = obs.layout, obs.model.tyres
-    return (lay.nx == 8 and lay.nz == 6 and lay.nf == N_AXLES and tyres.n_groups == len(set(ADAPTIVE_GROUP))
-            and tuple(int(g) for g in tyres.group) == tuple(int(g) for g in ADAPTIVE_GROUP))
 
 
 def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_m_s: float = 2.0,

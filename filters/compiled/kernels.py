@@ -38,6 +38,9 @@ FR_MU_RATIO = int(Friction.MU_RATIO)
 FR_VF = int(Friction.VF)
 # rows of a step's bound tyre data for the Fancher law (bind_law): mu_f, mu0 - mu_f, -u / V_f
 BOUND_MUF, BOUND_DMU, BOUND_RATE = 0, 1, 2
+# rows the bound buffer needs at least: the linear laws use one per axle, Fancher three, so a
+# vehicle with fewer than three axles (a car, a rigid truck) still needs three
+N_BOUND_ROWS = 3
 
 LAW_LINEAR = 0     # filters.tyres.LinearTyres
 LAW_ADAPTIVE = 1   # filters.tyres.AdaptiveLinearTyres
@@ -179,11 +182,11 @@ def all_finite(x, P):
 def bind_law(law, X, u, slips, lp, bound, nv):
     """Per-step, per-point tyre data that does not depend on the slip angle (``Law.bind``).
 
-    X (n, S) points (extra states from row nv), u m/s, slips (nf,). ``bound`` (nf, S) receives the
-    secant stiffness (linear, adaptive) or is unused; for Fancher ``bound`` rows 0-2 hold mu_f,
-    mu0 - mu_f and -u / V_f per point. lp: one variant's records.TyreData.
+    X (n, S) points (extra states from row nv), u m/s, slips (nf,). ``bound`` (max(nf, N_BOUND_ROWS),
+    S) receives the secant stiffness (linear, adaptive: rows 0..nf-1) or, for Fancher, in rows 0-2
+    mu_f, mu0 - mu_f and -u / V_f per point. lp: one variant's records.TyreData.
     """
-    nf = bound.shape[0]
+    nf = lp.stiffness.shape[0]     # axles (bound may have more rows: N_BOUND_ROWS)
     C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
     S = X.shape[1]
     if law == LAW_LINEAR:
@@ -1022,7 +1025,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     ppb = PostData(pp.use_dc, pp.dc_lo[b], pp.dc_hi[b], pp.use_cap, pp.cap_of_state, pp.use_clamp, pp.mu0_min,
                    pp.ratio_min, pp.ratio_max)
     xb, Pb, cb = x[b], P[b], counts[b]
-    w = (np.empty((n, n)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nv, S)),
+    w = (np.empty((n, n)), np.empty((max(nf, N_BOUND_ROWS), S)), np.empty((nf, S)), np.empty((nf, S)), np.empty((nv, S)),
          np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)), np.empty((nv, S)))
     uw = (np.empty((m, S)), np.empty(m), np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((m, m)),
           np.empty((m, m)), np.empty((m, n + 1)), np.empty((n, m)), np.empty(m, dtype=np.bool_))

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from filters.driver import run_observer, run_observer_batch
-from filters.errors import ObserverUnavailable, UsageError
+from filters.errors import ObserverUnavailable
 from filters.layout import OBSERVERS
 from filters.model import linear_output_matrices, linear_state_space
 from filters.observers import Observer
@@ -151,13 +151,3 @@ def test_fukf_without_tyre_table_is_unavailable_alone(tuning):
     t = np.arange(0.0, 1.0, 0.02)
     ch = {"speed": np.full(t.size, 15.0), "steer": np.zeros(t.size), "tractor_yaw_rate": np.zeros(t.size)}
     assert np.isfinite(run_observer("laukf", car, tuning, t, ch, engine="numpy").states).all()
-
-
-def test_compiled_engine_refuses_other_layouts_clearly(tuning):
-    car = load_vehicle(VEHICLE_FILES["car"])
-    t = np.arange(0.0, 1.0, 0.02)
-    ch = {"speed": np.full(t.size, 15.0), "steer": np.zeros(t.size), "tractor_yaw_rate": np.zeros(t.size)}
-    pytest.importorskip("numba")
-    with pytest.raises(UsageError, match="paper's tractor-semitrailer layout only"):
-        run_observer("kf", car, tuning, t, ch, engine="compiled")
-    assert run_observer("kf", car, tuning, t, ch, engine="auto").diagnostics["engine"] == "numpy"

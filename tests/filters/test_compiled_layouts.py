@@ -22,11 +22,7 @@ from filters.vehicle import load_vehicle
 from test_compiled import EXTRA_RTOL, VEHICLE_ATOL
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-# The compiled engine runs the paper vehicle's sizes only (filters/driver.py, LAYOUT GUARD): on the
-# rigid truck the laekf kernel corrupted memory (an abort a few numpy calls later). The other
-# layouts' cases come back here when that is found; until then they run numpy
-# (tests/filters/test_any_layout.py checks the refusal).
-LAYOUT_FILES = [EXAMPLES / "vehicle.toml"]
+LAYOUT_FILES = [EXAMPLES / "vehicle.toml", *sorted((EXAMPLES / "vehicles").glob("*.toml"))]
 STEPS = 150          # 1.5 s at 100 Hz
 
 
