@@ -73,16 +73,15 @@ def observer_extra_states(name: str, vehicle) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class ObserverTuning:
-    """One observer's noise and start. Vectors follow the observer's state order.
+class ObserverNoise:
+    """One observer's noise and start, the fields a file's table and its resolution share.
 
-    q, p0: vehicle-state entries in SI units squared; for dC states ``q_dC``/``p0_dC`` are multiples
-    of the nominal group stiffness squared (N^2 per (N/rad)^2); friction entries in q/p0 directly.
-    x0_extra: start of the extra states (dC: 0; friction: paper Section 4.1).
-    eigenvalue_cap: N^2 per dC state (laukfe), else empty. clamp: friction clamps (fukf).
-    These vectors are in the PAPER vehicle's names (STATE_NAMES, ADAPTIVE_STATES): the kind defaults.
-    named: entries a user file gave under a layout's own names, per table ("q", "p0", "q_dC",
-    "p0_dC", "eigenvalue_cap") -> {name: value}; they win in :meth:`Tuning.resolve`.
+    q, p0: vehicle-state entries in SI units squared, then the law's extra states other than dC
+    (the fukf's mu0, mu_ratio, vf, in their units squared); q_dC, p0_dC: per adaptive group,
+    multiples of the group's nominal stiffness squared (N^2 per (N/rad)^2). x0_extra: start of the
+    extra states (dC: 0; friction: paper Section 4.1). eigenvalue_cap: N^2 per dC state (laukfe),
+    else empty. clamp: friction clamps (fukf). stiffness_range: total C / C0 kept within (ours,
+    not the paper's).
     """
 
     q: tuple[float, ...]
@@ -92,8 +91,24 @@ class ObserverTuning:
     x0_extra: tuple[float, ...] = ()
     eigenvalue_cap: tuple[float, ...] = ()
     clamp: Mapping[str, float] = field(default_factory=dict)
-    stiffness_range: tuple[float, float] = (0.02, 3.0)   # total C / C0 kept within (ours, not the paper's)
+    stiffness_range: tuple[float, float] = (0.02, 3.0)
+
+
+@dataclass(frozen=True)
+class ObserverTuning(ObserverNoise):
+    """One observer's table as a tuning file gives it. The vectors are in the PAPER vehicle's
+    names and order (STATE_NAMES, ADAPTIVE_STATES): the kind defaults of :meth:`Tuning.resolve`.
+    named: entries a user file gave under a layout's own names, per table ("q", "p0", "q_dC",
+    "p0_dC", "eigenvalue_cap") -> {name: value}; they win in :meth:`Tuning.resolve`.
+    """
+
     named: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ResolvedObserverTuning(ObserverNoise):
+    """One observer's tuning on one layout (:meth:`Tuning.resolve`): q, p0 in the layout's state
+    order, q_dC, p0_dC and eigenvalue_cap in the vehicle's adaptive-group order."""
 
 
 @dataclass(frozen=True)
@@ -143,23 +158,6 @@ def _group_kind(vehicle, g: int) -> str:
     if any(vehicle.axle_unit[k] == 0 and vehicle.axles[k].steer_ratio != 0.0 for k in axles):
         return "steered"
     return "unit1" if vehicle.axle_unit[axles[0]] == 0 else "later"
-
-
-@dataclass(frozen=True)
-class ResolvedObserverTuning:
-    """One observer's tuning on one layout. q, p0: the vehicle states in the layout's order, then the
-    law's extra states other than dC (the fukf's mu0, mu_ratio, vf); q_dC, p0_dC (multiples of each
-    group's nominal stiffness squared) and eigenvalue_cap (N^2) per adaptive group in the vehicle's
-    group order."""
-
-    q: tuple[float, ...]
-    p0: tuple[float, ...]
-    q_dC: tuple[float, ...] = ()
-    p0_dC: tuple[float, ...] = ()
-    x0_extra: tuple[float, ...] = ()
-    eigenvalue_cap: tuple[float, ...] = ()
-    clamp: Mapping[str, float] = field(default_factory=dict)
-    stiffness_range: tuple[float, float] = (0.02, 3.0)
 
 
 @dataclass(frozen=True)
