@@ -144,21 +144,24 @@ def rts_backward(obs: Observer, x_f: np.ndarray, P_f: np.ndarray, rec: Predictio
                  ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """The backward pass. x_f (B, N, n), P_f (B, N, n, n) the filtered run, ``rec`` its predictions.
 
-    Returns (x_s (B, N, n), P_s (B, N, n, n), counts: dict of (B,) int arrays).
+    The recursion carries the smoothed mean as the regression gives it; the filter's mean clamps
+    (stiffness range, friction) apply to the estimate it returns only (module docstring,
+    "Constraints"). Returns (x_s (B, N, n), P_s (B, N, n, n), counts: dict of (B,) int arrays).
     """
     B, N, n = x_f.shape
-    xs = np.empty_like(x_f)
+    xs = np.empty_like(x_f)             # the estimate returned (clamped)
     Ps = np.empty_like(P_f)
     xs[:, N - 1], Ps[:, N - 1] = x_f[:, N - 1], P_f[:, N - 1]
+    x_next = x_f[:, N - 1]              # the recursion's smoothed mean at k + 1 (not clamped)
     counts = {k: np.zeros(B, dtype=int) for k in ("smoothing_covariance_repairs", "smoothing_clamps",
                                                   "smoothing_breaks")}
     saved = {k: v.copy() for k, v in obs.counts.items()}
     everyone = np.ones(B, dtype=bool)
     for k in range(N - 2, -1, -1):
         pred = rec.predicted[:, k + 1]
-        x_next, P_next = xs[:, k + 1], Ps[:, k + 1]
+        P_next = Ps[:, k + 1]
         if not pred.any():
-            xs[:, k], Ps[:, k] = x_next, P_next
+            xs[:, k], Ps[:, k] = xs[:, k + 1], P_next
             continue
         G = rec.G[:, k + 1]
         dx = x_next - rec.x_pred[:, k + 1]
@@ -175,10 +178,11 @@ def rts_backward(obs: Observer, x_f: np.ndarray, P_f: np.ndarray, rec: Predictio
         _, P_k, repaired = robust_cholesky(P_k)
         counts["smoothing_covariance_repairs"] += repaired & use
         before = obs.counts["stiffness_clamps"] + obs.counts["friction_clamps"]
-        x_k, P_k = obs._post(x_k, P_k, everyone)
+        shown, P_k = obs._post(x_k, P_k, everyone)
         counts["smoothing_clamps"] += (obs.counts["stiffness_clamps"] + obs.counts["friction_clamps"] - before) * use
         # no predict into k+1 (held / before the first update): pass through; a break: the filtered
-        xs[:, k] = np.where(use[:, None], x_k, np.where(pred[:, None], x_f[:, k], x_next))
+        x_next = np.where(use[:, None], x_k, np.where(pred[:, None], x_f[:, k], x_next))
+        xs[:, k] = np.where(use[:, None], shown, np.where(pred[:, None], x_f[:, k], xs[:, k + 1]))
         Ps[:, k] = np.where(use[:, None, None], P_k, np.where(pred[:, None, None], P_f[:, k], P_next))
     for key, value in saved.items():       # the smoother's clamps are not the filter's
         obs.counts[key] = value
