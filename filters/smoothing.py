@@ -25,13 +25,20 @@ forward pass on the numpy code.
 Steps without a predict into k+1 pass the smoothed estimate through (x_s,k = x_s,k+1, P_s,k =
 P_s,k+1): a held sample (below min speed, step rule 1 of filters.driver) freezes the state, an
 identity transition without noise, so G = I; the samples before the first filtered one hold the
-prior (x0, P0) the first update started from, the same identity. The smoothed mean gets the
-filter's own post-stage constraints (friction clamps, stiffness range, eigenvalue cap on P:
-``Observer._post``); P_s is symmetrised and, if its Cholesky factorisation fails, repaired as the
-filter repairs P (filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
-``smoothing_clamps`` (samples whose smoothed mean a clamp moved), ``smoothing_breaks`` (a
-prediction covariance that was not finite or positive definite, or a smoothed step that was not
-finite: the smoothed estimate restarts from the filtered one there).
+prior (x0, P0) the first update started from, the same identity.
+
+Constraints: the recursion carries the smoothed mean the regression gives; the filter's mean
+clamps (stiffness range, friction clamps: ``Observer._post``) apply to the estimate returned, not
+to the mean carried back. A clamp moves one state (a dC onto its bound) and leaves the states
+correlated with it where they were; inside the recursion the next step's dx then held the clamped
+dC's whole distance from its prediction, every step, and the cross gains turned it into a beta
+that ran away (6 s plant records at the limit: laekf in the slip-control braking corner 0.60 ->
+55.6 deg RMS, laukf in the ASD one 0.76 -> 43.5; carried unclamped, the laekf's is 0.48). P_s gets the eigenvalue cap (LAUKFe) inside the recursion, is
+symmetrised and, if its Cholesky factorisation fails, repaired as the filter repairs P
+(filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
+``smoothing_clamps`` (samples whose returned smoothed mean a clamp moved), ``smoothing_breaks``
+(a prediction covariance that was not finite or positive definite, or a smoothed step that was
+not finite: the smoothed estimate restarts from the filtered one there).
 
 G is solved in the correlation scaling of P^- (D^-1 P^- D^-1, D = sqrt(diag P^-)): P mixes rad^2
 ~1e-8 with N^2 ~1e10, and an unscaled solve would lose the small states.
