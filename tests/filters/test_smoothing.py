@@ -257,3 +257,29 @@ def test_the_eigenvalue_cap_keeps_the_smoothed_covariance_bounded(example_vehicl
     assert smoothed.diagnostics["smoothing_breaks"] == 0
     assert np.all(smoothed.covariance_diag <= causal.covariance_diag * (1 + 1e-6))
     assert np.all(np.isfinite(smoothed.states))
+
+
+def test_a_stiffness_on_its_bound_does_not_drag_the_smoothed_sideslip_away(example_vehicle, tuning):
+    """J-turn at mu 0.2 (observer-model truth, Fancher tyre) with the stiffness floor raised to 0.7
+    C0, which the sliding tyres' secant stiffness falls below: the filter sits on the floor (200
+    clamps) and so does the smoothed estimate. The recursion carries the unclamped mean: clamping
+    it there moved dC onto the bound without the states correlated with it, and the cross gains
+    pushed beta further every step (the LAEKF's smoothed RMS 6x the causal, the LAUKF's 1.7x; now
+    1.2x and 0.96x: the floor is a model error the smoother cannot remove)."""
+    observers = {k: (dataclasses.replace(v, stiffness_range=(0.7, 3.0)) if k in ("laekf", "laukf") else v)
+                 for k, v in tuning.observers.items()}
+    tun = dataclasses.replace(tuning, observers=observers)
+    t = np.arange(0.0, 3.0, DT)
+    d = j_turn_steer(t, start_s=0.5, ramp_s=0.5, amplitude_rad=0.04)
+    truth = simulate_truth(example_vehicle, t, np.full(t.size, 20.0), d, extra_states=(0.2, 0.8, 5.0),
+                           r_variances=tun.r, seed=4)
+    beta = truth.states[:, State.BETA1]
+    for name in ("laekf", "laukf"):
+        causal, smoothed = smooth_observer(name, example_vehicle, tun, t, truth.channels)
+        assert causal.diagnostics["stiffness_clamps"] > 100 and smoothed.diagnostics["smoothing_clamps"] > 100
+        rms_c, rms_s = (float(np.sqrt(np.mean((r.beta1_rad - beta) ** 2))) for r in (causal, smoothed))
+        assert rms_s < 1.3 * rms_c, (name, np.degrees(rms_c), np.degrees(rms_s))
+        lo = observers[name].stiffness_range[0]
+        dC = smoothed.states[:, len(smoothed.state_names) - 3:]
+        c0 = Observer(name, [example_vehicle], tun).model.tyres.adaptive_group_stiffness()[0]
+        assert np.all(dC >= (lo - 1.0) * c0 * (1 + 1e-9))        # the written estimate is clamped

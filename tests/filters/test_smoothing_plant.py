@@ -4,8 +4,8 @@ field suite's manoeuvre, better in a braking corner at the limit.
 Short versions of two field-suite manoeuvres (plant.scenarios.SUITES["field"]), noisy sensors,
 scored against the plant's true tractor sideslip over the samples at or above min speed, numpy
 engine; the long ones and every observer are benchmarks/smoothing.py's (docs/observers.md,
-"Smoothing"). The plant integrates at 5 ms here (its default 2 ms gives the same RMS to 0.003 deg
-on these two records, at 2.5x the time).
+"Smoothing"). The plant integrates at 5 ms here: its default 2 ms moved the RMS by under 0.03 deg
+and the changes by up to 4 points on this lane change and a 4 s braking corner, at 2-3x the CPU time.
 """
 
 from __future__ import annotations
@@ -68,11 +68,11 @@ def lane_change_high_mu(example_vehicle):
 
 @pytest.fixture(scope="module")
 def braking_corner(example_vehicle):
-    """The field suite's corner with ASD braking (35 km/h, R 100 m, mu 0.15), 6 s, braking from 1 s."""
+    """The field suite's corner with ASD braking (35 km/h, R 100 m, mu 0.15), 5 s, braking from 1 s."""
     from plant.scenarios import SUITES
 
     assert SUITES["field"][3].kind == "corner" and SUITES["field"][3].braking == "asd"
-    return _field_manoeuvre(example_vehicle, 3, duration_s=6.0, turn_in_s=1.0)
+    return _field_manoeuvre(example_vehicle, 3, duration_s=5.0, turn_in_s=1.0)
 
 
 @pytest.mark.parametrize("name", OBSERVERS)
@@ -86,10 +86,9 @@ def test_smoothing_never_raises_the_rms_where_the_model_fits(example_vehicle, la
 @pytest.mark.parametrize("name", ["laekf", "laukf", "fukf"])
 def test_smoothing_lowers_the_rms_in_a_braking_corner_at_the_limit(example_vehicle, braking_corner, name):
     """ASD braking in the low-mu corner (the tyres at the friction limit while the speed falls):
-    the adaptive and friction-estimating observers gain (laekf 25 %, laukf 44 %, fukf 25 % here).
-    The KF's and LAUKFe's errors there are their models' bias (2.7 and 2.0 deg), which smoothing
-    moves by under 1 % either way (not asserted). Before the recursion carried the unclamped mean,
-    the LAUKF's smoothed estimate here ran to 43 deg RMS: a clamped stiffness dragged beta along."""
+    the adaptive and friction-estimating observers gain (laekf 19 %, laukf 35 %, fukf 20 % here;
+    11-24 % with noise seed 1). The KF's and LAUKFe's errors there are their models' bias (3.0 and
+    2.2 deg), which smoothing moves by under 1 % either way (not asserted)."""
     causal, smoothed, run = _rms_causal_smoothed(name, _observer_vehicle(example_vehicle), braking_corner)
     assert smoothed < 0.9 * causal, (name, causal, smoothed)
     assert run.diagnostics["smoothing_breaks"] == 0 and run.diagnostics["smoothing_covariance_repairs"] == 0
