@@ -1,6 +1,6 @@
 """What ``--smooth`` buys: every observer causal against smoothed on the plant's field suite.
 
-    python benchmarks/smoothing.py [--tuning experiment] [--rate 100] [--seed 0] [--no-j-turn]
+    python benchmarks/smoothing.py [--tuning experiment] [--rate 100] [--seed 0] [--no-j-turn] [--check-pairs]
 
 The built-in plant (plant/, independent of the observer model) simulates the seven field-test
 manoeuvres of the paper's Table 1 (``plant.scenarios.SUITES["field"]``) and, unless --no-j-turn,
@@ -12,6 +12,12 @@ pass (filters.smoothing.smooth_observer returns both). Printed: RMS per manoeuvr
 causal -> smoothed and the change; per observer the median change over the suite and over the
 limit manoeuvres (the braking corners and the J-turn), and how many manoeuvres smoothing made
 worse; the time of the forward pass and of the backward pass (wall and CPU).
+
+--check-pairs (slower: every predict recomputed): per run, the largest distance, in standard
+deviations of P^-, between the (m, P^-) the smoother's recorder stored and a from-scratch
+recomputation of the filter's predict (sub-steps, sigma points, Q_d) from the filtered (x, P) it
+started from, and the largest condition number of the correlation matrix of P^-: whether the
+smoother's pairs are the filter's as run (the LAUKFe's cap lowers P^- by design).
 """
 
 from __future__ import annotations
@@ -29,7 +35,10 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from filters.driver import run_observer  # noqa: E402
 from filters.layout import OBSERVERS  # noqa: E402
-from filters.smoothing import smooth_observer  # noqa: E402
+from filters.driver import run_filter  # noqa: E402
+from filters.kalman import sigma_factor  # noqa: E402
+from filters.observers import Observer  # noqa: E402
+from filters.smoothing import PredictionRecorder, smooth_observer, transition_moments  # noqa: E402
 from filters.tuning import load_tuning  # noqa: E402
 from filters.vehicle import load_vehicle  # noqa: E402
 from paper_simulation import MIN_SPEED_M_S, observer_inputs, observer_vehicle  # noqa: E402
@@ -49,6 +58,41 @@ def suite(with_j_turn: bool):
     return out
 
 
+class PairCheck(PredictionRecorder):
+    """The recorder, and per predict the stored pair against the filter's predict recomputed."""
+
+    def __init__(self, obs, N):
+        super().__init__(obs, N)
+        self.worst_P = self.worst_m = self.worst_cond = 0.0
+
+    def __call__(self, k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask):
+        super().__call__(k, x_prev, P_prev, x_pred, P_pred, terms, delta, slips, dt, substeps, mask)
+        obs = self.obs
+        _, P_t = transition_moments(obs, x_prev, P_prev, terms, delta, slips, dt, substeps)
+        if obs.definition.filter == "ukf":
+            wm, _, gamma, offsets = obs.weights
+            m = wm @ obs.model.f(terms, obs.points.points(x_prev, sigma_factor(P_prev)[0], gamma, offsets),
+                                 delta, slips, dt, substeps)
+        elif obs.definition.filter == "ekf":
+            m = obs.model.f(terms, x_prev[:, None], delta, slips, dt, substeps)[:, 0]
+        else:
+            Phi, Gam = obs._kf_discrete(terms, dt, substeps)
+            m = (Phi @ x_prev[..., None])[..., 0] + Gam * delta[:, None]
+        sd = np.sqrt(np.diagonal(P_t, axis1=-2, axis2=-1))
+        self.worst_P = max(self.worst_P, float(np.max(np.abs(self.P_pred[:, k] - P_t) / (sd[..., :, None] * sd[..., None, :]))))
+        self.worst_m = max(self.worst_m, float(np.max(np.abs(self.x_pred[:, k] - m) / sd)))
+        w = np.linalg.eigvalsh(P_t / (sd[..., :, None] * sd[..., None, :]))
+        self.worst_cond = max(self.worst_cond, float(np.max(w[..., -1] / w[..., 0])))
+
+
+def check_pairs(name, vehicle, tuning, time_s, channels) -> str:
+    obs = Observer(name, [vehicle], tuning)
+    rec = PairCheck(obs, np.asarray(time_s).size)
+    run_filter(obs, time_s, channels, min_speed_m_s=MIN_SPEED_M_S, full_covariance=True, engine="numpy",
+               on_predict=rec)
+    return f"{name} |dP|/sd {rec.worst_P:.0e} |dm|/sd {rec.worst_m:.0e} cond {rec.worst_cond:.0e}"
+
+
 def _rms(error_deg: np.ndarray) -> float:
     return float(np.sqrt(np.mean(error_deg ** 2)))
 
@@ -60,6 +104,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0, help="noise seed (manoeuvre i uses SEED + i)")
     parser.add_argument("--no-j-turn", action="store_true", help="the field suite only")
     parser.add_argument("--observers", default=",".join(OBSERVERS))
+    parser.add_argument("--check-pairs", action="store_true",
+                        help="also check the recorder's pairs against the filter's predict, recomputed")
     args = parser.parse_args()
     observers = [o.strip() for o in args.observers.split(",") if o.strip()]
     vehicle = load_vehicle(REPO / "examples" / "vehicle.toml")
@@ -99,6 +145,9 @@ def main() -> int:
         table[label], limit[label] = row, at_limit
         cells = "  ".join(f"{n} {c:.3f}->{s:.3f} ({100 * (s / c - 1):+.0f}%)" for n, (c, s) in row.items())
         print(f"{'*' if at_limit else ' '} {label:<44} {cells}", flush=True)
+        if args.check_pairs:
+            print(f"  pairs: " + "; ".join(check_pairs(n, obs_vehicle, tuning, sim.time_s, channels) for n in observers),
+                  flush=True)
     print("(* at the limit: the braking corners and the J-turn at mu 0.2)")
     print()
     print(f"{'observer':<8} {'median change, all':>19} {'median change, limit':>21} {'worse on':>9} {'worst change':>13}")
