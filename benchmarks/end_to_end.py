@@ -166,6 +166,9 @@ def timed_command(cmd: list[str]) -> tuple[float, float, str]:
     """(wall s, CPU s of the child and its children, stdout) of one command."""
     cpu0, wall0 = _children_cpu(), time.perf_counter()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # an installed package has its byte code compiled (pip does it); a source tree run with
+    # PYTHONDONTWRITEBYTECODE would compile every project module at every start instead
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env)
     wall, cpu = time.perf_counter() - wall0, _children_cpu() - cpu0
     if done.returncode != 0:
@@ -240,12 +243,20 @@ def print_stage_table(results: dict[str, list[dict[str, tuple[float, float]]]], 
         f"{duration_s / _median([r['total'][1] for r in results[n]]):>12.1f}{'':14}" for n in names))
 
 
+def warm_up(log: Path, out: Path) -> None:
+    """One untimed run on ``--engine compiled``: builds the observer kernels into numba's cache and
+    the DBC cache. (On the default "auto" a short log whose kernels are not cached yet runs on numpy
+    and builds nothing.) The timed runs are on the default engine, which then loads the kernels."""
+    timed_command([sys.executable, "-m", "sideslip_cli", "-q", "run", str(log), "--out", str(out),
+                   "--engine", "compiled"])
+
+
 def bench_run(work: Path, duration_s: float, repeats: int) -> None:
     log = make_run_log(work, duration_s)
     configs = {"run": [], "run --no-plots": ["--no-plots"],
                "run, full-res plots": ["--full-resolution-plots"]}
     out = work / "run-out"
-    timed_command([sys.executable, "-m", "sideslip_cli", "-q", "run", str(log), "--out", str(out)])  # warm-up
+    warm_up(log, out)
     results: dict[str, list] = {name: [] for name in configs}
     for _ in range(repeats):                       # interleaved, so that load drifts hit every configuration
         for name, extra in configs.items():
@@ -259,6 +270,7 @@ def bench_run(work: Path, duration_s: float, repeats: int) -> None:
 
 def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int) -> None:
     folder = make_batch_logs(work, n_logs, duration_s)
+    warm_up(sorted(folder.glob("*.blf"))[0], work / "batch-warm-up")
     print(f"\nbatch of {n_logs} x {duration_s:g} s logs, `sideslip-cli batch --force`, medians of {repeats}:")
     print(f"  {'configuration':<28}{'wall s':>9}{'CPU s':>9}{'logs/min':>10}")
     walls: dict[str, float] = {}

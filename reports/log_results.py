@@ -8,19 +8,38 @@ folder with a ``summary.json`` is a finished result and nothing else is.
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
+import io
 import json
 import math
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
-import pandas as pd
 
 from filters.errors import SideslipError
 from reports.atomic import atomic_directory
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+# pandas is imported only where a frame is read or made (read_rms_csv, a DataFrame given to the
+# writers): `run` writes its results from plain columns and rows without it (its import is about a
+# second of a warm run's few).
+# A timeseries: a pandas DataFrame, or a mapping column name -> (N,) array, in column order.
+Columns = Union["pd.DataFrame", Mapping[str, Any]]
+# An rms table: a pandas DataFrame, or one mapping column -> value per row.
+Rows = Union["pd.DataFrame", Sequence[Mapping[str, Any]]]
+
+
+def is_frame(value: Any) -> bool:
+    """True for a pandas DataFrame (without importing pandas: none can exist before it is)."""
+    pd = sys.modules.get("pandas")
+    return pd is not None and isinstance(value, pd.DataFrame)
 
 TIMESERIES_FILE = "timeseries.csv"
 RMS_FILE = "rms.csv"
@@ -106,14 +125,16 @@ def to_json_value(value: Any) -> Any:
         return value.isoformat()
     if isinstance(value, np.ndarray):
         return [to_json_value(v) for v in value.tolist()]
-    if isinstance(value, (pd.Series, pd.Index)):
-        return [to_json_value(v) for v in value.tolist()]
-    if isinstance(value, pd.DataFrame):
-        return [to_json_value(row) for row in value.to_dict(orient="records")]
-    if value is pd.NaT:
-        return None
-    if isinstance(value, pd.Timestamp):
-        return value.isoformat()
+    pd = sys.modules.get("pandas")      # a pandas value exists only once pandas is imported
+    if pd is not None:
+        if isinstance(value, (pd.Series, pd.Index)):
+            return [to_json_value(v) for v in value.tolist()]
+        if isinstance(value, pd.DataFrame):
+            return [to_json_value(row) for row in value.to_dict(orient="records")]
+        if value is pd.NaT:
+            return None
+        if isinstance(value, pd.Timestamp):
+            return value.isoformat()
     if isinstance(value, Mapping):
         return {str(k): to_json_value(v) for k, v in value.items()}
     if isinstance(value, (set, frozenset)):
@@ -132,50 +153,131 @@ def summary_json_text(summary: Mapping[str, Any]) -> str:
     return json.dumps(to_json_value(summary), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
 
 
-def _check_rms(rms: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
-    missing = [c for c in SPEC_RMS_COLUMNS if c not in rms.columns]
-    extra = [c for c in rms.columns if c not in RMS_COLUMNS]
+def _check_rms(rms: Rows, out_dir: Path) -> "pd.DataFrame | list[dict[str, Any]]":
+    """``rms`` with exactly :data:`RMS_COLUMNS` in order (``failure`` "" where absent or empty): a
+    DataFrame for a DataFrame, else a list of rows (each a dict in column order)."""
+    if is_frame(rms):
+        columns = list(rms.columns)
+    else:
+        rms = list(rms)
+        columns = list(dict.fromkeys(key for row in rms for key in row))
+    missing = [c for c in SPEC_RMS_COLUMNS if c not in columns] if columns or is_frame(rms) else []
+    extra = [c for c in columns if c not in RMS_COLUMNS]
     if missing or extra:
         raise SideslipError(
             f"rms table for {out_dir.name} has the wrong columns: expected {', '.join(RMS_COLUMNS)}; "
             f"missing {missing or 'none'}, unexpected {extra or 'none'}",
             path=out_dir, hint="this is a bug in the pipeline; please report it")
-    return with_failure_column(rms).loc[:, list(RMS_COLUMNS)]
+    if is_frame(rms):
+        return with_failure_column(rms).loc[:, list(RMS_COLUMNS)]
+    return [{**{c: row.get(c) for c in SPEC_RMS_COLUMNS}, FAILURE_COLUMN: _failure_text(row.get(FAILURE_COLUMN))}
+            for row in rms]
 
 
-def _check_timeseries(timeseries: pd.DataFrame, out_dir: Path) -> pd.DataFrame:
-    if "time" not in timeseries.columns:
+def _failure_text(value: Any) -> str:
+    """The ``failure`` field: "" for none (None, NaN), else the text (with_failure_column's rule)."""
+    return "" if value is None or value != value else str(value)
+
+
+def rms_csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The text of an rms.csv of ``rows`` (each a mapping with :data:`RMS_COLUMNS`), byte for byte
+    what ``pandas.DataFrame(rows, columns=RMS_COLUMNS).to_csv(index=False, float_format=FLOAT_FORMAT,
+    na_rep="", lineterminator="\\n")`` writes, without pandas.
+
+    As pandas does per column: a column whose numbers include a float is a float column (its
+    integers too are written with :data:`FLOAT_FORMAT`), NaN and None are empty fields, integers and
+    text are written as they are, fields quoted only where they must be (``csv.QUOTE_MINIMAL``).
+    """
+    names = list(RMS_COLUMNS)
+    def number(value: Any) -> bool:
+        return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+    floats = set()
+    for c in names:
+        values = [row.get(c) for row in rows]
+        numbers = [v for v in values if number(v)]
+        if numbers and all(v is None or number(v) for v in values) and (
+                len(numbers) < len(values) or any(isinstance(v, (float, np.floating)) for v in numbers)):
+            floats.add(c)      # pandas: a float64 column (an integer column with a None in it too)
+
+    def field(column: str, value: Any) -> str:
+        if value is None or (isinstance(value, (float, np.floating)) and value != value):
+            return ""
+        if column in floats:
+            return FLOAT_FORMAT % value
+        return str(value)
+
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n", quoting=csv.QUOTE_MINIMAL)
+    writer.writerow(names)
+    writer.writerows([field(c, row.get(c)) for c in names] for row in rows)
+    return buffer.getvalue()
+
+
+def _check_timeseries(timeseries: Columns, out_dir: Path) -> Columns:
+    """``timeseries`` with ``time`` first and ``valid`` as 0/1 int8: a DataFrame for a DataFrame,
+    else a dict column -> (N,) numpy array (every column of one length)."""
+    columns = list(timeseries.columns) if is_frame(timeseries) else list(timeseries)
+    if "time" not in columns:
         raise SideslipError(
             f"timeseries for {out_dir.name} has no 'time' column: expected time first, found "
-            f"{list(timeseries.columns)[:5]}", path=out_dir, hint="this is a bug in the pipeline; please report it")
-    frame = timeseries.copy()
-    if "valid" in frame.columns:
-        valid = frame["valid"]
-        frame["valid"] = np.where(pd.isna(valid), 0, valid).astype(bool).astype(np.int8)
-    ordered = ["time"] + [c for c in frame.columns if c != "time"]
-    return frame.loc[:, ordered]
+            f"{columns[:5]}", path=out_dir, hint="this is a bug in the pipeline; please report it")
+    ordered = ["time"] + [c for c in columns if c != "time"]
+    if is_frame(timeseries):
+        import pandas as pd
+
+        frame = timeseries.copy()
+        if "valid" in frame.columns:
+            valid = frame["valid"]
+            frame["valid"] = np.where(pd.isna(valid), 0, valid).astype(bool).astype(np.int8)
+        return frame.loc[:, ordered]
+    out = {c: np.asarray(timeseries[c]) for c in ordered}
+    lengths = {c: v.shape for c, v in out.items() if v.ndim != 1 or len(v) != len(out["time"])}
+    if lengths:
+        raise SideslipError(
+            f"timeseries for {out_dir.name} has columns of another shape than time's ({len(out['time'])},): "
+            f"{lengths}", path=out_dir, hint="this is a bug in the pipeline; please report it")
+    if "valid" in out:
+        valid = out["valid"]
+        if valid.dtype.kind == "f":
+            valid = np.where(np.isnan(valid), 0, valid)
+        elif valid.dtype.kind == "O":
+            valid = np.array([0 if v is None or v != v else v for v in valid.tolist()])
+        out["valid"] = valid.astype(bool).astype(np.int8)
+    return out
 
 
 CSV_ROWS_PER_BLOCK = 20_000   # rows formatted at once: bounds the memory of a long log's CSV text
 
 
-def write_timeseries_csv(path: Path, frame: pd.DataFrame) -> None:
-    """``frame`` as CSV, byte for byte what ``frame.to_csv(path, index=False, float_format=FLOAT_FORMAT,
-    na_rep="", lineterminator="\\n")`` writes, about four times faster.
+def write_timeseries_csv(path: Path, frame: Columns) -> None:
+    """``frame`` (a DataFrame, or a mapping column -> (N,) array) as CSV, byte for byte what
+    ``pandas.DataFrame(frame).to_csv(path, index=False, float_format=FLOAT_FORMAT, na_rep="",
+    lineterminator="\\n")`` writes, about four times faster.
 
     Floats are formatted with :data:`FLOAT_FORMAT` (NaN as an empty field), integers and booleans
     as pandas writes them. A frame with other columns (text, dates) or column names that need
     quoting is written by pandas itself.
     """
-    plain = all(frame[c].dtype.kind in "fiub" for c in frame.columns) and not any(
-        any(ch in str(c) for ch in ',"\r\n') for c in frame.columns)
+    if is_frame(frame):
+        names = list(frame.columns)
+        plain = all(frame[c].dtype.kind in "fiub" for c in names)
+        columns = [frame[c].to_numpy() for c in names] if plain else []
+    else:
+        names = list(frame)
+        columns = [np.asarray(frame[c]) for c in names]
+        plain = all(values.dtype.kind in "fiub" for values in columns)
+    plain = plain and not any(any(ch in str(c) for ch in ',"\r\n') for c in names)
     if not plain:
-        frame.to_csv(path, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
+        import pandas as pd
+
+        table = frame if is_frame(frame) else pd.DataFrame(dict(zip(names, columns)))
+        table.to_csv(path, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
         return
-    columns = [frame[c].to_numpy() for c in frame.columns]
+    rows = len(columns[0]) if columns else 0
     with open(path, "w", encoding="utf-8", newline="") as fh:
-        fh.write(",".join(str(c) for c in frame.columns) + "\n")
-        for start in range(0, len(frame), CSV_ROWS_PER_BLOCK):
+        fh.write(",".join(str(c) for c in names) + "\n")
+        for start in range(0, rows, CSV_ROWS_PER_BLOCK):
             block = [_csv_fields(values[start:start + CSV_ROWS_PER_BLOCK]) for values in columns]
             fh.write("\n".join(map(",".join, zip(*block))))
             fh.write("\n")
@@ -191,7 +293,7 @@ def _csv_fields(values: np.ndarray) -> list[str]:
     return [str(v) for v in values.tolist()]
 
 
-def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame, summary: dict, *,
+def write_log_results(out_dir: Path, timeseries: Columns, rms: Rows, summary: dict, *,
                       plots: bool, observers: Sequence[str], title: str,
                       nominal_stiffness_N_per_rad: Mapping[str, float],
                       progress: Callable[[str], None] | None = None,
@@ -199,9 +301,10 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
     """Write one log's result folder ``out_dir`` whole, replacing any previous one; return it.
 
     ``timeseries``: one row per aligned sample, columns as in docs/architecture.md ("reports")
-    with ``time`` in s first and ``valid`` 0/1; NaN is written as an empty field.
+    with ``time`` in s first and ``valid`` 0/1; NaN is written as an empty field. A DataFrame, or a
+    mapping column -> (N,) array in column order (no pandas needed: what ``run`` passes).
     ``rms``: one row per observer with :data:`RMS_COLUMNS` (degrees, seconds; ``failure`` may be
-    left out: empty).
+    left out: empty): a DataFrame, or a sequence of rows (mappings column -> value).
     ``summary``: anything JSON-like; numpy values, paths and NaN are converted (NaN -> null).
     A ``"files"`` entry (file names written) and, with ``plots``, ``"plot_pages"`` (page
     titles of plots.pdf) are added to the copy written. ``observers`` and
@@ -218,8 +321,12 @@ def write_log_results(out_dir: Path, timeseries: pd.DataFrame, rms: pd.DataFrame
     with atomic_directory(out_dir) as tmp:
         say(TIMESERIES_FILE)
         write_timeseries_csv(tmp / TIMESERIES_FILE, ts_out)
-        rms_out.to_csv(tmp / RMS_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
-                       lineterminator="\n")
+        if is_frame(rms_out):
+            rms_out.to_csv(tmp / RMS_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
+                           lineterminator="\n")
+        else:
+            with open(tmp / RMS_FILE, "w", encoding="utf-8", newline="") as fh:
+                fh.write(rms_csv_text(rms_out))
         files = [TIMESERIES_FILE, RMS_FILE]
         if plots:
             say(PLOTS_FILE)
@@ -239,6 +346,8 @@ def read_rms_csv(path: Path) -> pd.DataFrame:
     Returns exactly :data:`RMS_COLUMNS`, in order; raises :class:`SideslipError` naming the file
     when one is missing or the file cannot be read.
     """
+    import pandas as pd
+
     path = Path(path)
     numeric = [c for c in RMS_COLUMNS if c in RMS_NUMERIC_COLUMNS]
     text = {c: str for c in RMS_COLUMNS if c not in RMS_NUMERIC_COLUMNS}
@@ -254,7 +363,7 @@ def read_rms_csv(path: Path) -> pd.DataFrame:
     return with_failure_column(frame).loc[:, list(RMS_COLUMNS)]   # files written before `failure`
 
 
-def _write_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], title: str,
+def _write_plots(path: Path, timeseries: Columns, observers: Sequence[str], title: str,
                  nominal_stiffness_N_per_rad: Mapping[str, float], labels: Mapping | None = None) -> list[str]:
     """plots.pdf; matplotlib is imported here, only when plots are asked for."""
     from reports.plots import write_log_plots

@@ -34,10 +34,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from filters.layout import AXLE_TAGS, OBSERVERS
-from reports.log_results import smoothed_columns
+from reports.log_results import Columns, is_frame, smoothed_columns
 
 A4_LANDSCAPE_IN = (11.69, 8.27)
 TITLE_PT = 15
@@ -176,12 +175,35 @@ def display_name(name: str) -> str:
     return DISPLAY_NAMES.get(name, name.upper())
 
 
-def _has_data(frame: pd.DataFrame, column: str) -> bool:
-    return column in frame.columns and bool(np.isfinite(pd.to_numeric(frame[column], errors="coerce")).any())
+class _Numeric(dict):
+    """The timeseries as column -> (N,) float array (text and other non-numbers NaN), made once."""
 
 
-def _values(frame: pd.DataFrame, column: str) -> np.ndarray:
-    return pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
+def numeric_columns(timeseries: Columns) -> _Numeric:
+    """``timeseries`` (a DataFrame, or a mapping column -> (N,) values) as column -> (N,) float
+    array, non-numbers NaN (``pandas.to_numeric(errors="coerce")``'s rule; pandas is imported only
+    for a column that is not numbers already)."""
+    if isinstance(timeseries, _Numeric):
+        return timeseries
+    names = list(timeseries.columns) if is_frame(timeseries) else list(timeseries)
+    out = _Numeric()
+    for name in names:
+        values = timeseries[name].to_numpy() if is_frame(timeseries) else np.asarray(timeseries[name])
+        if values.dtype.kind in "fiub":
+            out[name] = values.astype(float)
+        else:
+            import pandas as pd
+
+            out[name] = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
+    return out
+
+
+def _has_data(frame: _Numeric, column: str) -> bool:
+    return column in frame and bool(np.isfinite(frame[column]).any())
+
+
+def _values(frame: _Numeric, column: str) -> np.ndarray:
+    return frame[column]
 
 
 def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
@@ -248,11 +270,10 @@ def _legend(ax) -> None:
         ax.legend(fontsize=LEGEND_PT, loc="best", ncols=min(len(handles), 4), framealpha=0.85)
 
 
-def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
-    if "valid" not in frame.columns:
+def _valid_mask(frame: _Numeric) -> np.ndarray | None:
+    if "valid" not in frame:
         return None
-    values = pd.to_numeric(frame["valid"], errors="coerce").fillna(0).to_numpy()
-    return values.astype(bool)
+    return np.nan_to_num(frame["valid"], nan=0.0).astype(bool)
 
 
 def _smoothed_line(ax, frame, time_s, name, observers, which: int, **style) -> None:
@@ -370,12 +391,12 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     return fig
 
 
-def planned_pages(timeseries: pd.DataFrame, observers: Sequence[str], labels: PlotLabels | Mapping | None = None
+def planned_pages(timeseries: Columns, observers: Sequence[str], labels: PlotLabels | Mapping | None = None
                   ) -> list[str]:
     """The page kinds ``write_log_plots`` writes for this timeseries (``PAGE_*`` names, in order;
     the sideslip page is named after unit 1: "tractor sideslip" on the paper's vehicle)."""
     labels = PlotLabels.from_mapping(labels)
-    frame = timeseries
+    frame = numeric_columns(timeseries)
     pages = []
     if _has_data(frame, "beta_ref_deg") or any(_has_data(frame, f"beta_{o}_deg") for o in observers):
         pages.append(labels.sideslip_page)
@@ -404,12 +425,13 @@ def _normalise_nominal(nominal: Mapping[str, float]) -> dict[str, float]:
     return out
 
 
-def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], *, title: str,
+def write_log_plots(path: Path, timeseries: Columns, observers: Sequence[str], *, title: str,
                     nominal_stiffness_N_per_rad: Mapping[str, float],
                     labels: PlotLabels | Mapping | None = None) -> list[str]:
     """Write the plots of one log to the PDF ``path``; return the page titles in page order.
 
-    ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...);
+    ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...): a DataFrame
+    or a mapping column -> (N,) array;
     ``observers`` the observers to draw, in the order of the legend; ``title`` heads every page
     (``"<title>: <page kind>"``); ``nominal_stiffness_N_per_rad`` the nominal axle cornering
     stiffness C0 in N/rad by axle tag (``1f``, ``1r``, ``2``), drawn as C0 + dC (without a
@@ -422,7 +444,7 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
     path = Path(path)
     observers = list(observers)
     nominal = _normalise_nominal(nominal_stiffness_N_per_rad)
-    frame = timeseries.reset_index(drop=True)
+    frame = numeric_columns(timeseries)
     kinds = planned_pages(frame, observers, labels)
     if not kinds:
         return []
@@ -435,10 +457,11 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
     return [page_title for page_title, _fig in pages]
 
 
-def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
+def _build_pages(frame: _Numeric, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
                  title: str, labels: PlotLabels) -> list[tuple[str, object]]:
     """(page title, figure) for each page kind."""
-    time_s = _values(frame, "time") if "time" in frame.columns else np.arange(len(frame), dtype=float)
+    rows = len(next(iter(frame.values()))) if frame else 0
+    time_s = _values(frame, "time") if "time" in frame else np.arange(rows, dtype=float)
     valid = _valid_mask(frame)
     pages = []
     for kind in kinds:

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
-import pandas as pd
 
 from filters.errors import ConfigError, SideslipError, UsageError, os_error_text
 from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS, SIDESLIP_CHANNEL, SPEED_CHANNEL,
@@ -536,10 +535,11 @@ def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.nda
 
 def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
              engine: str = "auto", progress: Callable[[str], None] | None = None, smooth: bool = False,
-             ) -> tuple[pd.DataFrame, list[dict[str, Any]], dict[str, Any], list[str], dict[str, Any]]:
+             ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], dict[str, Any], list[str], dict[str, Any]]:
     """Slips, reference and observers over one aligned log.
 
-    Returns the timeseries frame, rms rows, per-observer diagnostics, warnings and the sensor noise
+    Returns the timeseries columns (name -> (N,) array, in timeseries.csv order: what
+    ``reports.log_results.write_log_results`` takes, no pandas frame), rms rows, per-observer diagnostics, warnings and the sensor noise
     estimated for ``R = "auto"`` entries (filters.noise; empty without them). ``progress``, when
     given, is called with what starts next ("observer laukf (3/5)"). An observer that fails
     (:func:`run_observer_guarded`) gets NaN columns, an rms row with NaN figures and its reason in
@@ -609,7 +609,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
         raise EstimationError("every observer failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()),
                               path=aligned.path, hint="rerun with --verbose, or report it with the log")
     columns["valid"] = valid.astype(int)
-    return pd.DataFrame(columns), rows, diagnostics, warnings, noise
+    return columns, rows, diagnostics, warnings, noise
 
 
 def _smoothed_results(outcome: ObserverOutcome, obs: str, columns: dict[str, np.ndarray], diagnostics: dict[str, Any],
@@ -767,7 +767,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "rms": rows,
             "timing_s": {"import": t_import, "estimate": t_estimate},
         }
-        rms = pd.DataFrame(rows, columns=list(RMS_COLUMNS))
+        rms = [{column: row.get(column) for column in RMS_COLUMNS} for row in rows]
         write_log_results(result_dir, timeseries, rms, summary, plots=options.plots,
                           observers=list(options.observers), title=title,
                           nominal_stiffness_N_per_rad=by_state, progress=progress,

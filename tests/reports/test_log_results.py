@@ -171,3 +171,59 @@ def test_timeseries_csv_is_what_pandas_writes(tmp_path: Path) -> None:
         write_timeseries_csv(ours, case)
         case.to_csv(theirs, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
         assert ours.read_bytes() == theirs.read_bytes()
+
+
+def test_timeseries_columns_write_what_pandas_writes(tmp_path: Path) -> None:
+    """A mapping column -> array (what `run` passes, no pandas frame) is written byte for byte as
+    pandas writes the DataFrame of the same columns (the oracle), also with a text column."""
+    from reports.log_results import FLOAT_FORMAT, write_timeseries_csv
+
+    frame = make_timeseries(OBS, n=50)
+    frame.loc[3:7, "beta_kf_deg"] = np.nan
+    columns = {name: frame[name].to_numpy() for name in frame.columns}
+    for case, oracle in ((columns, frame), ({**columns, "note": np.array(["a,b"] * 50, dtype=object)},
+                                            frame.assign(note="a,b"))):
+        ours, theirs = tmp_path / "ours.csv", tmp_path / "theirs.csv"
+        write_timeseries_csv(ours, case)
+        oracle.to_csv(theirs, index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
+        assert ours.read_bytes() == theirs.read_bytes()
+
+
+def test_rms_rows_write_what_pandas_writes() -> None:
+    """rms.csv from plain rows against pandas' to_csv of the same rows (the oracle): NaN and None,
+    text that needs quoting, an integer column with a gap (pandas makes it float), big integers."""
+    from reports.log_results import FLOAT_FORMAT, rms_csv_text
+
+    ts = make_timeseries(OBS)
+    rows = make_rms(ts, OBS, manoeuvre='J-turn, "fast" (µ 0.8)', group="").to_dict("records")
+    rows[1].update(rms_deg=float("nan"), max_abs_deg=float("nan"), samples=0, window_start_s=float("nan"),
+                   failure="numerical failure (LinAlgError: x, y)\nsecond line")
+    rows[2].update(failure=None, samples=1_234_567_891)
+    gap = [dict(row, samples=None if i == 0 else row["samples"]) for i, row in enumerate(rows)]
+    for case in (rows, gap, rows[:0]):
+        oracle = pd.DataFrame(case, columns=list(RMS_COLUMNS)).fillna({"failure": ""})
+        expected = oracle.to_csv(index=False, float_format=FLOAT_FORMAT, na_rep="", lineterminator="\n")
+        assert rms_csv_text(case) == expected
+
+
+def test_result_folder_from_columns_and_rows_is_the_frames_one(tmp_path: Path) -> None:
+    """write_log_results from plain columns and rows writes the same timeseries.csv and rms.csv as
+    from DataFrames, and the same pages."""
+    ts = make_timeseries(OBS)
+    rms = make_rms(ts, OBS)
+    frames = _write(tmp_path / "frames", plots=True, ts=ts, rms=rms)
+    plain = _write(tmp_path / "plain", plots=True, ts={c: ts[c].to_numpy() for c in ts.columns},
+                   rms=rms.to_dict("records"))
+    for name in ("timeseries.csv", "rms.csv"):
+        assert (plain / name).read_bytes() == (frames / name).read_bytes(), name
+    pages = [json.loads((d / "summary.json").read_text())["plot_pages"] for d in (frames, plain)]
+    assert pages[0] == pages[1] and len(pages[0]) == 5
+
+
+def test_columns_of_other_lengths_are_refused(tmp_path: Path) -> None:
+    ts = make_timeseries(OBS)
+    columns = {c: ts[c].to_numpy() for c in ts.columns}
+    columns["beta_kf_deg"] = columns["beta_kf_deg"][:-1]
+    with pytest.raises(SideslipError, match="another shape"):
+        _write(tmp_path / "x", plots=False, ts=columns, rms=make_rms(ts, OBS))
+    assert not (tmp_path / "x").exists()
