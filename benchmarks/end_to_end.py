@@ -15,8 +15,9 @@ timers wrapped around the pipeline's functions in the child process:
   setup             config, vehicle and tuning, SHA-256 of every input
   decode            the log reader: CAN database (cached parse or cantools), frames, signals
   align             units, signs and the 100 Hz grid
-  observer set-up   the observers' imports (scipy, filters), slips, reference, result columns
-  observers         the five observers, incl. numba's import and loading the cached kernels
+  observer set-up   slips, reference, noise, result columns, the choice of engine
+  observer imports  scipy, numba and filters.driver (wherever the run first imports them)
+  observers         the five observers, incl. loading the cached kernels
   plots             plots.pdf: matplotlib's import, figures, PDF
   writing           timeseries.csv, rms.csv, summary.json, the atomic rename
 
@@ -51,7 +52,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-STAGES = ("start-up/imports", "setup", "decode", "align", "observer set-up", "observers", "plots", "writing")
+STAGES = ("start-up/imports", "setup", "decode", "align", "observer set-up", "observer imports", "observers",
+          "plots", "writing")
 
 
 # --------------------------------------------------------------------------------------------
@@ -83,10 +85,11 @@ class _Timers:
 
 
 class _PatchOnImport(importlib.abc.MetaPathFinder):
-    """When module ``name`` is imported (wherever that happens), time its import as ``stage`` and
-    wrap its function ``attr`` as ``stage``: the import stays where the code does it."""
+    """When module ``name`` is imported (wherever that happens), time its import as ``stage`` and,
+    when ``attr`` is not None, wrap its function ``attr`` as ``call_stage``: the import stays
+    where the code does it."""
 
-    def __init__(self, timers: _Timers, targets: dict[str, tuple[str, str]]) -> None:
+    def __init__(self, timers: _Timers, targets: dict[str, tuple[str, str | None, str | None]]) -> None:
         self.timers, self.targets = timers, targets
 
     def find_spec(self, name, path, target=None):
@@ -95,7 +98,7 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
         spec = importlib.machinery.PathFinder.find_spec(name, path)
         if spec is None or spec.loader is None:
             return spec
-        stage, attr = self.targets[name]
+        stage, call_stage, attr = self.targets[name]
         loader, timers = spec.loader, self.timers
 
         class Loader(importlib.abc.Loader):
@@ -104,7 +107,8 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
 
             def exec_module(self, module):
                 timers.wrap(stage, loader.exec_module)(module)
-                setattr(module, attr, timers.wrap(stage, getattr(module, attr)))
+                if attr is not None:
+                    setattr(module, attr, timers.wrap(call_stage, getattr(module, attr)))
 
         spec.loader = Loader()
         return spec
@@ -117,8 +121,11 @@ def child(argv: list[str]) -> int:
     timers = _Timers()
     full_plots = "--full-resolution-plots" in argv
     argv = [a for a in argv if a != "--full-resolution-plots"]
-    sys.meta_path.insert(0, _PatchOnImport(timers, {"reports.plots": ("plots", "write_log_plots"),
-                                                      "filters.driver": ("observers", "run_observer")}))
+    sys.meta_path.insert(0, _PatchOnImport(timers, {
+        "reports.plots": ("plots", "plots", "write_log_plots"),
+        "filters.driver": ("observer imports", "observers", "run_observer"),
+        "scipy": ("observer imports", None, None), "scipy.linalg": ("observer imports", None, None),
+        "numba": ("observer imports", None, None)}))
 
     import click
 
@@ -132,6 +139,7 @@ def child(argv: list[str]) -> int:
     importer.import_log = timers.wrap("align", importer.import_log)
     pipeline.prepare_setup = timers.wrap("setup", pipeline.prepare_setup)
     pipeline.estimate = timers.wrap("observer set-up", pipeline.estimate)
+    pipeline.engine_for_log = timers.wrap("observer set-up", pipeline.engine_for_log)
     log_results.write_log_results = timers.wrap("writing", log_results.write_log_results)
     if full_plots:
         _full_resolution_plots()

@@ -360,8 +360,8 @@ def _shorten(text: str, limit: int) -> str:
 
 def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str]) -> tuple[str, object] | None:
     from reports.plots import (
-        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, TICK_PT, WINDOW_COLOUR, display_name,
-        observer_colour,
+        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, display_name, draw_trace, new_page,
+        observer_colour, shade_window,
     )
 
     if result is None or not (result.folder / TIMESERIES_FILE).is_file():
@@ -375,21 +375,17 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
     if "time" not in ts.columns:
         return None
     title = f"{group}: {label}" if group else label
-    fig = _figure(title)
-    ax_beta, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
+    # fixed margins, not constrained layout (which draws a page several times to place it), and
+    # traces decimated for display as in plots.pdf: a page per log is most of report.pdf's time
+    fig, (ax_beta, ax_err) = new_page(title, 2, height_ratios=[3, 2])
     t = ts["time"].to_numpy(dtype=float)
     valid = ts["valid"].fillna(0).to_numpy().astype(bool) if "valid" in ts.columns else None
     for ax in (ax_beta, ax_err):
-        if valid is not None and valid.any():
-            ax.fill_between(t, 0, 1, where=valid, step="mid", transform=ax.get_xaxis_transform(),
-                            color=WINDOW_COLOUR, linewidth=0, zorder=0,
-                            label="RMS window (valid samples)" if ax is ax_beta else None)
-        ax.grid(True, color="0.8", linewidth=0.6)
-        ax.tick_params(labelsize=TICK_PT)
+        shade_window(ax, t, valid, label=ax is ax_beta)
     if "beta_ref_deg" in ts.columns:
-        ax_beta.plot(t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
-                     label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
-                     and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
+        draw_trace(ax_beta, t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
+                   label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
+                   and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
     rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
     for name in observers:
         observer, smoothed = base_observer(name)
@@ -399,15 +395,14 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         suffix = f" (RMS {value:.2f} deg)" if np.isfinite(value) else " (no RMS)"
         beta_col, error_col = columns[name]
         if beta_col in ts.columns:
-            ax_beta.plot(t, ts[beta_col].to_numpy(float), **{"color": colour, "linewidth": 1.3, **style},
-                         label=(SMOOTHED_LABEL.format(name=display_name(observer)) if smoothed else display_name(name))
-                         + suffix)
+            draw_trace(ax_beta, t, ts[beta_col].to_numpy(float), **{"color": colour, "linewidth": 1.3, **style},
+                       label=(SMOOTHED_LABEL.format(name=display_name(observer)) if smoothed else display_name(name))
+                       + suffix)
         if error_col in ts.columns:
-            ax_err.plot(t, ts[error_col].to_numpy(float), **{"color": colour, "linewidth": 1.2, **style})
+            draw_trace(ax_err, t, ts[error_col].to_numpy(float), **{"color": colour, "linewidth": 1.2, **style})
     ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     ax_beta.set_ylabel(f"{unit1_name(result.summary)} sideslip β1 (deg)", fontsize=LABEL_PT)
     ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)
-    ax_err.set_xlabel("time (s)", fontsize=LABEL_PT)
     handles, _labels = ax_beta.get_legend_handles_labels()
     if handles:
         ax_beta.legend(fontsize=LEGEND_PT, ncols=min(len(handles), 3))

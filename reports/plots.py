@@ -156,7 +156,7 @@ def display_decimate(x: np.ndarray, y: np.ndarray, buckets: int | None = None) -
     return xs, ys
 
 
-def _line(ax, time_s: np.ndarray, values: np.ndarray, **style):
+def draw_trace(ax, time_s: np.ndarray, values: np.ndarray, **style):
     """``ax.plot`` of one trace, decimated for display (:func:`display_decimate`)."""
     x, y = display_decimate(time_s, values)
     return ax.plot(x, y, **style)
@@ -206,13 +206,15 @@ def _values(frame: _Numeric, column: str) -> np.ndarray:
     return frame[column]
 
 
-def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
-    """A page of ``rows`` axes over each other sharing the time axis.
+def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_ratios: Sequence[float] | None = None):
+    """A page of ``rows`` axes over each other sharing the time axis (``height_ratios``: their
+    relative heights, default equal); returns (figure, list of axes, top first).
 
     The margins are fixed (inches on the A4 page, :data:`PAGE_MARGINS_IN`), not found by a layout
     engine: constrained layout drew every page three times to place it, nearly half of the time
     plots.pdf took. They hold a two-line y label with tick labels of six characters on the
-    left and, with ``right_axis``, a secondary y axis on the right.
+    left and, with ``right_axis``, a secondary y axis on the right. report.pdf's page per log
+    uses it too.
     """
     from matplotlib.figure import Figure
 
@@ -226,7 +228,8 @@ def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
                         bottom=margins["bottom"] / height, top=1 - margins["top"] / height,
                         hspace=gap / axes_height)
     fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - margins["title"] / height)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0].tolist()
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False,
+                        height_ratios=list(height_ratios) if height_ratios is not None else None)[:, 0].tolist()
     for ax in axes:
         ax.tick_params(labelsize=TICK_PT)
         ax.grid(True, color="0.8", linewidth=0.6)
@@ -245,7 +248,7 @@ def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, floa
     return [(float(time_s[a]), float(time_s[b])) for a, b in zip(starts, ends) if time_s[b] > time_s[a]]
 
 
-def _shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
+def shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
     """Shade the samples that count for the RMS (valid = 1) over the full height of ``ax``: one
     rectangle per run of valid samples, from its first to its last sample."""
     if valid is None or not valid.any():
@@ -280,20 +283,20 @@ def _smoothed_line(ax, frame, time_s, name, observers, which: int, **style) -> N
     """The smoothed estimate (which 0) or its error (1) of ``name``, where the timeseries has it."""
     column = smoothed_columns(name)[which]
     if _has_data(frame, column):
-        _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+        draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
               label=SMOOTHED_LABEL.format(name=display_name(name)), **SMOOTHED_STYLE, **style)
 
 
 def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabels):
-    fig, (ax,) = _new_page(page_title, 1)
-    _shade_window(ax, time_s, valid, label=True)
+    fig, (ax,) = new_page(page_title, 1)
+    shade_window(ax, time_s, valid, label=True)
     if _has_data(frame, "beta_ref_deg"):
-        _line(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
+        draw_trace(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
                 label=labels.reference, zorder=3)
     for name in observers:
         column = f"beta_{name}_deg"
         if _has_data(frame, column):
-            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+            draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
         _smoothed_line(ax, frame, time_s, name, observers, 0, zorder=2)
     ax.set_ylabel(f"{labels.unit1} sideslip β1 (deg)", fontsize=LABEL_PT)
@@ -302,13 +305,13 @@ def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabe
 
 
 def _error_page(frame, time_s, valid, observers, page_title):
-    fig, (ax,) = _new_page(page_title, 1)
-    _shade_window(ax, time_s, valid, label=True)
+    fig, (ax,) = new_page(page_title, 1)
+    shade_window(ax, time_s, valid, label=True)
     ax.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     for name in observers:
         column = f"error_{name}_deg"
         if _has_data(frame, column):
-            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+            draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name))
         _smoothed_line(ax, frame, time_s, name, observers, 1)
     ax.set_ylabel("sideslip error, estimate - reference (deg)", fontsize=LABEL_PT)
@@ -318,9 +321,9 @@ def _error_page(frame, time_s, valid, observers, page_title):
 
 def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels: PlotLabels):
     tags = list(labels.groups)
-    fig, axes = _new_page(page_title, len(tags))
+    fig, axes = new_page(page_title, len(tags))
     for index, (ax, tag) in enumerate(zip(axes, tags)):
-        _shade_window(ax, time_s, valid, label=index == 0)
+        shade_window(ax, time_s, valid, label=index == 0)
         c0 = nominal.get(tag)
         if c0 is not None and np.isfinite(c0):
             ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
@@ -332,7 +335,7 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
-                _line(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
+                draw_trace(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
                         linewidth=1.3, label=display_name(name))
         ax.set_ylabel(ylabel, fontsize=LABEL_PT)
         _legend(ax)
@@ -340,20 +343,20 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels
 
 
 def _friction_page(frame, time_s, valid, observers, page_title):
-    fig, (ax_mu, ax_vf) = _new_page(page_title, 2)
+    fig, (ax_mu, ax_vf) = new_page(page_title, 2)
     colour = observer_colour("fukf", observers)
-    _shade_window(ax_mu, time_s, valid, label=True)
-    _shade_window(ax_vf, time_s, valid, label=False)
+    shade_window(ax_mu, time_s, valid, label=True)
+    shade_window(ax_vf, time_s, valid, label=False)
     if _has_data(frame, "mu0_fukf"):
         mu0 = _values(frame, "mu0_fukf")
-        _line(ax_mu, time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
+        draw_trace(ax_mu, time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
         if _has_data(frame, "mu_ratio_fukf"):
-            _line(ax_mu, time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
+            draw_trace(ax_mu, time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
                        linewidth=1.5, label="sliding friction μf = μ0 · (μf/μ0)")
     ax_mu.set_ylabel("friction coefficient (-)", fontsize=LABEL_PT)
     _legend(ax_mu)
     if _has_data(frame, "vf_fukf"):
-        _line(ax_vf, time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
+        draw_trace(ax_vf, time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
                    label="friction decay speed Vf")
     ax_vf.set_ylabel("Vf (m/s)", fontsize=LABEL_PT)
     _legend(ax_vf)
@@ -364,12 +367,12 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     tags = list(labels.axles)
     slip_columns = [f"slip_{tag}" for tag in tags if _has_data(frame, f"slip_{tag}")]
     rows = 2 + (1 if slip_columns else 0)
-    fig, axes = _new_page(page_title, rows, right_axis=True)
+    fig, axes = new_page(page_title, rows, right_axis=True)
     for index, ax in enumerate(axes):
-        _shade_window(ax, time_s, valid, label=index == 0)
+        shade_window(ax, time_s, valid, label=index == 0)
     ax_speed, ax_steer = axes[0], axes[1]
     if _has_data(frame, "speed_m_s"):
-        _line(ax_speed, time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
+        draw_trace(ax_speed, time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
                       label="forward speed u")
     ax_speed.set_ylabel("speed (km/h)", fontsize=LABEL_PT)
     right = ax_speed.secondary_yaxis("right", functions=(lambda kmh: kmh / 3.6, lambda ms: ms * 3.6))
@@ -377,14 +380,14 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     right.tick_params(labelsize=TICK_PT)
     _legend(ax_speed)
     if _has_data(frame, "steer_rad"):
-        _line(ax_steer, time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
+        draw_trace(ax_steer, time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
                       label="road-wheel steer angle (positive left)")
     ax_steer.set_ylabel("steer (deg)", fontsize=LABEL_PT)
     _legend(ax_steer)
     if slip_columns:
         ax_slip = axes[2]
         for column in slip_columns:
-            _line(ax_slip, time_s, 100.0 * _values(frame, column), color=axle_colour(column[5:], tags),
+            draw_trace(ax_slip, time_s, 100.0 * _values(frame, column), color=axle_colour(column[5:], tags),
                          linewidth=1.2, label=labels.axles[column[5:]])
         ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
         _legend(ax_slip)
