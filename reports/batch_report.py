@@ -358,9 +358,31 @@ def _shorten(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str]) -> tuple[str, object] | None:
+class _LogPageFigure:
+    """The one figure every log's page of report.pdf is drawn on, one page after the other (each is
+    written before the next is drawn): the same two axes and ticks, cleared between pages, instead
+    of a new figure per log (most of a page's cost, and every page held in memory at once)."""
+
+    def __init__(self) -> None:
+        self.fig = None
+        self.axes: list = []
+
+    def page(self, title: str):
+        from reports.plots import clear_page, new_page, set_page_title
+
+        if self.fig is None:
+            self.fig, self.axes = new_page(title, 2, height_ratios=[3, 2])
+        else:
+            clear_page(self.axes)
+            set_page_title(self.fig, title)
+        return self.fig, self.axes
+
+
+def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str],
+              figure: _LogPageFigure | None = None) -> tuple[str, object] | None:
+    """The page of one log (its sideslip and error traces), drawn on ``figure`` (default: a new one)."""
     from reports.plots import (
-        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, display_name, draw_trace, new_page,
+        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, display_name, draw_trace,
         observer_colour, shade_window,
     )
 
@@ -377,7 +399,7 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
     title = f"{group}: {label}" if group else label
     # fixed margins, not constrained layout (which draws a page several times to place it), and
     # traces decimated for display as in plots.pdf: a page per log is most of report.pdf's time
-    fig, (ax_beta, ax_err) = new_page(title, 2, height_ratios=[3, 2])
+    fig, (ax_beta, ax_err) = (figure or _LogPageFigure()).page(title)
     t = ts["time"].to_numpy(dtype=float)
     valid = ts["valid"].fillna(0).to_numpy().astype(bool) if "valid" in ts.columns else None
     for ax in (ax_beta, ax_err):
@@ -479,16 +501,19 @@ def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFr
         pages += _failure_pages(failures)
     labels = row_labels(labelled) if len(labelled) else pd.DataFrame(columns=["log", GROUP_LEVEL, MANOEUVRE_LEVEL])
     instance_of = dict(zip(labelled["log"], labelled["_instance"]))
-    for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):
-        observers = observer_order(labelled.loc[labelled["log"] == log, "observer"])
-        page = _log_page(label, group, results.get(instance_of[log]), observers)
-        if page is not None:
-            pages.append(page)
     buffer = io.BytesIO()
+    titles = [title for title, _fig in pages]
+    figure = _LogPageFigure()
     with PdfPages(buffer, metadata={"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
         for _title, fig in pages:
             pdf.savefig(fig)
-    return buffer.getvalue(), [title for title, _fig in pages]
+        for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):
+            observers = observer_order(labelled.loc[labelled["log"] == log, "observer"])
+            page = _log_page(label, group, results.get(instance_of[log]), observers, figure)
+            if page is not None:       # written now: the next log's page is drawn on the same figure
+                pdf.savefig(page[1])
+                titles.append(page[0])
+    return buffer.getvalue(), titles
 
 
 # --- the public entry points ---------------------------------------------------------------------

@@ -227,7 +227,7 @@ def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_rat
                         right=1 - margins["right_axis" if right_axis else "right"] / width,
                         bottom=margins["bottom"] / height, top=1 - margins["top"] / height,
                         hspace=gap / axes_height)
-    fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - margins["title"] / height)
+    set_page_title(fig, page_title)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False,
                         height_ratios=list(height_ratios) if height_ratios is not None else None)[:, 0].tolist()
     for ax in axes:
@@ -235,6 +235,24 @@ def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_rat
         ax.grid(True, color="0.8", linewidth=0.6)
     axes[-1].set_xlabel("time (s)", fontsize=LABEL_PT)
     return fig, axes
+
+
+def set_page_title(fig, page_title: str) -> None:
+    """The title of a page made by :func:`new_page` (set again when a figure is reused)."""
+    fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - PAGE_MARGINS_IN["title"] / A4_LANDSCAPE_IN[1])
+
+
+def clear_page(axes) -> None:
+    """Take every trace, shading, text and legend off ``axes`` (of a :func:`new_page` figure) and
+    forget their data limits, so that the figure can draw the next page of the same layout:
+    its axes and ticks are reused, which costs far less than making them again."""
+    for ax in axes:
+        for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
+            artist.remove()
+        legend = ax.get_legend()
+        if legend is not None:
+            legend.remove()
+        ax.relim()
 
 
 def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:

@@ -232,3 +232,44 @@ def test_folder_without_timeseries_keeps_its_table_row(tmp_path: Path, small) ->
     assert titles[-1] == "Constant speed: Constant radius corner (low μ)"  # run1's page is left out
     assert len(titles) == 3 + 1
     assert len(pd.read_csv(work / "table.csv")) == 2
+
+
+def _page_content(fig) -> dict:
+    """What a page shows: its title, and per axes the traces (data and style), the legend, the
+    labels, the limits and the shaded spans."""
+    axes = []
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        axes.append({
+            "lines": [(line.get_label(), line.get_color(), line.get_linewidth(), line.get_linestyle(),
+                       np.asarray(line.get_xdata(), float).round(9).tolist(),
+                       np.asarray(line.get_ydata(), float).round(9).tolist()) for line in ax.lines],
+            "shades": [[path.vertices.round(9).tolist() for path in c.get_paths()] for c in ax.collections],
+            "legend": [t.get_text() for t in legend.get_texts()] if legend is not None else None,
+            "labels": (ax.get_xlabel(), ax.get_ylabel()),
+            "limits": (np.round(ax.get_xlim(), 9).tolist(), np.round(ax.get_ylim(), 9).tolist()),
+        })
+    return {"title": fig.get_suptitle(), "axes": axes}
+
+
+def test_a_log_page_on_the_reused_figure_is_the_page_on_a_new_one(tmp_path: Path) -> None:
+    """report.pdf draws every log's page on one figure, cleared between pages: a page drawn after
+    another log's (with other observers, lengths and values) shows exactly what the page drawn on
+    a new figure shows, nothing of the page before."""
+    from reports.batch_report import _LogPageFigure, _log_page, _LogResult
+
+    results = []
+    for i, (observers, n) in enumerate(((("kf", "laukf", "fukf"), 300), (("kf",), 120))):
+        ts = make_timeseries(observers, n=n, seed=i, with_states=False, with_slips=False)
+        ts["beta_kf_deg"] *= 3.0 * (i + 1)
+        rms = make_rms(ts, observers, log=f"run{i}.blf")
+        write_log_results(tmp_path / f"run{i}", ts, rms, {}, plots=False, observers=observers, title="t",
+                          nominal_stiffness_N_per_rad={})
+        results.append((_LogResult(tmp_path / f"run{i}", rms, {}), observers))
+    reused = _LogPageFigure()
+    for first, second in ((0, 1), (1, 0)):
+        _log_page("first", "g", results[first][0], results[first][1], reused)
+        _title, page = _log_page("second", "", results[second][0], results[second][1], reused)
+        _title, fresh = _log_page("second", "", results[second][0], results[second][1])
+        assert page is reused.fig and fresh is not page
+        assert _page_content(page) == _page_content(fresh)
