@@ -488,7 +488,7 @@ def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[st
 
 def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFrame,
                 results: dict[tuple[str, int], _LogResult], provenance: list[str]) -> tuple[bytes, list[str]]:
-    from matplotlib.backends.backend_pdf import PdfPages
+    from reports.plots import pdf_pages
 
     marks, notes = check_marks(labelled, results)
     pages: list[tuple[str, object]] = []
@@ -504,7 +504,7 @@ def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFr
     buffer = io.BytesIO()
     titles = [title for title, _fig in pages]
     figure = _LogPageFigure()
-    with PdfPages(buffer, metadata={"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
+    with pdf_pages(buffer, {"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
         for _title, fig in pages:
             pdf.savefig(fig)
         for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):

@@ -30,6 +30,7 @@ plot is made.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,6 +116,22 @@ PAGE_MARGINS_IN = {"left": 1.25, "right": 0.3, "right_axis": 1.0, "top": 0.6, "b
 # on the ~10 in wide axes of an A4 page are ~100 per inch, about as fine as a 1.3 pt line is wide.
 # None draws every sample (the plotting path before decimation; benchmarks compare against it).
 DISPLAY_BUCKETS: int | None = 1000
+
+
+# zlib level of the PDF streams: 1 compresses a plots.pdf about four times faster than matplotlib's
+# default 6 (0.04 s against 0.17 s of its ~2 s, measured on a 60 s log) for ~11 % more bytes.
+PDF_COMPRESSION_LEVEL = 1
+
+
+@contextmanager
+def pdf_pages(target, metadata: Mapping[str, str]):
+    """``matplotlib.backends.backend_pdf.PdfPages`` on ``target`` (a path or a binary file) with the
+    streams compressed at :data:`PDF_COMPRESSION_LEVEL`: rcParams only inside the block."""
+    import matplotlib
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    with matplotlib.rc_context({"pdf.compression": PDF_COMPRESSION_LEVEL}), PdfPages(target, metadata=dict(metadata)) as pdf:
+        yield pdf
 
 
 def display_decimate(x: np.ndarray, y: np.ndarray, buckets: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -469,10 +486,8 @@ def write_log_plots(path: Path, timeseries: Columns, observers: Sequence[str], *
     kinds = planned_pages(frame, observers, labels)
     if not kinds:
         return []
-    from matplotlib.backends.backend_pdf import PdfPages
-
     pages = _build_pages(frame, kinds, observers, nominal, title, labels)
-    with PdfPages(path, metadata={"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
+    with pdf_pages(path, {"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
         for _page_title, fig in pages:
             pdf.savefig(fig)
     return [page_title for page_title, _fig in pages]
