@@ -2,7 +2,7 @@
 
     python benchmarks/end_to_end.py [--repeats 5] [--duration 60] [--batch-logs 40]
                                     [--batch-duration 20] [--batch-repeats 1] [--workdir DIR]
-                                    [--skip-run] [--skip-batch]
+                                    [--skip-run] [--skip-batch] [--batch-jobs 1,2] [--batch-plots-only]
 
 What users wait for: the command from the shell prompt to its last line, with warm caches (the
 observer kernels compiled, the DBC cache made: one untimed run first). Each timed run is a fresh
@@ -276,14 +276,15 @@ def bench_run(work: Path, duration_s: float, repeats: int) -> None:
           f"{_median([r['total'][1] for r in results['run']]):.2f} s)")
 
 
-def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int) -> None:
+def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int, jobs_list=(1, 2),
+                plots_list=(True, False)) -> None:
     folder = make_batch_logs(work, n_logs, duration_s)
     warm_up(sorted(folder.glob("*.blf"))[0], work / "batch-warm-up")
     print(f"\nbatch of {n_logs} x {duration_s:g} s logs, `sideslip-cli batch --force`, medians of {repeats}:")
     print(f"  {'configuration':<28}{'wall s':>9}{'CPU s':>9}{'logs/min':>10}")
     walls: dict[str, float] = {}
-    for jobs in (1, 2):
-        for plots in (True, False):
+    for jobs in jobs_list:
+        for plots in plots_list:
             name = f"--jobs {jobs}" + ("" if plots else " --no-plots")
             runs = []
             for r in range(repeats):
@@ -294,12 +295,15 @@ def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int) -> Non
             wall, cpu = _median([w for w, _ in runs]), _median([c for _, c in runs])
             walls[name] = wall
             print(f"  {name:<28}{wall:>9.1f}{cpu:>9.1f}{n_logs / wall * 60:>10.1f}")
+    done = [work / f"batch-out-j{j}-plots" for j in jobs_list] if True in plots_list else []
     report_runs = [timed_command([sys.executable, "-m", "sideslip_cli", "-q", "report",
-                                  str(work / "batch-out-j2-plots")])[:2] for _ in range(repeats)]
+                                  str(done[-1])])[:2] for _ in range(repeats)] if done else []
     print(f"  {'report alone (report.pdf)':<28}{_median([w for w, _ in report_runs]):>9.1f}"
           f"{_median([c for _, c in report_runs]):>9.1f}")
-    print(f"  speed-up 1 -> 2 jobs with plots: {walls['--jobs 1'] / walls['--jobs 2']:.2f}x; target "
-          f"--jobs 2 with plots <= 30 s: {walls['--jobs 2']:.1f} s")
+    if "--jobs 1" in walls and "--jobs 2" in walls:
+        print(f"  speed-up 1 -> 2 jobs with plots: {walls['--jobs 1'] / walls['--jobs 2']:.2f}x")
+    if "--jobs 2" in walls:
+        print(f"  target --jobs 2 with plots <= 30 s: {walls['--jobs 2']:.1f} s")
 
 
 def main() -> int:
@@ -314,6 +318,8 @@ def main() -> int:
     parser.add_argument("--workdir", type=Path, default=None, help="keeps the simulated logs between runs")
     parser.add_argument("--skip-run", action="store_true")
     parser.add_argument("--skip-batch", action="store_true")
+    parser.add_argument("--batch-jobs", default="1,2", help="comma-separated --jobs values to time, e.g. 2")
+    parser.add_argument("--batch-plots-only", action="store_true", help="leave out the --no-plots batches")
     args = parser.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix="sideslip-e2e-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -322,7 +328,9 @@ def main() -> int:
     if not args.skip_run:
         bench_run(work, args.duration, args.repeats)
     if not args.skip_batch:
-        bench_batch(work, args.batch_logs, args.batch_duration, args.batch_repeats)
+        bench_batch(work, args.batch_logs, args.batch_duration, args.batch_repeats,
+                    tuple(int(j) for j in args.batch_jobs.split(",")),
+                    (True,) if args.batch_plots_only else (True, False))
     return 0
 
 
