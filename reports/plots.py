@@ -29,7 +29,8 @@ plot is made.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -260,16 +261,42 @@ def set_page_title(fig, page_title: str) -> None:
 
 
 def clear_page(axes) -> None:
-    """Take every trace, shading, text and legend off ``axes`` (of a :func:`new_page` figure) and
-    forget their data limits, so that the figure can draw the next page of the same layout:
-    its axes and ticks are reused, which costs far less than making them again."""
+    """Take every trace, shading, text, legend and secondary axis off ``axes`` (of a
+    :func:`new_page` figure) and forget their data limits, so that the figure can draw the next
+    page of the same layout: its axes and ticks are reused, which costs far less than making them
+    again (each page sets its own y labels)."""
     for ax in axes:
-        for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
+        for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches, *ax.child_axes]:
             artist.remove()
         legend = ax.get_legend()
         if legend is not None:
             legend.remove()
         ax.relim()
+
+
+class _PageFigures(threading.local):
+    """The figures plots.pdf's pages are drawn on, by layout (rows, right axis), one set per thread:
+    each page is written before the next is drawn, so a page of the same layout, in this plots.pdf
+    or the next log's, clears and reuses the figure (:func:`clear_page`) instead of making a new
+    one. Nothing of a page survives into the next but the axes' frame, ticks and time label."""
+
+    def __init__(self) -> None:
+        self.figures: dict[tuple[int, bool], tuple[object, list]] = {}
+
+
+_FIGURES = _PageFigures()
+
+
+def _page(page_title: str, rows: int, *, right_axis: bool = False):
+    """:func:`new_page` for plots.pdf, from the figures of this thread (:class:`_PageFigures`)."""
+    key = (rows, right_axis)
+    entry = _FIGURES.figures.get(key)
+    if entry is None:
+        entry = _FIGURES.figures[key] = new_page(page_title, rows, right_axis=right_axis)
+    else:
+        clear_page(entry[1])
+        set_page_title(entry[0], page_title)
+    return entry
 
 
 def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
@@ -323,7 +350,7 @@ def _smoothed_line(ax, frame, time_s, name, observers, which: int, **style) -> N
 
 
 def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabels):
-    fig, (ax,) = new_page(page_title, 1)
+    fig, (ax,) = _page(page_title, 1)
     shade_window(ax, time_s, valid, label=True)
     if _has_data(frame, "beta_ref_deg"):
         draw_trace(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
@@ -340,7 +367,7 @@ def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabe
 
 
 def _error_page(frame, time_s, valid, observers, page_title):
-    fig, (ax,) = new_page(page_title, 1)
+    fig, (ax,) = _page(page_title, 1)
     shade_window(ax, time_s, valid, label=True)
     ax.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     for name in observers:
@@ -356,7 +383,7 @@ def _error_page(frame, time_s, valid, observers, page_title):
 
 def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels: PlotLabels):
     tags = list(labels.groups)
-    fig, axes = new_page(page_title, len(tags))
+    fig, axes = _page(page_title, len(tags))
     for index, (ax, tag) in enumerate(zip(axes, tags)):
         shade_window(ax, time_s, valid, label=index == 0)
         c0 = nominal.get(tag)
@@ -378,7 +405,7 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels
 
 
 def _friction_page(frame, time_s, valid, observers, page_title):
-    fig, (ax_mu, ax_vf) = new_page(page_title, 2)
+    fig, (ax_mu, ax_vf) = _page(page_title, 2)
     colour = observer_colour("fukf", observers)
     shade_window(ax_mu, time_s, valid, label=True)
     shade_window(ax_vf, time_s, valid, label=False)
@@ -402,7 +429,7 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     tags = list(labels.axles)
     slip_columns = [f"slip_{tag}" for tag in tags if _has_data(frame, f"slip_{tag}")]
     rows = 2 + (1 if slip_columns else 0)
-    fig, axes = new_page(page_title, rows, right_axis=True)
+    fig, axes = _page(page_title, rows, right_axis=True)
     for index, ax in enumerate(axes):
         shade_window(ax, time_s, valid, label=index == 0)
     ax_speed, ax_steer = axes[0], axes[1]
@@ -486,20 +513,21 @@ def write_log_plots(path: Path, timeseries: Columns, observers: Sequence[str], *
     kinds = planned_pages(frame, observers, labels)
     if not kinds:
         return []
-    pages = _build_pages(frame, kinds, observers, nominal, title, labels)
+    titles = []
     with pdf_pages(path, {"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
-        for _page_title, fig in pages:
-            pdf.savefig(fig)
-    return [page_title for page_title, _fig in pages]
+        for page_title, fig in _pages(frame, kinds, observers, nominal, title, labels):
+            pdf.savefig(fig)        # before the next page: it may be drawn on the same figure
+            titles.append(page_title)
+    return titles
 
 
-def _build_pages(frame: _Numeric, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
-                 title: str, labels: PlotLabels) -> list[tuple[str, object]]:
-    """(page title, figure) for each page kind."""
+def _pages(frame: _Numeric, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
+           title: str, labels: PlotLabels) -> Iterator[tuple[str, object]]:
+    """(page title, figure) for each page kind, one after the other: a figure is valid until the
+    next page is asked for (:class:`_PageFigures`)."""
     rows = len(next(iter(frame.values()))) if frame else 0
     time_s = _values(frame, "time") if "time" in frame else np.arange(rows, dtype=float)
     valid = _valid_mask(frame)
-    pages = []
     for kind in kinds:
         page_title = f"{title}: {kind}"
         if kind == labels.sideslip_page:
@@ -512,5 +540,4 @@ def _build_pages(frame: _Numeric, kinds: Sequence[str], observers: list[str], no
             fig = _friction_page(frame, time_s, valid, observers, page_title)
         else:
             fig = _input_page(frame, time_s, valid, page_title, labels)
-        pages.append((page_title, fig))
-    return pages
+        yield page_title, fig

@@ -165,3 +165,24 @@ def kill_when_ready(args: list[str], ready: str) -> None:
             proc.kill()
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
+
+
+def page_content(fig) -> dict:
+    """What a page shows: its title, and per axes the traces (data and style), the legend, the
+    labels, the limits, the shaded spans and the secondary axes: to compare a page drawn on a reused
+    figure with the same page drawn on a new one."""
+    axes = []
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        axes.append({
+            "lines": [(line.get_label(), line.get_color(), line.get_linewidth(), line.get_linestyle(),
+                       np.asarray(line.get_xdata(), float).round(9).tolist(),
+                       np.asarray(line.get_ydata(), float).round(9).tolist()) for line in ax.lines],
+            "shades": [[path.vertices.round(9).tolist() for path in c.get_paths()] for c in ax.collections],
+            "legend": [t.get_text() for t in legend.get_texts()] if legend is not None else None,
+            "labels": (ax.get_xlabel(), ax.get_ylabel()),
+            "limits": (np.round(ax.get_xlim(), 9).tolist(), np.round(ax.get_ylim(), 9).tolist()),
+        })
+        axes[-1]["secondary"] = [(child.get_ylabel(), np.round(child.get_ylim(), 9).tolist()) for child in ax.child_axes]
+    return {"title": fig.get_suptitle(), "axes": axes}
+

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from filters.errors import SideslipError, UsageError
-from report_fixtures import make_rms, make_timeseries, pdf_has_text, pdf_page_count, pdf_text_runs
+from report_fixtures import make_rms, make_timeseries, page_content, pdf_has_text, pdf_page_count, pdf_text_runs
 from reports.batch_report import rebuild_report, write_batch_outputs
 from reports.log_results import RMS_COLUMNS, write_log_results
 from test_tables import PAPER_TABLE_1
@@ -234,24 +234,6 @@ def test_folder_without_timeseries_keeps_its_table_row(tmp_path: Path, small) ->
     assert len(pd.read_csv(work / "table.csv")) == 2
 
 
-def _page_content(fig) -> dict:
-    """What a page shows: its title, and per axes the traces (data and style), the legend, the
-    labels, the limits and the shaded spans."""
-    axes = []
-    for ax in fig.axes:
-        legend = ax.get_legend()
-        axes.append({
-            "lines": [(line.get_label(), line.get_color(), line.get_linewidth(), line.get_linestyle(),
-                       np.asarray(line.get_xdata(), float).round(9).tolist(),
-                       np.asarray(line.get_ydata(), float).round(9).tolist()) for line in ax.lines],
-            "shades": [[path.vertices.round(9).tolist() for path in c.get_paths()] for c in ax.collections],
-            "legend": [t.get_text() for t in legend.get_texts()] if legend is not None else None,
-            "labels": (ax.get_xlabel(), ax.get_ylabel()),
-            "limits": (np.round(ax.get_xlim(), 9).tolist(), np.round(ax.get_ylim(), 9).tolist()),
-        })
-    return {"title": fig.get_suptitle(), "axes": axes}
-
-
 def test_a_log_page_on_the_reused_figure_is_the_page_on_a_new_one(tmp_path: Path) -> None:
     """report.pdf draws every log's page on one figure, cleared between pages: a page drawn after
     another log's (with other observers, lengths and values) shows exactly what the page drawn on
@@ -272,4 +254,4 @@ def test_a_log_page_on_the_reused_figure_is_the_page_on_a_new_one(tmp_path: Path
         _title, page = _log_page("second", "", results[second][0], results[second][1], reused)
         _title, fresh = _log_page("second", "", results[second][0], results[second][1])
         assert page is reused.fig and fresh is not page
-        assert _page_content(page) == _page_content(fresh)
+        assert page_content(page) == page_content(fresh)

@@ -203,3 +203,31 @@ def test_other_layouts_are_labelled_with_their_units_axles_and_groups(tmp_path: 
                   "nominal C0 = 1400 kN/rad", "3m: unit 3 axle 2", "1m: unit 1 axle 2"):
         assert pdf_has_text(data, label), label
     assert planned_pages(ts, ["laukf"], labels)[0] == "prime mover sideslip"
+
+
+def test_pages_on_reused_figures_are_the_pages_on_new_ones(monkeypatch) -> None:
+    """plots.pdf draws each page on a figure reused from the page of the same layout before it (in
+    this log or the last): a log's pages drawn after another log's (other observers, length,
+    values, slips or none) show exactly what they show on new figures, nothing of the log before."""
+    from report_fixtures import page_content
+    from reports import plots
+
+    def contents(frame, observers) -> list:
+        cols = plots.numeric_columns(frame)
+        kinds = plots.planned_pages(cols, observers)
+        return [page_content(fig) for _title, fig in plots._pages(cols, kinds, list(observers), NOMINAL, "t",
+                                                                    plots.PlotLabels())]
+
+    first = make_timeseries(("kf", "laekf", "laukf", "laukfe", "fukf"), n=900, seed=1)
+    second = make_timeseries(("kf", "laukf"), n=300, seed=2, with_slips=False)
+    second["beta_kf_deg"] *= 4.0
+    everything, fewer = ("kf", "laekf", "laukf", "laukfe", "fukf"), ("kf", "laukf")
+    fresh = []
+    for frame, observers in ((first, everything), (second, fewer)):
+        monkeypatch.setattr(plots, "_FIGURES", plots._PageFigures())
+        fresh.append(contents(frame, observers))
+    monkeypatch.setattr(plots, "_FIGURES", plots._PageFigures())
+    contents(first, everything)
+    assert contents(second, fewer) == fresh[1]
+    assert contents(first, everything) == fresh[0]       # the input page's m/s axis too
+    assert len(plots._FIGURES.figures) >= 4 and fresh[0][-1]["axes"][0]["secondary"]
