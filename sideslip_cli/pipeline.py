@@ -8,6 +8,7 @@ file, --config that does not exist) are checked once, up front, by :func:`check_
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -134,6 +135,14 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
 
 
 def software_versions() -> dict[str, str]:
+    """The versions summary.json records (a new dict each call)."""
+    return dict(_installed_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _installed_versions() -> dict[str, str]:
+    """Looked up once per process (importlib.metadata reads the installed distributions: ~40 ms,
+    per log in a batch worker otherwise); what is installed does not change during a run."""
     versions = {"sideslip-cli": __version__, "python": platform.python_version()}
     for dist in ("numpy", "scipy", "pandas", "python-can", "cantools", "mcap", "matplotlib", "click"):
         try:
