@@ -207,17 +207,15 @@ def test_rms_rows_write_what_pandas_writes() -> None:
 
 
 def test_result_folder_from_columns_and_rows_is_the_frames_one(tmp_path: Path) -> None:
-    """write_log_results from plain columns and rows writes the same timeseries.csv and rms.csv as
-    from DataFrames, and the same pages."""
+    """write_log_results from plain columns and rows writes the same timeseries.csv, rms.csv and
+    summary.json as from DataFrames (the pages from plain columns: test_plots.py)."""
     ts = make_timeseries(OBS)
     rms = make_rms(ts, OBS)
-    frames = _write(tmp_path / "frames", plots=True, ts=ts, rms=rms)
-    plain = _write(tmp_path / "plain", plots=True, ts={c: ts[c].to_numpy() for c in ts.columns},
+    frames = _write(tmp_path / "frames", plots=False, ts=ts, rms=rms)
+    plain = _write(tmp_path / "plain", plots=False, ts={c: ts[c].to_numpy() for c in ts.columns},
                    rms=rms.to_dict("records"))
-    for name in ("timeseries.csv", "rms.csv"):
+    for name in ("timeseries.csv", "rms.csv", "summary.json"):
         assert (plain / name).read_bytes() == (frames / name).read_bytes(), name
-    pages = [json.loads((d / "summary.json").read_text())["plot_pages"] for d in (frames, plain)]
-    assert pages[0] == pages[1] and len(pages[0]) == 5
 
 
 def test_columns_of_other_lengths_are_refused(tmp_path: Path) -> None:
