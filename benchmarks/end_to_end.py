@@ -2,7 +2,7 @@
 
     python benchmarks/end_to_end.py [--repeats 5] [--duration 60] [--batch-logs 40]
                                     [--batch-duration 20] [--batch-repeats 1] [--workdir DIR]
-                                    [--skip-run] [--skip-batch]
+                                    [--skip-run] [--skip-batch] [--batch-jobs 1,2] [--batch-plots-only]
 
 What users wait for: the command from the shell prompt to its last line, with warm caches (the
 observer kernels compiled, the DBC cache made: one untimed run first). Each timed run is a fresh
@@ -15,8 +15,9 @@ timers wrapped around the pipeline's functions in the child process:
   setup             config, vehicle and tuning, SHA-256 of every input
   decode            the log reader: CAN database (cached parse or cantools), frames, signals
   align             units, signs and the 100 Hz grid
-  observer set-up   the observers' imports (scipy, filters), slips, reference, result columns
-  observers         the five observers, incl. numba's import and loading the cached kernels
+  observer set-up   slips, reference, noise, result columns, the choice of engine
+  observer imports  scipy, numba and filters.driver (wherever the run first imports them)
+  observers         the five observers, incl. loading the cached kernels
   plots             plots.pdf: matplotlib's import, figures, PDF
   writing           timeseries.csv, rms.csv, summary.json, the atomic rename
 
@@ -51,7 +52,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-STAGES = ("start-up/imports", "setup", "decode", "align", "observer set-up", "observers", "plots", "writing")
+STAGES = ("start-up/imports", "setup", "decode", "align", "observer set-up", "observer imports", "observers",
+          "plots", "writing")
 
 
 # --------------------------------------------------------------------------------------------
@@ -83,10 +85,11 @@ class _Timers:
 
 
 class _PatchOnImport(importlib.abc.MetaPathFinder):
-    """When module ``name`` is imported (wherever that happens), time its import as ``stage`` and
-    wrap its function ``attr`` as ``stage``: the import stays where the code does it."""
+    """When module ``name`` is imported (wherever that happens), time its import as ``stage`` and,
+    when ``attr`` is not None, wrap its function ``attr`` as ``call_stage``: the import stays
+    where the code does it."""
 
-    def __init__(self, timers: _Timers, targets: dict[str, tuple[str, str]]) -> None:
+    def __init__(self, timers: _Timers, targets: dict[str, tuple[str, str | None, str | None]]) -> None:
         self.timers, self.targets = timers, targets
 
     def find_spec(self, name, path, target=None):
@@ -95,7 +98,7 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
         spec = importlib.machinery.PathFinder.find_spec(name, path)
         if spec is None or spec.loader is None:
             return spec
-        stage, attr = self.targets[name]
+        stage, call_stage, attr = self.targets[name]
         loader, timers = spec.loader, self.timers
 
         class Loader(importlib.abc.Loader):
@@ -104,7 +107,8 @@ class _PatchOnImport(importlib.abc.MetaPathFinder):
 
             def exec_module(self, module):
                 timers.wrap(stage, loader.exec_module)(module)
-                setattr(module, attr, timers.wrap(stage, getattr(module, attr)))
+                if attr is not None:
+                    setattr(module, attr, timers.wrap(call_stage, getattr(module, attr)))
 
         spec.loader = Loader()
         return spec
@@ -117,8 +121,11 @@ def child(argv: list[str]) -> int:
     timers = _Timers()
     full_plots = "--full-resolution-plots" in argv
     argv = [a for a in argv if a != "--full-resolution-plots"]
-    sys.meta_path.insert(0, _PatchOnImport(timers, {"reports.plots": ("plots", "write_log_plots"),
-                                                      "filters.driver": ("observers", "run_observer")}))
+    sys.meta_path.insert(0, _PatchOnImport(timers, {
+        "reports.plots": ("plots", "plots", "write_log_plots"),
+        "filters.driver": ("observer imports", "observers", "run_observer"),
+        "scipy": ("observer imports", None, None), "scipy.linalg": ("observer imports", None, None),
+        "numba": ("observer imports", None, None)}))
 
     import click
 
@@ -132,6 +139,7 @@ def child(argv: list[str]) -> int:
     importer.import_log = timers.wrap("align", importer.import_log)
     pipeline.prepare_setup = timers.wrap("setup", pipeline.prepare_setup)
     pipeline.estimate = timers.wrap("observer set-up", pipeline.estimate)
+    pipeline.engine_for_log = timers.wrap("observer set-up", pipeline.engine_for_log)
     log_results.write_log_results = timers.wrap("writing", log_results.write_log_results)
     if full_plots:
         _full_resolution_plots()
@@ -166,6 +174,9 @@ def timed_command(cmd: list[str]) -> tuple[float, float, str]:
     """(wall s, CPU s of the child and its children, stdout) of one command."""
     cpu0, wall0 = _children_cpu(), time.perf_counter()
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # an installed package has its byte code compiled (pip does it); a source tree run with
+    # PYTHONDONTWRITEBYTECODE would compile every project module at every start instead
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env)
     wall, cpu = time.perf_counter() - wall0, _children_cpu() - cpu0
     if done.returncode != 0:
@@ -240,12 +251,20 @@ def print_stage_table(results: dict[str, list[dict[str, tuple[float, float]]]], 
         f"{duration_s / _median([r['total'][1] for r in results[n]]):>12.1f}{'':14}" for n in names))
 
 
+def warm_up(log: Path, out: Path) -> None:
+    """One untimed run on ``--engine compiled``: builds the observer kernels into numba's cache and
+    the DBC cache. (On the default "auto" a short log whose kernels are not cached yet runs on numpy
+    and builds nothing.) The timed runs are on the default engine, which then loads the kernels."""
+    timed_command([sys.executable, "-m", "sideslip_cli", "-q", "run", str(log), "--out", str(out),
+                   "--engine", "compiled"])
+
+
 def bench_run(work: Path, duration_s: float, repeats: int) -> None:
     log = make_run_log(work, duration_s)
     configs = {"run": [], "run --no-plots": ["--no-plots"],
                "run, full-res plots": ["--full-resolution-plots"]}
     out = work / "run-out"
-    timed_command([sys.executable, "-m", "sideslip_cli", "-q", "run", str(log), "--out", str(out)])  # warm-up
+    warm_up(log, out)
     results: dict[str, list] = {name: [] for name in configs}
     for _ in range(repeats):                       # interleaved, so that load drifts hit every configuration
         for name, extra in configs.items():
@@ -257,13 +276,15 @@ def bench_run(work: Path, duration_s: float, repeats: int) -> None:
           f"{_median([r['total'][1] for r in results['run']]):.2f} s)")
 
 
-def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int) -> None:
+def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int, jobs_list=(1, 2),
+                plots_list=(True, False)) -> None:
     folder = make_batch_logs(work, n_logs, duration_s)
+    warm_up(sorted(folder.glob("*.blf"))[0], work / "batch-warm-up")
     print(f"\nbatch of {n_logs} x {duration_s:g} s logs, `sideslip-cli batch --force`, medians of {repeats}:")
     print(f"  {'configuration':<28}{'wall s':>9}{'CPU s':>9}{'logs/min':>10}")
     walls: dict[str, float] = {}
-    for jobs in (1, 2):
-        for plots in (True, False):
+    for jobs in jobs_list:
+        for plots in plots_list:
             name = f"--jobs {jobs}" + ("" if plots else " --no-plots")
             runs = []
             for r in range(repeats):
@@ -274,12 +295,15 @@ def bench_batch(work: Path, n_logs: int, duration_s: float, repeats: int) -> Non
             wall, cpu = _median([w for w, _ in runs]), _median([c for _, c in runs])
             walls[name] = wall
             print(f"  {name:<28}{wall:>9.1f}{cpu:>9.1f}{n_logs / wall * 60:>10.1f}")
+    done = [work / f"batch-out-j{j}-plots" for j in jobs_list] if True in plots_list else []
     report_runs = [timed_command([sys.executable, "-m", "sideslip_cli", "-q", "report",
-                                  str(work / "batch-out-j2-plots")])[:2] for _ in range(repeats)]
+                                  str(done[-1])])[:2] for _ in range(repeats)] if done else []
     print(f"  {'report alone (report.pdf)':<28}{_median([w for w, _ in report_runs]):>9.1f}"
           f"{_median([c for _, c in report_runs]):>9.1f}")
-    print(f"  speed-up 1 -> 2 jobs with plots: {walls['--jobs 1'] / walls['--jobs 2']:.2f}x; target "
-          f"--jobs 2 with plots <= 30 s: {walls['--jobs 2']:.1f} s")
+    if "--jobs 1" in walls and "--jobs 2" in walls:
+        print(f"  speed-up 1 -> 2 jobs with plots: {walls['--jobs 1'] / walls['--jobs 2']:.2f}x")
+    if "--jobs 2" in walls:
+        print(f"  target --jobs 2 with plots <= 30 s: {walls['--jobs 2']:.1f} s")
 
 
 def main() -> int:
@@ -294,6 +318,8 @@ def main() -> int:
     parser.add_argument("--workdir", type=Path, default=None, help="keeps the simulated logs between runs")
     parser.add_argument("--skip-run", action="store_true")
     parser.add_argument("--skip-batch", action="store_true")
+    parser.add_argument("--batch-jobs", default="1,2", help="comma-separated --jobs values to time, e.g. 2")
+    parser.add_argument("--batch-plots-only", action="store_true", help="leave out the --no-plots batches")
     args = parser.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix="sideslip-e2e-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -302,7 +328,9 @@ def main() -> int:
     if not args.skip_run:
         bench_run(work, args.duration, args.repeats)
     if not args.skip_batch:
-        bench_batch(work, args.batch_logs, args.batch_duration, args.batch_repeats)
+        bench_batch(work, args.batch_logs, args.batch_duration, args.batch_repeats,
+                    tuple(int(j) for j in args.batch_jobs.split(",")),
+                    (True,) if args.batch_plots_only else (True, False))
     return 0
 
 

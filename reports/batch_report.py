@@ -358,10 +358,32 @@ def _shorten(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str]) -> tuple[str, object] | None:
+class _LogPageFigure:
+    """The one figure every log's page of report.pdf is drawn on, one page after the other (each is
+    written before the next is drawn): the same two axes and ticks, cleared between pages, instead
+    of a new figure per log (most of a page's cost, and every page held in memory at once)."""
+
+    def __init__(self) -> None:
+        self.fig = None
+        self.axes: list = []
+
+    def page(self, title: str):
+        from reports.plots import clear_page, new_page, set_page_title
+
+        if self.fig is None:
+            self.fig, self.axes = new_page(title, 2, height_ratios=[3, 2])
+        else:
+            clear_page(self.axes)
+            set_page_title(self.fig, title)
+        return self.fig, self.axes
+
+
+def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequence[str],
+              figure: _LogPageFigure | None = None) -> tuple[str, object] | None:
+    """The page of one log (its sideslip and error traces), drawn on ``figure`` (default: a new one)."""
     from reports.plots import (
-        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, TICK_PT, WINDOW_COLOUR, display_name,
-        observer_colour,
+        LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, display_name, draw_trace,
+        observer_colour, shade_window,
     )
 
     if result is None or not (result.folder / TIMESERIES_FILE).is_file():
@@ -375,21 +397,17 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
     if "time" not in ts.columns:
         return None
     title = f"{group}: {label}" if group else label
-    fig = _figure(title)
-    ax_beta, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
+    # fixed margins, not constrained layout (which draws a page several times to place it), and
+    # traces decimated for display as in plots.pdf: a page per log is most of report.pdf's time
+    fig, (ax_beta, ax_err) = (figure or _LogPageFigure()).page(title)
     t = ts["time"].to_numpy(dtype=float)
     valid = ts["valid"].fillna(0).to_numpy().astype(bool) if "valid" in ts.columns else None
     for ax in (ax_beta, ax_err):
-        if valid is not None and valid.any():
-            ax.fill_between(t, 0, 1, where=valid, step="mid", transform=ax.get_xaxis_transform(),
-                            color=WINDOW_COLOUR, linewidth=0, zorder=0,
-                            label="RMS window (valid samples)" if ax is ax_beta else None)
-        ax.grid(True, color="0.8", linewidth=0.6)
-        ax.tick_params(labelsize=TICK_PT)
+        shade_window(ax, t, valid, label=ax is ax_beta)
     if "beta_ref_deg" in ts.columns:
-        ax_beta.plot(t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
-                     label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
-                     and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
+        draw_trace(ax_beta, t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
+                   label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
+                   and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
     rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
     for name in observers:
         observer, smoothed = base_observer(name)
@@ -399,15 +417,14 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         suffix = f" (RMS {value:.2f} deg)" if np.isfinite(value) else " (no RMS)"
         beta_col, error_col = columns[name]
         if beta_col in ts.columns:
-            ax_beta.plot(t, ts[beta_col].to_numpy(float), **{"color": colour, "linewidth": 1.3, **style},
-                         label=(SMOOTHED_LABEL.format(name=display_name(observer)) if smoothed else display_name(name))
-                         + suffix)
+            draw_trace(ax_beta, t, ts[beta_col].to_numpy(float), **{"color": colour, "linewidth": 1.3, **style},
+                       label=(SMOOTHED_LABEL.format(name=display_name(observer)) if smoothed else display_name(name))
+                       + suffix)
         if error_col in ts.columns:
-            ax_err.plot(t, ts[error_col].to_numpy(float), **{"color": colour, "linewidth": 1.2, **style})
+            draw_trace(ax_err, t, ts[error_col].to_numpy(float), **{"color": colour, "linewidth": 1.2, **style})
     ax_err.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     ax_beta.set_ylabel(f"{unit1_name(result.summary)} sideslip β1 (deg)", fontsize=LABEL_PT)
     ax_err.set_ylabel("error (deg)", fontsize=LABEL_PT)
-    ax_err.set_xlabel("time (s)", fontsize=LABEL_PT)
     handles, _labels = ax_beta.get_legend_handles_labels()
     if handles:
         ax_beta.legend(fontsize=LEGEND_PT, ncols=min(len(handles), 3))
@@ -471,7 +488,7 @@ def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[st
 
 def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFrame,
                 results: dict[tuple[str, int], _LogResult], provenance: list[str]) -> tuple[bytes, list[str]]:
-    from matplotlib.backends.backend_pdf import PdfPages
+    from reports.plots import pdf_pages
 
     marks, notes = check_marks(labelled, results)
     pages: list[tuple[str, object]] = []
@@ -484,16 +501,19 @@ def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFr
         pages += _failure_pages(failures)
     labels = row_labels(labelled) if len(labelled) else pd.DataFrame(columns=["log", GROUP_LEVEL, MANOEUVRE_LEVEL])
     instance_of = dict(zip(labelled["log"], labelled["_instance"]))
-    for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):
-        observers = observer_order(labelled.loc[labelled["log"] == log, "observer"])
-        page = _log_page(label, group, results.get(instance_of[log]), observers)
-        if page is not None:
-            pages.append(page)
     buffer = io.BytesIO()
-    with PdfPages(buffer, metadata={"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
+    titles = [title for title, _fig in pages]
+    figure = _LogPageFigure()
+    with pdf_pages(buffer, {"Title": "Sideslip observer comparison", "Creator": "sideslip-cli"}) as pdf:
         for _title, fig in pages:
             pdf.savefig(fig)
-    return buffer.getvalue(), [title for title, _fig in pages]
+        for log, group, label in labels[["log", GROUP_LEVEL, MANOEUVRE_LEVEL]].itertuples(index=False):
+            observers = observer_order(labelled.loc[labelled["log"] == log, "observer"])
+            page = _log_page(label, group, results.get(instance_of[log]), observers, figure)
+            if page is not None:       # written now: the next log's page is drawn on the same figure
+                pdf.savefig(page[1])
+                titles.append(page[0])
+    return buffer.getvalue(), titles
 
 
 # --- the public entry points ---------------------------------------------------------------------

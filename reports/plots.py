@@ -29,15 +29,16 @@ plot is made.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from filters.layout import AXLE_TAGS, OBSERVERS
-from reports.log_results import smoothed_columns
+from reports.log_results import Columns, is_frame, smoothed_columns
 
 A4_LANDSCAPE_IN = (11.69, 8.27)
 TITLE_PT = 15
@@ -118,6 +119,22 @@ PAGE_MARGINS_IN = {"left": 1.25, "right": 0.3, "right_axis": 1.0, "top": 0.6, "b
 DISPLAY_BUCKETS: int | None = 1000
 
 
+# zlib level of the PDF streams: 1 compresses a plots.pdf about four times faster than matplotlib's
+# default 6 (0.04 s against 0.17 s of its ~2 s, measured on a 60 s log) for ~11 % more bytes.
+PDF_COMPRESSION_LEVEL = 1
+
+
+@contextmanager
+def pdf_pages(target, metadata: Mapping[str, str]):
+    """``matplotlib.backends.backend_pdf.PdfPages`` on ``target`` (a path or a binary file) with the
+    streams compressed at :data:`PDF_COMPRESSION_LEVEL`: rcParams only inside the block."""
+    import matplotlib
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    with matplotlib.rc_context({"pdf.compression": PDF_COMPRESSION_LEVEL}), PdfPages(target, metadata=dict(metadata)) as pdf:
+        yield pdf
+
+
 def display_decimate(x: np.ndarray, y: np.ndarray, buckets: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(x, y) thinned for drawing, extremes kept: for display only, never for a number.
 
@@ -157,7 +174,7 @@ def display_decimate(x: np.ndarray, y: np.ndarray, buckets: int | None = None) -
     return xs, ys
 
 
-def _line(ax, time_s: np.ndarray, values: np.ndarray, **style):
+def draw_trace(ax, time_s: np.ndarray, values: np.ndarray, **style):
     """``ax.plot`` of one trace, decimated for display (:func:`display_decimate`)."""
     x, y = display_decimate(time_s, values)
     return ax.plot(x, y, **style)
@@ -176,21 +193,46 @@ def display_name(name: str) -> str:
     return DISPLAY_NAMES.get(name, name.upper())
 
 
-def _has_data(frame: pd.DataFrame, column: str) -> bool:
-    return column in frame.columns and bool(np.isfinite(pd.to_numeric(frame[column], errors="coerce")).any())
+class _Numeric(dict):
+    """The timeseries as column -> (N,) float array (text and other non-numbers NaN), made once."""
 
 
-def _values(frame: pd.DataFrame, column: str) -> np.ndarray:
-    return pd.to_numeric(frame[column], errors="coerce").to_numpy(dtype=float)
+def numeric_columns(timeseries: Columns) -> _Numeric:
+    """``timeseries`` (a DataFrame, or a mapping column -> (N,) values) as column -> (N,) float
+    array, non-numbers NaN (``pandas.to_numeric(errors="coerce")``'s rule; pandas is imported only
+    for a column that is not numbers already)."""
+    if isinstance(timeseries, _Numeric):
+        return timeseries
+    names = list(timeseries.columns) if is_frame(timeseries) else list(timeseries)
+    out = _Numeric()
+    for name in names:
+        values = timeseries[name].to_numpy() if is_frame(timeseries) else np.asarray(timeseries[name])
+        if values.dtype.kind in "fiub":
+            out[name] = values.astype(float)
+        else:
+            import pandas as pd
+
+            out[name] = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy(dtype=float)
+    return out
 
 
-def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
-    """A page of ``rows`` axes over each other sharing the time axis.
+def _has_data(frame: _Numeric, column: str) -> bool:
+    return column in frame and bool(np.isfinite(frame[column]).any())
+
+
+def _values(frame: _Numeric, column: str) -> np.ndarray:
+    return frame[column]
+
+
+def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_ratios: Sequence[float] | None = None):
+    """A page of ``rows`` axes over each other sharing the time axis (``height_ratios``: their
+    relative heights, default equal); returns (figure, list of axes, top first).
 
     The margins are fixed (inches on the A4 page, :data:`PAGE_MARGINS_IN`), not found by a layout
     engine: constrained layout drew every page three times to place it, nearly half of the time
     plots.pdf took. They hold a two-line y label with tick labels of six characters on the
-    left and, with ``right_axis``, a secondary y axis on the right.
+    left and, with ``right_axis``, a secondary y axis on the right. report.pdf's page per log
+    uses it too.
     """
     from matplotlib.figure import Figure
 
@@ -203,13 +245,58 @@ def _new_page(page_title: str, rows: int, *, right_axis: bool = False):
                         right=1 - margins["right_axis" if right_axis else "right"] / width,
                         bottom=margins["bottom"] / height, top=1 - margins["top"] / height,
                         hspace=gap / axes_height)
-    fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - margins["title"] / height)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0].tolist()
+    set_page_title(fig, page_title)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False,
+                        height_ratios=list(height_ratios) if height_ratios is not None else None)[:, 0].tolist()
     for ax in axes:
         ax.tick_params(labelsize=TICK_PT)
         ax.grid(True, color="0.8", linewidth=0.6)
     axes[-1].set_xlabel("time (s)", fontsize=LABEL_PT)
     return fig, axes
+
+
+def set_page_title(fig, page_title: str) -> None:
+    """The title of a page made by :func:`new_page` (set again when a figure is reused)."""
+    fig.suptitle(page_title, fontsize=TITLE_PT, y=1 - PAGE_MARGINS_IN["title"] / A4_LANDSCAPE_IN[1])
+
+
+def clear_page(axes) -> None:
+    """Take every trace, shading, text, legend and secondary axis off ``axes`` (of a
+    :func:`new_page` figure) and forget their data limits, so that the figure can draw the next
+    page of the same layout: its axes and ticks are reused, which costs far less than making them
+    again (each page sets its own y labels)."""
+    for ax in axes:
+        for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches, *ax.child_axes]:
+            artist.remove()
+        legend = ax.get_legend()
+        if legend is not None:
+            legend.remove()
+        ax.relim()
+
+
+class _PageFigures(threading.local):
+    """The figures plots.pdf's pages are drawn on, by layout (rows, right axis), one set per thread:
+    each page is written before the next is drawn, so a page of the same layout, in this plots.pdf
+    or the next log's, clears and reuses the figure (:func:`clear_page`) instead of making a new
+    one. Nothing of a page survives into the next but the axes' frame, ticks and time label."""
+
+    def __init__(self) -> None:
+        self.figures: dict[tuple[int, bool], tuple[object, list]] = {}
+
+
+_FIGURES = _PageFigures()
+
+
+def _page(page_title: str, rows: int, *, right_axis: bool = False):
+    """:func:`new_page` for plots.pdf, from the figures of this thread (:class:`_PageFigures`)."""
+    key = (rows, right_axis)
+    entry = _FIGURES.figures.get(key)
+    if entry is None:
+        entry = _FIGURES.figures[key] = new_page(page_title, rows, right_axis=right_axis)
+    else:
+        clear_page(entry[1])
+        set_page_title(entry[0], page_title)
+    return entry
 
 
 def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, float]]:
@@ -223,7 +310,7 @@ def valid_spans(time_s: np.ndarray, valid: np.ndarray) -> list[tuple[float, floa
     return [(float(time_s[a]), float(time_s[b])) for a, b in zip(starts, ends) if time_s[b] > time_s[a]]
 
 
-def _shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
+def shade_window(ax, time_s: np.ndarray, valid: np.ndarray | None, *, label: bool) -> None:
     """Shade the samples that count for the RMS (valid = 1) over the full height of ``ax``: one
     rectangle per run of valid samples, from its first to its last sample."""
     if valid is None or not valid.any():
@@ -248,31 +335,30 @@ def _legend(ax) -> None:
         ax.legend(fontsize=LEGEND_PT, loc="best", ncols=min(len(handles), 4), framealpha=0.85)
 
 
-def _valid_mask(frame: pd.DataFrame) -> np.ndarray | None:
-    if "valid" not in frame.columns:
+def _valid_mask(frame: _Numeric) -> np.ndarray | None:
+    if "valid" not in frame:
         return None
-    values = pd.to_numeric(frame["valid"], errors="coerce").fillna(0).to_numpy()
-    return values.astype(bool)
+    return np.nan_to_num(frame["valid"], nan=0.0).astype(bool)
 
 
 def _smoothed_line(ax, frame, time_s, name, observers, which: int, **style) -> None:
     """The smoothed estimate (which 0) or its error (1) of ``name``, where the timeseries has it."""
     column = smoothed_columns(name)[which]
     if _has_data(frame, column):
-        _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+        draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
               label=SMOOTHED_LABEL.format(name=display_name(name)), **SMOOTHED_STYLE, **style)
 
 
 def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabels):
-    fig, (ax,) = _new_page(page_title, 1)
-    _shade_window(ax, time_s, valid, label=True)
+    fig, (ax,) = _page(page_title, 1)
+    shade_window(ax, time_s, valid, label=True)
     if _has_data(frame, "beta_ref_deg"):
-        _line(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
+        draw_trace(ax, time_s, _values(frame, "beta_ref_deg"), color=REFERENCE_COLOUR, linewidth=2.0,
                 label=labels.reference, zorder=3)
     for name in observers:
         column = f"beta_{name}_deg"
         if _has_data(frame, column):
-            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+            draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name), zorder=2)
         _smoothed_line(ax, frame, time_s, name, observers, 0, zorder=2)
     ax.set_ylabel(f"{labels.unit1} sideslip β1 (deg)", fontsize=LABEL_PT)
@@ -281,13 +367,13 @@ def _sideslip_page(frame, time_s, valid, observers, page_title, labels: PlotLabe
 
 
 def _error_page(frame, time_s, valid, observers, page_title):
-    fig, (ax,) = _new_page(page_title, 1)
-    _shade_window(ax, time_s, valid, label=True)
+    fig, (ax,) = _page(page_title, 1)
+    shade_window(ax, time_s, valid, label=True)
     ax.axhline(0.0, color=REFERENCE_COLOUR, linewidth=0.8)
     for name in observers:
         column = f"error_{name}_deg"
         if _has_data(frame, column):
-            _line(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
+            draw_trace(ax, time_s, _values(frame, column), color=observer_colour(name, observers),
                     linewidth=1.3, label=display_name(name))
         _smoothed_line(ax, frame, time_s, name, observers, 1)
     ax.set_ylabel("sideslip error, estimate - reference (deg)", fontsize=LABEL_PT)
@@ -297,9 +383,9 @@ def _error_page(frame, time_s, valid, observers, page_title):
 
 def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels: PlotLabels):
     tags = list(labels.groups)
-    fig, axes = _new_page(page_title, len(tags))
+    fig, axes = _page(page_title, len(tags))
     for index, (ax, tag) in enumerate(zip(axes, tags)):
-        _shade_window(ax, time_s, valid, label=index == 0)
+        shade_window(ax, time_s, valid, label=index == 0)
         c0 = nominal.get(tag)
         if c0 is not None and np.isfinite(c0):
             ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
@@ -311,7 +397,7 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
-                _line(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
+                draw_trace(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
                         linewidth=1.3, label=display_name(name))
         ax.set_ylabel(ylabel, fontsize=LABEL_PT)
         _legend(ax)
@@ -319,20 +405,20 @@ def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels
 
 
 def _friction_page(frame, time_s, valid, observers, page_title):
-    fig, (ax_mu, ax_vf) = _new_page(page_title, 2)
+    fig, (ax_mu, ax_vf) = _page(page_title, 2)
     colour = observer_colour("fukf", observers)
-    _shade_window(ax_mu, time_s, valid, label=True)
-    _shade_window(ax_vf, time_s, valid, label=False)
+    shade_window(ax_mu, time_s, valid, label=True)
+    shade_window(ax_vf, time_s, valid, label=False)
     if _has_data(frame, "mu0_fukf"):
         mu0 = _values(frame, "mu0_fukf")
-        _line(ax_mu, time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
+        draw_trace(ax_mu, time_s, mu0, color=colour, linewidth=1.5, label="static friction μ0")
         if _has_data(frame, "mu_ratio_fukf"):
-            _line(ax_mu, time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
+            draw_trace(ax_mu, time_s, mu0 * _values(frame, "mu_ratio_fukf"), color=colour, linestyle="--",
                        linewidth=1.5, label="sliding friction μf = μ0 · (μf/μ0)")
     ax_mu.set_ylabel("friction coefficient (-)", fontsize=LABEL_PT)
     _legend(ax_mu)
     if _has_data(frame, "vf_fukf"):
-        _line(ax_vf, time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
+        draw_trace(ax_vf, time_s, _values(frame, "vf_fukf"), color=colour, linewidth=1.5,
                    label="friction decay speed Vf")
     ax_vf.set_ylabel("Vf (m/s)", fontsize=LABEL_PT)
     _legend(ax_vf)
@@ -343,12 +429,12 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     tags = list(labels.axles)
     slip_columns = [f"slip_{tag}" for tag in tags if _has_data(frame, f"slip_{tag}")]
     rows = 2 + (1 if slip_columns else 0)
-    fig, axes = _new_page(page_title, rows, right_axis=True)
+    fig, axes = _page(page_title, rows, right_axis=True)
     for index, ax in enumerate(axes):
-        _shade_window(ax, time_s, valid, label=index == 0)
+        shade_window(ax, time_s, valid, label=index == 0)
     ax_speed, ax_steer = axes[0], axes[1]
     if _has_data(frame, "speed_m_s"):
-        _line(ax_speed, time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
+        draw_trace(ax_speed, time_s, _values(frame, "speed_m_s") * 3.6, color="#0072B2", linewidth=1.5,
                       label="forward speed u")
     ax_speed.set_ylabel("speed (km/h)", fontsize=LABEL_PT)
     right = ax_speed.secondary_yaxis("right", functions=(lambda kmh: kmh / 3.6, lambda ms: ms * 3.6))
@@ -356,26 +442,26 @@ def _input_page(frame, time_s, valid, page_title, labels: PlotLabels):
     right.tick_params(labelsize=TICK_PT)
     _legend(ax_speed)
     if _has_data(frame, "steer_rad"):
-        _line(ax_steer, time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
+        draw_trace(ax_steer, time_s, np.degrees(_values(frame, "steer_rad")), color="#0072B2", linewidth=1.5,
                       label="road-wheel steer angle (positive left)")
     ax_steer.set_ylabel("steer (deg)", fontsize=LABEL_PT)
     _legend(ax_steer)
     if slip_columns:
         ax_slip = axes[2]
         for column in slip_columns:
-            _line(ax_slip, time_s, 100.0 * _values(frame, column), color=axle_colour(column[5:], tags),
+            draw_trace(ax_slip, time_s, 100.0 * _values(frame, column), color=axle_colour(column[5:], tags),
                          linewidth=1.2, label=labels.axles[column[5:]])
         ax_slip.set_ylabel("longitudinal slip (%)\nbraking positive", fontsize=LABEL_PT)
         _legend(ax_slip)
     return fig
 
 
-def planned_pages(timeseries: pd.DataFrame, observers: Sequence[str], labels: PlotLabels | Mapping | None = None
+def planned_pages(timeseries: Columns, observers: Sequence[str], labels: PlotLabels | Mapping | None = None
                   ) -> list[str]:
     """The page kinds ``write_log_plots`` writes for this timeseries (``PAGE_*`` names, in order;
     the sideslip page is named after unit 1: "tractor sideslip" on the paper's vehicle)."""
     labels = PlotLabels.from_mapping(labels)
-    frame = timeseries
+    frame = numeric_columns(timeseries)
     pages = []
     if _has_data(frame, "beta_ref_deg") or any(_has_data(frame, f"beta_{o}_deg") for o in observers):
         pages.append(labels.sideslip_page)
@@ -404,12 +490,13 @@ def _normalise_nominal(nominal: Mapping[str, float]) -> dict[str, float]:
     return out
 
 
-def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[str], *, title: str,
+def write_log_plots(path: Path, timeseries: Columns, observers: Sequence[str], *, title: str,
                     nominal_stiffness_N_per_rad: Mapping[str, float],
                     labels: PlotLabels | Mapping | None = None) -> list[str]:
     """Write the plots of one log to the PDF ``path``; return the page titles in page order.
 
-    ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...);
+    ``timeseries`` has the result columns (``time`` in s, ``beta_<obs>_deg``, ...): a DataFrame
+    or a mapping column -> (N,) array;
     ``observers`` the observers to draw, in the order of the legend; ``title`` heads every page
     (``"<title>: <page kind>"``); ``nominal_stiffness_N_per_rad`` the nominal axle cornering
     stiffness C0 in N/rad by axle tag (``1f``, ``1r``, ``2``), drawn as C0 + dC (without a
@@ -422,25 +509,25 @@ def write_log_plots(path: Path, timeseries: pd.DataFrame, observers: Sequence[st
     path = Path(path)
     observers = list(observers)
     nominal = _normalise_nominal(nominal_stiffness_N_per_rad)
-    frame = timeseries.reset_index(drop=True)
+    frame = numeric_columns(timeseries)
     kinds = planned_pages(frame, observers, labels)
     if not kinds:
         return []
-    from matplotlib.backends.backend_pdf import PdfPages
+    titles = []
+    with pdf_pages(path, {"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
+        for page_title, fig in _pages(frame, kinds, observers, nominal, title, labels):
+            pdf.savefig(fig)        # before the next page: it may be drawn on the same figure
+            titles.append(page_title)
+    return titles
 
-    pages = _build_pages(frame, kinds, observers, nominal, title, labels)
-    with PdfPages(path, metadata={"Title": f"{title}: sideslip observers", "Creator": "sideslip-cli"}) as pdf:
-        for _page_title, fig in pages:
-            pdf.savefig(fig)
-    return [page_title for page_title, _fig in pages]
 
-
-def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
-                 title: str, labels: PlotLabels) -> list[tuple[str, object]]:
-    """(page title, figure) for each page kind."""
-    time_s = _values(frame, "time") if "time" in frame.columns else np.arange(len(frame), dtype=float)
+def _pages(frame: _Numeric, kinds: Sequence[str], observers: list[str], nominal: dict[str, float],
+           title: str, labels: PlotLabels) -> Iterator[tuple[str, object]]:
+    """(page title, figure) for each page kind, one after the other: a figure is valid until the
+    next page is asked for (:class:`_PageFigures`)."""
+    rows = len(next(iter(frame.values()))) if frame else 0
+    time_s = _values(frame, "time") if "time" in frame else np.arange(rows, dtype=float)
     valid = _valid_mask(frame)
-    pages = []
     for kind in kinds:
         page_title = f"{title}: {kind}"
         if kind == labels.sideslip_page:
@@ -453,5 +540,4 @@ def _build_pages(frame: pd.DataFrame, kinds: Sequence[str], observers: list[str]
             fig = _friction_page(frame, time_s, valid, observers, page_title)
         else:
             fig = _input_page(frame, time_s, valid, page_title, labels)
-        pages.append((page_title, fig))
-    return pages
+        yield page_title, fig

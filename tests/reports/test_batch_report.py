@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from filters.errors import SideslipError, UsageError
-from report_fixtures import make_rms, make_timeseries, pdf_has_text, pdf_page_count, pdf_text_runs
+from report_fixtures import make_rms, make_timeseries, page_content, pdf_has_text, pdf_page_count, pdf_text_runs
 from reports.batch_report import rebuild_report, write_batch_outputs
 from reports.log_results import RMS_COLUMNS, write_log_results
 from test_tables import PAPER_TABLE_1
@@ -232,3 +232,26 @@ def test_folder_without_timeseries_keeps_its_table_row(tmp_path: Path, small) ->
     assert titles[-1] == "Constant speed: Constant radius corner (low μ)"  # run1's page is left out
     assert len(titles) == 3 + 1
     assert len(pd.read_csv(work / "table.csv")) == 2
+
+
+def test_a_log_page_on_the_reused_figure_is_the_page_on_a_new_one(tmp_path: Path) -> None:
+    """report.pdf draws every log's page on one figure, cleared between pages: a page drawn after
+    another log's (with other observers, lengths and values) shows exactly what the page drawn on
+    a new figure shows, nothing of the page before."""
+    from reports.batch_report import _LogPageFigure, _log_page, _LogResult
+
+    results = []
+    for i, (observers, n) in enumerate(((("kf", "laukf", "fukf"), 300), (("kf",), 120))):
+        ts = make_timeseries(observers, n=n, seed=i, with_states=False, with_slips=False)
+        ts["beta_kf_deg"] *= 3.0 * (i + 1)
+        rms = make_rms(ts, observers, log=f"run{i}.blf")
+        write_log_results(tmp_path / f"run{i}", ts, rms, {}, plots=False, observers=observers, title="t",
+                          nominal_stiffness_N_per_rad={})
+        results.append((_LogResult(tmp_path / f"run{i}", rms, {}), observers))
+    reused = _LogPageFigure()
+    for first, second in ((0, 1), (1, 0)):
+        _log_page("first", "g", results[first][0], results[first][1], reused)
+        _title, page = _log_page("second", "", results[second][0], results[second][1], reused)
+        _title, fresh = _log_page("second", "", results[second][0], results[second][1])
+        assert page is reused.fig and fresh is not page
+        assert page_content(page) == page_content(fresh)
