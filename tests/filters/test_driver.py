@@ -29,9 +29,25 @@ def stop_and_go(example_vehicle, tuning):
                           r_variances=tuning.r, seed=11)
 
 
-def test_observer_run_contract(example_vehicle, tuning, stop_and_go):
+@pytest.fixture(scope="module")
+def stop_and_go_run(example_vehicle, tuning, stop_and_go):
+    """``stop_and_go_run(name)``: the observer on ``stop_and_go`` with the presets (numpy, min_speed
+    2 m/s), run once per observer for the module; the tests only read it (1 400 steps each, up to
+    3 s of CPU: five tests used to recompute the same runs)."""
+    runs = {}
+
+    def run(name):
+        if name not in runs:
+            runs[name] = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels,
+                                      min_speed_m_s=2.0, engine="numpy")
+        return runs[name]
+
+    return run
+
+
+def test_observer_run_contract(stop_and_go, stop_and_go_run):
     for name in OBSERVERS:
-        run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, engine="numpy")
+        run = stop_and_go_run(name)
         N = stop_and_go.time_s.size
         assert run.name == name
         assert run.state_names[:8] == STATE_NAMES
@@ -44,8 +60,8 @@ def test_observer_run_contract(example_vehicle, tuning, stop_and_go):
 
 
 @pytest.mark.parametrize("name", ["kf", "laukf", "fukf"])
-def test_low_speed_hold_and_clean_reentry(example_vehicle, tuning, stop_and_go, name):
-    run = run_observer(name, example_vehicle, tuning, stop_and_go.time_s, stop_and_go.channels, min_speed_m_s=2.0, engine="numpy")
+def test_low_speed_hold_and_clean_reentry(stop_and_go, stop_and_go_run, name):
+    run = stop_and_go_run(name)
     u = stop_and_go.channels["speed"]
     np.testing.assert_array_equal(run.held, u < 2.0)
     assert run.diagnostics["held_samples"] == int((u < 2.0).sum())
@@ -64,11 +80,12 @@ def test_low_speed_hold_and_clean_reentry(example_vehicle, tuning, stop_and_go, 
 
 
 def test_covariances_stay_symmetric_positive_definite_over_repeated_braking_stops(example_vehicle, tuning):
-    """120 s: three 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
-    throughout, 20 Hz to keep the test short. The truth of one cycle is tiled (the inputs are
-    40 s-periodic), noise is drawn fresh for the whole run. (Fifteen cycles, 10 minutes, cost a
-    minute of the suite; hours-long logs are benchmarks/long_log.py's.)"""
-    rate, cycle_s, cycles = 20.0, 40.0, 3
+    """80 s: two 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
+    throughout, 20 Hz to keep the test short: the second stop starts from the state and covariance
+    the first left. The truth of one cycle is tiled (the inputs are 40 s-periodic), noise is drawn
+    fresh for the whole run. (Fifteen cycles, 10 minutes, cost a minute of the suite, three cycles
+    15 s of CPU; hours-long logs are benchmarks/long_log.py's.)"""
+    rate, cycle_s, cycles = 20.0, 40.0, 2
     t1 = np.arange(0.0, cycle_s, 1 / rate)
     u1 = np.interp(t1, [0, 8, 15, 17, 40], [25, 25, 1.5, 1.5, 25])
     d1 = 0.03 * np.sin(2 * np.pi * t1 / 5.0) + 0.01 * np.sin(2 * np.pi * t1 / 20.0)
@@ -89,7 +106,7 @@ def test_covariances_stay_symmetric_positive_definite_over_repeated_braking_stop
         sd = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
         corr = P / (sd[:, :, None] * sd[:, None, :])
         assert np.linalg.eigvalsh(corr).min() > 0, name
-        np.linalg.cholesky(P)          # every one of the 2 400 factorises
+        np.linalg.cholesky(P)          # every one of the 1 600 (kf, laukfe, fukf; 800 laekf) factorises
         assert runs[0].diagnostics["held_samples"] == n_cycles * int((u1 < 2.0).sum())
         assert runs[0].diagnostics["resets"] == 0
         assert np.all(np.isfinite(runs[0].states)), name
@@ -125,12 +142,13 @@ def test_nan_inputs_are_held_not_propagated(example_vehicle, tuning, stop_and_go
     assert np.all(np.isfinite(run.states))
 
 
-def test_slip_channels_change_only_the_fukf(example_vehicle, tuning, stop_and_go):
+def test_slip_channels_change_only_the_fukf(example_vehicle, tuning, stop_and_go, stop_and_go_run):
     ch = dict(stop_and_go.channels)
+    assert any(k.startswith("slip_") for k in ch)
     no_slip = {k: v for k, v in ch.items() if not k.startswith("slip_")}
     t = stop_and_go.time_s
     for name, changes in (("laukf", False), ("fukf", True)):
-        a = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
+        a = stop_and_go_run(name)
         b = run_observer(name, example_vehicle, tuning, t, no_slip, engine="numpy")
         assert (not np.array_equal(a.states, b.states)) == changes, name
 
@@ -174,7 +192,7 @@ def test_channels_shared_by_every_variant_equal_the_same_rows_given_per_variant(
     assert not np.array_equal(shared[0].states, shared[-1].states)     # the variants differ
 
 
-def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tuning, stop_and_go):
+def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tuning, stop_and_go, stop_and_go_run):
     """speed_rate_terms = true (u' beta in a_i, tested in test_observer_model.py) changes the estimate
     while braking and leaves a constant-speed run exactly as it was."""
     from dataclasses import replace
@@ -182,7 +200,7 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
     with_terms = replace(tuning, speed_rate_terms=True)
     t, ch = stop_and_go.time_s, stop_and_go.channels
     braking = (t > 2.5) & (t < 6.0)
-    a = run_observer("laukf", example_vehicle, tuning, t, ch, engine="numpy")
+    a = stop_and_go_run("laukf")
     b = run_observer("laukf", example_vehicle, with_terms, t, ch, engine="numpy")
     assert np.abs(a.beta1_rad[braking] - b.beta1_rad[braking]).max() > 1e-4
     # 15 m/s before braking, and a constant-speed run: the same to rounding
@@ -196,10 +214,10 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
 def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_vehicle, tuning, stop_and_go, name):
     """One 10 ms sample of 3 rad/s yaw rate: with the presets' gate the row is taken at a variance
     raised to the gate (counted) and the estimate barely moves; with the gate off (0, the paper) it
-    is taken at face value."""
+    is taken at face value. The first 4 s of the log (the glitch at 1.5 s, judged over the next 1 s)."""
     from dataclasses import replace
 
-    t, ch = stop_and_go.time_s, dict(stop_and_go.channels)
+    t, ch = stop_and_go.time_s[:400], {k: v[:400] for k, v in stop_and_go.channels.items()}
     clean = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
     k = 150
     glitch = {**ch, "tractor_yaw_rate": ch["tractor_yaw_rate"].copy()}
