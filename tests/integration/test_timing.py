@@ -20,11 +20,25 @@ def lane_change_scenario():
                                  turn_in_s=1.0, duration_s=4.0, name="QA lane change", group="QA")
 
 
-@pytest.mark.parametrize("sensor_hz, rate_hz", [(50.0, None), (200.0, None), (200.0, 200.0)])
-def test_other_sensor_rates(tmp_path, example_vehicle, lane_change_scenario, sensor_hz, rate_hz):
+@pytest.fixture(scope="module")
+def run_at_sensor_rate(example_vehicle, lane_change_scenario):
+    """``run_at_sensor_rate(hz)``: the scenario simulated with sensors at ``hz``, once per rate for the
+    module (the tests only read it; a 4 s plant run is about 4 s of CPU)."""
     from plant.simulate import simulate
 
-    run = simulate(lane_change_scenario, example_vehicle, sensor_rate_hz=sensor_hz, seed=3)
+    runs = {}
+
+    def run(sensor_hz):
+        if sensor_hz not in runs:
+            runs[sensor_hz] = simulate(lane_change_scenario, example_vehicle, sensor_rate_hz=sensor_hz, seed=3)
+        return runs[sensor_hz]
+
+    return run
+
+
+@pytest.mark.parametrize("sensor_hz, rate_hz", [(50.0, None), (200.0, None), (200.0, 200.0)])
+def test_other_sensor_rates(tmp_path, run_at_sensor_rate, sensor_hz, rate_hz):
+    run = run_at_sensor_rate(sensor_hz)
     log = write_table_log(tmp_path / "logs", run, stem=f"hz{sensor_hz:g}")
     outcome, rms, ts, summary = run_pipeline(log, tmp_path / "out", rate_hz=rate_hz)
     assert outcome.status == "done", outcome.reason
