@@ -34,3 +34,12 @@ def example_vehicle():
     from filters.vehicle import load_vehicle
 
     return load_vehicle(REPO / "examples" / "vehicle.toml")
+
+
+def pytest_collection_modifyitems(items):
+    """The tests marked ``xdist_group`` first, in their collection order: each group binds numba
+    kernels that the first test to use them compiles (minutes of CPU, tests/filters/test_compiled.py),
+    so under ``--dist loadgroup`` each group starts on a worker of its own at once, and the rest of
+    the suite fills in around them. pytest-xdist 3.9 already hands out the largest groups first; this
+    keeps it so on any version (and under ``-n 0`` the compiling comes first)."""
+    items.sort(key=lambda item: item.get_closest_marker("xdist_group") is None)
