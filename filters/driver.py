@@ -312,7 +312,7 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     # usual steps (every variant filtered at k-1 and k) end before the next index in `breaks`
     breaks = np.append(np.flatnonzero(~(act.all(axis=0)[1:] & act.all(axis=0)[:-1])) + 1, N)
     if compiled is not None:
-        compiled.bind_data(safe_speed, safe_steer, slips, z, masks, dt, subs, states, cov, nis_out)
+        compiled.bind_data(safe_speed, safe_steer, slips, z, masks, dt, subs, rate, states, cov, nis_out)
     blk = {"lo": 0, "stop": 0, "terms": None}
 
     def terms_at(k: int, with_previous: bool = True):

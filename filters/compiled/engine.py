@@ -13,7 +13,7 @@ import threading
 
 import numpy as np
 
-from filters.compiled.records import BlockTerms, FilterData, LogData, Outputs, PostData, TyreData
+from filters.compiled.records import BlockTerms, FilterData, LogData, ModelData, Outputs, PostData, TyreData
 from filters.tyres import AdaptiveLinearTyres, FancherTyres, LinearTyres
 
 PARALLEL_MIN_BATCH = 8    # from this many variants the chunks of variants run in one thread per core
@@ -159,15 +159,36 @@ class CompiledSteps:
         self.run_block = getattr(k, self.entry_point)
         self._dummy4 = np.zeros((B, 1, 1, 1))
         self._dummy3 = np.zeros((B, 1, 1))
+        # the gravity terms do not depend on the speed: bound once (the KF's blocks carry them too)
+        a = obs.model.arrays
+        self.gt = f(a.transposed[2]["gt"])
+        # the EKF and UKF kernels evaluate their speed terms per step from the model's arrays
+        # (kernels.speed_terms_into); the KF takes its Phi, Gam, C, D in blocks from the numpy code
+        self.md = self._model_data(obs) if self.kind != k.KIND_KF else ModelData(
+            *(self._dummy3,) * 11, np.zeros((0, 2), dtype=np.int64), False)
+        if self.kind != k.KIND_KF:
+            d4, d2, d3 = self._dummy4, np.zeros((B, 1)), self._dummy3
+            self.blk = BlockTerms(d4, d4, d4, d4, d4, d2, d4, d3, d4, d3)
+            self.j0 = 0
         # lanes: the UKF of a large batch, model terms evaluated inside the kernel, for the sizes it
         # is compiled for (fits_lanes: the paper vehicle's counts; another layout or law runs one
         # variant at a time). A smaller batch (one log) does not even import it.
         self.lanes = False
         if self.kind == k.KIND_UKF and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms:
             self.lanes = fits_lanes(obs)
-        self.needs_terms = not self.lanes
+        self.needs_terms = not self.lanes and self.kind == k.KIND_KF
         if self.lanes:
             self._bind_lanes(obs)
+
+    @staticmethod
+    def _model_data(obs) -> ModelData:
+        """The model's arrays for kernels.speed_terms_into (variant axis first)."""
+        a = obs.model.arrays
+        f = lambda v: np.ascontiguousarray(v, dtype=float)
+        rhs_c, rhs_u, tr = a.transposed
+        acc = np.array([(row, beta) for row, beta, _ in a.accelerometers], dtype=np.int64).reshape(-1, 2)
+        return ModelData(f(a.Mc), f(a.Mu), f(a.Mi), f(rhs_c), f(rhs_u), f(tr["Lct"]), f(tr["Lit"]), f(tr["Vct"]),
+                         f(tr["Vut"]), f(tr["Wct"]), f(tr["Wut"]), acc, bool(obs.tuning.speed_rate_terms))
 
     def _bind_lanes(self, obs) -> None:
         """Model arrays, patterns and parameters with the variant axis last (filters.compiled.lanes)."""
@@ -224,22 +245,23 @@ class CompiledSteps:
             Phi, Cm, Gam, Dm = self._dummy4, self._dummy4, self._dummy3, self._dummy3
         self.blk = BlockTerms(f(block.A0t), f(block.BGt), f(block.Lt), f(block.Vt), f(block.Wt), f(block.u), Phi, Gam,
                               Cm, Dm)
-        self.gt = f(block.gravity_t)
         self.j0 = j0
 
-    def bind_data(self, speed, steer, slips, z, mask, dt, subs, states, cov, nis) -> None:
-        """Per-step arrays of the log, (B, N, ...), and the driver's output arrays (written in place)."""
+    def bind_data(self, speed, steer, slips, z, mask, dt, subs, rate, states, cov, nis) -> None:
+        """Per-step arrays of the log, (B, N, ...), and the driver's output arrays (written in place);
+        rate (B, N) m/s^2 the speed rate of the u' beta terms, None without them."""
         f = lambda a: np.ascontiguousarray(a, dtype=float)
+        rate = np.zeros(speed.shape) if rate is None else f(np.broadcast_to(rate, speed.shape))
         if self.lanes:
             # the variant axis first as given: a chunk of lanes is a view (the kernel reads one
             # step's values into its lanes-last buffers)
             speed, steer, slips, z, dt = f(speed), f(steer), f(slips), f(z), f(dt)
             mask, subs = np.ascontiguousarray(mask, dtype=np.bool_), np.ascontiguousarray(subs, dtype=np.int64)
-            data = LogData(speed, steer, slips, z, mask, dt, subs)
+            data = LogData(speed, steer, slips, z, mask, dt, subs, rate)
             self.data_c = [data.cut(b0, b1) for b0, b1 in self.chunks]
         else:
             self.data = LogData(f(speed), f(steer), f(slips), f(z), np.ascontiguousarray(mask, dtype=np.bool_), f(dt),
-                                np.ascontiguousarray(subs, dtype=np.int64))
+                                np.ascontiguousarray(subs, dtype=np.int64), rate)
         self.out = (states, cov, nis)
 
     def _run_lanes(self, k0: int, k1: int, x: np.ndarray, P: np.ndarray):
@@ -302,7 +324,8 @@ class CompiledSteps:
                 b0, b1 = self.chunks[c]
                 # every record carries the variant axis first: the chunk's variants are views
                 stop[b0:b1] = self.run_block(
-                    self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], self.blk.cut(b0, b1), self.data.cut(b0, b1),
+                    self.law, k0, k_end, self.j0, x[b0:b1], P[b0:b1], self.blk.cut(b0, b1), self.md.cut(b0, b1),
+                    self.data.cut(b0, b1),
                     self.lp.cut(b0, b1), self.pp.cut(b0, b1), fp.cut(b0, b1), out.cut(b0, b1))
             _in_threads(one, len(self.chunks))
             return x, P, counts, stop

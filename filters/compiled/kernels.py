@@ -176,6 +176,92 @@ def all_finite(x, P):
     return math.isfinite(s)
 
 
+# ---- the speed-dependent model terms of one step ------------------------------------------------
+
+@njit(cache=True, fastmath=FAST)
+def speed_terms_into(md, b, u, udot, terms, M, sol):
+    """The model terms of variant b at speed u m/s (filters.model.speed_terms, the same formulas):
+    terms = (A0t (nv, nv), BGt (nf, nv), Lt (nv, nf), Vt (nv, m), Wt (nv, m)) written in place,
+    [A0 | BG] = M(u)^-1 [S0(u) | G] by Gaussian elimination with partial pivoting (LAPACK's dgesv
+    order); with md.use_rate the u' beta terms of the speed rate udot m/s^2
+    (filters.model._speed_rate_terms). md: records.ModelData; M (nv, nv), sol (nv, nv + nf) scratch.
+    Evaluated in the kernel, per step: numpy's batched solve of the same terms cost more than the
+    UKF step itself (~11 us per step on one log)."""
+    A0t, BGt, Lt, Vt, Wt = terms
+    Mc, Mu, Mi, Rc, Ru = md.Mc[b], md.Mu[b], md.Mi[b], md.Rc[b], md.Ru[b]
+    Lct, Lit, Vct, Vut, Wct, Wut = md.Lct[b], md.Lit[b], md.Vct[b], md.Vut[b], md.Wct[b], md.Wut[b]
+    nv, nc = sol.shape
+    nf = Lt.shape[1]
+    m = Vt.shape[1]
+    for i in range(nv):
+        for j in range(nv):
+            M[i, j] = Mc[i, j] + u * Mu[i, j] + Mi[i, j] / u
+        for j in range(nc):
+            sol[i, j] = Rc[i, j] + u * Ru[i, j]
+        for r in range(m):
+            Vt[i, r] = Vct[i, r] + u * Vut[i, r]
+            Wt[i, r] = Wct[i, r] + u * Wut[i, r]
+        for a in range(nf):
+            Lt[i, a] = Lct[i, a] + Lit[i, a] / u
+    if md.use_rate:
+        f = udot / u
+        acc = md.accelerometers
+        for q in range(acc.shape[0]):
+            row, beta = acc[q, 0], acc[q, 1]
+            for i in range(nv):
+                sol[i, beta] -= f * M[i, beta]
+            Wt[beta, row] += udot
+    for col in range(nv):
+        p = col
+        best = abs(M[col, col])
+        for r in range(col + 1, nv):
+            a = abs(M[r, col])
+            if a > best:
+                best = a
+                p = r
+        if p != col:
+            for j in range(nv):
+                M[col, j], M[p, j] = M[p, j], M[col, j]
+            for j in range(nc):
+                sol[col, j], sol[p, j] = sol[p, j], sol[col, j]
+        piv = M[col, col]
+        for r in range(col + 1, nv):
+            f = M[r, col] / piv
+            if f != 0.0:                 # M is sparse: most rows have nothing to eliminate
+                for j in range(col + 1, nv):
+                    M[r, j] -= f * M[col, j]
+                for j in range(nc):
+                    sol[r, j] -= f * sol[col, j]
+    for r in range(nv - 1, -1, -1):
+        for c in range(r + 1, nv):
+            f = M[r, c]
+            if f != 0.0:
+                for j in range(nc):
+                    sol[r, j] -= f * sol[c, j]
+        d = M[r, r]
+        for j in range(nc):
+            sol[r, j] /= d
+    for i in range(nv):
+        for j in range(nv):
+            A0t[j, i] = sol[i, j]
+        for a in range(nf):
+            BGt[a, i] = sol[i, nv + a]
+
+
+def step_terms(kind, md, b, u, udot, terms, M, sol):
+    """speed_terms_into for the EKF and UKF; nothing for the KF, whose Phi, Gam, C, D come in
+    blocks from the numpy code (the overload below picks it at compile time from the literal)."""
+
+
+@overload(step_terms, prefer_literal=True)
+def _step_terms(kind, md, b, u, udot, terms, M, sol):
+    if not isinstance(kind, types.IntegerLiteral):
+        return None
+    if kind.literal_value == KIND_KF:
+        return lambda kind, md, b, u, udot, terms, M, sol: None
+    return lambda kind, md, b, u, udot, terms, M, sol: speed_terms_into(md, b, u, udot, terms, M, sol)
+
+
 # ---- tyre laws and the model's rates ----------------------------------------------------------
 
 @njit(cache=True, fastmath=FAST)
@@ -918,33 +1004,32 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 # ---- the runners: one block of usual steps, variant by variant --------------------------------
 
 @njit(cache=True, fastmath=FAST)
-def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
-    """The UKF's predict into step k (terms jp of k-1), post constraints, update (terms jk).
-    Returns (ok, nis); not ok: the step must go to the reference code (variant_steps)."""
-    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
-    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
+    """The UKF's predict into step k (terms tp of k-1), post constraints, update (terms tk of k;
+    each (A0t, BGt, Lt, Vt, Wt), speed_terms_into). Returns (ok, nis); not ok: the step must go to
+    the reference code (variant_steps)."""
+    speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
     R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
-    ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
+    ok = ukf_predict(law, xb, Pb, X, (tp[0], tp[1], tp[2], speed[b, k - 1], e), steer[b, k - 1],
                      slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
     if not ok:
         return False, np.nan
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
-    return ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+    post(xb, Pb, ppb, cb, cap, gt.shape[1])
+    return ukf_update(law, xb, Pb, X, (tk[0], tk[1], tk[2], speed[b, k], e, tk[3], tk[4], gt[b]),
                       steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb, small_angle, gate, cb, w,
                       uw)
 
 
 @njit(cache=True, fastmath=FAST)
-def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The EKF's predict, post constraints and update of step k (as ukf_step)."""
-    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
-    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+    speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
     R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
-    ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h, nsub, q_d, lpb)
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
-    ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+    ekf_predict(law, xb, Pb, (tp[0], tp[1], tp[2], speed[b, k - 1], e), steer[b, k - 1], h, nsub, q_d, lpb)
+    post(xb, Pb, ppb, cb, cap, gt.shape[1])
+    ekf_measurement(law, xb, (tk[0], tk[1], tk[2], speed[b, k], e, tk[3], tk[4], gt[b]),
                     steer[b, k], lpb, small_angle, zp, H)
     for r in range(zp.shape[0]):
         y[r] = z[b, k, r] - zp[r]
@@ -952,10 +1037,10 @@ def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
 
 
 @njit(cache=True, fastmath=FAST)
-def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
-    k-1 -> k), post constraints and update of step k (as ukf_step)."""
-    A0t, Phi, Gam, Cm, Dm = blk.A0t, blk.Phi, blk.Gam, blk.Cm, blk.Dm
+    k-1 -> k, block index jp), post constraints and update of step k (block index jk) (as ukf_step)."""
+    Phi, Gam, Cm, Dm = blk.Phi, blk.Gam, blk.Cm, blk.Dm
     steer, z, mask = data.steer, data.z, data.mask
     R, gate = fp.R, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
@@ -974,7 +1059,7 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
             Pb[i, c] = Pn[i, c]
         Pb[i, i] += q_d[i]
     symmetrise(Pb)
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
+    post(xb, Pb, ppb, cb, cap, fp.gt.shape[1])
     Cb, Db = Cm[b, jk], Dm[b, jk]
     for r in range(m):
         t = 0.0
@@ -987,30 +1072,31 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The step of the filter ``kind``, a constant: kf_step, ekf_step or ukf_step (the overload
     below picks it at compile time from the literal; the others are not compiled)."""
 
 
 @overload(filter_step, prefer_literal=True)
-def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     if not isinstance(kind, types.IntegerLiteral):
         return None
     step = {KIND_KF: kf_step, KIND_EKF: ekf_step, KIND_UKF: ukf_step}[kind.literal_value]
 
-    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
-        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
+    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
+        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
     return impl
 
 
 @njit(cache=True, fastmath=FAST)
-def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
+def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out):
     """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
 
     kind (KIND_*) and cap (the eigenvalue cap or not) are the entry point's constants: numba builds
     this function once per pair (literal arguments), with only that filter's code (filter_step).
     The records (filters.compiled.records, variant axis first): blk BlockTerms over block steps
-    (index k - j0), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
+    (index k - j0; the KF's only), md ModelData (the EKF and UKF evaluate their speed terms from it,
+    step_terms), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
     Returns the first step not done (k1 if all were done).
     """
     dt, subs = data.dt, data.subs
@@ -1019,7 +1105,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     n = x.shape[1]
     m = R.shape[0]
     S = 2 * n + 1
-    nv, nf = blk.A0t.shape[2], blk.BGt.shape[2]      # vehicle states, axles
+    nv, nf = fp.gt.shape[1], lp.stiffness.shape[1]      # vehicle states, axles
     lpb = TyreData(lp.stiffness[b], lp.share[b], lp.group, lp.min_fraction, lp.max_fraction, lp.c1[b], lp.c2[b],
                    lp.load[b], lp.tyres[b])
     ppb = PostData(pp.use_dc, pp.dc_lo[b], pp.dc_hi[b], pp.use_cap, pp.cap_of_state, pp.use_clamp, pp.mu0_min,
@@ -1036,8 +1122,16 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     P_save = np.empty((n, n))
     c_save = np.empty(N_COUNTS, dtype=counts.dtype)
     q_d = np.empty(n)
+    # the speed terms of k-1 (tp) and k (tk), (A0t, BGt, Lt, Vt, Wt); EKF and UKF only (step_terms)
+    tp = (np.empty((nv, nv)), np.empty((nf, nv)), np.empty((nv, nf)), np.empty((nv, m)), np.empty((nv, m)))
+    tk = (np.empty((nv, nv)), np.empty((nf, nv)), np.empty((nv, nf)), np.empty((nv, m)), np.empty((nv, m)))
+    M_w, sol_w = np.empty((nv, nv)), np.empty((nv, md.Rc.shape[2]))
+    speed, rate = data.speed, data.rate
+    if k0 < k1:
+        step_terms(kind, md, b, speed[b, k0 - 1], rate[b, k0 - 1], tp, M_w, sol_w)
     for k in range(k0, k1):
         jp, jk = k - 1 - j0, k - j0
+        step_terms(kind, md, b, speed[b, k], rate[b, k], tk, M_w, sol_w)
         copy_vector(xb, x_save)
         copy_matrix(Pb, P_save)
         copy_vector(cb, c_save)
@@ -1046,7 +1140,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
             q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
         nsub = subs[b, k]
         h = d / nsub
-        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
+        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
         if ok:
             post(xb, Pb, ppb, cb, cap, nv)
             ok = all_finite(xb, Pb)
@@ -1060,6 +1154,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
         for i in range(n):
             cov[b, k, i] = Pb[i, i]
         nis_out[b, k] = nis
+        tp, tk = tk, tp                  # the terms of k are the predict's terms of k+1
     return k1
 
 
@@ -1073,34 +1168,34 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
 # stop (B,), the first step not done per variant.
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_kf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_ekf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_ukf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_ukf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
 @njit(cache=True, fastmath=FAST, nogil=True)
-def run_ukf_capped(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+def run_ukf_capped(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 

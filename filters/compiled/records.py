@@ -83,7 +83,9 @@ class FilterData(NamedTuple):
 
 
 class BlockTerms(NamedTuple):
-    """The model terms of a block of J steps (filters.model.SpeedTerms, transposed), index k - j0."""
+    """The model terms of a block of J steps (filters.model.SpeedTerms, transposed), index k - j0:
+    the KF's (its Phi, Gam, C, D come from filters.observers.Observer.prepare_block). The EKF and
+    UKF kernels evaluate their terms per step from ModelData and get (B, 1, ...) dummies here."""
 
     A0t: np.ndarray              # (B, J, nv, nv)
     BGt: np.ndarray              # (B, J, nf, nv)
@@ -101,6 +103,30 @@ class BlockTerms(NamedTuple):
     cut_lanes = _cut_lanes
 
 
+class ModelData(NamedTuple):
+    """The model's speed-independent arrays (filters.model.ModelArrays), from which the kernels
+    evaluate the speed terms of each step themselves (kernels.speed_terms_into, the same formulas
+    as filters.model.speed_terms): M(u) = Mc + u Mu + Mi / u, [S0(u) | G] = Rc + u Ru and the
+    transposed maps L^T = Lct + Lit / u, V^T = Vct + u Vut, W^T = Wct + u Wut."""
+
+    Mc: np.ndarray               # (B, nv, nv)
+    Mu: np.ndarray               # (B, nv, nv)
+    Mi: np.ndarray               # (B, nv, nv)
+    Rc: np.ndarray               # (B, nv, nv + nf) [Sc | G]
+    Ru: np.ndarray               # (B, nv, nv + nf) [Su | 0]
+    Lct: np.ndarray              # (B, nv, nf)
+    Lit: np.ndarray              # (B, nv, nf)
+    Vct: np.ndarray              # (B, nv, m)
+    Vut: np.ndarray              # (B, nv, m)
+    Wct: np.ndarray              # (B, nv, m)
+    Wut: np.ndarray              # (B, nv, m)
+    accelerometers: np.ndarray   # (units, 2) int64: (measurement row, beta state) of each unit
+    use_rate: bool               # add the u' beta terms (Tuning.speed_rate_terms) from LogData.rate
+
+    PER_VARIANT = ("Mc", "Mu", "Mi", "Rc", "Ru", "Lct", "Lit", "Vct", "Vut", "Wct", "Wut")
+    cut = _cut
+
+
 class LogData(NamedTuple):
     """The log's inputs and measurements per step (the driver's arrays, variant axis first)."""
 
@@ -111,8 +137,9 @@ class LogData(NamedTuple):
     mask: np.ndarray             # (B, N, m) bool: measurement present
     dt: np.ndarray               # (N-1,) s
     subs: np.ndarray             # (B, N) int64 RK4 sub-steps into step k
+    rate: np.ndarray             # (B, N) du/dt m/s^2 for the u' beta terms (zeros without them)
 
-    PER_VARIANT = ("speed", "steer", "slips", "z", "mask", "subs")
+    PER_VARIANT = ("speed", "steer", "slips", "z", "mask", "subs", "rate")
     cut = _cut
 
 
