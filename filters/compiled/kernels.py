@@ -60,42 +60,76 @@ N_COUNTS = 4
 # LLVM may reorder sums and fuse multiply-adds (so reductions vectorise); it may *not* assume
 # finite numbers: the kernels test for NaN and infinity to hand such steps back to numpy.
 FAST = {"reassoc", "contract", "nsz"}
+# a division by zero gives inf or NaN (which the finiteness checks hand to numpy) instead of
+# raising: no test of every divisor, so loops with a division vectorise
+ERRORS = "numpy"
 
 
 
 # ---- small dense linear algebra ---------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
-def cholesky(A, L, reverse=False):
-    """Lower factor L of A (n, n), A = L L^T (lower triangle read); with ``reverse`` the upper
-    factor, A = L L^T with L upper-triangular (upper triangle read): the lower factor of A with the
-    order of its rows and columns reversed (filters.kalman.sigma_factor). False if A is not
-    positive definite."""
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def cholesky(A, L):
+    """Lower factor L of A (n, n), A = L L^T (lower triangle read). False if A is not positive
+    definite."""
     n = A.shape[0]
-    for jj in range(n):                      # positions in the factorisation order
-        j = n - 1 - jj if reverse else jj
+    for j in range(n):
         s = A[j, j]
-        for kk in range(jj):
-            k = n - 1 - kk if reverse else kk
+        for k in range(j):
             s -= L[j, k] * L[j, k]
         if not s > 0.0:       # also NaN
             return False
         d = math.sqrt(s)
         L[j, j] = d
-        for ii in range(jj + 1, n):
-            i = n - 1 - ii if reverse else ii
+        for i in range(j + 1, n):
             t = A[i, j]
-            for kk in range(jj):
-                k = n - 1 - kk if reverse else kk
+            for k in range(j):
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / d
-        for ii in range(jj):
-            i = n - 1 - ii if reverse else ii
+        for i in range(j):
             L[i, j] = 0.0
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def cholesky_upper(A, U):
+    """Upper-triangular U with A = U U^T for A (n, n) (upper triangle read): the lower factor of A
+    with the order of its rows and columns reversed (filters.kalman.sigma_factor), computed in
+    place of that order (the sums run over contiguous rows). False if A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n - 1, -1, -1):
+        s = A[j, j]
+        for k in range(j + 1, n):
+            s -= U[j, k] * U[j, k]
+        if not s > 0.0:       # also NaN
+            return False
+        d = math.sqrt(s)
+        U[j, j] = d
+        for i in range(j):
+            t = A[i, j]
+            for k in range(j + 1, n):
+                t -= U[i, k] * U[j, k]
+            U[i, j] = t / d
+        for i in range(j + 1, n):
+            U[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def forward_solve(L, Bm):
+    """Bm <- L^-1 Bm in place, L (m, m) lower-triangular, Bm (m, k)."""
+    m, k = Bm.shape
+    for i in range(m):
+        d = L[i, i]
+        for j in range(i):
+            c = L[i, j]
+            for col in range(k):
+                Bm[i, col] -= c * Bm[j, col]
+        for col in range(k):
+            Bm[i, col] /= d
+
+
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cholesky_solve(L, Bm):
     """Bm <- (L L^T)^-1 Bm in place, Bm (m, k)."""
     m, k = Bm.shape
@@ -112,7 +146,7 @@ def cholesky_solve(L, Bm):
             Bm[i, c] = t / L[i, i]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def symmetrise(P):
     n = P.shape[0]
     for i in range(n):
@@ -122,7 +156,7 @@ def symmetrise(P):
             P[j, i] = v
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def matmul(A, B, out):
     """out (n, k) = A (n, m) B (m, k), by loops (numba's @ compiles BLAS glue and its error
     messages' string formatting: seconds of compilation for 8 x 8 products)."""
@@ -136,7 +170,7 @@ def matmul(A, B, out):
             out[i, j] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def congruence(A, P, out, tmp):
     """out (n, n) = A P A^T for A (n, n), P (n, n); tmp (n, n) scratch (= A P afterwards)."""
     n = A.shape[0]
@@ -149,7 +183,7 @@ def congruence(A, P, out, tmp):
             out[i, j] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def copy_vector(src, dst):
     """dst[:] = src by a loop (numba's slice assignment of a row view compiles its shape-mismatch
     message's string formatting: seconds of compilation)."""
@@ -157,7 +191,7 @@ def copy_vector(src, dst):
         dst[i] = src[i]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def copy_matrix(src, dst):
     """dst[:, :] = src by loops (numba's 2-d slice assignment compiles its shape-mismatch message's
     string formatting: seconds of compilation)."""
@@ -166,7 +200,7 @@ def copy_matrix(src, dst):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def all_finite(x, P):
     s = 0.0
     for i in range(x.shape[0]):
@@ -178,7 +212,7 @@ def all_finite(x, P):
 
 # ---- the speed-dependent model terms of one step ------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def speed_terms_into(md, b, u, udot, terms, M, sol):
     """The model terms of variant b at speed u m/s (filters.model.speed_terms, the same formulas):
     terms = (A0t (nv, nv), BGt (nf, nv), Lt (nv, nf), Vt (nv, m), Wt (nv, m)) written in place,
@@ -264,7 +298,7 @@ def _step_terms(kind, md, b, u, udot, terms, M, sol):
 
 # ---- tyre laws and the model's rates ----------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def bind_law(law, X, u, slips, lp, bound, nv):
     """Per-step, per-point tyre data that does not depend on the slip angle (``Law.bind``).
 
@@ -295,7 +329,7 @@ def bind_law(law, X, u, slips, lp, bound, nv):
             bound[BOUND_RATE, s] = rate
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def axle_forces(law, alpha, bound, slips, lp, F):
     """Axle lateral forces F (nf, S) N for slip angles alpha (nf, S) rad (paper Eq. 1, 4, 6: the
     laws of filters.tyre_laws, inlined)."""
@@ -316,7 +350,7 @@ def axle_forces(law, alpha, bound, slips, lp, F):
                                                       bound[BOUND_MUF, s], bound[BOUND_DMU, s], bound[BOUND_RATE, s])
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
     """out (8, S) = d/dt of the vehicle states xv (8, S) (paper Eq. 2 with the tyre law)."""
     nv, nf = xv.shape[0], alpha.shape[0]
@@ -348,7 +382,7 @@ def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
                     out[i, s] += c * F[a, s]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def measure(xv, xdot, Vt, Wt, gt, small_angle, Z):
     """Z (6, S) = V x_dot + W x + g sin(phi) (paper Eq. 3, +g: filters.model)."""
     nv = xv.shape[0]
@@ -379,7 +413,7 @@ TOP_EIGEN_ITERATIONS = 4     # subspace iterations for the capped states' eigenp
 TOP_EIGEN_RESIDUAL = 1e-13   # |P v - w v| allowed, relative to the largest eigenvalue
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def symmetric_jacobi(T, W):
     """Eigen-decompose the small symmetric T (k, k) in place by cyclic Jacobi rotations: T becomes
     diagonal (the eigenvalues), W (k, k) the eigenvectors (columns)."""
@@ -420,7 +454,7 @@ def symmetric_jacobi(T, W):
                     W[r, q] = sn * a + c * b
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def top_eigenpairs(P, cols, w, V):
     """The len(cols) largest eigenpairs of symmetric P (n, n): w (k,), V (n, k), by subspace
     iteration from the unit vectors of the states ``cols`` and Rayleigh-Ritz. True when they are
@@ -510,7 +544,7 @@ def top_eigenpairs(P, cols, w, V):
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def capped_states(cap_of_state):
     """Indices of the states with a finite cap."""
     k = 0
@@ -526,7 +560,7 @@ def capped_states(cap_of_state):
     return cols
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cap_eigen(P, cap_of_state, cols, w, V):
     """The eigenvalue cap (filters.observers.cap_eigenvalues) on P (n, n) in place: an eigenvalue
     above the cap of the state its eigenvector belongs to (largest component) is lowered to it.
@@ -571,7 +605,7 @@ def cap_eigen(P, cap_of_state, cols, w, V):
                     P[i, c] -= vi * V[c, j]
     return capped
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cap_eigenvalues(P, cap_of_state):
     """cap_eigen on P (n, n) in place for the states with a finite cap; the number capped."""
     n = P.shape[0]
@@ -593,7 +627,7 @@ def _eigen_cap(cap, P, cap_of_state):
     return lambda cap, P, cap_of_state: 0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def post(x, P, pp, counts, cap, nv):
     """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place.
     nv: the vehicle states (the extra states follow them).
@@ -625,7 +659,7 @@ def post(x, P, pp, counts, cap, nv):
 
 # ---- the masked measurement update (filters.kalman.masked_update) ----------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G, K):
     """Update x, P in place; returns (ok, nis). Pxz (n, m), Szz (m, m); H (m, n) for Joseph's form."""
     n, m = x.shape[0], y.shape[0]
@@ -655,6 +689,28 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
         for i in range(n):
             G[r, i] = Pxz[i, r] if mask[r] else 0.0
         G[r, n] = y[r] if mask[r] else 0.0
+    if not joseph:
+        # with S = Ls Ls^T and Y = Ls^-1 [PxzD^T | y] (the rows of missing measurements zero):
+        # x += PxzD S^-1 y = Y[:, :n]^T Y[:, n], P -= PxzD S^-1 PxzD^T = Y[:, :n]^T Y[:, :n],
+        # NIS = y^T S^-1 y = |Y[:, n]|^2: half the solve, and P stays symmetric as it is updated
+        forward_solve(Ls, G)
+        nis = 0.0
+        for r in range(m):
+            nis += G[r, n] * G[r, n]
+        for i in range(n):
+            t = 0.0
+            for r in range(m):
+                t += G[r, i] * G[r, n]
+            x[i] += t
+        for i in range(n):
+            for j in range(i, n):
+                t = 0.0
+                for r in range(m):
+                    t += G[r, i] * G[r, j]
+                v = P[i, j] - t
+                P[i, j] = v
+                P[j, i] = v
+        return True, (nis if present > 0 else np.nan)
     cholesky_solve(Ls, G)                 # [S^-1 PxzD^T | S^-1 y]
     nis = 0.0
     for r in range(m):
@@ -707,7 +763,7 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
 
 # ---- UKF (laukf, laukfe, fukf) ----------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def sigma_points(x, L, gamma, X):
     """X (n, S): x, x + gamma L_j, x - gamma L_j (filters.sigma_points)."""
     n = x.shape[0]
@@ -718,35 +774,32 @@ def sigma_points(x, L, gamma, X):
             X[i, 1 + n + j] = x[i] - gamma * L[i, j]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, lp, w):
     """Unscented time update in place (filters.kalman.ukf_predict). False if P has no factor."""
     nv = w[4].shape[0]
     A0t, BGt, Lt, u, e = terms
     L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
     n, S = x.shape[0], X.shape[1]
-    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
+    if not cholesky_upper(P, L):       # the upper factor (filters.kalman.sigma_factor)
         return False
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound, nv)
     for i in range(nv):
         for s in range(S):
             xv[i, s] = X[i, s]
-    # RK4 over nsub equal sub-steps h, inputs held (filters.discrete.AugmentedModel.f)
+    # RK4 over nsub equal sub-steps h, inputs held (filters.discrete.AugmentedModel.f); the stages
+    # in a loop, so that the inlined rates are compiled once
+    ks = (k1, k2, k3, k4)
     for _ in range(nsub):
-        rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k1)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + (0.5 * h) * k1[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k2)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + (0.5 * h) * k2[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k3)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + h * k3[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k4)
+        for st in range(4):
+            kst = ks[st]
+            rates(law, xv if st == 0 else tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, kst)
+            if st < 3:
+                c = h if st == 2 else 0.5 * h
+                for i in range(nv):
+                    for s in range(S):
+                        tmp[i, s] = xv[i, s] + c * kst[i, s]
         for i in range(nv):
             for s in range(S):
                 xv[i, s] = xv[i, s] + (h / 6.0) * (k1[i, s] + 2.0 * (k2[i, s] + k3[i, s]) + k4[i, s])
@@ -773,7 +826,7 @@ def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, 
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp, small_angle, gate, counts, w, uw):
     """Unscented measurement update in place (filters.kalman.ukf_update). Returns (ok, nis)."""
     nv = w[4].shape[0]
@@ -782,7 +835,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
     Zs, zp, y, Szz, Pxz, Sm, Ls, G, K, msk = uw
     n, S = x.shape[0], X.shape[1]
     m = z.shape[0]
-    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
+    if not cholesky_upper(P, L):       # the upper factor (filters.kalman.sigma_factor)
         return False, np.nan
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound, nv)
@@ -823,7 +876,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
 
 # ---- EKF (laekf) and KF -----------------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def linear_law_stiffness(law, xa, lp, C, dC):
     """Secant stiffness C (5,) and dC/d(extra states) (5, na) for the linear and adaptive laws."""
     nf = C.shape[0]
@@ -840,7 +893,7 @@ def linear_law_stiffness(law, xa, lp, C, dC):
             dC[a, group[a]] = share[a]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     """x <- f(x), P <- Phi P Phi^T + Q_d with Phi the exact derivative of the RK4 map
     (filters.discrete.AugmentedModel._f_and_jacobian_linear_law)."""
@@ -920,7 +973,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     symmetrise(P)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
     """zp (6,) = h(x) and H (6, n) = dh/dx (filters.discrete.AugmentedModel.h_and_jacobian)."""
     A0t, BGt, Lt, u, e, Vt, Wt, gt = terms
@@ -974,7 +1027,7 @@ def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
             H[r, c] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
     """KF/EKF update with innovation y and H (6, n) (Joseph form), then the PD check."""
     Zs, zp, yy, Szz, Pxz, Sm, Ls, G, K, msk = uw
@@ -1003,7 +1056,7 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 
 # ---- the runners: one block of usual steps, variant by variant --------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The UKF's predict into step k (terms tp of k-1), post constraints, update (terms tk of k;
     each (A0t, BGt, Lt, Vt, Wt), speed_terms_into). Returns (ok, nis); not ok: the step must go to
@@ -1021,7 +1074,7 @@ def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
                       uw)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The EKF's predict, post constraints and update of step k (as ukf_step)."""
     speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
@@ -1036,7 +1089,7 @@ def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
     k-1 -> k, block index jp), post constraints and update of step k (block index jk) (as ukf_step)."""
@@ -1088,7 +1141,7 @@ def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, p
     return impl
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out):
     """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
 
@@ -1167,7 +1220,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp
 # The engine hands each thread a chunk of variants; the kernels release the GIL. Each returns
 # stop (B,), the first step not done per variant.
 
-@njit(cache=True, fastmath=FAST, nogil=True)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
 def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
@@ -1175,7 +1228,7 @@ def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
 def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
@@ -1183,7 +1236,7 @@ def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
 def run_ukf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
@@ -1191,7 +1244,7 @@ def run_ukf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
 def run_ukf_capped(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 from numba.core.compiler import Compiler
 
-from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, FAST, LAW_ADAPTIVE, \
+from filters.compiled.kernels import cap_eigen, capped_states, copy_matrix, COUNT_EIGEN, COUNT_FRICTION, COUNT_GATED, COUNT_STIFFNESS, ERRORS, FAST, LAW_ADAPTIVE, \
     LAW_FANCHER, LAW_LINEAR, FR_MU0, FR_MU_RATIO, FR_VF, BOUND_DMU, BOUND_MUF, BOUND_RATE
 from filters.compiled.laws import adaptive_stiffness, fancher_lateral_force, fancher_slip_terms, friction_terms, \
     linear_force
@@ -65,7 +65,7 @@ class UnaliasedArrays(Compiler):
 DENSE = -1
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_nv(A, i, X, s, b):
     """sum_j A[i, j, b] X[j, s, b] over the vehicle states j < NV (a scalar of lane b)."""
     acc = 0.0
@@ -74,13 +74,13 @@ def dot_nv(A, i, X, s, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_two(A, i, j0, j1, X, s, b):
     """A[i, j0, b] X[j0, s, b] + A[i, j1, b] X[j1, s, b]: a row with nonzeros in columns j0, j1 only."""
     return A[i, j0, b] * X[j0, s, b] + A[i, j1, b] * X[j1, s, b]
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_axles(A, i, j0, X, s, b):
     """sum_a A[i, j0 + a, b] X[a, s, b] over the axles a < N_AXLES (a scalar of lane b)."""
     acc = 0.0
@@ -89,7 +89,7 @@ def dot_axles(A, i, j0, X, s, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_full_points(D, i, k, b):
     """sum_s D[i, s, b] D[k, s, b] over the fully integrated points after the mean, 1 <= s < NF."""
     acc = 0.0
@@ -98,7 +98,7 @@ def dot_full_points(D, i, k, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_columns_nv(E, i, k, b):
     """sum_j E[i, j, b] E[k, j, b] over the columns j < NV."""
     acc = 0.0
@@ -107,7 +107,7 @@ def dot_columns_nv(E, i, k, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST, inline="always")
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def dot_measurements(G, i, j, b):
     """sum_r G[r, i, b] G[r, j, b] over the measurements r < NM."""
     acc = 0.0
@@ -116,7 +116,7 @@ def dot_measurements(G, i, j, b):
     return acc
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_cholesky(A, L, ok, reverse):
     """Lower factors L (n, n, B) of A (n, n, B), A = L L^T; with ``reverse`` the upper factors,
     A = L L^T with L upper-triangular: the lower factor of A with the order of its rows and columns
@@ -153,7 +153,7 @@ def lane_cholesky(A, L, ok, reverse):
                 L[i, j, b] = 0.0
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_forward_solve(L, G, r):
     """G <- L^-1 G in place, L (m, m, B) lower-triangular, G (m, k, B); r (B,) scratch."""
     m, k, B = G.shape
@@ -168,7 +168,7 @@ def lane_forward_solve(L, G, r):
                 G[i, c, b] *= r[b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_any_nonzero(A, i, j):
     """Whether any lane of A[i, j] (A (r, c, B)) is nonzero (indexed, not a view: a view of an
     array the kernel allocated costs a reference count)."""
@@ -178,7 +178,7 @@ def lane_any_nonzero(A, i, j):
     return False
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_affine(out, const, coef, scale, pattern):
     """out (r, c, B) = const + scale (B,) * coef (r, c, B), coef read only where pattern (r, c) is
     set (const elsewhere). One loop over the lanes per entry: numba's slice copy (out[:] = const)
@@ -194,7 +194,7 @@ def lane_affine(out, const, coef, scale, pattern):
                     out[i, j, b] = const[i, j, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_speed_terms(model, mpat, u, work, sol, Lm, Vm, Wm):
     """Model terms at speeds u (B,) (filters.model.speed_terms, column-vector forms):
     sol (8, 13, B) = M(u)^-1 [S0(u) | G] = [A0 | BG], Lm (5, 8, B), Vm, Wm (6, 8, B).
@@ -276,7 +276,7 @@ def lane_speed_terms(model, mpat, u, work, sol, Lm, Vm, Wm):
     lane_affine(Wm, Wc, Wu, u, pWu)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_bind(law, X, u, lp, bound):
     """Tyre data per point that does not depend on alpha (kernels.bind_law), bound (5, S, B)."""
     C0, share, group, lo, hi = lp.stiffness, lp.share, lp.group, lp.min_fraction, lp.max_fraction
@@ -302,7 +302,7 @@ def lane_bind(law, X, u, lp, bound):
                 bound[BOUND_RATE, s, b] = rate
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha, F, out):
     """out (8, S, B) = A0 xv + BG F(L xv - e delta) (paper Eq. 2) in the rows where rows (8,) is
     set (the others are left as they were); sparse = the two-column rows (lane_ukf_block)."""
@@ -354,7 +354,7 @@ def lane_rates(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, alpha
                     out[i, s, b] = dot_two(sol, i, j0, j1, xv, s, b)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, alpha, F, tmp, k1r, k2r, k3r,
              k4r):
     """xv (nv, S, B) <- RK4 over subs_k[b] sub-steps h[b] of lane_rates, inputs held
@@ -385,7 +385,7 @@ def lane_rk4(law, xv, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs
                             k1r[i, s, b] + 2.0 * (k2r[i, s, b] + k3r[i, s, b]) + k4r[i, s, b])
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_predict_points(law, X, U, gamma, sol, Lm, e, delta, bound, slips, lp, rows, sparse, h, subs_k, nmax, pA, pB,
                         pL, Ac, Xf, bound_f, Xd, alpha, F, tmp, k1r, k2r, k3r, k4r, alpha_f, F_f, tmp_f, k1f, k2f,
                         k3f, k4f, tmp_d, k1d):
@@ -403,7 +403,7 @@ def lane_predict_points(law, X, U, gamma, sol, Lm, e, delta, bound, slips, lp, r
         lane_join_points(Xf, Xd, X)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_sigma_full(x, U, gamma, nv, Xn):
     """Xn (n, nF, B): the sigma points integrated in full by the linear laws: x, then x + gamma U_j
     and x - gamma U_j for the extra states' columns j >= nv (the order of lane_split_points)."""
@@ -418,7 +418,7 @@ def lane_sigma_full(x, U, gamma, nv, Xn):
                 Xn[i, 1 + ne + jj, b] = x[i, b] - gamma * U[i, nv + jj, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_moments_shared(Xn, nv, wm, mean, dev):
     """mean (n, B) and dev = Xn - mean (n, nF, B) of the sigma set whose points along the vehicle
     columns are the mean point's +- a deviation (pairs of equal weight wm_1 that sum to twice the
@@ -437,7 +437,7 @@ def lane_moments_shared(Xn, nv, wm, mean, dev):
                 dev[i, s, b] = Xn[i, s, b] - mean[i, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd):
     """Split the sigma points X (n, S, B) of the factor U for the linear laws: Xf (nv, nF, B) the
     vehicle rows of the points integrated in full (the mean, then the + and - points along the
@@ -466,7 +466,7 @@ def lane_split_points(X, bound, U, gamma, Xf, bound_f, Xd):
                 bound_f[a, 1 + ne + jj, b] = bound[a, 1 + n + nv + jj, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_join_points(Yf, Yd, Y):
     """The inverse of lane_split_points for values Y (r, S, B) of the points: Y_0 = Yf_0,
     Y_{1+j}, Y_{1+n+j} = Yf_0 +- Yd_j for j < nv, the others from Yf. Only the first r rows."""
@@ -487,7 +487,7 @@ def lane_join_points(Yf, Yd, Y):
                 Y[i, 1 + n + nv + jj, b] = Yf[i, 1 + ne + jj, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_measure_linear(V, W, sparse, rates, xv, Z):
     """Z (m, P, B) = V rates + W xv for points (.., P, B): the measurement without its gravity term
     (sparse: the two-column rows, lane_ukf_block)."""
@@ -505,7 +505,7 @@ def lane_measure_linear(V, W, sparse, rates, xv, Z):
                     Z[r, s, b] = dot_nv(V, r, rates, s, b) + dot_nv(W, r, xv, s, b)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
     """Ac (nv, nv, B) = A0 - BG C L, C the tyre stiffnesses of point 0 (bound[:, 0]): the linear
     laws' state matrix (paper Eq. 1 in Eq. 2) at the mean's stiffnesses."""
@@ -523,7 +523,7 @@ def lane_stiffness_matrix(sol, Lm, bound, pA, pB, pL, Ac):
                             Ac[i, j, b] -= sol[i, nv + a, b] * bound[a, 0, b] * Lm[a, j, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_horner_stage(Ac, sparse_rows, D, X, c, h, out):
     """out (NV, NV, B) = D + c h Ac X for D, X (NV, NV, B) (the deviations along the vehicle
     columns), h (B,): one Horner stage of lane_rk4_linear (sparse_rows: the two-column rows of Ac,
@@ -541,7 +541,7 @@ def lane_horner_stage(Ac, sparse_rows, D, X, c, h, out):
                     out[i, s, b] = D[i, s, b] + (c * h[b]) * dot_two(Ac, i, j0, j1, X, s, b)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_rk4_linear(Ac, sparse_rows, D, h, subs_k, nmax, va, vb):
     """D (NV, NV, B) <- T4(h Ac)^subs_k D: RK4 of x' = Ac x over subs_k[b] sub-steps h[b], as the
     polynomial it is for a linear map, T4(hA) = I + hA (I + hA/2 (I + hA/3 (I + hA/4)));
@@ -563,7 +563,7 @@ def lane_rk4_linear(Ac, sparse_rows, D, h, subs_k, nmax, va, vb):
 SIN_POLY_MAX = 0.6   # rad: below it sin_poly is within one ulp of sin (tests/filters/test_compiled.py)
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def sin_poly(v):
     """sin(v) for |v| <= SIN_POLY_MAX by its Taylor series to v^15 (truncation < 1e-17 relative);
     a polynomial vectorises where a call to libm's sin does not."""
@@ -572,7 +572,7 @@ def sin_poly(v):
         1.0 / 362880.0 + v2 * (-1.0 / 39916800.0 + v2 * (1.0 / 6227020800.0 - v2 / 1307674368000.0)))))))
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_add_sin(v, g, out):
     """out += g sin(v), v and out (S, B): the polynomial for every roll angle, then libm's sin for
     the rare ones beyond SIN_POLY_MAX (a unit rolled by more than 34 degrees)."""
@@ -589,7 +589,7 @@ def lane_add_sin(v, g, out):
                     out[s, b] += g * (math.sin(v[s, b]) - sin_poly(v[s, b]))
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_sigma_points(x, L, gamma, X):
     n, B = x.shape
     for i in range(n):
@@ -601,7 +601,7 @@ def lane_sigma_points(x, L, gamma, X):
                 X[i, 1 + n + j, b] = x[i, b] - gamma * L[i, j, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_moments(X, w_mean, w_cov, mean, dev):
     """mean (r, B) = sum_s wm X; dev = X - mean (in ``dev``, (r, S, B))."""
     r, S, B = X.shape
@@ -616,7 +616,7 @@ def lane_moments(X, w_mean, w_cov, mean, dev):
                 dev[i, s, b] = X[i, s, b] - mean[i, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_cross(D1, D2, wc, out, symmetric):
     """out (r1, r2, B) = sum_s wc_s D1[:, s] D2[:, s]^T."""
     r1, S, B = D1.shape
@@ -633,7 +633,7 @@ def lane_cross(D1, D2, wc, out, symmetric):
                     out[j, i, b] = out[i, j, b]
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_cross_pairs(U, Zs, g, D, out):
     """out (NX, NM, B) = sum_s wc_s (X_s - x)(Z_s - z)^T for the points X = x, x +- gamma U[:, j]
     when wc_s = w for s >= 1 (g = gamma w): g sum_j U[:, j] (Z_{1+j} - Z_{1+n+j})^T, the factor
@@ -654,7 +654,7 @@ def lane_cross_pairs(U, Zs, g, D, out):
                 out[i, r, b] = acc
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_cov_shared(dev, E, wc, out):
     """out (n, n, B) = sum_s wc_s dev_s dev_s^T over the whole sigma set from the deviations from
     the mean of its mean point and of its points along the extra states' columns, dev (n, nF, B),
@@ -681,7 +681,7 @@ def lane_cov_shared(dev, E, wc, out):
                     out[k, i, b] = v
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def lane_post(x, P, pp, counts):
     """Observer._post for every lane: dC clamp, eigenvalue cap, friction clamps."""
     use_dc, dc_lo, dc_hi, use_cap, cap_of_state = pp.use_dc, pp.dc_lo, pp.dc_hi, pp.use_cap, pp.cap_of_state
@@ -731,7 +731,7 @@ def lane_post(x, P, pp, counts):
             x[NV + FR_MU_RATIO, b] = newr
 
 
-@njit(cache=True, fastmath=FAST, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, pipeline_class=UnaliasedArrays)
 def copy_cube(src, dst):
     """dst[:] = src for (r, c, B) arrays by loops (numba's slice assignment of arrays of more than
     one dimension compiles its shape-mismatch message's string formatting: seconds)."""
@@ -742,7 +742,7 @@ def copy_cube(src, dst):
                 dst[i, j, b] = src[i, j, b]
 
 
-@njit(cache=True, fastmath=FAST, nogil=True, pipeline_class=UnaliasedArrays)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True, pipeline_class=UnaliasedArrays)
 def lane_ukf_block(law, k0, k1, x, P, model, pat, data, lp, pp, fp, out):
     """Usual steps k0 <= k < k1 of the UKF (laukf, laukfe, fukf) for all B lanes.
 
