@@ -1,8 +1,10 @@
 """Bind an :class:`filters.observers.Observer` to the numba kernels and run blocks of usual steps.
 
 The driver (``filters.driver.run_filter``) hands a run of usual steps (every variant filtered at
-k-1 and k) inside one block of precomputed model terms to :meth:`CompiledSteps.run`; the kernels
-do the predict and update of each step. A variant the kernels stop (a covariance without a
+k-1 and k) to :meth:`CompiledSteps.run`; the kernels do the predict and update of each step. The
+EKF and UKF kernels (and the lanes kernel) evaluate the speed-dependent model terms of each step
+themselves, so a run of usual steps is one call; the KF's run is cut into the blocks of its
+precomputed Phi, Gam, C, D (``needs_terms``). A variant the kernels stop (a covariance without a
 Cholesky factor, a non-finite state) makes every variant stop at that step, which the driver then
 runs with the numpy reference code (repairs, resets); the kernels take over again after it.
 """
