@@ -60,42 +60,76 @@ N_COUNTS = 4
 # LLVM may reorder sums and fuse multiply-adds (so reductions vectorise); it may *not* assume
 # finite numbers: the kernels test for NaN and infinity to hand such steps back to numpy.
 FAST = {"reassoc", "contract", "nsz"}
+# a division by zero gives inf or NaN (which the finiteness checks hand to numpy) instead of
+# raising: no test of every divisor, so loops with a division vectorise
+ERRORS = "numpy"
 
 
 
 # ---- small dense linear algebra ---------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
-def cholesky(A, L, reverse=False):
-    """Lower factor L of A (n, n), A = L L^T (lower triangle read); with ``reverse`` the upper
-    factor, A = L L^T with L upper-triangular (upper triangle read): the lower factor of A with the
-    order of its rows and columns reversed (filters.kalman.sigma_factor). False if A is not
-    positive definite."""
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def cholesky(A, L):
+    """Lower factor L of A (n, n), A = L L^T (lower triangle read). False if A is not positive
+    definite."""
     n = A.shape[0]
-    for jj in range(n):                      # positions in the factorisation order
-        j = n - 1 - jj if reverse else jj
+    for j in range(n):
         s = A[j, j]
-        for kk in range(jj):
-            k = n - 1 - kk if reverse else kk
+        for k in range(j):
             s -= L[j, k] * L[j, k]
         if not s > 0.0:       # also NaN
             return False
         d = math.sqrt(s)
         L[j, j] = d
-        for ii in range(jj + 1, n):
-            i = n - 1 - ii if reverse else ii
+        for i in range(j + 1, n):
             t = A[i, j]
-            for kk in range(jj):
-                k = n - 1 - kk if reverse else kk
+            for k in range(j):
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / d
-        for ii in range(jj):
-            i = n - 1 - ii if reverse else ii
+        for i in range(j):
             L[i, j] = 0.0
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def cholesky_upper(A, U):
+    """Upper-triangular U with A = U U^T for A (n, n) (upper triangle read): the lower factor of A
+    with the order of its rows and columns reversed (filters.kalman.sigma_factor), computed in
+    place of that order (the sums run over contiguous rows). False if A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n - 1, -1, -1):
+        s = A[j, j]
+        for k in range(j + 1, n):
+            s -= U[j, k] * U[j, k]
+        if not s > 0.0:       # also NaN
+            return False
+        d = math.sqrt(s)
+        U[j, j] = d
+        for i in range(j):
+            t = A[i, j]
+            for k in range(j + 1, n):
+                t -= U[i, k] * U[j, k]
+            U[i, j] = t / d
+        for i in range(j + 1, n):
+            U[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def forward_solve(L, Bm):
+    """Bm <- L^-1 Bm in place, L (m, m) lower-triangular, Bm (m, k)."""
+    m, k = Bm.shape
+    for i in range(m):
+        d = L[i, i]
+        for j in range(i):
+            c = L[i, j]
+            for col in range(k):
+                Bm[i, col] -= c * Bm[j, col]
+        for col in range(k):
+            Bm[i, col] /= d
+
+
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cholesky_solve(L, Bm):
     """Bm <- (L L^T)^-1 Bm in place, Bm (m, k)."""
     m, k = Bm.shape
@@ -112,7 +146,7 @@ def cholesky_solve(L, Bm):
             Bm[i, c] = t / L[i, i]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def symmetrise(P):
     n = P.shape[0]
     for i in range(n):
@@ -122,7 +156,7 @@ def symmetrise(P):
             P[j, i] = v
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def matmul(A, B, out):
     """out (n, k) = A (n, m) B (m, k), by loops (numba's @ compiles BLAS glue and its error
     messages' string formatting: seconds of compilation for 8 x 8 products)."""
@@ -136,7 +170,7 @@ def matmul(A, B, out):
             out[i, j] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def congruence(A, P, out, tmp):
     """out (n, n) = A P A^T for A (n, n), P (n, n); tmp (n, n) scratch (= A P afterwards)."""
     n = A.shape[0]
@@ -149,7 +183,7 @@ def congruence(A, P, out, tmp):
             out[i, j] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def copy_vector(src, dst):
     """dst[:] = src by a loop (numba's slice assignment of a row view compiles its shape-mismatch
     message's string formatting: seconds of compilation)."""
@@ -157,7 +191,7 @@ def copy_vector(src, dst):
         dst[i] = src[i]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def copy_matrix(src, dst):
     """dst[:, :] = src by loops (numba's 2-d slice assignment compiles its shape-mismatch message's
     string formatting: seconds of compilation)."""
@@ -166,7 +200,7 @@ def copy_matrix(src, dst):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def all_finite(x, P):
     s = 0.0
     for i in range(x.shape[0]):
@@ -176,9 +210,95 @@ def all_finite(x, P):
     return math.isfinite(s)
 
 
+# ---- the speed-dependent model terms of one step ------------------------------------------------
+
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def speed_terms_into(md, b, u, udot, terms, M, sol):
+    """The model terms of variant b at speed u m/s (filters.model.speed_terms, the same formulas):
+    terms = (A0t (nv, nv), BGt (nf, nv), Lt (nv, nf), Vt (nv, m), Wt (nv, m)) written in place,
+    [A0 | BG] = M(u)^-1 [S0(u) | G] by Gaussian elimination with partial pivoting (LAPACK's dgesv
+    order); with md.use_rate the u' beta terms of the speed rate udot m/s^2
+    (filters.model._speed_rate_terms). md: records.ModelData; M (nv, nv), sol (nv, nv + nf) scratch.
+    Evaluated in the kernel, per step: numpy's batched solve of the same terms cost more than the
+    UKF step itself (~11 us per step on one log)."""
+    A0t, BGt, Lt, Vt, Wt = terms
+    Mc, Mu, Mi, Rc, Ru = md.Mc[b], md.Mu[b], md.Mi[b], md.Rc[b], md.Ru[b]
+    Lct, Lit, Vct, Vut, Wct, Wut = md.Lct[b], md.Lit[b], md.Vct[b], md.Vut[b], md.Wct[b], md.Wut[b]
+    nv, nc = sol.shape
+    nf = Lt.shape[1]
+    m = Vt.shape[1]
+    for i in range(nv):
+        for j in range(nv):
+            M[i, j] = Mc[i, j] + u * Mu[i, j] + Mi[i, j] / u
+        for j in range(nc):
+            sol[i, j] = Rc[i, j] + u * Ru[i, j]
+        for r in range(m):
+            Vt[i, r] = Vct[i, r] + u * Vut[i, r]
+            Wt[i, r] = Wct[i, r] + u * Wut[i, r]
+        for a in range(nf):
+            Lt[i, a] = Lct[i, a] + Lit[i, a] / u
+    if md.use_rate:
+        f = udot / u
+        acc = md.accelerometers
+        for q in range(acc.shape[0]):
+            row, beta = acc[q, 0], acc[q, 1]
+            for i in range(nv):
+                sol[i, beta] -= f * M[i, beta]
+            Wt[beta, row] += udot
+    for col in range(nv):
+        p = col
+        best = abs(M[col, col])
+        for r in range(col + 1, nv):
+            a = abs(M[r, col])
+            if a > best:
+                best = a
+                p = r
+        if p != col:
+            for j in range(nv):
+                M[col, j], M[p, j] = M[p, j], M[col, j]
+            for j in range(nc):
+                sol[col, j], sol[p, j] = sol[p, j], sol[col, j]
+        piv = M[col, col]
+        for r in range(col + 1, nv):
+            f = M[r, col] / piv
+            if f != 0.0:                 # M is sparse: most rows have nothing to eliminate
+                for j in range(col + 1, nv):
+                    M[r, j] -= f * M[col, j]
+                for j in range(nc):
+                    sol[r, j] -= f * sol[col, j]
+    for r in range(nv - 1, -1, -1):
+        for c in range(r + 1, nv):
+            f = M[r, c]
+            if f != 0.0:
+                for j in range(nc):
+                    sol[r, j] -= f * sol[c, j]
+        d = M[r, r]
+        for j in range(nc):
+            sol[r, j] /= d
+    for i in range(nv):
+        for j in range(nv):
+            A0t[j, i] = sol[i, j]
+        for a in range(nf):
+            BGt[a, i] = sol[i, nv + a]
+
+
+def step_terms(kind, md, b, u, udot, terms, M, sol):
+    """speed_terms_into for the EKF and UKF; nothing for the KF, whose Phi, Gam, C, D come in
+    blocks from the numpy code (the overload below picks it at compile time from the literal)."""
+
+
+@overload(step_terms, prefer_literal=True)
+def _step_terms(kind, md, b, u, udot, terms, M, sol):
+    if not isinstance(kind, types.IntegerLiteral):
+        return None
+    if kind.literal_value == KIND_KF:
+        return lambda kind, md, b, u, udot, terms, M, sol: None
+    return lambda kind, md, b, u, udot, terms, M, sol: speed_terms_into(md, b, u, udot, terms, M, sol)
+
+
 # ---- tyre laws and the model's rates ----------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def bind_law(law, X, u, slips, lp, bound, nv):
     """Per-step, per-point tyre data that does not depend on the slip angle (``Law.bind``).
 
@@ -209,7 +329,7 @@ def bind_law(law, X, u, slips, lp, bound, nv):
             bound[BOUND_RATE, s] = rate
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def axle_forces(law, alpha, bound, slips, lp, F):
     """Axle lateral forces F (nf, S) N for slip angles alpha (nf, S) rad (paper Eq. 1, 4, 6: the
     laws of filters.tyre_laws, inlined)."""
@@ -230,7 +350,7 @@ def axle_forces(law, alpha, bound, slips, lp, F):
                                                       bound[BOUND_MUF, s], bound[BOUND_DMU, s], bound[BOUND_RATE, s])
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
     """out (8, S) = d/dt of the vehicle states xv (8, S) (paper Eq. 2 with the tyre law)."""
     nv, nf = xv.shape[0], alpha.shape[0]
@@ -262,7 +382,7 @@ def rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, out):
                     out[i, s] += c * F[a, s]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def measure(xv, xdot, Vt, Wt, gt, small_angle, Z):
     """Z (6, S) = V x_dot + W x + g sin(phi) (paper Eq. 3, +g: filters.model)."""
     nv = xv.shape[0]
@@ -293,7 +413,7 @@ TOP_EIGEN_ITERATIONS = 4     # subspace iterations for the capped states' eigenp
 TOP_EIGEN_RESIDUAL = 1e-13   # |P v - w v| allowed, relative to the largest eigenvalue
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def symmetric_jacobi(T, W):
     """Eigen-decompose the small symmetric T (k, k) in place by cyclic Jacobi rotations: T becomes
     diagonal (the eigenvalues), W (k, k) the eigenvectors (columns)."""
@@ -334,7 +454,7 @@ def symmetric_jacobi(T, W):
                     W[r, q] = sn * a + c * b
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def top_eigenpairs(P, cols, w, V):
     """The len(cols) largest eigenpairs of symmetric P (n, n): w (k,), V (n, k), by subspace
     iteration from the unit vectors of the states ``cols`` and Rayleigh-Ritz. True when they are
@@ -424,7 +544,7 @@ def top_eigenpairs(P, cols, w, V):
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def capped_states(cap_of_state):
     """Indices of the states with a finite cap."""
     k = 0
@@ -440,7 +560,7 @@ def capped_states(cap_of_state):
     return cols
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cap_eigen(P, cap_of_state, cols, w, V):
     """The eigenvalue cap (filters.observers.cap_eigenvalues) on P (n, n) in place: an eigenvalue
     above the cap of the state its eigenvector belongs to (largest component) is lowered to it.
@@ -485,7 +605,7 @@ def cap_eigen(P, cap_of_state, cols, w, V):
                     P[i, c] -= vi * V[c, j]
     return capped
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def cap_eigenvalues(P, cap_of_state):
     """cap_eigen on P (n, n) in place for the states with a finite cap; the number capped."""
     n = P.shape[0]
@@ -507,7 +627,7 @@ def _eigen_cap(cap, P, cap_of_state):
     return lambda cap, P, cap_of_state: 0
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def post(x, P, pp, counts, cap, nv):
     """dC clamp (adaptive), eigenvalue cap (laukfe), friction clamps (fukf); counts in place.
     nv: the vehicle states (the extra states follow them).
@@ -539,7 +659,7 @@ def post(x, P, pp, counts, cap, nv):
 
 # ---- the masked measurement update (filters.kalman.masked_update) ----------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G, K):
     """Update x, P in place; returns (ok, nis). Pxz (n, m), Szz (m, m); H (m, n) for Joseph's form."""
     n, m = x.shape[0], y.shape[0]
@@ -569,6 +689,28 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
         for i in range(n):
             G[r, i] = Pxz[i, r] if mask[r] else 0.0
         G[r, n] = y[r] if mask[r] else 0.0
+    if not joseph:
+        # with S = Ls Ls^T and Y = Ls^-1 [PxzD^T | y] (the rows of missing measurements zero):
+        # x += PxzD S^-1 y = Y[:, :n]^T Y[:, n], P -= PxzD S^-1 PxzD^T = Y[:, :n]^T Y[:, :n],
+        # NIS = y^T S^-1 y = |Y[:, n]|^2: half the solve, and P stays symmetric as it is updated
+        forward_solve(Ls, G)
+        nis = 0.0
+        for r in range(m):
+            nis += G[r, n] * G[r, n]
+        for i in range(n):
+            t = 0.0
+            for r in range(m):
+                t += G[r, i] * G[r, n]
+            x[i] += t
+        for i in range(n):
+            for j in range(i, n):
+                t = 0.0
+                for r in range(m):
+                    t += G[r, i] * G[r, j]
+                v = P[i, j] - t
+                P[i, j] = v
+                P[j, i] = v
+        return True, (nis if present > 0 else np.nan)
     cholesky_solve(Ls, G)                 # [S^-1 PxzD^T | S^-1 y]
     nis = 0.0
     for r in range(m):
@@ -621,7 +763,7 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
 
 # ---- UKF (laukf, laukfe, fukf) ----------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def sigma_points(x, L, gamma, X):
     """X (n, S): x, x + gamma L_j, x - gamma L_j (filters.sigma_points)."""
     n = x.shape[0]
@@ -632,35 +774,32 @@ def sigma_points(x, L, gamma, X):
             X[i, 1 + n + j] = x[i] - gamma * L[i, j]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, lp, w):
     """Unscented time update in place (filters.kalman.ukf_predict). False if P has no factor."""
     nv = w[4].shape[0]
     A0t, BGt, Lt, u, e = terms
     L, bound, alpha, F, xv, tmp, k1, k2, k3, k4 = w
     n, S = x.shape[0], X.shape[1]
-    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
+    if not cholesky_upper(P, L):       # the upper factor (filters.kalman.sigma_factor)
         return False
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound, nv)
     for i in range(nv):
         for s in range(S):
             xv[i, s] = X[i, s]
-    # RK4 over nsub equal sub-steps h, inputs held (filters.discrete.AugmentedModel.f)
+    # RK4 over nsub equal sub-steps h, inputs held (filters.discrete.AugmentedModel.f); the stages
+    # in a loop, so that the inlined rates are compiled once
+    ks = (k1, k2, k3, k4)
     for _ in range(nsub):
-        rates(law, xv, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k1)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + (0.5 * h) * k1[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k2)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + (0.5 * h) * k2[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k3)
-        for i in range(nv):
-            for s in range(S):
-                tmp[i, s] = xv[i, s] + h * k3[i, s]
-        rates(law, tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, k4)
+        for st in range(4):
+            kst = ks[st]
+            rates(law, xv if st == 0 else tmp, A0t, BGt, Lt, e, delta, bound, slips, lp, alpha, F, kst)
+            if st < 3:
+                c = h if st == 2 else 0.5 * h
+                for i in range(nv):
+                    for s in range(S):
+                        tmp[i, s] = xv[i, s] + c * kst[i, s]
         for i in range(nv):
             for s in range(S):
                 xv[i, s] = xv[i, s] + (h / 6.0) * (k1[i, s] + 2.0 * (k2[i, s] + k3[i, s]) + k4[i, s])
@@ -687,7 +826,7 @@ def ukf_predict(law, x, P, X, terms, delta, slips, h, nsub, q_d, wm, wc, gamma, 
     return True
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp, small_angle, gate, counts, w, uw):
     """Unscented measurement update in place (filters.kalman.ukf_update). Returns (ok, nis)."""
     nv = w[4].shape[0]
@@ -696,7 +835,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
     Zs, zp, y, Szz, Pxz, Sm, Ls, G, K, msk = uw
     n, S = x.shape[0], X.shape[1]
     m = z.shape[0]
-    if not cholesky(P, L, True):       # the upper factor (filters.kalman.sigma_factor)
+    if not cholesky_upper(P, L):       # the upper factor (filters.kalman.sigma_factor)
         return False, np.nan
     sigma_points(x, L, gamma, X)
     bind_law(law, X, u, slips, lp, bound, nv)
@@ -737,7 +876,7 @@ def ukf_update(law, x, P, X, terms, delta, slips, z, mask, R, wm, wc, gamma, lp,
 
 # ---- EKF (laekf) and KF -----------------------------------------------------------------------
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def linear_law_stiffness(law, xa, lp, C, dC):
     """Secant stiffness C (5,) and dC/d(extra states) (5, na) for the linear and adaptive laws."""
     nf = C.shape[0]
@@ -754,7 +893,7 @@ def linear_law_stiffness(law, xa, lp, C, dC):
             dC[a, group[a]] = share[a]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     """x <- f(x), P <- Phi P Phi^T + Q_d with Phi the exact derivative of the RK4 map
     (filters.discrete.AugmentedModel._f_and_jacobian_linear_law)."""
@@ -834,7 +973,7 @@ def ekf_predict(law, x, P, terms, delta, h, nsub, q_d, lp):
     symmetrise(P)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
     """zp (6,) = h(x) and H (6, n) = dh/dx (filters.discrete.AugmentedModel.h_and_jacobian)."""
     A0t, BGt, Lt, u, e, Vt, Wt, gt = terms
@@ -888,7 +1027,7 @@ def ekf_measurement(law, x, terms, delta, lp, small_angle, zp, H):
             H[r, c] = t
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
 def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
     """KF/EKF update with innovation y and H (6, n) (Joseph form), then the PD check."""
     Zs, zp, yy, Szz, Pxz, Sm, Ls, G, K, msk = uw
@@ -917,45 +1056,44 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 
 # ---- the runners: one block of usual steps, variant by variant --------------------------------
 
-@njit(cache=True, fastmath=FAST)
-def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
-    """The UKF's predict into step k (terms jp of k-1), post constraints, update (terms jk).
-    Returns (ok, nis); not ok: the step must go to the reference code (variant_steps)."""
-    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
-    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
+    """The UKF's predict into step k (terms tp of k-1), post constraints, update (terms tk of k;
+    each (A0t, BGt, Lt, Vt, Wt), speed_terms_into). Returns (ok, nis); not ok: the step must go to
+    the reference code (variant_steps)."""
+    speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
     R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
-    ok = ukf_predict(law, xb, Pb, X, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1],
+    ok = ukf_predict(law, xb, Pb, X, (tp[0], tp[1], tp[2], speed[b, k - 1], e), steer[b, k - 1],
                      slips[b, k - 1], h, nsub, q_d, wm, wc, gamma, lpb, w)
     if not ok:
         return False, np.nan
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
-    return ukf_update(law, xb, Pb, X, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+    post(xb, Pb, ppb, cb, cap, gt.shape[1])
+    return ukf_update(law, xb, Pb, X, (tk[0], tk[1], tk[2], speed[b, k], e, tk[3], tk[4], gt[b]),
                       steer[b, k], slips[b, k], z[b, k], mask[b, k], R, wm, wc, gamma, lpb, small_angle, gate, cb, w,
                       uw)
 
 
-@njit(cache=True, fastmath=FAST)
-def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The EKF's predict, post constraints and update of step k (as ukf_step)."""
-    A0t, BGt, Lt, Vt, Wt, u = blk.A0t, blk.BGt, blk.Lt, blk.Vt, blk.Wt, blk.u
-    steer, slips, z, mask = data.steer, data.slips, data.z, data.mask
+    speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
     R, wm, wc, gamma, e, gt, small_angle, gate = fp.R, fp.wm, fp.wc, fp.gamma, fp.e, fp.gt, fp.small_angle, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
-    ekf_predict(law, xb, Pb, (A0t[b, jp], BGt[b, jp], Lt[b, jp], u[b, jp], e), steer[b, k - 1], h, nsub, q_d, lpb)
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
-    ekf_measurement(law, xb, (A0t[b, jk], BGt[b, jk], Lt[b, jk], u[b, jk], e, Vt[b, jk], Wt[b, jk], gt[b]),
+    ekf_predict(law, xb, Pb, (tp[0], tp[1], tp[2], speed[b, k - 1], e), steer[b, k - 1], h, nsub, q_d, lpb)
+    post(xb, Pb, ppb, cb, cap, gt.shape[1])
+    ekf_measurement(law, xb, (tk[0], tk[1], tk[2], speed[b, k], e, tk[3], tk[4], gt[b]),
                     steer[b, k], lpb, small_angle, zp, H)
     for r in range(zp.shape[0]):
         y[r] = z[b, k, r] - zp[r]
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-@njit(cache=True, fastmath=FAST)
-def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
-    k-1 -> k), post constraints and update of step k (as ukf_step)."""
-    A0t, Phi, Gam, Cm, Dm = blk.A0t, blk.Phi, blk.Gam, blk.Cm, blk.Dm
+    k-1 -> k, block index jp), post constraints and update of step k (block index jk) (as ukf_step)."""
+    Phi, Gam, Cm, Dm = blk.Phi, blk.Gam, blk.Cm, blk.Dm
     steer, z, mask = data.steer, data.z, data.mask
     R, gate = fp.R, fp.gate
     X, w, uw, zp, y, H, xn, Pn, P_tmp = scratch
@@ -974,7 +1112,7 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
             Pb[i, c] = Pn[i, c]
         Pb[i, i] += q_d[i]
     symmetrise(Pb)
-    post(xb, Pb, ppb, cb, cap, A0t.shape[3])
+    post(xb, Pb, ppb, cb, cap, fp.gt.shape[1])
     Cb, Db = Cm[b, jk], Dm[b, jk]
     for r in range(m):
         t = 0.0
@@ -987,30 +1125,31 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The step of the filter ``kind``, a constant: kf_step, ekf_step or ukf_step (the overload
     below picks it at compile time from the literal; the others are not compiled)."""
 
 
 @overload(filter_step, prefer_literal=True)
-def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
+def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     if not isinstance(kind, types.IntegerLiteral):
         return None
     step = {KIND_KF: kf_step, KIND_EKF: ekf_step, KIND_UKF: ukf_step}[kind.literal_value]
 
-    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch):
-        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
+    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
+        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
     return impl
 
 
-@njit(cache=True, fastmath=FAST)
-def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out):
     """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
 
     kind (KIND_*) and cap (the eigenvalue cap or not) are the entry point's constants: numba builds
     this function once per pair (literal arguments), with only that filter's code (filter_step).
     The records (filters.compiled.records, variant axis first): blk BlockTerms over block steps
-    (index k - j0), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
+    (index k - j0; the KF's only), md ModelData (the EKF and UKF evaluate their speed terms from it,
+    step_terms), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
     Returns the first step not done (k1 if all were done).
     """
     dt, subs = data.dt, data.subs
@@ -1019,7 +1158,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     n = x.shape[1]
     m = R.shape[0]
     S = 2 * n + 1
-    nv, nf = blk.A0t.shape[2], blk.BGt.shape[2]      # vehicle states, axles
+    nv, nf = fp.gt.shape[1], lp.stiffness.shape[1]      # vehicle states, axles
     lpb = TyreData(lp.stiffness[b], lp.share[b], lp.group, lp.min_fraction, lp.max_fraction, lp.c1[b], lp.c2[b],
                    lp.load[b], lp.tyres[b])
     ppb = PostData(pp.use_dc, pp.dc_lo[b], pp.dc_hi[b], pp.use_cap, pp.cap_of_state, pp.use_clamp, pp.mu0_min,
@@ -1036,8 +1175,16 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
     P_save = np.empty((n, n))
     c_save = np.empty(N_COUNTS, dtype=counts.dtype)
     q_d = np.empty(n)
+    # the speed terms of k-1 (tp) and k (tk), (A0t, BGt, Lt, Vt, Wt); EKF and UKF only (step_terms)
+    tp = (np.empty((nv, nv)), np.empty((nf, nv)), np.empty((nv, nf)), np.empty((nv, m)), np.empty((nv, m)))
+    tk = (np.empty((nv, nv)), np.empty((nf, nv)), np.empty((nv, nf)), np.empty((nv, m)), np.empty((nv, m)))
+    M_w, sol_w = np.empty((nv, nv)), np.empty((nv, md.Rc.shape[2]))
+    speed, rate = data.speed, data.rate
+    if k0 < k1:
+        step_terms(kind, md, b, speed[b, k0 - 1], rate[b, k0 - 1], tp, M_w, sol_w)
     for k in range(k0, k1):
         jp, jk = k - 1 - j0, k - j0
+        step_terms(kind, md, b, speed[b, k], rate[b, k], tk, M_w, sol_w)
         copy_vector(xb, x_save)
         copy_matrix(Pb, P_save)
         copy_vector(cb, c_save)
@@ -1046,7 +1193,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
             q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
         nsub = subs[b, k]
         h = d / nsub
-        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch)
+        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
         if ok:
             post(xb, Pb, ppb, cb, cap, nv)
             ok = all_finite(xb, Pb)
@@ -1060,6 +1207,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
         for i in range(n):
             cov[b, k, i] = Pb[i, i]
         nis_out[b, k] = nis
+        tp, tk = tk, tp                  # the terms of k are the predict's terms of k+1
     return k1
 
 
@@ -1072,35 +1220,35 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, ou
 # The engine hands each thread a chunk of variants; the kernels release the GIL. Each returns
 # stop (B,), the first step not done per variant.
 
-@njit(cache=True, fastmath=FAST, nogil=True)
-def run_kf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
+def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
-def run_ekf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
+def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
-def run_ukf(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
+def run_ukf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
-@njit(cache=True, fastmath=FAST, nogil=True)
-def run_ukf_capped(law, k0, k1, j0, x, P, blk, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
+def run_ukf_capped(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
