@@ -383,13 +383,15 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
     """The page of one log (its sideslip and error traces), drawn on ``figure`` (default: a new one)."""
     from reports.plots import (
         LABEL_PT, LEGEND_PT, REFERENCE_COLOUR, SMOOTHED_LABEL, SMOOTHED_STYLE, display_name, draw_trace,
-        observer_colour, shade_window,
+        observer_colour, reference_label, shade_window,
     )
 
     if result is None or not (result.folder / TIMESERIES_FILE).is_file():
         return None
     columns = {o: estimate_columns(o) for o in observers}     # "<observer>+rts": its smoothed columns
-    wanted = {"time", "valid", "beta_ref_deg"} | {c for pair in columns.values() for c in pair}
+    # the reference's sources only say which it was (the legend); their values are not read
+    sources = ("sideslip_rad", "lateral_speed_m_s")
+    wanted = {"time", "valid", "beta_ref_deg", *sources} | {c for pair in columns.values() for c in pair}
     try:
         ts = pd.read_csv(result.folder / TIMESERIES_FILE, usecols=lambda c: c in wanted)
     except (OSError, ValueError, pd.errors.ParserError):
@@ -406,8 +408,7 @@ def _log_page(label: str, group: str, result: _LogResult | None, observers: Sequ
         shade_window(ax, t, valid, label=ax is ax_beta)
     if "beta_ref_deg" in ts.columns:
         draw_trace(ax_beta, t, ts["beta_ref_deg"].to_numpy(float), color=REFERENCE_COLOUR, linewidth=2.0,
-                   label="reference (measured sideslip)" if "sideslip_rad" in ts.columns
-                   and "lateral_speed_m_s" not in ts.columns else "reference (INS)", zorder=3)
+                   label=reference_label(sources[0] in ts.columns, sources[1] in ts.columns), zorder=3)
     rms = dict(zip(result.rms["observer"].astype(str), pd.to_numeric(result.rms["rms_deg"], errors="coerce")))
     for name in observers:
         observer, smoothed = base_observer(name)

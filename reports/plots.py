@@ -96,6 +96,12 @@ class PlotLabels:
         return f"{self.unit1} sideslip"
 
 
+def reference_label(measured_sideslip: bool, ins_lateral_speed: bool) -> str:
+    """The legend of the reference trace: a measured sideslip channel (a Correvit's, say) is the
+    reference only where no INS lateral speed is mapped (docs/interfaces.md, "Reference sideslip")."""
+    return "reference (measured sideslip)" if measured_sideslip and not ins_lateral_speed else "reference (INS)"
+
+
 def axle_colour(tag: str, tags: Sequence[str]) -> str:
     """The paper's axle colours for its tags; spare colours for other layouts' tags, in order."""
     if tag in AXLE_COLOURS:

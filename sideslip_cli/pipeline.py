@@ -824,8 +824,9 @@ def check_data(aligned: Any, setup: LogSetup) -> Any:
 
 def plot_labels(vehicle: Vehicle, channels: Any = ()) -> dict[str, Any]:
     """What plots.pdf calls things on this vehicle (reports.plots.PlotLabels as a mapping)."""
-    reference = ("reference (measured sideslip)" if SIDESLIP_CHANNEL in channels and LATERAL_SPEED_CHANNEL not in channels
-                 else "reference (INS)")
+    from reports.plots import reference_label
+
+    reference = reference_label(SIDESLIP_CHANNEL in channels, LATERAL_SPEED_CHANNEL in channels)
     return {"unit1": vehicle.units[0].name, "groups": group_labels(vehicle), "axles": axle_labels(vehicle),
             "reference": reference}
 

@@ -255,3 +255,23 @@ def test_a_log_page_on_the_reused_figure_is_the_page_on_a_new_one(tmp_path: Path
         _title, fresh = _log_page("second", "", results[second][0], results[second][1])
         assert page is reused.fig and fresh is not page
         assert page_content(page) == page_content(fresh)
+
+
+def test_a_log_page_names_its_reference(tmp_path: Path) -> None:
+    """The legend says what the reference was: the INS (lateral speed) or, where only a measured
+    sideslip channel (a Correvit's) is in the log, that channel."""
+    from reports.batch_report import _log_page, _LogResult
+
+    legends = {}
+    for source in ("lateral_speed_m_s", "sideslip_rad"):
+        ts = make_timeseries(("kf",), n=200, with_states=False, with_slips=False)
+        if source == "sideslip_rad":
+            ts["sideslip_rad"] = ts.pop("lateral_speed_m_s") / ts["speed_m_s"]
+        rms = make_rms(ts, ("kf",), log=f"{source}.blf")
+        write_log_results(tmp_path / source, ts, rms, {}, plots=False, observers=("kf",), title="t",
+                          nominal_stiffness_N_per_rad={})
+        _title, page = _log_page(source, "", _LogResult(tmp_path / source, rms, {}), ("kf",))
+        legends[source] = page_content(page)["axes"][0]["legend"]
+    assert "reference (INS)" in legends["lateral_speed_m_s"]
+    assert "reference (measured sideslip)" in legends["sideslip_rad"]
+    assert "reference (INS)" not in legends["sideslip_rad"]
