@@ -60,7 +60,7 @@ def manoeuvre(vehicle, tuning, duration_s=DURATION_S):
     d = sum(lane_change_steer(t, start_s=s0 * f, period_s=4.0, amplitude_rad=0.025) for s0 in range(2, 58, 6))
     slips = np.where(((t > 20 * f) & (t < 30 * f))[:, None], 0.05, 0.0) * np.ones(len(vehicle.axles))
     return simulate_truth(vehicle, t, u, d, extra_states=(0.3, 0.8, 5.0), slips=slips,
-                          r_variances=tuning.r, seed=0, oversample=2)
+                          r_variances=tuning.resolve(vehicle).r, seed=0, oversample=2)
 
 
 def timed(fn, repeats):

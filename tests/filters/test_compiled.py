@@ -247,9 +247,16 @@ def test_innovation_gate_in_the_lanes_kernel(example_vehicle, tuning, braking_st
         _close(ra, rb, "laukf")
 
 
-@pytest.mark.parametrize("change", [dict(speed_rate_terms=True), dict(q_meaning="per_step")])
-@pytest.mark.parametrize("name,B", [pytest.param("laukf", 1, marks=STEPS), pytest.param("laukf", 8, marks=LANES),
-                                    pytest.param("laekf", 1, marks=LANES)])
+# each case with the worker that compiles its kernel: a laukf batch with the speed-rate terms runs
+# run_ukf variant by variant (the lanes kernel has no such terms), with the q_meaning change the lanes
+_OPTION_CASES = [("laukf", 1, "speed_rate_terms", STEPS), ("laukf", 1, "q_meaning", STEPS),
+                 ("laukf", 8, "speed_rate_terms", STEPS), ("laukf", 8, "q_meaning", LANES),
+                 ("laekf", 1, "speed_rate_terms", LANES), ("laekf", 1, "q_meaning", LANES)]
+_OPTION = {"speed_rate_terms": dict(speed_rate_terms=True), "q_meaning": dict(q_meaning="per_step")}
+
+
+@pytest.mark.parametrize("name,B,change", [pytest.param(n, b, _OPTION[o], marks=g, id=f"{n}-{b}-{o}")
+                                           for n, b, o, g in _OPTION_CASES])
 def test_tuning_options_in_the_kernels(example_vehicle, tuning, braking_stop, change, name, B):
     t, ch = braking_stop
     tun = replace(tuning, **change)

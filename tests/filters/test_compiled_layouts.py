@@ -94,8 +94,19 @@ def test_compiled_equals_numpy_on_every_layout(tuning, path, name):
         assert b.diagnostics[key] == a.diagnostics[key], key
 
 
-@pytest.mark.xdist_group("numba-lanes-ekf")   # the lanes kernel (and run_ukf where the layout does not fit it)
-@pytest.mark.parametrize("path", LAYOUT_FILES, ids=[p.stem for p in LAYOUT_FILES])
+def _batch_group(path: Path):
+    """The worker that compiles the kernel a laukf batch on this layout runs: the lanes kernel's
+    (numba-lanes-ekf) for a layout with its counts (filters.compiled.engine.fits_lanes: 8 vehicle
+    states, 3 adaptive groups, 5 axles, 6 measurements), else run_ukf's (numba-steps)."""
+    from filters.layout import N_AXLES, N_MEASUREMENTS, N_VEHICLE_STATES
+
+    vehicle = load_vehicle(path)
+    lay = vehicle.layout
+    fits = (lay.nx, len(vehicle.adaptive_state_names), lay.nf, lay.nz) == (N_VEHICLE_STATES, 3, N_AXLES, N_MEASUREMENTS)
+    return pytest.mark.xdist_group("numba-lanes-ekf" if fits else "numba-steps")
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=_batch_group(p), id=p.stem) for p in LAYOUT_FILES])
 def test_a_batch_on_every_layout_equals_the_numpy_batch(tuning, path):
     """8 laukf variants: the lanes kernel where the layout has its sizes, else variant by variant."""
     from filters.compiled.engine import CompiledSteps, fits_lanes
@@ -107,6 +118,7 @@ def test_a_batch_on_every_layout_equals_the_numpy_batch(tuning, path):
                 for f in np.linspace(0.7, 1.3, 8)]
     obs = Observer("laukf", vehicles, tuning)
     assert CompiledSteps(obs).lanes == fits_lanes(obs)
+    assert fits_lanes(obs) == (_batch_group(path).args[0] == "numba-lanes-ekf")   # the grouping's rule
     a = run_observer_batch("laukf", vehicles, tuning, t, ch, engine="numpy")
     b = run_observer_batch("laukf", vehicles, tuning, t, ch, engine="compiled")
     for ra, rb in zip(a, b):
