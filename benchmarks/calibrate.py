@@ -6,15 +6,15 @@
 The built-in plant simulates ``--logs`` linear-range manoeuvres (high-friction lane changes and
 J-turns at 50-90 km/h, lateral acceleration below ~0.25 g, 10 s each, CSV with the INS) of the
 example vehicle. Their vehicle file is then made deliberately wrong: every cornering stiffness
-+40 % and the trailer's yaw inertia +30 % (the example of docs/workflow.md). ``calibrate`` (the
-same code as the command, ``sideslip_cli.calibrate.run_calibrate``) fits them.
++40 % and the trailer's yaw inertia +30 % (the example of docs/test-day-calibration.md).
+``calibrate`` (the same code as the command, ``sideslip_cli.calibrate.run_calibrate``) fits them.
 
 Printed: wall and CPU time of the calibration (median of ``--repeat`` runs; the simulation is not
 counted), passes and variant runs, the fitted stiffness of each group against the plant's true
 value, and the held-out RMS sideslip error of the observer, start against fitted. Baseline in the
 same run: the true vehicle file with the start tuning, scored on the same samples (every counted
 sample of every log, each held out once), through the same observer. ``--keep DIR`` leaves the
-logs (true and wrong vehicle files) and the calibration in DIR for docs/workflow.md.
+logs (true and wrong vehicle files) and the calibration in DIR for docs/test-day-calibration.md.
 """
 
 from __future__ import annotations

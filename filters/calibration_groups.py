@@ -1,10 +1,11 @@
 """Which vehicle parameters are the adaptive groups' nominal cornering stiffnesses, and how to set them.
 
-The one place ``calibrate`` learns the vehicle's layout (docs/workflow.md). Each adaptive group of
-the observers (``Vehicle.adaptive_groups``, states ``Vehicle.adaptive_state_names``) has one
-nominal stiffness C0, the sum over its axles, that calibration scales by one factor (every axle of
-the group alike: ``Vehicle.with_changes(group.<name>.cornering_stiffness_scale=...)``). This module
-says which ``vehicle.toml`` keys hold it:
+The one place ``calibrate`` learns the vehicle's layout (docs/test-day-calibration.md). Each
+adaptive group of the observers (``Vehicle.adaptive_groups``, states
+``Vehicle.adaptive_state_names``) has one nominal stiffness C0, the sum over its axles, that
+calibration scales by one factor (every axle of the group alike:
+``Vehicle.with_changes(group.<name>.cornering_stiffness_scale=...)``). This module says which
+``vehicle.toml`` keys hold it:
 
 - the general form (``[[unit]]`` with ``[[unit.axle]]``): one group per ``adaptive_group``, named
   as the group; its keys are the ``cornering_stiffness`` of its axles, the k-th ``[[unit.axle]]``

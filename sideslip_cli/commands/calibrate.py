@@ -1,5 +1,6 @@
 """``sideslip-cli calibrate LOGS... --out DIR``: fit the vehicle's cornering stiffnesses and the
-observers' Q to logs with a reference sideslip (INS or measured), any layout (docs/workflow.md)."""
+observers' Q to logs with a reference sideslip (INS or measured), any layout
+(docs/test-day-calibration.md)."""
 
 from __future__ import annotations
 
