@@ -59,8 +59,15 @@ RMS_COLUMNS: tuple[str, ...] = SPEC_RMS_COLUMNS + (FAILURE_COLUMN,)
 def with_failure_column(rms: pd.DataFrame) -> pd.DataFrame:
     """``rms`` with an empty ``failure`` column where it has none (rows made or written before it)."""
     if FAILURE_COLUMN in rms.columns:
-        return rms.assign(**{FAILURE_COLUMN: rms[FAILURE_COLUMN].map(lambda v: "" if v is None or v != v else str(v))})
+        return rms.assign(**{FAILURE_COLUMN: rms[FAILURE_COLUMN].map(_failure_text)})
     return rms.assign(**{FAILURE_COLUMN: ""})
+
+
+def _failure_text(value: Any) -> str:
+    """The ``failure`` field: "" for none (None, NaN), else the text."""
+    return "" if value is None or value != value else str(value)
+
+
 # An observer's smoothed estimate (``--smooth``, filters.smoothing): rms.csv / table rows and
 # columns "<observer>+rts", timeseries.csv columns beta_<observer>_smoothed_deg, error_..._deg
 SMOOTHED_SUFFIX = "+rts"
@@ -153,30 +160,26 @@ def summary_json_text(summary: Mapping[str, Any]) -> str:
     return json.dumps(to_json_value(summary), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
 
 
-def _check_rms(rms: Rows, out_dir: Path) -> "pd.DataFrame | list[dict[str, Any]]":
-    """``rms`` with exactly :data:`RMS_COLUMNS` in order (``failure`` "" where absent or empty): a
-    DataFrame for a DataFrame, else a list of rows (each a dict in column order)."""
+def _check_rms(rms: Rows, out_dir: Path) -> list[dict[str, Any]]:
+    """``rms`` (a DataFrame or rows) as rows with exactly :data:`RMS_COLUMNS` in order (``failure``
+    "" where absent or empty), each a dict in column order."""
     if is_frame(rms):
         columns = list(rms.columns)
+        rows = rms.to_dict(orient="records")
+        checked = True                  # a frame's columns are known even without rows
     else:
-        rms = list(rms)
-        columns = list(dict.fromkeys(key for row in rms for key in row))
-    missing = [c for c in SPEC_RMS_COLUMNS if c not in columns] if columns or is_frame(rms) else []
+        rows = list(rms)
+        columns = list(dict.fromkeys(key for row in rows for key in row))
+        checked = bool(columns)
+    missing = [c for c in SPEC_RMS_COLUMNS if c not in columns] if checked else []
     extra = [c for c in columns if c not in RMS_COLUMNS]
     if missing or extra:
         raise SideslipError(
             f"rms table for {out_dir.name} has the wrong columns: expected {', '.join(RMS_COLUMNS)}; "
             f"missing {missing or 'none'}, unexpected {extra or 'none'}",
             path=out_dir, hint="this is a bug in the pipeline; please report it")
-    if is_frame(rms):
-        return with_failure_column(rms).loc[:, list(RMS_COLUMNS)]
     return [{**{c: row.get(c) for c in SPEC_RMS_COLUMNS}, FAILURE_COLUMN: _failure_text(row.get(FAILURE_COLUMN))}
-            for row in rms]
-
-
-def _failure_text(value: Any) -> str:
-    """The ``failure`` field: "" for none (None, NaN), else the text (with_failure_column's rule)."""
-    return "" if value is None or value != value else str(value)
+            for row in rows]
 
 
 def rms_csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -321,12 +324,8 @@ def write_log_results(out_dir: Path, timeseries: Columns, rms: Rows, summary: di
     with atomic_directory(out_dir) as tmp:
         say(TIMESERIES_FILE)
         write_timeseries_csv(tmp / TIMESERIES_FILE, ts_out)
-        if is_frame(rms_out):
-            rms_out.to_csv(tmp / RMS_FILE, index=False, float_format=FLOAT_FORMAT, na_rep="",
-                           lineterminator="\n")
-        else:
-            with open(tmp / RMS_FILE, "w", encoding="utf-8", newline="") as fh:
-                fh.write(rms_csv_text(rms_out))
+        with open(tmp / RMS_FILE, "w", encoding="utf-8", newline="") as fh:
+            fh.write(rms_csv_text(rms_out))
         files = [TIMESERIES_FILE, RMS_FILE]
         if plots:
             say(PLOTS_FILE)
