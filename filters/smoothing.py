@@ -33,9 +33,9 @@ to the mean carried back. A clamp moves one state (a dC onto its bound) and leav
 correlated with it where they were; inside the recursion the next step's dx then held the clamped
 dC's whole distance from its prediction, every step, and the cross gains turned it into a beta
 that ran away (6 s plant records at the limit: laekf in the slip-control braking corner 0.60 ->
-55.6 deg RMS, laukf in the ASD one 0.76 -> 43.5; carried unclamped, the laekf's is 0.48). P_s gets the eigenvalue cap (LAUKFe) inside the recursion, is
-symmetrised and, if its Cholesky factorisation fails, repaired as the filter repairs P
-(filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
+55.6 deg RMS, laukf in the ASD one 0.76 -> 43.5; carried unclamped, the laekf's is 0.48). P_s
+gets the eigenvalue cap (LAUKFe) inside the recursion, is symmetrised and, if its Cholesky
+factorisation fails, repaired as the filter repairs P (filters.kalman.robust_cholesky). Counts: ``smoothing_covariance_repairs``,
 ``smoothing_clamps`` (samples whose returned smoothed mean a clamp moved), ``smoothing_breaks``
 (a prediction covariance that was not finite or positive definite, or a smoothed step that was
 not finite: the smoothed estimate restarts from the filtered one there).
