@@ -14,7 +14,6 @@ import pytest
 
 from filters.calibration import CalibrationLog, calibrate, make_folds, pooled_noise, run_variants, scaled_tuning
 from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
-from filters.layout import State
 from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
 from filters.tyres import LinearTyres
@@ -28,13 +27,16 @@ def vehicle(example_vehicle):
     return example_vehicle
 
 
-def _log(vehicle, name, steer_fn, speed, duration_s, seed, amplitude):
+def simulated_log(vehicle, name, steer_fn, speed, duration_s, seed, amplitude, r_variances=R_TRUE):
+    """A CalibrationLog of ``vehicle`` (any layout) at constant ``speed`` m/s: truth of the linear
+    model with sensor noise ``r_variances`` (the layout's channels, SI units squared) and an INS
+    reference of 0.02 deg noise (tests/filters/test_calibration_layouts.py uses it too)."""
     t = np.arange(0.0, duration_s, 1.0 / RATE_HZ)
     u = np.full(t.shape, speed)
     delta = steer_fn(t, start_s=0.5, amplitude_rad=amplitude)
-    truth = simulate_truth(vehicle, t, u, delta, law=LinearTyres(), r_variances=R_TRUE, seed=seed, oversample=2)
+    truth = simulate_truth(vehicle, t, u, delta, law=LinearTyres(), r_variances=r_variances, seed=seed, oversample=2)
     rng = np.random.default_rng(seed + 100)
-    beta_ref = truth.states[:, State.BETA1] + rng.normal(0.0, math.radians(0.02), t.size)   # an INS
+    beta_ref = truth.states[:, vehicle.layout.beta1] + rng.normal(0.0, math.radians(0.02), t.size)   # an INS
     return CalibrationLog(name, t, truth.channels, beta_ref, np.ones(t.size, bool))
 
 
@@ -42,9 +44,9 @@ def _log(vehicle, name, steer_fn, speed, duration_s, seed, amplitude):
 def logs(vehicle):
     # linear-range manoeuvres: lateral acceleration below ~0.15 g
     return [
-        _log(vehicle, "lane change 20 m/s", lambda t, **k: lane_change_steer(t, period_s=2.5, **k), 20.0, 3.5, 1, 0.02),
-        _log(vehicle, "j-turn 15 m/s", lambda t, **k: j_turn_steer(t, ramp_s=1.0, **k), 15.0, 3.5, 2, 0.025),
-        _log(vehicle, "lane change 25 m/s", lambda t, **k: lane_change_steer(t, period_s=2.0, **k), 25.0, 3.0, 3, 0.012),
+        simulated_log(vehicle, "lane change 20 m/s", lambda t, **k: lane_change_steer(t, period_s=2.5, **k), 20.0, 3.5, 1, 0.02),
+        simulated_log(vehicle, "j-turn 15 m/s", lambda t, **k: j_turn_steer(t, ramp_s=1.0, **k), 15.0, 3.5, 2, 0.025),
+        simulated_log(vehicle, "lane change 25 m/s", lambda t, **k: lane_change_steer(t, period_s=2.0, **k), 25.0, 3.0, 3, 0.012),
     ]
 
 

@@ -16,11 +16,12 @@ import pytest
 from filters.calibration import (CalibrationLog, calibrate, make_folds, observer_state_kinds, q_kinds, run_variants,
                                  scaled_tuning, withheld_channels)
 from filters.calibration_groups import field_values, group_stiffness, scaled_vehicle, stiffness_groups
-from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
+from filters.truth import j_turn_steer, lane_change_steer
 from filters.tuning import load_tuning
-from filters.tyres import LinearTyres
 from filters.vehicle import load_vehicle, vehicle_from_mapping
 from sideslip_cli.calibrate import rewrite_vehicle_toml
+
+from test_calibration import simulated_log
 
 REPO = Path(__file__).resolve().parents[2]
 VEHICLE_FILES = sorted((REPO / "examples" / "vehicles").glob("*.toml")) + [REPO / "examples" / "vehicle.toml"]
@@ -83,15 +84,11 @@ def car():
     return load_vehicle(REPO / "examples" / "vehicles" / "car.toml")
 
 
+CAR_R_TRUE = (0.02, 2e-6)   # the car's lateral accelerometer, yaw gyro (SI units squared)
+
+
 def _car_log(car, name, steer_fn, speed, duration_s, seed, amplitude):
-    t = np.arange(0.0, duration_s, 1.0 / RATE_HZ)
-    u = np.full(t.shape, speed)
-    delta = steer_fn(t, start_s=0.5, amplitude_rad=amplitude)
-    r_true = (0.02, 2e-6)                        # lateral accelerometer, yaw gyro (SI units squared)
-    truth = simulate_truth(car, t, u, delta, law=LinearTyres(), r_variances=r_true, seed=seed, oversample=2)
-    rng = np.random.default_rng(seed + 100)
-    beta_ref = truth.states[:, car.layout.beta1] + rng.normal(0.0, math.radians(0.02), t.size)
-    return CalibrationLog(name, t, truth.channels, beta_ref, np.ones(t.size, bool))
+    return simulated_log(car, name, steer_fn, speed, duration_s, seed, amplitude, r_variances=CAR_R_TRUE)
 
 
 @pytest.fixture(scope="module")
