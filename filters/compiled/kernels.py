@@ -725,38 +725,28 @@ def masked_update(x, P, y, Pxz, Szz, mask, H, R, joseph, gate, counts, Sm, Ls, G
     for i in range(n):
         for r in range(m):
             K[i, r] = G[r, i]
-    if joseph:
-        # P <- (I - K H) P (I - K H)^T + K R K^T
-        IKH = np.empty((n, n))
-        for i in range(n):
-            for j in range(n):
-                t = 1.0 if i == j else 0.0
-                for r in range(m):
-                    t -= K[i, r] * H[r, j]
-                IKH[i, j] = t
-        T = np.empty((n, n))
-        matmul(IKH, P, T)
-        KR = np.empty((n, m))
-        matmul(K, R, KR)
-        for i in range(n):
-            for j in range(n):
-                t = 0.0
-                for k in range(n):
-                    t += T[i, k] * IKH[j, k]
-                for r in range(m):
-                    t += KR[i, r] * K[j, r]
-                    if mask[r] and Sm[r, r] != Szz[r, r]:     # the gate's raise of R
-                        t += (Sm[r, r] - Szz[r, r]) * K[i, r] * K[j, r]
-                P[i, j] = t
-    else:
-        # P <- P - K PxzD^T
-        for i in range(n):
-            for j in range(n):
-                t = 0.0
-                for r in range(m):
-                    if mask[r]:
-                        t += K[i, r] * Pxz[j, r]
-                P[i, j] -= t
+    # Joseph's form (the UKF's update returned above): P <- (I - K H) P (I - K H)^T + K R K^T
+    IKH = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            t = 1.0 if i == j else 0.0
+            for r in range(m):
+                t -= K[i, r] * H[r, j]
+            IKH[i, j] = t
+    T = np.empty((n, n))
+    matmul(IKH, P, T)
+    KR = np.empty((n, m))
+    matmul(K, R, KR)
+    for i in range(n):
+        for j in range(n):
+            t = 0.0
+            for k in range(n):
+                t += T[i, k] * IKH[j, k]
+            for r in range(m):
+                t += KR[i, r] * K[j, r]
+                if mask[r] and Sm[r, r] != Szz[r, r]:     # the gate's raise of R
+                    t += (Sm[r, r] - Szz[r, r]) * K[i, r] * K[j, r]
+            P[i, j] = t
     symmetrise(P)
     return True, (nis if present > 0 else np.nan)
 
