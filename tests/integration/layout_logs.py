@@ -119,13 +119,15 @@ def write_linear_log(folder: Path, vehicle_path: Path, *, speed_m_s: float = 20.
 
 
 def run_cli(log: LinearLog, out: Path, *extra: str):
-    """``sideslip-cli run`` on the log (numpy engine: same results, no kernel build) -> click Result."""
+    """``sideslip-cli run`` on the log (engine: conftest.engine_for) -> click Result."""
     from click.testing import CliRunner
 
     from sideslip_cli.cli import main
 
+    from .conftest import engine_for
+
     return CliRunner().invoke(main, ["run", str(log.log), "--config", str(log.config), "--out", str(out),
-                                     "--engine", "numpy", *extra])
+                                     "--engine", engine_for(), *extra])
 
 
 def check_layout_result(log: LinearLog, out: Path, result, observers: tuple[str, ...] | None = None) -> dict:

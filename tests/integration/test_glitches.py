@@ -10,7 +10,7 @@ import pytest
 
 from filters.layout import OBSERVERS
 
-from .conftest import run_pipeline, write_table_log
+from .conftest import engine_for, run_pipeline, write_table_log
 
 GLITCH_INDEX = 200  # t = 2.0 s, mid lane change
 
@@ -39,7 +39,7 @@ def test_a_single_corrupted_sample_is_rejected(tmp_path, base_run, base_result, 
     its clean RMS (without the gate: the LAUKF 3-10x, the KF 1.5-5x) and leaves no visible error."""
     _, rms_clean, _, _ = base_result
     log = write_table_log(tmp_path / "logs", _with_glitch(base_run, channel, value), stem="glitch")
-    _, rms, ts, summary = run_pipeline(log, tmp_path / "out", engine="numpy")
+    _, rms, ts, summary = run_pipeline(log, tmp_path / "out")
     for obs in OBSERVERS:
         assert rms.loc[obs, "rms_deg"] < 1.05 * rms_clean.loc[obs, "rms_deg"], (obs, rms.loc[obs, "rms_deg"])
         assert ts[f"error_{obs}_deg"].abs().iloc[GLITCH_INDEX:].max() < 0.6, obs
@@ -54,7 +54,7 @@ def _estimate_with_gate(log, gate):
     setup = prepare_setup(log, RunOptions())
     aligned = import_log(log, setup.config, rate_hz=setup.config.rate_hz, wheel_radius_m=setup.vehicle.tyre.rolling_radius)
     setup = dataclasses.replace(setup, tuning=dataclasses.replace(setup.tuning, innovation_gate=gate))
-    _, rows, diagnostics, _, _ = estimate(aligned, setup, OBSERVERS, engine="numpy")
+    _, rows, diagnostics, _, _ = estimate(aligned, setup, OBSERVERS, engine=engine_for())
     return {row["observer"]: row["rms_deg"] for row in rows}, diagnostics
 
 
@@ -93,7 +93,7 @@ def test_an_absurd_value_costs_nothing_and_prints_no_numpy_warning(tmp_path, bas
     from .conftest import cli
 
     log = write_table_log(tmp_path / "logs", _with_glitch(base_run, "tractor_yaw_rate", 1e30), stem="absurd")
-    result = cli("run", log, "--engine", "numpy", "--no-plots", "--out", tmp_path / "out")
+    result = cli("run", log, "--engine", engine_for(), "--no-plots", "--out", tmp_path / "out")
     assert result.exit_code == 0, result.stderr
     assert "RuntimeWarning" not in result.stderr and "Warning:" not in result.stderr, result.stderr
     assert "Traceback" not in result.stderr, result.stderr

@@ -26,6 +26,7 @@ from click.testing import CliRunner
 from filters.layout import OBSERVERS
 from sideslip_cli.cli import main
 
+from .conftest import engine_for
 from .layout_logs import check_layout_result, layout_log, run_cli
 
 DATA = Path(__file__).resolve().parent / "data" / "uahl-revsted"
@@ -55,7 +56,7 @@ def test_real_passenger_car(tmp_path: Path, realdata: Path) -> None:
     if not log.is_file():
         pytest.skip(f"{log} not found")
     result = CliRunner().invoke(main, ["run", str(log), "--config", str(DATA / "sideslip.toml"), "--out",
-                                       str(tmp_path / "out"), "--engine", "numpy", "--no-plots"])
+                                       str(tmp_path / "out"), "--engine", engine_for(), "--no-plots"])
     assert result.exit_code == 0, result.output
     folder = tmp_path / "out" / "OBD_Sample"
     rms = pd.read_csv(folder / "rms.csv").set_index("observer")

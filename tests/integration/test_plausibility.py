@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from .conftest import Source, cli, si_sources, write_table_log
+from .conftest import Source, cli, engine_for, si_sources, write_table_log
 
 
 FAST = ("--no-plots", "--engine", "numpy", "--observers", "kf,laukf")   # what the checks need, quickly
@@ -122,10 +122,10 @@ def test_a_speed_source_that_stops_early_is_found(tmp_path, base_run):
 
 @pytest.fixture(scope="module")
 def clean_result(tmp_path_factory, base_run):
-    """The clean SI table log of ``base_run`` through ``run`` (numpy engine): (out folder, result)."""
+    """The clean SI table log of ``base_run`` through ``run``: (out folder, result)."""
     folder = tmp_path_factory.mktemp("clean")
     log = write_table_log(folder / "logs", base_run, stem="si")
-    return folder / "out", _run(log, folder / "out", options=("--no-plots", "--engine", "numpy"))
+    return folder / "out", _run(log, folder / "out", options=("--no-plots", "--engine", engine_for()))
 
 
 def test_one_absurd_value_is_dropped_counted_and_the_log_still_runs(tmp_path, base_run, clean_result):

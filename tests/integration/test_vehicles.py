@@ -14,7 +14,7 @@ import pytest
 
 from filters.layout import OBSERVERS
 
-from .conftest import cli
+from .conftest import cli, engine_for
 
 G = 9.80665  # m/s^2, standard gravity
 
@@ -64,7 +64,7 @@ def _simulate_and_run(tmp_path: Path, vehicle_text: str):
     assert result.exit_code == 0, result.stderr
     log = next(sim.glob("lane_change_*.csv"))
     out = tmp_path / "out"
-    run = cli("run", log, "--out", out, "--no-plots", "--engine", "numpy")
+    run = cli("run", log, "--out", out, "--no-plots", "--engine", engine_for())
     assert run.exit_code == 0, run.stderr
     return sim, pd.read_csv(out / log.stem / "rms.csv").set_index("observer"), pd.read_csv(sim / "truth.csv")
 
