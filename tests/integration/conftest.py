@@ -106,35 +106,49 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
     return log
 
 
-def engine_for(observers=OBSERVERS) -> str:
+# engine_for's choice, made once per test: a test that compares two runs compares one engine's
+_ENGINE_OF_TEST: dict[str, str] = {}
+
+
+@pytest.fixture(autouse=True)
+def _one_engine_per_test():
+    _ENGINE_OF_TEST.clear()
+    yield
+
+
+def engine_for() -> str:
     """The engine for a test that is not about the engine: "auto" (the compiled kernels) where
-    numba's cache already holds every kernel the observers need, else "numpy"; neither adds a note.
+    numba's cache already holds the kernels of all five observers, else "numpy"; neither adds a
+    note. Chosen once per test, for all its runs.
 
     The kernels are built by the tests of the compiled engine (tests/filters/test_compiled.py: each
     group on one worker, scheduled first), or by an earlier session; they give the numpy
     reference's results to rounding (those tests check it), run each step 20-40x faster, and load
     from the cache in about a second. A test that does not test them never waits minutes for them.
     """
-    from filters.compiled import numba_version
+    if "engine" not in _ENGINE_OF_TEST:
+        from filters.compiled import numba_version
 
-    if numba_version() is None:
-        return "numpy"
-    from filters.compiled.engine import kernels_cached
+        engine = "numpy"
+        if numba_version() is not None:
+            from filters.compiled.engine import kernels_cached
 
-    return "auto" if kernels_cached(observers) else "numpy"
+            engine = "auto" if kernels_cached(OBSERVERS) else "numpy"
+        _ENGINE_OF_TEST["engine"] = engine
+    return _ENGINE_OF_TEST["engine"]
 
 
 def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None,
                  engine: str | None = None):
     """``process_log`` without plots -> (outcome, rms by observer as a Series, timeseries frame, summary).
-    ``engine``: default :func:`engine_for` the observers."""
+    ``engine``: default :func:`engine_for`."""
     import json
 
     from sideslip_cli.pipeline import RunOptions, process_log
 
     outcome = process_log(log, RunOptions(out_dir=out, plots=False, observers=tuple(observers),
                                           rate_hz=rate_hz, config_path=config,
-                                          engine=engine_for(observers) if engine is None else engine))
+                                          engine=engine_for() if engine is None else engine))
     if outcome.status != "done":
         return outcome, None, None, None
     folder = outcome.result_dir

@@ -63,7 +63,7 @@ def _covariance_bounded(run, vehicle, obs="laukf"):
     wheels = {c: v for c, v in run.sensors.items() if c.startswith("wheel_speed")}
     for tag, slip in axle_slips(run.sensors["speed"], wheels, vehicle.tyre.rolling_radius).items():
         channels[f"slip_{tag}"] = np.nan_to_num(slip)
-    result = run_observer(obs, vehicle, load_tuning("experiment"), run.time_s, channels, engine=engine_for((obs,)))
+    result = run_observer(obs, vehicle, load_tuning("experiment"), run.time_s, channels, engine=engine_for())
     p = result.covariance_diag
     assert np.isfinite(p).all() and (p > 0).all()
     beta = result.state_names.index("beta1")

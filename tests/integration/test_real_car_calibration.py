@@ -46,7 +46,7 @@ def halves(realdata: Path, tmp_path_factory) -> tuple[Path, Path]:
 
 def _run_rms(log: Path, config: Path, tuning: str, out: Path) -> dict[str, float]:
     result = CliRunner().invoke(main, ["run", str(log), "--config", str(config), "--tuning", tuning,
-                                       "--observers", OBSERVER, "--engine", engine_for((OBSERVER,)), "--out", str(out)])
+                                       "--observers", OBSERVER, "--engine", engine_for(), "--out", str(out)])
     assert result.exit_code == 0, result.output
     with (out / log.stem / "rms.csv").open(newline="") as f:
         return {row["observer"]: float(row["rms_deg"]) for row in csv.DictReader(f)}
@@ -57,7 +57,7 @@ def test_calibrated_on_the_first_half_no_worse_on_the_second(halves, tmp_path: P
     cal = tmp_path / "cal"
     result = CliRunner().invoke(main, ["calibrate", str(first), "--config", str(DATA / "sideslip.toml"),
                                        "--out", str(cal), "--observers", OBSERVER, "--folds", "2",
-                                       "--iterations", "2", "--engine", engine_for(("kf", OBSERVER))])
+                                       "--iterations", "2", "--engine", engine_for()])
     assert result.exit_code == 0, result.output
     record = json.loads((cal / "calibration.json").read_text())
     assert record["folds"]["kind"] == "time blocks"
