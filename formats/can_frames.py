@@ -271,13 +271,23 @@ def _quiet_readers():
 
 
 def _close_files_in_traceback(exc: BaseException, path: Path) -> None:
-    """Close the open binary files on ``path`` held by the frames an exception unwound through."""
+    """Close the open binary files on ``path`` held by the frames an exception unwound through, and
+    delete asammdf's working copy of it.
+
+    asammdf copies an unfinalised MF4 (as CANedge loggers write them) to the temporary folder as
+    ``<12 hex digits>_<name>`` and deletes the copy when the file is closed; when reading the copy
+    fails, nothing closes it and the copy stays behind, one per broken log.
+    """
     name = str(path)
     tb = exc.__traceback__
     while tb is not None:
         for value in tb.tb_frame.f_locals.values():
             if isinstance(value, io.BufferedReader) and not value.closed and str(getattr(value, "name", "")) == name:
                 value.close()
+            copy = getattr(value, "name", None) if getattr(value, "_delete_on_close", False) is True else None
+            if (isinstance(copy, Path) and copy.name.endswith(f"_{path.name}") and copy.resolve() != path.resolve()
+                    and copy.parent.resolve() != path.parent.resolve()):
+                copy.unlink(missing_ok=True)
         tb = tb.tb_next
 
 

@@ -168,6 +168,33 @@ def test_a_damaged_mf4_is_one_clean_error_with_nothing_else_on_stderr(tmp_path, 
     assert not unraisable
 
 
+@pytest.mark.parametrize("keep_bytes", [2000, 6000])
+def test_a_damaged_unfinalised_mf4_leaves_no_copy_in_the_temporary_folder(tmp_path, monkeypatch, keep_bytes):
+    """asammdf copies an unfinalised MF4 (CANedge loggers write them so) into the temporary folder
+    and deletes the copy on close; when the copy fails to read, it stayed behind: one file per
+    broken log in the user's temporary folder (found in /tmp after the fuzz tests)."""
+    import tempfile
+
+    pytest.importorskip("asammdf")
+    path = synth.write(tmp_path, "mf4")
+    data = bytearray(path.read_bytes())
+    data[60] = 1                      # the identification block's id_unfin_flags: not finalised
+    path.write_bytes(bytes(data[:keep_bytes]))
+    temporary = tmp_path / "temporary"
+    temporary.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temporary))
+    with pytest.raises(LogError, match="cannot open as a .mf4 CAN log"):
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert list(temporary.iterdir()) == []
+    # the same log whole is read, and its copy is gone after the read too
+    data_whole = bytearray(synth.write(tmp_path / "whole", "mf4").read_bytes())
+    data_whole[60] = 1
+    whole = tmp_path / "whole" / "synth.mf4"
+    whole.write_bytes(bytes(data_whole))
+    assert import_log(whole, load_config(tmp_path / "whole" / "sideslip.toml")).time_s.size > 0
+    assert list(temporary.iterdir()) == []
+
+
 def test_a_dbc_error_is_our_one_line_without_cantools_notes_on_stderr(tmp_path, caplog):
     """Found by tests/formats/test_fuzz.py (dbc:30): cantools logged 'Overwriting message' (stderr)."""
     path = synth.write(tmp_path, "asc")
