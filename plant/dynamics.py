@@ -26,14 +26,16 @@ The state vector layout is fixed for unit 1 (``S_*``) and otherwise held by the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from filters.errors import ConfigError
 from filters.vehicle import GRAVITY_M_S2, Tyre, Vehicle, load_groups
 from plant.parameters import LIGHT_VEHICLE_MAX_MASS_KG, ClassParameters, PlantParameters
-from plant.tyre import fancher_forces, load_factor
+from plant.tyre import fancher_force, load_factor
 
 # ---- fixed part of the state layout (unit 1's planar motion; the rest is per model) -------
 S_X, S_Y, S_PSI1, S_U1, S_V1, S_R1 = range(6)
@@ -142,6 +144,7 @@ class PlantModel:
     reference_wheel: int         # the wheel whose tyre defines the road's mu (road_friction)
     radius: float                # rolling radius, m
     total_mass: float
+    tables: "EquationTables | None" = None   # constant parts of the equations (set by build_model)
 
     @property
     def n_units(self) -> int:
@@ -313,7 +316,7 @@ def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
     last = vehicle.units[-1]
     first_axle_last = n_axles - len(last.axles)
     reference_wheel = 2 * (first_axle_last + len(last.axles) // 2)
-    return PlantModel(
+    model = PlantModel(
         vehicle=vehicle, params=params, cls=cls, tyre=tyre, units=tuple(units),
         coupling_roll_stiffness=tuple(
             float(c.roll_stiffness) if (c.roll_stiffness is not None and units[j].roll and units[j + 1].roll) else 0.0
@@ -332,128 +335,63 @@ def build_model(vehicle: Vehicle, params: PlantParameters) -> PlantModel:
         steer_wheelbase=float(steer_wheelbase), reference_wheel=reference_wheel,
         radius=tyre.rolling_radius, total_mass=vehicle.total_mass,
     )
+    return replace(model, tables=equation_tables(model))
 
 
-@dataclass
-class Inputs:
-    """What is held constant through one integration step (set by the controllers)."""
+# ---- constant parts of the equations, tabulated once per model ---------------------------
 
-    brake_target: np.ndarray     # (W,) N m
-    brake_rate: np.ndarray       # (W,) 1/s: d(T)/dt = (target - T) * rate (0 = hold)
-    braking: bool                # brakes active: the speed controller is off
-    speed_ref: float             # m/s
-    path: object                 # plant.paths path (nearest(x, y, heading_rad))
-    mu0: float
-    muf: float
-    vf: float
-    bank_rad: float = 0.0        # road cross-slope, positive = right side low
+# the first two entries of the acceleration vector q: unit 1's u1', v1'
+Q_U1, Q_V1 = 0, 1
 
 
+class WheelConstants(NamedTuple):
+    """One wheel position as its equations see it (Python floats, for the per-wheel loops)."""
+
+    unit: int
+    axle: int
+    x: float                     # from A of its unit, m
+    y: float                     # m, + left
+    steer_ratio: float           # road-wheel angle / steer
+    tyres: float                 # tyres at this position
+    fz_static: float             # N
+    inertia: float               # spin inertia, kg m^2
 
 
-class Kinematics:
-    """Velocities of every unit's reference point (its own yaw frame) from the state, exactly.
+@dataclass(frozen=True)
+class EquationTables:
+    """What the equations of motion need that does not change with the state (``build_model``).
 
-    Coupling j joins unit j's rear coupling point to unit j+1's front one; each point's velocity
-    on its rolling body is (u + r h sin phi, v + r x_c - h cos phi phi'), and
-    (u_{j+1}, v_{j+1}) = Rot(theta_j) v_c,j - (r h' sin phi', r x_f - h' cos phi' phi').
-    With ``accel`` it also holds (u_i', v_i') = T_i q + t0_i, linear in q (docs/plant.md).
+    Shapes: W wheel positions, A axles, n units, S = n_states, nq accelerations, ``size`` = nq
+    + 2 (n - 1) unknowns of the linear system (q, then (Hx, Hy) of each coupling).
     """
 
-    __slots__ = ("u", "v", "r", "s", "c", "pd", "cos_t", "sin_t", "T", "t0")
-
-    def __init__(self, m: PlantModel, x: np.ndarray, accel: bool = False):
-        n = m.n_units
-        self.r = [x[un.i_r] for un in m.units]
-        self.s, self.c, self.pd = [], [], []
-        for un in m.units:
-            if un.roll:
-                phi = x[un.i_phi]
-                self.s.append(math.sin(phi))
-                self.c.append(math.cos(phi))
-                self.pd.append(x[un.i_phi + 1])
-            else:
-                self.s.append(0.0)
-                self.c.append(1.0)
-                self.pd.append(0.0)
-        self.u, self.v = [x[S_U1]], [x[S_V1]]
-        self.cos_t, self.sin_t = [], []
-        if accel:
-            t = np.zeros((2, m.nq))
-            t[0, 0] = 1.0
-            t[1, 1] = 1.0
-            self.T, self.t0 = [t], [(0.0, 0.0)]
-        for j in range(n - 1):
-            a, b = m.units[j], m.units[j + 1]
-            ra, sa, ca, pa = self.r[j], self.s[j], self.c[j], self.pd[j]
-            rb, sb, cb, pb = self.r[j + 1], self.s[j + 1], self.c[j + 1], self.pd[j + 1]
-            h, xr = a.rear_h, a.rear_x
-            cx = self.u[j] + ra * h * sa
-            cy = self.v[j] + ra * xr - h * ca * pa
-            th = x[m.i_theta[j]]
-            ct, st = math.cos(th), math.sin(th)
-            self.cos_t.append(ct)
-            self.sin_t.append(st)
-            hb, xf = b.front_h, b.front_x
-            self.u.append(ct * cx - st * cy - rb * hb * sb)
-            self.v.append(st * cx + ct * cy - (rb * xf - hb * cb * pb))
-            if accel:
-                tc = self.T[j].copy()
-                tc[0, a.q_r] += h * sa
-                tc[1, a.q_r] += xr
-                if a.roll:
-                    tc[1, a.q_phi] -= h * ca
-                t0x = self.t0[j][0] + ra * h * ca * pa
-                t0y = self.t0[j][1] + h * sa * pa * pa
-                thd = ra - rb
-                ax_in, ay_in = t0x - thd * cy, t0y + thd * cx
-                tb = np.empty_like(tc)
-                tb[0] = ct * tc[0] - st * tc[1]
-                tb[1] = st * tc[0] + ct * tc[1]
-                tb[0, b.q_r] -= hb * sb
-                tb[1, b.q_r] -= xf
-                if b.roll:
-                    tb[1, b.q_phi] += hb * cb
-                self.T.append(tb)
-                self.t0.append((ct * ax_in - st * ay_in - rb * hb * cb * pb,
-                                st * ax_in + ct * ay_in - hb * sb * pb * pb))
+    loads: np.ndarray            # (W + n-1, S) N per state unit: (Fz per wheel; vertical load per coupling) = ...
+    static_loads: np.ndarray     # (W + n-1,) N: ... these static loads + loads @ x (Fz then >= 0)
+    wheels: tuple[WheelConstants, ...]   # (W,)
+    driven_index: tuple[int, ...]        # the driven wheels
+    system: np.ndarray           # (size, size): the constant entries of the Newton-Euler system (others 0)
+    rows: tuple[tuple[int, int, int, int], ...]  # (n,): rows of each unit's longitudinal, lateral, yaw, roll (-1: planar) equation
+    size: int
+    # scalars of the per-wheel equations (copies of the parameters, read once per wheel)
+    radius: float                # rolling radius, m
+    min_speed: float             # slip and slip-angle denominators never below this, m/s
+    lateral_stiffness: float     # C1 of a tyre at static load, N/rad
+    longitudinal_stiffness: float  # C2, N per unit slip
+    load_sensitivity: float      # of the stiffnesses (plant.tyre.load_factor)
+    brake_lock_speed: float      # Coulomb brake torque smoothed over this wheel speed, rad/s
 
 
-def wheel_kinematics(m: PlantModel, x: np.ndarray, kin: Kinematics | None = None):
-    """Longitudinal and lateral velocity of each wheel in its own (steered) frame (W,), steer cos/sin (W,), kinematics."""
-    kin = Kinematics(m, x) if kin is None else kin
-    wu = m.wheel_unit
-    u = np.asarray(kin.u)[wu]
-    v = np.asarray(kin.v)[wu]
-    r = np.asarray(kin.r)[wu]
-    vwx = u - r * m.wheel_y
-    vwy = v + r * m.wheel_x
-    delta = m.steer_ratio * x[m.i_steer]
-    cd, sd = np.cos(delta), np.sin(delta)
-    vlx = cd * vwx + sd * vwy
-    vly = -sd * vwx + cd * vwy
-    return vlx, vly, cd, sd, kin
+def _pitch_transfer(m: PlantModel, ax: np.ndarray, hx: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """Longitudinal load transfer: change of each axle's load (A,) and of each coupling's vertical load (n-1,), N.
 
-
-def wheel_slip(m: PlantModel, vlx: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """lambda = (V - omega R) / max(V, omega R, v_min): 1 - omega R / V braking, bounded in [-1, 1]."""
-    vmin = m.params.integration.min_speed_m_s
-    wr = omega * m.radius
-    return (vlx - wr) / np.maximum(np.maximum(vlx, wr), vmin)
-
-
-def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, tuple[float, ...]]:
-    """Normal load of each wheel position (W,) (N, >= 0) and the vertical load of each coupling (N).
-
-    Longitudinal transfer: quasi-static pitch balance of each unit, last unit first: its supports
-    (load groups, and the front coupling of a unit on one group) carry the unit's share of the
-    coupling load from behind and the pitch moment of the inertial force (-m ax at the CoG
-    height) and the coupling forces (Hx at the coupling height). Lateral transfer per axle:
-    Fz_R - Fz_L = 2 (K_a phi + C_a phi' + h_ra Fy_a) / t_a.
+    ax (n,): longitudinal acceleration of each unit, m/s^2; hx (2 (n-1),): per coupling its Hx on
+    the front unit and on the rear unit, N. Quasi-static pitch balance of each unit, last unit
+    first: its supports (load groups, and the front coupling of a unit on one group) carry the
+    unit's share of the coupling load from behind and the pitch moment of the inertial force
+    (-m ax at the CoG height) and the coupling forces (Hx at the coupling height). Linear in
+    (ax, hx): ``equation_tables`` tabulates it once.
     """
     n = m.n_units
-    ax = x[m.lag_ax]
-    hx = x[m.lag_hx]
     d_group: list[np.ndarray] = [None] * n  # type: ignore[list-item]
     d_coupling = [0.0] * (n - 1)
     from_behind = 0.0      # dynamic vertical load of the unit behind, down on this unit's rear coupling
@@ -478,47 +416,231 @@ def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, tuple[float,
                 d_coupling[i - 1] = 0.0
         d_group[i] = d
     d_axle = np.array([d_group[u][s] for u, s in m.axle_support]) / m.axle_group_size
-    phi = np.array([x[m.units[u].i_phi] if m.units[u].roll else 0.0 for u in m.axle_unit])
-    phid = np.array([x[m.units[u].i_phi + 1] if m.units[u].roll else 0.0 for u in m.axle_unit])
-    # roll moment carried by each axle: M = K_a phi + C_a phi' + h_ra Fy_a; Fz_R - Fz_L = 2 M / t
-    moment_a = m.axle_roll_k * phi + m.axle_roll_c * phid + m.axle_roll_height * x[m.lag_fy]
-    transfer = (moment_a / m.axle_track)[m.wheel_axle]
-    fz = m.fz_static + d_axle[m.wheel_axle] / 2.0 - m.wheel_side * transfer
-    return np.maximum(fz, 0.0), tuple(s + d for s, d in zip(m.coupling_static_load, d_coupling))
+    return d_axle, d_coupling
 
 
-def tyre_forces(m: PlantModel, vlx, vly, omega, fz, inp: "Inputs"):
-    """Per wheel position: tyre Fx, Fy in the wheel frame (N, summed over its tyres), and the slip."""
-    vmin = m.params.integration.min_speed_m_s
-    tan_alpha = vly / np.maximum(vlx, vmin)
+def equation_tables(m: PlantModel) -> EquationTables:
+    """Tabulate the constant parts of the equations of ``m`` (its ``tables`` may be None)."""
+    n, n_w, n_s = m.n_units, m.n_wheels, m.n_states
+    wa, wu = m.wheel_axle, m.wheel_unit
+    # normal loads, affine in the state: Fz = Fz_static + dFz_pitch / 2 per wheel of its axle
+    # - side * (K_a phi + C_a phi' + h_ra Fy_a) / t_a (lateral transfer: Fz_R - Fz_L = 2 M_a / t_a)
+    wheel_load = np.zeros((m.n_wheels, n_s))
+    coupling_load = np.zeros((n - 1, n_s))
+    lag_in = list(range(m.lag_ax.start, m.lag_hx.stop))       # lag_ax then lag_hx, contiguous
+    for k, col in enumerate(lag_in):
+        unit_in = np.zeros(len(lag_in))
+        unit_in[k] = 1.0
+        d_axle, d_coupling = _pitch_transfer(m, unit_in[:n], unit_in[n:])
+        wheel_load[:, col] = d_axle[wa] / 2.0
+        coupling_load[:, col] = d_coupling
+    for w in range(n_w):
+        a, un = wa[w], m.units[wu[w]]
+        lever = -m.wheel_side[w] / m.axle_track[a]
+        if un.roll:
+            wheel_load[w, un.i_phi] += lever * m.axle_roll_k[a]
+            wheel_load[w, un.i_phi + 1] += lever * m.axle_roll_c[a]
+        wheel_load[w, m.lag_fy.start + a] += lever * m.axle_roll_height[a]
+    wheels = tuple(WheelConstants(
+        unit=int(wu[w]), axle=int(wa[w]), x=float(m.wheel_x[w]), y=float(m.wheel_y[w]),
+        steer_ratio=float(m.steer_ratio[w]), tyres=float(m.tyres[w]), fz_static=float(m.fz_static[w]),
+        inertia=float(m.inertia[w])) for w in range(n_w))
+    # rows of the Newton-Euler system: per unit longitudinal, lateral, yaw (and roll)
+    rows, row = [], 0
+    for un in m.units:
+        rows.append((row, row + 1, row + 2, row + 3 if un.roll else -1))
+        row += 4 if un.roll else 3
+    size = m.nq + 2 * (n - 1)
+    system = np.zeros((size, size))
+    for un, (lo, la, ya, ro) in zip(m.units, rows):
+        system[ya, un.q_r] = un.yaw_inertia                     # Izz r'
+        if un.roll:
+            system[ya, un.q_phi] = -un.yaw_roll_product         # - Ixz phi''
+    for j in range(n - 1):
+        fa = m.units[j]
+        lo_a, la_a, ya_a, _ = rows[j]
+        hxc, hyc = m.nq + 2 * j, m.nq + 2 * j + 1
+        system[lo_a, hxc] = -1.0                                # H acts on the front unit as (Hx, Hy) ...
+        system[la_a, hyc] = -1.0
+        system[ya_a, hyc] = -fa.rear_x                          # ... at its rear coupling
+    return EquationTables(
+        loads=np.vstack((wheel_load, coupling_load)),
+        static_loads=np.concatenate((m.fz_static, np.array(m.coupling_static_load, dtype=float))), wheels=wheels,
+        driven_index=tuple(int(w) for w in np.flatnonzero(m.driven)), system=system, rows=tuple(rows), size=size,
+        radius=m.radius, min_speed=m.params.integration.min_speed_m_s, lateral_stiffness=m.tyre.lateral_stiffness,
+        longitudinal_stiffness=m.tyre.longitudinal_stiffness, load_sensitivity=m.params.friction.load_sensitivity,
+        brake_lock_speed=m.params.integration.brake_lock_speed_rad_s)
+
+
+@dataclass
+class Inputs:
+    """What is held constant through one integration step (set by the controllers)."""
+
+    brake_target: np.ndarray     # (W,) N m
+    brake_rate: np.ndarray       # (W,) 1/s: d(T)/dt = (target - T) * rate (0 = hold)
+    braking: bool                # brakes active: the speed controller is off
+    speed_ref: float             # m/s
+    path: object                 # plant.paths path (nearest(x, y, heading_rad))
+    mu0: float
+    muf: float
+    vf: float
+    bank_rad: float = 0.0        # road cross-slope, positive = right side low
+
+
+class Kinematics:
+    """Velocities of every unit's reference point (its own yaw frame) from the state, exactly.
+
+    Coupling j joins unit j's rear coupling point to unit j+1's front one; each point's velocity
+    on its rolling body is (u + r h sin phi, v + r x_c - h cos phi phi'), and
+    (u_{j+1}, v_{j+1}) = Rot(theta_j) v_c,j - (r h' sin phi', r x_f - h' cos phi' phi').
+    With ``accel`` it also holds (u_i', v_i') = T_i q + t0_i, linear in q (docs/plant.md):
+    ``T[i]`` = (row of u_i', row of v_i'), two lists of nq floats; ``t0[i]`` = (t0x, t0y).
+    Every value is a Python float (x: the state as an array or a list).
+    """
+
+    __slots__ = ("u", "v", "r", "s", "c", "pd", "cos_t", "sin_t", "T", "t0")
+
+    def __init__(self, m: PlantModel, x, accel: bool = False):
+        x = x.tolist() if isinstance(x, np.ndarray) else x
+        n = m.n_units
+        self.r = [x[un.i_r] for un in m.units]
+        self.s, self.c, self.pd = [], [], []
+        for un in m.units:
+            if un.roll:
+                phi = x[un.i_phi]
+                self.s.append(math.sin(phi))
+                self.c.append(math.cos(phi))
+                self.pd.append(x[un.i_phi + 1])
+            else:
+                self.s.append(0.0)
+                self.c.append(1.0)
+                self.pd.append(0.0)
+        self.u, self.v = [x[S_U1]], [x[S_V1]]
+        self.cos_t, self.sin_t = [], []
+        if accel:
+            t_u, t_v = [0.0] * m.nq, [0.0] * m.nq
+            t_u[Q_U1] = 1.0
+            t_v[Q_V1] = 1.0
+            self.T, self.t0 = [(t_u, t_v)], [(0.0, 0.0)]
+        for j in range(n - 1):
+            a, b = m.units[j], m.units[j + 1]
+            ra, sa, ca, pa = self.r[j], self.s[j], self.c[j], self.pd[j]
+            rb, sb, cb, pb = self.r[j + 1], self.s[j + 1], self.c[j + 1], self.pd[j + 1]
+            h, xr = a.rear_h, a.rear_x
+            cx = self.u[j] + ra * h * sa
+            cy = self.v[j] + ra * xr - h * ca * pa
+            th = x[m.i_theta[j]]
+            ct, st = math.cos(th), math.sin(th)
+            self.cos_t.append(ct)
+            self.sin_t.append(st)
+            hb, xf = b.front_h, b.front_x
+            self.u.append(ct * cx - st * cy - rb * hb * sb)
+            self.v.append(st * cx + ct * cy - (rb * xf - hb * cb * pb))
+            if accel:
+                # acceleration of the coupling point on unit j: (T_j q + t0_j) + its lever terms
+                tc_u, tc_v = list(self.T[j][0]), list(self.T[j][1])
+                tc_u[a.q_r] += h * sa
+                tc_v[a.q_r] += xr
+                if a.roll:
+                    tc_v[a.q_phi] -= h * ca
+                t0x = self.t0[j][0] + ra * h * ca * pa
+                t0y = self.t0[j][1] + h * sa * pa * pa
+                thd = ra - rb
+                ax_in, ay_in = t0x - thd * cy, t0y + thd * cx
+                # ... rotated into unit j+1's frame, less unit j+1's lever terms
+                tb_u = [ct * pu - st * pv for pu, pv in zip(tc_u, tc_v)]
+                tb_v = [st * pu + ct * pv for pu, pv in zip(tc_u, tc_v)]
+                tb_u[b.q_r] -= hb * sb
+                tb_v[b.q_r] -= xf
+                if b.roll:
+                    tb_v[b.q_phi] += hb * cb
+                self.T.append((tb_u, tb_v))
+                self.t0.append((ct * ax_in - st * ay_in - rb * hb * cb * pb,
+                                st * ax_in + ct * ay_in - hb * sb * pb * pb))
+
+
+def wheel_velocity(kin: Kinematics, wc: WheelConstants, steer: float) -> tuple[float, float, float, float]:
+    """Longitudinal and lateral velocity of one wheel in its own (steered) frame (m/s), and the cos, sin of its steer.
+
+    Hub velocity in the unit's yaw frame (u - r y_w, v + r x_w), rotated by delta = steer_ratio * steer.
+    """
+    r = kin.r[wc.unit]
+    vwx = kin.u[wc.unit] - r * wc.y
+    vwy = kin.v[wc.unit] + r * wc.x
+    delta = wc.steer_ratio * steer
+    cd, sd = math.cos(delta), math.sin(delta)
+    return cd * vwx + sd * vwy, -sd * vwx + cd * vwy, cd, sd
+
+
+def wheel_kinematics(m: PlantModel, x: np.ndarray, kin: Kinematics | None = None):
+    """Longitudinal and lateral velocity of each wheel in its own (steered) frame (W,), steer cos/sin (W,), kinematics."""
+    kin = Kinematics(m, x) if kin is None else kin
+    vlx, vly, cd, sd = np.array([wheel_velocity(kin, wc, float(x[m.i_steer])) for wc in m.tables.wheels]).T
+    return vlx, vly, cd, sd, kin
+
+
+def wheel_slip(m: PlantModel, vlx: float, omega: float) -> float:
+    """lambda = (V - omega R) / max(V, omega R, v_min): 1 - omega R / V braking, bounded in [-1, 1] (one wheel)."""
+    tab = m.tables
+    wr = omega * tab.radius
+    den = wr if wr > vlx else vlx               # max(V, omega R, v_min)
+    return (vlx - wr) / (tab.min_speed if tab.min_speed > den else den)
+
+
+def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, tuple[float, ...]]:
+    """Normal load of each wheel position (W,) (N, >= 0) and the vertical load of each coupling (N).
+
+    Longitudinal transfer from the lagged inputs (ax per unit, Hx per coupling): the pitch balance
+    of each unit (``_pitch_transfer``). Lateral transfer per axle:
+    Fz_R - Fz_L = 2 (K_a phi + C_a phi' + h_ra Fy_a) / t_a. Both are linear in the state, so the
+    loads are one affine map of x, tabulated by ``equation_tables``.
+    """
+    loads = m.tables.static_loads + m.tables.loads @ x
+    return np.maximum(loads[:m.n_wheels], 0.0), tuple(loads[m.n_wheels:].tolist())
+
+
+def tyre_force(m: PlantModel, wc: WheelConstants, vlx: float, vly: float, omega: float, fz: float,
+               inp: "Inputs", spin_step: float = 0.0) -> tuple[float, float, float, float]:
+    """One wheel position: tyre Fx, Fy in the wheel frame (N, summed over its tyres), its slip lambda,
+    and (spin_step > 0) Fx with the wheel spun up by spin_step rad/s (else 0.0).
+
+    vlx, vly: the wheel's velocity in its own frame, m/s; omega: its spin, rad/s; fz: its load, N.
+    """
+    tab = m.tables
+    tan_alpha = vly / (tab.min_speed if tab.min_speed > vlx else vlx)
     lam = wheel_slip(m, vlx, omega)
-    speed = np.sqrt(vlx * vlx + vly * vly)
-    n = m.tyres
-    fz_t = fz / n
-    k = load_factor(fz, m.fz_static, m.params.friction.load_sensitivity)
-    c1 = m.tyre.lateral_stiffness * k
-    c2 = m.tyre.longitudinal_stiffness * k
-    fx, fy = fancher_forces(tan_alpha, lam, fz_t, speed, c1, c2, inp.mu0, inp.muf, inp.vf)
-    return fx * n, fy * n, lam
+    speed = math.sqrt(vlx * vlx + vly * vly)
+    k = load_factor(fz, wc.fz_static, tab.load_sensitivity)
+    c1 = tab.lateral_stiffness * k
+    c2 = tab.longitudinal_stiffness * k
+    fz_t = fz / wc.tyres
+    fx, fy = fancher_force(tan_alpha, lam, fz_t, speed, c1, c2, inp.mu0, inp.muf, inp.vf)
+    fx_step = 0.0
+    if spin_step > 0.0:
+        lam_step = wheel_slip(m, vlx, omega + spin_step)
+        fx_step = fancher_force(tan_alpha, lam_step, fz_t, speed, c1, c2, inp.mu0, inp.muf, inp.vf)[0] * wc.tyres
+    return fx * wc.tyres, fy * wc.tyres, lam, fx_step
 
 
-def wheel_accel(m: PlantModel, x, fx, omega, drive_torque):
-    """omega' = (-R Fx + T_drive - T_brake w / sqrt(w^2 + w_eps^2)) / I_w  (rad/s^2)."""
-    eps = m.params.integration.brake_lock_speed_rad_s
-    brake = x[m.brake] * omega / np.sqrt(omega * omega + eps * eps)
-    return (-m.radius * fx + drive_torque - brake) / m.inertia
+def wheel_accel(m: PlantModel, wc: WheelConstants, brake: float, fx: float, omega: float, drive_torque: float) -> float:
+    """omega' = (-R Fx + T_drive - T_brake w / sqrt(w^2 + w_eps^2)) / I_w  (rad/s^2) of one wheel; brake: T_brake, N m."""
+    tab = m.tables
+    eps = tab.brake_lock_speed
+    return (-tab.radius * fx + drive_torque - brake * omega / math.sqrt(omega * omega + eps * eps)) / wc.inertia
 
 
-def drive_torque(m: PlantModel, x, inp: "Inputs", slip: np.ndarray) -> tuple[np.ndarray, float]:
-    """Torque on each wheel (N m) from the PI speed controller, and d(integral)/dt.
+def drive_torque(m: PlantModel, x, inp: "Inputs", slip: list[float]) -> tuple[list[float], float]:
+    """Torque on each wheel (W,) (N m) from the PI speed controller, and d(integral)/dt.
 
     The torque of the driven axles is limited by the engine (max torque, and max power / speed),
     split equally over the driven wheels (open differentials) and, per driven wheel, faded out by
     a traction control as the drive slip (-lambda) rises from tcs_slip to tcs_slip + tcs_band.
+    x: the state (array or list), slip: lambda of each wheel (W,).
     """
-    n_w = m.n_wheels
+    wheel = [0.0] * m.n_wheels
     if inp.braking:
-        return np.zeros(n_w), 0.0
+        return wheel, 0.0
+    driven = m.tables.driven_index
     sp = m.params.speed
     kp = m.total_mass / sp.time_constant_s
     err = inp.speed_ref - x[S_U1]
@@ -527,11 +649,15 @@ def drive_torque(m: PlantModel, x, inp: "Inputs", slip: np.ndarray) -> tuple[np.
     limit = min(m.cls.max_drive_torque_N_m, m.cls.max_power_W * m.radius / max(x[S_U1], 1.0))
     saturated = abs(torque) >= limit and torque * err > 0
     torque = min(max(torque, -limit), limit)
-    wheel = np.where(m.driven, torque / float(np.count_nonzero(m.driven)), 0.0)
-    if torque > 0:
-        fade = np.clip(1.0 - (-slip - sp.tcs_slip) / sp.tcs_band, 0.0, 1.0)
-        wheel = wheel * np.where(m.driven, fade, 1.0)
-        saturated = saturated or bool(np.any(fade[m.driven] < 1.0) and err > 0)
+    share = torque / len(driven)
+    faded = False
+    for w in driven:
+        wheel[w] = share
+        if torque > 0:
+            fade = min(max(1.0 - (-slip[w] - sp.tcs_slip) / sp.tcs_band, 0.0), 1.0)
+            wheel[w] = share * fade
+            faded = faded or fade < 1.0
+    saturated = saturated or (faded and err > 0)
     dint = 0.0 if saturated else kp * err / sp.integral_time_s
     return wheel, dint
 
@@ -560,87 +686,110 @@ def driver(m: PlantModel, x, inp: "Inputs") -> tuple[float, float, float, float]
 
 
 def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: bool = False, want_aux: bool = False):
-    """dx/dt (n_states,), optionally the diagonal d(omega')/d(omega) (W,) and auxiliary outputs."""
+    """dx/dt (n_states,), optionally the diagonal d(omega')/d(omega) (W,) and auxiliary outputs.
+
+    Every equation runs on Python floats (the state as a list), one unit, coupling or wheel at a
+    time: on a vehicle's few units and 4-16 wheel positions numpy's cost per call exceeds the
+    arithmetic. The constant parts come from ``m.tables``; the normal loads (one affine map) and
+    the linear system's LU solve are numpy's.
+    """
     g = GRAVITY_M_S2
     n = m.n_units
-    kin = Kinematics(m, x, accel=True)
-    vlx, vly, cd, sd, _ = wheel_kinematics(m, x, kin)
-    omega = x[m.omega]
-    fz, f_kp = normal_loads(m, x)
-    fxw, fyw, lam = tyre_forces(m, vlx, vly, omega, fz, inp)
-    t_drive, dvint = drive_torque(m, x, inp, lam)
-    domega = wheel_accel(m, x, fxw, omega, t_drive)
-
-    # rolling resistance on the body (in the wheel frame, opposing the rolling direction)
-    rr = m.params.wheels.rolling_resistance * fz * np.tanh(vlx / 0.5)
-    fx_body = fxw - rr
-    fxu = cd * fx_body - sd * fyw
-    fyu = sd * fx_body + cd * fyw
-    nzw = m.wheel_x * fyu - m.wheel_y * fxu
-    fx_u = np.bincount(m.wheel_unit, weights=fxu, minlength=n)
-    fy_u = np.bincount(m.wheel_unit, weights=fyu, minlength=n)
-    nz_u = np.bincount(m.wheel_unit, weights=nzw, minlength=n)
-    fy_axle = fyu[0::2] + fyu[1::2]
+    tab = m.tables
+    xs = x.tolist()
+    kin = Kinematics(m, xs, accel=True)
+    loads = (tab.static_loads + tab.loads @ x).tolist()     # normal_loads, on floats
+    fz = [f if f > 0.0 else 0.0 for f in loads[:m.n_wheels]]
+    f_kp = tuple(loads[m.n_wheels:])
+    steer = xs[m.i_steer]
+    omega, brake = xs[m.omega], xs[m.brake]
+    crr = m.params.wheels.rolling_resistance
+    # per wheel: velocity, tyre forces and slip; their sums per unit (unit yaw frame) and per axle
+    fx_u, fy_u, nz_u = [0.0] * n, [0.0] * n, [0.0] * n
+    fy_axle = [0.0] * len(m.axle_tags)
+    fxw, fyw, lam, steps, fx_step = [], [], [], [], []
+    for w, wc in enumerate(tab.wheels):
+        vlx, vly, cd, sd = wheel_velocity(kin, wc, steer)
+        # with the Jacobian: also Fx with the wheel spun up by a small step (forward difference)
+        step = 1e-3 * max(1.0, omega[w]) if want_jacobian else 0.0
+        fx, fy, slip, fx_spun = tyre_force(m, wc, vlx, vly, omega[w], fz[w], inp, step)
+        fxw.append(fx)
+        fyw.append(fy)
+        lam.append(slip)
+        steps.append(step)
+        fx_step.append(fx_spun)
+        # rolling resistance on the body (in the wheel frame, opposing the rolling direction)
+        fx_body = fx - crr * fz[w] * math.tanh(vlx / 0.5)
+        fxu = cd * fx_body - sd * fy
+        fyu = sd * fx_body + cd * fy
+        fx_u[wc.unit] += fxu
+        fy_u[wc.unit] += fyu
+        nz_u[wc.unit] += wc.x * fyu - wc.y * fxu        # yaw moment about A
+        fy_axle[wc.axle] += fyu
+    t_drive, dvint = drive_torque(m, xs, inp, lam)
+    domega = [wheel_accel(m, wc, brake[w], fxw[w], omega[w], t_drive[w]) for w, wc in enumerate(tab.wheels)]
+    jac = None
+    if want_jacobian:
+        jac = []
+        for w, wc in enumerate(tab.wheels):
+            spun = wheel_accel(m, wc, brake[w], fx_step[w], omega[w] + steps[w], t_drive[w])
+            jac.append(min((spun - domega[w]) / steps[w], 0.0))
+        jac = np.array(jac)
 
     # gravity in each unit's yaw frame on a road banked by sigma about X (right side low)
     sb, cb = math.sin(inp.bank_rad), math.cos(inp.bank_rad)
-    psi = [x[S_PSI1]]
+    psi = [xs[S_PSI1]]
     for j in range(n - 1):
-        psi.append(psi[-1] - x[m.i_theta[j]])
+        psi.append(psi[-1] - xs[m.i_theta[j]])
     gz = -g * cb
     w = m.params.wheels
-    f_aero = -0.5 * w.air_density_kg_m3 * m.cls.drag_area_m2 * x[S_U1] * abs(x[S_U1])
+    u1 = xs[S_U1]
+    f_aero = -0.5 * w.air_density_kg_m3 * m.cls.drag_area_m2 * u1 * abs(u1)
 
+    # the linear system a z = b, z = (q, Hx_1, Hy_1, ...): the constant entries from the tables,
+    # the rows of the kinematic coefficients T (nq columns) and the coupling entries here
     nq = m.nq
-    size = nq + 2 * (n - 1)
-    a = np.zeros((size, size))
-    b = np.zeros(size)
-    rows = []
-    row = 0
+    a = tab.system.copy()
+    b = [0.0] * tab.size
     gys = []
     for i, un in enumerate(m.units):
         u, v, r = kin.u[i], kin.v[i], kin.r[i]
         s, c, pd = kin.s[i], kin.c[i], kin.pd[i]
-        T, (t0x, t0y) = kin.T[i], kin.t0[i]
+        (t_u, t_v), (t0x, t0y) = kin.T[i], kin.t0[i]
         gx, gy = -g * sb * math.sin(psi[i]), -g * sb * math.cos(psi[i])
         gys.append(gy)
         mi = un.mass
-        lo, la, ya = row, row + 1, row + 2
-        ro = row + 3 if un.roll else -1
-        rows.append((lo, la, ya, ro))
-        row += 4 if un.roll else 3
+        lo, la, ya, ro = tab.rows[i]
         # longitudinal: m (u' - v r) = sum Fx + H + m gx (+ air drag on unit 1)
-        a[lo, :nq] = mi * T[0]
+        a[lo, :nq] = [mi * t for t in t_u]
         b[lo] = fx_u[i] + mi * gx - mi * (t0x - v * r) + (f_aero if i == 0 else 0.0)
         # lateral: m (v' + u r) - ms h (c phi'' - s phi'^2) = sum Fy + H + m gy
-        a[la, :nq] = mi * T[1]
+        lateral = [mi * t for t in t_v]
         b[la] = fy_u[i] + mi * gy - mi * (t0y + u * r)
-        # yaw about A: Izz r' - Ixz phi'' = N + coupling moments
-        a[ya, un.q_r] = un.yaw_inertia
+        # yaw about A: Izz r' - Ixz phi'' = N + coupling moments (Izz, Ixz: constant entries)
         b[ya] = nz_u[i]
         if un.roll:
             msh = un.sprung_mass * un.roll_axis_to_cog
-            a[la, un.q_phi] -= msh * c
+            lateral[un.q_phi] -= msh * c
             b[la] -= msh * s * pd * pd
-            a[ya, un.q_phi] = -un.yaw_roll_product
             # roll of the sprung mass about its roll axis:
             # (Ixx + ms h^2) phi'' - Ixz r' - ms h c (v' + u r) = -ms h (s gz + c gy) - K phi - C phi' + ...
-            a[ro, :nq] = -msh * c * T[1]
-            a[ro, un.q_r] += -un.yaw_roll_product
-            a[ro, un.q_phi] += un.roll_inertia_axis
-            b[ro] = (msh * c * (t0y + u * r) - msh * (s * gz + c * gy) - un.roll_stiffness * x[un.i_phi]
+            roll = [-msh * c * t for t in t_v]
+            roll[un.q_r] += -un.yaw_roll_product
+            roll[un.q_phi] += un.roll_inertia_axis
+            a[ro, :nq] = roll
+            b[ro] = (msh * c * (t0y + u * r) - msh * (s * gz + c * gy) - un.roll_stiffness * xs[un.i_phi]
                      - un.roll_damping * pd)
+        a[la, :nq] = lateral
     for j in range(n - 1):
         fa, fb = m.units[j], m.units[j + 1]
-        (lo_a, la_a, ya_a, ro_a), (lo_b, la_b, ya_b, ro_b) = rows[j], rows[j + 1]
+        (lo_a, la_a, ya_a, ro_a), (lo_b, la_b, ya_b, ro_b) = tab.rows[j], tab.rows[j + 1]
         hxc, hyc = nq + 2 * j, nq + 2 * j + 1
         sa, ca, sbb, cbb = kin.s[j], kin.c[j], kin.s[j + 1], kin.c[j + 1]
         ct, st = kin.cos_t[j], kin.sin_t[j]
         # on the front unit: H = (Hx, Hy) at (rear_x, height rear_h above its roll axis)
-        a[lo_a, hxc] = -1.0
-        a[la_a, hyc] = -1.0
+        # (the entries -1, -1 and -rear_x of Hy's yaw moment are constant)
         a[ya_a, hxc] = -fa.rear_h * sa
-        a[ya_a, hyc] = -fa.rear_x
         # on the rear unit: -Rot(theta) H at (front_x, front_h)
         a[lo_b, hxc], a[lo_b, hyc] = ct, -st
         a[la_b, hxc], a[la_b, hyc] = st, ct
@@ -655,57 +804,57 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: b
             a[ro_b, hyc] = -fb.front_h * cbb * ct
             b[ro_b] -= fb.front_h * sbb * f_kp[j]
         if k12:
-            twist = x[fb.i_phi] - x[fa.i_phi]
+            twist = xs[fb.i_phi] - xs[fa.i_phi]
             b[ro_a] += k12 * twist
             b[ro_b] -= k12 * twist
-    z = np.linalg.solve(a, b)
+    _, _, z, info = dgesv(a, np.array(b))      # LAPACK's LU solve, as numpy.linalg.solve
+    if info:                                    # singular: numpy's solver raises as it always did
+        z = np.linalg.solve(a, np.array(b))
+    z = z.tolist()
     q = z[:nq]
 
-    steer_cmd, e, deint, defilt = driver(m, x, inp)
-    dx = np.empty(m.n_states)
+    steer_cmd, e, deint, defilt = driver(m, xs, inp)
+    # the scalar states (everything before the wheel spins), in state order
+    head = [0.0] * m.omega.start
     cp, sp = math.cos(psi[0]), math.sin(psi[0])
-    u1, v1 = x[S_U1], x[S_V1]
-    dx[S_X] = u1 * cp - v1 * sp
-    dx[S_Y] = u1 * sp + v1 * cp
-    dx[S_PSI1] = kin.r[0]
-    dx[S_U1] = q[0]
-    dx[S_V1] = q[1]
+    v1 = xs[S_V1]
+    head[S_X] = u1 * cp - v1 * sp
+    head[S_Y] = u1 * sp + v1 * cp
+    head[S_PSI1] = kin.r[0]
+    head[S_U1] = q[Q_U1]
+    head[S_V1] = q[Q_V1]
     ax, ay = [], []
     for i, un in enumerate(m.units):
-        du = float(np.dot(kin.T[i][0], q)) + kin.t0[i][0]
-        dv = float(np.dot(kin.T[i][1], q)) + kin.t0[i][1]
+        (t_u, t_v), (t0x, t0y) = kin.T[i], kin.t0[i]
+        du = sum(t * qk for t, qk in zip(t_u, q)) + t0x      # u_i' = T_i,u q + t0x
+        dv = sum(t * qk for t, qk in zip(t_v, q)) + t0y
         ax.append(du - kin.v[i] * kin.r[i])
         ay.append(dv + kin.u[i] * kin.r[i])
-        dx[un.i_r] = q[un.q_r]
+        head[un.i_r] = q[un.q_r]
         if un.roll:
-            dx[un.i_phi] = x[un.i_phi + 1]
-            dx[un.i_phi + 1] = q[un.q_phi]
-    hx_lag = np.empty(2 * (n - 1))
+            head[un.i_phi] = xs[un.i_phi + 1]
+            head[un.i_phi + 1] = q[un.q_phi]
+    hx_lag = []
     for j in range(n - 1):
-        dx[m.i_theta[j]] = kin.r[j] - kin.r[j + 1]
+        head[m.i_theta[j]] = kin.r[j] - kin.r[j + 1]
         hx, hy = z[nq + 2 * j], z[nq + 2 * j + 1]
-        hx_lag[2 * j] = hx
-        hx_lag[2 * j + 1] = -(kin.cos_t[j] * hx - kin.sin_t[j] * hy)
-    dx[m.i_steer] = (steer_cmd - x[m.i_steer]) / m.params.driver.steer_time_constant_s
-    dx[m.i_eint] = deint
-    dx[m.i_efilt] = defilt
-    dx[m.i_vint] = dvint
-    dx[m.omega] = domega
-    dx[m.brake] = (inp.brake_target - x[m.brake]) * inp.brake_rate
+        hx_lag += [hx, -(kin.cos_t[j] * hx - kin.sin_t[j] * hy)]   # Hx on the front unit, on the rear unit
+    head[m.i_steer] = (steer_cmd - xs[m.i_steer]) / m.params.driver.steer_time_constant_s
+    head[m.i_eint] = deint
+    head[m.i_efilt] = defilt
+    head[m.i_vint] = dvint
+    # brake torques: dT/dt = (target - T) * rate; lagged load-transfer inputs: (input - lagged) / tau
+    d_brake = [(target - torque) * rate
+               for target, torque, rate in zip(inp.brake_target.tolist(), brake, inp.brake_rate.tolist())]
     tau = m.params.integration.load_lag_s
-    dx[m.lag_ax] = (np.array(ax) - x[m.lag_ax]) / tau
-    dx[m.lag_hx] = (hx_lag - x[m.lag_hx]) / tau
-    dx[m.lag_fy] = (fy_axle - x[m.lag_fy]) / tau
+    d_lag = [(new - old) / tau for new, old in zip(ax + hx_lag + fy_axle, xs[m.lag_ax.start:m.lag_fy.stop])]
+    dx = np.array(head + domega + d_brake + d_lag)   # state order: scalars, omega, brake, lag_ax, lag_hx, lag_fy
 
-    jac = None
-    if want_jacobian:
-        step = 1e-3 * np.maximum(1.0, omega)
-        fx_p, _, _ = tyre_forces(m, vlx, vly, omega + step, fz, inp)
-        jac = np.minimum((wheel_accel(m, x, fx_p, omega + step, t_drive) - domega) / step, 0.0)
     aux = None
     if want_aux:
         aux = dict(kin=kin, ay=ay, ax=ax, ddphi=[q[un.q_phi] if un.roll else 0.0 for un in m.units],
-                   gravity_y=gys, gravity_z=gz, fz=fz, slip=lam, coupling_load=f_kp,
+                   gravity_y=gys, gravity_z=gz, fz=np.array(fz), slip=np.array(lam), coupling_load=f_kp,
                    hitch=[(z[nq + 2 * j], z[nq + 2 * j + 1]) for j in range(n - 1)],
-                   fx_wheel=fxw, fy_wheel=fyw, lateral_error=e, drive_torque=t_drive, mu0=inp.mu0, muf=inp.muf)
+                   fx_wheel=np.array(fxw), fy_wheel=np.array(fyw), lateral_error=e,
+                   drive_torque=np.array(t_drive), mu0=inp.mu0, muf=inp.muf)
     return dx, jac, aux

@@ -109,7 +109,7 @@ class _BrakeController:
             return
         inp.braking = True
         vlx, _, _, _, _ = dyn.wheel_kinematics(m, x)
-        lam = dyn.wheel_slip(m, vlx, omega)
+        lam = np.array([dyn.wheel_slip(m, v, w) for v, w in zip(vlx.tolist(), omega.tolist())])
         if self.mode == "asd":
             prev = omega if self.prev_omega is None else self.prev_omega
             decel = -(omega - prev) * m.radius / b.controller_period_s

@@ -1,4 +1,8 @@
-"""The plant's own Fancher combined-slip tyre (docs/fancher.md), vectorised over tyres.
+"""The plant's own Fancher combined-slip tyre (docs/fancher.md): one tyre on floats
+(``fancher_force``, what the equations of motion call per wheel: numpy's per-call cost exceeds
+the arithmetic on a vehicle's 4-16 wheel positions) and vectorised over tyres
+(``fancher_forces``, for the grid searches). Both spell out the same equations, branch for
+branch; tests/plant/test_tyre.py runs every tyre test on both and checks that they agree.
 
 Written independently of the observer side (``filters``). Choices where docs/fancher.md is open:
 
@@ -17,6 +21,8 @@ Fy < 0.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -26,9 +32,48 @@ def friction_coefficient(sliding_speed, mu0, muf, vf):
 
 
 def load_factor(fz, fz_static, sensitivity):
-    """C(Fz) / C(Fz_static) = (1 + a) x / (1 + a x), x = Fz / Fz_static (0 at Fz = 0)."""
-    x = np.maximum(fz, 0.0) / fz_static
+    """C(Fz) / C(Fz_static) = (1 + a) x / (1 + a x), x = Fz / Fz_static (0 at Fz = 0); floats or arrays."""
+    x = (np.maximum(fz, 0.0) if isinstance(fz, np.ndarray) else max(fz, 0.0)) / fz_static
     return (1.0 + sensitivity) * x / (1.0 + sensitivity * x)
+
+
+def fancher_force(alpha_tan: float, slip: float, fz: float, speed: float, c1: float, c2: float,
+                  mu0: float, muf: float, vf: float) -> tuple[float, float]:
+    """Longitudinal and lateral force of one tyre, N (wheel frame): ``fancher_forces`` on floats.
+
+    (Conditional expressions stand for min/max: the same values, NaN included, at less cost.)
+    """
+    lam = -1.0 if slip < -1.0 else slip         # clip to [-1, 1]
+    lam = 1.0 if lam > 1.0 else lam
+    fz = 0.0 if fz < 0.0 else fz
+    one_minus = 1.0 - lam                       # >= 0; 0 for a locked wheel
+    # Vs = V sqrt(lambda^2 + tan^2 alpha)  (sliding speed)
+    slide = math.sqrt(lam * lam + alpha_tan * alpha_tan)
+    mu = muf + (mu0 - muf) * math.exp(-(speed * slide) / vf)      # friction_coefficient
+    # S' = (1 - lambda) S = sqrt((C2 lambda)^2 + (C1 tan alpha)^2)
+    sx_p = c2 * lam
+    sy_p = c1 * alpha_tan
+    s_p = math.sqrt(sx_p * sx_p + sy_p * sy_p)
+    mufz = mu * fz
+    if s_p < 1e-12:                             # no slip: no direction, all adhesive
+        xn, ex, ey = 1.0, 0.0, 0.0
+    else:
+        # xn = mu Fz / (2 S) = mu Fz (1 - lambda) / (2 S')
+        xn = mufz * one_minus / (2.0 * s_p)
+        ex, ey = sx_p / s_p, sy_p / s_p
+    if xn >= 1.0:
+        # F = S: all elastic, along (Sx, Sy) (0 for a locked wheel)
+        f_el = s_p / one_minus if one_minus > 1e-12 else 0.0
+        f_sl = 0.0
+    else:
+        # F = S xn^2 + mu Fz (1 - xn): elastic part S xn^2 = (mu Fz)^2 (1 - lambda) / (4 S')
+        f_el = mufz * mufz * one_minus / (4.0 * s_p)
+        f_sl = mufz * (1.0 - xn)
+    if slide > 1e-12:                           # the sliding part acts along (lambda, tan alpha)
+        gx, gy = lam / slide, alpha_tan / slide
+    else:
+        gx, gy = 0.0, 0.0
+    return -(f_el * ex + f_sl * gx), -(f_el * ey + f_sl * gy)
 
 
 def fancher_forces(alpha_tan, slip, fz, speed, c1, c2, mu0, muf, vf):
@@ -39,7 +84,7 @@ def fancher_forces(alpha_tan, slip, fz, speed, c1, c2, mu0, muf, vf):
     contact point, m/s (>= 0); c1, c2: lateral (N/rad) and longitudinal (N per unit slip)
     stiffness at this load; mu0, muf, vf: friction parameters. Returns (fx, fy), same shape.
     """
-    lam = np.clip(slip, -1.0, 1.0)
+    lam = np.minimum(np.maximum(slip, -1.0), 1.0)   # clip to [-1, 1] (np.clip costs more on small arrays)
     fz = np.maximum(fz, 0.0)
     one_minus = 1.0 - lam                       # >= 0; 0 for a locked wheel
     # Vs = V sqrt(lambda^2 + tan^2 alpha)  (sliding speed)
@@ -55,18 +100,19 @@ def fancher_forces(alpha_tan, slip, fz, speed, c1, c2, mu0, muf, vf):
     # xn = mu Fz / (2 S) = mu Fz (1 - lambda) / (2 S')
     xn = np.where(tiny, 1.0, mufz * one_minus / (2.0 * s_p_safe))
     adhesive = xn >= 1.0
-    one_minus_safe = np.where(one_minus > 1e-12, one_minus, 1.0)
-    # F = S (xn >= 1): all elastic, along (Sx, Sy)
-    f_el_full = np.where(adhesive & (one_minus > 1e-12), s_p / one_minus_safe, 0.0)
-    # F = S xn^2 + mu Fz (1 - xn): elastic part S xn^2 = (mu Fz)^2 (1 - lambda) / (4 S')
-    f_el_part = np.where(adhesive, 0.0, mufz * mufz * one_minus / (4.0 * s_p_safe))
-    f_el = np.where(adhesive, f_el_full, f_el_part)
-    f_sl = np.where(adhesive, 0.0, mufz * (1.0 - np.minimum(xn, 1.0)))
+    rolling = one_minus > 1e-12                 # not locked
+    one_minus_safe = np.where(rolling, one_minus, 1.0)
+    # F = S (xn >= 1): all elastic, along (Sx, Sy) (0 for a locked wheel)
+    # F = S xn^2 + mu Fz (1 - xn) (xn < 1): elastic part S xn^2 = (mu Fz)^2 (1 - lambda) / (4 S')
+    f_el = np.where(adhesive, np.where(rolling, s_p / one_minus_safe, 0.0),
+                    mufz * mufz * one_minus / (4.0 * s_p_safe))
+    f_sl = np.where(adhesive, 0.0, mufz * (1.0 - xn))
     ex = np.where(tiny, 0.0, sx_p / s_p_safe)
     ey = np.where(tiny, 0.0, sy_p / s_p_safe)
-    slide_safe = np.where(slide > 1e-12, slide, 1.0)
-    gx = np.where(slide > 1e-12, lam / slide_safe, 0.0)
-    gy = np.where(slide > 1e-12, alpha_tan / slide_safe, 0.0)
+    sliding = slide > 1e-12
+    slide_safe = np.where(sliding, slide, 1.0)
+    gx = np.where(sliding, lam / slide_safe, 0.0)
+    gy = np.where(sliding, alpha_tan / slide_safe, 0.0)
     fx = -(f_el * ex + f_sl * gx)
     fy = -(f_el * ey + f_sl * gy)
     return fx, fy
