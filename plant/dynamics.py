@@ -26,6 +26,7 @@ The state vector layout is fixed for unit 1 (``S_*``) and otherwise held by the 
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -727,14 +728,13 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: b
         nz_u[wc.unit] += wc.x * fyu - wc.y * fxu        # yaw moment about A
         fy_axle[wc.axle] += fyu
     t_drive, dvint = drive_torque(m, xs, inp, lam)
-    domega = [wheel_accel(m, wc, brake[w], fxw[w], omega[w], t_drive[w]) for w, wc in enumerate(tab.wheels)]
-    jac = None
-    if want_jacobian:
-        jac = []
-        for w, wc in enumerate(tab.wheels):
+    domega, jac = [], []
+    for w, wc in enumerate(tab.wheels):
+        domega.append(wheel_accel(m, wc, brake[w], fxw[w], omega[w], t_drive[w]))
+        if want_jacobian:
             spun = wheel_accel(m, wc, brake[w], fx_step[w], omega[w] + steps[w], t_drive[w])
             jac.append(min((spun - domega[w]) / steps[w], 0.0))
-        jac = np.array(jac)
+    jac = np.array(jac) if want_jacobian else None
 
     # gravity in each unit's yaw frame on a road banked by sigma about X (right side low)
     sb, cb = math.sin(inp.bank_rad), math.cos(inp.bank_rad)
@@ -826,8 +826,8 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: b
     ax, ay = [], []
     for i, un in enumerate(m.units):
         (t_u, t_v), (t0x, t0y) = kin.T[i], kin.t0[i]
-        du = sum(t * qk for t, qk in zip(t_u, q)) + t0x      # u_i' = T_i,u q + t0x
-        dv = sum(t * qk for t, qk in zip(t_v, q)) + t0y
+        du = sum(map(operator.mul, t_u, q)) + t0x      # u_i' = T_i,u q + t0x
+        dv = sum(map(operator.mul, t_v, q)) + t0y
         ax.append(du - kin.v[i] * kin.r[i])
         ay.append(dv + kin.u[i] * kin.r[i])
         head[un.i_r] = q[un.q_r]

@@ -179,9 +179,13 @@ def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
-def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float) -> np.ndarray:
-    """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only)."""
-    f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True)
+def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float,
+               start: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only).
+
+    start: (dx/dt, Jacobian) at (x, inp) when the caller has them already (else evaluated here).
+    """
+    f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True) if start is None else (*start, None)
     wdiag = np.ones(m.n_states)
     wdiag[m.omega] = 1.0 - _GAMMA * h * jac
     k1 = f0 / wdiag
@@ -193,9 +197,13 @@ def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float) -> n
     return x_new
 
 
-def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[str, float], dict]:
-    """Exact sensor readings (canonical channels) and the auxiliary outputs at state x."""
-    _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
+def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, aux: dict | None = None) -> tuple[dict[str, float], dict]:
+    """Exact sensor readings (canonical channels) and the auxiliary outputs at state x.
+
+    aux: the auxiliary outputs of ``dyn.derivatives(m, x, inp, want_aux=True)`` if already at hand.
+    """
+    if aux is None:
+        _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
     kin = aux["kin"]
     gz = aux["gravity_z"]
     out: dict[str, float] = {}
@@ -283,7 +291,10 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
         if not np.all(np.isfinite(x)):
             reason = "diverged"
             break
-        readings, aux = _readings(m, x, inp)
+        # one evaluation at the sample serves the readings, the brake controller and, if the
+        # controller leaves the inputs as they were, the first integration step
+        f0, jac, aux = dyn.derivatives(m, x, inp, want_jacobian=True, want_aux=True)
+        readings, aux = _readings(m, x, inp, aux)
         times.append(t_now)
         for key, val in readings.items():
             clean.setdefault(key, []).append(val)
@@ -295,15 +306,21 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
             progress(t_now, scenario.duration_s)
         if j == n_samples - 1:
             break
-        for _ in range(sub):
+        for i_sub in range(sub):
+            at_sample = i_sub == 0                    # x is still the sample's state
+            start = (f0, jac) if at_sample else None
             if k_step % ctrl_every == 0:
                 t_step = k_step * h
+                held = (inp.braking, inp.brake_target, inp.brake_rate)
                 if scenario.braking == "none" or t_step < scenario.turn_in_s - 1e-12:
                     ctrl.update(t_step, x, inp, None, None)
                 else:
-                    _, _, aux_c = dyn.derivatives(m, x, inp, want_aux=True)
+                    aux_c = aux if at_sample else dyn.derivatives(m, x, inp, want_aux=True)[2]
                     ctrl.update(t_step, x, inp, aux_c["fx_wheel"], aux_c["fz"])
-            x = _ros2_step(m, x, inp, h)
+                if not (held[0] == inp.braking and np.array_equal(held[1], inp.brake_target)
+                        and np.array_equal(held[2], inp.brake_rate)):
+                    start = None                      # new brake inputs: evaluate afresh
+            x = _ros2_step(m, x, inp, h, start)
             k_step += 1
             steps += 1
     if progress is not None:
