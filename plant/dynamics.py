@@ -366,8 +366,9 @@ class EquationTables:
     + 2 (n - 1) unknowns of the linear system (q, then (Hx, Hy) of each coupling).
     """
 
-    loads: np.ndarray            # (W + n-1, S) N per state unit: (Fz per wheel; vertical load per coupling) = ...
-    static_loads: np.ndarray     # (W + n-1,) N: ... these static loads + loads @ x (Fz then >= 0)
+    # rows: Fz of each wheel, then the vertical load of each coupling; loads(x) = static_loads + loads @ x
+    loads: np.ndarray            # (W + n-1, S): change of each load per unit of each state, N per state unit
+    static_loads: np.ndarray     # (W + n-1,) N: the loads at rest (Fz is then clipped at 0: a lifted wheel)
     wheels: tuple[WheelConstants, ...]   # (W,)
     driven_index: tuple[int, ...]        # the driven wheels
     system: np.ndarray           # (size, size): the constant entries of the Newton-Euler system (others 0)
@@ -426,7 +427,7 @@ def equation_tables(m: PlantModel) -> EquationTables:
     wa, wu = m.wheel_axle, m.wheel_unit
     # normal loads, affine in the state: Fz = Fz_static + dFz_pitch / 2 per wheel of its axle
     # - side * (K_a phi + C_a phi' + h_ra Fy_a) / t_a (lateral transfer: Fz_R - Fz_L = 2 M_a / t_a)
-    wheel_load = np.zeros((m.n_wheels, n_s))
+    wheel_load = np.zeros((n_w, n_s))
     coupling_load = np.zeros((n - 1, n_s))
     lag_in = list(range(m.lag_ax.start, m.lag_hx.stop))       # lag_ax then lag_hx, contiguous
     for k, col in enumerate(lag_in):
@@ -700,7 +701,7 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: b
     xs = x.tolist()
     kin = Kinematics(m, xs, accel=True)
     loads = (tab.static_loads + tab.loads @ x).tolist()     # normal_loads, on floats
-    fz = [f if f > 0.0 else 0.0 for f in loads[:m.n_wheels]]
+    fz = [0.0 if f < 0.0 else f for f in loads[:m.n_wheels]]   # >= 0 (NaN stays NaN, as np.maximum)
     f_kp = tuple(loads[m.n_wheels:])
     steer = xs[m.i_steer]
     omega, brake = xs[m.omega], xs[m.brake]
