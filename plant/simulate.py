@@ -186,11 +186,13 @@ def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float,
     start: (dx/dt, Jacobian) at (x, inp) when the caller has them already (else evaluated here).
     """
     f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True) if start is None else (*start, None)
-    wdiag = np.ones(m.n_states)
-    wdiag[m.omega] = 1.0 - _GAMMA * h * jac
-    k1 = f0 / wdiag
+    # W = I - gamma h J: 1 on the diagonal but for the wheel spins (k = W^-1 (...))
+    w_spin = 1.0 - _GAMMA * h * jac
+    k1 = f0.copy()
+    k1[m.omega] /= w_spin
     f1, _, _ = dyn.derivatives(m, x + h * k1, inp)
-    k2 = (f1 - 2.0 * k1) / wdiag
+    k2 = f1 - 2.0 * k1
+    k2[m.omega] /= w_spin
     x_new = x + 1.5 * h * k1 + 0.5 * h * k2
     x_new[m.omega] = np.maximum(x_new[m.omega], 0.0)
     x_new[m.brake] = np.maximum(x_new[m.brake], 0.0)
@@ -382,8 +384,11 @@ def _record_truth(truth: dict, m: dyn.PlantModel, x: np.ndarray, aux: dict, scen
         put(f"hitch{suffix}_force_x_N", aux["hitch"][j][0])
         put(f"hitch{suffix}_force_y_N", aux["hitch"][j][1])
     slip = aux["slip"]
-    for a, tag in enumerate(m.axle_tags):
-        put(f"slip_{tag}", slip[m.wheel_axle == a].mean())
+    by_axle: list[list[float]] = [[] for _ in m.axle_tags]
+    for w, a in enumerate(m.wheel_axle.tolist()):
+        by_axle[a].append(float(slip[w]))
+    for tag, wheels in zip(m.axle_tags, by_axle):
+        put(f"slip_{tag}", sum(wheels) / len(wheels))              # mean over the axle's wheels
     for i, tag in enumerate(m.wheel_tags):
         put(f"fz_{tag}_N", aux["fz"][i])
         put(f"brake_torque_{tag}_N_m", x[m.brake][i])
