@@ -109,7 +109,7 @@ class _BrakeController:
             return
         inp.braking = True
         vlx, _, _, _, _ = dyn.wheel_kinematics(m, x)
-        lam = dyn.wheel_slip(m, vlx, omega)
+        lam = np.array([dyn.wheel_slip(m, v, w) for v, w in zip(vlx.tolist(), omega.tolist())])
         if self.mode == "asd":
             prev = omega if self.prev_omega is None else self.prev_omega
             decel = -(omega - prev) * m.radius / b.controller_period_s
@@ -179,23 +179,33 @@ def _initial_state(m: dyn.PlantModel, scenario: Scenario, inp: dyn.Inputs) -> np
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
-def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float) -> np.ndarray:
-    """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only)."""
-    f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True)
-    wdiag = np.ones(m.n_states)
-    wdiag[m.omega] = 1.0 - _GAMMA * h * jac
-    k1 = f0 / wdiag
+def _ros2_step(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, h: float,
+               start: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """One ROS2 step (W-method, Jacobian = diagonal wheel-spin terms only).
+
+    start: (dx/dt, Jacobian) at (x, inp) when the caller has them already (else evaluated here).
+    """
+    f0, jac, _ = dyn.derivatives(m, x, inp, want_jacobian=True) if start is None else (*start, None)
+    # W = I - gamma h J: 1 on the diagonal but for the wheel spins (k = W^-1 (...))
+    w_spin = 1.0 - _GAMMA * h * jac
+    k1 = f0.copy()
+    k1[m.omega] /= w_spin
     f1, _, _ = dyn.derivatives(m, x + h * k1, inp)
-    k2 = (f1 - 2.0 * k1) / wdiag
+    k2 = f1 - 2.0 * k1
+    k2[m.omega] /= w_spin
     x_new = x + 1.5 * h * k1 + 0.5 * h * k2
     x_new[m.omega] = np.maximum(x_new[m.omega], 0.0)
     x_new[m.brake] = np.maximum(x_new[m.brake], 0.0)
     return x_new
 
 
-def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs) -> tuple[dict[str, float], dict]:
-    """Exact sensor readings (canonical channels) and the auxiliary outputs at state x."""
-    _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
+def _readings(m: dyn.PlantModel, x: np.ndarray, inp: dyn.Inputs, aux: dict | None = None) -> tuple[dict[str, float], dict]:
+    """Exact sensor readings (canonical channels) and the auxiliary outputs at state x.
+
+    aux: the auxiliary outputs of ``dyn.derivatives(m, x, inp, want_aux=True)`` if already at hand.
+    """
+    if aux is None:
+        _, _, aux = dyn.derivatives(m, x, inp, want_aux=True)
     kin = aux["kin"]
     gz = aux["gravity_z"]
     out: dict[str, float] = {}
@@ -283,7 +293,10 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
         if not np.all(np.isfinite(x)):
             reason = "diverged"
             break
-        readings, aux = _readings(m, x, inp)
+        # one evaluation at the sample serves the readings, the brake controller and, if the
+        # controller leaves the inputs as they were, the first integration step
+        f0, jac, aux = dyn.derivatives(m, x, inp, want_jacobian=True, want_aux=True)
+        readings, aux = _readings(m, x, inp, aux)
         times.append(t_now)
         for key, val in readings.items():
             clean.setdefault(key, []).append(val)
@@ -295,15 +308,21 @@ def simulate(scenario: Scenario, vehicle: Vehicle, *, sensor_rate_hz: float = 10
             progress(t_now, scenario.duration_s)
         if j == n_samples - 1:
             break
-        for _ in range(sub):
+        for i_sub in range(sub):
+            at_sample = i_sub == 0                    # x is still the sample's state
+            start = (f0, jac) if at_sample else None
             if k_step % ctrl_every == 0:
                 t_step = k_step * h
+                held = (inp.braking, inp.brake_target, inp.brake_rate)
                 if scenario.braking == "none" or t_step < scenario.turn_in_s - 1e-12:
                     ctrl.update(t_step, x, inp, None, None)
                 else:
-                    _, _, aux_c = dyn.derivatives(m, x, inp, want_aux=True)
+                    aux_c = aux if at_sample else dyn.derivatives(m, x, inp, want_aux=True)[2]
                     ctrl.update(t_step, x, inp, aux_c["fx_wheel"], aux_c["fz"])
-            x = _ros2_step(m, x, inp, h)
+                if not (held[0] == inp.braking and np.array_equal(held[1], inp.brake_target)
+                        and np.array_equal(held[2], inp.brake_rate)):
+                    start = None                      # new brake inputs: evaluate afresh
+            x = _ros2_step(m, x, inp, h, start)
             k_step += 1
             steps += 1
     if progress is not None:
@@ -365,8 +384,11 @@ def _record_truth(truth: dict, m: dyn.PlantModel, x: np.ndarray, aux: dict, scen
         put(f"hitch{suffix}_force_x_N", aux["hitch"][j][0])
         put(f"hitch{suffix}_force_y_N", aux["hitch"][j][1])
     slip = aux["slip"]
-    for a, tag in enumerate(m.axle_tags):
-        put(f"slip_{tag}", slip[m.wheel_axle == a].mean())
+    by_axle: list[list[float]] = [[] for _ in m.axle_tags]
+    for w, a in enumerate(m.wheel_axle.tolist()):
+        by_axle[a].append(float(slip[w]))
+    for tag, wheels in zip(m.axle_tags, by_axle):
+        put(f"slip_{tag}", sum(wheels) / len(wheels))              # mean over the axle's wheels
     for i, tag in enumerate(m.wheel_tags):
         put(f"fz_{tag}_N", aux["fz"][i])
         put(f"brake_torque_{tag}_N_m", x[m.brake][i])
