@@ -1046,7 +1046,7 @@ def linear_update(x, P, y, H, z, mask, R, gate, counts, uw):
 
 # ---- the runners: one block of usual steps, variant by variant --------------------------------
 
-@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The UKF's predict into step k (terms tp of k-1), post constraints, update (terms tk of k;
     each (A0t, BGt, Lt, Vt, Wt), speed_terms_into). Returns (ok, nis); not ok: the step must go to
@@ -1064,7 +1064,7 @@ def ukf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
                       uw)
 
 
-@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The EKF's predict, post constraints and update of step k (as ukf_step)."""
     speed, steer, slips, z, mask = data.speed, data.steer, data.slips, data.z, data.mask
@@ -1079,7 +1079,7 @@ def ekf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-@njit(cache=True, fastmath=FAST, error_model=ERRORS)
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
 def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
     """The KF's predict x <- Phi x + Gam delta, P <- Phi P Phi^T + Q_d (Phi, Gam of the step
     k-1 -> k, block index jp), post constraints and update of step k (block index jk) (as ukf_step)."""
@@ -1115,28 +1115,15 @@ def kf_step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h,
     return linear_update(xb, Pb, y, H, z[b, k], mask[b, k], R, gate, cb, uw)
 
 
-def filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
-    """The step of the filter ``kind``, a constant: kf_step, ekf_step or ukf_step (the overload
-    below picks it at compile time from the literal; the others are not compiled)."""
-
-
-@overload(filter_step, prefer_literal=True)
-def _filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
-    if not isinstance(kind, types.IntegerLiteral):
-        return None
-    step = {KIND_KF: kf_step, KIND_EKF: ekf_step, KIND_UKF: ukf_step}[kind.literal_value]
-
-    def impl(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk):
-        return step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
-    return impl
-
-
-@njit(cache=True, fastmath=FAST, error_model=ERRORS)
-def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out):
+@njit(cache=True, fastmath=FAST, error_model=ERRORS, inline="always")
+def variant_steps(kind, step, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out):
     """Steps k0 <= k < k1 (all usual: every variant filtered at k-1 and k) of variant b.
 
-    kind (KIND_*) and cap (the eigenvalue cap or not) are the entry point's constants: numba builds
-    this function once per pair (literal arguments), with only that filter's code (filter_step).
+    kind (KIND_*), step (kf_step, ekf_step or ukf_step) and cap (whether the eigenvalue cap's code
+    is built at all; pp.use_cap switches it at run time) are the entry point's constants. Inlined
+    into its entry point (numba IR), which calls ``step`` directly: each filter's code is then
+    optimised and machine-compiled by LLVM in its entry point's library, not again in a chain of
+    libraries (numba re-optimises and re-compiles every callee linked into a caller's library).
     The records (filters.compiled.records, variant axis first): blk BlockTerms over block steps
     (index k - j0; the KF's only), md ModelData (the EKF and UKF evaluate their speed terms from it,
     step_terms), data LogData over log steps, lp TyreData, pp PostData, fp FilterData, out Outputs.
@@ -1183,7 +1170,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp
             q_d[i] = q[b, i, i] * d if q_per_dt else q[b, i, i]
         nsub = subs[b, k]
         h = d / nsub
-        ok, nis = filter_step(kind, cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
+        ok, nis = step(cap, law, b, k, jp, jk, xb, Pb, cb, blk, data, fp, lpb, ppb, q_d, h, nsub, scratch, tp, tk)
         if ok:
             post(xb, Pb, ppb, cb, cap, nv)
             ok = all_finite(xb, Pb)
@@ -1201,12 +1188,13 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp
     return k1
 
 
-# ---- the entry points: one per (filter kind, eigenvalue cap) -----------------------------------
+# ---- the entry points: one per filter kind ------------------------------------------------------
 #
-# Each passes its filter kind and its cap to variant_steps as constants, which numba then builds
-# for that pair only (literal arguments, filter_step, eigen_cap): an entry point holds the code of one filter (the KF's entry point no UKF, EKF or
-# eigen-decomposition), and a run compiles, or loads from numba's cache, the entry points of its
-# observers only. The law (kernels.LAW_*) is an argument: its branches are small.
+# Each passes its filter kind and step function to variant_steps as constants, so that an entry
+# point holds the code of one filter (the KF's entry point no UKF, EKF or eigen-decomposition), and
+# a run compiles, or loads from numba's cache, the entry points of its observers only. The UKF's
+# holds the eigenvalue cap (laukfe), switched at run time by PostData.use_cap: one compile serves
+# laukf, laukfe and fukf. The law (kernels.LAW_*) is an argument: its branches are small.
 # The engine hands each thread a chunk of variants; the kernels release the GIL. Each returns
 # stop (B,), the first step not done per variant.
 
@@ -1214,7 +1202,7 @@ def variant_steps(kind, cap, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp
 def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_KF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_KF, kf_step, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
@@ -1222,7 +1210,7 @@ def run_kf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
 def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_EKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_EKF, ekf_step, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
@@ -1230,15 +1218,7 @@ def run_ekf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
 def run_ukf(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
     stop = np.empty(x.shape[0], dtype=np.int64)
     for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, False, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
-    return stop
-
-
-@njit(cache=True, fastmath=FAST, error_model=ERRORS, nogil=True)
-def run_ukf_capped(law, k0, k1, j0, x, P, blk, md, data, lp, pp, fp, out):
-    stop = np.empty(x.shape[0], dtype=np.int64)
-    for b in range(x.shape[0]):
-        stop[b] = variant_steps(KIND_UKF, True, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
+        stop[b] = variant_steps(KIND_UKF, ukf_step, True, law, k0, k1, j0, b, x, P, blk, md, data, lp, pp, fp, out)
     return stop
 
 
@@ -1247,5 +1227,5 @@ ENTRY_POINTS = {
     (KIND_KF, False): "run_kf",
     (KIND_EKF, False): "run_ekf",
     (KIND_UKF, False): "run_ukf",
-    (KIND_UKF, True): "run_ukf_capped",
+    (KIND_UKF, True): "run_ukf",            # the cap at run time (PostData.use_cap)
 }

@@ -1,7 +1,8 @@
 """Which compiled kernels a run binds (filters/compiled/kernels.py ENTRY_POINTS, engine.py).
 
 A run compiles, or loads from numba's cache, only the entry points of its observers: one per
-(filter, tyre law, eigenvalue cap, friction clamp), each holding only its own code. The numerical
+filter kind, each holding only its own filter's code (the UKF's has the eigenvalue cap, switched
+at run time). The numerical
 equality of every entry point to the numpy reference is tests/filters/test_compiled.py's.
 """
 
@@ -35,8 +36,8 @@ def test_each_observer_has_an_entry_point_of_its_own(example_vehicle, tuning):
     from filters.compiled.engine import entry_point_name, supports
 
     names = {obs: entry_point_name(Observer(obs, [example_vehicle], tuning)) for obs in OBSERVERS}
-    assert len(set(names.values())) == 4, names      # laukf and fukf share the UKF without the cap
-    assert names["laukfe"] == "run_ukf_capped" and names["laukf"] == names["fukf"] == "run_ukf"
+    assert len(set(names.values())) == 3, names      # laukf, laukfe and fukf share the UKF
+    assert names["laukfe"] == names["laukf"] == names["fukf"] == "run_ukf" and names["kf"] == "run_kf"
     assert set(kernels.ENTRY_POINTS.values()) <= set(dir(kernels))
     # a combination without an entry point runs in numpy: the EKF has no Fancher-law Jacobian
     assert not supports(Observer("fukf", [example_vehicle], tuning, definition=Definition(FancherTyres, "ekf")))

@@ -67,7 +67,7 @@ def test_after_a_compiled_run_the_check_says_cached():
 
     assert entry_points_for(["kf"]) == {"run_kf"}
     assert entry_points_for(["laukf", "fukf"]) == {"run_ukf"}
-    assert entry_points_for(["laukfe"]) == {"run_ukf_capped"}
+    assert entry_points_for(["laukfe"]) == {"run_ukf"}
     vehicle = load_vehicle(Path(__file__).resolve().parents[2] / "examples" / "vehicle.toml")
     t = np.arange(300) / 100.0
     ch = {"speed": np.full(300, 20.0), "steer": 0.01 * np.sin(t), "tractor_yaw_rate": 0.05 * np.sin(t),
