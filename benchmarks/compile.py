@@ -97,7 +97,8 @@ def child(target: str, profile: str | None) -> dict:
         listener.cpu, listener.count = 0.0, 0
         w0, c0 = time.perf_counter(), time.process_time()
         runs = run_observer_batch(name, variants, tuning, t, truth.channels, engine="compiled")
-        if runs[0].diagnostics.get("engine") != "compiled":     # the kernels failed: the numpy code ran
+        engine = str(runs[0].diagnostics.get("engine"))
+        if not engine.startswith("numba") or "numpy" in engine:  # the kernels failed: the numpy code ran
             raise RuntimeError(f"{name}: engine {runs[0].diagnostics.get('engine')!r}")
         rows.append({"observer": name, "B": B, "compile_cpu": listener.cpu, "compiles": listener.count,
                      "cpu": time.process_time() - c0, "wall": time.perf_counter() - w0,

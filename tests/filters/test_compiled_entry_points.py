@@ -61,7 +61,7 @@ truth = simulate_truth(vehicle, t, np.full(t.size, 15.0), 0.02 * np.sin(t), extr
 for name in sys.argv[2:]:
     run = run_observer(name, vehicle, tuning, t, truth.channels, engine="compiled")
     assert run.diagnostics["engine"].startswith("numba"), run.diagnostics["engine"]
-bound = sorted(e for e in kernels.ENTRY_POINTS.values() if getattr(kernels, e).signatures)
+bound = sorted({e for e in kernels.ENTRY_POINTS.values() if getattr(kernels, e).signatures})
 print(json.dumps({"bound": bound, "lanes_imported": "filters.compiled.lanes" in sys.modules}))
 """
 
