@@ -2,8 +2,8 @@
 
     python benchmarks/compile.py [--only run_kf,lanes] [--jobs 1] [--baseline-ref REF] [--profile DIR]
 
-Each entry point of ``filters.compiled`` (kernels.run_kf, run_ekf, run_ukf, run_ukf_capped while it
-exists, and lanes.lane_ukf_block) is compiled in a fresh process with a fresh, empty
+Each entry point of ``filters.compiled`` (kernels.run_kf, run_ekf, run_ukf, and lanes.lane_ukf_block;
+a revision before the eigenvalue cap became a run-time switch also has run_ukf_capped) is compiled in a fresh process with a fresh, empty
 ``NUMBA_CACHE_DIR`` of its own, by the observers that use it, on the paper vehicle
 (examples/vehicle.toml) and a 3 s log:
 
