@@ -1,14 +1,14 @@
 """First compiled run: the CPU numba spends compiling each kernel entry point, and loading it again.
 
-    python benchmarks/compile.py [--only run_kf,lanes] [--jobs 1] [--baseline-ref REF] [--profile DIR]
+    python benchmarks/compile.py [--only run_kf,lanes] [--repeats 1] [--baseline-ref REF] [--profile DIR]
 
-Each entry point of ``filters.compiled`` (kernels.run_kf, run_ekf, run_ukf, and lanes.lane_ukf_block;
-a revision before the eigenvalue cap became a run-time switch also has run_ukf_capped) is compiled in a fresh process with a fresh, empty
-``NUMBA_CACHE_DIR`` of its own, by the observers that use it, on the paper vehicle
+Each entry point of ``filters.compiled`` (kernels.run_kf, run_ekf, run_ukf and lanes.lane_ukf_block;
+a revision before the eigenvalue cap became a run-time switch also has run_ukf_capped) is compiled
+in a fresh process with a fresh, empty ``NUMBA_CACHE_DIR`` of its own, by the observers that use it, on the paper vehicle
 (examples/vehicle.toml) and a 3 s log:
 
 - run_kf: kf; run_ekf: laekf; run_ukf: laukf then fukf (the same entry point, another law);
-  laukfe: its entry point (run_ukf_capped, or run_ukf with the cap at run time);
+  laukfe: run_ukf with the cap switched on at run time (run_ukf_capped in older revisions);
   lanes: ``run_observer_batch("laukf", 8 variants)``, the lanes kernel (B >= 8).
 
 Per entry point it prints the process CPU of numba's compiles (a ``numba:compile`` event listener,
