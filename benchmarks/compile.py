@@ -4,8 +4,8 @@
 
 Each entry point of ``filters.compiled`` (kernels.run_kf, run_ekf, run_ukf and lanes.lane_ukf_block;
 a revision before the eigenvalue cap became a run-time switch also has run_ukf_capped) is compiled
-in a fresh process with a fresh, empty ``NUMBA_CACHE_DIR`` of its own, by the observers that use it, on the paper vehicle
-(examples/vehicle.toml) and a 3 s log:
+in a fresh process with a fresh, empty ``NUMBA_CACHE_DIR`` of its own, by the observers that use
+it, on the paper vehicle (examples/vehicle.toml) and a 3 s log:
 
 - run_kf: kf; run_ekf: laekf; run_ukf: laukf then fukf (the same entry point, another law);
   laukfe: run_ukf with the cap switched on at run time (run_ukf_capped in older revisions);
