@@ -22,7 +22,7 @@ from filters.tuning import load_tuning
 NV = 8
 # Under parallel workers (tests/conftest.py) each group of kernels is compiled by one worker only:
 # numba's cache is shared, but two processes that miss it at once both compile (a minute or two).
-STEPS = pytest.mark.xdist_group("numba-steps")        # run_kf, run_ukf, run_ukf_capped
+STEPS = pytest.mark.xdist_group("numba-steps")        # run_kf, run_ukf (laukf, laukfe, fukf)
 LANES = pytest.mark.xdist_group("numba-lanes-ekf")    # lanes.lane_ukf_block, run_ekf
 GROUP = {"kf": STEPS, "laekf": LANES, "laukf": STEPS, "laukfe": STEPS, "fukf": STEPS}
 # largest |compiled - numpy| allowed on the vehicle states (rad, rad/s), per observer
