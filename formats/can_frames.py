@@ -187,6 +187,29 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
     return cls(str(path), **kwargs)
 
 
+def asc_zone_shift_s(local_unix_s: float, zone: str) -> float:
+    """Seconds to add to an ASC log's absolute times to read its ``date`` line in ``zone``.
+
+    An ASC header's date has no time zone: Vector's loggers write the logging PC's wall clock, and
+    python-can reads it as the local time of the machine doing the reading. ``local_unix_s`` is a
+    time python-can gave (the log's first timestamp); ``zone`` is sideslip.toml's ``[asc] time_zone``:
+    "local" (no shift), "UTC" or an IANA name. The shift is that of the first timestamp: a log
+    that spans a daylight-saving change keeps one offset throughout, as its date line does.
+    """
+    from datetime import datetime, timezone
+
+    if zone == "local" or not math.isfinite(local_unix_s):
+        return 0.0
+    if zone == "UTC":
+        tz = timezone.utc
+    else:
+        from zoneinfo import ZoneInfo
+
+        tz = ZoneInfo(zone)
+    wall_clock = datetime.fromtimestamp(local_unix_s)      # naive: the date line as python-can parsed it
+    return wall_clock.replace(tzinfo=tz).timestamp() - local_unix_s
+
+
 _HEX = set("0123456789abcdefABCDEF")
 
 

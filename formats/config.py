@@ -29,7 +29,10 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MCAP_TIME_SOURCES = ("log", "publish")
 
 _TOP_KEYS = ("vehicle", "databases", "rate", "min_speed", "ins", "channels", "manoeuvre", "table",
-             "align", "mcap")
+             "align", "mcap", "asc")
+# [asc] time_zone: the zone of an ASC file's `date` line ("local": the reading machine's, as
+# python-can reads it; "UTC"; or an IANA name such as "Europe/Berlin")
+ASC_LOCAL_TIME_ZONE = "local"
 _SOURCE_KEYS = ("signal", "message", "bus", "topic", "field", "column", "unit", "scale", "invert")
 _MANOEUVRE_KEYS = ("file", "name", "group", "mu", "window")
 
@@ -98,7 +101,8 @@ class SideslipConfig:
     ``ins_offset_m`` (x, y, z in m, from the tractor CoG, ISO 8855) the INS location.
     ``table_time_column``/``table_time_unit`` choose the time column of a CSV/Parquet table
     (None: detected); ``max_gap_s`` the longest gap interpolated over (None: automatic, see
-    ``formats.align``); ``mcap_time`` "log" or "publish".
+    ``formats.align``); ``mcap_time`` "log" or "publish"; ``asc_time_zone`` the zone of an ASC
+    log's ``date`` line ("local", "UTC" or an IANA name; ``formats.can_frames.asc_zone_shift_s``).
     """
 
     path: Path | None
@@ -113,6 +117,7 @@ class SideslipConfig:
     table_time_unit: str | None = None
     max_gap_s: float | None = None
     mcap_time: str = "log"
+    asc_time_zone: str = ASC_LOCAL_TIME_ZONE
 
     def manoeuvre_for(self, log_path: Path) -> Manoeuvre | None:
         """The ``[[manoeuvre]]`` whose ``file`` is this log (relative to the config, or by name)."""
@@ -246,6 +251,18 @@ def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
     )
 
 
+def _known_time_zone(name: str) -> bool:
+    if name in (ASC_LOCAL_TIME_ZONE, "UTC"):
+        return True
+    from zoneinfo import ZoneInfo
+
+    try:
+        ZoneInfo(name)
+    except (ValueError, OSError, KeyError):   # ZoneInfoNotFoundError is a KeyError
+        return False
+    return True
+
+
 def load_config(path: Path) -> SideslipConfig:
     """Read and check a ``sideslip.toml``; :class:`ConfigError` names the file and the key."""
     path = Path(path)
@@ -331,6 +348,15 @@ def load_config(path: Path) -> SideslipConfig:
     if mcap_time not in MCAP_TIME_SOURCES:
         raise _err(path, "[mcap] time", f"expected one of {', '.join(MCAP_TIME_SOURCES)}, found {mcap_time!r}")
 
+    asc = data.get("asc", {})
+    if not isinstance(asc, dict):
+        raise _err(path, "asc", "expected a table [asc]")
+    _unknown_keys(path, "[asc] ", asc, ("time_zone",))
+    asc_zone = asc.get("time_zone", ASC_LOCAL_TIME_ZONE)
+    if not isinstance(asc_zone, str) or not _known_time_zone(asc_zone):
+        raise _err(path, "[asc] time_zone", f"expected \"local\", \"UTC\" or a time zone name such as "
+                   f"\"Europe/Berlin\", found {asc_zone!r}")
+
     return SideslipConfig(
         path=path,
         vehicle_path=vehicle_path,
@@ -344,4 +370,5 @@ def load_config(path: Path) -> SideslipConfig:
         table_time_unit=time_unit,
         max_gap_s=max_gap,
         mcap_time=mcap_time,
+        asc_time_zone=asc_zone,
     )

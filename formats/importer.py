@@ -20,7 +20,7 @@ from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
                            looks_like_unix_time, make_grid)
-from formats.can_frames import is_python_can_csv
+from formats.can_frames import asc_zone_shift_s, is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
 from formats.suffixes import CAN_SUFFIXES, MCAP_SUFFIXES, TABLE_SUFFIXES, is_compressed, log_suffix
 from formats.units import SPEED, UNITS, is_wheel_speed
@@ -442,6 +442,10 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if canonical in missing and canonical not in REQUIRED_CHANNELS:
             warnings.append(f"optional channel {canonical} not used: {missing[canonical]}")
 
+    # an ASC date line read in sideslip.toml's [asc] time_zone (python-can reads it as local time)
+    start_unix_s = raw.first_s
+    if kind == "can" and log_suffix(path) == ".asc":
+        start_unix_s = raw.first_s + asc_zone_shift_s(raw.first_s, config.asc_time_zone)
     stats = dict(raw.stats)
     stats.update(kind=kind, rate_hz=rate, samples=int(grid.size), duration_s=float(grid[-1]) if grid.size else 0.0,
                  first_timestamp_s=raw.first_s, last_timestamp_s=raw.last_s,
@@ -455,7 +459,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
     return AlignedLog(
         path=path,
         time_s=grid,
-        start_time_unix_s=raw.first_s if looks_like_unix_time(raw.first_s) else None,
+        start_time_unix_s=start_unix_s if looks_like_unix_time(start_unix_s) else None,
         channels=channels,
         resolution=resolution,
         missing={**{c: missing[c] for c in CANONICAL_CHANNELS if c in missing},

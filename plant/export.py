@@ -198,7 +198,8 @@ def write_suite(runs: Sequence[Any], out_dir: Path, fmt: str, *, stems: Sequence
         vehicle, stiffness, tyre=plant_tyre(vehicle, DEFAULT_PLANT)))
     config = sideslip_toml_text(layout_for(fmt, set().union(*(r.sensors for r in runs))), channels, entries, databases=databases, rate_hz=rate,
                                 ins_offset_m=_ins_offset(vehicle, ins_offset_m),
-                                table_time_column=TIME_COLUMN if fmt == "csv" else None, notes=notes)
+                                table_time_column=TIME_COLUMN if fmt == "csv" else None,
+                                asc_time_zone="UTC" if fmt == "asc" else None, notes=notes)
     result["config"] = write_text_atomic(out_dir / "sideslip.toml", config)
     return result
 

@@ -141,7 +141,8 @@ def write_asc(path: Path, frames: list[can.Message]) -> Path:
 
     ASC header dates carry no time zone; python-can writes the wall clock (``date``) and local
     time (``Begin Triggerblock``). Both are replaced by the log's start in UTC, so that the file is
-    the same wherever and whenever it is written (timestamps inside are relative to that start).
+    the same wherever and whenever it is written (timestamps inside are relative to that start);
+    the sideslip.toml written beside it says so (``[asc] time_zone = "UTC"``).
     """
     with atomic_path(path) as tmp:
         writer = _write_frames(can.ASCWriter(tmp, channel=1), frames)

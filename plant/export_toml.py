@@ -187,8 +187,10 @@ class ManoeuvreEntry:
 def sideslip_toml_text(layout: LogLayout, channels: set[str], manoeuvres: Sequence[ManoeuvreEntry], *,
                        databases: Sequence[str] = (), rate_hz: float = 100.0, min_speed_m_s: float = 2.0,
                        ins_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                       table_time_column: str | None = None, notes: Sequence[str] = ()) -> str:
-    """``sideslip.toml`` text that makes ``sideslip-cli run`` work on the written log(s) as is."""
+                       table_time_column: str | None = None, asc_time_zone: str | None = None,
+                       notes: Sequence[str] = ()) -> str:
+    """``sideslip.toml`` text that makes ``sideslip-cli run`` work on the written log(s) as is;
+    ``asc_time_zone``: the zone of the ASC logs' ``date`` line (``[asc] time_zone``), None for other formats."""
     lines = [
         "# Written by sideslip-cli simulate (plant.export): a synthetic log from the built-in plant.",
         "# The channel map undoes the simulated loggers' units and signs: an RT3000-style INS",
@@ -208,6 +210,8 @@ def sideslip_toml_text(layout: LogLayout, channels: set[str], manoeuvres: Sequen
         lines.append(f"{axis} = {toml_float(value)}")
     if table_time_column is not None:
         lines += ["", "[table]", f"time_column = {toml_string(table_time_column)}", 'time_unit = "s"']
+    if asc_time_zone is not None:
+        lines += ["", "[asc]", f"{'time_zone = ' + toml_string(asc_time_zone):<42}# the zone of the ASC 'date' line"]
     lines += ["", "[channels]"]
     lines += layout.toml_lines(channels)
     for m in manoeuvres:

@@ -209,3 +209,46 @@ def test_one_sample_with_a_damaged_timestamp_is_named_as_such_not_as_a_clock_jum
     swapped = np.arange(0.0, 1.0, 0.01)
     swapped[[20, 70]] = swapped[[70, 20]]                # two lines far apart swapped: a sort fixes it
     assert find_clock_jump(swapped) is None
+
+
+ASC_STAMP = "Mon Jun 15 10:00:00.000 2026"     # an ASC header's wall clock, python-can's spelling
+
+
+@pytest.mark.parametrize("zone, utc_offset_h", [(None, -4.0), ("local", -4.0), ("UTC", 0.0), ("Asia/Kolkata", 5.5)])
+def test_the_asc_date_line_is_read_in_the_configured_time_zone(tmp_path, monkeypatch, zone, utc_offset_h):
+    """An ASC date has no zone: by default it is the reading machine's local time (python-can's
+    reading; here New York, UTC-4 in June), else sideslip.toml's [asc] time_zone. Times within
+    the log do not move."""
+    import time
+    from datetime import datetime, timezone
+
+    path = synth.write(tmp_path, "asc")
+    lines = path.read_text().splitlines(keepends=True)
+    for i, line in enumerate(lines[:10]):
+        for head in ("date ", "Begin Triggerblock "):
+            if line.startswith(head):
+                lines[i] = f"{head}{ASC_STAMP}\n"
+    path.write_text("".join(lines))
+    config = tmp_path / "sideslip.toml"
+    if zone is not None:
+        config.write_text(config.read_text() + f'\n[asc]\ntime_zone = "{zone}"\n')
+    monkeypatch.setenv("TZ", "America/New_York")
+    time.tzset()
+    try:
+        aligned = import_log(path, load_config(config))
+    finally:
+        monkeypatch.undo()
+        time.tzset()
+    wall_clock_as_utc = datetime(2026, 6, 15, 10, 0, tzinfo=timezone.utc).timestamp()
+    assert aligned.start_time_unix_s == pytest.approx(wall_clock_as_utc - utc_offset_h * 3600.0, abs=1e-3)
+    assert aligned.time_s[0] == 0.0
+
+
+def test_an_unknown_asc_time_zone_is_a_config_error_naming_the_key(tmp_path):
+    from filters.errors import ConfigError
+
+    synth.write(tmp_path, "asc")
+    config = tmp_path / "sideslip.toml"
+    config.write_text(config.read_text() + '\n[asc]\ntime_zone = "Mars/Olympus_Mons"\n')
+    with pytest.raises(ConfigError, match=r"\[asc\] time_zone.*Mars/Olympus_Mons"):
+        load_config(config)

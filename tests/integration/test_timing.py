@@ -148,8 +148,6 @@ def test_a_unix_time_log_keeps_its_last_sample(tmp_path, rows):
     assert aligned.time_s[-1] == pytest.approx((rows - 1) / 100.0)
 
 
-@pytest.mark.xfail(strict=True, reason="plant.export writes the ASC 'date' line in UTC but formats reads ASC dates as "
-                                       "local time: off a UTC machine a simulated ASC starts hours off its truth.csv")
 def test_a_simulated_asc_starts_at_its_truth_time_in_any_time_zone(tmp_path, base_run, monkeypatch):
     import time
 
