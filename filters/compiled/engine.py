@@ -253,7 +253,9 @@ class CompiledSteps:
         """Per-step arrays of the log, (B, N, ...), and the driver's output arrays (written in place);
         rate (B, N) m/s^2 the speed rate of the u' beta terms, None without them."""
         f = lambda a: np.ascontiguousarray(a, dtype=float)
-        rate = np.zeros(speed.shape) if rate is None else f(np.broadcast_to(rate, speed.shape))
+        # a writable copy: np.broadcast_to's view is read-only, and numba types a read-only array
+        # apart, so a run with the speed-rate terms would compile every kernel a second time
+        rate = np.zeros(speed.shape) if rate is None else np.array(np.broadcast_to(rate, speed.shape), dtype=float)
         if self.lanes:
             # the variant axis first as given: a chunk of lanes is a view (the kernel reads one
             # step's values into its lanes-last buffers)

@@ -318,6 +318,21 @@ def test_a_failing_kernel_costs_nothing_but_speed(example_vehicle, tuning, braki
     _close(a, b, "laukf")
 
 
+@pytest.mark.parametrize("name", [pytest.param("laukf", marks=STEPS), pytest.param("laekf", marks=LANES)])
+def test_the_speed_rate_terms_compile_nothing_more(example_vehicle, tuning, braking_stop, name):
+    """The speed-rate terms are data, not a kernel type: their rate array was np.broadcast_to's
+    read-only view, which numba types apart, so a run with them compiled every kernel again."""
+    from numba.core import event
+
+    t, ch = braking_stop
+    t, ch = t[:400], {k: v[:400] for k, v in ch.items()}
+    run_observer(name, example_vehicle, tuning, t, ch, engine="compiled")
+    with event.install_recorder("numba:compile") as recorder:
+        run = run_observer(name, example_vehicle, replace(tuning, speed_rate_terms=True), t, ch, engine="compiled")
+    assert run.diagnostics["engine"].startswith("numba ")
+    assert recorder.buffer == []
+
+
 @pytest.mark.parametrize("name,B", [pytest.param("kf", 1, marks=STEPS), pytest.param("laekf", 1, marks=LANES),
                                     pytest.param("fukf", 1, marks=STEPS), pytest.param("laukf", 3, marks=STEPS),
                                     pytest.param("laukf", 16, marks=LANES)])
