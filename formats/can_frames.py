@@ -25,6 +25,7 @@ import numpy as np
 
 from filters.errors import LogError
 
+from formats.config import asc_tzinfo
 from formats.suffixes import CAN_SUFFIXES, is_compressed, log_suffix  # noqa: F401 (re-exported)
 
 DEFAULT_CHUNK_FRAMES = 262_144
@@ -196,16 +197,11 @@ def asc_zone_shift_s(local_unix_s: float, zone: str) -> float:
     "local" (no shift), "UTC" or an IANA name. The shift is that of the first timestamp: a log
     that spans a daylight-saving change keeps one offset throughout, as its date line does.
     """
-    from datetime import datetime, timezone
+    from datetime import datetime
 
-    if zone == "local" or not math.isfinite(local_unix_s):
+    tz = asc_tzinfo(zone)
+    if tz is None or not math.isfinite(local_unix_s):
         return 0.0
-    if zone == "UTC":
-        tz = timezone.utc
-    else:
-        from zoneinfo import ZoneInfo
-
-        tz = ZoneInfo(zone)
     wall_clock = datetime.fromtimestamp(local_unix_s)      # naive: the date line as python-can parsed it
     return wall_clock.replace(tzinfo=tz).timestamp() - local_unix_s
 

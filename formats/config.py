@@ -251,14 +251,25 @@ def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
     )
 
 
-def _known_time_zone(name: str) -> bool:
-    if name in (ASC_LOCAL_TIME_ZONE, "UTC"):
-        return True
+def asc_tzinfo(zone: str):
+    """The ``datetime.tzinfo`` of an ``[asc] time_zone`` value, None for "local" (the reading
+    machine's, as python-can reads ASC dates). An unknown name raises KeyError (zoneinfo's
+    ZoneInfoNotFoundError), a malformed one ValueError."""
+    if zone == ASC_LOCAL_TIME_ZONE:
+        return None
+    if zone == "UTC":
+        from datetime import timezone
+
+        return timezone.utc
     from zoneinfo import ZoneInfo
 
+    return ZoneInfo(zone)
+
+
+def _known_time_zone(name: str) -> bool:
     try:
-        ZoneInfo(name)
-    except (ValueError, OSError, KeyError):   # ZoneInfoNotFoundError is a KeyError
+        asc_tzinfo(name)
+    except (ValueError, OSError, KeyError):
         return False
     return True
 
