@@ -8,6 +8,7 @@ Simulations are short (4-6 s) and made once per session.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,16 +107,14 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
     return log
 
 
-# engine_for's choice, made once per test: a test that compares two runs compares one engine's
-_ENGINE_OF_TEST: dict[str, str] = {}
-
-
 @pytest.fixture(autouse=True)
 def _one_engine_per_test():
-    _ENGINE_OF_TEST.clear()
+    """engine_for chooses once per test: a test that compares two runs compares one engine's."""
+    engine_for.cache_clear()
     yield
 
 
+@functools.cache
 def engine_for() -> str:
     """The engine for a test that is not about the engine: "auto" (the compiled kernels) where
     numba's cache already holds the kernels of all five observers, else "numpy"; neither adds a
@@ -126,16 +125,13 @@ def engine_for() -> str:
     reference's results to rounding (those tests check it), run each step 20-40x faster, and load
     from the cache in about a second. A test that does not test them never waits minutes for them.
     """
-    if "engine" not in _ENGINE_OF_TEST:
-        from filters.compiled import numba_version
+    from filters.compiled import numba_version
 
-        engine = "numpy"
-        if numba_version() is not None:
-            from filters.compiled.engine import kernels_cached
+    if numba_version() is None:
+        return "numpy"
+    from filters.compiled.engine import kernels_cached
 
-            engine = "auto" if kernels_cached(OBSERVERS) else "numpy"
-        _ENGINE_OF_TEST["engine"] = engine
-    return _ENGINE_OF_TEST["engine"]
+    return "auto" if kernels_cached(OBSERVERS) else "numpy"
 
 
 def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None,
