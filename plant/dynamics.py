@@ -597,8 +597,15 @@ def normal_loads(m: PlantModel, x: np.ndarray) -> tuple[np.ndarray, tuple[float,
     Fz_R - Fz_L = 2 (K_a phi + C_a phi' + h_ra Fy_a) / t_a. Both are linear in the state, so the
     loads are one affine map of x, tabulated by ``equation_tables``.
     """
-    loads = m.tables.static_loads + m.tables.loads @ x
-    return np.maximum(loads[:m.n_wheels], 0.0), tuple(loads[m.n_wheels:].tolist())
+    fz, coupling = _normal_loads_floats(m, x)
+    return np.array(fz), coupling
+
+
+def _normal_loads_floats(m: PlantModel, x: np.ndarray) -> tuple[list[float], tuple[float, ...]]:
+    """``normal_loads`` as Python floats, for the equations of motion: wheel loads (W,), coupling loads."""
+    loads = (m.tables.static_loads + m.tables.loads @ x).tolist()
+    fz = [0.0 if f < 0.0 else f for f in loads[:m.n_wheels]]   # >= 0 (NaN stays NaN, as np.maximum)
+    return fz, tuple(loads[m.n_wheels:])
 
 
 def tyre_force(m: PlantModel, wc: WheelConstants, vlx: float, vly: float, omega: float, fz: float,
@@ -700,9 +707,7 @@ def derivatives(m: PlantModel, x: np.ndarray, inp: "Inputs", *, want_jacobian: b
     tab = m.tables
     xs = x.tolist()
     kin = Kinematics(m, xs, accel=True)
-    loads = (tab.static_loads + tab.loads @ x).tolist()     # normal_loads, on floats
-    fz = [0.0 if f < 0.0 else f for f in loads[:m.n_wheels]]   # >= 0 (NaN stays NaN, as np.maximum)
-    f_kp = tuple(loads[m.n_wheels:])
+    fz, f_kp = _normal_loads_floats(m, x)
     steer = xs[m.i_steer]
     omega, brake = xs[m.omega], xs[m.brake]
     crr = m.params.wheels.rolling_resistance
