@@ -120,7 +120,7 @@ def test_unscented_rts_equals_filterpys_filter_and_rts_smoother(example_vehicle,
     points = Points()
     ukf = kalman.UnscentedKalmanFilter(dim_x=n, dim_z=obs.layout.nz, dt=DT, fx=f, hx=h, points=points)
     ukf.x, ukf.P, ukf.R = obs.x0[0].copy(), obs.P0[0].copy(), obs.R.copy()
-    ukf.Q = obs.tuning.discrete_q(obs.q, DT)[0]
+    ukf.Q = obs.tuning.discrete_q(obs.q, DT)[0]     # (rts_smoother takes this Q at every step, too)
     z = np.stack([j_turn.channels[c] for c in obs.layout.measurement_channels], axis=-1)
     X, P = np.empty((N, n)), np.empty((N, n, n))
     for k in range(N):
