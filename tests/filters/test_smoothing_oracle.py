@@ -90,7 +90,7 @@ def test_unscented_rts_equals_filterpys_filter_and_rts_smoother(example_vehicle,
     """filterpy's UKF (our sigma-point set and square root, the points redrawn for the update as
     ours does, the observer's clamps on the estimate) and its ``rts_smoother`` give our filtered
     and smoothed means and covariances to rounding (the fukf's friction clamps act on both here)."""
-    kalman = pytest.importorskip("filterpy.kalman")
+    from filterpy import kalman     # in the [test] extra: a missing one fails, never skips
     obs = Observer(name, [example_vehicle], tuning)
     (causal, smoothed), = run_smoother(obs, j_turn.time_s, j_turn.channels)
     assert causal.diagnostics["gated_measurements"] == 0 and causal.diagnostics["covariance_repairs"] == 0
