@@ -24,6 +24,16 @@ def shared() -> Path:
     return path
 
 
+@pytest.fixture(autouse=True)
+def _one_engine_per_test():
+    """suite_engine.engine_for chooses once per test: a test that compares two runs compares one
+    engine's."""
+    from suite_engine import engine_for
+
+    engine_for.cache_clear()
+    yield
+
+
 @pytest.fixture(scope="session")
 def realdata(shared: Path) -> Path:
     return shared / "realdata"

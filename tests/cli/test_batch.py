@@ -14,13 +14,19 @@ import pandas as pd
 from click.testing import CliRunner
 
 from sideslip_cli.cli import main
+from suite_engine import engine_for
 
 REPO = Path(__file__).resolve().parents[2]
-FAST = ["--observers", "kf,laukf", "--no-plots", "--engine", "numpy"]
+
+
+def _fast() -> list[str]:
+    """Two observers, no plots, the compiled kernels once cached (suite_engine): batch's own
+    behaviour is the subject here, not the observers'."""
+    return ["--observers", "kf,laukf", "--no-plots", "--engine", engine_for()]
 
 
 def _batch(folder: Path, out: Path, *extra: str):
-    return CliRunner().invoke(main, ["batch", str(folder), "--out", str(out), "--jobs", "1", *FAST, *extra])
+    return CliRunner().invoke(main, ["batch", str(folder), "--out", str(out), "--jobs", "1", *_fast(), *extra])
 
 
 def _add_bad_logs(folder: Path) -> None:
@@ -87,7 +93,7 @@ def test_killed_batch_resumes_to_the_uninterrupted_results(log_folder: Path, tmp
 
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "sideslip_cli", "-q", "batch", str(log_folder), "--out", str(out),
-           "--jobs", "1", *FAST]
+           "--jobs", "1", *_fast()]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     deadline = time.monotonic() + 120
@@ -114,6 +120,6 @@ def test_dask_executor_gives_the_local_summary(log_folder: Path, tmp_path: Path)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         result = CliRunner().invoke(main, ["batch", str(log_folder), "--out", str(tmp_path / "dask"),
-                                           "--executor", "dask", "--scheduler", cluster.scheduler_address, *FAST])
+                                           "--executor", "dask", "--scheduler", cluster.scheduler_address, *_fast()])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "dask" / "summary.csv").read_bytes() == (local / "summary.csv").read_bytes()

@@ -8,7 +8,6 @@ Simulations are short (4-6 s) and made once per session.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ import pandas as pd
 import pytest
 
 from filters.layout import ALL_WHEEL_SPEED_CHANNELS, CANONICAL_CHANNELS, OBSERVERS
+from suite_engine import engine_for  # noqa: F401 - re-exported: the integration tests import it from here
 
 # Unit factors to SI, written out here independently of formats.units (an oracle, not a copy):
 # mph = 1609.344 m / 3600 s, g = 9.80665 m/s^2 (ISO 80000-3), rpm = 2 pi / 60 rad/s.
@@ -105,33 +105,6 @@ def write_table_log(folder: Path, run, *, stem: str = "log", sources: Mapping[st
               "[channels]\n" + "\n".join(lines) + "\n" + manoeuvre)
     (folder / "sideslip.toml").write_text(config)
     return log
-
-
-@pytest.fixture(autouse=True)
-def _one_engine_per_test():
-    """engine_for chooses once per test: a test that compares two runs compares one engine's."""
-    engine_for.cache_clear()
-    yield
-
-
-@functools.cache
-def engine_for() -> str:
-    """The engine for a test that is not about the engine: "auto" (the compiled kernels) where
-    numba's cache already holds the kernels of all five observers, else "numpy"; neither adds a
-    note. Chosen once per test, for all its runs.
-
-    The kernels are built by the tests of the compiled engine (tests/filters/test_compiled.py: each
-    group on one worker, scheduled first), or by an earlier session; they give the numpy
-    reference's results to rounding (those tests check it), run each step 20-40x faster, and load
-    from the cache in about a second. A test that does not test them never waits minutes for them.
-    """
-    from filters.compiled import numba_version
-
-    if numba_version() is None:
-        return "numpy"
-    from filters.compiled.engine import kernels_cached
-
-    return "auto" if kernels_cached(OBSERVERS) else "numpy"
 
 
 def run_pipeline(log: Path, out: Path, *, observers=OBSERVERS, rate_hz: float | None = None, config=None,
