@@ -80,8 +80,13 @@ def simulate_truth(vehicle: Vehicle, time_s: np.ndarray, speed_m_s: np.ndarray, 
     clean = np.zeros((N, lay.nz))
     rate = np.gradient(np.asarray(speed_m_s, float), t) if speed_rate_terms and N > 1 else None
 
+    last = [None, None]     # the model terms depend on the speed (and its rate) only: reused while they hold
+
     def terms_at(u, r):
-        return model.terms(np.array([u]), None if rate is None else np.array([r]))
+        key = (float(u), float(r))
+        if key != last[0]:
+            last[:] = key, model.terms(np.array([u]), None if rate is None else np.array([r]))
+        return last[1]
 
     for k in range(N):
         x[0, 0, nv:] = aug[k]
