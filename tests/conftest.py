@@ -47,9 +47,19 @@ def example_vehicle():
 
 
 def pytest_collection_modifyitems(items):
-    """The tests marked ``xdist_group`` first, in their collection order: each group binds numba
-    kernels that the first test to use them compiles (minutes of CPU, tests/filters/test_compiled.py),
-    so under ``--dist loadgroup`` each group starts on a worker of its own at once, and the rest of
-    the suite fills in around them. pytest-xdist 3.9 already hands out the largest groups first; this
-    keeps it so on any version (and under ``-n 0`` the compiling comes first)."""
+    """Order and group the tests for ``--dist loadgroup`` (pytest-xdist, pyproject's addopts).
+
+    The tests marked ``xdist_group`` come first, in their collection order: each such group binds
+    numba kernels that the first test to use them compiles (minutes of CPU,
+    tests/filters/test_compiled.py), so each starts on a worker of its own at once and the rest of
+    the suite fills in around them (pytest-xdist 3.9 already hands out the largest groups first;
+    this keeps it so on any version, and under ``-n 0`` the compiling comes first).
+
+    Every other test is grouped by its module: a module's tests run on one worker, so its
+    module-scoped fixtures (simulated records, observer runs) are computed once, not once on each
+    worker.
+    """
     items.sort(key=lambda item: item.get_closest_marker("xdist_group") is None)
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(f"module {item.path.relative_to(REPO).as_posix()}"))
