@@ -39,10 +39,10 @@ def tuning():
 @pytest.fixture(scope="module")
 def braking_stop(example_vehicle, tuning):
     """Braking from 18 m/s to below min_speed and away again, steering, missing samples, slips."""
-    t = np.arange(0.0, 9.0, 0.01)
-    u = np.interp(t, [0, 1.5, 4.5, 5.5, 9], [18, 18, 1.0, 1.0, 12])
+    t = np.arange(0.0, 6.0, 0.01)
+    u = np.interp(t, [0, 1.0, 3.0, 3.7, 6], [18, 18, 1.0, 1.0, 12])
     d = 0.035 * np.sin(2 * np.pi * t / 3.0)
-    slips = np.where(((t > 1.5) & (t < 4.5))[:, None], 0.06, 0.0) * np.ones(5)
+    slips = np.where(((t > 1.0) & (t < 3.0))[:, None], 0.06, 0.0) * np.ones(5)
     truth = simulate_truth(example_vehicle, t, u, d, extra_states=(0.5, 0.8, 5.0), slips=slips,
                            r_variances=tuning.r, seed=5)
     ch = {k: np.array(v, dtype=float) for k, v in truth.channels.items()}
@@ -95,7 +95,7 @@ def test_a_batch_equals_the_numpy_batch_member_by_member(example_vehicle, tuning
     row of the batch has its own speed (a log of its own) and so its own held samples."""
     t, ch = braking_stop
     rows = {k: np.tile(v, (B, 1)) for k, v in ch.items()}
-    rows["speed"][1] = np.interp(t, [0, 9], [25, 3])
+    rows["speed"][1] = np.interp(t, [0, 6], [25, 3])
     rows["steer"][-1] *= -0.5
     vehicles = _variants(example_vehicle, B)
     a = run_observer_batch(name, vehicles, tuning, t, rows, engine="numpy")
