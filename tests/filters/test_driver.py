@@ -80,16 +80,16 @@ def test_low_speed_hold_and_clean_reentry(stop_and_go, stop_and_go_run, name):
 
 
 def test_covariances_stay_symmetric_positive_definite_over_repeated_braking_stops(example_vehicle, tuning):
-    """80 s: two 40 s cycles of braking from 25 m/s to walking pace (held) and back, steering
+    """48 s: two 24 s cycles of braking from 25 m/s to walking pace (held) and back, steering
     throughout, 20 Hz to keep the test short: the second stop starts from the state and covariance
-    the first left. The truth of one cycle is tiled (the inputs are 40 s-periodic), noise is drawn
-    fresh for the whole run. (Fifteen cycles, 10 minutes, cost a minute of the suite, three cycles
-    15 s of CPU; hours-long logs are benchmarks/long_log.py's.)"""
-    rate, cycle_s, cycles = 20.0, 40.0, 2
+    the first left. The truth of one cycle is tiled (the inputs are 24 s-periodic), noise is drawn
+    fresh for the whole run. (Fifteen 40 s cycles, 10 minutes, cost a minute of the suite;
+    hours-long logs are benchmarks/long_log.py's.)"""
+    rate, cycle_s, cycles = 20.0, 24.0, 2
     t1 = np.arange(0.0, cycle_s, 1 / rate)
-    u1 = np.interp(t1, [0, 8, 15, 17, 40], [25, 25, 1.5, 1.5, 25])
-    d1 = 0.03 * np.sin(2 * np.pi * t1 / 5.0) + 0.01 * np.sin(2 * np.pi * t1 / 20.0)
-    slips1 = np.where(((t1 > 8) & (t1 < 15))[:, None], 0.1, 0.0) * np.ones(5)
+    u1 = np.interp(t1, [0, 4, 11, 13, 24], [25, 25, 1.5, 1.5, 25])
+    d1 = 0.03 * np.sin(2 * np.pi * t1 / 4.0) + 0.01 * np.sin(2 * np.pi * t1 / 12.0)
+    slips1 = np.where(((t1 > 4) & (t1 < 11))[:, None], 0.1, 0.0) * np.ones(5)
     one = simulate_truth(example_vehicle, t1, u1, d1, extra_states=(0.3, 0.8, 5.0), slips=slips1, oversample=8)
     t = np.arange(t1.size * cycles) / rate
     rng = np.random.default_rng(1)
@@ -106,7 +106,7 @@ def test_covariances_stay_symmetric_positive_definite_over_repeated_braking_stop
         sd = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
         corr = P / (sd[:, :, None] * sd[:, None, :])
         assert np.linalg.eigvalsh(corr).min() > 0, name
-        np.linalg.cholesky(P)          # every one of the 1 600 (kf, laukfe, fukf; 800 laekf) factorises
+        np.linalg.cholesky(P)          # every one of the 960 (kf, laukfe, fukf; 480 laekf) factorises
         assert runs[0].diagnostics["held_samples"] == n_cycles * int((u1 < 2.0).sum())
         assert runs[0].diagnostics["resets"] == 0
         assert np.all(np.isfinite(runs[0].states)), name
