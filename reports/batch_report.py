@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import math
+import textwrap
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -235,14 +236,27 @@ def _fmt_rate(value) -> str | None:
 
 # --- the PDF -------------------------------------------------------------------------------------
 
-def _figure(title: str):
+def _figure(title: str, *, constrained: bool = True):
+    """An A4 landscape page titled ``title``. ``constrained=False``: no layout engine, for pages
+    whose axes are placed by the caller (a layout engine draws a page twice to place it)."""
     from matplotlib.figure import Figure
 
     from reports.plots import A4_LANDSCAPE_IN, TITLE_PT
 
-    fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained")
+    fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained" if constrained else None)
     fig.suptitle(title, fontsize=TITLE_PT)
     return fig
+
+
+# the RMS table's page: one axes (off) under the title, as figure fractions (left, bottom, width,
+# height), the table's rows TABLE_ROW_HEIGHT of it each, its heading TABLE_HEADING_ROWS rows; fixed,
+# so the page is drawn once (a layout engine draws a page twice to place it)
+TABLE_PAGE_AXES = (0.005, 0.01, 0.99, 0.925)
+TABLE_ROW_HEIGHT = 0.0345
+TABLE_HEADING_ROWS = 1.7
+# characters per line of the provenance text under the first table (10.5 pt on A4 landscape),
+# wrapped here rather than by matplotlib's wrap=True, which measures the text word by word
+PROVENANCE_WRAP_CHARS = 150
 
 
 def _table_pages(table: pd.DataFrame, provenance: list[str],
@@ -256,10 +270,10 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
     pages = []
     for index, chunk in enumerate(chunks):
         title = "RMS sideslip estimation error by manoeuvre and observer" + (" (continued)" if index else "")
-        fig = _figure(title)
-        ax_table, ax_text = fig.subplots(2, 1, height_ratios=[3, 2] if index == 0 else [1, 0.01])
-        ax_table.axis("off")
-        ax_text.axis("off")
+        fig = _figure(title, constrained=False)
+        ax = fig.add_axes(TABLE_PAGE_AXES)
+        ax.axis("off")
+        below = 1.0        # where the table ends, in the axes' fractions
         if chunk:
             # show the group again at the top of a continued page
             if index and not chunk[0][0]:
@@ -269,11 +283,13 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
             widths = [0.16, 0.34] + [0.5 / max(n_obs, 1)] * n_obs
             if checks is not None:
                 widths = [0.15, 0.31] + [0.46 / max(n_obs, 1)] * n_obs + [0.08]
-            cells = ax_table.table(cellText=chunk, colLabels=headings, colWidths=widths, loc="upper center",
-                                   cellLoc="center")
+            # the table's box from its row count (placed, not fitted by a layout engine)
+            height = TABLE_ROW_HEIGHT * (len(chunk) + TABLE_HEADING_ROWS)
+            below = 1.0 - height
+            cells = ax.table(cellText=chunk, colLabels=headings, colWidths=widths, cellLoc="center",
+                             bbox=(0.0, below, 1.0, height))
             cells.auto_set_font_size(False)
             cells.set_fontsize(11)
-            cells.scale(1.0, 1.6)
             for (r, c), cell in cells.get_celld().items():
                 if c < 2:
                     cell.set_text_props(ha="left")
@@ -281,12 +297,15 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
                 if r == 0:
                     cell.set_text_props(weight="bold")
                     cell.set_facecolor("0.92")
-                    cell.set_height(cell.get_height() * 1.7)  # two-line headings
+                    cell.set_height(cell.get_height() * TABLE_HEADING_ROWS)  # two-line headings
         else:
-            ax_table.text(0.5, 0.5, "no results", ha="center", va="center", fontsize=14)
+            below = 0.85
+            ax.text(0.5, 0.9, "no results", ha="center", va="center", fontsize=14)
         if index == 0:
-            ax_text.text(0.0, 1.0, "\n".join(provenance), ha="left", va="top", fontsize=10.5,
-                         family="DejaVu Sans", linespacing=1.5, wrap=True)
+            lines = [wrapped for line in provenance
+                     for wrapped in textwrap.wrap(line, PROVENANCE_WRAP_CHARS, subsequent_indent="    ") or [""]]
+            ax.text(0.0, below - 0.025, "\n".join(lines), ha="left", va="top", fontsize=10.5,
+                    family="DejaVu Sans", linespacing=1.5)
         pages.append((title, fig))
     return pages
 
