@@ -72,8 +72,10 @@ SMOOTH_COMPILED_NOTE = ("--smooth: the causal estimates come from the compiled k
                         "pass runs again on the numpy engine (it needs every step's full covariance)")
 
 
-def engine_for_log(engine: str, observers: Sequence[str], steps: int) -> tuple[str, str | None]:
-    """(engine to run this log on, a note for the user or None); see COMPILE_PAYS_OFF_S."""
+def engine_for_log(engine: str, observers: Sequence[str], steps: int, variants: int = 1) -> tuple[str, str | None]:
+    """(engine to run this log on, a note for the user or None); see COMPILE_PAYS_OFF_S.
+    ``steps``: samples of the log times the passes over it; ``variants``: the batch's size (a
+    batch of UKF variants may need the lanes kernel too)."""
     if engine != "auto":
         return engine, None
     from filters.compiled import numba_version
@@ -82,9 +84,9 @@ def engine_for_log(engine: str, observers: Sequence[str], steps: int) -> tuple[s
         return engine, None
     from filters.compiled.engine import kernels_cached
 
-    if kernels_cached(observers):
+    if kernels_cached(observers, variants):
         return engine, None
-    numpy_s = steps * sum(NUMPY_STEP_COST_S.get(name, max(NUMPY_STEP_COST_S.values())) for name in observers)
+    numpy_s = steps * variants * sum(NUMPY_STEP_COST_S.get(name, max(NUMPY_STEP_COST_S.values())) for name in observers)
     if numpy_s < COMPILE_PAYS_OFF_S:
         return "numpy", KERNELS_NOT_BUILT_NOTE
     return engine, None

@@ -15,7 +15,7 @@ import pandas as pd
 
 from filters.errors import ConfigError, UsageError
 from filters.reference import wrap_angle_rad
-from sideslip_cli.pipeline import RunOptions, prepare_setup, manoeuvre_label, prepare, result_name, rms_row
+from sideslip_cli.pipeline import RunOptions, engine_for_log, manoeuvre_label, prepare, prepare_setup, result_name, rms_row
 
 # The paper's three: trailer yaw inertia, trailer sprung-mass roll inertia, trailer CoG height.
 DEFAULT_PARAMETERS = ("trailer.yaw_inertia", "trailer.roll_inertia", "trailer.roll_axis_to_cog")
@@ -29,6 +29,7 @@ class SensitivityResult:
     beta_ref_deg: np.ndarray
     traces: dict[str, dict[float, np.ndarray]]  # parameter -> factor -> beta estimate, deg
     out_dir: Path
+    note: str | None = None                    # for the user: why the sweep ran on the numpy engine
 
 
 def default_parameters(vehicle) -> tuple[str, ...]:
@@ -92,6 +93,9 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
                          wheel_radius_m=setup.vehicle.rolling_radius)
     ready = prepare(aligned, setup)
+    # run's rule for the engine, on the whole sweep: on kernels not built yet, a short one runs on numpy
+    engine, engine_note = engine_for_log(options.engine, (observer,), len(ready.time_s) * len(parameters),
+                                         variants=len(factors))
     manoeuvre_name, group = manoeuvre_label(log, ready.manoeuvre)
     rows = []
     traces: dict[str, dict[float, np.ndarray]] = {}
@@ -107,7 +111,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
                     hint="choose --factors that keep the vehicle physical",
                 ) from None
         runs = run_observer_batch(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
-                                  min_speed_m_s=setup.config.min_speed_m_s, engine=options.engine)
+                                  min_speed_m_s=setup.config.min_speed_m_s, engine=engine)
         traces[name] = {}
         for factor, run in zip(factors, runs):
             error = np.degrees(wrap_angle_rad(run.beta1_rad - ready.beta_ref_rad))
@@ -122,4 +126,4 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
             write_sensitivity_plots(tmp / "sensitivity.pdf", ready.time_s, np.degrees(ready.beta_ref_rad),
                                     traces, table, title=f"{manoeuvre_name} - {log.name} ({observer})",
                                     unit1=setup.vehicle.units[0].name)
-    return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir)
+    return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir, engine_note)

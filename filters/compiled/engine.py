@@ -352,12 +352,21 @@ def entry_points_for(names) -> set[str]:
     return {k.ENTRY_POINTS[(kinds[DEFINITIONS[n].filter], DEFINITIONS[n].eigen_cap)] for n in names}
 
 
-def kernels_cached(names) -> bool:
+def kernels_cached(names, variants: int = 1) -> bool:
     """Whether numba's on-disk cache holds, for the current source, every entry point the named
-    observers need, so a run would load them (about a second) rather than compile them (minutes).
-    Reads numba's cache index only; any doubt (a numba whose cache internals differ) says False."""
+    observers need for a batch of ``variants`` variants (from LANES_MIN_BATCH on, a UKF's batch may
+    run on the lanes kernel: that too), so a run would load them (about a second) rather than
+    compile them (minutes). Reads numba's cache index only; any doubt (a numba whose cache
+    internals differ) says False."""
+    from filters.observers import DEFINITIONS
+
     k = _kernels()
     try:
-        return all(bool(getattr(k, name)._cache._cache_file._load_index()) for name in entry_points_for(names))
+        dispatchers = [getattr(k, name) for name in entry_points_for(names)]
+        if variants >= LANES_MIN_BATCH and any(DEFINITIONS[n].filter == "ukf" for n in names):
+            from filters.compiled import lanes
+
+            dispatchers.append(lanes.lane_ukf_block)
+        return all(bool(d._cache._cache_file._load_index()) for d in dispatchers)
     except Exception:   # noqa: BLE001 - private numba API: when it moves, assume nothing is cached
         return False

@@ -50,6 +50,8 @@ def command(log: Path, config_path: Path | None, parameters: tuple[str, ...], fa
     check_options(options)
     with console.kernel_compilation_notice(engine):
         result = run_sensitivity(log, options, parameters or None, _factors(factors), observer)
+    if result.note:
+        console.note(result.note)
     console.info(f"{log.name}: {observer} RMS sideslip error (deg) by parameter factor")
     pivot = result.table.pivot(index="parameter", columns="factor", values="rms_deg")
     console.info(pivot.to_string(float_format=lambda v: f"{v:.3f}"))

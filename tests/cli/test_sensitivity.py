@@ -45,3 +45,21 @@ def test_unknown_parameter_and_bad_factors_exit_2(log_folder: Path, tmp_path: Pa
     assert bad.exit_code == 2 and "trailer.colour" in bad.output
     bad = CliRunner().invoke(main, ["sensitivity", log, "--factors", "1,-2", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "--factors" in bad.output
+
+
+def test_a_short_sweep_on_kernels_not_built_runs_on_numpy_and_says_so(log_folder: Path, tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    """run's rule for the default engine holds for a sweep: no minutes of compiling for seconds of work."""
+    import filters.compiled.engine as engine
+    import filters.driver as driver
+
+    monkeypatch.setattr(engine, "kernels_cached", lambda names, variants=1: False)
+    engines = []
+    real = driver.run_observer_batch
+    monkeypatch.setattr(driver, "run_observer_batch", lambda *a, **k: engines.append(k["engine"]) or real(*a, **k))
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
+    result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia",
+                                       "--factors", "0.7,1.3", "--no-plots", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    assert engines == ["numpy"]
+    assert "note: the compiled observer kernels are not built yet" in result.output

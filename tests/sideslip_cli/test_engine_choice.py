@@ -22,7 +22,7 @@ def cache_state(monkeypatch):
     import filters.compiled.engine as engine
 
     def set_state(cached: bool) -> None:
-        monkeypatch.setattr(engine, "kernels_cached", lambda names: cached)
+        monkeypatch.setattr(engine, "kernels_cached", lambda names, variants=1: cached)
     return set_state
 
 
@@ -46,6 +46,28 @@ def test_built_kernels_and_explicit_engines_are_used_as_they_are(cache_state):
     cache_state(False)
     assert engine_for_log("compiled", ALL, 10) == ("compiled", None)
     assert engine_for_log("numpy", ALL, 10**7) == ("numpy", None)
+
+
+def test_a_sweep_counts_its_variants(cache_state):
+    """A sweep of 5 variants of a 12 s log is 5 x the numpy work of one run."""
+    cache_state(False)
+    steps = int(COMPILE_PAYS_OFF_S / NUMPY_STEP_COST_S["laukf"]) // 5 + 1
+    assert engine_for_log("auto", ("laukf",), steps, variants=5) == ("auto", None)
+    assert engine_for_log("auto", ("laukf",), steps, variants=4)[0] == "numpy"
+
+
+def test_a_large_ukf_batch_needs_the_lanes_kernel_cached_too(monkeypatch):
+    """From LANES_MIN_BATCH variants a UKF batch may run on the lanes kernel: with the per-variant
+    kernels cached and the lanes kernel not, such a batch would compile it, so it is not cached."""
+    from filters.compiled import kernels, lanes
+    from filters.compiled.engine import LANES_MIN_BATCH, kernels_cached
+
+    for dispatcher in (kernels.run_kf, kernels.run_ekf, kernels.run_ukf):
+        monkeypatch.setattr(dispatcher._cache._cache_file, "_load_index", lambda: {"signature": "entry"})
+    monkeypatch.setattr(lanes.lane_ukf_block._cache._cache_file, "_load_index", lambda: {})
+    assert kernels_cached(["laukf", "kf"], variants=LANES_MIN_BATCH - 1)
+    assert kernels_cached(["kf", "laekf"], variants=64)
+    assert not kernels_cached(["laukf"], variants=LANES_MIN_BATCH)
 
 
 def test_an_empty_cache_says_nothing_is_cached(tmp_path):
