@@ -27,17 +27,7 @@ def engine_for() -> str:
 
     if numba_version() is None:
         return "numpy"
-    from filters.compiled.engine import kernels_cached
+    from filters.compiled.engine import LANES_MIN_BATCH, kernels_cached
 
-    return "auto" if kernels_cached(OBSERVERS) and _lanes_cached() else "numpy"
-
-
-def _lanes_cached() -> bool:
-    """Whether numba's cache holds the lanes kernel too (a batch of 8 or more UKF variants runs on
-    it, filters.compiled.engine.LANES_MIN_BATCH): "auto" must not compile it inside a test."""
-    from filters.compiled import lanes
-
-    try:
-        return bool(lanes.lane_ukf_block._cache._cache_file._load_index())
-    except Exception:   # noqa: BLE001 - numba's private cache API: when it moves, assume not cached
-        return False
+    # a batch as large as the lanes kernel's counts that kernel too: "auto" never compiles in a test
+    return "auto" if kernels_cached(OBSERVERS, variants=LANES_MIN_BATCH) else "numpy"
