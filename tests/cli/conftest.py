@@ -22,10 +22,12 @@ def _short_suite():
 
 
 @pytest.fixture(scope="session")
-def simulated_runs(example_vehicle):
+def simulated_runs(tmp_path_factory, example_vehicle):
     from plant.simulate import simulate
+    from suite_shared import once_per_session
 
-    return [simulate(s, example_vehicle, seed=7 + i) for i, s in enumerate(_short_suite())]
+    return once_per_session(tmp_path_factory, "cli-short-suite", lambda: [
+        simulate(s, example_vehicle, seed=7 + i) for i, s in enumerate(_short_suite())])
 
 
 @pytest.fixture(scope="session")

@@ -133,14 +133,16 @@ def example_vehicle_path() -> Path:
 
 
 @pytest.fixture(scope="session")
-def base_run(example_vehicle):
+def base_run(tmp_path_factory, example_vehicle):
     """A 5 s, 60 km/h, mu 0.8 lane change of the example vehicle (the reference for unit tests)."""
     from plant.scenarios import scenario_from_options
     from plant.simulate import simulate
+    from suite_shared import once_per_session
 
     scenario = scenario_from_options("lane_change", speed_kmh=60.0, mu=0.8, width_m=3.5, length_m=50.0,
                                      turn_in_s=1.0, duration_s=5.0, name="QA lane change", group="QA")
-    return simulate(scenario, example_vehicle, seed=11)
+    return once_per_session(tmp_path_factory, "integration-base-run",
+                            lambda: simulate(scenario, example_vehicle, seed=11))
 
 
 @pytest.fixture(scope="session")
