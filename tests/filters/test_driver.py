@@ -20,11 +20,12 @@ def tuning():
 
 @pytest.fixture(scope="module")
 def stop_and_go(example_vehicle, tuning):
-    """Brake from 15 m/s to 1 m/s (below min_speed), creep, accelerate back to 12 m/s; steering throughout."""
-    t = np.arange(0.0, 14.0, 0.01)
-    u = np.interp(t, [0, 2, 6.5, 8.5, 13, 14], [15, 15, 1.0, 1.0, 12, 12])
+    """Brake from 15 m/s to 1 m/s (below min_speed), creep, accelerate back to 12 m/s; steering
+    throughout (10 s at 100 Hz)."""
+    t = np.arange(0.0, 10.0, 0.01)
+    u = np.interp(t, [0, 1.5, 5, 6.5, 9.5, 10], [15, 15, 1.0, 1.0, 12, 12])
     d = 0.04 * np.sin(2 * np.pi * t / 4.0)
-    slips = np.where(((t > 2) & (t < 6.5))[:, None], 0.08, 0.0) * np.ones(5)
+    slips = np.where(((t > 1.5) & (t < 5))[:, None], 0.08, 0.0) * np.ones(5)
     return simulate_truth(example_vehicle, t, u, d, extra_states=(0.5, 0.8, 5.0), slips=slips,
                           r_variances=tuning.r, seed=11)
 
@@ -32,8 +33,8 @@ def stop_and_go(example_vehicle, tuning):
 @pytest.fixture(scope="module")
 def stop_and_go_run(example_vehicle, tuning, stop_and_go):
     """``stop_and_go_run(name)``: the observer on ``stop_and_go`` with the presets (numpy, min_speed
-    2 m/s), run once per observer for the module; the tests only read it (1 400 steps each, up to
-    3 s of CPU: five tests used to recompute the same runs)."""
+    2 m/s), run once per observer for the module; the tests only read it (1 000 steps each, up to
+    2 s of CPU: five tests used to recompute the same runs)."""
     runs = {}
 
     def run(name):
@@ -199,12 +200,12 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
 
     with_terms = replace(tuning, speed_rate_terms=True)
     t, ch = stop_and_go.time_s, stop_and_go.channels
-    braking = (t > 2.5) & (t < 6.0)
+    braking = (t > 2.0) & (t < 5.0)
     a = stop_and_go_run("laukf")
     b = run_observer("laukf", example_vehicle, with_terms, t, ch, engine="numpy")
     assert np.abs(a.beta1_rad[braking] - b.beta1_rad[braking]).max() > 1e-4
     # 15 m/s before braking, and a constant-speed run: the same to rounding
-    np.testing.assert_allclose(a.beta1_rad[t < 1.8], b.beta1_rad[t < 1.8], rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(a.beta1_rad[t < 1.4], b.beta1_rad[t < 1.4], rtol=1e-10, atol=1e-15)
     steady = {**ch, "speed": np.full_like(t, 15.0)}
     np.testing.assert_allclose(run_observer("kf", example_vehicle, tuning, t, steady, engine="numpy").states,
                                run_observer("kf", example_vehicle, with_terms, t, steady, engine="numpy").states, rtol=1e-10, atol=1e-15)
@@ -214,12 +215,13 @@ def test_speed_rate_terms_act_only_when_the_speed_changes(example_vehicle, tunin
 def test_innovation_gate_rejects_a_yaw_rate_glitch_only_when_enabled(example_vehicle, tuning, stop_and_go, name):
     """One 10 ms sample of 3 rad/s yaw rate: with the presets' gate the row is taken at a variance
     raised to the gate (counted) and the estimate barely moves; with the gate off (0, the paper) it
-    is taken at face value. The first 4 s of the log (the glitch at 1.5 s, judged over the next 1 s)."""
+    is taken at face value. The first 4 s of the log (the glitch at 1.0 s, at constant speed, judged
+    over the next 1 s)."""
     from dataclasses import replace
 
     t, ch = stop_and_go.time_s[:400], {k: v[:400] for k, v in stop_and_go.channels.items()}
     clean = run_observer(name, example_vehicle, tuning, t, ch, engine="numpy")
-    k = 150
+    k = 100
     glitch = {**ch, "tractor_yaw_rate": ch["tractor_yaw_rate"].copy()}
     glitch["tractor_yaw_rate"][k] = 3.0
     off = run_observer(name, example_vehicle, replace(tuning, innovation_gate=0.0), t, glitch, engine="numpy")
