@@ -2,7 +2,8 @@
 
 Truth comes from the observer's own model on linear tyres (filters.truth, fast and exact): a vehicle
 file whose cornering stiffnesses are 40 % off must come back within 10 %, and the held-out RMS of
-the fit within 20 % of the true vehicle's. The KF and the numpy engine keep it to seconds.
+the fit within 20 % of the true vehicle's. The KF keeps it to seconds (on the compiled kernels once
+they are cached, suite_engine; else numpy).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffnes
 from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
 from filters.tyres import LinearTyres
+from suite_engine import engine_for
 
 RATE_HZ = 50.0
 R_TRUE = (0.02, 2e-6, 1e-5, 0.02, 2e-6, 1e-5)     # sensor noise of the truth (SI units squared)
@@ -54,7 +56,7 @@ def _held_out_rms(result, vehicle, tuning, logs, observer="kf"):
     """RMS (deg) of ``vehicle`` and ``tuning`` over the samples the result's folds held out."""
     se, n = 0.0, 0
     for i, log in enumerate(logs):
-        err = run_variants(observer, [vehicle], tuning, [log], engine="numpy")[0][0]
+        err = run_variants(observer, [vehicle], tuning, [log], engine=engine_for())[0][0]
         for held in result.folds.held_out:
             se += float(np.sum(err[held[i]] ** 2))
             n += int(held[i].sum())
@@ -69,7 +71,7 @@ def wrong_vehicle(vehicle):
 @pytest.fixture(scope="module")
 def fitted(wrong_vehicle, logs):
     """The calibration of the three logs from a vehicle file 40 % stiff, stiffness and Q."""
-    return calibrate(logs, wrong_vehicle, load_tuning("experiment"), ("kf",), folds=3, iterations=3, engine="numpy")
+    return calibrate(logs, wrong_vehicle, load_tuning("experiment"), ("kf",), folds=3, iterations=3, engine=engine_for())
 
 
 def test_stiffness_40_percent_off_is_recovered_within_10_percent(vehicle, wrong_vehicle, logs, fitted):
@@ -137,7 +139,7 @@ def test_a_fit_worse_on_held_out_data_is_reported_worse(vehicle, logs):
     bad = logs[1]
     corrupt = CalibrationLog("corrupt INS", bad.time_s, bad.channels, 0.5 * bad.beta_ref_rad, bad.valid)
     result = calibrate([logs[0], corrupt], vehicle, load_tuning("experiment"), ("kf",), folds=2, iterations=2,
-                       engine="numpy", fit_q=False)
+                       engine=engine_for(), fit_q=False)
     held = result.held_out_rms_deg["kf"]
     assert held["fitted"] > held["start"]
     assert result.worse_observers() == ["kf"]
@@ -156,7 +158,7 @@ def test_one_long_log_is_folded_by_time_blocks(vehicle, logs):
     assert firsts == sorted(firsts)
     assert all(np.all(np.diff(np.flatnonzero(m)) == 1) for m in masks)
     result = calibrate([one], scaled_vehicle(vehicle, [1.4, 1.4, 1.4]), load_tuning("experiment"), ("kf",),
-                       folds=2, iterations=2, engine="numpy", fit_q=False)
+                       folds=2, iterations=2, engine=engine_for(), fit_q=False)
     assert result.folds.kind == "time blocks"
     held = result.held_out_rms_deg["kf"]
     assert held["fitted"] < held["start"] and held["samples"] == one.valid.sum()
@@ -173,9 +175,9 @@ def test_packed_logs_run_as_each_would_alone(vehicle, logs):
     # logs of different lengths in one batched run (padded, held) give each log's own result
     tuning = load_tuning("experiment")
     variants = [vehicle, scaled_vehicle(vehicle, [0.8, 1.2, 1.0])]
-    packed = run_variants("kf", variants, tuning, logs[1:], engine="numpy", withhold_trailer=True)
+    packed = run_variants("kf", variants, tuning, logs[1:], engine=engine_for(), withhold_trailer=True)
     for log, together in zip(logs[1:], packed):
-        alone = run_variants("kf", variants, tuning, [log], engine="numpy", withhold_trailer=True)[0]
+        alone = run_variants("kf", variants, tuning, [log], engine=engine_for(), withhold_trailer=True)[0]
         assert together.shape == (2, 2 * len(log.time_s))
         np.testing.assert_allclose(together, alone, rtol=1e-9, atol=1e-12)
     assert not np.allclose(packed[0][0], packed[0][1])      # the variants differ
