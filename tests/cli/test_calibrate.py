@@ -1,7 +1,7 @@
 """``sideslip-cli calibrate``: files that run takes as they are, provenance, refusal, one log by time.
 
 The session's two simulated logs (tests/cli/conftest.py) as CSV tables, with a vehicle file whose
-cornering stiffnesses are 40 % too high; the KF on the numpy engine at 25 Hz keeps it short.
+cornering stiffnesses are 40 % too high; the KF at 25 Hz keeps it short.
 """
 
 from __future__ import annotations
@@ -20,9 +20,15 @@ from click.testing import CliRunner
 from filters.tuning import load_tuning
 from filters.vehicle import load_vehicle
 from sideslip_cli.cli import main
+from suite_engine import engine_for
 
 STIFFNESS_KEYS = ("front_cornering_stiffness", "rear_cornering_stiffness", "axle_cornering_stiffness")
-FAST = ["--observers", "kf", "--engine", "numpy", "--rate", "25", "--iterations", "1", "--folds", "2"]
+
+
+def _fast() -> list[str]:
+    """The KF at 25 Hz, one iteration, two folds, on suite_engine's choice (the compiled kernels once
+    they are cached): calibrate's behaviour is the subject, not the engine's."""
+    return ["--observers", "kf", "--engine", engine_for(), "--rate", "25", "--iterations", "1", "--folds", "2"]
 
 
 @pytest.fixture(scope="session")
@@ -58,7 +64,7 @@ def _logs(folder: Path) -> list[str]:
 def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "cal"
     start_text = (wrong_folder / "vehicle.toml").read_text(encoding="utf-8")
-    result = CliRunner().invoke(main, ["calibrate", *_logs(wrong_folder), "--out", str(out), *FAST])
+    result = CliRunner().invoke(main, ["calibrate", *_logs(wrong_folder), "--out", str(out), *_fast()])
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == ["calibration.json", "tuning.toml", "vehicle.toml"]
     start = load_vehicle(wrong_folder / "vehicle.toml")
@@ -95,7 +101,7 @@ def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: 
     config = wrong_folder / "sideslip.toml"
     config.write_text(re.sub(r'^vehicle = .*$', f'vehicle = "{(out / "vehicle.toml").as_posix()}"',
                              config.read_text(encoding="utf-8"), flags=re.M), encoding="utf-8")
-    run = CliRunner().invoke(main, ["run", logs[0], "--observers", "kf", "--engine", "numpy", "--no-plots",
+    run = CliRunner().invoke(main, ["run", logs[0], "--observers", "kf", "--engine", engine_for(), "--no-plots",
                                     "--tuning", str(out / "tuning.toml"), "--out", str(tmp_path / "run")])
     assert run.exit_code == 0, run.output
     rms = pd.read_csv(next((tmp_path / "run").glob("*/rms.csv")))
@@ -112,7 +118,7 @@ def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Pa
     frame["ins_vel_lateral_ms"] *= 3.0
     frame.to_csv(logs[1], index=False)
     out = tmp_path / "cal"
-    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *FAST])
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
     assert result.exit_code == 1, result.output
     lines = [line for line in result.output.splitlines() if "refused" in line]
     assert len(lines) == 1 and "held-out" in lines[0], result.output
@@ -122,8 +128,7 @@ def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Pa
 def test_one_log_is_cross_validated_by_time_blocks(wrong_folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "cal"
     log = _logs(wrong_folder)[0]
-    result = CliRunner().invoke(main, ["calibrate", log, "--out", str(out), "--observers", "kf", "--engine", "numpy",
-                                       "--rate", "25", "--iterations", "1", "--folds", "2"])
+    result = CliRunner().invoke(main, ["calibrate", log, "--out", str(out), *_fast()])
     assert result.exit_code == 0, result.output
     record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
     assert record["folds"]["kind"] == "time blocks" and record["folds"]["count"] == 2
