@@ -2,8 +2,9 @@
 
 Oracles: the gate's definition (a row beyond G standard deviations gets the variance (y / G)^2,
 so its normalised innovation is exactly G); the same log without the corruption; the truth of the
-observer model (filters.truth) across a step in road friction. numpy engine throughout (the
-kernels are held to the same by tests/filters/test_compiled.py).
+observer model (filters.truth) across a step in road friction. On suite_engine's choice (the
+compiled kernels once cached, else numpy; tests/filters/test_compiled.py holds the two to the
+same).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from filters.kalman import gate_rows
 from filters.layout import OBSERVERS
 from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
+from suite_engine import engine_for
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +64,7 @@ def lane_change(example_vehicle, tuning):
 @pytest.fixture(scope="module")
 def clean_runs(example_vehicle, tuning, lane_change):
     t, ch = lane_change.time_s, lane_change.channels
-    return {name: run_observer(name, example_vehicle, tuning, t, ch, engine="numpy") for name in OBSERVERS}
+    return {name: run_observer(name, example_vehicle, tuning, t, ch, engine=engine_for()) for name in OBSERVERS}
 
 
 def _corrupted(channels):
@@ -87,7 +89,7 @@ def test_absurd_values_and_non_finite_bursts_leave_every_observer_finite_and_on_
     t = lane_change.time_s
     with warnings.catch_warnings():
         warnings.simplefilter("error")           # not one numpy warning either
-        run = run_observer(name, example_vehicle, tuning, t, _corrupted(lane_change.channels), engine="numpy")
+        run = run_observer(name, example_vehicle, tuning, t, _corrupted(lane_change.channels), engine=engine_for())
     clean = clean_runs[name]
     assert np.isfinite(run.states).all() and np.isfinite(run.covariance_diag).all()
     assert (run.covariance_diag > 0).all()
@@ -132,7 +134,7 @@ def test_a_step_in_friction_is_followed_not_locked_out(example_vehicle, tuning, 
     after = t >= 3.0
 
     def rms_after(gate):
-        run = run_observer(name, example_vehicle, replace(tuning, innovation_gate=gate), t, ch, engine="numpy")
+        run = run_observer(name, example_vehicle, replace(tuning, innovation_gate=gate), t, ch, engine=engine_for())
         return np.degrees(np.sqrt(np.mean((run.beta1_rad[after] - truth[after]) ** 2))), run
 
     off, _ = rms_after(0.0)
