@@ -477,8 +477,6 @@ def check_marks(labelled: pd.DataFrame, results: dict[tuple[str, int], _LogResul
 
 
 def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[str, object]]:
-    import textwrap
-
     # a finding ends with its fix: wrapped onto more lines, never cut
     rows = [[_shorten(label, 40), "\n".join(textwrap.wrap(message, 140))] for label, messages in notes
             for message in messages]
