@@ -75,13 +75,20 @@ def _kernels():
     return kernels
 
 
+def filter_kind(filter_name: str) -> int | None:
+    """The kernels' code (kernels.KIND_*) of a filter ("kf", "ekf", "ukf": Definition.filter), None
+    for one they do not have."""
+    k = _kernels()
+    return {"kf": k.KIND_KF, "ekf": k.KIND_EKF, "ukf": k.KIND_UKF}.get(filter_name)
+
+
 def combination(obs) -> tuple[int, int, bool, bool] | None:
     """(filter kind, law, eigenvalue cap, friction clamp) of an observer in the kernels' codes
     (kernels.KIND_*, LAW_*), or None for a law they do not know."""
     k = _kernels()
     law = {LinearTyres: k.LAW_LINEAR, AdaptiveLinearTyres: k.LAW_ADAPTIVE, FancherTyres: k.LAW_FANCHER}.get(
         type(obs.model.law))
-    kind = {"kf": k.KIND_KF, "ekf": k.KIND_EKF, "ukf": k.KIND_UKF}.get(obs.definition.filter)
+    kind = filter_kind(obs.definition.filter)
     if law is None or kind is None:
         return None
     return kind, law, obs.cap_states is not None, obs.clamp is not None
@@ -101,6 +108,13 @@ def supports(obs) -> bool:
     if kind == k.KIND_KF and law != k.LAW_LINEAR:
         return False
     return (kind, cap) in k.ENTRY_POINTS
+
+
+def may_use_lanes(kind: int, variants: int) -> bool:
+    """Whether a batch of ``variants`` variants of a filter of ``kind`` (kernels.KIND_*) can run on
+    the lanes kernel: a UKF's of LANES_MIN_BATCH or more (whether it does is then the observer's
+    sizes, fits_lanes, and its tuning's)."""
+    return kind == _kernels().KIND_UKF and variants >= LANES_MIN_BATCH
 
 
 def fits_lanes(obs) -> bool:
@@ -176,7 +190,7 @@ class CompiledSteps:
         # is compiled for (fits_lanes: the paper vehicle's counts; another layout or law runs one
         # variant at a time). A smaller batch (one log) does not even import it.
         self.lanes = False
-        if self.kind == k.KIND_UKF and B >= LANES_MIN_BATCH and not obs.tuning.speed_rate_terms:
+        if may_use_lanes(self.kind, B) and not obs.tuning.speed_rate_terms:
             self.lanes = fits_lanes(obs)
         self.needs_terms = not self.lanes and self.kind == k.KIND_KF
         if self.lanes:
@@ -348,8 +362,7 @@ def entry_points_for(names) -> set[str]:
     from filters.observers import DEFINITIONS
 
     k = _kernels()
-    kinds = {"kf": k.KIND_KF, "ekf": k.KIND_EKF, "ukf": k.KIND_UKF}
-    return {k.ENTRY_POINTS[(kinds[DEFINITIONS[n].filter], DEFINITIONS[n].eigen_cap)] for n in names}
+    return {k.ENTRY_POINTS[(filter_kind(DEFINITIONS[n].filter), DEFINITIONS[n].eigen_cap)] for n in names}
 
 
 def kernels_cached(names, variants: int = 1) -> bool:
@@ -363,7 +376,7 @@ def kernels_cached(names, variants: int = 1) -> bool:
     k = _kernels()
     try:
         dispatchers = [getattr(k, name) for name in entry_points_for(names)]
-        if variants >= LANES_MIN_BATCH and any(DEFINITIONS[n].filter == "ukf" for n in names):
+        if any(may_use_lanes(filter_kind(DEFINITIONS[n].filter), variants) for n in names):
             from filters.compiled import lanes
 
             dispatchers.append(lanes.lane_ukf_block)
