@@ -12,7 +12,7 @@ atomic write in progress) are never looked at.
 
 report.pdf: page 1 the comparison table (the paper's Table 1 layout) and the provenance read
 from the per-log summary.json files; then a grouped bar chart of the RMS by manoeuvre and
-observer; then the failures, if any; then one page per log with the tractor sideslip of every
+observer (horizontal bars, CHART_ROWS_PER_PAGE manoeuvres a page); then the failures, if any; then one page per log with the tractor sideslip of every
 observer against the reference and the error.
 """
 
@@ -32,12 +32,12 @@ import pandas as pd
 
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
-from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SPEC_RMS_COLUMNS, SUMMARY_FILE,
+from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SMOOTHED_SUFFIX, SPEC_RMS_COLUMNS, SUMMARY_FILE,
                                  TIMESERIES_FILE, base_observer, estimate_columns, read_rms_csv, read_summary,
                                  with_failure_column)
 from reports.tables import (
     CHECKS_HEADING, FINDING_MARK, GROUP_LEVEL, MANOEUVRE_LEVEL, check_mark, display_rows, instance_keys,
-    observer_heading, observer_order, paper_table, row_labels, table_csv_text, table_markdown, with_log_instances,
+    observer_order, paper_table, row_labels, table_csv_text, table_markdown, with_log_instances,
 )
 
 SUMMARY_CSV = "summary.csv"
@@ -259,13 +259,81 @@ TABLE_HEADING_ROWS = 1.7
 PROVENANCE_WRAP_CHARS = 150
 
 
+# the table's fixed columns as fractions of its width: the Checks column, and each observer's at
+# least TABLE_MIN_OBSERVER_WIDTH (the group and manoeuvre share what is left, 1 : 2)
+TABLE_CHECKS_WIDTH = 0.08
+TABLE_OBSERVERS_WIDTH = 0.46
+TABLE_MIN_OBSERVER_WIDTH = 0.05
+TABLE_FONT_PT = 11
+# average advance of a character over the font size, DejaVu Sans (matplotlib's default): regular
+# text and numbers about 0.6 em, bold capitals about 0.72 em; a cell's text gets at most
+# CELL_FILL of the cell's width (the rest is its padding). What is estimated here is measured in
+# tests/reports/test_batch_report.py: every text inside its cell, drawn.
+EM_REGULAR = 0.6
+EM_BOLD_CAPS = 0.72
+CELL_FILL = 0.84
+
+
+def table_heading_lines(name: str) -> list[str]:
+    """report.pdf's heading of an observer column, one line per item: "KF", "RMS (°)"; a smoothed
+    estimate "LAUKF", "+RTS", "RMS (°)". (table.md and table.csv keep :func:`observer_heading`.)"""
+    observer, smoothed = base_observer(name)
+    return [observer.upper()] + ([SMOOTHED_SUFFIX.upper()] if smoothed else []) + ["RMS (°)"]
+
+
+def middle_shorten(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters with "…" in the middle (a log name keeps its start and
+    its end, where copies and repeats differ)."""
+    if len(text) <= limit:
+        return text
+    limit = max(limit, 3)
+    head = limit // 2
+    tail = limit - 1 - head
+    return text[:head] + "…" + (text[-tail:] if tail else "")
+
+
+def _fit_chars(width_pt: float, font_pt: float, em: float = EM_REGULAR) -> int:
+    """How many characters of ``font_pt`` text fit a cell ``width_pt`` wide."""
+    return max(int(CELL_FILL * width_pt / (em * font_pt)), 1)
+
+
+def _fit_font(width_pt: float, chars: int, em: float, largest: float = TABLE_FONT_PT) -> float:
+    """The font size (pt, at most ``largest``) at which ``chars`` characters fit ``width_pt``."""
+    return min(largest, CELL_FILL * width_pt / (em * max(chars, 1)))
+
+
+def table_column_widths(n_observers: int, checks: bool) -> list[float]:
+    """Fractions of the table's width: group, manoeuvre, each observer, (Checks)."""
+    n = max(n_observers, 1)
+    each = max(TABLE_OBSERVERS_WIDTH / n, TABLE_MIN_OBSERVER_WIDTH)
+    rest = 1.0 - n * each - (TABLE_CHECKS_WIDTH if checks else 0.0)
+    if not checks:
+        rest += TABLE_CHECKS_WIDTH
+    widths = [rest / 3.0, 2.0 * rest / 3.0] + [each] * n_observers
+    return widths + [TABLE_CHECKS_WIDTH] if checks else widths
+
+
 def _table_pages(table: pd.DataFrame, provenance: list[str],
                  checks: Sequence[int | None] | None = None) -> list[tuple[str, object]]:
-    headings = ["Group", "Manoeuvre"] + [observer_heading(o).replace(" RMS", "\nRMS") for o in table.columns]
+    from reports.plots import A4_LANDSCAPE_IN
+
+    n_obs = len(table.columns)
+    heading_lines = [["Group"], ["Manoeuvre"]] + [table_heading_lines(o) for o in table.columns]
+    if checks is not None:
+        heading_lines.append([CHECKS_HEADING])
+    widths = table_column_widths(n_obs, checks is not None)
+    # each column's width in points on the page, and the font sizes that fit it
+    width_pt = [w * TABLE_PAGE_AXES[2] * A4_LANDSCAPE_IN[0] * 72.0 for w in widths]
+    heading_rows = max(len(lines) for lines in heading_lines) + 0.4
+    heading_pt = min(_fit_font(w, max(len(line) for line in lines), EM_BOLD_CAPS)
+                     for w, lines in zip(width_pt, heading_lines))
+    number_pt = min(_fit_font(w, len("99.99"), EM_REGULAR) for w in width_pt[2:2 + n_obs]) if n_obs else TABLE_FONT_PT
+    headings = ["\n".join(lines) for lines in heading_lines]
     rows = display_rows(table)
     if checks is not None:
-        headings.append(CHECKS_HEADING)
         rows = [row + [check_mark(n)] for row, n in zip(rows, checks)]
+    name_chars = [_fit_chars(w, TABLE_FONT_PT) for w in width_pt[:2]]
+    rows = [[middle_shorten(row[0], name_chars[0]), middle_shorten(row[1], name_chars[1])] + row[2:] for row in rows]
     chunks = [rows[i:i + TABLE_ROWS_PER_PAGE] for i in range(0, len(rows), TABLE_ROWS_PER_PAGE)] or [[]]
     pages = []
     for index, chunk in enumerate(chunks):
@@ -277,27 +345,25 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
         if chunk:
             # show the group again at the top of a continued page
             if index and not chunk[0][0]:
-                group_of_first = table.index[index * TABLE_ROWS_PER_PAGE][0]
+                group_of_first = middle_shorten(table.index[index * TABLE_ROWS_PER_PAGE][0], name_chars[0])
                 chunk = [[group_of_first] + chunk[0][1:]] + chunk[1:]
-            n_obs = len(table.columns)
-            widths = [0.16, 0.34] + [0.5 / max(n_obs, 1)] * n_obs
-            if checks is not None:
-                widths = [0.15, 0.31] + [0.46 / max(n_obs, 1)] * n_obs + [0.08]
             # the table's box from its row count (placed, not fitted by a layout engine)
-            height = TABLE_ROW_HEIGHT * (len(chunk) + TABLE_HEADING_ROWS)
+            height = TABLE_ROW_HEIGHT * (len(chunk) + heading_rows)
             below = 1.0 - height
             cells = ax.table(cellText=chunk, colLabels=headings, colWidths=widths, cellLoc="center",
                              bbox=(0.0, below, 1.0, height))
             cells.auto_set_font_size(False)
-            cells.set_fontsize(11)
+            cells.set_fontsize(TABLE_FONT_PT)
             for (r, c), cell in cells.get_celld().items():
                 if c < 2:
                     cell.set_text_props(ha="left")
                     cell.PAD = 0.03
                 if r == 0:
-                    cell.set_text_props(weight="bold")
+                    cell.set_text_props(weight="bold", fontsize=heading_pt)
                     cell.set_facecolor("0.92")
-                    cell.set_height(cell.get_height() * TABLE_HEADING_ROWS)  # two-line headings
+                    cell.set_height(cell.get_height() * heading_rows)  # headings of several lines
+                elif 2 <= c < 2 + n_obs:
+                    cell.set_text_props(fontsize=number_pt)
         else:
             below = 0.85
             ax.text(0.5, 0.9, "no results", ha="center", va="center", fontsize=14)
@@ -310,45 +376,66 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
     return pages
 
 
-def _bar_page(table: pd.DataFrame) -> tuple[str, object]:
-    from reports.plots import LABEL_PT, LEGEND_PT, TICK_PT, observer_colour
+# the chart: horizontal bars, CHART_ROWS_PER_PAGE manoeuvres a page (each page the same row height
+# and the same RMS axis, so pages compare), their labels in CHART_AXES' left margin
+CHART_TITLE = "RMS sideslip error by manoeuvre and observer (chart)"
+CHART_ROWS_PER_PAGE = 15
+CHART_AXES = (0.30, 0.08, 0.67, 0.80)     # left, bottom, width, height as figure fractions
+CHART_LABEL_PT = 9.5
 
-    title = "RMS sideslip error by manoeuvre and observer (chart)"
-    fig = _figure(title)
-    ax = fig.subplots()
+
+def _chart_pages(table: pd.DataFrame) -> list[tuple[str, object]]:
+    """The RMS of every manoeuvre (rows, top down in the table's order) and observer (bars), on as
+    many pages as CHART_ROWS_PER_PAGE needs; a missing result is marked "n/a", never a zero bar."""
+    from reports.plots import A4_LANDSCAPE_IN, LABEL_PT, LEGEND_PT, TICK_PT, observer_colour
+
     observers = list(table.columns)
-    n_rows, n_obs = len(table), max(len(observers), 1)
-    x = np.arange(n_rows, dtype=float)
-    width = 0.8 / n_obs
-    for k, name in enumerate(observers):
-        values = table[name].to_numpy(dtype=float)
-        offsets = x - 0.4 + width * (k + 0.5)
-        observer, smoothed = base_observer(name)    # a smoothed estimate: its observer's colour, hatched
-        ax.bar(offsets, np.where(np.isfinite(values), values, 0.0), width, label=name.upper(),
-               color=observer_colour(observer, [base_observer(o)[0] for o in observers]), edgecolor="white",
-               linewidth=0.5, hatch="//" if smoothed else None)
-        for xo, v in zip(offsets, values):
-            if not np.isfinite(v):  # a missing result is marked, never drawn as a zero bar
-                ax.text(xo, 0, "n/a", rotation=90, ha="center", va="bottom", fontsize=8, color="0.4")
-    labels = []
-    previous = None
-    for group, manoeuvre in table.index:
-        labels.append(f"{manoeuvre}\n[{group}]" if group and group != previous else manoeuvre)
-        previous = group
-    ax.set_xticks(x, labels, rotation=30 if n_rows > 4 else 0, ha="right" if n_rows > 4 else "center",
-                  fontsize=TICK_PT - 1)
-    # a line between groups
+    n_obs = max(len(observers), 1)
+    values = table.to_numpy(dtype=float) if len(table) else np.zeros((0, n_obs))
+    finite = values[np.isfinite(values)]
+    x_max = 1.05 * float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+    colours = [observer_colour(base_observer(o)[0], [base_observer(p)[0] for p in observers]) for o in observers]
+    label_chars = _fit_chars(CHART_AXES[0] * A4_LANDSCAPE_IN[0] * 72.0, CHART_LABEL_PT)
     groups = [g for g, _m in table.index]
-    for i in range(1, n_rows):
-        if groups[i] != groups[i - 1]:
-            ax.axvline(i - 0.5, color="0.6", linewidth=0.8)
-    ax.set_ylabel("RMS sideslip error (deg)", fontsize=LABEL_PT)
-    ax.tick_params(axis="y", labelsize=TICK_PT)
-    ax.grid(True, axis="y", color="0.85")
-    ax.set_axisbelow(True)
-    if observers:
-        ax.legend(fontsize=LEGEND_PT, ncols=min(n_obs, 5))
-    return title, fig
+    height = 0.8 / n_obs
+    pages = []
+    for index, start in enumerate(range(0, len(table), CHART_ROWS_PER_PAGE)):
+        stop = min(start + CHART_ROWS_PER_PAGE, len(table))
+        title = CHART_TITLE if index == 0 else CHART_TITLE.replace("(chart)", "(chart, continued)")
+        fig = _figure(title, constrained=False)
+        ax = fig.add_axes(CHART_AXES)
+        y = np.arange(stop - start, dtype=float)
+        for k, name in enumerate(observers):
+            column = values[start:stop, k]
+            offsets = y - 0.4 + height * (k + 0.5)
+            smoothed = base_observer(name)[1]       # a smoothed estimate: its observer's colour, hatched
+            ax.barh(offsets, np.where(np.isfinite(column), column, 0.0), height, label=name.upper(),
+                    color=colours[k], edgecolor="white", linewidth=0.5, hatch="//" if smoothed else None)
+            for yo, v in zip(offsets, column):
+                if not np.isfinite(v):
+                    ax.text(0.0, yo, " n/a", ha="left", va="center", fontsize=7, color="0.4")
+        labels = []
+        for i in range(start, stop):
+            group, manoeuvre = table.index[i]
+            label = middle_shorten(str(manoeuvre), label_chars)
+            if group and (i == start or groups[i] != groups[i - 1]):    # the group on its first row
+                label += "\n[" + middle_shorten(str(group), label_chars - 2) + "]"
+            labels.append(label)
+        ax.set_yticks(y, labels, fontsize=CHART_LABEL_PT)
+        ax.set_ylim(CHART_ROWS_PER_PAGE - 0.5, -0.5)          # the same row height on every page
+        for i in range(start + 1, stop):                       # a line between groups
+            if groups[i] != groups[i - 1]:
+                ax.axhline(i - start - 0.5, color="0.6", linewidth=0.8)
+        ax.set_xlim(0.0, x_max)
+        ax.set_xlabel("RMS sideslip error (deg)", fontsize=LABEL_PT)
+        ax.tick_params(axis="x", labelsize=TICK_PT)
+        ax.grid(True, axis="x", color="0.85")
+        ax.set_axisbelow(True)
+        if observers:   # above the axes, at a fixed place (no search for the best one)
+            ax.legend(fontsize=LEGEND_PT, ncols=min(n_obs, 6), loc="lower left", bbox_to_anchor=(0.0, 1.0),
+                      frameon=False, borderaxespad=0.3)
+        pages.append((title, fig))
+    return pages
 
 
 def _failure_pages(failures: pd.DataFrame) -> list[tuple[str, object]]:
@@ -511,8 +598,7 @@ def _report_pdf(table: pd.DataFrame, labelled: pd.DataFrame, failures: pd.DataFr
     marks, notes = check_marks(labelled, results)
     pages: list[tuple[str, object]] = []
     pages += _table_pages(table, provenance, marks)
-    if len(table):
-        pages.append(_bar_page(table))
+    pages += _chart_pages(table)
     if notes:
         pages += _findings_pages(notes)
     if len(failures):

@@ -213,9 +213,10 @@ def test_long_tables_continue_on_further_pages(tmp_path: Path) -> None:
     titles = write_batch_outputs(tmp_path, pd.DataFrame(rows), pd.DataFrame(columns=["log", "stage", "reason"]))
     assert titles == ["RMS sideslip estimation error by manoeuvre and observer",
                       "RMS sideslip estimation error by manoeuvre and observer (continued)",
-                      "RMS sideslip error by manoeuvre and observer (chart)"]
+                      "RMS sideslip error by manoeuvre and observer (chart)",
+                      "RMS sideslip error by manoeuvre and observer (chart, continued)"]  # 15 + 10 rows
     data = (tmp_path / "report.pdf").read_bytes()
-    assert pdf_page_count(data) == 3
+    assert pdf_page_count(data) == 4
     assert pdf_has_text(data, "Manoeuvre 24")
     runs = pdf_text_runs(data)
     # G1 (rows 10-19) is named on its first row and again atop the continued page (row 18)
@@ -275,3 +276,49 @@ def test_a_log_page_names_its_reference(tmp_path: Path) -> None:
     assert "reference (INS)" in legends["lateral_speed_m_s"]
     assert "reference (measured sideslip)" in legends["sideslip_rad"]
     assert "reference (INS)" not in legends["sideslip_rad"]
+
+
+def _long_named_table(n_rows: int, observers: list[str]) -> pd.DataFrame:
+    """A batch's table (group, manoeuvre) x observers with names longer than any column holds."""
+    index = pd.MultiIndex.from_tuples(
+        [(f"Emergency braking on the wet handling track, group {i // 7}",
+          f"lane_change_88kmh_mu080_driver_b_repeat_{i:02d}_with_trailer_loaded_to_40_t_copy{i:02d}")
+         for i in range(n_rows)], names=["group", "manoeuvre"])
+    values = np.linspace(0.01, 12.34, n_rows * len(observers)).reshape(n_rows, len(observers))
+    values[3, 1] = np.nan                                  # a missing result
+    return pd.DataFrame(values, index=index, columns=observers)
+
+
+@pytest.mark.parametrize("observers", [["kf", "laekf", "laukf", "laukfe", "fukf"],
+                                       ["kf", "kf+rts", "laekf", "laekf+rts", "laukf", "laukf+rts",
+                                        "laukfe", "laukfe+rts", "fukf", "fukf+rts"]])
+def test_report_table_and_chart_texts_fit_where_they_are_drawn(observers) -> None:
+    # drawn, not estimated: every text of the table pages inside its cell, every label of the chart
+    # clear of the next one and inside the page (five observers, or ten with --smooth's columns)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from reports.batch_report import _chart_pages, _table_pages
+
+    table = _long_named_table(20, observers)
+    pages = _table_pages(table, ["provenance"], [0] * len(table)) + _chart_pages(table)
+    assert [t for t, _f in pages].count("RMS sideslip error by manoeuvre and observer (chart)") == 1
+    assert len(pages) == 4                                  # 18 + 2 table rows, 15 + 5 chart rows
+    for title, fig in pages:
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        fig.draw(renderer)
+        page = fig.bbox
+        for ax in fig.axes:
+            for table_artist in ax.tables:
+                for (r, c), cell in table_artist.get_celld().items():
+                    box, text = cell.get_window_extent(renderer), cell.get_text().get_window_extent(renderer)
+                    assert box.x0 - 0.5 <= text.x0 and text.x1 <= box.x1 + 0.5, (title, r, c, cell.get_text().get_text())
+                    assert box.y0 - 0.5 <= text.y0 and text.y1 <= box.y1 + 0.5, (title, r, c, cell.get_text().get_text())
+            if ax.tables:
+                continue
+            labels = [t for t in ax.get_yticklabels() if t.get_text()]
+            assert labels
+            boxes = sorted((t.get_window_extent(renderer) for t in labels), key=lambda b: -b.y1)
+            for upper, lower in zip(boxes, boxes[1:]):
+                assert lower.y1 <= upper.y0 + 0.5, title            # no two labels overlap
+            for b in boxes + [ax.get_legend().get_window_extent(renderer)]:
+                assert page.x0 <= b.x0 and b.x1 <= page.x1 and page.y0 <= b.y0 and b.y1 <= page.y1, title
