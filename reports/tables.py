@@ -133,12 +133,19 @@ def format_rms(value, digits: int = 2) -> str:
     return MISSING if not np.isfinite(number) else f"{number:.{digits}f}"
 
 
+# the group cell heading the rows of logs no [[manoeuvre]] gives a group (table.csv keeps it blank):
+# a blank cell there would read as more rows of the group above
+NO_GROUP_LABEL = "(no group)"
+
+
 def display_rows(table: pd.DataFrame, digits: int = 2) -> list[list[str]]:
-    """Rows of text cells ``[group, manoeuvre, rms...]``, the group shown only on its first row."""
+    """Rows of text cells ``[group, manoeuvre, rms...]``, the group shown only on its first row
+    (:data:`NO_GROUP_LABEL` for logs without a group that follow a group's rows)."""
     rows = []
     previous = None
     for (group, manoeuvre), values in zip(table.index, table.itertuples(index=False)):
-        rows.append([group if group != previous else "", manoeuvre] + [format_rms(v, digits) for v in values])
+        shown = "" if group == previous else (group or (NO_GROUP_LABEL if previous is not None else ""))
+        rows.append([shown, manoeuvre] + [format_rms(v, digits) for v in values])
         previous = group
     return rows
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from filters.layout import OBSERVERS
-from reports.tables import MISSING, paper_table, table_csv_text, table_markdown
+from reports.tables import MISSING, NO_GROUP_LABEL, paper_table, table_csv_text, table_markdown
 
 # The paper's Table 1 (Morrison & Cebon 2016): group, manoeuvre, KF, LAUKF, FUKF RMS error in degrees.
 PAPER_TABLE_1 = [
@@ -105,6 +105,10 @@ def test_repeat_runs_and_unnamed_logs_get_distinct_rows() -> None:
     assert ("Constant speed", "Lane change (low μ) [run1b.blf]") in labels
     assert labels[-1] == ("", "free.mcap")  # no manoeuvre name: the log's name stands in
     assert table.loc[("Constant speed", "Lane change (low μ) [run1b.blf]"), "kf"] == 9.0
+    # in table.md the log without a group is not shown as one more row of the group above it
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in table_markdown(table).strip().split("\n")[2:]]
+    assert cells[-1][:2] == [NO_GROUP_LABEL, "free.mcap"] and cells[-2][0] == ""
+    assert "\n,free.mcap," in table_csv_text(table)      # table.csv keeps the group blank
 
 
 def test_markdown_escapes_pipes() -> None:
