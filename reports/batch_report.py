@@ -266,11 +266,10 @@ TABLE_OBSERVERS_WIDTH = 0.46
 TABLE_MIN_OBSERVER_WIDTH = 0.05
 TABLE_FONT_PT = 11
 # average advance of a character over the font size, DejaVu Sans (matplotlib's default): regular
-# text and numbers about 0.6 em, bold capitals about 0.72 em; a cell's text gets at most
+# text and numbers about 0.6 em (the headings are measured: _heading_font); a cell's text gets at most
 # CELL_FILL of the cell's width (the rest is its padding). What is estimated here is measured in
 # tests/reports/test_batch_report.py: every text inside its cell, drawn.
 EM_REGULAR = 0.6
-EM_BOLD_CAPS = 0.72
 CELL_FILL = 0.84
 
 
@@ -302,6 +301,18 @@ def _fit_font(width_pt: float, chars: int, em: float, largest: float = TABLE_FON
     return min(largest, CELL_FILL * width_pt / (em * max(chars, 1)))
 
 
+def _heading_font(width_pt: float, lines: Sequence[str], largest: float = TABLE_FONT_PT) -> float:
+    """The bold font size (pt, at most ``largest``) at which the widest of ``lines`` fits a column
+    ``width_pt`` wide, from the font's metrics (a handful of headings: cheap, and exact where the
+    per-character estimate of the body cells would be too coarse)."""
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import TextToPath
+
+    measure, font = TextToPath(), FontProperties(size=10.0, weight="bold")
+    widest = max(measure.get_text_width_height_descent(line, font, ismath=False)[0] for line in lines)
+    return min(largest, 10.0 * CELL_FILL * width_pt / max(widest, 1e-9))
+
+
 def table_column_widths(n_observers: int, checks: bool) -> list[float]:
     """Fractions of the table's width: group, manoeuvre, each observer, (Checks)."""
     n = max(n_observers, 1)
@@ -325,8 +336,10 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
     # each column's width in points on the page, and the font sizes that fit it
     width_pt = [w * TABLE_PAGE_AXES[2] * A4_LANDSCAPE_IN[0] * 72.0 for w in widths]
     heading_rows = max(len(lines) for lines in heading_lines) + 0.4
-    heading_pt = min(_fit_font(w, max(len(line) for line in lines), EM_BOLD_CAPS)
-                     for w, lines in zip(width_pt, heading_lines))
+    # each heading at the size that fits its column, the observers' all at the size the widest needs
+    heading_pt = [_heading_font(w, lines) for w, lines in zip(width_pt, heading_lines)]
+    if n_obs:
+        heading_pt[2:2 + n_obs] = [min(heading_pt[2:2 + n_obs])] * n_obs
     number_pt = min(_fit_font(w, len("99.99"), EM_REGULAR) for w in width_pt[2:2 + n_obs]) if n_obs else TABLE_FONT_PT
     headings = ["\n".join(lines) for lines in heading_lines]
     rows = display_rows(table)
@@ -359,7 +372,7 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
                     cell.set_text_props(ha="left")
                     cell.PAD = 0.03
                 if r == 0:
-                    cell.set_text_props(weight="bold", fontsize=heading_pt)
+                    cell.set_text_props(weight="bold", fontsize=heading_pt[c])
                     cell.set_facecolor("0.92")
                     cell.set_height(cell.get_height() * heading_rows)  # headings of several lines
                 elif 2 <= c < 2 + n_obs:
