@@ -40,6 +40,31 @@ def _vehicle(path: Path | None) -> Any:
     return vehicle_from_mapping(data, "sideslip_cli/templates/vehicle.toml (built-in example vehicle)")
 
 
+# a given axle cornering stiffness this far (relative) from the plant's is named in a note
+STIFFNESS_NOTE_REL = 0.01
+
+
+def stiffness_note(vehicle: Any, path: Path) -> str | None:
+    """The note for axles whose ``cornering_stiffness`` in ``path`` is not what the plant simulates.
+
+    The plant's tyres are its Fancher model with vehicle.toml's ``[tyre] lateral_stiffness`` per
+    tyre (plant.simulate.nominal_cornering_stiffness); the axles' ``cornering_stiffness`` keys are
+    the observers' nominal values and the plant does not read them. The written vehicle.toml has
+    the plant's values, so without a note a user's own stiffnesses would change silently.
+    """
+    from plant.simulate import nominal_cornering_stiffness
+
+    plant = nominal_cornering_stiffness(vehicle)
+    given = vehicle.nominal_cornering_stiffness
+    differ = [f"{tag} {g:.4g} -> {c:.4g}" for tag, g, c in zip(vehicle.axle_tags, given, plant)
+              if abs(g - c) > STIFFNESS_NOTE_REL * abs(c)]
+    if not differ:
+        return None
+    return (f"{path}: simulated with the plant's tyres (tyres x [tyre] lateral_stiffness), not the axles' "
+            f"cornering_stiffness ({', '.join(differ)} N/rad); the vehicle.toml written beside the log has the "
+            f"plant's values")
+
+
 def _sensor_options(noise: bool, dropout: float) -> Any:
     """The plant's sensor options: its defaults, without noise, and/or with lost samples."""
     if noise and dropout == 0.0:
@@ -170,6 +195,8 @@ def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, se
     from plant.simulate import simulate
 
     vehicle = _vehicle(vehicle_path)
+    if vehicle_path is not None and (message := stiffness_note(vehicle, vehicle_path)):
+        console.note(message)
     sensors = _sensor_options(noise, dropout)
     fmt = fmt.lower()
     if suite is not None:

@@ -265,3 +265,31 @@ def test_vehicle_option_simulates_that_vehicle(tmp_path: Path, vehicle) -> None:
     result = _invoke("simulate", "j-turn", "--duration", "1", "--turn-in", "0.2", "--vehicle", str(mine), "--out", str(tmp_path / "o"))
     assert result.exit_code == 0, result.output
     assert load_vehicle(tmp_path / "o" / "vehicle.toml").trailer.yaw_inertia == 2.5e5
+
+
+def test_axle_stiffnesses_the_plant_does_not_simulate_are_named_in_a_note(tmp_path: Path) -> None:
+    # the plant's tyres are tyres x [tyre] lateral_stiffness: a rear axle given 30 % stiffer is not
+    # simulated so, and the vehicle.toml written has the plant's value; the note says both
+    from sideslip_cli.commands.simulate import stiffness_note
+
+    car = REPO / "examples" / "vehicles" / "car.toml"
+    vehicle = load_vehicle(car)
+    plant = nominal_cornering_stiffness(vehicle)
+    text = car.read_text()
+    lines = text.splitlines()
+    axle_lines = [i for i, line in enumerate(lines) if line.strip().startswith("cornering_stiffness")]
+    for i, c in zip(axle_lines, plant):         # the plant's own values: nothing to say
+        lines[i] = f"  cornering_stiffness = {c!r}"
+    exact = tmp_path / "exact.toml"
+    exact.write_text("\n".join(lines) + "\n")
+    assert stiffness_note(load_vehicle(exact), exact) is None
+    lines[axle_lines[1]] = f"  cornering_stiffness = {1.3 * plant[1]!r}"
+    stiff = tmp_path / "stiff.toml"
+    stiff.write_text("\n".join(lines) + "\n")
+    result = _invoke("simulate", "lane-change", "--duration", "0.5", "--vehicle", str(stiff), "--out", str(tmp_path / "o"))
+    assert result.exit_code == 0, result.output
+    notes = [line for line in result.output.splitlines() if line.startswith("note: ")]
+    assert len(notes) == 1 and "stiff.toml" in notes[0] and f"1r {1.3 * plant[1]:.4g} -> {plant[1]:.4g}" in notes[0]
+    assert "1f" not in notes[0]
+    written = load_vehicle(tmp_path / "o" / "vehicle.toml").nominal_cornering_stiffness
+    assert written[1] == pytest.approx(plant[1])
