@@ -32,6 +32,7 @@ import pandas as pd
 
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
+from reports.plots import A4_LANDSCAPE_IN
 from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SMOOTHED_SUFFIX, SPEC_RMS_COLUMNS, SUMMARY_FILE,
                                  TIMESERIES_FILE, base_observer, estimate_columns, read_rms_csv, read_summary,
                                  with_failure_column)
@@ -241,7 +242,7 @@ def _figure(title: str, *, constrained: bool = True):
     whose axes are placed by the caller (a layout engine draws a page twice to place it)."""
     from matplotlib.figure import Figure
 
-    from reports.plots import A4_LANDSCAPE_IN, TITLE_PT
+    from reports.plots import TITLE_PT
 
     fig = Figure(figsize=A4_LANDSCAPE_IN, layout="constrained" if constrained else None)
     fig.suptitle(title, fontsize=TITLE_PT)
@@ -326,8 +327,6 @@ def table_column_widths(n_observers: int, checks: bool) -> list[float]:
 
 def _table_pages(table: pd.DataFrame, provenance: list[str],
                  checks: Sequence[int | None] | None = None) -> list[tuple[str, object]]:
-    from reports.plots import A4_LANDSCAPE_IN
-
     n_obs = len(table.columns)
     heading_lines = [["Group"], ["Manoeuvre"]] + [table_heading_lines(o) for o in table.columns]
     if checks is not None:
@@ -400,7 +399,7 @@ CHART_LABEL_PT = 9.5
 def _chart_pages(table: pd.DataFrame) -> list[tuple[str, object]]:
     """The RMS of every manoeuvre (rows, top down in the table's order) and observer (bars), on as
     many pages as CHART_ROWS_PER_PAGE needs; a missing result is marked "n/a", never a zero bar."""
-    from reports.plots import A4_LANDSCAPE_IN, LABEL_PT, LEGEND_PT, TICK_PT, observer_colour
+    from reports.plots import LABEL_PT, LEGEND_PT, TICK_PT, observer_colour
 
     observers = list(table.columns)
     n_obs = max(len(observers), 1)
@@ -452,15 +451,18 @@ def _chart_pages(table: pd.DataFrame) -> list[tuple[str, object]]:
 
 
 def _failure_pages(failures: pd.DataFrame) -> list[tuple[str, object]]:
+    widths = [0.22, 0.08, 0.70]
+    log_chars, stage_chars, reason_chars = (_fit_chars(w * _TEXT_PAGE_WIDTH_PT, 9.0) for w in widths)
     pages = []
-    rows = [[str(r.log), str(r.stage), _shorten(str(r.reason), 110)] for r in failures.itertuples(index=False)]
+    rows = [[middle_shorten(str(r.log), log_chars), _shorten(str(r.stage), stage_chars),
+             _shorten(str(r.reason), reason_chars)] for r in failures.itertuples(index=False)]
     for index in range(0, len(rows), FAILURES_PER_PAGE):
         title = f"Failed logs ({len(rows)})" + (" (continued)" if index else "")
         fig = _figure(title)
         ax = fig.subplots()
         ax.axis("off")
         cells = ax.table(cellText=rows[index:index + FAILURES_PER_PAGE], colLabels=["log", "stage", "reason"],
-                         colWidths=[0.22, 0.08, 0.70], loc="upper center", cellLoc="left")
+                         colWidths=widths, loc="upper center", cellLoc="left")
         cells.auto_set_font_size(False)
         cells.set_fontsize(9)
         cells.scale(1.0, 1.3)
@@ -471,6 +473,11 @@ def _failure_pages(failures: pd.DataFrame) -> list[tuple[str, object]]:
                 cell.set_facecolor("0.92")
         pages.append((title, fig))
     return pages
+
+
+# the width (pt) of the tables on the failures and findings pages: the A4 landscape page less the
+# margins constrained layout leaves (a table with loc="upper center" spans its axes)
+_TEXT_PAGE_WIDTH_PT = 0.94 * A4_LANDSCAPE_IN[0] * 72.0
 
 
 def _shorten(text: str, limit: int) -> str:
@@ -578,8 +585,9 @@ def check_marks(labelled: pd.DataFrame, results: dict[tuple[str, int], _LogResul
 
 def _findings_pages(notes: Sequence[tuple[str, Sequence[str]]]) -> list[tuple[str, object]]:
     # a finding ends with its fix: wrapped onto more lines, never cut
-    rows = [[_shorten(label, 40), "\n".join(textwrap.wrap(message, 140))] for label, messages in notes
-            for message in messages]
+    label_chars, message_chars = (_fit_chars(w * _TEXT_PAGE_WIDTH_PT, 8.0) for w in (0.15, 0.85))
+    rows = [[middle_shorten(label, label_chars), "\n".join(textwrap.wrap(message, message_chars))]
+            for label, messages in notes for message in messages]
     per_page = FAILURES_PER_PAGE // 2
     pages = []
     for index in range(0, len(rows), per_page):

@@ -297,12 +297,17 @@ def test_report_table_and_chart_texts_fit_where_they_are_drawn(observers) -> Non
     # clear of the next one and inside the page (five observers, or ten with --smooth's columns)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from reports.batch_report import _chart_pages, _table_pages
+    from reports.batch_report import _chart_pages, _failure_pages, _findings_pages, _table_pages
 
     table = _long_named_table(20, observers)
-    pages = _table_pages(table, ["provenance"], [0] * len(table)) + _chart_pages(table)
+    long_log = "2026-12-18 wet handling track/driver B/" + table.index[0][1] + ".blf"
+    failures = pd.DataFrame({"log": [long_log, "a.blf"], "stage": ["import", "observers"],
+                             "reason": ["x" * 300, "word " * 60]})
+    findings = [(table.index[0][1], ["tractor_yaw_rate looks inverted " * 12])]
+    pages = (_table_pages(table, ["provenance"], [0] * len(table)) + _chart_pages(table)
+             + _failure_pages(failures) + _findings_pages(findings))
     assert [t for t, _f in pages].count("RMS sideslip error by manoeuvre and observer (chart)") == 1
-    assert len(pages) == 4                                  # 18 + 2 table rows, 15 + 5 chart rows
+    assert len(pages) == 6                          # 18 + 2 table rows, 15 + 5 chart rows, 1 + 1
     for title, fig in pages:
         renderer = FigureCanvasAgg(fig).get_renderer()
         fig.draw(renderer)
