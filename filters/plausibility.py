@@ -17,7 +17,9 @@ down), and says which channel is the likely culprit and what to change:
     positive (sign) and within [0.5, 2] (scale: unit mix-ups are factors of 3.6, 9.8, 57).
 ``yaw_vs_steer``
     at low lateral acceleration the yaw rate follows the kinematic u delta / L with the same sign
-    (L: unit 1's wheelbase from its steered axles to its rear axle group, :func:`unit1_wheelbase_m`).
+    (L: unit 1's wheelbase from its steered axles to its rear axle group, :func:`unit1_wheelbase_m`)
+    and a slope within ``STEER_SCALE_RANGE`` (scale: a steer in deg read as rad is a factor 57, a
+    steering-wheel angle without its ratio a factor 12-30).
 ``trailer_yaw_vs_tractor_yaw`` (and ``trailer2_yaw_vs_trailer_yaw`` for a third unit)
     each following unit follows the one ahead: the two yaw rates have the same sign.
 ``roll_vs_lat_accel`` (every unit)
@@ -55,6 +57,11 @@ UNRELATED_CORRELATION = 0.3    # |correlation| below this with excitation: the c
 # sliding low-mu lane change (the u beta' term); unit mix-ups are factors of 3.6, 9.8, 57 (and 2.2).
 # Judged on the tractor only: a swinging trailer's u beta2' term made the slope 0.39 on a clean log.
 ACCEL_SCALE_RANGE = (0.35, 2.0)
+# slope of the yaw rate on the kinematic u delta / L at low lateral acceleration: 1 at walking pace,
+# L / (L + K u^2) for an understeering vehicle (0.52-0.98 on the shipped examples, the field suite and
+# a simulated car); a steer in deg read as rad is a factor 57 below, a steering-wheel angle without
+# its ratio (scale) a factor 12-30 below, a steer in rad read as deg a factor 57 above.
+STEER_SCALE_RANGE = (0.2, 5.0)
 MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.15  # RMS of u r (smoothed) needed to judge a_y against it
 ACCEL_SMOOTH_S = 0.25          # moving mean of a_y and u r before they are compared, s
 MIN_EXCITATION_YAW_RATE_RAD_S = 0.02  # RMS of u delta / L (or of the tractor yaw rate) needed
@@ -500,12 +507,56 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
             flag(res, f"{unit}_lat_accel",
                  f"{unit}_lat_accel is {slope:.3g} x speed x {unit}_yaw_rate, expected {low:g}-{high:g}{hint}",
                  f"check the unit and scale of speed, {unit}_yaw_rate and {unit}_lat_accel in sideslip.toml")
+    # scale of the steer: with the accelerometer agreeing with u r (speed and yaw rate consistent),
+    # a yaw rate far from the kinematic u delta / L is the steer's unit or ratio
+    _steer_scale(data, yaw_steer, tractor_acc, flag)
     # the paper vehicle's order: accelerometers, yaw vs steer, followers, roll
     results = [*acc.values(), yaw_steer, *follow.values(), *roll.values()]
     for res in results:
         if res.findings:
             res.status = STATUS_FINDING
     return results
+
+
+def _steer_scale(data: LogData, yaw_steer: CheckResult, tractor_acc: CheckResult, flag: Any) -> None:
+    """A scale finding on ``steer`` when the yaw rate is far from its kinematic value u delta / L.
+
+    Judged only when the sign is right and the tractor's a_y against u r raised nothing (then speed
+    and yaw rate agree, so the steer is the odd one out); with a_y not applicable the line names the
+    yaw rate as the other suspect."""
+    if yaw_steer.findings or not yaw_steer.numbers.get("correlation", math.nan) > -SIGN_CORRELATION:
+        return
+    if yaw_steer.status == STATUS_NOT_APPLICABLE:
+        # a steer far too small (rad read as deg) leaves u delta / L below the excitation threshold:
+        # judge it when the yaw rate itself turns enough (the correlation does not depend on scale)
+        n = yaw_steer.numbers
+        rms_yaw = n["slope"] * n["rms_x"] / n["correlation"]
+        if not (_enough(Fit(**n), data) and rms_yaw >= MIN_EXCITATION_YAW_RATE_RAD_S):
+            return
+    if tractor_acc.findings:
+        return
+    slope = yaw_steer.numbers.get("slope", math.nan)
+    low, high = STEER_SCALE_RANGE
+    if not (slope > 0 and math.isfinite(slope)) or low <= slope <= high:
+        return
+    factor = 1.0 / slope
+    if factor > 40:
+        hint = ": a steer in deg read as rad (a factor 57)?"
+    elif factor > 1 / low:
+        hint = ": a steering-wheel angle without its ratio (scale = 1/ratio)?"
+    elif factor < 1 / 20:
+        hint = ": a steer in rad read as deg (a factor 57)?"
+    else:
+        hint = ": a scale applied twice, or a wrong steer_ratio or wheelbase in vehicle.toml?"
+    sure = tractor_acc.status != STATUS_NOT_APPLICABLE
+    channel = "steer" if sure else "steer or tractor_yaw_rate"
+    flag(yaw_steer, "steer",
+         f"{channel} is out of scale: tractor_yaw_rate is {slope:.3g} x the kinematic speed x steer / L, "
+         f"expected {low:g}-{high:g} (steer reads {factor:.3g} x the road-wheel angle the yaw rate needs{hint})"
+         + ("" if sure else f"; the lateral acceleration cannot tell which: {tractor_acc.reason}"),
+         'check the unit and scale of steer in sideslip.toml (a road-wheel angle; unit = "deg" for degrees, '
+         "scale = 1/ratio for a steering-wheel angle)"
+         + ("" if sure else " and the unit of tractor_yaw_rate") + ", and steer_ratio in vehicle.toml")
 
 
 def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> CheckResult:

@@ -120,6 +120,23 @@ def test_a_lateral_acceleration_in_the_wrong_unit_is_a_scale_finding(factor):
     assert [f.channel for f in found] == ["tractor_lat_accel"] and "expected 0.35-2" in found[0].message
 
 
+@pytest.mark.parametrize("factor, hint", [(180 / math.pi, "deg read as rad"), (16.0, "without its ratio"),
+                                          (math.pi / 180, "rad read as deg")])
+def test_a_steer_in_the_wrong_unit_or_without_its_ratio_is_a_scale_finding(factor, hint):
+    ch = lane_change()
+    ch["steer"] = ch["steer"] * factor
+    found = findings(ch)
+    assert [f.channel for f in found] == ["steer"], [f.text() for f in found]
+    assert "out of scale" in found[0].message and hint in found[0].message
+    assert "scale of steer" in found[0].fix
+
+
+def test_a_steer_scale_is_not_blamed_when_the_speed_is_wrong():
+    ch = lane_change()
+    ch["speed"] = ch["speed"] * 3.6 * 2        # u r and u delta / L both off: the speed, not the steer
+    assert "steer" not in [f.channel for f in findings(ch)]
+
+
 def test_a_signal_that_follows_nothing_is_found():
     ch = lane_change()
     rng = np.random.default_rng(0)
