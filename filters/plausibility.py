@@ -327,6 +327,21 @@ def coverage_check(data: LogData) -> CheckResult:
             "the estimate and the RMS cover only the part where it is present; check its source in the logger "
             "(or give a [[manoeuvre]] window that it covers)"))
     result.numbers = {"span_s": [float(ts[0]), float(ts[-1])], "channels": per}
+    if data.window_s is not None:
+        # the log itself may cover only part of the window (a truncated file, a window for a longer
+        # log): the part outside the log counts as missing for every channel, as a gap would
+        start, end = (float(w) for w in data.window_s)
+        before, after = max(float(ts[0]) - start, 0.0), max(end - float(ts[-1]), 0.0)
+        covered = (end - start - before - after) / (end - start) if end > start else 1.0
+        result.numbers["window_s"] = [start, end]
+        result.numbers["window_outside_log_s"] = before + after
+        if before + after > dt and (covered < COVERAGE_MIN or max(before, after) >= GAP_FINDING_S):
+            result.findings.append(Finding(
+                "coverage", "log",
+                f"the log covers only {ts[0]:.2f}-{ts[-1]:.2f} s of its manoeuvre's window [{start:g}, {end:g}] s "
+                f"({covered:.0%}): the RMS covers only that part",
+                "check that the log is complete (cut short or truncated?) and the window of its [[manoeuvre]] in "
+                "sideslip.toml"))
     result.status = STATUS_FINDING if result.findings else STATUS_OK
     return result
 

@@ -170,6 +170,16 @@ def test_coverage_finds_a_channel_that_stops_and_a_long_gap():
     assert P.coverage_check(data(ch, window_s=(0.0, 0.9))).findings == []
 
 
+def test_coverage_finds_a_log_that_ends_before_its_manoeuvre_window():
+    ch = lane_change(seconds=3.0)                       # a 6 s manoeuvre whose log was cut at 3 s
+    found = P.coverage_check(data(ch, window_s=(0.0, 6.0))).findings
+    assert [f.channel for f in found] == ["log"], [f.text() for f in found]
+    assert found[0].message.startswith("the log covers only 0.00-2.99 s of its manoeuvre's window [0, 6] s (50%)")
+    # a window the log covers, or misses by a sample, is fine
+    assert P.coverage_check(data(ch, window_s=(0.5, 2.5))).findings == []
+    assert P.coverage_check(data(ch, window_s=(0.0, 3.0))).findings == []
+
+
 def test_range_findings_say_what_was_dropped():
     dropped = {"samples": 1, "of": 600, "largest_abs": 1e30, "low": -5.0, "high": 5.0, "unit": "rad/s"}
     result = P.range_check(data(lane_change(), out_of_range={"tractor_yaw_rate": dropped}))
