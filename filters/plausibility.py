@@ -27,6 +27,11 @@ down), and says which channel is the likely culprit and what to change:
 ``wheel_slip``
     the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
     km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
+``reference_vs_estimates`` (after estimation, :func:`reference_sign_check`)
+    the reference sideslip (from ``lateral_speed`` or ``sideslip``) against the observers'
+    estimates, both through a 0.25 s moving mean: when it turns against every one of them, the
+    reference channel is inverted (an INS with y to the right mapped without ``invert``), which
+    would otherwise give a large RMS that blames the observers.
 ``nis`` (after estimation, :func:`nis_check`)
     the observers' mean normalised innovation squared; for a model that fits the sensors it is
     about the number of measurements per update, m. Every observer far above (> ``NIS_FACTOR`` m)
@@ -77,6 +82,12 @@ COVERAGE_MIN = 0.9             # a channel present for less of the manoeuvre tha
 GAP_FINDING_S = 1.0            # a run of missing samples this long inside the manoeuvre: finding
 NIS_FACTOR = 20.0              # mean NIS above NIS_FACTOR x measurements per update: finding
 GATED_FRACTION = 0.02   # share of measurement rows the innovation gate acted on, in every observer
+# reference sideslip against the observers' estimates: clean logs give correlations down to -0.58 for
+# one observer (the KF in a braking corner) and a median of -0.52 for two (laekf, laukf in the ASD
+# corner), an inverted reference -0.57 ... -1.0 for each and a median below -0.85
+REFERENCE_SMOOTH_S = 0.25
+REFERENCE_MEDIAN_CORRELATION = -0.7
+MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the reference and of the median estimate, ~0.03 deg
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -677,6 +688,63 @@ def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
             f"{best[1]['nis_mean']:.3g} for {best[1]['measurements_per_update']:.1f} measurements, "
             f"{best[1]['gated_fraction']:.0%} gated): the measurements do not fit the vehicle model",
             "check the units, signs and DBC (byte order, factor) of the measurement channels, and vehicle.toml"))
+    return result
+
+
+def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, np.ndarray], valid: np.ndarray,
+                         rate_hz: float, reference_channel: str,
+                         inverted: Mapping[str, bool] | None = None, earlier_findings: int = 0) -> CheckResult:
+    """The reference sideslip against each observer's estimate (all (N,) rad, ``valid`` (N,) bool the
+    samples that count for the RMS): a finding on ``reference_channel`` when every observer with an
+    estimate (at least two) turns against it (uncentred correlation of the 0.25 s moving means below
+    ``SIGN_CORRELATION``, their median below ``REFERENCE_MEDIAN_CORRELATION``). One observer may fail
+    against a right reference (the KF in a braking corner), so one alone never makes a finding; and
+    after ``earlier_findings`` (the checks before estimation found something) it is not applicable."""
+    result = CheckResult("reference_vs_estimates")
+    ref = np.asarray(beta_ref_rad, dtype=float)
+    use = np.asarray(valid, dtype=bool) & np.isfinite(ref)
+    width = max(int(round(REFERENCE_SMOOTH_S * rate_hz)), 1)
+    ref_s = moving_average(ref, width)
+    per: dict[str, Any] = {}
+    rms_est: list[float] = []
+    for observer, beta in estimates_rad.items():
+        est_s = moving_average(np.asarray(beta, dtype=float), width)
+        fit = fit_through_origin(ref_s, est_s, use)
+        if fit.samples == 0 or not math.isfinite(fit.correlation):
+            continue
+        per[observer] = fit.correlation
+        rms_est.append(fit.slope * fit.rms_x / fit.correlation if fit.correlation else 0.0)
+    ref_fit = fit_through_origin(ref_s, ref_s, use)
+    result.numbers = {"reference_channel": reference_channel, "correlation": per,
+                      "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
+    if reference_channel not in ("lateral_speed", "sideslip"):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
+        return result
+    if earlier_findings:
+        # the observers ran on channels already found wrong: their estimates cannot judge the reference
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the checks before estimation had findings"
+        return result
+    if len(per) < 2:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs the estimates of two observers or more"
+        return result
+    if ref_fit.samples < MIN_CHECK_SAMPLES_S * rate_hz:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of counted samples"
+        return result
+    if not (ref_fit.rms_x >= MIN_EXCITATION_SIDESLIP_RAD and float(np.median(np.abs(rms_est))) >= MIN_EXCITATION_SIDESLIP_RAD):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "too little sideslip to judge its sign"
+        return result
+    median = float(np.median(list(per.values())))
+    if all(c < SIGN_CORRELATION for c in per.values()) and median < REFERENCE_MEDIAN_CORRELATION:
+        result.status = STATUS_FINDING
+        listed = ", ".join(f"{o} {c:+.2f}" for o, c in per.items())
+        fix = (f"remove invert = true from {reference_channel} in sideslip.toml" if (inverted or {}).get(reference_channel)
+               else f"set invert = true for {reference_channel} in sideslip.toml")
+        what = "an INS with y to the right" if reference_channel == "lateral_speed" else "a sensor positive to the right"
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"{reference_channel} looks inverted: the reference sideslip turns against every observer's estimate "
+            f"(correlation {listed}), so the RMS measures the sign, not the observers",
+            f"{fix} ({what}?)"))
     return result
 
 

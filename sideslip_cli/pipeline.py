@@ -27,7 +27,7 @@ from filters.errors import ConfigError, SideslipError, UsageError, os_error_text
 from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS, SIDESLIP_CHANNEL, SPEED_CHANNEL,
                             SENSOR_KINDS, STEER_CHANNEL, UNIT_CHANNEL_PREFIXES, canonical_unit,
                             is_wheel_speed_channel)
-from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks
+from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks, reference_sign_check
 from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
 from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, smoothed_columns, smoothed_observer
@@ -741,6 +741,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         unused_note = unused_channel_warning(layout["unused_channels"], setup.vehicle)
         if unused_note:
             warnings.append(unused_note)
+        checks.append(reference_check(timeseries, options.observers, aligned, setup, len(findings_of(checks))))
         checks.append(nis_check(diagnostics))
 
         stage = "write"
@@ -807,6 +808,21 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         return outcome
     finally:
         outcome.elapsed_s = time.perf_counter() - started
+
+
+def reference_check(columns: dict[str, np.ndarray], observers: Sequence[str], aligned: Any, setup: LogSetup,
+                    earlier_findings: int = 0) -> Any:
+    """The reference sideslip's sign against the observers' causal estimates (``filters.plausibility``)."""
+    ch = aligned.channels
+    channel = (LATERAL_SPEED_CHANNEL if LATERAL_SPEED_CHANNEL in ch
+               else SIDESLIP_CHANNEL if SIDESLIP_CHANNEL in ch else "")
+    t = np.asarray(columns["time"], dtype=float)
+    rate_hz = float(1.0 / np.median(np.diff(t))) if t.size > 1 else 100.0
+    estimates = {obs: np.radians(columns[f"beta_{obs}_deg"]) for obs in observers if f"beta_{obs}_deg" in columns}
+    return reference_sign_check(np.radians(columns["beta_ref_deg"]), estimates, np.asarray(columns["valid"]) == 1,
+                                rate_hz, channel,
+                                {name: bool(getattr(src, "invert", False)) for name, src in setup.config.channels.items()},
+                                earlier_findings)
 
 
 def check_data(aligned: Any, setup: LogSetup) -> Any:

@@ -180,6 +180,41 @@ def test_coverage_finds_a_log_that_ends_before_its_manoeuvre_window():
     assert P.coverage_check(data(ch, window_s=(0.0, 3.0))).findings == []
 
 
+def _sideslips(seed: int = 4) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """A lane change's sideslip (0.5 deg) with 0.07 deg of reference noise, and two observers' estimates."""
+    t = np.arange(0.0, 6.0, 1.0 / RATE_HZ)
+    rng = np.random.default_rng(seed)
+    beta = np.radians(0.5) * np.sin(2 * np.pi * 0.35 * t) * np.exp(-((t - 3.0) / 2.0) ** 2)
+    ref = beta + rng.normal(0, np.radians(0.07), t.size)
+    estimates = {"kf": 0.8 * beta, "laukf": np.interp(t - 0.1, t, beta)}
+    return ref, estimates, np.ones(t.size, dtype=bool)
+
+
+def test_an_inverted_reference_is_named_with_its_fix():
+    ref, estimates, valid = _sideslips()
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
+    result = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"]
+    assert "lateral_speed looks inverted" in result.findings[0].message
+    assert result.findings[0].fix.startswith("set invert = true for lateral_speed")
+    already = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "sideslip", {"sideslip": True})
+    assert already.findings[0].fix.startswith("remove invert = true from sideslip")
+
+
+def test_the_reference_sign_needs_two_observers_sideslip_and_no_earlier_finding():
+    ref, estimates, valid = _sideslips()
+    one = P.reference_sign_check(-ref, {"kf": estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
+    assert one.status == "not applicable" and not one.findings          # one observer may fail alone
+    mixed = P.reference_sign_check(-ref, {**estimates, "fukf": -estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
+    assert not mixed.findings                                            # one observer agrees with it
+    straight = P.reference_sign_check(-ref * 0.01, {k: v * 0.01 for k, v in estimates.items()}, valid, RATE_HZ,
+                                      "lateral_speed")
+    assert straight.status == "not applicable" and not straight.findings
+    after = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "lateral_speed", earlier_findings=1)
+    assert after.status == "not applicable" and not after.findings
+    assert P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "").status == "not applicable"
+
+
 def test_range_findings_say_what_was_dropped():
     dropped = {"samples": 1, "of": 600, "largest_abs": 1e30, "low": -5.0, "high": 5.0, "unit": "rad/s"}
     result = P.range_check(data(lane_change(), out_of_range={"tractor_yaw_rate": dropped}))

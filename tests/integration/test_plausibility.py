@@ -193,3 +193,18 @@ def test_the_shipped_examples_give_no_finding_before_estimation(log):
     results = pre_estimation_checks(check_data(aligned, setup))
     assert findings_of(results) == [], [f.text() for f in findings_of(results)]
     assert {r.name: r.status for r in results}["lat_accel_vs_yaw.tractor"] == "ok"
+
+
+def test_a_forgotten_invert_of_the_ins_lateral_speed_is_named(tmp_path, base_run):
+    """The INS logs y to the right and the config forgets ``invert``: the reference sideslip has the
+    wrong sign, and the RMS would blame the observers for it."""
+    sources = si_sources(base_run.sensors)
+    sources["lateral_speed"] = Source("m/s", invert=True)
+    log = write_table_log(tmp_path / "logs", base_run, stem="vy", sources=sources)
+    _edit(log.parent / "sideslip.toml", 'column = "x_lateral_speed", unit = "m/s", invert = true',
+          'column = "x_lateral_speed", unit = "m/s"')
+    result = _run(log, tmp_path / "out")
+    assert result.exit_code == 0, result.stderr
+    assert any("vy.csv" in line and "lateral_speed looks inverted" in line and "set invert = true" in line
+               for line in _finding_lines(result.stderr)), result.stderr
+    assert [f["channel"] for f in _findings(_summary(tmp_path / "out", "vy"))] == ["lateral_speed"]
