@@ -166,14 +166,19 @@ def result_name(log: Path) -> str:
 def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[Path, str]:
     """One result folder name per log, never shared: the log's stem, except that a later log whose
     stem an earlier one already has gets its folder path (relative to ``root``, default the logs'
-    common folder) joined by ``__`` in front: ``lc``, ``tuesday__lc``."""
+    common folder) joined by ``__`` in front: ``lc``, ``tuesday__lc``. The same file given twice
+    (or by two paths) has one name."""
     logs = [Path(log) for log in logs]
     if root is None:
         parents = [str(log.resolve().parent) for log in logs]
         root = Path(os.path.commonpath(parents)) if parents else Path(".")
     names: dict[Path, str] = {}
     taken: set[str] = set()
+    by_file: dict[Path, str] = {}
     for log in logs:
+        if log.resolve() in by_file:      # the same file given twice (or by two paths): one folder
+            names[log] = by_file[log.resolve()]
+            continue
         name = result_name(log)
         if name in taken:
             try:
@@ -185,8 +190,21 @@ def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[
             while name in taken:
                 name, k = f"{base}_{k}", k + 1
         taken.add(name)
-        names[log] = name
+        names[log] = by_file[log.resolve()] = name
     return names
+
+
+def distinct_logs(logs: Sequence[Path]) -> tuple[list[Path], list[Path]]:
+    """(the logs with each file once, in the order given; the repeats left out): a file given twice,
+    or by two paths, is one log with one result, not two runs into one folder."""
+    seen: set[Path] = set()
+    kept: list[Path] = []
+    repeats: list[Path] = []
+    for log in logs:
+        key = Path(log).resolve()
+        (repeats if key in seen else kept).append(Path(log))
+        seen.add(key)
+    return kept, repeats
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ import click
 from sideslip_cli import console
 from sideslip_cli.out_lock import locked_results_folder
 from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, smooth_option, strict_option
-from sideslip_cli.pipeline import LogOutcome, RunOptions, check_options, process_log, result_folder_names
+from sideslip_cli.pipeline import (LogOutcome, RunOptions, check_options, distinct_logs, process_log,
+                                   result_folder_names)
 
 
 def format_rms(outcome: LogOutcome) -> str:
@@ -125,6 +126,10 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
                          tuning=tuning, rate_hz=rate_hz, plots=not no_plots, force=True,
                          verbose=console.settings().verbose, engine=engine, strict=strict, smooth=smooth)
     check_options(options)
+    kept, repeats = distinct_logs(logs)
+    for log in repeats:
+        console.note(f"{log}: given more than once (the same file); it is processed once")
+    logs = tuple(kept)
     names = result_folder_names(list(logs))
     with locked_results_folder(out_dir, "run"):
         return _run_logs(logs, names, options, engine)

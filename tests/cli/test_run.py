@@ -100,6 +100,20 @@ def test_one_bad_log_fails_alone(log_folder: Path, tmp_path: Path) -> None:
     assert not (tmp_path / "o" / good.stem / "plots.pdf").exists()
 
 
+def test_the_same_log_given_twice_is_processed_once_into_its_own_folder(log_folder: Path, tmp_path: Path) -> None:
+    # before: both runs went into "<stem>_2" and "<stem>" was never written
+    log = _low_mu_log(log_folder)
+    other = log_folder / ".." / log_folder.name / log.name   # the same file by another path
+    out = tmp_path / "o"
+    result = CliRunner().invoke(main, ["run", str(log), str(other), "--out", str(out), "--observers", "kf",
+                                       "--no-plots", "--engine", "numpy"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [log.stem], list(out.iterdir())
+    assert (out / log.stem / "summary.json").is_file()
+    assert result.output.count(f"->  {out / log.stem}") == 1, result.output
+    assert "given more than once" in result.output
+
+
 def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     log = str(_low_mu_log(log_folder))
     assert CliRunner().invoke(main, ["run", log, "--observers", "kf,nope"]).exit_code == 2

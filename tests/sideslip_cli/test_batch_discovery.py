@@ -73,3 +73,12 @@ def test_a_later_log_with_a_taken_stem_gets_its_folder_in_the_name(tmp_path: Pat
     logs = find_logs(tmp_path)
     names = result_names(logs, tmp_path)
     assert sorted(names.values()) == ["crc", "day2__lc", "lc"]
+
+
+def test_the_same_file_twice_has_one_result_folder_name(tmp_path: Path) -> None:
+    _touch(tmp_path, "a/lc.blf", "b/lc.blf")
+    log = tmp_path / "a" / "lc.blf"
+    again = tmp_path / "b" / ".." / "a" / "lc.blf"         # the same file by another path
+    names = result_names([log, again, tmp_path / "b" / "lc.blf"])
+    assert names[log] == "lc" and names[again] == "lc"
+    assert names[tmp_path / "b" / "lc.blf"] == "b__lc"
