@@ -81,6 +81,14 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
         log = Path(log)
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
+        digest = sha256_file(log)
+        twin = next((h["path"] for h in hashes if h["sha256"] == digest), None)
+        if twin is not None:
+            # a log given twice (or a copy) would be held out against itself: the held-out RMS would be
+            # a training RMS, and the folds would agree by construction
+            raise UsageError(f"{log}: the same log as {twin} (identical SHA-256); cross-validation would hold it "
+                             "out against itself", hint="give each log once")
+        hashes.append({"path": str(log), "sha256": digest})
         if progress is not None:
             progress(f"reading {log.name} ({number}/{len(logs)})")
         setup = prepare_setup(log, run_options)
@@ -98,7 +106,6 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
         ready.append(CalibrationLog(name=log.name, time_s=p.time_s, channels=p.observer_channels,
                                     beta_ref_rad=p.beta_ref_rad, valid=p.valid,
                                     min_speed_m_s=setup.config.min_speed_m_s))
-        hashes.append({"path": str(log), "sha256": sha256_file(log)})
     names = [r.name for r in ready]
     if len(set(names)) != len(names):   # fold descriptions name logs: keep them apart
         ready = [CalibrationLog(**{**r.__dict__, "name": h["path"]}) for r, h in zip(ready, hashes)]

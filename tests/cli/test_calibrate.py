@@ -144,6 +144,19 @@ def test_bad_options_exit_2(wrong_folder: Path, tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
 
 
+def test_the_same_log_twice_is_refused_not_held_out_against_itself(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: two folds "by logs", each holding out a copy of its own training log (held-out RMS =
+    # training RMS, folds agreeing to 0.0 %), and the files were written
+    log = Path(_logs(wrong_folder)[0])
+    copy = wrong_folder / f"copy_of_{log.name}"
+    shutil.copyfile(log, copy)
+    for second in (log, copy):
+        result = CliRunner().invoke(main, ["calibrate", str(log), str(second), "--out", str(tmp_path / "x"), *_fast()])
+        assert result.exit_code == 2, result.output
+        assert "the same log as" in result.output and "give each log once" in result.output
+        assert not (tmp_path / "x").exists()
+
+
 def test_vehicle_rewrite_changes_only_the_located_values() -> None:
     from filters.calibration_groups import TomlLocation
     from filters.errors import ConfigError
