@@ -22,7 +22,8 @@ from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_
                            looks_like_unix_time, make_grid)
 from formats.can_frames import asc_zone_shift_s, is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
-from formats.suffixes import CAN_SUFFIXES, MCAP_SUFFIXES, TABLE_SUFFIXES, is_compressed, log_suffix
+from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
+                              log_suffix, signature_suffix)
 from formats.units import SPEED, UNITS, is_wheel_speed
 
 
@@ -303,8 +304,19 @@ def _sniff(path: Path, kind: str) -> None:
     if size == 0:
         raise LogError("the file is empty", path=path)
     with open(path, "rb") as fh:
-        head = fh.read(8)
+        head = fh.read(64)
     suffix = log_suffix(path)
+    actual = signature_suffix(head)
+    expected = ".gz" if is_compressed(path) else ".parquet" if suffix in PARQUET_SUFFIXES else suffix
+    # a text log may begin with a signature's letters (a CSV column "LOGGER_TIME"): only a file with
+    # control bytes in its first 64 is taken for the binary format (each signature has them there)
+    binary = any(b < 9 or 13 < b < 32 or b > 126 for b in head)
+    if actual is not None and actual != expected and binary:
+        what = "gzip-compressed" if actual == ".gz" else f"a {actual} log"
+        rename = ("add .gz after its format's suffix (a.csv.gz, a.blf.gz)" if actual == ".gz"
+                  else f"rename it to end in {actual}")
+        raise LogError(f"the file is {what} by its first bytes ({head[:4]!r}), not what its name says",
+                       path=path, hint=f"{rename}, or check that the right file was copied")
     if kind == "mcap" and head[:5] != b"\x89MCAP":
         raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {head[:5]!r}",
                        path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")

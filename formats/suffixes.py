@@ -18,6 +18,22 @@ TABLE_SUFFIXES: tuple[str, ...] = (".csv",) + PARQUET_SUFFIXES
 LOG_SUFFIXES: tuple[str, ...] = tuple(dict.fromkeys(CAN_SUFFIXES + MCAP_SUFFIXES + TABLE_SUFFIXES))
 
 
+# the first bytes of the binary formats a log may be in -> the suffix that format has; used to say
+# what a file with the wrong suffix really is (a BLF saved as .csv, an MCAP as .blf, a gzip without .gz)
+SIGNATURES: dict[bytes, str] = {
+    b"LOGG": ".blf",
+    b"\x89MCAP": ".mcap",
+    b"MDF ": ".mf4",
+    b"PAR1": ".parquet",
+    b"\x1f\x8b": ".gz",
+}
+
+
+def signature_suffix(head: bytes) -> str | None:
+    """The suffix of the format whose signature ``head`` (a file's first bytes) starts with, if any."""
+    return next((suffix for magic, suffix in SIGNATURES.items() if head.startswith(magic)), None)
+
+
 def is_compressed(path: str | Path) -> bool:
     """True for a gzip-compressed file (``.gz``)."""
     return Path(path).name.lower().endswith(COMPRESSED_SUFFIX)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from filters.errors import ConfigError, LogError, MissingChannelError
+from filters.errors import ConfigError, LogError, MissingChannelError, SideslipError
 from formats.config import load_config
 from formats.importer import import_log
 
@@ -62,6 +62,44 @@ def test_not_a_log(tmp_path, name, content, match):
     with pytest.raises(LogError, match=match) as info:
         import_log(path, load_config(tmp_path / "sideslip.toml"))
     _one_line(info.value, path)
+
+
+@pytest.mark.parametrize("fmt, as_name, found", [
+    ("blf", "day1.csv", "a .blf log"),            # before: a ConfigError (exit 2) about its time column
+    ("blf", "day1.asc", "a .blf log"),            # before: UnicodeDecodeError in the .asc reader
+    ("mcap", "day1.csv", "a .mcap log"),          # before: "its source (can: ...) cannot come from a table log"
+    ("mcap", "day1.blf", "a .mcap log"),
+    ("table.parquet", "day1.csv", "a .parquet log"),
+])
+def test_a_log_with_another_format_s_suffix_is_named_by_its_first_bytes(tmp_path, fmt, as_name, found):
+    path = synth.write(tmp_path / "src", fmt)
+    (tmp_path / "sideslip.toml").write_text((tmp_path / "src" / "sideslip.toml").read_text())
+    for dbc in (tmp_path / "src").glob("*.dbc"):
+        (tmp_path / dbc.name).write_text(dbc.read_text())
+    wrong = tmp_path / as_name
+    wrong.write_bytes(path.read_bytes())
+    with pytest.raises(LogError, match=f"the file is {found} by its first bytes") as info:
+        import_log(wrong, load_config(tmp_path / "sideslip.toml"))
+    _one_line(info.value, wrong)
+    assert "rename it to end in" in str(info.value)
+
+
+def test_a_gzip_without_gz_and_a_csv_starting_like_a_signature(tmp_path):
+    import gzip
+
+    path = synth.write(tmp_path, "table.csv")
+    packed = tmp_path / "packed.csv"
+    packed.write_bytes(gzip.compress(path.read_bytes()))
+    with pytest.raises(LogError, match="gzip-compressed by its first bytes.*add .gz"):
+        import_log(packed, load_config(tmp_path / "sideslip.toml"))
+    # a text table whose first column happens to begin with a signature's letters is still a table
+    text = path.read_text()
+    renamed = tmp_path / "logger.csv"
+    renamed.write_text("LOGG" + text)                 # header "LOGGtime,...": a column name, not a BLF
+    try:
+        import_log(renamed, load_config(tmp_path / "sideslip.toml"))
+    except SideslipError as exc:                      # its time column is gone: any complaint but that one
+        assert "by its first bytes" not in str(exc)
 
 
 def test_missing_file(tmp_path):
