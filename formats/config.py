@@ -9,6 +9,7 @@ additions (``[table]``, ``[align]``, ``[mcap]``).
 from __future__ import annotations
 
 import difflib
+import glob
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -35,6 +36,19 @@ _TOP_KEYS = ("vehicle", "databases", "rate", "min_speed", "ins", "channels", "ma
 ASC_LOCAL_TIME_ZONE = "local"
 _SOURCE_KEYS = ("signal", "message", "bus", "topic", "field", "column", "unit", "scale", "invert")
 _MANOEUVRE_KEYS = ("file", "name", "group", "mu", "window")
+
+
+MANOEUVRE_TYPO_EDITS = 2   # a [[manoeuvre]] file this many keystrokes from a log's name is taken for a typo
+
+
+def _edits(a: str, b: str) -> int:
+    """Levenshtein distance (insertions, deletions, substitutions) between two names."""
+    row = list(range(len(b) + 1))
+    for i, ca in enumerate(a, start=1):
+        prev, row[0] = row[0], i
+        for j, cb in enumerate(b, start=1):
+            prev, row[j] = row[j], min(row[j] + 1, row[j - 1] + 1, prev + (ca != cb))
+    return row[-1]
 
 
 @dataclass(frozen=True)
@@ -140,6 +154,22 @@ class SideslipConfig:
             if Path(m.file).name == log_path.name and len(Path(m.file).parts) == 1:
                 return m
         return None
+
+    def manoeuvre_near_miss(self, log_path: Path) -> Manoeuvre | None:
+        """For a log that no ``[[manoeuvre]]`` is: the one whose ``file`` names no existing file and
+        is at most ``MANOEUVRE_TYPO_EDITS`` keystrokes from this log's name (a typo), else None."""
+        if self.manoeuvre_for(log_path) is not None:
+            return None
+        base = self.path.parent if self.path is not None else Path.cwd()
+        orphans = {}
+        for m in self.manoeuvres:
+            candidate = Path(m.file) if Path(m.file).is_absolute() else base / m.file
+            bare = len(Path(m.file).parts) == 1          # a bare name matches a log of that name anywhere below
+            if not candidate.is_file() and not (bare and next(base.rglob(glob.escape(m.file)), None) is not None):
+                orphans.setdefault(Path(m.file).name, m)
+        name = Path(log_path).name
+        typos = sorted((_edits(name, orphan), orphan) for orphan in orphans)
+        return orphans[typos[0][1]] if typos and typos[0][0] <= MANOEUVRE_TYPO_EDITS else None
 
     @classmethod
     def empty(cls, *, rate_hz: float = DEFAULT_RATE_HZ, databases: tuple[Path, ...] = ()) -> "SideslipConfig":

@@ -417,6 +417,10 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
     beta_ref = reference_from_channels(ch, t, tuple(config.ins_offset_m), warnings)
 
     manoeuvre = config.manoeuvre_for(aligned.path)
+    near = config.manoeuvre_near_miss(aligned.path) if manoeuvre is None else None
+    if near is not None:
+        warnings.append(f"no [[manoeuvre]] of {config.path} is this log, so no name, group or window is applied; "
+                        f"its [[manoeuvre]] file = {near.file!r} names no file: a typo for {Path(aligned.path).name!r}?")
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
     if not valid.any():

@@ -69,6 +69,24 @@ def test_defaults_and_find_config_in_parents(tmp_path):
     assert find_config(tmp_path.parent / "nowhere" / "x.blf") is None or find_config(tmp_path.parent / "nowhere" / "x.blf") != path
 
 
+
+def test_a_manoeuvre_whose_file_names_no_log_is_offered_for_the_log_it_was_meant_for(tmp_path):
+    (tmp_path / "sub").mkdir()
+    for name in ("lc_mu080.csv", "lc_01.csv", "sub/lc_02.csv", "jturn.csv"):
+        (tmp_path / name).write_text("t\n")
+    c = load_config(_write(tmp_path, """
+[[manoeuvre]]
+file = "lc_mu80.csv"
+name = "Lane change (high mu)"
+[[manoeuvre]]
+file = "lc_02.csv"
+"""))
+    assert c.manoeuvre_for(tmp_path / "lc_mu080.csv") is None          # the typo: nothing applied...
+    assert c.manoeuvre_near_miss(tmp_path / "lc_mu080.csv").name == "Lane change (high mu)"   # ...but said
+    assert c.manoeuvre_near_miss(tmp_path / "lc_01.csv") is None       # lc_02.csv is a log below: no typo
+    assert c.manoeuvre_near_miss(tmp_path / "jturn.csv") is None       # nothing close
+    assert c.manoeuvre_near_miss(tmp_path / "sub" / "lc_02.csv") is None   # matched, not missed
+
 @pytest.mark.parametrize("text, match", [
     ('rate = -1', "rate: expected a number > 0"),
     ('rat = 100', "rat: unknown key; did you mean 'rate'"),
