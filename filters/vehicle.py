@@ -28,6 +28,11 @@ GRAVITY_M_S2 = 9.81
 # readings and catalogue masses rarely agree better than a few per cent).
 STATIC_LOAD_TOLERANCE = 0.05
 MAX_UNITS = 3
+# an axle's cornering stiffness over its static load, 1/rad: 5.8-7.5 on the example HGV, 14 on the
+# example car, 31 on an unladen 7 t trailer; what is far outside is a unit mix-up (N/deg written
+# for N/rad is 57 x too small, kN/rad 1000 x), not a tyre
+CORNERING_COEFFICIENT_RANGE_PER_RAD = (1.0, 100.0)
+ROLLING_RADIUS_RANGE_M = (0.1, 2.0)   # a small car wheel to a mining truck's; mm for m is 1000 x
 
 
 @dataclass(frozen=True)
@@ -377,7 +382,27 @@ def finish_vehicle(vehicle: Vehicle) -> Vehicle:
         vehicle = replace(vehicle, static_loads_given=False, units=tuple(
             replace(u, axles=tuple(replace(a, static_load=v) for a, v in zip(u.axles, lu)))
             for u, lu in zip(vehicle.units, loads)))
+    _check_tyre_scales(vehicle, where)
     return vehicle
+
+
+def _check_tyre_scales(vehicle: Vehicle, where: str | Path | None) -> None:
+    """ConfigError for an axle whose cornering stiffness is no tyre's for its static load, or a
+    rolling radius no wheel has (``CORNERING_COEFFICIENT_RANGE_PER_RAD``, ``ROLLING_RADIUS_RANGE_M``)."""
+    low, high = CORNERING_COEFFICIENT_RANGE_PER_RAD
+    for i, u in enumerate(vehicle.units):
+        for k, a in enumerate(u.axles):
+            ratio = a.cornering_stiffness / a.static_load
+            _check(low <= ratio <= high, where, f'unit {i + 1} "{u.name}", axle {k + 1}',
+                   f"cornering_stiffness {a.cornering_stiffness:g} N/rad is {ratio:.3g}/rad times its static "
+                   f"load {a.static_load:.0f} N, expected {low:g}-{high:g}/rad",
+                   hint="give the whole axle's stiffness in N/rad (a value in N/deg is 57 x too small, "
+                        "kN/rad 1000 x; a per-tyre value times the axle's tyres)")
+    if vehicle.tyre is not None:
+        low, high = ROLLING_RADIUS_RANGE_M
+        radius = vehicle.tyre.rolling_radius
+        _check(low <= radius <= high, where, "[tyre]", f"rolling_radius {radius:g} m, expected {low:g}-{high:g} m",
+               hint="the loaded rolling radius in m (not mm, not the diameter)")
 
 
 def _check(cond: bool, where, label: str, message: str, hint: str | None = None) -> None:
