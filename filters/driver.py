@@ -141,6 +141,15 @@ def _implausible_slips(channels: Mapping[str, Any], B: int, N: int, layout: Mode
     return count
 
 
+def _negative_speed_note(speed: np.ndarray, min_speed_m_s: float) -> str:
+    """'': the speed is not mostly negative; else a note that it is (an inverted source, or reversing)."""
+    finite = np.asarray(speed, dtype=float)[np.isfinite(speed)]
+    if finite.size == 0 or not np.median(finite) <= -min_speed_m_s:
+        return ""
+    return (f"; the speed is negative (median {np.median(finite):.3g} m/s): an inverted source (check invert for "
+            "speed in sideslip.toml), or a reversing run, which the observers do not estimate")
+
+
 def _shared_rows(a: np.ndarray) -> bool:
     """Whether the (B, ...) array ``a`` is one row seen by every variant (a broadcast view)."""
     return a.shape[0] > 1 and a.strides[0] == 0
@@ -275,8 +284,9 @@ def run_filter(obs: Observer, time_s, channels: Mapping[str, Any], *, min_speed_
     beyond = (np.isfinite(u_r) & (np.abs(u_r) > MAX_SPEED_M_S)) | (np.isfinite(d_r) & (np.abs(d_r) > MAX_STEER_RAD))
     implausible = np.broadcast_to(beyond.sum(axis=1), (B,)) + _implausible_slips(channels, B, N, layout)
     if held.all():
-        raise EstimationError(f"no sample with speed >= {min_speed_m_s} m/s and a finite steer angle",
-                              hint="lower min_speed in sideslip.toml or check the speed channel's unit")
+        negative = _negative_speed_note(u_r, min_speed_m_s)
+        raise EstimationError(f"no sample with speed >= {min_speed_m_s} m/s and a finite steer angle" + negative,
+                              hint=None if negative else "lower min_speed in sideslip.toml or check the speed channel's unit")
     n = obs.model.n
     dt = np.diff(t)
     subs = _substeps(obs, speed, held, dt, min_speed_m_s)

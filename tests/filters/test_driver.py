@@ -132,6 +132,16 @@ def test_bad_input_raises_sideslip_errors(example_vehicle, tuning, stop_and_go):
     assert issubclass(EstimationError, SideslipError)
 
 
+def test_a_speed_negative_throughout_is_said_to_be_inverted_or_reversing(example_vehicle, tuning, stop_and_go):
+    t, ch = stop_and_go.time_s, stop_and_go.channels
+    with pytest.raises(EstimationError, match=r"the speed is negative \(median -[0-9.]+ m/s\): an inverted source") as info:
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "speed": -np.abs(ch["speed"]) - 1.0}, engine="numpy")
+    assert "lower min_speed" not in str(info.value)           # not the advice for a slow log
+    with pytest.raises(EstimationError) as slow:
+        run_observer("kf", example_vehicle, tuning, t, {**ch, "speed": np.full_like(t, 0.5)}, engine="numpy")
+    assert "negative" not in str(slow.value) and "lower min_speed" in str(slow.value)
+
+
 def test_nan_inputs_are_held_not_propagated(example_vehicle, tuning, stop_and_go):
     ch = dict(stop_and_go.channels)
     speed = ch["speed"].copy()
