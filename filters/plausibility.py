@@ -87,7 +87,11 @@ GATED_FRACTION = 0.02   # share of measurement rows the innovation gate acted on
 # corner), an inverted reference -0.57 ... -1.0 for each and a median below -0.85
 REFERENCE_SMOOTH_S = 0.25
 REFERENCE_MEDIAN_CORRELATION = -0.7
-MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the reference and of the median estimate, ~0.03 deg
+MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate needed, ~0.03 deg
+# scale: the median over observers of the slope of the estimate on the reference, where the median
+# correlation is above +0.5: 0.40-1.04 on the clean logs above; a sideslip in deg read as rad gives
+# 0.017, in rad read as deg 57
+REFERENCE_SCALE_RANGE = (0.1, 10.0)
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -695,33 +699,37 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
                          rate_hz: float, reference_channel: str,
                          inverted: Mapping[str, bool] | None = None, earlier_findings: int = 0) -> CheckResult:
     """The reference sideslip against each observer's estimate (all (N,) rad, ``valid`` (N,) bool the
-    samples that count for the RMS): a finding on ``reference_channel`` when every observer with an
-    estimate (at least two) turns against it (uncentred correlation of the 0.25 s moving means below
-    ``SIGN_CORRELATION``, their median below ``REFERENCE_MEDIAN_CORRELATION``). One observer may fail
-    against a right reference (the KF in a braking corner), so one alone never makes a finding; and
-    after ``earlier_findings`` (the checks before estimation found something) it is not applicable."""
+    samples that count for the RMS), both through a 0.25 s moving mean.
+
+    Sign: a finding on ``reference_channel`` when every observer with an estimate (at least two)
+    turns against it (uncentred correlation below ``SIGN_CORRELATION``, their median below
+    ``REFERENCE_MEDIAN_CORRELATION``); one observer may fail against a right reference (the KF in a
+    braking corner), so one alone never makes a finding. Scale: with the median correlation above
+    +0.5, the median slope of the estimates on the reference outside ``REFERENCE_SCALE_RANGE`` (deg vs
+    rad). Not applicable after ``earlier_findings`` (the checks before estimation found something):
+    the observers ran on channels already found wrong."""
     result = CheckResult("reference_vs_estimates")
     ref = np.asarray(beta_ref_rad, dtype=float)
     use = np.asarray(valid, dtype=bool) & np.isfinite(ref)
     width = max(int(round(REFERENCE_SMOOTH_S * rate_hz)), 1)
     ref_s = moving_average(ref, width)
     per: dict[str, Any] = {}
+    slopes: dict[str, float] = {}
     rms_est: list[float] = []
     for observer, beta in estimates_rad.items():
         est_s = moving_average(np.asarray(beta, dtype=float), width)
         fit = fit_through_origin(ref_s, est_s, use)
         if fit.samples == 0 or not math.isfinite(fit.correlation):
             continue
-        per[observer] = fit.correlation
-        rms_est.append(fit.slope * fit.rms_x / fit.correlation if fit.correlation else 0.0)
+        per[observer], slopes[observer] = fit.correlation, fit.slope
+        rms_est.append(abs(fit.slope * fit.rms_x / fit.correlation) if fit.correlation else 0.0)
     ref_fit = fit_through_origin(ref_s, ref_s, use)
-    result.numbers = {"reference_channel": reference_channel, "correlation": per,
+    result.numbers = {"reference_channel": reference_channel, "correlation": per, "slope": slopes,
                       "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
     if reference_channel not in ("lateral_speed", "sideslip"):
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
         return result
     if earlier_findings:
-        # the observers ran on channels already found wrong: their estimates cannot judge the reference
         result.status, result.reason = STATUS_NOT_APPLICABLE, "the checks before estimation had findings"
         return result
     if len(per) < 2:
@@ -730,13 +738,14 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
     if ref_fit.samples < MIN_CHECK_SAMPLES_S * rate_hz:
         result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of counted samples"
         return result
-    if not (ref_fit.rms_x >= MIN_EXCITATION_SIDESLIP_RAD and float(np.median(np.abs(rms_est))) >= MIN_EXCITATION_SIDESLIP_RAD):
-        result.status, result.reason = STATUS_NOT_APPLICABLE, "too little sideslip to judge its sign"
+    if not (ref_fit.rms_x > 0 and float(np.median(rms_est)) >= MIN_EXCITATION_SIDESLIP_RAD):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "too little sideslip to judge the reference"
         return result
     median = float(np.median(list(per.values())))
+    slope = float(np.median(list(slopes.values())))
+    result.numbers.update({"median_correlation": median, "median_slope": slope})
+    listed = ", ".join(f"{o} {c:+.2f}" for o, c in per.items())
     if all(c < SIGN_CORRELATION for c in per.values()) and median < REFERENCE_MEDIAN_CORRELATION:
-        result.status = STATUS_FINDING
-        listed = ", ".join(f"{o} {c:+.2f}" for o, c in per.items())
         fix = (f"remove invert = true from {reference_channel} in sideslip.toml" if (inverted or {}).get(reference_channel)
                else f"set invert = true for {reference_channel} in sideslip.toml")
         what = "an INS with y to the right" if reference_channel == "lateral_speed" else "a sensor positive to the right"
@@ -745,6 +754,20 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             f"{reference_channel} looks inverted: the reference sideslip turns against every observer's estimate "
             f"(correlation {listed}), so the RMS measures the sign, not the observers",
             f"{fix} ({what}?)"))
+    elif median > -SIGN_CORRELATION and not REFERENCE_SCALE_RANGE[0] <= slope <= REFERENCE_SCALE_RANGE[1]:
+        low, high = REFERENCE_SCALE_RANGE
+        factor = 1.0 / slope
+        hint = (" (a factor 57: deg read as rad?)" if factor > 20 else " (a factor 57: rad read as deg?)" if factor < 1 / 20
+                else "")
+        unit = ('unit = "deg" for degrees, "rad" for radians' if reference_channel == "sideslip"
+                else "its unit and scale, and [ins]")
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"{reference_channel} is out of scale: the reference sideslip is {factor:.3g} x the observers' estimates "
+            f"(median slope {slope:.3g}, expected {low:g}-{high:g}){hint}",
+            f"check the unit of {reference_channel} in sideslip.toml ({unit})"))
+    if result.findings:
+        result.status = STATUS_FINDING
     return result
 
 

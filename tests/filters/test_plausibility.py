@@ -201,6 +201,18 @@ def test_an_inverted_reference_is_named_with_its_fix():
     assert already.findings[0].fix.startswith("remove invert = true from sideslip")
 
 
+@pytest.mark.parametrize("factor, hint", [(180 / math.pi, "deg read as rad"), (math.pi / 180, "rad read as deg")])
+def test_a_measured_sideslip_in_the_wrong_unit_is_a_scale_finding(factor, hint):
+    ref, estimates, valid = _sideslips()
+    result = P.reference_sign_check(ref * factor, estimates, valid, RATE_HZ, "sideslip")
+    assert [f.channel for f in result.findings] == ["sideslip"], [f.text() for f in result.findings]
+    assert "sideslip is out of scale" in result.findings[0].message and hint in result.findings[0].message
+    assert 'unit = "deg"' in result.findings[0].fix
+    # a reference the observers track at half or twice its size is no unit mix-up
+    for fine in (0.5, 2.0):
+        assert P.reference_sign_check(ref * fine, estimates, valid, RATE_HZ, "sideslip").findings == []
+
+
 def test_the_reference_sign_needs_two_observers_sideslip_and_no_earlier_finding():
     ref, estimates, valid = _sideslips()
     one = P.reference_sign_check(-ref, {"kf": estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
