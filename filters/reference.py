@@ -97,6 +97,11 @@ class RmsStats:
     samples: int
 
 
+# An RMS over less than this much counted time is mostly the observers' start transient (they start
+# from zero sideslip and p0, and the adaptive stiffnesses need seconds to move): it gets a warning.
+SHORT_RMS_SPAN_S = 2.0
+
+
 def rms_mask(
     time_s: np.ndarray,
     speed_m_s: np.ndarray,

@@ -28,7 +28,7 @@ from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS
                             SENSOR_KINDS, STEER_CHANNEL, UNIT_CHANNEL_PREFIXES, canonical_unit,
                             is_wheel_speed_channel)
 from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks, reference_sign_check
-from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
+from filters.reference import SHORT_RMS_SPAN_S, axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
 from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, smoothed_columns, smoothed_observer
 from sideslip_cli import __version__
@@ -428,6 +428,10 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
             f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
             + (f", inside window {list(window)}" if window else "") + ")"
         )
+    elif t.size > 1 and (counted := valid.sum() * float(np.median(np.diff(t)))) < SHORT_RMS_SPAN_S:
+        warnings.append(f"the RMS counts only {int(valid.sum())} samples ({counted:.2f} s), under "
+                        f"{SHORT_RMS_SPAN_S:g} s: mostly the observers settling from their start values, not their "
+                        "accuracy; use a longer log or window")
 
     observer_channels: dict[str, np.ndarray] = {SPEED_CHANNEL: speed, STEER_CHANNEL: ch[STEER_CHANNEL]}
     for name in vehicle.layout.measurement_channels:

@@ -208,3 +208,11 @@ def test_a_forgotten_invert_of_the_ins_lateral_speed_is_named(tmp_path, base_run
     assert any("vy.csv" in line and "lateral_speed looks inverted" in line and "set invert = true" in line
                for line in _finding_lines(result.stderr)), result.stderr
     assert [f["channel"] for f in _findings(_summary(tmp_path / "out", "vy"))] == ["lateral_speed"]
+
+
+def test_an_rms_over_less_than_two_seconds_is_said_to_be_the_start_transient(tmp_path, base_run):
+    log = write_table_log(tmp_path / "logs", base_run, stem="short", window=(0.0, 1.2))
+    result = _run(log, tmp_path / "out")
+    assert result.exit_code == 0, result.stderr
+    assert "the RMS counts only 121 samples (1.21 s), under 2 s" in result.stderr, result.stderr
+    assert any("under 2 s" in w for w in _summary(tmp_path / "out", "short")["warnings"])
