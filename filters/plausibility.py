@@ -67,6 +67,11 @@ ACCEL_SCALE_RANGE = (0.35, 2.0)
 # a simulated car); a steer in deg read as rad is a factor 57 below, a steering-wheel angle without
 # its ratio (scale) a factor 12-30 below, a steer in rad read as deg a factor 57 above.
 STEER_SCALE_RANGE = (0.2, 5.0)
+# slope of a following unit's yaw rate on the unit ahead's (0.61-1.60 on the field and paper suites,
+# the shipped examples, the 6x4 tractor and the B-double: rearward amplification in lane changes), and
+# of its a_y on u r_i (0.39-1.07: the swinging trailer's u beta_i' term); deg/s vs rad/s is a factor
+# 57, g vs m/s^2 9.8
+FOLLOWER_SCALE_RANGE = (0.2, 5.0)
 MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.15  # RMS of u r (smoothed) needed to judge a_y against it
 ACCEL_SMOOTH_S = 0.25          # moving mean of a_y and u r before they are compared, s
 MIN_EXCITATION_YAW_RATE_RAD_S = 0.02  # RMS of u delta / L (or of the tractor yaw rate) needed
@@ -540,12 +545,50 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
     # scale of the steer: with the accelerometer agreeing with u r (speed and yaw rate consistent),
     # a yaw rate far from the kinematic u delta / L is the steer's unit or ratio
     _steer_scale(data, yaw_steer, tractor_acc, flag)
+    # scale of each following unit: its yaw rate against the unit ahead's (judged only when the unit
+    # ahead raised nothing), then its accelerometer against u r_i with its own yaw rate
+    sound = {first: not (tractor_acc.findings or yaw_steer.findings)}     # its yaw rate raised nothing
+    low, high = FOLLOWER_SCALE_RANGE
+    for ahead, unit in zip(prefixes, prefixes[1:]):
+        res, a, channel = follow[unit], acc[unit], f"{unit}_yaw_rate"
+        sound[unit] = False
+        if (not sound[ahead] or res.findings or a.findings or res.status == STATUS_NOT_APPLICABLE
+                or not _positive(res)):
+            continue
+        slope = res.numbers["slope"]
+        if not low <= slope <= high:
+            flag(res, channel, f"{channel} is {slope:.3g} x {ahead}_yaw_rate, expected {low:g}-{high:g}"
+                 + _mixup_hint(slope, RATE_MIXUPS), f"check the unit and scale of {channel} in sideslip.toml")
+            continue
+        sound[unit] = True
+        if a.status == STATUS_NOT_APPLICABLE or not a.numbers.get("correlation", 0.0) > UNRELATED_CORRELATION:
+            continue
+        slope = a.numbers["slope"]
+        if not low <= slope <= high:
+            flag(a, f"{unit}_lat_accel", f"{unit}_lat_accel is {slope:.3g} x speed x {channel}, expected "
+                 f"{low:g}-{high:g}" + _mixup_hint(slope, ACCEL_MIXUPS),
+                 f"check the unit and scale of {unit}_lat_accel in sideslip.toml")
     # the paper vehicle's order: accelerometers, yaw vs steer, followers, roll
     results = [*acc.values(), yaw_steer, *follow.values(), *roll.values()]
     for res in results:
         if res.findings:
             res.status = STATUS_FINDING
     return results
+
+
+RATE_MIXUPS = ("deg/s read as rad/s", "rad/s read as deg/s", "rpm read as rad/s", "rad/s read as rpm")
+ACCEL_MIXUPS = ("g read as m/s^2", "m/s^2 read as g")
+
+
+def _mixup_hint(slope: float, names: Sequence[str]) -> str:
+    """' (a factor F, as X?)' for the mix-up among ``names`` (UNIT_MIXUPS keys) nearest ``slope``
+    within a factor 1.65 (the clean slopes of the follower checks spread 0.4-1.6), else ''."""
+    if not (slope > 0 and math.isfinite(slope)):
+        return ""
+    name = min(names, key=lambda n: abs(math.log(slope / UNIT_MIXUPS[n])))
+    if abs(math.log(slope / UNIT_MIXUPS[name])) > 0.5:
+        return ""
+    return f" (a factor {max(slope, 1 / slope):.3g}: {name}?)"
 
 
 def _steer_scale(data: LogData, yaw_steer: CheckResult, tractor_acc: CheckResult, flag: Any) -> None:

@@ -137,6 +137,26 @@ def test_a_steer_scale_is_not_blamed_when_the_speed_is_wrong():
     assert "steer" not in [f.channel for f in findings(ch)]
 
 
+@pytest.mark.parametrize("channel, factor, mixup", [
+    ("trailer_yaw_rate", 180 / math.pi, "deg/s read as rad/s?"),
+    ("trailer_yaw_rate", math.pi / 180, "rad/s read as deg/s?"),
+    ("trailer_lat_accel", 1 / 9.80665, "g read as m/s^2?"),
+    ("trailer_lat_accel", 9.80665, "m/s^2 read as g?"),
+])
+def test_a_trailer_channel_in_the_wrong_unit_is_a_scale_finding(channel, factor, mixup):
+    ch = lane_change()
+    ch[channel] = ch[channel] * factor
+    found = findings(ch)
+    assert [f.channel for f in found] == [channel], [f.text() for f in found]
+    assert "expected 0.2-5" in found[0].message and mixup in found[0].message
+
+
+def test_a_trailer_is_not_blamed_for_a_tractor_yaw_rate_in_the_wrong_unit():
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = ch["tractor_yaw_rate"] * 180 / math.pi
+    assert not any(f.channel.startswith("trailer") for f in findings(ch))
+
+
 def test_a_signal_that_follows_nothing_is_found():
     ch = lane_change()
     rng = np.random.default_rng(0)
