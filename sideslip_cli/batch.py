@@ -9,6 +9,7 @@ and anything interrupted simply has no result yet.
 from __future__ import annotations
 
 import fnmatch
+import json
 import os
 import signal
 import sys
@@ -17,7 +18,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import pandas as pd
 
@@ -328,6 +329,24 @@ def _run_dask(jobs: list[tuple[Path, str, str]], options: RunOptions, scheduler:
     finally:
         client.close()
     return outcomes
+
+
+def duplicate_log_notes(outcomes: Sequence[LogOutcome], folder: Path) -> list[str]:
+    """One note per set of logs with the same SHA-256 (a copy under another name): each is in the
+    table, so the same run counts twice. Read from the finished results' summary.json."""
+    by_hash: dict[str, list[str]] = {}
+    for outcome in outcomes:
+        if outcome.status == "failed" or outcome.result_dir is None:
+            continue
+        try:
+            inputs = json.loads((Path(outcome.result_dir) / "summary.json").read_text(encoding="utf-8"))["inputs"]
+            digest = next(i["sha256"] for i in inputs if i.get("role") == "log")
+        except (OSError, ValueError, KeyError, StopIteration, TypeError):
+            continue
+        by_hash.setdefault(digest, []).append(Path(outcome.log).relative_to(folder).as_posix())
+    return [f"{', '.join(names)} are the same log (identical SHA-256): each has its row in the table, so that run "
+            "counts more than once; remove the copies if they are not meant" for names in by_hash.values()
+            if len(names) > 1]
 
 
 def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pattern: str | None = None,

@@ -35,7 +35,7 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
             executor: str, scheduler: str | None, strict: bool, smooth: bool) -> int:
     """Process every log under FOLDER and write summary.csv, table.csv/.md, failures.csv, report.pdf."""
     from reports.batch_report import current_result_folders
-    from sideslip_cli.batch import run_batch
+    from sideslip_cli.batch import duplicate_log_notes, run_batch
     from sideslip_cli.out_lock import locked_results_folder
 
     verbose = console.settings().verbose
@@ -55,6 +55,8 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
     left_out_note(current_result_folders(out_dir).left_out)
     for message in dict.fromkeys(m for outcome in result.outcomes for m in outcome.notes):
         console.note(message)                  # once per batch, not once per log
+    for message in duplicate_log_notes(result.outcomes, Path(folder).resolve()):
+        console.note(message)
     for outcome in result.outcomes:
         for message in outcome.warnings:
             console.warn(f"{outcome.log}: {message}")

@@ -82,3 +82,24 @@ def test_the_same_file_twice_has_one_result_folder_name(tmp_path: Path) -> None:
     names = result_names([log, again, tmp_path / "b" / "lc.blf"])
     assert names[log] == "lc" and names[again] == "lc"
     assert names[tmp_path / "b" / "lc.blf"] == "b__lc"
+
+
+def test_a_copy_of_a_log_under_another_name_is_noted_once(tmp_path: Path) -> None:
+    import json
+
+    from sideslip_cli.batch import duplicate_log_notes
+    from sideslip_cli.pipeline import LogOutcome
+
+    def result(name: str, digest: str, status: str = "done") -> LogOutcome:
+        folder = tmp_path / "out" / name
+        folder.mkdir(parents=True)
+        (folder / "summary.json").write_text(json.dumps({"inputs": [
+            {"role": "log", "path": str(tmp_path / "logs" / f"{name}.blf"), "sha256": digest},
+            {"role": "config", "path": "sideslip.toml", "sha256": "c" * 64}]}))
+        return LogOutcome(log=tmp_path / "logs" / f"{name}.blf", status=status, result_dir=folder)
+
+    outcomes = [result("lc", "a" * 64), result("lc_copy", "a" * 64, "skipped"), result("jturn", "b" * 64),
+                LogOutcome(log=tmp_path / "logs" / "bad.blf", status="failed")]
+    notes = duplicate_log_notes(outcomes, tmp_path / "logs")
+    assert notes == [notes[0]] and notes[0].startswith("lc.blf, lc_copy.blf are the same log (identical SHA-256)")
+    assert duplicate_log_notes(outcomes[2:], tmp_path / "logs") == []
