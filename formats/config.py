@@ -24,6 +24,10 @@ from formats.units import Unit, parse_unit
 CONFIG_NAME = "sideslip.toml"
 
 DEFAULT_RATE_HZ = 100.0
+# The aligned grid's rate at most, Hz: ten times the paper's highest (200 Hz), a 1 kHz IMU's own.
+# Above it a 10 min log is millions of observer steps per observer (minutes to hours on numpy) for
+# nothing the vehicle's dynamics (a few Hz) need.
+MAX_RATE_HZ = 2000.0
 DEFAULT_MIN_SPEED_M_S = 2.0
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
@@ -336,6 +340,9 @@ def load_config(path: Path) -> SideslipConfig:
                        "paths are relative to the sideslip.toml")
 
     rate = _number(path, "rate", data.get("rate", DEFAULT_RATE_HZ), positive=True)
+    if rate > MAX_RATE_HZ:
+        raise _err(path, "rate", f"expected at most {MAX_RATE_HZ:g} Hz, found {rate:g}",
+                   "the rate of the aligned channels in Hz (100 for most logs)")
     # min_speed > 0: the observers' 1/u terms are undefined at a standstill (docs/model.md, trap 3).
     min_speed = _number(path, "min_speed", data.get("min_speed", DEFAULT_MIN_SPEED_M_S), positive=True)
 

@@ -110,6 +110,15 @@ class LogOutcome:
     findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
 
 
+def check_rate_option(rate_hz: float | None) -> None:
+    """UsageError (exit 2) unless ``--rate`` is absent or a finite number of Hz in (0, MAX_RATE_HZ]."""
+    from formats.config import MAX_RATE_HZ
+
+    if rate_hz is not None and not (0 < rate_hz <= MAX_RATE_HZ):
+        raise UsageError(f"--rate must be a number of Hz above 0 and at most {MAX_RATE_HZ:g}, found {rate_hz:g}",
+                         hint="the rate of the aligned channels (100 for most logs)")
+
+
 def check_options(options: RunOptions) -> None:
     """Raise :class:`UsageError`/:class:`ConfigError` (exit 2) for options that cannot work."""
     from filters.tuning import load_tuning
@@ -120,8 +129,7 @@ def check_options(options: RunOptions) -> None:
             f"unknown observer(s) {', '.join(unknown) or '(none given)'}",
             hint=f"choose from {','.join(OBSERVERS)}",
         )
-    if options.rate_hz is not None and not (options.rate_hz > 0):
-        raise UsageError(f"--rate must be a positive number of Hz, found {options.rate_hz}")
+    check_rate_option(options.rate_hz)
     if options.config_path is not None and not options.config_path.is_file():
         raise ConfigError("config file not found", path=options.config_path,
                           hint="give the path of a sideslip.toml, or leave --config out to use the nearest one")

@@ -13,6 +13,7 @@ from filters.errors import UsageError
 from filters.layout import OBSERVERS
 from sideslip_cli import console
 from sideslip_cli.commands.options import engine_option, parse_observers
+from sideslip_cli.pipeline import check_rate_option
 
 
 class _Progress:
@@ -69,8 +70,7 @@ def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, obs
         raise UsageError(f"--folds must be at least 2, found {folds}", hint="cross-validation needs a held-out part")
     if iterations < 1:
         raise UsageError(f"--iterations must be at least 1, found {iterations}")
-    if rate_hz is not None and not rate_hz > 0:
-        raise UsageError(f"--rate must be a positive number of Hz, found {rate_hz}")
+    check_rate_option(rate_hz)
     if config_path is not None and not config_path.is_file():
         raise UsageError("config file not found", path=config_path)
     load_tuning(tuning)

@@ -117,6 +117,9 @@ def test_the_same_log_given_twice_is_processed_once_into_its_own_folder(log_fold
 def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     log = str(_low_mu_log(log_folder))
     assert CliRunner().invoke(main, ["run", log, "--observers", "kf,nope"]).exit_code == 2
+    for rate in ("inf", "1e6"):        # before: exit 1 blaming the log's timestamps ("damaged")
+        result = CliRunner().invoke(main, ["run", log, "--rate", rate, "--out", str(tmp_path / "o")])
+        assert result.exit_code == 2 and "--rate must be a number of Hz above 0 and at most 2000" in result.output
     assert CliRunner().invoke(main, ["run", log, "--config", str(tmp_path / "missing.toml")]).exit_code == 2
     broken = tmp_path / "broken.toml"
     broken.write_text("vehicle = [unclosed\n")

@@ -87,8 +87,10 @@ file = "lc_02.csv"
     assert c.manoeuvre_near_miss(tmp_path / "jturn.csv") is None       # nothing close
     assert c.manoeuvre_near_miss(tmp_path / "sub" / "lc_02.csv") is None   # matched, not missed
 
+
 @pytest.mark.parametrize("text, match", [
     ('rate = -1', "rate: expected a number > 0"),
+    ('rate = 1e5', "rate: expected at most 2000 Hz, found 100000"),     # before: ran for minutes on a 6 s log
     ('rat = 100', "rat: unknown key; did you mean 'rate'"),
     ('[channels]\nsped = { signal = "a", unit = "m/s" }', r"\[channels\] sped: not a canonical channel name; did you mean 'speed'"),
     ('[channels]\nspeed = { signal = "a" }', r"speed: no unit"),
