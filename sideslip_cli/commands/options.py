@@ -13,9 +13,11 @@ from sideslip_cli.pipeline import LogOutcome
 
 
 def parse_observers(value: str | None) -> tuple[str, ...]:
+    """The observers of ``--observers``, lower case, each once in the order first given (``kf,kf``
+    would write two rms.csv rows and two table columns for one run)."""
     if not value:
         return OBSERVERS
-    return tuple(part.strip().lower() for part in value.split(",") if part.strip())
+    return tuple(dict.fromkeys(part.strip().lower() for part in value.split(",") if part.strip()))
 
 
 engine_option = click.option(

@@ -145,3 +145,10 @@ def test_engine_option_numpy_and_compiled_agree_and_are_recorded(log_folder: Pat
     np.testing.assert_allclose(rms["compiled"], rms["numpy"], rtol=1e-9)
     bad = _run("run", str(log), "--out", str(tmp_path / "x"), "--engine", "gpu")
     assert bad.exit_code == 2 and "gpu" in bad.output
+
+
+def test_an_observer_named_twice_runs_once() -> None:
+    # before: "kf,kf" wrote two kf rows in rms.csv (and two columns in a batch's tables)
+    from sideslip_cli.commands.options import parse_observers
+
+    assert parse_observers("kf, KF,laukf,kf") == ("kf", "laukf")
