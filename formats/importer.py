@@ -298,6 +298,18 @@ def drop_out_of_range(canonical: str, values_si: np.ndarray) -> tuple[np.ndarray
                     "low": rng.low, "high": rng.high, "unit": rng.unit}
 
 
+def shared_source_warnings(sources: dict[str, ChannelSource]) -> list[str]:
+    """One warning per source that several canonical channels read (canonical -> ChannelSource): a
+    line copied in [channels] and left unchanged gives, say, the trailer the tractor's gyro, which
+    no check can see (the two then agree perfectly)."""
+    by_source: dict[tuple[str, str], list[str]] = {}
+    for canonical, src in sources.items():
+        by_source.setdefault((src.kind, src.describe()), []).append(canonical)
+    return [f"{', '.join(names)} read the same source ({where}): a line copied in [channels] of sideslip.toml "
+            "and not changed? each needs its own sensor, or the observers take one reading for two"
+            for (_kind, where), names in by_source.items() if len(names) > 1]
+
+
 def _sniff(path: Path, kind: str) -> None:
     """Cheap checks that the file is what its name says, before any config-level complaint."""
     size = path.stat().st_size
@@ -448,6 +460,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
 
     if require_channels:
         _raise_missing_required(path, config, missing, [c for c in REQUIRED_CHANNELS if c not in channels])
+    warnings.extend(shared_source_warnings({c: sources[c] for c in channels}))
     for canonical in channels:
         missing.pop(canonical, None)
     for canonical in config.channels:  # mapped in [channels], optional, and not found: say so once

@@ -102,6 +102,17 @@ def test_a_gzip_without_gz_and_a_csv_starting_like_a_signature(tmp_path):
         assert "by its first bytes" not in str(exc)
 
 
+def test_two_channels_reading_one_source_are_one_warning(tmp_path):
+    # a copied line left unchanged: the trailer gets the tractor's gyro, which every check then passes
+    path = synth.write(tmp_path, "table.csv")
+    config = tmp_path / "sideslip.toml"
+    assert not any("read the same source" in w for w in import_log(path, load_config(config)).warnings)
+    line = next(l for l in config.read_text().splitlines() if l.startswith("tractor_yaw_rate"))
+    config.write_text(config.read_text() + line.replace("tractor_yaw_rate", "trailer_yaw_rate", 1) + "\n")
+    shared = [w for w in import_log(path, load_config(config)).warnings if "read the same source" in w]
+    assert len(shared) == 1 and shared[0].startswith("tractor_yaw_rate, trailer_yaw_rate read the same source")
+
+
 def test_missing_file(tmp_path):
     (tmp_path / "sideslip.toml").write_text("")
     with pytest.raises(LogError, match="log file not found"):
