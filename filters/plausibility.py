@@ -809,6 +809,14 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             f"{reference_channel} is out of scale: the reference sideslip is {factor:.3g} x the observers' estimates "
             f"(median slope {slope:.3g}, expected {low:g}-{high:g}){hint}",
             f"check the unit of {reference_channel} in sideslip.toml ({unit})"))
+    elif max(abs(c) for c in per.values()) < UNRELATED_CORRELATION:
+        what = ("a lateral speed in the navigation frame (north/east) instead of the vehicle's, a wrong [ins] "
+                "position, or another signal" if reference_channel == "lateral_speed" else "another signal")
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"the reference sideslip from {reference_channel} follows none of the observers' estimates "
+            f"(correlation {listed}): {what}, so the RMS says nothing about the observers",
+            f"check the source, frame and unit of {reference_channel} in sideslip.toml"))
     if result.findings:
         result.status = STATUS_FINDING
     return result

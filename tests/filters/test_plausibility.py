@@ -233,6 +233,15 @@ def test_a_measured_sideslip_in_the_wrong_unit_is_a_scale_finding(factor, hint):
         assert P.reference_sign_check(ref * fine, estimates, valid, RATE_HZ, "sideslip").findings == []
 
 
+def test_a_reference_that_follows_no_observer_is_found():
+    ref, estimates, valid = _sideslips()
+    rng = np.random.default_rng(1)
+    unrelated = np.radians(0.5) * np.sin(2 * np.pi * 1.7 * np.arange(ref.size) / RATE_HZ + rng.uniform(0, 6))
+    result = P.reference_sign_check(unrelated, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "follows none of the observers' estimates" in result.findings[0].message
+
+
 def test_the_reference_sign_needs_two_observers_sideslip_and_no_earlier_finding():
     ref, estimates, valid = _sideslips()
     one = P.reference_sign_check(-ref, {"kf": estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
