@@ -66,7 +66,8 @@ def _aligned(channels, n=50):
 
 
 def _setup(vehicle):
-    config = SimpleNamespace(ins_offset_m=(0.0, 0.0, 0.0), min_speed_m_s=2.0, manoeuvre_for=lambda _p: None)
+    config = SimpleNamespace(ins_offset_m=(0.0, 0.0, 0.0), min_speed_m_s=2.0, manoeuvre_for=lambda _p: None,
+                             manoeuvre_near_miss=lambda _p: None)
     return SimpleNamespace(config=config, vehicle=vehicle)
 
 
