@@ -143,13 +143,30 @@ def unit1_name(summary: dict) -> str:
         return "tractor"
 
 
+# what reading a finished per-log folder's rms.csv or summary.json may raise when it is damaged
+_UNREADABLE = (SideslipError, OSError, ValueError, pd.errors.ParserError)
+
+
 def _load(folder: Path) -> _LogResult | None:
     try:
         rms = read_rms_csv(folder / RMS_FILE)
         summary = read_summary(folder)
-    except (SideslipError, OSError, ValueError, pd.errors.ParserError):
+    except _UNREADABLE:
         return None
     return _LogResult(folder, rms, summary)
+
+
+def unreadable_results(folders: Sequence[Path]) -> list[tuple[Path, str]]:
+    """(folder, why) for each finished per-log folder whose rms.csv or summary.json cannot be read:
+    the report leaves it out (as :func:`rebuild_report` does), so the caller can say so."""
+    out: list[tuple[Path, str]] = []
+    for folder in folders:
+        try:
+            read_rms_csv(Path(folder) / RMS_FILE)
+            read_summary(Path(folder))
+        except _UNREADABLE as exc:
+            out.append((Path(folder), f"{type(exc).__name__}: {exc}"))
+    return out
 
 
 def _key_and_values(rms: pd.DataFrame) -> tuple[tuple, np.ndarray]:

@@ -17,10 +17,12 @@ def command(results_dir: Path) -> int:
 
     Reads the finished per-log folders (those with a summary.json) of the logs of the last batch
     (batch.json; every finished folder when no batch wrote RESULTS_DIR) and an existing
-    failures.csv; nothing is re-run. Finished folders left out are named on stderr. Exit status 1
-    when RESULTS_DIR holds no finished result.
+    failures.csv; nothing is re-run. Finished folders left out are named on stderr, and so is each
+    whose rms.csv or summary.json cannot be read (exit status 1). Exit status 1 when RESULTS_DIR
+    holds no finished result.
     """
-    from reports.batch_report import REPORT_PDF, TABLE_MD, current_result_folders, rebuild_report
+    from reports.batch_report import (REPORT_PDF, TABLE_MD, current_result_folders, rebuild_report,
+                                      unreadable_results)
     from sideslip_cli.commands.batch import left_out_note
     from sideslip_cli.out_lock import locked_results_folder
 
@@ -31,9 +33,13 @@ def command(results_dir: Path) -> int:
         pages = rebuild_report(results_dir)      # says what is wrong with it
     folders = current_result_folders(results_dir)
     left_out_note(folders.left_out)
-    console.info(f"report rebuilt from {len(folders.included)} finished result(s): {Path(results_dir) / REPORT_PDF} "
-                 f"({len(pages)} pages)")
+    damaged = unreadable_results(folders.included)
+    for folder, why in damaged:
+        console.warn(f"{folder}: its rms.csv or summary.json cannot be read ({why}): left out of the tables and "
+                     "report.pdf; rerun its log (batch --force, or run) to write it again")
+    console.info(f"report rebuilt from {len(folders.included) - len(damaged)} finished result(s): "
+                 f"{Path(results_dir) / REPORT_PDF} ({len(pages)} pages)")
     table = Path(results_dir) / TABLE_MD
     if table.is_file():
         console.info(table.read_text(encoding="utf-8"))
-    return 0
+    return 1 if damaged else 0

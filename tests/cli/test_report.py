@@ -49,6 +49,19 @@ def test_report_rebuilds_from_finished_folders(tmp_path: Path) -> None:
     assert sorted(table["manoeuvre"]) == ["Constant radius corner (low mu)", "Lane change (high mu)"]
 
 
+def test_a_damaged_finished_result_is_named_and_not_counted(tmp_path: Path) -> None:
+    # before: "report rebuilt from 2 finished result(s)", exit 0, and the damaged one silently not in the table
+    _finished(tmp_path, "lc_high", "Lane change (high mu)", "Constant speed")
+    _finished(tmp_path, "crc_sc", "Constant radius corner (low mu)", "SC braking")
+    (tmp_path / "crc_sc" / "summary.json").write_text("{cut short")
+    result = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert result.exit_code == 1, result.output
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "crc_sc: its rms.csv or summary.json cannot be read" in warnings[0], result.stderr
+    assert "report rebuilt from 1 finished result(s)" in result.stdout
+    assert list(pd.read_csv(tmp_path / "table.csv")["manoeuvre"]) == ["Lane change (high mu)"]
+
+
 def test_report_without_results_exits_1(tmp_path: Path) -> None:
     (tmp_path / "half").mkdir()
     result = CliRunner().invoke(main, ["report", str(tmp_path)])
