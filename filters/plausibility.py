@@ -17,7 +17,9 @@ down), and says which channel is the likely culprit and what to change:
     positive (sign) and within [0.5, 2] (scale: unit mix-ups are factors of 3.6, 9.8, 57).
 ``yaw_vs_steer``
     at low lateral acceleration the yaw rate follows the kinematic u delta / L with the same sign
-    (L: unit 1's wheelbase from its steered axles to its rear axle group, :func:`unit1_wheelbase_m`).
+    (L: unit 1's wheelbase from its steered axles to its rear axle group, :func:`unit1_wheelbase_m`)
+    and a slope within ``STEER_SCALE_RANGE`` (scale: a steer in deg read as rad is a factor 57, a
+    steering-wheel angle without its ratio a factor 12-30).
 ``trailer_yaw_vs_tractor_yaw`` (and ``trailer2_yaw_vs_trailer_yaw`` for a third unit)
     each following unit follows the one ahead: the two yaw rates have the same sign.
 ``roll_vs_lat_accel`` (every unit)
@@ -25,6 +27,11 @@ down), and says which channel is the likely culprit and what to change:
 ``wheel_slip``
     the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
     km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
+``reference_vs_estimates`` (after estimation, :func:`reference_sign_check`)
+    the reference sideslip (from ``lateral_speed`` or ``sideslip``) against the observers'
+    estimates, both through a 0.25 s moving mean: when it turns against every one of them, the
+    reference channel is inverted (an INS with y to the right mapped without ``invert``), which
+    would otherwise give a large RMS that blames the observers.
 ``nis`` (after estimation, :func:`nis_check`)
     the observers' mean normalised innovation squared; for a model that fits the sensors it is
     about the number of measurements per update, m. Every observer far above (> ``NIS_FACTOR`` m)
@@ -55,6 +62,16 @@ UNRELATED_CORRELATION = 0.3    # |correlation| below this with excitation: the c
 # sliding low-mu lane change (the u beta' term); unit mix-ups are factors of 3.6, 9.8, 57 (and 2.2).
 # Judged on the tractor only: a swinging trailer's u beta2' term made the slope 0.39 on a clean log.
 ACCEL_SCALE_RANGE = (0.35, 2.0)
+# slope of the yaw rate on the kinematic u delta / L at low lateral acceleration: 1 at walking pace,
+# L / (L + K u^2) for an understeering vehicle (0.52-0.98 on the shipped examples, the field suite and
+# a simulated car); a steer in deg read as rad is a factor 57 below, a steering-wheel angle without
+# its ratio (scale) a factor 12-30 below, a steer in rad read as deg a factor 57 above.
+STEER_SCALE_RANGE = (0.2, 5.0)
+# slope of a following unit's yaw rate on the unit ahead's (0.61-1.60 on the field and paper suites,
+# the shipped examples, the 6x4 tractor and the B-double: rearward amplification in lane changes), and
+# of its a_y on u r_i (0.39-1.07: the swinging trailer's u beta_i' term); deg/s vs rad/s is a factor
+# 57, g vs m/s^2 9.8
+FOLLOWER_SCALE_RANGE = (0.2, 5.0)
 MIN_EXCITATION_LAT_ACCEL_M_S2 = 0.15  # RMS of u r (smoothed) needed to judge a_y against it
 ACCEL_SMOOTH_S = 0.25          # moving mean of a_y and u r before they are compared, s
 MIN_EXCITATION_YAW_RATE_RAD_S = 0.02  # RMS of u delta / L (or of the tractor yaw rate) needed
@@ -70,6 +87,16 @@ COVERAGE_MIN = 0.9             # a channel present for less of the manoeuvre tha
 GAP_FINDING_S = 1.0            # a run of missing samples this long inside the manoeuvre: finding
 NIS_FACTOR = 20.0              # mean NIS above NIS_FACTOR x measurements per update: finding
 GATED_FRACTION = 0.02   # share of measurement rows the innovation gate acted on, in every observer
+# reference sideslip against the observers' estimates: clean logs give correlations down to -0.58 for
+# one observer (the KF in a braking corner) and a median of -0.52 for two (laekf, laukf in the ASD
+# corner), an inverted reference -0.57 ... -1.0 for each and a median below -0.85
+REFERENCE_SMOOTH_S = 0.25
+REFERENCE_MEDIAN_CORRELATION = -0.7
+MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate needed, ~0.03 deg
+# scale: the median over observers of the slope of the estimate on the reference, where the median
+# correlation is above +0.5: 0.40-1.04 on the clean logs above; a sideslip in deg read as rad gives
+# 0.017, in rad read as deg 57
+REFERENCE_SCALE_RANGE = (0.1, 10.0)
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -320,6 +347,21 @@ def coverage_check(data: LogData) -> CheckResult:
             "the estimate and the RMS cover only the part where it is present; check its source in the logger "
             "(or give a [[manoeuvre]] window that it covers)"))
     result.numbers = {"span_s": [float(ts[0]), float(ts[-1])], "channels": per}
+    if data.window_s is not None:
+        # the log itself may cover only part of the window (a truncated file, a window for a longer
+        # log): the part outside the log counts as missing for every channel, as a gap would
+        start, end = (float(w) for w in data.window_s)
+        before, after = max(float(ts[0]) - start, 0.0), max(end - float(ts[-1]), 0.0)
+        covered = (end - start - before - after) / (end - start) if end > start else 1.0
+        result.numbers["window_s"] = [start, end]
+        result.numbers["window_outside_log_s"] = before + after
+        if before + after > dt and (covered < COVERAGE_MIN or max(before, after) >= GAP_FINDING_S):
+            result.findings.append(Finding(
+                "coverage", "log",
+                f"the log covers only {ts[0]:.2f}-{ts[-1]:.2f} s of its manoeuvre's window [{start:g}, {end:g}] s "
+                f"({covered:.0%}): the RMS covers only that part",
+                "check that the log is complete (cut short or truncated?) and the window of its [[manoeuvre]] in "
+                "sideslip.toml"))
     result.status = STATUS_FINDING if result.findings else STATUS_OK
     return result
 
@@ -500,12 +542,94 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
             flag(res, f"{unit}_lat_accel",
                  f"{unit}_lat_accel is {slope:.3g} x speed x {unit}_yaw_rate, expected {low:g}-{high:g}{hint}",
                  f"check the unit and scale of speed, {unit}_yaw_rate and {unit}_lat_accel in sideslip.toml")
+    # scale of the steer: with the accelerometer agreeing with u r (speed and yaw rate consistent),
+    # a yaw rate far from the kinematic u delta / L is the steer's unit or ratio
+    _steer_scale(data, yaw_steer, tractor_acc, flag)
+    # scale of each following unit: its yaw rate against the unit ahead's (judged only when the unit
+    # ahead raised nothing), then its accelerometer against u r_i with its own yaw rate
+    sound = {first: not (tractor_acc.findings or yaw_steer.findings)}     # its yaw rate raised nothing
+    low, high = FOLLOWER_SCALE_RANGE
+    for ahead, unit in zip(prefixes, prefixes[1:]):
+        res, a, channel = follow[unit], acc[unit], f"{unit}_yaw_rate"
+        sound[unit] = False
+        if (not sound[ahead] or res.findings or a.findings or res.status == STATUS_NOT_APPLICABLE
+                or not _positive(res)):
+            continue
+        slope = res.numbers["slope"]
+        if not low <= slope <= high:
+            flag(res, channel, f"{channel} is {slope:.3g} x {ahead}_yaw_rate, expected {low:g}-{high:g}"
+                 + _mixup_hint(slope, RATE_MIXUPS), f"check the unit and scale of {channel} in sideslip.toml")
+            continue
+        sound[unit] = True
+        if a.status == STATUS_NOT_APPLICABLE or not a.numbers.get("correlation", 0.0) > UNRELATED_CORRELATION:
+            continue
+        slope = a.numbers["slope"]
+        if not low <= slope <= high:
+            flag(a, f"{unit}_lat_accel", f"{unit}_lat_accel is {slope:.3g} x speed x {channel}, expected "
+                 f"{low:g}-{high:g}" + _mixup_hint(slope, ACCEL_MIXUPS),
+                 f"check the unit and scale of {unit}_lat_accel in sideslip.toml")
     # the paper vehicle's order: accelerometers, yaw vs steer, followers, roll
     results = [*acc.values(), yaw_steer, *follow.values(), *roll.values()]
     for res in results:
         if res.findings:
             res.status = STATUS_FINDING
     return results
+
+
+RATE_MIXUPS = ("deg/s read as rad/s", "rad/s read as deg/s", "rpm read as rad/s", "rad/s read as rpm")
+ACCEL_MIXUPS = ("g read as m/s^2", "m/s^2 read as g")
+
+
+def _mixup_hint(slope: float, names: Sequence[str]) -> str:
+    """' (a factor F, as X?)' for the mix-up among ``names`` (UNIT_MIXUPS keys) nearest ``slope``
+    within a factor 1.65 (the clean slopes of the follower checks spread 0.4-1.6), else ''."""
+    if not (slope > 0 and math.isfinite(slope)):
+        return ""
+    name = min(names, key=lambda n: abs(math.log(slope / UNIT_MIXUPS[n])))
+    if abs(math.log(slope / UNIT_MIXUPS[name])) > 0.5:
+        return ""
+    return f" (a factor {max(slope, 1 / slope):.3g}: {name}?)"
+
+
+def _steer_scale(data: LogData, yaw_steer: CheckResult, tractor_acc: CheckResult, flag: Any) -> None:
+    """A scale finding on ``steer`` when the yaw rate is far from its kinematic value u delta / L.
+
+    Judged only when the sign is right and the tractor's a_y against u r raised nothing (then speed
+    and yaw rate agree, so the steer is the odd one out); with a_y not applicable the line names the
+    yaw rate as the other suspect."""
+    if yaw_steer.findings or not yaw_steer.numbers.get("correlation", math.nan) > -SIGN_CORRELATION:
+        return
+    if yaw_steer.status == STATUS_NOT_APPLICABLE:
+        # a steer far too small (rad read as deg) leaves u delta / L below the excitation threshold:
+        # judge it when the yaw rate itself turns enough (the correlation does not depend on scale)
+        n = yaw_steer.numbers
+        rms_yaw = n["slope"] * n["rms_x"] / n["correlation"]
+        if not (_enough(Fit(**n), data) and rms_yaw >= MIN_EXCITATION_YAW_RATE_RAD_S):
+            return
+    if tractor_acc.findings:
+        return
+    slope = yaw_steer.numbers.get("slope", math.nan)
+    low, high = STEER_SCALE_RANGE
+    if not (slope > 0 and math.isfinite(slope)) or low <= slope <= high:
+        return
+    factor = 1.0 / slope
+    if factor > 40:
+        hint = ": a steer in deg read as rad (a factor 57)?"
+    elif factor > 1 / low:
+        hint = ": a steering-wheel angle without its ratio (scale = 1/ratio)?"
+    elif factor < 1 / 20:
+        hint = ": a steer in rad read as deg (a factor 57)?"
+    else:
+        hint = ": a scale applied twice, or a wrong steer_ratio or wheelbase in vehicle.toml?"
+    sure = tractor_acc.status != STATUS_NOT_APPLICABLE
+    channel = "steer" if sure else "steer or tractor_yaw_rate"
+    flag(yaw_steer, "steer",
+         f"{channel} is out of scale: tractor_yaw_rate is {slope:.3g} x the kinematic speed x steer / L, "
+         f"expected {low:g}-{high:g} (steer reads {factor:.3g} x the road-wheel angle the yaw rate needs{hint})"
+         + ("" if sure else f"; the lateral acceleration cannot tell which: {tractor_acc.reason}"),
+         'check the unit and scale of steer in sideslip.toml (a road-wheel angle; unit = "deg" for degrees, '
+         "scale = 1/ratio for a steering-wheel angle)"
+         + ("" if sure else " and the unit of tractor_yaw_rate") + ", and steer_ratio in vehicle.toml")
 
 
 def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> CheckResult:
@@ -611,6 +735,90 @@ def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
             f"{best[1]['nis_mean']:.3g} for {best[1]['measurements_per_update']:.1f} measurements, "
             f"{best[1]['gated_fraction']:.0%} gated): the measurements do not fit the vehicle model",
             "check the units, signs and DBC (byte order, factor) of the measurement channels, and vehicle.toml"))
+    return result
+
+
+def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, np.ndarray], valid: np.ndarray,
+                         rate_hz: float, reference_channel: str,
+                         inverted: Mapping[str, bool] | None = None, earlier_findings: int = 0) -> CheckResult:
+    """The reference sideslip against each observer's estimate (all (N,) rad, ``valid`` (N,) bool the
+    samples that count for the RMS), both through a 0.25 s moving mean.
+
+    Sign: a finding on ``reference_channel`` when every observer with an estimate (at least two)
+    turns against it (uncentred correlation below ``SIGN_CORRELATION``, their median below
+    ``REFERENCE_MEDIAN_CORRELATION``); one observer may fail against a right reference (the KF in a
+    braking corner), so one alone never makes a finding. Scale: with the median correlation above
+    +0.5, the median slope of the estimates on the reference outside ``REFERENCE_SCALE_RANGE`` (deg vs
+    rad). Not applicable after ``earlier_findings`` (the checks before estimation found something):
+    the observers ran on channels already found wrong."""
+    result = CheckResult("reference_vs_estimates")
+    ref = np.asarray(beta_ref_rad, dtype=float)
+    use = np.asarray(valid, dtype=bool) & np.isfinite(ref)
+    width = max(int(round(REFERENCE_SMOOTH_S * rate_hz)), 1)
+    ref_s = moving_average(ref, width)
+    per: dict[str, Any] = {}
+    slopes: dict[str, float] = {}
+    rms_est: list[float] = []
+    for observer, beta in estimates_rad.items():
+        est_s = moving_average(np.asarray(beta, dtype=float), width)
+        fit = fit_through_origin(ref_s, est_s, use)
+        if fit.samples == 0 or not math.isfinite(fit.correlation):
+            continue
+        per[observer], slopes[observer] = fit.correlation, fit.slope
+        rms_est.append(abs(fit.slope * fit.rms_x / fit.correlation) if fit.correlation else 0.0)
+    ref_fit = fit_through_origin(ref_s, ref_s, use)
+    result.numbers = {"reference_channel": reference_channel, "correlation": per, "slope": slopes,
+                      "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
+    if reference_channel not in ("lateral_speed", "sideslip"):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
+        return result
+    if earlier_findings:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the checks before estimation had findings"
+        return result
+    if len(per) < 2:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs the estimates of two observers or more"
+        return result
+    if ref_fit.samples < MIN_CHECK_SAMPLES_S * rate_hz:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of counted samples"
+        return result
+    if not (ref_fit.rms_x > 0 and float(np.median(rms_est)) >= MIN_EXCITATION_SIDESLIP_RAD):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "too little sideslip to judge the reference"
+        return result
+    median = float(np.median(list(per.values())))
+    slope = float(np.median(list(slopes.values())))
+    result.numbers.update({"median_correlation": median, "median_slope": slope})
+    listed = ", ".join(f"{o} {c:+.2f}" for o, c in per.items())
+    if all(c < SIGN_CORRELATION for c in per.values()) and median < REFERENCE_MEDIAN_CORRELATION:
+        fix = (f"remove invert = true from {reference_channel} in sideslip.toml" if (inverted or {}).get(reference_channel)
+               else f"set invert = true for {reference_channel} in sideslip.toml")
+        what = "an INS with y to the right" if reference_channel == "lateral_speed" else "a sensor positive to the right"
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"{reference_channel} looks inverted: the reference sideslip turns against every observer's estimate "
+            f"(correlation {listed}), so the RMS measures the sign, not the observers",
+            f"{fix} ({what}?)"))
+    elif median > -SIGN_CORRELATION and not REFERENCE_SCALE_RANGE[0] <= slope <= REFERENCE_SCALE_RANGE[1]:
+        low, high = REFERENCE_SCALE_RANGE
+        factor = 1.0 / slope
+        hint = (" (a factor 57: deg read as rad?)" if factor > 20 else " (a factor 57: rad read as deg?)" if factor < 1 / 20
+                else "")
+        unit = ('unit = "deg" for degrees, "rad" for radians' if reference_channel == "sideslip"
+                else "its unit and scale, and [ins]")
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"{reference_channel} is out of scale: the reference sideslip is {factor:.3g} x the observers' estimates "
+            f"(median slope {slope:.3g}, expected {low:g}-{high:g}){hint}",
+            f"check the unit of {reference_channel} in sideslip.toml ({unit})"))
+    elif max(abs(c) for c in per.values()) < UNRELATED_CORRELATION:
+        what = ("a lateral speed in the navigation frame (north/east) instead of the vehicle's, a wrong [ins] "
+                "position, or another signal" if reference_channel == "lateral_speed" else "another signal")
+        result.findings.append(Finding(
+            "reference_vs_estimates", reference_channel,
+            f"the reference sideslip from {reference_channel} follows none of the observers' estimates "
+            f"(correlation {listed}): {what}, so the RMS says nothing about the observers",
+            f"check the source, frame and unit of {reference_channel} in sideslip.toml"))
+    if result.findings:
+        result.status = STATUS_FINDING
     return result
 
 

@@ -22,7 +22,8 @@ from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_
                            looks_like_unix_time, make_grid)
 from formats.can_frames import asc_zone_shift_s, is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
-from formats.suffixes import CAN_SUFFIXES, MCAP_SUFFIXES, TABLE_SUFFIXES, is_compressed, log_suffix
+from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
+                              log_suffix, signature_suffix)
 from formats.units import SPEED, UNITS, is_wheel_speed
 
 
@@ -297,14 +298,37 @@ def drop_out_of_range(canonical: str, values_si: np.ndarray) -> tuple[np.ndarray
                     "low": rng.low, "high": rng.high, "unit": rng.unit}
 
 
+def shared_source_warnings(sources: dict[str, ChannelSource]) -> list[str]:
+    """One warning per source that several canonical channels read (canonical -> ChannelSource): a
+    line copied in [channels] and left unchanged gives, say, the trailer the tractor's gyro, which
+    no check can see (the two then agree perfectly)."""
+    by_source: dict[tuple[str, str], list[str]] = {}
+    for canonical, src in sources.items():
+        by_source.setdefault((src.kind, src.describe()), []).append(canonical)
+    return [f"{', '.join(names)} read the same source ({where}): a line copied in [channels] of sideslip.toml "
+            "and not changed? each needs its own sensor, or the observers take one reading for two"
+            for (_kind, where), names in by_source.items() if len(names) > 1]
+
+
 def _sniff(path: Path, kind: str) -> None:
     """Cheap checks that the file is what its name says, before any config-level complaint."""
     size = path.stat().st_size
     if size == 0:
         raise LogError("the file is empty", path=path)
     with open(path, "rb") as fh:
-        head = fh.read(8)
+        head = fh.read(64)
     suffix = log_suffix(path)
+    actual = signature_suffix(head)
+    expected = ".gz" if is_compressed(path) else ".parquet" if suffix in PARQUET_SUFFIXES else suffix
+    # a text log may begin with a signature's letters (a CSV column "LOGGER_TIME"): only a file with
+    # control bytes in its first 64 is taken for the binary format (each signature has them there)
+    binary = any(b < 9 or 13 < b < 32 or b > 126 for b in head)
+    if actual is not None and actual != expected and binary:
+        what = "gzip-compressed" if actual == ".gz" else f"a {actual} log"
+        rename = ("add .gz after its format's suffix (a.csv.gz, a.blf.gz)" if actual == ".gz"
+                  else f"rename it to end in {actual}")
+        raise LogError(f"the file is {what} by its first bytes ({head[:4]!r}), not what its name says",
+                       path=path, hint=f"{rename}, or check that the right file was copied")
     if kind == "mcap" and head[:5] != b"\x89MCAP":
         raise LogError(f"not an MCAP file: expected the magic bytes 0x89 'MCAP' at the start, found {head[:5]!r}",
                        path=path, hint="check the file; a ROS 1 .bag or a db3 bag needs converting to MCAP")
@@ -436,6 +460,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
 
     if require_channels:
         _raise_missing_required(path, config, missing, [c for c in REQUIRED_CHANNELS if c not in channels])
+    warnings.extend(shared_source_warnings({c: sources[c] for c in channels}))
     for canonical in channels:
         missing.pop(canonical, None)
     for canonical in config.channels:  # mapped in [channels], optional, and not found: say so once

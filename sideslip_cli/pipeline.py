@@ -27,8 +27,8 @@ from filters.errors import ConfigError, SideslipError, UsageError, os_error_text
 from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS, SIDESLIP_CHANNEL, SPEED_CHANNEL,
                             SENSOR_KINDS, STEER_CHANNEL, UNIT_CHANNEL_PREFIXES, canonical_unit,
                             is_wheel_speed_channel)
-from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks
-from filters.reference import axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
+from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks, reference_sign_check
+from filters.reference import SHORT_RMS_SPAN_S, axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
 from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, smoothed_columns, smoothed_observer
 from sideslip_cli import __version__
@@ -110,6 +110,15 @@ class LogOutcome:
     findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
 
 
+def check_rate_option(rate_hz: float | None) -> None:
+    """UsageError (exit 2) unless ``--rate`` is absent or a finite number of Hz in (0, MAX_RATE_HZ]."""
+    from formats.config import MAX_RATE_HZ
+
+    if rate_hz is not None and not (0 < rate_hz <= MAX_RATE_HZ):
+        raise UsageError(f"--rate must be a number of Hz above 0 and at most {MAX_RATE_HZ:g}, found {rate_hz:g}",
+                         hint="the rate of the aligned channels (100 for most logs)")
+
+
 def check_options(options: RunOptions) -> None:
     """Raise :class:`UsageError`/:class:`ConfigError` (exit 2) for options that cannot work."""
     from filters.tuning import load_tuning
@@ -120,8 +129,7 @@ def check_options(options: RunOptions) -> None:
             f"unknown observer(s) {', '.join(unknown) or '(none given)'}",
             hint=f"choose from {','.join(OBSERVERS)}",
         )
-    if options.rate_hz is not None and not (options.rate_hz > 0):
-        raise UsageError(f"--rate must be a positive number of Hz, found {options.rate_hz}")
+    check_rate_option(options.rate_hz)
     if options.config_path is not None and not options.config_path.is_file():
         raise ConfigError("config file not found", path=options.config_path,
                           hint="give the path of a sideslip.toml, or leave --config out to use the nearest one")
@@ -166,14 +174,19 @@ def result_name(log: Path) -> str:
 def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[Path, str]:
     """One result folder name per log, never shared: the log's stem, except that a later log whose
     stem an earlier one already has gets its folder path (relative to ``root``, default the logs'
-    common folder) joined by ``__`` in front: ``lc``, ``tuesday__lc``."""
+    common folder) joined by ``__`` in front: ``lc``, ``tuesday__lc``. The same file given twice
+    (or by two paths) has one name."""
     logs = [Path(log) for log in logs]
     if root is None:
         parents = [str(log.resolve().parent) for log in logs]
         root = Path(os.path.commonpath(parents)) if parents else Path(".")
     names: dict[Path, str] = {}
     taken: set[str] = set()
+    by_file: dict[Path, str] = {}
     for log in logs:
+        if log.resolve() in by_file:      # the same file given twice (or by two paths): one folder
+            names[log] = by_file[log.resolve()]
+            continue
         name = result_name(log)
         if name in taken:
             try:
@@ -185,8 +198,21 @@ def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[
             while name in taken:
                 name, k = f"{base}_{k}", k + 1
         taken.add(name)
-        names[log] = name
+        names[log] = by_file[log.resolve()] = name
     return names
+
+
+def distinct_logs(logs: Sequence[Path]) -> tuple[list[Path], list[Path]]:
+    """(the logs with each file once, in the order given; the repeats left out): a file given twice,
+    or by two paths, is one log with one result, not two runs into one folder."""
+    seen: set[Path] = set()
+    kept: list[Path] = []
+    repeats: list[Path] = []
+    for log in logs:
+        key = Path(log).resolve()
+        (repeats if key in seen else kept).append(Path(log))
+        seen.add(key)
+    return kept, repeats
 
 
 @dataclass(frozen=True)
@@ -399,6 +425,10 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
     beta_ref = reference_from_channels(ch, t, tuple(config.ins_offset_m), warnings)
 
     manoeuvre = config.manoeuvre_for(aligned.path)
+    near = config.manoeuvre_near_miss(aligned.path) if manoeuvre is None else None
+    if near is not None:
+        warnings.append(f"no [[manoeuvre]] of {config.path} is this log, so no name, group or window is applied; "
+                        f"its [[manoeuvre]] file = {near.file!r} names no file: a typo for {Path(aligned.path).name!r}?")
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
     if not valid.any():
@@ -406,6 +436,10 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
             f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
             + (f", inside window {list(window)}" if window else "") + ")"
         )
+    elif t.size > 1 and (counted := valid.sum() * float(np.median(np.diff(t)))) < SHORT_RMS_SPAN_S:
+        warnings.append(f"the RMS counts only {int(valid.sum())} samples ({counted:.2f} s), under "
+                        f"{SHORT_RMS_SPAN_S:g} s: mostly the observers settling from their start values, not their "
+                        "accuracy; use a longer log or window")
 
     observer_channels: dict[str, np.ndarray] = {SPEED_CHANNEL: speed, STEER_CHANNEL: ch[STEER_CHANNEL]}
     for name in vehicle.layout.measurement_channels:
@@ -741,6 +775,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         unused_note = unused_channel_warning(layout["unused_channels"], setup.vehicle)
         if unused_note:
             warnings.append(unused_note)
+        checks.append(reference_check(timeseries, options.observers, aligned, setup, len(findings_of(checks))))
         checks.append(nis_check(diagnostics))
 
         stage = "write"
@@ -807,6 +842,21 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         return outcome
     finally:
         outcome.elapsed_s = time.perf_counter() - started
+
+
+def reference_check(columns: dict[str, np.ndarray], observers: Sequence[str], aligned: Any, setup: LogSetup,
+                    earlier_findings: int = 0) -> Any:
+    """The reference sideslip's sign against the observers' causal estimates (``filters.plausibility``)."""
+    ch = aligned.channels
+    channel = (LATERAL_SPEED_CHANNEL if LATERAL_SPEED_CHANNEL in ch
+               else SIDESLIP_CHANNEL if SIDESLIP_CHANNEL in ch else "")
+    t = np.asarray(columns["time"], dtype=float)
+    rate_hz = float(1.0 / np.median(np.diff(t))) if t.size > 1 else 100.0
+    estimates = {obs: np.radians(columns[f"beta_{obs}_deg"]) for obs in observers if f"beta_{obs}_deg" in columns}
+    return reference_sign_check(np.radians(columns["beta_ref_deg"]), estimates, np.asarray(columns["valid"]) == 1,
+                                rate_hz, channel,
+                                {name: bool(getattr(src, "invert", False)) for name, src in setup.config.channels.items()},
+                                earlier_findings)
 
 
 def check_data(aligned: Any, setup: LogSetup) -> Any:

@@ -100,9 +100,26 @@ def test_one_bad_log_fails_alone(log_folder: Path, tmp_path: Path) -> None:
     assert not (tmp_path / "o" / good.stem / "plots.pdf").exists()
 
 
+def test_the_same_log_given_twice_is_processed_once_into_its_own_folder(log_folder: Path, tmp_path: Path) -> None:
+    # before: both runs went into "<stem>_2" and "<stem>" was never written
+    log = _low_mu_log(log_folder)
+    other = log_folder / ".." / log_folder.name / log.name   # the same file by another path
+    out = tmp_path / "o"
+    result = CliRunner().invoke(main, ["run", str(log), str(other), "--out", str(out), "--observers", "kf",
+                                       "--no-plots", "--engine", "numpy"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [log.stem], list(out.iterdir())
+    assert (out / log.stem / "summary.json").is_file()
+    assert result.output.count(f"->  {out / log.stem}") == 1, result.output
+    assert "given more than once" in result.output
+
+
 def test_bad_usage_and_config_exit_2(log_folder: Path, tmp_path: Path) -> None:
     log = str(_low_mu_log(log_folder))
     assert CliRunner().invoke(main, ["run", log, "--observers", "kf,nope"]).exit_code == 2
+    for rate in ("inf", "1e6"):        # before: exit 1 blaming the log's timestamps ("damaged")
+        result = CliRunner().invoke(main, ["run", log, "--rate", rate, "--out", str(tmp_path / "o")])
+        assert result.exit_code == 2 and "--rate must be a number of Hz above 0 and at most 2000" in result.output
     assert CliRunner().invoke(main, ["run", log, "--config", str(tmp_path / "missing.toml")]).exit_code == 2
     broken = tmp_path / "broken.toml"
     broken.write_text("vehicle = [unclosed\n")
@@ -128,3 +145,10 @@ def test_engine_option_numpy_and_compiled_agree_and_are_recorded(log_folder: Pat
     np.testing.assert_allclose(rms["compiled"], rms["numpy"], rtol=1e-9)
     bad = _run("run", str(log), "--out", str(tmp_path / "x"), "--engine", "gpu")
     assert bad.exit_code == 2 and "gpu" in bad.output
+
+
+def test_an_observer_named_twice_runs_once() -> None:
+    # before: "kf,kf" wrote two kf rows in rms.csv (and two columns in a batch's tables)
+    from sideslip_cli.commands.options import parse_observers
+
+    assert parse_observers("kf, KF,laukf,kf") == ("kf", "laukf")

@@ -120,6 +120,43 @@ def test_a_lateral_acceleration_in_the_wrong_unit_is_a_scale_finding(factor):
     assert [f.channel for f in found] == ["tractor_lat_accel"] and "expected 0.35-2" in found[0].message
 
 
+@pytest.mark.parametrize("factor, hint", [(180 / math.pi, "deg read as rad"), (16.0, "without its ratio"),
+                                          (math.pi / 180, "rad read as deg")])
+def test_a_steer_in_the_wrong_unit_or_without_its_ratio_is_a_scale_finding(factor, hint):
+    ch = lane_change()
+    ch["steer"] = ch["steer"] * factor
+    found = findings(ch)
+    assert [f.channel for f in found] == ["steer"], [f.text() for f in found]
+    assert "out of scale" in found[0].message and hint in found[0].message
+    assert "scale of steer" in found[0].fix
+
+
+def test_a_steer_scale_is_not_blamed_when_the_speed_is_wrong():
+    ch = lane_change()
+    ch["speed"] = ch["speed"] * 3.6 * 2        # u r and u delta / L both off: the speed, not the steer
+    assert "steer" not in [f.channel for f in findings(ch)]
+
+
+@pytest.mark.parametrize("channel, factor, mixup", [
+    ("trailer_yaw_rate", 180 / math.pi, "deg/s read as rad/s?"),
+    ("trailer_yaw_rate", math.pi / 180, "rad/s read as deg/s?"),
+    ("trailer_lat_accel", 1 / 9.80665, "g read as m/s^2?"),
+    ("trailer_lat_accel", 9.80665, "m/s^2 read as g?"),
+])
+def test_a_trailer_channel_in_the_wrong_unit_is_a_scale_finding(channel, factor, mixup):
+    ch = lane_change()
+    ch[channel] = ch[channel] * factor
+    found = findings(ch)
+    assert [f.channel for f in found] == [channel], [f.text() for f in found]
+    assert "expected 0.2-5" in found[0].message and mixup in found[0].message
+
+
+def test_a_trailer_is_not_blamed_for_a_tractor_yaw_rate_in_the_wrong_unit():
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = ch["tractor_yaw_rate"] * 180 / math.pi
+    assert not any(f.channel.startswith("trailer") for f in findings(ch))
+
+
 def test_a_signal_that_follows_nothing_is_found():
     ch = lane_change()
     rng = np.random.default_rng(0)
@@ -151,6 +188,72 @@ def test_coverage_finds_a_channel_that_stops_and_a_long_gap():
     assert result.numbers["channels"]["tractor_yaw_rate"]["covered"] == 1.0
     # the same channel inside a window it covers is fine
     assert P.coverage_check(data(ch, window_s=(0.0, 0.9))).findings == []
+
+
+def test_coverage_finds_a_log_that_ends_before_its_manoeuvre_window():
+    ch = lane_change(seconds=3.0)                       # a 6 s manoeuvre whose log was cut at 3 s
+    found = P.coverage_check(data(ch, window_s=(0.0, 6.0))).findings
+    assert [f.channel for f in found] == ["log"], [f.text() for f in found]
+    assert found[0].message.startswith("the log covers only 0.00-2.99 s of its manoeuvre's window [0, 6] s (50%)")
+    # a window the log covers, or misses by a sample, is fine
+    assert P.coverage_check(data(ch, window_s=(0.5, 2.5))).findings == []
+    assert P.coverage_check(data(ch, window_s=(0.0, 3.0))).findings == []
+
+
+def _sideslips(seed: int = 4) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """A lane change's sideslip (0.5 deg) with 0.07 deg of reference noise, and two observers' estimates."""
+    t = np.arange(0.0, 6.0, 1.0 / RATE_HZ)
+    rng = np.random.default_rng(seed)
+    beta = np.radians(0.5) * np.sin(2 * np.pi * 0.35 * t) * np.exp(-((t - 3.0) / 2.0) ** 2)
+    ref = beta + rng.normal(0, np.radians(0.07), t.size)
+    estimates = {"kf": 0.8 * beta, "laukf": np.interp(t - 0.1, t, beta)}
+    return ref, estimates, np.ones(t.size, dtype=bool)
+
+
+def test_an_inverted_reference_is_named_with_its_fix():
+    ref, estimates, valid = _sideslips()
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
+    result = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"]
+    assert "lateral_speed looks inverted" in result.findings[0].message
+    assert result.findings[0].fix.startswith("set invert = true for lateral_speed")
+    already = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "sideslip", {"sideslip": True})
+    assert already.findings[0].fix.startswith("remove invert = true from sideslip")
+
+
+@pytest.mark.parametrize("factor, hint", [(180 / math.pi, "deg read as rad"), (math.pi / 180, "rad read as deg")])
+def test_a_measured_sideslip_in_the_wrong_unit_is_a_scale_finding(factor, hint):
+    ref, estimates, valid = _sideslips()
+    result = P.reference_sign_check(ref * factor, estimates, valid, RATE_HZ, "sideslip")
+    assert [f.channel for f in result.findings] == ["sideslip"], [f.text() for f in result.findings]
+    assert "sideslip is out of scale" in result.findings[0].message and hint in result.findings[0].message
+    assert 'unit = "deg"' in result.findings[0].fix
+    # a reference the observers track at half or twice its size is no unit mix-up
+    for fine in (0.5, 2.0):
+        assert P.reference_sign_check(ref * fine, estimates, valid, RATE_HZ, "sideslip").findings == []
+
+
+def test_a_reference_that_follows_no_observer_is_found():
+    ref, estimates, valid = _sideslips()
+    rng = np.random.default_rng(1)
+    unrelated = np.radians(0.5) * np.sin(2 * np.pi * 1.7 * np.arange(ref.size) / RATE_HZ + rng.uniform(0, 6))
+    result = P.reference_sign_check(unrelated, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "follows none of the observers' estimates" in result.findings[0].message
+
+
+def test_the_reference_sign_needs_two_observers_sideslip_and_no_earlier_finding():
+    ref, estimates, valid = _sideslips()
+    one = P.reference_sign_check(-ref, {"kf": estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
+    assert one.status == "not applicable" and not one.findings          # one observer may fail alone
+    mixed = P.reference_sign_check(-ref, {**estimates, "fukf": -estimates["kf"]}, valid, RATE_HZ, "lateral_speed")
+    assert not mixed.findings                                            # one observer agrees with it
+    straight = P.reference_sign_check(-ref * 0.01, {k: v * 0.01 for k, v in estimates.items()}, valid, RATE_HZ,
+                                      "lateral_speed")
+    assert straight.status == "not applicable" and not straight.findings
+    after = P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "lateral_speed", earlier_findings=1)
+    assert after.status == "not applicable" and not after.findings
+    assert P.reference_sign_check(-ref, estimates, valid, RATE_HZ, "").status == "not applicable"
 
 
 def test_range_findings_say_what_was_dropped():
