@@ -29,9 +29,11 @@ GRAVITY_M_S2 = 9.81
 STATIC_LOAD_TOLERANCE = 0.05
 MAX_UNITS = 3
 # an axle's cornering stiffness over its static load, 1/rad: 5.8-7.5 on the example HGV, 14 on the
-# example car, 31 on an unladen 7 t trailer; what is far outside is a unit mix-up (N/deg written
-# for N/rad is 57 x too small, kN/rad 1000 x), not a tyre
-CORNERING_COEFFICIENT_RANGE_PER_RAD = (1.0, 100.0)
+# example car, 31 on an unladen 7 t trailer; below the range is a unit mix-up (N/deg written for
+# N/rad is 57 x too small, kN/rad 1000 x), not a tyre. The top is only a net for the absurd: a
+# lightly loaded axle (a lift axle, a static load from a CoG near another axle) must never be
+# refused for a stiffness a tyre may have
+CORNERING_COEFFICIENT_RANGE_PER_RAD = (1.0, 1000.0)
 ROLLING_RADIUS_RANGE_M = (0.1, 2.0)   # a small car wheel to a mining truck's; mm for m is 1000 x
 
 

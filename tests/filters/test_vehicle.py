@@ -65,7 +65,7 @@ def test_non_physical_values_name_the_key_and_the_file(section, key, value, word
 
 @pytest.mark.parametrize(("section", "key", "value", "words"), [
     # before: each loaded, and the KF and the adaptive filters ran 3-5 deg off without a word
-    ("tractor", "front_cornering_stiffness", 4.5e5 * 3.14159 / 180, "axle 1: cornering_stiffness 7853.98 N/rad is 0.141/rad times its static load 55779 N, expected 1-100/rad"),
+    ("tractor", "front_cornering_stiffness", 4.5e5 * 3.14159 / 180, "axle 1: cornering_stiffness 7853.98 N/rad is 0.141/rad times its static load 55779 N, expected 1-1000/rad"),
     ("trailer", "axle_cornering_stiffness", 467.0, "semitrailer\", axle 1: cornering_stiffness 467 N/rad is 0.00637/rad"),
     ("tyre", "rolling_radius", 510.0, "rolling_radius 510 m, expected 0.1-2 m"),
 ])
@@ -83,7 +83,7 @@ def test_every_shipped_vehicle_has_tyres_in_range() -> None:
     for path in [EXAMPLE, *sorted((REPO / "examples" / "vehicles").glob("*.toml"))]:
         vehicle = load_vehicle(path)
         ratios = [a.cornering_stiffness / a.static_load for a in vehicle.axles]
-        assert RANGE[0] * 4 < min(ratios) and max(ratios) < RANGE[1] / 4, (path.name, ratios)   # wide margins
+        assert RANGE[0] * 4 < min(ratios) and max(ratios) < RANGE[1] / 40, (path.name, ratios)   # wide margins
 
 
 def test_missing_and_unknown_keys_are_errors() -> None:
