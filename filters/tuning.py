@@ -129,6 +129,8 @@ class Tuning:
                                         # filters/noise.py); ``r`` holds their fallback (paper) values
     r_named: Mapping[str, float] = field(default_factory=dict)   # R of channels beyond the paper's six
                                         # (trailer2_*), by name; they win in :meth:`resolve`
+    calibrated_for: tuple[str, ...] = ()  # observers whose Q a ``calibrate`` fitted (its tuning.toml
+                                        # says so: ``calibrated_for``); () = not a calibration's file
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -388,7 +390,8 @@ def _measurement_noise(value: Any, prefix: str, source: str):
 
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
     """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
-    allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", "innovation_gate", *OBSERVERS}
+    allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", "innovation_gate",
+               "calibrated_for", *OBSERVERS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
@@ -411,7 +414,13 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
     if gate < 0 or 0 < gate < 1:
         raise ConfigError(f"{prefix}innovation_gate must be 0 (off) or at least 1 (standard deviations), found {gate}",
                           path=source)
+    calibrated_for = data.get("calibrated_for", [])
+    if not (isinstance(calibrated_for, list) and all(isinstance(o, str) and o in observers for o in calibrated_for)):
+        raise ConfigError(f"{prefix}calibrated_for must be a list of observers this file has tables for "
+                          f"({', '.join(observers)}), found {calibrated_for!r}", path=source,
+                          hint="calibrate writes it; remove the line to use the file as a hand-made tuning")
     return Tuning(
+        calibrated_for=tuple(calibrated_for),
         r_auto=r_auto,
         r_named=r_named,
         innovation_gate=gate,
@@ -467,6 +476,8 @@ def tuning_toml_text(tuning: Tuning, header: str = "") -> str:
         f"q_meaning = {_toml_string(tuning.q_meaning)}",
         f"speed_rate_terms = {'true' if tuning.speed_rate_terms else 'false'}",
         f"innovation_gate = {_toml_number(tuning.innovation_gate)}",
+        *([f"calibrated_for = [{', '.join(_toml_string(o) for o in tuning.calibrated_for)}]"
+           "   # the observers whose Q calibrate fitted"] if tuning.calibrated_for else []),
         "",
         "[sigma_points]",
         f"alpha = {_toml_number(tuning.sigma_alpha)}",

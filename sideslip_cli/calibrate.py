@@ -18,7 +18,7 @@ import math
 import re
 import time
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -28,6 +28,7 @@ import numpy as np
 from filters.calibration import CalibrationLog, CalibrationResult, calibrate
 from filters.calibration_groups import TomlLocation, field_values, stiffness_groups
 from filters.errors import ConfigError, SideslipError, UsageError
+from filters.layout import OBSERVERS
 from filters.vehicle import Vehicle, load_vehicle
 from sideslip_cli import __version__
 from sideslip_cli.pipeline import RunOptions, prepare, prepare_setup, sha256_file, software_versions
@@ -198,9 +199,13 @@ def _fitted_json(values) -> list[dict[str, Any]]:
              "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values} for v in values]
 
 
+# a relative uncertainty above this (1000 %) is written as "not determined": the objective is flat
+UNDETERMINED_REL_SIGMA = 10.0
+
+
 def _uncertainty_text(v) -> str:
     parts = []
-    if math.isfinite(v.rel_sigma_curvature):
+    if math.isfinite(v.rel_sigma_curvature) and v.rel_sigma_curvature <= UNDETERMINED_REL_SIGMA:
         parts.append(f"+-{v.rel_sigma_curvature:.1%} (curvature)")
     else:
         parts.append("not determined by the logs (flat objective)")
@@ -255,7 +260,9 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
         for v in fitted:
             header_line = f"  {name} {v.name}: x {v.factor:.4g}, {_uncertainty_text(v)}"
             tuning_header.append(header_line)
-    tuning_text = tuning_toml_text(result.tuning, "\n".join(tuning_header))
+    # the observers whose Q was fitted: run and batch say which others run on this file uncalibrated
+    calibrated = replace(result.tuning, calibrated_for=tuple(o for o in OBSERVERS if o in result.q_scales))
+    tuning_text = tuning_toml_text(calibrated, "\n".join(tuning_header))
 
     import hashlib
     record = {

@@ -119,6 +119,20 @@ def check_rate_option(rate_hz: float | None) -> None:
                          hint="the rate of the aligned channels (100 for most logs)")
 
 
+def uncalibrated_note(tuning, observers: Sequence[str]) -> str | None:
+    """The note for observers run on a calibrated tuning file (``Tuning.calibrated_for``) whose Q it
+    did not fit: they get the calibration's R (and its vehicle file, if sideslip.toml points at it)
+    with their start Q, which can be worse than the start files (docs/test-day-calibration.md)."""
+    if not tuning.calibrated_for:
+        return None
+    others = [o for o in observers if o not in tuning.calibrated_for]
+    if not others:
+        return None
+    return (f"{tuning.source}: calibrated for {', '.join(tuning.calibrated_for)} only; {', '.join(others)} run "
+            f"with its R and their start Q, which may be worse than before calibrating (calibrate them too "
+            f"with --observers, or run --observers {','.join(tuning.calibrated_for)})")
+
+
 def check_options(options: RunOptions) -> None:
     """Raise :class:`UsageError`/:class:`ConfigError` (exit 2) for options that cannot work."""
     from filters.tuning import load_tuning
@@ -765,6 +779,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             engine, engine_note = "numpy", None     # one numpy pass gives the causal and the smoothed runs
         if engine_note is not None:
             outcome.notes.append(engine_note)
+        if (calibration_note := uncalibrated_note(setup.tuning, options.observers)) is not None:
+            outcome.notes.append(calibration_note)
         if options.smooth:
             outcome.notes.append(SMOOTH_ENGINE_NOTE if engine != "compiled" else SMOOTH_COMPILED_NOTE)
         timeseries, rows, diagnostics, warnings, noise = estimate(aligned, setup, options.observers, label,

@@ -82,7 +82,7 @@ def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: 
         if "#" in line:
             assert line[line.index("#"):] in text
     assert "calibration.json" in text.splitlines()[1]
-    load_tuning(out / "tuning.toml")
+    assert load_tuning(out / "tuning.toml").calibrated_for == ("kf",)    # the observers whose Q was fitted
     assert "calibration.json" in (out / "tuning.toml").read_text(encoding="utf-8")
     record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
     logs = _logs(wrong_folder)
@@ -106,6 +106,7 @@ def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: 
     assert run.exit_code == 0, run.output
     rms = pd.read_csv(next((tmp_path / "run").glob("*/rms.csv")))
     assert rms["rms_deg"].notna().all()
+    assert "calibrated for" not in run.output          # only the calibrated observer ran: nothing to say
 
 
 def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Path, simulated_csv_folder: Path) -> None:

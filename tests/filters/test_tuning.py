@@ -234,3 +234,26 @@ def test_a_resolved_tuning_belongs_to_its_layout():
     assert Observer("kf", [_example("car")], resolved).R.shape == (2, 2)
     with pytest.raises(UsageError, match="another vehicle layout"):
         Observer("kf", [_example("b-double")], resolved)
+
+
+def test_calibrated_for_round_trips_and_names_known_observers_only(tmp_path):
+    # calibrate's tuning.toml says which observers' Q it fitted; run and batch note the others
+    from dataclasses import replace
+
+    from filters.tuning import tuning_toml_text
+    from sideslip_cli.pipeline import uncalibrated_note
+
+    preset = load_tuning("experiment")
+    assert preset.calibrated_for == () and uncalibrated_note(preset, ("kf", "laukf")) is None
+    path = tmp_path / "tuning.toml"
+    path.write_text(tuning_toml_text(replace(preset, calibrated_for=("laukf",))))
+    calibrated = load_tuning(path)
+    assert calibrated.calibrated_for == ("laukf",)
+    assert calibrated.observers == preset.observers and calibrated.r == preset.r
+    note = uncalibrated_note(calibrated, ("kf", "laukf", "fukf"))
+    assert note is not None and "calibrated for laukf only; kf, fukf run" in note and str(path) in note
+    assert uncalibrated_note(calibrated, ("laukf",)) is None
+    for bad in ('calibrated_for = ["laukff"]', 'calibrated_for = "laukf"'):
+        path.write_text(tuning_toml_text(preset).replace('innovation_gate = 10', f'{bad}\ninnovation_gate = 10'))
+        with pytest.raises(ConfigError, match="calibrated_for must be a list of observers"):
+            load_tuning(path)
