@@ -29,6 +29,7 @@ plot is made.
 
 from __future__ import annotations
 
+import textwrap
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -230,6 +231,35 @@ def _values(frame: _Numeric, column: str) -> np.ndarray:
     return frame[column]
 
 
+def axes_height_in(rows: int) -> float:
+    """The height (inches) of each of ``rows`` equal axes of a :func:`new_page` page."""
+    margins = PAGE_MARGINS_IN
+    return (A4_LANDSCAPE_IN[1] - margins["top"] - margins["bottom"] - (rows - 1) * margins["between"]) / rows
+
+
+# a y label is wrapped at words to the height of its axes, in as many lines as the left margin
+# holds beside tick labels of six characters (LABEL_DEPTH_PT, lines LINE_SPACING x the size apart),
+# the font made smaller down to LABEL_MIN_PT where that is not enough; characters estimated at
+# EM_PER_CHAR of the size (DejaVu Sans, matplotlib's default; tests/reports/test_plots.py draws the
+# labels and checks they stay beside their axes and inside the page)
+EM_PER_CHAR = 0.6
+LINE_SPACING = 1.2
+LABEL_DEPTH_PT = PAGE_MARGINS_IN["left"] * 72.0 - 6 * EM_PER_CHAR * TICK_PT - 16.0
+LABEL_MIN_PT = 7.0
+
+
+def fit_axis_label(text: str, length_pt: float, largest: float = LABEL_PT) -> tuple[str, float]:
+    """(``text`` wrapped at words, font size in pt) for a y label along ``length_pt`` of axes."""
+    size = largest
+    while True:
+        chars = max(int(length_pt / (EM_PER_CHAR * size)), 8)
+        lines = [part for line in text.split("\n")
+                 for part in (textwrap.wrap(line, chars, break_long_words=False) or [""])]
+        if len(lines) * LINE_SPACING * size <= LABEL_DEPTH_PT or size <= LABEL_MIN_PT:
+            return "\n".join(lines), size
+        size -= 1.0
+
+
 def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_ratios: Sequence[float] | None = None):
     """A page of ``rows`` axes over each other sharing the time axis (``height_ratios``: their
     relative heights, default equal); returns (figure, list of axes, top first).
@@ -245,7 +275,7 @@ def new_page(page_title: str, rows: int, *, right_axis: bool = False, height_rat
     width, height = A4_LANDSCAPE_IN
     margins = PAGE_MARGINS_IN
     gap = margins["between"]
-    axes_height = (height - margins["top"] - margins["bottom"] - (rows - 1) * gap) / rows
+    axes_height = axes_height_in(rows)
     fig = Figure(figsize=A4_LANDSCAPE_IN)
     fig.subplots_adjust(left=margins["left"] / width,
                         right=1 - margins["right_axis" if right_axis else "right"] / width,
@@ -390,22 +420,29 @@ def _error_page(frame, time_s, valid, observers, page_title):
 def _stiffness_page(frame, time_s, valid, observers, nominal, page_title, labels: PlotLabels):
     tags = list(labels.groups)
     fig, axes = _page(page_title, len(tags))
+    length_pt = 0.95 * axes_height_in(len(tags)) * 72.0
+    ylabels = {}
+    for tag in tags:
+        c0 = nominal.get(tag)
+        ylabels[tag] = (f"C0 + ΔC (kN/rad)\n{labels.groups[tag]}" if c0 is not None and np.isfinite(c0)
+                        else f"ΔC (kN/rad)\n{labels.groups[tag]}, no nominal")
+    # every axis label of the page at one size: the size the longest needs
+    size = min(fit_axis_label(text, length_pt)[1] for text in ylabels.values()) if tags else LABEL_PT
     for index, (ax, tag) in enumerate(zip(axes, tags)):
         shade_window(ax, time_s, valid, label=index == 0)
         c0 = nominal.get(tag)
         if c0 is not None and np.isfinite(c0):
             ax.axhline(c0 / 1e3, color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
                        label=f"nominal C0 = {c0 / 1e3:.0f} kN/rad")
-            ylabel = f"C0 + ΔC (kN/rad)\n{labels.groups[tag]}"
         else:
             c0 = 0.0
-            ylabel = f"ΔC (kN/rad)\n{labels.groups[tag]}, no nominal"
         for name in observers:
             column = f"dC_{tag}_{name}"
             if name in ADAPTIVE_OBSERVERS and _has_data(frame, column):
                 draw_trace(ax, time_s, (c0 + _values(frame, column)) / 1e3, color=observer_colour(name, observers),
                         linewidth=1.3, label=display_name(name))
-        ax.set_ylabel(ylabel, fontsize=LABEL_PT)
+        text, _size = fit_axis_label(ylabels[tag], length_pt, largest=size)
+        ax.set_ylabel(text, fontsize=size)
         _legend(ax)
     return fig
 

@@ -75,12 +75,18 @@ def test_nominal_stiffness_is_drawn(full) -> None:
     assert "nominal C0 = 450 kN/rad" in runs and "nominal C0 = 1401 kN/rad" in runs
 
 
+def _has_words(data: bytes, text: str) -> bool:
+    """``text`` is in the PDF as consecutive text runs (a label wrapped onto lines, one run a line)."""
+    return text in " ".join(pdf_text_runs(data))
+
+
 def test_without_nominal_dc_alone(tmp_path: Path) -> None:
     ts = make_timeseries(("laukf",), n=100)
     path = tmp_path / "p.pdf"
     write_log_plots(path, ts, ["laukf"], title="t", nominal_stiffness_N_per_rad={})
     data = path.read_bytes()
-    assert pdf_has_text(data, "ΔC (kN/rad)") and pdf_has_text(data, "tractor front axle 1f, no nominal")
+    # the label wraps to the axes' height: its words, not its line breaks, are what is checked
+    assert pdf_has_text(data, "ΔC (kN/rad)") and _has_words(data, "tractor front axle 1f, no nominal")
     assert not pdf_has_text(data, "C0 + ΔC (kN/rad)")
     assert not any(r.startswith("nominal C0") for r in pdf_text_runs(data))
 
@@ -199,10 +205,29 @@ def test_other_layouts_are_labelled_with_their_units_axles_and_groups(tmp_path: 
     assert [t.split(": ", 1)[1] for t in titles] == ["prime mover sideslip", "sideslip error", "cornering stiffness",
                                                      "inputs"]
     data = path.read_bytes()
-    for label in ("prime mover sideslip β1 (deg)", "reference (measured sideslip)", "B-trailer axles 3f, 3m, 3r",
-                  "nominal C0 = 1400 kN/rad", "3m: unit 3 axle 2", "1m: unit 1 axle 2"):
+    for label in ("prime mover sideslip β1 (deg)", "reference (measured sideslip)", "nominal C0 = 1400 kN/rad",
+                  "3m: unit 3 axle 2", "1m: unit 1 axle 2"):
         assert pdf_has_text(data, label), label
+    assert _has_words(data, "B-trailer axles 3f, 3m, 3r")     # a y label, wrapped to its axes' height
     assert planned_pages(ts, ["laukf"], labels)[0] == "prime mover sideslip"
+    # drawn: each of the four stiffness axes' y label (wrapped to its height) stays beside its axes,
+    # clear of its neighbours' and inside the page
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from reports import plots
+
+    cols = plots.numeric_columns(ts)
+    pages = dict(plots._pages(cols, plots.planned_pages(cols, ["laukf"], labels), ["laukf"],
+                              {"tractor_front": 4.5e5, "1r": 8e5, "2": 1.4e6, "3": 1.4e6}, "bd",
+                              plots.PlotLabels.from_mapping(labels)))
+    fig = pages["bd: cornering stiffness"]
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    boxes = [(ax.get_window_extent(renderer), ax.yaxis.label.get_window_extent(renderer)) for ax in fig.axes]
+    assert len(boxes) == 4
+    for axes_box, label_box in boxes:
+        assert axes_box.y0 - 2 <= label_box.y0 and label_box.y1 <= axes_box.y1 + 2, (axes_box, label_box)
+        assert 0 <= label_box.x0 and label_box.x1 <= axes_box.x0
 
 
 def test_pages_on_reused_figures_are_the_pages_on_new_ones(monkeypatch) -> None:
