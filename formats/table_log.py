@@ -19,8 +19,11 @@ The time column is ``[table] time_column`` when given, else the first of ``time`
 ``t``, ``timestamp``, ``seconds`` present, else the column whose name contains "time", "stamp" or "zeit"
 whose values increase most consistently and most regularly (fraction of increasing steps
 minus half the relative median absolute deviation of the steps). Its unit is ``[table] time_unit``, else read from the
-name (``_ns``/``nsec``, ``_us``/``usec``, ``_ms``/``msec``, else s), else (no hint) from the
-median step: <= 2 -> s, <= 2e3 -> ms, <= 2e6 -> us, else ns. A text column of dates and times
+name (a unit in brackets or after "in" or "/": ``Time [ms]``, ``t (us)``, ``Zeit in s``; else the endings
+``_ns``/``nsec``, ``_us``/``usec``, ``_ms``/``msec``, ``_s``/``sec``), else from a units row under the
+header (its cell in the time column: ``ms``, ``[s]``), else (no hint) from the median step
+(:data:`STEP_UNIT_BOUNDS`: <= 0.3 -> s, <= 300 -> ms, <= 3e5 -> us, else ns; a warning when the
+guess puts the rows outside 10 Hz .. 1 kHz). A text column of dates and times
 is parsed as UTC.
 """
 
@@ -221,8 +224,26 @@ def _numeric(series: pd.Series) -> np.ndarray:
     return pd.to_numeric(series, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan)
 
 
+# a unit written beside the name, as DAQ exports do: "Time [ms]", "t (us)", "Zeit in s", "time/ms"
+_BRACKET_UNIT = re.compile(r"(?:\[\s*(?P<a>[^\]]+?)\s*\]|\(\s*(?P<b>[^)]+?)\s*\)|(?:\s+in\s+|/)(?P<c>\S+))\s*$")
+_UNIT_WORDS = {"s": "s", "sec": "s", "secs": "s", "second": "s", "seconds": "s",
+               "ms": "ms", "msec": "ms", "millisecond": "ms", "milliseconds": "ms",
+               "us": "us", "\u00b5s": "us", "\u03bcs": "us", "usec": "us", "microsecond": "us", "microseconds": "us",
+               "ns": "ns", "nsec": "ns", "nanosecond": "ns", "nanoseconds": "ns"}
+
+
+def time_unit_word(text: str) -> str | None:
+    """The time unit a unit cell or bracket names ("ms", "[s]", "µs", "msec"), or None."""
+    return _UNIT_WORDS.get(text.strip().strip("[]()").strip().lower())
+
+
 def _unit_from_name(name: str) -> str | None:
-    low = name.lower()
+    low = name.strip().lower()
+    bracket = _BRACKET_UNIT.search(low)
+    if bracket is not None:
+        unit = time_unit_word(next(g for g in bracket.groups() if g is not None))
+        if unit is not None:
+            return unit
     if re.search(r"(_ns|nsec|nanosec)$", low) or low.endswith("_nsec"):
         return "ns"
     if re.search(r"(_us|usec|microsec)$", low):
@@ -234,17 +255,17 @@ def _unit_from_name(name: str) -> str | None:
     return None
 
 
-def _unit_from_step(t: np.ndarray) -> str:
+# The median step's unit when neither sideslip.toml, the name nor a units row gives one: the bounds
+# sit between the units' steps at 3.3 Hz .. 3.3 kHz (a step of 1 is a 1 kHz logger's ms, not 1 Hz)
+STEP_UNIT_BOUNDS = ((0.3, "s"), (300.0, "ms"), (3e5, "us"))
+
+
+def _unit_from_step(t: np.ndarray) -> tuple[str, float]:
+    """(unit, median positive step in the column's own numbers)."""
     steps = np.diff(t[np.isfinite(t)])
     steps = steps[steps > 0]
     step = float(np.median(steps)) if steps.size else 1.0
-    if step <= 2:
-        return "s"
-    if step <= 2e3:
-        return "ms"
-    if step <= 2e6:
-        return "us"
-    return "ns"
+    return next((unit for bound, unit in STEP_UNIT_BOUNDS if step <= bound), "ns"), step
 
 
 def read_table(path: Path, *, time_column: str | None = None, time_unit: str | None = None,
@@ -290,7 +311,12 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
             raise LogError(f"time column {chosen!r} holds neither numbers nor dates", path=path,
                            hint="choose another with [table] time_column")
     if unit is None:
-        unit = _unit_from_name(chosen) or _unit_from_step(t)
+        unit = _unit_from_name(chosen) or _units_row_unit(raw_time)
+    if unit is None:
+        unit, step = _unit_from_step(t)
+        if not 1e-3 <= step * TIME_UNITS[unit] <= 0.1:  # outside 10 Hz .. 1 kHz: the guess may be wrong
+            warnings.append(f"{path.name}: the unit of time column {chosen!r} is not given; taken as {unit} from its "
+                            f"median step of {step:g} (set [table] time_unit in sideslip.toml if that is wrong)")
     if unit not in TIME_UNITS:
         raise ConfigError(f"[table] time_unit {unit!r} unknown; expected one of {', '.join(TIME_UNITS)}",
                           path=config_path or path)
@@ -304,8 +330,20 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
                     lines=None if lines is None else np.asarray(lines, dtype=np.int64))
 
 
+def _units_row_unit(raw_time: pd.Series) -> str | None:
+    """The time unit a units row under the header gives ("s", "[ms]", ...), if the first row is one."""
+    if len(raw_time) == 0 or isinstance(raw_time.iloc[0], (int, float, np.number)):
+        return None
+    return time_unit_word(str(raw_time.iloc[0]))
+
+
 def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:
-    lower = {name.lower(): name for name in columns}
+    lower: dict[str, str] = {}
+    for name in columns:  # "Time [s]", "t (ms)": the name without its unit
+        low = name.strip().lower()
+        bare = _BRACKET_UNIT.sub("", low).strip() if _unit_from_name(name) else low
+        lower.setdefault(low, name)
+        lower.setdefault(bare, name)
     for candidate in TIME_NAMES:
         if candidate in lower:
             return lower[candidate]

@@ -162,3 +162,24 @@ def test_a_time_column_of_text_no_date_format_fits_is_an_error_without_a_pandas_
         with pytest.raises(LogError, match="holds neither numbers nor dates"):
             read_table(path)
     assert not caught, [str(w.message) for w in caught]
+
+
+@pytest.mark.parametrize("header, units_row, step", [
+    ("Time [ms]", None, 1.0),      # a 1 kHz DAQ export: the unit in brackets
+    ("t (us)", None, 2000.0),
+    ("Zeit in s", None, 0.002),
+    ("Time", "ms", 2.0),           # a units row under the header (500 Hz)
+    ("Time", "[ms]", 1.0),
+    ("Time", None, 1.0),           # no hint at all: a step of 1 is a 1 kHz logger's ms, not a 1 Hz log
+])
+def test_time_unit_from_brackets_a_units_row_or_a_millisecond_step(tmp_path, header, units_row, step):
+    path = tmp_path / "daq.csv"
+    n = 200
+    lines = [f"{header},speed"] + ([f"{units_row},km/h"] if units_row else [])
+    lines += [f"{k * step:g},{k}" for k in range(n)]
+    path.write_text("\n".join(lines) + "\n")
+    table = read_table(path)
+    span_s = table.time_s[-1] - table.time_s[np.isfinite(table.time_s)][0]
+    # 200 rows of 1 or 2 ms: 0.2 or 0.4 s, never 200 s
+    expected = {"Time [ms]": 0.199, "t (us)": 0.398, "Zeit in s": 0.398}.get(header, (n - 1) * step * 1e-3)
+    assert span_s == pytest.approx(expected)
