@@ -15,6 +15,7 @@ import io
 import locale
 import logging
 import math
+import re
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -167,9 +168,11 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                        hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
     # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
+    deltas = suffix == ".asc" and asc_timestamps_relative(path)
     if is_compressed(path):
         binary = suffix == ".blf"
-        return cls(gzip.open(path, "rb" if binary else "rt"), **kwargs)
+        stream = gzip.open(path, "rb" if binary else "rt")
+        return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
     if suffix in TEXT_CAN_SUFFIXES:
         from formats.text_tail import find_cut_last_line, missing_asc_end, open_text_prefix
 
@@ -181,11 +184,53 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                 warnings.append(cut.warning(path))
             # the encoding python-can itself opens text logs with
             stream = open_text_prefix(path, cut.offset, encoding=locale.getpreferredencoding(False))
-            return cls(stream, **kwargs)
+            return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
         if suffix == ".asc" and warnings is not None and missing_asc_end(path):
             warnings.append(f"{path.name}: no 'End TriggerBlock' line at the end: the log may stop early "
                             "(the logger stopped without closing it, or the file was cut at a line end)")
+    if deltas:
+        return cls(AscDeltaLines(open(path, "r", encoding=locale.getpreferredencoding(False))), **kwargs)
     return cls(str(path), **kwargs)
+
+
+_ASC_RELATIVE = re.compile(r"^\s*base\s+(?:hex|dec)\s+timestamps\s+relative\b", re.IGNORECASE | re.MULTILINE)
+_LEADING_TIME = re.compile(r"^(\s*)(\d+\.\d+)(?=\s)")
+
+
+def asc_timestamps_relative(path: Path, limit: int = 1 << 16) -> bool:
+    """True if an ASC log's header says ``timestamps relative``: each line's time is the interval
+    since the line before (Vector's alternative to ``absolute``), which python-can reads as absolute."""
+    opener = gzip.open if is_compressed(path) else open
+    try:
+        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
+            head = fh.read(limit)
+    except (OSError, EOFError):
+        return False
+    return _ASC_RELATIVE.search(head) is not None
+
+
+class AscDeltaLines:
+    """The lines of an ASC log written with ``timestamps relative``, each event's time replaced by the
+    running sum of the intervals (every timed line counts: frames, error frames, statistics, comments
+    with a time), so python-can's reader sees the ``absolute`` form it parses."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._elapsed_s = 0.0
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._stream)
+        match = _LEADING_TIME.match(line)
+        if match is None:
+            return line
+        self._elapsed_s += float(match.group(2))
+        return f"{match.group(1)}{self._elapsed_s:.9f}{line[match.end():]}"
+
+    def close(self) -> None:
+        self._stream.close()
 
 
 def asc_zone_shift_s(local_unix_s: float, zone: str) -> float:

@@ -252,3 +252,27 @@ def test_an_unknown_asc_time_zone_is_a_config_error_naming_the_key(tmp_path):
     config.write_text(config.read_text() + '\n[asc]\ntime_zone = "Mars/Olympus_Mons"\n')
     with pytest.raises(ConfigError, match=r"\[asc\] time_zone.*Mars/Olympus_Mons"):
         load_config(config)
+
+
+def test_asc_timestamps_relative_are_intervals_since_the_line_before(tmp_path):
+    """Vector's `base hex  timestamps relative`: each line's time is the interval since the line
+    before. python-can reads them as absolute times; before, a 2 s log became a 0.01 s one."""
+    path = synth.write(tmp_path, "asc")
+    config = load_config(tmp_path / "sideslip.toml")
+    absolute = import_log(path, config)
+    out, previous = [], 0.0
+    for line in path.read_text().splitlines(keepends=True):
+        if line.lower().startswith("base "):
+            line = "base hex  timestamps relative\n"
+        m = re.match(r"^(\s*)(\d+\.\d+)(\s.*)$", line, re.S)
+        if m:
+            t = float(m.group(2))
+            line, previous = f"{m.group(1)}{t - previous:.6f}{m.group(3)}", t
+        out.append(line)
+    relative = tmp_path / "relative.asc"
+    relative.write_text("".join(out))
+    aligned = import_log(relative, config)
+    assert aligned.time_s.size == absolute.time_s.size
+    assert aligned.start_time_unix_s == pytest.approx(absolute.start_time_unix_s, abs=1e-6)
+    for name, values in absolute.channels.items():
+        np.testing.assert_allclose(aligned.channels[name], values, atol=1e-6, err_msg=name)
