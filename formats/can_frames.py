@@ -169,6 +169,14 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
     # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
     deltas = suffix == ".asc" and asc_timestamps_relative(path)
+    if suffix == ".asc":
+        unreadable = asc_unreadable_date(path)
+        if unreadable is not None:  # python-can would refuse the whole log; its times are still good
+            kwargs = {"relative_timestamp": True}
+            if warnings is not None:
+                warnings.append(f"{path.name}: the date {unreadable!r} of its header is in no format python-can "
+                                "reads (English or German month names, 24-hour or am/pm clock); times are read "
+                                "from the log's start and its start date and time are unknown")
     if is_compressed(path):
         binary = suffix == ".blf"
         stream = gzip.open(path, "rb" if binary else "rt")
@@ -207,6 +215,34 @@ def asc_timestamps_relative(path: Path, limit: int = 1 << 16) -> bool:
     except (OSError, EOFError):
         return False
     return _ASC_RELATIVE.search(head) is not None
+
+
+_ASC_DATES = (re.compile(r"^\s*date\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORECASE | re.MULTILINE),
+              re.compile(r"^\s*begin\s+triggerblock\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORECASE | re.MULTILINE))
+
+
+def asc_unreadable_date(path: Path, limit: int = 1 << 16) -> str | None:
+    """The ``date`` or ``Begin Triggerblock`` date of an ASC header that python-can cannot parse
+    (it raises on it and reads no frame), or None. Vector's loggers write the logging PC's locale:
+    ``Di Jun 16 09:30:00.000 vorm. 2026`` is not one of python-can's formats."""
+    import can
+
+    opener = gzip.open if is_compressed(path) else open
+    try:
+        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
+            head = fh.read(limit)
+    except (OSError, EOFError):
+        return None
+    for pattern in _ASC_DATES:
+        match = pattern.search(head)
+        if match is None:
+            continue
+        text = match.group("datetime_string").strip()
+        try:
+            can.ASCReader._datetime_to_timestamp(text)
+        except ValueError:
+            return text
+    return None
 
 
 class AscDeltaLines:

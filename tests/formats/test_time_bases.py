@@ -276,3 +276,24 @@ def test_asc_timestamps_relative_are_intervals_since_the_line_before(tmp_path):
     assert aligned.start_time_unix_s == pytest.approx(absolute.start_time_unix_s, abs=1e-6)
     for name, values in absolute.channels.items():
         np.testing.assert_allclose(aligned.channels[name], values, atol=1e-6, err_msg=name)
+
+
+def test_an_asc_date_python_can_cannot_parse_costs_the_start_date_not_the_log(tmp_path):
+    """A German-locale logger's `date Di Jun 16 09:30:00.000 vorm. 2026`: python-can raises on it and
+    reads no frame (before: 'not a readable .asc CAN log'). The times within the log are whole."""
+    path = synth.write(tmp_path, "asc")
+    config = load_config(tmp_path / "sideslip.toml")
+    reference = import_log(path, config)
+    lines = path.read_text().splitlines(keepends=True)
+    for i, line in enumerate(lines[:10]):
+        for head in ("date ", "Begin Triggerblock "):
+            if line.startswith(head):
+                lines[i] = f"{head}Di Jun 16 09:30:00.000 vorm. 2026\n"
+    german = tmp_path / "german.asc"
+    german.write_text("".join(lines))
+    aligned = import_log(german, config)
+    assert aligned.start_time_unix_s is None
+    assert any("vorm. 2026" in w and "start date" in w for w in aligned.warnings)
+    assert aligned.time_s.size == reference.time_s.size
+    for name, values in reference.channels.items():  # the ends: Unix times round to 2.4e-7 s
+        np.testing.assert_allclose(aligned.channels[name][2:-2], values[2:-2], atol=1e-5, err_msg=name)
