@@ -24,7 +24,7 @@ name (a unit in brackets or after "in" or "/": ``Time [ms]``, ``t (us)``, ``Zeit
 header (its cell in the time column: ``ms``, ``[s]``), else (no hint) from the median step
 (:data:`STEP_UNIT_BOUNDS`: <= 0.3 -> s, <= 300 -> ms, <= 3e5 -> us, else ns; a warning when the
 guess puts the rows outside 10 Hz .. 1 kHz). A text column of dates and times
-is parsed as UTC.
+is parsed as UTC (:func:`parse_datetimes`: dotted dates day first).
 """
 
 from __future__ import annotations
@@ -188,9 +188,15 @@ def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str], list[in
                        path=path, hint="check the delimiter (',', ';' or tab) and the quoting")
     frame = pd.DataFrame(rows, columns=range(len(header)))
     if delimiter != ",":
-        comma_columns = [c for c in frame.columns if frame[c].str.contains(",", regex=False).any()]
-        for c in comma_columns:
-            frame[c] = _decimal_comma(frame[c])
+        comma_columns = []
+        for c in frame.columns:
+            if not frame[c].str.contains(",", regex=False).any():
+                continue
+            fixed = _decimal_comma(frame[c])
+            # a column of dates ("16.06.2026 09:30:00,010") is no number either way: left as written
+            if pd.to_numeric(fixed, errors="coerce").notna().sum() > pd.to_numeric(frame[c], errors="coerce").notna().sum():
+                frame[c] = fixed
+                comma_columns.append(c)
         shown = "tab" if delimiter == "\t" else repr(delimiter)
         warnings.append(f"{path.name}: read as {shown}-separated" + (
             f", with decimal commas in {len(comma_columns)} columns" if comma_columns else ""))
@@ -260,6 +266,34 @@ def _unit_from_name(name: str) -> str | None:
 STEP_UNIT_BOUNDS = ((0.3, "s"), (300.0, "ms"), (3e5, "us"))
 
 
+_DOTTED_DATE = re.compile(r"^\s*\d{1,2}\.\d{1,2}\.\d{2,4}\b")    # 16.06.2026: day first (German, ...)
+_HAS_DATE = re.compile(r"\d{4}[-/.]\d{1,2}[-/.]\d{1,2}|\d{1,2}[-/.]\d{1,2}[-/.]\d{2,4}|[A-Za-z]{3,}\.?\s+\d{1,2}\b")
+_COMMA_FRACTION = re.compile(r"(\d:\d{2}),(\d)")                     # 09:30:00,010 -> 09:30:00.010
+
+
+def parse_datetimes(cells: pd.Series) -> tuple[np.ndarray, bool] | None:
+    """(s, has a date) of a text column of dates and times, as UTC, or None if most cells are not.
+
+    Dotted dates are day first (``01.06.2026`` is 1 June, not 6 January); a decimal comma in the
+    seconds is read (``09:30:00,010``). A time of day without a date is s since midnight (no day is
+    made up: the log's start date stays unknown)."""
+    text = cells.astype(str).str.strip()
+    text = text.str.replace(_COMMA_FRACTION, r"\1.\2", regex=True)
+    sample = text.iloc[:50]
+    dayfirst = bool(sample.str.match(_DOTTED_DATE).mean() > 0.5)
+    has_date = bool(sample.str.contains(_HAS_DATE).mean() > 0.5)
+    with py_warnings.catch_warnings():  # pandas warns (on stderr) when it cannot infer one date format
+        py_warnings.filterwarnings("ignore", category=UserWarning)
+        parsed = pd.to_datetime(text, errors="coerce", utc=True, dayfirst=dayfirst)
+    if parsed.notna().sum() < max(1, len(text) // 2):
+        return None
+    if has_date:
+        origin = pd.Timestamp("1970-01-01", tz="UTC")
+    else:
+        origin = parsed[parsed.notna()].iloc[0].normalize()
+    return (parsed - origin).dt.total_seconds().to_numpy(np.float64, na_value=np.nan), has_date
+
+
 def _unit_from_step(t: np.ndarray) -> tuple[str, float]:
     """(unit, median positive step in the column's own numbers)."""
     steps = np.diff(t[np.isfinite(t)])
@@ -301,12 +335,13 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
     else:
         t = _numeric(raw_time)
     if np.isfinite(t).sum() < max(1, len(t) // 2):
-        with py_warnings.catch_warnings():  # pandas warns (on stderr) when it cannot infer one date format
-            py_warnings.filterwarnings("ignore", message="Could not infer format", category=UserWarning)
-            parsed = pd.to_datetime(raw_time, errors="coerce", utc=True)
-        if parsed.notna().sum() >= max(1, len(t) // 2):
-            t = (parsed - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy(np.float64, na_value=np.nan)
+        dates = parse_datetimes(raw_time)
+        if dates is not None:
+            t, has_date = dates
             unit = "s"
+            if not has_date:
+                warnings.append(f"{path.name}: time column {chosen!r} holds times of day without a date: "
+                                "read as s since midnight (a log over midnight jumps back); the start date is unknown")
         else:
             raise LogError(f"time column {chosen!r} holds neither numbers nor dates", path=path,
                            hint="choose another with [table] time_column")
@@ -354,6 +389,10 @@ def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:
             continue
         values = _numeric(col)
         finite = values[np.isfinite(values)]
+        if finite.size < max(2, len(values) // 2):  # text: a column of dates and times?
+            dates = parse_datetimes(col.iloc[:2000])
+            if dates is not None:
+                finite = dates[0][np.isfinite(dates[0])]
         if finite.size < 2:
             continue
         steps = np.diff(finite)

@@ -183,3 +183,33 @@ def test_time_unit_from_brackets_a_units_row_or_a_millisecond_step(tmp_path, hea
     # 200 rows of 1 or 2 ms: 0.2 or 0.4 s, never 200 s
     expected = {"Time [ms]": 0.199, "t (us)": 0.398, "Zeit in s": 0.398}.get(header, (n - 1) * step * 1e-3)
     assert span_s == pytest.approx(expected)
+
+
+def _dated_table(path, stamps: list[str], delimiter: str = ";", name: str = "Zeitstempel") -> None:
+    rows = [f"{name}{delimiter}speed"] + [f"{s}{delimiter}{k},5" if delimiter == ";" else f"{s}{delimiter}{k}.5"
+                                          for k, s in enumerate(stamps)]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_a_german_date_column_with_decimal_comma_seconds_is_the_time_day_first(tmp_path):
+    """'01.06.2026 09:30:00,010' in a ';' export: before, the decimal-comma reading turned it into
+    '01062026 09:30:00.010' and no time column was found; pandas alone reads 01.06. as 6 January."""
+    from datetime import datetime, timezone
+
+    path = tmp_path / "daq.csv"
+    _dated_table(path, [f"01.06.2026 09:30:{k // 100:02d},{k % 100:02d}0" for k in range(300)])
+    table = read_table(path)
+    assert table.time_column == "Zeitstempel"
+    assert table.time_s[0] == pytest.approx(datetime(2026, 6, 1, 9, 30, tzinfo=timezone.utc).timestamp())
+    np.testing.assert_allclose(np.diff(table.time_s), 0.01, atol=1e-6)
+    np.testing.assert_allclose(table.columns["speed"][:3], [0.5, 1.5, 2.5])
+
+
+def test_a_time_of_day_without_a_date_makes_up_no_start_date(tmp_path):
+    """'09:30:00.010' alone: before, pandas gave it today's date and summary.json a start date."""
+    path = tmp_path / "daq.csv"
+    _dated_table(path, [f"09:30:{k // 100:02d}.{k % 100:02d}0" for k in range(300)], delimiter=",", name="time")
+    table = read_table(path)
+    assert table.time_s[0] == pytest.approx(9.5 * 3600)
+    np.testing.assert_allclose(np.diff(table.time_s), 0.01, atol=1e-6)
+    assert any("without a date" in w for w in table.warnings)
