@@ -110,9 +110,22 @@ def unique_names(names: list[str]) -> list[str]:
 DELIMITERS = (",", ";", "\t")
 
 
+def text_encoding(path: Path, limit: int = 1 << 20) -> str:
+    """"utf-8-sig", or "cp1252" for a file whose first MiB is not UTF-8 (a Windows DAQ export:
+    ``Lenkwinkel [°]`` written as the byte 0xB0, which UTF-8 would turn into U+FFFD)."""
+    with open(path, "rb") as fh:
+        data = fh.read(limit)
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if not (len(data) == limit and exc.start >= len(data) - 3):  # not a character cut by the limit
+            return "cp1252"
+    return "utf-8-sig"
+
+
 def _delimiter(path: Path) -> str:
     """The delimiter splitting the first non-empty line into the most fields (',' on a tie)."""
-    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+    with open(path, "r", encoding=text_encoding(path), errors="replace", newline="") as fh:
         first = next((line for line in fh if line.strip()), "")
     counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in DELIMITERS}
     return max(DELIMITERS, key=lambda d: (counts[d], d == ","))
@@ -124,10 +137,11 @@ def _read_csv_rows(path: Path, delimiter: str = ",", limit: int | None = None
 
     Returns (header, rows, unwrapped, bad, lines): ``lines`` the 1-based line each row starts on.
     """
+    encoding = text_encoding(path)
     if limit is None:
-        stream = open(path, "r", encoding="utf-8-sig", errors="replace", newline="")
+        stream = open(path, "r", encoding=encoding, errors="replace", newline="")
     else:
-        stream = open_text_prefix(path, limit, encoding="utf-8-sig", errors="replace", newline="")
+        stream = open_text_prefix(path, limit, encoding=encoding, errors="replace", newline="")
     with stream as fh:
         reader = csv.reader(fh, delimiter=delimiter)
         try:
@@ -409,5 +423,5 @@ def _detect_time_column(columns: dict[str, pd.Series]) -> str | None:
 
 def table_columns_preview(path: Path) -> list[str]:
     """Column names only (for inspect on unreadable tables)."""
-    with open(path, "r", encoding="utf-8-sig", errors="replace", newline="") as fh:
+    with open(path, "r", encoding=text_encoding(path), errors="replace", newline="") as fh:
         return next(csv.reader(io.StringIO(fh.readline())), [])

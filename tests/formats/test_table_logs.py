@@ -213,3 +213,14 @@ def test_a_time_of_day_without_a_date_makes_up_no_start_date(tmp_path):
     assert table.time_s[0] == pytest.approx(9.5 * 3600)
     np.testing.assert_allclose(np.diff(table.time_s), 0.01, atol=1e-6)
     assert any("without a date" in w for w in table.warnings)
+
+
+def test_a_windows_1252_export_keeps_its_degree_sign(tmp_path):
+    """'Lenkwinkel [°]' written by a Windows DAQ tool as the byte 0xB0: before, the header was read
+    as UTF-8 with replacement and the column a user names in sideslip.toml was 'not in the table'."""
+    path = tmp_path / "daq.csv"
+    path.write_bytes("time;Lenkwinkel [°];Geschw. [km/h]\n".encode("cp1252")
+                     + b"".join(f"{k / 100:.2f};{k},5;80\n".replace(".", ",").encode("cp1252") for k in range(50)))
+    table = read_table(path)
+    assert "Lenkwinkel [°]" in table.columns
+    np.testing.assert_allclose(table.columns["Lenkwinkel [°]"][:3], [0.5, 1.5, 2.5])
