@@ -266,6 +266,23 @@ def prepare_setup(log: Path, options: RunOptions, label: str | None = None) -> L
     return LogSetup(config_path, config, vehicle, tuning, inputs, key)
 
 
+def parent_config_note(log: Path, config_path: Path, config: Any) -> str | None:
+    """A note when the nearest sideslip.toml of ``log`` is in a folder above the log's and names
+    no ``[[manoeuvre]]`` of it: perhaps another test day's config, found by walking up (its
+    vehicle, channels and signs then apply to this log unseen). None otherwise."""
+    log_dir = Path(log).resolve().parent
+    config_dir = Path(config_path).resolve().parent
+    if config_dir == log_dir or config.manoeuvre_for(log) is not None:
+        return None
+    try:
+        up = len(log_dir.relative_to(config_dir).parts)
+    except ValueError:
+        return None
+    return (f"the logs in {log_dir.name}/ use {config_path}, found {up} folder{'s' if up > 1 else ''} up, which "
+            "names none of them in a [[manoeuvre]]: if it is another test day's, put a sideslip.toml beside them "
+            "or pass --config")
+
+
 def is_current(result_dir: Path, key: str, plots: bool) -> bool:
     """A finished result (summary.json is written last) made from the same inputs and options."""
     summary_path = result_dir / "summary.json"
@@ -738,6 +755,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
         setup = prepare_setup(log, options, label)
+        if options.config_path is None and (note := parent_config_note(log, setup.config_path, setup.config)):
+            outcome.notes.append(note)
         result_dir = Path(options.out_dir) / (name or result_name(log))
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):
