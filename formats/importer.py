@@ -24,7 +24,7 @@ from formats.can_frames import asc_zone_shift_s, is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
 from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
                               log_suffix, signature_suffix)
-from formats.units import SPEED, UNITS, is_wheel_speed
+from formats.units import SPEED, UNITS, is_wheel_speed, unit_contradiction
 
 
 
@@ -59,6 +59,7 @@ class RawChannel:
     values: np.ndarray
     where: str
     discrete: bool = False
+    declared_unit: str | None = None     # the log's own unit text for it (DBC signal, table header), if any
 
 
 @dataclass
@@ -200,7 +201,7 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         bus = f", bus {src.bus}" if src.bus is not None else ""
         raw.channels[canonical] = RawChannel(
             t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
-                  f"{m.database_name})", discrete=sig.discrete)
+                  f"{m.database_name})", discrete=sig.discrete, declared_unit=sig.unit)
     return raw
 
 
@@ -263,7 +264,7 @@ def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSo
         if not np.isfinite(v).any():
             raw.missing[canonical] = f"column {src.column!r} holds no numbers"
             continue
-        raw.channels[canonical] = RawChannel(t, v, f"column {src.column}")
+        raw.channels[canonical] = RawChannel(t, v, f"column {src.column}", declared_unit=table.unit_of(src.column))
     return raw
 
 
@@ -434,6 +435,9 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         rc = raw.channels.pop(canonical)  # free each channel's raw samples once aligned
         src = sources[canonical]
         values = to_si(rc.values, src, canonical, wheel_radius_m)
+        contradiction = unit_contradiction(rc.declared_unit, src.unit, canonical)
+        if contradiction is not None:
+            warnings.append(contradiction)
         values, dropped = drop_out_of_range(canonical, values)
         if dropped:
             out_of_range[canonical] = dropped

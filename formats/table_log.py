@@ -65,6 +65,14 @@ class TableLog:
     renamed: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     lines: np.ndarray | None = None      # (rows,) 1-based line of the file each CSV row starts on
+    units_row: dict[str, str] = field(default_factory=dict)  # unique name -> its cell in a units row under the header
+
+    def unit_of(self, name: str) -> str | None:
+        """The unit text the file gives for column ``name``: ``[km/h]`` in its name, else its units-row cell."""
+        bracket = _BRACKET_UNIT.search(name.strip())
+        if bracket is not None:
+            return next(g for g in bracket.groups() if g is not None)
+        return self.units_row.get(name) or None
 
     def locate(self, row: int) -> str:
         """Where row ``row`` (0-based, as in ``time_s``) is in the file, as a user looks for it."""
@@ -374,7 +382,13 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
     if bad_time:
         warnings.append(f"{path.name}: {bad_time} rows have no valid time in column {chosen!r} and are ignored")
     columns = {name: _numeric(col) for name, col in columns_raw.items()}
-    return TableLog(path=path, columns=columns, time_column=chosen, time_unit=unit, time_s=time_s,
+    units_row = {}
+    if lines is not None and len(time_s) and not np.isfinite(time_s[0]):
+        first = {name: str(col.iloc[0]).strip() for name, col in columns_raw.items()}
+        texts = [c for name, c in first.items() if c and not np.isfinite(columns[name][0])]
+        if len(texts) * 2 >= max(1, sum(1 for c in first.values() if c)):  # mostly words: a units row
+            units_row = {name: c for name, c in first.items() if c}
+    return TableLog(units_row=units_row, path=path, columns=columns, time_column=chosen, time_unit=unit, time_s=time_s,
                     rows=len(time_s), original_names=header, renamed=renamed, warnings=warnings,
                     lines=None if lines is None else np.asarray(lines, dtype=np.int64))
 

@@ -84,3 +84,37 @@ def parse_unit(name: object, *, canonical: str, path=None) -> Unit:
         path=path,
         hint="fix the unit or map the channel to another signal",
     )
+
+
+# How logs and databases write the units of UNITS (a DBC's signal unit, a table header's "[km/h]",
+# a units row): lower case, without brackets or spaces -> the name in UNITS
+_DECLARED = {
+    "m/s": "m/s", "mps": "m/s", "km/h": "km/h", "kmh": "km/h", "kph": "km/h", "km/hr": "km/h", "mph": "mph",
+    "rad": "rad", "deg": "deg", "\u00b0": "deg", "degree": "deg", "degrees": "deg", "grad": "deg",
+    "rad/s": "rad/s", "deg/s": "deg/s", "\u00b0/s": "deg/s", "dps": "deg/s", "degree/s": "deg/s",
+    "rpm": "rpm", "1/min": "rpm", "u/min": "rpm", "r/min": "rpm", "min-1": "rpm", "min^-1": "rpm",
+    "m/s^2": "m/s^2", "m/s2": "m/s^2", "m/s\u00b2": "m/s^2", "m/s/s": "m/s^2", "m/(s^2)": "m/s^2", "g": "g",
+}
+
+
+def declared_unit(text: object) -> str | None:
+    """The unit of :data:`UNITS` that a log's own unit text names ("km/h", "[°/s]", "m/s²"), or None."""
+    if not isinstance(text, str):
+        return None
+    key = text.strip().strip("[]()").replace(" ", "").lower()
+    return _DECLARED.get(key)
+
+
+def unit_contradiction(declared_text: object, configured: str, canonical: str) -> str | None:
+    """A warning when the log's own unit for a channel's source is another unit of the same
+    dimension than sideslip.toml's (a km/h signal mapped as m/s): the values would be converted
+    by the wrong factor. None when they agree, or the log's unit is unknown or of another dimension
+    (a DBC's unit text is often loose; sideslip.toml decides, as it always has)."""
+    declared = declared_unit(declared_text)
+    if declared is None or declared == configured or configured not in UNITS:
+        return None
+    if UNITS[declared].dimension != UNITS[configured].dimension:
+        return None
+    return (f"{canonical}: the log gives its source's unit as {str(declared_text).strip()!r} but sideslip.toml "
+            f"says unit = {configured!r}; converted as {configured!r} (a factor "
+            f"{UNITS[declared].factor / UNITS[configured].factor:.4g} apart): check which is right")

@@ -224,3 +224,25 @@ def test_a_windows_1252_export_keeps_its_degree_sign(tmp_path):
     table = read_table(path)
     assert "Lenkwinkel [°]" in table.columns
     np.testing.assert_allclose(table.columns["Lenkwinkel [°]"][:3], [0.5, 1.5, 2.5])
+
+
+def test_a_header_or_units_row_unit_that_contradicts_sideslip_toml_is_a_warning(tmp_path):
+    """'Speed [km/h]' mapped with unit = "m/s", or a units row saying deg/s for a rad/s mapping:
+    before, converted by the wrong factor without a word."""
+    path = tmp_path / "daq.csv"
+    rows = ["time;Speed [km/h];yaw;steer;ay", "s;km/h;deg/s;deg;m/s²"]
+    rows += [f"{k / 100:.2f};{80 + k / 100:.2f};{1 + k / 300:.3f};{k / 30:.2f};0.5".replace(".", ",") for k in range(300)]
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    (tmp_path / "sideslip.toml").write_text("""[channels]
+speed = { column = "Speed [km/h]", unit = "m/s" }
+tractor_yaw_rate = { column = "yaw", unit = "rad/s" }
+steer = { column = "steer", unit = "deg" }
+tractor_lat_accel = { column = "ay", unit = "m/s^2" }
+""")
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    said = [w for w in log.warnings if "sideslip.toml says unit" in w]
+    assert len(said) == 2, log.warnings
+    assert said[0].startswith("speed:") and "'km/h'" in said[0] and "'m/s'" in said[0]
+    assert said[1].startswith("tractor_yaw_rate:") and "'deg/s'" in said[1]
+    # sideslip.toml decides: the values are converted as it says
+    assert log.channels["speed"][10] == pytest.approx(80.1, abs=1e-6)
