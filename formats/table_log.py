@@ -378,9 +378,6 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
         raise ConfigError(f"[table] time_unit {unit!r} unknown; expected one of {', '.join(TIME_UNITS)}",
                           path=config_path or path)
     time_s = t * TIME_UNITS[unit]
-    bad_time = int(np.count_nonzero(~np.isfinite(time_s)))
-    if bad_time:
-        warnings.append(f"{path.name}: {bad_time} rows have no valid time in column {chosen!r} and are ignored")
     columns = {name: _numeric(col) for name, col in columns_raw.items()}
     units_row = {}
     if lines is not None and len(time_s) and not np.isfinite(time_s[0]):
@@ -388,9 +385,20 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
         texts = [c for name, c in first.items() if c and not np.isfinite(columns[name][0])]
         if len(texts) * 2 >= max(1, sum(1 for c in first.values() if c)):  # mostly words: a units row
             units_row = {name: c for name, c in first.items() if c}
+    bad_time = int(np.count_nonzero(~np.isfinite(time_s))) - (1 if units_row else 0)
+    if units_row:
+        warnings.append(f"{path.name}: {table_line(lines, 0)} is read as a units row ({', '.join(list(units_row.values())[:4])}"
+                        f"{' ...' if len(units_row) > 4 else ''}), not as data")
+    if bad_time:
+        warnings.append(f"{path.name}: {bad_time} rows have no valid time in column {chosen!r} and are ignored")
     return TableLog(units_row=units_row, path=path, columns=columns, time_column=chosen, time_unit=unit, time_s=time_s,
                     rows=len(time_s), original_names=header, renamed=renamed, warnings=warnings,
                     lines=None if lines is None else np.asarray(lines, dtype=np.int64))
+
+
+def table_line(lines, row: int) -> str:
+    """'line N' of CSV row ``row`` (0-based), or 'row N' when the lines are not known."""
+    return f"line {int(lines[row])}" if lines is not None else f"row {row + 1}"
 
 
 def _units_row_unit(raw_time: pd.Series) -> str | None:
