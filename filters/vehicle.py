@@ -460,7 +460,9 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
             previous = a.x
             _check(pos(a.cornering_stiffness), where, alabel,
                    f"cornering_stiffness must be > 0, found {a.cornering_stiffness}")
-            _check(isinstance(a.tyres, int) and a.tyres > 0, where, alabel, f"tyres must be a whole number > 0, found {a.tyres}")
+            _check(isinstance(a.tyres, int) and a.tyres > 0, where, alabel, f"tyres must be a whole number > 0, found {a.tyres}",
+                   hint=("a lifted axle carries no load: leave its [[unit.axle]] out of the vehicle file of the runs "
+                         "with it raised" if a.tyres == 0 else None))
             _check(fin(a.steer_ratio), where, alabel, f"steer_ratio must be a finite number, found {a.steer_ratio}")
             _check(a.static_load is None or pos(a.static_load), where, alabel,
                    f"static_load must be > 0 N, found {a.static_load}")

@@ -145,3 +145,12 @@ def test_a_vehicle_file_that_is_not_utf8_is_a_config_error(tmp_path: Path) -> No
     with pytest.raises(ConfigError, match=r"not a UTF-8 text file \(byte \d+") as info:
         load_vehicle(path)
     assert info.value.path == path
+
+
+def test_a_lifted_axle_with_no_tyres_says_to_leave_it_out() -> None:
+    """A 6x2 tractor with its lift axle raised, written as tyres = 0."""
+    text = (REPO / "examples" / "vehicles" / "tractor-6x4-tandem.toml").read_text()
+    data = tomllib.loads(text)
+    data["unit"][0]["axle"][1]["tyres"] = 0
+    with pytest.raises(ConfigError, match=r"axle 2: tyres must be a whole number > 0, found 0.*lifted axle"):
+        vehicle_from_mapping(data)
