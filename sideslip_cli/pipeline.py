@@ -302,9 +302,16 @@ def _channel_column(name: str) -> str:
 
 def channel_order(channels: Any) -> list[str]:
     """The aligned channels in timeseries order: the fixed canonical names first (filters.layout
-    order), then any layout's wheel speeds in the order of their names."""
-    fixed = [name for name in CANONICAL_CHANNELS if name in channels]
-    return fixed + sorted(name for name in channels if name not in CANONICAL_CHANNELS and canonical_unit(name))
+    order), then every wheel speed by unit, axle front to back and side (1fl 1fr 1ml 1mr 1rl ... 2fl)."""
+    from filters.layout import WHEEL_SPEED_PATTERN
+
+    def wheel_key(name: str) -> tuple:  # unit, then axle front to back (f, m, r or a, b, c ...), then side
+        tag, side = WHEEL_SPEED_PATTERN.fullmatch(name).groups()
+        return (tag[0], "fmr".index(tag[1]) if tag[1] in "fmr" else ord(tag[1]), side)
+
+    fixed = [name for name in CANONICAL_CHANNELS if name in channels and not is_wheel_speed_channel(name)]
+    wheels = sorted((name for name in channels if canonical_unit(name) and is_wheel_speed_channel(name)), key=wheel_key)
+    return fixed + wheels
 
 
 def observer_extra_states(observer: str, vehicle: Vehicle) -> tuple[str, ...]:

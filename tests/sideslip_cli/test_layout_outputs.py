@@ -121,3 +121,14 @@ def test_missing_channels_are_those_the_vehicle_could_use():
         "wheel_speed_1fl": "not mapped in [channels]", "sideslip": "not mapped in [channels]",
         "lateral_speed": "not mapped in [channels]", "trailer2_lat_accel": "column 'x' is not in the table"}
     assert "sideslip" not in PL.missing_for_vehicle(missing, car, {"lateral_speed": 0})
+
+
+def test_wheel_speed_columns_go_by_unit_then_axle_front_to_back():
+    """A 6x4 tractor's middle axle (1m, no fixed canonical name) came after the trailer's 2rr."""
+    from sideslip_cli.pipeline import channel_order
+
+    names = ["wheel_speed_2rr", "wheel_speed_1mr", "wheel_speed_1rl", "speed", "wheel_speed_1fl", "wheel_speed_1ml",
+             "wheel_speed_2fl", "steer", "wheel_speed_1rr", "wheel_speed_1fr"]
+    assert channel_order(names) == ["speed", "steer", "wheel_speed_1fl", "wheel_speed_1fr", "wheel_speed_1ml",
+                                    "wheel_speed_1mr", "wheel_speed_1rl", "wheel_speed_1rr", "wheel_speed_2fl",
+                                    "wheel_speed_2rr"]
