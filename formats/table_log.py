@@ -219,9 +219,21 @@ def _load_frame(path: Path) -> tuple[list[str], pd.DataFrame, list[str], list[in
             if pd.to_numeric(fixed, errors="coerce").notna().sum() > pd.to_numeric(frame[c], errors="coerce").notna().sum():
                 frame[c] = fixed
                 comma_columns.append(c)
+        grouped_columns = []
+        if comma_columns:  # a decimal-comma file: a '.' in a column of whole numbers groups thousands
+            for c in frame.columns:
+                if c in comma_columns:
+                    continue
+                dotted = frame[c].str.contains(".", regex=False)
+                if dotted.any() and frame[c][dotted].str.fullmatch(_THOUSANDS).all():
+                    frame[c] = frame[c].str.replace(".", "", regex=False)
+                    grouped_columns.append(c)
         shown = "tab" if delimiter == "\t" else repr(delimiter)
         warnings.append(f"{path.name}: read as {shown}-separated" + (
-            f", with decimal commas in {len(comma_columns)} columns" if comma_columns else ""))
+            f", with decimal commas in {len(comma_columns)} columns" if comma_columns else "") + (
+            f" and '.' as the thousands separator in {len(grouped_columns)} columns of whole numbers "
+            f"({', '.join(header[c] for c in grouped_columns[:3])}{' ...' if len(grouped_columns) > 3 else ''})"
+            if grouped_columns else ""))
     return header, frame, warnings, lines
 
 
@@ -239,6 +251,9 @@ def _whole_last_row(path: Path, cut, delimiter: str) -> bool:
     last_row = next(csv.reader([last], delimiter=delimiter), [])
     return (len(last_row) == len(prev_row) > 0
             and len(last_row[-1].strip()) >= len(prev_row[-1].strip()) > 0)
+
+
+_THOUSANDS = re.compile(r"\s*[+-]?\d{1,3}(?:\.\d{3})+\s*")    # 1.500, -12.345.678: grouped whole numbers
 
 
 def _decimal_comma(cells: pd.Series) -> pd.Series:

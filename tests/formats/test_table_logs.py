@@ -246,3 +246,16 @@ tractor_lat_accel = { column = "ay", unit = "m/s^2" }
     assert said[1].startswith("tractor_yaw_rate:") and "'deg/s'" in said[1]
     # sideslip.toml decides: the values are converted as it says
     assert log.channels["speed"][10] == pytest.approx(80.1, abs=1e-6)
+
+
+def test_thousands_separators_in_a_decimal_comma_file_are_not_decimal_points(tmp_path):
+    """'1.500' rpm in a ';' file whose other columns write '0,25': before, read as 1.5 rpm."""
+    path = tmp_path / "daq.csv"
+    rows = ["time;wheel_rpm;speed"] + [f"{k / 100:.2f}".replace(".", ",") + f";1.{500 + k:03d};{k},25"
+                                         for k in range(100)]
+    rows.append("1,00;980;100,25")                     # a value under a thousand has no separator
+    path.write_text("\n".join(rows) + "\n")
+    table = read_table(path)
+    np.testing.assert_allclose(table.columns["wheel_rpm"][:3], [1500, 1501, 1502])
+    assert table.columns["wheel_rpm"][-1] == 980
+    assert any("thousands separator" in w and "wheel_rpm" in w for w in table.warnings)
