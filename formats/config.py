@@ -326,14 +326,14 @@ def load_config(path: Path) -> SideslipConfig:
 
     vehicle_path = None
     if "vehicle" in data:
-        vehicle_path = base / _string(path, "vehicle", data["vehicle"])
+        vehicle_path = base / Path(_string(path, "vehicle", data["vehicle"])).expanduser()
 
     databases = data.get("databases", [])
     if isinstance(databases, str):
         databases = [databases]
     if not isinstance(databases, list):
         raise _err(path, "databases", f"expected a list of file names, found {databases!r}")
-    db_paths = tuple(base / _string(path, "databases", d) for d in databases)
+    db_paths = tuple(base / Path(_string(path, "databases", d)).expanduser() for d in databases)  # "~/dbc/x.dbc" too
     for db in db_paths:
         if not db.is_file():
             raise _err(path, "databases", f"database {db.name!r} not found at {db}",

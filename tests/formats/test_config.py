@@ -209,3 +209,17 @@ yaw_rate = { column = "r2", unit = "deg/s" }
 def test_names_outside_every_layout_are_rejected(tmp_path, name):
     with pytest.raises(ConfigError, match="not a canonical channel name"):
         load_config(_write(tmp_path, f'[channels]\n{name} = {{ column = "x", unit = "rad/s" }}\n'))
+
+
+def test_a_home_folder_path_is_expanded(tmp_path, monkeypatch):
+    """databases = ["~/dbc/x.dbc"]: before, looked for <config folder>/~/dbc/x.dbc."""
+    home = tmp_path / "home"
+    (home / "dbc").mkdir(parents=True)
+    (home / "dbc" / "x.dbc").write_text('VERSION ""\n')
+    (home / "vehicle.toml").write_text("")
+    monkeypatch.setenv("HOME", str(home))
+    day = tmp_path / "day"
+    day.mkdir()
+    (day / "sideslip.toml").write_text('vehicle = "~/vehicle.toml"\ndatabases = ["~/dbc/x.dbc"]\n')
+    config = load_config(day / "sideslip.toml")
+    assert config.databases == (home / "dbc" / "x.dbc",) and config.vehicle_path == home / "vehicle.toml"
