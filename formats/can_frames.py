@@ -133,6 +133,15 @@ def _channel_int(channel) -> int:
 
 TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
 
+# What a text log whose first frame python-can cannot parse should look like
+TEXT_FORMAT_HINTS = {
+    ".log": ("a .log is read as a candump log file (candump -l / -L): lines like "
+             "'(1718530200.000000) can0 601#6A22EDFF'; candump's screen output ('can0  601   [8]  6A 22 ...') "
+             "is not one: record with candump -l, or check that the file is not truncated"),
+    ".trc": ("a .trc is read as a PEAK trace (PCAN-View, versions 1.0 to 2.1; 1.1 and later need their "
+             ";$STARTTIME line): check the header and that the file is not truncated"),
+}
+
 
 def _python_can_reader(path: Path, warnings: list[str] | None = None):
     """python-can's reader for ``path``; a text log whose last line is cut is read without that line
@@ -427,8 +436,9 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
         while True:
             batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
             if failure is not None and count + len(batch) == 0:
-                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})",
-                               path=path, hint="check the file format and that it is not truncated")
+                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})", path=path,
+                               hint=TEXT_FORMAT_HINTS.get(log_suffix(path),
+                                                          "check the file format and that it is not truncated"))
             if failure is not None:
                 source.warnings.append(f"{path.name}: reading stopped after {count + len(batch)} frames "
                                        f"({failure}); the rest of the file is ignored")

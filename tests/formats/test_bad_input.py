@@ -53,6 +53,8 @@ def test_unparseable_dbc_is_a_config_error(tmp_path):
     ("text.mcap", b"hello", "not an MCAP file"),
     ("photo.jpg", b"\xff\xd8\xff", "unknown log format '.jpg'"),
     ("garbage.trc", b"\x00\x01\x02 not a trace\n" * 3, "not a readable .trc CAN log"),
+    # candump's screen output saved as .log: say what a candump log file looks like
+    ("screen.log", b"  can0  100   [8]  6A 22 ED FF FF FF FF FF\n" * 3, r"not a readable .log CAN log .*candump -l"),
 ])
 def test_not_a_log(tmp_path, name, content, match):
     (tmp_path / "sideslip.toml").write_text(synth.CONFIG_CAN)
