@@ -178,7 +178,8 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
             names = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in found)
             log_msgs = sorted(present_ids)
             missing[canonical] = (f"signal {src.describe()} is in message {names}, which the log does not contain; "
-                                  f"messages in the log: {', '.join(log_msgs[:8]) or 'none decodable'}")
+                                  f"messages in the log: {', '.join(log_msgs[:8]) or 'none decodable'}"
+                                  + _same_pgn_note(found, scan))
             continue
         if len(with_samples) > 1:
             raise ConfigError(f"[channels] {canonical}: signal {src.signal!r} is in several messages of the log "
@@ -203,6 +204,24 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
             t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
                   f"{m.database_name})", discrete=sig.discrete, declared_unit=sig.unit)
     return raw
+
+
+def _same_pgn_note(messages, scan) -> str:
+    """For extended-id messages the log lacks: the unknown ids of the log that differ only in priority
+    or source address (the same J1939 PGN), which a database without J1939 marking does not match."""
+    from formats.can_decode import j1939_pgn_key
+
+    hits = []
+    for m in messages:
+        if not m.is_extended or m.j1939:
+            continue
+        hits += [st.label for st in scan.ids.values() if st.extended and st.message is None
+                 and j1939_pgn_key(st.can_id) == j1939_pgn_key(m.frame_id)]
+    if not hits:
+        return ""
+    return (f"; the log has {', '.join(sorted(set(hits))[:4])}, the same J1939 PGN from another source address or "
+            "priority: mark the message J1939 in the database (BA_ \"VFrameFormat\" ... J1939PG) to match it whatever "
+            "its source address, or correct its id")
 
 
 # -- MCAP --------------------------------------------------------------------------------------

@@ -292,3 +292,15 @@ def test_one_frame_with_a_timestamp_days_away_is_an_error_not_a_huge_grid(tmp_pa
     with pytest.raises(LogError, match=r"span 259201 s \(3 days.*so a timestamp is damaged") as info:
         import_log(path, load_config(tmp_path / "sideslip.toml"))
     _one_line(info.value, path)
+
+
+def test_an_extended_message_from_another_source_address_is_named_in_the_missing_channel(tmp_path):
+    """The DBC has RATES at SA 0xFE without its J1939 marking; the log's ECU sends it from SA 0x21.
+    Before: 'the log does not contain' it, with no word of the id that differs only in its last byte."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    dbc.write_text("\n".join(line for line in dbc.read_text().splitlines() if "VFrameFormat" not in line) + "\n")
+    assert "18FF1021x" in path.read_text()
+    with pytest.raises(MissingChannelError) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert "0x18FF1021" in str(info.value) and "J1939" in str(info.value)
