@@ -23,7 +23,7 @@ name (a unit in brackets or after "in" or "/": ``Time [ms]``, ``t (us)``, ``Zeit
 ``_ns``/``nsec``, ``_us``/``usec``, ``_ms``/``msec``, ``_s``/``sec``), else from a units row under the
 header (its cell in the time column: ``ms``, ``[s]``), else (no hint) from the median step
 (:data:`STEP_UNIT_BOUNDS`: <= 0.3 -> s, <= 300 -> ms, <= 3e5 -> us, else ns; a warning when the
-guess puts the rows outside 10 Hz .. 1 kHz). A text column of dates and times
+guess puts the rows at 1 kHz or faster, or under 10 Hz). A text column of dates and times
 is parsed as UTC (:func:`parse_datetimes`: dotted dates day first).
 """
 
@@ -386,7 +386,8 @@ def read_table(path: Path, *, time_column: str | None = None, time_unit: str | N
         unit = _unit_from_name(chosen) or _units_row_unit(raw_time)
     if unit is None:
         unit, step = _unit_from_step(t)
-        if not 1e-3 <= step * TIME_UNITS[unit] <= 0.1:  # outside 10 Hz .. 1 kHz: the guess may be wrong
+        if not 1e-3 < step * TIME_UNITS[unit] <= 0.1:  # 1 kHz or more, or under 10 Hz: the guess may be wrong
+            # (a step of 1 is a 1 kHz logger's ms or a 1 Hz logger's s)
             warnings.append(f"{path.name}: the unit of time column {chosen!r} is not given; taken as {unit} from its "
                             f"median step of {step:g} (set [table] time_unit in sideslip.toml if that is wrong)")
     if unit not in TIME_UNITS:

@@ -183,6 +183,8 @@ def test_time_unit_from_brackets_a_units_row_or_a_millisecond_step(tmp_path, hea
     # 200 rows of 1 or 2 ms: 0.2 or 0.4 s, never 200 s
     expected = {"Time [ms]": 0.199, "t (us)": 0.398, "Zeit in s": 0.398}.get(header, (n - 1) * step * 1e-3)
     assert span_s == pytest.approx(expected)
+    guessed = [w for w in table.warnings if "median step" in w]
+    assert bool(guessed) == (header == "Time" and units_row is None)   # a guess from the step is said
 
 
 def _dated_table(path, stamps: list[str], delimiter: str = ";", name: str = "Zeitstempel") -> None:
