@@ -84,6 +84,20 @@ def sideslip_toml_text(vehicle) -> str:
     return text.replace(marker, "\n".join(channel_lines(vehicle)))
 
 
+def with_databases(text: str, directory: Path) -> str:
+    """The template's ``databases = []`` line naming the CAN databases already in ``directory``
+    (a test day's folder with its DBC): ``run`` then finds them without an edit."""
+    from formats.can_db import DATABASE_SUFFIXES
+
+    found = sorted(p.name for p in directory.iterdir() if p.is_file() and p.suffix.lower() in DATABASE_SUFFIXES)
+    if not found:
+        return text
+    line = next(line for line in text.splitlines() if line.startswith("databases = []"))
+    listed = "[" + ", ".join(f'"{name}"' for name in found) + "]"
+    return text.replace(line, f"databases = {listed}" + " " * max(1, len(line.split("#")[0]) - len(listed) - 12)
+                        + "# CAN databases found beside it; DBC, ARXML, KCD or SYM", 1)
+
+
 def vehicle_of_template(layout: str):
     from filters.vehicle import vehicle_from_mapping
 
@@ -106,7 +120,8 @@ def command(directory: Path, layout: str, force: bool) -> int:
             hint="nothing was written; pass --force to overwrite them",
         )
     vehicle_text = template_text(LAYOUTS[layout])
-    texts = {"sideslip.toml": sideslip_toml_text(vehicle_of_template(layout)), "vehicle.toml": vehicle_text}
+    texts = {"sideslip.toml": with_databases(sideslip_toml_text(vehicle_of_template(layout)), directory),
+             "vehicle.toml": vehicle_text}
     for name in TEMPLATES:
         (directory / name).write_text(texts[name], encoding="utf-8")
         console.info(f"wrote {directory / name}")

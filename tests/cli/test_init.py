@@ -75,3 +75,13 @@ def test_template_vehicles_are_the_example_vehicles(layout: str) -> None:
 def test_every_example_vehicle_has_a_layout() -> None:
     examples = {str(p.relative_to(REPO)) for p in (REPO / "examples" / "vehicles").glob("*.toml")}
     assert examples <= set(EXAMPLE_COPIES.values())
+
+
+def test_init_names_the_can_databases_already_in_the_folder(tmp_path: Path) -> None:
+    """A test day's folder with its DBC: before, databases = [] and `run` refused the CAN logs."""
+    (tmp_path / "vehicle_bus.dbc").write_text('VERSION ""\n')
+    (tmp_path / "ins.DBC").write_text('VERSION ""\n')
+    result = CliRunner().invoke(main, ["init", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    config = load_config(tmp_path / "sideslip.toml")
+    assert config.databases == (tmp_path / "ins.DBC", tmp_path / "vehicle_bus.dbc")
