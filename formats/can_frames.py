@@ -270,6 +270,8 @@ class AscDeltaLines:
         line = next(self._stream)
         match = _LEADING_TIME.match(line)
         if match is None:
+            if line.lstrip()[:18].lower() == "begin triggerblock":
+                self._elapsed_s = 0.0  # a new block: python-can adds its date; its times count from it
             return line
         self._elapsed_s += float(match.group(2))
         return f"{match.group(1)}{self._elapsed_s:.9f}{line[match.end():]}"
