@@ -15,6 +15,7 @@ import io
 import locale
 import logging
 import math
+import re
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -132,6 +133,15 @@ def _channel_int(channel) -> int:
 
 TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
 
+# What a text log whose first frame python-can cannot parse should look like
+TEXT_FORMAT_HINTS = {
+    ".log": ("a .log is read as a candump log file (candump -l / -L): lines like "
+             "'(1718530200.000000) can0 601#6A22EDFF'; candump's screen output ('can0  601   [8]  6A 22 ...') "
+             "is not one: record with candump -l, or check that the file is not truncated"),
+    ".trc": ("a .trc is read as a PEAK trace (PCAN-View, versions 1.0 to 2.1; 1.1 and later need their "
+             ";$STARTTIME line): check the header and that the file is not truncated"),
+}
+
 
 def _python_can_reader(path: Path, warnings: list[str] | None = None):
     """python-can's reader for ``path``; a text log whose last line is cut is read without that line
@@ -167,9 +177,19 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                        hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
     # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
+    deltas = suffix == ".asc" and asc_timestamps_relative(path)
+    if suffix == ".asc":
+        unreadable = asc_unreadable_date(path)
+        if unreadable is not None:  # python-can would refuse the whole log; its times are still good
+            kwargs = {"relative_timestamp": True}
+            if warnings is not None:
+                warnings.append(f"{path.name}: the date {unreadable!r} of its header is in no format python-can "
+                                "reads (English or German month names, 24-hour or am/pm clock); times are read "
+                                "from the log's start and its start date and time are unknown")
     if is_compressed(path):
         binary = suffix == ".blf"
-        return cls(gzip.open(path, "rb" if binary else "rt"), **kwargs)
+        stream = gzip.open(path, "rb" if binary else "rt")
+        return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
     if suffix in TEXT_CAN_SUFFIXES:
         from formats.text_tail import find_cut_last_line, missing_asc_end, open_text_prefix
 
@@ -181,11 +201,83 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                 warnings.append(cut.warning(path))
             # the encoding python-can itself opens text logs with
             stream = open_text_prefix(path, cut.offset, encoding=locale.getpreferredencoding(False))
-            return cls(stream, **kwargs)
+            return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
         if suffix == ".asc" and warnings is not None and missing_asc_end(path):
             warnings.append(f"{path.name}: no 'End TriggerBlock' line at the end: the log may stop early "
                             "(the logger stopped without closing it, or the file was cut at a line end)")
+    if deltas:
+        return cls(AscDeltaLines(open(path, "r", encoding=locale.getpreferredencoding(False))), **kwargs)
     return cls(str(path), **kwargs)
+
+
+_ASC_RELATIVE = re.compile(r"^\s*base\s+(?:hex|dec)\s+timestamps\s+relative\b", re.IGNORECASE | re.MULTILINE)
+_LEADING_TIME = re.compile(r"^(\s*)(\d+\.\d+)(?=\s)")
+
+
+def asc_timestamps_relative(path: Path, limit: int = 1 << 16) -> bool:
+    """True if an ASC log's header says ``timestamps relative``: each line's time is the interval
+    since the line before (Vector's alternative to ``absolute``), which python-can reads as absolute."""
+    opener = gzip.open if is_compressed(path) else open
+    try:
+        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
+            head = fh.read(limit)
+    except (OSError, EOFError):
+        return False
+    return _ASC_RELATIVE.search(head) is not None
+
+
+_ASC_DATES = (re.compile(r"^\s*date\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORECASE | re.MULTILINE),
+              re.compile(r"^\s*begin\s+triggerblock\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORECASE | re.MULTILINE))
+
+
+def asc_unreadable_date(path: Path, limit: int = 1 << 16) -> str | None:
+    """The ``date`` or ``Begin Triggerblock`` date of an ASC header that python-can cannot parse
+    (it raises on it and reads no frame), or None. Vector's loggers write the logging PC's locale:
+    ``Di Jun 16 09:30:00.000 vorm. 2026`` is not one of python-can's formats."""
+    import can
+
+    opener = gzip.open if is_compressed(path) else open
+    try:
+        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
+            head = fh.read(limit)
+    except (OSError, EOFError):
+        return None
+    for pattern in _ASC_DATES:
+        match = pattern.search(head)
+        if match is None:
+            continue
+        text = match.group("datetime_string").strip()
+        try:
+            can.ASCReader._datetime_to_timestamp(text)
+        except ValueError:
+            return text
+    return None
+
+
+class AscDeltaLines:
+    """The lines of an ASC log written with ``timestamps relative``, each event's time replaced by the
+    running sum of the intervals (every timed line counts: frames, error frames, statistics, comments
+    with a time), so python-can's reader sees the ``absolute`` form it parses."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._elapsed_s = 0.0
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._stream)
+        match = _LEADING_TIME.match(line)
+        if match is None:
+            if line.lstrip()[:18].lower() == "begin triggerblock":
+                self._elapsed_s = 0.0  # a new block: python-can adds its date; its times count from it
+            return line
+        self._elapsed_s += float(match.group(2))
+        return f"{match.group(1)}{self._elapsed_s:.9f}{line[match.end():]}"
+
+    def close(self) -> None:
+        self._stream.close()
 
 
 def asc_zone_shift_s(local_unix_s: float, zone: str) -> float:
@@ -346,8 +438,9 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
         while True:
             batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
             if failure is not None and count + len(batch) == 0:
-                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})",
-                               path=path, hint="check the file format and that it is not truncated")
+                raise LogError(f"not a readable {log_suffix(path)} CAN log ({failure})", path=path,
+                               hint=TEXT_FORMAT_HINTS.get(log_suffix(path),
+                                                          "check the file format and that it is not truncated"))
             if failure is not None:
                 source.warnings.append(f"{path.name}: reading stopped after {count + len(batch)} frames "
                                        f"({failure}); the rest of the file is ignored")

@@ -24,7 +24,7 @@ from formats.can_frames import asc_zone_shift_s, is_python_can_csv
 from formats.config import ChannelSource, SideslipConfig
 from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
                               log_suffix, signature_suffix)
-from formats.units import SPEED, UNITS, is_wheel_speed
+from formats.units import SPEED, UNITS, is_wheel_speed, unit_contradiction
 
 
 
@@ -59,6 +59,7 @@ class RawChannel:
     values: np.ndarray
     where: str
     discrete: bool = False
+    declared_unit: str | None = None     # the log's own unit text for it (DBC signal, table header), if any
 
 
 @dataclass
@@ -177,7 +178,8 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
             names = ", ".join(f"{m.name} (0x{m.frame_id:X})" for m in found)
             log_msgs = sorted(present_ids)
             missing[canonical] = (f"signal {src.describe()} is in message {names}, which the log does not contain; "
-                                  f"messages in the log: {', '.join(log_msgs[:8]) or 'none decodable'}")
+                                  f"messages in the log: {', '.join(log_msgs[:8]) or 'none decodable'}"
+                                  + _same_pgn_note(found, scan))
             continue
         if len(with_samples) > 1:
             raise ConfigError(f"[channels] {canonical}: signal {src.signal!r} is in several messages of the log "
@@ -200,8 +202,26 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         bus = f", bus {src.bus}" if src.bus is not None else ""
         raw.channels[canonical] = RawChannel(
             t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
-                  f"{m.database_name})", discrete=sig.discrete)
+                  f"{m.database_name})", discrete=sig.discrete, declared_unit=sig.unit)
     return raw
+
+
+def _same_pgn_note(messages, scan) -> str:
+    """For extended-id messages the log lacks: the unknown ids of the log that differ only in priority
+    or source address (the same J1939 PGN), which a database without J1939 marking does not match."""
+    from formats.can_decode import j1939_pgn_key
+
+    hits = []
+    for m in messages:
+        if not m.is_extended or m.j1939:
+            continue
+        hits += [st.label for st in scan.ids.values() if st.extended and st.message is None
+                 and j1939_pgn_key(st.can_id) == j1939_pgn_key(m.frame_id)]
+    if not hits:
+        return ""
+    return (f"; the log has {', '.join(sorted(set(hits))[:4])}, the same J1939 PGN from another source address or "
+            "priority: mark the message J1939 in the database (BA_ \"VFrameFormat\" ... J1939PG) to match it whatever "
+            "its source address, or correct its id")
 
 
 # -- MCAP --------------------------------------------------------------------------------------
@@ -263,7 +283,7 @@ def _read_table(path: Path, config: SideslipConfig, sources: dict[str, ChannelSo
         if not np.isfinite(v).any():
             raw.missing[canonical] = f"column {src.column!r} holds no numbers"
             continue
-        raw.channels[canonical] = RawChannel(t, v, f"column {src.column}")
+        raw.channels[canonical] = RawChannel(t, v, f"column {src.column}", declared_unit=table.unit_of(src.column))
     return raw
 
 
@@ -434,6 +454,9 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         rc = raw.channels.pop(canonical)  # free each channel's raw samples once aligned
         src = sources[canonical]
         values = to_si(rc.values, src, canonical, wheel_radius_m)
+        contradiction = unit_contradiction(rc.declared_unit, src.unit, canonical)
+        if contradiction is not None:
+            warnings.append(contradiction)
         values, dropped = drop_out_of_range(canonical, values)
         if dropped:
             out_of_range[canonical] = dropped

@@ -280,6 +280,23 @@ def prepare_setup(log: Path, options: RunOptions, label: str | None = None) -> L
     return LogSetup(config_path, config, vehicle, tuning, inputs, key)
 
 
+def parent_config_note(log: Path, config_path: Path, config: Any) -> str | None:
+    """A note when the nearest sideslip.toml of ``log`` is in a folder above the log's and names
+    no ``[[manoeuvre]]`` of it: perhaps another test day's config, found by walking up (its
+    vehicle, channels and signs then apply to this log unseen). None otherwise."""
+    log_dir = Path(log).resolve().parent
+    config_dir = Path(config_path).resolve().parent
+    if config_dir == log_dir or config.manoeuvre_for(log) is not None:
+        return None
+    try:
+        up = len(log_dir.relative_to(config_dir).parts)
+    except ValueError:
+        return None
+    return (f"the logs in {log_dir.name}/ use {config_path}, found {up} folder{'s' if up > 1 else ''} up, which "
+            "names none of them in a [[manoeuvre]]: if it is another test day's, put a sideslip.toml beside them "
+            "or pass --config")
+
+
 def is_current(result_dir: Path, key: str, plots: bool) -> bool:
     """A finished result (summary.json is written last) made from the same inputs and options."""
     summary_path = result_dir / "summary.json"
@@ -299,9 +316,16 @@ def _channel_column(name: str) -> str:
 
 def channel_order(channels: Any) -> list[str]:
     """The aligned channels in timeseries order: the fixed canonical names first (filters.layout
-    order), then any layout's wheel speeds in the order of their names."""
-    fixed = [name for name in CANONICAL_CHANNELS if name in channels]
-    return fixed + sorted(name for name in channels if name not in CANONICAL_CHANNELS and canonical_unit(name))
+    order), then every wheel speed by unit, axle front to back and side (1fl 1fr 1ml 1mr 1rl ... 2fl)."""
+    from filters.layout import WHEEL_SPEED_PATTERN
+
+    def wheel_key(name: str) -> tuple:  # unit, then axle front to back (f, m, r or a, b, c ...), then side
+        tag, side = WHEEL_SPEED_PATTERN.fullmatch(name).groups()
+        return (tag[0], "fmr".index(tag[1]) if tag[1] in "fmr" else ord(tag[1]), side)
+
+    fixed = [name for name in CANONICAL_CHANNELS if name in channels and not is_wheel_speed_channel(name)]
+    wheels = sorted((name for name in channels if canonical_unit(name) and is_wheel_speed_channel(name)), key=wheel_key)
+    return fixed + wheels
 
 
 def observer_extra_states(observer: str, vehicle: Vehicle) -> tuple[str, ...]:
@@ -752,6 +776,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         if not log.is_file():
             raise SideslipError("log file not found", path=log, hint="check the path")
         setup = prepare_setup(log, options, label)
+        if options.config_path is None and (note := parent_config_note(log, setup.config_path, setup.config)):
+            outcome.notes.append(note)
         result_dir = Path(options.out_dir) / (name or result_name(log))
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):

@@ -53,6 +53,8 @@ def test_unparseable_dbc_is_a_config_error(tmp_path):
     ("text.mcap", b"hello", "not an MCAP file"),
     ("photo.jpg", b"\xff\xd8\xff", "unknown log format '.jpg'"),
     ("garbage.trc", b"\x00\x01\x02 not a trace\n" * 3, "not a readable .trc CAN log"),
+    # candump's screen output saved as .log: say what a candump log file looks like
+    ("screen.log", b"  can0  100   [8]  6A 22 ED FF FF FF FF FF\n" * 3, r"not a readable .log CAN log .*candump -l"),
 ])
 def test_not_a_log(tmp_path, name, content, match):
     (tmp_path / "sideslip.toml").write_text(synth.CONFIG_CAN)
@@ -290,3 +292,15 @@ def test_one_frame_with_a_timestamp_days_away_is_an_error_not_a_huge_grid(tmp_pa
     with pytest.raises(LogError, match=r"span 259201 s \(3 days.*so a timestamp is damaged") as info:
         import_log(path, load_config(tmp_path / "sideslip.toml"))
     _one_line(info.value, path)
+
+
+def test_an_extended_message_from_another_source_address_is_named_in_the_missing_channel(tmp_path):
+    """The DBC has RATES at SA 0xFE without its J1939 marking; the log's ECU sends it from SA 0x21.
+    Before: 'the log does not contain' it, with no word of the id that differs only in its last byte."""
+    path = synth.write(tmp_path, "asc")
+    dbc = tmp_path / "synth.dbc"
+    dbc.write_text("\n".join(line for line in dbc.read_text().splitlines() if "VFrameFormat" not in line) + "\n")
+    assert "18FF1021x" in path.read_text()
+    with pytest.raises(MissingChannelError) as info:
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+    assert "0x18FF1021" in str(info.value) and "J1939" in str(info.value)

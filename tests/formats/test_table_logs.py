@@ -162,3 +162,102 @@ def test_a_time_column_of_text_no_date_format_fits_is_an_error_without_a_pandas_
         with pytest.raises(LogError, match="holds neither numbers nor dates"):
             read_table(path)
     assert not caught, [str(w.message) for w in caught]
+
+
+@pytest.mark.parametrize("header, units_row, step", [
+    ("Time [ms]", None, 1.0),      # a 1 kHz DAQ export: the unit in brackets
+    ("t (us)", None, 2000.0),
+    ("Zeit in s", None, 0.002),
+    ("Time", "ms", 2.0),           # a units row under the header (500 Hz)
+    ("Time", "[ms]", 1.0),
+    ("Time", None, 1.0),           # no hint at all: a step of 1 is a 1 kHz logger's ms, not a 1 Hz log
+])
+def test_time_unit_from_brackets_a_units_row_or_a_millisecond_step(tmp_path, header, units_row, step):
+    path = tmp_path / "daq.csv"
+    n = 200
+    lines = [f"{header},speed"] + ([f"{units_row},km/h"] if units_row else [])
+    lines += [f"{k * step:g},{k}" for k in range(n)]
+    path.write_text("\n".join(lines) + "\n")
+    table = read_table(path)
+    span_s = table.time_s[-1] - table.time_s[np.isfinite(table.time_s)][0]
+    # 200 rows of 1 or 2 ms: 0.2 or 0.4 s, never 200 s
+    expected = {"Time [ms]": 0.199, "t (us)": 0.398, "Zeit in s": 0.398}.get(header, (n - 1) * step * 1e-3)
+    assert span_s == pytest.approx(expected)
+    guessed = [w for w in table.warnings if "median step" in w]
+    assert bool(guessed) == (header == "Time" and units_row is None)   # a guess from the step is said
+
+
+def _dated_table(path, stamps: list[str], delimiter: str = ";", name: str = "Zeitstempel") -> None:
+    rows = [f"{name}{delimiter}speed"] + [f"{s}{delimiter}{k},5" if delimiter == ";" else f"{s}{delimiter}{k}.5"
+                                          for k, s in enumerate(stamps)]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_a_german_date_column_with_decimal_comma_seconds_is_the_time_day_first(tmp_path):
+    """'01.06.2026 09:30:00,010' in a ';' export: before, the decimal-comma reading turned it into
+    '01062026 09:30:00.010' and no time column was found; pandas alone reads 01.06. as 6 January."""
+    from datetime import datetime, timezone
+
+    path = tmp_path / "daq.csv"
+    _dated_table(path, [f"01.06.2026 09:30:{k // 100:02d},{k % 100:02d}0" for k in range(300)])
+    table = read_table(path)
+    assert table.time_column == "Zeitstempel"
+    assert table.time_s[0] == pytest.approx(datetime(2026, 6, 1, 9, 30, tzinfo=timezone.utc).timestamp())
+    np.testing.assert_allclose(np.diff(table.time_s), 0.01, atol=1e-6)
+    np.testing.assert_allclose(table.columns["speed"][:3], [0.5, 1.5, 2.5])
+
+
+def test_a_time_of_day_without_a_date_makes_up_no_start_date(tmp_path):
+    """'09:30:00.010' alone: before, pandas gave it today's date and summary.json a start date."""
+    path = tmp_path / "daq.csv"
+    _dated_table(path, [f"09:30:{k // 100:02d}.{k % 100:02d}0" for k in range(300)], delimiter=",", name="time")
+    table = read_table(path)
+    assert table.time_s[0] == pytest.approx(9.5 * 3600)
+    np.testing.assert_allclose(np.diff(table.time_s), 0.01, atol=1e-6)
+    assert any("without a date" in w for w in table.warnings)
+
+
+def test_a_windows_1252_export_keeps_its_degree_sign(tmp_path):
+    """'Lenkwinkel [°]' written by a Windows DAQ tool as the byte 0xB0: before, the header was read
+    as UTF-8 with replacement and the column a user names in sideslip.toml was 'not in the table'."""
+    path = tmp_path / "daq.csv"
+    path.write_bytes("time;Lenkwinkel [°];Geschw. [km/h]\n".encode("cp1252")
+                     + b"".join(f"{k / 100:.2f};{k},5;80\n".replace(".", ",").encode("cp1252") for k in range(50)))
+    table = read_table(path)
+    assert "Lenkwinkel [°]" in table.columns
+    np.testing.assert_allclose(table.columns["Lenkwinkel [°]"][:3], [0.5, 1.5, 2.5])
+
+
+def test_a_header_or_units_row_unit_that_contradicts_sideslip_toml_is_a_warning(tmp_path):
+    """'Speed [km/h]' mapped with unit = "m/s", or a units row saying deg/s for a rad/s mapping:
+    before, converted by the wrong factor without a word."""
+    path = tmp_path / "daq.csv"
+    rows = ["time;Speed [km/h];yaw;steer;ay", "s;km/h;deg/s;deg;m/s²"]
+    rows += [f"{k / 100:.2f};{80 + k / 100:.2f};{1 + k / 300:.3f};{k / 30:.2f};0.5".replace(".", ",") for k in range(300)]
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    (tmp_path / "sideslip.toml").write_text("""[channels]
+speed = { column = "Speed [km/h]", unit = "m/s" }
+tractor_yaw_rate = { column = "yaw", unit = "rad/s" }
+steer = { column = "steer", unit = "deg" }
+tractor_lat_accel = { column = "ay", unit = "m/s^2" }
+""")
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"))
+    said = [w for w in log.warnings if "sideslip.toml says unit" in w]
+    assert len(said) == 2, log.warnings
+    assert said[0].startswith("speed:") and "'km/h'" in said[0] and "'m/s'" in said[0]
+    assert said[1].startswith("tractor_yaw_rate:") and "'deg/s'" in said[1]
+    # sideslip.toml decides: the values are converted as it says
+    assert log.channels["speed"][10] == pytest.approx(80.1, abs=1e-6)
+
+
+def test_thousands_separators_in_a_decimal_comma_file_are_not_decimal_points(tmp_path):
+    """'1.500' rpm in a ';' file whose other columns write '0,25': before, read as 1.5 rpm."""
+    path = tmp_path / "daq.csv"
+    rows = ["time;wheel_rpm;speed"] + [f"{k / 100:.2f}".replace(".", ",") + f";1.{500 + k:03d};{k},25"
+                                         for k in range(100)]
+    rows.append("1,00;980;100,25")                     # a value under a thousand has no separator
+    path.write_text("\n".join(rows) + "\n")
+    table = read_table(path)
+    np.testing.assert_allclose(table.columns["wheel_rpm"][:3], [1500, 1501, 1502])
+    assert table.columns["wheel_rpm"][-1] == 980
+    assert any("thousands separator" in w and "wheel_rpm" in w for w in table.warnings)
