@@ -213,6 +213,7 @@ def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, se
         finally:
             if progress is not None:
                 progress.close()
+        _say_how_the_run_ended(runs[-1])
     if suite is not None:
         written = write_suite(runs, out_dir, fmt)
         logs = written["logs"]
@@ -225,3 +226,20 @@ def command(scenario: str | None, suite: str | None, fmt: str, out_dir: Path, se
         console.info(f"wrote {', '.join(str(p) for p in paths.values())}")
         console.info(f"next: sideslip-cli run {paths['log']}")
     return 0
+
+
+def _say_how_the_run_ended(run) -> None:
+    """One line when the record is shorter than the --duration asked: a braking run that stopped
+    (speed below the plant's stop speed) or a run whose integration diverged. Without it the log
+    was silently shorter than the user asked for (a 25 s request could give an 8 s log)."""
+    end = run.stats.get("end", "duration")
+    if end == "duration" or len(run.time_s) == 0:
+        return
+    sc = run.scenario
+    last_s = float(run.time_s[-1])
+    if end == "stopped":
+        console.note(f"{sc.name}: braked to a stop (the plant ends a braking run at standstill) at {last_s:.2f} s of the "
+                     f"{sc.duration_s:g} s asked; the record ends there")
+    else:
+        console.warn(f"{sc.name}: the simulation {end} at {last_s:.2f} s of the {sc.duration_s:g} s asked; "
+                     f"the record ends there: try a lower --speed, a higher --mu or a larger --radius")

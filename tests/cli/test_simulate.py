@@ -293,3 +293,16 @@ def test_axle_stiffnesses_the_plant_does_not_simulate_are_named_in_a_note(tmp_pa
     assert "1f" not in notes[0]
     written = load_vehicle(tmp_path / "o" / "vehicle.toml").nominal_cornering_stiffness
     assert written[1] == pytest.approx(plant[1])
+
+
+def test_a_braking_run_that_stops_before_its_duration_says_so(tmp_path: Path) -> None:
+    """--duration 5 on a braking run from 10 km/h gave a 1 s log without a word."""
+    result = _invoke("simulate", "corner", "--speed", "10", "--mu", "0.8", "--braking", "sc", "--turn-in", "0",
+                     "--duration", "5", "--format", "csv", "--no-noise", "--out", str(tmp_path))
+    assert result.exit_code == 0, result.output
+    truth = pd.read_csv(tmp_path / "truth.csv")
+    last_s = truth["time_s"].iloc[-1]
+    assert last_s < 4.0                          # the plant stopped the record early
+    notes = [line for line in result.stderr.splitlines() if line.startswith("note:") and "braked to a stop" in line]
+    assert len(notes) == 1, result.stderr
+    assert f"at {last_s:.2f} s of the 5 s asked" in notes[0]
