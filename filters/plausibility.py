@@ -83,6 +83,13 @@ MAX_LAG_S = 1.0                # the response may lag its cause by up to this (y
 MIN_CHECK_SAMPLES_S = 1.0      # at least this much usable data for a consistency check, s
 SLIP_LIMIT = 0.25              # |1 - median(omega R / u)| above this is a unit or radius error
 SLIP_MIN_SPEED_M_S = 3.0       # slips are judged above this speed only
+# ... and only where the speed changes by less than this fraction of itself per second (over
+# SLIP_SPEED_CHANGE_WINDOW_S): hard braking or traction slips the tyres by design (an ASD braking
+# corner at mu 0.1 locks wheels: median omega R / u 0.55, named as a unit error before). The
+# fraction is free of any speed unit mistake; a constant-speed J-turn at the limit loses 2-3 %/s
+# to tyre drag, ASD braking at mu 0.1 6-40 %/s.
+SLIP_STEADY_SPEED_CHANGE_PER_S = 0.03
+SLIP_SPEED_CHANGE_WINDOW_S = 1.0
 COVERAGE_MIN = 0.9             # a channel present for less of the manoeuvre than this: finding
 GAP_FINDING_S = 1.0            # a run of missing samples this long inside the manoeuvre: finding
 NIS_FACTOR = 20.0              # mean NIS above NIS_FACTOR x measurements per update: finding
@@ -632,6 +639,19 @@ def _steer_scale(data: LogData, yaw_steer: CheckResult, tractor_acc: CheckResult
          + ("" if sure else " and the unit of tractor_yaw_rate") + ", and steer_ratio in vehicle.toml")
 
 
+def _steady_speed(u: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(N,) bool: where abs(du/dt) / u <= SLIP_STEADY_SPEED_CHANGE_PER_S, du/dt the central difference
+    of u (N,) m/s over SLIP_SPEED_CHANGE_WINDOW_S (False at the ends and where u is missing)."""
+    half = max(1, int(round(0.5 * SLIP_SPEED_CHANGE_WINDOW_S * rate_hz)))
+    steady = np.zeros(u.shape, dtype=bool)
+    if u.size <= 2 * half:
+        return steady
+    du_dt = (u[2 * half:] - u[:-2 * half]) * rate_hz / (2 * half)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        steady[half:-half] = np.abs(du_dt) <= SLIP_STEADY_SPEED_CHANGE_PER_S * np.abs(u[half:-half])
+    return steady
+
+
 def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> CheckResult:
     """Median omega R / u per wheel above SLIP_MIN_SPEED_M_S; a slip beyond SLIP_LIMIT is a finding."""
     result = CheckResult("wheel_slip")
@@ -645,7 +665,16 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
         return result
     with np.errstate(invalid="ignore", divide="ignore"):
         fast = u >= max(SLIP_MIN_SPEED_M_S, data.min_speed_m_s)
+        steady = _steady_speed(u, data.rate_hz)
         ratios = {c: w * data.rolling_radius_m / u for c, w in wheels.items()}
+    if np.count_nonzero(fast) >= MIN_CHECK_SAMPLES_S * data.rate_hz and \
+            np.count_nonzero(fast & steady) < MIN_CHECK_SAMPLES_S * data.rate_hz:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s without hard braking or "
+            f"acceleration (speed changing by more than {100 * SLIP_STEADY_SPEED_CHANGE_PER_S:g} %/s), where "
+            "the tyres slip by design")
+        return result
+    fast &= steady
     medians = {}
     for c, q in ratios.items():
         q = q[fast & np.isfinite(q)]

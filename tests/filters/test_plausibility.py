@@ -413,3 +413,31 @@ def test_unit1_wheelbase_from_steered_axles_to_the_rear_group():
     six_by_four = load_vehicle(examples / "vehicles" / "tractor-6x4-tandem.toml")
     axles = six_by_four.units[0].axles
     assert P.unit1_wheelbase_m(six_by_four) == pytest.approx(axles[0].x - (axles[1].x + axles[2].x) / 2)
+
+
+def braking(seconds: float = 6.0, brake_from_s: float = 0.0, decel_m_s2: float = 2.0) -> dict[str, np.ndarray]:
+    """The lane change with the speed falling at decel_m_s2 from brake_from_s on and the wheels of
+    the braked axles locking half of the way (omega R = 0.5 u) while it does, as under ASD at low mu."""
+    ch = lane_change(seconds)
+    t = ch["time_s"]
+    u = U_M_S - decel_m_s2 * np.clip(t - brake_from_s, 0.0, None)
+    ch["speed"] = u
+    braked = t >= brake_from_s
+    for name in ("wheel_speed_1fl", "wheel_speed_1fr", "wheel_speed_2rl"):
+        ch[name] = np.where(braked, 0.5, 1.0) * u / RADIUS_M
+    return ch
+
+
+def test_wheels_locking_under_hard_braking_are_not_blamed_on_units():
+    # before: "wheel_speed_...: median omega R / u 0.5 (slip 0.50, expected within +-0.25)": check the unit
+    results = {r.name: r for r in P.pre_estimation_checks(data(braking()))}
+    assert results["wheel_slip"].status == "not applicable", results["wheel_slip"].findings
+    assert "braking" in results["wheel_slip"].reason
+
+
+def test_wheel_speeds_in_the_wrong_unit_are_still_found_on_a_log_that_brakes_later():
+    ch = braking(brake_from_s=3.0)
+    for name in ("wheel_speed_1fl", "wheel_speed_1fr", "wheel_speed_2rl"):
+        ch[name] = ch[name] * 3.6
+    found = [f for f in findings(ch) if f.check == "wheel_slip"]
+    assert len(found) == 1 and "km/h read as m/s" in found[0].message, [f.text() for f in found]
