@@ -67,6 +67,13 @@ ACCEL_SCALE_RANGE = (0.35, 2.0)
 # a simulated car); a steer in deg read as rad is a factor 57 below, a steering-wheel angle without
 # its ratio (scale) a factor 12-30 below, a steer in rad read as deg a factor 57 above.
 STEER_SCALE_RANGE = (0.2, 5.0)
+# a steer too large by a factor (deg read as rad, a steering-wheel angle without its ratio) keeps its
+# correlation with the yaw rate (clean logs: 0.84 and above); a vehicle at the limit (front tyres
+# saturated: ploughing, spinning, locked wheels) also gives a small slope, but the yaw rate no longer
+# follows the steer: 0.57 in a J-turn at 100 km/h on radius 15 m and mu 0.4, 0.61 in an ASD braking
+# corner on mu 0.1 (both named "deg read as rad" / "without its ratio" before). Below this, a small
+# slope is not judged.
+STEER_SCALE_MIN_CORRELATION = 0.8
 # slope of a following unit's yaw rate on the unit ahead's (0.61-1.60 on the field and paper suites,
 # the shipped examples, the 6x4 tractor and the B-double: rearward amplification in lane changes), and
 # of its a_y on u r_i (0.39-1.07: the swinging trailer's u beta_i' term); deg/s vs rad/s is a factor
@@ -619,6 +626,8 @@ def _steer_scale(data: LogData, yaw_steer: CheckResult, tractor_acc: CheckResult
     low, high = STEER_SCALE_RANGE
     if not (slope > 0 and math.isfinite(slope)) or low <= slope <= high:
         return
+    if slope < low and not yaw_steer.numbers.get("correlation", math.nan) >= STEER_SCALE_MIN_CORRELATION:
+        return              # the tyres at the limit, not a unit: see STEER_SCALE_MIN_CORRELATION
     factor = 1.0 / slope
     if factor > 40:
         hint = ": a steer in deg read as rad (a factor 57)?"

@@ -441,3 +441,33 @@ def test_wheel_speeds_in_the_wrong_unit_are_still_found_on_a_log_that_brakes_lat
         ch[name] = ch[name] * 3.6
     found = [f for f in findings(ch) if f.check == "wheel_slip"]
     assert len(found) == 1 and "km/h read as m/s" in found[0].message, [f.text() for f in found]
+
+
+def plough(seconds: float = 6.0) -> dict[str, np.ndarray]:
+    """The driver winds on 23 deg of lock in 2 s at 20 m/s on a slippery road: the yaw rate follows
+    the first degree of steer linearly, then falls to a quarter of its peak as the front tyres slide
+    (a vehicle at the limit, the lateral acceleration below 2 m/s^2 throughout; steer in rad, right)."""
+    ch = lane_change(seconds)
+    t = ch["time_s"]
+    rng = np.random.default_rng(5)
+    delta = 0.4 * np.clip((t - 1.0) / 2.0, 0.0, 1.0)
+    linear = U_M_S * delta / (WHEELBASE_M + 0.004 * U_M_S ** 2)
+    peak = 0.085
+    t_peak = 1.0 + 2.0 * peak / linear.max()
+    r = np.minimum(linear, peak * np.exp(-(t - t_peak) / 1.5).clip(0.25, 1.0))
+    ch["steer"] = delta + rng.normal(0, 3e-4, t.size)
+    ch["tractor_yaw_rate"] = r + rng.normal(0, 0.004, t.size)
+    ch["tractor_lat_accel"] = U_M_S * r + rng.normal(0, 0.3, t.size)
+    ch["trailer_yaw_rate"] = np.interp(t - 0.3, t, r) + rng.normal(0, 0.003, t.size)
+    ch["trailer_lat_accel"] = np.interp(t - 0.3, t, U_M_S * r) + rng.normal(0, 0.22, t.size)
+    return ch
+
+
+def test_a_vehicle_at_the_limit_is_not_told_its_steer_is_in_deg():
+    # before: "steer is out of scale ... a steer in deg read as rad (a factor 57)?" on a right steer
+    ch = plough()
+    results = {r.name: r for r in P.pre_estimation_checks(data(ch))}
+    yaw_steer = results["yaw_vs_steer"]
+    assert yaw_steer.numbers["slope"] < P.STEER_SCALE_RANGE[0]        # the tyres saturated: a small slope
+    assert not yaw_steer.findings, [f.text() for f in yaw_steer.findings]
+
