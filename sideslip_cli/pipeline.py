@@ -185,6 +185,25 @@ def result_name(log: Path) -> str:
     return Path(name).stem
 
 
+# A result folder's name in UTF-8 bytes at most: file systems allow 255 bytes per name, and the
+# results are written through a hidden ".<name>.tmp-<host>-<pid>-<random>" folder first
+# (reports.atomic; up to ~90 bytes more with a 64-byte host name) and sensitivity adds
+# ".sensitivity". A 240-byte log name (120 "ä") failed at the write with "File name too long",
+# after the whole estimation.
+MAX_RESULT_FOLDER_BYTES = 140
+
+
+def fit_folder_name(name: str) -> str:
+    """``name`` itself when it fits MAX_RESULT_FOLDER_BYTES, else its start (cut at a character)
+    followed by ``~`` and 10 hex digits of its SHA-256, so that two long names stay apart."""
+    raw = name.encode("utf-8")
+    if len(raw) <= MAX_RESULT_FOLDER_BYTES:
+        return name
+    tag = "~" + hashlib.sha256(raw).hexdigest()[:10]
+    head = raw[: MAX_RESULT_FOLDER_BYTES - len(tag)].decode("utf-8", errors="ignore").rstrip()
+    return head + tag
+
+
 def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[Path, str]:
     """One result folder name per log, never shared: the log's stem, except that a later log whose
     stem an earlier one already has gets its folder path (relative to ``root``, default the logs'
@@ -211,6 +230,7 @@ def result_folder_names(logs: Sequence[Path], root: Path | None = None) -> dict[
             name, k = base, 2
             while name in taken:
                 name, k = f"{base}_{k}", k + 1
+        name = fit_folder_name(name)
         taken.add(name)
         names[log] = by_file[log.resolve()] = name
     return names
@@ -778,7 +798,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         setup = prepare_setup(log, options, label)
         if options.config_path is None and (note := parent_config_note(log, setup.config_path, setup.config)):
             outcome.notes.append(note)
-        result_dir = Path(options.out_dir) / (name or result_name(log))
+        result_dir = Path(options.out_dir) / (name or fit_folder_name(result_name(log)))
         outcome.result_dir = result_dir
         if not options.force and is_current(result_dir, setup.key, options.plots):
             outcome.status = "skipped"

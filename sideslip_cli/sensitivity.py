@@ -15,7 +15,8 @@ import pandas as pd
 
 from filters.errors import ConfigError, UsageError
 from filters.reference import wrap_angle_rad
-from sideslip_cli.pipeline import RunOptions, engine_for_log, manoeuvre_label, prepare, prepare_setup, result_name, rms_row
+from sideslip_cli.pipeline import (RunOptions, engine_for_log, fit_folder_name, manoeuvre_label, prepare, prepare_setup,
+                                   result_name, rms_row)
 
 # The paper's three: trailer yaw inertia, trailer sprung-mass roll inertia, trailer CoG height.
 DEFAULT_PARAMETERS = ("trailer.yaw_inertia", "trailer.roll_inertia", "trailer.roll_axis_to_cog")
@@ -119,7 +120,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
             rows.append({"parameter": name, "factor": factor, "value": base * factor, **row})
             traces[name][factor] = np.degrees(run.beta1_rad)
     table = pd.DataFrame(rows)
-    out_dir = Path(options.out_dir) / f"{result_name(log)}.sensitivity"
+    out_dir = Path(options.out_dir) / f"{fit_folder_name(result_name(log))}.sensitivity"
     with atomic_directory(out_dir) as tmp:
         table.to_csv(tmp / "sensitivity.csv", index=False, float_format="%.9g")
         if options.plots:

@@ -152,3 +152,15 @@ def test_an_observer_named_twice_runs_once() -> None:
     from sideslip_cli.commands.options import parse_observers
 
     assert parse_observers("kf, KF,laukf,kf") == ("kf", "laukf")
+
+
+def test_a_log_with_a_very_long_non_ascii_name_is_written(log_folder: Path, tmp_path: Path) -> None:
+    # 120 x "ä" (240 bytes, a legal name): the estimation ran, then "write: ... File name too long"
+    log = log_folder / ("ä" * 120 + ".blf")
+    _low_mu_log(log_folder).rename(log)
+    out = tmp_path / "out"
+    result = _run("run", str(log), "--out", str(out), "--engine", "numpy", "--no-plots")
+    assert result.exit_code == 0, result.output
+    (folder,) = [p for p in out.iterdir() if not p.name.startswith(".")]
+    assert folder.name.startswith("ää") and (folder / "rms.csv").is_file()
+    assert pd.read_csv(folder / "rms.csv")["rms_deg"].notna().all()

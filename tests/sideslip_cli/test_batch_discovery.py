@@ -103,3 +103,14 @@ def test_a_copy_of_a_log_under_another_name_is_noted_once(tmp_path: Path) -> Non
     notes = duplicate_log_notes(outcomes, tmp_path / "logs")
     assert notes == [notes[0]] and notes[0].startswith("lc.blf, lc_copy.blf are the same log (identical SHA-256)")
     assert duplicate_log_notes(outcomes[2:], tmp_path / "logs") == []
+
+
+def test_long_names_are_cut_to_fit_the_file_system_and_stay_apart(tmp_path: Path) -> None:
+    # a 244-byte log name failed at the write ("File name too long": the hidden temporary folder
+    # adds ~40-90 bytes); two long names that share their start must not share a folder
+    from sideslip_cli.pipeline import MAX_RESULT_FOLDER_BYTES
+    a, b = tmp_path / ("ä" * 120 + "_a.csv"), tmp_path / ("ä" * 120 + "_b.csv")
+    short = tmp_path / "lc.csv"
+    names = result_names([a, b, short])
+    assert all(len(n.encode("utf-8")) <= MAX_RESULT_FOLDER_BYTES for n in names.values()), names
+    assert names[a] != names[b] and names[a].startswith("ää") and names[short] == "lc"
