@@ -661,6 +661,10 @@ def _steady_speed(u: np.ndarray, rate_hz: float) -> np.ndarray:
     return steady
 
 
+# log(a_y slope / wheels' ratio) when the speed alone is wrong (wheel_slip_check)
+SPEED_SUSPECT_LOG_RANGE = (-0.5, 0.3)
+
+
 def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> CheckResult:
     """Median omega R / u per wheel above SLIP_MIN_SPEED_M_S; a slip beyond SLIP_LIMIT is a finding."""
     result = CheckResult("wheel_slip")
@@ -703,8 +707,10 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
     speed_suspect = False
     if all_bad and lat_accel is not None and lat_accel.status != STATUS_NOT_APPLICABLE:
         slope = lat_accel.numbers.get("slope", math.nan)
-        # speed wrong by a factor f: a_y / (u r) = 1 / f and omega R / u = 1 / f as well
-        speed_suspect = slope > 0 and abs(math.log(slope / ratio)) < 0.3
+        # speed wrong by a factor f: a_y / (u r) = k / f and omega R / u = 1 / f, k the accelerometer's
+        # own slope on a right speed: 1.00-1.08 in quasi-steady turns, down to 0.66 sliding (the
+        # u beta' term), so slope / ratio = k within exp(-0.5) = 0.61 ... exp(0.3) = 1.35
+        speed_suspect = slope > 0 and SPEED_SUSPECT_LOG_RANGE[0] < math.log(slope / ratio) < SPEED_SUSPECT_LOG_RANGE[1]
     if speed_suspect:
         mixup = unit_mixup(1.0 / ratio)
         result.findings.append(Finding(

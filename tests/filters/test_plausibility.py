@@ -103,6 +103,19 @@ def test_speed_in_kmh_read_as_m_s_names_speed():
     assert "km/h read as m/s" in slip.message and 'unit = "km/h"' in slip.fix
 
 
+def test_speed_in_kmh_is_named_on_a_sliding_manoeuvre_too():
+    # a sliding low-mu lane change: a_y / (u r) is 0.66-0.7 (the u beta' term, docs/checks.md), so with
+    # the speed 3.6 x too large the accelerometer's slope (0.19) and the wheels' ratio (0.28) differ by
+    # more than the clean 1.0-1.08 would give; the speed is still the one channel that explains both
+    # (benchmarks/checks.py's ASD lane change named the wheels and the accelerometer instead)
+    ch = lane_change()
+    r = ch["tractor_yaw_rate"]
+    ch["tractor_lat_accel"] = 0.68 * U_M_S * r + np.random.default_rng(5).normal(0, 0.3, r.size)
+    ch["speed"] = ch["speed"] * 3.6
+    found = findings(ch)
+    assert [f.channel for f in found] == ["speed"], [f.text() for f in found]
+
+
 @pytest.mark.parametrize("factor, mixup", [(3.6, "km/h read as m/s"), (2 * math.pi / 60, "rad/s read as rpm")])
 def test_wheel_speeds_in_the_wrong_unit_name_the_wheels(factor, mixup):
     ch = lane_change()
