@@ -177,9 +177,10 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                        hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
     # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
-    deltas = suffix == ".asc" and asc_timestamps_relative(path)
+    head = asc_head(path) if suffix == ".asc" else ""
+    deltas = asc_timestamps_relative(head)
     if suffix == ".asc":
-        unreadable = asc_unreadable_date(path)
+        unreadable = asc_unreadable_date(head)
         if unreadable is not None:  # python-can would refuse the whole log; its times are still good
             kwargs = {"relative_timestamp": True}
             if warnings is not None:
@@ -214,15 +215,21 @@ _ASC_RELATIVE = re.compile(r"^\s*base\s+(?:hex|dec)\s+timestamps\s+relative\b", 
 _LEADING_TIME = re.compile(r"^(\s*)(\d+\.\d+)(?=\s)")
 
 
-def asc_timestamps_relative(path: Path, limit: int = 1 << 16) -> bool:
-    """True if an ASC log's header says ``timestamps relative``: each line's time is the interval
-    since the line before (Vector's alternative to ``absolute``), which python-can reads as absolute."""
+def asc_head(path: Path, limit: int = 1 << 16) -> str:
+    """The first ``limit`` characters of an ASC log (gzip or not), where its header lines are; "" when
+    it cannot be read (the reader then says why)."""
     opener = gzip.open if is_compressed(path) else open
     try:
         with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
-            head = fh.read(limit)
+            return fh.read(limit)
     except (OSError, EOFError):
-        return False
+        return ""
+
+
+def asc_timestamps_relative(head: str) -> bool:
+    """True if an ASC log's header (:func:`asc_head`) says ``timestamps relative``: each line's time is
+    the interval since the line before (Vector's alternative to ``absolute``), which python-can reads
+    as absolute."""
     return _ASC_RELATIVE.search(head) is not None
 
 
@@ -230,18 +237,12 @@ _ASC_DATES = (re.compile(r"^\s*date\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORE
               re.compile(r"^\s*begin\s+triggerblock\s+\w+\s+(?P<datetime_string>.+)$", re.IGNORECASE | re.MULTILINE))
 
 
-def asc_unreadable_date(path: Path, limit: int = 1 << 16) -> str | None:
-    """The ``date`` or ``Begin Triggerblock`` date of an ASC header that python-can cannot parse
-    (it raises on it and reads no frame), or None. Vector's loggers write the logging PC's locale:
-    ``Di Jun 16 09:30:00.000 vorm. 2026`` is not one of python-can's formats."""
+def asc_unreadable_date(head: str) -> str | None:
+    """The ``date`` or ``Begin Triggerblock`` date of an ASC header (:func:`asc_head`) that python-can
+    cannot parse (it raises on it and reads no frame), or None. Vector's loggers write the logging
+    PC's locale: ``Di Jun 16 09:30:00.000 vorm. 2026`` is not one of python-can's formats."""
     import can
 
-    opener = gzip.open if is_compressed(path) else open
-    try:
-        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
-            head = fh.read(limit)
-    except (OSError, EOFError):
-        return None
     for pattern in _ASC_DATES:
         match = pattern.search(head)
         if match is None:
