@@ -32,7 +32,7 @@ import pandas as pd
 
 from filters.errors import SideslipError, UsageError
 from reports.atomic import atomic_write_bytes, atomic_write_text
-from reports.plots import A4_LANDSCAPE_IN
+from reports.plots import A4_LANDSCAPE_IN, EM_PER_CHAR
 from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, SMOOTHED_SUFFIX, SPEC_RMS_COLUMNS, SUMMARY_FILE,
                                  TIMESERIES_FILE, base_observer, estimate_columns, read_rms_csv, read_summary,
                                  with_failure_column)
@@ -283,11 +283,10 @@ TABLE_CHECKS_WIDTH = 0.08
 TABLE_OBSERVERS_WIDTH = 0.46
 TABLE_MIN_OBSERVER_WIDTH = 0.05
 TABLE_FONT_PT = 11
-# average advance of a character over the font size, DejaVu Sans (matplotlib's default): regular
-# text and numbers about 0.6 em (the headings are measured: _heading_font); a cell's text gets at most
-# CELL_FILL of the cell's width (the rest is its padding). What is estimated here is measured in
-# tests/reports/test_batch_report.py: every text inside its cell, drawn.
-EM_REGULAR = 0.6
+# characters are estimated at reports.plots.EM_PER_CHAR of the font size (the headings are
+# measured: _heading_font); a cell's text gets at most CELL_FILL of the cell's width (the rest is
+# its padding). What is estimated here is measured in tests/reports/test_batch_report.py: every
+# text inside its cell, drawn.
 CELL_FILL = 0.84
 
 
@@ -309,14 +308,14 @@ def middle_shorten(text: str, limit: int) -> str:
     return text[:head] + "…" + (text[-tail:] if tail else "")
 
 
-def _fit_chars(width_pt: float, font_pt: float, em: float = EM_REGULAR) -> int:
+def _fit_chars(width_pt: float, font_pt: float) -> int:
     """How many characters of ``font_pt`` text fit a cell ``width_pt`` wide."""
-    return max(int(CELL_FILL * width_pt / (em * font_pt)), 1)
+    return max(int(CELL_FILL * width_pt / (EM_PER_CHAR * font_pt)), 1)
 
 
-def _fit_font(width_pt: float, chars: int, em: float, largest: float = TABLE_FONT_PT) -> float:
+def _fit_font(width_pt: float, chars: int, largest: float = TABLE_FONT_PT) -> float:
     """The font size (pt, at most ``largest``) at which ``chars`` characters fit ``width_pt``."""
-    return min(largest, CELL_FILL * width_pt / (em * max(chars, 1)))
+    return min(largest, CELL_FILL * width_pt / (EM_PER_CHAR * max(chars, 1)))
 
 
 def _heading_font(width_pt: float, lines: Sequence[str], largest: float = TABLE_FONT_PT) -> float:
@@ -356,7 +355,7 @@ def _table_pages(table: pd.DataFrame, provenance: list[str],
     heading_pt = [_heading_font(w, lines) for w, lines in zip(width_pt, heading_lines)]
     if n_obs:
         heading_pt[2:2 + n_obs] = [min(heading_pt[2:2 + n_obs])] * n_obs
-    number_pt = min(_fit_font(w, len("99.99"), EM_REGULAR) for w in width_pt[2:2 + n_obs]) if n_obs else TABLE_FONT_PT
+    number_pt = min(_fit_font(w, len("99.99")) for w in width_pt[2:2 + n_obs]) if n_obs else TABLE_FONT_PT
     headings = ["\n".join(lines) for lines in heading_lines]
     rows = display_rows(table)
     if checks is not None:
