@@ -54,6 +54,23 @@ class SignalStats:
     minimum: float = float("inf")
     maximum: float = float("-inf")
     unit: str | None = None
+    short: int = 0       # frames too short for the signal's bytes (NaN, counted in count, not in valid)
+
+
+@dataclass
+class ShortFrames:
+    """Frames of one message too short (DLC) for the bytes one of its signals needs (``need_bytes``)."""
+
+    need_bytes: int
+    count: int = 0
+    lengths: set = field(default_factory=set)   # the short frames' payload lengths (bytes)
+
+    def add(self, lengths: np.ndarray) -> None:
+        short = lengths[lengths < self.need_bytes]
+        if short.size:
+            self.count += int(short.size)
+            if len(self.lengths) < 8:
+                self.lengths.update(np.unique(short).tolist())
 
 
 @dataclass
@@ -76,9 +93,23 @@ class CanScan:
     samples: dict[tuple[str, str], dict[int, list]] = field(default_factory=dict)
     times: dict[str, dict[int, list]] = field(default_factory=dict)
     signal_stats: dict[tuple[str, str], SignalStats] = field(default_factory=dict)
+    # (message, signal) -> bus channel -> ShortFrames: frames too short for the signal (its sample is NaN)
+    short_for_signal: dict[tuple[str, str], dict[int, "ShortFrames"]] = field(default_factory=dict)
     source_addresses: dict[str, set] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
+
+    def short_frames_for(self, message: str, signal: str, bus: int | None = None) -> ShortFrames | None:
+        """The frames of ``message`` (on ``bus``, or all buses) too short for ``signal``, or None if none were."""
+        per_bus = self.short_for_signal.get((message, signal), {})
+        chosen = [per_bus[b] for b in sorted(per_bus) if bus is None or b == bus]
+        if not chosen:
+            return None
+        total = ShortFrames(chosen[0].need_bytes)
+        for part in chosen:
+            total.count += part.count
+            total.lengths |= part.lengths
+        return total if total.count else None
 
     def buses(self, message: str, signal: str) -> list[int]:
         """The bus channels (as the log numbers them) on which the signal's message arrived."""
@@ -194,12 +225,18 @@ def scan_can_log(path: Path, database: CanDatabase, wanted: dict[str, set[str]] 
                     for name in names:
                         scan.samples.setdefault((msg.name, name), {}).setdefault(bus, []).append(
                             decoded[name][sel])
+                        if short.any():
+                            need = msg.signals[name].end_byte
+                            per_bus = scan.short_for_signal.setdefault((msg.name, name), {})
+                            per_bus.setdefault(bus, ShortFrames(need)).add(lengths[sel])
             for name, values in decoded.items():
                 if summarise_all:
                     ss = scan.signal_stats.setdefault((msg.name, name), SignalStats(unit=msg.signals[name].unit))
                     finite = values[np.isfinite(values)]
                     ss.count += len(values)
                     ss.valid += len(finite)
+                    if short.any():
+                        ss.short += int(np.count_nonzero(lengths < msg.signals[name].end_byte))
                     if finite.size:
                         ss.minimum = min(ss.minimum, float(finite.min()))
                         ss.maximum = max(ss.maximum, float(finite.max()))

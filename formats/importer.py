@@ -194,16 +194,33 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         if src.bus is None and len(buses) > 1:
             raw.warnings.append(f"{canonical}: {m.name} arrives on buses {', '.join(map(str, buses))}; their samples "
                                 f"are merged (add bus = N to the channel source to pick one)")
+        short = scan.short_frames_for(m.name, src.signal, src.bus)
+        if short is not None and short.count == v.size:
+            missing[canonical] = f"signal {src.describe()}: {_short_frames_text(short, v.size, m, src.signal)}"
+            continue
         if not np.isfinite(v).any():
             missing[canonical] = (f"{m.name}.{src.signal}: every one of its {v.size} samples is 'not available' "
                                   f"(J1939 N/A or error) or in another multiplexer branch")
             continue
+        if short is not None:
+            raw.warnings.append(f"{canonical}: {_short_frames_text(short, v.size, m, src.signal)}; those samples "
+                                "are dropped, never read from bytes the frame does not have")
         sig = m.signals[src.signal]
         bus = f", bus {src.bus}" if src.bus is not None else ""
         raw.channels[canonical] = RawChannel(
             t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
                   f"{m.database_name})", discrete=sig.discrete, declared_unit=sig.unit)
     return raw
+
+
+def _short_frames_text(short, frames: int, message, signal: str) -> str:
+    """Words for the frames of ``message`` too short for ``signal`` (:class:`formats.can_log.ShortFrames`)."""
+    lengths = "/".join(str(n) for n in sorted(short.lengths))
+    every = "every one" if short.count == frames else f"{short.count}"
+    return (f"{every} of the {frames} {message.name} frames (id 0x{message.frame_id:X}) carry {lengths} data bytes, "
+            f"fewer than the {short.need_bytes} bytes signal {signal} needs (the database gives the message "
+            f"{message.length} bytes): "
+            "frames cut short by the logger, or a database for another version of the message")
 
 
 def _same_pgn_note(messages, scan) -> str:

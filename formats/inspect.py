@@ -109,8 +109,10 @@ class InspectReport:
             lines.append(f"decoded signals ({len(self.signals)}):")
             for s in self.signals:
                 rng = (f"{s['min']:.6g} .. {s['max']:.6g}" if s.get("valid") else "no valid sample")
+                invalid, short = s["count"] - s["valid"] - s.get("short", 0), s.get("short", 0)
+                notes = ([f"{invalid} not available"] if invalid else []) + ([f"{short} in frames too short"] if short else [])
                 lines.append(f"  {s['message']}.{s['signal']}  [{s.get('unit') or '-'}]  {rng}"
-                             + (f"  ({s['count'] - s['valid']} not available)" if s['count'] != s['valid'] else ""))
+                             + (f"  ({', '.join(notes)})" if notes else ""))
         if self.config_path is not None:
             lines.append(f"channels (config {self.config_path}):")
             for name, where in self.resolved.items():
@@ -157,7 +159,7 @@ def _inspect_can(path: Path, config: SideslipConfig, report: InspectReport) -> N
                                            st.max_gap_s if st.count > 1 else float("nan"), st.max_gap_at_s))
     for (message, signal), ss in scan.signal_stats.items():
         report.signals.append({"message": message, "signal": signal, "unit": ss.unit, "count": ss.count,
-                               "valid": ss.valid, "min": ss.minimum, "max": ss.maximum})
+                               "valid": ss.valid, "short": ss.short, "min": ss.minimum, "max": ss.maximum})
     report.warnings.extend(scan.warnings)
 
 
