@@ -267,10 +267,15 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
         if t.size == 0:
             raw.missing[canonical] = f"topic {src.topic} has no messages"
             continue
+        failed = scan.field_failures.get((src.topic, src.field), 0)
         if not np.isfinite(v).any():
-            why = f"field {src.field!r} not found or not a number ({err})" if err else f"field {src.field!r} is never a number"
+            why = f"field {src.field!r} {err}" if err else f"field {src.field!r} is never a number"
             raw.missing[canonical] = f"{src.topic}: {why}; nearest fields: {_nearest(src.field, topic.fields)}"
             continue
+        if failed:
+            raw.warnings.append(f"{canonical}: {failed} of the {t.size} messages on {src.topic} give no number for "
+                                f"{src.field!r} (in the first, it {err}); those samples are dropped (does the "
+                                "topic's message layout change within the file?)")
         check_clock(path, t, scan.first_s, f"{canonical} (MCAP topic {src.topic})", values=v)
         raw.channels[canonical] = RawChannel(t, v, f"MCAP {src.topic}:{src.field} ({topic.schema}, {topic.encoding})")
     return raw

@@ -51,7 +51,8 @@ class McapScan:
     last_s: float = float("-inf")
     topics: dict[str, TopicStats] = field(default_factory=dict)
     samples: dict[tuple[str, str], tuple[list, list]] = field(default_factory=dict)
-    field_errors: dict[tuple[str, str], str] = field(default_factory=dict)
+    field_errors: dict[tuple[str, str], str] = field(default_factory=dict)   # the first failure, in words
+    field_failures: dict[tuple[str, str], int] = field(default_factory=dict)  # messages where the field failed
     warnings: list[str] = field(default_factory=list)
     profile: str = ""
     library: str = ""
@@ -120,6 +121,50 @@ def get_field(message: Any, dotted: str) -> Any:
         else:
             value = getattr(value, part)
     return value
+
+
+class NotANumber(ValueError):
+    """A message field that is present but holds no measurement (a flag, text, a list, a nested message)."""
+
+
+def _child_names(value: Any) -> list[str]:
+    if isinstance(value, dict):
+        return [str(k) for k in value]
+    if hasattr(value, "DESCRIPTOR") and hasattr(value.DESCRIPTOR, "fields"):  # protobuf
+        return [f.name for f in value.DESCRIPTOR.fields]
+    names = list(getattr(value, "__slots__", ()) or ())
+    if not names and hasattr(value, "__dict__"):
+        names = list(vars(value))
+    return [n for n in names if not n.startswith("_")]
+
+
+def field_number(value: Any, dotted: str) -> float:
+    """The number a decoded field holds, as float; :class:`NotANumber` saying what it holds instead.
+
+    Integers and floats (also numpy scalars) are numbers. A boolean is refused, not read as 0/1: no
+    canonical channel is a flag, and interpolated onto the grid a flag would become fractions of
+    one. A string is refused even when it spells a number (text is not a measurement; ``"nan"``
+    and ``"1e3"`` would pass ``float``). A list needs an element index, a nested message a field.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise NotANumber(f"is a boolean ({str(bool(value)).lower()}), not a measurement: no channel is a "
+                         "true/false flag")
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        raise NotANumber(f"is a string ({value[:24]!r}), not a number")
+    if value is None:
+        raise NotANumber("is null (no value)")
+    if isinstance(value, (list, tuple, np.ndarray, bytes, bytearray)) or (
+            hasattr(value, "__len__") and hasattr(value, "__getitem__") and not _child_names(value)):
+        what = "bytes" if isinstance(value, (bytes, bytearray)) else "values"
+        raise NotANumber(f"is a list of {len(value)} {what}: give one element, e.g. {dotted}[0]")
+    children = _child_names(value)
+    if children:
+        example = (numeric_fields(value, limit=1) or children)[0]
+        raise NotANumber(f"is a nested message (fields {', '.join(children[:6])}{' ...' if len(children) > 6 else ''}): "
+                         f"give one, e.g. {dotted}.{example}")
+    raise NotANumber(f"is a {type(value).__name__}, not a number")
 
 
 def numeric_fields(message: Any, prefix: str = "", depth: int = 0, limit: int = 200) -> list[str]:
@@ -343,10 +388,19 @@ def _on_message(scan, record, channels, schemas, decoders, factories, wanted, us
         stats.fields = numeric_fields(message)
     for dotted in fields or ():
         try:
-            value = float(get_field(message, dotted))
+            value = field_number(get_field(message, dotted), dotted)
+        except NotANumber as exc:
+            _field_failed(scan, channel.topic, dotted, str(exc))
+            value = math.nan
         except (AttributeError, KeyError, IndexError, TypeError, ValueError) as exc:
-            scan.field_errors.setdefault((channel.topic, dotted), f"{type(exc).__name__}: {exc}")
+            _field_failed(scan, channel.topic, dotted, f"is not in the message ({type(exc).__name__}: {exc})")
             value = math.nan
         times, values = scan.samples.setdefault((channel.topic, dotted), ([], []))
         times.append(t)
         values.append(value)
+
+
+def _field_failed(scan: McapScan, topic: str, dotted: str, why: str) -> None:
+    key = (topic, dotted)
+    scan.field_errors.setdefault(key, why)
+    scan.field_failures[key] = scan.field_failures.get(key, 0) + 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -160,3 +162,73 @@ def test_mcap_cut_before_any_message_is_a_truncated_log_error(realdata, tmp_path
     with pytest.raises(TruncatedLogError, match="damaged or truncated before any complete message") as info:
         scan_mcap_log(cut)
     assert info.value.path == cut
+
+
+def _json_mcap(path, messages, rate_hz=20.0):
+    """A chunked JSON MCAP with one topic /veh carrying ``messages`` (dicts) at ``rate_hz``."""
+    import json
+
+    from mcap.writer import Writer
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=2000)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i, msg in enumerate(messages):
+            ns = int(1e9 + i * 1e9 / rate_hz)
+            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+        w.finish()
+    return path
+
+
+FIELDS_TOML = """[channels]
+speed = {{ topic = "/veh", field = "speed", unit = "m/s" }}
+steer = {{ topic = "/veh", field = "{steer}", unit = "rad" }}
+tractor_yaw_rate = {{ topic = "/veh", field = "yaw", unit = "rad/s" }}
+tractor_lat_accel = {{ topic = "/veh", field = "ay", unit = "m/s^2" }}
+"""
+
+
+@pytest.mark.parametrize("field, why", [
+    ("brake", "field 'brake' is a boolean (true), not a measurement"),
+    ("mode", "field 'mode' is a string ('1.5'), not a number"),
+    ("rates", "field 'rates' is a list of 3 values: give one element, e.g. rates[0]"),
+    ("nothing", "field 'nothing' is null (no value)"),
+    ("wheel", "field 'wheel' is a nested message (fields angle, unit): give one, e.g. wheel.angle"),
+])
+def test_a_field_that_holds_no_measurement_is_refused_with_what_it_holds(tmp_path, field, why):
+    """A boolean is never interpolated into fractions of one at the grid (0.37 ...), and a string
+    that spells a number is not read as one: each is refused as a channel, saying what it holds."""
+    path = _json_mcap(tmp_path / "fields.mcap", [
+        {"speed": 10.0, "yaw": 0.0, "ay": 0.0, "brake": i % 7 == 0, "mode": "1.5", "rates": [0.1, 0.2, 0.3], "nothing": None,
+         "wheel": {"angle": 0.01 * i, "unit": "rad"}} for i in range(60)])
+    (tmp_path / "sideslip.toml").write_text(FIELDS_TOML.format(steer=field))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    assert "steer" not in log.channels and why in log.missing["steer"]
+    with pytest.raises(MissingChannelError, match=re.escape(why)):
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+
+
+def test_a_field_missing_from_part_of_the_file_is_named_in_a_warning(tmp_path):
+    """The message layout changes half-way (speed becomes velocity.x): the samples that remain are
+    used, and a warning says how many messages gave no number and why."""
+    path = _json_mcap(tmp_path / "change.mcap", [{"speed": 10.0, "wheel": 0.1, "yaw": 0, "ay": 0} if i < 40 else
+                                                 {"velocity": {"x": 10.0}, "wheel": 0.1, "yaw": 0, "ay": 0}
+                                                 for i in range(100)])
+    (tmp_path / "sideslip.toml").write_text(FIELDS_TOML.format(steer="wheel"))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    warning = [w for w in log.warnings if w.startswith("speed: ")]
+    assert len(warning) == 1 and "60 of the 100 messages on /veh give no number for 'speed'" in warning[0]
+    assert "is not in the message" in warning[0]
+    assert log.stats["channels"]["speed"]["samples"] == 40
+
+
+def test_cdr_booleans_and_byte_arrays_are_refused_named(realdata):
+    scan = scan_mcap_log(realdata / CDR_TEST, {"/test_topic": {"bool_value", "uint8_value"},
+                                               "/array_topic": {"byte_values", "byte_values[1]"}})
+    assert scan.field_errors[("/test_topic", "bool_value")].startswith("is a boolean")
+    assert np.isnan(scan.series("/test_topic", "bool_value")[1]).all()
+    assert np.isfinite(scan.series("/test_topic", "uint8_value")[1]).all()
+    assert scan.field_errors[("/array_topic", "byte_values")] == "is a list of 3 bytes: give one element, e.g. byte_values[0]"
+    assert np.isfinite(scan.series("/array_topic", "byte_values[1]")[1]).all()
