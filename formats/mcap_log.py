@@ -14,6 +14,7 @@ import contextlib
 import io
 import json
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -236,9 +237,11 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
                             wanted, use_publish, list_fields)
         return scan
 
+    checked = _CrcCheckedRecords(path)
     try:
         with open(path, "rb") as fh:
-            scan = consume(StreamReader(fh, skip_magic=False).records)
+            scan = consume(checked.records(StreamReader(fh, skip_magic=False, emit_chunks=True, validate_crcs=True)))
+        scan.warnings.extend(checked.warnings(path, scan.first_s))
     except Exception as exc:  # the stream reader raises its own errors at the damage
         detail = f"{type(exc).__name__}: {exc}".strip().rstrip(":")
         salvaged = _SalvageRecords(path)
@@ -254,6 +257,86 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
             scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
                                  f"{topic.undecodable}")
     return scan
+
+
+class _CrcCheckedRecords:
+    """The records of an MCAP stream (a ``StreamReader`` with ``emit_chunks`` and ``validate_crcs``),
+    every chunk's CRC checked before its messages are used.
+
+    Neither the reader nor a chunk's compression (zstd frames carry no checksum unless asked, a
+    stored chunk none at all) notices a damaged byte inside a chunk: a digit changed in a JSON
+    message would be read as another number. A chunk whose uncompressed CRC (when the writer
+    stored one) does not match is skipped whole and named in a warning; the chunks before and
+    after it are read as usual. A data-section CRC that does not match (the damage is outside the
+    chunks) is a warning too, since which record it hit cannot be told.
+
+    A skipped chunk may hold the first Schema and Channel records of topics that later chunks use
+    (writers put them in the chunk of a channel's first message): they are taken from the file's
+    summary section instead (read once, at the first bad chunk), so later chunks still decode.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.bad_chunks: list[tuple[float, float]] = []   # (first, last) log time of each skipped chunk, s
+        self.data_section_damaged = False
+        self.unchunked_messages = 0
+        self.summary_read: bool | None = None   # None: not needed; False: no summary section to take channels from
+
+    def _summary_records(self) -> list:
+        from mcap.reader import make_reader
+
+        try:
+            with open(self.path, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+        except Exception:  # noqa: BLE001 - no (readable) summary section: a recording that was not closed
+            summary = None
+        self.summary_read = summary is not None
+        if summary is None:
+            return []
+        return list(summary.schemas.values()) + list(summary.channels.values())
+
+    def records(self, reader):
+        from mcap.records import Chunk, DataEnd, Message
+        from mcap.stream_reader import CRCValidationError, breakup_chunk
+
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except CRCValidationError:
+                        self.bad_chunks.append((record.message_start_time / 1e9, record.message_end_time / 1e9))
+                        if self.summary_read is None:
+                            yield from self._summary_records()
+                        continue
+                    yield from inner
+                else:
+                    if isinstance(record, Message):
+                        self.unchunked_messages += 1
+                    yield record
+        except CRCValidationError as exc:
+            if not isinstance(exc.record, DataEnd):
+                raise
+            self.data_section_damaged = True  # only the summary section follows DataEnd: nothing lost
+
+    def warnings(self, path: Path, first_s: float) -> list[str]:
+        out = []
+        if self.bad_chunks:
+            spans = ", ".join(f"{a - first_s:.3f} .. {b - first_s:.3f} s" for a, b in self.bad_chunks[:4])
+            before = min(a for a, _ in self.bad_chunks) < first_s
+            spans += " from the first message read (negative: before it)" if before else " (a gap there)"
+            out.append(f"{path.name}: {len(self.bad_chunks)} chunk(s) fail their CRC check (damaged bytes), and "
+                       f"their messages are skipped, never decoded: log times {spans}"
+                       f"{' ...' if len(self.bad_chunks) > 4 else ''}"
+                       + ("" if self.summary_read else "; the file has no summary section, so topics first declared in "
+                          "a skipped chunk are not read after it either")
+                       + "; copy the recording again")
+        if self.data_section_damaged and not self.bad_chunks:
+            where = (f"one of the {self.unchunked_messages} messages stored outside chunks may be wrong"
+                     if self.unchunked_messages else "outside the chunks, which were all intact")
+            out.append(f"{path.name}: the data section fails its CRC check (damaged bytes): {where}; "
+                       "copy the recording again")
+        return out
 
 
 RECORD_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
@@ -314,6 +397,7 @@ class _SalvageRecords:
         # chunk: start u64, end u64, uncompressed size u64, crc u32, compression (u32 len + str), records (u64 len + bytes)
         if len(body) < 32:
             return False
+        crc = int.from_bytes(body[24:28], "little")
         clen = int.from_bytes(body[28:32], "little")
         compression = body[32:32 + clen].decode("ascii", "replace")
         offset = 32 + clen + 8
@@ -333,6 +417,9 @@ class _SalvageRecords:
                 return False
         except Exception:  # noqa: BLE001 - a corrupt compressed stream: nothing more to salvage
             return False
+        size = int.from_bytes(body[16:24], "little")
+        if crc and len(records) == size and zlib.crc32(records) != crc:
+            return False   # a whole chunk with damaged bytes: its messages are not used (a cut one cannot be checked)
         return (yield from _records_from(records))
 
 

@@ -232,3 +232,74 @@ def test_cdr_booleans_and_byte_arrays_are_refused_named(realdata):
     assert np.isfinite(scan.series("/test_topic", "uint8_value")[1]).all()
     assert scan.field_errors[("/array_topic", "byte_values")] == "is a list of 3 bytes: give one element, e.g. byte_values[0]"
     assert np.isfinite(scan.series("/array_topic", "byte_values[1]")[1]).all()
+
+
+def _first_chunk_records_at(data: bytes) -> tuple[int, int]:
+    """(start, end) byte offsets of the (compressed) records of the file's first chunk."""
+    pos = 8
+    while True:
+        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        if opcode == 0x06:   # chunk: start, end, uncompressed size (u64 each), crc (u32), compression, records
+            clen = int.from_bytes(data[pos + 9 + 28:pos + 9 + 32], "little")
+            start = pos + 9 + 32 + clen + 8
+            return start, pos + 9 + length
+        pos += 9 + length
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_a_chunk_with_a_bad_crc_is_skipped_not_decoded_into_other_numbers(tmp_path, compression):
+    """One byte of the first chunk changed: without the CRC check a stored chunk's JSON digit would
+    read as another speed. The chunk is skipped with a warning; every value read is one written."""
+    import json
+
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "crc.mcap"
+    speeds = [round(10.0 + 0.01 * i, 2) for i in range(400)]
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=2000, compression=CompressionType.NONE if compression == "none" else CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i, speed in enumerate(speeds):
+            ns = int(1e9 + i * 1e7)
+            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps({"speed": speed}).encode())
+        w.finish()
+    data = bytearray(path.read_bytes())
+    start, end = _first_chunk_records_at(bytes(data))
+    if compression == "none":
+        at = data.index(b'"speed": 10.1', start)      # a digit inside a message: 10.1x -> 19.1x m/s
+        data[at + 10] = ord("9")
+    else:
+        data[(start + end) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    _, v = scan.series("/veh", "speed")
+    assert 0 < v.size < len(speeds) and set(v.tolist()) <= set(speeds)
+    assert any("CRC" in w or "does not decode" in w for w in scan.warnings), scan.warnings
+
+
+def test_a_bad_data_section_crc_of_an_unchunked_file_is_a_warning(tmp_path):
+    """Messages outside chunks have only the data section's CRC: which one is damaged cannot be told,
+    so the file is read and a warning says that a message may be wrong."""
+    import json
+
+    from mcap.writer import IndexType, Writer
+
+    path = tmp_path / "flat.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, use_chunking=False, index_types=IndexType.NONE, enable_data_crcs=True)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(50):
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
+        w.finish()
+    assert scan_mcap_log(path, {"/veh": {"speed"}}).warnings == []
+    data = bytearray(path.read_bytes())
+    data[data.index(b"10.1") + 1] = ord("9")
+    path.write_bytes(bytes(data))
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    assert scan.messages == 50
+    assert scan.warnings == ["flat.mcap: the data section fails its CRC check (damaged bytes): one of the 50 messages "
+                             "stored outside chunks may be wrong; copy the recording again"]
