@@ -267,6 +267,11 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
         if t.size == 0:
             raw.missing[canonical] = f"topic {src.topic} has no messages"
             continue
+        if config.mcap_time == "publish" and t.size > 1 and t.min() == t.max():
+            raw.missing[canonical] = (f"topic {src.topic}: every one of its {t.size} messages has the publish time "
+                                      f"{t[0] * 1e9:.0f} ns (its writer did not set it per message), and [mcap] time = \"publish\" "
+                                      "puts them all at one instant: use the log time (remove that line)")
+            continue
         failed = scan.field_failures.get((src.topic, src.field), 0)
         if not np.isfinite(v).any():
             why = f"field {src.field!r} {err}" if err else f"field {src.field!r} is never a number"

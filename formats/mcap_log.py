@@ -37,6 +37,8 @@ class TopicStats:
     max_gap_s: float = 0.0
     max_gap_at_s: float = float("nan")
     last_seen: float = float("nan")
+    decode_failures: int = 0          # messages whose bytes the topic's decoder rejects (skipped)
+    decode_error: str | None = None   # the first such rejection
 
     @property
     def rate_hz(self) -> float:
@@ -256,6 +258,10 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
         if topic.undecodable and (topic.topic in wanted):
             scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
                                  f"{topic.undecodable}")
+        elif topic.decode_failures and topic.topic in wanted:
+            scan.warnings.append(f"{path.name}: {topic.decode_failures} of the {topic.count} messages on {topic.topic} "
+                                 f"do not decode as {topic.schema} ({topic.encoding}; the first: {topic.decode_error}) "
+                                 "and are skipped")
     return scan
 
 
@@ -470,6 +476,9 @@ def _on_message(scan, record, channels, schemas, decoders, factories, wanted, us
     except Exception as exc:  # a corrupt message body: counted, the topic carries on
         if stats.undecodable is None and stats.count == 1:
             stats.undecodable = f"first message does not decode ({type(exc).__name__}: {exc})"
+        stats.decode_failures += 1
+        if stats.decode_error is None:
+            stats.decode_error = f"{type(exc).__name__}: {str(exc)[:120]}"
         return
     if need_fields_list:
         stats.fields = numeric_fields(message)

@@ -303,3 +303,53 @@ def test_a_bad_data_section_crc_of_an_unchunked_file_is_a_warning(tmp_path):
     assert scan.messages == 50
     assert scan.warnings == ["flat.mcap: the data section fails its CRC check (damaged bytes): one of the 50 messages "
                              "stored outside chunks may be wrong; copy the recording again"]
+
+
+def test_publish_times_the_writer_left_at_zero_are_refused_as_a_time_base(tmp_path):
+    """[mcap] time = "publish" on a file whose writer left every publish time 0: not 50 samples
+    stacked at one instant (the first kept, the rest counted as duplicates), but a reason."""
+    import json
+
+    from mcap.writer import Writer
+
+    path = tmp_path / "pub0.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(50):
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
+        w.finish()
+    (tmp_path / "sideslip.toml").write_text('[mcap]\ntime = "publish"\n[channels]\n'
+                                            'speed = { topic = "/veh", field = "speed", unit = "m/s" }\n')
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    assert "every one of its 50 messages has the publish time 0 ns" in log.missing["speed"]
+    (tmp_path / "sideslip.toml").write_text((tmp_path / "sideslip.toml").read_text().replace('time = "publish"', ""))
+    assert log_samples(import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)) == 50
+
+
+def log_samples(log) -> int:
+    return log.stats["channels"]["speed"]["samples"]
+
+
+def test_messages_that_do_not_decode_are_counted_in_a_warning(tmp_path):
+    """Two JSON bodies damaged in a file without CRCs (nothing else notices): skipped and counted."""
+    import json
+
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE, enable_crcs=False)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(30):
+            body = b"{bad json}" if i in (5, 17) else json.dumps({"speed": 10 + i / 100}).encode()
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=body)
+        w.finish()
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    assert scan.series("/veh", "speed")[1].size == 28
+    assert len(scan.warnings) == 1 and scan.warnings[0].startswith(
+        "bad.mcap: 2 of the 30 messages on /veh do not decode as v (json; the first: JSONDecodeError")
