@@ -299,6 +299,38 @@ def asc_zone_shift_s(local_unix_s: float, zone: str) -> float:
     return wall_clock.replace(tzinfo=tz).timestamp() - local_unix_s
 
 
+# python-can's TRCWriter states the zone of the $STARTTIME it writes (UTC) in its header comment:
+# ";   Start time: 2023-11-14 22:13:20.001000+00:00". PCAN-View writes ";   Start time: 18.12.2021
+# 14:28:07.062.0", the logging PC's wall clock, with no zone.
+_TRC_START_WITH_OFFSET = re.compile(r"^;\s*Start time:\s*\d{4}-\d\d-\d\d[ T][\d:.]+(?:[+-]\d\d:\d\d|Z)\s*$",
+                                    re.IGNORECASE | re.MULTILINE)
+
+
+def trc_head(path: Path, limit: int = 1 << 14) -> str:
+    """The first ``limit`` characters of a TRC log (gzip or not), where its header is; "" if unreadable."""
+    return asc_head(path, limit)
+
+
+def trc_zone_shift_s(utc_read_s: float, zone: str, head: str) -> float:
+    """Seconds to add to a PEAK TRC log's absolute times to read its ``$STARTTIME`` in ``zone``.
+
+    ``$STARTTIME`` (days since 1899-12-30) has no zone: PCAN-View writes the logging PC's wall
+    clock, and python-can reads it as UTC (``utc_read_s``, a time python-can gave). ``zone`` is
+    sideslip.toml's ``[trc] time_zone``: "local" (the reading machine's), "UTC" or an IANA name.
+    A header (:func:`trc_head`) whose ``Start time:`` comment states a UTC offset (python-can's own
+    TRCWriter, which writes $STARTTIME in UTC) needs no shift, whatever ``zone`` says.
+    """
+    from datetime import datetime, timezone
+
+    if not math.isfinite(utc_read_s) or _TRC_START_WITH_OFFSET.search(head):
+        return 0.0
+    wall_clock = datetime.fromtimestamp(utc_read_s, tz=timezone.utc).replace(tzinfo=None)
+    tz = asc_tzinfo(zone)
+    if tz is None:
+        return wall_clock.timestamp() - utc_read_s          # naive: the reading machine's local time
+    return wall_clock.replace(tzinfo=tz).timestamp() - utc_read_s
+
+
 _HEX = set("0123456789abcdefABCDEF")
 
 

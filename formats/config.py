@@ -34,9 +34,10 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MCAP_TIME_SOURCES = ("log", "publish")
 
 _TOP_KEYS = ("vehicle", "databases", "rate", "min_speed", "ins", "channels", "manoeuvre", "table",
-             "align", "mcap", "asc")
-# [asc] time_zone: the zone of an ASC file's `date` line ("local": the reading machine's, as
-# python-can reads it; "UTC"; or an IANA name such as "Europe/Berlin")
+             "align", "mcap", "asc", "trc")
+# [asc] time_zone / [trc] time_zone: the zone of an ASC file's `date` line or a PEAK TRC file's
+# $STARTTIME, both the logging PC's wall clock without a zone ("local": the reading machine's;
+# "UTC"; or an IANA name such as "Europe/Berlin")
 ASC_LOCAL_TIME_ZONE = "local"
 _SOURCE_KEYS = ("signal", "message", "bus", "topic", "field", "column", "unit", "scale", "invert")
 _MANOEUVRE_KEYS = ("file", "name", "group", "mu", "window")
@@ -120,7 +121,8 @@ class SideslipConfig:
     ``table_time_column``/``table_time_unit`` choose the time column of a CSV/Parquet table
     (None: detected); ``max_gap_s`` the longest gap interpolated over (None: automatic, see
     ``formats.align``); ``mcap_time`` "log" or "publish"; ``asc_time_zone`` the zone of an ASC
-    log's ``date`` line ("local", "UTC" or an IANA name; ``formats.can_frames.asc_zone_shift_s``).
+    log's ``date`` line ("local", "UTC" or an IANA name; ``formats.can_frames.asc_zone_shift_s``),
+    ``trc_time_zone`` that of a PEAK TRC log's ``$STARTTIME`` (``formats.can_frames.trc_zone_shift_s``).
     """
 
     path: Path | None
@@ -136,6 +138,7 @@ class SideslipConfig:
     max_gap_s: float | None = None
     mcap_time: str = "log"
     asc_time_zone: str = ASC_LOCAL_TIME_ZONE
+    trc_time_zone: str = ASC_LOCAL_TIME_ZONE
 
     def manoeuvre_for(self, log_path: Path) -> Manoeuvre | None:
         """The ``[[manoeuvre]]`` whose ``file`` is this log (relative to the config, or by name)."""
@@ -286,8 +289,8 @@ def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
 
 
 def asc_tzinfo(zone: str):
-    """The ``datetime.tzinfo`` of an ``[asc] time_zone`` value, None for "local" (the reading
-    machine's, as python-can reads ASC dates). An unknown name raises KeyError (zoneinfo's
+    """The ``datetime.tzinfo`` of an ``[asc]``/``[trc] time_zone`` value, None for "local" (the
+    reading machine's, as python-can reads ASC dates). An unknown name raises KeyError (zoneinfo's
     ZoneInfoNotFoundError), a malformed one ValueError."""
     if zone == ASC_LOCAL_TIME_ZONE:
         return None
@@ -396,14 +399,7 @@ def load_config(path: Path) -> SideslipConfig:
     if mcap_time not in MCAP_TIME_SOURCES:
         raise _err(path, "[mcap] time", f"expected one of {', '.join(MCAP_TIME_SOURCES)}, found {mcap_time!r}")
 
-    asc = data.get("asc", {})
-    if not isinstance(asc, dict):
-        raise _err(path, "asc", "expected a table [asc]")
-    _unknown_keys(path, "[asc] ", asc, ("time_zone",))
-    asc_zone = asc.get("time_zone", ASC_LOCAL_TIME_ZONE)
-    if not isinstance(asc_zone, str) or not _known_time_zone(asc_zone):
-        raise _err(path, "[asc] time_zone", f"expected \"local\", \"UTC\" or a time zone name such as "
-                   f"\"Europe/Berlin\", found {asc_zone!r}")
+    asc_zone, trc_zone = (_time_zone(path, data, table) for table in ("asc", "trc"))
 
     return SideslipConfig(
         path=path,
@@ -419,4 +415,18 @@ def load_config(path: Path) -> SideslipConfig:
         max_gap_s=max_gap,
         mcap_time=mcap_time,
         asc_time_zone=asc_zone,
+        trc_time_zone=trc_zone,
     )
+
+
+def _time_zone(path: Path, data: dict, table: str) -> str:
+    """``[asc] time_zone`` or ``[trc] time_zone``: "local" (default), "UTC" or an IANA name."""
+    section = data.get(table, {})
+    if not isinstance(section, dict):
+        raise _err(path, table, f"expected a table [{table}]")
+    _unknown_keys(path, f"[{table}] ", section, ("time_zone",))
+    zone = section.get("time_zone", ASC_LOCAL_TIME_ZONE)
+    if not isinstance(zone, str) or not _known_time_zone(zone):
+        raise _err(path, f"[{table}] time_zone", f"expected \"local\", \"UTC\" or a time zone name such as "
+                   f"\"Europe/Berlin\", found {zone!r}")
+    return zone

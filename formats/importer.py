@@ -20,7 +20,7 @@ from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
                            looks_like_unix_time, make_grid)
-from formats.can_frames import asc_zone_shift_s, is_python_can_csv
+from formats.can_frames import asc_zone_shift_s, is_python_can_csv, trc_head, trc_zone_shift_s
 from formats.config import ChannelSource, SideslipConfig
 from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
                               log_suffix, signature_suffix)
@@ -116,6 +116,22 @@ def check_clock(path: Path, t_file_order: np.ndarray, log_first_s: float, what: 
         f"{jump.to_s - log_first_s:.6g} s after the log's start{where} (log clock {jump.from_s:.6f} -> "
         f"{jump.to_s:.6f} s); samples of two moments would share one time base",
         path=path, hint="split the log at the jump (each part is then one clock) or correct the logger's clock")
+
+
+def log_start_unix_s(path: Path, kind: str, first_s: float, config: SideslipConfig) -> float | None:
+    """The log's first timestamp as Unix time (s), or None when the log's clock is not Unix time.
+
+    An ASC ``date`` line and a TRC ``$STARTTIME`` are the logging PC's wall clock without a zone:
+    read in sideslip.toml's ``[asc]``/``[trc] time_zone`` (python-can reads the first as the reading
+    machine's local time, the second as UTC). Times within the log are not affected.
+    """
+    start = first_s
+    suffix = log_suffix(path)
+    if kind == "can" and suffix == ".asc":
+        start = first_s + asc_zone_shift_s(first_s, config.asc_time_zone)
+    elif kind == "can" and suffix == ".trc" and looks_like_unix_time(first_s):
+        start = first_s + trc_zone_shift_s(first_s, config.trc_time_zone, trc_head(path))
+    return start if looks_like_unix_time(start) else None
 
 
 def _nearest(name: str, pool, n: int = 3) -> str:
@@ -517,10 +533,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if canonical in missing and canonical not in REQUIRED_CHANNELS:
             warnings.append(f"optional channel {canonical} not used: {missing[canonical]}")
 
-    # an ASC date line read in sideslip.toml's [asc] time_zone (python-can reads it as local time)
-    start_unix_s = raw.first_s
-    if kind == "can" and log_suffix(path) == ".asc":
-        start_unix_s = raw.first_s + asc_zone_shift_s(raw.first_s, config.asc_time_zone)
+    start_unix_s = log_start_unix_s(path, kind, raw.first_s, config)
     stats = dict(raw.stats)
     stats.update(kind=kind, rate_hz=rate, samples=int(grid.size), duration_s=float(grid[-1]) if grid.size else 0.0,
                  first_timestamp_s=raw.first_s, last_timestamp_s=raw.last_s,
@@ -534,7 +547,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
     return AlignedLog(
         path=path,
         time_s=grid,
-        start_time_unix_s=start_unix_s if looks_like_unix_time(start_unix_s) else None,
+        start_time_unix_s=start_unix_s,
         channels=channels,
         resolution=resolution,
         missing={**{c: missing[c] for c in CANONICAL_CHANNELS if c in missing},

@@ -16,9 +16,8 @@ import numpy as np
 
 from filters.errors import ClockJumpError, LogError, MissingChannelError
 
-from formats.align import looks_like_unix_time
 from formats.config import SideslipConfig
-from formats.importer import import_log, log_kind
+from formats.importer import import_log, log_kind, log_start_unix_s
 
 
 @dataclass
@@ -55,9 +54,7 @@ class InspectReport:
     def duration_s(self) -> float:
         return self.last_s - self.first_s if math.isfinite(self.last_s - self.first_s) else 0.0
 
-    @property
-    def start_time_unix_s(self) -> float | None:
-        return self.first_s if looks_like_unix_time(self.first_s) else None
+    start_time_unix_s: float | None = None   # the first timestamp as Unix time (formats.importer.log_start_unix_s)
 
     def to_dict(self) -> dict:
         def clean(x):
@@ -229,6 +226,7 @@ def inspect_log(path: Path, config: SideslipConfig | None = None, *, databases=(
     report = InspectReport(path=path, kind=kind, format="", first_s=float("nan"), last_s=float("nan"),
                            config_path=config.path if config is not None else None)
     {"can": _inspect_can, "mcap": _inspect_mcap, "table": _inspect_table}[kind](path, base, report)
+    report.start_time_unix_s = log_start_unix_s(path, kind, report.first_s, base)
     if config is not None and config.channels:
         try:
             aligned = import_log(path, base, wheel_radius_m=wheel_radius_m, require_channels=False)

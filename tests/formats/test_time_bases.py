@@ -297,3 +297,62 @@ def test_an_asc_date_python_can_cannot_parse_costs_the_start_date_not_the_log(tm
     assert aligned.time_s.size == reference.time_s.size
     for name, values in reference.channels.items():  # the ends: Unix times round to 2.4e-7 s
         np.testing.assert_allclose(aligned.channels[name][2:-2], values[2:-2], atol=1e-5, err_msg=name)
+
+
+PCAN_VIEW_TRC = "python-can/test_CanMessage_V2_1.trc"   # ;$STARTTIME=44548.6028595139: 18.12.2021 14:28:07.062
+
+
+@pytest.mark.parametrize("zone, utc_offset_h", [(None, -5.0), ("local", -5.0), ("UTC", 0.0), ("Europe/Berlin", 1.0)])
+def test_a_pcan_view_trc_starttime_is_read_in_the_configured_time_zone(realdata, tmp_path, monkeypatch, zone,
+                                                                       utc_offset_h):
+    """PCAN-View writes $STARTTIME as the logging PC's wall clock (its header: 'Start time:
+    18.12.2021 14:28:07.062'); python-can reads it as UTC. By default it is the reading machine's
+    local time (here New York, UTC-5 in December), as for an ASC date, else [trc] time_zone."""
+    import time
+
+    import can
+
+    from formats.inspect import inspect_log
+
+    path = realdata / PCAN_VIEW_TRC
+    python_can_s = min(m.timestamp for m in can.TRCReader(str(path)))   # the wall clock read as UTC
+    config = tmp_path / "sideslip.toml"
+    config.write_text("" if zone is None else f'[trc]\ntime_zone = "{zone}"\n')
+    monkeypatch.setenv("TZ", "America/New_York")
+    time.tzset()
+    try:
+        report = inspect_log(path, load_config(config))
+    finally:
+        monkeypatch.undo()
+        time.tzset()
+    assert report.start_time_unix_s == pytest.approx(python_can_s - utc_offset_h * 3600.0, abs=1e-3)
+
+
+def test_a_trc_python_can_wrote_keeps_its_utc_start_whatever_the_zone(tmp_path):
+    """python-can's TRCWriter writes $STARTTIME in UTC and says so (+00:00 in its 'Start time' line)."""
+    import can
+
+    from formats.inspect import inspect_log
+
+    path = tmp_path / "written.trc"
+    with can.Logger(str(path)) as writer:
+        for k in range(5):
+            writer.on_message_received(can.Message(timestamp=1_700_000_000.25 + k * 0.01, arbitration_id=0x100,
+                                                   data=bytes(8), is_extended_id=False))
+    config = tmp_path / "sideslip.toml"
+    config.write_text('[trc]\ntime_zone = "Asia/Kolkata"\n')
+    assert inspect_log(path, load_config(config)).start_time_unix_s == pytest.approx(1_700_000_000.25, abs=1e-3)
+
+
+def test_inspect_reads_the_asc_date_in_the_configured_zone_as_run_does(tmp_path):
+    """inspect showed the start without [asc] time_zone while import_log (summary.json) applied it."""
+    from formats.inspect import inspect_log
+
+    path = synth.write(tmp_path, "asc")
+    config = tmp_path / "sideslip.toml"
+    config.write_text(config.read_text() + '\n[asc]\ntime_zone = "Asia/Kolkata"\n')
+    utc = tmp_path / "utc.toml"
+    utc.write_text(config.read_text().replace("Asia/Kolkata", "UTC"))
+    shown = inspect_log(path, load_config(config)).start_time_unix_s
+    assert shown == pytest.approx(import_log(path, load_config(config)).start_time_unix_s, abs=1e-6)
+    assert shown == pytest.approx(inspect_log(path, load_config(utc)).start_time_unix_s - 5.5 * 3600.0, abs=1e-3)
