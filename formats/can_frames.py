@@ -84,15 +84,19 @@ def is_python_can_csv(path: Path) -> bool:
     return first.replace(" ", "").lower().startswith(PYTHON_CAN_CSV_HEADER)
 
 
-def chunk_from_messages(messages: list, width: int | None = None) -> FrameChunk:
-    """Pack python-can Message objects into a :class:`FrameChunk`."""
+def chunk_from_messages(messages: list, width: int | None = None, channel_of=None) -> FrameChunk:
+    """Pack python-can Message objects into a :class:`FrameChunk`.
+
+    ``channel_of``: python-can channel -> bus number (default :func:`_channel_int`; a reader's
+    :class:`BusNumbers`, so that two interface names never share one number)."""
+    channel_of = _channel_int if channel_of is None else channel_of
     n = len(messages)
     lengths = np.fromiter((len(m.data) if m.data is not None else 0 for m in messages), np.int16, n)
     if width is None:
         width = 8 if n == 0 or int(lengths.max(initial=0)) <= 8 else 64
     buf = b"".join(bytes(m.data or b"")[:width].ljust(width, b"\0") for m in messages)
     data = np.frombuffer(buf, np.uint8).reshape(n, width) if n else np.zeros((0, width), np.uint8)
-    channel = np.fromiter((_channel_int(m.channel) for m in messages), np.int16, n)
+    channel = np.fromiter((channel_of(m.channel) for m in messages), np.int16, n)
     return FrameChunk(
         time_s=np.fromiter((m.timestamp for m in messages), np.float64, n),
         can_id=np.fromiter((m.arbitration_id for m in messages), np.uint32, n),
@@ -129,6 +133,51 @@ def _channel_int(channel) -> int:
     if isinstance(channel, int) and _INT16[0] <= channel <= _INT16[1]:
         return channel
     return -1  # unknown (or a damaged number no bus channel has)
+
+
+RENUMBERED_FROM = 100
+
+
+class BusNumbers:
+    """Bus numbers for the channels of one log, as python-can gives them (an int, or an interface
+    name such as candump's ``can0``).
+
+    A name's number is its digits (``can1`` -> 1, as inspect shows it and ``bus = N`` takes it), but
+    two names never share one: ``can0`` and ``vcan0`` (or ``slcan0``) are two buses, and merged as one
+    their frames of one id would interleave without the warning that a merge of two buses gets. The
+    later name gets the lowest free number from ``RENUMBERED_FROM`` on (above the digits interface
+    names have), and :attr:`renumbered` says so.
+    """
+
+    def __init__(self):
+        self._by_name: dict[str, int] = {}
+        self._used: set[int] = set()
+        self.renumbered: dict[str, int] = {}    # interface name -> the number it got instead of its digits
+
+    def __call__(self, channel) -> int:
+        if not isinstance(channel, str):
+            number = _channel_int(channel)
+            self._used.add(number)
+            return number
+        number = self._by_name.get(channel)
+        if number is not None:
+            return number
+        number = _channel_int(channel)
+        if number != -1 and number in self._by_name.values():
+            number = next(i for i in range(RENUMBERED_FROM, _INT16[1]) if i not in self._used)
+            self.renumbered[channel] = number
+        self._by_name[channel] = number
+        self._used.add(number)
+        return number
+
+    def warning(self, path: Path) -> str | None:
+        if not self.renumbered:
+            return None
+        names = {v: k for k, v in self._by_name.items()}
+        parts = [f"{name} is bus {number} (its digits are those of {names.get(_channel_int(name), '?')})"
+                 for name, number in self.renumbered.items()]
+        return (f"{path.name}: two interfaces end in the same number, so they are told apart: "
+                f"{'; '.join(parts)} (use bus = N to take one)")
 
 
 TEXT_CAN_SUFFIXES = (".asc", ".log", ".trc", ".csv")
@@ -177,8 +226,9 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
                        hint=f"expected one of {', '.join(CAN_SUFFIXES)} (optionally .gz)")
     # ASC: absolute times (the header's "date" plus the offsets), so start_time_unix_s is known
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
-    head = asc_head(path) if suffix == ".asc" else ""
-    deltas = asc_timestamps_relative(head)
+    head = asc_head(path) if suffix in (".asc", ".log") else ""
+    deltas = asc_timestamps_relative(head) if suffix == ".asc" else False
+    lines = AscDeltaLines if deltas else (CandumpLines if suffix == ".log" and candump_without_interface(head) else None)
     if suffix == ".asc":
         unreadable = asc_unreadable_date(head)
         if unreadable is not None:  # python-can would refuse the whole log; its times are still good
@@ -190,24 +240,25 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
     if is_compressed(path):
         binary = suffix == ".blf"
         stream = gzip.open(path, "rb" if binary else "rt")
-        return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
+        return cls(lines(stream) if lines else stream, **kwargs)
     if suffix in TEXT_CAN_SUFFIXES:
         from formats.text_tail import find_cut_last_line, missing_asc_end, open_text_prefix
 
         cut = find_cut_last_line(path)
-        if cut is not None and _is_complete_frame_line(cls, path, suffix, cut.text, kwargs):
+        if cut is not None and _is_complete_frame_line(cls, path, suffix, CandumpLines.line(cut.text) if
+                                                       lines is CandumpLines else cut.text, kwargs):
             cut = None  # only the final line end is missing: the record itself is whole
         if cut is not None:
             if warnings is not None:
                 warnings.append(cut.warning(path))
             # the encoding python-can itself opens text logs with
             stream = open_text_prefix(path, cut.offset, encoding=locale.getpreferredencoding(False))
-            return cls(AscDeltaLines(stream) if deltas else stream, **kwargs)
+            return cls(lines(stream) if lines else stream, **kwargs)
         if suffix == ".asc" and warnings is not None and missing_asc_end(path):
             warnings.append(f"{path.name}: no 'End TriggerBlock' line at the end: the log may stop early "
                             "(the logger stopped without closing it, or the file was cut at a line end)")
-    if deltas:
-        return cls(AscDeltaLines(open(path, "r", encoding=locale.getpreferredencoding(False))), **kwargs)
+    if lines:
+        return cls(lines(open(path, "r", encoding=locale.getpreferredencoding(False))), **kwargs)
     return cls(str(path), **kwargs)
 
 
@@ -253,6 +304,42 @@ def asc_unreadable_date(head: str) -> str | None:
         except ValueError:
             return text
     return None
+
+
+_CANDUMP_NO_INTERFACE = re.compile(r"^\s*\(\s*[\d.]+\s*\)\s+[0-9A-Fa-f]+#\S*(\s+[RrTt])?\s*$")
+
+
+def candump_without_interface(head: str) -> bool:
+    """True if the first line of a candump log (:func:`asc_head`) has no interface name: ``(t) 123#...``
+    (``candump -l`` writes ``(t) can0 123#...``, and python-can's reader needs the name)."""
+    for line in head.splitlines():
+        if line.strip():
+            return _CANDUMP_NO_INTERFACE.match(line) is not None
+    return False
+
+
+class CandumpLines:
+    """The lines of a candump log written without interface names, each given the name ``-`` (no bus
+    number: inspect shows no channel), so python-can's reader parses them."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    @staticmethod
+    def line(text: str) -> str:
+        if _CANDUMP_NO_INTERFACE.match(text) is None:
+            return text
+        stamp_end = text.index(")") + 1
+        return f"{text[:stamp_end]} -{text[stamp_end:]}"
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        return self.line(next(self._stream))
+
+    def close(self) -> None:
+        self._stream.close()
 
 
 class AscDeltaLines:
@@ -467,6 +554,7 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
         raise LogError(f"cannot open as a {log_suffix(path)} CAN log ({failure})",
                        path=path, hint="check that the file is a complete log of that format")
     count = insane = 0
+    buses = BusNumbers()
     try:
         while True:
             batch, failure, done = _next_batch(iterator, chunk_frames, log_suffix(path) == ".mf4")
@@ -481,7 +569,7 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
             insane += dropped
             if batch:
                 count += len(batch)
-                yield chunk_from_messages(batch)
+                yield chunk_from_messages(batch, channel_of=buses)
             if done:
                 break
     finally:
@@ -493,6 +581,9 @@ def _iter_python_can(path: Path, source: FrameSource, chunk_frames: int) -> Iter
                 except Exception:  # noqa: BLE001 - closing a half-read file must not mask the real error
                     pass
     source.stats["frames_read"] = count
+    renumbered = buses.warning(path)
+    if renumbered is not None:
+        source.warnings.append(renumbered)
     if insane:
         source.warnings.append(f"{path.name}: {insane} frames with an identifier beyond 29 bits or a timestamp that "
                                "is not a number were skipped (damaged lines)")

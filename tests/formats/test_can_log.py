@@ -105,6 +105,7 @@ def test_every_signal_kind_equals_cantools_on_logs_python_can_writes(tmp_path, s
     database = load_databases([tmp_path / "kinds.dbc"], cache=False)
     scan = scan_can_log(path, database, {m.name: {s.name for s in m.signals} for m in db.messages})
     assert scan.unknown_frames == 0 and scan.frames == len(reference) + (2 if suffix != "trc" else 0)
+    assert (scan.error_frames, scan.remote_frames) == ((1, 1) if suffix != "trc" else (0, 0))  # counted, not decoded
     for key, rows in expected.items():
         rows.sort(key=lambda r: r[0])
         t, v = scan.series(*key)
