@@ -228,7 +228,12 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
     kwargs = {"relative_timestamp": False} if suffix == ".asc" else {}
     head = asc_head(path) if suffix in (".asc", ".log") else ""
     deltas = asc_timestamps_relative(head) if suffix == ".asc" else False
-    lines = AscDeltaLines if deltas else (CandumpLines if suffix == ".log" and candump_without_interface(head) else None)
+    lines = None
+    if deltas:
+        lines = AscDeltaLines
+    elif suffix == ".log":
+        bare = candump_without_interface(head)
+        lines = lambda stream: CandumpLines(stream, add_interface=bare)  # noqa: E731
     if suffix == ".asc":
         unreadable = asc_unreadable_date(head)
         if unreadable is not None:  # python-can would refuse the whole log; its times are still good
@@ -246,7 +251,7 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
 
         cut = find_cut_last_line(path)
         if cut is not None and _is_complete_frame_line(cls, path, suffix, CandumpLines.line(cut.text) if
-                                                       lines is CandumpLines else cut.text, kwargs):
+                                                       suffix == ".log" else cut.text, kwargs):
             cut = None  # only the final line end is missing: the record itself is whole
         if cut is not None:
             if warnings is not None:
@@ -318,25 +323,46 @@ def candump_without_interface(head: str) -> bool:
     return False
 
 
-class CandumpLines:
-    """The lines of a candump log written without interface names, each given the name ``-`` (no bus
-    number: inspect shows no channel), so python-can's reader parses them."""
+CAN_ERR_FLAG = 0x20000000       # SocketCAN: the id of an error frame carries this bit (linux/can.h)
+CAN_ERR_BUSERROR = 0x00000080   # the one error class python-can's candump reader takes for an error frame
+_ERROR_ID_DIGITS = frozenset("2367abefABEF")   # first of 8 hex digits with the CAN_ERR_FLAG bit set
 
-    def __init__(self, stream):
+
+class CandumpLines:
+    """The lines of a candump log as python-can's reader needs them.
+
+    * An error frame's id is ``CAN_ERR_FLAG`` | its error classes (``20000004``: controller problems,
+      ``20000040``: bus off). python-can takes only ids with the bus-error class for error frames and
+      reads the others as data frames of id ``class & 0x1FFFFFFF`` (``0x00000004``, which a J1939
+      database matches as PGN 0, TSC1): the bus-error bit is added, so every one is an error frame.
+    * A line without an interface name (``(t) 123#...``; ``candump -l`` writes ``(t) can0 123#...``)
+      is given the name ``-`` (no bus number: inspect shows no channel).
+    """
+
+    def __init__(self, stream, *, add_interface: bool = False):
         self._stream = stream
+        self._add_interface = add_interface
 
     @staticmethod
-    def line(text: str) -> str:
-        if _CANDUMP_NO_INTERFACE.match(text) is None:
-            return text
-        stamp_end = text.index(")") + 1
-        return f"{text[:stamp_end]} -{text[stamp_end:]}"
+    def line(text: str, add_interface: bool = True) -> str:
+        if add_interface and _CANDUMP_NO_INTERFACE.match(text) is not None:
+            stamp_end = text.index(")") + 1
+            text = f"{text[:stamp_end]} -{text[stamp_end:]}"
+        hash_at = text.find("#")
+        if hash_at >= 8 and text[hash_at - 8] in _ERROR_ID_DIGITS and text[hash_at - 9:hash_at - 8].isspace():
+            try:
+                can_id = int(text[hash_at - 8:hash_at], 16)
+            except ValueError:
+                return text
+            if can_id & CAN_ERR_FLAG and not can_id & CAN_ERR_BUSERROR:
+                text = f"{text[:hash_at - 8]}{can_id | CAN_ERR_BUSERROR:08X}{text[hash_at:]}"
+        return text
 
     def __iter__(self):
         return self
 
     def __next__(self) -> str:
-        return self.line(next(self._stream))
+        return self.line(next(self._stream), self._add_interface)
 
     def close(self) -> None:
         self._stream.close()

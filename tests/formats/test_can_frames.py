@@ -55,3 +55,27 @@ def test_two_interfaces_ending_in_one_digit_are_two_buses(tmp_path):
                                                                                            'unit = "km/h", bus = 0'))
     speed = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False).channels["speed"]
     assert np.nanmax(np.abs(speed - 10.0)) < 1e-9
+
+
+def test_socketcan_error_frames_of_every_class_are_error_frames_not_j1939_messages(tmp_path):
+    """candump writes an error frame's id as CAN_ERR_FLAG | its classes. python-can takes only the
+    bus-error class (0x80) for one and read 20000004 (controller problems) as an extended frame of
+    id 0x4, which a J1939 database matches as PGN 0 (TSC1): a requested speed from an error frame."""
+    from formats.can_db import load_databases
+    from formats.can_log import scan_can_log
+
+    (tmp_path / "tsc1.dbc").write_text(
+        'VERSION ""\nNS_ :\nBS_:\nBU_: X\nBO_ 2348810494 TSC1: 8 X\n SG_ ReqSpeed : 8|16@1+ (0.125,0) [0|8031] "rpm" X\n'
+        'BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","J1939PG";\n'
+        'BA_DEF_DEF_ "VFrameFormat" "J1939PG";\n')
+    path = tmp_path / "errors.log"
+    path.write_text("(1700000000.001000) can0 0C0000FE#0010270000000000\n"
+                    "(1700000000.002000) can0 20000004#0004000000000000\n"    # controller problems
+                    "(1700000000.003000) can0 20000040#0000000000000000\n"    # bus off
+                    "(1700000000.004000) can0 20000080#0000000000000000\n"    # bus error (python-can's own)
+                    "(1700000000.005000) can1 20000020#0000000000000000\n")   # no ACK
+    scan = scan_can_log(path, load_databases([tmp_path / "tsc1.dbc"], cache=False), {"TSC1": {"ReqSpeed"}})
+    assert (scan.frames, scan.error_frames) == (5, 4)
+    _, speed = scan.series("TSC1", "ReqSpeed")
+    np.testing.assert_array_equal(speed, [1250.0])
+    assert [st.label for st in scan.ids.values()] == ["0x0C0000FE"]
