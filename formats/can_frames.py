@@ -229,7 +229,9 @@ def _python_can_reader(path: Path, warnings: list[str] | None = None):
     head = asc_head(path) if suffix in (".asc", ".log") else ""
     deltas = asc_timestamps_relative(head) if suffix == ".asc" else False
     lines = None
-    if deltas:
+    if suffix == ".asc" and asc_unpadded_milliseconds(head):
+        lines = (lambda stream: AscDeltaLines(AscDateLines(stream))) if deltas else AscDateLines  # noqa: E731
+    elif deltas:
         lines = AscDeltaLines
     elif suffix == ".log":
         bare = candump_without_interface(head)
@@ -363,6 +365,39 @@ class CandumpLines:
 
     def __next__(self) -> str:
         return self.line(next(self._stream), self._add_interface)
+
+    def close(self) -> None:
+        self._stream.close()
+
+
+# python-can's ASCWriter (4.x) writes the milliseconds of its date lines without leading zeros
+# ("Begin Triggerblock Tue Nov 14 22:13:20.1 2023" for 20.001 s), and its reader takes ".1" for
+# 0.1 s. Vector writes three digits; one or two can only be python-can's milliseconds.
+_ASC_UNPADDED_MS = re.compile(r"^(\s*(?:date|begin\s+triggerblock)\s.*?\d\d:\d\d:\d\d\.)(\d{1,2})(?=\s)",
+                              re.IGNORECASE | re.MULTILINE)
+
+
+def asc_unpadded_milliseconds(head: str) -> bool:
+    """True if an ASC header (:func:`asc_head`) has a date whose fraction of a second has one or two
+    digits: python-can's ASCWriter's milliseconds without their leading zeros."""
+    return _ASC_UNPADDED_MS.search(head) is not None
+
+
+class AscDateLines:
+    """The lines of an ASC log python-can wrote, its date lines' milliseconds given their leading
+    zeros (``20.1`` -> ``20.001``), so the log's start is not up to 99 ms late."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._stream)
+        if line[:1] in "dDbB \t":
+            line = _ASC_UNPADDED_MS.sub(lambda m: m.group(1) + m.group(2).zfill(3), line, count=1)
+        return line
 
     def close(self) -> None:
         self._stream.close()

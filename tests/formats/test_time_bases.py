@@ -356,3 +356,21 @@ def test_inspect_reads_the_asc_date_in_the_configured_zone_as_run_does(tmp_path)
     shown = inspect_log(path, load_config(config)).start_time_unix_s
     assert shown == pytest.approx(import_log(path, load_config(config)).start_time_unix_s, abs=1e-6)
     assert shown == pytest.approx(inspect_log(path, load_config(utc)).start_time_unix_s - 5.5 * 3600.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("millis", [1, 42, 420])
+def test_an_asc_python_can_wrote_starts_at_its_first_frame(tmp_path, millis):
+    """python-can's ASCWriter writes 'Begin Triggerblock ... 22:13:20.42 2023' for 20.042 s (no
+    leading zeros) and its reader takes .42 s: the start was up to 99 ms late (0.42 for 0.042)."""
+    import can
+
+    from formats.inspect import inspect_log
+
+    t0 = 1_700_000_000.0 + millis / 1000.0
+    path = tmp_path / "written.asc"
+    with can.Logger(str(path)) as writer:
+        for k in range(5):
+            writer.on_message_received(can.Message(timestamp=t0 + k * 0.01, arbitration_id=0x100, data=bytes(8),
+                                                   is_extended_id=False, channel=0))
+    (tmp_path / "sideslip.toml").write_text("")
+    assert inspect_log(path, load_config(tmp_path / "sideslip.toml")).start_time_unix_s == pytest.approx(t0, abs=1e-6)
