@@ -96,12 +96,16 @@ def test_every_signal_kind_equals_cantools_on_logs_python_can_writes(tmp_path, s
             writer.on_message_received(msg)
     kwargs = {"relative_timestamp": False} if suffix == "asc" else {}
     reference = [m for m in can.LogReader(str(path), **kwargs) if not (m.is_error_frame or m.is_remote_frame)]
+    # python-can's ASC writer/reader pair puts this log's start 99 ms late (formats.can_frames.AscDateLines);
+    # the times within the log are its own
+    shift_s = (T0_S + 0.001) - reference[0].timestamp if suffix == "asc" else 0.0
     expected: dict[tuple[str, str], list] = {}
     for frame in reference:
         message = db.get_message_by_frame_id(frame.arbitration_id | (0x80000000 if frame.is_extended_id else 0))
         ref = message.decode(bytes(frame.data), decode_choices=False, allow_truncated=True)
         for sig in message.signals:
-            expected.setdefault((message.name, sig.name), []).append((frame.timestamp, ref.get(sig.name, math.nan)))
+            expected.setdefault((message.name, sig.name), []).append((frame.timestamp + shift_s,
+                                                                       ref.get(sig.name, math.nan)))
     database = load_databases([tmp_path / "kinds.dbc"], cache=False)
     scan = scan_can_log(path, database, {m.name: {s.name for s in m.signals} for m in db.messages})
     assert scan.unknown_frames == 0 and scan.frames == len(reference) + (2 if suffix != "trc" else 0)
@@ -109,7 +113,7 @@ def test_every_signal_kind_equals_cantools_on_logs_python_can_writes(tmp_path, s
     for key, rows in expected.items():
         rows.sort(key=lambda r: r[0])
         t, v = scan.series(*key)
-        np.testing.assert_array_equal(t, [r[0] for r in rows], err_msg=str(key))
+        np.testing.assert_allclose(t, [r[0] for r in rows], rtol=0, atol=1e-6 if shift_s else 0, err_msg=str(key))
         np.testing.assert_array_equal(v, [r[1] for r in rows], err_msg=str(key))  # NaN == NaN here
     assert np.isnan(scan.series("FD", "FdLate")[1]).sum() == (20 if suffix != "trc" else 0)
     assert np.isfinite(scan.series("FD", "FdEarly")[1]).all()
