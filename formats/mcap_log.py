@@ -14,6 +14,7 @@ import contextlib
 import io
 import json
 import math
+import re
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,14 +142,23 @@ def _child_names(value: Any) -> list[str]:
     return [n for n in names if not n.startswith("_")]
 
 
-def field_number(value: Any, dotted: str) -> float:
+# JSON messages written from protobuf (the proto3 JSON mapping) carry 64-bit integers as decimal
+# strings ("1700000000123") and non-finite doubles as "NaN", "Infinity", "-Infinity"
+_PROTO3_JSON_NUMBER = re.compile(r"^-?\d{1,20}$|^(?:NaN|Infinity|-Infinity)$")
+
+
+def field_number(value: Any, dotted: str, *, json: bool = False) -> float:
     """The number a decoded field holds, as float; :class:`NotANumber` saying what it holds instead.
 
     Integers and floats (also numpy scalars) are numbers. A boolean is refused, not read as 0/1: no
     canonical channel is a flag, and interpolated onto the grid a flag would become fractions of
-    one. A string is refused even when it spells a number (text is not a measurement; ``"nan"``
-    and ``"1e3"`` would pass ``float``). A list needs an element index, a nested message a field.
+    one. A string is refused even when it spells a number (text is not a measurement; ``"1.5"``,
+    ``"nan"`` and ``"1e3"`` would pass ``float``), except, in a JSON message (``json``), the forms
+    the proto3 JSON mapping writes numbers in: a 64-bit integer as decimal digits, ``"NaN"``,
+    ``"Infinity"``, ``"-Infinity"``. A list needs an element index, a nested message a field.
     """
+    if json and isinstance(value, str) and _PROTO3_JSON_NUMBER.match(value):
+        return float(value.replace("Infinity", "inf"))
     if isinstance(value, (bool, np.bool_)):
         raise NotANumber(f"is a boolean ({str(bool(value)).lower()}), not a measurement: no channel is a "
                          "true/false flag")
@@ -484,7 +494,7 @@ def _on_message(scan, record, channels, schemas, decoders, factories, wanted, us
         stats.fields = numeric_fields(message)
     for dotted in fields or ():
         try:
-            value = field_number(get_field(message, dotted), dotted)
+            value = field_number(get_field(message, dotted), dotted, json=channel.message_encoding == "json")
         except NotANumber as exc:
             _field_failed(scan, channel.topic, dotted, str(exc))
             value = math.nan

@@ -353,3 +353,16 @@ def test_messages_that_do_not_decode_are_counted_in_a_warning(tmp_path):
     assert scan.series("/veh", "speed")[1].size == 28
     assert len(scan.warnings) == 1 and scan.warnings[0].startswith(
         "bad.mcap: 2 of the 30 messages on /veh do not decode as v (json; the first: JSONDecodeError")
+
+
+def test_json_64_bit_integers_written_as_strings_are_numbers(tmp_path):
+    """The proto3 JSON mapping writes int64 as a decimal string and non-finite doubles as "NaN":
+    those are read (NaN dropped like any missing sample); other strings stay refused."""
+    path = _json_mcap(tmp_path / "proto3.mcap", [{"ticks": str(1_700_000_000_000 + i), "rate": "NaN" if i == 3 else 0.5,
+                                                 "label": "12.5"} for i in range(20)])
+    scan = scan_mcap_log(path, {"/veh": {"ticks", "rate", "label"}})
+    np.testing.assert_array_equal(scan.series("/veh", "ticks")[1], 1_700_000_000_000 + np.arange(20.0))
+    rate = scan.series("/veh", "rate")[1]
+    assert np.isnan(rate[3]) and (np.delete(rate, 3) == 0.5).all()
+    assert np.isnan(scan.series("/veh", "label")[1]).all()
+    assert scan.field_errors[("/veh", "label")] == "is a string ('12.5'), not a number"
