@@ -9,11 +9,14 @@ the ``n`` frames, instead of one Python call per frame. The result equals cantoo
 * a signal whose multiplexer selects another branch is NaN in that frame (cantools omits it);
 * a frame shorter than the bytes a signal needs leaves that signal NaN (cantools raises);
 * in J1939 messages (``message.protocol == "j1939"``) the raw "error" and "not available"
-  values of SAE J1939-71 (section 5.1.4, parameter ranges) are NaN, never a number.
+  values of SAE J1939-71 (section 5.1.4, parameter ranges) are NaN, never a number;
+* in any message, a raw value the database's value table names as no value (``VAL_ ... 65535
+  "SNA"``: see :func:`sentinel_codes`) is NaN, never a number.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +50,41 @@ def j1939_pgn_key(can_id: int) -> int:
     return can_id & (0x03FFFF00 if pf >= 240 else 0x03FF0000)
 
 
+# A value-table label that says the raw value is no measurement ("signal not available", "invalid")
+_NO_VALUE_LABEL = re.compile(
+    r"\b(?:sna|n/?a|not[\s_-]*avail\w*|unavail\w*|invalid|error|err|fault\w*|init\w*|undefined|unknown|reserved"
+    r"|no[\s_-]*(?:signal|data|value))\b", re.IGNORECASE)
+SENTINEL_CODES = 16   # how near the all-ones (or, signed, the sign boundary) a code must be to be a sentinel
+
+
+def sentinel_codes(choices, length_bits: int, signed: bool) -> frozenset[int]:
+    """The raw bit patterns (unsigned, ``length_bits`` wide) that a value table marks as no value.
+
+    Databases mark a measured signal's "signal not available" / "error" codes with a value table
+    (``VAL_ 100 VehSpeed 65535 "SNA" ;``); cantools decodes them as numbers (655.35 km/h, or
+    255 km/h for an 8-bit speed, inside every plausibility range). A code is a sentinel when its
+    label says no value (:data:`_NO_VALUE_LABEL`), the signal has at least 8 bits, and the code is
+    one of the ``SENTINEL_CODES`` highest (all ones), or for a signed signal next to the sign
+    boundary (its largest or most negative values): where such codes sit. Codes of small state
+    fields (``PositionValid 0 "Invalid" 1 "Valid"``, ``STATE 2 "error"``) are states, not sentinels.
+    """
+    if not choices or length_bits < 8:
+        return frozenset()
+    mask = (1 << length_bits) - 1
+    top = mask - SENTINEL_CODES + 1
+    boundary = 1 << (length_bits - 1)
+    out = set()
+    for value, label in choices.items():
+        try:
+            code = int(value) & mask
+        except (TypeError, ValueError):
+            continue
+        near_boundary = signed and boundary - SENTINEL_CODES <= code < boundary + SENTINEL_CODES
+        if _NO_VALUE_LABEL.search(str(label)) and (code >= top or near_boundary):
+            out.add(code)
+    return frozenset(out)
+
+
 @dataclass(frozen=True)
 class _ByteSlice:
     byte: int    # payload byte index
@@ -71,8 +109,9 @@ class CompiledSignal:
     mux_ids: frozenset[int]
     is_multiplexer: bool
     invalid_from: int | None   # J1939: raw values >= this are NaN
-    discrete: bool             # choices, a multiplexer or a 1-bit flag: not to be interpolated
+    discrete: bool             # choices (other than sentinels), a multiplexer or a 1-bit flag: not interpolated
     unit: str | None
+    sentinels: frozenset[int] = frozenset()   # raw codes the value table names as no value: NaN
 
 
 def _slices(start: int, length: int, byte_order: str) -> tuple[tuple[_ByteSlice, ...], int]:
@@ -100,6 +139,8 @@ def compile_signal(signal, *, j1939: bool) -> CompiledSignal:
     scale = float(getattr(conversion, "scale", signal.scale))
     offset = float(getattr(conversion, "offset", signal.offset))
     invalid = j1939_invalid_from(signal.length) if (j1939 and not signal.is_signed and not signal.is_float) else None
+    choices = signal.choices or {}
+    sentinels = frozenset() if signal.is_float else sentinel_codes(choices, signal.length, bool(signal.is_signed))
     return CompiledSignal(
         name=signal.name,
         length=signal.length,
@@ -113,8 +154,9 @@ def compile_signal(signal, *, j1939: bool) -> CompiledSignal:
         mux_ids=frozenset(signal.multiplexer_ids or ()),
         is_multiplexer=bool(signal.is_multiplexer),
         invalid_from=invalid,
-        discrete=bool(signal.choices) or bool(signal.is_multiplexer) or signal.length == 1,
+        discrete=(len(choices) > len(sentinels)) or bool(signal.is_multiplexer) or signal.length == 1,
         unit=signal.unit,
+        sentinels=sentinels,
     )
 
 
@@ -209,6 +251,8 @@ class CompiledMessage:
             ok = valid_of(name)
             if sig.invalid_from is not None:
                 ok = ok & (raw < np.uint64(sig.invalid_from))
+            if sig.sentinels:
+                ok = ok & ~np.isin(raw, np.fromiter(sig.sentinels, np.uint64))
             # physical = raw * factor + offset (DBC linear conversion)
             value = _to_number(raw, sig) * sig.scale + sig.offset
             value[~ok] = np.nan

@@ -216,7 +216,7 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
             continue
         if not np.isfinite(v).any():
             missing[canonical] = (f"{m.name}.{src.signal}: every one of its {v.size} samples is 'not available' "
-                                  f"(J1939 N/A or error) or in another multiplexer branch")
+                                  f"(J1939 N/A or error, or a value-table code such as SNA) or in another multiplexer branch")
             continue
         if short is not None:
             raw.warnings.append(f"{canonical}: {_short_frames_text(short, v.size, m, src.signal)}; those samples "

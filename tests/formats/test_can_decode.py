@@ -179,3 +179,57 @@ def test_j1939_pgn_matching_ignores_priority_source_and_pdu1_destination():
     assert database.match(0x0C000A21, True).name == "TSC1"     # PDU1: destination 0x0A, source 0x21
     assert database.match(0x18FEF100, False) is None           # an 11-bit id never matches by PGN
     assert database.match(0x18EA0021, True) is None            # another PGN
+
+
+SENTINEL_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: X
+BO_ 500 SENT: 8 X
+ SG_ VehSpeed : 0|16@1+ (0.01,0) [0|655.34] "km/h" X
+ SG_ Speed8 : 16|8@1+ (1,0) [0|253] "km/h" X
+ SG_ Steer : 24|16@1- (0.1,0) [-3276.7|3276.6] "deg" X
+ SG_ PositionValid : 40|1@1+ (1,0) [0|1] "" X
+ SG_ State : 48|8@1+ (1,0) [0|255] "" X
+ SG_ Speed2 : 56|8@1+ (1,0) [0|254] "km/h" X
+VAL_ 500 VehSpeed 65535 "SNA" ;
+VAL_ 500 Speed8 255 "Signal not available" 254 "Error" ;
+VAL_ 500 Steer -32768 "Invalid" 32767 "SNA" ;
+VAL_ 500 PositionValid 0 "Invalid" 1 "Valid" ;
+VAL_ 500 State 0 "off" 1 "on" 2 "error" ;
+VAL_ 500 Speed2 0 "Standstill" 255 "SNA" ;
+"""
+
+
+def test_value_table_sentinels_are_nan_and_states_are_values():
+    """VAL_ 65535 "SNA" on a speed: cantools decodes 655.35 km/h (and an 8-bit 255 "not available"
+    as 255 km/h, inside every plausibility range). Such codes are NaN; a state field's "Invalid"
+    or "error" is a state and stays its value. Everything else equals cantools."""
+    db = cantools.database.load_string(SENTINEL_DBC, "dbc", strict=False)
+    message = db.get_message_by_name("SENT")
+    compiled = CompiledMessage(message)
+    rng = np.random.default_rng(5)
+    data = rng.integers(0, 256, (400, 8), dtype=np.uint8)
+    data[::4, 0:2] = 0xFF                           # VehSpeed SNA
+    data[1::4, 2] = 0xFF
+    data[2::4, 2] = 0xFE                            # Speed8 n/a, error
+    data[3::8, 3:5] = [0x00, 0x80]                  # Steer -32768
+    data[7::8, 3:5] = [0xFF, 0x7F]                  # Steer 32767
+    data[::5, 6] = 2                                # State "error"
+    data[::3, 7] = 0xFF                             # Speed2 SNA
+    data[1::3, 7] = 0
+    decoded = compiled.decode(data, np.full(400, 8))
+    nan_expected = {"VehSpeed": lambda r: round(r["VehSpeed"] * 100) == 65535, "Speed8": lambda r: r["Speed8"] >= 254,
+                    "Steer": lambda r: round(r["Steer"] * 10) in (-32768, 32767), "Speed2": lambda r: r["Speed2"] == 255}
+    for i, row in enumerate(data):
+        ref = message.decode(bytes(row), decode_choices=False)
+        for name, value in ref.items():
+            if name in nan_expected and nan_expected[name](ref):
+                assert math.isnan(decoded[name][i]), (name, i, value)
+            else:
+                assert decoded[name][i] == value, (name, i, decoded[name][i], value)
+    assert np.isnan(decoded["VehSpeed"]).sum() >= 100 and np.isnan(decoded["Speed8"]).sum() >= 200   # + random hits
+    sig = compiled.signals
+    assert not sig["VehSpeed"].discrete and not sig["Speed8"].discrete and not sig["Steer"].discrete
+    assert sig["PositionValid"].discrete and sig["State"].discrete and sig["Speed2"].discrete   # a real state
+    assert not sig["PositionValid"].sentinels and not sig["State"].sentinels and sig["Speed2"].sentinels == {255}
