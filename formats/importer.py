@@ -20,7 +20,7 @@ from filters.ranges import outside_range, physical_range
 
 from formats.align import (MAX_GRID_SAMPLES, AlignInfo, GridTooLongError, align_series, find_clock_jump,
                            looks_like_unix_time, make_grid)
-from formats.can_frames import asc_zone_shift_s, is_python_can_csv
+from formats.can_frames import asc_zone_shift_s, is_python_can_csv, trc_head, trc_zone_shift_s
 from formats.config import ChannelSource, SideslipConfig
 from formats.suffixes import (CAN_SUFFIXES, MCAP_SUFFIXES, PARQUET_SUFFIXES, TABLE_SUFFIXES, is_compressed,
                               log_suffix, signature_suffix)
@@ -118,6 +118,22 @@ def check_clock(path: Path, t_file_order: np.ndarray, log_first_s: float, what: 
         path=path, hint="split the log at the jump (each part is then one clock) or correct the logger's clock")
 
 
+def log_start_unix_s(path: Path, kind: str, first_s: float, config: SideslipConfig) -> float | None:
+    """The log's first timestamp as Unix time (s), or None when the log's clock is not Unix time.
+
+    An ASC ``date`` line and a TRC ``$STARTTIME`` are the logging PC's wall clock without a zone:
+    read in sideslip.toml's ``[asc]``/``[trc] time_zone`` (python-can reads the first as the reading
+    machine's local time, the second as UTC). Times within the log are not affected.
+    """
+    start = first_s
+    suffix = log_suffix(path)
+    if kind == "can" and suffix == ".asc":
+        start = first_s + asc_zone_shift_s(first_s, config.asc_time_zone)
+    elif kind == "can" and suffix == ".trc" and looks_like_unix_time(first_s):
+        start = first_s + trc_zone_shift_s(first_s, config.trc_time_zone, trc_head(path))
+    return start if looks_like_unix_time(start) else None
+
+
 def _nearest(name: str, pool, n: int = 3) -> str:
     close = difflib.get_close_matches(name, list(pool), n=n, cutoff=0.4)
     return ", ".join(close) if close else "none close"
@@ -194,16 +210,33 @@ def _read_can(path: Path, config: SideslipConfig, sources: dict[str, ChannelSour
         if src.bus is None and len(buses) > 1:
             raw.warnings.append(f"{canonical}: {m.name} arrives on buses {', '.join(map(str, buses))}; their samples "
                                 f"are merged (add bus = N to the channel source to pick one)")
+        short = scan.short_frames_for(m.name, src.signal, src.bus)
+        if short is not None and short.count == v.size:
+            missing[canonical] = f"signal {src.describe()}: {_short_frames_text(short, v.size, m, src.signal)}"
+            continue
         if not np.isfinite(v).any():
             missing[canonical] = (f"{m.name}.{src.signal}: every one of its {v.size} samples is 'not available' "
-                                  f"(J1939 N/A or error) or in another multiplexer branch")
+                                  f"(J1939 N/A or error, or a value-table code such as SNA) or in another multiplexer branch")
             continue
+        if short is not None:
+            raw.warnings.append(f"{canonical}: {_short_frames_text(short, v.size, m, src.signal)}; those samples "
+                                "are dropped, never read from bytes the frame does not have")
         sig = m.signals[src.signal]
         bus = f", bus {src.bus}" if src.bus is not None else ""
         raw.channels[canonical] = RawChannel(
             t, v, f"CAN {m.name}.{src.signal} (id 0x{m.frame_id:X}{', J1939 PGN match' if m.j1939 else ''}{bus}; "
                   f"{m.database_name})", discrete=sig.discrete, declared_unit=sig.unit)
     return raw
+
+
+def _short_frames_text(short, frames: int, message, signal: str) -> str:
+    """Words for the frames of ``message`` too short for ``signal`` (:class:`formats.can_log.ShortFrames`)."""
+    lengths = "/".join(str(n) for n in sorted(short.lengths))
+    every = "every one" if short.count == frames else f"{short.count}"
+    return (f"{every} of the {frames} {message.name} frames (id 0x{message.frame_id:X}) carry {lengths} data bytes, "
+            f"fewer than the {short.need_bytes} bytes signal {signal} needs (the database gives the message "
+            f"{message.length} bytes): "
+            "frames cut short by the logger, or a database for another version of the message")
 
 
 def _same_pgn_note(messages, scan) -> str:
@@ -250,10 +283,20 @@ def _read_mcap(path: Path, config: SideslipConfig, sources: dict[str, ChannelSou
         if t.size == 0:
             raw.missing[canonical] = f"topic {src.topic} has no messages"
             continue
+        if config.mcap_time == "publish" and t.size > 1 and t.min() == t.max():
+            raw.missing[canonical] = (f"topic {src.topic}: every one of its {t.size} messages has the publish time "
+                                      f"{t[0] * 1e9:.0f} ns (its writer did not set it per message), and [mcap] time = \"publish\" "
+                                      "puts them all at one instant: use the log time (remove that line)")
+            continue
+        failed = scan.field_failures.get((src.topic, src.field), 0)
         if not np.isfinite(v).any():
-            why = f"field {src.field!r} not found or not a number ({err})" if err else f"field {src.field!r} is never a number"
+            why = f"field {src.field!r} {err}" if err else f"field {src.field!r} is never a number"
             raw.missing[canonical] = f"{src.topic}: {why}; nearest fields: {_nearest(src.field, topic.fields)}"
             continue
+        if failed:
+            raw.warnings.append(f"{canonical}: {failed} of the {t.size} messages on {src.topic} give no number for "
+                                f"{src.field!r} (in the first, it {err}); those samples are dropped (does the "
+                                "topic's message layout change within the file?)")
         check_clock(path, t, scan.first_s, f"{canonical} (MCAP topic {src.topic})", values=v)
         raw.channels[canonical] = RawChannel(t, v, f"MCAP {src.topic}:{src.field} ({topic.schema}, {topic.encoding})")
     return raw
@@ -490,10 +533,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
         if canonical in missing and canonical not in REQUIRED_CHANNELS:
             warnings.append(f"optional channel {canonical} not used: {missing[canonical]}")
 
-    # an ASC date line read in sideslip.toml's [asc] time_zone (python-can reads it as local time)
-    start_unix_s = raw.first_s
-    if kind == "can" and log_suffix(path) == ".asc":
-        start_unix_s = raw.first_s + asc_zone_shift_s(raw.first_s, config.asc_time_zone)
+    start_unix_s = log_start_unix_s(path, kind, raw.first_s, config)
     stats = dict(raw.stats)
     stats.update(kind=kind, rate_hz=rate, samples=int(grid.size), duration_s=float(grid[-1]) if grid.size else 0.0,
                  first_timestamp_s=raw.first_s, last_timestamp_s=raw.last_s,
@@ -507,7 +547,7 @@ def import_log(path: Path, config: SideslipConfig, *, rate_hz: float | None = No
     return AlignedLog(
         path=path,
         time_s=grid,
-        start_time_unix_s=start_unix_s if looks_like_unix_time(start_unix_s) else None,
+        start_time_unix_s=start_unix_s,
         channels=channels,
         resolution=resolution,
         missing={**{c: missing[c] for c in CANONICAL_CHANNELS if c in missing},

@@ -14,6 +14,8 @@ import contextlib
 import io
 import json
 import math
+import re
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -36,6 +38,8 @@ class TopicStats:
     max_gap_s: float = 0.0
     max_gap_at_s: float = float("nan")
     last_seen: float = float("nan")
+    decode_failures: int = 0          # messages whose bytes the topic's decoder rejects (skipped)
+    decode_error: str | None = None   # the first such rejection
 
     @property
     def rate_hz(self) -> float:
@@ -51,7 +55,8 @@ class McapScan:
     last_s: float = float("-inf")
     topics: dict[str, TopicStats] = field(default_factory=dict)
     samples: dict[tuple[str, str], tuple[list, list]] = field(default_factory=dict)
-    field_errors: dict[tuple[str, str], str] = field(default_factory=dict)
+    field_errors: dict[tuple[str, str], str] = field(default_factory=dict)   # the first failure, in words
+    field_failures: dict[tuple[str, str], int] = field(default_factory=dict)  # messages where the field failed
     warnings: list[str] = field(default_factory=list)
     profile: str = ""
     library: str = ""
@@ -120,6 +125,59 @@ def get_field(message: Any, dotted: str) -> Any:
         else:
             value = getattr(value, part)
     return value
+
+
+class NotANumber(ValueError):
+    """A message field that is present but holds no measurement (a flag, text, a list, a nested message)."""
+
+
+def _child_names(value: Any) -> list[str]:
+    if isinstance(value, dict):
+        return [str(k) for k in value]
+    if hasattr(value, "DESCRIPTOR") and hasattr(value.DESCRIPTOR, "fields"):  # protobuf
+        return [f.name for f in value.DESCRIPTOR.fields]
+    names = list(getattr(value, "__slots__", ()) or ())
+    if not names and hasattr(value, "__dict__"):
+        names = list(vars(value))
+    return [n for n in names if not n.startswith("_")]
+
+
+# JSON messages written from protobuf (the proto3 JSON mapping) carry 64-bit integers as decimal
+# strings ("1700000000123") and non-finite doubles as "NaN", "Infinity", "-Infinity"
+_PROTO3_JSON_NUMBER = re.compile(r"^-?\d{1,20}$|^(?:NaN|Infinity|-Infinity)$")
+
+
+def field_number(value: Any, dotted: str, *, json: bool = False) -> float:
+    """The number a decoded field holds, as float; :class:`NotANumber` saying what it holds instead.
+
+    Integers and floats (also numpy scalars) are numbers. A boolean is refused, not read as 0/1: no
+    canonical channel is a flag, and interpolated onto the grid a flag would become fractions of
+    one. A string is refused even when it spells a number (text is not a measurement; ``"1.5"``,
+    ``"nan"`` and ``"1e3"`` would pass ``float``), except, in a JSON message (``json``), the forms
+    the proto3 JSON mapping writes numbers in: a 64-bit integer as decimal digits, ``"NaN"``,
+    ``"Infinity"``, ``"-Infinity"``. A list needs an element index, a nested message a field.
+    """
+    if json and isinstance(value, str) and _PROTO3_JSON_NUMBER.match(value):
+        return float(value.replace("Infinity", "inf"))
+    if isinstance(value, (bool, np.bool_)):
+        raise NotANumber(f"is a boolean ({str(bool(value)).lower()}), not a measurement: no channel is a "
+                         "true/false flag")
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        raise NotANumber(f"is a string ({value[:24]!r}), not a number")
+    if value is None:
+        raise NotANumber("is null (no value)")
+    if isinstance(value, (list, tuple, np.ndarray, bytes, bytearray)) or (
+            hasattr(value, "__len__") and hasattr(value, "__getitem__") and not _child_names(value)):
+        what = "bytes" if isinstance(value, (bytes, bytearray)) else "values"
+        raise NotANumber(f"is a list of {len(value)} {what}: give one element, e.g. {dotted}[0]")
+    children = _child_names(value)
+    if children:
+        example = (numeric_fields(value, limit=1) or children)[0]
+        raise NotANumber(f"is a nested message (fields {', '.join(children[:6])}{' ...' if len(children) > 6 else ''}): "
+                         f"give one, e.g. {dotted}.{example}")
+    raise NotANumber(f"is a {type(value).__name__}, not a number")
 
 
 def numeric_fields(message: Any, prefix: str = "", depth: int = 0, limit: int = 200) -> list[str]:
@@ -191,9 +249,11 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
                             wanted, use_publish, list_fields)
         return scan
 
+    checked = _CrcCheckedRecords(path)
     try:
         with open(path, "rb") as fh:
-            scan = consume(StreamReader(fh, skip_magic=False).records)
+            scan = consume(checked.records(StreamReader(fh, skip_magic=False, emit_chunks=True, validate_crcs=True)))
+        scan.warnings.extend(checked.warnings(path, scan.first_s))
     except Exception as exc:  # the stream reader raises its own errors at the damage
         detail = f"{type(exc).__name__}: {exc}".strip().rstrip(":")
         salvaged = _SalvageRecords(path)
@@ -208,7 +268,91 @@ def scan_mcap_log(path: Path, wanted: dict[str, set[str]] | None = None, *, time
         if topic.undecodable and (topic.topic in wanted):
             scan.warnings.append(f"{path.name}: topic {topic.topic} ({topic.schema}) cannot be decoded: "
                                  f"{topic.undecodable}")
+        elif topic.decode_failures and topic.topic in wanted:
+            scan.warnings.append(f"{path.name}: {topic.decode_failures} of the {topic.count} messages on {topic.topic} "
+                                 f"do not decode as {topic.schema} ({topic.encoding}; the first: {topic.decode_error}) "
+                                 "and are skipped")
     return scan
+
+
+class _CrcCheckedRecords:
+    """The records of an MCAP stream (a ``StreamReader`` with ``emit_chunks`` and ``validate_crcs``),
+    every chunk's CRC checked before its messages are used.
+
+    Neither the reader nor a chunk's compression (zstd frames carry no checksum unless asked, a
+    stored chunk none at all) notices a damaged byte inside a chunk: a digit changed in a JSON
+    message would be read as another number. A chunk whose uncompressed CRC (when the writer
+    stored one) does not match is skipped whole and named in a warning; the chunks before and
+    after it are read as usual. A data-section CRC that does not match (the damage is outside the
+    chunks) is a warning too, since which record it hit cannot be told.
+
+    A skipped chunk may hold the first Schema and Channel records of topics that later chunks use
+    (writers put them in the chunk of a channel's first message): they are taken from the file's
+    summary section instead (read once, at the first bad chunk), so later chunks still decode.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.bad_chunks: list[tuple[float, float]] = []   # (first, last) log time of each skipped chunk, s
+        self.data_section_damaged = False
+        self.unchunked_messages = 0
+        self.summary_read: bool | None = None   # None: not needed; False: no summary section to take channels from
+
+    def _summary_records(self) -> list:
+        from mcap.reader import make_reader
+
+        try:
+            with open(self.path, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+        except Exception:  # noqa: BLE001 - no (readable) summary section: a recording that was not closed
+            summary = None
+        self.summary_read = summary is not None
+        if summary is None:
+            return []
+        return list(summary.schemas.values()) + list(summary.channels.values())
+
+    def records(self, reader):
+        from mcap.records import Chunk, DataEnd, Message
+        from mcap.stream_reader import CRCValidationError, breakup_chunk
+
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except CRCValidationError:
+                        self.bad_chunks.append((record.message_start_time / 1e9, record.message_end_time / 1e9))
+                        if self.summary_read is None:
+                            yield from self._summary_records()
+                        continue
+                    yield from inner
+                else:
+                    if isinstance(record, Message):
+                        self.unchunked_messages += 1
+                    yield record
+        except CRCValidationError as exc:
+            if not isinstance(exc.record, DataEnd):
+                raise
+            self.data_section_damaged = True  # only the summary section follows DataEnd: nothing lost
+
+    def warnings(self, path: Path, first_s: float) -> list[str]:
+        out = []
+        if self.bad_chunks:
+            spans = ", ".join(f"{a - first_s:.3f} .. {b - first_s:.3f} s" for a, b in self.bad_chunks[:4])
+            before = min(a for a, _ in self.bad_chunks) < first_s
+            spans += " from the first message read (negative: before it)" if before else " (a gap there)"
+            out.append(f"{path.name}: {len(self.bad_chunks)} chunk(s) fail their CRC check (damaged bytes), and "
+                       f"their messages are skipped, never decoded: log times {spans}"
+                       f"{' ...' if len(self.bad_chunks) > 4 else ''}"
+                       + ("" if self.summary_read else "; the file has no summary section, so topics first declared in "
+                          "a skipped chunk are not read after it either")
+                       + "; copy the recording again")
+        if self.data_section_damaged and not self.bad_chunks:
+            where = (f"one of the {self.unchunked_messages} messages stored outside chunks may be wrong"
+                     if self.unchunked_messages else "outside the chunks, which were all intact")
+            out.append(f"{path.name}: the data section fails its CRC check (damaged bytes): {where}; "
+                       "copy the recording again")
+        return out
 
 
 RECORD_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
@@ -269,6 +413,7 @@ class _SalvageRecords:
         # chunk: start u64, end u64, uncompressed size u64, crc u32, compression (u32 len + str), records (u64 len + bytes)
         if len(body) < 32:
             return False
+        crc = int.from_bytes(body[24:28], "little")
         clen = int.from_bytes(body[28:32], "little")
         compression = body[32:32 + clen].decode("ascii", "replace")
         offset = 32 + clen + 8
@@ -288,6 +433,9 @@ class _SalvageRecords:
                 return False
         except Exception:  # noqa: BLE001 - a corrupt compressed stream: nothing more to salvage
             return False
+        size = int.from_bytes(body[16:24], "little")
+        if crc and len(records) == size and zlib.crc32(records) != crc:
+            return False   # a whole chunk with damaged bytes: its messages are not used (a cut one cannot be checked)
         return (yield from _records_from(records))
 
 
@@ -338,15 +486,27 @@ def _on_message(scan, record, channels, schemas, decoders, factories, wanted, us
     except Exception as exc:  # a corrupt message body: counted, the topic carries on
         if stats.undecodable is None and stats.count == 1:
             stats.undecodable = f"first message does not decode ({type(exc).__name__}: {exc})"
+        stats.decode_failures += 1
+        if stats.decode_error is None:
+            stats.decode_error = f"{type(exc).__name__}: {str(exc)[:120]}"
         return
     if need_fields_list:
         stats.fields = numeric_fields(message)
     for dotted in fields or ():
         try:
-            value = float(get_field(message, dotted))
+            value = field_number(get_field(message, dotted), dotted, json=channel.message_encoding == "json")
+        except NotANumber as exc:
+            _field_failed(scan, channel.topic, dotted, str(exc))
+            value = math.nan
         except (AttributeError, KeyError, IndexError, TypeError, ValueError) as exc:
-            scan.field_errors.setdefault((channel.topic, dotted), f"{type(exc).__name__}: {exc}")
+            _field_failed(scan, channel.topic, dotted, f"is not in the message ({type(exc).__name__}: {exc})")
             value = math.nan
         times, values = scan.samples.setdefault((channel.topic, dotted), ([], []))
         times.append(t)
         values.append(value)
+
+
+def _field_failed(scan: McapScan, topic: str, dotted: str, why: str) -> None:
+    key = (topic, dotted)
+    scan.field_errors.setdefault(key, why)
+    scan.field_failures[key] = scan.field_failures.get(key, 0) + 1

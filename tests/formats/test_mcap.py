@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -160,3 +162,207 @@ def test_mcap_cut_before_any_message_is_a_truncated_log_error(realdata, tmp_path
     with pytest.raises(TruncatedLogError, match="damaged or truncated before any complete message") as info:
         scan_mcap_log(cut)
     assert info.value.path == cut
+
+
+def _json_mcap(path, messages, rate_hz=20.0):
+    """A chunked JSON MCAP with one topic /veh carrying ``messages`` (dicts) at ``rate_hz``."""
+    import json
+
+    from mcap.writer import Writer
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=2000)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i, msg in enumerate(messages):
+            ns = int(1e9 + i * 1e9 / rate_hz)
+            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+        w.finish()
+    return path
+
+
+FIELDS_TOML = """[channels]
+speed = {{ topic = "/veh", field = "speed", unit = "m/s" }}
+steer = {{ topic = "/veh", field = "{steer}", unit = "rad" }}
+tractor_yaw_rate = {{ topic = "/veh", field = "yaw", unit = "rad/s" }}
+tractor_lat_accel = {{ topic = "/veh", field = "ay", unit = "m/s^2" }}
+"""
+
+
+@pytest.mark.parametrize("field, why", [
+    ("brake", "field 'brake' is a boolean (true), not a measurement"),
+    ("mode", "field 'mode' is a string ('1.5'), not a number"),
+    ("rates", "field 'rates' is a list of 3 values: give one element, e.g. rates[0]"),
+    ("nothing", "field 'nothing' is null (no value)"),
+    ("wheel", "field 'wheel' is a nested message (fields angle, unit): give one, e.g. wheel.angle"),
+])
+def test_a_field_that_holds_no_measurement_is_refused_with_what_it_holds(tmp_path, field, why):
+    """A boolean is never interpolated into fractions of one at the grid (0.37 ...), and a string
+    that spells a number is not read as one: each is refused as a channel, saying what it holds."""
+    path = _json_mcap(tmp_path / "fields.mcap", [
+        {"speed": 10.0, "yaw": 0.0, "ay": 0.0, "brake": i % 7 == 0, "mode": "1.5", "rates": [0.1, 0.2, 0.3], "nothing": None,
+         "wheel": {"angle": 0.01 * i, "unit": "rad"}} for i in range(60)])
+    (tmp_path / "sideslip.toml").write_text(FIELDS_TOML.format(steer=field))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    assert "steer" not in log.channels and why in log.missing["steer"]
+    with pytest.raises(MissingChannelError, match=re.escape(why)):
+        import_log(path, load_config(tmp_path / "sideslip.toml"))
+
+
+def test_a_field_missing_from_part_of_the_file_is_named_in_a_warning(tmp_path):
+    """The message layout changes half-way (speed becomes velocity.x): the samples that remain are
+    used, and a warning says how many messages gave no number and why."""
+    path = _json_mcap(tmp_path / "change.mcap", [{"speed": 10.0, "wheel": 0.1, "yaw": 0, "ay": 0} if i < 40 else
+                                                 {"velocity": {"x": 10.0}, "wheel": 0.1, "yaw": 0, "ay": 0}
+                                                 for i in range(100)])
+    (tmp_path / "sideslip.toml").write_text(FIELDS_TOML.format(steer="wheel"))
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    warning = [w for w in log.warnings if w.startswith("speed: ")]
+    assert len(warning) == 1 and "60 of the 100 messages on /veh give no number for 'speed'" in warning[0]
+    assert "is not in the message" in warning[0]
+    assert log.stats["channels"]["speed"]["samples"] == 40
+
+
+def test_cdr_booleans_and_byte_arrays_are_refused_named(realdata):
+    scan = scan_mcap_log(realdata / CDR_TEST, {"/test_topic": {"bool_value", "uint8_value"},
+                                               "/array_topic": {"byte_values", "byte_values[1]"}})
+    assert scan.field_errors[("/test_topic", "bool_value")].startswith("is a boolean")
+    assert np.isnan(scan.series("/test_topic", "bool_value")[1]).all()
+    assert np.isfinite(scan.series("/test_topic", "uint8_value")[1]).all()
+    assert scan.field_errors[("/array_topic", "byte_values")] == "is a list of 3 bytes: give one element, e.g. byte_values[0]"
+    assert np.isfinite(scan.series("/array_topic", "byte_values[1]")[1]).all()
+
+
+def _first_chunk_records_at(data: bytes) -> tuple[int, int]:
+    """(start, end) byte offsets of the (compressed) records of the file's first chunk."""
+    pos = 8
+    while True:
+        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        if opcode == 0x06:   # chunk: start, end, uncompressed size (u64 each), crc (u32), compression, records
+            clen = int.from_bytes(data[pos + 9 + 28:pos + 9 + 32], "little")
+            start = pos + 9 + 32 + clen + 8
+            return start, pos + 9 + length
+        pos += 9 + length
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_a_chunk_with_a_bad_crc_is_skipped_not_decoded_into_other_numbers(tmp_path, compression):
+    """One byte of the first chunk changed: without the CRC check a stored chunk's JSON digit would
+    read as another speed. The chunk is skipped with a warning; every value read is one written."""
+    import json
+
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "crc.mcap"
+    speeds = [round(10.0 + 0.01 * i, 2) for i in range(400)]
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=2000, compression=CompressionType.NONE if compression == "none" else CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i, speed in enumerate(speeds):
+            ns = int(1e9 + i * 1e7)
+            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps({"speed": speed}).encode())
+        w.finish()
+    data = bytearray(path.read_bytes())
+    start, end = _first_chunk_records_at(bytes(data))
+    if compression == "none":
+        at = data.index(b'"speed": 10.1', start)      # a digit inside a message: 10.1x -> 19.1x m/s
+        data[at + 10] = ord("9")
+    else:
+        data[(start + end) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    _, v = scan.series("/veh", "speed")
+    assert 0 < v.size < len(speeds) and set(v.tolist()) <= set(speeds)
+    assert any("CRC" in w or "does not decode" in w for w in scan.warnings), scan.warnings
+
+
+def test_a_bad_data_section_crc_of_an_unchunked_file_is_a_warning(tmp_path):
+    """Messages outside chunks have only the data section's CRC: which one is damaged cannot be told,
+    so the file is read and a warning says that a message may be wrong."""
+    import json
+
+    from mcap.writer import IndexType, Writer
+
+    path = tmp_path / "flat.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, use_chunking=False, index_types=IndexType.NONE, enable_data_crcs=True)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(50):
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
+        w.finish()
+    assert scan_mcap_log(path, {"/veh": {"speed"}}).warnings == []
+    data = bytearray(path.read_bytes())
+    data[data.index(b"10.1") + 1] = ord("9")
+    path.write_bytes(bytes(data))
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    assert scan.messages == 50
+    assert scan.warnings == ["flat.mcap: the data section fails its CRC check (damaged bytes): one of the 50 messages "
+                             "stored outside chunks may be wrong; copy the recording again"]
+
+
+def test_publish_times_the_writer_left_at_zero_are_refused_as_a_time_base(tmp_path):
+    """[mcap] time = "publish" on a file whose writer left every publish time 0: not 50 samples
+    stacked at one instant (the first kept, the rest counted as duplicates), but a reason."""
+    import json
+
+    from mcap.writer import Writer
+
+    path = tmp_path / "pub0.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(50):
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
+        w.finish()
+    (tmp_path / "sideslip.toml").write_text('[mcap]\ntime = "publish"\n[channels]\n'
+                                            'speed = { topic = "/veh", field = "speed", unit = "m/s" }\n')
+    log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
+    assert "every one of its 50 messages has the publish time 0 ns" in log.missing["speed"]
+    (tmp_path / "sideslip.toml").write_text((tmp_path / "sideslip.toml").read_text().replace('time = "publish"', ""))
+    assert log_samples(import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)) == 50
+
+
+def log_samples(log) -> int:
+    return log.stats["channels"]["speed"]["samples"]
+
+
+def test_messages_that_do_not_decode_are_counted_in_a_warning(tmp_path):
+    """Two JSON bodies damaged in a file without CRCs (nothing else notices): skipped and counted."""
+    import json
+
+    from mcap.writer import CompressionType, Writer
+
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.NONE, enable_crcs=False)
+        w.start(profile="", library="test")
+        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
+        for i in range(30):
+            body = b"{bad json}" if i in (5, 17) else json.dumps({"speed": 10 + i / 100}).encode()
+            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=body)
+        w.finish()
+    scan = scan_mcap_log(path, {"/veh": {"speed"}})
+    assert scan.series("/veh", "speed")[1].size == 28
+    assert len(scan.warnings) == 1 and scan.warnings[0].startswith(
+        "bad.mcap: 2 of the 30 messages on /veh do not decode as v (json; the first: JSONDecodeError")
+
+
+def test_json_64_bit_integers_written_as_strings_are_numbers(tmp_path):
+    """The proto3 JSON mapping writes int64 as a decimal string and non-finite doubles as "NaN":
+    those are read (NaN dropped like any missing sample); other strings stay refused."""
+    path = _json_mcap(tmp_path / "proto3.mcap", [{"ticks": str(1_700_000_000_000 + i), "rate": "NaN" if i == 3 else 0.5,
+                                                 "label": "12.5"} for i in range(20)])
+    scan = scan_mcap_log(path, {"/veh": {"ticks", "rate", "label"}})
+    np.testing.assert_array_equal(scan.series("/veh", "ticks")[1], 1_700_000_000_000 + np.arange(20.0))
+    rate = scan.series("/veh", "rate")[1]
+    assert np.isnan(rate[3]) and (np.delete(rate, 3) == 0.5).all()
+    assert np.isnan(scan.series("/veh", "label")[1]).all()
+    assert scan.field_errors[("/veh", "label")] == "is a string ('12.5'), not a number"
