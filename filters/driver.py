@@ -82,6 +82,11 @@ class ObserverRun:
         """Sideslip estimate of the first unit (tractor, rigid, car) at its CoG (N,) rad."""
         return self.state("beta1")
 
+    @property
+    def beta1_variance_rad2(self) -> np.ndarray:
+        """The estimate's own variance of beta1 (N,) rad^2 (its covariance's diagonal entry)."""
+        return self.covariance_diag[:, self.state_names.index("beta1")]
+
     def state(self, name: str) -> np.ndarray:
         return self.states[:, self.state_names.index(name)]
 

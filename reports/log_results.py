@@ -98,6 +98,13 @@ def smoothed_columns(observer: str) -> tuple[str, str]:
     return f"beta_{observer}_{SMOOTHED_TAG}_deg", f"error_{observer}_{SMOOTHED_TAG}_deg"
 
 
+def sd_column(name: str) -> str:
+    """timeseries.csv column of the estimate's own standard deviation of its sideslip, deg, of an
+    rms.csv ``observer`` value: ``beta_<observer>_sd_deg``, ``beta_<observer>_smoothed_sd_deg``."""
+    observer, smoothed = base_observer(name)
+    return f"beta_{observer}_{SMOOTHED_TAG}_sd_deg" if smoothed else f"beta_{observer}_sd_deg"
+
+
 # Numeric columns: an empty field is NaN (no sample counted). Every other column is text, and an
 # empty text field stays "" (a log without a group), never NaN.
 RMS_NUMERIC_COLUMNS: frozenset[str] = frozenset(

@@ -28,9 +28,11 @@ from filters.layout import (CANONICAL_CHANNELS, LATERAL_SPEED_CHANNEL, OBSERVERS
                             SENSOR_KINDS, STEER_CHANNEL, UNIT_CHANNEL_PREFIXES, canonical_unit,
                             is_wheel_speed_channel)
 from filters.plausibility import checks_summary, findings_of, nis_check, pre_estimation_checks, reference_sign_check
+from filters.estimate_stats import beta_sd_deg
 from filters.reference import SHORT_RMS_SPAN_S, axle_slips, reference_sideslip, rms_mask, rms_stats, wrap_angle_rad
 from filters.vehicle import Vehicle, load_vehicle
-from reports.log_results import FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, smoothed_columns, smoothed_observer
+from reports.log_results import (FAILURE_COLUMN, RMS_COLUMNS, RMS_FILE, read_rms_csv, sd_column, smoothed_columns,
+                                 smoothed_observer)
 from sideslip_cli import __version__
 
 UNIT_TAGS = {"m/s": "m_s", "rad": "rad", "rad/s": "rad_s", "m/s^2": "m_s2"}
@@ -108,6 +110,7 @@ class LogOutcome:
     elapsed_s: float = 0.0
     traceback: str | None = None
     findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
+    estimates: dict[str, Any] = field(default_factory=dict)   # summary.json "estimates" (estimates_summary)
 
 
 def check_rate_option(rate_hz: float | None) -> None:
@@ -638,12 +641,14 @@ def run_observer_guarded(obs: str, vehicle: Vehicle, tuning: Any, time_s: np.nda
 
 def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str | None = None,
              engine: str = "auto", progress: Callable[[str], None] | None = None, smooth: bool = False,
-             ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], dict[str, Any], list[str], dict[str, Any]]:
+             ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]], dict[str, Any], list[str], dict[str, Any],
+                        dict[str, Any]]:
     """Slips, reference and observers over one aligned log.
 
     Returns the timeseries columns (name -> (N,) array, in timeseries.csv order: what
-    ``reports.log_results.write_log_results`` takes, no pandas frame), rms rows, per-observer diagnostics, warnings and the sensor noise
-    estimated for ``R = "auto"`` entries (filters.noise; empty without them). ``progress``, when
+    ``reports.log_results.write_log_results`` takes, no pandas frame), rms rows, per-observer diagnostics, warnings, the sensor noise
+    estimated for ``R = "auto"`` entries (filters.noise; empty without them) and what the
+    estimates say without a reference (:func:`estimates_summary`: summary.json "estimates"). ``progress``, when
     given, is called with what starts next ("observer laukf (3/5)"). An observer that fails
     (:func:`run_observer_guarded`) gets NaN columns, an rms row with NaN figures and its reason in
     ``failure``, ``failure`` in its diagnostics and a warning; the others are unaffected. If every
@@ -686,7 +691,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
         if run is None:
             failures[obs] = outcome.failure
             nothing = np.full(t.shape, np.nan)
-            columns[f"beta_{obs}_deg"] = columns[f"error_{obs}_deg"] = nothing
+            columns[f"beta_{obs}_deg"] = columns[f"error_{obs}_deg"] = columns[sd_column(obs)] = nothing
             for state in observer_extra_states(obs, vehicle):
                 columns[f"{state}_{obs}"] = nothing
             row = rms_row(log_name, manoeuvre_name, group, obs, t, nothing, valid)
@@ -698,6 +703,7 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
             error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
             columns[f"beta_{obs}_deg"] = beta
             columns[f"error_{obs}_deg"] = error
+            columns[sd_column(obs)] = beta_sd_deg(run.beta1_variance_rad2)
             for index, state in extra_state_names(run, vehicle):
                 columns[f"{state}_{obs}"] = run.states[:, index]
             row = rms_row(log_name, manoeuvre_name, group, obs, t, error, valid)
@@ -712,7 +718,36 @@ def estimate(aligned: Any, setup: LogSetup, observers: Sequence[str], label: str
         raise EstimationError("every observer failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()),
                               path=aligned.path, hint="rerun with --verbose, or report it with the log")
     columns["valid"] = valid.astype(int)
-    return columns, rows, diagnostics, warnings, noise
+    moving = rms_mask(t, ready.observer_channels[SPEED_CHANNEL], np.zeros_like(t), config.min_speed_m_s,
+                      ready.window_s)
+    return columns, rows, diagnostics, warnings, noise, estimates_summary(columns, observers, moving, smooth)
+
+
+def estimates_summary(columns: dict[str, np.ndarray], observers: Sequence[str], counted: np.ndarray,
+                      smooth: bool = False) -> dict[str, Any]:
+    """summary.json "estimates": what the estimates say on their own (filters.estimate_stats), over
+    the samples a reference would count (moving, inside the window) whether or not there is one:
+    per observer (and ``<obs>+rts`` with smoothing) the peak and RMS of its sideslip and the median
+    of its own standard deviation, and the causal observers' spread."""
+    from filters.estimate_stats import estimate_stats, observer_spread, observers_disagree
+
+    t = columns["time"]
+    per: dict[str, Any] = {}
+    causal = []
+    for obs in observers:
+        stats = estimate_stats(columns[f"beta_{obs}_deg"], columns[sd_column(obs)], counted)
+        per[obs] = stats.as_dict()
+        if stats.samples:
+            causal.append(stats)
+        if smooth:
+            beta_col, _error_col = smoothed_columns(obs)
+            sd_col = sd_column(smoothed_observer(obs))
+            if beta_col in columns and sd_col in columns:
+                per[smoothed_observer(obs)] = estimate_stats(columns[beta_col], columns[sd_col], counted).as_dict()
+    ran = [columns[f"beta_{obs}_deg"] for obs in observers if np.isfinite(columns[f"beta_{obs}_deg"]).any()]
+    spread = observer_spread(t, ran, counted)
+    return {"counted_samples": int(np.count_nonzero(counted)), "observers": per, "spread": spread.as_dict(),
+            "disagree": observers_disagree(spread, causal)}
 
 
 def _smoothed_results(outcome: ObserverOutcome, obs: str, columns: dict[str, np.ndarray], diagnostics: dict[str, Any],
@@ -722,9 +757,10 @@ def _smoothed_results(outcome: ObserverOutcome, obs: str, columns: dict[str, np.
     beta_col, error_col = smoothed_columns(obs)
     run = outcome.smoothed
     failure = outcome.failure or outcome.smoothing_failure
+    sd_col = sd_column(smoothed_observer(obs))
     if run is None:
         nothing = np.full(t.shape, np.nan)
-        columns[beta_col] = columns[error_col] = nothing
+        columns[beta_col] = columns[error_col] = columns[sd_col] = nothing
         error = nothing
         if outcome.run is not None:
             warnings.append(f"observer {obs}: {failure}; its smoothed columns and {smoothed_observer(obs)} row are empty")
@@ -733,6 +769,7 @@ def _smoothed_results(outcome: ObserverOutcome, obs: str, columns: dict[str, np.
         error = np.degrees(wrap_angle_rad(run.beta1_rad - beta_ref))
         columns[beta_col] = np.degrees(run.beta1_rad)
         columns[error_col] = error
+        columns[sd_col] = beta_sd_deg(run.beta1_variance_rad2)
         diagnostics[obs]["smoothing"] = {**{k: _jsonable(v) for k, v in run.diagnostics.items()}, "failure": None}
     row = rms_row(log_name, manoeuvre_name, group, smoothed_observer(obs), t, error, valid)
     row[FAILURE_COLUMN] = failure or ""
@@ -804,6 +841,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             outcome.status = "skipped"
             outcome.rms = read_rms_csv(result_dir / RMS_FILE).to_dict("records")
             outcome.findings = recorded_findings(result_dir)
+            outcome.estimates = recorded_estimates(result_dir)
             _apply_strict(outcome, options)
             return outcome
 
@@ -829,8 +867,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             outcome.notes.append(calibration_note)
         if options.smooth:
             outcome.notes.append(SMOOTH_ENGINE_NOTE if engine != "compiled" else SMOOTH_COMPILED_NOTE)
-        timeseries, rows, diagnostics, warnings, noise = estimate(aligned, setup, options.observers, label,
-                                                                  engine, progress, smooth=options.smooth)
+        timeseries, rows, diagnostics, warnings, noise, estimates = estimate(aligned, setup, options.observers, label,
+                                                                             engine, progress, smooth=options.smooth)
         t_estimate = time.perf_counter() - t0
         warnings = list(aligned.warnings) + warnings
         layout = layout_summary(setup.vehicle, aligned.channels)
@@ -873,6 +911,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "checks": checks_summary(checks),
             "diagnostics": diagnostics,
             "rms": rows,
+            "estimates": estimates,
             "timing_s": {"import": t_import, "estimate": t_estimate},
         }
         rms = [{column: row.get(column) for column in RMS_COLUMNS} for row in rows]
@@ -882,6 +921,7 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
                           labels=plot_labels(setup.vehicle, aligned.channels))
         outcome.status = "done"
         outcome.rms = rows
+        outcome.estimates = estimates
         outcome.warnings = warnings
         outcome.findings = [f.text() for f in findings_of(checks)]
         _apply_strict(outcome, options)
@@ -943,6 +983,16 @@ def plot_labels(vehicle: Vehicle, channels: Any = ()) -> dict[str, Any]:
     reference = reference_label(SIDESLIP_CHANNEL in channels, LATERAL_SPEED_CHANNEL in channels)
     return {"unit1": vehicle.units[0].name, "groups": group_labels(vehicle), "axles": axle_labels(vehicle),
             "reference": reference}
+
+
+def recorded_estimates(result_dir: Path) -> dict[str, Any]:
+    """The "estimates" a finished result recorded in its summary.json ({} if none or older)."""
+    try:
+        summary = json.loads((Path(result_dir) / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    estimates = summary.get("estimates") if isinstance(summary, dict) else None
+    return estimates if isinstance(estimates, dict) else {}
 
 
 def recorded_findings(result_dir: Path) -> list[str]:

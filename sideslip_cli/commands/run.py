@@ -34,7 +34,36 @@ def format_rms(outcome: LogOutcome) -> str:
             ws, we = row["window_start_s"], row["window_end_s"]
             window = f"{ws:.2f}-{we:.2f}" if ws == ws else "-"
             lines.append(f"  {row['observer']:<{width}} {rms_text} {max_text} {int(row['samples']):>8}  {window}")
+        if not any(int(row["samples"]) for row in outcome.rms):
+            lines.extend(format_estimates(outcome.estimates))
     return "\n".join(lines)
+
+
+def _deg(value, width: int) -> str:
+    return f"{value:{width}.3f}" if isinstance(value, (int, float)) and value == value else f"{'-':>{width}}"
+
+
+def format_estimates(estimates: dict) -> list[str]:
+    """Lines for a log without a reference sideslip (no RMS): what the estimates say on their own
+    (summary.json "estimates", pipeline.estimates_summary); [] when nothing was counted."""
+    per = estimates.get("observers") if isinstance(estimates, dict) else None
+    if not per or not estimates.get("counted_samples"):
+        return []
+    width = max([8] + [len(name) for name in per])
+    lines = ["  no reference: the estimates on their own (moving, inside the window)",
+             f"  {'observer':<{width}} {'peak_abs_beta_deg':>17} {'rms_beta_deg':>12} {'median_sd_deg':>13}"]
+    for name, stats in per.items():
+        lines.append(f"  {name:<{width}} {_deg(stats.get('peak_abs_beta_deg'), 17)} "
+                     f"{_deg(stats.get('rms_beta_deg'), 12)} {_deg(stats.get('median_sd_deg'), 13)}")
+    spread = estimates.get("spread") or {}
+    p95, worst, at = spread.get("p95_deg"), spread.get("max_deg"), spread.get("max_at_s")
+    if isinstance(p95, float) and p95 == p95:
+        lines.append(f"  the {spread.get('observers')} observers differ by up to {p95:.2f} deg on 95 % of the samples "
+                     f"(at most {worst:.2f} deg, at t = {at:.2f} s); median_sd_deg is each one's own uncertainty")
+        if estimates.get("disagree"):
+            lines.append("  they disagree well beyond their own uncertainties: at least one is wrong on this log; "
+                         "read the estimates as a range, not as one answer (docs/observers.md, \"Without a reference\")")
+    return lines
 
 
 PROGRESS_DELAY_S = 2.0   # a log done sooner shows no progress

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -63,3 +66,65 @@ def test_missing_trailer_imu_skips_those_rows_only(tmp_path, base_run):
     diag = summary["diagnostics"]["laukf"]
     assert diag["held_samples"] == 0
     assert diag["skipped_measurements"] == 3 * len(ts)
+
+
+def _without_reference(src_folder: Path, dst: Path) -> Path:
+    """A copy of a shipped example folder whose sideslip.toml maps no lateral_speed (a run without INS)."""
+    shutil.copytree(src_folder, dst)
+    config = dst / "sideslip.toml"
+    lines = config.read_text(encoding="utf-8").splitlines(keepends=True)
+    config.write_text("".join(line for line in lines if not line.startswith("lateral_speed")), encoding="utf-8")
+    return dst
+
+
+def test_without_a_reference_the_estimates_report_their_own_figures_and_agreement(tmp_path, base_run):
+    """No INS: summary.json "estimates" and the terminal give each observer's peak and RMS sideslip,
+    its own standard deviation (beta_<obs>_sd_deg, the root of its covariance's beta entry) and the
+    observers' spread, all recomputed here from timeseries.csv; on this easy lane change at mu 0.8
+    they agree."""
+    from sideslip_cli.commands.run import format_rms
+
+    log = write_table_log(tmp_path / "logs", base_run, stem="log", sources=si_sources(CASES["no lateral_speed"]))
+    outcome, _rms, ts, summary = run_pipeline(log, tmp_path / "out")
+    assert outcome.status == "done", outcome.reason
+    est = summary["estimates"]
+    moving = ts["speed_m_s"].to_numpy() >= summary["config"]["min_speed_m_s"]
+    assert est["counted_samples"] == int(moving.sum()) > 0
+    betas = []
+    for obs in OBSERVERS:
+        beta = ts[f"beta_{obs}_deg"].to_numpy()[moving]
+        sd = ts[f"beta_{obs}_sd_deg"].to_numpy()[moving]
+        assert np.isfinite(sd).all() and (sd > 0).all(), obs
+        got = est["observers"][obs]
+        assert got["peak_abs_beta_deg"] == pytest.approx(np.abs(beta).max(), rel=1e-6)
+        assert got["rms_beta_deg"] == pytest.approx(np.sqrt(np.mean(beta ** 2)), rel=1e-6)
+        assert got["median_sd_deg"] == pytest.approx(np.median(sd), rel=1e-6)
+        betas.append(beta)
+    spread = np.ptp(np.vstack(betas), axis=0)
+    assert est["spread"]["p95_deg"] == pytest.approx(np.percentile(spread, 95), rel=1e-6)
+    assert est["spread"]["max_deg"] == pytest.approx(spread.max(), rel=1e-6)
+    assert est["disagree"] is False
+    # every observer is within 0.3 deg RMS of the truth here, and the spread says as much
+    assert est["spread"]["p95_deg"] < 0.6
+    text = format_rms(outcome)
+    assert "no reference: the estimates on their own" in text and "disagree" not in text
+    for obs in OBSERVERS:
+        assert f"{est['observers'][obs]['peak_abs_beta_deg']:.3f}" in text
+
+
+def test_without_a_reference_the_observers_disagreement_at_the_limit_is_said(tmp_path):
+    """The shipped slip-control braking corner at mu 0.15 without its INS: the KF and the LAUKFe are
+    1.5-1.9 deg RMS off there (with the reference), each sure of itself within 0.1 deg; the spread
+    between the observers is what shows it, and run says so."""
+    from sideslip_cli.commands.run import format_rms
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "asc-braking-corner"
+    folder = _without_reference(example, tmp_path / "day")
+    outcome, rms, _ts, summary = run_pipeline(folder / "corner_35kmh_mu015_sc.asc", tmp_path / "out")
+    assert outcome.status == "done", outcome.reason
+    assert rms["rms_deg"].isna().all()
+    est = summary["estimates"]
+    assert est["disagree"] is True
+    largest_sd = max(est["observers"][o]["median_sd_deg"] for o in OBSERVERS)
+    assert est["spread"]["p95_deg"] > 3 * largest_sd
+    assert "they disagree well beyond their own uncertainties" in format_rms(outcome)
