@@ -35,6 +35,15 @@ MAX_UNITS = 3
 # refused for a stiffness a tyre may have
 CORNERING_COEFFICIENT_RANGE_PER_RAD = (1.0, 1000.0)
 ROLLING_RADIUS_RANGE_M = (0.1, 2.0)   # a small car wheel to a mining truck's; mm for m is 1000 x
+# Scales that catch a value in the wrong unit (t for kg, t m^2 for kg m^2, mm for m) before any result
+# is computed from it. A unit's yaw radius of gyration sqrt(yaw_inertia / mass) over its length
+# (unit_length_m): 0.33-0.54 on every shipped vehicle (a uniform beam 0.29 of its length, the
+# overhangs making up the rest); mass in t or an inertia in t m^2 moves it 32 x
+YAW_GYRATION_TO_LENGTH_RANGE = (0.1, 1.5)
+# the sprung mass's roll radius of gyration sqrt(roll_inertia / sprung_mass), m: 0.82-1.14 shipped
+ROLL_GYRATION_RANGE_M = (0.1, 4.0)
+MAX_DISTANCE_M = 25.0      # |x| of an axle or coupling from its unit's CoG, m (a 13.6 m trailer's are < 9 m)
+MAX_ROLL_HEIGHT_M = 3.0    # |roll_axis_to_*| (heights above the roll axis), m
 
 
 @dataclass(frozen=True)
@@ -407,6 +416,48 @@ def _check_tyre_scales(vehicle: Vehicle, where: str | Path | None) -> None:
                hint="the loaded rolling radius in m (not mm, not the diameter)")
 
 
+def unit_length_m(unit: UnitSpec) -> float:
+    """The unit's length between its outermost axles, couplings and CoG, m (the x span of them)."""
+    xs = [0.0, *(a.x for a in unit.axles), *(x for x in (unit.front_coupling, unit.rear_coupling) if x is not None)]
+    return max(xs) - min(xs)
+
+
+def _check_scales(unit: UnitSpec, where, label: str) -> None:
+    """ConfigError for a distance, a mass or an inertia of ``unit`` in the wrong unit (the ranges above)."""
+    mm_hint = "positions and heights are in m (a value in mm is 1000 x too large)"
+    for key in ("front_coupling", "rear_coupling"):
+        x = getattr(unit, key)
+        if x is not None:
+            _check(abs(x) <= MAX_DISTANCE_M, where, label,
+                   f"{key} {x:g} m is more than {MAX_DISTANCE_M:g} m from the CoG", hint=mm_hint)
+    for k, a in enumerate(unit.axles):
+        _check(abs(a.x) <= MAX_DISTANCE_M, where, f"{label}, axle {k + 1}",
+               f"x {a.x:g} m is more than {MAX_DISTANCE_M:g} m from the CoG", hint=mm_hint)
+    r = unit.roll
+    if r is not None:
+        for key in ("roll_axis_to_cog", "roll_axis_to_front_coupling", "roll_axis_to_rear_coupling"):
+            h = getattr(r, key)
+            if h is not None:
+                _check(abs(h) <= MAX_ROLL_HEIGHT_M, where, label,
+                       f"{key} {h:g} m is more than {MAX_ROLL_HEIGHT_M:g} m", hint=mm_hint)
+    length = unit_length_m(unit)
+    if length > 0:
+        low, high = YAW_GYRATION_TO_LENGTH_RANGE
+        k_yaw = math.sqrt(unit.yaw_inertia / unit.mass)
+        _check(low <= k_yaw / length <= high, where, label,
+               f"yaw_inertia {unit.yaw_inertia:g} kg m^2 and mass {unit.mass:g} kg give a yaw radius of gyration of "
+               f"{k_yaw:.3g} m, {k_yaw / length:.3g} x the unit's length {length:.3g} m (axles and couplings), "
+               f"expected {low:g}-{high:g} x",
+               hint="mass is in kg, not t, and yaw_inertia in kg m^2, not t m^2")
+    if r is not None:
+        low, high = ROLL_GYRATION_RANGE_M
+        k_roll = math.sqrt(r.roll_inertia / r.sprung_mass)
+        _check(low <= k_roll <= high, where, label,
+               f"roll_inertia {r.roll_inertia:g} kg m^2 and sprung_mass {r.sprung_mass:g} kg give a roll radius of "
+               f"gyration of {k_roll:.3g} m, expected {low:g}-{high:g} m",
+               hint="sprung_mass is in kg, not t, and roll_inertia in kg m^2 about the sprung mass's own CoG")
+
+
 def _check(cond: bool, where, label: str, message: str, hint: str | None = None) -> None:
     if not cond:
         raise ConfigError(f"{label}: {message}", path=where, hint=hint)
@@ -466,6 +517,7 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
             _check(fin(a.steer_ratio), where, alabel, f"steer_ratio must be a finite number, found {a.steer_ratio}")
             _check(a.static_load is None or pos(a.static_load), where, alabel,
                    f"static_load must be > 0 N, found {a.static_load}")
+        _check_scales(u, where, label)
     _check(any(a.steer_ratio != 0.0 for a in vehicle.axles), where, "vehicle", "no axle is steered",
            hint="set steer_ratio = 1.0 on the steered axle(s) of unit 1")
     for j, c in enumerate(vehicle.couplings):

@@ -1,0 +1,90 @@
+"""vehicle.toml values in the wrong unit (t for kg, t m^2 for kg m^2, mm for m) are refused, naming
+the unit and the key, before any result is computed from them (round-7 QA: each loaded, simulated
+and ran before, with results for a vehicle that does not exist)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from filters.errors import ConfigError
+from filters.vehicle import load_vehicle, vehicle_from_mapping
+
+REPO = Path(__file__).resolve().parents[2]
+TANDEM = REPO / "examples" / "vehicles" / "tractor-6x4-tandem.toml"
+CAR = REPO / "examples" / "vehicles" / "car.toml"
+LEGACY = REPO / "examples" / "vehicle.toml"
+
+
+def _general(path: Path = TANDEM) -> dict:
+    return tomllib.loads(path.read_text(encoding="utf-8"))
+
+
+def _refused(data: dict) -> str:
+    with pytest.raises(ConfigError) as info:
+        vehicle_from_mapping(data, "my/vehicle.toml")
+    text = str(info.value)
+    assert "my/vehicle.toml" in text and "\n" not in text, text
+    return text
+
+
+@pytest.mark.parametrize(("unit", "key", "factor", "words"), [
+    (1, "yaw_inertia", 1e-3, ('unit 1 "tractor"', "yaw_inertia", "kg m^2")),     # t m^2 for kg m^2
+    (2, "yaw_inertia", 1e3, ('unit 2 "semitrailer"', "yaw_inertia")),            # g m^2 or a slip of 1000
+    (2, "roll_inertia", 1e-3, ('unit 2 "semitrailer"', "roll_inertia", "sprung_mass")),
+    (1, "roll_inertia", 1e3, ('unit 1 "tractor"', "roll_inertia")),
+])
+def test_an_inertia_off_by_1000_is_refused(unit, key, factor, words) -> None:
+    data = _general()
+    data["unit"][unit - 1][key] *= factor
+    text = _refused(data)
+    assert all(w in text for w in words), text
+
+
+def test_a_planar_units_mass_in_tonnes_names_mass_and_inertia() -> None:
+    """The car's mass in t (1.5): before, refused as a cornering stiffness 'in N/deg'."""
+    data = _general(CAR)
+    data["unit"][0]["mass"] = 1.5
+    text = _refused(data)
+    assert 'unit 1 "car"' in text and "mass" in text and "kg, not t" in text, text
+
+
+@pytest.mark.parametrize(("where", "key", "value"), [
+    (("unit", 1), "front_coupling", 5500.0),               # kingpin in mm
+    (("unit", 0), "rear_coupling", -2200.0),               # fifth wheel in mm
+    (("unit", 1), "roll_axis_to_cog", 1200.0),             # a height in mm
+    (("unit", 1), "roll_axis_to_front_coupling", 350.0),
+    (("axle", 1, 1), "x", -2710.0),                        # the last axle in mm
+])
+def test_a_distance_in_mm_is_refused(where, key, value) -> None:
+    data = _general()
+    table = data["unit"][where[1]] if where[0] == "unit" else data["unit"][where[1]]["axle"][where[2]]
+    table[key] = value
+    text = _refused(data)
+    assert key in text and "mm" in text, text
+
+
+def test_the_legacy_form_gets_the_same_checks() -> None:
+    data = tomllib.loads(LEGACY.read_text(encoding="utf-8"))
+    data["trailer"]["yaw_inertia"] /= 1000.0
+    text = _refused(data)
+    assert "yaw_inertia" in text, text
+
+
+def test_every_shipped_vehicle_is_well_inside_the_ranges() -> None:
+    """Margins of 2x on every shipped file, so the checks never refuse a real vehicle near them."""
+    import math
+
+    from filters.vehicle import ROLL_GYRATION_RANGE_M, YAW_GYRATION_TO_LENGTH_RANGE, unit_length_m
+
+    paths = [LEGACY, *sorted((REPO / "examples" / "vehicles").glob("*.toml")),
+             *sorted((REPO / "sideslip_cli" / "templates").glob("vehicle*.toml"))]
+    for path in paths:
+        for u in load_vehicle(path).units:
+            ratio = math.sqrt(u.yaw_inertia / u.mass) / unit_length_m(u)
+            assert 2 * YAW_GYRATION_TO_LENGTH_RANGE[0] < ratio < YAW_GYRATION_TO_LENGTH_RANGE[1] / 2, (path, u.name)
+            if u.roll is not None:
+                k = math.sqrt(u.roll.roll_inertia / u.roll.sprung_mass)
+                assert 2 * ROLL_GYRATION_RANGE_M[0] < k < ROLL_GYRATION_RANGE_M[1] / 2, (path, u.name)
