@@ -44,6 +44,11 @@ YAW_GYRATION_TO_LENGTH_RANGE = (0.1, 1.5)
 ROLL_GYRATION_RANGE_M = (0.1, 4.0)
 MAX_DISTANCE_M = 25.0      # |x| of an axle or coupling from its unit's CoG, m (a 13.6 m trailer's are < 9 m)
 MAX_ROLL_HEIGHT_M = 3.0    # |roll_axis_to_*| (heights above the roll axis), m
+# Given static loads must also balance each unit's pitch moment about its CoG: the CoG their moments
+# put it at may lie this fraction of the unit's length (unit_length_m) from x = 0 (front and rear
+# loads swapped on the example car: 0.19; the 44 t test vehicle's trailer loads: 0.06; a weighbridge's
+# rounding: a few 0.001)
+STATIC_LOAD_COG_TOLERANCE = 0.10
 
 
 @dataclass(frozen=True)
@@ -388,6 +393,7 @@ def finish_vehicle(vehicle: Vehicle) -> Vehicle:
                 f"static loads add up to {carried:.0f} N but the masses weigh {weight:.0f} N "
                 f"(more than {STATIC_LOAD_TOLERANCE:.0%} apart)", path=where,
                 hint="check the axle loads (N, not kg) or the masses, or leave the static loads out to derive them")
+        _check_load_moments(vehicle, where)
     else:
         loads = static_axle_loads(vehicle, where)
         vehicle = replace(vehicle, static_loads_given=False, units=tuple(
@@ -414,6 +420,31 @@ def _check_tyre_scales(vehicle: Vehicle, where: str | Path | None) -> None:
         radius = vehicle.tyre.rolling_radius
         _check(low <= radius <= high, where, "[tyre]", f"rolling_radius {radius:g} m, expected {low:g}-{high:g} m",
                hint="the loaded rolling radius in m (not mm, not the diameter)")
+
+
+def _check_load_moments(vehicle: Vehicle, where: str | Path | None) -> None:
+    """ConfigError for given static loads that put a unit's CoG elsewhere than its axles' x say.
+
+    Last unit first: a unit's front coupling carries what its axles do not of its weight and of the
+    load from the unit behind (unit 1's force balance is the whole weight's, checked before); the
+    moment of all of them about the CoG over the unit's weight is how far the loads move its CoG.
+    """
+    g = GRAVITY_M_S2
+    from_behind = 0.0      # vertical load of the unit behind, down on this unit's rear coupling, N
+    for i in range(len(vehicle.units) - 1, -1, -1):
+        u = vehicle.units[i]
+        carried = sum(a.static_load for a in u.axles)
+        front = u.mass * g + from_behind - carried if u.front_coupling is not None else 0.0
+        moment = (sum(a.static_load * a.x for a in u.axles) + front * (u.front_coupling or 0.0)
+                  - from_behind * (u.rear_coupling or 0.0))
+        shift = moment / (u.mass * g)
+        length = unit_length_m(u)
+        _check(abs(shift) <= STATIC_LOAD_COG_TOLERANCE * length, where, f'unit {i + 1} "{u.name}"',
+               f"the axles' static_load values put its CoG {abs(shift):.3g} m {'ahead of' if shift > 0 else 'behind'} "
+               f"x = 0 (more than {STATIC_LOAD_COG_TOLERANCE:.0%} of its length {length:.3g} m)",
+               hint="x is measured from the CoG, forward positive: check the loads' order (front to back) and the "
+                    "axles' x, or leave static_load out to derive the loads")
+        from_behind = front
 
 
 def unit_length_m(unit: UnitSpec) -> float:

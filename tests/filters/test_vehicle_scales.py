@@ -88,3 +88,41 @@ def test_every_shipped_vehicle_is_well_inside_the_ranges() -> None:
             if u.roll is not None:
                 k = math.sqrt(u.roll.roll_inertia / u.roll.sprung_mass)
                 assert 2 * ROLL_GYRATION_RANGE_M[0] < k < ROLL_GYRATION_RANGE_M[1] / 2, (path, u.name)
+
+
+def _with_loads(data: dict, loads: list[float]) -> dict:
+    axles = [a for u in data["unit"] for a in u["axle"]]
+    for a, v in zip(axles, loads, strict=True):
+        a["static_load"] = v
+    return data
+
+
+@pytest.mark.parametrize("path", [CAR, TANDEM, REPO / "examples" / "vehicles" / "b-double.toml"])
+def test_given_static_loads_that_balance_each_unit_are_taken(path) -> None:
+    """The derived loads balance every unit's moments (the check's oracle: zero CoG shift), so given
+    as static_load they load; the same loads rounded to 100 N do too."""
+    derived = load_vehicle(path).static_loads
+    for loads in (derived, [round(v, -2) for v in derived]):
+        vehicle = vehicle_from_mapping(_with_loads(_general(path), list(loads)), "my/vehicle.toml")
+        assert vehicle.static_loads == tuple(loads) and vehicle.static_loads_given
+
+
+def test_static_loads_given_in_the_wrong_order_are_refused() -> None:
+    """The car's front and rear loads swapped (they still carry its weight): before, taken as they
+    were, so the Fancher observer's friction limits were each other's."""
+    derived = load_vehicle(CAR).static_loads
+    text = _refused(_with_loads(_general(CAR), list(reversed(derived))))
+    assert 'unit 1 "car"' in text and "static_load" in text and "behind x = 0" in text, text
+
+
+@pytest.mark.parametrize(("order", "unit"), [((2, 1, 0, 3, 4), 'unit 1 "tractor"'),
+                                             ((0, 1, 2, 4, 3), None)])
+def test_loads_listed_rear_first_on_one_unit(order, unit) -> None:
+    """The tractor's three loads rear first (front 64 kN on the last drive axle) are refused; the
+    trailer tandem's two equal loads swapped change nothing and load."""
+    derived = load_vehicle(TANDEM).static_loads
+    data = _with_loads(_general(TANDEM), [derived[k] for k in order])
+    if unit is None:
+        assert vehicle_from_mapping(data, "my/vehicle.toml").static_loads == pytest.approx(derived)
+    else:
+        assert unit in _refused(data)
