@@ -303,13 +303,17 @@ def default_adaptive_group(unit_index: int, axle: AxleSpec) -> str:
 
 def load_groups(unit: UnitSpec) -> list[list[int]]:
     """Runs of consecutive axles of one adaptive group on a unit (axle indices): a bogie whose axles
-    share their load equally."""
+    share their load equally. A unit without a front coupling whose two axles are one run (a car
+    with rear-wheel steering: both axles steered, so both in the default group "1f") stands on
+    both axles, not on one bogie it could not balance on: two groups of one axle."""
     groups: list[list[int]] = []
     for k, a in enumerate(unit.axles):
         if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
             groups[-1].append(k)
         else:
             groups.append([k])
+    if unit.front_coupling is None and len(unit.axles) == 2 and len(groups) == 1:
+        return [[0], [1]]
     return groups
 
 
