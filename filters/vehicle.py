@@ -44,6 +44,10 @@ YAW_GYRATION_TO_LENGTH_RANGE = (0.1, 1.5)
 ROLL_GYRATION_RANGE_M = (0.1, 4.0)
 MAX_DISTANCE_M = 25.0      # |x| of an axle or coupling from its unit's CoG, m (a 13.6 m trailer's are < 9 m)
 MAX_ROLL_HEIGHT_M = 3.0    # |roll_axis_to_*| (heights above the roll axis), m
+# A unit's supports (its axles, and its front coupling if it has one) must span at least this, m:
+# on less it has no yaw stiffness (axle forces without a lever) and the plant's load sharing is
+# singular (every axle at x = 0 with given static loads: an internal error in simulate before)
+MIN_SUPPORT_SPAN_M = 0.5
 # Given static loads must also balance each unit's pitch moment about its CoG: the CoG their moments
 # put it at may lie this fraction of the unit's length (unit_length_m) from x = 0 (front and rear
 # loads swapped on the example car: 0.19; the 44 t test vehicle's trailer loads: 0.06; a weighbridge's
@@ -475,6 +479,13 @@ def _check_scales(unit: UnitSpec, where, label: str) -> None:
             if h is not None:
                 _check(abs(h) <= MAX_ROLL_HEIGHT_M, where, label,
                        f"{key} {h:g} m is more than {MAX_ROLL_HEIGHT_M:g} m", hint=mm_hint)
+    supports = [a.x for a in unit.axles] + ([unit.front_coupling] if unit.front_coupling is not None else [])
+    span = max(supports) - min(supports)
+    what = "its axles and its front coupling" if unit.front_coupling is not None else "its axles"
+    _check(span >= MIN_SUPPORT_SPAN_M, where, label,
+           f"{what} span {span:g} m (x {max(supports):g} to {min(supports):g} m), expected at least "
+           f"{MIN_SUPPORT_SPAN_M:g} m", hint="x is each axle's (and coupling's) position from the unit's CoG in m, "
+                                              "forward positive: a wheelbase of 0 has no yaw stiffness")
     length = unit_length_m(unit)
     if length > 0:
         low, high = YAW_GYRATION_TO_LENGTH_RANGE

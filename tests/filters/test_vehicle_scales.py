@@ -126,3 +126,16 @@ def test_loads_listed_rear_first_on_one_unit(order, unit) -> None:
         assert vehicle_from_mapping(data, "my/vehicle.toml").static_loads == pytest.approx(derived)
     else:
         assert unit in _refused(data)
+
+
+@pytest.mark.parametrize(("unit", "xs", "words"), [
+    (0, (0.0, 0.0, 0.0), 'unit 1 "tractor": its axles span 0 m'),            # every x left at 0
+    (1, (5.5, 5.5), 'unit 2 "semitrailer": its axles and its front coupling span 0 m'),  # axles under the kingpin
+])
+def test_a_unit_without_a_wheelbase_is_refused(unit, xs, words) -> None:
+    """With static loads given (so no load derivation stops it first): before, the car with both
+    axles at x = 0 loaded and `simulate` ended in an internal error (a division by zero)."""
+    data = _with_loads(_general(), list(load_vehicle(TANDEM).static_loads))
+    for axle, x in zip(data["unit"][unit]["axle"], xs, strict=True):
+        axle["x"] = x
+    assert words in _refused(data)
