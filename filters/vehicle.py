@@ -48,6 +48,10 @@ MAX_ROLL_HEIGHT_M = 3.0    # |roll_axis_to_*| (heights above the roll axis), m
 # on less it has no yaw stiffness (axle forces without a lever) and the plant's load sharing is
 # singular (every axle at x = 0 with given static loads: an internal error in simulate before)
 MIN_SUPPORT_SPAN_M = 0.5
+# |steer_ratio| (road-wheel angle of an axle / the steer channel): 1 on a front axle, less on a second
+# steered or a rear-steered axle, 1/14-1/20 for a steering-wheel channel; a steering ratio of 16
+# written for its inverse is 256 x too large
+MAX_STEER_RATIO = 2.0
 # Given static loads must also balance each unit's pitch moment about its CoG: the CoG their moments
 # put it at may lie this fraction of the unit's length (unit_length_m) from x = 0 (front and rear
 # loads swapped on the example car: 0.19; the 44 t test vehicle's trailer loads: 0.06; a weighbridge's
@@ -561,11 +565,19 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
                    hint=("a lifted axle carries no load: leave its [[unit.axle]] out of the vehicle file of the runs "
                          "with it raised" if a.tyres == 0 else None))
             _check(fin(a.steer_ratio), where, alabel, f"steer_ratio must be a finite number, found {a.steer_ratio}")
+            _check(abs(a.steer_ratio) <= MAX_STEER_RATIO, where, alabel,
+                   f"steer_ratio {a.steer_ratio:g} is more than {MAX_STEER_RATIO:g} (road-wheel angle / steer channel)",
+                   hint="a steering-wheel angle channel takes its inverse (1/16, not 16) here, or better "
+                        "`scale` on steer in sideslip.toml with steer_ratio = 1.0")
             _check(a.static_load is None or pos(a.static_load), where, alabel,
                    f"static_load must be > 0 N, found {a.static_load}")
         _check_scales(u, where, label)
     _check(any(a.steer_ratio != 0.0 for a in vehicle.axles), where, "vehicle", "no axle is steered",
            hint="set steer_ratio = 1.0 on the steered axle(s) of unit 1")
+    first = vehicle.units[0]
+    _check(any(a.steer_ratio != 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
+           "has no steered axle: the `steer` channel is its driver's, and steer_ratio is given on a later unit's "
+           "axle only", hint="set steer_ratio = 1.0 on unit 1's steered axle(s)")
     for j, c in enumerate(vehicle.couplings):
         both_roll = vehicle.units[j].roll is not None and vehicle.units[j + 1].roll is not None
         label = f"coupling {j + 1}"

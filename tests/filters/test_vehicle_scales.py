@@ -139,3 +139,19 @@ def test_a_unit_without_a_wheelbase_is_refused(unit, xs, words) -> None:
     for axle, x in zip(data["unit"][unit]["axle"], xs, strict=True):
         axle["x"] = x
     assert words in _refused(data)
+
+
+def test_a_steering_ratio_written_for_its_inverse_is_refused() -> None:
+    data = _general()
+    data["unit"][0]["axle"][0]["steer_ratio"] = 16.0      # the steering gear's ratio, not road wheel / steer
+    text = _refused(data)
+    assert 'unit 1 "tractor", axle 1: steer_ratio 16' in text and "1/16" in text, text
+
+
+def test_steer_only_on_a_trailer_axle_is_refused() -> None:
+    """The tractor's steer_ratio left at 0, the trailer's rear axle steered: before, loaded, and the
+    observers took the driver's steer as the trailer axle's (simulate refused it, run did not)."""
+    data = _general()
+    data["unit"][0]["axle"][0]["steer_ratio"] = 0.0
+    data["unit"][1]["axle"][1]["steer_ratio"] = -0.3
+    assert 'unit 1 "tractor": has no steered axle' in _refused(data)
