@@ -578,6 +578,13 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
     _check(any(a.steer_ratio != 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
            "has no steered axle: the `steer` channel is its driver's, and steer_ratio is given on a later unit's "
            "axle only", hint="set steer_ratio = 1.0 on unit 1's steered axle(s)")
+    sign_hint = ("the steer channel is unit 1's road-wheel angle, positive left (ISO 8855): a channel of the other "
+                 "sign takes invert = true on steer in sideslip.toml; only an axle behind the CoG counter-steers")
+    for k, a in enumerate(first.axles):
+        _check(not (a.steer_ratio < 0.0 and a.x > 0.0), where, f'unit 1 "{first.name}", axle {k + 1}',
+               f"steer_ratio {a.steer_ratio:g} is negative on an axle ahead of the CoG (x = {a.x:g} m)", hint=sign_hint)
+    _check(any(a.steer_ratio > 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
+           "has no axle with a positive steer_ratio", hint=sign_hint)
     for j, c in enumerate(vehicle.couplings):
         both_roll = vehicle.units[j].roll is not None and vehicle.units[j + 1].roll is not None
         label = f"coupling {j + 1}"

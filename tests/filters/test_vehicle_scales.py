@@ -155,3 +155,20 @@ def test_steer_only_on_a_trailer_axle_is_refused() -> None:
     data["unit"][0]["axle"][0]["steer_ratio"] = 0.0
     data["unit"][1]["axle"][1]["steer_ratio"] = -0.3
     assert 'unit 1 "tractor": has no steered axle' in _refused(data)
+
+
+def test_a_negative_steer_ratio_on_a_front_axle_is_refused() -> None:
+    """The car's steer_ratio = -1 (a sign mistake; the steer channel is positive left): before, it
+    loaded, and on a simulated j-turn every observer was 2.6-7.5 deg RMS off, with the finding
+    blaming the INS's lateral_speed as inverted."""
+    data = _general(CAR)
+    data["unit"][0]["axle"][0]["steer_ratio"] = -1.0
+    text = _refused(data)
+    assert 'unit 1 "car", axle 1: steer_ratio -1 is negative on an axle ahead of the CoG' in text, text
+    assert "invert = true on steer" in text, text
+
+
+def test_a_counter_steered_rear_axle_is_taken() -> None:
+    data = _general(CAR)
+    data["unit"][0]["axle"][1]["steer_ratio"] = -0.15
+    assert vehicle_from_mapping(data).axles[1].steer_ratio == -0.15
