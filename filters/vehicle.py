@@ -583,8 +583,9 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
     for k, a in enumerate(first.axles):
         _check(not (a.steer_ratio < 0.0 and a.x > 0.0), where, f'unit 1 "{first.name}", axle {k + 1}',
                f"steer_ratio {a.steer_ratio:g} is negative on an axle ahead of the CoG (x = {a.x:g} m)", hint=sign_hint)
-    _check(any(a.steer_ratio > 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
-           "has no axle with a positive steer_ratio", hint=sign_hint)
+    _check(any(a.steer_ratio > 0.0 and a.x > 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
+           "has no axle ahead of its CoG with a positive steer_ratio (its driver's steer)",
+           hint="x is measured from the CoG, forward positive, and axles are listed front to back; " + sign_hint)
     for j, c in enumerate(vehicle.couplings):
         both_roll = vehicle.units[j].roll is not None and vehicle.units[j + 1].roll is not None
         label = f"coupling {j + 1}"

@@ -172,3 +172,15 @@ def test_a_counter_steered_rear_axle_is_taken() -> None:
     data = _general(CAR)
     data["unit"][0]["axle"][1]["steer_ratio"] = -0.15
     assert vehicle_from_mapping(data).axles[1].steer_ratio == -0.15
+
+
+def test_x_measured_rearward_is_refused() -> None:
+    """The car with x measured rearward and its axles listed rear first (so x still decreases): the
+    steered axle is then behind the CoG. Before, it ran with no finding, 0.5-3.8 deg RMS off."""
+    data = _general(CAR)
+    front, rear = data["unit"][0]["axle"]
+    front["x"], rear["x"] = -front["x"], -rear["x"]
+    data["unit"][0]["axle"] = [rear, front]
+    text = _refused(data)
+    assert 'unit 1 "car": has no axle ahead of its CoG with a positive steer_ratio' in text, text
+    assert "forward positive" in text, text
