@@ -529,6 +529,11 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
         _check(pos(u.yaw_inertia), where, label, f"yaw_inertia must be > 0, found {u.yaw_inertia}")
         if i > 0:
             _check(fin(u.front_coupling), where, label, "needs front_coupling (x of the coupling to the unit ahead, m)")
+            ahead = max([0.0, *(a.x for a in u.axles if fin(a.x))])
+            _check(u.front_coupling > ahead, where, label,
+                   f"front_coupling {u.front_coupling:g} m is not ahead of its CoG and every axle (x up to {ahead:g} m)",
+                   hint="a towed unit hangs on its front coupling: x is measured from the unit's CoG, forward positive "
+                        "(a kingpin 5.5 m ahead is front_coupling = 5.5, its axles negative)")
         else:
             _check(u.front_coupling is None, where, label, "is the first unit and cannot have front_coupling")
         if i < n - 1:

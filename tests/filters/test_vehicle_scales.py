@@ -130,7 +130,7 @@ def test_loads_listed_rear_first_on_one_unit(order, unit) -> None:
 
 @pytest.mark.parametrize(("unit", "xs", "words"), [
     (0, (0.0, 0.0, 0.0), 'unit 1 "tractor": its axles span 0 m'),            # every x left at 0
-    (1, (5.5, 5.5), 'unit 2 "semitrailer": its axles and its front coupling span 0 m'),  # axles under the kingpin
+    (1, (0.0, 0.0), 'unit 2 "semitrailer": its axles and its front coupling span 0.3 m'),  # kingpin over the axles
 ])
 def test_a_unit_without_a_wheelbase_is_refused(unit, xs, words) -> None:
     """With static loads given (so no load derivation stops it first): before, the car with both
@@ -138,6 +138,8 @@ def test_a_unit_without_a_wheelbase_is_refused(unit, xs, words) -> None:
     data = _with_loads(_general(), list(load_vehicle(TANDEM).static_loads))
     for axle, x in zip(data["unit"][unit]["axle"], xs, strict=True):
         axle["x"] = x
+    if unit == 1:
+        data["unit"][1]["front_coupling"] = 0.3
     assert words in _refused(data)
 
 
@@ -184,3 +186,20 @@ def test_x_measured_rearward_is_refused() -> None:
     text = _refused(data)
     assert 'unit 1 "car": has no axle ahead of its CoG with a positive steer_ratio' in text, text
     assert "forward positive" in text, text
+
+
+@pytest.mark.parametrize("mirrored", [True, False])
+def test_a_towed_unit_measured_rearward_is_refused(mirrored) -> None:
+    """The semitrailer with x measured rearward (kingpin -5.5, axles +2.71, +1.4, listed so that x
+    decreases): before, it loaded (its derived loads are positive) and simulate pushed it from
+    behind. A kingpin behind the axles, x forward, is refused the same way."""
+    data = _general()
+    trailer = data["unit"][1]
+    if mirrored:
+        trailer["front_coupling"] = -5.5
+        trailer["axle"][0]["x"], trailer["axle"][1]["x"] = 2.71, 1.4
+    else:
+        trailer["front_coupling"] = 0.3
+        trailer["axle"][0]["x"], trailer["axle"][1]["x"] = 1.0, -1.0
+    text = _refused(data)
+    assert 'unit 2 "semitrailer": front_coupling' in text and "not ahead of its CoG and every axle" in text, text
