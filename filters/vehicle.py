@@ -500,6 +500,11 @@ def _check_scales(unit: UnitSpec, where, label: str) -> None:
                f"expected {low:g}-{high:g} x",
                hint="mass is in kg, not t, and yaw_inertia in kg m^2, not t m^2")
     if r is not None:
+        tipping = r.sprung_mass * GRAVITY_M_S2 * r.roll_axis_to_cog
+        _check(r.roll_stiffness > tipping, where, label,
+               f"roll_stiffness {r.roll_stiffness:g} N m/rad is not more than the sprung mass's gravity moment "
+               f"sprung_mass g roll_axis_to_cog = {tipping:.4g} N m/rad: it would roll over on its suspension at rest",
+               hint="roll_stiffness is in N m/rad (a value in N m/deg is 57 x too small)")
         low, high = ROLL_GYRATION_RANGE_M
         k_roll = math.sqrt(r.roll_inertia / r.sprung_mass)
         _check(low <= k_roll <= high, where, label,

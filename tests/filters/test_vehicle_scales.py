@@ -203,3 +203,13 @@ def test_a_towed_unit_measured_rearward_is_refused(mirrored) -> None:
         trailer["axle"][0]["x"], trailer["axle"][1]["x"] = 1.0, -1.0
     text = _refused(data)
     assert 'unit 2 "semitrailer": front_coupling' in text and "not ahead of its CoG and every axle" in text, text
+
+
+@pytest.mark.parametrize(("path", "unit"), [(REPO / "examples" / "vehicles" / "rigid-truck.toml", 0), (TANDEM, 1)])
+def test_a_roll_stiffness_in_n_m_per_deg_is_refused(path, unit) -> None:
+    """Before, the rigid truck's 2.5e6 N m/rad written as 4.4e4 (per deg) loaded; on a j-turn the
+    observers went 2.9-40 deg RMS off and the finding blamed lateral_speed's unit."""
+    data = _general(path)
+    data["unit"][unit]["roll_stiffness"] /= 57.3
+    text = _refused(data)
+    assert f"unit {unit + 1}" in text and "roll_stiffness" in text and "N m/deg" in text, text
