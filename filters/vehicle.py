@@ -368,9 +368,14 @@ def static_axle_loads(vehicle: Vehicle, where: str | None = None) -> tuple[tuple
             group_loads = [gl]
             front_load = total - gl
         else:
+            letters = axle_letters(len(unit.axles))
+            shown = " | ".join(", ".join(f"{i + 1}{letters[k]}" for k in grp) for grp in groups)
             raise ConfigError(
-                f"{label}: the static loads of {len(groups)} axle group(s) cannot be derived from masses and geometry",
-                path=where, hint="give static_load (N) for every axle of the vehicle")
+                f"{label}: the static loads of {len(groups)} load group(s) ({shown}; consecutive axles of one "
+                f"adaptive_group share a load) {'and no front coupling ' if unit.front_coupling is None else ''}"
+                "cannot be derived from masses and geometry",
+                path=where, hint="give static_load (N) for every axle of the vehicle, or adaptive_group names that "
+                                 "make two bogies (a steered tag axle is in the steered axles' default group)")
         loads = [0.0] * len(unit.axles)
         for grp, gl in zip(groups, group_loads):
             for k in grp:

@@ -38,3 +38,23 @@ def test_the_plant_builds_it_with_the_same_loads() -> None:
     model = build_model(car, DEFAULT_PLANT)
     assert model.fz_static.reshape(-1, 2).sum(axis=1) == pytest.approx(car.static_loads)
     assert len(model.units[0].support_x) == 2
+
+
+def test_a_bus_with_a_steered_tag_axle_is_told_which_load_groups_it_has() -> None:
+    """Default groups put the steered tag axle with the front axle ("1f"), so front | drive | tag are
+    three load groups; before, the message said only '3 axle group(s)'."""
+    from filters.errors import ConfigError
+
+    bus = {"unit": [{"name": "coach", "mass": 18000.0, "yaw_inertia": 2.0e5, "axle": [
+        {"x": 3.8, "cornering_stiffness": 4.4e5, "tyres": 2, "steer_ratio": 1.0},
+        {"x": -2.2, "cornering_stiffness": 8.8e5, "tyres": 4},
+        {"x": -3.6, "cornering_stiffness": 4.4e5, "tyres": 2, "steer_ratio": -0.3}]}]}
+    with pytest.raises(ConfigError) as info:
+        vehicle_from_mapping(bus, "bus.toml")
+    assert 'unit 1 "coach": the static loads of 3 load group(s) (1f | 1m | 1r;' in str(info.value), str(info.value)
+    assert "steered tag axle" in str(info.value)
+    # with the tag axle in the drive axle's group they derive (front | drive + tag)
+    for axle, group in zip(bus["unit"][0]["axle"], ("front", "rear", "rear")):
+        axle["adaptive_group"] = group
+    loads = vehicle_from_mapping(bus, "bus.toml").static_loads
+    assert sum(loads) == pytest.approx(18000.0 * GRAVITY_M_S2) and loads[1] == loads[2]
