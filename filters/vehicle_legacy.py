@@ -127,8 +127,20 @@ def to_general(legacy: LegacyVehicle, source: str = "<built in>") -> Vehicle:
         loads = legacy.static_loads.as_tuple()
         tractor = replace(tractor, axles=tuple(replace(a, static_load=v) for a, v in zip(tractor.axles, loads[:2])))
         trailer = replace(trailer, axles=tuple(replace(a, static_load=v) for a, v in zip(trailer.axles, loads[2:])))
-    return finish_vehicle(Vehicle(units=(tractor, trailer), couplings=(CouplingSpec(legacy.hitch.roll_stiffness),),
-                                  tyre=legacy.tyre, source=source, legacy=legacy))
+    try:
+        return finish_vehicle(Vehicle(units=(tractor, trailer), couplings=(CouplingSpec(legacy.hitch.roll_stiffness),),
+                                      tyre=legacy.tyre, source=source, legacy=legacy))
+    except ConfigError as exc:
+        # the general form's checks name its units, axles and keys: say what they are in this file
+        if exc.message.startswith(("unit ", "coupling ")):
+            raise ConfigError(f"{exc.message} {LEGACY_NAMES_NOTE}", path=exc.path, hint=exc.hint) from None
+        raise
+
+
+# How the general form's names in a message read in the [tractor]/[trailer] form (to_general)
+LEGACY_NAMES_NOTE = ("(in this file's [tractor]/[trailer] form: unit 1 is [tractor], unit 2 [trailer], coupling 1 "
+                     "[hitch]; rear_coupling = -[tractor] hitch, front_coupling = [trailer] hitch, roll_axis_to_*_coupling "
+                     "= roll_axis_to_hitch; axle x = front_axle, -rear_axle, -(middle_axle -+ axle_spacing))")
 
 
 def derive_static_loads(tractor: Tractor, trailer: Trailer) -> StaticLoads:

@@ -70,7 +70,11 @@ def test_the_legacy_form_gets_the_same_checks() -> None:
     data = tomllib.loads(LEGACY.read_text(encoding="utf-8"))
     data["trailer"]["yaw_inertia"] /= 1000.0
     text = _refused(data)
-    assert "yaw_inertia" in text, text
+    assert 'unit 2 "semitrailer": yaw_inertia' in text and "unit 2 [trailer]" in text, text
+    data = tomllib.loads(LEGACY.read_text(encoding="utf-8"))
+    data["trailer"]["hitch"] = 5900.0                     # mm
+    text = _refused(data)
+    assert "front_coupling 5900 m" in text and "front_coupling = [trailer] hitch" in text, text
 
 
 def test_every_shipped_vehicle_is_well_inside_the_ranges() -> None:
