@@ -548,6 +548,10 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
             _check(u.front_coupling is None, where, label, "is the first unit and cannot have front_coupling")
         if i < n - 1:
             _check(fin(u.rear_coupling), where, label, "needs rear_coupling (x of the coupling to the unit behind, m)")
+            if i > 0:
+                _check(u.rear_coupling < u.front_coupling, where, label,
+                       f"rear_coupling {u.rear_coupling:g} m is not behind front_coupling {u.front_coupling:g} m",
+                       hint="x is measured from the unit's CoG, forward positive")
         else:
             _check(u.rear_coupling is None, where, label, "is the last unit and cannot have rear_coupling",
                    hint="remove rear_coupling or add the unit it tows")

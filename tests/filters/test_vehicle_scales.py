@@ -217,3 +217,9 @@ def test_a_roll_stiffness_in_n_m_per_deg_is_refused(path, unit) -> None:
     data["unit"][unit]["roll_stiffness"] /= 57.3
     text = _refused(data)
     assert f"unit {unit + 1}" in text and "roll_stiffness" in text and "N m/deg" in text, text
+
+
+def test_a_middle_units_rear_coupling_ahead_of_its_front_coupling_is_refused() -> None:
+    data = tomllib.loads((REPO / "examples" / "vehicles" / "b-double.toml").read_text(encoding="utf-8"))
+    data["unit"][1]["rear_coupling"] = 4.2   # the A-trailer's fifth wheel with the sign lost: loaded before
+    assert 'unit 2 "A-trailer": rear_coupling 4.2 m is not behind front_coupling 3.6 m' in _refused(data)
