@@ -708,7 +708,9 @@ def general_from_mapping(data: Mapping[str, Any], path: Path) -> Vehicle:
     if unknown:
         raise ConfigError(f"unknown table(s) {', '.join(unknown)} next to [[unit]]", path=path,
                           hint="the general form has [[unit]] (with [[unit.axle]]), [[coupling]] and [tyre]; "
-                               "do not mix it with [tractor]/[trailer]")
+                               "do not mix it with [tractor]/[trailer]"
+                               + ("; its static loads are static_load (N) on every [[unit.axle]]"
+                                  if "static_loads" in unknown else ""))
     unit_tables = data["unit"]
     if not isinstance(unit_tables, list):
         raise ConfigError("unit must be an array of tables ([[unit]])", path=path)

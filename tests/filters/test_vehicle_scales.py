@@ -223,3 +223,10 @@ def test_a_middle_units_rear_coupling_ahead_of_its_front_coupling_is_refused() -
     data = tomllib.loads((REPO / "examples" / "vehicles" / "b-double.toml").read_text(encoding="utf-8"))
     data["unit"][1]["rear_coupling"] = 4.2   # the A-trailer's fifth wheel with the sign lost: loaded before
     assert 'unit 2 "A-trailer": rear_coupling 4.2 m is not behind front_coupling 3.6 m' in _refused(data)
+
+
+def test_a_legacy_static_loads_table_in_the_general_form_says_where_loads_go() -> None:
+    data = _general()
+    data["static_loads"] = {"tractor_front": 6.4e4}
+    text = _refused(data)
+    assert "unknown table(s) static_loads next to [[unit]]" in text and "static_load (N) on every [[unit.axle]]" in text
