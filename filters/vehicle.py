@@ -35,6 +35,28 @@ MAX_UNITS = 3
 # refused for a stiffness a tyre may have
 CORNERING_COEFFICIENT_RANGE_PER_RAD = (1.0, 1000.0)
 ROLLING_RADIUS_RANGE_M = (0.1, 2.0)   # a small car wheel to a mining truck's; mm for m is 1000 x
+# Scales that catch a value in the wrong unit (t for kg, t m^2 for kg m^2, mm for m) before any result
+# is computed from it. A unit's yaw radius of gyration sqrt(yaw_inertia / mass) over its length
+# (unit_length_m): 0.33-0.54 on every shipped vehicle (a uniform beam 0.29 of its length, the
+# overhangs making up the rest); mass in t or an inertia in t m^2 moves it 32 x
+YAW_GYRATION_TO_LENGTH_RANGE = (0.1, 1.5)
+# the sprung mass's roll radius of gyration sqrt(roll_inertia / sprung_mass), m: 0.82-1.14 shipped
+ROLL_GYRATION_RANGE_M = (0.1, 4.0)
+MAX_DISTANCE_M = 25.0      # |x| of an axle or coupling from its unit's CoG, m (a 13.6 m trailer's are < 9 m)
+MAX_ROLL_HEIGHT_M = 3.0    # |roll_axis_to_*| (heights above the roll axis), m
+# A unit's supports (its axles, and its front coupling if it has one) must span at least this, m:
+# on less it has no yaw stiffness (axle forces without a lever) and the plant's load sharing is
+# singular (every axle at x = 0 with given static loads: an internal error in simulate before)
+MIN_SUPPORT_SPAN_M = 0.5
+# |steer_ratio| (road-wheel angle of an axle / the steer channel): 1 on a front axle, less on a second
+# steered or a rear-steered axle, 1/14-1/20 for a steering-wheel channel; a steering ratio of 16
+# written for its inverse is 256 x too large
+MAX_STEER_RATIO = 2.0
+# Given static loads must also balance each unit's pitch moment about its CoG: the CoG their moments
+# put it at may lie this fraction of the unit's length (unit_length_m) from x = 0 (front and rear
+# loads swapped on the example car: 0.19; the 44 t test vehicle's trailer loads: 0.06; a weighbridge's
+# rounding: a few 0.001)
+STATIC_LOAD_COG_TOLERANCE = 0.10
 
 
 @dataclass(frozen=True)
@@ -289,13 +311,17 @@ def default_adaptive_group(unit_index: int, axle: AxleSpec) -> str:
 
 def load_groups(unit: UnitSpec) -> list[list[int]]:
     """Runs of consecutive axles of one adaptive group on a unit (axle indices): a bogie whose axles
-    share their load equally."""
+    share their load equally. A unit without a front coupling whose two axles are one run (a car
+    with rear-wheel steering: both axles steered, so both in the default group "1f") stands on
+    both axles, not on one bogie it could not balance on: two groups of one axle."""
     groups: list[list[int]] = []
     for k, a in enumerate(unit.axles):
         if groups and unit.axles[groups[-1][-1]].adaptive_group == a.adaptive_group:
             groups[-1].append(k)
         else:
             groups.append([k])
+    if unit.front_coupling is None and len(unit.axles) == 2 and len(groups) == 1:
+        return [[0], [1]]
     return groups
 
 
@@ -342,9 +368,14 @@ def static_axle_loads(vehicle: Vehicle, where: str | None = None) -> tuple[tuple
             group_loads = [gl]
             front_load = total - gl
         else:
+            letters = axle_letters(len(unit.axles))
+            shown = " | ".join(", ".join(f"{i + 1}{letters[k]}" for k in grp) for grp in groups)
             raise ConfigError(
-                f"{label}: the static loads of {len(groups)} axle group(s) cannot be derived from masses and geometry",
-                path=where, hint="give static_load (N) for every axle of the vehicle")
+                f"{label}: the static loads of {len(groups)} load group(s) ({shown}; consecutive axles of one "
+                f"adaptive_group share a load) {'and no front coupling ' if unit.front_coupling is None else ''}"
+                "cannot be derived from masses and geometry",
+                path=where, hint="give static_load (N) for every axle of the vehicle, or adaptive_group names that "
+                                 "make two bogies (a steered tag axle is in the steered axles' default group)")
         loads = [0.0] * len(unit.axles)
         for grp, gl in zip(groups, group_loads):
             for k in grp:
@@ -379,6 +410,7 @@ def finish_vehicle(vehicle: Vehicle) -> Vehicle:
                 f"static loads add up to {carried:.0f} N but the masses weigh {weight:.0f} N "
                 f"(more than {STATIC_LOAD_TOLERANCE:.0%} apart)", path=where,
                 hint="check the axle loads (N, not kg) or the masses, or leave the static loads out to derive them")
+        _check_load_moments(vehicle, where)
     else:
         loads = static_axle_loads(vehicle, where)
         vehicle = replace(vehicle, static_loads_given=False, units=tuple(
@@ -407,6 +439,85 @@ def _check_tyre_scales(vehicle: Vehicle, where: str | Path | None) -> None:
                hint="the loaded rolling radius in m (not mm, not the diameter)")
 
 
+def _check_load_moments(vehicle: Vehicle, where: str | Path | None) -> None:
+    """ConfigError for given static loads that put a unit's CoG elsewhere than its axles' x say.
+
+    Last unit first: a unit's front coupling carries what its axles do not of its weight and of the
+    load from the unit behind (unit 1's force balance is the whole weight's, checked before); the
+    moment of all of them about the CoG over the unit's weight is how far the loads move its CoG.
+    """
+    g = GRAVITY_M_S2
+    from_behind = 0.0      # vertical load of the unit behind, down on this unit's rear coupling, N
+    for i in range(len(vehicle.units) - 1, -1, -1):
+        u = vehicle.units[i]
+        carried = sum(a.static_load for a in u.axles)
+        front = u.mass * g + from_behind - carried if u.front_coupling is not None else 0.0
+        moment = (sum(a.static_load * a.x for a in u.axles) + front * (u.front_coupling or 0.0)
+                  - from_behind * (u.rear_coupling or 0.0))
+        shift = moment / (u.mass * g)
+        length = unit_length_m(u)
+        _check(abs(shift) <= STATIC_LOAD_COG_TOLERANCE * length, where, f'unit {i + 1} "{u.name}"',
+               f"the axles' static_load values put its CoG {abs(shift):.3g} m {'ahead of' if shift > 0 else 'behind'} "
+               f"x = 0 (more than {STATIC_LOAD_COG_TOLERANCE:.0%} of its length {length:.3g} m)",
+               hint="x is measured from the CoG, forward positive: check the loads' order (front to back) and the "
+                    "axles' x, or leave static_load out to derive the loads")
+        from_behind = front
+
+
+def unit_length_m(unit: UnitSpec) -> float:
+    """The unit's length between its outermost axles, couplings and CoG, m (the x span of them)."""
+    xs = [0.0, *(a.x for a in unit.axles), *(x for x in (unit.front_coupling, unit.rear_coupling) if x is not None)]
+    return max(xs) - min(xs)
+
+
+def _check_scales(unit: UnitSpec, where, label: str) -> None:
+    """ConfigError for a distance, a mass or an inertia of ``unit`` in the wrong unit (the ranges above)."""
+    mm_hint = "positions and heights are in m (a value in mm is 1000 x too large)"
+    for key in ("front_coupling", "rear_coupling"):
+        x = getattr(unit, key)
+        if x is not None:
+            _check(abs(x) <= MAX_DISTANCE_M, where, label,
+                   f"{key} {x:g} m is more than {MAX_DISTANCE_M:g} m from the CoG", hint=mm_hint)
+    for k, a in enumerate(unit.axles):
+        _check(abs(a.x) <= MAX_DISTANCE_M, where, f"{label}, axle {k + 1}",
+               f"x {a.x:g} m is more than {MAX_DISTANCE_M:g} m from the CoG", hint=mm_hint)
+    r = unit.roll
+    if r is not None:
+        for key in ("roll_axis_to_cog", "roll_axis_to_front_coupling", "roll_axis_to_rear_coupling"):
+            h = getattr(r, key)
+            if h is not None:
+                _check(abs(h) <= MAX_ROLL_HEIGHT_M, where, label,
+                       f"{key} {h:g} m is more than {MAX_ROLL_HEIGHT_M:g} m", hint=mm_hint)
+    supports = [a.x for a in unit.axles] + ([unit.front_coupling] if unit.front_coupling is not None else [])
+    span = max(supports) - min(supports)
+    what = "its axles and its front coupling" if unit.front_coupling is not None else "its axles"
+    _check(span >= MIN_SUPPORT_SPAN_M, where, label,
+           f"{what} span {span:g} m (x {max(supports):g} to {min(supports):g} m), expected at least "
+           f"{MIN_SUPPORT_SPAN_M:g} m", hint="x is each axle's (and coupling's) position from the unit's CoG in m, "
+                                              "forward positive: a wheelbase of 0 has no yaw stiffness")
+    length = unit_length_m(unit)
+    if length > 0:
+        low, high = YAW_GYRATION_TO_LENGTH_RANGE
+        k_yaw = math.sqrt(unit.yaw_inertia / unit.mass)
+        _check(low <= k_yaw / length <= high, where, label,
+               f"yaw_inertia {unit.yaw_inertia:g} kg m^2 and mass {unit.mass:g} kg give a yaw radius of gyration of "
+               f"{k_yaw:.3g} m, {k_yaw / length:.3g} x the unit's length {length:.3g} m (axles and couplings), "
+               f"expected {low:g}-{high:g} x",
+               hint="mass is in kg, not t, and yaw_inertia in kg m^2, not t m^2")
+    if r is not None:
+        tipping = r.sprung_mass * GRAVITY_M_S2 * r.roll_axis_to_cog
+        _check(r.roll_stiffness > tipping, where, label,
+               f"roll_stiffness {r.roll_stiffness:g} N m/rad is not more than the sprung mass's gravity moment "
+               f"sprung_mass g roll_axis_to_cog = {tipping:.4g} N m/rad: it would roll over on its suspension at rest",
+               hint="roll_stiffness is in N m/rad (a value in N m/deg is 57 x too small)")
+        low, high = ROLL_GYRATION_RANGE_M
+        k_roll = math.sqrt(r.roll_inertia / r.sprung_mass)
+        _check(low <= k_roll <= high, where, label,
+               f"roll_inertia {r.roll_inertia:g} kg m^2 and sprung_mass {r.sprung_mass:g} kg give a roll radius of "
+               f"gyration of {k_roll:.3g} m, expected {low:g}-{high:g} m",
+               hint="sprung_mass is in kg, not t, and roll_inertia in kg m^2 about the sprung mass's own CoG")
+
+
 def _check(cond: bool, where, label: str, message: str, hint: str | None = None) -> None:
     if not cond:
         raise ConfigError(f"{label}: {message}", path=where, hint=hint)
@@ -428,10 +539,19 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
         _check(pos(u.yaw_inertia), where, label, f"yaw_inertia must be > 0, found {u.yaw_inertia}")
         if i > 0:
             _check(fin(u.front_coupling), where, label, "needs front_coupling (x of the coupling to the unit ahead, m)")
+            ahead = max([0.0, *(a.x for a in u.axles if fin(a.x))])
+            _check(u.front_coupling > ahead, where, label,
+                   f"front_coupling {u.front_coupling:g} m is not ahead of its CoG and every axle (x up to {ahead:g} m)",
+                   hint="a towed unit hangs on its front coupling: x is measured from the unit's CoG, forward positive "
+                        "(a kingpin 5.5 m ahead is front_coupling = 5.5, its axles negative)")
         else:
             _check(u.front_coupling is None, where, label, "is the first unit and cannot have front_coupling")
         if i < n - 1:
             _check(fin(u.rear_coupling), where, label, "needs rear_coupling (x of the coupling to the unit behind, m)")
+            if i > 0:
+                _check(u.rear_coupling < u.front_coupling, where, label,
+                       f"rear_coupling {u.rear_coupling:g} m is not behind front_coupling {u.front_coupling:g} m",
+                       hint="x is measured from the unit's CoG, forward positive")
         else:
             _check(u.rear_coupling is None, where, label, "is the last unit and cannot have rear_coupling",
                    hint="remove rear_coupling or add the unit it tows")
@@ -464,10 +584,27 @@ def validate(vehicle: Vehicle, where: str | Path | None = None) -> None:
                    hint=("a lifted axle carries no load: leave its [[unit.axle]] out of the vehicle file of the runs "
                          "with it raised" if a.tyres == 0 else None))
             _check(fin(a.steer_ratio), where, alabel, f"steer_ratio must be a finite number, found {a.steer_ratio}")
+            _check(abs(a.steer_ratio) <= MAX_STEER_RATIO, where, alabel,
+                   f"steer_ratio {a.steer_ratio:g} is more than {MAX_STEER_RATIO:g} (road-wheel angle / steer channel)",
+                   hint="a steering-wheel angle channel takes its inverse (1/16, not 16) here, or better "
+                        "`scale` on steer in sideslip.toml with steer_ratio = 1.0")
             _check(a.static_load is None or pos(a.static_load), where, alabel,
                    f"static_load must be > 0 N, found {a.static_load}")
+        _check_scales(u, where, label)
     _check(any(a.steer_ratio != 0.0 for a in vehicle.axles), where, "vehicle", "no axle is steered",
            hint="set steer_ratio = 1.0 on the steered axle(s) of unit 1")
+    first = vehicle.units[0]
+    _check(any(a.steer_ratio != 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
+           "has no steered axle: the `steer` channel is its driver's, and steer_ratio is given on a later unit's "
+           "axle only", hint="set steer_ratio = 1.0 on unit 1's steered axle(s)")
+    sign_hint = ("the steer channel is unit 1's road-wheel angle, positive left (ISO 8855): a channel of the other "
+                 "sign takes invert = true on steer in sideslip.toml; only an axle behind the CoG counter-steers")
+    for k, a in enumerate(first.axles):
+        _check(not (a.steer_ratio < 0.0 and a.x > 0.0), where, f'unit 1 "{first.name}", axle {k + 1}',
+               f"steer_ratio {a.steer_ratio:g} is negative on an axle ahead of the CoG (x = {a.x:g} m)", hint=sign_hint)
+    _check(any(a.steer_ratio > 0.0 and a.x > 0.0 for a in first.axles), where, f'unit 1 "{first.name}"',
+           "has no axle ahead of its CoG with a positive steer_ratio (its driver's steer)",
+           hint="x is measured from the CoG, forward positive, and axles are listed front to back; " + sign_hint)
     for j, c in enumerate(vehicle.couplings):
         both_roll = vehicle.units[j].roll is not None and vehicle.units[j + 1].roll is not None
         label = f"coupling {j + 1}"
@@ -571,7 +708,9 @@ def general_from_mapping(data: Mapping[str, Any], path: Path) -> Vehicle:
     if unknown:
         raise ConfigError(f"unknown table(s) {', '.join(unknown)} next to [[unit]]", path=path,
                           hint="the general form has [[unit]] (with [[unit.axle]]), [[coupling]] and [tyre]; "
-                               "do not mix it with [tractor]/[trailer]")
+                               "do not mix it with [tractor]/[trailer]"
+                               + ("; its static loads are static_load (N) on every [[unit.axle]]"
+                                  if "static_loads" in unknown else ""))
     unit_tables = data["unit"]
     if not isinstance(unit_tables, list):
         raise ConfigError("unit must be an array of tables ([[unit]])", path=path)
