@@ -80,7 +80,7 @@ class FieldLog:
             spoiled = aligned.channels["tractor_yaw_rate"].copy()
             spoiled[self.glitch_index] = GLITCH_RAD_S
             aligned = dataclasses.replace(aligned, channels={**aligned.channels, "tractor_yaw_rate": spoiled})
-        _, rows, _, _ = estimate(aligned, setup, OBSERVERS, engine=self.engine)
+        _, rows, _, _, _, _ = estimate(aligned, setup, OBSERVERS, engine=self.engine)
         return {row["observer"]: row["rms_deg"] for row in rows}
 
 

@@ -54,7 +54,7 @@ def _estimate_with_gate(log, gate):
     setup = prepare_setup(log, RunOptions())
     aligned = import_log(log, setup.config, rate_hz=setup.config.rate_hz, wheel_radius_m=setup.vehicle.tyre.rolling_radius)
     setup = dataclasses.replace(setup, tuning=dataclasses.replace(setup.tuning, innovation_gate=gate))
-    _, rows, diagnostics, _, _ = estimate(aligned, setup, OBSERVERS, engine=engine_for())
+    _, rows, diagnostics, _, _, _ = estimate(aligned, setup, OBSERVERS, engine=engine_for())
     return {row["observer"]: row["rms_deg"] for row in rows}, diagnostics
 
 
