@@ -51,7 +51,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from filters.layout import MEASUREMENT_CHANNELS, UNIT_CHANNEL_PREFIXES, is_wheel_speed_channel
+from filters.layout import (LATERAL_SPEED_CHANNEL, MEASUREMENT_CHANNELS, SIDESLIP_CHANNEL, UNIT_CHANNEL_PREFIXES,
+                            canonical_unit, is_wheel_speed_channel)
 
 G_M_S2 = 9.80665
 
@@ -460,6 +461,8 @@ def _judge(name: str, fit: Fit | None, why: str, data: LogData, min_rms_x: float
         result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of usable samples"
     elif not fit.rms_x >= min_rms_x:
         result.status, result.reason = STATUS_NOT_APPLICABLE, f"too little excitation (RMS {fit.rms_x:.3g} < {min_rms_x:g})"
+    elif not math.isfinite(fit.correlation):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the response is constant (see the frozen check)"
     return result
 
 
@@ -730,6 +733,125 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
     return result
 
 
+# -- frozen channels ------------------------------------------------------------------------------
+FROZEN_MIN_S = 0.5        # a run of exactly repeated samples this long is examined, s
+FROZEN_THROUGHOUT = 0.9   # a run over this share of the moving samples: "constant throughout"
+# A run is a finding only when a partner channel says the quantity changed meanwhile: the range
+# (max - min, through the ACCEL_SMOOTH_S moving mean, inside the run) of what the partner says the channel
+# missed. A quantised channel repeats its value while nothing happens (straight ahead, steady speed;
+# the real UAHL car's 1.28 deg/s yaw-rate steps hold for 1.4 s at -35.8 deg/s while its noisy a_y / u
+# moves by 0.1 rad/s), and then its partners stay within their noise.
+FROZEN_ACCEL_RANGE_M_S2 = 1.0     # yaw rate or a_y frozen: a_y - u r (the accelerometer's own
+                                  # u beta' + g sin(phi), near constant) moved by 0.1 g
+FROZEN_SPEED_RANGE_M_S = 1.0      # speed or a wheel frozen: the other moved by 3.6 km/h
+FROZEN_WHEEL_MIN_M_S = 0.5        # a wheel repeating omega R below this is locked (braking), not frozen
+# the steer: a steering robot holds a quantised steer exactly while the vehicle brakes or slides and
+# its yaw rate changes; only a yaw rate turning both ways (beyond +-this) needs the steer to move
+FROZEN_STEER_YAW_REVERSAL_RAD_S = 0.03
+
+
+def _frozen_runs(v: np.ndarray, min_samples: int) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the runs of at least ``min_samples`` exactly repeated finite values."""
+    v = np.asarray(v, dtype=float)
+    if v.size < 2:
+        return []
+    with np.errstate(invalid="ignore"):
+        same = np.diff(v) == 0.0
+    return [(a, b + 1) for a, b in _runs(same) if b + 1 - a >= min_samples]
+
+
+def _frozen_partner(data: LogData, channel: str) -> tuple[str, Any, float, str] | None:
+    """What says ``channel`` missed a change: (what, f(frozen value) -> (N,) what it missed, range
+    threshold, unit), or None when nothing can tell (the steer: see :func:`frozen_check`)."""
+    u = data.get("speed")
+    if u is None:
+        return None
+    for unit in data.unit_prefixes:
+        a, r = data.get(f"{unit}_lat_accel"), data.get(f"{unit}_yaw_rate")
+        if channel == f"{unit}_yaw_rate" and a is not None:
+            return (f"{unit}_lat_accel - speed x {unit}_yaw_rate", lambda value: a - u * value,
+                    FROZEN_ACCEL_RANGE_M_S2, "m/s^2")
+        if channel == f"{unit}_lat_accel" and r is not None:
+            return f"speed x {unit}_yaw_rate", lambda value: u * r - value, FROZEN_ACCEL_RANGE_M_S2, "m/s^2"
+    radius = data.rolling_radius_m
+    if not (radius and radius > 0):
+        return None
+    if channel == "speed":
+        wheels = [data.get(c) for c in data.channels if is_wheel_speed_channel(c)]
+        if wheels:
+            with np.errstate(invalid="ignore"):
+                wheel_u = np.nanmax(np.vstack(wheels), axis=0) * radius    # braked wheels may lock
+            return "the fastest wheel speed x R", lambda value: wheel_u - value, FROZEN_SPEED_RANGE_M_S, "m/s"
+    elif is_wheel_speed_channel(channel):
+        return "speed", lambda value: u - value * radius, FROZEN_SPEED_RANGE_M_S, "m/s"
+    return None
+
+
+def frozen_check(data: LogData) -> CheckResult:
+    """Channels that repeat one value exactly for FROZEN_MIN_S or longer (while moving) when a partner
+    channel says the quantity changed meanwhile: a sensor or its CAN message stuck, the logger
+    repeating the last value; an unplugged sensor reading a constant throughout. Numbers: per channel
+    its runs (start_s, end_s, value, partner, partner_range). The reference (lateral_speed,
+    sideslip) is judged against the estimates instead; roll rates are not judged."""
+    result = CheckResult("frozen")
+    t = np.asarray(data.time_s, dtype=float)
+    moving = data.moving()
+    if not moving.any():
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the vehicle does not move"
+        return result
+    width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    min_samples = max(int(round(FROZEN_MIN_S * data.rate_hz)), 2)
+    r1 = data.get(f"{data.unit_prefixes[0]}_yaw_rate") if data.unit_prefixes else None
+    per: dict[str, list[dict[str, Any]]] = {}
+    for channel in data.channels:
+        v = data.get(channel)
+        runs = _frozen_runs(v, min_samples)
+        if not runs or (partner := _frozen_partner(data, channel) if channel != "steer" else
+                        (None if r1 is None else ("tractor_yaw_rate", lambda value: r1,
+                                                  FROZEN_STEER_YAW_REVERSAL_RAD_S, "rad/s"))) is None:
+            continue
+        what_moved, missed, limit, unit = partner
+        for a, b in runs:
+            span = np.zeros(t.shape, dtype=bool)
+            span[a:b] = True
+            span &= moving
+            value = float(v[a]) + 0.0       # no -0
+            if np.count_nonzero(span) < min_samples:
+                continue
+            inner = span.copy()        # where the moving mean sees the run only
+            inner[:a + width // 2] = False
+            inner[max(b - width // 2, 0):] = False
+            if is_wheel_speed_channel(channel) and abs(value) * float(data.rolling_radius_m) < FROZEN_WHEEL_MIN_M_S:
+                continue    # a locked wheel
+            q = moving_average(missed(value), width)[inner]
+            q = q[np.isfinite(q)]
+            if q.size < min_samples // 2:
+                continue
+            amount = float(q.max() - q.min())
+            moved = (q.max() >= limit and q.min() <= -limit) if channel == "steer" else amount >= limit
+            per.setdefault(channel, []).append({"start_s": float(t[a]), "end_s": float(t[b - 1]), "value": value,
+                                                "partner": what_moved, "partner_range": amount})
+            if not moved:
+                continue
+            own = canonical_unit(channel) or ""
+            change = (f"{what_moved} turns both ways (from {q.min():+.3g} to {q.max():+.3g} {unit})"
+                      if channel == "steer" else f"{what_moved} changes by {amount:.3g} {unit}")
+            if np.count_nonzero(span) >= FROZEN_THROUGHOUT * np.count_nonzero(moving):
+                what = (f"{channel} is constant ({value:.4g} {own}) throughout the log "
+                        f"({t[a]:.2f}-{t[b - 1]:.2f} s) while {change}")
+                fix = f"an unplugged sensor or the wrong signal: check the sensor and the source of {channel} in sideslip.toml"
+            else:
+                what = (f"{channel} is frozen at {value:.4g} {own} over {t[a]:.2f}-{t[b - 1]:.2f} s "
+                        f"({t[b - 1] - t[a]:.2f} s) while {change}")
+                fix = ("a sensor or its message stuck (the logger repeating its last value): check the sensor and "
+                       "the logger, or give a [[manoeuvre]] window without that span")
+            result.findings.append(Finding("frozen", channel, what, fix))
+            break           # one finding per channel: its first frozen run that matters
+    result.numbers = {"runs": per}
+    result.status = STATUS_FINDING if result.findings else STATUS_OK
+    return result
+
+
 def pre_estimation_checks(data: LogData) -> list[CheckResult]:
     """Every check that needs the aligned channels only, in a fixed order."""
     consistency = consistency_checks(data)
@@ -739,7 +861,7 @@ def pre_estimation_checks(data: LogData) -> list[CheckResult]:
         # the same factor, already named on speed by the wheel slips: one finding, not two
         tractor_acc.findings = [f for f in tractor_acc.findings if "x speed x" not in f.message]
         tractor_acc.status = STATUS_FINDING if tractor_acc.findings else STATUS_OK
-    return [range_check(data), coverage_check(data), *consistency, slips]
+    return [range_check(data), coverage_check(data), *consistency, slips, frozen_check(data)]
 
 
 def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:

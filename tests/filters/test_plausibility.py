@@ -484,3 +484,63 @@ def test_a_vehicle_at_the_limit_is_not_told_its_steer_is_in_deg():
     assert yaw_steer.numbers["slope"] < P.STEER_SCALE_RANGE[0]        # the tyres saturated: a small slope
     assert not yaw_steer.findings, [f.text() for f in yaw_steer.findings]
 
+
+
+def frozen(values: np.ndarray, t: np.ndarray, start_s: float, end_s: float) -> np.ndarray:
+    """``values`` repeating the sample at ``start_s`` until ``end_s`` (a sensor or its message stuck)."""
+    out = np.array(values, dtype=float)
+    span = (t >= start_s) & (t < end_s)
+    out[span] = out[np.flatnonzero(span)[0]]
+    return out
+
+
+@pytest.mark.parametrize("channel", ["tractor_yaw_rate", "tractor_lat_accel", "steer", "trailer_yaw_rate",
+                                     "trailer_lat_accel"])
+def test_a_channel_frozen_in_the_manoeuvre_is_named_with_its_span(channel):
+    # before: no finding (the correlations stayed above 0.5; laekf/laukf ran 5 deg off on the plant)
+    ch = lane_change()
+    ch[channel] = frozen(ch[channel], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == [channel], [f.text() for f in findings(ch)]
+    assert f"{channel} is frozen at" in found[0].message and "2.00-3.99 s" in found[0].message
+
+
+def test_a_wheel_speed_frozen_while_the_speed_changes_is_named_a_locked_wheel_is_not():
+    ch = braking(brake_from_s=1.0)
+    ch["wheel_speed_1fr"] = frozen(ch["wheel_speed_1fr"], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["wheel_speed_1fr"], [f.text() for f in found]
+    locked = braking(brake_from_s=1.0)
+    locked["wheel_speed_1fr"] = np.where(locked["time_s"] >= 2.0, 0.0, locked["wheel_speed_1fr"])
+    assert [f for f in findings(locked) if f.check == "frozen"] == []
+
+
+@pytest.mark.parametrize("channel", ["tractor_yaw_rate", "tractor_lat_accel", "steer"])
+def test_an_unplugged_sensor_constant_throughout_is_named(channel):
+    # before: no finding (the fits had no correlation and said "ok")
+    ch = lane_change()
+    ch[channel] = np.zeros_like(ch[channel])
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == [channel], [f.text() for f in findings(ch)]
+    assert f"{channel} is constant (0" in found[0].message and "throughout" in found[0].message
+
+
+def test_a_steer_held_still_while_the_yaw_rate_falls_is_not_frozen():
+    # a steering robot holds the wheel (a quantised steer repeats exactly) while the vehicle brakes or
+    # slides: the yaw rate changes without the steer; only a yaw rate turning both ways needs a steer
+    ch = plough()
+    ch["steer"] = np.where(ch["time_s"] >= 3.0, 0.4, ch["steer"])
+    assert [f for f in findings(ch) if f.check == "frozen"] == []
+    straight = lane_change()
+    quiet = straight["time_s"] < 1.5                  # straight ahead: every channel may repeat its value
+    for name in ("tractor_yaw_rate", "steer", "tractor_lat_accel"):
+        straight[name] = np.where(quiet, 0.0, straight[name])
+    assert [f for f in findings(straight) if f.check == "frozen"] == []
+
+
+def test_a_fit_on_a_constant_channel_is_not_applicable_not_ok():
+    # before: yaw_vs_steer "ok" with no correlation when the yaw rate read 0 throughout
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = np.zeros_like(ch["tractor_yaw_rate"])
+    status = {r.name: r.status for r in P.pre_estimation_checks(data(ch))}
+    assert status["yaw_vs_steer"] == "not applicable" and status["frozen"] == "finding"
