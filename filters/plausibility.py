@@ -109,9 +109,11 @@ REFERENCE_SMOOTH_S = 0.25
 REFERENCE_MEDIAN_CORRELATION = -0.7
 MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate needed, ~0.03 deg
 # scale: the median over observers of the slope of the estimate on the reference, where the median
-# correlation is above +0.5: 0.40-1.04 on the clean logs above; a sideslip in deg read as rad gives
-# 0.017, in rad read as deg 57
-REFERENCE_SCALE_RANGE = (0.1, 10.0)
+# correlation is above +0.5: 0.40-1.04 on the clean logs above, 1.22 on the real UAHL car (Correvit);
+# a sideslip in deg read as rad gives 0.017, in rad read as deg 57; a lateral speed in km/h read as
+# m/s (the reference 3.6 x too large) 0.27 on a clean 0.98 (0.11-0.34 from the clean range), so the
+# lower end sits between the two
+REFERENCE_SCALE_RANGE = (0.35, 10.0)
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -593,6 +595,7 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
     return results
 
 
+SPEED_MIXUPS = ("km/h read as m/s", "m/s read as km/h", "mph read as m/s", "m/s read as mph")
 RATE_MIXUPS = ("deg/s read as rad/s", "rad/s read as deg/s", "rpm read as rad/s", "rad/s read as rpm")
 ACCEL_MIXUPS = ("g read as m/s^2", "m/s^2 read as g")
 
@@ -970,6 +973,12 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
                 else "")
         unit = ('unit = "deg" for degrees, "rad" for radians' if reference_channel == "sideslip"
                 else "its unit and scale, and [ins]")
+        if reference_channel == "lateral_speed" and not hint:
+            hint = _mixup_hint(factor, SPEED_MIXUPS)
+            if "km/h read as m/s" in hint:
+                unit = 'unit = "km/h" if the INS gives km/h'
+            elif "mph read as m/s" in hint:
+                unit = 'unit = "mph" if the INS gives mph'
         result.findings.append(Finding(
             "reference_vs_estimates", reference_channel,
             f"{reference_channel} is out of scale: the reference sideslip is {factor:.3g} x the observers' estimates "

@@ -246,6 +246,16 @@ def test_a_measured_sideslip_in_the_wrong_unit_is_a_scale_finding(factor, hint):
         assert P.reference_sign_check(ref * fine, estimates, valid, RATE_HZ, "sideslip").findings == []
 
 
+def test_a_lateral_speed_in_kmh_read_as_m_s_is_named_with_its_factor():
+    # before: no finding (median slope 0.27 was inside 0.1-10): an INS/Correvit lateral speed in km/h
+    # made the reference 3.6 x too large and every RMS ~1.2 deg on the simulated lane change
+    ref, estimates, valid = _sideslips()
+    result = P.reference_sign_check(ref * 3.6, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "km/h read as m/s" in result.findings[0].message and 'unit = "km/h"' in result.findings[0].fix
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
+
+
 def test_a_reference_that_follows_no_observer_is_found():
     ref, estimates, valid = _sideslips()
     rng = np.random.default_rng(1)
