@@ -52,7 +52,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from filters.layout import (LATERAL_SPEED_CHANNEL, MEASUREMENT_CHANNELS, SIDESLIP_CHANNEL, UNIT_CHANNEL_PREFIXES,
-                            canonical_unit, is_wheel_speed_channel)
+                            WHEEL_SPEED_PATTERN, canonical_unit, is_wheel_speed_channel)
 
 G_M_S2 = 9.80665
 
@@ -114,6 +114,11 @@ MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate ne
 # m/s (the reference 3.6 x too large) 0.27 on a clean 0.98 (0.11-0.34 from the clean range), so the
 # lower end sits between the two
 REFERENCE_SCALE_RANGE = (0.35, 10.0)
+# the reference's best lag behind (or ahead of) every observer's estimate, searched within
+# +-REFERENCE_MAX_LAG_S: a reference from a logger on another clock (an INS 0.2-0.5 s behind the CAN)
+# lags every observer by that offset; the clean simulated lane change: 0 for all five
+REFERENCE_LAG_S = 0.1
+REFERENCE_MAX_LAG_S = 1.0
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -855,6 +860,67 @@ def frozen_check(data: LogData) -> CheckResult:
     return result
 
 
+# -- clock offset between sources ------------------------------------------------------------------
+# Two loggers not synchronised (an INS recording the yaw rate, a_y and the reference, the vehicle CAN
+# the steer and the wheel speeds): the yaw rate against the one the wheels give, (omega_right -
+# omega_left) summed over unit 1's axles (proportional to r: the right wheels run faster in a left
+# turn), has no physical lag; its best lag is the offset between the two sources.
+CLOCK_OFFSET_S = 0.1           # a best lag this large (10 samples at 100 Hz): finding
+CLOCK_MAX_LAG_S = 1.0          # searched either way, s
+CLOCK_MIN_CORRELATION = 0.8    # the lag is trusted only where the two agree this well at it
+
+
+def wheel_yaw_signal(data: LogData) -> np.ndarray | None:
+    """(N,) rad/s x track / R (unscaled): the sum over unit 1's axles with both wheel speeds of omega
+    right - omega left, which is proportional to its yaw rate; None without such an axle."""
+    tags = sorted({m.group(1) for c in data.channels if (m := WHEEL_SPEED_PATTERN.fullmatch(c)) and m.group(1)[0] == "1"})
+    diffs = [data.get(f"wheel_speed_{tag}r") - data.get(f"wheel_speed_{tag}l") for tag in tags
+             if f"wheel_speed_{tag}r" in data.channels and f"wheel_speed_{tag}l" in data.channels]
+    return np.sum(diffs, axis=0) if diffs else None
+
+
+def clock_check(data: LogData) -> CheckResult:
+    """The tractor yaw rate against the wheel speeds' left-right difference, both through the
+    ACCEL_SMOOTH_S moving mean, best lag within +-CLOCK_MAX_LAG_S: a lag of CLOCK_OFFSET_S or more
+    with correlation >= CLOCK_MIN_CORRELATION means the two come from clocks that disagree."""
+    result = CheckResult("clock_offset")
+    r = data.get(f"{data.unit_prefixes[0]}_yaw_rate") if data.unit_prefixes else None
+    w = wheel_yaw_signal(data)
+    if r is None or w is None:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs tractor_yaw_rate and unit 1's left and right wheel speeds"
+        return result
+    width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    fast = data.moving()
+    u = data.get("speed")
+    with np.errstate(invalid="ignore"):
+        fast &= u >= SLIP_MIN_SPEED_M_S
+    r_s = moving_average(r, width)
+    fit, lag = lagged_fit(moving_average(w, width), r_s, fast, -int(round(CLOCK_MAX_LAG_S * data.rate_hz)))
+    lag_s = lag / data.rate_hz
+    result.numbers = {**fit.numbers(), "lag_s": round(lag_s, 6)}
+    rms_r = fit_through_origin(r_s, r_s, fast).rms_x
+    result.numbers["rms_yaw_rate"] = rms_r
+    if not _enough(fit, data):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s"
+    elif not rms_r >= MIN_EXCITATION_YAW_RATE_RAD_S:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, f"too little yaw rate (RMS {rms_r:.3g} < {MIN_EXCITATION_YAW_RATE_RAD_S:g} rad/s)"
+    elif not abs(fit.correlation) >= CLOCK_MIN_CORRELATION:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"the wheel speeds follow the yaw rate too loosely to time it (correlation {fit.correlation:+.2f})")
+    elif abs(lag_s) >= CLOCK_OFFSET_S:
+        behind = lag_s > 0
+        result.status = STATUS_FINDING
+        result.findings.append(Finding(
+            "clock_offset", "tractor_yaw_rate",
+            f"tractor_yaw_rate {'lags' if behind else 'leads'} the wheel speeds by {abs(lag_s):.2f} s "
+            f"(cross-correlation of the yaw rate against the wheels' left-right difference, {fit.correlation:+.2f} "
+            "at that lag; no lag is physical): the source of the yaw rate (an INS or a second logger) and the CAN "
+            f"of the wheel speeds are on clocks {abs(lag_s):.2f} s apart",
+            f"synchronise the loggers (or shift the timestamps of the {'yaw rate' if behind else 'wheel speed'}'s source "
+            f"by {-lag_s:+.2f} s before the run): the observers see the steer and the responses out of step"))
+    return result
+
+
 def pre_estimation_checks(data: LogData) -> list[CheckResult]:
     """Every check that needs the aligned channels only, in a fixed order."""
     consistency = consistency_checks(data)
@@ -864,7 +930,7 @@ def pre_estimation_checks(data: LogData) -> list[CheckResult]:
         # the same factor, already named on speed by the wheel slips: one finding, not two
         tractor_acc.findings = [f for f in tractor_acc.findings if "x speed x" not in f.message]
         tractor_acc.status = STATUS_FINDING if tractor_acc.findings else STATUS_OK
-    return [range_check(data), coverage_check(data), *consistency, slips, frozen_check(data)]
+    return [range_check(data), coverage_check(data), *consistency, slips, frozen_check(data), clock_check(data)]
 
 
 def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
@@ -928,6 +994,8 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
     per: dict[str, Any] = {}
     slopes: dict[str, float] = {}
     rms_est: list[float] = []
+    lags: dict[str, tuple[float, float]] = {}      # observer -> (s the reference lags it, correlation there)
+    max_lag = int(round(REFERENCE_MAX_LAG_S * rate_hz))
     for observer, beta in estimates_rad.items():
         est_s = moving_average(np.asarray(beta, dtype=float), width)
         fit = fit_through_origin(ref_s, est_s, use)
@@ -935,8 +1003,11 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             continue
         per[observer], slopes[observer] = fit.correlation, fit.slope
         rms_est.append(abs(fit.slope * fit.rms_x / fit.correlation) if fit.correlation else 0.0)
+        at, lag = lagged_fit(est_s, ref_s, use, -max_lag)
+        lags[observer] = (lag / rate_hz, at.correlation)
     ref_fit = fit_through_origin(ref_s, ref_s, use)
     result.numbers = {"reference_channel": reference_channel, "correlation": per, "slope": slopes,
+                      "lag_s": {o: v[0] for o, v in lags.items()},
                       "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
     if reference_channel not in ("lateral_speed", "sideslip"):
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
@@ -992,6 +1063,20 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             f"the reference sideslip from {reference_channel} follows none of the observers' estimates "
             f"(correlation {listed}): {what}, so the RMS says nothing about the observers",
             f"check the source, frame and unit of {reference_channel} in sideslip.toml"))
+    if not result.findings and len(lags) >= 2:
+        values = [v[0] for v in lags.values()]
+        behind = all(v >= REFERENCE_LAG_S for v in values)
+        if (behind or all(v <= -REFERENCE_LAG_S for v in values)) and \
+                all(c > -SIGN_CORRELATION for _lag, c in lags.values()):
+            lag_s = float(np.median(values))
+            listed = ", ".join(f"{o} {v[0]:+.2f} s" for o, v in lags.items())
+            result.findings.append(Finding(
+                "reference_vs_estimates", reference_channel,
+                f"{reference_channel} {'lags' if behind else 'leads'} every observer's estimate by {abs(lag_s):.2f} s "
+                f"(cross-correlation: {listed}): the reference's logger (an INS) and the CAN are on clocks "
+                f"{abs(lag_s):.2f} s apart, so the RMS measures the offset too",
+                f"synchronise the loggers (or shift the timestamps of {reference_channel}'s source by {-lag_s:+.2f} s "
+                "before the run)"))
     if result.findings:
         result.status = STATUS_FINDING
     return result

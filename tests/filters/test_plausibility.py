@@ -55,7 +55,7 @@ def findings(channels, **kw) -> list[P.Finding]:
 
 
 def test_the_clean_manoeuvre_gives_no_finding_and_every_check_runs():
-    results = P.pre_estimation_checks(data(lane_change()))
+    results = P.pre_estimation_checks(data(_with_wheel_yaw(lane_change())))
     assert P.findings_of(results) == []
     status = {r.name: r.status for r in results}
     assert set(status.values()) == {"ok"}, status
@@ -554,3 +554,41 @@ def test_a_fit_on_a_constant_channel_is_not_applicable_not_ok():
     ch["tractor_yaw_rate"] = np.zeros_like(ch["tractor_yaw_rate"])
     status = {r.name: r.status for r in P.pre_estimation_checks(data(ch))}
     assert status["yaw_vs_steer"] == "not applicable" and status["frozen"] == "finding"
+
+
+def _with_wheel_yaw(ch: dict[str, np.ndarray], half_track_m: float = 1.0) -> dict[str, np.ndarray]:
+    """Unit 1's wheels from the true speed and yaw rate: the right side runs faster in a left turn."""
+    ch = dict(ch)
+    t = ch["time_s"]
+    r = 0.12 * np.sin(2 * np.pi * 0.35 * t) * np.exp(-((t - 3.0) / 2.0) ** 2)
+    rng = np.random.default_rng(9)
+    for tag in ("1f", "1r"):
+        for side, sign in (("l", -1.0), ("r", 1.0)):
+            ch[f"wheel_speed_{tag}{side}"] = (U_M_S + sign * half_track_m * r) / RADIUS_M + rng.normal(0, 0.03, t.size)
+    return ch
+
+
+def _delayed(values: np.ndarray, seconds: float) -> np.ndarray:
+    k = int(round(seconds * RATE_HZ))
+    return np.concatenate([np.full(k, values[0]), values[:-k]])
+
+
+def test_an_ins_on_a_clock_behind_the_can_is_named_with_the_offset():
+    # before: no finding for an INS (yaw rate, a_y) 0.3 s behind the CAN's steer and wheel speeds
+    ch = _with_wheel_yaw(lane_change())
+    clean = {r.name: r for r in P.pre_estimation_checks(data(ch))}["clock_offset"]
+    assert clean.status == "ok" and abs(clean.numbers["lag_s"]) < 0.03
+    for name in ("tractor_yaw_rate", "tractor_lat_accel", "tractor_roll_rate"):
+        ch[name] = _delayed(ch[name], 0.3)
+    found = [f for f in findings(ch) if f.check == "clock_offset"]
+    assert [f.channel for f in found] == ["tractor_yaw_rate"], [f.text() for f in findings(ch)]
+    assert "lags the wheel speeds by 0.30 s" in found[0].message and "synchronise the loggers" in found[0].fix
+
+
+def test_a_reference_on_a_clock_behind_the_observers_is_named_with_the_lag():
+    ref, estimates, valid = _sideslips()
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
+    result = P.reference_sign_check(_delayed(ref, 0.3), estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "lateral_speed lags every observer's estimate by" in result.findings[0].message
+    assert result.numbers["lag_s"]["kf"] == pytest.approx(0.3, abs=0.02)
