@@ -514,6 +514,19 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
              f"tractor_yaw_rate or steer looks inverted: the yaw rate turns against the steer ({numbers(yaw_steer)}; "
              f"the lateral acceleration cannot tell which: {tractor_acc.reason})",
              _invert_fix(data, "tractor_yaw_rate") + ", or for steer if the yaw rate is right")
+    elif _negative(yaw_steer) and _negative(roll[first]):
+        # the yaw rate against the steer, the roll rate against the accelerometer: both turned, and
+        # a_y against u r not. One device with y to the right and z down (SAE axes; its roll rate is
+        # the same as ISO 8855's) explains all three; the steer and the roll rate both inverted would too
+        imu = "y to the right and z down: an IMU in SAE axes?"
+        flag(yaw_steer, "tractor_yaw_rate",
+             f"tractor_yaw_rate and tractor_lat_accel look inverted together ({numbers(yaw_steer)}, "
+             f"{numbers(roll[first])}, {numbers(tractor_acc)}; {imu})",
+             _invert_fix(data, "tractor_yaw_rate") + " (or, if it and tractor_lat_accel are right, the same for steer "
+             "and tractor_roll_rate)")
+        flag(tractor_acc, "tractor_lat_accel",
+             f"tractor_lat_accel looks inverted with tractor_yaw_rate ({numbers(roll[first])}; {imu})",
+             _invert_fix(data, "tractor_lat_accel"))
     elif _negative(yaw_steer):
         flag(yaw_steer, "steer",
              f"steer looks inverted: the yaw rate turns against it ({numbers(yaw_steer)}, {numbers(tractor_acc)})",
@@ -539,6 +552,13 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
             flag(acc[unit], f"{unit}_lat_accel", f"{unit}_lat_accel looks inverted ({numbers(acc[unit])})",
                  _invert_fix(data, f"{unit}_lat_accel"))
         inverted_yaw[unit] = any(f.channel == channel for f in res.findings)
+        if inverted_yaw[unit] and _positive(acc[unit]):
+            # a_y follows u r_i with r_i inverted: corrected, it would turn against it (both inverted:
+            # the unit's IMU with y to the right and z down, SAE axes)
+            flag(acc[unit], f"{unit}_lat_accel",
+                 f"{unit}_lat_accel looks inverted as well: it turns with speed x the inverted {channel} "
+                 f"({numbers(acc[unit])}; y to the right and z down: an IMU in SAE axes?)",
+                 _invert_fix(data, f"{unit}_lat_accel"))
     # roll rates against the rate of change of their unit's lateral acceleration
     for unit in prefixes:
         accel_inverted = any(f.channel == f"{unit}_lat_accel" for f in acc[unit].findings)

@@ -592,3 +592,24 @@ def test_a_reference_on_a_clock_behind_the_observers_is_named_with_the_lag():
     assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
     assert "lateral_speed lags every observer's estimate by" in result.findings[0].message
     assert result.numbers["lag_s"]["kf"] == pytest.approx(0.3, abs=0.02)
+
+
+@pytest.mark.parametrize("unit", ["tractor", "trailer"])
+def test_an_imu_in_sae_axes_names_its_yaw_rate_and_accelerometer_not_the_roll_or_steer(unit):
+    # SAE axes (x forward, y right, z down) invert a unit's yaw rate and lateral acceleration, not its
+    # roll rate. Before: the tractor's was named "steer looks inverted", the trailer's
+    # "trailer_yaw_rate looks inverted" and "trailer_roll_rate looks inverted" (the roll rate is right)
+    ch = lane_change()
+    for kind in ("yaw_rate", "lat_accel"):
+        ch[f"{unit}_{kind}"] = -ch[f"{unit}_{kind}"]
+    found = findings(ch)
+    assert sorted(f.channel for f in found) == [f"{unit}_lat_accel", f"{unit}_yaw_rate"], [f.text() for f in found]
+    assert any("SAE axes" in f.message for f in found)
+
+
+def test_every_lateral_channel_inverted_together_is_a_mirror_image_and_gives_no_finding():
+    ch = lane_change()
+    for name in ("steer", "tractor_yaw_rate", "tractor_lat_accel", "tractor_roll_rate", "trailer_yaw_rate",
+                 "trailer_lat_accel", "trailer_roll_rate"):
+        ch[name] = -ch[name]
+    assert findings(ch) == []
