@@ -27,11 +27,19 @@ down), and says which channel is the likely culprit and what to change:
 ``wheel_slip``
     the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
     km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
+``frozen``
+    a channel repeating one value exactly for 0.5 s or longer while a partner says the quantity
+    changed meanwhile (a stuck sensor or message; an unplugged sensor constant throughout), with its
+    time span.
+``clock_offset``
+    the tractor yaw rate against unit 1's wheel speeds' left-right difference has no physical lag:
+    a best lag of 0.1 s or more is two loggers on clocks that disagree (an INS behind the CAN).
 ``reference_vs_estimates`` (after estimation, :func:`reference_sign_check`)
     the reference sideslip (from ``lateral_speed`` or ``sideslip``) against the observers'
     estimates, both through a 0.25 s moving mean: when it turns against every one of them, the
     reference channel is inverted (an INS with y to the right mapped without ``invert``), which
-    would otherwise give a large RMS that blames the observers.
+    would otherwise give a large RMS that blames the observers; out of scale (deg vs rad, a lateral
+    speed in km/h); lagging every estimate (the reference's logger on another clock).
 ``nis`` (after estimation, :func:`nis_check`)
     the observers' mean normalised innovation squared; for a model that fits the sensors it is
     about the number of measurements per update, m. Every observer far above (> ``NIS_FACTOR`` m)
