@@ -893,6 +893,13 @@ def frozen_check(data: LogData) -> CheckResult:
 # the steer and the wheel speeds): the yaw rate against the one the wheels give, (omega_right -
 # omega_left) summed over unit 1's axles (proportional to r: the right wheels run faster in a left
 # turn), has no physical lag; its best lag is the offset between the two sources.
+# Both are compared high-passed (minus their CLOCK_HIGHPASS_S moving mean: a steady corner's constant
+# yaw rate correlates with itself at any lag) over the samples of steady speed (_steady_speed: slip
+# control and ABS make the wheels' difference follow the brakes; the shipped ASC slip-control braking
+# corner gave a lag of 0.36 s on one clock before), and need a transient: an RMS of the high-passed
+# yaw rate of CLOCK_MIN_YAW_CHANGE_RAD_S.
+CLOCK_HIGHPASS_S = 2.0
+CLOCK_MIN_YAW_CHANGE_RAD_S = 0.005
 CLOCK_OFFSET_S = 0.1           # a best lag this large (10 samples at 100 Hz): finding
 CLOCK_MAX_LAG_S = 1.0          # searched either way, s
 CLOCK_MIN_CORRELATION = 0.8    # the lag is trusted only where the two agree this well at it
@@ -909,8 +916,9 @@ def wheel_yaw_signal(data: LogData) -> np.ndarray | None:
 
 def clock_check(data: LogData) -> CheckResult:
     """The tractor yaw rate against the wheel speeds' left-right difference, both through the
-    ACCEL_SMOOTH_S moving mean, best lag within +-CLOCK_MAX_LAG_S: a lag of CLOCK_OFFSET_S or more
-    with correlation >= CLOCK_MIN_CORRELATION means the two come from clocks that disagree."""
+    ACCEL_SMOOTH_S moving mean and high-passed (CLOCK_HIGHPASS_S), at steady speed, best lag within
+    +-CLOCK_MAX_LAG_S: a lag of CLOCK_OFFSET_S or more with correlation >= CLOCK_MIN_CORRELATION
+    means the two come from clocks that disagree."""
     result = CheckResult("clock_offset")
     r = data.get(f"{data.unit_prefixes[0]}_yaw_rate") if data.unit_prefixes else None
     w = wheel_yaw_signal(data)
@@ -918,20 +926,24 @@ def clock_check(data: LogData) -> CheckResult:
         result.status, result.reason = STATUS_NOT_APPLICABLE, "needs tractor_yaw_rate and unit 1's left and right wheel speeds"
         return result
     width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    long = max(int(round(CLOCK_HIGHPASS_S * data.rate_hz)), width + 1)
     fast = data.moving()
     u = data.get("speed")
     with np.errstate(invalid="ignore"):
-        fast &= u >= SLIP_MIN_SPEED_M_S
-    r_s = moving_average(r, width)
-    fit, lag = lagged_fit(moving_average(w, width), r_s, fast, -int(round(CLOCK_MAX_LAG_S * data.rate_hz)))
+        fast &= (u >= SLIP_MIN_SPEED_M_S) & _steady_speed(u, data.rate_hz)
+    r_s = moving_average(r, width) - moving_average(r, long)
+    w_s = moving_average(w, width) - moving_average(w, long)
+    fit, lag = lagged_fit(w_s, r_s, fast, -int(round(CLOCK_MAX_LAG_S * data.rate_hz)))
     lag_s = lag / data.rate_hz
     result.numbers = {**fit.numbers(), "lag_s": round(lag_s, 6)}
     rms_r = fit_through_origin(r_s, r_s, fast).rms_x
-    result.numbers["rms_yaw_rate"] = rms_r
+    result.numbers["rms_yaw_rate_change"] = rms_r
     if not _enough(fit, data):
-        result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s"
-    elif not rms_r >= MIN_EXCITATION_YAW_RATE_RAD_S:
-        result.status, result.reason = STATUS_NOT_APPLICABLE, f"too little yaw rate (RMS {rms_r:.3g} < {MIN_EXCITATION_YAW_RATE_RAD_S:g} rad/s)"
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s at steady speed")
+    elif not rms_r >= CLOCK_MIN_YAW_CHANGE_RAD_S:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"too little change of yaw rate at steady speed (RMS {rms_r:.3g} < {CLOCK_MIN_YAW_CHANGE_RAD_S:g} rad/s)")
     elif not abs(fit.correlation) >= CLOCK_MIN_CORRELATION:
         result.status, result.reason = STATUS_NOT_APPLICABLE, (
             f"the wheel speeds follow the yaw rate too loosely to time it (correlation {fit.correlation:+.2f})")
