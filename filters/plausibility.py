@@ -122,11 +122,18 @@ MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate ne
 # m/s (the reference 3.6 x too large) 0.27 on a clean 0.98 (0.11-0.34 from the clean range), so the
 # lower end sits between the two
 REFERENCE_SCALE_RANGE = (0.35, 10.0)
-# the reference's best lag behind (or ahead of) every observer's estimate, searched within
-# +-REFERENCE_MAX_LAG_S: a reference from a logger on another clock (an INS 0.2-0.5 s behind the CAN)
-# lags every observer by that offset; the clean simulated lane change: 0 for all five
+# the reference's best lag behind (or ahead of) every observer's estimate, both high-passed (minus
+# their CLOCK_HIGHPASS_S moving mean: a steady corner's sideslip correlates with itself at any lag),
+# searched within +-REFERENCE_MAX_LAG_S: a reference from a logger on another clock (an INS 0.2-0.5 s
+# behind the CAN) lags every observer by that offset, within a few samples of each other. Observers
+# at the limit lag a right reference too, each by its own amount (0.23-1.0 s on benchmarks/checks.py's
+# clean ASD corner at mu 0.1), so the lags must agree within REFERENCE_LAG_SPREAD_S, and each observer
+# must follow the reference at its lag (correlation >= REFERENCE_LAG_MIN_CORRELATION); a lag at the
+# edge of the search is no lag found.
 REFERENCE_LAG_S = 0.1
-REFERENCE_MAX_LAG_S = 1.0
+REFERENCE_MAX_LAG_S = 0.6
+REFERENCE_LAG_SPREAD_S = 0.15
+REFERENCE_LAG_MIN_CORRELATION = 0.6
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -777,13 +784,20 @@ FROZEN_THROUGHOUT = 0.9   # a run over this share of the moving samples: "consta
 # missed. A quantised channel repeats its value while nothing happens (straight ahead, steady speed;
 # the real UAHL car's 1.28 deg/s yaw-rate steps hold for 1.4 s at -35.8 deg/s while its noisy a_y / u
 # moves by 0.1 rad/s), and then its partners stay within their noise.
-FROZEN_ACCEL_RANGE_M_S2 = 1.0     # yaw rate or a_y frozen: a_y - u r (the accelerometer's own
-                                  # u beta' + g sin(phi), near constant) moved by 0.1 g
+FROZEN_ACCEL_RANGE_M_S2 = 0.5     # yaw rate or a_y frozen: a_y - u r (the accelerometer's own
+                                  # u beta' + g sin(phi), near constant) moved by 0.05 g (the real
+                                  # car's quantised yaw-rate runs: 0.19 m/s^2 at most; 1.0 missed the
+                                  # gentle mu 0.12 lane changes of benchmarks/checks.py)
 FROZEN_SPEED_RANGE_M_S = 1.0      # speed or a wheel frozen: the other moved by 3.6 km/h
 FROZEN_WHEEL_MIN_M_S = 0.5        # a wheel repeating omega R below this is locked (braking), not frozen
 # the steer: a steering robot holds a quantised steer exactly while the vehicle brakes or slides and
 # its yaw rate changes; only a yaw rate turning both ways (beyond +-this) needs the steer to move
 FROZEN_STEER_YAW_REVERSAL_RAD_S = 0.03
+# ... or, with the steer frozen straight ahead (|steer| below FROZEN_STEER_STRAIGHT_RAD), a yaw rate
+# turning in from below FROZEN_STEER_YAW_REVERSAL_RAD_S / 3 to above FROZEN_STEER_TURN_IN_RAD_S (a
+# turn without steering; a steer stuck at the turn-in of a J-turn)
+FROZEN_STEER_STRAIGHT_RAD = 0.005
+FROZEN_STEER_TURN_IN_RAD_S = 0.05
 
 
 def _frozen_runs(v: np.ndarray, min_samples: int) -> list[tuple[int, int]]:
@@ -864,13 +878,18 @@ def frozen_check(data: LogData) -> CheckResult:
             if q.size < min_samples // 2:
                 continue
             amount = float(q.max() - q.min())
-            moved = (q.max() >= limit and q.min() <= -limit) if channel == "steer" else amount >= limit
+            if channel == "steer":
+                turn_in = (abs(value) <= FROZEN_STEER_STRAIGHT_RAD and np.abs(q).min() <= limit / 3
+                           and np.abs(q).max() >= FROZEN_STEER_TURN_IN_RAD_S)
+                moved = (q.max() >= limit and q.min() <= -limit) or turn_in
+            else:
+                moved = amount >= limit
             per.setdefault(channel, []).append({"start_s": float(t[a]), "end_s": float(t[b - 1]), "value": value,
                                                 "partner": what_moved, "partner_range": amount})
             if not moved:
                 continue
             own = canonical_unit(channel) or ""
-            change = (f"{what_moved} turns both ways (from {q.min():+.3g} to {q.max():+.3g} {unit})"
+            change = (f"{what_moved} turns (from {q.min():+.3g} to {q.max():+.3g} {unit})"
                       if channel == "steer" else f"{what_moved} changes by {amount:.3g} {unit}")
             if np.count_nonzero(span) >= FROZEN_THROUGHOUT * np.count_nonzero(moving):
                 what = (f"{channel} is constant ({value:.4g} {own}) throughout the log "
@@ -1036,6 +1055,8 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
     rms_est: list[float] = []
     lags: dict[str, tuple[float, float]] = {}      # observer -> (s the reference lags it, correlation there)
     max_lag = int(round(REFERENCE_MAX_LAG_S * rate_hz))
+    long = max(int(round(CLOCK_HIGHPASS_S * rate_hz)), width + 1)
+    ref_hp = ref_s - moving_average(ref, long)
     for observer, beta in estimates_rad.items():
         est_s = moving_average(np.asarray(beta, dtype=float), width)
         fit = fit_through_origin(ref_s, est_s, use)
@@ -1043,11 +1064,12 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             continue
         per[observer], slopes[observer] = fit.correlation, fit.slope
         rms_est.append(abs(fit.slope * fit.rms_x / fit.correlation) if fit.correlation else 0.0)
-        at, lag = lagged_fit(est_s, ref_s, use, -max_lag)
-        lags[observer] = (lag / rate_hz, at.correlation)
+        at, lag = lagged_fit(est_s - moving_average(np.asarray(beta, dtype=float), long), ref_hp, use, -max_lag)
+        lags[observer] = (lag / rate_hz if abs(lag) < max_lag else math.nan, at.correlation)
     ref_fit = fit_through_origin(ref_s, ref_s, use)
     result.numbers = {"reference_channel": reference_channel, "correlation": per, "slope": slopes,
                       "lag_s": {o: v[0] for o, v in lags.items()},
+                      "lag_correlation": {o: v[1] for o, v in lags.items()},
                       "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
     if reference_channel not in ("lateral_speed", "sideslip"):
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
@@ -1107,7 +1129,8 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
         values = [v[0] for v in lags.values()]
         behind = all(v >= REFERENCE_LAG_S for v in values)
         if (behind or all(v <= -REFERENCE_LAG_S for v in values)) and \
-                all(c > -SIGN_CORRELATION for _lag, c in lags.values()):
+                max(values) - min(values) <= REFERENCE_LAG_SPREAD_S and \
+                all(c >= REFERENCE_LAG_MIN_CORRELATION for _lag, c in lags.values()):
             lag_s = float(np.median(values))
             listed = ", ".join(f"{o} {v[0]:+.2f} s" for o, v in lags.items())
             result.findings.append(Finding(

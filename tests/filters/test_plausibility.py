@@ -613,3 +613,22 @@ def test_every_lateral_channel_inverted_together_is_a_mirror_image_and_gives_no_
                  "trailer_lat_accel", "trailer_roll_rate"):
         ch[name] = -ch[name]
     assert findings(ch) == []
+
+
+def test_a_steer_stuck_straight_ahead_through_a_turn_in_is_named():
+    # before: only a yaw rate turning both ways named a frozen steer; a J-turn's turn-in went unnamed
+    ch = plough()
+    ch["steer"] = frozen(ch["steer"], ch["time_s"], 0.5, 2.5)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["steer"], [f.text() for f in findings(ch)]
+
+
+def test_a_yaw_rate_frozen_in_a_gentle_low_mu_manoeuvre_is_named():
+    # a_y within +-0.4 m/s^2 (gentler than a 40 km/h lane change at mu 0.12): a_y - u r moves by
+    # 0.7 m/s^2 while the yaw rate is frozen, below the 1 m/s^2 of the first version
+    ch = lane_change()
+    for name in ("tractor_yaw_rate", "tractor_lat_accel", "steer", "trailer_yaw_rate", "trailer_lat_accel"):
+        ch[name] = 0.15 * ch[name]
+    ch["tractor_yaw_rate"] = frozen(ch["tractor_yaw_rate"], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["tractor_yaw_rate"], [f.text() for f in findings(ch)]
