@@ -181,7 +181,10 @@ def main(argv: list[str] | None = None) -> int:
             if c["name"] == "reference_vs_estimates" and c["status"] != P.STATUS_NOT_APPLICABLE:
                 margins.setdefault("reference median slope", []).append(n.get("median_slope", math.nan))
                 margins.setdefault("reference median correlation", []).append(n.get("median_correlation", math.nan))
-                margins.setdefault("reference largest |lag| s", []).append(max(abs(v) for v in n["lag_s"].values()))
+                lags = [v for v in n["lag_s"].values() if v is not None]     # None: no lag inside the search
+                if lags:
+                    margins.setdefault("reference: smallest |lag| of an observer, s", []).append(min(abs(v) for v in lags))
+                    margins.setdefault("reference: spread of the observers' lags, s", []).append(max(lags) - min(lags))
             if c["name"] == "clock_offset" and c["status"] != P.STATUS_NOT_APPLICABLE:
                 margins.setdefault("clock |lag| s", []).append(abs(n["lag_s"]))
                 margins.setdefault("clock correlation", []).append(n["correlation"])
