@@ -11,7 +11,7 @@ reference and NIS checks). The baseline in the same run is the clean log, which 
 finding; then each mistake of a test day is made:
 
 - on the aligned channels, for the checks before estimation (signs, units, a channel frozen for
-  2 s from the turn-in, a yaw rate reading 0 throughout, the INS 0.3 s behind the CAN);
+  2 s from 1 s before the turn-in, a yaw rate reading 0 throughout, the INS 0.3 s behind the CAN);
 - on the CSV log, processed again with the observers, for the reference checks (the lateral speed
   in km/h read as m/s; the reference's logger 0.3 s behind).
 
@@ -90,8 +90,11 @@ def channel_faults(ch: dict[str, np.ndarray], t: np.ndarray, turn_in_s: float,
         return out
 
     def frozen(v):
+        # from 1 s before the turn-in on: the simulated driver steers ahead of it (a J-turn has most
+        # of its steer by turn_in_s), so a channel frozen from turn_in_s would miss little
         v = np.array(v, dtype=float)
-        span = (t >= turn_in_s) & (t < turn_in_s + FROZEN_S)
+        start = max(turn_in_s - 1.0, 0.0)
+        span = (t >= start) & (t < start + FROZEN_S)
         v[span] = v[np.flatnonzero(span)[0]]
         return v
     stop = np.where(t > 1.0, np.nan, ch["speed"])
@@ -109,10 +112,10 @@ def channel_faults(ch: dict[str, np.ndarray], t: np.ndarray, turn_in_s: float,
         "wheels km/h as m/s": ("wheel_speed", changed(**{w: ch[w] * 3.6 for w in WHEELS if w in ch})),
         "lat accel g as m/s^2": ("tractor_lat_accel", changed(tractor_lat_accel=ch["tractor_lat_accel"] / 9.80665)),
         "speed stops at 1 s": ("speed", changed(speed=stop)),
-        "yaw rate frozen 2 s": ("tractor_yaw_rate", changed(tractor_yaw_rate=frozen(ch["tractor_yaw_rate"]))),
-        "a_y frozen 2 s": ("tractor_lat_accel", changed(tractor_lat_accel=frozen(ch["tractor_lat_accel"]))),
-        "steer frozen 2 s": ("steer", changed(steer=frozen(ch["steer"]))),
-        "wheel 1fl frozen 2 s": ("wheel_speed_1fl", changed(wheel_speed_1fl=frozen(ch["wheel_speed_1fl"]))),
+        "yaw rate frozen at turn-in": ("tractor_yaw_rate", changed(tractor_yaw_rate=frozen(ch["tractor_yaw_rate"]))),
+        "a_y frozen at turn-in": ("tractor_lat_accel", changed(tractor_lat_accel=frozen(ch["tractor_lat_accel"]))),
+        "steer frozen at turn-in": ("steer", changed(steer=frozen(ch["steer"]))),
+        "wheel 1fl frozen at turn-in": ("wheel_speed_1fl", changed(wheel_speed_1fl=frozen(ch["wheel_speed_1fl"]))),
         "yaw rate 0 throughout": ("tractor_yaw_rate", changed(tractor_yaw_rate=np.zeros_like(ch["tractor_yaw_rate"]))),
         f"INS {OFFSET_S:g} s behind CAN": ("tractor_yaw_rate", changed(**{c: shifted(ch[c], OFFSET_S, rate_hz)
                                                                         for c in INS_CHANNELS if c in ch})),
