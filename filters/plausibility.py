@@ -27,11 +27,19 @@ down), and says which channel is the likely culprit and what to change:
 ``wheel_slip``
     the median of omega R / u per wheel is near 1 (slip 1 - omega R / u within +-0.25): a
     km/h-vs-m/s mix-up gives 0.72 or -2.6, rpm-vs-rad/s 0.90 or -8.5.
+``frozen``
+    a channel repeating one value exactly for 0.5 s or longer while a partner says the quantity
+    changed meanwhile (a stuck sensor or message; an unplugged sensor constant throughout), with its
+    time span.
+``clock_offset``
+    the tractor yaw rate against unit 1's wheel speeds' left-right difference has no physical lag:
+    a best lag of 0.1 s or more is two loggers on clocks that disagree (an INS behind the CAN).
 ``reference_vs_estimates`` (after estimation, :func:`reference_sign_check`)
     the reference sideslip (from ``lateral_speed`` or ``sideslip``) against the observers'
     estimates, both through a 0.25 s moving mean: when it turns against every one of them, the
     reference channel is inverted (an INS with y to the right mapped without ``invert``), which
-    would otherwise give a large RMS that blames the observers.
+    would otherwise give a large RMS that blames the observers; out of scale (deg vs rad, a lateral
+    speed in km/h); lagging every estimate (the reference's logger on another clock).
 ``nis`` (after estimation, :func:`nis_check`)
     the observers' mean normalised innovation squared; for a model that fits the sensors it is
     about the number of measurements per update, m. Every observer far above (> ``NIS_FACTOR`` m)
@@ -51,7 +59,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from filters.layout import MEASUREMENT_CHANNELS, UNIT_CHANNEL_PREFIXES, is_wheel_speed_channel
+from filters.layout import (LATERAL_SPEED_CHANNEL, MEASUREMENT_CHANNELS, SIDESLIP_CHANNEL, UNIT_CHANNEL_PREFIXES,
+                            WHEEL_SPEED_PATTERN, canonical_unit, is_wheel_speed_channel)
 
 G_M_S2 = 9.80665
 
@@ -108,9 +117,23 @@ REFERENCE_SMOOTH_S = 0.25
 REFERENCE_MEDIAN_CORRELATION = -0.7
 MIN_EXCITATION_SIDESLIP_RAD = 5e-4    # RMS (smoothed) of the median estimate needed, ~0.03 deg
 # scale: the median over observers of the slope of the estimate on the reference, where the median
-# correlation is above +0.5: 0.40-1.04 on the clean logs above; a sideslip in deg read as rad gives
-# 0.017, in rad read as deg 57
-REFERENCE_SCALE_RANGE = (0.1, 10.0)
+# correlation is above +0.5: 0.40-1.04 on the clean logs above, 1.22 on the real UAHL car (Correvit);
+# a sideslip in deg read as rad gives 0.017, in rad read as deg 57; a lateral speed in km/h read as
+# m/s (the reference 3.6 x too large) 0.27 on a clean 0.98 (0.11-0.34 from the clean range), so the
+# lower end sits between the two
+REFERENCE_SCALE_RANGE = (0.35, 10.0)
+# the reference's best lag behind (or ahead of) every observer's estimate, both high-passed (minus
+# their CLOCK_HIGHPASS_S moving mean: a steady corner's sideslip correlates with itself at any lag),
+# searched within +-REFERENCE_MAX_LAG_S: a reference from a logger on another clock (an INS 0.2-0.5 s
+# behind the CAN) lags every observer by that offset, within a few samples of each other. Observers
+# at the limit lag a right reference too, each by its own amount (0.23-1.0 s on benchmarks/checks.py's
+# clean ASD corner at mu 0.1), so the lags must agree within REFERENCE_LAG_SPREAD_S, and each observer
+# must follow the reference at its lag (correlation >= REFERENCE_LAG_MIN_CORRELATION); a lag at the
+# edge of the search is no lag found.
+REFERENCE_LAG_S = 0.1
+REFERENCE_MAX_LAG_S = 0.6
+REFERENCE_LAG_SPREAD_S = 0.15
+REFERENCE_LAG_MIN_CORRELATION = 0.6
 
 # Unit mix-ups, as the factor by which the tool's value exceeds the true one: name -> factor.
 UNIT_MIXUPS: dict[str, float] = {
@@ -460,6 +483,8 @@ def _judge(name: str, fit: Fit | None, why: str, data: LogData, min_rms_x: float
         result.status, result.reason = STATUS_NOT_APPLICABLE, f"fewer than {MIN_CHECK_SAMPLES_S:g} s of usable samples"
     elif not fit.rms_x >= min_rms_x:
         result.status, result.reason = STATUS_NOT_APPLICABLE, f"too little excitation (RMS {fit.rms_x:.3g} < {min_rms_x:g})"
+    elif not math.isfinite(fit.correlation):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the response is constant (see the frozen check)"
     return result
 
 
@@ -504,6 +529,19 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
              f"tractor_yaw_rate or steer looks inverted: the yaw rate turns against the steer ({numbers(yaw_steer)}; "
              f"the lateral acceleration cannot tell which: {tractor_acc.reason})",
              _invert_fix(data, "tractor_yaw_rate") + ", or for steer if the yaw rate is right")
+    elif _negative(yaw_steer) and _negative(roll[first]):
+        # the yaw rate against the steer, the roll rate against the accelerometer: both turned, and
+        # a_y against u r not. One device with y to the right and z down (SAE axes; its roll rate is
+        # the same as ISO 8855's) explains all three; the steer and the roll rate both inverted would too
+        imu = "y to the right and z down: an IMU in SAE axes?"
+        flag(yaw_steer, "tractor_yaw_rate",
+             f"tractor_yaw_rate and tractor_lat_accel look inverted together ({numbers(yaw_steer)}, "
+             f"{numbers(roll[first])}, {numbers(tractor_acc)}; {imu})",
+             _invert_fix(data, "tractor_yaw_rate") + " (or, if it and tractor_lat_accel are right, the same for steer "
+             "and tractor_roll_rate)")
+        flag(tractor_acc, "tractor_lat_accel",
+             f"tractor_lat_accel looks inverted with tractor_yaw_rate ({numbers(roll[first])}; {imu})",
+             _invert_fix(data, "tractor_lat_accel"))
     elif _negative(yaw_steer):
         flag(yaw_steer, "steer",
              f"steer looks inverted: the yaw rate turns against it ({numbers(yaw_steer)}, {numbers(tractor_acc)})",
@@ -529,6 +567,13 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
             flag(acc[unit], f"{unit}_lat_accel", f"{unit}_lat_accel looks inverted ({numbers(acc[unit])})",
                  _invert_fix(data, f"{unit}_lat_accel"))
         inverted_yaw[unit] = any(f.channel == channel for f in res.findings)
+        if inverted_yaw[unit] and _positive(acc[unit]):
+            # a_y follows u r_i with r_i inverted: corrected, it would turn against it (both inverted:
+            # the unit's IMU with y to the right and z down, SAE axes)
+            flag(acc[unit], f"{unit}_lat_accel",
+                 f"{unit}_lat_accel looks inverted as well: it turns with speed x the inverted {channel} "
+                 f"({numbers(acc[unit])}; y to the right and z down: an IMU in SAE axes?)",
+                 _invert_fix(data, f"{unit}_lat_accel"))
     # roll rates against the rate of change of their unit's lateral acceleration
     for unit in prefixes:
         accel_inverted = any(f.channel == f"{unit}_lat_accel" for f in acc[unit].findings)
@@ -590,6 +635,7 @@ def consistency_checks(data: LogData) -> list[CheckResult]:
     return results
 
 
+SPEED_MIXUPS = ("km/h read as m/s", "m/s read as km/h", "mph read as m/s", "m/s read as mph")
 RATE_MIXUPS = ("deg/s read as rad/s", "rad/s read as deg/s", "rpm read as rad/s", "rad/s read as rpm")
 ACCEL_MIXUPS = ("g read as m/s^2", "m/s^2 read as g")
 
@@ -730,6 +776,210 @@ def wheel_slip_check(data: LogData, lat_accel: CheckResult | None = None) -> Che
     return result
 
 
+# -- frozen channels ------------------------------------------------------------------------------
+FROZEN_MIN_S = 0.5        # a run of exactly repeated samples this long is examined, s
+FROZEN_THROUGHOUT = 0.9   # a run over this share of the moving samples: "constant throughout"
+# A run is a finding only when a partner channel says the quantity changed meanwhile: the range
+# (max - min, through the ACCEL_SMOOTH_S moving mean, inside the run) of what the partner says the channel
+# missed. A quantised channel repeats its value while nothing happens (straight ahead, steady speed;
+# the real UAHL car's 1.28 deg/s yaw-rate steps hold for 1.4 s at -35.8 deg/s while its noisy a_y / u
+# moves by 0.1 rad/s), and then its partners stay within their noise.
+FROZEN_ACCEL_RANGE_M_S2 = 0.5     # yaw rate or a_y frozen: a_y - u r (the accelerometer's own
+                                  # u beta' + g sin(phi), near constant) moved by 0.05 g (the real
+                                  # car's quantised yaw-rate runs: 0.19 m/s^2 at most; 1.0 missed the
+                                  # gentle mu 0.12 lane changes of benchmarks/checks.py)
+FROZEN_SPEED_RANGE_M_S = 1.0      # speed or a wheel frozen: the other moved by 3.6 km/h
+FROZEN_WHEEL_MIN_M_S = 0.5        # a wheel repeating omega R below this is locked (braking), not frozen
+# the steer: a steering robot holds a quantised steer exactly while the vehicle brakes or slides and
+# its yaw rate changes; only a yaw rate turning both ways (beyond +-this) needs the steer to move
+FROZEN_STEER_YAW_REVERSAL_RAD_S = 0.03
+# ... or, with the steer frozen straight ahead (|steer| below FROZEN_STEER_STRAIGHT_RAD), a yaw rate
+# turning in from below FROZEN_STEER_YAW_REVERSAL_RAD_S / 3 to above FROZEN_STEER_TURN_IN_RAD_S (a
+# turn without steering; a steer stuck at the turn-in of a J-turn)
+FROZEN_STEER_STRAIGHT_RAD = 0.005
+FROZEN_STEER_TURN_IN_RAD_S = 0.05
+
+
+def _frozen_runs(v: np.ndarray, min_samples: int) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the runs of at least ``min_samples`` exactly repeated finite values."""
+    v = np.asarray(v, dtype=float)
+    if v.size < 2:
+        return []
+    with np.errstate(invalid="ignore"):
+        same = np.diff(v) == 0.0
+    return [(a, b + 1) for a, b in _runs(same) if b + 1 - a >= min_samples]
+
+
+def _frozen_partner(data: LogData, channel: str) -> tuple[str, Any, float, str] | None:
+    """What says ``channel`` missed a change: (what, f(frozen value) -> (N,) what it missed, range
+    threshold, unit), or None when nothing can tell (the steer: see :func:`frozen_check`)."""
+    u = data.get("speed")
+    if u is None:
+        return None
+    for unit in data.unit_prefixes:
+        a, r = data.get(f"{unit}_lat_accel"), data.get(f"{unit}_yaw_rate")
+        if channel == f"{unit}_yaw_rate" and a is not None:
+            return (f"{unit}_lat_accel - speed x {unit}_yaw_rate", lambda value: a - u * value,
+                    FROZEN_ACCEL_RANGE_M_S2, "m/s^2")
+        if channel == f"{unit}_lat_accel" and r is not None:
+            return f"speed x {unit}_yaw_rate", lambda value: u * r - value, FROZEN_ACCEL_RANGE_M_S2, "m/s^2"
+    radius = data.rolling_radius_m
+    if not (radius and radius > 0):
+        return None
+    if channel == "speed":
+        wheels = [data.get(c) for c in data.channels if is_wheel_speed_channel(c)]
+        if wheels:
+            with np.errstate(invalid="ignore"):
+                wheel_u = np.nanmax(np.vstack(wheels), axis=0) * radius    # braked wheels may lock
+            return "the fastest wheel speed x R", lambda value: wheel_u - value, FROZEN_SPEED_RANGE_M_S, "m/s"
+    elif is_wheel_speed_channel(channel):
+        return "speed", lambda value: u - value * radius, FROZEN_SPEED_RANGE_M_S, "m/s"
+    return None
+
+
+def frozen_check(data: LogData) -> CheckResult:
+    """Channels that repeat one value exactly for FROZEN_MIN_S or longer (while moving) when a partner
+    channel says the quantity changed meanwhile: a sensor or its CAN message stuck, the logger
+    repeating the last value; an unplugged sensor reading a constant throughout. Numbers: per channel
+    its runs (start_s, end_s, value, partner, partner_range). The reference (lateral_speed,
+    sideslip) is judged against the estimates instead; roll rates are not judged."""
+    result = CheckResult("frozen")
+    t = np.asarray(data.time_s, dtype=float)
+    moving = data.moving()
+    if not moving.any():
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "the vehicle does not move"
+        return result
+    width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    min_samples = max(int(round(FROZEN_MIN_S * data.rate_hz)), 2)
+    r1 = data.get(f"{data.unit_prefixes[0]}_yaw_rate") if data.unit_prefixes else None
+    per: dict[str, list[dict[str, Any]]] = {}
+    for channel in data.channels:
+        v = data.get(channel)
+        runs = _frozen_runs(v, min_samples)
+        if not runs or (partner := _frozen_partner(data, channel) if channel != "steer" else
+                        (None if r1 is None else ("tractor_yaw_rate", lambda value: r1,
+                                                  FROZEN_STEER_YAW_REVERSAL_RAD_S, "rad/s"))) is None:
+            continue
+        what_moved, missed, limit, unit = partner
+        for a, b in runs:
+            span = np.zeros(t.shape, dtype=bool)
+            span[a:b] = True
+            span &= moving
+            value = float(v[a]) + 0.0       # no -0
+            if np.count_nonzero(span) < min_samples:
+                continue
+            inner = span.copy()        # where the moving mean sees the run only
+            inner[:a + width // 2] = False
+            inner[max(b - width // 2, 0):] = False
+            if is_wheel_speed_channel(channel) and abs(value) * float(data.rolling_radius_m) < FROZEN_WHEEL_MIN_M_S:
+                continue    # a locked wheel
+            q = moving_average(missed(value), width)[inner]
+            q = q[np.isfinite(q)]
+            if q.size < min_samples // 2:
+                continue
+            amount = float(q.max() - q.min())
+            if channel == "steer":
+                turn_in = (abs(value) <= FROZEN_STEER_STRAIGHT_RAD and np.abs(q).min() <= limit / 3
+                           and np.abs(q).max() >= FROZEN_STEER_TURN_IN_RAD_S)
+                moved = (q.max() >= limit and q.min() <= -limit) or turn_in
+            else:
+                moved = amount >= limit
+            per.setdefault(channel, []).append({"start_s": float(t[a]), "end_s": float(t[b - 1]), "value": value,
+                                                "partner": what_moved, "partner_range": amount})
+            if not moved:
+                continue
+            own = canonical_unit(channel) or ""
+            change = (f"{what_moved} turns (from {q.min():+.3g} to {q.max():+.3g} {unit})"
+                      if channel == "steer" else f"{what_moved} changes by {amount:.3g} {unit}")
+            if np.count_nonzero(span) >= FROZEN_THROUGHOUT * np.count_nonzero(moving):
+                what = (f"{channel} is constant ({value:.4g} {own}) throughout the log "
+                        f"({t[a]:.2f}-{t[b - 1]:.2f} s) while {change}")
+                fix = f"an unplugged sensor or the wrong signal: check the sensor and the source of {channel} in sideslip.toml"
+            else:
+                what = (f"{channel} is frozen at {value:.4g} {own} over {t[a]:.2f}-{t[b - 1]:.2f} s "
+                        f"({t[b - 1] - t[a]:.2f} s) while {change}")
+                fix = ("a sensor or its message stuck (the logger repeating its last value): check the sensor and "
+                       "the logger, or give a [[manoeuvre]] window without that span")
+            result.findings.append(Finding("frozen", channel, what, fix))
+            break           # one finding per channel: its first frozen run that matters
+    result.numbers = {"runs": per}
+    result.status = STATUS_FINDING if result.findings else STATUS_OK
+    return result
+
+
+# -- clock offset between sources ------------------------------------------------------------------
+# Two loggers not synchronised (an INS recording the yaw rate, a_y and the reference, the vehicle CAN
+# the steer and the wheel speeds): the yaw rate against the one the wheels give, (omega_right -
+# omega_left) summed over unit 1's axles (proportional to r: the right wheels run faster in a left
+# turn), has no physical lag; its best lag is the offset between the two sources.
+# Both are compared high-passed (minus their CLOCK_HIGHPASS_S moving mean: a steady corner's constant
+# yaw rate correlates with itself at any lag) over the samples of steady speed (_steady_speed: slip
+# control and ABS make the wheels' difference follow the brakes; the shipped ASC slip-control braking
+# corner gave a lag of 0.36 s on one clock before), and need a transient: an RMS of the high-passed
+# yaw rate of CLOCK_MIN_YAW_CHANGE_RAD_S.
+CLOCK_HIGHPASS_S = 2.0
+CLOCK_MIN_YAW_CHANGE_RAD_S = 0.005
+CLOCK_OFFSET_S = 0.1           # a best lag this large (10 samples at 100 Hz): finding
+CLOCK_MAX_LAG_S = 1.0          # searched either way, s
+CLOCK_MIN_CORRELATION = 0.8    # the lag is trusted only where the two agree this well at it
+
+
+def wheel_yaw_signal(data: LogData) -> np.ndarray | None:
+    """(N,) rad/s x track / R (unscaled): the sum over unit 1's axles with both wheel speeds of omega
+    right - omega left, which is proportional to its yaw rate; None without such an axle."""
+    tags = sorted({m.group(1) for c in data.channels if (m := WHEEL_SPEED_PATTERN.fullmatch(c)) and m.group(1)[0] == "1"})
+    diffs = [data.get(f"wheel_speed_{tag}r") - data.get(f"wheel_speed_{tag}l") for tag in tags
+             if f"wheel_speed_{tag}r" in data.channels and f"wheel_speed_{tag}l" in data.channels]
+    return np.sum(diffs, axis=0) if diffs else None
+
+
+def clock_check(data: LogData) -> CheckResult:
+    """The tractor yaw rate against the wheel speeds' left-right difference, both through the
+    ACCEL_SMOOTH_S moving mean and high-passed (CLOCK_HIGHPASS_S), at steady speed, best lag within
+    +-CLOCK_MAX_LAG_S: a lag of CLOCK_OFFSET_S or more with correlation >= CLOCK_MIN_CORRELATION
+    means the two come from clocks that disagree."""
+    result = CheckResult("clock_offset")
+    r = data.get(f"{data.unit_prefixes[0]}_yaw_rate") if data.unit_prefixes else None
+    w = wheel_yaw_signal(data)
+    if r is None or w is None:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, "needs tractor_yaw_rate and unit 1's left and right wheel speeds"
+        return result
+    width = max(int(round(ACCEL_SMOOTH_S * data.rate_hz)), 1)
+    long = max(int(round(CLOCK_HIGHPASS_S * data.rate_hz)), width + 1)
+    fast = data.moving()
+    u = data.get("speed")
+    with np.errstate(invalid="ignore"):
+        fast &= (u >= SLIP_MIN_SPEED_M_S) & _steady_speed(u, data.rate_hz)
+    r_s = moving_average(r, width) - moving_average(r, long)
+    w_s = moving_average(w, width) - moving_average(w, long)
+    fit, lag = lagged_fit(w_s, r_s, fast, -int(round(CLOCK_MAX_LAG_S * data.rate_hz)))
+    lag_s = lag / data.rate_hz
+    result.numbers = {**fit.numbers(), "lag_s": round(lag_s, 6)}
+    rms_r = fit_through_origin(r_s, r_s, fast).rms_x
+    result.numbers["rms_yaw_rate_change"] = rms_r
+    if not _enough(fit, data):
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"fewer than {MIN_CHECK_SAMPLES_S:g} s above {SLIP_MIN_SPEED_M_S:g} m/s at steady speed")
+    elif not rms_r >= CLOCK_MIN_YAW_CHANGE_RAD_S:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"too little change of yaw rate at steady speed (RMS {rms_r:.3g} < {CLOCK_MIN_YAW_CHANGE_RAD_S:g} rad/s)")
+    elif not abs(fit.correlation) >= CLOCK_MIN_CORRELATION:
+        result.status, result.reason = STATUS_NOT_APPLICABLE, (
+            f"the wheel speeds follow the yaw rate too loosely to time it (correlation {fit.correlation:+.2f})")
+    elif abs(lag_s) >= CLOCK_OFFSET_S:
+        behind = lag_s > 0
+        result.status = STATUS_FINDING
+        result.findings.append(Finding(
+            "clock_offset", "tractor_yaw_rate",
+            f"tractor_yaw_rate {'lags' if behind else 'leads'} the wheel speeds by {abs(lag_s):.2f} s "
+            f"(cross-correlation of the yaw rate against the wheels' left-right difference, {fit.correlation:+.2f} "
+            "at that lag; no lag is physical): the source of the yaw rate (an INS or a second logger) and the CAN "
+            f"of the wheel speeds are on clocks {abs(lag_s):.2f} s apart",
+            f"synchronise the loggers (or shift the timestamps of the {'yaw rate' if behind else 'wheel speed'}'s source "
+            f"by {-lag_s:+.2f} s before the run): the observers see the steer and the responses out of step"))
+    return result
+
+
 def pre_estimation_checks(data: LogData) -> list[CheckResult]:
     """Every check that needs the aligned channels only, in a fixed order."""
     consistency = consistency_checks(data)
@@ -739,7 +989,7 @@ def pre_estimation_checks(data: LogData) -> list[CheckResult]:
         # the same factor, already named on speed by the wheel slips: one finding, not two
         tractor_acc.findings = [f for f in tractor_acc.findings if "x speed x" not in f.message]
         tractor_acc.status = STATUS_FINDING if tractor_acc.findings else STATUS_OK
-    return [range_check(data), coverage_check(data), *consistency, slips]
+    return [range_check(data), coverage_check(data), *consistency, slips, frozen_check(data), clock_check(data)]
 
 
 def nis_check(diagnostics: Mapping[str, Mapping[str, Any]]) -> CheckResult:
@@ -803,6 +1053,10 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
     per: dict[str, Any] = {}
     slopes: dict[str, float] = {}
     rms_est: list[float] = []
+    lags: dict[str, tuple[float, float]] = {}      # observer -> (s the reference lags it, correlation there)
+    max_lag = int(round(REFERENCE_MAX_LAG_S * rate_hz))
+    long = max(int(round(CLOCK_HIGHPASS_S * rate_hz)), width + 1)
+    ref_hp = ref_s - moving_average(ref, long)
     for observer, beta in estimates_rad.items():
         est_s = moving_average(np.asarray(beta, dtype=float), width)
         fit = fit_through_origin(ref_s, est_s, use)
@@ -810,8 +1064,12 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             continue
         per[observer], slopes[observer] = fit.correlation, fit.slope
         rms_est.append(abs(fit.slope * fit.rms_x / fit.correlation) if fit.correlation else 0.0)
+        at, lag = lagged_fit(est_s - moving_average(np.asarray(beta, dtype=float), long), ref_hp, use, -max_lag)
+        lags[observer] = (lag / rate_hz if abs(lag) < max_lag else math.nan, at.correlation)
     ref_fit = fit_through_origin(ref_s, ref_s, use)
     result.numbers = {"reference_channel": reference_channel, "correlation": per, "slope": slopes,
+                      "lag_s": {o: v[0] for o, v in lags.items()},
+                      "lag_correlation": {o: v[1] for o, v in lags.items()},
                       "rms_reference_rad": ref_fit.rms_x, "samples": ref_fit.samples}
     if reference_channel not in ("lateral_speed", "sideslip"):
         result.status, result.reason = STATUS_NOT_APPLICABLE, "no reference sideslip"
@@ -848,6 +1106,12 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
                 else "")
         unit = ('unit = "deg" for degrees, "rad" for radians' if reference_channel == "sideslip"
                 else "its unit and scale, and [ins]")
+        if reference_channel == "lateral_speed" and not hint:
+            hint = _mixup_hint(factor, SPEED_MIXUPS)
+            if "km/h read as m/s" in hint:
+                unit = 'unit = "km/h" if the INS gives km/h'
+            elif "mph read as m/s" in hint:
+                unit = 'unit = "mph" if the INS gives mph'
         result.findings.append(Finding(
             "reference_vs_estimates", reference_channel,
             f"{reference_channel} is out of scale: the reference sideslip is {factor:.3g} x the observers' estimates "
@@ -861,6 +1125,21 @@ def reference_sign_check(beta_ref_rad: np.ndarray, estimates_rad: Mapping[str, n
             f"the reference sideslip from {reference_channel} follows none of the observers' estimates "
             f"(correlation {listed}): {what}, so the RMS says nothing about the observers",
             f"check the source, frame and unit of {reference_channel} in sideslip.toml"))
+    if not result.findings and len(lags) >= 2:
+        values = [v[0] for v in lags.values()]
+        behind = all(v >= REFERENCE_LAG_S for v in values)
+        if (behind or all(v <= -REFERENCE_LAG_S for v in values)) and \
+                max(values) - min(values) <= REFERENCE_LAG_SPREAD_S and \
+                all(c >= REFERENCE_LAG_MIN_CORRELATION for _lag, c in lags.values()):
+            lag_s = float(np.median(values))
+            listed = ", ".join(f"{o} {v[0]:+.2f} s" for o, v in lags.items())
+            result.findings.append(Finding(
+                "reference_vs_estimates", reference_channel,
+                f"{reference_channel} {'lags' if behind else 'leads'} every observer's estimate by {abs(lag_s):.2f} s "
+                f"(cross-correlation: {listed}): the reference's logger (an INS) and the CAN are on clocks "
+                f"{abs(lag_s):.2f} s apart, so the RMS measures the offset too",
+                f"synchronise the loggers (or shift the timestamps of {reference_channel}'s source by {-lag_s:+.2f} s "
+                "before the run)"))
     if result.findings:
         result.status = STATUS_FINDING
     return result

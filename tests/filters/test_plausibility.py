@@ -55,7 +55,7 @@ def findings(channels, **kw) -> list[P.Finding]:
 
 
 def test_the_clean_manoeuvre_gives_no_finding_and_every_check_runs():
-    results = P.pre_estimation_checks(data(lane_change()))
+    results = P.pre_estimation_checks(data(_with_wheel_yaw(lane_change())))
     assert P.findings_of(results) == []
     status = {r.name: r.status for r in results}
     assert set(status.values()) == {"ok"}, status
@@ -244,6 +244,16 @@ def test_a_measured_sideslip_in_the_wrong_unit_is_a_scale_finding(factor, hint):
     # a reference the observers track at half or twice its size is no unit mix-up
     for fine in (0.5, 2.0):
         assert P.reference_sign_check(ref * fine, estimates, valid, RATE_HZ, "sideslip").findings == []
+
+
+def test_a_lateral_speed_in_kmh_read_as_m_s_is_named_with_its_factor():
+    # before: no finding (median slope 0.27 was inside 0.1-10): an INS/Correvit lateral speed in km/h
+    # made the reference 3.6 x too large and every RMS ~1.2 deg on the simulated lane change
+    ref, estimates, valid = _sideslips()
+    result = P.reference_sign_check(ref * 3.6, estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "km/h read as m/s" in result.findings[0].message and 'unit = "km/h"' in result.findings[0].fix
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
 
 
 def test_a_reference_that_follows_no_observer_is_found():
@@ -484,3 +494,141 @@ def test_a_vehicle_at_the_limit_is_not_told_its_steer_is_in_deg():
     assert yaw_steer.numbers["slope"] < P.STEER_SCALE_RANGE[0]        # the tyres saturated: a small slope
     assert not yaw_steer.findings, [f.text() for f in yaw_steer.findings]
 
+
+
+def frozen(values: np.ndarray, t: np.ndarray, start_s: float, end_s: float) -> np.ndarray:
+    """``values`` repeating the sample at ``start_s`` until ``end_s`` (a sensor or its message stuck)."""
+    out = np.array(values, dtype=float)
+    span = (t >= start_s) & (t < end_s)
+    out[span] = out[np.flatnonzero(span)[0]]
+    return out
+
+
+@pytest.mark.parametrize("channel", ["tractor_yaw_rate", "tractor_lat_accel", "steer", "trailer_yaw_rate",
+                                     "trailer_lat_accel"])
+def test_a_channel_frozen_in_the_manoeuvre_is_named_with_its_span(channel):
+    # before: no finding (the correlations stayed above 0.5; laekf/laukf ran 5 deg off on the plant)
+    ch = lane_change()
+    ch[channel] = frozen(ch[channel], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == [channel], [f.text() for f in findings(ch)]
+    assert f"{channel} is frozen at" in found[0].message and "2.00-3.99 s" in found[0].message
+
+
+def test_a_wheel_speed_frozen_while_the_speed_changes_is_named_a_locked_wheel_is_not():
+    ch = braking(brake_from_s=1.0)
+    ch["wheel_speed_1fr"] = frozen(ch["wheel_speed_1fr"], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["wheel_speed_1fr"], [f.text() for f in found]
+    locked = braking(brake_from_s=1.0)
+    locked["wheel_speed_1fr"] = np.where(locked["time_s"] >= 2.0, 0.0, locked["wheel_speed_1fr"])
+    assert [f for f in findings(locked) if f.check == "frozen"] == []
+
+
+@pytest.mark.parametrize("channel", ["tractor_yaw_rate", "tractor_lat_accel", "steer"])
+def test_an_unplugged_sensor_constant_throughout_is_named(channel):
+    # before: no finding (the fits had no correlation and said "ok")
+    ch = lane_change()
+    ch[channel] = np.zeros_like(ch[channel])
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == [channel], [f.text() for f in findings(ch)]
+    assert f"{channel} is constant (0" in found[0].message and "throughout" in found[0].message
+
+
+def test_a_steer_held_still_while_the_yaw_rate_falls_is_not_frozen():
+    # a steering robot holds the wheel (a quantised steer repeats exactly) while the vehicle brakes or
+    # slides: the yaw rate changes without the steer; only a yaw rate turning both ways needs a steer
+    ch = plough()
+    ch["steer"] = np.where(ch["time_s"] >= 3.0, 0.4, ch["steer"])
+    assert [f for f in findings(ch) if f.check == "frozen"] == []
+    straight = lane_change()
+    quiet = straight["time_s"] < 1.5                  # straight ahead: every channel may repeat its value
+    for name in ("tractor_yaw_rate", "steer", "tractor_lat_accel"):
+        straight[name] = np.where(quiet, 0.0, straight[name])
+    assert [f for f in findings(straight) if f.check == "frozen"] == []
+
+
+def test_a_fit_on_a_constant_channel_is_not_applicable_not_ok():
+    # before: yaw_vs_steer "ok" with no correlation when the yaw rate read 0 throughout
+    ch = lane_change()
+    ch["tractor_yaw_rate"] = np.zeros_like(ch["tractor_yaw_rate"])
+    status = {r.name: r.status for r in P.pre_estimation_checks(data(ch))}
+    assert status["yaw_vs_steer"] == "not applicable" and status["frozen"] == "finding"
+
+
+def _with_wheel_yaw(ch: dict[str, np.ndarray], half_track_m: float = 1.0) -> dict[str, np.ndarray]:
+    """Unit 1's wheels from the true speed and yaw rate: the right side runs faster in a left turn."""
+    ch = dict(ch)
+    t = ch["time_s"]
+    r = 0.12 * np.sin(2 * np.pi * 0.35 * t) * np.exp(-((t - 3.0) / 2.0) ** 2)
+    rng = np.random.default_rng(9)
+    for tag in ("1f", "1r"):
+        for side, sign in (("l", -1.0), ("r", 1.0)):
+            ch[f"wheel_speed_{tag}{side}"] = (U_M_S + sign * half_track_m * r) / RADIUS_M + rng.normal(0, 0.03, t.size)
+    return ch
+
+
+def _delayed(values: np.ndarray, seconds: float) -> np.ndarray:
+    k = int(round(seconds * RATE_HZ))
+    return np.concatenate([np.full(k, values[0]), values[:-k]])
+
+
+def test_an_ins_on_a_clock_behind_the_can_is_named_with_the_offset():
+    # before: no finding for an INS (yaw rate, a_y) 0.3 s behind the CAN's steer and wheel speeds
+    ch = _with_wheel_yaw(lane_change())
+    clean = {r.name: r for r in P.pre_estimation_checks(data(ch))}["clock_offset"]
+    assert clean.status == "ok" and abs(clean.numbers["lag_s"]) < 0.03
+    for name in ("tractor_yaw_rate", "tractor_lat_accel", "tractor_roll_rate"):
+        ch[name] = _delayed(ch[name], 0.3)
+    found = [f for f in findings(ch) if f.check == "clock_offset"]
+    assert [f.channel for f in found] == ["tractor_yaw_rate"], [f.text() for f in findings(ch)]
+    assert "lags the wheel speeds by 0.30 s" in found[0].message and "synchronise the loggers" in found[0].fix
+
+
+def test_a_reference_on_a_clock_behind_the_observers_is_named_with_the_lag():
+    ref, estimates, valid = _sideslips()
+    assert P.reference_sign_check(ref, estimates, valid, RATE_HZ, "lateral_speed").findings == []
+    result = P.reference_sign_check(_delayed(ref, 0.3), estimates, valid, RATE_HZ, "lateral_speed")
+    assert [f.channel for f in result.findings] == ["lateral_speed"], [f.text() for f in result.findings]
+    assert "lateral_speed lags every observer's estimate by" in result.findings[0].message
+    assert result.numbers["lag_s"]["kf"] == pytest.approx(0.3, abs=0.02)
+
+
+@pytest.mark.parametrize("unit", ["tractor", "trailer"])
+def test_an_imu_in_sae_axes_names_its_yaw_rate_and_accelerometer_not_the_roll_or_steer(unit):
+    # SAE axes (x forward, y right, z down) invert a unit's yaw rate and lateral acceleration, not its
+    # roll rate. Before: the tractor's was named "steer looks inverted", the trailer's
+    # "trailer_yaw_rate looks inverted" and "trailer_roll_rate looks inverted" (the roll rate is right)
+    ch = lane_change()
+    for kind in ("yaw_rate", "lat_accel"):
+        ch[f"{unit}_{kind}"] = -ch[f"{unit}_{kind}"]
+    found = findings(ch)
+    assert sorted(f.channel for f in found) == [f"{unit}_lat_accel", f"{unit}_yaw_rate"], [f.text() for f in found]
+    assert any("SAE axes" in f.message for f in found)
+
+
+def test_every_lateral_channel_inverted_together_is_a_mirror_image_and_gives_no_finding():
+    ch = lane_change()
+    for name in ("steer", "tractor_yaw_rate", "tractor_lat_accel", "tractor_roll_rate", "trailer_yaw_rate",
+                 "trailer_lat_accel", "trailer_roll_rate"):
+        ch[name] = -ch[name]
+    assert findings(ch) == []
+
+
+def test_a_steer_stuck_straight_ahead_through_a_turn_in_is_named():
+    # before: only a yaw rate turning both ways named a frozen steer; a J-turn's turn-in went unnamed
+    ch = plough()
+    ch["steer"] = frozen(ch["steer"], ch["time_s"], 0.5, 2.5)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["steer"], [f.text() for f in findings(ch)]
+
+
+def test_a_yaw_rate_frozen_in_a_gentle_low_mu_manoeuvre_is_named():
+    # a_y within +-0.4 m/s^2 (gentler than a 40 km/h lane change at mu 0.12): a_y - u r moves by
+    # 0.7 m/s^2 while the yaw rate is frozen, below the 1 m/s^2 of the first version
+    ch = lane_change()
+    for name in ("tractor_yaw_rate", "tractor_lat_accel", "steer", "trailer_yaw_rate", "trailer_lat_accel"):
+        ch[name] = 0.15 * ch[name]
+    ch["tractor_yaw_rate"] = frozen(ch["tractor_yaw_rate"], ch["time_s"], 2.0, 4.0)
+    found = [f for f in findings(ch) if f.check == "frozen"]
+    assert [f.channel for f in found] == ["tractor_yaw_rate"], [f.text() for f in findings(ch)]
