@@ -60,7 +60,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
-from filters.errors import UsageError
+from filters.errors import EstimationError, UsageError
 from filters.layout import MEASUREMENT_CHANNELS, SENSOR_KINDS, ModelLayout
 from filters.noise import noise_variance
 from filters.reference import wrap_angle_rad
@@ -87,6 +87,17 @@ MAX_BOOST = 1e6
 # see (a flat direction) stays near its start instead of taking a large step for nothing
 RIDGE = 1e-3
 INNER_OBSERVER = "kf"
+# lateral excitation: a log whose first unit never turns (straight-line driving) holds nothing on
+# the cornering stiffness, and a fit to it is a fit to the sensors' noise (a "determined" stiffness
+# x2.6 off on two straight simulated runs). Measured as the peak over the counted samples of the
+# first unit's centripetal acceleration u r, averaged over EXCITATION_WINDOW_S (the gyro's noise
+# averaged out: ~0.03 m/s^2 on a straight simulated run, 1.5-2 m/s^2 on a 70-80 km/h lane change).
+MIN_LATERAL_ACCELERATION_M_S2 = 0.5
+EXCITATION_WINDOW_S = 0.5
+
+
+class NothingToFit(EstimationError):
+    """The logs hold no information on what calibrate fits (no cornering): nothing is fitted (exit 1)."""
 
 
 def following_units(layout: ModelLayout):
@@ -161,6 +172,29 @@ class CalibrationResult:
             if not (math.isfinite(rms["fitted"]) and rms["fitted"] <= rms["start"]):
                 out.append(name)
         return out
+
+
+def lateral_excitation_m_s2(log: CalibrationLog, layout: ModelLayout) -> float:
+    """Peak |u r| (m/s^2) of the first unit over ``log``'s counted samples, u the speed and r the
+    first unit's yaw rate, each averaged over EXCITATION_WINDOW_S (missing samples skipped); 0.0
+    without a yaw rate or a counted sample."""
+    rate = log.channels.get(f"{layout.units[0].prefix}_yaw_rate")
+    speed = log.channels.get("speed")
+    valid = np.asarray(log.valid, bool)
+    if rate is None or speed is None or not valid.any():
+        return 0.0
+    t = np.asarray(log.time_s, float)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    width = max(1, int(round(EXCITATION_WINDOW_S / dt)))
+    a = np.asarray(speed, float) * np.asarray(rate, float)
+    present = np.isfinite(a)
+    kernel = np.ones(width)
+    total = np.convolve(np.where(present, a, 0.0), kernel, mode="same")
+    count = np.convolve(present.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
+    peak = np.abs(mean[valid & np.isfinite(mean)])
+    return float(peak.max()) if peak.size else 0.0
 
 
 # ---- folds -------------------------------------------------------------------------------------
@@ -613,13 +647,22 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
 
     ``iterations``: Levenberg-Marquardt iterations per stage (two passes each, plus one for the
     final curvature): the fixed evaluation budget. Raises UsageError when no log has counted
-    samples (no INS reference)."""
+    samples (no INS reference), :class:`NothingToFit` when no log turns (straight-line driving:
+    ``lateral_excitation_m_s2`` below MIN_LATERAL_ACCELERATION_M_S2 on every log)."""
     logs = list(logs)
     if not logs:
         raise UsageError("calibrate needs at least one log")
     if not any(np.any(log.valid) for log in logs):
         raise UsageError("no log has samples that count for the RMS (an INS reference, speed above min_speed)",
                          hint="calibrate needs logs with the lateral_speed channel")
+    excitation = [lateral_excitation_m_s2(log, vehicle.layout) for log in logs]
+    straight = [log.name for log, a in zip(logs, excitation) if not a >= MIN_LATERAL_ACCELERATION_M_S2]
+    if len(straight) == len(logs):
+        raise NothingToFit(
+            f"nothing to fit: no log turns (peak lateral acceleration u r {max(excitation):.2f} m/s^2, below "
+            f"{MIN_LATERAL_ACCELERATION_M_S2} m/s^2: straight-line driving holds no information on the cornering "
+            "stiffness); nothing fitted",
+            hint="calibrate on lane changes and J-turns (docs/test-day-calibration.md)")
     plan = make_folds(logs, folds, cv, holdout)
     K = plan.count
     # training masks: fold f fits on every counted sample it does not hold out; the last fit on all
@@ -628,6 +671,10 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     F = K + 1
     counter = {"passes": 0, "variant_runs": 0}
     notes: list[str] = []
+    if straight:
+        notes.append(f"{', '.join(straight)}: straight-line driving (peak lateral acceleration below "
+                     f"{MIN_LATERAL_ACCELERATION_M_S2} m/s^2): no information on the stiffness; a fold fitted "
+                     "on such logs alone is a fit to the sensors' noise")
     fitted_tuning, noise = pooled_noise(logs, tuning, vehicle)
     groups = stiffness_groups(vehicle)
     starts_c = [group_stiffness(vehicle, g) for g in groups]

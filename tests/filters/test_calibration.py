@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from filters.calibration import CalibrationLog, calibrate, make_folds, pooled_noise, run_variants, scaled_tuning
+from filters.calibration import (MIN_LATERAL_ACCELERATION_M_S2, CalibrationLog, NothingToFit, calibrate,
+                                 lateral_excitation_m_s2, make_folds, pooled_noise, run_variants, scaled_tuning)
 from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
 from filters.truth import j_turn_steer, lane_change_steer, simulate_truth
 from filters.tuning import load_tuning
@@ -143,6 +144,32 @@ def test_a_fit_worse_on_held_out_data_is_reported_worse(vehicle, logs):
     held = result.held_out_rms_deg["kf"]
     assert held["fitted"] > held["start"]
     assert result.worse_observers() == ["kf"]
+
+
+def _straight(vehicle, name, speed, seed):
+    """Straight-line driving: the steer held at zero, the sensors' noise only."""
+    return simulated_log(vehicle, name, lambda t, **k: np.zeros_like(t), speed, 3.0, seed, 0.0)
+
+
+def test_straight_line_driving_is_nothing_to_fit_not_a_confident_fit(vehicle):
+    # two straight runs hold nothing on the cornering stiffness: the fit would follow the noise
+    # (x2.6 on the front axle, "+-10 %" on simulated straight runs): refused before any fit
+    straight = [_straight(vehicle, "straight 20 m/s", 20.0, 5), _straight(vehicle, "straight 25 m/s", 25.0, 6)]
+    assert all(lateral_excitation_m_s2(log, vehicle.layout) < MIN_LATERAL_ACCELERATION_M_S2 for log in straight)
+    with pytest.raises(NothingToFit, match="nothing to fit"):
+        calibrate(straight, scaled_vehicle(vehicle, [1.4, 1.4, 1.4]), load_tuning("experiment"), ("kf",),
+                  folds=2, iterations=1, engine=engine_for(), fit_q=False)
+
+
+def test_lateral_excitation_is_the_turning_logs_centripetal_acceleration(vehicle, logs):
+    # the three linear-range manoeuvres turn (u r peaks 1.4-1.8 m/s^2), a straight run does not
+    assert all(lateral_excitation_m_s2(log, vehicle.layout) > 2 * MIN_LATERAL_ACCELERATION_M_S2 for log in logs)
+    straight = _straight(vehicle, "straight", 25.0, 7)
+    assert lateral_excitation_m_s2(straight, vehicle.layout) < 0.2 * MIN_LATERAL_ACCELERATION_M_S2
+    # counted samples only: a turn outside the RMS mask does not count
+    log = logs[0]
+    none_counted = CalibrationLog(log.name, log.time_s, log.channels, log.beta_ref_rad, np.zeros_like(log.valid))
+    assert lateral_excitation_m_s2(none_counted, vehicle.layout) == 0.0
 
 
 def test_one_long_log_is_folded_by_time_blocks(vehicle, logs):
