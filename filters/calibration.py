@@ -91,8 +91,9 @@ INNER_OBSERVER = "kf"
 # the cornering stiffness, and a fit to it is a fit to the sensors' noise (a "determined" stiffness
 # x2.6 off on two straight simulated runs). Measured as the peak over the counted samples of the
 # first unit's centripetal acceleration u r, averaged over EXCITATION_WINDOW_S (the gyro's noise
-# averaged out: ~0.03 m/s^2 on a straight simulated run, 1.5-2 m/s^2 on a 70-80 km/h lane change).
-MIN_LATERAL_ACCELERATION_M_S2 = 0.5
+# averaged out: ~0.03 m/s^2 on a straight simulated run, 0.45 m/s^2 on a gentle 3 m lane change at
+# 40 km/h on ice, 1.5-2 m/s^2 on a 70-80 km/h lane change).
+MIN_LATERAL_ACCELERATION_M_S2 = 0.2
 EXCITATION_WINDOW_S = 0.5
 
 

@@ -165,7 +165,7 @@ def test_lateral_excitation_is_the_turning_logs_centripetal_acceleration(vehicle
     # the three linear-range manoeuvres turn (u r peaks 1.4-1.8 m/s^2), a straight run does not
     assert all(lateral_excitation_m_s2(log, vehicle.layout) > 2 * MIN_LATERAL_ACCELERATION_M_S2 for log in logs)
     straight = _straight(vehicle, "straight", 25.0, 7)
-    assert lateral_excitation_m_s2(straight, vehicle.layout) < 0.2 * MIN_LATERAL_ACCELERATION_M_S2
+    assert lateral_excitation_m_s2(straight, vehicle.layout) < 0.5 * MIN_LATERAL_ACCELERATION_M_S2
     # counted samples only: a turn outside the RMS mask does not count
     log = logs[0]
     none_counted = CalibrationLog(log.name, log.time_s, log.channels, log.beta_ref_rad, np.zeros_like(log.valid))
