@@ -72,15 +72,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         raise SideslipError(
             f"cannot write {path.name}: expected an existing folder, found none",
             path=folder, hint="create the output folder first or choose another --out")
-    remove_stale_temporaries(path)
-    fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{path.name}{_TMP_TAG}{_owner_tag()}")
-    tmp = Path(tmp_name)
+    tmp = _write_temporary(path, data)
     try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -88,6 +81,54 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         raise
     _fsync_directory(folder)
     return path
+
+
+def _write_temporary(path: Path, data: bytes) -> Path:
+    """``data`` fsync'd under a temporary name beside ``path`` (the naming of atomic_write_bytes)."""
+    remove_stale_temporaries(path)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}{_TMP_TAG}{_owner_tag()}")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    return tmp
+
+
+def atomic_write_files(folder: str | Path, files: dict[str, bytes], *, marker: str | None = None) -> list[Path]:
+    """Write several files of one result into ``folder`` together: every file is first written
+    whole under a temporary name (the slow part: writing and fsync), and only when all are are they
+    renamed into place, in the order given, ``marker`` (the file whose presence marks a finished
+    result, e.g. calibration.json) last, an earlier ``marker`` removed just before the first
+    rename. An interruption while writing (Ctrl-C, a full disk) leaves the folder exactly as it
+    was, an earlier result whole; only one between the renames (microseconds) can leave a mix,
+    and then without ``marker``, so never one that looks finished. Returns the final paths."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise SideslipError("cannot write the results: expected an existing folder, found none",
+                            path=folder, hint="create the output folder first or choose another --out")
+    names = [n for n in files if n != marker] + ([marker] if marker in files else [])
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for name in names:
+            final = folder / name
+            staged.append((_write_temporary(final, files[name]), final))
+        if marker is not None:
+            (folder / marker).unlink(missing_ok=True)
+        for tmp, final in staged:
+            os.replace(tmp, final)
+    finally:
+        for tmp, _final in staged:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+    _fsync_directory(folder)
+    return [final for _tmp, final in staged]
 
 
 def atomic_write_text(path: str | Path, text: str, *, encoding: str = "utf-8") -> Path:

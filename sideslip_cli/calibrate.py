@@ -220,11 +220,12 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     calibration.json. Raises :class:`CalibrationRefused` (exit 1, nothing written) when an
     observer's held-out RMS after the fit is worse than the start's."""
     from filters.tuning import tuning_toml_text
-    from reports.atomic import atomic_write_text
+    from reports.atomic import atomic_write_files
 
     started, cpu0 = time.perf_counter(), time.process_time()
     ready, setup, hashes = load_logs(logs, options, progress)
     vehicle_path = Path(setup.config.vehicle_path)
+    check_out_folder(Path(options.out_dir), vehicle_path, options.tuning)
     start_vehicle: Vehicle = setup.vehicle
     engine, note = calibration_engine(options, ready)
     if note is not None and progress is not None:
@@ -302,14 +303,55 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
                     TUNING_FILE: hashlib.sha256(tuning_text.encode()).hexdigest()},
         "versions": software_versions(),
     }
-    # a stale calibration.json first: until the new one is written the folder is not a finished one
-    (out / CALIBRATION_FILE).unlink(missing_ok=True)
-    atomic_write_text(out / VEHICLE_FILE, vehicle_text)
-    atomic_write_text(out / TUNING_FILE, tuning_text)
-    atomic_write_text(out / CALIBRATION_FILE, json.dumps(record, indent=2, default=_json_default) + "\n")
+    # the three files whole before any is renamed into place (an interruption while writing leaves an
+    # earlier calibration whole), calibration.json last, an earlier one removed first: until the new
+    # one is in place the folder is not a finished calibration
+    atomic_write_files(out, {VEHICLE_FILE: vehicle_text.encode("utf-8"), TUNING_FILE: tuning_text.encode("utf-8"),
+                             CALIBRATION_FILE: (json.dumps(record, indent=2, default=_json_default) + "\n").encode("utf-8")},
+                       marker=CALIBRATION_FILE)
     # what was written reads back as the fitted vehicle and tuning (the contract with run and batch)
     load_vehicle(out / VEHICLE_FILE)
     return CalibrateOutcome(result, hashes, vehicle_path, True, None, elapsed, cpu)
+
+
+def earlier_outputs(out_dir: Path) -> dict[str, str]:
+    """{file name: SHA-256} of the files an earlier calibration wrote into ``out_dir`` (its
+    calibration.json's ``outputs``); empty without a readable one."""
+    try:
+        record = json.loads((out_dir / CALIBRATION_FILE).read_text(encoding="utf-8"))
+        outputs = record.get("outputs", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {str(k): str(v) for k, v in outputs.items()} if isinstance(outputs, dict) else {}
+
+
+def check_out_folder(out_dir: Path, vehicle_path: Path, tuning: str) -> None:
+    """Raise UsageError (exit 2, before any fit) when writing into ``out_dir`` would replace a file
+    the user gave: the start vehicle file or tuning file themselves, or a vehicle.toml / tuning.toml
+    that no earlier calibration there wrote (its calibration.json records what it wrote). A
+    calibration's own earlier results are replaced, whole."""
+    import hashlib
+
+    given = {VEHICLE_FILE: ("the start vehicle file", vehicle_path)}
+    if tuning not in ("experiment", "simulation"):
+        given[TUNING_FILE] = ("the start tuning file (--tuning)", Path(tuning))
+    earlier = earlier_outputs(out_dir)
+    for name in (VEHICLE_FILE, TUNING_FILE):
+        target = out_dir / name
+        if not target.exists():
+            continue
+        what, source = given.get(name, (None, None))
+        if source is not None and source.exists() and target.resolve() == source.resolve():
+            raise UsageError(f"--out {out_dir} holds {what} {source}: the calibrated {name} would replace the file "
+                             "it is calibrated from", hint="choose another --out (a new folder)")
+        try:
+            digest = hashlib.sha256(target.read_bytes()).hexdigest()
+        except OSError:
+            digest = None
+        if digest is None or earlier.get(name) != digest:
+            raise UsageError(f"calibrate --out would replace this {name}, which no calibration wrote (the folder's "
+                             f"{CALIBRATION_FILE} does not record it)",
+                             path=target, hint="choose another --out (a new folder), or move that file")
 
 
 def _json_default(value: Any) -> Any:

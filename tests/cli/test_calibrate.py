@@ -172,3 +172,60 @@ def test_vehicle_rewrite_changes_only_the_located_values() -> None:
     assert tomllib.loads(out)["tractor"]["mass"] == 7500.0 and "# mine" in out
     with pytest.raises(ConfigError, match="cannot find"):
         rewrite_vehicle_toml(text, {TomlLocation("tractor", "rear_cornering_stiffness"): 1.0})
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_out_holding_the_users_own_files_is_refused_before_the_fit(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: --out the day's folder replaced the start vehicle.toml itself (and a tuning.toml of the
+    # user's) with the calibrated ones, exit 0: the file the fit was made from was gone
+    logs = _logs(wrong_folder)
+    before = _hashes(wrong_folder)
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(wrong_folder), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "start vehicle file" in result.output and "choose another --out" in result.output
+    assert _hashes(wrong_folder) == before
+    # a tuning.toml of the user's own in --out (not written by a calibration) is not replaced either
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "tuning.toml").write_text("# my tuning, not a calibration's\n", encoding="utf-8")
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "no calibration wrote" in result.output
+    assert sorted(p.name for p in out.iterdir()) == ["tuning.toml"]
+    assert (out / "tuning.toml").read_text(encoding="utf-8") == "# my tuning, not a calibration's\n"
+
+
+def test_an_earlier_calibration_is_replaced_whole_or_kept_whole(wrong_folder: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import tempfile
+
+    logs = _logs(wrong_folder)
+    out = tmp_path / "cal"
+    first = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert first.exit_code == 0, first.output
+    earlier = _hashes(out)
+    # Ctrl-C while the second calibration writes its tuning.toml: before, the new vehicle.toml was
+    # already in place beside the old tuning.toml and calibration.json was gone (a mixed pair that
+    # run and batch take as a calibration); now the earlier calibration stays whole
+    real_mkstemp = tempfile.mkstemp
+
+    def interrupted(*args, **kwargs):
+        if str(kwargs.get("prefix", "")).startswith(".tuning.toml"):
+            raise KeyboardInterrupt
+        return real_mkstemp(*args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", interrupted)
+    second = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert second.exit_code == 130, second.output
+    assert _hashes(out) == earlier
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".") and "tmp" in p.name]
+    monkeypatch.undo()
+    # and a calibration's own results are replaced by the next one into the same folder, whole
+    third = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert third.exit_code == 0, third.output
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    now = _hashes(out)
+    assert record["outputs"] == {name: now[name] for name in ("vehicle.toml", "tuning.toml")}
