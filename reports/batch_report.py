@@ -721,22 +721,56 @@ def _same_log(result_log: str, failure_log: str) -> bool:
     return 0 < len(failure_parts) <= len(result_parts) and result_parts[-len(failure_parts):] == failure_parts
 
 
+def _recorded_time(text: object) -> float | None:
+    """A ``created_utc`` as written by batch.json and summary.json, as a POSIX time; None if absent."""
+    try:
+        stamp = datetime.fromisoformat(str(text))
+    except (TypeError, ValueError):
+        return None
+    if stamp.tzinfo is None:
+        stamp = stamp.replace(tzinfo=timezone.utc)
+    return stamp.timestamp()
+
+
+def _batch_time(results_dir: Path) -> float | None:
+    """When the last batch into ``results_dir`` ended (batch.json's ``created_utc``), or None."""
+    import json
+
+    try:
+        return _recorded_time(json.loads((Path(results_dir) / MANIFEST_JSON).read_text(encoding="utf-8"))
+                              .get("created_utc"))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _reconcile(failures: pd.DataFrame, failures_path: Path,
                loaded: list[_LogResult]) -> tuple[pd.DataFrame, list[_LogResult]]:
     """Settle logs that are both in failures.csv and have a finished folder, by which is newer.
 
-    A result written after failures.csv (the log was fixed and rerun) drops the failure; a
-    result older than failures.csv (the last batch failed on that log) is left out of the
-    table, as the batch itself would have done.
+    A result written after the failure (the log was fixed and rerun) drops the failure; a result
+    older than it (the last batch failed on that log) is left out of the table, as the batch itself
+    would have done. The times are the recorded ones when a batch wrote the folder (batch.json's
+    ``created_utc``, written as the batch ends, against each summary.json's): they travel with
+    the files, where a copy (``cp -r``, an archive) gives every file a new mtime in the order it
+    copies them. Without batch.json, the files' mtimes (failures.csv against summary.json).
     """
     if not len(failures) or not failures_path.is_file():
         return failures, loaded
-    failed_at = failures_path.stat().st_mtime
+    batch_time = _batch_time(failures_path.parent)
+
+    def written_after_failure(result: _LogResult) -> bool:
+        if batch_time is not None:
+            created = _recorded_time(result.summary.get("created_utc"))
+            if created is not None:
+                return created > batch_time
+            return (result.folder / SUMMARY_FILE).stat().st_mtime > batch_time
+        return (result.folder / SUMMARY_FILE).stat().st_mtime > failures_path.stat().st_mtime
+
     keep_failure = []
     stale: set[Path] = set()
     for failure_log in failures["log"].astype(str):
         same = [r for r in loaded if _same_log(str(r.summary.get("log") or ""), failure_log)]
-        newer = [r for r in same if (r.folder / SUMMARY_FILE).stat().st_mtime > failed_at]
+        newer = [r for r in same if written_after_failure(r)]
         keep_failure.append(not newer)
         if not newer:
             stale.update(r.folder for r in same)

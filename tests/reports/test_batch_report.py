@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -203,6 +204,43 @@ def test_rebuild_settles_a_log_both_failed_and_finished(tmp_path: Path, small, r
         assert failures.empty and "Lane change (repaired)" in set(table["manoeuvre"]) and len(table) == 3
     else:  # the last batch failed on it: its older result is not reported as current
         assert list(failures["log"]) == ["sub/broken.blf"] and len(table) == 2
+
+
+@pytest.mark.parametrize("result_is_newer", [True, False])
+def test_a_copied_results_folder_settles_by_the_recorded_times_not_the_copys_mtimes(
+        tmp_path: Path, small, result_is_newer: bool) -> None:
+    # before: a results folder copied file by file (cp -r, an unpacked archive) gave summary.json a
+    # newer mtime than failures.csv, and the stale result of a log the last batch failed on came
+    # back into the table as current; batch.json and summary.json record when they were written
+    import os
+
+    from reports.batch_report import write_manifest
+
+    out, _summary, _titles = small
+    work = tmp_path / "out"
+    shutil.copytree(out, work)
+    write_manifest(work, Path("/data/tests"), [("run0.blf", "run0"), ("run1.blf", "run1"),
+                                               ("sub/broken.blf", "broken")])
+    batch_created = json.loads((work / "batch.json").read_text(encoding="utf-8"))["created_utc"]
+    created = "2999-01-01T00:00:00+00:00" if result_is_newer else "2000-01-01T00:00:00+00:00"
+    assert (created > batch_created) == result_is_newer
+    ts = make_timeseries(("kf",), n=150, with_states=False)
+    rms = make_rms(ts, ("kf",), log="broken.blf", manoeuvre="Lane change (stale)", group="Constant speed")
+    write_log_results(work / "broken", ts, rms, _summary_json(0, ("kf",)) | {"log": "/data/tests/sub/broken.blf",
+                                                                             "created_utc": created},
+                      plots=False, observers=("kf",), title="x", nominal_stiffness_N_per_rad={})
+    # the copy's mtimes say the opposite of the recorded times
+    failed_at = (work / "failures.csv").stat().st_mtime
+    stamp = failed_at - 60 if result_is_newer else failed_at + 60
+    os.utime(work / "broken" / "summary.json", (stamp, stamp))
+    rebuild_report(work)
+    failures = pd.read_csv(work / "failures.csv")
+    table = pd.read_csv(work / "table.csv")
+    if result_is_newer:
+        assert failures.empty and "Lane change (stale)" in set(table["manoeuvre"]) and len(table) == 3
+    else:
+        assert list(failures["log"]) == ["sub/broken.blf"] and len(table) == 2
+        assert "Lane change (stale)" not in set(table["manoeuvre"])
 
 
 def test_long_tables_continue_on_further_pages(tmp_path: Path) -> None:
