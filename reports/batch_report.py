@@ -127,6 +127,24 @@ def current_result_folders(results_dir: Path) -> ResultFolders:
                          [n for n in names if n not in by_name], True)
 
 
+def missing_results(results_dir: Path) -> list[tuple[str, str]]:
+    """(log, result folder name) of every log of the last batch (batch.json) that has no finished
+    result folder and is not in failures.csv: a folder deleted by hand, which the tables would
+    otherwise leave out without a word. Empty without batch.json."""
+    results_dir = Path(results_dir)
+    folders = current_result_folders(results_dir)
+    if not folders.from_batch or not folders.unfinished:
+        return []
+    failed: list[str] = []
+    try:
+        failed = list(pd.read_csv(results_dir / FAILURES_CSV, keep_default_na=False, dtype=str)["log"])
+    except (OSError, ValueError, KeyError, pd.errors.ParserError):
+        pass
+    unfinished = set(folders.unfinished)
+    return [(str(e.get("log")), e["result"]) for e in (read_manifest(results_dir) or [])
+            if e["result"] in unfinished and not any(_same_log(str(e.get("log") or ""), f) for f in failed)]
+
+
 @dataclass
 class _LogResult:
     """One finished per-log folder as the report needs it."""

@@ -18,11 +18,12 @@ def command(results_dir: Path) -> int:
     Reads the finished per-log folders (those with a summary.json) of the logs of the last batch
     (batch.json; every finished folder when no batch wrote RESULTS_DIR) and an existing
     failures.csv; nothing is re-run. Finished folders left out are named on stderr, and so is each
-    whose rms.csv or summary.json cannot be read (exit status 1). Exit status 1 when RESULTS_DIR
-    holds no finished result.
+    whose rms.csv or summary.json cannot be read, and each log of the last batch whose result
+    folder is gone (deleted by hand) and that did not fail (exit status 1). Exit status 1 when
+    RESULTS_DIR holds no finished result.
     """
-    from reports.batch_report import (REPORT_PDF, TABLE_MD, current_result_folders, rebuild_report,
-                                      unreadable_results)
+    from reports.batch_report import (REPORT_PDF, TABLE_MD, current_result_folders, missing_results,
+                                      rebuild_report, unreadable_results)
     from sideslip_cli.commands.batch import left_out_note
     from sideslip_cli.out_lock import locked_results_folder
 
@@ -37,9 +38,14 @@ def command(results_dir: Path) -> int:
     for folder, why in damaged:
         console.warn(f"{folder}: its rms.csv or summary.json cannot be read ({why}): left out of the tables and "
                      "report.pdf; rerun its log (batch --force, or run) to write it again")
+    missing = missing_results(results_dir)
+    for label, name in missing:
+        console.warn(f"{label}: a log of the last batch without its result folder {Path(results_dir) / name} "
+                     "(deleted?) and not among the failures: left out of the tables and report.pdf; rerun the "
+                     "batch (it processes only the logs without a current result)")
     console.info(f"report rebuilt from {len(folders.included) - len(damaged)} finished result(s): "
                  f"{Path(results_dir) / REPORT_PDF} ({len(pages)} pages)")
     table = Path(results_dir) / TABLE_MD
     if table.is_file():
         console.info(table.read_text(encoding="utf-8"))
-    return 1 if damaged else 0
+    return 1 if damaged or missing else 0

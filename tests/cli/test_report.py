@@ -75,3 +75,21 @@ def test_report_on_missing_folder_is_usage_error(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["report", str(tmp_path / "nowhere")])
     assert result.exit_code == 2
     assert "results folder not found" in result.stderr
+
+
+def test_a_result_folder_deleted_by_hand_is_named_not_silently_left_out(tmp_path: Path) -> None:
+    # before: "report rebuilt from 1 finished result(s)", exit 0, and the batch's lc_low missing from the
+    # table without a word; a log the batch failed on is in failures.csv and report.pdf already
+    from reports.batch_report import write_manifest
+
+    _finished(tmp_path, "lc_high", "Lane change (high mu)", "Constant speed")
+    write_manifest(tmp_path, tmp_path / "day", [("a/lc_high.blf", "lc_high"), ("a/lc_low.blf", "lc_low"),
+                                                ("b/broken.blf", "broken")])
+    (tmp_path / "failures.csv").write_text("log,stage,reason\nb/broken.blf,import,truncated\n", encoding="utf-8")
+    result = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert result.exit_code == 1, result.output
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1, result.stderr
+    assert "a/lc_low.blf" in warnings[0] and "lc_low" in warnings[0] and "rerun the batch" in warnings[0]
+    assert "broken" not in result.stderr
+    assert list(pd.read_csv(tmp_path / "table.csv")["manoeuvre"]) == ["Lane change (high mu)"]
