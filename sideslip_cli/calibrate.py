@@ -76,6 +76,7 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
     run_options = RunOptions(config_path=options.config_path, tuning=options.tuning, rate_hz=options.rate_hz,
                              observers=options.observers)
     ready: list[CalibrationLog] = []
+    unusable: list[Path] = []
     hashes: list[dict[str, str]] = []
     first = None
     for number, log in enumerate(logs, start=1):
@@ -102,11 +103,17 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
                              wheel_radius_m=setup.vehicle.rolling_radius)
         p = prepare(aligned, setup)
         if not p.valid.any():
-            raise SideslipError("no sample counts for the RMS (no INS reference, or below min_speed)", path=log,
-                                hint="calibrate needs logs with the lateral_speed or the sideslip channel")
+            unusable.append(log)      # every such log is named at once, after reading them all
+            continue
         ready.append(CalibrationLog(name=log.name, time_s=p.time_s, channels=p.observer_channels,
                                     beta_ref_rad=p.beta_ref_rad, valid=p.valid,
                                     min_speed_m_s=setup.config.min_speed_m_s))
+    if unusable:
+        shown = ", ".join(str(p) for p in unusable)
+        raise SideslipError(f"no sample counts for the RMS in {len(unusable)} of {len(logs)} log(s) (no reference "
+                            f"sideslip: lateral_speed or sideslip missing or empty, or all below min_speed): {shown}",
+                            hint="calibrate needs the INS on every log: leave those out, or map lateral_speed "
+                                 "in their sideslip.toml")
     names = [r.name for r in ready]
     if len(set(names)) != len(names):   # fold descriptions name logs: keep them apart
         ready = [CalibrationLog(**{**r.__dict__, "name": h["path"]}) for r, h in zip(ready, hashes)]

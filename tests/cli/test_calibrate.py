@@ -229,3 +229,22 @@ def test_an_earlier_calibration_is_replaced_whole_or_kept_whole(wrong_folder: Pa
     record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
     now = _hashes(out)
     assert record["outputs"] == {name: now[name] for name in ("vehicle.toml", "tuning.toml")}
+
+
+def test_every_log_without_the_reference_is_named_at_once(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: the first such log stopped it ("noins_a.csv: no sample counts"), the next one only on the next try
+    logs = _logs(wrong_folder)
+    bad = []
+    for i, log in enumerate(logs):
+        frame = pd.read_csv(log)
+        frame["ins_vel_lateral_ms"] = float("nan")
+        target = wrong_folder / f"noins_{i}.csv"
+        frame.to_csv(target, index=False)
+        bad.append(str(target))
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], *bad, "--out", str(out), *_fast()])
+    assert result.exit_code == 1, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and f"in {len(bad)} of {len(bad) + 1} log(s)" in errors[0], result.output
+    assert all(Path(b).name in errors[0] for b in bad) and Path(logs[0]).name not in errors[0]
+    assert not out.exists()
