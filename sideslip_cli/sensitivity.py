@@ -6,14 +6,15 @@ batched pass (``filters.driver.run_observer_batch``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
-from filters.errors import ConfigError, UsageError
+from filters.errors import ConfigError, EstimationError, SideslipError, UsageError
 from filters.reference import wrap_angle_rad
 from sideslip_cli.pipeline import (RunOptions, engine_for_log, fit_folder_name, manoeuvre_label, prepare, prepare_setup,
                                    result_name, rms_row)
@@ -31,6 +32,7 @@ class SensitivityResult:
     traces: dict[str, dict[float, np.ndarray]]  # parameter -> factor -> beta estimate, deg
     out_dir: Path
     note: str | None = None                    # for the user: why the sweep ran on the numpy engine
+    failures: list[str] = field(default_factory=list)   # one line per variant that diverged
 
 
 def default_parameters(vehicle) -> tuple[str, ...]:
@@ -79,16 +81,70 @@ def _base_value(vehicle, name: str) -> float:
     return float(value)
 
 
+def check_grid(parameters: Sequence[str], factors: Sequence[float]) -> None:
+    """UsageError (exit 2, before the log is read) for a grid that cannot be swept: no factor, a
+    factor that is not a positive finite number, or a parameter or factor given twice (the table
+    has one row per parameter and factor)."""
+    factors = list(factors)
+    if not factors:
+        raise UsageError("--factors is empty: nothing to sweep", hint="give multipliers such as 0.4,0.7,1,1.3,1.6")
+    bad = [f for f in factors if not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0)]
+    if bad:
+        raise UsageError(f"--factors must be positive finite multipliers of the nominal value, found {bad[0]!r}")
+    for what, values in (("--factors", [f"{f:g}" for f in factors]), ("--parameter", list(parameters))):
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise UsageError(f"{what} gives {', '.join(twice)} more than once",
+                             hint="give each value once (the table has one row per parameter and factor)")
+
+
+def _guarded_runs(observer, variants, tuning, time_s, channels, min_speed_m_s, engine):
+    """(run or None, failure or None) per variant: a variant whose state is not finite somewhere,
+    or whose run raises a numerical error, is a failure of that variant only (``run``'s rule for an
+    observer, pipeline.run_observer_guarded); the batched run is retried one variant at a time
+    when it raises."""
+    import numpy.linalg
+
+    from filters.driver import run_observer_batch
+
+    def checked(run):
+        bad = ~np.isfinite(run.states).all(axis=1)
+        if bad.any():
+            return None, f"diverged: non-finite state from t = {float(run.time_s[int(np.argmax(bad))]):.2f} s"
+        return run, None
+
+    try:
+        runs = run_observer_batch(observer, variants, tuning, time_s, channels, min_speed_m_s=min_speed_m_s,
+                                  engine=engine)
+        return [checked(run) for run in runs]
+    except SideslipError:
+        raise
+    except (numpy.linalg.LinAlgError, ArithmeticError):
+        pass
+    out = []
+    for variant in variants:
+        try:
+            out.append(checked(run_observer_batch(observer, [variant], tuning, time_s, channels,
+                                                  min_speed_m_s=min_speed_m_s, engine=engine)[0]))
+        except SideslipError:
+            raise
+        except (numpy.linalg.LinAlgError, ArithmeticError) as exc:
+            out.append((None, f"numerical failure ({type(exc).__name__}: {exc})"))
+    return out
+
+
 def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | None = None,
                     factors: Sequence[float] = DEFAULT_FACTORS, observer: str = "laukf") -> SensitivityResult:
     from formats.importer import import_log
-    from filters.driver import run_observer_batch
     from reports.atomic import atomic_directory
     from reports.sensitivity_plot import write_sensitivity_plots
 
     log = Path(log)
+    if parameters:
+        check_grid(parameters, factors)
     setup = prepare_setup(log, options)
     parameters = tuple(parameters) if parameters else default_parameters(setup.vehicle)
+    check_grid(parameters, factors)
     for name in parameters:
         _base_value(setup.vehicle, name)
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
@@ -99,6 +155,7 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
                                          variants=len(factors))
     manoeuvre_name, group = manoeuvre_label(log, ready.manoeuvre)
     rows = []
+    failures: list[str] = []
     traces: dict[str, dict[float, np.ndarray]] = {}
     for name in parameters:
         base = _base_value(setup.vehicle, name)
@@ -111,14 +168,24 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
                     f"{name} x {f:g} = {base * f:g} is not a physical vehicle ({exc.message})",
                     hint="choose --factors that keep the vehicle physical",
                 ) from None
-        runs = run_observer_batch(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
-                                  min_speed_m_s=setup.config.min_speed_m_s, engine=engine)
+        runs = _guarded_runs(observer, variants, setup.tuning, ready.time_s, ready.observer_channels,
+                             setup.config.min_speed_m_s, engine)
         traces[name] = {}
-        for factor, run in zip(factors, runs):
-            error = np.degrees(wrap_angle_rad(run.beta1_rad - ready.beta_ref_rad))
+        for factor, (run, failure) in zip(factors, runs):
+            if run is None:
+                # no RMS over the part before it diverged: that would look better than the others
+                beta = np.full(ready.time_s.shape, np.nan)
+                failures.append(f"{name} x {factor:g}: {failure}")
+            else:
+                beta = run.beta1_rad
+            error = np.degrees(wrap_angle_rad(beta - ready.beta_ref_rad))
             row = rms_row(log.name, manoeuvre_name, group, observer, ready.time_s, error, ready.valid)
-            rows.append({"parameter": name, "factor": factor, "value": base * factor, **row})
-            traces[name][factor] = np.degrees(run.beta1_rad)
+            rows.append({"parameter": name, "factor": factor, "value": base * factor, **row,
+                         "failure": failure or ""})
+            traces[name][factor] = np.degrees(beta)
+    if failures and len(failures) == len(rows):
+        raise EstimationError(f"{observer} diverged on every variant of the sweep ({failures[0]})", path=log,
+                              hint="check the log with sideslip-cli run first")
     table = pd.DataFrame(rows)
     out_dir = Path(options.out_dir) / f"{fit_folder_name(result_name(log))}.sensitivity"
     with atomic_directory(out_dir) as tmp:
@@ -127,4 +194,5 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
             write_sensitivity_plots(tmp / "sensitivity.pdf", ready.time_s, np.degrees(ready.beta_ref_rad),
                                     traces, table, title=f"{manoeuvre_name} - {log.name} ({observer})",
                                     unit1=setup.vehicle.units[0].name)
-    return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir, engine_note)
+    return SensitivityResult(table, ready.time_s, np.degrees(ready.beta_ref_rad), traces, out_dir, engine_note,
+                             failures)

@@ -18,7 +18,7 @@ def _factors(text: str) -> tuple[float, ...]:
         values = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise UsageError(f"--factors must be comma-separated numbers, found {text!r}") from None
-    if not values or any(v <= 0 for v in values):
+    if not values or any(not v > 0 for v in values):
         raise UsageError(f"--factors must be positive multipliers of the nominal value, found {text!r}")
     return values
 
@@ -52,6 +52,8 @@ def command(log: Path, config_path: Path | None, parameters: tuple[str, ...], fa
         result = run_sensitivity(log, options, parameters or None, _factors(factors), observer)
     if result.note:
         console.note(result.note)
+    for failure in result.failures:
+        console.warn(f"{log.name}: {observer}, {failure}: no RMS for that variant (failure column of sensitivity.csv)")
     console.info(f"{log.name}: {observer} RMS sideslip error (deg) by parameter factor")
     pivot = result.table.pivot(index="parameter", columns="factor", values="rms_deg")
     console.info(pivot.to_string(float_format=lambda v: f"{v:.3f}"))

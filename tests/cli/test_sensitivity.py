@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
@@ -63,3 +64,56 @@ def test_a_short_sweep_on_kernels_not_built_runs_on_numpy_and_says_so(log_folder
     assert result.exit_code == 0, result.output
     assert engines == ["numpy"]
     assert "note: the compiled observer kernels are not built yet" in result.output
+
+
+@pytest.mark.parametrize("grid", [["--factors", "1,1"], ["--factors", "0.7,1.0,0.7"],
+                                  ["--factors", "1,2", "--parameter", "trailer.yaw_inertia"],
+                                  ["--factors", "inf"], ["--factors", "nan"], ["--factors", ","]])
+def test_a_grid_that_cannot_be_swept_exits_2_before_the_sweep(log_folder: Path, tmp_path: Path, grid) -> None:
+    # before: a factor or parameter given twice ran the whole sweep, wrote it, then died on the table
+    # ("internal error: ValueError: Index contains duplicate entries", exit 1); nan/inf were "not a
+    # physical vehicle" after reading the log
+    log = str(next(iter(sorted(log_folder.glob("*.blf")))))
+    args = ["sensitivity", log, "--parameter", "trailer.yaw_inertia", *grid, "--no-plots", "--engine", "numpy",
+            "--out", str(tmp_path / "out")]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2, result.output
+    assert "internal error" not in result.output and ("--factors" in result.output or "--parameter" in result.output)
+    assert not (tmp_path / "out").exists()
+
+
+def test_one_value_of_a_parameter_is_a_one_column_sweep(log_folder: Path, tmp_path: Path) -> None:
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
+    result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia", "--factors", "1",
+                                       "--out", str(tmp_path / "out"), "--engine", "numpy"])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(tmp_path / "out" / f"{log.stem}.sensitivity" / "sensitivity.csv")
+    assert list(table["factor"]) == [1.0] and table["rms_deg"].notna().all()
+
+
+def test_a_diverging_variant_gets_no_rms_not_the_rms_of_its_finite_part(log_folder: Path, tmp_path: Path,
+                                                                        monkeypatch) -> None:
+    # before: a variant whose state went non-finite half way had the RMS of its first half, which
+    # looked better than the others; run fails such an observer, the sweep now fails that variant
+    import filters.driver as driver
+
+    real = driver.run_observer_batch
+
+    def diverging(observer, vehicles, *args, **kwargs):
+        runs = real(observer, vehicles, *args, **kwargs)
+        if len(vehicles) > 1:
+            half = runs[0].states.shape[0] // 2
+            runs[0].states[half:] = np.nan       # the first factor's variant diverges half way
+        return runs
+
+    monkeypatch.setattr(driver, "run_observer_batch", diverging)
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
+    result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia",
+                                       "--factors", "0.4,1", "--no-plots", "--engine", "numpy",
+                                       "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(tmp_path / "out" / f"{log.stem}.sensitivity" / "sensitivity.csv", keep_default_na=False)
+    diverged, nominal = table.iloc[0], table.iloc[1]
+    assert diverged["rms_deg"] == "" and int(diverged["samples"]) == 0 and "diverged" in diverged["failure"]
+    assert float(nominal["rms_deg"]) > 0 and nominal["failure"] == ""
+    assert "trailer.yaw_inertia x 0.4: diverged" in result.output
