@@ -150,6 +150,11 @@ def run_sensitivity(log: Path, options: RunOptions, parameters: Sequence[str] | 
     aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
                          wheel_radius_m=setup.vehicle.rolling_radius)
     ready = prepare(aligned, setup)
+    if not np.any(ready.valid):
+        # every RMS of the sweep would be empty: say why instead of a table of NaN
+        raise EstimationError("no sample counts for the RMS (no reference sideslip: lateral_speed or sideslip "
+                              "missing or empty, or every sample below min_speed): nothing to compare the variants by",
+                              path=log, hint="sensitivity needs a log with the INS (sideslip-cli inspect shows what resolves)")
     # run's rule for the engine, on the whole sweep: on kernels not built yet, a short one runs on numpy
     engine, engine_note = engine_for_log(options.engine, (observer,), len(ready.time_s) * len(parameters),
                                          variants=len(factors))

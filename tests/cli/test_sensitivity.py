@@ -117,3 +117,17 @@ def test_a_diverging_variant_gets_no_rms_not_the_rms_of_its_finite_part(log_fold
     assert diverged["rms_deg"] == "" and int(diverged["samples"]) == 0 and "diverged" in diverged["failure"]
     assert float(nominal["rms_deg"]) > 0 and nominal["failure"] == ""
     assert "trailer.yaw_inertia x 0.4: diverged" in result.output
+
+
+def test_a_log_without_the_reference_is_an_error_not_a_table_of_nan(log_folder: Path, tmp_path: Path) -> None:
+    # before: exit 0 and every RMS NaN, without a word why
+    config = log_folder / "sideslip.toml"
+    text = config.read_text(encoding="utf-8")
+    assert re.search(r"^lateral_speed\s*=", text, flags=re.M)
+    config.write_text(re.sub(r"^lateral_speed\s*=.*$", "", text, flags=re.M), encoding="utf-8")
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
+    result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia", "--factors",
+                                       "0.5,1", "--no-plots", "--engine", "numpy", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 1, result.output
+    assert "no sample counts for the RMS" in result.output and log.name in result.output
+    assert not (tmp_path / "out").exists()
