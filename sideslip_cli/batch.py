@@ -95,7 +95,8 @@ def scan_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
 
     Hidden folders and ``exclude`` (the results folder, when it lies inside) are not searched;
     a hidden entry is counted once, not walked. With ``pattern`` the files it does not match are
-    the user's choice and not listed.
+    the user's choice and not listed; of those it matches, files that are no log (config and
+    database files, result and truth files: :func:`skip_reason`) are still left out and listed.
     """
     folder = Path(folder)
     excluded = [Path(p).resolve() for p in exclude]
@@ -116,8 +117,16 @@ def scan_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
             path = root_path / name
             if pattern is not None:
                 rel = path.relative_to(folder).as_posix()
-                if fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern):
+                if not (fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern)):
+                    continue
+                # the pattern chooses among the logs: a file sideslip-cli knows is none (a sideslip.toml,
+                # a database, a result or truth file that "day1/*" also matches) is still left out and
+                # said, not failed as a log; a suffix it does not know is the user's choice
+                reason = skip_reason(path)
+                if reason is None or reason == SKIP_SUFFIX:
                     scan.logs.append(path)
+                else:
+                    scan.skipped.setdefault(reason, []).append(path)
                 continue
             reason = skip_reason(path)
             if reason is None:

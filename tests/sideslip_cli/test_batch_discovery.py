@@ -114,3 +114,16 @@ def test_long_names_are_cut_to_fit_the_file_system_and_stay_apart(tmp_path: Path
     names = result_names([a, b, short])
     assert all(len(n.encode("utf-8")) <= MAX_RESULT_FOLDER_BYTES for n in names.values()), names
     assert names[a] != names[b] and names[a].startswith("ää") and names[short] == "lc"
+
+
+def test_a_pattern_that_also_matches_config_and_truth_files_takes_the_logs_only(tmp_path: Path) -> None:
+    # before: --pattern "lc70/*" took the folder's sideslip.toml, vehicle.toml and truth.csv as logs:
+    # three failures and exit 1 for one good log
+    _touch(tmp_path, "lc70/lc.csv", "lc70/sideslip.toml", "lc70/vehicle.toml", "lc70/sim.dbc", "lc70/lc.dat",
+           "lc70/out/rms.csv")
+    _truth(tmp_path, "lc70/truth.csv")
+    scan = scan_logs(tmp_path, pattern="lc70/*")
+    assert [p.relative_to(tmp_path).as_posix() for p in scan.logs] == ["lc70/lc.csv", "lc70/lc.dat"]
+    # (a glob's * matches across folders: lc70/out/rms.csv too)
+    assert {reason: len(paths) for reason, paths in scan.skipped.items()} == {SKIP_CONFIG: 3, SKIP_TRUTH: 1,
+                                                                              SKIP_RESULT: 1}
