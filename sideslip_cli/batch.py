@@ -371,6 +371,9 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     from reports.atomic import atomic_write_text
     from reports.batch_report import FAILURE_COLUMNS, FAILURES_CSV, rebuild_report, write_manifest
 
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, found {jobs}",
+                         hint="leave it out for one process per core")
     folder = Path(folder).resolve()
     if not folder.is_dir():
         raise UsageError(f"{folder} is not a folder", hint="give the folder that holds the logs")
@@ -386,7 +389,7 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     names = result_folder_names(logs, folder)
     work = [(log, names[log], log.relative_to(folder).as_posix()) for log in logs]
     progress = Progress(len(work), stream=progress_stream, quiet=quiet)
-    n_jobs = jobs if jobs and jobs > 0 else (os.cpu_count() or 1)
+    n_jobs = jobs if jobs is not None else (os.cpu_count() or 1)
     if executor == "local":
         outcomes = _run_local(work, options, n_jobs, progress.update)
     elif executor == "dask":

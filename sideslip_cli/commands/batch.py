@@ -22,7 +22,8 @@ def left_out_note(left_out: list[Path]) -> None:
 @click.command("batch")
 @click.argument("folder", type=click.Path(path_type=Path, file_okay=False))
 @shared_options
-@click.option("--jobs", type=int, default=None, help="Parallel processes (default: the number of cores).")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Parallel processes (default: the number of cores).")
 @click.option("--pattern", default=None, help="Glob choosing the logs (default: every file with a log suffix).")
 @click.option("--force", is_flag=True, help="Rerun logs whose finished results are current.")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local", show_default=True)

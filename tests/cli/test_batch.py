@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 from click.testing import CliRunner
 
 from sideslip_cli.cli import main
@@ -123,3 +124,19 @@ def test_dask_executor_gives_the_local_summary(log_folder: Path, tmp_path: Path)
                                            "--executor", "dask", "--scheduler", cluster.scheduler_address, *_fast()])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "dask" / "summary.csv").read_bytes() == (local / "summary.csv").read_bytes()
+
+
+def test_jobs_below_one_is_bad_usage_not_silently_the_default(log_folder: Path, tmp_path: Path) -> None:
+    # before: --jobs 0 and --jobs -3 ran with one process per core, exit 0
+    for jobs in ("0", "-3"):
+        result = CliRunner().invoke(main, ["batch", str(log_folder), "--out", str(tmp_path / "out"), "--jobs", jobs,
+                                           *_fast()])
+        assert result.exit_code == 2, result.output
+        assert "--jobs" in result.output
+        assert not (tmp_path / "out").exists()
+    from filters.errors import UsageError
+    from sideslip_cli.batch import run_batch
+    from sideslip_cli.pipeline import RunOptions
+
+    with pytest.raises(UsageError, match="--jobs must be at least 1"):
+        run_batch(log_folder, RunOptions(out_dir=tmp_path / "out"), jobs=0)
