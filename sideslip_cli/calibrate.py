@@ -96,9 +96,13 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
         setup = prepare_setup(log, run_options)
         if first is None:
             first = setup
-        elif Path(setup.config.vehicle_path).resolve() != Path(first.config.vehicle_path).resolve():
+        elif (Path(setup.config.vehicle_path).resolve() != Path(first.config.vehicle_path).resolve()
+              and sha256_file(Path(setup.config.vehicle_path)) != sha256_file(Path(first.config.vehicle_path))):
+            # another vehicle file: another vehicle (a byte-identical copy beside each log, as simulate
+            # writes them, is the same one)
             raise UsageError(f"{log}: its sideslip.toml names {setup.config.vehicle_path}, the first log's "
-                             f"{first.config.vehicle_path}", hint="calibrate the logs of one vehicle together")
+                             f"{first.config.vehicle_path}, and the two differ",
+                             hint="calibrate the logs of one vehicle together")
         aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
                              wheel_radius_m=setup.vehicle.rolling_radius)
         p = prepare(aligned, setup)

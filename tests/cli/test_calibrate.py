@@ -248,3 +248,26 @@ def test_every_log_without_the_reference_is_named_at_once(wrong_folder: Path, tm
     assert len(errors) == 1 and f"in {len(bad)} of {len(bad) + 1} log(s)" in errors[0], result.output
     assert all(Path(b).name in errors[0] for b in bad) and Path(logs[0]).name not in errors[0]
     assert not out.exists()
+
+
+def test_logs_of_two_vehicles_are_refused_and_copies_of_one_vehicle_file_are_one_vehicle(
+        wrong_folder: Path, tmp_path: Path) -> None:
+    # before: a byte-identical vehicle.toml beside each log (as simulate writes them) was "two vehicles"
+    logs = _logs(wrong_folder)
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("sideslip.toml", "vehicle.toml"):
+        shutil.copyfile(wrong_folder / name, other / name)
+    moved = other / Path(logs[1]).name
+    shutil.move(logs[1], moved)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], str(moved), "--out", str(out), *_fast()])
+    assert result.exit_code == 0, result.output
+    # another vehicle (the stiffnesses differ): refused before the fit, nothing written
+    vehicle = other / "vehicle.toml"
+    vehicle.write_text(_scale_stiffness(vehicle.read_text(encoding="utf-8"), 0.5), encoding="utf-8")
+    out2 = tmp_path / "cal2"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], str(moved), "--out", str(out2), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "the two differ" in result.output and "one vehicle" in result.output
+    assert not out2.exists()
