@@ -29,7 +29,7 @@ from filters.calibration import CalibrationLog, CalibrationResult, calibrate
 from filters.calibration_groups import TomlLocation, field_values, stiffness_groups
 from filters.errors import ConfigError, SideslipError, UsageError
 from filters.layout import OBSERVERS
-from filters.vehicle import Vehicle, load_vehicle
+from filters.vehicle import Vehicle
 from sideslip_cli import __version__
 from sideslip_cli.pipeline import RunOptions, prepare, prepare_setup, sha256_file, software_versions
 
@@ -314,14 +314,19 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
                     TUNING_FILE: hashlib.sha256(tuning_text.encode()).hexdigest()},
         "versions": software_versions(),
     }
+    # what is written must read back as a vehicle and a tuning (the contract with run and batch):
+    # checked on the texts, before anything is in place
+    from filters.tuning import tuning_from_mapping
+    from filters.vehicle import vehicle_from_mapping
+
+    vehicle_from_mapping(tomllib.loads(vehicle_text), out / VEHICLE_FILE)
+    tuning_from_mapping(tomllib.loads(tuning_text), str(out / TUNING_FILE))
     # the three files whole before any is renamed into place (an interruption while writing leaves an
     # earlier calibration whole), calibration.json last, an earlier one removed first: until the new
     # one is in place the folder is not a finished calibration
     atomic_write_files(out, {VEHICLE_FILE: vehicle_text.encode("utf-8"), TUNING_FILE: tuning_text.encode("utf-8"),
                              CALIBRATION_FILE: (json.dumps(record, indent=2, default=_json_default) + "\n").encode("utf-8")},
                        marker=CALIBRATION_FILE)
-    # what was written reads back as the fitted vehicle and tuning (the contract with run and batch)
-    load_vehicle(out / VEHICLE_FILE)
     return CalibrateOutcome(result, hashes, vehicle_path, True, None, elapsed, cpu)
 
 
@@ -343,8 +348,10 @@ def check_out_folder(out_dir: Path, vehicle_path: Path, tuning: str) -> None:
     calibration's own earlier results are replaced, whole."""
     import hashlib
 
+    from filters.tuning import PRESETS
+
     given = {VEHICLE_FILE: ("the start vehicle file", vehicle_path)}
-    if tuning not in ("experiment", "simulation"):
+    if tuning not in PRESETS:
         given[TUNING_FILE] = ("the start tuning file (--tuning)", Path(tuning))
     earlier = earlier_outputs(out_dir)
     for name in (VEHICLE_FILE, TUNING_FILE):

@@ -271,3 +271,22 @@ def test_logs_of_two_vehicles_are_refused_and_copies_of_one_vehicle_file_are_one
     assert result.exit_code == 2, result.output
     assert "the two differ" in result.output and "one vehicle" in result.output
     assert not out2.exists()
+
+
+def test_a_calibrated_file_that_would_not_read_back_is_never_put_in_place(wrong_folder: Path, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    # before: the files were written first and read back after, so a vehicle.toml run cannot load
+    # stood in --out (with its calibration.json) when the check failed
+    import sideslip_cli.calibrate as calibrate_module
+
+    real = calibrate_module.rewrite_vehicle_toml
+
+    def broken(text, values, header=()):
+        return re.sub(r"^(front_cornering_stiffness\s*=\s*)\S+", r"\g<1>-1.0", real(text, values, header), flags=re.M)
+
+    monkeypatch.setattr(calibrate_module, "rewrite_vehicle_toml", broken)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", *_logs(wrong_folder), "--out", str(out), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "front_cornering_stiffness" in result.output
+    assert not out.exists()
