@@ -185,3 +185,36 @@ def test_sigkill_mid_file_write_keeps_old_file(tmp_path: Path) -> None:
     assert len(list(tmp_path.iterdir())) == 2  # the dead writer's hidden temporary
     atomic_write_text(target, "next table\n")
     assert _entries(tmp_path) == ["table.md"]  # ... removed by the next writer
+
+
+def test_several_files_appear_together_marker_last_or_the_old_ones_stay(tmp_path: Path, monkeypatch) -> None:
+    from reports.atomic import atomic_write_files
+
+    for name, text in (("a.toml", "old a"), ("b.toml", "old b"), ("done.json", "old done")):
+        (tmp_path / name).write_text(text)
+    written = atomic_write_files(tmp_path, {"done.json": b"new done", "a.toml": b"new a", "b.toml": b"new b"},
+                                 marker="done.json")
+    assert [p.name for p in written] == ["a.toml", "b.toml", "done.json"]     # the marker goes last
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.toml": "new a", "b.toml": "new b",
+                                                                   "done.json": "new done"}
+    # an interruption while writing the second file: every old file as it was, no temporary left
+    import reports.atomic as atomic
+
+    real = atomic.os.fsync
+    calls = []
+
+    def interrupted(fd):
+        calls.append(fd)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_files(tmp_path, {"a.toml": b"newer a", "b.toml": b"newer b", "done.json": b"newer"},
+                           marker="done.json")
+    monkeypatch.undo()
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.toml": "new a", "b.toml": "new b",
+                                                                   "done.json": "new done"}
+    with pytest.raises(SideslipError, match="existing folder"):
+        atomic_write_files(tmp_path / "missing", {"a.toml": b"x"})
