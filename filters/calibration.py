@@ -90,9 +90,9 @@ INNER_OBSERVER = "kf"
 # lateral excitation: a log whose first unit never turns (straight-line driving) holds nothing on
 # the cornering stiffness, and a fit to it is a fit to the sensors' noise (a "determined" stiffness
 # x2.6 off on two straight simulated runs). Measured as the peak over the counted samples of the
-# first unit's centripetal acceleration u r, averaged over EXCITATION_WINDOW_S (the gyro's noise
-# averaged out: ~0.03 m/s^2 on a straight simulated run, 0.45 m/s^2 on a gentle 3 m lane change at
-# 40 km/h on ice, 1.5-2 m/s^2 on a 70-80 km/h lane change).
+# first unit's centripetal acceleration u r, its median over EXCITATION_WINDOW_S (the gyro's noise
+# and spikes left out: ~0.03 m/s^2 on a straight simulated run, 0.45 m/s^2 on a gentle 3 m lane
+# change at 40 km/h on ice, 1.5-2 m/s^2 on a 70-80 km/h lane change).
 MIN_LATERAL_ACCELERATION_M_S2 = 0.2
 EXCITATION_WINDOW_S = 0.5
 
@@ -177,8 +177,11 @@ class CalibrationResult:
 
 def lateral_excitation_m_s2(log: CalibrationLog, layout: ModelLayout) -> float:
     """Peak |u r| (m/s^2) of the first unit over ``log``'s counted samples, u the speed and r the
-    first unit's yaw rate, each averaged over EXCITATION_WINDOW_S (missing samples skipped); 0.0
-    without a yaw rate or a counted sample."""
+    first unit's yaw rate, as the median over EXCITATION_WINDOW_S around each sample (missing
+    samples skipped; a median, so that a single spike of a gyro is no turn), evaluated every
+    tenth of a window; 0.0 without a yaw rate or a counted sample."""
+    import warnings
+
     rate = log.channels.get(f"{layout.units[0].prefix}_yaw_rate")
     speed = log.channels.get("speed")
     valid = np.asarray(log.valid, bool)
@@ -186,16 +189,19 @@ def lateral_excitation_m_s2(log: CalibrationLog, layout: ModelLayout) -> float:
         return 0.0
     t = np.asarray(log.time_s, float)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    width = max(1, int(round(EXCITATION_WINDOW_S / dt)))
+    half = max(0, int(round(0.5 * EXCITATION_WINDOW_S / dt)))
     a = np.asarray(speed, float) * np.asarray(rate, float)
-    present = np.isfinite(a)
-    kernel = np.ones(width)
-    total = np.convolve(np.where(present, a, 0.0), kernel, mode="same")
-    count = np.convolve(present.astype(float), kernel, mode="same")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
-    peak = np.abs(mean[valid & np.isfinite(mean)])
-    return float(peak.max()) if peak.size else 0.0
+    padded = np.concatenate([np.full(half, np.nan), a, np.full(half, np.nan)])
+    centres = np.arange(0, a.size, max(1, (2 * half + 1) // 10))
+    centres = centres[valid[centres]]
+    if centres.size == 0:
+        return 0.0
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # a window of missing samples only: NaN
+        level = np.abs(np.nanmedian(windows, axis=1))
+    level = level[np.isfinite(level)]
+    return float(level.max()) if level.size else 0.0
 
 
 # ---- folds -------------------------------------------------------------------------------------

@@ -166,6 +166,11 @@ def test_lateral_excitation_is_the_turning_logs_centripetal_acceleration(vehicle
     assert all(lateral_excitation_m_s2(log, vehicle.layout) > 2 * MIN_LATERAL_ACCELERATION_M_S2 for log in logs)
     straight = _straight(vehicle, "straight", 25.0, 7)
     assert lateral_excitation_m_s2(straight, vehicle.layout) < 0.5 * MIN_LATERAL_ACCELERATION_M_S2
+    # a spike of the gyro (one sample of 1 rad/s) is no turn
+    spiked = {**straight.channels, "tractor_yaw_rate": np.asarray(straight.channels["tractor_yaw_rate"]).copy()}
+    spiked["tractor_yaw_rate"][len(straight.time_s) // 2] = 1.0
+    spiked_log = CalibrationLog("spike", straight.time_s, spiked, straight.beta_ref_rad, straight.valid)
+    assert lateral_excitation_m_s2(spiked_log, vehicle.layout) < 0.5 * MIN_LATERAL_ACCELERATION_M_S2
     # counted samples only: a turn outside the RMS mask does not count
     log = logs[0]
     none_counted = CalibrationLog(log.name, log.time_s, log.channels, log.beta_ref_rad, np.zeros_like(log.valid))
