@@ -79,6 +79,13 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
     unusable: list[Path] = []
     hashes: list[dict[str, str]] = []
     first = None
+    from plant.export_csv import is_truth_csv
+
+    truths = [str(p) for p in map(Path, logs) if p.suffix.lower() == ".csv" and p.is_file() and is_truth_csv(p)]
+    if truths:
+        # a shell glob such as day1/*.csv also takes simulate's truth.csv: say what it is, before any work
+        raise UsageError(f"{', '.join(truths)}: a truth table of sideslip-cli simulate, not a log",
+                         hint="leave it out (batch skips such files; a glob such as day1/*_kmh*.csv takes the logs only)")
     for number, log in enumerate(logs, start=1):
         log = Path(log)
         if not log.is_file():

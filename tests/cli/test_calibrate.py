@@ -290,3 +290,16 @@ def test_a_calibrated_file_that_would_not_read_back_is_never_put_in_place(wrong_
     assert result.exit_code == 2, result.output
     assert "front_cornering_stiffness" in result.output
     assert not out.exists()
+
+
+def test_a_simulator_truth_table_among_the_logs_is_named_before_any_work(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: `calibrate day/*.csv` read the logs, then failed on the truth table with "required
+    # channel 'speed' not found ... nearest: kingpin_load_N": as if a log's channel map were wrong
+    every_csv = [str(p) for p in sorted(wrong_folder.glob("*.csv"))]
+    truths = [p for p in every_csv if p.endswith(".truth.csv")]
+    assert truths and len(truths) < len(every_csv)
+    result = CliRunner().invoke(main, ["calibrate", *every_csv, "--out", str(tmp_path / "cal"), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "a truth table of sideslip-cli simulate, not a log" in result.output
+    assert all(Path(t).name in result.output for t in truths) and "reading" not in result.output
+    assert not (tmp_path / "cal").exists()
