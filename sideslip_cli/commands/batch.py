@@ -49,10 +49,17 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
         for line in scan.skipped_lines(Path(folder).resolve()):
             console.note(line)
 
-    with locked_results_folder(out_dir, "batch"), console.kernel_compilation_notice(engine):
-        # (the compile notice is said where the logs run in this process)
-        result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
-                           scheduler=scheduler, quiet=console.settings().quiet, on_scan=said)
+    existed = Path(out_dir).exists()
+    try:
+        with locked_results_folder(out_dir, "batch"), console.kernel_compilation_notice(engine):
+            # (the compile notice is said where the logs run in this process)
+            result = run_batch(folder, options, jobs=jobs, pattern=pattern, executor=executor,
+                               scheduler=scheduler, quiet=console.settings().quiet, on_scan=said)
+    except BaseException:
+        # no logs, bad usage, Ctrl-C before any result: a results folder made for this batch goes again if empty
+        if not existed and Path(out_dir).is_dir() and not any(Path(out_dir).iterdir()):
+            Path(out_dir).rmdir()
+        raise
     left_out_note(current_result_folders(out_dir).left_out)
     for message in dict.fromkeys(m for outcome in result.outcomes for m in outcome.notes):
         console.note(message)                  # once per batch, not once per log

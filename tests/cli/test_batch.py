@@ -140,3 +140,14 @@ def test_jobs_below_one_is_bad_usage_not_silently_the_default(log_folder: Path, 
 
     with pytest.raises(UsageError, match="--jobs must be at least 1"):
         run_batch(log_folder, RunOptions(out_dir=tmp_path / "out"), jobs=0)
+
+
+def test_a_folder_without_logs_is_bad_usage_and_leaves_no_results_folder(tmp_path: Path) -> None:
+    # before: exit 2 "no logs found", and an empty --out folder stayed behind
+    empty = tmp_path / "day"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("nothing here yet\n")
+    result = CliRunner().invoke(main, ["batch", str(empty), "--out", str(tmp_path / "out"), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "no logs found" in result.output
+    assert not (tmp_path / "out").exists()
