@@ -87,6 +87,11 @@ MAX_BOOST = 1e6
 # see (a flat direction) stays near its start instead of taking a large step for nothing
 RIDGE = 1e-3
 INNER_OBSERVER = "kf"
+# a stiffness whose relative uncertainty from the curvature is this or more is not determined by the
+# logs (the objective is flat along it, e.g. a trailer without a yaw-rate gyro, or very short logs):
+# it keeps its start value in every fit instead of a value it barely moves the residual for (x2.6 on
+# the trailer of three 0.5 s simulated runs, "+-184 %")
+UNDETERMINED_REL_SIGMA = 0.5
 # lateral excitation: a log whose first unit never turns (straight-line driving) holds nothing on
 # the cornering stiffness, and a fit to it is a fit to the sensors' noise (a "determined" stiffness
 # x2.6 off on two straight simulated runs). Measured as the peak over the counted samples of the
@@ -150,6 +155,10 @@ class FittedValue:
     rel_sigma_folds: float                 # spread of the folds' factors (log), nan with one fold
     fold_values: list[float]
     unit: str
+    # a stiffness the logs do not determine (rel_sigma_curvature >= UNDETERMINED_REL_SIGMA) keeps its
+    # start value in every fit: value/factor are then the start, fitted_factor what the fit found
+    kept_start: bool = False
+    fitted_factor: float | None = None
 
 
 @dataclass
@@ -581,6 +590,11 @@ def _curvature_sigma(jac: tuple[np.ndarray, np.ndarray] | None, P: int) -> np.nd
     return np.where((d > 0) & np.isfinite(d), np.sqrt(np.abs(d)), np.inf)
 
 
+def _at_bound(factor: float, bounds: tuple[float, float]) -> bool:
+    """Whether a fitted factor stopped at a bound of its search."""
+    return any(abs(math.log(factor / b)) < 1e-6 for b in bounds)
+
+
 def _fitted_values(names, starts, theta, jac_final, unit) -> list[FittedValue]:
     F = theta.shape[0]
     sig = _curvature_sigma(jac_final, len(names))
@@ -728,6 +742,16 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
                              hint="use a tuning file with every observer's table (see filters/tuning.toml)")
         theta_c, _, jac = _lm(stage, stage1_train, iterations, tol, progress, counter)
         stiffness = _fitted_values(stage.params, starts_c, theta_c, jac[-1], "N/rad")
+        for g, fv in enumerate(stiffness):
+            if not fv.rel_sigma_curvature < UNDETERMINED_REL_SIGMA and not _at_bound(fv.factor, STIFFNESS_BOUNDS):
+                # (one stopped at a bound is pushed there by the logs, not free: its note below)
+                # the objective is flat along it: every fit (folds too, so that the held-out RMS scores
+                # what is written) keeps the start value
+                notes.append(f"the {fv.name} stiffness is not determined by these logs (relative uncertainty "
+                             f"{fv.rel_sigma_curvature:.0%}: it barely changes the residuals): kept at its start value "
+                             f"{fv.start:.6g} {fv.unit} (the fit's x{fv.factor:.3g} is not applied)")
+                stiffness[g] = replace(fv, value=fv.start, factor=1.0, kept_start=True, fitted_factor=fv.factor)
+                theta_c[:, g] = 0.0
     fold_vehicles = [scaled_vehicle(vehicle, np.exp(theta_c[f])) for f in range(F)]
 
     # stage 2: Q scales per observer, with each fit's own vehicle
@@ -790,13 +814,10 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         training[name] = {"start": math.degrees(math.sqrt(tr_start / max(n_tr, 1))),
                           "fitted": math.degrees(math.sqrt(tr_fit / max(n_tr, 1))), "samples": n_tr}
     for fv in stiffness:
-        if any(abs(math.log(fv.factor / b)) < 1e-6 for b in STIFFNESS_BOUNDS):
+        if _at_bound(fv.factor, STIFFNESS_BOUNDS):
             notes.append(f"the {fv.name} stiffness stopped at the bound of the search (x{fv.factor:.3g} the start): "
                          "the stiffness alone cannot fit these logs; check the axle positions, masses and the "
                          "sensors' signs and scales before trusting it")
-        elif not fv.rel_sigma_curvature < 0.5:
-            notes.append(f"the {fv.name} stiffness is poorly determined by these logs "
-                         f"(relative uncertainty {fv.rel_sigma_curvature:.0%}): it barely changes the sideslip")
     return CalibrationResult(vehicle=fold_vehicles[-1], tuning=tunings[-1], stiffness=stiffness, q_scales=q_scales,
                              noise=noise, folds=plan, held_out_rms_deg=held_out, training_rms_deg=training,
                              passes=counter["passes"], variant_runs=counter["variant_runs"], notes=notes)

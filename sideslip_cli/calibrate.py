@@ -214,7 +214,8 @@ def _finite(x: float) -> float | None:
 def _fitted_json(values) -> list[dict[str, Any]]:
     return [{"name": v.name, "start": v.start, "fitted": v.value, "factor": v.factor, "unit": v.unit,
              "relative_sigma_curvature": _finite(v.rel_sigma_curvature),
-             "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values} for v in values]
+             "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values,
+             "kept_start": v.kept_start, "fitted_factor_not_applied": v.fitted_factor} for v in values]
 
 
 # a relative uncertainty above this (1000 %) is written as "not determined": the objective is flat
@@ -222,6 +223,11 @@ UNDETERMINED_REL_SIGMA = 10.0
 
 
 def _uncertainty_text(v) -> str:
+    if v.kept_start:
+        return (f"kept at the start: not determined by the logs (+-{v.rel_sigma_curvature:.0%} curvature; "
+                f"the fit's x{v.fitted_factor:.3g} not applied)" if math.isfinite(v.rel_sigma_curvature) else
+                f"kept at the start: not determined by the logs (flat objective; the fit's x{v.fitted_factor:.3g} "
+                "not applied)")
     parts = []
     if math.isfinite(v.rel_sigma_curvature) and v.rel_sigma_curvature <= UNDETERMINED_REL_SIGMA:
         parts.append(f"+-{v.rel_sigma_curvature:.1%} (curvature)")
@@ -264,7 +270,10 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     out = Path(options.out_dir)
     groups = stiffness_groups(start_vehicle)
     values: dict[TomlLocation, float] = {}
+    kept = {v.name for v in result.stiffness if v.kept_start}
     for group in groups:
+        if group.name in kept:
+            continue            # not determined by the logs: the user's value stays as written
         for loc, value in zip(group.locations, field_values(result.vehicle, group)):
             values[loc] = value
     header = [f"Calibrated by sideslip-cli {__version__} calibrate, {created}, from {vehicle_path.name}:",

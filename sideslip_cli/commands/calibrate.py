@@ -95,7 +95,9 @@ def command(logs: tuple[Path, ...], out_dir: Path, config_path: Path | None, obs
                  f"{outcome.elapsed_s:.1f} s wall, {outcome.cpu_s:.1f} s CPU")
     console.info("  cornering stiffness (group)   start N/rad   fitted N/rad   rel. sigma (curvature, folds)")
     for v in result.stiffness:
-        console.info(f"  {v.name:28s} {v.start:12.6g}  {v.value:13.6g}   {v.rel_sigma_curvature:7.1%} {v.rel_sigma_folds:7.1%}")
+        kept = "   kept at the start (not determined)" if v.kept_start else ""
+        console.info(f"  {v.name:28s} {v.start:12.6g}  {v.value:13.6g}   {v.rel_sigma_curvature:7.1%} {v.rel_sigma_folds:7.1%}"
+                     + kept)
     for name, fitted in result.q_scales.items():
         console.info(f"  {name} Q scale: " + ", ".join(f"{v.name} x{v.factor:.3g}" for v in fitted))
     console.info("  held-out RMS sideslip error (deg): observer  start  fitted")

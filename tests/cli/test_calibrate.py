@@ -303,3 +303,28 @@ def test_a_simulator_truth_table_among_the_logs_is_named_before_any_work(wrong_f
     assert "a truth table of sideslip-cli simulate, not a log" in result.output
     assert all(Path(t).name in result.output for t in truths) and "reading" not in result.output
     assert not (tmp_path / "cal").exists()
+
+
+def test_a_stiffness_the_logs_do_not_determine_stays_as_the_user_wrote_it(wrong_folder: Path, tmp_path: Path) -> None:
+    # short runs with the trailer's sensors unmapped: nothing determines the trailer's stiffness; its
+    # line of the user's vehicle.toml stays as written and the header says why
+    config = wrong_folder / "sideslip.toml"
+    config.write_text(re.sub(r"^trailer_\w+\s*=.*$", "", config.read_text(encoding="utf-8"), flags=re.M),
+                      encoding="utf-8")
+    logs = _logs(wrong_folder)
+    for log in logs:
+        frame = pd.read_csv(log)
+        t = frame[frame.columns[0]] - frame[frame.columns[0]].iloc[0]
+        frame[(t >= 1.0) & (t < 2.5)].to_csv(log, index=False)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert result.exit_code == 0, result.output
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    kept = [v for v in record["stiffness"] if v["kept_start"]]
+    assert [v["name"] for v in kept] == ["trailer"], record["stiffness"]
+    start_line = next(line for line in (wrong_folder / "vehicle.toml").read_text(encoding="utf-8").splitlines()
+                      if line.startswith("axle_cornering_stiffness"))
+    text = (out / "vehicle.toml").read_text(encoding="utf-8")
+    assert start_line in text.splitlines()
+    assert "kept at the start: not determined by the logs" in text
+    assert "not determined" in result.output

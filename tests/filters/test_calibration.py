@@ -177,6 +177,33 @@ def test_lateral_excitation_is_the_turning_logs_centripetal_acceleration(vehicle
     assert lateral_excitation_m_s2(none_counted, vehicle.layout) == 0.0
 
 
+def test_a_stiffness_the_logs_do_not_determine_keeps_its_start_value(vehicle):
+    # 1.5 s runs without the trailer's sensors: nothing sees the trailer's stiffness (relative
+    # uncertainty ~50x); before, its fitted factor was written anyway (x2.6 "+-184 %" on three 0.5 s
+    # simulated runs) and a batch on the calibrated file used it
+    short = [simulated_log(vehicle, "lane change 20 m/s", lambda t, **k: lane_change_steer(t, period_s=2.5, **k),
+                           20.0, 1.5, 1, 0.02),
+             simulated_log(vehicle, "j-turn 15 m/s", lambda t, **k: j_turn_steer(t, ramp_s=1.0, **k), 15.0, 1.5, 2,
+                           0.025)]
+    no_trailer = [CalibrationLog(log.name, log.time_s, {k: v for k, v in log.channels.items()
+                                                        if not k.startswith("trailer_")}, log.beta_ref_rad, log.valid)
+                  for log in short]
+    wrong = scaled_vehicle(vehicle, [1.4, 1.4, 1.4])
+    result = calibrate(no_trailer, wrong, load_tuning("experiment"), ("kf",), folds=2, iterations=2,
+                       engine=engine_for(), fit_q=False)
+    by_name = {fv.name: fv for fv in result.stiffness}
+    trailer = by_name["trailer"]
+    assert trailer.kept_start and not trailer.rel_sigma_curvature < 0.5
+    assert trailer.value == trailer.start and trailer.factor == 1.0 and trailer.fitted_factor != 1.0
+    groups = stiffness_groups(wrong)
+    assert group_stiffness(result.vehicle, groups[2]) == pytest.approx(group_stiffness(wrong, groups[2]))
+    assert any("trailer stiffness is not determined" in note and "kept at its start value" in note
+               for note in result.notes)
+    # the determined ones are fitted as before, and the held-out RMS scores what is written
+    assert not by_name["tractor front"].kept_start and by_name["tractor front"].factor < 0.85
+    assert result.held_out_rms_deg["kf"]["fitted"] < result.held_out_rms_deg["kf"]["start"]
+
+
 def test_one_long_log_is_folded_by_time_blocks(vehicle, logs):
     one = logs[0]
     folds = make_folds([one], folds=3)
