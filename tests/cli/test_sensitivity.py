@@ -85,7 +85,7 @@ def test_a_grid_that_cannot_be_swept_exits_2_before_the_sweep(log_folder: Path, 
 def test_one_value_of_a_parameter_is_a_one_column_sweep(log_folder: Path, tmp_path: Path) -> None:
     log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" in p.name)
     result = CliRunner().invoke(main, ["sensitivity", str(log), "--parameter", "trailer.yaw_inertia", "--factors", "1",
-                                       "--out", str(tmp_path / "out"), "--engine", "numpy"])
+                                       "--no-plots", "--out", str(tmp_path / "out"), "--engine", "numpy"])
     assert result.exit_code == 0, result.output
     table = pd.read_csv(tmp_path / "out" / f"{log.stem}.sensitivity" / "sensitivity.csv")
     assert list(table["factor"]) == [1.0] and table["rms_deg"].notna().all()
