@@ -60,7 +60,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from filters.calibration_groups import group_stiffness, scaled_vehicle, stiffness_groups
-from filters.errors import UsageError
+from filters.errors import EstimationError, UsageError
 from filters.layout import MEASUREMENT_CHANNELS, SENSOR_KINDS, ModelLayout
 from filters.noise import noise_variance
 from filters.reference import wrap_angle_rad
@@ -87,6 +87,23 @@ MAX_BOOST = 1e6
 # see (a flat direction) stays near its start instead of taking a large step for nothing
 RIDGE = 1e-3
 INNER_OBSERVER = "kf"
+# a stiffness whose relative uncertainty from the curvature is this or more is not determined by the
+# logs (the objective is flat along it, e.g. a trailer without a yaw-rate gyro, or very short logs):
+# it keeps its start value in every fit instead of a value it barely moves the residual for (x2.6 on
+# the trailer of three 0.5 s simulated runs, "+-184 %")
+UNDETERMINED_REL_SIGMA = 0.5
+# lateral excitation: a log whose first unit never turns (straight-line driving) holds nothing on
+# the cornering stiffness, and a fit to it is a fit to the sensors' noise (a "determined" stiffness
+# x2.6 off on two straight simulated runs). Measured as the peak over the counted samples of the
+# first unit's centripetal acceleration u r, its median over EXCITATION_WINDOW_S (the gyro's noise
+# and spikes left out: ~0.03 m/s^2 on a straight simulated run, 0.45 m/s^2 on a gentle 3 m lane
+# change at 40 km/h on ice, 1.5-2 m/s^2 on a 70-80 km/h lane change).
+MIN_LATERAL_ACCELERATION_M_S2 = 0.2
+EXCITATION_WINDOW_S = 0.5
+
+
+class NothingToFit(EstimationError):
+    """The logs hold no information on what calibrate fits (no cornering): nothing is fitted (exit 1)."""
 
 
 def following_units(layout: ModelLayout):
@@ -138,6 +155,10 @@ class FittedValue:
     rel_sigma_folds: float                 # spread of the folds' factors (log), nan with one fold
     fold_values: list[float]
     unit: str
+    # a stiffness the logs do not determine (rel_sigma_curvature >= UNDETERMINED_REL_SIGMA) keeps its
+    # start value in every fit: value/factor are then the start, fitted_factor what the fit found
+    kept_start: bool = False
+    fitted_factor: float | None = None
 
 
 @dataclass
@@ -161,6 +182,35 @@ class CalibrationResult:
             if not (math.isfinite(rms["fitted"]) and rms["fitted"] <= rms["start"]):
                 out.append(name)
         return out
+
+
+def lateral_excitation_m_s2(log: CalibrationLog, layout: ModelLayout) -> float:
+    """Peak |u r| (m/s^2) of the first unit over ``log``'s counted samples, u the speed and r the
+    first unit's yaw rate, as the median over EXCITATION_WINDOW_S around each sample (missing
+    samples skipped; a median, so that a single spike of a gyro is no turn), evaluated every
+    tenth of a window; 0.0 without a yaw rate or a counted sample."""
+    import warnings
+
+    rate = log.channels.get(f"{layout.units[0].prefix}_yaw_rate")
+    speed = log.channels.get("speed")
+    valid = np.asarray(log.valid, bool)
+    if rate is None or speed is None or not valid.any():
+        return 0.0
+    t = np.asarray(log.time_s, float)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    half = max(0, int(round(0.5 * EXCITATION_WINDOW_S / dt)))
+    a = np.asarray(speed, float) * np.asarray(rate, float)
+    padded = np.concatenate([np.full(half, np.nan), a, np.full(half, np.nan)])
+    centres = np.arange(0, a.size, max(1, (2 * half + 1) // 10))
+    centres = centres[valid[centres]]
+    if centres.size == 0:
+        return 0.0
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # a window of missing samples only: NaN
+        level = np.abs(np.nanmedian(windows, axis=1))
+    level = level[np.isfinite(level)]
+    return float(level.max()) if level.size else 0.0
 
 
 # ---- folds -------------------------------------------------------------------------------------
@@ -540,6 +590,11 @@ def _curvature_sigma(jac: tuple[np.ndarray, np.ndarray] | None, P: int) -> np.nd
     return np.where((d > 0) & np.isfinite(d), np.sqrt(np.abs(d)), np.inf)
 
 
+def _at_bound(factor: float, bounds: tuple[float, float]) -> bool:
+    """Whether a fitted factor stopped at a bound of its search."""
+    return any(abs(math.log(factor / b)) < 1e-6 for b in bounds)
+
+
 def _fitted_values(names, starts, theta, jac_final, unit) -> list[FittedValue]:
     F = theta.shape[0]
     sig = _curvature_sigma(jac_final, len(names))
@@ -613,13 +668,22 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
 
     ``iterations``: Levenberg-Marquardt iterations per stage (two passes each, plus one for the
     final curvature): the fixed evaluation budget. Raises UsageError when no log has counted
-    samples (no INS reference)."""
+    samples (no INS reference), :class:`NothingToFit` when no log turns (straight-line driving:
+    ``lateral_excitation_m_s2`` below MIN_LATERAL_ACCELERATION_M_S2 on every log)."""
     logs = list(logs)
     if not logs:
         raise UsageError("calibrate needs at least one log")
     if not any(np.any(log.valid) for log in logs):
         raise UsageError("no log has samples that count for the RMS (an INS reference, speed above min_speed)",
                          hint="calibrate needs logs with the lateral_speed channel")
+    excitation = [lateral_excitation_m_s2(log, vehicle.layout) for log in logs]
+    straight = [log.name for log, a in zip(logs, excitation) if not a >= MIN_LATERAL_ACCELERATION_M_S2]
+    if len(straight) == len(logs):
+        raise NothingToFit(
+            f"nothing to fit: no log turns (peak lateral acceleration u r {max(excitation):.2f} m/s^2, below "
+            f"{MIN_LATERAL_ACCELERATION_M_S2} m/s^2: straight-line driving holds no information on the cornering "
+            "stiffness); nothing fitted",
+            hint="calibrate on lane changes and J-turns (docs/test-day-calibration.md)")
     plan = make_folds(logs, folds, cv, holdout)
     K = plan.count
     # training masks: fold f fits on every counted sample it does not hold out; the last fit on all
@@ -628,6 +692,10 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
     F = K + 1
     counter = {"passes": 0, "variant_runs": 0}
     notes: list[str] = []
+    if straight:
+        notes.append(f"{', '.join(straight)}: straight-line driving (peak lateral acceleration below "
+                     f"{MIN_LATERAL_ACCELERATION_M_S2} m/s^2): no information on the stiffness; a fold fitted "
+                     "on such logs alone is a fit to the sensors' noise")
     fitted_tuning, noise = pooled_noise(logs, tuning, vehicle)
     groups = stiffness_groups(vehicle)
     starts_c = [group_stiffness(vehicle, g) for g in groups]
@@ -674,6 +742,16 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
                              hint="use a tuning file with every observer's table (see filters/tuning.toml)")
         theta_c, _, jac = _lm(stage, stage1_train, iterations, tol, progress, counter)
         stiffness = _fitted_values(stage.params, starts_c, theta_c, jac[-1], "N/rad")
+        for g, fv in enumerate(stiffness):
+            if not fv.rel_sigma_curvature < UNDETERMINED_REL_SIGMA and not _at_bound(fv.factor, STIFFNESS_BOUNDS):
+                # (one stopped at a bound is pushed there by the logs, not free: its note below)
+                # the objective is flat along it: every fit (folds too, so that the held-out RMS scores
+                # what is written) keeps the start value
+                notes.append(f"the {fv.name} stiffness is not determined by these logs (relative uncertainty "
+                             f"{fv.rel_sigma_curvature:.0%}: it barely changes the residuals): kept at its start value "
+                             f"{fv.start:.6g} {fv.unit} (the fit's x{fv.factor:.3g} is not applied)")
+                stiffness[g] = replace(fv, value=fv.start, factor=1.0, kept_start=True, fitted_factor=fv.factor)
+                theta_c[:, g] = 0.0
     fold_vehicles = [scaled_vehicle(vehicle, np.exp(theta_c[f])) for f in range(F)]
 
     # stage 2: Q scales per observer, with each fit's own vehicle
@@ -736,13 +814,10 @@ def calibrate(logs: Sequence[CalibrationLog], vehicle: Vehicle, tuning: Tuning, 
         training[name] = {"start": math.degrees(math.sqrt(tr_start / max(n_tr, 1))),
                           "fitted": math.degrees(math.sqrt(tr_fit / max(n_tr, 1))), "samples": n_tr}
     for fv in stiffness:
-        if any(abs(math.log(fv.factor / b)) < 1e-6 for b in STIFFNESS_BOUNDS):
+        if _at_bound(fv.factor, STIFFNESS_BOUNDS):
             notes.append(f"the {fv.name} stiffness stopped at the bound of the search (x{fv.factor:.3g} the start): "
                          "the stiffness alone cannot fit these logs; check the axle positions, masses and the "
                          "sensors' signs and scales before trusting it")
-        elif not fv.rel_sigma_curvature < 0.5:
-            notes.append(f"the {fv.name} stiffness is poorly determined by these logs "
-                         f"(relative uncertainty {fv.rel_sigma_curvature:.0%}): it barely changes the sideslip")
     return CalibrationResult(vehicle=fold_vehicles[-1], tuning=tunings[-1], stiffness=stiffness, q_scales=q_scales,
                              noise=noise, folds=plan, held_out_rms_deg=held_out, training_rms_deg=training,
                              passes=counter["passes"], variant_runs=counter["variant_runs"], notes=notes)

@@ -95,7 +95,8 @@ def scan_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
 
     Hidden folders and ``exclude`` (the results folder, when it lies inside) are not searched;
     a hidden entry is counted once, not walked. With ``pattern`` the files it does not match are
-    the user's choice and not listed.
+    the user's choice and not listed; of those it matches, files that are no log (config and
+    database files, result and truth files: :func:`skip_reason`) are still left out and listed.
     """
     folder = Path(folder)
     excluded = [Path(p).resolve() for p in exclude]
@@ -116,8 +117,16 @@ def scan_logs(folder: Path, pattern: str | None = None, exclude: Iterable[Path] 
             path = root_path / name
             if pattern is not None:
                 rel = path.relative_to(folder).as_posix()
-                if fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern):
+                if not (fnmatch.fnmatch(rel, pattern) or fnmatch.fnmatch(name, pattern)):
+                    continue
+                # the pattern chooses among the logs: a file sideslip-cli knows is none (a sideslip.toml,
+                # a database, a result or truth file that "day1/*" also matches) is still left out and
+                # said, not failed as a log; a suffix it does not know is the user's choice
+                reason = skip_reason(path)
+                if reason is None or reason == SKIP_SUFFIX:
                     scan.logs.append(path)
+                else:
+                    scan.skipped.setdefault(reason, []).append(path)
                 continue
             reason = skip_reason(path)
             if reason is None:
@@ -362,6 +371,9 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     from reports.atomic import atomic_write_text
     from reports.batch_report import FAILURE_COLUMNS, FAILURES_CSV, rebuild_report, write_manifest
 
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, found {jobs}",
+                         hint="leave it out for one process per core")
     folder = Path(folder).resolve()
     if not folder.is_dir():
         raise UsageError(f"{folder} is not a folder", hint="give the folder that holds the logs")
@@ -377,7 +389,7 @@ def run_batch(folder: Path, options: RunOptions, *, jobs: int | None = None, pat
     names = result_folder_names(logs, folder)
     work = [(log, names[log], log.relative_to(folder).as_posix()) for log in logs]
     progress = Progress(len(work), stream=progress_stream, quiet=quiet)
-    n_jobs = jobs if jobs and jobs > 0 else (os.cpu_count() or 1)
+    n_jobs = jobs if jobs is not None else (os.cpu_count() or 1)
     if executor == "local":
         outcomes = _run_local(work, options, n_jobs, progress.update)
     elif executor == "dask":

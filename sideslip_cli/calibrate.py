@@ -29,7 +29,7 @@ from filters.calibration import CalibrationLog, CalibrationResult, calibrate
 from filters.calibration_groups import TomlLocation, field_values, stiffness_groups
 from filters.errors import ConfigError, SideslipError, UsageError
 from filters.layout import OBSERVERS
-from filters.vehicle import Vehicle, load_vehicle
+from filters.vehicle import Vehicle
 from sideslip_cli import __version__
 from sideslip_cli.pipeline import RunOptions, prepare, prepare_setup, sha256_file, software_versions
 
@@ -76,8 +76,16 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
     run_options = RunOptions(config_path=options.config_path, tuning=options.tuning, rate_hz=options.rate_hz,
                              observers=options.observers)
     ready: list[CalibrationLog] = []
+    unusable: list[Path] = []
     hashes: list[dict[str, str]] = []
     first = None
+    from plant.export_csv import is_truth_csv
+
+    truths = [str(p) for p in map(Path, logs) if p.suffix.lower() == ".csv" and p.is_file() and is_truth_csv(p)]
+    if truths:
+        # a shell glob such as day1/*.csv also takes simulate's truth.csv: say what it is, before any work
+        raise UsageError(f"{', '.join(truths)}: a truth table of sideslip-cli simulate, not a log",
+                         hint="leave it out (batch skips such files; a glob such as day1/*_kmh*.csv takes the logs only)")
     for number, log in enumerate(logs, start=1):
         log = Path(log)
         if not log.is_file():
@@ -95,18 +103,28 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
         setup = prepare_setup(log, run_options)
         if first is None:
             first = setup
-        elif Path(setup.config.vehicle_path).resolve() != Path(first.config.vehicle_path).resolve():
+        elif (Path(setup.config.vehicle_path).resolve() != Path(first.config.vehicle_path).resolve()
+              and sha256_file(Path(setup.config.vehicle_path)) != sha256_file(Path(first.config.vehicle_path))):
+            # another vehicle file: another vehicle (a byte-identical copy beside each log, as simulate
+            # writes them, is the same one)
             raise UsageError(f"{log}: its sideslip.toml names {setup.config.vehicle_path}, the first log's "
-                             f"{first.config.vehicle_path}", hint="calibrate the logs of one vehicle together")
+                             f"{first.config.vehicle_path}, and the two differ",
+                             hint="calibrate the logs of one vehicle together")
         aligned = import_log(log, setup.config, rate_hz=options.rate_hz or setup.config.rate_hz,
                              wheel_radius_m=setup.vehicle.rolling_radius)
         p = prepare(aligned, setup)
         if not p.valid.any():
-            raise SideslipError("no sample counts for the RMS (no INS reference, or below min_speed)", path=log,
-                                hint="calibrate needs logs with the lateral_speed or the sideslip channel")
+            unusable.append(log)      # every such log is named at once, after reading them all
+            continue
         ready.append(CalibrationLog(name=log.name, time_s=p.time_s, channels=p.observer_channels,
                                     beta_ref_rad=p.beta_ref_rad, valid=p.valid,
                                     min_speed_m_s=setup.config.min_speed_m_s))
+    if unusable:
+        shown = ", ".join(str(p) for p in unusable)
+        raise SideslipError(f"no sample counts for the RMS in {len(unusable)} of {len(logs)} log(s) (no reference "
+                            f"sideslip: lateral_speed or sideslip missing or empty, or all below min_speed): {shown}",
+                            hint="calibrate needs the INS on every log: leave those out, or map lateral_speed "
+                                 "in their sideslip.toml")
     names = [r.name for r in ready]
     if len(set(names)) != len(names):   # fold descriptions name logs: keep them apart
         ready = [CalibrationLog(**{**r.__dict__, "name": h["path"]}) for r, h in zip(ready, hashes)]
@@ -196,7 +214,8 @@ def _finite(x: float) -> float | None:
 def _fitted_json(values) -> list[dict[str, Any]]:
     return [{"name": v.name, "start": v.start, "fitted": v.value, "factor": v.factor, "unit": v.unit,
              "relative_sigma_curvature": _finite(v.rel_sigma_curvature),
-             "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values} for v in values]
+             "relative_sigma_folds": _finite(v.rel_sigma_folds), "fold_values": v.fold_values,
+             "kept_start": v.kept_start, "fitted_factor_not_applied": v.fitted_factor} for v in values]
 
 
 # a relative uncertainty above this (1000 %) is written as "not determined": the objective is flat
@@ -204,6 +223,11 @@ UNDETERMINED_REL_SIGMA = 10.0
 
 
 def _uncertainty_text(v) -> str:
+    if v.kept_start:
+        return (f"kept at the start: not determined by the logs (+-{v.rel_sigma_curvature:.0%} curvature; "
+                f"the fit's x{v.fitted_factor:.3g} not applied)" if math.isfinite(v.rel_sigma_curvature) else
+                f"kept at the start: not determined by the logs (flat objective; the fit's x{v.fitted_factor:.3g} "
+                "not applied)")
     parts = []
     if math.isfinite(v.rel_sigma_curvature) and v.rel_sigma_curvature <= UNDETERMINED_REL_SIGMA:
         parts.append(f"+-{v.rel_sigma_curvature:.1%} (curvature)")
@@ -220,11 +244,12 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     calibration.json. Raises :class:`CalibrationRefused` (exit 1, nothing written) when an
     observer's held-out RMS after the fit is worse than the start's."""
     from filters.tuning import tuning_toml_text
-    from reports.atomic import atomic_write_text
+    from reports.atomic import atomic_write_files
 
     started, cpu0 = time.perf_counter(), time.process_time()
     ready, setup, hashes = load_logs(logs, options, progress)
     vehicle_path = Path(setup.config.vehicle_path)
+    check_out_folder(Path(options.out_dir), vehicle_path, options.tuning)
     start_vehicle: Vehicle = setup.vehicle
     engine, note = calibration_engine(options, ready)
     if note is not None and progress is not None:
@@ -245,7 +270,10 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
     out = Path(options.out_dir)
     groups = stiffness_groups(start_vehicle)
     values: dict[TomlLocation, float] = {}
+    kept = {v.name for v in result.stiffness if v.kept_start}
     for group in groups:
+        if group.name in kept:
+            continue            # not determined by the logs: the user's value stays as written
         for loc, value in zip(group.locations, field_values(result.vehicle, group)):
             values[loc] = value
     header = [f"Calibrated by sideslip-cli {__version__} calibrate, {created}, from {vehicle_path.name}:",
@@ -302,14 +330,62 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
                     TUNING_FILE: hashlib.sha256(tuning_text.encode()).hexdigest()},
         "versions": software_versions(),
     }
-    # a stale calibration.json first: until the new one is written the folder is not a finished one
-    (out / CALIBRATION_FILE).unlink(missing_ok=True)
-    atomic_write_text(out / VEHICLE_FILE, vehicle_text)
-    atomic_write_text(out / TUNING_FILE, tuning_text)
-    atomic_write_text(out / CALIBRATION_FILE, json.dumps(record, indent=2, default=_json_default) + "\n")
-    # what was written reads back as the fitted vehicle and tuning (the contract with run and batch)
-    load_vehicle(out / VEHICLE_FILE)
+    # what is written must read back as a vehicle and a tuning (the contract with run and batch):
+    # checked on the texts, before anything is in place
+    from filters.tuning import tuning_from_mapping
+    from filters.vehicle import vehicle_from_mapping
+
+    vehicle_from_mapping(tomllib.loads(vehicle_text), out / VEHICLE_FILE)
+    tuning_from_mapping(tomllib.loads(tuning_text), str(out / TUNING_FILE))
+    # the three files whole before any is renamed into place (an interruption while writing leaves an
+    # earlier calibration whole), calibration.json last, an earlier one removed first: until the new
+    # one is in place the folder is not a finished calibration
+    atomic_write_files(out, {VEHICLE_FILE: vehicle_text.encode("utf-8"), TUNING_FILE: tuning_text.encode("utf-8"),
+                             CALIBRATION_FILE: (json.dumps(record, indent=2, default=_json_default) + "\n").encode("utf-8")},
+                       marker=CALIBRATION_FILE)
     return CalibrateOutcome(result, hashes, vehicle_path, True, None, elapsed, cpu)
+
+
+def earlier_outputs(out_dir: Path) -> dict[str, str]:
+    """{file name: SHA-256} of the files an earlier calibration wrote into ``out_dir`` (its
+    calibration.json's ``outputs``); empty without a readable one."""
+    try:
+        record = json.loads((out_dir / CALIBRATION_FILE).read_text(encoding="utf-8"))
+        outputs = record.get("outputs", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {str(k): str(v) for k, v in outputs.items()} if isinstance(outputs, dict) else {}
+
+
+def check_out_folder(out_dir: Path, vehicle_path: Path, tuning: str) -> None:
+    """Raise UsageError (exit 2, before any fit) when writing into ``out_dir`` would replace a file
+    the user gave: the start vehicle file or tuning file themselves, or a vehicle.toml / tuning.toml
+    that no earlier calibration there wrote (its calibration.json records what it wrote). A
+    calibration's own earlier results are replaced, whole."""
+    import hashlib
+
+    from filters.tuning import PRESETS
+
+    given = {VEHICLE_FILE: ("the start vehicle file", vehicle_path)}
+    if tuning not in PRESETS:
+        given[TUNING_FILE] = ("the start tuning file (--tuning)", Path(tuning))
+    earlier = earlier_outputs(out_dir)
+    for name in (VEHICLE_FILE, TUNING_FILE):
+        target = out_dir / name
+        if not target.exists():
+            continue
+        what, source = given.get(name, (None, None))
+        if source is not None and source.exists() and target.resolve() == source.resolve():
+            raise UsageError(f"--out {out_dir} holds {what} {source}: the calibrated {name} would replace the file "
+                             "it is calibrated from", hint="choose another --out (a new folder)")
+        try:
+            digest = hashlib.sha256(target.read_bytes()).hexdigest()
+        except OSError:
+            digest = None
+        if digest is None or earlier.get(name) != digest:
+            raise UsageError(f"calibrate --out would replace this {name}, which no calibration wrote (the folder's "
+                             f"{CALIBRATION_FILE} does not record it)",
+                             path=target, hint="choose another --out (a new folder), or move that file")
 
 
 def _json_default(value: Any) -> Any:

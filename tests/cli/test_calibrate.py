@@ -172,3 +172,159 @@ def test_vehicle_rewrite_changes_only_the_located_values() -> None:
     assert tomllib.loads(out)["tractor"]["mass"] == 7500.0 and "# mine" in out
     with pytest.raises(ConfigError, match="cannot find"):
         rewrite_vehicle_toml(text, {TomlLocation("tractor", "rear_cornering_stiffness"): 1.0})
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_out_holding_the_users_own_files_is_refused_before_the_fit(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: --out the day's folder replaced the start vehicle.toml itself (and a tuning.toml of the
+    # user's) with the calibrated ones, exit 0: the file the fit was made from was gone
+    logs = _logs(wrong_folder)
+    before = _hashes(wrong_folder)
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(wrong_folder), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "start vehicle file" in result.output and "choose another --out" in result.output
+    assert _hashes(wrong_folder) == before
+    # a tuning.toml of the user's own in --out (not written by a calibration) is not replaced either
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "tuning.toml").write_text("# my tuning, not a calibration's\n", encoding="utf-8")
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "no calibration wrote" in result.output
+    assert sorted(p.name for p in out.iterdir()) == ["tuning.toml"]
+    assert (out / "tuning.toml").read_text(encoding="utf-8") == "# my tuning, not a calibration's\n"
+
+
+def test_an_earlier_calibration_is_replaced_whole_or_kept_whole(wrong_folder: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import tempfile
+
+    logs = _logs(wrong_folder)
+    out = tmp_path / "cal"
+    first = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert first.exit_code == 0, first.output
+    earlier = _hashes(out)
+    # Ctrl-C while the second calibration writes its tuning.toml: before, the new vehicle.toml was
+    # already in place beside the old tuning.toml and calibration.json was gone (a mixed pair that
+    # run and batch take as a calibration); now the earlier calibration stays whole
+    real_mkstemp = tempfile.mkstemp
+
+    def interrupted(*args, **kwargs):
+        if str(kwargs.get("prefix", "")).startswith(".tuning.toml"):
+            raise KeyboardInterrupt
+        return real_mkstemp(*args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", interrupted)
+    second = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert second.exit_code == 130, second.output
+    assert _hashes(out) == earlier
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".") and "tmp" in p.name]
+    monkeypatch.undo()
+    # and a calibration's own results are replaced by the next one into the same folder, whole
+    third = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert third.exit_code == 0, third.output
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    now = _hashes(out)
+    assert record["outputs"] == {name: now[name] for name in ("vehicle.toml", "tuning.toml")}
+
+
+def test_every_log_without_the_reference_is_named_at_once(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: the first such log stopped it ("noins_a.csv: no sample counts"), the next one only on the next try
+    logs = _logs(wrong_folder)
+    bad = []
+    for i, log in enumerate(logs):
+        frame = pd.read_csv(log)
+        frame["ins_vel_lateral_ms"] = float("nan")
+        target = wrong_folder / f"noins_{i}.csv"
+        frame.to_csv(target, index=False)
+        bad.append(str(target))
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], *bad, "--out", str(out), *_fast()])
+    assert result.exit_code == 1, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and f"in {len(bad)} of {len(bad) + 1} log(s)" in errors[0], result.output
+    assert all(Path(b).name in errors[0] for b in bad) and Path(logs[0]).name not in errors[0]
+    assert not out.exists()
+
+
+def test_logs_of_two_vehicles_are_refused_and_copies_of_one_vehicle_file_are_one_vehicle(
+        wrong_folder: Path, tmp_path: Path) -> None:
+    # before: a byte-identical vehicle.toml beside each log (as simulate writes them) was "two vehicles"
+    logs = _logs(wrong_folder)
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("sideslip.toml", "vehicle.toml"):
+        shutil.copyfile(wrong_folder / name, other / name)
+    moved = other / Path(logs[1]).name
+    shutil.move(logs[1], moved)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], str(moved), "--out", str(out), *_fast()])
+    assert result.exit_code == 0, result.output
+    # another vehicle (the stiffnesses differ): refused before the fit, nothing written
+    vehicle = other / "vehicle.toml"
+    vehicle.write_text(_scale_stiffness(vehicle.read_text(encoding="utf-8"), 0.5), encoding="utf-8")
+    out2 = tmp_path / "cal2"
+    result = CliRunner().invoke(main, ["calibrate", logs[0], str(moved), "--out", str(out2), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "the two differ" in result.output and "one vehicle" in result.output
+    assert not out2.exists()
+
+
+def test_a_calibrated_file_that_would_not_read_back_is_never_put_in_place(wrong_folder: Path, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    # before: the files were written first and read back after, so a vehicle.toml run cannot load
+    # stood in --out (with its calibration.json) when the check failed
+    import sideslip_cli.calibrate as calibrate_module
+
+    real = calibrate_module.rewrite_vehicle_toml
+
+    def broken(text, values, header=()):
+        return re.sub(r"^(front_cornering_stiffness\s*=\s*)\S+", r"\g<1>-1.0", real(text, values, header), flags=re.M)
+
+    monkeypatch.setattr(calibrate_module, "rewrite_vehicle_toml", broken)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", *_logs(wrong_folder), "--out", str(out), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "front_cornering_stiffness" in result.output
+    assert not out.exists()
+
+
+def test_a_simulator_truth_table_among_the_logs_is_named_before_any_work(wrong_folder: Path, tmp_path: Path) -> None:
+    # before: `calibrate day/*.csv` read the logs, then failed on the truth table with "required
+    # channel 'speed' not found ... nearest: kingpin_load_N": as if a log's channel map were wrong
+    every_csv = [str(p) for p in sorted(wrong_folder.glob("*.csv"))]
+    truths = [p for p in every_csv if p.endswith(".truth.csv")]
+    assert truths and len(truths) < len(every_csv)
+    result = CliRunner().invoke(main, ["calibrate", *every_csv, "--out", str(tmp_path / "cal"), *_fast()])
+    assert result.exit_code == 2, result.output
+    assert "a truth table of sideslip-cli simulate, not a log" in result.output
+    assert all(Path(t).name in result.output for t in truths) and "reading" not in result.output
+    assert not (tmp_path / "cal").exists()
+
+
+def test_a_stiffness_the_logs_do_not_determine_stays_as_the_user_wrote_it(wrong_folder: Path, tmp_path: Path) -> None:
+    # short runs with the trailer's sensors unmapped: nothing determines the trailer's stiffness; its
+    # line of the user's vehicle.toml stays as written and the header says why
+    config = wrong_folder / "sideslip.toml"
+    config.write_text(re.sub(r"^trailer_\w+\s*=.*$", "", config.read_text(encoding="utf-8"), flags=re.M),
+                      encoding="utf-8")
+    logs = _logs(wrong_folder)
+    for log in logs:
+        frame = pd.read_csv(log)
+        t = frame[frame.columns[0]] - frame[frame.columns[0]].iloc[0]
+        frame[(t >= 1.0) & (t < 2.5)].to_csv(log, index=False)
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(main, ["calibrate", *logs, "--out", str(out), *_fast()])
+    assert result.exit_code == 0, result.output
+    record = json.loads((out / "calibration.json").read_text(encoding="utf-8"))
+    kept = [v for v in record["stiffness"] if v["kept_start"]]
+    assert [v["name"] for v in kept] == ["trailer"], record["stiffness"]
+    start_line = next(line for line in (wrong_folder / "vehicle.toml").read_text(encoding="utf-8").splitlines()
+                      if line.startswith("axle_cornering_stiffness"))
+    text = (out / "vehicle.toml").read_text(encoding="utf-8")
+    assert start_line in text.splitlines()
+    assert "kept at the start: not determined by the logs" in text
+    assert "not determined" in result.output
