@@ -340,6 +340,24 @@ def _run_dask(jobs: list[tuple[Path, str, str]], options: RunOptions, scheduler:
     return outcomes
 
 
+def without_reference_line(outcomes: Sequence[LogOutcome]) -> str | None:
+    """The batch's line on its finished logs without a reference sideslip (no RMS in the table):
+    how many, and which of them have observers that disagree far beyond their own uncertainties
+    (summary.json "estimates", pipeline.estimates_summary); None when every log had a reference."""
+    without = [o for o in outcomes if o.status in ("done", "skipped") and o.rms
+               and not any(int(row.get("samples") or 0) for row in o.rms)]
+    if not without:
+        return None
+    disagree = [o.log.name for o in without if (o.estimates or {}).get("disagree")]
+    line = (f"{len(without)} log(s) without a reference sideslip (no RMS in the table; their estimates on their own "
+            f"are in each summary.json, \"estimates\")")
+    if disagree:
+        shown = ", ".join(disagree[:5]) + (f" and {len(disagree) - 5} more" if len(disagree) > 5 else "")
+        line += (f"; on {len(disagree)} of them the observers disagree well beyond their own uncertainties, so at "
+                 f"least one is wrong there: {shown}")
+    return line
+
+
 def duplicate_log_notes(outcomes: Sequence[LogOutcome], folder: Path) -> list[str]:
     """One note per set of logs with the same SHA-256 (a copy under another name): each is in the
     table, so the same run counts twice. Read from the finished results' summary.json."""

@@ -36,7 +36,7 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
             executor: str, scheduler: str | None, strict: bool, smooth: bool) -> int:
     """Process every log under FOLDER and write summary.csv, table.csv/.md, failures.csv, report.pdf."""
     from reports.batch_report import current_result_folders
-    from sideslip_cli.batch import duplicate_log_notes, run_batch
+    from sideslip_cli.batch import duplicate_log_notes, run_batch, without_reference_line
     from sideslip_cli.out_lock import locked_results_folder
 
     verbose = console.settings().verbose
@@ -81,6 +81,8 @@ def command(folder: Path, config_path: Path | None, observers: str, tuning: str,
     table = Path(out_dir) / "table.md"
     if table.is_file():
         console.info(table.read_text(encoding="utf-8"))
+    if (line := without_reference_line(result.outcomes)) is not None:
+        console.note(line)
     # the last line: what a test engineer must look at before publishing the table
     console.info(f"{done} processed, {skipped} skipped (results current), {len(result.failed)} failed, "
                  f"{flagged} with plausibility findings; results in {Path(out_dir)}")

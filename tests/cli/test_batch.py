@@ -151,3 +151,21 @@ def test_a_folder_without_logs_is_bad_usage_and_leaves_no_results_folder(tmp_pat
     assert result.exit_code == 2, result.output
     assert "no logs found" in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_a_day_without_the_ins_says_so_and_names_the_logs_whose_observers_disagree(tmp_path: Path) -> None:
+    """The shipped slip-control braking corner without its INS (lateral_speed unmapped): the table has
+    no RMS, so the batch says how many logs had no reference and names the one whose observers
+    disagree far beyond their own uncertainties (the KF 1.9 deg off there, the LAUKF 0.7): on the
+    first run and on the second, which skips the current result and reads its summary.json."""
+    day = tmp_path / "day"
+    shutil.copytree(REPO / "examples" / "asc-braking-corner", day)
+    config = day / "sideslip.toml"
+    config.write_text("".join(line for line in config.read_text().splitlines(keepends=True)
+                              if not line.startswith("lateral_speed")))
+    for attempt in ("first", "second"):
+        result = _batch(day, tmp_path / "out")
+        assert result.exit_code == 0, result.output
+        assert "1 log(s) without a reference sideslip" in result.output, (attempt, result.output)
+        assert "the observers disagree" in result.output and "corner_35kmh_mu015_sc.asc" in result.output, attempt
+    assert "skipped" in result.output
