@@ -29,6 +29,11 @@ DEFAULT_RATE_HZ = 100.0
 # nothing the vehicle's dynamics (a few Hz) need.
 MAX_RATE_HZ = 2000.0
 DEFAULT_MIN_SPEED_M_S = 2.0
+# [[manoeuvre]] mu above this is taken for a percentage (80 for 0.8): no tyre on a road grips harder.
+MAX_MU = 2.0
+# [ins] x, y, z beyond this many m from the tractor CoG are taken for mm: a tractor-semitrailer is
+# at most about 25 m long, and the INS sits on the tractor.
+MAX_INS_OFFSET_M = 25.0
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MCAP_TIME_SOURCES = ("log", "publish")
@@ -201,12 +206,29 @@ def _err(path: Path, key: str, what: str, hint: str | None = None) -> ConfigErro
 
 def _number(path: Path, key: str, value: Any, *, positive: bool = False, non_negative: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _err(path, key, f"expected a finite number, found {value!r}")
+        raise _err(path, key, f"expected a finite number, found {value!r}", _unquote_hint(key, value, float))
     if positive and value <= 0:
         raise _err(path, key, f"expected a number > 0, found {value!r}")
     if non_negative and value < 0:
         raise _err(path, key, f"expected a number >= 0, found {value!r}")
     return float(value)
+
+
+def _unquote_hint(key: str, value: Any, kind) -> str | None:
+    """For a number or boolean written in quotes (rate = "100", invert = "true"): what to write."""
+    if not isinstance(value, str):
+        return None
+    text = value.strip()
+    if kind is bool:
+        ok = text.lower() in ("true", "false")
+        text = text.lower()
+    else:
+        try:
+            ok = math.isfinite(float(text))
+        except ValueError:
+            ok = False
+    name = key.rsplit(".", 1)[-1].rsplit(" ", 1)[-1]
+    return f"write {name} = {text} without quotes" if ok else None
 
 
 def _string(path: Path, key: str, value: Any) -> str:
@@ -252,7 +274,8 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
         raise _err(path, f"{key}.scale", "scale is 0")
     invert = value.get("invert", False)
     if not isinstance(invert, bool):
-        raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}")
+        raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}",
+                   _unquote_hint(f"{key}.invert", invert, bool))
     bus = value.get("bus")
     if bus is not None:
         if isinstance(bus, bool) or not isinstance(bus, int) or bus < -1:
@@ -279,6 +302,9 @@ def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
     mu = value.get("mu")
     if mu is not None:
         mu = _number(path, f"{key} mu", mu, positive=True)
+        if mu > MAX_MU:
+            raise _err(path, f"{key} mu", f"expected a friction coefficient (0.1 ... {MAX_MU:g}), found {mu:g}",
+                       f"write mu = {mu / 100:g} for {mu:g} %" if mu <= 100 else "write the peak friction coefficient")
     return Manoeuvre(
         file=_string(path, f"{key} file", value["file"]),
         name=_string(path, f"{key} name", value["name"]) if "name" in value else None,
@@ -315,7 +341,7 @@ def load_config(path: Path) -> SideslipConfig:
     """Read and check a ``sideslip.toml``; :class:`ConfigError` names the file and the key."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")   # a BOM (Windows editors) is not TOML: dropped
     except FileNotFoundError:
         raise ConfigError("config file not found", path=path, hint="give --config PATH or run sideslip-cli init") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -323,7 +349,10 @@ def load_config(path: Path) -> SideslipConfig:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML ({exc})", path=path, hint="fix the syntax at that line") from None
+        twice = "Cannot overwrite" in str(exc) or "Cannot declare" in str(exc)
+        raise ConfigError(f"not valid TOML ({exc})", path=path,
+                          hint="a key or table is given twice there: keep one" if twice
+                          else "fix the syntax at that line") from None
     _unknown_keys(path, "", data, _TOP_KEYS)
     base = path.parent
 
@@ -354,6 +383,10 @@ def load_config(path: Path) -> SideslipConfig:
         raise _err(path, "ins", f"expected a table [ins], found {ins!r}")
     _unknown_keys(path, "[ins] ", ins, ("x", "y", "z"))
     ins_offset = tuple(_number(path, f"[ins] {k}", ins.get(k, 0.0)) for k in ("x", "y", "z"))
+    for k, v in zip(("x", "y", "z"), ins_offset):
+        if abs(v) > MAX_INS_OFFSET_M:
+            raise _err(path, f"[ins] {k}", f"expected m from the tractor CoG (at most {MAX_INS_OFFSET_M:g}), "
+                       f"found {v:g}", f"write {k} = {v / 1000:g} if {v:g} is in mm")
 
     channels_table = data.get("channels", {})
     if not isinstance(channels_table, dict):

@@ -64,10 +64,12 @@ def is_wheel_speed(canonical: str) -> bool:
 def parse_unit(name: object, *, canonical: str, path=None) -> Unit:
     """Check that ``name`` is a known unit that fits ``canonical``; raise :class:`UnitError` if not."""
     if not isinstance(name, str) or name.strip() not in UNITS:
+        meant = declared_unit(name)   # "deg/sec", "kph", "DEG/S", "°/s": refused, but named
         raise UnitError(
             f"[channels] {canonical}: unknown unit {name!r}; expected one of {', '.join(UNITS)}",
             path=path,
-            hint="write the unit the log's values are in, exactly as listed",
+            hint=(f'did you mean unit = "{meant}"? write it so' if meant is not None
+                  else "write the unit the log's values are in, exactly as listed"),
         )
     unit = UNITS[name.strip()]
     wanted = channel_dimension(canonical)
@@ -92,6 +94,8 @@ _DECLARED = {
     "m/s": "m/s", "mps": "m/s", "km/h": "km/h", "kmh": "km/h", "kph": "km/h", "km/hr": "km/h", "mph": "mph",
     "rad": "rad", "deg": "deg", "\u00b0": "deg", "degree": "deg", "degrees": "deg", "grad": "deg",
     "rad/s": "rad/s", "deg/s": "deg/s", "\u00b0/s": "deg/s", "dps": "deg/s", "degree/s": "deg/s",
+    "rad/sec": "rad/s", "deg/sec": "deg/s", "\u00b0/sec": "deg/s", "degrees/s": "deg/s", "degrees/sec": "deg/s",
+    "m/sec": "m/s", "km/hour": "km/h", "kmph": "km/h", "rev/min": "rpm", "m/sec^2": "m/s^2", "m/sec2": "m/s^2",
     "rpm": "rpm", "1/min": "rpm", "u/min": "rpm", "r/min": "rpm", "min-1": "rpm", "min^-1": "rpm",
     "m/s^2": "m/s^2", "m/s2": "m/s^2", "m/s\u00b2": "m/s^2", "m/s/s": "m/s^2", "m/(s^2)": "m/s^2", "g": "g",
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -223,3 +224,53 @@ def test_a_home_folder_path_is_expanded(tmp_path, monkeypatch):
     (day / "sideslip.toml").write_text('vehicle = "~/vehicle.toml"\ndatabases = ["~/dbc/x.dbc"]\n')
     config = load_config(day / "sideslip.toml")
     assert config.databases == (home / "dbc" / "x.dbc",) and config.vehicle_path == home / "vehicle.toml"
+
+
+# --- hand-typed sideslip.toml mistakes (QA round 8) ---
+
+_YAW = '[channels]\nyaw_rate = { column = "r", unit = "rad/s" }\n'
+
+
+def test_a_utf8_bom_and_crlf_line_endings_load_as_meant(tmp_path):
+    path = tmp_path / "sideslip.toml"
+    path.write_bytes(("\ufeff" + _YAW).replace("\n", "\r\n").encode("utf-8"))
+    assert load_config(path).channels["tractor_yaw_rate"].unit == "rad/s"
+
+
+def test_a_key_given_twice_says_so(tmp_path):
+    path = _write(tmp_path, _YAW + 'yaw_rate = { column = "r2", unit = "rad/s" }\n')
+    with pytest.raises(ConfigError, match="given twice"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("text, key, meant", [
+    ("rate = \"100\"\n", "rate", "rate = 100 without quotes"),
+    ('[channels]\nyaw_rate = { column = "r", unit = "rad/s", invert = "true" }\n', "invert", "invert = true without quotes"),
+    ('[channels]\nyaw_rate = { column = "r", unit = "rad/s", scale = "0.01" }\n', "scale", "scale = 0.01 without quotes"),
+])
+def test_a_quoted_number_or_boolean_is_refused_with_what_to_write(tmp_path, text, key, meant):
+    with pytest.raises(ConfigError, match=meant) as info:
+        load_config(_write(tmp_path, text))
+    assert key in str(info.value) and "sideslip.toml" in str(info.value)
+
+
+@pytest.mark.parametrize("written, meant", [("deg/sec", "deg/s"), ("kph", "km/h"), ("km/hr", "km/h"),
+                                            ("rad/sec", "rad/s"), ("\u00b0/s", "deg/s"), ("DEG/S", "deg/s")])
+def test_a_unit_spelt_another_way_is_refused_naming_the_unit_meant(tmp_path, written, meant):
+    channel = "speed" if "k" in written else "yaw_rate"
+    path = _write(tmp_path, f'[channels]\n{channel} = {{ column = "r", unit = "{written}" }}\n')
+    with pytest.raises(UnitError, match=f'did you mean unit = "{re.escape(meant)}"'):
+        load_config(path)
+
+
+def test_mu_as_a_percentage_is_refused_with_the_coefficient(tmp_path):
+    path = _write(tmp_path, '[[manoeuvre]]\nfile = "a.csv"\nmu = 80\n')
+    with pytest.raises(ConfigError, match=r"mu.*mu = 0\.8"):
+        load_config(path)
+    assert load_config(_write(tmp_path, '[[manoeuvre]]\nfile = "a.csv"\nmu = 0.8\n')).manoeuvres[0].mu == 0.8
+
+
+def test_an_ins_offset_in_mm_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"\[ins\] x.*x = 1\.5"):
+        load_config(_write(tmp_path, "[ins]\nx = 1500\nz = 0.8\n"))
+    assert load_config(_write(tmp_path, "[ins]\nx = -1.5\nz = 0.8\n")).ins_offset_m == (-1.5, 0.0, 0.8)
