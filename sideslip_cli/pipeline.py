@@ -492,6 +492,9 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
                         f"its [[manoeuvre]] file = {near.file!r} names no file: a typo for {Path(aligned.path).name!r}?")
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
+    outside = window_outside_log(window, t, config.path)
+    if outside is not None:
+        warnings.append(outside)
     if not valid.any():
         warnings.append(
             f"no sample counts for the RMS (speed >= {config.min_speed_m_s} m/s, reference present"
@@ -510,6 +513,24 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
         # A slip sample that cannot be formed (no wheel speed, standstill) is taken as zero.
         observer_channels[f"slip_{tag}"] = np.nan_to_num(slips[tag], nan=0.0)
     return Prepared(t, observer_channels, slips, beta_ref, valid, window, manoeuvre, warnings)
+
+
+def window_outside_log(window: tuple[float, float] | None, t: np.ndarray, config_path: Path | None) -> str | None:
+    """A warning when a [[manoeuvre]] window (s from the log's start) reaches beyond the log's
+    samples ``t`` (s): wholly outside (nothing counts) or partly (the RMS covers less than written)."""
+    if window is None or t.size < 2:
+        return None
+    step = float(np.median(np.diff(t)))
+    first, last = float(t[0]), float(t[-1])
+    where = f"the [[manoeuvre]] window = [{window[0]:g}, {window[1]:g}] of {config_path}"
+    span = f"this log runs {first:g} ... {last:.2f} s from its start"
+    if window[0] > last or window[1] < first:
+        return (f"{where} lies outside the log ({span}): no sample counts for the RMS; "
+                "fix window = [start, end] in s from the log's start")
+    if window[1] > last + step or window[0] < first - step:
+        return (f"{where} reaches beyond the log ({span}): the RMS covers only "
+                f"[{max(window[0], first):g}, {min(window[1], last):.2f}] s")
+    return None
 
 
 def reference_from_channels(ch: Any, t: np.ndarray, ins_offset_m: tuple[float, float, float],
