@@ -25,6 +25,7 @@ state, channel or group name at all is a ConfigError at load; one that the vehic
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -268,8 +269,23 @@ def _resolve(t: Tuning, vehicle) -> ResolvedTuning:
 
 def _number(value: Any, key: str, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-        raise ConfigError(f"{key} must be a finite number, found {value!r}", path=path)
+        raise ConfigError(f"{key} must be a finite number, found {value!r}", path=path, hint=_number_hint(value, key))
     return float(value)
+
+
+def _number_hint(value: Any, key: str) -> str | None:
+    """What to write for a string where a number belongs: the number without quotes, or "auto"
+    (lower case, the one spelling) for an R entry spelt "Auto" or "automatic"."""
+    if not isinstance(value, str):
+        return None
+    text = value.strip()
+    if key.split(".")[-2:-1] == ["R"] and text.lower().startswith("auto"):
+        return f'write {key.rsplit(".", 1)[-1]} = "{AUTO}" (lower case) to estimate it from each log'
+    try:
+        float(text)
+    except ValueError:
+        return None
+    return f"write {key.rsplit('.', 1)[-1]} = {text} without quotes"
 
 
 def _named_vector(table: Any, names: tuple[str, ...], key: str, path: str, *, positive: bool = True,
@@ -383,9 +399,28 @@ def _measurement_noise(value: Any, prefix: str, source: str):
             raise ConfigError(f'{prefix}R must be "auto" or a table of variances, found {value!r}', path=source,
                               hint='write R = "auto" to estimate the sensor noise from each log')
     r, more = _named_vector(value, MEASUREMENT_CHANNELS, f"{prefix}R", path=source, extra=ALL_MEASUREMENT_CHANNELS)
-    if min(r + tuple(more.values())) <= 0:
-        raise ConfigError(f"{prefix}R entries must be > 0 (measurement variances)", path=source)
+    for name, v in list(zip(MEASUREMENT_CHANNELS, r)) + list(more.items()):
+        if v <= 0:
+            raise ConfigError(f"{prefix}R.{name} must be > 0 (a measurement variance), found {v:g}", path=source,
+                              hint=f'write the sensor\'s noise variance in SI units squared, or {name} = "{AUTO}"')
     return r, auto, more
+
+
+# A rate channel's R above this, (rad/s)^2, is a noise of more than 3 deg/s standard deviation: no
+# vehicle gyro is that noisy (the paper's are 0.2-1.2 deg/s), a value in (deg/s)^2 usually is.
+RATE_R_DEG2_SUSPECT = math.radians(3.0) ** 2
+
+
+def r_unit_warnings(tuning: "Tuning") -> list[str]:
+    """Warnings for R entries of rate channels (yaw, roll) so large that they look written in
+    (deg/s)^2 rather than (rad/s)^2; "auto" entries are not the user's numbers and are skipped."""
+    out = []
+    for name, v in list(zip(MEASUREMENT_CHANNELS, tuning.r)) + list(tuning.r_named.items()):
+        if name in tuning.r_auto or not name.endswith("_rate") or v <= RATE_R_DEG2_SUSPECT:
+            continue
+        out.append(f"{tuning.source}: R.{name} = {v:g} (rad/s)^2 is a noise of {math.degrees(math.sqrt(v)):.3g} deg/s; "
+                   f"if it is in (deg/s)^2, write {name} = {v * math.radians(1.0) ** 2:.3g} (R is in SI units squared)")
+    return out
 
 
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
@@ -394,8 +429,18 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
                "calibrated_for", *OBSERVERS}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
-                          hint="a tuning file has q_meaning, [R], [sigma_points] and one table per observer")
+        missing = sorted(allowed - set(data))   # a typo is for a table the file lacks (laukef: laukfe, not laukf)
+        close = {u: [a for a in missing if a.lower() == u.lower()] or difflib.get_close_matches(u, missing, n=1)
+                 or difflib.get_close_matches(u, sorted(allowed), n=1)
+                 for u in unknown}
+        if set(unknown) & set(PRESETS):
+            hint = (f"a tuning file has one preset's layout at its top level: drop the [{unknown[0]}] table and "
+                    f"the \"{unknown[0]}.\" prefix of the others")
+        elif any(close.values()):
+            hint = "did you mean " + ", ".join(f"{c[0]!r} for {u!r}" for u, c in close.items() if c) + "?"
+        else:
+            hint = "a tuning file has q_meaning, [R], [sigma_points] and one table per observer"
+        raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source, hint=hint)
     meaning = data.get("q_meaning")
     if meaning not in Q_MEANINGS:
         raise ConfigError(f"{prefix}q_meaning must be one of {', '.join(Q_MEANINGS)}, found {meaning!r}", path=source,

@@ -891,7 +891,9 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         timeseries, rows, diagnostics, warnings, noise, estimates = estimate(aligned, setup, options.observers, label,
                                                                              engine, progress, smooth=options.smooth)
         t_estimate = time.perf_counter() - t0
-        warnings = list(aligned.warnings) + warnings
+        from filters.tuning import r_unit_warnings
+
+        warnings = list(aligned.warnings) + warnings + r_unit_warnings(setup.tuning)
         layout = layout_summary(setup.vehicle, aligned.channels)
         unused_note = unused_channel_warning(layout["unused_channels"], setup.vehicle)
         if unused_note:

@@ -257,3 +257,36 @@ def test_calibrated_for_round_trips_and_names_known_observers_only(tmp_path):
         path.write_text(tuning_toml_text(preset).replace('innovation_gate = 10', f'{bad}\ninnovation_gate = 10'))
         with pytest.raises(ConfigError, match="calibrated_for must be a list of observers"):
             load_tuning(path)
+
+
+# --- hand-typed tuning-file mistakes (QA round 8) ---
+
+def _rename(old, new):
+    def mutate(d):
+        d[new] = d.pop(old)
+    return mutate
+
+
+@pytest.mark.parametrize("mutate, meant", [
+    (_rename("laukfe", "laukef"), "did you mean 'laukfe' for 'laukef'"),      # not laukf, which the file has
+    (_rename("R", "r"), "did you mean 'R' for 'r'"),
+    (lambda d: d["R"].__setitem__("trailer_yaw_rate", 0.0), 'R.trailer_yaw_rate must be > 0'),
+    (lambda d: d["R"].__setitem__("tractor_yaw_rate", "Auto"), 'tractor_yaw_rate = "auto" (lower case)'),
+    (lambda d: d["R"].__setitem__("tractor_yaw_rate", "automatic"), 'tractor_yaw_rate = "auto" (lower case)'),
+    (lambda d: d["R"].__setitem__("tractor_yaw_rate", "1.5e-5"), "tractor_yaw_rate = 1.5e-5 without quotes"),
+    (lambda d: d.update(experiment={"q_meaning": d.pop("q_meaning")}), 'drop the [experiment] table'),
+])
+def test_a_hand_typed_mistake_says_what_to_write(tmp_path, mutate, meant):
+    with pytest.raises(ConfigError) as info:
+        load_tuning(_user_file(tmp_path, mutate))
+    assert meant in str(info.value) and "my_tuning.toml" in str(info.value)
+
+
+def test_a_rate_R_in_deg_squared_is_warned_about_with_the_value_in_rad_squared(tmp_path):
+    from filters.tuning import r_unit_warnings
+
+    deg2 = 1.5e-5 * (180 / np.pi) ** 2          # the paper's yaw-rate variance, typed in (deg/s)^2
+    t = load_tuning(_user_file(tmp_path, lambda d: d["R"].__setitem__("tractor_yaw_rate", deg2)))
+    (warning,) = r_unit_warnings(t)
+    assert "R.tractor_yaw_rate" in warning and "my_tuning.toml" in warning and "tractor_yaw_rate = 1.5e-05" in warning
+    assert r_unit_warnings(load_tuning("experiment")) == [] and r_unit_warnings(load_tuning("simulation")) == []
