@@ -98,6 +98,14 @@ def with_databases(text: str, directory: Path) -> str:
                         + "# CAN databases found beside it; DBC, ARXML, KCD or SYM", 1)
 
 
+def backup_path(path: Path) -> Path:
+    """Where ``init --force`` keeps a user's file: ``<name>.bak``, else the first free ``<name>.bak<N>``."""
+    candidate, n = path.with_name(path.name + ".bak"), 1
+    while candidate.exists():
+        candidate, n = path.with_name(f"{path.name}.bak{n}"), n + 1
+    return candidate
+
+
 def vehicle_of_template(layout: str):
     from filters.vehicle import vehicle_from_mapping
 
@@ -117,11 +125,17 @@ def command(directory: Path, layout: str, force: bool) -> int:
     if existing and not force:
         raise UsageError(
             f"{', '.join(existing)} already exist in {directory}",
-            hint="nothing was written; pass --force to overwrite them",
+            hint="nothing was written; pass --force to write the templates (yours are kept as <name>.bak)",
         )
     vehicle_text = template_text(LAYOUTS[layout])
     texts = {"sideslip.toml": with_databases(sideslip_toml_text(vehicle_of_template(layout)), directory),
              "vehicle.toml": vehicle_text}
+    for name in existing:           # --force: the user's files are kept beside the templates, never lost
+        if (directory / name).read_bytes() == texts[name].encode("utf-8"):
+            continue                # the template itself, unchanged: nothing of the user's to keep
+        kept = backup_path(directory / name)
+        (directory / name).replace(kept)
+        console.info(f"kept your {name} as {kept}")
     for name in TEMPLATES:
         (directory / name).write_text(texts[name], encoding="utf-8")
         console.info(f"wrote {directory / name}")

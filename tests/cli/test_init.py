@@ -85,3 +85,17 @@ def test_init_names_the_can_databases_already_in_the_folder(tmp_path: Path) -> N
     assert result.exit_code == 0, result.output
     config = load_config(tmp_path / "sideslip.toml")
     assert config.databases == (tmp_path / "ins.DBC", tmp_path / "vehicle_bus.dbc")
+
+
+def test_init_force_keeps_the_users_files_as_bak(tmp_path: Path) -> None:
+    """Before: --force overwrote a hand-written sideslip.toml; nothing of it was left."""
+    (tmp_path / "sideslip.toml").write_text("# my channel map\n", encoding="utf-8")
+    (tmp_path / "sideslip.toml.bak").write_text("# an older backup\n", encoding="utf-8")
+    forced = CliRunner().invoke(main, ["init", "--force", "--layout", "car", str(tmp_path)])
+    assert forced.exit_code == 0, forced.output
+    assert (tmp_path / "sideslip.toml.bak1").read_text(encoding="utf-8") == "# my channel map\n"
+    assert (tmp_path / "sideslip.toml.bak").read_text(encoding="utf-8") == "# an older backup\n"
+    assert "sideslip.toml.bak1" in forced.output
+    load_config(tmp_path / "sideslip.toml")                       # the template, loadable
+    again = CliRunner().invoke(main, ["init", "--force", "--layout", "car", str(tmp_path)])
+    assert again.exit_code == 0 and not (tmp_path / "sideslip.toml.bak2").exists()   # an unchanged template: no copy
