@@ -83,6 +83,20 @@ class InspectReport:
             "warnings": list(self.warnings),
         }
 
+    def first_steps(self) -> str:
+        """Without a sideslip.toml (a log's first contact): nothing resolved, and what to do next."""
+        import shlex
+
+        folder = shlex.quote(str(self.path.parent))
+        start = (f"start one with `sideslip-cli init {folder}` (--layout for your vehicle) and map its [channels] "
+                 f"to the {{}} above, then `sideslip-cli inspect` again to check them")
+        if self.kind == "can" and not self.signals:
+            return ("no sideslip.toml: nothing resolved, and no CAN database: the ids above are undecoded; "
+                    "give --database YOUR.dbc to list their signals, then "
+                    + start.format("signals"))
+        what = {"can": "signals", "mcap": "topics' fields", "table": "columns"}[self.kind]
+        return "no sideslip.toml: nothing resolved; " + start.format(what)
+
     def to_text(self) -> str:
         lines = [f"{self.path.name}: {self.kind} log ({self.format}), {self.duration_s:.3f} s"]
         if self.start_time_unix_s is not None:
@@ -122,7 +136,7 @@ class InspectReport:
             if unmapped:
                 lines.append(f"  not mapped: {', '.join(unmapped)}")
         else:
-            lines.append("no sideslip.toml: nothing resolved (give --config, or --database to decode CAN)")
+            lines.append(self.first_steps())
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)

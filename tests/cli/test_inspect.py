@@ -73,3 +73,20 @@ def test_inspect_errors_are_one_line_with_exit_status(tmp_path):
     (tmp_path / "x.csv").write_text("time,a\n0,1\n")
     code, out = _run("inspect", tmp_path / "x.csv")
     assert code == 2 and "rate: expected a number > 0" in out
+
+
+def test_inspect_without_config_or_database_says_what_to_do_next(tmp_path):
+    """A log's first contact: no sideslip.toml and no DBC. Before: 'give --config, or --database',
+    no word of init, which writes the sideslip.toml that --config would need."""
+    path = synth.write(tmp_path, "blf")
+    for beside in ("sideslip.toml", "synth.dbc"):
+        (tmp_path / beside).unlink()
+    code, out = _run("inspect", path)
+    assert code == 0, out
+    last = out.strip().splitlines()[-1]
+    assert "no CAN database" in last and "--database" in last and f"sideslip-cli init {tmp_path}" in last
+    table = tmp_path / "t.csv"
+    table.write_text("time_s,yaw\n0,0\n0.01,0\n")
+    code, out = _run("inspect", table)
+    last = out.strip().splitlines()[-1]
+    assert code == 0 and "sideslip-cli init" in last and "columns above" in last and "--database" not in last
