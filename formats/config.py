@@ -237,16 +237,40 @@ def _string(path: Path, key: str, value: Any) -> str:
     return value
 
 
-def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...]) -> None:
+# Where each key of the file belongs, for one typed under the wrong table (in TOML a key belongs to
+# the [table] above it: `min_speed = 3` below [channels] is [channels] min_speed)
+_KEY_HOME = {**{k: "top" for k in ("vehicle", "databases", "rate", "min_speed")},
+             "x": "[ins]", "y": "[ins]", "z": "[ins]", "time_column": "[table]", "time_unit": "[table]",
+             "max_gap": "[align]", "time": "[mcap]", "time_zone": "[asc] or [trc]",
+             **{k: "[[manoeuvre]]" for k in ("file", "name", "group", "mu", "window")}}
+
+
+def _misplaced_hint(key: str) -> str | None:
+    """For a key typed under the wrong table: where it belongs, or None."""
+    home = _KEY_HOME.get(key)
+    if home is None:
+        return None
+    if home == "top":
+        return (f"{key} is a top-level key: move it above the first [table] (a key belongs to the table "
+                "above it)")
+    return f"{key} belongs in {home}: move it below that table's header"
+
+
+def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...], *, misplaced: bool = True) -> None:
+    """Refuse a key not in ``known``: a key of another table says where it belongs (``misplaced``,
+    not inside a channel source, whose keys are its own), else the nearest known key."""
     for key in table:
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
+            hint = ((_misplaced_hint(key) if misplaced else None)
+                    or (f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"))
             raise _err(path, f"{where}{key}", "unknown key", hint)
 
 
 def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
     key = f"[channels] {name}"
+    if canonical_unit(canonical_name(name)) is None and (misplaced := _misplaced_hint(name)) is not None:
+        raise _err(path, key, "not a canonical channel name", misplaced)
     if canonical_unit(canonical_name(name)) is None:
         known = list(CANONICAL_CHANNELS) + list(UNIT1_ALIASES)
         close = difflib.get_close_matches(name, known, n=1)
@@ -255,7 +279,7 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
                    "of any layout are wheel_speed_<axle tag><l|r> (axle tags 1f, 1r, 1m, 2f, ...: docs/interfaces.md)")
     if not isinstance(value, dict):
         raise _err(path, key, f"expected an inline table such as {{ signal = \"...\", unit = \"...\" }}, found {value!r}")
-    _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS)
+    _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS, misplaced=False)
     if "unit" not in value:
         raise _err(path, key, "no unit", 'add unit = "..." (m/s, km/h, mph, rad, deg, rad/s, deg/s, rpm, m/s^2, g)')
     unit = parse_unit(value["unit"], canonical=canonical_name(name), path=path)

@@ -274,3 +274,22 @@ def test_an_ins_offset_in_mm_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"\[ins\] x.*x = 1\.5"):
         load_config(_write(tmp_path, "[ins]\nx = 1500\nz = 0.8\n"))
     assert load_config(_write(tmp_path, "[ins]\nx = -1.5\nz = 0.8\n")).ins_offset_m == (-1.5, 0.0, 0.8)
+
+
+@pytest.mark.parametrize("text, key, where", [
+    ('[channels]\nyaw_rate = { column = "r", unit = "rad/s" }\nmin_speed = 3\n', "[channels] min_speed", "top-level key"),
+    ("[ins]\nx = 1.0\nrate = 50\n", "[ins] rate", "top-level key"),
+    ('[[manoeuvre]]\nfile = "a.csv"\ntime_column = "t"\n', "time_column", "belongs in [table]"),
+    ("x = 1.5\n", "x", "belongs in [ins]"),
+])
+def test_a_key_typed_below_the_wrong_table_says_where_it_belongs(tmp_path, text, key, where):
+    """Before: min_speed below [channels] was 'did you mean speed?' (a channel)."""
+    with pytest.raises(ConfigError, match=re.escape(where)) as info:
+        load_config(_write(tmp_path, text))
+    assert key in str(info.value)
+
+
+def test_a_source_key_is_not_sent_to_another_table(tmp_path):
+    path = _write(tmp_path, '[channels]\nyaw_rate = { column = "r", unit = "rad/s", sigal = "x" }\n')
+    with pytest.raises(ConfigError, match="did you mean 'signal'"):
+        load_config(path)
