@@ -37,6 +37,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from filters.errors import ConfigError, UsageError
+from filters.toml_text import toml_from_bytes
 from filters.layout import MEASUREMENT_CHANNELS, OBSERVERS, SENSOR_KINDS, STATE_NAMES, UNIT_CHANNEL_PREFIXES
 from filters.tyres import ADAPTIVE_STATES, FRICTION_STATES
 
@@ -493,12 +494,10 @@ def load_tuning(name_or_path: str | Path) -> Tuning:
         raise ConfigError(f"tuning {str(name_or_path)!r} is neither a preset nor a file", path=path,
                           hint=f"use {' or '.join(PRESETS)} or the path of a tuning TOML file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML ({exc})", path=path) from None
-    except UnicodeDecodeError:
-        raise ConfigError("not a UTF-8 text file", path=path) from None
-    return tuning_from_mapping(data, str(path))
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read the tuning file ({exc})", path=path) from None
+    return tuning_from_mapping(toml_from_bytes(raw, path), str(path))
 
 
 def _toml_number(value: float) -> str:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
@@ -741,15 +740,11 @@ def vehicle_from_mapping(data: Mapping[str, Any], path: str | Path = "<mapping>"
 def load_vehicle(path: str | Path) -> Vehicle:
     """Read ``vehicle.toml``. Raises :class:`ConfigError` with the file and key on any problem."""
     path = Path(path)
+    from filters.toml_text import toml_from_bytes
+
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError("vehicle file not found", path=path,
                           hint="set `vehicle = ...` in sideslip.toml or run `sideslip-cli init`") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML ({exc})", path=path) from None
-    except UnicodeDecodeError as exc:  # tomllib decodes the bytes as UTF-8 itself
-        raise ConfigError(f"not a UTF-8 text file (byte {exc.start}: {exc.reason})", path=path,
-                          hint="save vehicle.toml as UTF-8") from None
-    return vehicle_from_mapping(data, path)
+    return vehicle_from_mapping(toml_from_bytes(raw, path), path)   # a BOM dropped; not UTF-8/TOML: ConfigError

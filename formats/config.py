@@ -11,12 +11,12 @@ from __future__ import annotations
 import difflib
 import glob
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from filters.errors import ConfigError
+from filters.toml_text import toml_from_bytes
 from filters.layout import CANONICAL_CHANNELS, UNIT1_ALIASES, canonical_name, canonical_unit
 
 from formats.units import Unit, parse_unit
@@ -365,18 +365,12 @@ def load_config(path: Path) -> SideslipConfig:
     """Read and check a ``sideslip.toml``; :class:`ConfigError` names the file and the key."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")   # a BOM (Windows editors) is not TOML: dropped
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError("config file not found", path=path, hint="give --config PATH or run sideslip-cli init") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise ConfigError(f"cannot read the config file ({exc})", path=path) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        twice = "Cannot overwrite" in str(exc) or "Cannot declare" in str(exc)
-        raise ConfigError(f"not valid TOML ({exc})", path=path,
-                          hint="a key or table is given twice there: keep one" if twice
-                          else "fix the syntax at that line") from None
+    data = toml_from_bytes(raw, path)   # a BOM dropped; not UTF-8 or not TOML: a ConfigError with the line
     _unknown_keys(path, "", data, _TOP_KEYS)
     base = path.parent
 
