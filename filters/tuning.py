@@ -447,7 +447,8 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
         raise ConfigError(f"{prefix}q_meaning must be one of {', '.join(Q_MEANINGS)}, found {meaning!r}", path=source,
                           hint="say whether Q is a spectral density (Q dt per step) or per step")
     if "R" not in data:
-        raise ConfigError(f"[{prefix}R] is missing", path=source)
+        raise ConfigError(f"[{prefix}R] is missing", path=source,
+                          hint='add an [R] table of measurement variances (SI units squared), or R = "auto"')
     r, r_auto, r_named = _measurement_noise(data["R"], prefix, source)
     sp = data.get("sigma_points", {})
     if not isinstance(sp, Mapping) or set(sp) - {"alpha", "beta", "kappa"}:

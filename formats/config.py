@@ -404,7 +404,7 @@ def load_config(path: Path) -> SideslipConfig:
     for k, v in zip(("x", "y", "z"), ins_offset):
         if abs(v) > MAX_INS_OFFSET_M:
             raise _err(path, f"[ins] {k}", f"expected m from the tractor CoG (at most {MAX_INS_OFFSET_M:g}), "
-                       f"found {v:g}", f"write {k} = {v / 1000:g} if {v:g} is in mm")
+                       f"found {v:g}", f"write {k} = {v / 1000:g} if {v:g} is in mm ({v / 100:g} if in cm)")
 
     channels_table = data.get("channels", {})
     if not isinstance(channels_table, dict):

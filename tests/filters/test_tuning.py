@@ -275,6 +275,7 @@ def _rename(old, new):
     (lambda d: d["R"].__setitem__("tractor_yaw_rate", "automatic"), 'tractor_yaw_rate = "auto" (lower case)'),
     (lambda d: d["R"].__setitem__("tractor_yaw_rate", "1.5e-5"), "tractor_yaw_rate = 1.5e-5 without quotes"),
     (lambda d: d.update(experiment={"q_meaning": d.pop("q_meaning")}), 'drop the [experiment] table'),
+    (lambda d: d.pop("R"), "R = \"auto\""),
 ])
 def test_a_hand_typed_mistake_says_what_to_write(tmp_path, mutate, meant):
     with pytest.raises(ConfigError) as info:

@@ -271,7 +271,7 @@ def test_mu_as_a_percentage_is_refused_with_the_coefficient(tmp_path):
 
 
 def test_an_ins_offset_in_mm_is_refused(tmp_path):
-    with pytest.raises(ConfigError, match=r"\[ins\] x.*x = 1\.5"):
+    with pytest.raises(ConfigError, match=r"\[ins\] x.*x = 1\.5 if 1500 is in mm \(15 if in cm\)"):
         load_config(_write(tmp_path, "[ins]\nx = 1500\nz = 0.8\n"))
     assert load_config(_write(tmp_path, "[ins]\nx = -1.5\nz = 0.8\n")).ins_offset_m == (-1.5, 0.0, 0.8)
 
