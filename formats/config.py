@@ -300,6 +300,9 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
     if not isinstance(invert, bool):
         raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}",
                    _unquote_hint(f"{key}.invert", invert, bool))
+    if invert and scale < 0:
+        raise _err(path, key, f"scale = {scale:g} and invert = true flip the sign twice (the value keeps its sign)",
+                   f"keep one flip: scale = {-scale:g} with invert = true, or scale = {scale:g} alone")
     bus = value.get("bus")
     if bus is not None:
         if isinstance(bus, bool) or not isinstance(bus, int) or bus < -1:

@@ -293,3 +293,11 @@ def test_a_source_key_is_not_sent_to_another_table(tmp_path):
     path = _write(tmp_path, '[channels]\nyaw_rate = { column = "r", unit = "rad/s", sigal = "x" }\n')
     with pytest.raises(ConfigError, match="did you mean 'signal'"):
         load_config(path)
+
+
+def test_a_negative_scale_with_invert_is_refused_as_a_double_flip(tmp_path):
+    path = _write(tmp_path, '[channels]\nyaw_rate = { column = "r", unit = "deg/s", scale = -1, invert = true }\n')
+    with pytest.raises(ConfigError, match="flip the sign twice"):
+        load_config(path)
+    one_flip = _write(tmp_path, '[channels]\nyaw_rate = { column = "r", unit = "deg/s", scale = -1 }\n')
+    assert load_config(one_flip).channels["tractor_yaw_rate"].scale == -1.0
