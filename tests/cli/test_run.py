@@ -164,3 +164,29 @@ def test_a_log_with_a_very_long_non_ascii_name_is_written(log_folder: Path, tmp_
     (folder,) = [p for p in out.iterdir() if not p.name.startswith(".")]
     assert folder.name.startswith("ää") and (folder / "rms.csv").is_file()
     assert pd.read_csv(folder / "rms.csv")["rms_deg"].notna().all()
+
+
+def test_hand_typed_window_beyond_the_log_and_a_deg2_R_reach_summary_json(log_folder: Path, tmp_path: Path) -> None:
+    """QA round 8: a [[manoeuvre]] window typed past the log's end and a yaw-rate R typed in (deg/s)^2
+    both ran without a word about either (only 'no sample counts' for the window)."""
+    import json
+    import re
+
+    from filters.tuning import load_tuning, tuning_toml_text
+
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" not in p.name)
+    config = log_folder / "sideslip.toml"
+    text = config.read_text(encoding="utf-8")
+    block = text[text.index(f'file = "{log.name}"'):]
+    config.write_text(text.replace(block, re.sub(r"window = \[[^\]]*\]", "window = [3.0, 60.0]", block, count=1)),
+                      encoding="utf-8")
+    tuning = tmp_path / "mine.toml"
+    tuning.write_text(tuning_toml_text(load_tuning("experiment")).replace("tractor_yaw_rate = 1.5e-05",
+                                                                           "tractor_yaw_rate = 0.049"), encoding="utf-8")
+    out = tmp_path / "o"
+    result = _run("run", str(log), "--out", str(out), "--observers", "kf", "--engine", "numpy", "--no-plots",
+                  "--tuning", str(tuning))
+    assert result.exit_code == 0, result.output
+    warnings = json.loads((out / log.name.split(".")[0] / "summary.json").read_text())["warnings"]
+    assert any("window = [3, 60]" in w and "beyond the log" in w for w in warnings), warnings
+    assert any("mine.toml: R.tractor_yaw_rate = 0.049" in w and "(deg/s)^2" in w for w in warnings), warnings
