@@ -137,7 +137,7 @@ class Tuning:
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
             raise ConfigError(f"tuning {self.name!r} has no [{name}] table", path=self.source if self.source != "<preset>" else None,
-                              hint=f"add [{name}] or use one of {', '.join(self.observers)}")
+                              hint=f"add [{name}] to the tuning file, or run --observers {','.join(self.observers)}")
         return self.observers[name]
 
     def discrete_q(self, q: np.ndarray, dt: float | np.ndarray) -> np.ndarray:

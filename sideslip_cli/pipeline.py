@@ -150,7 +150,9 @@ def check_options(options: RunOptions) -> None:
     if options.config_path is not None and not options.config_path.is_file():
         raise ConfigError("config file not found", path=options.config_path,
                           hint="give the path of a sideslip.toml, or leave --config out to use the nearest one")
-    load_tuning(options.tuning)
+    tuning = load_tuning(options.tuning)
+    for name in options.observers:      # a table the file lacks: refused once, not once per log after its import
+        tuning.for_observer(name)
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -492,7 +494,7 @@ def prepare(aligned: Any, setup: LogSetup) -> Prepared:
                         f"its [[manoeuvre]] file = {near.file!r} names no file: a typo for {Path(aligned.path).name!r}?")
     window = tuple(manoeuvre.window) if manoeuvre is not None and manoeuvre.window is not None else None
     valid = rms_mask(t, speed, beta_ref, config.min_speed_m_s, window)
-    outside = window_outside_log(window, t, config.path)
+    outside = window_outside_log(window, t, config.path) if window is not None else None
     if outside is not None:
         warnings.append(outside)
     if not valid.any():

@@ -190,3 +190,18 @@ def test_hand_typed_window_beyond_the_log_and_a_deg2_R_reach_summary_json(log_fo
     warnings = json.loads((out / log.name.split(".")[0] / "summary.json").read_text())["warnings"]
     assert any("window = [3, 60]" in w and "beyond the log" in w for w in warnings), warnings
     assert any("mine.toml: R.tractor_yaw_rate = 0.049" in w and "(deg/s)^2" in w for w in warnings), warnings
+
+
+def test_a_tuning_file_without_a_requested_observers_table_is_refused_before_any_log(log_folder: Path,
+                                                                                      tmp_path: Path) -> None:
+    """Before: every log of a batch was imported, then failed one by one at 'estimate'."""
+    from filters.tuning import load_tuning, tuning_toml_text
+
+    text = tuning_toml_text(load_tuning("experiment"))
+    tuning = tmp_path / "no_fukf.toml"
+    tuning.write_text(text[:text.index("[fukf]")], encoding="utf-8")
+    out = tmp_path / "o"
+    result = CliRunner().invoke(main, ["run", str(_low_mu_log(log_folder)), "--out", str(out), "--tuning", str(tuning)])
+    assert result.exit_code == 2, result.output
+    assert "no_fukf.toml" in result.output and "[fukf]" in result.output and "--observers kf," in result.output
+    assert not out.exists() or not any(out.iterdir())
