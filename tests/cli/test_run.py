@@ -201,7 +201,9 @@ def test_a_tuning_file_without_a_requested_observers_table_is_refused_before_any
     tuning = tmp_path / "no_fukf.toml"
     tuning.write_text(text[:text.index("[fukf]")], encoding="utf-8")
     out = tmp_path / "o"
-    result = CliRunner().invoke(main, ["run", str(_low_mu_log(log_folder)), "--out", str(out), "--tuning", str(tuning)])
+    logs = [str(p) for p in sorted(log_folder.glob("*.blf"))]
+    result = CliRunner().invoke(main, ["run", *logs, "--out", str(out), "--tuning", str(tuning), "--engine", "numpy"])
     assert result.exit_code == 2, result.output
-    assert "no_fukf.toml" in result.output and "[fukf]" in result.output and "--observers kf," in result.output
+    assert "no_fukf.toml" in result.output and "--observers kf," in result.output
+    assert len(logs) == 2 and result.output.count("has no [fukf] table") == 1, result.output   # once, not per log
     assert not out.exists() or not any(out.iterdir())
