@@ -120,6 +120,12 @@ def vehicle_of_template(layout: str):
 @console.handle_errors
 def command(directory: Path, layout: str, force: bool) -> int:
     """Write a commented sideslip.toml and vehicle.toml into DIRECTORY (default: here)."""
+    from formats.suffixes import COMPRESSED_SUFFIX, LOG_SUFFIXES
+
+    log_like = directory.name.lower().removesuffix(COMPRESSED_SUFFIX)
+    if not directory.exists() and Path(log_like).suffix in LOG_SUFFIXES + (".toml",):
+        raise UsageError(f"{directory} does not exist and is named like a file, not a folder",
+                         hint=f"init takes the log's folder: sideslip-cli init {directory.parent}")
     directory.mkdir(parents=True, exist_ok=True)
     existing = [name for name in TEMPLATES if (directory / name).exists()]
     if existing and not force:

@@ -99,3 +99,11 @@ def test_init_force_keeps_the_users_files_as_bak(tmp_path: Path) -> None:
     load_config(tmp_path / "sideslip.toml")                       # the template, loadable
     again = CliRunner().invoke(main, ["init", "--force", "--layout", "car", str(tmp_path)])
     assert again.exit_code == 0 and not (tmp_path / "sideslip.toml.bak2").exists()   # an unchanged template: no copy
+
+
+def test_init_on_a_log_name_that_does_not_exist_yet_makes_no_folder(tmp_path: Path) -> None:
+    """Before: `init day1/lc.blf` (the log not copied yet) made a folder named lc.blf."""
+    result = CliRunner().invoke(main, ["init", str(tmp_path / "lc.blf")])
+    assert result.exit_code == 2 and f"sideslip-cli init {tmp_path}" in result.output
+    assert not (tmp_path / "lc.blf").exists()
+    assert CliRunner().invoke(main, ["init", str(tmp_path / "day1")]).exit_code == 0
