@@ -131,6 +131,8 @@ class Tuning:
                                         # (trailer2_*), by name; they win in :meth:`resolve`
     calibrated_for: tuple[str, ...] = ()  # observers whose Q a ``calibrate`` fitted (its tuning.toml
                                         # says so: ``calibrated_for``); () = not a calibration's file
+    calibrated_vehicle_sha256: str = ""  # SHA-256 of the vehicle.toml that calibrate wrote beside this
+                                        # file (R and Q were fitted with it); "" = not recorded
 
     def for_observer(self, name: str) -> ObserverTuning:
         if name not in self.observers:
@@ -391,7 +393,7 @@ def _measurement_noise(value: Any, prefix: str, source: str):
 def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") -> Tuning:
     """Build a :class:`Tuning` from one parsed preset (``prefix`` names its table in messages)."""
     allowed = {"name", "description", "q_meaning", "sigma_points", "R", "speed_rate_terms", "innovation_gate",
-               "calibrated_for", *OBSERVERS}
+               "calibrated_for", "calibrated_vehicle_sha256", *OBSERVERS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"unknown key(s) {', '.join(prefix + u for u in unknown)}", path=source,
@@ -419,8 +421,15 @@ def tuning_from_mapping(data: Mapping[str, Any], source: str, prefix: str = "") 
         raise ConfigError(f"{prefix}calibrated_for must be a list of observers this file has tables for "
                           f"({', '.join(observers)}), found {calibrated_for!r}", path=source,
                           hint="calibrate writes it; remove the line to use the file as a hand-made tuning")
+    vehicle_sha = data.get("calibrated_vehicle_sha256", "")
+    if not (isinstance(vehicle_sha, str) and (vehicle_sha == "" or (len(vehicle_sha) == 64 and all(
+            c in "0123456789abcdef" for c in vehicle_sha)))):
+        raise ConfigError(f"{prefix}calibrated_vehicle_sha256 must be the 64 hex digits of a SHA-256, found "
+                          f"{vehicle_sha!r}", path=source,
+                          hint="calibrate writes it; remove the line to use the file as a hand-made tuning")
     return Tuning(
         calibrated_for=tuple(calibrated_for),
+        calibrated_vehicle_sha256=vehicle_sha,
         r_auto=r_auto,
         r_named=r_named,
         innovation_gate=gate,
@@ -478,6 +487,8 @@ def tuning_toml_text(tuning: Tuning, header: str = "") -> str:
         f"innovation_gate = {_toml_number(tuning.innovation_gate)}",
         *([f"calibrated_for = [{', '.join(_toml_string(o) for o in tuning.calibrated_for)}]"
            "   # the observers whose Q calibrate fitted"] if tuning.calibrated_for else []),
+        *([f"calibrated_vehicle_sha256 = {_toml_string(tuning.calibrated_vehicle_sha256)}"
+           "   # the vehicle.toml calibrate wrote beside this file"] if tuning.calibrated_vehicle_sha256 else []),
         "",
         "[sigma_points]",
         f"alpha = {_toml_number(tuning.sigma_alpha)}",

@@ -13,6 +13,7 @@ marks a finished calibration, and it holds the SHA-256 of the other two).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -289,10 +290,10 @@ def run_calibrate(logs: Sequence[Path], options: CalibrateOptions,
             header_line = f"  {name} {v.name}: x {v.factor:.4g}, {_uncertainty_text(v)}"
             tuning_header.append(header_line)
     # the observers whose Q was fitted: run and batch say which others run on this file uncalibrated
-    calibrated = replace(result.tuning, calibrated_for=tuple(o for o in OBSERVERS if o in result.q_scales))
+    # and the vehicle file it was fitted with: run warns when the file is used with another
+    calibrated = replace(result.tuning, calibrated_for=tuple(o for o in OBSERVERS if o in result.q_scales),
+                         calibrated_vehicle_sha256=hashlib.sha256(vehicle_text.encode("utf-8")).hexdigest())
     tuning_text = tuning_toml_text(calibrated, "\n".join(tuning_header))
-
-    import hashlib
     record = {
         "sideslip_cli_version": __version__,
         "created_utc": created,

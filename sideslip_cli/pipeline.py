@@ -136,6 +136,27 @@ def uncalibrated_note(tuning, observers: Sequence[str]) -> str | None:
             f"with --observers, or run --observers {','.join(tuning.calibrated_for)})")
 
 
+def calibrated_vehicle_matches(tuning, inputs: Sequence[dict[str, Any]]) -> bool | None:
+    """Whether this run's vehicle file is the one a calibrated tuning file was fitted with
+    (``Tuning.calibrated_vehicle_sha256`` against the SHA-256 of the vehicle input); None when the
+    tuning file records none (a preset, a hand-made file, a calibration from before it was recorded)."""
+    if not tuning.calibrated_vehicle_sha256:
+        return None
+    vehicle = next((i for i in inputs if i["role"] == "vehicle"), None)
+    return vehicle is not None and vehicle["sha256"] == tuning.calibrated_vehicle_sha256
+
+
+def other_vehicle_note(tuning, setup_inputs: Sequence[dict[str, Any]]) -> str | None:
+    """The note for a calibrated tuning file run with another vehicle file than the one calibrate wrote
+    beside it: its R and Q were fitted with that vehicle's stiffnesses (docs/test-day-calibration.md)."""
+    if calibrated_vehicle_matches(tuning, setup_inputs) is not False:
+        return None
+    vehicle = next(i for i in setup_inputs if i["role"] == "vehicle")
+    return (f"{tuning.source}: calibrated together with another vehicle file than {vehicle['path']} (the "
+            f"vehicle.toml calibrate wrote beside it, SHA-256 {tuning.calibrated_vehicle_sha256[:12]}...); its R and Q "
+            "were fitted with that vehicle: point sideslip.toml's vehicle at that file, or calibrate this vehicle")
+
+
 def check_options(options: RunOptions) -> None:
     """Raise :class:`UsageError`/:class:`ConfigError` (exit 2) for options that cannot work."""
     from filters.tuning import load_tuning
@@ -865,6 +886,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             outcome.notes.append(engine_note)
         if (calibration_note := uncalibrated_note(setup.tuning, options.observers)) is not None:
             outcome.notes.append(calibration_note)
+        if (vehicle_note := other_vehicle_note(setup.tuning, setup.inputs)) is not None:
+            outcome.notes.append(vehicle_note)
         if options.smooth:
             outcome.notes.append(SMOOTH_ENGINE_NOTE if engine != "compiled" else SMOOTH_COMPILED_NOTE)
         timeseries, rows, diagnostics, warnings, noise, estimates = estimate(aligned, setup, options.observers, label,
@@ -895,7 +918,8 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
             "layout": layout,
             # per adaptive group (its name in vehicle.toml): the sum of its axles' C_alpha(0)
             "nominal_cornering_stiffness_N_per_rad": nominal,
-            "tuning": {"name": options.tuning, **_jsonable(_tuning_dict(setup.tuning))},
+            "tuning": {"name": options.tuning, **_jsonable(_tuning_dict(setup.tuning)),
+                       "calibrated_vehicle_matches": calibrated_vehicle_matches(setup.tuning, setup.inputs)},
             # R = "auto": the variance used per channel, estimated from this log (filters/noise.py)
             "measurement_noise": _jsonable(noise),
             "observers": list(options.observers),

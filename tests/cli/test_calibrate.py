@@ -107,6 +107,20 @@ def test_calibrated_files_load_and_run_takes_them(wrong_folder: Path, tmp_path: 
     rms = pd.read_csv(next((tmp_path / "run").glob("*/rms.csv")))
     assert rms["rms_deg"].notna().all()
     assert "calibrated for" not in run.output          # only the calibrated observer ran: nothing to say
+    summary = json.loads(next((tmp_path / "run").glob("*/summary.json")).read_text(encoding="utf-8"))
+    assert load_tuning(out / "tuning.toml").calibrated_vehicle_sha256 == record["outputs"]["vehicle.toml"]
+    assert summary["tuning"]["calibrated_vehicle_matches"] is True
+    assert "calibrated together with another vehicle file" not in run.output
+
+    # the calibrated tuning with the start vehicle file (last week's tuning on another truck): said
+    config.write_text(re.sub(r'^vehicle = .*$', 'vehicle = "vehicle.toml"', config.read_text(encoding="utf-8"),
+                             flags=re.M), encoding="utf-8")
+    other = CliRunner().invoke(main, ["run", logs[0], "--observers", "kf", "--engine", engine_for(), "--no-plots",
+                                      "--tuning", str(out / "tuning.toml"), "--out", str(tmp_path / "run2")])
+    assert other.exit_code == 0, other.output
+    assert "calibrated together with another vehicle file than" in other.output
+    summary = json.loads(next((tmp_path / "run2").glob("*/summary.json")).read_text(encoding="utf-8"))
+    assert summary["tuning"]["calibrated_vehicle_matches"] is False
 
 
 def test_refused_when_worse_on_held_out_data_and_nothing_is_written(tmp_path: Path, simulated_csv_folder: Path) -> None:

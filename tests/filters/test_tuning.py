@@ -257,3 +257,29 @@ def test_calibrated_for_round_trips_and_names_known_observers_only(tmp_path):
         path.write_text(tuning_toml_text(preset).replace('innovation_gate = 10', f'{bad}\ninnovation_gate = 10'))
         with pytest.raises(ConfigError, match="calibrated_for must be a list of observers"):
             load_tuning(path)
+
+
+def test_calibrated_vehicle_sha256_round_trips_and_must_be_a_sha256(tmp_path):
+    # calibrate records the vehicle.toml it wrote beside the tuning; run compares it with its own
+    from dataclasses import replace
+
+    from filters.tuning import tuning_toml_text
+    from sideslip_cli.pipeline import calibrated_vehicle_matches, other_vehicle_note
+
+    preset = load_tuning("experiment")
+    digest = "0123456789abcdef" * 4
+    path = tmp_path / "tuning.toml"
+    path.write_text(tuning_toml_text(replace(preset, calibrated_vehicle_sha256=digest)))
+    tuning = load_tuning(path)
+    assert tuning.calibrated_vehicle_sha256 == digest
+    inputs = [{"role": "vehicle", "path": "cal/vehicle.toml", "sha256": digest}]
+    assert calibrated_vehicle_matches(tuning, inputs) is True and other_vehicle_note(tuning, inputs) is None
+    other = [{"role": "vehicle", "path": "day/vehicle.toml", "sha256": "f" * 64}]
+    assert calibrated_vehicle_matches(tuning, other) is False
+    assert "another vehicle file than day/vehicle.toml" in other_vehicle_note(tuning, other)
+    assert calibrated_vehicle_matches(preset, other) is None and other_vehicle_note(preset, other) is None
+    for bad in ('"abc"', '"' + "G" * 64 + '"', "12"):
+        path.write_text(tuning_toml_text(preset).replace('innovation_gate = 10',
+                                                         f'calibrated_vehicle_sha256 = {bad}\ninnovation_gate = 10'))
+        with pytest.raises(ConfigError, match="calibrated_vehicle_sha256 must be the 64 hex digits"):
+            load_tuning(path)
