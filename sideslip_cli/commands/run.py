@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from filters.errors import UsageError
 from sideslip_cli import console
 from sideslip_cli.out_lock import locked_results_folder
 from sideslip_cli.commands.options import failure_line, parse_observers, shared_options, smooth_option, strict_option
@@ -64,6 +65,18 @@ def format_estimates(estimates: dict) -> list[str]:
             lines.append("  they disagree well beyond their own uncertainties: at least one is wrong on this log; "
                          "read the estimates as a range, not as one answer (docs/observers.md, \"Without a reference\")")
     return lines
+
+
+def truth_tables_apart(logs: list[Path]) -> tuple[list[Path], list[Path]]:
+    """(the logs, simulate's truth tables among the files given) in the order given: told by the
+    header, as batch does (sideslip_cli.batch.skip_reason), so a logger's truth_lap.csv stays a log."""
+    from sideslip_cli.batch import SKIP_TRUTH, skip_reason
+
+    kept: list[Path] = []
+    truths: list[Path] = []
+    for log in logs:
+        (truths if Path(log).is_file() and skip_reason(Path(log)) == SKIP_TRUTH else kept).append(log)
+    return kept, truths
 
 
 PROGRESS_DELAY_S = 2.0   # a log done sooner shows no progress
@@ -158,6 +171,13 @@ def command(logs: tuple[Path, ...], config_path: Path | None, observers: str, tu
     kept, repeats = distinct_logs(logs)
     for log in repeats:
         console.note(f"{log}: given more than once (the same file); it is processed once")
+    kept, truths = truth_tables_apart(kept)
+    for log in truths:
+        console.note(f"{log}: a truth table of sideslip-cli simulate, not a log: left out "
+                     "(a glob such as sim/*.csv takes it; batch leaves it out too)")
+    if not kept:
+        raise UsageError("no log among the files given: " + ", ".join(map(str, truths)) + " are simulate's truth "
+                         "tables", hint="give the logs simulate wrote beside them (sim/*.blf, or batch sim/)")
     logs = tuple(kept)
     names = result_folder_names(list(logs))
     with locked_results_folder(out_dir, "run"):

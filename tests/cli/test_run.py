@@ -14,6 +14,7 @@ from click.testing import CliRunner
 
 from filters.layout import OBSERVERS
 from sideslip_cli.cli import main
+from suite_engine import engine_for
 
 # the interface spec's columns, then ours: failure (empty unless the observer failed numerically)
 RMS_COLUMNS = ["log", "manoeuvre", "group", "observer", "rms_deg", "max_abs_deg", "samples",
@@ -164,3 +165,20 @@ def test_a_log_with_a_very_long_non_ascii_name_is_written(log_folder: Path, tmp_
     (folder,) = [p for p in out.iterdir() if not p.name.startswith(".")]
     assert folder.name.startswith("ää") and (folder / "rms.csv").is_file()
     assert pd.read_csv(folder / "rms.csv")["rms_deg"].notna().all()
+
+
+def test_simulate_truth_tables_among_the_files_are_left_out_with_a_note(log_folder: Path, tmp_path: Path) -> None:
+    """`run day/*` takes simulate's truth tables too (told by their header, as batch does): they
+    are left out with a note, not failed as logs without a speed channel (exit 1); given alone,
+    there is no log to run (exit 2)."""
+    truths = sorted(log_folder.glob("*.truth.csv"))
+    blf = sorted(log_folder.glob("*.blf"))[0]
+    assert truths
+    fast = ["--observers", "kf", "--no-plots", "--engine", engine_for()]
+    result = CliRunner().invoke(main, ["run", str(blf), *map(str, truths), "--out", str(tmp_path / "out"), *fast])
+    assert result.exit_code == 0, result.output
+    for truth in truths:
+        assert f"{truth}: a truth table of sideslip-cli simulate, not a log: left out" in result.output
+    assert [p.parent.name for p in (tmp_path / "out").glob("*/summary.json")] == [blf.stem]
+    alone = CliRunner().invoke(main, ["run", str(truths[0]), "--out", str(tmp_path / "out2"), *fast])
+    assert alone.exit_code == 2 and "no log among the files given" in alone.output
