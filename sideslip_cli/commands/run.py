@@ -69,13 +69,21 @@ def format_estimates(estimates: dict) -> list[str]:
 
 def truth_tables_apart(logs: list[Path]) -> tuple[list[Path], list[Path]]:
     """(the logs, simulate's truth tables among the files given) in the order given: told by the
-    header, as batch does (sideslip_cli.batch.skip_reason), so a logger's truth_lap.csv stays a log."""
-    from sideslip_cli.batch import SKIP_TRUTH, skip_reason
+    header, as batch does (sideslip_cli.batch.skip_reason), so a logger's truth_lap.csv stays a log.
+    (Not through sideslip_cli.batch: it imports pandas, which a run of a CAN log never needs.)"""
+    from formats.suffixes import log_suffix
 
     kept: list[Path] = []
     truths: list[Path] = []
     for log in logs:
-        (truths if Path(log).is_file() and skip_reason(Path(log)) == SKIP_TRUTH else kept).append(log)
+        path = Path(log)
+        if path.is_file() and log_suffix(path) == ".csv":
+            from plant.export_csv import is_truth_csv
+
+            if is_truth_csv(path):
+                truths.append(log)
+                continue
+        kept.append(log)
     return kept, truths
 
 
