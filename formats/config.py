@@ -11,12 +11,12 @@ from __future__ import annotations
 import difflib
 import glob
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from filters.errors import ConfigError
+from filters.toml_text import toml_from_bytes
 from filters.layout import CANONICAL_CHANNELS, UNIT1_ALIASES, canonical_name, canonical_unit
 
 from formats.units import Unit, parse_unit
@@ -29,6 +29,11 @@ DEFAULT_RATE_HZ = 100.0
 # nothing the vehicle's dynamics (a few Hz) need.
 MAX_RATE_HZ = 2000.0
 DEFAULT_MIN_SPEED_M_S = 2.0
+# [[manoeuvre]] mu above this is taken for a percentage (80 for 0.8): no tyre on a road grips harder.
+MAX_MU = 2.0
+# [ins] x, y, z beyond this many m from the tractor CoG are taken for mm: a tractor-semitrailer is
+# at most about 25 m long, and the INS sits on the tractor.
+MAX_INS_OFFSET_M = 25.0
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 MCAP_TIME_SOURCES = ("log", "publish")
@@ -201,12 +206,29 @@ def _err(path: Path, key: str, what: str, hint: str | None = None) -> ConfigErro
 
 def _number(path: Path, key: str, value: Any, *, positive: bool = False, non_negative: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _err(path, key, f"expected a finite number, found {value!r}")
+        raise _err(path, key, f"expected a finite number, found {value!r}", _unquote_hint(key, value, float))
     if positive and value <= 0:
         raise _err(path, key, f"expected a number > 0, found {value!r}")
     if non_negative and value < 0:
         raise _err(path, key, f"expected a number >= 0, found {value!r}")
     return float(value)
+
+
+def _unquote_hint(key: str, value: Any, kind) -> str | None:
+    """For a number or boolean written in quotes (rate = "100", invert = "true"): what to write."""
+    if not isinstance(value, str):
+        return None
+    text = value.strip()
+    if kind is bool:
+        ok = text.lower() in ("true", "false")
+        text = text.lower()
+    else:
+        try:
+            ok = math.isfinite(float(text))
+        except ValueError:
+            ok = False
+    name = key.rsplit(".", 1)[-1].rsplit(" ", 1)[-1]
+    return f"write {name} = {text} without quotes" if ok else None
 
 
 def _string(path: Path, key: str, value: Any) -> str:
@@ -215,16 +237,40 @@ def _string(path: Path, key: str, value: Any) -> str:
     return value
 
 
-def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...]) -> None:
+# Where each key of the file belongs, for one typed under the wrong table (in TOML a key belongs to
+# the [table] above it: `min_speed = 3` below [channels] is [channels] min_speed)
+_KEY_HOME = {**{k: "top" for k in ("vehicle", "databases", "rate", "min_speed")},
+             "x": "[ins]", "y": "[ins]", "z": "[ins]", "time_column": "[table]", "time_unit": "[table]",
+             "max_gap": "[align]", "time": "[mcap]", "time_zone": "[asc] or [trc]",
+             **{k: "[[manoeuvre]]" for k in ("file", "name", "group", "mu", "window")}}
+
+
+def _misplaced_hint(key: str) -> str | None:
+    """For a key typed under the wrong table: where it belongs, or None."""
+    home = _KEY_HOME.get(key)
+    if home is None:
+        return None
+    if home == "top":
+        return (f"{key} is a top-level key: move it above the first [table] (a key belongs to the table "
+                "above it)")
+    return f"{key} belongs in {home}: move it below that table's header"
+
+
+def _unknown_keys(path: Path, where: str, table: dict, known: tuple[str, ...], *, misplaced: bool = True) -> None:
+    """Refuse a key not in ``known``: a key of another table says where it belongs (``misplaced``,
+    not inside a channel source, whose keys are its own), else the nearest known key."""
     for key in table:
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1)
-            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
+            hint = ((_misplaced_hint(key) if misplaced else None)
+                    or (f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"))
             raise _err(path, f"{where}{key}", "unknown key", hint)
 
 
 def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
     key = f"[channels] {name}"
+    if canonical_unit(canonical_name(name)) is None and (misplaced := _misplaced_hint(name)) is not None:
+        raise _err(path, key, "not a canonical channel name", misplaced)
     if canonical_unit(canonical_name(name)) is None:
         known = list(CANONICAL_CHANNELS) + list(UNIT1_ALIASES)
         close = difflib.get_close_matches(name, known, n=1)
@@ -233,7 +279,7 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
                    "of any layout are wheel_speed_<axle tag><l|r> (axle tags 1f, 1r, 1m, 2f, ...: docs/interfaces.md)")
     if not isinstance(value, dict):
         raise _err(path, key, f"expected an inline table such as {{ signal = \"...\", unit = \"...\" }}, found {value!r}")
-    _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS)
+    _unknown_keys(path, f"{key}.", value, _SOURCE_KEYS, misplaced=False)
     if "unit" not in value:
         raise _err(path, key, "no unit", 'add unit = "..." (m/s, km/h, mph, rad, deg, rad/s, deg/s, rpm, m/s^2, g)')
     unit = parse_unit(value["unit"], canonical=canonical_name(name), path=path)
@@ -252,7 +298,11 @@ def _channel_source(path: Path, name: str, value: Any) -> ChannelSource:
         raise _err(path, f"{key}.scale", "scale is 0")
     invert = value.get("invert", False)
     if not isinstance(invert, bool):
-        raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}")
+        raise _err(path, f"{key}.invert", f"expected true or false, found {invert!r}",
+                   _unquote_hint(f"{key}.invert", invert, bool))
+    if invert and scale < 0:
+        raise _err(path, key, f"scale = {scale:g} and invert = true flip the sign twice (the value keeps its sign)",
+                   f"keep one flip: scale = {-scale:g} with invert = true, or scale = {scale:g} alone")
     bus = value.get("bus")
     if bus is not None:
         if isinstance(bus, bool) or not isinstance(bus, int) or bus < -1:
@@ -279,6 +329,9 @@ def _manoeuvre(path: Path, index: int, value: Any) -> Manoeuvre:
     mu = value.get("mu")
     if mu is not None:
         mu = _number(path, f"{key} mu", mu, positive=True)
+        if mu > MAX_MU:
+            raise _err(path, f"{key} mu", f"expected a friction coefficient (0.1 ... {MAX_MU:g}), found {mu:g}",
+                       f"write mu = {mu / 100:g} for {mu:g} %" if mu <= 100 else "write the peak friction coefficient")
     return Manoeuvre(
         file=_string(path, f"{key} file", value["file"]),
         name=_string(path, f"{key} name", value["name"]) if "name" in value else None,
@@ -315,15 +368,12 @@ def load_config(path: Path) -> SideslipConfig:
     """Read and check a ``sideslip.toml``; :class:`ConfigError` names the file and the key."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError("config file not found", path=path, hint="give --config PATH or run sideslip-cli init") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise ConfigError(f"cannot read the config file ({exc})", path=path) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML ({exc})", path=path, hint="fix the syntax at that line") from None
+    data = toml_from_bytes(raw, path)   # a BOM dropped; not UTF-8 or not TOML: a ConfigError with the line
     _unknown_keys(path, "", data, _TOP_KEYS)
     base = path.parent
 
@@ -354,6 +404,10 @@ def load_config(path: Path) -> SideslipConfig:
         raise _err(path, "ins", f"expected a table [ins], found {ins!r}")
     _unknown_keys(path, "[ins] ", ins, ("x", "y", "z"))
     ins_offset = tuple(_number(path, f"[ins] {k}", ins.get(k, 0.0)) for k in ("x", "y", "z"))
+    for k, v in zip(("x", "y", "z"), ins_offset):
+        if abs(v) > MAX_INS_OFFSET_M:
+            raise _err(path, f"[ins] {k}", f"expected m from the tractor CoG (at most {MAX_INS_OFFSET_M:g}), "
+                       f"found {v:g}", f"write {k} = {v / 1000:g} if {v:g} is in mm ({v / 100:g} if in cm)")
 
     channels_table = data.get("channels", {})
     if not isinstance(channels_table, dict):

@@ -167,6 +167,49 @@ def test_a_log_with_a_very_long_non_ascii_name_is_written(log_folder: Path, tmp_
     assert pd.read_csv(folder / "rms.csv")["rms_deg"].notna().all()
 
 
+def test_hand_typed_window_beyond_the_log_and_a_deg2_R_reach_summary_json(log_folder: Path, tmp_path: Path) -> None:
+    """QA round 8: a [[manoeuvre]] window typed past the log's end and a yaw-rate R typed in (deg/s)^2
+    both ran without a word about either (only 'no sample counts' for the window)."""
+    import json
+    import re
+
+    from filters.tuning import load_tuning, tuning_toml_text
+
+    log = next(p for p in sorted(log_folder.glob("*.blf")) if "mu012" not in p.name)
+    config = log_folder / "sideslip.toml"
+    text = config.read_text(encoding="utf-8")
+    block = text[text.index(f'file = "{log.name}"'):]
+    config.write_text(text.replace(block, re.sub(r"window = \[[^\]]*\]", "window = [3.0, 60.0]", block, count=1)),
+                      encoding="utf-8")
+    tuning = tmp_path / "mine.toml"
+    tuning.write_text(tuning_toml_text(load_tuning("experiment")).replace("tractor_yaw_rate = 1.5e-05",
+                                                                           "tractor_yaw_rate = 0.049"), encoding="utf-8")
+    out = tmp_path / "o"
+    result = _run("run", str(log), "--out", str(out), "--observers", "kf", "--engine", "numpy", "--no-plots",
+                  "--tuning", str(tuning))
+    assert result.exit_code == 0, result.output
+    warnings = json.loads((out / log.name.split(".")[0] / "summary.json").read_text())["warnings"]
+    assert any("window = [3, 60]" in w and "beyond the log" in w for w in warnings), warnings
+    assert any("mine.toml: R.tractor_yaw_rate = 0.049" in w and "(deg/s)^2" in w for w in warnings), warnings
+
+
+def test_a_tuning_file_without_a_requested_observers_table_is_refused_before_any_log(log_folder: Path,
+                                                                                      tmp_path: Path) -> None:
+    """Before: every log of a batch was imported, then failed one by one at 'estimate'."""
+    from filters.tuning import load_tuning, tuning_toml_text
+
+    text = tuning_toml_text(load_tuning("experiment"))
+    tuning = tmp_path / "no_fukf.toml"
+    tuning.write_text(text[:text.index("[fukf]")], encoding="utf-8")
+    out = tmp_path / "o"
+    logs = [str(p) for p in sorted(log_folder.glob("*.blf"))]
+    result = CliRunner().invoke(main, ["run", *logs, "--out", str(out), "--tuning", str(tuning), "--engine", "numpy"])
+    assert result.exit_code == 2, result.output
+    assert "no_fukf.toml" in result.output and "--observers kf," in result.output
+    assert len(logs) == 2 and result.output.count("has no [fukf] table") == 1, result.output   # once, not per log
+    assert not out.exists() or not any(out.iterdir())
+
+
 def test_simulate_truth_tables_among_the_files_are_left_out_with_a_note(log_folder: Path, tmp_path: Path) -> None:
     """`run day/*` takes simulate's truth tables too (told by their header, as batch does): they
     are left out with a note, not failed as logs without a speed channel (exit 1); given alone,
