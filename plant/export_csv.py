@@ -91,7 +91,10 @@ TRUTH_MARK_COLUMN = "beta1_rad"
 
 
 def is_truth_csv(path: Path) -> bool:
-    """True when ``path`` is a truth table written by :func:`write_truth_csv` (read from its header)."""
+    """True when ``path`` is a truth table written by :func:`write_truth_csv` (a .csv file, told by
+    its header, not its name: a logger's truth_lap.csv is a log)."""
+    if Path(path).suffix.lower() != ".csv":
+        return False
     try:
         with open(path, encoding="utf-8", errors="replace") as handle:
             header = handle.readline(65536).strip().split(",")

@@ -55,11 +55,10 @@ def skip_reason(path: Path) -> str | None:
         return SKIP_CONFIG if log_suffix(path) in CONFIG_SUFFIXES else SKIP_SUFFIX
     if name.lower() in RESULT_FILES:
         return SKIP_RESULT
-    if log_suffix(path) == ".csv":
-        from plant.export_csv import is_truth_csv
+    from plant.export_csv import is_truth_csv
 
-        if is_truth_csv(path):
-            return SKIP_TRUTH
+    if is_truth_csv(path):
+        return SKIP_TRUTH
     return None
 
 
@@ -344,8 +343,7 @@ def without_reference_line(outcomes: Sequence[LogOutcome]) -> str | None:
     """The batch's line on its finished logs without a reference sideslip (no RMS in the table):
     how many, and which of them have observers that disagree far beyond their own uncertainties
     (summary.json "estimates", pipeline.estimates_summary); None when every log had a reference."""
-    without = [o for o in outcomes if o.status in ("done", "skipped") and o.rms
-               and not any(int(row.get("samples") or 0) for row in o.rms)]
+    without = [o for o in outcomes if o.status in ("done", "skipped") and o.without_reference]
     if not without:
         return None
     disagree = [o.log.name for o in without if (o.estimates or {}).get("disagree")]

@@ -82,7 +82,7 @@ def load_logs(logs: Sequence[Path], options: CalibrateOptions,
     first = None
     from plant.export_csv import is_truth_csv
 
-    truths = [str(p) for p in map(Path, logs) if p.suffix.lower() == ".csv" and p.is_file() and is_truth_csv(p)]
+    truths = [str(p) for p in map(Path, logs) if is_truth_csv(p)]
     if truths:
         # a shell glob such as day1/*.csv also takes simulate's truth.csv: say what it is, before any work
         raise UsageError(f"{', '.join(truths)}: a truth table of sideslip-cli simulate, not a log",

@@ -112,6 +112,12 @@ class LogOutcome:
     findings: list[str] = field(default_factory=list)   # plausibility findings (docs/checks.md), one line each
     estimates: dict[str, Any] = field(default_factory=dict)   # summary.json "estimates" (estimates_summary)
 
+    @property
+    def without_reference(self) -> bool:
+        """A result whose RMS counted no sample (no reference sideslip in the window): its table row
+        is empty, and what the estimates say on their own is in ``estimates``."""
+        return bool(self.rms) and not any(int(row.get("samples") or 0) for row in self.rms)
+
 
 def check_rate_option(rate_hz: float | None) -> None:
     """UsageError (exit 2) unless ``--rate`` is absent or a finite number of Hz in (0, MAX_RATE_HZ]."""
@@ -884,8 +890,9 @@ def process_log(log: Path, options: RunOptions, *, name: str | None = None, labe
         if not options.force and is_current(result_dir, setup.key, options.plots):
             outcome.status = "skipped"
             outcome.rms = read_rms_csv(result_dir / RMS_FILE).to_dict("records")
-            outcome.findings = recorded_findings(result_dir)
-            outcome.estimates = recorded_estimates(result_dir)
+            recorded = recorded_summary(result_dir)
+            outcome.findings = recorded_findings(recorded)
+            outcome.estimates = recorded_estimates(recorded)
             _apply_strict(outcome, options)
             return outcome
 
@@ -1034,23 +1041,25 @@ def plot_labels(vehicle: Vehicle, channels: Any = ()) -> dict[str, Any]:
             "reference": reference}
 
 
-def recorded_estimates(result_dir: Path) -> dict[str, Any]:
-    """The "estimates" a finished result recorded in its summary.json ({} if none or older)."""
+def recorded_summary(result_dir: Path) -> dict[str, Any]:
+    """A finished result's summary.json ({} if unreadable)."""
     try:
         summary = json.loads((Path(result_dir) / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {}
-    estimates = summary.get("estimates") if isinstance(summary, dict) else None
+    return summary if isinstance(summary, dict) else {}
+
+
+def recorded_estimates(summary: dict[str, Any]) -> dict[str, Any]:
+    """The "estimates" a finished result's summary.json (:func:`recorded_summary`) recorded ({} if none or older)."""
+    estimates = summary.get("estimates")
     return estimates if isinstance(estimates, dict) else {}
 
 
-def recorded_findings(result_dir: Path) -> list[str]:
-    """The plausibility findings a finished result recorded in its summary.json ([] if none or older)."""
-    try:
-        summary = json.loads((Path(result_dir) / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
-    checks = summary.get("checks") if isinstance(summary, dict) else None
+def recorded_findings(summary: dict[str, Any]) -> list[str]:
+    """The plausibility findings a finished result's summary.json (:func:`recorded_summary`) recorded
+    ([] if none or older)."""
+    checks = summary.get("checks")
     messages = checks.get("messages") if isinstance(checks, dict) else None
     return [str(m) for m in messages] if isinstance(messages, list) else []
 

@@ -35,7 +35,7 @@ def format_rms(outcome: LogOutcome) -> str:
             ws, we = row["window_start_s"], row["window_end_s"]
             window = f"{ws:.2f}-{we:.2f}" if ws == ws else "-"
             lines.append(f"  {row['observer']:<{width}} {rms_text} {max_text} {int(row['samples']):>8}  {window}")
-        if not any(int(row["samples"]) for row in outcome.rms):
+        if outcome.without_reference:
             lines.extend(format_estimates(outcome.estimates))
     return "\n".join(lines)
 
@@ -70,20 +70,16 @@ def format_estimates(estimates: dict) -> list[str]:
 def truth_tables_apart(logs: list[Path]) -> tuple[list[Path], list[Path]]:
     """(the logs, simulate's truth tables among the files given) in the order given: told by the
     header, as batch does (sideslip_cli.batch.skip_reason), so a logger's truth_lap.csv stays a log.
-    (Not through sideslip_cli.batch: it imports pandas, which a run of a CAN log never needs.)"""
-    from formats.suffixes import log_suffix
+    (Not through sideslip_cli.batch: it imports pandas, which a run of a CAN log never needs; and the
+    plant's module is imported only when a CSV is among the files, ~30 ms of a run's start-up.)"""
+    if not any(Path(log).suffix.lower() == ".csv" for log in logs):
+        return list(logs), []
+    from plant.export_csv import is_truth_csv
 
     kept: list[Path] = []
     truths: list[Path] = []
     for log in logs:
-        path = Path(log)
-        if path.is_file() and log_suffix(path) == ".csv":
-            from plant.export_csv import is_truth_csv
-
-            if is_truth_csv(path):
-                truths.append(log)
-                continue
-        kept.append(log)
+        (truths if is_truth_csv(Path(log)) else kept).append(log)
     return kept, truths
 
 
