@@ -164,20 +164,24 @@ def test_mcap_cut_before_any_message_is_a_truncated_log_error(realdata, tmp_path
     assert info.value.path == cut
 
 
-def _json_mcap(path, messages, rate_hz=20.0):
-    """A chunked JSON MCAP with one topic /veh carrying ``messages`` (dicts) at ``rate_hz``."""
+def _json_mcap(path, messages, rate_hz=20.0, *, publish_time_ns=None, schema_name="veh", **writer_options):
+    """A JSON MCAP with one topic /veh (schema ``schema_name``) carrying ``messages`` at ``rate_hz``:
+    dicts (JSON-encoded) or bytes (written as they are, e.g. a damaged body). ``publish_time_ns``:
+    every message's publish time (default its log time); ``writer_options``: mcap.writer.Writer's
+    (default chunks of 2000 bytes)."""
     import json
 
     from mcap.writer import Writer
 
     with open(path, "wb") as fh:
-        w = Writer(fh, chunk_size=2000)
+        w = Writer(fh, **{"chunk_size": 2000, **writer_options})
         w.start(profile="", library="test")
-        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
+        schema = w.register_schema(name=schema_name, encoding="jsonschema", data=b"{}")
         ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
         for i, msg in enumerate(messages):
             ns = int(1e9 + i * 1e9 / rate_hz)
-            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+            body = msg if isinstance(msg, bytes) else json.dumps(msg).encode()
+            w.add_message(ch, log_time=ns, publish_time=ns if publish_time_ns is None else publish_time_ns, data=body)
         w.finish()
     return path
 
@@ -250,21 +254,12 @@ def _first_chunk_records_at(data: bytes) -> tuple[int, int]:
 def test_a_chunk_with_a_bad_crc_is_skipped_not_decoded_into_other_numbers(tmp_path, compression):
     """One byte of the first chunk changed: without the CRC check a stored chunk's JSON digit would
     read as another speed. The chunk is skipped with a warning; every value read is one written."""
-    import json
-
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
 
     path = tmp_path / "crc.mcap"
     speeds = [round(10.0 + 0.01 * i, 2) for i in range(400)]
-    with open(path, "wb") as fh:
-        w = Writer(fh, chunk_size=2000, compression=CompressionType.NONE if compression == "none" else CompressionType.ZSTD)
-        w.start(profile="", library="test")
-        schema = w.register_schema(name="veh", encoding="jsonschema", data=b"{}")
-        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
-        for i, speed in enumerate(speeds):
-            ns = int(1e9 + i * 1e7)
-            w.add_message(ch, log_time=ns, publish_time=ns, data=json.dumps({"speed": speed}).encode())
-        w.finish()
+    _json_mcap(path, [{"speed": speed} for speed in speeds], 100.0,
+               compression=CompressionType.NONE if compression == "none" else CompressionType.ZSTD)
     data = bytearray(path.read_bytes())
     start, end = _first_chunk_records_at(bytes(data))
     if compression == "none":
@@ -282,19 +277,11 @@ def test_a_chunk_with_a_bad_crc_is_skipped_not_decoded_into_other_numbers(tmp_pa
 def test_a_bad_data_section_crc_of_an_unchunked_file_is_a_warning(tmp_path):
     """Messages outside chunks have only the data section's CRC: which one is damaged cannot be told,
     so the file is read and a warning says that a message may be wrong."""
-    import json
-
-    from mcap.writer import IndexType, Writer
+    from mcap.writer import IndexType
 
     path = tmp_path / "flat.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh, use_chunking=False, index_types=IndexType.NONE, enable_data_crcs=True)
-        w.start(profile="", library="test")
-        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
-        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
-        for i in range(50):
-            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
-        w.finish()
+    _json_mcap(path, [{"speed": 10 + i / 100} for i in range(50)], 100.0, publish_time_ns=0, schema_name="v",
+               use_chunking=False, index_types=IndexType.NONE, enable_data_crcs=True)
     assert scan_mcap_log(path, {"/veh": {"speed"}}).warnings == []
     data = bytearray(path.read_bytes())
     data[data.index(b"10.1") + 1] = ord("9")
@@ -308,19 +295,8 @@ def test_a_bad_data_section_crc_of_an_unchunked_file_is_a_warning(tmp_path):
 def test_publish_times_the_writer_left_at_zero_are_refused_as_a_time_base(tmp_path):
     """[mcap] time = "publish" on a file whose writer left every publish time 0: not 50 samples
     stacked at one instant (the first kept, the rest counted as duplicates), but a reason."""
-    import json
-
-    from mcap.writer import Writer
-
     path = tmp_path / "pub0.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="", library="test")
-        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
-        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
-        for i in range(50):
-            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=json.dumps({"speed": 10 + i / 100}).encode())
-        w.finish()
+    _json_mcap(path, [{"speed": 10 + i / 100} for i in range(50)], 100.0, publish_time_ns=0, schema_name="v")
     (tmp_path / "sideslip.toml").write_text('[mcap]\ntime = "publish"\n[channels]\n'
                                             'speed = { topic = "/veh", field = "speed", unit = "m/s" }\n')
     log = import_log(path, load_config(tmp_path / "sideslip.toml"), require_channels=False)
@@ -335,20 +311,12 @@ def log_samples(log) -> int:
 
 def test_messages_that_do_not_decode_are_counted_in_a_warning(tmp_path):
     """Two JSON bodies damaged in a file without CRCs (nothing else notices): skipped and counted."""
-    import json
-
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
 
     path = tmp_path / "bad.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh, compression=CompressionType.NONE, enable_crcs=False)
-        w.start(profile="", library="test")
-        schema = w.register_schema(name="v", encoding="jsonschema", data=b"{}")
-        ch = w.register_channel(topic="/veh", message_encoding="json", schema_id=schema)
-        for i in range(30):
-            body = b"{bad json}" if i in (5, 17) else json.dumps({"speed": 10 + i / 100}).encode()
-            w.add_message(ch, log_time=int(1e9 + i * 1e7), publish_time=0, data=body)
-        w.finish()
+    _json_mcap(path, [b"{bad json}" if i in (5, 17) else {"speed": 10 + i / 100} for i in range(30)], 100.0,
+               publish_time_ns=0, schema_name="v", compression=CompressionType.NONE,
+               enable_crcs=False)
     scan = scan_mcap_log(path, {"/veh": {"speed"}})
     assert scan.series("/veh", "speed")[1].size == 28
     assert len(scan.warnings) == 1 and scan.warnings[0].startswith(
